@@ -1,0 +1,123 @@
+<?xml version="1.0"?>
+<!-- The balance robot's MAVLink 2 dialect. Source of protocol/generated/balancebot.py:
+     regenerate with `python -m protocol.generate`. Ids are chosen outside 0-255 and the
+     ranges of common (300-10000) and ardupilotmega (11000-11999), and clear of every
+     other dialect pymavlink ships. -->
+<mavlink>
+  <include>common.xml</include>
+  <dialect>44</dialect>
+  <enums>
+    <enum name="BALANCE_MODE">
+      <description>Operating mode of the balance robot (HEARTBEAT.custom_mode and BALANCE_STATE.mode).</description>
+      <entry value="0" name="BALANCE_MODE_IDLE"><description>Motors off.</description></entry>
+      <entry value="1" name="BALANCE_MODE_STARTUP"><description>Motors off while the Kalman filter converges and the gyro bias is calibrated; balance follows.</description></entry>
+      <entry value="2" name="BALANCE_MODE_BALANCE"><description>Upright and balance at a held position (position loop on).</description></entry>
+      <entry value="3" name="BALANCE_MODE_DRIVE"><description>Drive along a moving, speed- and acceleration-limited position reference.</description></entry>
+      <entry value="4" name="BALANCE_MODE_GOTO"><description>Go to a set position along a shaped reference.</description></entry>
+      <entry value="5" name="BALANCE_MODE_PITCH"><description>Track a pitch reference with the position loop off (the paper's theta_ref mode).</description></entry>
+      <entry value="6" name="BALANCE_MODE_MANUAL"><description>Driven by MANUAL_CONTROL (the RF remote).</description></entry>
+      <entry value="7" name="BALANCE_MODE_FALLEN"><description>Tilt limit exceeded: motors cut until a balance command once upright.</description></entry>
+    </enum>
+    <enum name="BALANCE_STATE_FLAGS" bitmask="true">
+      <description>Status bits of BALANCE_STATE.</description>
+      <entry value="1" name="BALANCE_STATE_FLAGS_MOTORS_ON"><description>Motor torque is applied.</description></entry>
+      <entry value="2" name="BALANCE_STATE_FLAGS_SATURATED"><description>The torque demand exceeded the actuator limit this tick.</description></entry>
+      <entry value="4" name="BALANCE_STATE_FLAGS_ACCEL_COMPENSATED"><description>The accelerometer angle has the robot's own acceleration removed.</description></entry>
+      <entry value="8" name="BALANCE_STATE_FLAGS_TURNING"><description>The yaw reference is moving.</description></entry>
+      <entry value="16" name="BALANCE_STATE_FLAGS_GCS_LOST"><description>No ground-station heartbeat within FS_GCS_TIMEOUT.</description></entry>
+    </enum>
+    <enum name="MAV_CMD">
+      <entry value="44100" name="MAV_CMD_BALANCE_BALANCE" hasLocation="false" isDestination="false">
+        <description>Stand up and hold balance at the current position (the paper's "upright and balance").</description>
+        <param index="1">Reserved (0)</param>
+      </entry>
+      <entry value="44101" name="MAV_CMD_BALANCE_STOP" hasLocation="false" isDestination="false">
+        <description>Motors off.</description>
+        <param index="1">Reserved (0)</param>
+      </entry>
+      <entry value="44102" name="MAV_CMD_BALANCE_DRIVE" hasLocation="false" isDestination="false">
+        <description>Drive along a speed- and acceleration-limited position reference.</description>
+        <param index="1" label="Speed" units="m/s">Signed speed: positive forward, negative back.</param>
+        <param index="2" label="Distance" units="m" minValue="0">Distance to cover, then hold; 0 drives until the next command.</param>
+      </entry>
+      <entry value="44103" name="MAV_CMD_BALANCE_TURN" hasLocation="false" isDestination="false">
+        <description>Turn on the spot or while driving (PI rotation loop).</description>
+        <param index="1" label="Angle" units="deg">Angle to turn: positive left (counter-clockwise seen from above).</param>
+        <param index="2" label="Rate" units="deg/s" minValue="0">Turn rate; 0 uses the default.</param>
+      </entry>
+      <entry value="44104" name="MAV_CMD_BALANCE_GOTO" hasLocation="false" isDestination="false">
+        <description>Go to position x_ref along a shaped reference (PD position loop).</description>
+        <param index="1" label="X" units="m">Target position along the track.</param>
+        <param index="2" label="Speed" units="m/s" minValue="0">Speed limit; 0 uses the default.</param>
+      </entry>
+      <entry value="44105" name="MAV_CMD_BALANCE_PITCH" hasLocation="false" isDestination="false">
+        <description>Track a pitch reference with the position loop off (the paper's theta_ref mode).</description>
+        <param index="1" label="Pitch" units="deg">Pitch reference, positive leaning forward.</param>
+      </entry>
+      <entry value="44106" name="MAV_CMD_BALANCE_PUSH" hasLocation="false" isDestination="false">
+        <description>Simulator only: push the body horizontally.</description>
+        <param index="1" label="Force" units="N">Force at the body's centre of mass, positive forward.</param>
+        <param index="2" label="Duration" units="s" minValue="0">How long the force acts.</param>
+      </entry>
+    </enum>
+  </enums>
+  <messages>
+    <message id="44000" name="BALANCE_STATE">
+      <description>Estimator and controller state at the control loop rate: the Kalman filter's input, measurement, estimate and covariance, references and torques.</description>
+      <field type="uint64_t" name="time_usec" units="us">Time since robot boot.</field>
+      <field type="float" name="accel_pitch" units="rad">Accelerometer angle: the filter's measurement (compensated when the flag says so).</field>
+      <field type="float" name="gyro_rate" units="rad/s">Gyro pitch rate: the filter's input.</field>
+      <field type="float" name="pitch" units="rad">Filtered pitch theta, positive leaning forward.</field>
+      <field type="float" name="pitch_rate" units="rad/s">Pitch rate used by the controller (gyro less the estimated bias).</field>
+      <field type="float" name="gyro_bias" units="rad/s">Estimated gyro bias.</field>
+      <field type="float" name="cov_angle" units="rad^2">Filter covariance P[0][0].</field>
+      <field type="float" name="cov_angle_bias" units="rad^2/s">Filter covariance P[0][1].</field>
+      <field type="float" name="cov_bias" units="rad^2/s^2">Filter covariance P[1][1].</field>
+      <field type="float" name="innovation" units="rad">Filter innovation z - H x-.</field>
+      <field type="float" name="innovation_var" units="rad^2">Innovation variance S.</field>
+      <field type="float" name="pitch_ref" units="rad">Pitch reference theta_ref.</field>
+      <field type="float" name="x" units="m">Position from the wheel encoders.</field>
+      <field type="float" name="x_ref" units="m">Position reference.</field>
+      <field type="float" name="velocity" units="m/s">Velocity from the wheel encoders.</field>
+      <field type="float" name="yaw" units="rad">Yaw from the wheel encoders, positive left.</field>
+      <field type="float" name="yaw_ref" units="rad">Yaw reference.</field>
+      <field type="float" name="torque_left" units="N.m">Left wheel torque applied.</field>
+      <field type="float" name="torque_right" units="N.m">Right wheel torque applied.</field>
+      <field type="uint8_t" name="mode" enum="BALANCE_MODE">Operating mode.</field>
+      <field type="uint8_t" name="flags" enum="BALANCE_STATE_FLAGS" display="bitmask">Status bits.</field>
+    </message>
+    <message id="44001" name="BALANCE_TRUTH">
+      <description>Simulator only: the plant's true state.</description>
+      <field type="uint64_t" name="time_usec" units="us">Time since robot boot.</field>
+      <field type="float" name="theta" units="rad">True pitch, positive leaning forward.</field>
+      <field type="float" name="theta_dot" units="rad/s">True pitch rate.</field>
+      <field type="float" name="x" units="m">True position.</field>
+      <field type="float" name="x_dot" units="m/s">True velocity.</field>
+      <field type="float" name="yaw" units="rad">True yaw, positive left.</field>
+      <field type="float" name="yaw_rate" units="rad/s">True yaw rate.</field>
+      <field type="float" name="gyro_bias" units="rad/s">True gyro bias.</field>
+      <field type="float" name="push_force" units="N">External push acting on the body.</field>
+    </message>
+    <message id="44002" name="BALANCE_SENSORS">
+      <description>Raw sensor readings at the control loop rate.</description>
+      <field type="uint64_t" name="time_usec" units="us">Time since robot boot.</field>
+      <field type="float" name="accel_x" units="m/s/s">Specific force along the body's forward axis.</field>
+      <field type="float" name="accel_z" units="m/s/s">Specific force along the body's up axis.</field>
+      <field type="float" name="gyro_pitch" units="rad/s">Gyro pitch rate, positive leaning forward.</field>
+      <field type="float" name="gyro_yaw" units="rad/s">Gyro yaw rate, positive left.</field>
+      <field type="int32_t" name="enc_left">Left wheel encoder count.</field>
+      <field type="int32_t" name="enc_right">Right wheel encoder count.</field>
+    </message>
+    <message id="44003" name="BALANCE_LOOP">
+      <description>Control loop timing statistics since the last report.</description>
+      <field type="uint64_t" name="time_usec" units="us">Time since robot boot.</field>
+      <field type="float" name="rate" units="Hz">Loop rate set (LOOP_RATE).</field>
+      <field type="float" name="period_mean" units="us">Mean measured period.</field>
+      <field type="float" name="period_err_p99" units="us">99th percentile of |period - nominal|.</field>
+      <field type="float" name="period_err_max" units="us">Largest |period - nominal|.</field>
+      <field type="float" name="load" units="%">Share of the period spent working.</field>
+      <field type="uint32_t" name="ticks">Loop ticks since boot.</field>
+      <field type="uint32_t" name="overruns">Ticks that started after their deadline since boot.</field>
+    </message>
+  </messages>
+</mavlink>

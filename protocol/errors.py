@@ -1,0 +1,27 @@
+"""The protocol package's exceptions: one root, messages that say what and where."""
+
+from __future__ import annotations
+
+
+class ProtocolError(Exception):
+    """Root of every error the protocol package raises."""
+
+
+class LinkError(ProtocolError):
+    """A link could not be opened or used (bad URL, missing device, port in use)."""
+
+
+class KeyFileError(ProtocolError):
+    """A signing key file is missing, unreadable or not 32 bytes."""
+
+
+class ParamError(ProtocolError):
+    """A parameter is unknown, or a value is out of range or not finite."""
+
+
+class CommandError(ProtocolError):
+    """A command was refused by the peer or never acknowledged."""
+
+
+class LogError(ProtocolError):
+    """A log file is missing, unreadable or not in the project's layout."""

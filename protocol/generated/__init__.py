@@ -1,0 +1,1 @@
+"""Code generated from protocol/balancebot.xml. Import protocol.messages instead."""

@@ -1,0 +1,142 @@
+"""Typed front of the generated balancebot dialect.
+
+Everything outside ``protocol/generated`` imports messages, enums and the codec from
+here, and dispatches on the message classes below (``isinstance(msg, BalanceState)``),
+never on type-name strings.
+"""
+
+from __future__ import annotations
+
+import enum
+import sys
+from types import ModuleType
+from typing import Final
+
+from protocol.generated import balancebot as _gen
+
+dialect: Final[ModuleType] = _gen
+DIALECT_NAME: Final = "balancebot"
+
+MAVLink = _gen.MAVLink
+MAVLinkSigning = _gen.MAVLinkSigning
+Message = _gen.MAVLink_message
+BadData = _gen.MAVLink_bad_data
+UnknownMessage = _gen.MAVLink_unknown
+
+# The dialect's own messages.
+BalanceState = _gen.MAVLink_balance_state_message
+BalanceTruth = _gen.MAVLink_balance_truth_message
+BalanceSensors = _gen.MAVLink_balance_sensors_message
+BalanceLoop = _gen.MAVLink_balance_loop_message
+
+# The common messages both sides use.
+Heartbeat = _gen.MAVLink_heartbeat_message
+SysStatus = _gen.MAVLink_sys_status_message
+Attitude = _gen.MAVLink_attitude_message
+LocalPositionNed = _gen.MAVLink_local_position_ned_message
+Statustext = _gen.MAVLink_statustext_message
+ParamValue = _gen.MAVLink_param_value_message
+ParamSet = _gen.MAVLink_param_set_message
+ParamRequestList = _gen.MAVLink_param_request_list_message
+ParamRequestRead = _gen.MAVLink_param_request_read_message
+CommandLong = _gen.MAVLink_command_long_message
+CommandAck = _gen.MAVLink_command_ack_message
+ManualControl = _gen.MAVLink_manual_control_message
+
+ROBOT_SYSID: Final = 1
+ROBOT_COMPID: Final = _gen.MAV_COMP_ID_AUTOPILOT1
+GCS_SYSID: Final = 255
+GCS_COMPID: Final = _gen.MAV_COMP_ID_MISSIONPLANNER
+
+
+class BalanceMode(enum.IntEnum):
+    """BALANCE_MODE of the dialect."""
+
+    IDLE = _gen.BALANCE_MODE_IDLE
+    STARTUP = _gen.BALANCE_MODE_STARTUP
+    BALANCE = _gen.BALANCE_MODE_BALANCE
+    DRIVE = _gen.BALANCE_MODE_DRIVE
+    GOTO = _gen.BALANCE_MODE_GOTO
+    PITCH = _gen.BALANCE_MODE_PITCH
+    MANUAL = _gen.BALANCE_MODE_MANUAL
+    FALLEN = _gen.BALANCE_MODE_FALLEN
+
+
+class StateFlags(enum.IntFlag):
+    """BALANCE_STATE_FLAGS of the dialect."""
+
+    MOTORS_ON = _gen.BALANCE_STATE_FLAGS_MOTORS_ON
+    SATURATED = _gen.BALANCE_STATE_FLAGS_SATURATED
+    ACCEL_COMPENSATED = _gen.BALANCE_STATE_FLAGS_ACCEL_COMPENSATED
+    TURNING = _gen.BALANCE_STATE_FLAGS_TURNING
+    GCS_LOST = _gen.BALANCE_STATE_FLAGS_GCS_LOST
+
+
+class Cmd(enum.IntEnum):
+    """The MAV_CMD values the robot accepts."""
+
+    COMPONENT_ARM_DISARM = _gen.MAV_CMD_COMPONENT_ARM_DISARM
+    DO_SET_MODE = _gen.MAV_CMD_DO_SET_MODE
+    SET_MESSAGE_INTERVAL = _gen.MAV_CMD_SET_MESSAGE_INTERVAL
+    REQUEST_MESSAGE = _gen.MAV_CMD_REQUEST_MESSAGE
+    BALANCE = _gen.MAV_CMD_BALANCE_BALANCE
+    STOP = _gen.MAV_CMD_BALANCE_STOP
+    DRIVE = _gen.MAV_CMD_BALANCE_DRIVE
+    TURN = _gen.MAV_CMD_BALANCE_TURN
+    GOTO = _gen.MAV_CMD_BALANCE_GOTO
+    PITCH = _gen.MAV_CMD_BALANCE_PITCH
+    PUSH = _gen.MAV_CMD_BALANCE_PUSH
+
+
+class Result(enum.IntEnum):
+    """MAV_RESULT."""
+
+    ACCEPTED = _gen.MAV_RESULT_ACCEPTED
+    TEMPORARILY_REJECTED = _gen.MAV_RESULT_TEMPORARILY_REJECTED
+    DENIED = _gen.MAV_RESULT_DENIED
+    UNSUPPORTED = _gen.MAV_RESULT_UNSUPPORTED
+    FAILED = _gen.MAV_RESULT_FAILED
+    IN_PROGRESS = _gen.MAV_RESULT_IN_PROGRESS
+
+
+class Severity(enum.IntEnum):
+    """MAV_SEVERITY of STATUSTEXT."""
+
+    EMERGENCY = _gen.MAV_SEVERITY_EMERGENCY
+    ALERT = _gen.MAV_SEVERITY_ALERT
+    CRITICAL = _gen.MAV_SEVERITY_CRITICAL
+    ERROR = _gen.MAV_SEVERITY_ERROR
+    WARNING = _gen.MAV_SEVERITY_WARNING
+    NOTICE = _gen.MAV_SEVERITY_NOTICE
+    INFO = _gen.MAV_SEVERITY_INFO
+    DEBUG = _gen.MAV_SEVERITY_DEBUG
+
+
+MAV_TYPE_GROUND_ROVER: Final = _gen.MAV_TYPE_GROUND_ROVER
+MAV_TYPE_GCS: Final = _gen.MAV_TYPE_GCS
+MAV_AUTOPILOT_GENERIC: Final = _gen.MAV_AUTOPILOT_GENERIC
+MAV_AUTOPILOT_INVALID: Final = _gen.MAV_AUTOPILOT_INVALID
+MAV_PARAM_TYPE_REAL32: Final = _gen.MAV_PARAM_TYPE_REAL32
+MAV_PARAM_TYPE_INT32: Final = _gen.MAV_PARAM_TYPE_INT32
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED: Final = _gen.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+MAV_MODE_FLAG_SAFETY_ARMED: Final = _gen.MAV_MODE_FLAG_SAFETY_ARMED
+MAV_STATE_STANDBY: Final = _gen.MAV_STATE_STANDBY
+MAV_STATE_ACTIVE: Final = _gen.MAV_STATE_ACTIVE
+MAV_STATE_CRITICAL: Final = _gen.MAV_STATE_CRITICAL
+
+
+def message_classes() -> dict[str, type[Message]]:
+    """Every message class of the dialect (common included), by MAVLink name."""
+    return {cls.msgname: cls for cls in _gen.mavlink_map.values()}
+
+
+def register_with_mavutil() -> None:
+    """Make ``mavutil.mavlink_connection(url, dialect="balancebot")`` use this dialect.
+
+    ``mavutil.set_dialect`` imports ``pymavlink.dialects.v20.<name>``; registering the
+    generated module under that name lets a plain pymavlink user load it unchanged.
+    """
+    import pymavlink.dialects.v20 as v20
+
+    sys.modules.setdefault("pymavlink.dialects.v20." + DIALECT_NAME, _gen)
+    setattr(v20, DIALECT_NAME, _gen)
