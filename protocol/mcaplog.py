@@ -1,0 +1,393 @@
+"""How MAVLink telemetry is stored in MCAP: the one log layout of the project.
+
+The robot's on-board logger, the ground station's recorder and the analysis reader all
+go through this module, so the layout cannot drift between them:
+
+- zstd-compressed chunks, flushed at least once per second of log time, so a recording
+  that is killed loses at most about a second (the non-seeking reader recovers every
+  complete chunk);
+- one channel per MAVLink message type, topic ``/mavlink/<MESSAGE_NAME>``, message
+  encoding ``json``, schema encoding ``jsonschema``, fields named as in the dialect
+  (a JSON message equals what a MAVLink decoder gives for the frame: float fields are
+  float32 values; NaN and infinities are written as ``null``);
+- the frames exactly as received, when the writer has them, on ``/raw/mavlink``
+  (base64 in JSON, with the peer they came from; the decoded message on its own channel
+  carries the same MCAP ``sequence`` number as its raw frame);
+- metadata ``log`` (source, dialect, clock, and what the writer was told) and
+  ``params`` (the parameters in force at the start); later changes are PARAM_VALUE
+  messages on their channel.
+
+Times: ``log_time`` is nanoseconds on the clock named in the ``log`` metadata, ``boot``
+(time since robot boot: the on-board log) or ``unix`` (receive time: the recorder).
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import struct
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any, Final
+
+import numpy as np
+from mcap.exceptions import InvalidMagic, McapError
+from mcap.records import Channel, DataEnd, Footer, Metadata
+from mcap.records import Message as McapMessage
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from protocol.errors import LogError
+from protocol.messages import DIALECT_NAME, Message, message_classes
+
+RAW_TOPIC: Final = "/raw/mavlink"
+TOPIC_PREFIX: Final = "/mavlink/"
+FLUSH_INTERVAL_NS: Final = 1_000_000_000
+LIBRARY: Final = "balancebot-mcaplog 1"
+
+_JSON_TYPES: Final = {
+    "float": "number",
+    "double": "number",
+    "char": "string",
+}
+
+
+def topic_of(name: str) -> str:
+    """The MCAP topic of MAVLink message ``name``."""
+    return TOPIC_PREFIX + name
+
+
+def json_schema(cls: type[Message]) -> dict[str, Any]:
+    """The JSON schema of one MAVLink message class, from the dialect's field definitions."""
+    props: dict[str, Any] = {}
+    units: dict[str, str] = getattr(cls, "fieldunits_by_name", {})
+    enums: dict[str, str] = getattr(cls, "fieldenums_by_name", {})
+    for name, ftype, alen in zip(cls.fieldnames, _types_in_field_order(cls), _lengths(cls), strict=True):
+        base = ftype.split("[")[0]
+        scalar = {"type": _JSON_TYPES.get(base, "integer")}
+        if base.startswith(("float", "double")):
+            # NaN is written as null.
+            scalar = {"type": ["number", "null"]}
+        desc = [ftype]
+        if name in units:
+            desc.append(f"unit {units[name]}")
+        if name in enums:
+            desc.append(f"enum {enums[name]}")
+        if base == "char" or alen == 0:
+            prop = dict(scalar)
+        else:
+            prop = {"type": "array", "items": scalar, "maxItems": alen}
+        prop["description"] = ", ".join(desc)
+        props[name] = prop
+    return {
+        "title": cls.msgname,
+        "description": f"MAVLink message {cls.msgname} (id {cls.id}) of the {DIALECT_NAME} dialect",
+        "type": "object",
+        "properties": props,
+    }
+
+
+def _types_in_field_order(cls: type[Message]) -> list[str]:
+    # fieldtypes follows fieldnames (declaration order); keep array suffixes for the docs.
+    return list(cls.fieldtypes)
+
+
+def _lengths(cls: type[Message]) -> list[int]:
+    # array_lengths is in wire order; map back to declaration order.
+    by_name = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+    return [by_name[n] for n in cls.fieldnames]
+
+
+RAW_SCHEMA: Final = {
+    "title": "RawFrame",
+    "description": "A MAVLink frame exactly as received",
+    "type": "object",
+    "properties": {
+        "peer": {"type": "string", "description": "where the frame came from"},
+        "frame": {"type": "string", "contentEncoding": "base64"},
+    },
+}
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, bytes | bytearray):
+        return value.decode("latin-1")
+    if isinstance(value, list | tuple):
+        return [_jsonable(v) for v in value]
+    return value
+
+
+def encode_fields(fields: Mapping[str, Any]) -> bytes:
+    """JSON bytes of one message's fields; non-finite floats become null."""
+    try:
+        return json.dumps(fields, allow_nan=False, separators=(",", ":")).encode()
+    except (ValueError, TypeError):
+        return json.dumps({k: _jsonable(v) for k, v in fields.items()}, separators=(",", ":")).encode()
+
+
+class LogWriter:
+    """Write MAVLink messages to an MCAP file in the project's layout.
+
+    ``out`` is a path or a binary stream (tests pass ``BytesIO``). ``clock`` names the
+    epoch of ``log_time`` (``boot`` or ``unix``). Call :meth:`close` (or use ``with``).
+    """
+
+    def __init__(
+        self,
+        out: str | Path | IO[bytes],
+        *,
+        source: str,
+        clock: str = "boot",
+        params: Mapping[str, float] | None = None,
+        metadata: Mapping[str, str] | None = None,
+        flush_interval_ns: int = FLUSH_INTERVAL_NS,
+    ) -> None:
+        if isinstance(out, str | Path):
+            try:
+                self._file: IO[bytes] | None = open(out, "wb")  # noqa: SIM115 - closed in close()
+            except OSError as exc:
+                raise LogError(f"cannot write log {out}: {exc.strerror}") from None
+            stream: IO[bytes] = self._file
+        else:
+            self._file = None
+            stream = out
+        self._writer = Writer(stream, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library=LIBRARY)
+        info = {"source": source, "dialect": DIALECT_NAME, "clock": clock}
+        info.update(metadata or {})
+        self._writer.add_metadata("log", info)
+        if params is not None:
+            self._writer.add_metadata("params", {k: repr(float(v)) for k, v in params.items()})
+        self._classes = message_classes()
+        self._channels: dict[str, int] = {}
+        self._raw_channel: int | None = None
+        self._sequence = 0
+        self._flush_interval = flush_interval_ns
+        self._last_flush: int | None = None
+        self._closed = False
+        self.messages_written = 0
+
+    def _channel(self, name: str) -> int:
+        channel = self._channels.get(name)
+        if channel is None:
+            cls = self._classes.get(name)
+            if cls is None:
+                raise LogError(f"no MAVLink message named {name!r} in the {DIALECT_NAME} dialect")
+            schema = self._writer.register_schema(
+                name=name, encoding="jsonschema", data=json.dumps(json_schema(cls)).encode()
+            )
+            channel = self._writer.register_channel(
+                topic=topic_of(name),
+                message_encoding="json",
+                schema_id=schema,
+                metadata={"msgid": str(cls.id), "dialect": DIALECT_NAME},
+            )
+            self._channels[name] = channel
+        return channel
+
+    def _raw(self) -> int:
+        if self._raw_channel is None:
+            schema = self._writer.register_schema(
+                name="RawFrame", encoding="jsonschema", data=json.dumps(RAW_SCHEMA).encode()
+            )
+            self._raw_channel = self._writer.register_channel(
+                topic=RAW_TOPIC, message_encoding="json", schema_id=schema
+            )
+        return self._raw_channel
+
+    def _after(self, log_time_ns: int) -> None:
+        self.messages_written += 1
+        if self._last_flush is None:
+            self._last_flush = log_time_ns
+        elif log_time_ns - self._last_flush >= self._flush_interval:
+            self._writer.flush()
+            self._last_flush = log_time_ns
+
+    def write(self, msg: Message, log_time_ns: int, raw: bytes | None = None, peer: str = "") -> None:
+        """Write one decoded message, and the frame it came from when given."""
+        self.write_fields(msg.get_type(), msg.to_dict(), log_time_ns, raw=raw, peer=peer)
+
+    def write_fields(
+        self,
+        name: str,
+        fields: Mapping[str, Any],
+        log_time_ns: int,
+        *,
+        raw: bytes | None = None,
+        peer: str = "",
+    ) -> None:
+        """Write one message given as its dialect fields (``mavpackettype`` is dropped)."""
+        channel = self._channel(name)
+        self._sequence += 1
+        if raw is not None:
+            frame = {"peer": peer, "frame": base64.b64encode(raw).decode("ascii")}
+            self._writer.add_message(
+                self._raw(), log_time_ns, encode_fields(frame), log_time_ns, self._sequence
+            )
+        data = {k: v for k, v in fields.items() if k != "mavpackettype"}
+        self._writer.add_message(channel, log_time_ns, encode_fields(data), log_time_ns, self._sequence)
+        self._after(log_time_ns)
+
+    def write_columns(self, tables: Mapping[str, Mapping[str, np.ndarray]]) -> None:
+        """Bulk path for the lockstep simulator: whole columns of several message types.
+
+        ``tables`` maps a message name to its columns (dialect field names; every table
+        has a ``time_usec`` column, shape (n,)). Float columns are rounded to float32, as
+        the wire would carry them. Rows are written merged in time order.
+        """
+        prepared = []
+        for name, columns in tables.items():
+            cls = self._classes.get(name)
+            if cls is None:
+                raise LogError(f"no MAVLink message named {name!r} in the {DIALECT_NAME} dialect")
+            missing = [f for f in cls.fieldnames if f not in columns]
+            if missing:
+                raise LogError(f"{name}: columns missing: {', '.join(missing)}")
+            channel = self._channel(name)
+            names = list(cls.fieldnames)
+            cols = []
+            finite = True
+            for fname, ftype in zip(names, cls.fieldtypes, strict=True):
+                col = np.asarray(columns[fname])
+                if ftype.startswith("float"):
+                    col = col.astype(np.float32)
+                    finite = finite and bool(np.isfinite(col).all())
+                    cols.append(col.astype(np.float64).tolist())
+                else:
+                    cols.append(col.astype(np.int64).tolist())
+            times = (np.asarray(columns["time_usec"], dtype=np.int64) * 1000).tolist()
+            template = "{" + ",".join(f'"{n}":%r' for n in names) + "}"
+            prepared.append((times, channel, names, list(zip(*cols, strict=True)), template, finite))
+        # Merge by time: a k-way merge of already sorted tables.
+        order: list[tuple[int, int, int]] = []
+        for t_index, (times, *_rest) in enumerate(prepared):
+            order.extend((t, t_index, i) for i, t in enumerate(times))
+        order.sort()
+        add = self._writer.add_message
+        for t, t_index, i in order:
+            _times, channel, names, rows, template, finite = prepared[t_index]
+            row = rows[i]
+            if finite:
+                data = (template % row).encode()
+            else:
+                data = encode_fields(dict(zip(names, row, strict=True)))
+            self._sequence += 1
+            add(channel, t, data, t, self._sequence)
+            self._after(t)
+
+    def flush(self) -> None:
+        """Finish the chunk in progress and flush it to the stream."""
+        self._writer.flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.finish()
+        if self._file is not None:
+            self._file.close()
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass
+class LogRecord:
+    """One message read back: its MAVLink name, log time (ns), fields and raw frame."""
+
+    name: str
+    log_time_ns: int
+    fields: dict[str, Any]
+    sequence: int
+
+
+@dataclass
+class LogContents:
+    """What a log holds besides its messages; ``truncated`` says the file was not finished."""
+
+    info: dict[str, str] = field(default_factory=dict)
+    params: dict[str, float] = field(default_factory=dict)
+    truncated: bool = False
+    raw_frames: int = 0
+
+
+def _open(path: str | Path) -> IO[bytes]:
+    try:
+        return open(path, "rb")
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise LogError(f"cannot read {path}: {exc.strerror}") from None
+
+
+def read_log(path: str | Path) -> tuple[LogContents, list[LogRecord]]:
+    """Read every message of a log, sorted by log time.
+
+    One pass over the records in file order, so a file whose writer was killed before
+    closing reads the same way as a finished one, up to its last complete chunk, and is
+    reported with ``truncated=True``. A file that is not MCAP raises LogError.
+    """
+    contents = LogContents(truncated=True)
+    records: list[LogRecord] = []
+    topics: dict[int, str] = {}
+    with _open(path) as stream:
+        reader = StreamReader(stream, skip_magic=False)
+        try:
+            for record in reader.records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, McapMessage):
+                    topic = topics.get(record.channel_id, "")
+                    if topic == RAW_TOPIC:
+                        contents.raw_frames += 1
+                    elif topic.startswith(TOPIC_PREFIX):
+                        records.append(
+                            LogRecord(
+                                topic[len(TOPIC_PREFIX) :],
+                                record.log_time,
+                                json.loads(record.data),
+                                record.sequence,
+                            )
+                        )
+                elif isinstance(record, Metadata):
+                    _take_metadata(contents, record.name, record.metadata)
+                elif isinstance(record, DataEnd | Footer):
+                    contents.truncated = False
+        except InvalidMagic:
+            raise LogError(f"{path}: not an MCAP file") from None
+        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:
+            # A killed writer leaves a partial record at the end: keep what came before.
+            if not records and not contents.info:
+                raise LogError(f"{path}: not a readable MCAP file ({exc})") from None
+            contents.truncated = True
+    records.sort(key=lambda r: (r.log_time_ns, r.sequence))
+    return contents, records
+
+
+def _take_metadata(contents: LogContents, name: str, data: Mapping[str, str]) -> None:
+    if name == "log":
+        contents.info = dict(data)
+    elif name == "params":
+        contents.params = {k: float(v) for k, v in data.items()}
+
+
+def columns(records: list[LogRecord], name: str) -> dict[str, np.ndarray]:
+    """The records of message ``name`` as columns (float64 or int64 arrays, shape (n,))."""
+    rows = [r.fields for r in records if r.name == name]
+    if not rows:
+        return {}
+    out: dict[str, np.ndarray] = {}
+    for key in rows[0]:
+        values = [row.get(key) for row in rows]
+        if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+            out[key] = np.asarray(values, dtype=np.int64)
+        else:
+            out[key] = np.asarray([np.nan if v is None else v for v in values], dtype=np.float64)
+    return out

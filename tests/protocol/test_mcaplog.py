@@ -1,0 +1,154 @@
+"""The MCAP layout: write/read round trips, the raw frames, a killed writer, bad files."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from protocol import messages as m
+from protocol.errors import LogError
+from protocol.mcaplog import RAW_TOPIC, LogWriter, columns, json_schema, read_log, topic_of
+
+
+def _state(t_us: int, pitch: float) -> m.Message:
+    return m.BalanceState(
+        t_us, 0.01, -0.02, pitch, 0.0, 0.001, 1e-4, 1e-5, 1e-6, 0.0, 1e-3,
+        0.0, 0.5, 0.6, 0.1, 0.2, 0.25, 1.5, -1.5, m.BalanceMode.BALANCE, 1,
+    )
+
+
+def test_round_trip_with_raw_frames_and_metadata(tmp_path: Path) -> None:
+    mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    path = tmp_path / "rec.mcap"
+    sent = []
+    with LogWriter(path, source="test", clock="unix", params={"BAL_K1": 110.5}) as log:
+        for i in range(50):
+            msg = _state(i * 5000, 0.1 * i)
+            frame = bytes(msg.pack(mav))
+            decoded = m.MAVLink(None).parse_buffer(frame)[0]
+            sent.append((frame, decoded))
+            log.write(decoded, 1_000_000_000 + i * 5_000_000, raw=frame, peer="udp:127.0.0.1:5")
+    info, records = read_log(path)
+    assert info.info["source"] == "test" and info.info["clock"] == "unix"
+    assert info.params == {"BAL_K1": 110.5}
+    assert not info.truncated
+    assert info.raw_frames == 50
+    assert len(records) == 50
+    for (frame, decoded), rec in zip(sent, records, strict=True):
+        assert rec.name == "BALANCE_STATE"
+        want = decoded.to_dict()
+        del want["mavpackettype"]
+        assert rec.fields == want
+    # The raw channel re-decodes to the same fields, exactly.
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        raws = [json.loads(msg.data) for _s, _c, msg in reader.iter_messages(topics=[RAW_TOPIC])]
+    parser = m.MAVLink(None)
+    for raw, (frame, decoded) in zip(raws, sent, strict=True):
+        again = parser.parse_buffer(base64.b64decode(raw["frame"]))[0]
+        assert base64.b64decode(raw["frame"]) == frame
+        assert again.to_dict() == decoded.to_dict()
+
+
+def test_layout_is_what_foxglove_reads(tmp_path: Path) -> None:
+    path = tmp_path / "a.mcap"
+    with LogWriter(path, source="test") as log:
+        log.write(m.Heartbeat(2, 0, 0, 0, 4, 3), 10)
+        log.write(_state(1, 0.0), 20)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        chans = {c.topic: c for c in summary.channels.values()}
+        assert set(chans) == {topic_of("HEARTBEAT"), topic_of("BALANCE_STATE")}
+        for c in chans.values():
+            assert c.message_encoding == "json"
+            schema = summary.schemas[c.schema_id]
+            assert schema.encoding == "jsonschema"
+            js = json.loads(schema.data)
+            assert js["type"] == "object"
+        assert all(ci.compression == "zstd" for ci in summary.chunk_indexes)
+
+
+def test_schema_names_every_field_in_order() -> None:
+    for name, cls in m.message_classes().items():
+        js = json_schema(cls)
+        assert list(js["properties"]) == list(cls.fieldnames), name
+
+
+def test_columns_round_trip_as_float32() -> None:
+    rng = np.random.default_rng(3)
+    n = 400
+    t = np.arange(n, dtype=np.int64) * 5000
+    cols: dict[str, np.ndarray] = {f: rng.normal(size=n) for f in m.BalanceTruth.fieldnames}
+    cols["time_usec"] = t
+    buf = io.BytesIO()
+    log = LogWriter(buf, source="test")
+    log.write_columns({"BALANCE_TRUTH": cols})
+    log.close()
+    path_bytes = buf.getvalue()
+    tmp = io.BytesIO(path_bytes)
+    reader = make_reader(tmp)
+    got = [json.loads(msg.data) for _s, _c, msg in reader.iter_messages()]
+    assert len(got) == n
+    for key in m.BalanceTruth.fieldnames:
+        values = np.array([g[key] for g in got])
+        if key == "time_usec":
+            assert (values == t).all()
+        else:
+            assert np.array_equal(values, cols[key].astype(np.float32).astype(np.float64))
+
+
+def test_non_finite_values_become_null(tmp_path: Path) -> None:
+    cols = {f: np.zeros(3) for f in m.BalanceTruth.fieldnames}
+    cols["time_usec"] = np.arange(3)
+    cols["theta"] = np.array([0.0, math.nan, math.inf])
+    path = tmp_path / "n.mcap"
+    with LogWriter(path, source="t") as log:
+        log.write_columns({"BALANCE_TRUTH": cols})
+    _info, records = read_log(path)
+    theta = columns(records, "BALANCE_TRUTH")["theta"]
+    assert theta[0] == 0.0 and math.isnan(theta[1]) and math.isnan(theta[2])
+
+
+def test_killed_writer_loses_at_most_one_second(tmp_path: Path) -> None:
+    # 200 Hz for 10 s, then the process "dies": the file is never finished.
+    buf = io.BytesIO()
+    log = LogWriter(buf, source="test")
+    for i in range(2000):
+        log.write(_state(i * 5000, 0.0), i * 5_000_000)
+    data = buf.getvalue()  # what reached the disk; no close()
+    path = tmp_path / "killed.mcap"
+    path.write_bytes(data + b"\x05\x00garbage-partial-record")
+    info, records = read_log(path)
+    assert info.truncated
+    last = records[-1].log_time_ns
+    assert last >= (2000 - 1) * 5_000_000 - 1_000_000_000
+    assert [r.log_time_ns for r in records] == [i * 5_000_000 for i in range(len(records))]
+
+
+@pytest.mark.parametrize("content", [b"", b"not an mcap file at all", b"\x89MCAP0\r\n"])
+def test_bad_files_raise_log_error(tmp_path: Path, content: bytes) -> None:
+    path = tmp_path / "bad.mcap"
+    path.write_bytes(content)
+    with pytest.raises(LogError) as err:
+        read_log(path)
+    assert str(path) in str(err.value)
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(LogError, match="no such file"):
+        read_log(tmp_path / "nope.mcap")
+
+
+def test_unknown_message_name_is_refused() -> None:
+    log = LogWriter(io.BytesIO(), source="t")
+    with pytest.raises(LogError, match="NOT_A_MESSAGE"):
+        log.write_fields("NOT_A_MESSAGE", {}, 0)
