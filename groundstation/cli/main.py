@@ -1,0 +1,73 @@
+"""The ``groundstation`` console script: the top-level command and its groups.
+
+One file per command group, joined with ``add_typer``. Each command is a thin shell over
+a library function; validation lives in the ``Annotated`` signatures.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from groundstation.cli import sim as sim_cli
+from groundstation.cli.context import DEFAULT_CONNECT, Options
+from groundstation.errors import report_errors
+from protocol import signing
+
+app = typer.Typer(
+    help="Ground station, simulator and log analyser for the two-wheeled self-balancing robot.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+app.add_typer(sim_cli.app, name="sim")
+
+
+@app.callback()
+def top(
+    ctx: typer.Context,
+    connect: Annotated[
+        str,
+        typer.Option(
+            "--connect",
+            envvar="GROUNDSTATION_CONNECT",
+            help="Robot link: udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT"
+            " or DEVICE,BAUD.",
+        ),
+    ] = DEFAULT_CONNECT,
+    key: Annotated[
+        Path | None,
+        typer.Option("--key", help="32-byte signing key file (see `groundstation keygen`)."),
+    ] = None,
+) -> None:
+    """Drive the robot, watch and record its telemetry, analyse its logs."""
+    ctx.obj = Options(connect=connect, key=key)
+
+
+@app.command()
+@report_errors
+def keygen(
+    file: Annotated[Path, typer.Argument(help="Where to write the new key (mode 0600).")],
+) -> None:
+    """Write a new random 32-byte MAVLink signing key."""
+    signing.write_key(file)
+    typer.echo(f"wrote signing key {file}")
+
+
+@app.command()
+@report_errors
+def demo(
+    out: Annotated[Path, typer.Option("--out", help="Folder for the demo's logs and figures.")] = Path(
+        "demo-out"
+    ),
+) -> None:
+    """Run the end-to-end demo: simulator, recording, analysis."""
+    from groundstation.demo import run_demo
+
+    run_demo(out)
+
+
+def main() -> None:
+    app()

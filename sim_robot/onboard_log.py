@@ -1,0 +1,49 @@
+"""The robot's on-board log: telemetry at the full loop rate, in the project's MCAP layout."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import IO, Any, Protocol
+
+import numpy as np
+
+from protocol.mcaplog import LogWriter
+from protocol.params import to_values
+from protocol.services import STATUSTEXT_LEN, statustext_messages
+from sim_robot.params import RobotParams
+
+Telemetry = Mapping[str, Mapping[str, np.ndarray]]
+
+
+class _Run(Protocol):
+    @property
+    def telemetry(self) -> Telemetry: ...
+    @property
+    def params(self) -> RobotParams: ...
+    @property
+    def events(self) -> list[Any]: ...
+    @property
+    def scenario(self) -> Any: ...
+
+
+def open_onboard_log(
+    out: str | Path | IO[bytes], params: RobotParams, metadata: Mapping[str, str]
+) -> LogWriter:
+    """A LogWriter for the on-board log: boot clock, the parameters in force as metadata."""
+    return LogWriter(out, source="sim_robot", clock="boot", params=to_values(params), metadata=metadata)
+
+
+def write_events(log: LogWriter, events: Iterable[tuple[int, int, str]]) -> None:
+    """Write (time_usec, severity, text) events as STATUSTEXT messages."""
+    for n, (time_usec, severity, text) in enumerate(events, start=1):
+        for msg in statustext_messages(text, severity, n if len(text) > STATUSTEXT_LEN else 0):
+            log.write(msg, int(time_usec) * 1000)
+
+
+def write_scenario_log(out: str | Path, run: _Run, *, seed: int) -> None:
+    """Write a lockstep run's telemetry and events as the on-board log at ``out``."""
+    meta = {"scenario": str(run.scenario.name), "seed": str(seed), "mode": "lockstep"}
+    with open_onboard_log(out, run.params, meta) as log:
+        log.write_columns(run.telemetry)
+        write_events(log, run.events)

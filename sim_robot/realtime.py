@@ -1,0 +1,510 @@
+"""The real-time robot: the lockstep robot on a timer, behind a MAVLink endpoint.
+
+The control loop runs at LOOP_RATE against the monotonic clock; the physics runs inside
+each tick at SIM_PHYS_HZ. While waiting for the next tick the loop polls the endpoint,
+so commands are answered within a tick. This module only turns frames into robot inputs
+and robot state into frames: the behaviour is the tick function's.
+
+Telemetry, to every connected ground station: HEARTBEAT (1 Hz), BALANCE_STATE (every
+tick unless TEL_STATE_HZ says otherwise, or the link's baud rate cannot carry it),
+BALANCE_TRUTH (TEL_TRUTH_HZ), BALANCE_SENSORS (TEL_SENS_HZ), ATTITUDE,
+LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ), BALANCE_LOOP (1 Hz), STATUSTEXT for
+every event. SET_MESSAGE_INTERVAL overrides a rate for the session.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from protocol import messages as m
+from protocol.endpoint import Endpoint, allow_heartbeats_from_others
+from protocol.links import Link, Peer, open_link, open_pty_pair, parse_url
+from protocol.mcaplog import LogWriter
+from protocol.params import ParamTable, from_values, to_values
+from protocol.services import (
+    CommandServer,
+    HeartbeatService,
+    OwnStatus,
+    ParamServer,
+    StatustextIds,
+    statustext_messages,
+)
+from protocol.signing import load_key
+from sim_robot.lockstep import Robot
+from sim_robot.onboard_log import open_onboard_log
+from sim_robot.params import PARAM_SPECS, RobotParams
+
+Clock = Callable[[], float]
+
+LOG_BATCH_S: Final = 1.0
+STATS_PERIOD_S: Final = 1.0
+# Share of a serial link's bytes that BALANCE_STATE may take; the rest is for the others.
+SERIAL_STATE_SHARE: Final = 0.6
+_INT_TYPES: Final = ("uint", "int")
+
+
+@dataclass(frozen=True)
+class ServeConfig:
+    """What ``sim serve`` was asked for. ``listen`` None means a new pty."""
+
+    listen: str | None = "udpin:127.0.0.1:14550"
+    overrides: Mapping[str, float] = field(default_factory=dict)
+    log: Path | None = None
+    key: Path | None = None
+    duration: float | None = None
+    seed: int = 0
+
+
+class LoopStats:
+    """Period statistics of the control loop over a report window.
+
+    ``record(period_s, work_s)`` once per tick; ``report()`` returns the window's mean
+    period, p99 and max of |period - nominal| (all in microseconds), the load (%), and
+    starts a new window. Overruns (a tick started more than a period late) count since boot.
+    """
+
+    def __init__(self, nominal_s: float, capacity: int = 4096):
+        self.nominal_s = nominal_s
+        self._periods = np.zeros(capacity)
+        self._work = 0.0
+        self._n = 0
+        self.ticks = 0
+        self.overruns = 0
+
+    def record(self, period_s: float, work_s: float) -> None:
+        if self._n < len(self._periods):
+            self._periods[self._n] = period_s
+            self._n += 1
+        self._work += work_s
+        self.ticks += 1
+        if period_s > 2.0 * self.nominal_s:
+            self.overruns += 1
+
+    def report(self) -> dict[str, float]:
+        periods = self._periods[: self._n]
+        if self._n == 0:
+            return {"period_mean": 0.0, "period_err_p99": 0.0, "period_err_max": 0.0, "load": 0.0}
+        err = np.abs(periods - self.nominal_s)
+        total = float(periods.sum())
+        out = {
+            "period_mean": float(periods.mean()) * 1e6,
+            "period_err_p99": float(np.percentile(err, 99)) * 1e6,
+            "period_err_max": float(err.max()) * 1e6,
+            "load": 100.0 * self._work / total if total > 0 else 0.0,
+        }
+        self._n = 0
+        self._work = 0.0
+        return out
+
+
+def message_from_columns(cls: type[m.Message], columns: Mapping[str, np.ndarray], row: int) -> m.Message:
+    """The MAVLink message of one telemetry row (columns named as the dialect's fields)."""
+    args: list[Any] = []
+    for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        value = columns[name][row]
+        args.append(int(value) if ftype.startswith(_INT_TYPES) else float(value))
+    return cls(*args)
+
+
+class RobotServer:
+    """The MAVLink shell around a :class:`Robot`: services in, telemetry out.
+
+    Single-threaded: :meth:`handle` for each received message, :meth:`tick` once per
+    control period. ``baud`` (serial links) caps the BALANCE_STATE rate to what the
+    line can carry.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        endpoint: Endpoint,
+        *,
+        log: LogWriter | None = None,
+        clock: Clock = time.monotonic,
+        baud: int | None = None,
+    ):
+        self.robot = robot
+        self.endpoint = endpoint
+        self.log = log
+        self._clock = clock
+        self._baud = baud
+        send = self._send
+        own = (m.ROBOT_SYSID, m.ROBOT_COMPID)
+        self._text_ids = StatustextIds()
+        self.heartbeat = HeartbeatService(
+            send,
+            clock,
+            mav_type=m.MAV_TYPE_GROUND_ROVER,
+            autopilot=m.MAV_AUTOPILOT_GENERIC,
+            system_id=own[0],
+            component_id=own[1],
+            status=self._own_status,
+        )
+        self.commands = CommandServer(
+            send, clock, system_id=own[0], component_id=own[1], text_ids=self._text_ids
+        )
+        self.table = ParamTable(PARAM_SPECS, to_values(robot.params))
+        self.params = ParamServer(
+            self.table,
+            send,
+            on_change=self._param_changed,
+            validate=self._param_valid,
+            system_id=own[0],
+            component_id=own[1],
+            text_ids=self._text_ids,
+        )
+        self._register_commands()
+        self._intervals: dict[int, float] = {}  # message id -> s (0 = off), from SET_MESSAGE_INTERVAL
+        self._due: dict[int, float] = {}
+        self._rows: list[Mapping[str, Mapping[str, np.ndarray]]] = []
+        self._last_log_flush = clock()
+        self._north = 0.0
+        self._east = 0.0
+        self._last_state: Mapping[str, np.ndarray] | None = None
+        self.stats = LoopStats(1.0 / robot.active_params.loop_rate_hz)
+        self._next_stats = clock() + STATS_PERIOD_S
+        self._loop_report = self.stats.report()
+
+    # -- receiving -------------------------------------------------------------------------
+
+    def _send(self, msg: m.Message, peer: Peer | None) -> None:
+        self.endpoint.send(msg, peer)
+
+    def handle(self, peer: Peer, msg: m.Message) -> None:
+        self.heartbeat.on_message(peer, msg)
+        if isinstance(msg, m.Heartbeat):
+            if msg.type == m.MAV_TYPE_GCS:
+                self.robot.gcs_heartbeat()
+        elif isinstance(msg, m.CommandLong):
+            self.commands.on_message(peer, msg)
+        elif isinstance(msg, m.ManualControl):
+            if msg.target in (0, m.ROBOT_SYSID):
+                self.robot.manual(_stick(msg.x), _stick(msg.r))
+        else:
+            self.params.on_message(peer, msg)
+
+    def _own_status(self) -> OwnStatus:
+        mode = self.robot.mode
+        base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if mode not in (m.BalanceMode.IDLE, m.BalanceMode.FALLEN):
+            base |= m.MAV_MODE_FLAG_SAFETY_ARMED
+        status = {
+            m.BalanceMode.IDLE: m.MAV_STATE_STANDBY,
+            m.BalanceMode.FALLEN: m.MAV_STATE_CRITICAL,
+        }.get(mode, m.MAV_STATE_ACTIVE)
+        return OwnStatus(base_mode=base, custom_mode=int(mode), system_status=status)
+
+    # -- commands --------------------------------------------------------------------------
+
+    def _register_commands(self) -> None:
+        r = self.robot
+        reg = self.commands.register
+        reg(m.Cmd.BALANCE, lambda c: _result(r.balance()))
+        reg(m.Cmd.STOP, lambda c: _result(r.stop()))
+        reg(m.Cmd.DRIVE, lambda c: _result(r.drive(c.param1, c.param2)))
+        reg(m.Cmd.TURN, lambda c: _result(r.turn(c.param1, c.param2)))
+        reg(m.Cmd.GOTO, lambda c: _result(r.goto(c.param1, c.param2)))
+        reg(m.Cmd.PITCH, lambda c: _result(r.pitch(c.param1)))
+        reg(m.Cmd.PUSH, lambda c: _result(r.push(c.param1, c.param2)))
+        reg(m.Cmd.COMPONENT_ARM_DISARM, self._arm)
+        reg(m.Cmd.DO_SET_MODE, self._set_mode)
+        reg(m.Cmd.SET_MESSAGE_INTERVAL, self._set_interval)
+        reg(m.Cmd.REQUEST_MESSAGE, self._request_message)
+
+    def _arm(self, c: m.CommandLong) -> tuple[int, str]:
+        return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
+
+    def _set_mode(self, c: m.CommandLong) -> tuple[int, str]:
+        mode = int(c.param2)
+        if mode == m.BalanceMode.IDLE:
+            return _result(self.robot.stop())
+        if mode == m.BalanceMode.BALANCE:
+            return _result(self.robot.balance())
+        names = ", ".join(b.name for b in m.BalanceMode)
+        if mode not in set(m.BalanceMode):
+            return m.Result.DENIED, f"unknown mode {mode}; modes: {names}"
+        return m.Result.DENIED, f"mode {m.BalanceMode(mode).name} needs its own command (drive, goto, pitch)"
+
+    def _set_interval(self, c: m.CommandLong) -> tuple[int, str]:
+        msg_id = int(c.param1)
+        if msg_id not in m.dialect.mavlink_map:
+            return m.Result.DENIED, f"no message with id {msg_id}"
+        us = c.param2
+        if us == -1:
+            self._intervals[msg_id] = 0.0
+        elif us == 0:
+            self._intervals.pop(msg_id, None)
+        elif us > 0 and math.isfinite(us):
+            self._intervals[msg_id] = us * 1e-6
+        else:
+            return m.Result.DENIED, f"interval {us:g} us: want -1, 0 or > 0"
+        return m.Result.ACCEPTED, ""
+
+    def _request_message(self, c: m.CommandLong) -> tuple[int, str]:
+        msg_id = int(c.param1)
+        if msg_id == m.Heartbeat.id:
+            status = self._own_status()
+            self._send(
+                m.Heartbeat(
+                    m.MAV_TYPE_GROUND_ROVER, m.MAV_AUTOPILOT_GENERIC, status.base_mode,
+                    status.custom_mode, status.system_status, 3,
+                ),
+                None,
+            )
+        elif msg_id == m.BalanceLoop.id:
+            self._send(self._loop_message(), None)
+        else:
+            return m.Result.UNSUPPORTED, f"message {msg_id} cannot be requested"
+        return m.Result.ACCEPTED, ""
+
+    # -- parameters ------------------------------------------------------------------------
+
+    def _param_valid(self, name: str, value: float) -> None:
+        # The table checked the range; building the dataclass checks the rest.
+        from_values(RobotParams, {name: value}, base=self.robot.params)
+
+    def _param_changed(self, name: str, value: float) -> None:
+        params = from_values(RobotParams, {name: value}, base=self.robot.params)
+        _ok, note = self.robot.set_params(params)
+        if note:
+            self._statustext(m.Severity.NOTICE, note)
+        if self.log is not None:
+            self.log.write(
+                m.ParamValue(name.encode(), float(value), m.MAV_PARAM_TYPE_REAL32, len(self.table),
+                             self.table.index(name)),
+                self.robot.time_usec * 1000,
+            )
+
+    # -- ticking ---------------------------------------------------------------------------
+
+    def _statustext(self, severity: int, text: str) -> None:
+        for msg in statustext_messages(text, severity, self._text_ids.next() if len(text) > 50 else 0):
+            self._send(msg, None)
+            if self.log is not None:
+                self.log.write(msg, self.robot.time_usec * 1000)
+
+    def _interval(self, msg_id: int, default_hz: float) -> float:
+        if msg_id in self._intervals:
+            return self._intervals[msg_id]
+        return 1.0 / default_hz if default_hz > 0 else 0.0
+
+    def _state_interval(self) -> float:
+        p = self.robot.active_params
+        if m.BalanceState.id in self._intervals:
+            return self._intervals[m.BalanceState.id]
+        period = 1.0 / p.tel_state_hz if p.tel_state_hz > 0 else 1.0 / p.loop_rate_hz
+        if self._baud:
+            # 10 bits a byte on the line; a signed frame is 13 bytes longer.
+            frame = 12 + 87 + (13 if self.endpoint.signed else 0)
+            period = max(period, frame / (SERIAL_STATE_SHARE * self._baud / 10.0))
+        return period
+
+    def _is_due(self, msg_id: int, interval: float, now: float) -> bool:
+        if interval <= 0:
+            return False
+        due = self._due.get(msg_id, now)
+        if now + 1e-9 < due:
+            return False
+        # Keep the phase; after a stall, do not send a burst.
+        self._due[msg_id] = max(due + interval, now + 0.5 * interval)
+        return True
+
+    def tick(self, now: float) -> None:
+        """One control period: run the robot, send what is due, log, report."""
+        tel = self.robot.run(1)
+        state = tel["BALANCE_STATE"]
+        p = self.robot.active_params
+        dt = 1.0 / p.loop_rate_hz
+        v, yaw = float(state["velocity"][0]), float(state["yaw"][0])
+        # Plane position from track speed and heading (yaw left-positive; NED east = right).
+        self._north += v * math.cos(yaw) * dt
+        self._east -= v * math.sin(yaw) * dt
+        sends: list[m.Message] = []
+        if self._is_due(m.BalanceState.id, self._state_interval(), now):
+            sends.append(message_from_columns(m.BalanceState, state, 0))
+        if self._is_due(m.BalanceTruth.id, self._interval(m.BalanceTruth.id, p.tel_truth_hz), now):
+            sends.append(message_from_columns(m.BalanceTruth, tel["BALANCE_TRUTH"], 0))
+        if self._is_due(m.BalanceSensors.id, self._interval(m.BalanceSensors.id, p.tel_sens_hz), now):
+            sends.append(message_from_columns(m.BalanceSensors, tel["BALANCE_SENSORS"], 0))
+        if self._is_due(m.Attitude.id, self._interval(m.Attitude.id, p.tel_att_hz), now):
+            sends.append(self._attitude(state, tel["BALANCE_SENSORS"]))
+        if self._is_due(m.LocalPositionNed.id, self._interval(m.LocalPositionNed.id, p.tel_att_hz), now):
+            sends.append(self._position(state))
+        if self._is_due(m.SysStatus.id, self._interval(m.SysStatus.id, p.tel_att_hz), now):
+            sends.append(self._sys_status())
+        for msg in sends:
+            self._send(msg, None)
+        for _t, severity, text in self.robot.pop_timed_events():
+            self._statustext(severity, text)
+        self.heartbeat.tick(now)
+        self.commands.tick(now)
+        self.params.tick(now)
+        if now >= self._next_stats:
+            self._next_stats = now + STATS_PERIOD_S
+            self._loop_report = self.stats.report()
+            self._send(self._loop_message(), None)
+        if self.log is not None:
+            self._rows.append(tel)
+            if now - self._last_log_flush >= LOG_BATCH_S:
+                self.flush_log()
+                self._last_log_flush = now
+
+    def flush_log(self) -> None:
+        """Write the telemetry gathered since the last call to the on-board log."""
+        if self.log is None or not self._rows:
+            return
+        tables = {
+            name: {f: np.concatenate([r[name][f] for r in self._rows]) for f in self._rows[0][name]}
+            for name in self._rows[0]
+        }
+        self._rows = []
+        self.log.write_columns(tables)
+        self.log.flush()
+
+    def _attitude(self, state: Mapping[str, np.ndarray], sensors: Mapping[str, np.ndarray]) -> m.Message:
+        # MAVLink: pitch positive nose-up, yaw positive clockwise seen from above.
+        return m.Attitude(
+            int(state["time_usec"][0] // 1000),
+            0.0,
+            -float(state["pitch"][0]),
+            -float(state["yaw"][0]),
+            0.0,
+            -float(state["pitch_rate"][0]),
+            -float(sensors["gyro_yaw"][0]),
+        )
+
+    def _position(self, state: Mapping[str, np.ndarray]) -> m.Message:
+        v, yaw = float(state["velocity"][0]), float(state["yaw"][0])
+        return m.LocalPositionNed(
+            int(state["time_usec"][0] // 1000),
+            self._north, self._east, 0.0,
+            v * math.cos(yaw), -v * math.sin(yaw), 0.0,
+        )
+
+    def _sys_status(self) -> m.Message:
+        sensors = 0b1 | 0b10  # 3D gyro, 3D accelerometer
+        stats = self.endpoint.stats().values()
+        lost = sum(s.seq_lost for s in stats)
+        seen = sum(s.frames_ok for s in stats) + lost
+        drop = int(10000 * lost / seen) if seen else 0
+        load = int(10 * self._loop_report["load"])
+        return m.SysStatus(sensors, sensors, sensors, min(load, 1000), 24000, -1, -1, drop, 0, 0, 0, 0, 0)
+
+    def _loop_message(self) -> m.Message:
+        r = self._loop_report
+        return m.BalanceLoop(
+            self.robot.time_usec,
+            float(self.robot.active_params.loop_rate_hz),
+            r["period_mean"],
+            r["period_err_p99"],
+            r["period_err_max"],
+            r["load"],
+            self.stats.ticks & 0xFFFFFFFF,
+            self.stats.overruns & 0xFFFFFFFF,
+        )
+
+
+def _stick(value: int) -> float:
+    """MANUAL_CONTROL axis (-1000 .. 1000, INT16_MAX when unused) to -1 .. 1."""
+    if abs(value) > 1000:
+        return 0.0
+    return value / 1000.0
+
+
+def _result(reply: tuple[bool, str]) -> tuple[int, str]:
+    ok, reason = reply
+    return (m.Result.ACCEPTED, "") if ok else (m.Result.DENIED, reason)
+
+
+def run_loop(
+    server: RobotServer,
+    *,
+    duration: float | None = None,
+    stop: threading.Event | None = None,
+    clock: Clock = time.monotonic,
+) -> None:
+    """Run the control loop at LOOP_RATE until ``duration`` s pass or ``stop`` is set.
+
+    Between ticks the endpoint is polled with the time left, so the loop sleeps in the
+    poll and messages are handled as they come.
+    """
+    stop = stop or threading.Event()
+    start = clock()
+    period = 1.0 / server.robot.active_params.loop_rate_hz
+    deadline = start
+    last = start
+    while not stop.is_set():
+        now = clock()
+        if duration is not None and now - start >= duration:
+            break
+        while now < deadline:
+            for peer, msg in server.endpoint.poll(deadline - now):
+                server.handle(peer, msg)
+            now = clock()
+        tick_start = now
+        for peer, msg in server.endpoint.poll(0.0):
+            server.handle(peer, msg)
+        server.tick(tick_start)
+        server.stats.record(tick_start - last, clock() - tick_start)
+        last = tick_start
+        deadline += period
+        if clock() - deadline > period:
+            # Far behind (a stall): start again from now rather than run a burst of ticks.
+            deadline = clock()
+
+
+def _open_endpoint(config: ServeConfig, key: bytes | None) -> tuple[Endpoint, str, int | None]:
+    link: Link
+    baud: int | None = None
+    if config.listen is None:
+        link, where = open_pty_pair()
+    else:
+        spec = parse_url(config.listen)
+        link = open_link(spec)
+        where = spec.url
+        if spec.kind == "serial":
+            baud = spec.baud
+    accept = allow_heartbeats_from_others(m.ROBOT_SYSID) if key is not None else None
+    endpoint = Endpoint(link, m.ROBOT_SYSID, m.ROBOT_COMPID, key, accept_unsigned=accept)
+    return endpoint, where, baud
+
+
+def serve_forever(config: ServeConfig, announce: Callable[[str], None] = lambda s: None) -> None:
+    """``sim serve``: build the robot, open the endpoint and the log, run until stopped.
+
+    SIGINT and SIGTERM stop the loop cleanly: the log is finished and the link closed.
+    Raises the protocol's and simulator's errors for bad input, before anything starts.
+    """
+    params = from_values(RobotParams, dict(config.overrides))
+    key = load_key(config.key) if config.key is not None else None
+    # Load the compiled core before the clock starts: the first tick must not be late.
+    Robot(params, config.seed).run(1)
+    robot = Robot(params, config.seed)
+    endpoint, where, baud = _open_endpoint(config, key)
+    log = None
+    try:
+        if config.log is not None:
+            log = open_onboard_log(config.log, params, {"mode": "realtime", "seed": str(config.seed)})
+        server = RobotServer(robot, endpoint, log=log, baud=baud)
+        stop = threading.Event()
+        previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            announce(f"robot serving on {where}" + (" (signed)" if key else ""))
+            run_loop(server, duration=config.duration, stop=stop)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            server.flush_log()
+    finally:
+        if log is not None:
+            log.close()
+        endpoint.link.close()

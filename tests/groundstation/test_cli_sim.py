@@ -1,0 +1,97 @@
+"""`groundstation sim ...` through Typer's runner: listings, a scenario run, bad input."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from groundstation.cli.main import app
+from protocol.mcaplog import columns, read_log
+from sim_robot.params import PARAM_SPECS
+from sim_robot.scenarios import SCENARIOS
+
+runner = CliRunner()
+
+
+def test_params_lists_every_declared_parameter() -> None:
+    result = runner.invoke(app, ["sim", "params", "--json"])
+    assert result.exit_code == 0, result.output
+    rows = json.loads(result.stdout)
+    assert [r["name"] for r in rows] == [s.name for s in PARAM_SPECS]
+    by_name = {r["name"]: r for r in rows}
+    # The spec's names and the paper's values.
+    for name, value in {
+        "BAL_K1": 110.5, "BAL_K2": 21.4, "BAL_C1": 3, "POS_KP": 60, "POS_KD": 7.5,
+        "ROT_KP": 47.5, "ROT_KI": 5, "KF_Q_ANGLE": 0.001, "KF_Q_BIAS": 0.004, "KF_R": 0.15,
+        "KF_P0": 1, "MDL_MW": 0.5, "MDL_MB": 7, "MDL_R": 0.07, "MDL_L": 0.3, "MDL_D": 0.41,
+        "SIM_MW": 0.5, "SIM_MB": 7, "SIM_R": 0.07, "SIM_L": 0.3, "SIM_D": 0.41, "LOOP_RATE": 200,
+    }.items():
+        assert by_name[name]["default"] == pytest.approx(value), name
+    for r in rows:
+        assert r["description"] and r["min"] <= r["default"] <= r["max"]
+    plain = runner.invoke(app, ["sim", "params"])
+    assert "BAL_K1" in plain.stdout and "110.5" in plain.stdout
+
+
+def test_scenarios_lists_the_papers_figures() -> None:
+    result = runner.invoke(app, ["sim", "scenarios", "--json"])
+    assert result.exit_code == 0
+    assert set(json.loads(result.stdout)) >= {f"fig{n}" for n in range(11, 19)}
+    assert set(json.loads(result.stdout)) == set(SCENARIOS)
+
+
+def test_scenario_writes_log_figure_and_metrics(tmp_path: Path) -> None:
+    out, png = tmp_path / "fig13.mcap", tmp_path / "fig13.png"
+    result = runner.invoke(
+        app,
+        ["sim", "scenario", "fig13", "--duration", "2", "--out", str(out), "--plot", str(png),
+         "--set", "KF_R=0.2", "--json"],
+    )
+    assert result.exit_code == 0, result.output
+    metrics = json.loads(result.stdout)
+    assert metrics["scenario"] == "fig13" and metrics["fell"] is False
+    info, records = read_log(out)
+    assert not info.truncated
+    assert info.params["KF_R"] == pytest.approx(0.2)
+    assert info.info["scenario"] == "fig13"
+    state = columns(records, "BALANCE_STATE")
+    truth = columns(records, "BALANCE_TRUTH")
+    rate = info.params["LOOP_RATE"]
+    # The on-board log is at the full loop rate, ticks evenly spaced.
+    assert len(state["time_usec"]) == len(truth["time_usec"]) >= int(2 * rate)
+    assert set(int(d) for d in set(state["time_usec"][1:] - state["time_usec"][:-1])) == {
+        int(round(1e6 / rate))
+    }
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_same_seed_same_log(tmp_path: Path) -> None:
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    for path in (a, b):
+        r = runner.invoke(app, ["sim", "scenario", "fig16", "--duration", "1", "--seed", "7", "--out", str(path)])
+        assert r.exit_code == 0, r.output
+    ra, rb = read_log(a)[1], read_log(b)[1]
+    assert [x.fields for x in ra] == [x.fields for x in rb]
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["sim", "scenario", "fig99"], "fig11"),
+        (["sim", "scenario", "fig11", "--set", "NOPE=1"], "NOPE"),
+        (["sim", "scenario", "fig11", "--set", "BAL_K1=-5"], "BAL_K1"),
+        (["sim", "scenario", "fig11", "--set", "BAL_K1=nan"], "BAL_K1"),
+        (["sim", "scenario", "fig11", "--set", "BAL_K1"], "NAME=VALUE"),
+        (["sim", "scenario", "fig11", "--set", "LOOP_RATE=5000"], "100"),
+    ],
+)
+def test_bad_input_is_one_clear_line(args: list[str], needle: str) -> None:
+    result = runner.invoke(app, args)
+    assert result.exit_code == 1
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("groundstation: error:") and needle in lines[0]
+    assert "Traceback" not in result.output
