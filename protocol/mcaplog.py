@@ -64,9 +64,11 @@ def json_schema(cls: type[Message]) -> dict[str, Any]:
     props: dict[str, Any] = {}
     units: dict[str, str] = getattr(cls, "fieldunits_by_name", {})
     enums: dict[str, str] = getattr(cls, "fieldenums_by_name", {})
-    for name, ftype, alen in zip(cls.fieldnames, _types_in_field_order(cls), _lengths(cls), strict=True):
+    for name, ftype, alen in zip(
+        cls.fieldnames, _types_in_field_order(cls), _lengths(cls), strict=True
+    ):
         base = ftype.split("[")[0]
-        scalar = {"type": _JSON_TYPES.get(base, "integer")}
+        scalar: dict[str, Any] = {"type": _JSON_TYPES.get(base, "integer")}
         if base.startswith(("float", "double")):
             # NaN is written as null.
             scalar = {"type": ["number", "null"]}
@@ -76,7 +78,7 @@ def json_schema(cls: type[Message]) -> dict[str, Any]:
         if name in enums:
             desc.append(f"enum {enums[name]}")
         if base == "char" or alen == 0:
-            prop = dict(scalar)
+            prop: dict[str, Any] = dict(scalar)
         else:
             prop = {"type": "array", "items": scalar, "maxItems": alen}
         prop["description"] = ", ".join(desc)
@@ -126,7 +128,9 @@ def encode_fields(fields: Mapping[str, Any]) -> bytes:
     try:
         return json.dumps(fields, allow_nan=False, separators=(",", ":")).encode()
     except (ValueError, TypeError):
-        return json.dumps({k: _jsonable(v) for k, v in fields.items()}, separators=(",", ":")).encode()
+        return json.dumps(
+            {k: _jsonable(v) for k, v in fields.items()}, separators=(",", ":")
+        ).encode()
 
 
 class LogWriter:
@@ -207,7 +211,9 @@ class LogWriter:
             self._writer.flush()
             self._last_flush = log_time_ns
 
-    def write(self, msg: Message, log_time_ns: int, raw: bytes | None = None, peer: str = "") -> None:
+    def write(
+        self, msg: Message, log_time_ns: int, raw: bytes | None = None, peer: str = ""
+    ) -> None:
         """Write one decoded message, and the frame it came from when given."""
         self.write_fields(msg.get_type(), msg.to_dict(), log_time_ns, raw=raw, peer=peer)
 
@@ -229,7 +235,9 @@ class LogWriter:
                 self._raw(), log_time_ns, encode_fields(frame), log_time_ns, self._sequence
             )
         data = {k: v for k, v in fields.items() if k != "mavpackettype"}
-        self._writer.add_message(channel, log_time_ns, encode_fields(data), log_time_ns, self._sequence)
+        self._writer.add_message(
+            channel, log_time_ns, encode_fields(data), log_time_ns, self._sequence
+        )
         self._after(log_time_ns)
 
     def write_columns(self, tables: Mapping[str, Mapping[str, np.ndarray]]) -> None:
@@ -261,7 +269,9 @@ class LogWriter:
                     cols.append(col.astype(np.int64).tolist())
             times = (np.asarray(columns["time_usec"], dtype=np.int64) * 1000).tolist()
             template = "{" + ",".join(f'"{n}":%r' for n in names) + "}"
-            prepared.append((times, channel, names, list(zip(*cols, strict=True)), template, finite))
+            prepared.append(
+                (times, channel, names, list(zip(*cols, strict=True)), template, finite)
+            )
         # Merge by time: a k-way merge of already sorted tables.
         order: list[tuple[int, int, int]] = []
         for t_index, (times, *_rest) in enumerate(prepared):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import enum
 import sys
 from types import ModuleType
-from typing import Final
+from typing import Final, TypeAlias
 
 from protocol.generated import balancebot as _gen
 
@@ -19,7 +19,8 @@ DIALECT_NAME: Final = "balancebot"
 
 MAVLink = _gen.MAVLink
 MAVLinkSigning = _gen.MAVLinkSigning
-Message = _gen.MAVLink_message
+# The generated module is untyped: its classes are Any to mypy.
+Message: TypeAlias = _gen.MAVLink_message
 BadData = _gen.MAVLink_bad_data
 UnknownMessage = _gen.MAVLink_unknown
 

@@ -82,7 +82,9 @@ def specs_of(cls: type[Any]) -> list[ParamSpec]:
 
 
 def _field_names(cls: type[Any]) -> dict[str, str]:
-    return {f.metadata["param"].name: f.name for f in dataclasses.fields(cls) if "param" in f.metadata}
+    return {
+        f.metadata["param"].name: f.name for f in dataclasses.fields(cls) if "param" in f.metadata
+    }
 
 
 def to_values(obj: Any) -> dict[str, float]:

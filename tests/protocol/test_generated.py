@@ -17,7 +17,9 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_checked_in_module_matches_a_fresh_generation() -> None:
     fresh = generate.generate_source()
     checked_in = generate.OUTPUT.read_text()
-    assert fresh == checked_in, "protocol/generated/balancebot.py is stale: run python -m protocol.generate"
+    assert fresh == checked_in, (
+        "protocol/generated/balancebot.py is stale: run python -m protocol.generate"
+    )
     assert checked_in.startswith("# GENERATED FILE")
 
 
@@ -33,9 +35,23 @@ def test_dialect_ids_stay_clear_of_common_and_ardupilot() -> None:
 
 def test_balance_state_carries_what_the_spec_asks_for() -> None:
     wanted = {
-        "time_usec", "accel_pitch", "gyro_rate", "pitch", "gyro_bias", "pitch_ref", "x", "x_ref",
-        "velocity", "yaw", "yaw_ref", "torque_left", "torque_right", "mode",
-        "cov_angle", "cov_angle_bias", "cov_bias",
+        "time_usec",
+        "accel_pitch",
+        "gyro_rate",
+        "pitch",
+        "gyro_bias",
+        "pitch_ref",
+        "x",
+        "x_ref",
+        "velocity",
+        "yaw",
+        "yaw_ref",
+        "torque_left",
+        "torque_right",
+        "mode",
+        "cov_angle",
+        "cov_angle_bias",
+        "cov_bias",
     }
     assert wanted <= set(messages.BalanceState.fieldnames)
     truth = {"theta", "theta_dot", "x", "x_dot", "yaw", "gyro_bias"}
@@ -57,7 +73,12 @@ def test_plain_mavutil_user_can_load_the_dialect() -> None:
     )
     env = dict(os.environ)
     out = subprocess.run(
-        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=60, cwd=ROOT
+        [sys.executable, "-c", script],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        cwd=ROOT,
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "BALANCE_TRUTH"

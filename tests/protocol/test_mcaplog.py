@@ -19,8 +19,27 @@ from protocol.mcaplog import RAW_TOPIC, LogWriter, columns, json_schema, read_lo
 
 def _state(t_us: int, pitch: float) -> m.Message:
     return m.BalanceState(
-        t_us, 0.01, -0.02, pitch, 0.0, 0.001, 1e-4, 1e-5, 1e-6, 0.0, 1e-3,
-        0.0, 0.5, 0.6, 0.1, 0.2, 0.25, 1.5, -1.5, m.BalanceMode.BALANCE, 1,
+        t_us,
+        0.01,
+        -0.02,
+        pitch,
+        0.0,
+        0.001,
+        1e-4,
+        1e-5,
+        1e-6,
+        0.0,
+        1e-3,
+        0.0,
+        0.5,
+        0.6,
+        0.1,
+        0.2,
+        0.25,
+        1.5,
+        -1.5,
+        m.BalanceMode.BALANCE,
+        1,
     )
 
 
@@ -41,7 +60,7 @@ def test_round_trip_with_raw_frames_and_metadata(tmp_path: Path) -> None:
     assert not info.truncated
     assert info.raw_frames == 50
     assert len(records) == 50
-    for (frame, decoded), rec in zip(sent, records, strict=True):
+    for (_frame, decoded), rec in zip(sent, records, strict=True):
         assert rec.name == "BALANCE_STATE"
         want = decoded.to_dict()
         del want["mavpackettype"]

@@ -1,0 +1,440 @@
+"""The ground station's connection to a robot: blocking calls over the sans-I/O services.
+
+A :class:`Connection` opens a link, runs one daemon receive thread that polls an
+:class:`~protocol.endpoint.Endpoint`, feeds the heartbeat, command and parameter
+services, ticks them (that is where retries happen), and fans every decoded message out
+to the subscribers. The caller's thread starts operations and waits for them; the
+services are guarded by one lock, and sending goes through the endpoint's own lock, so
+frames from both threads never interleave.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from types import TracebackType
+from typing import Any, NamedTuple, TypeVar
+
+from protocol.endpoint import AcceptUnsigned, Endpoint, PeerStats
+from protocol.errors import CommandError, LinkError, ParamError
+from protocol.links import Link, Peer, open_link
+from protocol.messages import (
+    GCS_COMPID,
+    GCS_SYSID,
+    MAV_AUTOPILOT_INVALID,
+    MAV_STATE_ACTIVE,
+    MAV_TYPE_GCS,
+    ROBOT_COMPID,
+    ROBOT_SYSID,
+    Heartbeat,
+    Message,
+)
+from protocol.services import (
+    CommandClient,
+    CommandOp,
+    CommandOutcome,
+    HeartbeatService,
+    OwnStatus,
+    ParamClient,
+    ParamOp,
+)
+
+Clock = Callable[[], float]
+_Op = TypeVar("_Op", bound=ParamOp)
+
+#: How long close() waits for the receive thread (s); it wakes every poll interval.
+_JOIN_TIMEOUT = 2.0
+
+
+class Received(NamedTuple):
+    """A decoded message with its reception time (Unix seconds) and the peer it came from."""
+
+    time: float
+    peer: Peer
+    msg: Message
+
+
+class Subscription:
+    """The decoded messages for one consumer, oldest dropped (and counted) when full.
+
+    ``get(timeout)`` raises ``queue.Empty`` on timeout and LinkError once the
+    subscription is closed and drained; iterating yields until it is closed.
+    """
+
+    def __init__(self, types: tuple[type[Any], ...], maxsize: int):
+        self._types = types
+        self._maxsize = maxsize
+        self._items: deque[Received] = deque()
+        self._cond = threading.Condition()
+        self._closed = False
+        #: Messages dropped because the consumer fell behind by ``maxsize``.
+        self.dropped = 0
+
+    def _put(self, item: Received) -> None:
+        if self._types and not isinstance(item.msg, self._types):
+            return
+        with self._cond:
+            if len(self._items) >= self._maxsize:
+                self._items.popleft()
+                self.dropped += 1
+            self._items.append(item)
+            self._cond.notify()
+
+    def get(self, timeout: float | None = None) -> Received:
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._items or self._closed, timeout):
+                raise queue.Empty
+            if self._items:
+                return self._items.popleft()
+            raise LinkError("subscription closed")
+
+    def get_nowait(self) -> Received:
+        with self._cond:
+            if self._items:
+                return self._items.popleft()
+            if self._closed:
+                raise LinkError("subscription closed")
+            raise queue.Empty
+
+    def drain(self) -> list[Received]:
+        """Everything waiting now, without blocking."""
+        with self._cond:
+            items = list(self._items)
+            self._items.clear()
+            return items
+
+    def qsize(self) -> int:
+        return len(self._items)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+
+    def __iter__(self) -> Iterator[Received]:
+        while True:
+            try:
+                yield self.get()
+            except LinkError:
+                return
+
+
+class Connection:
+    """A ground station's link to one robot (``target_system``/``target_component``).
+
+    Opens ``url`` (see :mod:`protocol.links`), signs with ``key`` if given (and then
+    accepts only frames signed with it, unless ``accept_unsigned`` says otherwise), and
+    sends its own HEARTBEAT (MAV_TYPE_GCS) at 1 Hz. Raises LinkError if the URL is bad or
+    the link cannot be opened. Close it, or use it as a context manager.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        key: bytes | None = None,
+        system_id: int = GCS_SYSID,
+        component_id: int = GCS_COMPID,
+        target_system: int = ROBOT_SYSID,
+        target_component: int = ROBOT_COMPID,
+        accept_unsigned: AcceptUnsigned | None = None,
+        poll_interval: float = 0.02,
+        clock: Clock = time.monotonic,
+    ):
+        self.url = url
+        self.target_system = target_system
+        self.target_component = target_component
+        self._clock = clock
+        self._poll_interval = poll_interval
+        self.link: Link = open_link(url, clock=clock)
+        try:
+            self.endpoint = Endpoint(
+                self.link,
+                system_id,
+                component_id,
+                key,
+                accept_unsigned=accept_unsigned,
+                clock=clock,
+            )
+        except BaseException:
+            self.link.close()
+            raise
+        self._lock = threading.RLock()
+        self._heartbeat_seen = threading.Condition(self._lock)
+        self._command_lock = threading.Lock()
+        send = self.endpoint.send
+        self.heartbeat = HeartbeatService(
+            send,
+            clock,
+            mav_type=MAV_TYPE_GCS,
+            autopilot=MAV_AUTOPILOT_INVALID,
+            system_id=system_id,
+            component_id=component_id,
+            status=lambda: OwnStatus(system_status=MAV_STATE_ACTIVE),
+        )
+        self._commands = CommandClient(
+            send,
+            clock,
+            system_id=system_id,
+            component_id=component_id,
+            target_system=target_system,
+            target_component=target_component,
+        )
+        self._params = ParamClient(
+            send, clock, target_system=target_system, target_component=target_component
+        )
+        self._subscriptions: list[Subscription] = []
+        self._stop = threading.Event()
+        self._failure: BaseException | None = None
+        self._thread = threading.Thread(
+            target=self._run, name=f"mavlink-rx {self.link.url}", daemon=True
+        )
+        self._thread.start()
+
+    # -- receive thread --------------------------------------------------------------------
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self._step()
+        except LinkError as exc:
+            if not self._stop.is_set():
+                self._failure = exc
+        except Exception as exc:  # kept for the caller: a dead thread must not hang waiters
+            self._failure = exc
+        finally:
+            with self._lock:
+                self._heartbeat_seen.notify_all()
+                subscriptions = list(self._subscriptions)
+            if self._failure is not None:
+                for sub in subscriptions:
+                    sub.close()
+
+    def _step(self) -> None:
+        received = self.endpoint.poll(self._poll_interval)
+        wall = time.time()
+        now = self._clock()
+        with self._lock:
+            saw_heartbeat = False
+            for peer, msg in received:
+                self.heartbeat.on_message(peer, msg)
+                self._commands.on_message(peer, msg)
+                self._params.on_message(peer, msg)
+                if isinstance(msg, Heartbeat) and msg.get_srcSystem() == self.target_system:
+                    saw_heartbeat = True
+            self.heartbeat.tick(now)
+            self._commands.tick(now)
+            self._params.tick(now)
+            if saw_heartbeat:
+                self._heartbeat_seen.notify_all()
+            subscriptions = list(self._subscriptions)
+        if subscriptions:
+            for peer, msg in received:
+                item = Received(wall, peer, msg)
+                for sub in subscriptions:
+                    sub._put(item)
+
+    def _check_alive(self) -> None:
+        if self._failure is not None:
+            raise LinkError(f"{self.link.url}: receive loop stopped: {self._failure}")
+        if self._stop.is_set():
+            raise LinkError(f"{self.link.url}: connection closed")
+
+    def _wait(self, done: threading.Event, timeout: float | None = None) -> bool:
+        """Wait for ``done`` (up to ``timeout`` s if given), failing if the thread dies."""
+        deadline = None if timeout is None else self._clock() + timeout
+        while not done.wait(0.05):
+            self._check_alive()
+            if deadline is not None and self._clock() >= deadline:
+                return False
+        return True
+
+    # -- subscriptions ---------------------------------------------------------------------
+
+    def subscribe(self, *types: type[Any], maxsize: int = 10000) -> Subscription:
+        """A new subscription to every decoded message (or only those of ``types``)."""
+        sub = Subscription(tuple(types), maxsize)
+        with self._lock:
+            self._subscriptions.append(sub)
+        return sub
+
+    def unsubscribe(self, sub: Subscription) -> None:
+        with self._lock:
+            if sub in self._subscriptions:
+                self._subscriptions.remove(sub)
+        sub.close()
+
+    # -- blocking operations ---------------------------------------------------------------
+
+    def send(self, msg: Message) -> None:
+        """Send a message to the robot (MANUAL_CONTROL, for instance). Never blocks."""
+        self._check_alive()
+        self.endpoint.send(msg)
+
+    @property
+    def link_up(self) -> bool:
+        """Whether the target's HEARTBEAT arrived within the last 3.5 s."""
+        with self._lock:
+            return self.heartbeat.is_up(self.target_system)
+
+    def wait_heartbeat(self, timeout: float = 5.0) -> Message:
+        """The target's latest HEARTBEAT, waiting up to ``timeout`` s if its link is down."""
+        deadline = self._clock() + timeout
+        with self._heartbeat_seen:
+            while True:
+                if self.heartbeat.is_up(self.target_system):
+                    beat = self.heartbeat.heartbeat_of(self.target_system)
+                    if beat is not None:
+                        return beat
+                self._check_alive()
+                left = deadline - self._clock()
+                if left <= 0:
+                    raise LinkError(
+                        f"no HEARTBEAT from system {self.target_system} on {self.link.url}"
+                        f" within {timeout:g} s"
+                    )
+                self._heartbeat_seen.wait(min(left, 0.1))
+
+    def command(
+        self, command: int, *params: float, tries: int = 3, timeout: float = 1.0
+    ) -> CommandOutcome:
+        """Send a COMMAND_LONG and wait for its COMMAND_ACK (``timeout`` s per try).
+
+        A refusal is returned, with the robot's reason; CommandError only if no ACK came
+        after ``tries`` tries.
+        """
+        done = threading.Event()
+
+        def finished(_: CommandOp) -> None:
+            done.set()
+
+        with self._command_lock:
+            self._check_alive()
+            with self._lock:
+                op = self._commands.start(
+                    command, params, tries=tries, timeout=timeout, on_done=finished
+                )
+            self._wait(done)
+        outcome = op.outcome
+        assert outcome is not None
+        if outcome.result is None:
+            raise CommandError(
+                f"{outcome.describe()} ({timeout:g} s each) from system {self.target_system}"
+                f" on {self.link.url}"
+            )
+        return outcome
+
+    def _run_param_op(self, start: Callable[[Callable[[ParamOp], None]], _Op]) -> _Op:
+        done = threading.Event()
+
+        def finished(_: ParamOp) -> None:
+            done.set()
+
+        self._check_alive()
+        with self._lock:
+            op = start(finished)
+        self._wait(done)
+        if op.error is not None:
+            raise ParamError(op.error)
+        return op
+
+    def param_list(
+        self,
+        timeout: float = 30.0,
+        *,
+        tries: int = 10,
+        request_timeout: float = 0.5,
+        in_flight: int = 10,
+    ) -> dict[str, float]:
+        """Every parameter of the robot, by name. Raises ParamError if incomplete.
+
+        ``timeout`` bounds the whole listing (s); each missing index is re-requested up to
+        ``tries`` times, ``request_timeout`` s apart, ``in_flight`` at a time.
+        """
+        done = threading.Event()
+
+        def finished(_: ParamOp) -> None:
+            done.set()
+
+        self._check_alive()
+        with self._lock:
+            op = self._params.start_list(
+                tries=tries, timeout=request_timeout, in_flight=in_flight, on_done=finished
+            )
+        if not self._wait(done, timeout):
+            with self._lock:
+                op._finish("timed out")
+            raise ParamError(
+                f"parameter list incomplete after {timeout:g} s:"
+                f" {len(op.values)} of {op.count if op.count is not None else '?'} received"
+            )
+        if op.error is not None:
+            raise ParamError(f"parameter list incomplete: {op.error}")
+        return dict(op.values)
+
+    def param_get(self, name: str, *, tries: int = 3, timeout: float = 1.0) -> float:
+        """The robot's value of ``name``. Raises ParamError (with the robot's reason)."""
+        op = self._run_param_op(
+            lambda cb: self._params.start_get(name, tries=tries, timeout=timeout, on_done=cb)
+        )
+        assert op.value is not None
+        return op.value
+
+    def param_set(self, name: str, value: float, *, tries: int = 3, timeout: float = 1.0) -> float:
+        """Set ``name`` and verify the echo; return the value the robot now holds.
+
+        Raises ParamError with the robot's reason when it refuses, or when no echo came.
+        """
+        op = self._run_param_op(
+            lambda cb: self._params.start_set(name, value, tries=tries, timeout=timeout, on_done=cb)
+        )
+        assert op.value is not None
+        return op.value
+
+    @property
+    def param_cache(self) -> dict[str, float]:
+        """Every PARAM_VALUE seen from the robot so far, by name."""
+        with self._lock:
+            return dict(self._params.values)
+
+    def stats(self) -> dict[Peer, PeerStats]:
+        """The endpoint's per-peer counters (see PeerStats)."""
+        return self.endpoint.stats()
+
+    def describe(self) -> str:
+        return self.link.describe()
+
+    # -- lifetime --------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Stop the receive thread (within about a poll interval) and close the link."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(_JOIN_TIMEOUT)
+        with self._lock:
+            self._commands.cancel_all()
+            self._params.cancel_all()
+            subscriptions = list(self._subscriptions)
+            self._subscriptions.clear()
+            self._heartbeat_seen.notify_all()
+        for sub in subscriptions:
+            sub.close()
+        self.link.close()
+
+    def __enter__(self) -> Connection:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,191 @@
+"""The endpoint's receive path against corrupt input, and its per-peer counters.
+
+Checked against the frames that went in: every good frame must come out, in order and
+bit for bit, whatever is around it and however the bytes are chunked; every corrupt one
+must be counted; nothing may raise.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Iterator
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from protocol.endpoint import Endpoint
+from protocol.links import Link, Peer, open_link
+from protocol.messages import Attitude, BalanceState, Heartbeat, MAVLink, Message, ParamValue
+
+PEER = Peer("serial", "/dev/test")
+
+
+@pytest.fixture(scope="module")
+def link() -> Iterator[Link]:
+    opened = open_link("udpin:127.0.0.1:0")
+    yield opened
+    opened.close()
+
+
+class Source:
+    """Packs realistic frames with consecutive sequence numbers, as a robot sends them."""
+
+    def __init__(self, rng: random.Random, system_id: int = 1):
+        self.rng = rng
+        self.mav = MAVLink(None, system_id, 1)
+
+    def message(self) -> Message:
+        r = self.rng.random
+        kind = self.rng.randrange(4)
+        if kind == 0:
+            return BalanceState(self.rng.randrange(1 << 40), *[r() - 0.5 for _ in range(18)], 2, 1)
+        if kind == 1:
+            return Attitude(self.rng.randrange(1 << 31), r(), r(), r(), r(), r(), r())
+        if kind == 2:
+            return ParamValue(b"BAL_K%d" % self.rng.randrange(10), r(), 9, 40, 3)
+        return Heartbeat(10, 8, 0, 2, 4, 3)
+
+    def frame(self) -> bytes:
+        data: bytes = self.message().pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) & 0xFF
+        return data
+
+
+def unknown_id_frame(seq: int) -> bytes:
+    """A well-formed MAVLink 2 frame with message id 0x123456, outside the dialect."""
+    payload = bytes(range(1, 21))
+    header = bytes([0xFD, len(payload), 0, 0, seq, 1, 1, 0x56, 0x34, 0x12])
+    return header + payload + b"\x42\x42"
+
+
+def chunked(data: bytes, rng: random.Random, largest: int) -> Iterator[bytes]:
+    i = 0
+    while i < len(data):
+        step = rng.randint(1, largest)
+        yield data[i : i + step]
+        i += step
+
+
+def decode_all(endpoint: Endpoint, data: bytes, rng: random.Random, largest: int) -> list[bytes]:
+    out: list[bytes] = []
+    for piece in chunked(data, rng, largest):
+        out.extend(bytes(m.get_msgbuf()) for m in endpoint.feed(PEER, piece))
+    return out
+
+
+@pytest.mark.parametrize("largest", [1, 7, 300, 100_000])
+def test_every_good_frame_survives_corruption_around_it(
+    link: Link, rng: random.Random, largest: int
+) -> None:
+    source = Source(rng)
+    stream = bytearray()
+    good: list[bytes] = []
+    counts = {"crc": 0, "unknown": 0, "truncated": 0, "flipped": 0, "junk": 0}
+    for _ in range(400):
+        frame = source.frame()
+        good.append(frame)
+        stream += frame
+        kind = rng.choice([*counts, "none", "none"])
+        bad = bytearray(source.frame())
+        if kind == "crc":
+            bad[-1] ^= 0x5A
+        elif kind == "unknown":
+            bad = bytearray(unknown_id_frame(rng.randrange(256)))
+        elif kind == "truncated":
+            bad = bad[: rng.randint(1, len(bad) - 1)]
+        elif kind == "flipped":
+            at = rng.randrange(1, len(bad))  # any byte but the start marker
+            bad[at] ^= 1 << rng.randrange(8)
+        elif kind == "junk":
+            # Line noise without start markers: every byte of it is junk.
+            noise = [b for b in range(256) if b not in (0xFD, 0xFE)]
+            bad = bytearray(rng.choice(noise) for _ in range(rng.randint(1, 40)))
+        else:
+            continue
+        counts[kind] += 1
+        stream += bad
+    last = source.frame()  # a good frame last, so that nothing waits for more data
+    good.append(last)
+    stream += last
+
+    endpoint = Endpoint(link, 255, 190)
+    decoded = decode_all(endpoint, bytes(stream), rng, largest)
+    assert decoded == good
+    stats = endpoint.stats()[PEER]
+    # A bit flip lands in the checksummed bytes (bad CRC) or in the message id (unknown).
+    assert stats.bad_crc + stats.unknown_ids == (
+        counts["crc"] + counts["unknown"] + counts["truncated"] + counts["flipped"]
+    )
+    assert stats.unknown_ids >= counts["unknown"]
+    assert stats.junk_bytes > 0 or counts["junk"] == 0
+
+
+@given(data=st.binary(max_size=2000), cut=st.integers(min_value=1, max_value=64))
+@settings(max_examples=200, deadline=None)
+def test_random_bytes_never_raise_and_never_hide_a_good_frame(
+    link: Link, data: bytes, cut: int
+) -> None:
+    rng = random.Random(cut)
+    source = Source(rng)
+    frames = [source.frame() for _ in range(3)]
+    stream = data[: len(data) // 2] + frames[0] + data[len(data) // 2 :] + frames[1] + frames[2]
+    endpoint = Endpoint(link, 255, 190)
+    decoded = decode_all(endpoint, stream, rng, cut)
+    for frame in frames:
+        assert frame in decoded
+    stats = endpoint.stats()[PEER]
+    assert stats.bytes_in == len(stream)
+    if data and stats.frames_ok == 3:
+        assert stats.junk_bytes + stats.bad_crc + stats.unknown_ids > 0
+
+
+def test_pymavlink_parse_buffer_loses_frames_after_a_truncated_one(link: Link) -> None:
+    """Why the endpoint frames the stream itself (pymavlink 2.4.50 behaviour)."""
+    source = Source(random.Random(5))
+    a, b, c, d = (source.frame() for _ in range(4))
+    stream = a + b[:10] + c + d
+    bare = MAVLink(None, 255, 190)
+    bare.robust_parsing = True
+    kept = [m for m in bare.parse_buffer(stream) or [] if m.get_type() != "BAD_DATA"]
+    assert len(kept) < 3
+    endpoint = Endpoint(link, 255, 190)
+    assert [bytes(m.get_msgbuf()) for m in endpoint.feed(PEER, stream)] == [a, c, d]
+    assert endpoint.stats()[PEER].bad_crc == 1
+
+
+def test_sequence_gaps_count_lost_frames(link: Link, rng: random.Random) -> None:
+    robot_a, robot_b = Source(rng, system_id=1), Source(rng, system_id=2)
+    stream = bytearray()
+    kept = lost = 0
+    for k in range(1000):
+        for source in (robot_a, robot_b):
+            frame = source.frame()
+            if k % 10 == 3:  # 10 % of each sender's frames go missing
+                lost += 1
+                continue
+            stream += frame
+            kept += 1
+    endpoint = Endpoint(link, 255, 190)
+    assert len(endpoint.feed(PEER, bytes(stream))) == kept
+    stats = endpoint.stats()[PEER]
+    assert stats.seq_lost == lost  # counted per (system, component), across wraps of 256
+    assert stats.loss_percent == pytest.approx(100.0 * lost / (kept + lost))
+
+
+def test_mavlink1_frames_are_decoded(link: Link) -> None:
+    mav = MAVLink(None, 1, 1)
+    frame = Heartbeat(10, 8, 0, 2, 4, 3).pack(mav, force_mavlink1=True)
+    assert frame[0] == 0xFE
+    endpoint = Endpoint(link, 255, 190)
+    got = endpoint.feed(PEER, frame + b"\x00\x01" + frame)
+    assert [type(m) for m in got] == [Heartbeat, Heartbeat]
+    assert endpoint.stats()[PEER].junk_bytes == 2
+
+
+def test_outgoing_counters_and_packing_once(link: Link) -> None:
+    endpoint = Endpoint(link, 1, 1)
+    first = endpoint.pack(Heartbeat(10, 8, 0, 2, 4, 3))
+    second = endpoint.pack(Heartbeat(10, 8, 0, 2, 4, 3))
+    assert (first[4], second[4]) == (0, 1)  # one sequence for everything this endpoint sends
+    assert (first[5], first[6]) == (1, 1)

@@ -1,0 +1,216 @@
+"""Signing: key files, and what a keyed endpoint accepts, rejects and counts."""
+
+from __future__ import annotations
+
+import stat
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from protocol.endpoint import Endpoint, allow_heartbeats_from_others
+from protocol.errors import KeyFileError
+from protocol.links import Link, Peer, open_link
+from protocol.messages import Attitude, CommandLong, Heartbeat, MAVLink, Message
+from protocol.signing import load_key, write_key
+
+KEY = bytes(range(32))
+OTHER_KEY = bytes(range(100, 132))
+GCS_PEER = Peer("udp", "127.0.0.1:50001")
+SPY_PEER = Peer("udp", "127.0.0.1:50002")
+
+
+# -- key files -----------------------------------------------------------------------------
+
+
+def test_write_key_then_load_key(tmp_path: Path) -> None:
+    path = tmp_path / "robot.key"
+    write_key(path)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+    key = load_key(path)
+    assert len(key) == 32
+    assert path.read_text().strip() == key.hex()
+    other = tmp_path / "other.key"
+    write_key(other)
+    assert load_key(other) != key  # fresh randomness each time
+
+
+def test_write_key_refuses_to_overwrite(tmp_path: Path) -> None:
+    path = tmp_path / "robot.key"
+    path.write_text("precious")
+    with pytest.raises(KeyFileError, match=rf"^signing key file {path}: already exists"):
+        write_key(path)
+    assert path.read_text() == "precious"
+
+
+def test_load_key_accepts_raw_bytes_and_hex(tmp_path: Path) -> None:
+    raw = tmp_path / "raw.key"
+    raw.write_bytes(KEY)
+    assert load_key(raw) == KEY
+    text = tmp_path / "hex.key"
+    text.write_text("  " + KEY.hex().upper() + "\n")
+    assert load_key(text) == KEY
+
+
+@pytest.mark.parametrize(
+    ("content", "what"),
+    [
+        (b"", "found 0 bytes"),
+        (b"abc", "found 3 bytes"),
+        (bytes(33), "found 33 bytes"),
+        (b"zz" * 32, "that are not hex"),
+        (KEY.hex().encode()[:-1], "found 63 bytes"),
+    ],
+)
+def test_load_key_rejects_wrong_sizes(tmp_path: Path, content: bytes, what: str) -> None:
+    path = tmp_path / "bad.key"
+    path.write_bytes(content)
+    with pytest.raises(KeyFileError) as info:
+        load_key(path)
+    message = str(info.value)
+    assert message.startswith(f"signing key file {path}: expected 32 raw bytes or 64 hex")
+    assert what in message
+
+
+def test_load_key_missing_or_a_directory(tmp_path: Path) -> None:
+    with pytest.raises(KeyFileError, match=r": no such file$"):
+        load_key(tmp_path / "absent.key")
+    with pytest.raises(KeyFileError, match=r": is a directory$"):
+        load_key(tmp_path)
+
+
+# -- what a keyed endpoint accepts ---------------------------------------------------------
+
+
+@pytest.fixture
+def link() -> Iterator[Link]:
+    """A real link for the endpoints to own; these tests feed bytes in directly."""
+    opened = open_link("udpin:127.0.0.1:0")
+    yield opened
+    opened.close()
+
+
+def sender(link: Link, key: bytes | None, system_id: int = 255) -> Endpoint:
+    return Endpoint(link, system_id, 190, key)
+
+
+def command() -> Message:
+    return CommandLong(1, 1, 44100, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def heartbeat() -> Message:
+    return Heartbeat(6, 8, 0, 0, 4, 3)
+
+
+def test_signed_frames_are_accepted(link: Link) -> None:
+    robot = Endpoint(link, 1, 1, KEY)
+    gcs = sender(link, KEY)
+    frames = [gcs.pack(command()) for _ in range(5)]
+    got = robot.feed(GCS_PEER, b"".join(frames))
+    assert len(got) == 5 and all(m.get_signed() for m in got)
+    stats = robot.stats()[GCS_PEER]
+    assert stats.frames_ok == 5 and stats.signing_rejects == 0
+
+
+def test_unsigned_and_wrong_key_frames_are_rejected_and_counted(link: Link) -> None:
+    robot = Endpoint(link, 1, 1, KEY)
+    plain = sender(link, None)
+    forger = sender(link, OTHER_KEY)
+    assert robot.feed(GCS_PEER, plain.pack(command()) + plain.pack(command())) == []
+    assert robot.feed(GCS_PEER, forger.pack(command())) == []
+    stats = robot.stats()[GCS_PEER]
+    assert (stats.unsigned_rejects, stats.bad_signatures, stats.replays) == (2, 1, 0)
+    assert stats.signing_rejects == 3 and stats.frames_ok == 0
+    assert stats.bad_crc == 0  # refused for signing, not for corruption
+
+
+def test_replays_are_rejected_on_the_same_peer_and_from_another(link: Link) -> None:
+    robot = Endpoint(link, 1, 1, KEY)
+    gcs = sender(link, KEY)
+    first, second = gcs.pack(command()), gcs.pack(command())
+    assert len(robot.feed(GCS_PEER, first + second)) == 2
+    assert robot.feed(GCS_PEER, first) == []  # replayed on the same stream
+    # From another address the frame opens a "new stream" (pymavlink alone accepts it).
+    assert robot.feed(SPY_PEER, second) == []
+    assert robot.stats()[GCS_PEER].replays == 1
+    assert robot.stats()[SPY_PEER].replays == 1
+    assert len(robot.feed(GCS_PEER, gcs.pack(command()))) == 1  # the real sender goes on
+
+
+def test_a_frame_older_than_a_minute_is_rejected(link: Link) -> None:
+    now = [1_800_000_000.0]
+    robot = Endpoint(link, 1, 1, KEY, wall_clock=lambda: now[0])
+    old = Endpoint(link, 255, 190, KEY, wall_clock=lambda: now[0] - 61.0)
+    recent = Endpoint(link, 254, 190, KEY, wall_clock=lambda: now[0] - 30.0)
+    assert robot.feed(GCS_PEER, old.pack(command())) == []
+    assert robot.stats()[GCS_PEER].replays == 1
+    assert len(robot.feed(SPY_PEER, recent.pack(command()))) == 1
+
+
+def test_a_forged_future_timestamp_does_not_lock_out_the_real_sender(link: Link) -> None:
+    now = [1_800_000_000.0]
+    robot = Endpoint(link, 1, 1, KEY, wall_clock=lambda: now[0])
+    gcs = Endpoint(link, 255, 190, KEY, wall_clock=lambda: now[0])
+    forger = Endpoint(link, 255, 190, OTHER_KEY, wall_clock=lambda: now[0] + 86400.0)
+    assert len(robot.feed(GCS_PEER, gcs.pack(command()))) == 1
+    assert robot.feed(GCS_PEER, forger.pack(command())) == []
+    assert len(robot.feed(GCS_PEER, gcs.pack(command()))) == 1
+
+
+def test_pymavlink_alone_is_locked_out_by_a_forged_future_timestamp() -> None:
+    """Why the endpoint checks signatures itself (pymavlink 2.4.50 behaviour)."""
+    mine, forged = MAVLink(None, 255, 190), MAVLink(None, 255, 190)
+    for mav, key, stamp in ((mine, KEY, 1000), (forged, OTHER_KEY, 10**12)):
+        mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+        mav.signing.timestamp = stamp
+    receiver = MAVLink(None, 1, 1)
+    receiver.robust_parsing = True
+    receiver.signing.secret_key = KEY
+    assert isinstance(receiver.parse_buffer(heartbeat().pack(mine))[0], Heartbeat)
+    receiver.parse_buffer(heartbeat().pack(forged))
+    after = receiver.parse_buffer(heartbeat().pack(mine))[0]
+    assert not isinstance(after, Heartbeat)  # the genuine frame is now refused
+
+
+def test_heartbeats_of_other_systems_pass_the_callback(link: Link) -> None:
+    robot = Endpoint(link, 1, 1, KEY, accept_unsigned=allow_heartbeats_from_others(1))
+    plain_gcs = sender(link, None, system_id=255)
+    impostor = sender(link, None, system_id=1)  # claims to be the robot itself
+    got = robot.feed(GCS_PEER, plain_gcs.pack(heartbeat()) + plain_gcs.pack(command()))
+    assert [type(m) for m in got] == [Heartbeat]
+    assert robot.feed(SPY_PEER, impostor.pack(heartbeat())) == []
+    assert robot.stats()[GCS_PEER].unsigned_rejects == 1
+    assert robot.stats()[SPY_PEER].unsigned_rejects == 1
+
+
+def test_without_a_key_signed_frames_are_accepted_unverified(link: Link) -> None:
+    gcs_without_key = Endpoint(link, 255, 190)
+    robot = sender(link, KEY, system_id=1)
+    got = gcs_without_key.feed(GCS_PEER, robot.pack(Attitude(1, 0, 0, 0, 0, 0, 0)))
+    assert len(got) == 1 and not got[0].get_signed()
+
+
+def test_signed_link_end_to_end_over_udp(link: Link) -> None:
+    robot = Endpoint(link, 1, 1, KEY, accept_unsigned=allow_heartbeats_from_others(1))
+    target = "udpout:127.0.0.1:" + link.url.rpartition(":")[2]
+    with open_link(target) as signed_link, open_link(target) as plain_link:
+        signed, plain = Endpoint(signed_link, 255, 190, KEY), Endpoint(plain_link, 254, 190)
+        signed.send(command())
+        plain.send(command())
+        plain.send(heartbeat())
+        got: list[tuple[Peer, Message]] = []
+        for _ in range(200):
+            got.extend(robot.poll(0.01))
+            if len(got) == 2:
+                break
+        assert sorted((m.get_srcSystem(), type(m).__name__) for _, m in got) == [
+            (254, Heartbeat.__name__),
+            (255, CommandLong.__name__),
+        ]
+        robot.send(Attitude(7, 0, 0, 0, 0, 0, 0))  # to both; only the keyed one accepts
+        for _ in range(200):
+            answer = signed.poll(0.01)
+            if answer:
+                break
+        assert answer and answer[0][1].get_signed()
+        assert all(s.signing_rejects == 0 for s in signed.stats().values())
