@@ -35,8 +35,12 @@ def pitch_position_figure(
         ax_x.plot(t, truth["x"], label="position (true)", color="tab:blue")
     if "time_usec" in state:
         t = np.asarray(state["time_usec"]) * 1e-6
-        ax_pitch.plot(t, np.degrees(state["pitch"]), label="pitch (estimate)", color="tab:orange", lw=0.8)
-        ax_pitch.plot(t, np.degrees(state["pitch_ref"]), label="pitch ref", color="k", ls="--", lw=0.8)
+        ax_pitch.plot(
+            t, np.degrees(state["pitch"]), label="pitch (estimate)", color="tab:orange", lw=0.8
+        )
+        ax_pitch.plot(
+            t, np.degrees(state["pitch_ref"]), label="pitch ref", color="k", ls="--", lw=0.8
+        )
         ax_x.plot(t, state["x"], label="position (encoders)", color="tab:orange", lw=0.8)
         ax_x.plot(t, state["x_ref"], label="position ref", color="k", ls="--", lw=0.8)
     ax_pitch.set_ylabel("pitch [deg]")

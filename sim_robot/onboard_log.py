@@ -31,7 +31,9 @@ def open_onboard_log(
     out: str | Path | IO[bytes], params: RobotParams, metadata: Mapping[str, str]
 ) -> LogWriter:
     """A LogWriter for the on-board log: boot clock, the parameters in force as metadata."""
-    return LogWriter(out, source="sim_robot", clock="boot", params=to_values(params), metadata=metadata)
+    return LogWriter(
+        out, source="sim_robot", clock="boot", params=to_values(params), metadata=metadata
+    )
 
 
 def write_events(log: LogWriter, events: Iterable[tuple[int, int, str]]) -> None:

@@ -106,7 +106,9 @@ class LoopStats:
         return out
 
 
-def message_from_columns(cls: type[m.Message], columns: Mapping[str, np.ndarray], row: int) -> m.Message:
+def message_from_columns(
+    cls: type[m.Message], columns: Mapping[str, np.ndarray], row: int
+) -> m.Message:
     """The MAVLink message of one telemetry row (columns named as the dialect's fields)."""
     args: list[Any] = []
     for name, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
@@ -163,7 +165,9 @@ class RobotServer:
             text_ids=self._text_ids,
         )
         self._register_commands()
-        self._intervals: dict[int, float] = {}  # message id -> s (0 = off), from SET_MESSAGE_INTERVAL
+        self._intervals: dict[
+            int, float
+        ] = {}  # message id -> s (0 = off), from SET_MESSAGE_INTERVAL
         self._due: dict[int, float] = {}
         self._rows: list[Mapping[str, Mapping[str, np.ndarray]]] = []
         self._last_log_flush = clock()
@@ -220,10 +224,10 @@ class RobotServer:
         reg(m.Cmd.SET_MESSAGE_INTERVAL, self._set_interval)
         reg(m.Cmd.REQUEST_MESSAGE, self._request_message)
 
-    def _arm(self, c: m.CommandLong) -> tuple[int, str]:
+    def _arm(self, c: m.CommandLong) -> tuple[m.Result, str]:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
 
-    def _set_mode(self, c: m.CommandLong) -> tuple[int, str]:
+    def _set_mode(self, c: m.CommandLong) -> tuple[m.Result, str]:
         mode = int(c.param2)
         if mode == m.BalanceMode.IDLE:
             return _result(self.robot.stop())
@@ -232,9 +236,12 @@ class RobotServer:
         names = ", ".join(b.name for b in m.BalanceMode)
         if mode not in set(m.BalanceMode):
             return m.Result.DENIED, f"unknown mode {mode}; modes: {names}"
-        return m.Result.DENIED, f"mode {m.BalanceMode(mode).name} needs its own command (drive, goto, pitch)"
+        return (
+            m.Result.DENIED,
+            f"mode {m.BalanceMode(mode).name} needs its own command (drive, goto, pitch)",
+        )
 
-    def _set_interval(self, c: m.CommandLong) -> tuple[int, str]:
+    def _set_interval(self, c: m.CommandLong) -> tuple[m.Result, str]:
         msg_id = int(c.param1)
         if msg_id not in m.dialect.mavlink_map:
             return m.Result.DENIED, f"no message with id {msg_id}"
@@ -249,14 +256,18 @@ class RobotServer:
             return m.Result.DENIED, f"interval {us:g} us: want -1, 0 or > 0"
         return m.Result.ACCEPTED, ""
 
-    def _request_message(self, c: m.CommandLong) -> tuple[int, str]:
+    def _request_message(self, c: m.CommandLong) -> tuple[m.Result, str]:
         msg_id = int(c.param1)
         if msg_id == m.Heartbeat.id:
             status = self._own_status()
             self._send(
                 m.Heartbeat(
-                    m.MAV_TYPE_GROUND_ROVER, m.MAV_AUTOPILOT_GENERIC, status.base_mode,
-                    status.custom_mode, status.system_status, 3,
+                    m.MAV_TYPE_GROUND_ROVER,
+                    m.MAV_AUTOPILOT_GENERIC,
+                    status.base_mode,
+                    status.custom_mode,
+                    status.system_status,
+                    3,
                 ),
                 None,
             )
@@ -279,15 +290,22 @@ class RobotServer:
             self._statustext(m.Severity.NOTICE, note)
         if self.log is not None:
             self.log.write(
-                m.ParamValue(name.encode(), float(value), m.MAV_PARAM_TYPE_REAL32, len(self.table),
-                             self.table.index(name)),
+                m.ParamValue(
+                    name.encode(),
+                    float(value),
+                    m.MAV_PARAM_TYPE_REAL32,
+                    len(self.table),
+                    self.table.index(name),
+                ),
                 self.robot.time_usec * 1000,
             )
 
     # -- ticking ---------------------------------------------------------------------------
 
     def _statustext(self, severity: int, text: str) -> None:
-        for msg in statustext_messages(text, severity, self._text_ids.next() if len(text) > 50 else 0):
+        for msg in statustext_messages(
+            text, severity, self._text_ids.next() if len(text) > 50 else 0
+        ):
             self._send(msg, None)
             if self.log is not None:
                 self.log.write(msg, self.robot.time_usec * 1000)
@@ -333,11 +351,15 @@ class RobotServer:
             sends.append(message_from_columns(m.BalanceState, state, 0))
         if self._is_due(m.BalanceTruth.id, self._interval(m.BalanceTruth.id, p.tel_truth_hz), now):
             sends.append(message_from_columns(m.BalanceTruth, tel["BALANCE_TRUTH"], 0))
-        if self._is_due(m.BalanceSensors.id, self._interval(m.BalanceSensors.id, p.tel_sens_hz), now):
+        if self._is_due(
+            m.BalanceSensors.id, self._interval(m.BalanceSensors.id, p.tel_sens_hz), now
+        ):
             sends.append(message_from_columns(m.BalanceSensors, tel["BALANCE_SENSORS"], 0))
         if self._is_due(m.Attitude.id, self._interval(m.Attitude.id, p.tel_att_hz), now):
             sends.append(self._attitude(state, tel["BALANCE_SENSORS"]))
-        if self._is_due(m.LocalPositionNed.id, self._interval(m.LocalPositionNed.id, p.tel_att_hz), now):
+        if self._is_due(
+            m.LocalPositionNed.id, self._interval(m.LocalPositionNed.id, p.tel_att_hz), now
+        ):
             sends.append(self._position(state))
         if self._is_due(m.SysStatus.id, self._interval(m.SysStatus.id, p.tel_att_hz), now):
             sends.append(self._sys_status())
@@ -370,7 +392,9 @@ class RobotServer:
         self.log.write_columns(tables)
         self.log.flush()
 
-    def _attitude(self, state: Mapping[str, np.ndarray], sensors: Mapping[str, np.ndarray]) -> m.Message:
+    def _attitude(
+        self, state: Mapping[str, np.ndarray], sensors: Mapping[str, np.ndarray]
+    ) -> m.Message:
         # MAVLink: pitch positive nose-up, yaw positive clockwise seen from above.
         return m.Attitude(
             int(state["time_usec"][0] // 1000),
@@ -386,8 +410,12 @@ class RobotServer:
         v, yaw = float(state["velocity"][0]), float(state["yaw"][0])
         return m.LocalPositionNed(
             int(state["time_usec"][0] // 1000),
-            self._north, self._east, 0.0,
-            v * math.cos(yaw), -v * math.sin(yaw), 0.0,
+            self._north,
+            self._east,
+            0.0,
+            v * math.cos(yaw),
+            -v * math.sin(yaw),
+            0.0,
         )
 
     def _sys_status(self) -> m.Message:
@@ -397,7 +425,9 @@ class RobotServer:
         seen = sum(s.frames_ok for s in stats) + lost
         drop = int(10000 * lost / seen) if seen else 0
         load = int(10 * self._loop_report["load"])
-        return m.SysStatus(sensors, sensors, sensors, min(load, 1000), 24000, -1, -1, drop, 0, 0, 0, 0, 0)
+        return m.SysStatus(
+            sensors, sensors, sensors, min(load, 1000), 24000, -1, -1, drop, 0, 0, 0, 0, 0
+        )
 
     def _loop_message(self) -> m.Message:
         r = self._loop_report
@@ -420,7 +450,7 @@ def _stick(value: int) -> float:
     return value / 1000.0
 
 
-def _result(reply: tuple[bool, str]) -> tuple[int, str]:
+def _result(reply: tuple[bool, str]) -> tuple[m.Result, str]:
     ok, reason = reply
     return (m.Result.ACCEPTED, "") if ok else (m.Result.DENIED, reason)
 
@@ -493,10 +523,15 @@ def serve_forever(config: ServeConfig, announce: Callable[[str], None] = lambda 
     log = None
     try:
         if config.log is not None:
-            log = open_onboard_log(config.log, params, {"mode": "realtime", "seed": str(config.seed)})
+            log = open_onboard_log(
+                config.log, params, {"mode": "realtime", "seed": str(config.seed)}
+            )
         server = RobotServer(robot, endpoint, log=log, baud=baud)
         stop = threading.Event()
-        previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+        previous = {
+            sig: signal.signal(sig, lambda *_: stop.set())
+            for sig in (signal.SIGINT, signal.SIGTERM)
+        }
         try:
             announce(f"robot serving on {where}" + (" (signed)" if key else ""))
             run_loop(server, duration=config.duration, stop=stop)

@@ -59,9 +59,9 @@ def keygen(
 @app.command()
 @report_errors
 def demo(
-    out: Annotated[Path, typer.Option("--out", help="Folder for the demo's logs and figures.")] = Path(
-        "demo-out"
-    ),
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for the demo's logs and figures.")
+    ] = Path("demo-out"),
 ) -> None:
     """Run the end-to-end demo: simulator, recording, analysis."""
     from groundstation.demo import run_demo

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -16,7 +16,7 @@ from protocol.params import parse_assignment
 app = typer.Typer(help="The simulated robot.", no_args_is_help=True)
 
 
-class Actuators(str, Enum):
+class Actuators(StrEnum):
     ideal = "ideal"
     realistic = "realistic"
 
@@ -80,8 +80,12 @@ def params(
 @report_errors
 def scenario(
     name: Annotated[str, typer.Argument(help="Scenario name; see `sim scenarios`.")],
-    out: Annotated[Path | None, typer.Option("--out", help="Write the on-board MCAP log here.")] = None,
-    plot: Annotated[Path | None, typer.Option("--plot", help="Write the paper-style figure (PNG).")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="Write the on-board MCAP log here.")
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Write the paper-style figure (PNG).")
+    ] = None,
     set_: SetOption = None,
     theta0: Annotated[float | None, typer.Option("--theta0", help="Initial pitch, deg.")] = None,
     x_ref: Annotated[float | None, typer.Option("--x-ref", help="Position reference, m.")] = None,
@@ -92,7 +96,8 @@ def scenario(
         float | None, typer.Option("--duration", min=0.1, max=3600.0, help="Simulated time, s.")
     ] = None,
     actuators: Annotated[
-        Actuators | None, typer.Option("--actuators", help="ideal (the paper's simulations) or realistic.")
+        Actuators | None,
+        typer.Option("--actuators", help="ideal (the paper's simulations) or realistic."),
     ] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Noise seed.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
@@ -133,12 +138,19 @@ def scenario(
 @report_errors
 def serve(
     listen: Annotated[
-        str, typer.Option("--listen", help="Endpoint URL (udpin:, tcpin:, udpout:, tcp:, DEVICE,BAUD).")
+        str,
+        typer.Option("--listen", help="Endpoint URL (udpin:, tcpin:, udpout:, tcp:, DEVICE,BAUD)."),
     ] = DEFAULT_LISTEN,
-    pty: Annotated[bool, typer.Option("--pty", help="Serve on a new virtual serial port; prints its path.")] = False,
+    pty: Annotated[
+        bool, typer.Option("--pty", help="Serve on a new virtual serial port; prints its path.")
+    ] = False,
     set_: SetOption = None,
-    log: Annotated[Path | None, typer.Option("--log", help="Write the on-board MCAP log here.")] = None,
-    key: Annotated[Path | None, typer.Option("--key", help="Signing key: accept only signed frames.")] = None,
+    log: Annotated[
+        Path | None, typer.Option("--log", help="Write the on-board MCAP log here.")
+    ] = None,
+    key: Annotated[
+        Path | None, typer.Option("--key", help="Signing key: accept only signed frames.")
+    ] = None,
     duration: Annotated[
         float | None, typer.Option("--duration", min=0.0, help="Stop after this many seconds.")
     ] = None,

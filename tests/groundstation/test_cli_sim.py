@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -24,10 +25,28 @@ def test_params_lists_every_declared_parameter() -> None:
     by_name = {r["name"]: r for r in rows}
     # The spec's names and the paper's values.
     for name, value in {
-        "BAL_K1": 110.5, "BAL_K2": 21.4, "BAL_C1": 3, "POS_KP": 60, "POS_KD": 7.5,
-        "ROT_KP": 47.5, "ROT_KI": 5, "KF_Q_ANGLE": 0.001, "KF_Q_BIAS": 0.004, "KF_R": 0.15,
-        "KF_P0": 1, "MDL_MW": 0.5, "MDL_MB": 7, "MDL_R": 0.07, "MDL_L": 0.3, "MDL_D": 0.41,
-        "SIM_MW": 0.5, "SIM_MB": 7, "SIM_R": 0.07, "SIM_L": 0.3, "SIM_D": 0.41, "LOOP_RATE": 200,
+        "BAL_K1": 110.5,
+        "BAL_K2": 21.4,
+        "BAL_C1": 3,
+        "POS_KP": 60,
+        "POS_KD": 7.5,
+        "ROT_KP": 47.5,
+        "ROT_KI": 5,
+        "KF_Q_ANGLE": 0.001,
+        "KF_Q_BIAS": 0.004,
+        "KF_R": 0.15,
+        "KF_P0": 1,
+        "MDL_MW": 0.5,
+        "MDL_MB": 7,
+        "MDL_R": 0.07,
+        "MDL_L": 0.3,
+        "MDL_D": 0.41,
+        "SIM_MW": 0.5,
+        "SIM_MB": 7,
+        "SIM_R": 0.07,
+        "SIM_L": 0.3,
+        "SIM_D": 0.41,
+        "LOOP_RATE": 200,
     }.items():
         assert by_name[name]["default"] == pytest.approx(value), name
     for r in rows:
@@ -47,8 +66,20 @@ def test_scenario_writes_log_figure_and_metrics(tmp_path: Path) -> None:
     out, png = tmp_path / "fig13.mcap", tmp_path / "fig13.png"
     result = runner.invoke(
         app,
-        ["sim", "scenario", "fig13", "--duration", "2", "--out", str(out), "--plot", str(png),
-         "--set", "KF_R=0.2", "--json"],
+        [
+            "sim",
+            "scenario",
+            "fig13",
+            "--duration",
+            "2",
+            "--out",
+            str(out),
+            "--plot",
+            str(png),
+            "--set",
+            "KF_R=0.2",
+            "--json",
+        ],
     )
     assert result.exit_code == 0, result.output
     metrics = json.loads(result.stdout)
@@ -62,16 +93,16 @@ def test_scenario_writes_log_figure_and_metrics(tmp_path: Path) -> None:
     rate = info.params["LOOP_RATE"]
     # The on-board log is at the full loop rate, ticks evenly spaced.
     assert len(state["time_usec"]) == len(truth["time_usec"]) >= int(2 * rate)
-    assert set(int(d) for d in set(state["time_usec"][1:] - state["time_usec"][:-1])) == {
-        int(round(1e6 / rate))
-    }
+    assert set(np.diff(state["time_usec"]).tolist()) == {round(1e6 / rate)}
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_same_seed_same_log(tmp_path: Path) -> None:
     a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
     for path in (a, b):
-        r = runner.invoke(app, ["sim", "scenario", "fig16", "--duration", "1", "--seed", "7", "--out", str(path)])
+        r = runner.invoke(
+            app, ["sim", "scenario", "fig16", "--duration", "1", "--seed", "7", "--out", str(path)]
+        )
         assert r.exit_code == 0, r.output
     ra, rb = read_log(a)[1], read_log(b)[1]
     assert [x.fields for x in ra] == [x.fields for x in rb]

@@ -37,7 +37,16 @@ class Served:
 
     def __init__(self, args: list[str], tmp: Path):
         self.log = tmp / "onboard.mcap"
-        cmd = [sys.executable, "-m", "groundstation.cli", "sim", "serve", "--log", str(self.log), *args]
+        cmd = [
+            sys.executable,
+            "-m",
+            "groundstation.cli",
+            "sim",
+            "serve",
+            "--log",
+            str(self.log),
+            *args,
+        ]
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ)
         )
@@ -152,7 +161,9 @@ def test_udp_robot_speaks_standard_mavlink_and_runs_commands(serve: Callable[...
     # The on-board log is at the full loop rate, every tick.
     assert set(np.diff(state["time_usec"]).tolist()) == {5000}
     changes = [r.fields for r in records if r.name == "PARAM_VALUE"]
-    assert any(c["param_id"] == "POS_KD" and c["param_value"] == pytest.approx(8.0) for c in changes)
+    assert any(
+        c["param_id"] == "POS_KD" and c["param_value"] == pytest.approx(8.0) for c in changes
+    )
     assert info.params["POS_KD"] == pytest.approx(7.5)
 
 
@@ -169,7 +180,9 @@ def test_two_clients_share_the_robot(serve: Callable[..., Served]) -> None:
         wait_mode(a, m.BalanceMode.IDLE)
 
 
-def test_signed_robot_ignores_unsigned_commands(serve: Callable[..., Served], tmp_path: Path) -> None:
+def test_signed_robot_ignores_unsigned_commands(
+    serve: Callable[..., Served], tmp_path: Path
+) -> None:
     key_file = tmp_path / "robot.key"
     write_key(key_file)
     key = load_key(key_file)
@@ -178,9 +191,8 @@ def test_signed_robot_ignores_unsigned_commands(serve: Callable[..., Served], tm
     assert "signed" in robot.banner
     with Connection(f"udpout:127.0.0.1:{port}", key=key) as signed:
         signed.wait_heartbeat(SERVE_WAIT_S)
-        with Connection(f"udpout:127.0.0.1:{port}") as plain:
-            with pytest.raises(CommandError):
-                plain.command(m.Cmd.BALANCE, tries=2, timeout=0.5)
+        with Connection(f"udpout:127.0.0.1:{port}") as plain, pytest.raises(CommandError):
+            plain.command(m.Cmd.BALANCE, tries=2, timeout=0.5)
         assert latest(signed, m.BalanceState).mode == m.BalanceMode.IDLE
         assert signed.command(m.Cmd.BALANCE).accepted
 
@@ -203,7 +215,9 @@ def test_tcp_robot(serve: Callable[..., Served]) -> None:
         assert gcs.command(m.Cmd.BALANCE).accepted
 
 
-def test_losing_the_ground_station_while_driving_stops_the_robot(serve: Callable[..., Served]) -> None:
+def test_losing_the_ground_station_while_driving_stops_the_robot(
+    serve: Callable[..., Served],
+) -> None:
     port = free_port()
     robot = serve("--listen", f"udpin:127.0.0.1:{port}", "--set", "FS_GCS_TIMEOUT=1")
     with Connection(f"udpout:127.0.0.1:{port}") as gcs:
@@ -241,10 +255,14 @@ def test_losing_the_ground_station_while_driving_stops_the_robot(serve: Callable
         (["--set", "BAL_K1=inf"], "BAL_K1"),
     ],
 )
-def test_bad_input_is_one_line_and_no_traceback(args: list[str], needle: str, tmp_path: Path) -> None:
+def test_bad_input_is_one_line_and_no_traceback(
+    args: list[str], needle: str, tmp_path: Path
+) -> None:
     proc = subprocess.run(
         [sys.executable, "-m", "groundstation.cli", "sim", "serve", "--duration", "1", *args],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert proc.returncode != 0
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
@@ -263,8 +281,19 @@ def test_port_in_use_and_short_key(tmp_path: Path) -> None:
             (["--key", str(short)], "short.key"),
         ):
             proc = subprocess.run(
-                [sys.executable, "-m", "groundstation.cli", "sim", "serve", "--duration", "1", *args],
-                capture_output=True, text=True, timeout=60,
+                [
+                    sys.executable,
+                    "-m",
+                    "groundstation.cli",
+                    "sim",
+                    "serve",
+                    "--duration",
+                    "1",
+                    *args,
+                ],
+                capture_output=True,
+                text=True,
+                timeout=60,
             )
             lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
             assert proc.returncode != 0 and len(lines) == 1 and needle in lines[0], proc.stderr
