@@ -1,0 +1,193 @@
+"""Control metrics: pure functions of telemetry arrays.
+
+The small functions take 1-D arrays of equal length (shape (n,)) and return floats, or
+None where a quantity does not exist (a signal that never settles). :func:`control_metrics`
+combines them over a run's telemetry (message -> field -> column, as the simulator returns
+and the log loader gives) into a JSON-serialisable dict; ``sim scenario --json`` and
+``log summary`` print it.
+
+Times are measured from when the motors engage (the first BALANCE_STATE sample with the
+MOTORS_ON flag, i.e. the end of the start-up hold), because nothing is controlled before.
+The plant's truth (BALANCE_TRUTH) is used when the telemetry has it, the estimate
+(BALANCE_STATE) otherwise; ``source`` says which.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from protocol.messages import BalanceMode, StateFlags
+
+PITCH_BAND_DEG = 0.5
+POSITION_BAND_M = 0.02
+
+Columns = Mapping[str, NDArray[Any]]
+
+
+def _arr(a: ArrayLike) -> NDArray[np.float64]:
+    return np.asarray(a, dtype=np.float64)
+
+
+def settling_time(t: ArrayLike, y: ArrayLike, target: float, band: float) -> float | None:
+    """Time (same unit as ``t``, from ``t[0]``) after which ``|y - target| <= band`` holds
+    to the end; 0.0 if it always holds, None if the last sample is outside the band."""
+    tt, yy = _arr(t), _arr(y)
+    if tt.size == 0:
+        return None
+    outside = np.flatnonzero(np.abs(yy - target) > band)
+    if outside.size == 0:
+        return 0.0
+    last = int(outside[-1])
+    if last == tt.size - 1:
+        return None
+    return float(tt[last + 1] - tt[0])
+
+
+def overshoot(y: ArrayLike, start: float, target: float) -> float:
+    """Largest excursion of ``y`` beyond ``target``, away from ``start`` (>= 0, y's unit)."""
+    yy = _arr(y)
+    if yy.size == 0 or target == start:
+        return 0.0
+    direction = 1.0 if target > start else -1.0
+    return float(max(0.0, np.max(direction * (yy - target))))
+
+
+def rms(y: ArrayLike) -> float:
+    """Root mean square of ``y`` (0.0 when empty)."""
+    yy = _arr(y)
+    return float(np.sqrt(np.mean(yy * yy))) if yy.size else 0.0
+
+
+def max_abs(y: ArrayLike) -> float:
+    """Largest |y| (0.0 when empty)."""
+    yy = _arr(y)
+    return float(np.max(np.abs(yy))) if yy.size else 0.0
+
+
+def peak_torque(torque_left: ArrayLike, torque_right: ArrayLike) -> float:
+    """Largest |C_L + C_R| (N m), the total the balance law asks of both wheels."""
+    return max_abs(_arr(torque_left) + _arr(torque_right))
+
+
+def fell(theta_rad: ArrayLike, mode: ArrayLike | None, fs_tilt_deg: float) -> bool:
+    """True if |theta| went beyond FS_TILT or the robot reported FALLEN."""
+    if max_abs(theta_rad) > math.radians(fs_tilt_deg):
+        return True
+    return mode is not None and bool(np.any(np.asarray(mode) == int(BalanceMode.FALLEN)))
+
+
+def _fs_tilt_deg(params: Any) -> float:
+    if isinstance(params, Mapping):
+        return float(params.get("FS_TILT", 45.0))
+    if dataclasses.is_dataclass(params):
+        from protocol.params import to_values
+
+        return float(to_values(params).get("FS_TILT", 45.0))
+    return 45.0
+
+
+def _hold(
+    t_src: NDArray[np.float64], values: NDArray[Any], t_dst: NDArray[np.float64]
+) -> NDArray[Any]:
+    """Zero-order hold of ``values`` sampled at ``t_src`` onto ``t_dst``."""
+    idx = np.clip(np.searchsorted(t_src, t_dst, side="right") - 1, 0, max(0, t_src.size - 1))
+    return values[idx]
+
+
+def _opt(v: float | None) -> float | None:
+    """A time in seconds, to the microsecond of the telemetry clock (None stays None)."""
+    return None if v is None or not math.isfinite(v) else round(float(v), 6)
+
+
+def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, Any]:
+    """Settling times, errors, torque use and fall of a run.
+
+    Args:
+        telemetry: message -> field -> column; needs BALANCE_STATE (time_usec, pitch,
+            pitch_ref, x, x_ref, torque_left, torque_right, mode, flags); BALANCE_TRUTH
+            (time_usec, theta, x) is used when present.
+        params: the RobotParams in force, or a MAVLink name -> value mapping (FS_TILT).
+
+    Returns a dict of floats, bools and None: ``source`` ("truth" or "estimate"),
+    ``t0_s`` (motors on, s since boot), ``duration_s``, ``pitch_settling_s`` (0.5 deg
+    band around the final pitch target: the pitch reference in PITCH mode, else 0),
+    ``position_settling_s`` (2 cm band around the final x_ref; None in PITCH mode),
+    ``max_abs_pitch_deg``, ``rms_pitch_deg``, ``max_abs_position_error_m``,
+    ``rms_position_error_m``, ``final_position_error_m``, ``position_overshoot_m``,
+    ``peak_torque_nm``, ``peak_wheel_torque_nm``, ``saturated_fraction``, ``fell``,
+    ``fell_after_s``. Times are from ``t0_s``.
+    """
+    state = telemetry.get("BALANCE_STATE", {})
+    truth = telemetry.get("BALANCE_TRUTH", {})
+    fs_tilt = _fs_tilt_deg(params)
+    n_state = len(state.get("time_usec", ()))
+    use_truth = len(truth.get("time_usec", ())) > 0
+    out: dict[str, Any] = {"source": "truth" if use_truth else "estimate"}
+    if n_state == 0:
+        out.update(t0_s=None, fell=False, note="no BALANCE_STATE samples")
+        return out
+
+    t_state = np.asarray(state["time_usec"], dtype=np.float64) * 1e-6
+    flags = np.asarray(state["flags"]).astype(np.int64)
+    mode = np.asarray(state["mode"]).astype(np.int64)
+    motors = np.flatnonzero(flags & int(StateFlags.MOTORS_ON))
+    if use_truth:
+        t = np.asarray(truth["time_usec"], dtype=np.float64) * 1e-6
+        theta = _arr(truth["theta"])
+        x = _arr(truth["x"])
+    else:
+        t, theta, x = t_state, _arr(state["pitch"]), _arr(state["x"])
+    x_ref = _hold(t_state, _arr(state["x_ref"]), t)
+    pitch_ref = _hold(t_state, _arr(state["pitch_ref"]), t)
+    mode_t = _hold(t_state, mode, t)
+
+    out["fell"] = fell(theta, mode, fs_tilt)
+    beyond = np.abs(theta) > math.radians(fs_tilt)
+    fallen = np.flatnonzero(beyond | (mode_t == int(BalanceMode.FALLEN)))
+    if motors.size == 0:
+        out.update(t0_s=None, duration_s=0.0, note="the motors never engaged")
+        return out
+    t0 = float(t_state[motors[0]])
+    sel = t >= t0
+    ts, th, xs, xr, pr, md = t[sel], theta[sel], x[sel], x_ref[sel], pitch_ref[sel], mode_t[sel]
+    out["t0_s"] = _opt(t0)
+    out["duration_s"] = _opt(float(ts[-1] - t0)) if ts.size else 0.0
+    if ts.size == 0:
+        return out
+
+    in_pitch_mode = int(md[-1]) == int(BalanceMode.PITCH)
+    pitch_target = float(pr[-1]) if in_pitch_mode else 0.0
+    x_target = float(xr[-1])
+    err_x = xs - xr
+    after = fallen[fallen >= np.flatnonzero(sel)[0]] if fallen.size else fallen
+    out["fell_after_s"] = _opt(float(t[after[0]] - t0)) if after.size else None
+    out["pitch_settling_s"] = _opt(
+        settling_time(ts, th, pitch_target, math.radians(PITCH_BAND_DEG))
+    )
+    out["position_settling_s"] = (
+        None if in_pitch_mode else _opt(settling_time(ts, xs, x_target, POSITION_BAND_M))
+    )
+    out["pitch_band_deg"] = PITCH_BAND_DEG
+    out["position_band_m"] = POSITION_BAND_M
+    out["max_abs_pitch_deg"] = math.degrees(max_abs(th))
+    out["rms_pitch_deg"] = math.degrees(rms(th))
+    out["max_abs_pitch_error_deg"] = math.degrees(max_abs(th - pr))
+    out["max_abs_position_error_m"] = max_abs(err_x)
+    out["rms_position_error_m"] = rms(err_x)
+    out["final_position_error_m"] = float(abs(err_x[-1]))
+    out["position_overshoot_m"] = overshoot(xs, float(xs[0]), x_target)
+
+    st_sel = t_state >= t0
+    tl = _arr(state["torque_left"])[st_sel]
+    tr = _arr(state["torque_right"])[st_sel]
+    out["peak_torque_nm"] = peak_torque(tl, tr)
+    out["peak_wheel_torque_nm"] = max(max_abs(tl), max_abs(tr))
+    sat = (flags[st_sel] & int(StateFlags.SATURATED)) != 0
+    out["saturated_fraction"] = float(np.mean(sat)) if sat.size else 0.0
+    return out

@@ -1,0 +1,144 @@
+"""Simulator speed: lockstep real-time factor and the many-robots rate.
+
+Run: ``.venv/bin/python bench/sim.py [--quick]``. Prints plain figures. Each measurement
+is one function returning a dict; the goals of the spec are printed beside them, and the
+speeds are given as ratios to references measured in this same run:
+
+- the lockstep real-time factor of the full loop (1 kHz physics, 200 Hz sensors, filter
+  and controller; default parameters: DC motors, sensor noise), telemetry kept in memory,
+  no log written. Goal: >= 500x;
+- the many-robots rate in robot-steps/s (one robot-step = one control tick with its
+  physics substeps), against the single-robot compiled path. Goal: >= 1M/s;
+- the same tick interpreted by plain Python (numba disabled, in a subprocess), the
+  reference the compiled paths are measured against.
+
+The first call of each compiled entry point loads it from numba's cache (or compiles it);
+every measurement warms up first, so compile time is not in the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from sim_robot.lockstep import Robot, run_batch  # noqa: E402
+from sim_robot.params import RobotParams  # noqa: E402
+
+
+def lockstep_realtime_factor(sim_seconds: float = 120.0) -> dict[str, float]:
+    """Real-time factor of one lockstep robot, with and without the telemetry columns."""
+    params = RobotParams()
+    rate = params.loop_rate_hz
+    robot = Robot(params, 0, start="balance")
+    robot.run(rate)  # warm-up: load the compiled loop, pass the start-up hold
+    ticks = round(sim_seconds * rate)
+    t0 = time.perf_counter()
+    robot.run(ticks)
+    with_tel = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    robot.advance(ticks)
+    bare = time.perf_counter() - t0
+    return {
+        "sim_seconds": sim_seconds,
+        "realtime_factor_with_telemetry": sim_seconds / with_tel,
+        "realtime_factor_bare": sim_seconds / bare,
+        "single_robot_steps_per_s": ticks / bare,
+    }
+
+
+def batch_rate(n_robots: int = 2000, sim_seconds: float = 10.0) -> dict[str, float]:
+    """Robot-steps per second of :func:`run_batch` (all cores, sensor noise on)."""
+    params = RobotParams()
+    run_batch(params, duration_s=0.05, seeds=range(4))  # warm-up
+    t0 = time.perf_counter()
+    res = run_batch(params, duration_s=sim_seconds, seeds=range(n_robots))
+    wall = time.perf_counter() - t0
+    return {
+        "robots": n_robots,
+        "sim_seconds": sim_seconds,
+        "robot_steps_per_s": res.robot_steps / wall,
+        "fell": int(res.fell.sum()),
+        "threads": _threads(),
+    }
+
+
+def _threads() -> int:
+    import numba
+
+    return int(numba.get_num_threads())
+
+
+_INTERPRETED = """
+import json, sys, time
+import numpy as np
+sys.path.insert(0, {root!r})
+from sim_robot import modes
+from sim_robot.layout import TEL_DTYPE, new_state, pack_params
+from sim_robot.lockstep import _run_ticks
+from sim_robot.params import RobotParams
+p = RobotParams()
+st = new_state(p, 0.05, 0.0).view(np.recarray)
+modes.cmd_balance(st[0], p)
+prm = pack_params(p).view(np.recarray)
+n = {ticks}
+noise = np.random.default_rng(0).standard_normal((n, 5))
+ev = np.zeros((16, 4))
+tel = np.zeros(n, TEL_DTYPE).view(np.recarray)
+t0 = time.perf_counter()
+_run_ticks(st, prm, noise, ev, tel, n)
+print(json.dumps({{"ticks_per_s": n / (time.perf_counter() - t0)}}))
+"""
+
+
+def interpreted_tick_rate(ticks: int = 400) -> dict[str, float]:
+    """Ticks per second of the very same tick code run by the Python interpreter."""
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    code = _INTERPRETED.format(root=str(ROOT), ticks=ticks)
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    result: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter runs")
+    args = parser.parse_args(argv)
+    scale = 0.25 if args.quick else 1.0
+
+    single = lockstep_realtime_factor(120.0 * scale)
+    print("lockstep, one robot (1 kHz physics, 200 Hz sensors/filter/controller, no log):")
+    print(f"  real-time factor, telemetry kept : {single['realtime_factor_with_telemetry']:9.0f}x"
+          "   (goal >= 500x)")
+    print(f"  real-time factor, no telemetry   : {single['realtime_factor_bare']:9.0f}x")
+    print(f"  robot-steps/s, one robot         : {single['single_robot_steps_per_s']:12,.0f}")
+
+    batch = batch_rate(round(2000 * scale) or 1, 10.0)
+    ratio = batch["robot_steps_per_s"] / single["single_robot_steps_per_s"]
+    print(f"many robots ({batch['robots']} robots x {batch['sim_seconds']:g} s,"
+          f" {batch['threads']} threads):")
+    print(f"  robot-steps/s                    : {batch['robot_steps_per_s']:12,.0f}"
+          "   (goal >= 1,000,000)")
+    print(f"  ratio to the one-robot path      : {ratio:9.2f}")
+
+    interp = interpreted_tick_rate(round(400 * scale) or 1)
+    print("reference: the same tick interpreted (numba disabled):")
+    print(f"  ticks/s                          : {interp['ticks_per_s']:12,.0f}")
+    base = interp["ticks_per_s"]
+    print(f"  one-robot compiled path          : {single['single_robot_steps_per_s'] / base:9.0f}x")
+    print(f"  many-robots path                 : {batch['robot_steps_per_s'] / base:9.0f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

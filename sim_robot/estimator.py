@@ -1,0 +1,274 @@
+"""The tilt estimator: the paper's discrete Kalman filter, eqs. (1)-(5).
+
+State ``[angle, gyro bias]``, input ``u`` = gyro pitch rate, measurement ``z`` = the
+accelerometer's angle, in the discrete form of design notes section 4 (TKJ Electronics'
+KalmanFilter does the same)::
+
+    A_d = [[1, -dt], [0, 1]],  B_d = [dt, 0]^T,  Q_d = diag(q_angle, q_bias) dt,  H = [1 0]
+
+The paper's Q = diag(0.001, 0.004), R = 0.15 and P0 = I are in degrees (KF_ parameters);
+the filter runs in radians with Q, R and P0 scaled by (pi/180)^2, which leaves the gains
+unchanged (Q and R scale together). :func:`kf_step` is the one filter step: the robot's
+tick and :func:`refilter` (offline re-filtering of a log) both call it, so a replay with
+the logged inputs, start state and parameters reproduces the on-board estimate exactly.
+
+Acceleration compensation (KF_COMP): before the angle is taken, the robot's own
+acceleration is removed from the specific force: the wheel acceleration from the encoders
+(rotated into body axes) and the IMU's lever-arm terms, ``h th''`` (the gyro differenced)
+and ``h th'^2``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Final, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from sim_robot._jit import njit
+
+DEG2: Final = (math.pi / 180.0) ** 2
+"""deg^2 -> rad^2."""
+
+
+def kf_noise_si(q_angle: float, q_bias: float, r: float) -> tuple[float, float, float]:
+    """KF_Q_ANGLE, KF_Q_BIAS, KF_R (deg^2/s, deg^2/s^3, deg^2) -> rad^2/s, rad^2/s^3, rad^2."""
+    return q_angle * DEG2, q_bias * DEG2, r * DEG2
+
+
+@njit
+def kf_step(
+    th: float, b: float, p00: float, p01: float, p11: float,
+    u: float, z: float, dt: float, q_angle: float, q_bias: float, r: float,
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """One predict + update of the tilt filter, SI units throughout.
+
+    Args: posterior angle ``th`` (rad) and bias ``b`` (rad/s); covariance ``p00`` (rad^2),
+    ``p01`` (rad^2/s), ``p11`` (rad^2/s^2); gyro rate ``u`` (rad/s); accelerometer angle
+    ``z`` (rad); step ``dt`` (s); ``q_angle`` (rad^2/s), ``q_bias`` (rad^2/s^3), ``r`` (rad^2).
+
+    Returns the new (th, b, p00, p01, p11) and the diagnostics: innovation y = z - th-
+    (rad), its variance S (rad^2) and the gains K0 (-), K1 (1/s).
+    """
+    # Time update, eqs. (1)-(2).
+    th = th + dt * (u - b)
+    p00 = p00 + dt * (dt * p11 - 2.0 * p01 + q_angle)
+    p01 = p01 - dt * p11
+    p11 = p11 + q_bias * dt
+    # Measurement update, eqs. (3)-(5).
+    s = p00 + r
+    k0 = p00 / s
+    k1 = p01 / s
+    y = z - th
+    th = th + k0 * y
+    b = b + k1 * y
+    n00 = p00 - k0 * p00
+    n01 = p01 - k0 * p01
+    n11 = p11 - k1 * p01
+    return th, b, n00, n01, n11, y, s, k0, k1
+
+
+@njit
+def compensated_force(
+    acc_fwd: float, acc_up: float, a_wheel: float, alpha: float, omega: float,
+    th_prev: float, h: float,
+) -> tuple[float, float]:
+    """The specific force (m/s^2, body forward/up axes) less the robot's own acceleration:
+    the wheel acceleration ``a_wheel`` (m/s^2, world horizontal, rotated into body axes
+    with the previous estimate ``th_prev``) and the lever-arm terms of an IMU ``h`` (m)
+    above the axle, ``h alpha`` forward and ``-h omega^2`` up (alpha rad/s^2, omega rad/s).
+    What remains is gravity alone."""
+    fx = acc_fwd - (a_wheel * math.cos(th_prev) + h * alpha)
+    fz = acc_up - (a_wheel * math.sin(th_prev) - h * omega * omega)
+    return fx, fz
+
+
+@njit
+def accel_angle(f_fwd: float, f_up: float) -> float:
+    """Pitch (rad) of the gravity vector seen as a specific force (forward, up), m/s^2."""
+    return math.atan2(-f_fwd, f_up)
+
+
+@njit
+def estimate(s: Any, p: Any) -> None:
+    """The robot's estimator for one tick: encoders -> position, velocity, yaw; the
+    accelerometer angle (compensated with KF_COMP); the Kalman step. Reads the sensor
+    fields of state record ``s`` and writes its estimate fields (``kf_*``, ``p*``, ``x_h`` ...).
+
+    Compensation compares like with like: the encoders' wheel acceleration is a second
+    difference, centred one tick back, so the accelerometer is averaged over the last two
+    samples and the gyro differenced over two ticks, both centred there too. (Compared
+    with the latest accelerometer sample, the encoder estimate lags by a tick; that
+    mismatch alone makes a torque chatter at half the loop rate grow.) The measurement
+    is then one tick old, which is harmless at the filter's gain.
+    """
+    dt = p.dt
+    if s.n_prev < 0.5:
+        s.enc_l_prev = s.enc_l
+        s.enc_r_prev = s.enc_r
+    rad_per_count = 2.0 * math.pi / p.enc_cpr
+    phi_l = s.enc_l * rad_per_count
+    phi_r = s.enc_r * rad_per_count
+    dphi_l = (s.enc_l - s.enc_l_prev) * rad_per_count
+    dphi_r = (s.enc_r - s.enc_r_prev) * rad_per_count
+    u = s.gyr_p
+    rate = u - s.kf_b
+    # Mean speed over the last period. The encoders see the wheel relative to the body:
+    # add the body's own rotation back (gyro, trapezoidal mean over the period).
+    rate_mid = 0.5 * (rate + (s.u_prev - s.kf_b)) if s.n_prev > 0.5 else rate
+    v = p.m_r * (0.5 * (dphi_l + dphi_r) / dt + rate_mid)
+    if p.comp > 0.5 and s.n_prev > 1.5:
+        a_wheel = (v - s.v_prev) / dt
+        alpha = (u - s.u_prev2) / (2.0 * dt)
+        omega = s.u_prev - s.kf_b
+        fx, fz = compensated_force(
+            0.5 * (s.acc_x + s.acc_x_prev), 0.5 * (s.acc_z + s.acc_z_prev),
+            a_wheel, alpha, omega, s.kf_th, p.m_h,
+        )
+        # Encoder quantisation makes the second difference noisy (one count is
+        # 11 um / dt^2); smooth before the angle is taken, not after, where the atan2
+        # would turn the noise into a bias.
+        s.fx_f += p.comp_beta * (fx - s.fx_f)
+        s.fz_f += p.comp_beta * (fz - s.fz_f)
+        z = accel_angle(s.fx_f, s.fz_f)
+    else:
+        a_wheel = 0.0
+        s.fx_f = s.acc_x
+        s.fz_f = s.acc_z
+        z = accel_angle(s.acc_x, s.acc_z)
+    th, b, p00, p01, p11, y, sv, _, _ = kf_step(
+        s.kf_th, s.kf_b, s.p00, s.p01, s.p11, u, z, dt, p.q_angle, p.q_bias, p.r_meas
+    )
+    s.kf_th = th
+    s.kf_b = b
+    s.p00 = p00
+    s.p01 = p01
+    s.p11 = p11
+    s.innov = y
+    s.innov_s = sv
+    s.z_acc = z
+    s.u_gyr = u
+    s.rate_h = u - b
+    s.v_h = v
+    s.v_prev = v
+    s.a_h = a_wheel
+    s.u_prev2 = s.u_prev if s.n_prev > 0.5 else u
+    s.u_prev = u
+    s.acc_x_prev = s.acc_x
+    s.acc_z_prev = s.acc_z
+    s.x_h = p.m_r * (0.5 * (phi_l + phi_r) + th)
+    s.yaw_h = p.m_r * (phi_r - phi_l) / p.m_d
+    s.yawd_h = p.m_r * (dphi_r - dphi_l) / (p.m_d * dt)
+    s.n_prev = min(s.n_prev + 1.0, 2.0)
+
+
+@njit
+def _refilter_loop(
+    u: Any, z: Any, dt: Any, qa: float, qb: float, r: float,
+    th: float, b: float, p00: float, p01: float, p11: float, out: Any,
+) -> None:
+    for k in range(u.shape[0]):
+        th, b, p00, p01, p11, y, sv, k0, k1 = kf_step(
+            th, b, p00, p01, p11, u[k], z[k], dt[k], qa, qb, r
+        )
+        out[0, k] = th
+        out[1, k] = b
+        out[2, k] = p00
+        out[3, k] = p01
+        out[4, k] = p11
+        out[5, k] = y
+        out[6, k] = sv
+        out[7, k] = k0
+        out[8, k] = k1
+
+
+REFILTER_KEYS: Final = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S", "K0", "K1")
+
+
+def initial_covariance(p0_deg2: float = 1.0) -> NDArray[np.float64]:
+    """KF_P0 (deg^2) -> the filter's initial covariance, shape (2, 2), SI (rad^2 ...)."""
+    return np.eye(2) * (p0_deg2 * DEG2)
+
+
+def refilter(
+    gyro_rate_rad_s: ArrayLike,
+    accel_pitch_rad: ArrayLike,
+    dt: float | ArrayLike,
+    q_angle: float = 0.001,
+    q_bias: float = 0.004,
+    r: float = 0.15,
+    x0: ArrayLike = (0.0, 0.0),
+    P0: ArrayLike | None = None,
+) -> dict[str, NDArray[np.float64]]:
+    """Re-run the robot's filter (:func:`kf_step`) over logged inputs.
+
+    Args:
+        gyro_rate_rad_s: filter input per sample, shape (n,) (BALANCE_STATE.gyro_rate).
+        accel_pitch_rad: measurement per sample, shape (n,) (BALANCE_STATE.accel_pitch).
+        dt: step before each sample (s): a float, or shape (n,) for a log with gaps.
+        q_angle, q_bias, r: KF_Q_ANGLE, KF_Q_BIAS, KF_R in the parameters' (the paper's)
+            units: deg^2/s, deg^2/s^3, deg^2.
+        x0: start state (angle rad, bias rad/s): the posterior before the first sample.
+        P0: start covariance, shape (2, 2), SI (rad^2, rad^2/s, rad^2/s^2); None: the
+            paper's P0 = I deg^2.
+
+    Returns arrays of shape (n,), SI: ``pitch`` (rad), ``bias`` (rad/s), ``P00``, ``P01``,
+    ``P11``, ``innovation`` (rad), ``S`` (rad^2), ``K0``, ``K1``. Started from a logged
+    row's estimate and covariance with the logged parameters, it reproduces the on-board
+    estimate of the following rows exactly (the on-board start-up hold resets the bias
+    to its calibrated average once; start after it, or before it and stop there).
+    """
+    u = np.ascontiguousarray(gyro_rate_rad_s, dtype=np.float64)
+    z = np.ascontiguousarray(accel_pitch_rad, dtype=np.float64)
+    if u.ndim != 1 or u.shape != z.shape:
+        raise ValueError(f"gyro and accel arrays must have one shape (n,): {u.shape}, {z.shape}")
+    dts = np.broadcast_to(np.asarray(dt, dtype=np.float64), u.shape).copy()
+    qa, qb, rr = kf_noise_si(q_angle, q_bias, r)
+    x = np.asarray(x0, dtype=np.float64).reshape(2)
+    p = initial_covariance() if P0 is None else np.asarray(P0, dtype=np.float64).reshape(2, 2)
+    out = np.empty((len(REFILTER_KEYS), u.shape[0]))
+    _refilter_loop(
+        u, z, dts, qa, qb, rr, float(x[0]), float(x[1]),
+        float(p[0, 0]), float(p[0, 1]), float(p[1, 1]), out,
+    )
+    return {key: out[i] for i, key in enumerate(REFILTER_KEYS)}
+
+
+class KalmanStep(NamedTuple):
+    """One filter step's result: estimate (2,), covariance (2, 2), innovation, S, gain (2,)."""
+
+    x: NDArray[np.float64]
+    P: NDArray[np.float64]
+    innovation: float
+    S: float
+    K: NDArray[np.float64]
+
+
+def kalman_step(
+    x: ArrayLike,
+    P: ArrayLike,
+    u: float,
+    z: float,
+    dt: float,
+    q_angle: float = 0.001,
+    q_bias: float = 0.004,
+    r: float = 0.15,
+) -> KalmanStep:
+    """:func:`kf_step` for Python callers: ``x`` (2,) rad, rad/s; ``P`` (2, 2) SI;
+    ``u`` rad/s; ``z`` rad; ``dt`` s; ``q_angle``, ``q_bias``, ``r`` in the KF_ parameters'
+    units (deg^2/s, deg^2/s^3, deg^2). A fold over a log is a loop over this."""
+    xv = np.asarray(x, dtype=np.float64).reshape(2)
+    pm = np.asarray(P, dtype=np.float64).reshape(2, 2)
+    qa, qb, rr = kf_noise_si(q_angle, q_bias, r)
+    th, b, p00, p01, p11, y, s, k0, k1 = kf_step(
+        float(xv[0]), float(xv[1]), float(pm[0, 0]), float(pm[0, 1]), float(pm[1, 1]),
+        float(u), float(z), float(dt), qa, qb, rr,
+    )
+    return KalmanStep(
+        x=np.array([th, b]),
+        P=np.array([[p00, p01], [p01, p11]]),
+        innovation=float(y),
+        S=float(s),
+        K=np.array([k0, k1]),
+    )

@@ -1,0 +1,383 @@
+"""The lockstep simulator: a thin Python shell over the compiled tick.
+
+:class:`Robot` is one simulated robot. Commands change its state between runs;
+:meth:`Robot.run` advances it by whole control ticks, the loop compiled end to end, and
+returns the telemetry of every tick. The real-time MAVLink robot calls ``run(1)`` once
+per control period; lockstep scenarios call ``run(n)`` as fast as the machine allows.
+
+:func:`run_batch` runs many independent robots at once (one per seed or initial tilt,
+spread over all cores) for Monte-Carlo studies and reports their final states and
+whether they fell. A *robot-step* is one control tick with its physics substeps.
+
+Noise comes from one ``numpy.random.Generator`` per robot, seeded by the caller and
+consumed in tick order, so a seeded run is reproducible bit for bit, however it is cut
+into ``run`` calls, and a robot in a batch follows the same path as a lone robot with the
+same seed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Final, Literal
+
+import numpy as np
+from numba import prange
+from numpy.typing import ArrayLike, NDArray
+
+from protocol.messages import BalanceMode, Severity
+from protocol.params import to_values
+from sim_robot import modes
+from sim_robot._jit import njit, njit_parallel
+from sim_robot.errors import SettingError
+from sim_robot.layout import (
+    DEG,
+    M_FALLEN,
+    M_STARTUP,
+    STATE_DTYPE,
+    TEL_DTYPE,
+    Telemetry,
+    new_state,
+    pack_params,
+    split_telemetry,
+)
+from sim_robot.params import RESTART_PARAMS, RobotParams
+from sim_robot.sensors import N_NOISE
+from sim_robot.tick import tick
+
+Start = Literal["idle", "balance"]
+
+#: Event rows kept per run call; more are counted and reported as dropped.
+EVENT_CAP: Final = 256
+_NOISE_CHUNK_VALUES: Final = 4_000_000
+
+
+@njit
+def _run_ticks(st: Any, prm: Any, noise: Any, ev: Any, tel: Any, n: int) -> None:
+    s = st[0]
+    p = prm[0]
+    zero = np.zeros(N_NOISE)
+    use_noise = noise.shape[0] >= n
+    for k in range(n):
+        if use_noise:
+            tick(s, p, noise[k], ev, tel, k)
+        else:
+            tick(s, p, zero, ev, tel, k)
+
+
+@njit
+def _run_one(s: Any, p: Any, noise: Any, ev: Any, tel: Any, n: int) -> None:
+    zero = np.zeros(N_NOISE)
+    use_noise = noise.shape[0] >= n
+    for k in range(n):
+        if use_noise:
+            tick(s, p, noise[k], ev, tel, -1)
+        else:
+            tick(s, p, zero, ev, tel, -1)
+
+
+@njit_parallel
+def _run_many(st: Any, prm: Any, noise: Any, ev: Any, tel: Any, n: int) -> None:
+    with_noise = noise.shape[0] == st.shape[0]
+    for i in prange(st.shape[0]):
+        if with_noise:
+            _run_one(st[i], prm[0], noise[i], ev, tel, n)
+        else:
+            _run_one(st[i], prm[0], noise[0], ev, tel, n)
+
+
+def _check_start(theta0_rad: float, x0: float, start: str) -> None:
+    if start not in ("idle", "balance"):
+        raise SettingError(f"start must be 'idle' or 'balance', not {start!r}")
+    if not (math.isfinite(theta0_rad) and abs(theta0_rad) < math.radians(89.0)):
+        raise SettingError(f"initial tilt {theta0_rad!r} rad must be finite and within +-89 deg")
+    if not math.isfinite(x0):
+        raise SettingError(f"initial position {x0!r} m is not a finite number")
+
+
+class Robot:
+    """One simulated robot in lockstep: the plant, its sensors and its firmware.
+
+    Args:
+        params: the parameter table in force.
+        seed: seed of the robot's own noise generator.
+        theta0_rad: initial pitch (positive leaning forward) at which the robot is held.
+        x0: initial position, m.
+        start: ``"idle"`` (on its stand, motors off) or ``"balance"`` (the balance command
+            is given at boot: KF_HOLD s of start-up hold, then balancing).
+
+    Time starts at 0 (boot). Every command returns ``(accepted, reason)``; the reason
+    says why a refused command was refused and is empty otherwise.
+    """
+
+    def __init__(
+        self,
+        params: RobotParams,
+        seed: int,
+        *,
+        theta0_rad: float = 0.0,
+        x0: float = 0.0,
+        start: Start = "idle",
+    ) -> None:
+        _check_start(theta0_rad, x0, start)
+        self._params = params
+        self._active = params
+        self._prm = pack_params(params)
+        self._st = new_state(params, theta0_rad, x0, held=True)
+        self._rng = np.random.default_rng(seed)
+        self._events: list[tuple[int, int, str]] = []
+        if start == "balance":
+            self.balance()
+
+    # ------------------------------------------------------------ running
+    def run(self, n_ticks: int) -> Telemetry:
+        """Advance ``n_ticks`` control ticks; telemetry of each (message -> field -> column)."""
+        tel = np.zeros(max(0, int(n_ticks)), TEL_DTYPE)
+        self._advance(int(n_ticks), tel)
+        return split_telemetry(tel)
+
+    def advance(self, n_ticks: int) -> None:
+        """Advance ``n_ticks`` control ticks without recording telemetry (fastest)."""
+        self._advance(int(n_ticks), np.zeros(0, TEL_DTYPE))
+
+    def _advance(self, n: int, tel: NDArray[np.void]) -> None:
+        if n <= 0:
+            return
+        if self._active.sim_noise:
+            noise = self._rng.standard_normal((n, N_NOISE))
+        else:
+            noise = np.zeros((0, N_NOISE))
+        ev = np.zeros((EVENT_CAP, 4))
+        _run_ticks(self._st, self._prm, noise, ev, tel, n)
+        self._collect_events(ev)
+
+    def _collect_events(self, ev: NDArray[np.float64]) -> None:
+        s = self._st[0]
+        count = int(s["n_ev"])
+        rate = self._active.loop_rate_hz
+        for row in ev[: min(count, EVENT_CAP)]:
+            severity, text = modes.event_text(int(row[1]), float(row[2]), float(row[3]))
+            self._events.append((int(row[0]) * 1_000_000 // rate, severity, text))
+        if count > EVENT_CAP:
+            self._events.append(
+                (self.time_usec, int(Severity.WARNING), f"{count - EVENT_CAP} events dropped")
+            )
+        s["n_ev"] = 0
+
+    # ------------------------------------------------------------ commands
+    def balance(self) -> tuple[bool, str]:
+        """Stand up and balance (start-up hold first when on the stand), or brake and hold."""
+        return modes.cmd_balance(self._st[0], self._active)
+
+    def stop(self) -> tuple[bool, str]:
+        """Motors off (the robot falls over unless it is on its stand)."""
+        return modes.cmd_stop(self._st[0])
+
+    def drive(self, speed_m_s: float, distance_m: float = 0.0) -> tuple[bool, str]:
+        """Drive at ``speed_m_s`` (signed, |speed| <= DRV_SPEED_MAX); stop after
+        ``distance_m`` if > 0, else drive until the next command."""
+        return modes.cmd_drive(self._st[0], self._active, float(speed_m_s), float(distance_m))
+
+    def turn(self, angle_deg: float, rate_deg_s: float = 0.0) -> tuple[bool, str]:
+        """Turn by ``angle_deg`` (positive left) at ``rate_deg_s`` (0: TRN_RATE)."""
+        return modes.cmd_turn(self._st[0], self._active, float(angle_deg), float(rate_deg_s))
+
+    def goto(self, x_m: float, speed_m_s: float = 0.0, *, step: bool = False) -> tuple[bool, str]:
+        """Go to position ``x_m`` along a speed- and acceleration-limited reference
+        (``speed_m_s`` 0: DRV_SPEED); ``step`` jumps the reference (the paper's Figure 14)."""
+        return modes.cmd_goto(self._st[0], self._active, float(x_m), float(speed_m_s), step)
+
+    def pitch(self, deg: float) -> tuple[bool, str]:
+        """Track a pitch reference of ``deg`` with the position loop off."""
+        return modes.cmd_pitch(self._st[0], self._active, float(deg))
+
+    def manual(self, x: float, r: float) -> tuple[bool, str]:
+        """RF remote sticks, each -1 .. 1: ``x`` forward speed, ``r`` yaw rate (left +)."""
+        return modes.cmd_manual(self._st[0], float(x), float(r))
+
+    def push(self, force_n: float, duration_s: float) -> tuple[bool, str]:
+        """Simulator only: a horizontal push (N, positive forward) on the body for a while."""
+        return modes.cmd_push(self._st[0], float(force_n), float(duration_s))
+
+    def set_gcs_alive(self, alive: bool) -> tuple[bool, str]:
+        """The ground station's presence, for callers that track it themselves.
+
+        ``True``: a heartbeat now and continuously (arms the watchdog); ``False``: the
+        heartbeats stop now, and after FS_GCS_TIMEOUT the robot stops driving."""
+        s = self._st[0]
+        s["gcs_armed"] = 1.0
+        s["gcs_cont"] = 1.0 if alive else 0.0
+        s["gcs_age"] = 0.0
+        return True, ""
+
+    def gcs_heartbeat(self) -> None:
+        """One ground-station heartbeat (arms the watchdog and restarts its timer)."""
+        s = self._st[0]
+        s["gcs_armed"] = 1.0
+        s["gcs_cont"] = 0.0
+        s["gcs_age"] = 0.0
+
+    def lift(self, theta_deg: float = 0.0) -> tuple[bool, str]:
+        """Simulator only: pick the robot up and hold it still at ``theta_deg`` (on its
+        stand), as after a fall. The motors are not touched: send balance afterwards."""
+        if not (math.isfinite(theta_deg) and abs(theta_deg) < 89.0):
+            return False, f"tilt {theta_deg:g} deg outside -89 .. 89"
+        if int(self._st[0]["mode"]) not in (int(BalanceMode.IDLE), M_FALLEN):
+            return False, f"motors on (mode {self.mode.name}): stop first"
+        s = self._st[0]
+        th = theta_deg * DEG
+        s["th"] = th
+        for name in ("thd", "xd", "yawd", "push_t", "push_f"):
+            s[name] = 0.0
+        s["held"] = 1.0
+        # The gyro would have seen the lift: the estimate follows it.
+        s["kf_th"] = th
+        return True, ""
+
+    def set_params(self, params: RobotParams) -> tuple[bool, str]:
+        """Change parameters live. LOOP_RATE, SIM_PHYS_HZ, SIM_GYR_BIAS0 and KF_P0 are
+        stored but take effect only in a new Robot (the reason lists them)."""
+        old = to_values(self._active)
+        new = to_values(params)
+        deferred = sorted(n for n in RESTART_PARAMS if new[n] != old[n])
+        keep = {
+            f.name: getattr(self._active, f.name)
+            for f in dataclasses.fields(RobotParams)
+            if f.metadata["param"].name in RESTART_PARAMS
+        }
+        self._params = params
+        self._active = dataclasses.replace(params, **keep)
+        self._prm = pack_params(self._active)
+        if deferred:
+            return True, f"{', '.join(deferred)}: takes effect at restart"
+        return True, ""
+
+    # ------------------------------------------------------------ reading
+    def pop_events(self) -> list[tuple[int, str]]:
+        """Events since the last call, as (MAV_SEVERITY, STATUSTEXT text)."""
+        return [(sev, text) for _, sev, text in self.pop_timed_events()]
+
+    def pop_timed_events(self) -> list[tuple[int, int, str]]:
+        """Events since the last call, as (time_usec, MAV_SEVERITY, text)."""
+        out, self._events = self._events, []
+        return out
+
+    @property
+    def mode(self) -> BalanceMode:
+        """The current operating mode."""
+        return BalanceMode(int(self._st[0]["mode"]))
+
+    @property
+    def time_usec(self) -> int:
+        """Time since boot, microseconds (of the next tick)."""
+        return int(self._st[0]["tick"]) * 1_000_000 // self._active.loop_rate_hz
+
+    @property
+    def ticks(self) -> int:
+        """Control ticks run since boot."""
+        return int(self._st[0]["tick"])
+
+    @property
+    def params(self) -> RobotParams:
+        """The parameters as last set (restart-only ones may not be in force yet)."""
+        return self._params
+
+    @property
+    def active_params(self) -> RobotParams:
+        """The parameters in force."""
+        return self._active
+
+    @property
+    def release_time_s(self) -> float | None:
+        """When the motors engaged after the start-up hold (s since boot), if they have."""
+        tick_ = int(self._st[0]["release_tick"])
+        return None if tick_ < 0 else tick_ / self._active.loop_rate_hz
+
+    def state(self) -> dict[str, float]:
+        """A snapshot of the whole state record (plant truth, estimate, references ...)."""
+        s = self._st[0]
+        return {name: float(s[name]) for name in STATE_DTYPE.names or ()}
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """Outcome of :func:`run_batch`, one entry per robot (arrays of shape (n,))."""
+
+    theta_rad: NDArray[np.float64]
+    theta_dot_rad_s: NDArray[np.float64]
+    x_m: NDArray[np.float64]
+    x_dot_m_s: NDArray[np.float64]
+    max_abs_theta_rad: NDArray[np.float64]
+    """Largest true |pitch| after the motors engaged."""
+    fell: NDArray[np.bool_]
+    """The tilt failsafe tripped (or the true tilt went beyond FS_TILT)."""
+    fell_time_s: NDArray[np.float64]
+    """When the failsafe tripped (s since boot); NaN if it did not."""
+    mode: NDArray[np.int64]
+    robot_steps: int
+    """Robots x control ticks simulated."""
+
+
+def run_batch(
+    params: RobotParams,
+    *,
+    duration_s: float,
+    seeds: Sequence[int] | NDArray[np.integer[Any]] | None = None,
+    theta0_rad: ArrayLike | None = None,
+    x0_m: ArrayLike = 0.0,
+    start: Start = "balance",
+) -> BatchResult:
+    """Run many independent robots for ``duration_s`` s (from boot), on all cores.
+
+    The number of robots is the length of ``seeds`` or of ``theta0_rad`` (the other is
+    broadcast; seeds default to 0, 1, ...). Robot ``i`` follows exactly the path of
+    ``Robot(params, seeds[i], theta0_rad=theta0_rad[i], x0=x0_m[i], start=start)``.
+    """
+    th0 = np.atleast_1d(np.asarray(0.0 if theta0_rad is None else theta0_rad, dtype=np.float64))
+    n = len(seeds) if seeds is not None else th0.shape[0]
+    seed_list = list(range(n)) if seeds is None else [int(v) for v in seeds]
+    th0 = np.broadcast_to(th0, (n,)).copy()
+    xs = np.broadcast_to(np.asarray(x0_m, dtype=np.float64), (n,)).copy()
+    for t, x in zip(th0, xs, strict=True):
+        _check_start(float(t), float(x), start)
+    if not (math.isfinite(duration_s) and duration_s >= 0.0):
+        raise SettingError(f"duration {duration_s!r} s must be a finite number >= 0")
+    n_ticks = round(duration_s * params.loop_rate_hz)
+    st = new_state(params, 0.0, 0.0, held=True, n=n)
+    st["th"] = th0
+    st["x"] = xs
+    if start == "balance":
+        st["mode"] = M_STARTUP
+        st["hold_left"] = round(params.kf_hold_s * params.loop_rate_hz)
+    prm = pack_params(params)
+    ev = np.zeros((0, 4))
+    tel = np.zeros(0, TEL_DTYPE)
+    rngs = [np.random.default_rng(sd) for sd in seed_list] if params.sim_noise else []
+    chunk = max(1, _NOISE_CHUNK_VALUES // max(1, n * N_NOISE))
+    done = 0
+    while done < n_ticks:
+        m = min(chunk, n_ticks - done)
+        if rngs:
+            noise = np.empty((n, m, N_NOISE))
+            for i, rng in enumerate(rngs):
+                rng.standard_normal(out=noise[i])
+        else:
+            noise = np.zeros((1, 0, N_NOISE))
+        _run_many(st, prm, noise, ev, tel, m)
+        done += m
+    fell_tick = st["fell_tick"].astype(np.int64)
+    fell = (fell_tick >= 0) | (st["max_abs_th"] > math.radians(params.fs_tilt_deg))
+    fell_time = np.where(fell_tick >= 0, fell_tick / params.loop_rate_hz, np.nan)
+    return BatchResult(
+        theta_rad=st["th"].copy(),
+        theta_dot_rad_s=st["thd"].copy(),
+        x_m=st["x"].copy(),
+        x_dot_m_s=st["xd"].copy(),
+        max_abs_theta_rad=st["max_abs_th"].copy(),
+        fell=np.asarray(fell, dtype=np.bool_),
+        fell_time_s=fell_time.astype(np.float64),
+        mode=st["mode"].astype(np.int64),
+        robot_steps=n * n_ticks,
+    )

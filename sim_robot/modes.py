@@ -1,0 +1,467 @@
+"""Mode machine, reference shaping and failsafes.
+
+Modes (:class:`protocol.messages.BalanceMode`):
+
+- IDLE: motors off. A robot built with ``start="idle"`` sits on its stand (held) until
+  ``balance``; one stopped while balancing falls over.
+- STARTUP: motors off and the robot held still for KF_HOLD s while the filter converges
+  (restarted as at boot: angle 0, bias 0, covariance KF_P0) and the gyro bias is
+  averaged; then the bias estimate is set to that average and the robot is released
+  into BALANCE at the position where it stands.
+- BALANCE: hold position (a moving reference brakes to a stop at DRV_ACCEL first).
+- DRIVE: the position reference moves at the commanded speed, reached at DRV_ACCEL;
+  with a distance it stops there (trapezoidal profile), then BALANCE.
+- GOTO: the same shaped profile to a set position, then BALANCE.
+- PITCH: the paper's theta_ref mode, position loop off. On the DC motors a speed guard
+  (DRV_SPEED_MAX) brakes to a stop, since the motors would otherwise run out of torque.
+- MANUAL: the RF remote: stick x -> speed x DRV_SPEED, stick r -> yaw rate r TRN_RATE.
+- FALLEN: tilt beyond FS_TILT; motors cut at once. Balance needs |pitch| < FS_UPRIGHT.
+
+Turning (a yaw reference moving at TRN_RATE or the commanded rate) combines with every
+motor mode. Losing the ground station (armed by a first heartbeat, then silence longer
+than FS_GCS_TIMEOUT) stops DRIVE, GOTO and MANUAL and holds balance.
+
+The per-tick machine (:func:`update_modes`) is compiled; the commands are plain Python
+functions on a state record (they run once per command, not per tick). Events are
+(tick, code, a, b) rows; :func:`event_text` turns them into STATUSTEXT.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Final
+
+from protocol.messages import BalanceMode, Severity
+from sim_robot._jit import njit
+from sim_robot.controller import is_motor_mode
+from sim_robot.layout import (
+    DEG,
+    M_BALANCE,
+    M_DRIVE,
+    M_FALLEN,
+    M_GOTO,
+    M_IDLE,
+    M_MANUAL,
+    M_PITCH,
+    M_STARTUP,
+    REF_POSITION,
+    REF_VELOCITY,
+    YAW_ANGLE,
+    YAW_HOLD,
+    YAW_RATE,
+)
+from sim_robot.params import RobotParams
+
+EV_FALLEN: Final = 1
+EV_RELEASED: Final = 2
+EV_GCS_LOST: Final = 3
+EV_GCS_BACK: Final = 4
+EV_ARRIVED: Final = 5
+EV_SPEED_GUARD: Final = 6
+EV_DRIVE_DONE: Final = 7
+EV_TURN_DONE: Final = 8
+
+
+@njit
+def emit(s: Any, ev: Any, code: int, a: float, b: float) -> None:
+    """Record event ``code`` with values ``a``, ``b`` in ``ev`` (shape (cap, 4)) if room."""
+    n = s.n_ev
+    if n < ev.shape[0]:
+        ev[n, 0] = s.tick
+        ev[n, 1] = code
+        ev[n, 2] = a
+        ev[n, 3] = b
+    s.n_ev = n + 1
+
+
+@njit
+def _holds_position(mode: int) -> bool:
+    return mode in (M_BALANCE, M_DRIVE, M_GOTO, M_MANUAL)
+
+
+@njit
+def brake_to_hold(s: Any) -> None:
+    """Switch to BALANCE, braking the position reference to a stop where it is.
+
+    From a mode without a position reference (pitch) the reference starts at the robot's
+    own position and speed, so the switch is smooth."""
+    if not _holds_position(s.mode):
+        s.x_ref = s.x_h
+        s.v_ref = s.v_h
+    s.ref_kind = REF_VELOCITY
+    s.ref_v_tgt = 0.0
+    s.mode = M_BALANCE
+
+
+@njit
+def release(s: Any, ev: Any) -> None:
+    """End of the start-up hold: calibrated bias in, robot let go, BALANCE where it stands."""
+    s.held = 0.0
+    if s.cal_n > 0.0:
+        s.kf_b = s.cal_sum / s.cal_n
+    s.mode = M_BALANCE
+    s.x_ref = s.x_h
+    s.v_ref = 0.0
+    s.ref_kind = REF_VELOCITY
+    s.ref_v_tgt = 0.0
+    s.yaw_ref = s.yaw_h
+    s.yaw_v = 0.0
+    s.yaw_kind = YAW_HOLD
+    s.z1 = 0.0
+    s.rot_i = 0.0
+    s.release_tick = s.tick
+    emit(s, ev, EV_RELEASED, s.kf_b / DEG, s.cal_n)
+
+
+@njit
+def shape_position(s: Any, p: Any) -> bool:
+    """Advance the position reference (x_ref, v_ref) by one tick; True on arrival.
+
+    Velocity target: v_ref moves toward it at DRV_ACCEL. Position target: the speed that
+    can still stop in time, capped at the commanded speed (a trapezoid). The stopping
+    speed is the discrete one (steps of a dt down to zero cover a dt^2 n (n + 1) / 2),
+    not sqrt(2 a d), so the profile lands on the target without a late speed jump."""
+    dt = p.dt
+    a = p.drv_accel
+    dv_max = a * dt
+    if s.ref_kind == REF_POSITION:
+        d = s.ref_x_tgt - s.x_ref
+        v_stop = 0.5 * (math.sqrt(dv_max * dv_max + 8.0 * a * abs(d)) - dv_max)
+        v_des = math.copysign(min(s.ref_vmax, v_stop), d)
+    else:
+        d = 0.0
+        v_des = s.ref_v_tgt
+    s.v_ref += min(max(v_des - s.v_ref, -dv_max), dv_max)
+    step = s.v_ref * dt
+    landing = step * d >= 0.0 and abs(step) >= abs(d)
+    if s.ref_kind == REF_POSITION and (landing or (abs(d) < 1e-9 and abs(s.v_ref) <= dv_max)):
+        # The last step lands on the target (or it is already there, to a nanometre).
+        s.x_ref = s.ref_x_tgt
+        s.v_ref = 0.0
+        s.ref_kind = REF_VELOCITY
+        s.ref_v_tgt = 0.0
+        return True
+    s.x_ref += step
+    return False
+
+
+@njit
+def shape_yaw(s: Any, p: Any) -> bool:
+    """Advance the yaw reference by one tick; True when a turn by an angle completes."""
+    dt = p.dt
+    if s.yaw_kind == YAW_ANGLE:
+        d = s.yaw_tgt - s.yaw_ref
+        step = s.yaw_rmax * dt
+        if abs(d) <= step:
+            s.yaw_ref = s.yaw_tgt
+            s.yaw_v = 0.0
+            s.yaw_kind = YAW_HOLD
+            return True
+        s.yaw_ref += math.copysign(step, d)
+        s.yaw_v = math.copysign(s.yaw_rmax, d)
+    elif s.yaw_kind == YAW_RATE:
+        s.yaw_v = s.yaw_rmax
+        s.yaw_ref += s.yaw_v * dt
+    else:
+        s.yaw_v = 0.0
+    return False
+
+
+@njit
+def update_modes(s: Any, p: Any, ev: Any) -> None:
+    """One tick of the mode machine: GCS watchdog, tilt failsafe, start-up hold and
+    calibration, reference shaping. Runs after the estimator, before the controller."""
+    dt = p.dt
+    # Ground-station watchdog.
+    if s.gcs_cont > 0.5:
+        s.gcs_age = 0.0
+    else:
+        s.gcs_age += dt
+    lost = s.gcs_armed > 0.5 and s.gcs_age > p.fs_gcs_timeout
+    if lost and s.gcs_lost < 0.5:
+        s.gcs_lost = 1.0
+        emit(s, ev, EV_GCS_LOST, s.gcs_age, 0.0)
+        if s.mode == M_DRIVE or s.mode == M_GOTO or s.mode == M_MANUAL:
+            brake_to_hold(s)
+            s.yaw_kind = YAW_HOLD
+    elif not lost and s.gcs_lost > 0.5:
+        s.gcs_lost = 0.0
+        emit(s, ev, EV_GCS_BACK, 0.0, 0.0)
+
+    # Tilt failsafe: cut the motors this very tick.
+    if is_motor_mode(s.mode) and abs(s.kf_th) > p.fs_tilt:
+        s.mode = M_FALLEN
+        if s.fell_tick < 0:
+            s.fell_tick = s.tick
+        emit(s, ev, EV_FALLEN, abs(s.kf_th) / DEG, p.fs_tilt / DEG)
+
+    if s.mode == M_STARTUP:
+        s.cal_sum += s.gyr_p
+        s.cal_n += 1.0
+        s.hold_left -= 1
+        if s.hold_left <= 0:
+            release(s, ev)
+        return
+
+    mode = s.mode
+    if _holds_position(mode):
+        if mode == M_MANUAL:
+            s.ref_kind = REF_VELOCITY
+            s.ref_v_tgt = s.man_x * p.drv_speed
+            s.yaw_kind = YAW_RATE
+            s.yaw_rmax = s.man_r * p.trn_rate
+        arrived = shape_position(s, p)
+        if arrived and mode == M_GOTO:
+            s.mode = M_BALANCE
+            emit(s, ev, EV_ARRIVED, s.x_ref, 0.0)
+        elif arrived and mode == M_DRIVE:
+            s.mode = M_BALANCE
+            emit(s, ev, EV_DRIVE_DONE, s.x_ref, 0.0)
+        elif (
+            mode == M_DRIVE and s.ref_kind == REF_VELOCITY
+            and s.ref_v_tgt == 0.0 and s.v_ref == 0.0
+        ):
+            s.mode = M_BALANCE
+    elif mode == M_PITCH:
+        # No position loop: the reference follows the robot, ready for a smooth switch.
+        s.x_ref = s.x_h
+        s.v_ref = s.v_h
+        if p.mot_model > 0.5 and abs(s.v_h) > p.drv_speed_max:
+            emit(s, ev, EV_SPEED_GUARD, s.v_h, p.drv_speed_max)
+            brake_to_hold(s)
+
+    if is_motor_mode(s.mode):
+        if shape_yaw(s, p):
+            emit(s, ev, EV_TURN_DONE, s.yaw_ref / DEG, 0.0)
+    else:
+        s.yaw_ref = s.yaw_h
+        s.yaw_v = 0.0
+        s.yaw_kind = YAW_HOLD
+        s.x_ref = s.x_h
+        s.v_ref = 0.0
+
+
+# ---------------------------------------------------------------- commands (Python)
+Reply = tuple[bool, str]
+
+_MOTOR_MODES: Final = frozenset({M_BALANCE, M_DRIVE, M_GOTO, M_PITCH, M_MANUAL})
+
+
+def _mode_name(mode: int) -> str:
+    return BalanceMode(int(mode)).name
+
+
+def _tilt_deg(s: Any) -> float:
+    return abs(float(s["kf_th"])) / DEG
+
+
+def _need_motor_mode(s: Any) -> str:
+    """'' when the robot is balancing, else why a motion command is refused."""
+    mode = int(s["mode"])
+    if mode in _MOTOR_MODES:
+        return ""
+    if mode == M_STARTUP:
+        return f"starting up: balancing in {int(s['hold_left'])} ticks"
+    return f"not balancing (mode {_mode_name(mode)}): send balance first"
+
+
+def _continue_reference(s: Any) -> None:
+    """Start a shaped motion from the current reference, or from the robot if none."""
+    if int(s["mode"]) not in (M_BALANCE, M_DRIVE, M_GOTO, M_MANUAL):
+        s["x_ref"] = s["x_h"]
+        s["v_ref"] = s["v_h"]
+
+
+def cmd_balance(s: Any, params: RobotParams) -> Reply:
+    """Stand up and hold balance (from idle/fallen), or brake and hold (while moving)."""
+    mode = int(s["mode"])
+    tilt = _tilt_deg(s)
+    if mode == M_STARTUP:
+        return True, ""
+    if mode in _MOTOR_MODES:
+        # Brake to a stop and hold there; a turn stops where the yaw reference is.
+        _continue_reference(s)
+        s["ref_kind"] = REF_VELOCITY
+        s["ref_v_tgt"] = 0.0
+        s["mode"] = M_BALANCE
+        s["yaw_kind"] = YAW_HOLD
+        return True, ""
+    if mode == M_FALLEN and tilt >= params.fs_upright_deg:
+        return False, (
+            f"fallen: tilt {tilt:.0f} deg; stand it up within FS_UPRIGHT"
+            f" {params.fs_upright_deg:g} deg first"
+        )
+    if tilt >= params.fs_tilt_deg:
+        return False, (
+            f"tilt {tilt:.0f} deg beyond FS_TILT {params.fs_tilt_deg:g}: stand it up first"
+        )
+    s["cal_sum"] = 0.0
+    s["cal_n"] = 0.0
+    s["z1"] = 0.0
+    s["rot_i"] = 0.0
+    if float(s["held"]) > 0.5:
+        # On the stand: hold while the filter converges and the gyro is calibrated. The
+        # filter restarts as at boot (a fall may have left it far off).
+        s["mode"] = M_STARTUP
+        s["hold_left"] = round(params.kf_hold_s * params.loop_rate_hz)
+        p0 = params.kf_p0 * DEG**2
+        s["kf_th"] = 0.0
+        s["kf_b"] = 0.0
+        s["p00"] = p0
+        s["p01"] = 0.0
+        s["p11"] = p0
+    else:
+        # Already free (caught while tipping over): no hold is possible, engage now.
+        s["mode"] = M_BALANCE
+        s["x_ref"] = s["x_h"]
+        s["v_ref"] = 0.0
+        s["ref_kind"] = REF_VELOCITY
+        s["ref_v_tgt"] = 0.0
+        s["yaw_ref"] = s["yaw_h"]
+        s["yaw_kind"] = YAW_HOLD
+        s["release_tick"] = s["tick"]
+    return True, ""
+
+
+def cmd_stop(s: Any) -> Reply:
+    """Motors off. A fallen robot stays FALLEN; a start-up is abandoned."""
+    if int(s["mode"]) != M_FALLEN:
+        s["mode"] = M_IDLE
+    s["mot_en"] = 0.0
+    return True, ""
+
+
+def _speed_check(speed: float, params: RobotParams) -> str:
+    if not math.isfinite(speed):
+        return f"speed {speed} is not a finite number"
+    if abs(speed) > params.drv_speed_max_m_s:
+        return f"speed {abs(speed):g} m/s > DRV_SPEED_MAX {params.drv_speed_max_m_s:g}"
+    return ""
+
+
+def cmd_drive(s: Any, params: RobotParams, speed_m_s: float, distance_m: float) -> Reply:
+    """Drive at ``speed_m_s`` (signed); with ``distance_m`` > 0 stop after that distance."""
+    why = _need_motor_mode(s) or _speed_check(speed_m_s, params)
+    if not why and not (math.isfinite(distance_m) and distance_m >= 0.0):
+        why = f"distance {distance_m} must be a finite number >= 0"
+    if why:
+        return False, why
+    _continue_reference(s)
+    if distance_m > 0.0 and speed_m_s != 0.0:
+        s["ref_kind"] = REF_POSITION
+        s["ref_x_tgt"] = float(s["x_ref"]) + math.copysign(distance_m, speed_m_s)
+        s["ref_vmax"] = abs(speed_m_s)
+    else:
+        s["ref_kind"] = REF_VELOCITY
+        s["ref_v_tgt"] = speed_m_s
+    s["mode"] = M_DRIVE
+    return True, ""
+
+
+def cmd_goto(s: Any, params: RobotParams, x_m: float, speed_m_s: float, step: bool) -> Reply:
+    """Go to ``x_m`` along the shaped profile (``step``: jump the reference, as in the
+    paper's simulation)."""
+    speed = params.drv_speed_m_s if speed_m_s == 0.0 else abs(speed_m_s)
+    why = _need_motor_mode(s) or _speed_check(speed, params)
+    if not why and not math.isfinite(x_m):
+        why = f"position {x_m} is not a finite number"
+    if why:
+        return False, why
+    _continue_reference(s)
+    if step:
+        s["x_ref"] = x_m
+        s["v_ref"] = 0.0
+        s["ref_kind"] = REF_VELOCITY
+        s["ref_v_tgt"] = 0.0
+        s["mode"] = M_BALANCE
+    else:
+        s["ref_kind"] = REF_POSITION
+        s["ref_x_tgt"] = x_m
+        s["ref_vmax"] = speed
+        s["mode"] = M_GOTO
+    return True, ""
+
+
+def cmd_turn(s: Any, params: RobotParams, angle_deg: float, rate_deg_s: float) -> Reply:
+    """Turn by ``angle_deg`` (positive left) at ``rate_deg_s`` (0: TRN_RATE)."""
+    why = _need_motor_mode(s)
+    if not why and not (math.isfinite(angle_deg) and math.isfinite(rate_deg_s)):
+        why = "angle and rate must be finite numbers"
+    if not why and not 0.0 <= rate_deg_s <= 720.0:
+        why = f"rate {rate_deg_s:g} deg/s outside 0 .. 720"
+    if not why and int(s["mode"]) == M_MANUAL:
+        why = "manual control owns the yaw: leave manual first"
+    if why:
+        return False, why
+    rate = params.trn_rate_deg_s if rate_deg_s == 0.0 else rate_deg_s
+    s["yaw_kind"] = YAW_ANGLE
+    s["yaw_tgt"] = float(s["yaw_ref"]) + angle_deg * DEG
+    s["yaw_rmax"] = rate * DEG
+    return True, ""
+
+
+def cmd_pitch(s: Any, params: RobotParams, pitch_deg: float) -> Reply:
+    """Track ``pitch_deg`` with the position loop off (the paper's theta_ref mode)."""
+    why = _need_motor_mode(s)
+    limit = min(30.0, params.fs_tilt_deg)
+    if not why and not (math.isfinite(pitch_deg) and abs(pitch_deg) < limit):
+        why = f"pitch {pitch_deg:g} deg outside -{limit:g} .. {limit:g}"
+    if why:
+        return False, why
+    s["pitch_cmd"] = pitch_deg * DEG
+    s["mode"] = M_PITCH
+    return True, ""
+
+
+def cmd_manual(s: Any, x: float, r: float) -> Reply:
+    """RF remote sticks: ``x`` forward, ``r`` yaw (left positive), each -1 .. 1."""
+    why = _need_motor_mode(s)
+    if not why and not (math.isfinite(x) and math.isfinite(r) and abs(x) <= 1.0 and abs(r) <= 1.0):
+        why = f"sticks ({x:g}, {r:g}) outside -1 .. 1"
+    if why:
+        return False, why
+    _continue_reference(s)
+    s["man_x"] = x
+    s["man_r"] = r
+    s["mode"] = M_MANUAL
+    return True, ""
+
+
+def cmd_push(s: Any, force_n: float, duration_s: float) -> Reply:
+    """Simulator only: push the body's centre of mass with ``force_n`` for ``duration_s``."""
+    if not (math.isfinite(force_n) and abs(force_n) <= 10_000.0):
+        return False, f"force {force_n:g} N outside -10000 .. 10000"
+    if not (math.isfinite(duration_s) and 0.0 < duration_s <= 60.0):
+        return False, f"duration {duration_s:g} s outside 0 .. 60 (exclusive of 0)"
+    s["push_f"] = force_n
+    s["push_t"] = duration_s
+    return True, ""
+
+
+# ---------------------------------------------------------------- events
+def _deg_text(a: float) -> str:
+    """Whole degrees, or tenths when a whole number would hide the difference (45.3)."""
+    return f"{a:.0f}" if abs(a - round(a)) < 0.05 else f"{a:.1f}"
+
+
+def event_text(code: int, a: float, b: float) -> tuple[int, str]:
+    """(MAV_SEVERITY, STATUSTEXT) of an event row's code and values."""
+    if code == EV_FALLEN:
+        return int(Severity.CRITICAL), f"fallen: tilt {_deg_text(a)} deg > FS_TILT {b:g}"
+    if code == EV_RELEASED:
+        return int(Severity.INFO), f"balancing: gyro bias {a:.3f} deg/s from {b:.0f} samples"
+    if code == EV_GCS_LOST:
+        return int(Severity.WARNING), f"GCS lost: no heartbeat for {a:.1f} s, holding balance"
+    if code == EV_GCS_BACK:
+        return int(Severity.INFO), "GCS link regained"
+    if code == EV_ARRIVED:
+        return int(Severity.INFO), f"goto: arrived at x {a:.2f} m"
+    if code == EV_SPEED_GUARD:
+        return int(Severity.WARNING), (
+            f"pitch: speed {abs(a):.2f} m/s > DRV_SPEED_MAX {b:g}, braking"
+        )
+    if code == EV_DRIVE_DONE:
+        return int(Severity.INFO), f"drive: distance covered, holding at x {a:.2f} m"
+    if code == EV_TURN_DONE:
+        return int(Severity.INFO), f"turn: done, yaw {a:.0f} deg"
+    return int(Severity.DEBUG), f"event {code} ({a:g}, {b:g})"

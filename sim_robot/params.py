@@ -1,0 +1,340 @@
+"""The robot's parameter table, declared once.
+
+Every field of :class:`RobotParams` is a MAVLink parameter made with
+:func:`protocol.params.param`: its name (ArduPilot style, at most 16 characters), default,
+unit, range and description feed the parameter protocol, ``sim params``, ``--set`` and
+the log's metadata. Values are validated on construction through
+:func:`protocol.params.from_values`.
+
+Groups:
+
+- ``BAL_`` backstepping balance law, eqs. (20)-(31), Table IV gains.
+- ``POS_`` PD position loop (cascade onto the pitch reference, or the paper's additive
+  torque form); ``ROT_`` PI rotation loop (plus the damping a frictionless model needs).
+- ``KF_`` the tilt Kalman filter, in the paper's units (degrees), and its start-up hold
+  and acceleration compensation.
+- ``MDL_`` the model the controller believes; ``SIM_`` the simulated plant and its
+  sensors; ``MOT_`` the motors and driver.
+- ``DRV_``/``TRN_`` reference shaping, ``FS_`` failsafes, ``LOOP_RATE``, ``TEL_`` rates.
+
+Parameters that only take effect when a robot is built (they size the loop or set the
+initial state): ``LOOP_RATE``, ``SIM_PHYS_HZ``, ``SIM_GYR_BIAS0`` and ``KF_P0``. Every
+other one can change while the robot runs (:meth:`sim_robot.lockstep.Robot.set_params`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from protocol.errors import ParamError
+from protocol.params import ParamSpec, param, specs_of
+
+#: Parameters read only when a robot is built; a live change waits for a restart.
+RESTART_PARAMS: frozenset[str] = frozenset({"LOOP_RATE", "SIM_PHYS_HZ", "SIM_GYR_BIAS0", "KF_P0"})
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """The robot's parameters (controller, filter, plant, motors, modes, failsafes).
+
+    Field names carry the unit; the MAVLink name, range and meaning are in each field's
+    declaration (``PARAM_SPECS``).
+    """
+
+    # --- Backstepping balance controller (eqs. 20-31, Table IV) ---
+    bal_k1: float = param(
+        "BAL_K1", 110.5, "1/s", 0.01, 1000.0, "Backstepping gain k1 on the pitch error e1"
+    )
+    bal_k2: float = param(
+        "BAL_K2", 21.4, "1/s", 0.0, 1000.0, "Backstepping gain k2 on the rate error e2"
+    )
+    bal_c1: float = param(
+        "BAL_C1", 3.0, "1/s^2", 0.0, 1000.0, "Backstepping gain c1 on the pitch error integral z1"
+    )
+
+    # --- Position loop ---
+    pos_kp: float = param(
+        "POS_KP",
+        60.0,
+        "deg/m",
+        0.0,
+        1000.0,
+        "Position P gain: deg of pitch reference per m (cascade), N.m per m (additive)",
+    )
+    pos_kd: float = param(
+        "POS_KD",
+        7.5,
+        "deg.s/m",
+        0.0,
+        1000.0,
+        "Position D gain: deg per m/s (cascade), N.m per m/s (additive)",
+    )
+    pos_mode: int = param(
+        "POS_MODE",
+        1,
+        "enum",
+        0,
+        1,
+        "Position loop form: 0 additive torque (paper), 1 cascade onto the pitch reference",
+        kind="int",
+    )
+    pos_max_pitch_deg: float = param(
+        "POS_MAX_PITCH",
+        10.0,
+        "deg",
+        0.5,
+        30.0,
+        "Cascade: clip of the pitch reference the position loop may ask for",
+    )
+
+    # --- Rotation loop ---
+    rot_kp: float = param(
+        "ROT_KP", 47.5, "N.m/rad", 0.0, 1000.0, "Rotation P gain on the yaw error"
+    )
+    rot_ki: float = param(
+        "ROT_KI", 5.0, "N.m/rad/s", 0.0, 1000.0, "Rotation I gain on the yaw error integral"
+    )
+    rot_kd: float = param(
+        "ROT_KD",
+        2.0,
+        "N.m.s/rad",
+        0.0,
+        100.0,
+        "Rotation damping on the yaw rate error (the model has no tyre scrub to damp yaw)",
+    )
+
+    # --- Kalman filter (the paper's units: degrees) ---
+    kf_q_angle: float = param(
+        "KF_Q_ANGLE", 0.001, "deg^2/s", 1e-9, 10.0, "Filter process noise of the angle"
+    )
+    kf_q_bias: float = param(
+        "KF_Q_BIAS", 0.004, "deg^2/s^3", 1e-9, 10.0, "Filter process noise of the gyro bias"
+    )
+    kf_r: float = param(
+        "KF_R", 0.15, "deg^2", 1e-9, 100.0, "Filter measurement noise of the accelerometer angle"
+    )
+    kf_p0: float = param(
+        "KF_P0", 1.0, "deg^2", 0.0, 1000.0, "Initial filter covariance (times the identity)"
+    )
+    kf_comp: int = param(
+        "KF_COMP",
+        1,
+        "bool",
+        0,
+        1,
+        "Remove the robot's own acceleration (encoders, gyro lever arm) from the accelerometer",
+        kind="int",
+    )
+    kf_comp_tc_s: float = param(
+        "KF_COMP_TC",
+        0.01,
+        "s",
+        0.0,
+        0.1,
+        "Low-pass time constant on the compensated specific force (encoder quantisation)",
+    )
+    kf_hold_s: float = param(
+        "KF_HOLD",
+        1.0,
+        "s",
+        0.0,
+        10.0,
+        "Start-up hold: motors off while the filter converges and the gyro bias is averaged",
+    )
+
+    # --- The controller's model of the robot (Table III) ---
+    mdl_mw_kg: float = param("MDL_MW", 0.5, "kg", 0.01, 50.0, "Model: mass of one wheel")
+    mdl_mb_kg: float = param("MDL_MB", 7.0, "kg", 0.1, 500.0, "Model: mass of the body")
+    mdl_r_m: float = param("MDL_R", 0.07, "m", 0.01, 1.0, "Model: wheel radius")
+    mdl_l_m: float = param("MDL_L", 0.3, "m", 0.01, 3.0, "Model: axle to body centre of mass")
+    mdl_d_m: float = param("MDL_D", 0.41, "m", 0.05, 3.0, "Model: distance between the wheels")
+    mdl_g_m_s2: float = param("MDL_G", 9.8, "m/s^2", 1.0, 30.0, "Model: gravity")
+    mdl_imu_h_m: float = param(
+        "MDL_IMU_H", 0.15, "m", -1.0, 1.0, "Model: IMU height above the axle"
+    )
+    mdl_printed: int = param(
+        "MDL_PRINTED",
+        0,
+        "bool",
+        0,
+        1,
+        "Controller uses the paper's printed f1, f2, g1 (1) or the correct model (0)",
+        kind="int",
+    )
+
+    # --- Simulated plant ---
+    sim_mw_kg: float = param("SIM_MW", 0.5, "kg", 0.01, 50.0, "Plant: mass of one wheel")
+    sim_mb_kg: float = param("SIM_MB", 7.0, "kg", 0.1, 500.0, "Plant: mass of the body")
+    sim_r_m: float = param("SIM_R", 0.07, "m", 0.01, 1.0, "Plant: wheel radius")
+    sim_l_m: float = param("SIM_L", 0.3, "m", 0.01, 3.0, "Plant: axle to body centre of mass")
+    sim_d_m: float = param("SIM_D", 0.41, "m", 0.05, 3.0, "Plant: distance between the wheels")
+    sim_g_m_s2: float = param("SIM_G", 9.8, "m/s^2", 1.0, 30.0, "Plant: gravity")
+    sim_jyaw_kgm2: float = param(
+        "SIM_JYAW", 0.0846, "kg.m^2", 0.001, 100.0, "Plant: body yaw inertia (0.35 x 0.15 m box)"
+    )
+    sim_floor_deg: float = param(
+        "SIM_FLOOR_TILT",
+        75.0,
+        "deg",
+        10.0,
+        90.0,
+        "Plant: tilt at which the fallen body rests on the floor",
+    )
+    sim_push_h_m: float = param(
+        "SIM_PUSH_H",
+        0.3,
+        "m",
+        0.0,
+        2.0,
+        "Plant: height above the axle at which a push acts (0.3: the body's centre of mass)",
+    )
+    sim_phys_hz: int = param(
+        "SIM_PHYS_HZ", 1000, "Hz", 1000, 20000, "Physics rate (RK4 substeps)", kind="int"
+    )
+
+    # --- Simulated sensors ---
+    sim_imu_h_m: float = param(
+        "SIM_IMU_H", 0.15, "m", -1.0, 1.0, "Plant: IMU height above the axle"
+    )
+    sim_noise: int = param(
+        "SIM_NOISE", 1, "bool", 0, 1, "Sensor noise on (1) or off (0)", kind="int"
+    )
+    sim_acc_noise: float = param(
+        "SIM_ACC_NOISE",
+        0.066,
+        "m/s^2",
+        0.0,
+        10.0,
+        "Accelerometer white noise, std per sample and axis",
+    )
+    sim_gyr_noise: float = param(
+        "SIM_GYR_NOISE", 0.003, "rad/s", 0.0, 1.0, "Gyro white noise, std per sample"
+    )
+    sim_gyr_bias0: float = param(
+        "SIM_GYR_BIAS0", 0.01, "rad/s", -1.0, 1.0, "Gyro pitch bias at power-on"
+    )
+    sim_gyr_rw: float = param(
+        "SIM_GYR_RW",
+        0.0002,
+        "rad/s/sqrt(s)",
+        0.0,
+        1.0,
+        "Gyro bias random walk (applied with SIM_NOISE)",
+    )
+    sim_enc_cpr: int = param(
+        "SIM_ENC_CPR",
+        40000,
+        "counts/rev",
+        16,
+        10_000_000,
+        "Encoder counts per wheel revolution (2000 per motor revolution, 20:1 gear)",
+        kind="int",
+    )
+
+    # --- Motors and driver ---
+    mot_model: int = param(
+        "MOT_MODEL",
+        1,
+        "enum",
+        0,
+        1,
+        "Actuators: 0 ideal torque, 1 DC motor with driver limits",
+        kind="int",
+    )
+    mot_kt: float = param(
+        "MOT_KT",
+        0.0637,
+        "N.m/A",
+        0.001,
+        10.0,
+        "Motor torque constant (= back-EMF constant, V.s/rad)",
+    )
+    mot_ra_ohm: float = param("MOT_RA", 2.67, "ohm", 0.01, 100.0, "Motor armature resistance")
+    mot_imax_a: float = param("MOT_IMAX", 4.5, "A", 0.1, 100.0, "Driver current limit per motor")
+    mot_gear: float = param("MOT_GEAR", 20.0, "ratio", 1.0, 1000.0, "Gear ratio, motor to wheel")
+    mot_eff: float = param("MOT_EFF", 0.8, "fraction", 0.1, 1.0, "Gear efficiency")
+    mot_vsup_v: float = param("MOT_VSUP", 24.0, "V", 1.0, 100.0, "Supply voltage")
+
+    # --- Reference shaping ---
+    drv_speed_m_s: float = param(
+        "DRV_SPEED", 0.3, "m/s", 0.01, 3.0, "Default drive/goto speed (and manual full stick)"
+    )
+    drv_speed_max_m_s: float = param(
+        "DRV_SPEED_MAX",
+        0.8,
+        "m/s",
+        0.05,
+        3.0,
+        "Largest speed a command may ask for; pitch-mode speed guard",
+    )
+    drv_accel_m_s2: float = param(
+        "DRV_ACCEL", 0.5, "m/s^2", 0.01, 10.0, "Acceleration limit of the position reference"
+    )
+    trn_rate_deg_s: float = param(
+        "TRN_RATE", 45.0, "deg/s", 1.0, 720.0, "Default turn rate (and manual full stick)"
+    )
+
+    # --- Failsafes ---
+    fs_tilt_deg: float = param(
+        "FS_TILT", 45.0, "deg", 5.0, 89.0, "Tilt beyond which the motors are cut (fallen)"
+    )
+    fs_gcs_timeout_s: float = param(
+        "FS_GCS_TIMEOUT",
+        3.0,
+        "s",
+        0.5,
+        60.0,
+        "Ground-station silence after which driving stops and balance holds",
+    )
+    fs_upright_deg: float = param(
+        "FS_UPRIGHT",
+        10.0,
+        "deg",
+        1.0,
+        45.0,
+        "How upright a fallen robot must be before balance is accepted",
+    )
+
+    # --- Loop and telemetry ---
+    loop_rate_hz: int = param(
+        "LOOP_RATE",
+        200,
+        "Hz",
+        100,
+        1000,
+        "Control loop rate: sensors, filter, controller",
+        kind="int",
+    )
+    tel_state_hz: float = param(
+        "TEL_STATE_HZ", 0.0, "Hz", 0.0, 1000.0, "BALANCE_STATE rate (0: the loop rate)"
+    )
+    tel_truth_hz: float = param(
+        "TEL_TRUTH_HZ", 50.0, "Hz", 0.0, 1000.0, "BALANCE_TRUTH rate (0: off)"
+    )
+    tel_sens_hz: float = param(
+        "TEL_SENS_HZ", 0.0, "Hz", 0.0, 1000.0, "BALANCE_SENSORS rate (0: off)"
+    )
+    tel_att_hz: float = param(
+        "TEL_ATT_HZ",
+        10.0,
+        "Hz",
+        0.0,
+        100.0,
+        "ATTITUDE, LOCAL_POSITION_NED and SYS_STATUS rate (0: off)",
+    )
+
+    def __post_init__(self) -> None:
+        # Ranges are per parameter; these relations span two of them.
+        if self.fs_upright_deg > self.fs_tilt_deg:
+            raise ParamError(
+                f"FS_UPRIGHT {self.fs_upright_deg:g} deg must not exceed"
+                f" FS_TILT {self.fs_tilt_deg:g} deg"
+            )
+        if self.drv_speed_m_s > self.drv_speed_max_m_s:
+            raise ParamError(
+                f"DRV_SPEED {self.drv_speed_m_s:g} m/s must not exceed DRV_SPEED_MAX"
+                f" {self.drv_speed_max_m_s:g} m/s"
+            )
+
+
+PARAM_SPECS: list[ParamSpec] = specs_of(RobotParams)

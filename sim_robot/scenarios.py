@@ -1,0 +1,254 @@
+"""The paper's figures as lockstep scenarios.
+
+``fig11``..``fig14`` are the paper's simulations: ideal actuators, no sensor noise,
+Table IV gains. ``fig15``..``fig18`` are its experiments, on the DC motors of design
+notes section 3 with sensor noise.
+
+Time line of every scenario: the robot boots on its stand at ``theta0`` with the balance
+command given (``start="balance"``), is held for KF_HOLD s (the start-up hold: the filter
+converges, the gyro bias is averaged), then released. **The scenario's t = 0 is that
+release, when the motors engage**: the scenario's command (pitch reference, position
+reference) is given then, a push comes ``push_at_s`` later, ``duration_s`` counts from it,
+and the metrics measure settling from it. The telemetry's ``time_usec`` still counts
+from boot (the hold is in the log).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+from typing import Any, Literal
+
+from protocol.params import from_values
+from sim_robot.errors import SettingError, UnknownScenarioError
+from sim_robot.layout import Telemetry, concat_telemetry
+from sim_robot.lockstep import Robot
+from sim_robot.params import RobotParams
+
+Actuators = Literal["ideal", "realistic"]
+
+
+@dataclass(frozen=True)
+class ScenarioSettings:
+    """What a scenario does. Angles in degrees, positions in metres, times in seconds
+    from the release (the end of the start-up hold)."""
+
+    actuators: Actuators
+    noise: bool
+    duration_s: float
+    theta0_deg: float = 0.0
+    x_ref: float | None = None
+    """Position reference given at release (None: hold where released)."""
+    shaped: bool = False
+    """Reach x_ref along the speed/acceleration-limited profile (else a step)."""
+    pitch_ref_deg: float | None = None
+    """Pitch reference with the position loop off (the paper's theta_ref mode)."""
+    push_force_n: float = 0.0
+    push_duration_s: float = 0.0
+    push_at_s: float = 0.0
+    overrides: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
+    """Parameter overrides of the scenario itself (MAVLink names)."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named scenario: the paper's figure it reproduces and its settings."""
+
+    name: str
+    description: str
+    settings: ScenarioSettings
+
+
+SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
+    s.name: s
+    for s in (
+        Scenario(
+            "fig11",
+            "equilibrium from a small tilt, theta0 = 5 deg (ideal actuators, no noise)",
+            ScenarioSettings("ideal", False, 10.0, theta0_deg=5.0),
+        ),
+        Scenario(
+            "fig12",
+            "equilibrium from a large tilt, theta0 = 25 deg (ideal actuators, no noise)",
+            ScenarioSettings("ideal", False, 25.0, theta0_deg=25.0),
+        ),
+        Scenario(
+            "fig13",
+            "pitch reference theta_ref = 5 deg, position loop off (ideal actuators, no noise)",
+            ScenarioSettings("ideal", False, 5.0, pitch_ref_deg=5.0),
+        ),
+        Scenario(
+            "fig14",
+            "move to x_ref = 2 m, a step (ideal actuators, no noise)",
+            ScenarioSettings("ideal", False, 40.0, x_ref=2.0),
+        ),
+        Scenario(
+            "fig15",
+            "equilibrium for 60 s (DC motors, sensor noise)",
+            ScenarioSettings("realistic", True, 60.0),
+        ),
+        Scenario(
+            "fig16",
+            "a sharp push (250 N for 10 ms at the top of the body), position loop off"
+            " (DC motors, sensor noise)",
+            ScenarioSettings(
+                "realistic", True, 8.0, pitch_ref_deg=0.0,
+                push_force_n=250.0, push_duration_s=0.01, push_at_s=2.0,
+                # A push at the centre of mass mostly rolls the robot away; at the top of
+                # the 0.6 m body it tilts it.
+                overrides=MappingProxyType({"SIM_PUSH_H": 0.6}),
+            ),
+        ),
+        Scenario(
+            "fig17",
+            "move forward to x_ref = 0.8 m, shaped reference (DC motors, sensor noise)",
+            ScenarioSettings("realistic", True, 15.0, x_ref=0.8, shaped=True),
+        ),
+        Scenario(
+            "fig18",
+            "move back to x_ref = -0.4 m, shaped reference (DC motors, sensor noise)",
+            ScenarioSettings("realistic", True, 15.0, x_ref=-0.4, shaped=True),
+        ),
+    )
+})
+"""The scenarios by name (read-only)."""
+
+
+@dataclass(frozen=True)
+class ScenarioRun:
+    """A finished scenario run."""
+
+    scenario: Scenario
+    settings: ScenarioSettings
+    """The settings in force (the scenario's, with the caller's overrides)."""
+    params: RobotParams
+    telemetry: Telemetry
+    events: list[tuple[int, int, str]]
+    """(time_usec since boot, MAV_SEVERITY, text)."""
+    metrics: dict[str, Any]
+    """:func:`analysis.metrics.control_metrics` of the run (times from the release)."""
+    seed: int
+    release_time_s: float
+    """When the motors engaged (s since boot): the scenario's t = 0."""
+
+
+def get_scenario(name: str) -> Scenario:
+    """The scenario called ``name``, or UnknownScenarioError listing the valid names."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise UnknownScenarioError(
+            f"unknown scenario {name!r}; valid names: {', '.join(SCENARIOS)}"
+        ) from None
+
+
+def _settings(
+    base: ScenarioSettings,
+    theta0_deg: float | None,
+    x_ref: float | None,
+    pitch_ref_deg: float | None,
+    duration: float | None,
+    actuators: str | None,
+) -> ScenarioSettings:
+    if x_ref is not None and pitch_ref_deg is not None:
+        raise SettingError("give either a position reference or a pitch reference, not both")
+    s = base
+    if actuators is not None:
+        if actuators not in ("ideal", "realistic"):
+            raise SettingError(f"actuators must be 'ideal' or 'realistic', not {actuators!r}")
+        s = replace(s, actuators=actuators)  # type: ignore[arg-type]
+    if theta0_deg is not None:
+        if not (math.isfinite(theta0_deg) and abs(theta0_deg) < 89.0):
+            raise SettingError(f"theta0 {theta0_deg!r} deg must be finite and within -89 .. 89")
+        s = replace(s, theta0_deg=theta0_deg)
+    if x_ref is not None:
+        if not math.isfinite(x_ref):
+            raise SettingError(f"x_ref {x_ref!r} m is not a finite number")
+        s = replace(s, x_ref=x_ref, pitch_ref_deg=None)
+    if pitch_ref_deg is not None:
+        if not math.isfinite(pitch_ref_deg):
+            raise SettingError(f"pitch_ref {pitch_ref_deg!r} deg is not a finite number")
+        s = replace(s, pitch_ref_deg=pitch_ref_deg, x_ref=None)
+    if duration is not None:
+        if not (math.isfinite(duration) and 0.0 < duration <= 3600.0):
+            raise SettingError(f"duration {duration!r} s must be within 0 .. 3600")
+        s = replace(s, duration_s=duration)
+    return s
+
+
+def scenario_params(settings: ScenarioSettings, overrides: Mapping[str, float]) -> RobotParams:
+    """The parameters of a scenario run: defaults, the scenario's own overrides, its
+    actuators and noise, then the caller's overrides (which win). Raises ParamError."""
+    values: dict[str, float] = dict(settings.overrides)
+    values["MOT_MODEL"] = 1.0 if settings.actuators == "realistic" else 0.0
+    values["SIM_NOISE"] = 1.0 if settings.noise else 0.0
+    values.update({k.upper(): v for k, v in overrides.items()})
+    return from_values(RobotParams, values)
+
+
+def run_scenario(
+    name: str,
+    *,
+    overrides: Mapping[str, float] | None = None,
+    theta0_deg: float | None = None,
+    x_ref: float | None = None,
+    pitch_ref_deg: float | None = None,
+    duration: float | None = None,
+    actuators: str | None = None,
+    seed: int = 0,
+) -> ScenarioRun:
+    """Run scenario ``name`` in lockstep, as fast as the machine allows.
+
+    Keyword arguments override the scenario's settings: ``overrides`` (MAVLink parameter
+    name -> value, validated: ParamError with the range), ``theta0_deg``, ``x_ref`` (m),
+    ``pitch_ref_deg`` (position loop off), ``duration`` (s after the release),
+    ``actuators`` ("ideal" or "realistic"), ``seed`` (noise).
+
+    Raises UnknownScenarioError (listing the valid names), SettingError, ParamError.
+    """
+    from analysis.metrics import control_metrics
+
+    scenario = get_scenario(name)
+    settings = _settings(scenario.settings, theta0_deg, x_ref, pitch_ref_deg, duration, actuators)
+    params = scenario_params(settings, overrides or {})
+    rate = params.loop_rate_hz
+    robot = Robot(params, seed, theta0_rad=math.radians(settings.theta0_deg), start="balance")
+
+    parts: list[Telemetry] = []
+    hold_ticks = round(params.kf_hold_s * rate)
+    # The release happens in the last hold tick; the command follows at the next one.
+    parts.append(robot.run(max(1, hold_ticks)))
+    release = robot.release_time_s
+    if release is None:
+        raise SettingError(f"{name}: the robot did not engage after the start-up hold")
+    if settings.pitch_ref_deg is not None:
+        _expect(robot.pitch(settings.pitch_ref_deg), name)
+    elif settings.x_ref is not None:
+        _expect(robot.goto(settings.x_ref, step=not settings.shaped), name)
+    total = round(settings.duration_s * rate)
+    push_tick = round(settings.push_at_s * rate) if settings.push_duration_s > 0.0 else -1
+    done = 0
+    if 0 <= push_tick < total:
+        parts.append(robot.run(push_tick))
+        _expect(robot.push(settings.push_force_n, settings.push_duration_s), name)
+        done = push_tick
+    parts.append(robot.run(total - done))
+    telemetry = concat_telemetry(parts)
+    return ScenarioRun(
+        scenario=scenario,
+        settings=settings,
+        params=params,
+        telemetry=telemetry,
+        events=robot.pop_timed_events(),
+        metrics=control_metrics(telemetry, params),
+        seed=seed,
+        release_time_s=release,
+    )
+
+
+def _expect(reply: tuple[bool, str], name: str) -> None:
+    ok, why = reply
+    if not ok:
+        raise SettingError(f"{name}: command refused: {why}")

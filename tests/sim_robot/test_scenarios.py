@@ -1,0 +1,72 @@
+"""Scenario table, settings and bad input: clear errors that list the choices or range."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from protocol.errors import ParamError
+from sim_robot.errors import SettingError, SimError, UnknownScenarioError
+from sim_robot.scenarios import SCENARIOS, run_scenario
+
+
+def test_the_papers_figures_are_all_there() -> None:
+    assert list(SCENARIOS) == [f"fig{n}" for n in range(11, 19)]
+    for name, scenario in SCENARIOS.items():
+        assert scenario.name == name and scenario.description
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            scenario.settings.duration_s = 1.0  # type: ignore[misc]
+    for name in ("fig11", "fig12", "fig13", "fig14"):
+        s = SCENARIOS[name].settings
+        assert s.actuators == "ideal" and not s.noise
+    for name in ("fig15", "fig16", "fig17", "fig18"):
+        s = SCENARIOS[name].settings
+        assert s.actuators == "realistic" and s.noise
+
+
+def test_unknown_scenario_lists_the_valid_names() -> None:
+    with pytest.raises(UnknownScenarioError) as err:
+        run_scenario("fig99")
+    assert isinstance(err.value, SimError)
+    assert str(err.value) == (
+        "unknown scenario 'fig99'; valid names:"
+        " fig11, fig12, fig13, fig14, fig15, fig16, fig17, fig18"
+    )
+
+
+def test_unknown_parameter_and_out_of_range_value_are_refused() -> None:
+    with pytest.raises(ParamError, match="unknown parameter 'POS_KQ'; did you mean POS_KP"):
+        run_scenario("fig11", overrides={"POS_KQ": 1.0})
+    with pytest.raises(ParamError, match=r"LOOP_RATE: 5000 is outside the range 100 \.\. 1000 Hz"):
+        run_scenario("fig11", overrides={"LOOP_RATE": 5000})
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "text"),
+    [
+        ({"actuators": "magic"}, "actuators must be 'ideal' or 'realistic'"),
+        ({"x_ref": 1.0, "pitch_ref_deg": 2.0}, "either a position reference or a pitch reference"),
+        ({"duration": -1.0}, "duration"),
+        ({"theta0_deg": 95.0}, "theta0"),
+    ],
+)
+def test_bad_settings_are_refused(kwargs: dict, text: str) -> None:
+    with pytest.raises(SettingError, match=text):
+        run_scenario("fig11", **kwargs)
+
+
+def test_overrides_reach_the_run_and_time_starts_at_the_release() -> None:
+    run = run_scenario(
+        "fig13", overrides={"kf_r": 0.2}, actuators="realistic", pitch_ref_deg=3.0, duration=1.0
+    )
+    assert run.params.kf_r == 0.2 and run.params.mot_model == 1 and run.params.sim_noise == 0
+    assert run.settings.pitch_ref_deg == 3.0
+    rate = run.params.loop_rate_hz
+    assert run.release_time_s == pytest.approx(run.params.kf_hold_s - 1 / rate)
+    assert run.metrics["t0_s"] == pytest.approx(run.release_time_s)
+    n_rows = len(run.telemetry["BALANCE_STATE"]["time_usec"])
+    assert n_rows == round((run.params.kf_hold_s + 1.0) * rate)
+    json.dumps(run.metrics)  # JSON-serialisable as sim scenario --json prints it
+    assert any("balancing" in text for _, _, text in run.events)
