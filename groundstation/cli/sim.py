@@ -51,9 +51,14 @@ def scenarios(
 @report_errors
 def params(
     as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
+    markdown: Annotated[bool, typer.Option("--markdown", help="Print a Markdown table.")] = False,
 ) -> None:
     """List the robot's parameters with units, defaults, ranges and descriptions."""
     from sim_robot.params import PARAM_SPECS
+
+    if markdown:
+        typer.echo(params_markdown())
+        return
 
     if as_json:
         rows = [
@@ -74,6 +79,18 @@ def params(
     for s in PARAM_SPECS:
         rng = f"{s.minimum:g} .. {s.maximum:g}"
         typer.echo(f"{s.name:<16} {s.default:>10g} {s.unit:<8} {rng:<22} {s.description}")
+
+
+def params_markdown() -> str:
+    """The parameter table as Markdown (the README's copy is checked against it)."""
+    from sim_robot.params import PARAM_SPECS
+
+    lines = ["| name | default | unit | range | description |", "|---|---|---|---|---|"]
+    for s in PARAM_SPECS:
+        unit = s.unit or "-"
+        rng = f"{s.minimum:g} .. {s.maximum:g}"
+        lines.append(f"| `{s.name}` | {s.default:g} | {unit} | {rng} | {s.description} |")
+    return "\n".join(lines)
 
 
 @app.command("scenario")
