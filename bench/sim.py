@@ -10,7 +10,12 @@ speeds are given as ratios to references measured in this same run:
 - the many-robots rate in robot-steps/s (one robot-step = one control tick with its
   physics substeps), against the single-robot compiled path. Goal: >= 1M/s;
 - the same tick interpreted by plain Python (numba disabled, in a subprocess), the
-  reference the compiled paths are measured against.
+  reference the compiled paths are measured against;
+- the lockstep real-time factor with the on-board MCAP log written (goal >= 100x), as a
+  ratio to the same run without the log;
+- the real-time robot's loop period error at 200 Hz while it streams its telemetry to a
+  ground station over loopback UDP, read from its own BALANCE_LOOP reports (goal: p99
+  <= 1 ms), beside a bare timer loop's error measured the same way.
 
 The first call of each compiled entry point loads it from numba's cache (or compiles it);
 every measurement warms up first, so compile time is not in the figures.
@@ -110,6 +115,105 @@ def interpreted_tick_rate(ticks: int = 400) -> dict[str, float]:
     return result
 
 
+def lockstep_with_log(sim_seconds: float = 60.0) -> dict[str, float]:
+    """Real-time factor of a lockstep run that also writes the on-board MCAP log."""
+    import tempfile
+
+    from sim_robot.onboard_log import open_onboard_log
+
+    params = RobotParams()
+    rate = params.loop_rate_hz
+    ticks = round(sim_seconds * rate)
+    Robot(params, 0, start="balance").run(rate)  # warm-up
+    robot = Robot(params, 0, start="balance")
+    t0 = time.perf_counter()
+    robot.run(ticks)
+    sim_only = time.perf_counter() - t0
+    robot = Robot(params, 0, start="balance")
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        tel = robot.run(ticks)
+        with open_onboard_log(Path(tmp) / "bench.mcap", params, {"mode": "bench"}) as log:
+            log.write_columns(tel)
+        with_log = time.perf_counter() - t0
+        size = (Path(tmp) / "bench.mcap").stat().st_size
+    return {
+        "sim_seconds": sim_seconds,
+        "realtime_factor_with_log": sim_seconds / with_log,
+        "realtime_factor_without_log": sim_seconds / sim_only,
+        "log_bytes_per_sim_s": size / sim_seconds,
+    }
+
+
+def realtime_loop_error(seconds: float = 6.0) -> dict[str, float]:
+    """p99 loop period error of the real-time robot streaming to a ground station."""
+    import contextlib
+    import queue
+    import socket
+    import threading
+
+    import numpy as np
+
+    from protocol import messages as m
+    from protocol.client import Connection
+    from protocol.endpoint import Endpoint
+    from protocol.links import open_link
+    from sim_robot.realtime import RobotServer, run_loop
+
+    params = RobotParams()
+    Robot(params, 0).run(1)  # warm-up
+    link = open_link("udpin:127.0.0.1:0")
+    port = link.url.rsplit(":", 1)[1]
+    server = RobotServer(Robot(params, 0, start="balance"), Endpoint(link, 1, 1))
+    stop = threading.Event()
+    thread = threading.Thread(target=run_loop, args=(server,), kwargs={"stop": stop})
+    thread.start()
+    p99s: list[float] = []
+    frames = 0
+    try:
+        with Connection(f"udpout:127.0.0.1:{port}") as gcs:
+            gcs.wait_heartbeat(10)
+            every = gcs.subscribe()
+            loop = gcs.subscribe(m.BalanceLoop)
+            end = time.monotonic() + seconds
+            while time.monotonic() < end:
+                with contextlib.suppress(queue.Empty):
+                    p99s.append(loop.get(0.5).msg.period_err_p99)
+                frames += len(every.drain())
+    finally:
+        stop.set()
+        thread.join(10)
+        link.close()
+    p99s = p99s[1:]  # the first window holds the connection's start
+    # Reference: a bare loop waiting the same way (select on an idle socket) with no work.
+    period = 1.0 / params.loop_rate_hz
+    errs = []
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as idle:
+        idle.bind(("127.0.0.1", 0))
+        import selectors
+
+        sel = selectors.DefaultSelector()
+        sel.register(idle, selectors.EVENT_READ)
+        deadline = last = time.monotonic()
+        for _ in range(round(seconds * params.loop_rate_hz)):
+            now = time.monotonic()
+            while now < deadline:
+                sel.select(deadline - now)
+                now = time.monotonic()
+            errs.append(abs((now - last) - period))
+            last = now
+            deadline += period
+        sel.close()
+    bare = float(np.percentile(errs[1:], 99)) * 1e6
+    return {
+        "windows": len(p99s),
+        "p99_us_median_window": float(np.median(p99s)) if p99s else float("nan"),
+        "p99_us_worst_window": max(p99s) if p99s else float("nan"),
+        "bare_timer_p99_us": bare,
+        "frames_per_s_to_gcs": frames / seconds,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="shorter runs")
@@ -137,6 +241,22 @@ def main(argv: list[str] | None = None) -> int:
     base = interp["ticks_per_s"]
     print(f"  one-robot compiled path          : {single['single_robot_steps_per_s'] / base:9.0f}x")
     print(f"  many-robots path                 : {batch['robot_steps_per_s'] / base:9.0f}x")
+
+    logged = lockstep_with_log(60.0 * scale)
+    print("lockstep, one robot, writing the on-board MCAP log:")
+    print(f"  real-time factor, with log       : {logged['realtime_factor_with_log']:9.0f}x"
+          "   (goal >= 100x)")
+    print(f"  ratio to the same run, no log    : "
+          f"{logged['realtime_factor_with_log'] / logged['realtime_factor_without_log']:9.2f}")
+    print(f"  log size                         : {logged['log_bytes_per_sim_s'] / 1024:9.1f} KiB/s")
+
+    rt = realtime_loop_error(max(3.0, 6.0 * scale))
+    print("real-time robot at 200 Hz, streaming to a ground station over loopback UDP:")
+    print(f"  period error p99, median window  : {rt['p99_us_median_window']:9.0f} us"
+          "   (goal <= 1000 us)")
+    print(f"  period error p99, worst window   : {rt['p99_us_worst_window']:9.0f} us")
+    print(f"  bare timer loop p99 (reference)  : {rt['bare_timer_p99_us']:9.0f} us")
+    print(f"  frames/s received by the GCS     : {rt['frames_per_s_to_gcs']:9.0f}")
     return 0
 
 

@@ -9,7 +9,8 @@ go through this module, so the layout cannot drift between them:
 - one channel per MAVLink message type, topic ``/mavlink/<MESSAGE_NAME>``, message
   encoding ``json``, schema encoding ``jsonschema``, fields named as in the dialect
   (a JSON message equals what a MAVLink decoder gives for the frame: float fields are
-  float32 values; NaN and infinities are written as ``null``);
+  float32 values, from the bulk column path with 9 significant digits, which give the
+  float32 back exactly; NaN and infinities are written as ``null``);
 - the frames exactly as received, when the writer has them, on ``/raw/mavlink``
   (base64 in JSON, with the peer they came from; the decoded message on its own channel
   carries the same MCAP ``sequence`` number as its raw frame);
@@ -245,9 +246,10 @@ class LogWriter:
 
         ``tables`` maps a message name to its columns (dialect field names; every table
         has a ``time_usec`` column, shape (n,)). Float columns are rounded to float32, as
-        the wire would carry them. Rows are written merged in time order.
+        the wire would carry them, and written with 9 significant digits, which give the
+        float32 back exactly. Rows are written merged in time order.
         """
-        prepared = []
+        prepared: list[tuple[list[int], int, list[bytes]]] = []
         for name, columns in tables.items():
             cls = self._classes.get(name)
             if cls is None:
@@ -255,38 +257,44 @@ class LogWriter:
             missing = [f for f in cls.fieldnames if f not in columns]
             if missing:
                 raise LogError(f"{name}: columns missing: {', '.join(missing)}")
-            channel = self._channel(name)
             names = list(cls.fieldnames)
-            cols = []
-            finite = True
+            cols: list[list[Any]] = []
+            formats = []
+            finite = np.ones(len(np.asarray(columns["time_usec"])), dtype=bool)
             for fname, ftype in zip(names, cls.fieldtypes, strict=True):
                 col = np.asarray(columns[fname])
                 if ftype.startswith("float"):
-                    col = col.astype(np.float32)
-                    finite = finite and bool(np.isfinite(col).all())
-                    cols.append(col.astype(np.float64).tolist())
+                    col32 = col.astype(np.float32)
+                    finite &= np.isfinite(col32)
+                    cols.append(col32.astype(np.float64).tolist())
+                    formats.append("%.9g")
                 else:
                     cols.append(col.astype(np.int64).tolist())
-            times = (np.asarray(columns["time_usec"], dtype=np.int64) * 1000).tolist()
-            template = "{" + ",".join(f'"{n}":%r' for n in names) + "}"
-            prepared.append(
-                (times, channel, names, list(zip(*cols, strict=True)), template, finite)
+                    formats.append("%d")
+            template = (
+                "{" + ",".join(f'"{n}":{f}' for n, f in zip(names, formats, strict=True)) + "}"
             )
-        # Merge by time: a k-way merge of already sorted tables.
-        order: list[tuple[int, int, int]] = []
-        for t_index, (times, *_rest) in enumerate(prepared):
-            order.extend((t, t_index, i) for i, t in enumerate(times))
-        order.sort()
-        add = self._writer.add_message
-        for t, t_index, i in order:
-            _times, channel, names, rows, template, finite = prepared[t_index]
-            row = rows[i]
-            if finite:
-                data = (template % row).encode()
+            rows = list(zip(*cols, strict=True))
+            if finite.all():
+                datas = [(template % row).encode() for row in rows]
             else:
-                data = encode_fields(dict(zip(names, row, strict=True)))
+                datas = [
+                    (template % row).encode()
+                    if ok
+                    else encode_fields(dict(zip(names, row, strict=True)))
+                    for row, ok in zip(rows, finite.tolist(), strict=True)
+                ]
+            times = (np.asarray(columns["time_usec"], dtype=np.int64) * 1000).tolist()
+            prepared.append((times, self._channel(name), datas))
+        # Merge the tables by time (each is already in time order).
+        order = sorted(
+            (t, k, i) for k, (times, _c, _d) in enumerate(prepared) for i, t in enumerate(times)
+        )
+        add = self._writer.add_message
+        for t, k, i in order:
+            _times, channel, datas = prepared[k]
             self._sequence += 1
-            add(channel, t, data, t, self._sequence)
+            add(channel, t, datas[i], t, self._sequence)
             self._after(t)
 
     def flush(self) -> None:
@@ -389,15 +397,21 @@ def _take_metadata(contents: LogContents, name: str, data: Mapping[str, str]) ->
 
 
 def columns(records: list[LogRecord], name: str) -> dict[str, np.ndarray]:
-    """The records of message ``name`` as columns (float64 or int64 arrays, shape (n,))."""
+    """The records of message ``name`` as columns, shape (n,): float64 for the dialect's
+    float fields (null becomes NaN), int64 for its integer fields, objects otherwise."""
     rows = [r.fields for r in records if r.name == name]
     if not rows:
         return {}
+    cls = message_classes().get(name)
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True)) if cls is not None else {}
     out: dict[str, np.ndarray] = {}
     for key in rows[0]:
         values = [row.get(key) for row in rows]
-        if all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+        ftype = types.get(key, "")
+        if ftype.startswith(("float", "double")) and "[" not in ftype:
+            out[key] = np.asarray([np.nan if v is None else v for v in values], dtype=np.float64)
+        elif ftype.startswith(("int", "uint")) and "[" not in ftype:
             out[key] = np.asarray(values, dtype=np.int64)
         else:
-            out[key] = np.asarray([np.nan if v is None else v for v in values], dtype=np.float64)
+            out[key] = np.asarray(values, dtype=object)
     return out

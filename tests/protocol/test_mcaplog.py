@@ -122,7 +122,8 @@ def test_columns_round_trip_as_float32() -> None:
         if key == "time_usec":
             assert (values == t).all()
         else:
-            assert np.array_equal(values, cols[key].astype(np.float32).astype(np.float64))
+            # 9 significant digits give the float32 back exactly.
+            assert np.array_equal(values.astype(np.float32), cols[key].astype(np.float32))
 
 
 def test_non_finite_values_become_null(tmp_path: Path) -> None:
