@@ -15,7 +15,7 @@ speeds are given as ratios to references measured in this same run:
   ratio to the same run without the log;
 - the real-time robot's loop period error at 200 Hz while it streams its telemetry to a
   ground station over loopback UDP, read from its own BALANCE_LOOP reports (goal: p99
-  <= 1 ms), beside a bare timer loop's error measured the same way.
+  <= 1 ms), beside the error of a bare loop that only sleeps to each deadline.
 
 The first call of each compiled entry point loads it from numba's cache (or compiles it);
 every measurement warms up first, so compile time is not in the figures.
@@ -149,7 +149,6 @@ def realtime_loop_error(seconds: float = 6.0) -> dict[str, float]:
     """p99 loop period error of the real-time robot streaming to a ground station."""
     import contextlib
     import queue
-    import socket
     import threading
 
     import numpy as np
@@ -185,25 +184,18 @@ def realtime_loop_error(seconds: float = 6.0) -> dict[str, float]:
         thread.join(10)
         link.close()
     p99s = p99s[1:]  # the first window holds the connection's start
-    # Reference: a bare loop waiting the same way (select on an idle socket) with no work.
+    # Reference: a bare loop on the same clock that only sleeps to each deadline.
     period = 1.0 / params.loop_rate_hz
     errs = []
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as idle:
-        idle.bind(("127.0.0.1", 0))
-        import selectors
-
-        sel = selectors.DefaultSelector()
-        sel.register(idle, selectors.EVENT_READ)
-        deadline = last = time.monotonic()
-        for _ in range(round(seconds * params.loop_rate_hz)):
+    deadline = last = time.monotonic()
+    for _ in range(round(seconds * params.loop_rate_hz)):
+        now = time.monotonic()
+        if now < deadline:
+            time.sleep(deadline - now)
             now = time.monotonic()
-            while now < deadline:
-                sel.select(deadline - now)
-                now = time.monotonic()
-            errs.append(abs((now - last) - period))
-            last = now
-            deadline += period
-        sel.close()
+        errs.append(abs((now - last) - period))
+        last = now
+        deadline += period
     bare = float(np.percentile(errs[1:], 99)) * 1e6
     return {
         "windows": len(p99s),

@@ -46,6 +46,8 @@ from sim_robot.params import PARAM_SPECS, RobotParams
 Clock = Callable[[], float]
 
 LOG_BATCH_S: Final = 1.0
+FINE_WAIT_S: Final = 0.0015
+SPIN_S: Final = 0.0001
 STATS_PERIOD_S: Final = 1.0
 # Share of a serial link's bytes that BALANCE_STATE may take; the rest is for the others.
 SERIAL_STATE_SHARE: Final = 0.6
@@ -461,6 +463,7 @@ def run_loop(
     duration: float | None = None,
     stop: threading.Event | None = None,
     clock: Clock = time.monotonic,
+    sleep: Callable[[float], None] = time.sleep,
 ) -> None:
     """Run the control loop at LOOP_RATE until ``duration`` s pass or ``stop`` is set.
 
@@ -477,8 +480,16 @@ def run_loop(
         if duration is not None and now - start >= duration:
             break
         while now < deadline:
-            for peer, msg in server.endpoint.poll(deadline - now):
-                server.handle(peer, msg)
+            left = deadline - now
+            if left > FINE_WAIT_S:
+                # epoll waits in whole milliseconds, rounded up: poll for all but the last
+                # stretch, handling messages as they come ...
+                for peer, msg in server.endpoint.poll(left - FINE_WAIT_S):
+                    server.handle(peer, msg)
+            elif left > SPIN_S:
+                # ... sleep most of that stretch with the clock's own precision ...
+                sleep(left - SPIN_S)
+            # ... and spin the last few microseconds, which a sleep would overshoot.
             now = clock()
         tick_start = now
         for peer, msg in server.endpoint.poll(0.0):
