@@ -282,7 +282,8 @@ class RobotParams:
         "FS_GCS_TIMEOUT",
         3.0,
         "s",
-        0.5,
+        # Heartbeats come at 1 Hz: a shorter timeout would trip between two of them.
+        1.5,
         60.0,
         "Ground-station silence after which driving stops and balance holds",
     )

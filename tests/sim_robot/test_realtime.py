@@ -219,7 +219,7 @@ def test_losing_the_ground_station_while_driving_stops_the_robot(
     serve: Callable[..., Served],
 ) -> None:
     port = free_port()
-    robot = serve("--listen", f"udpin:127.0.0.1:{port}", "--set", "FS_GCS_TIMEOUT=1")
+    robot = serve("--listen", f"udpin:127.0.0.1:{port}", "--set", "FS_GCS_TIMEOUT=2")
     with Connection(f"udpout:127.0.0.1:{port}") as gcs:
         gcs.wait_heartbeat(SERVE_WAIT_S)
         assert gcs.command(m.Cmd.BALANCE).accepted
@@ -227,8 +227,9 @@ def test_losing_the_ground_station_while_driving_stops_the_robot(
         assert gcs.command(m.Cmd.DRIVE, 0.3, 0.0).accepted
         wait_mode(gcs, m.BalanceMode.DRIVE)
         time.sleep(0.5)
-    # The ground station is gone: no more heartbeats. Give the robot time to notice.
-    time.sleep(4.0)
+    # The ground station is gone: no more heartbeats (they came at 1 Hz, well inside the
+    # 2 s timeout). Give the robot time to notice and to come to a stop.
+    time.sleep(5.0)
     robot.stop()
     _info, records = read_log(robot.log)
     state = columns(records, "BALANCE_STATE")
