@@ -6,6 +6,7 @@ a library function; validation lives in the ``Annotated`` signatures.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -70,4 +71,19 @@ def demo(
 
 
 def main() -> None:
-    app()
+    """The console script: usage errors too become one line on stderr."""
+    try:
+        code = app(standalone_mode=False)
+    except typer.Abort:
+        print("groundstation: aborted", file=sys.stderr)
+        sys.exit(1)
+    except typer.TyperException as exc:
+        format_message = getattr(exc, "format_message", None)
+        message = format_message() if format_message else str(exc)
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            # A group called without a command: its help, as usual.
+            print(message, file=sys.stderr)
+        else:
+            print(f"groundstation: error: {message} (see --help)", file=sys.stderr)
+        sys.exit(int(getattr(exc, "exit_code", 2)))
+    sys.exit(code if isinstance(code, int) else 0)

@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from groundstation.cli.context import DEFAULT_LISTEN
-from groundstation.errors import report_errors
+from groundstation.errors import GroundstationError, report_errors
 from protocol.params import parse_assignment
 
 app = typer.Typer(help="The simulated robot.", no_args_is_help=True)
@@ -25,6 +25,12 @@ SetOption = Annotated[
     list[str] | None,
     typer.Option("--set", help="Parameter override NAME=VALUE (repeatable); see `sim params`."),
 ]
+
+
+def check_output(path: Path | None) -> None:
+    """Refuse an output path whose folder does not exist, before any work is done."""
+    if path is not None and not path.resolve().parent.is_dir():
+        raise GroundstationError(f"cannot write {path}: no folder {path.parent}")
 
 
 def _overrides(assignments: list[str] | None) -> dict[str, float]:
@@ -123,6 +129,8 @@ def scenario(
     from sim_robot.onboard_log import write_scenario_log
     from sim_robot.scenarios import run_scenario
 
+    check_output(out)
+    check_output(plot)
     run = run_scenario(
         name,
         overrides=_overrides(set_),
@@ -175,6 +183,8 @@ def serve(
 ) -> None:
     """Run the real-time robot: control loop at LOOP_RATE, MAVLink endpoint, on-board log."""
     from sim_robot.realtime import ServeConfig, serve_forever
+
+    check_output(log)
 
     config = ServeConfig(
         listen=None if pty else listen,

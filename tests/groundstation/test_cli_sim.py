@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -126,3 +128,26 @@ def test_bad_input_is_one_clear_line(args: list[str], needle: str) -> None:
     assert len(lines) == 1, result.stderr
     assert lines[0].startswith("groundstation: error:") and needle in lines[0]
     assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["sim", "scenario", "fig11", "--actuators", "bogus"], "--actuators"),
+        (["sim", "scenario", "fig11", "--seed", "-1"], "--seed"),
+        (["sim", "scenario"], "name"),
+        (["sim", "scenario", "fig11", "--out", "/nonexistent-dir/x.mcap"], "/nonexistent-dir"),
+        (["nonsense-command"], "nonsense-command"),
+    ],
+)
+def test_console_script_usage_errors_are_one_line(args: list[str], needle: str) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode != 0
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0], proc.stderr
+    assert lines[0].startswith("groundstation: error:")
