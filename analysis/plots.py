@@ -52,6 +52,8 @@ def pitch_position_figure(
     if title:
         ax_pitch.set_title(title)
     path = Path(out)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    try:
+        fig.savefig(path, dpi=100)
+    finally:
+        plt.close(fig)
     return path

@@ -63,10 +63,7 @@ def _realtime_demo(recording: Path) -> None:
     loop = threading.Thread(target=run_loop, args=(server,), kwargs={"stop": stop}, daemon=True)
     loop.start()
     try:
-        with (
-            Connection(f"udpout:127.0.0.1:{port}") as gcs,
-            LogWriter(recording, source="groundstation demo", clock="unix") as rec,
-        ):
+        with Connection(f"udpout:127.0.0.1:{port}") as gcs:
             everything = gcs.subscribe()
             hb = gcs.wait_heartbeat(10)
             typer.echo(
@@ -74,22 +71,26 @@ def _realtime_demo(recording: Path) -> None:
             )
             params_seen = gcs.param_list()
             typer.echo(f"   {len(params_seen)} parameters listed")
+            with LogWriter(
+                recording, source="groundstation demo", clock="unix", params=params_seen
+            ) as rec:
 
-            def record_for(seconds: float) -> None:
-                end = time.monotonic() + seconds
-                while time.monotonic() < end:
-                    for item in everything.drain():
-                        rec.write(item.msg, int(item.time * 1e9))
-                    time.sleep(0.05)
+                def record_for(seconds: float) -> None:
+                    end = time.monotonic() + seconds
+                    while time.monotonic() < end:
+                        for item in everything.drain():
+                            raw = bytes(item.msg.get_msgbuf())
+                            rec.write(item.msg, int(item.time * 1e9), raw=raw, peer=str(item.peer))
+                        time.sleep(0.05)
 
-            typer.echo(f"   balance: {gcs.command(m.Cmd.BALANCE).describe()}")
-            record_for(2.0)
-            value = gcs.param_set("KF_R", 0.2)
-            typer.echo(f"   param set KF_R 0.2: verified {value:.6g}")
-            typer.echo(f"   goto 0.5 m: {gcs.command(m.Cmd.GOTO, 0.5).describe()}")
-            record_for(6.0)
-            typer.echo(f"   stop: {gcs.command(m.Cmd.STOP).describe()}")
-            record_for(0.5)
+                typer.echo(f"   balance: {gcs.command(m.Cmd.BALANCE).describe()}")
+                record_for(2.0)
+                value = gcs.param_set("KF_R", 0.2)
+                typer.echo(f"   param set KF_R 0.2: verified {value:.6g}")
+                typer.echo(f"   goto 0.5 m: {gcs.command(m.Cmd.GOTO, 0.5).describe()}")
+                record_for(6.0)
+                typer.echo(f"   stop: {gcs.command(m.Cmd.STOP).describe()}")
+                record_for(0.5)
             stats = list(gcs.stats().values())
     finally:
         stop.set()

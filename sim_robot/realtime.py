@@ -27,7 +27,7 @@ import numpy as np
 
 from protocol import messages as m
 from protocol.endpoint import Endpoint, allow_heartbeats_from_others
-from protocol.links import Link, Peer, open_link, open_pty_pair, parse_url
+from protocol.links import ROBOT_DEFAULT_URL, Link, Peer, open_link, open_pty_pair, parse_url
 from protocol.mcaplog import LogWriter
 from protocol.params import ParamTable, from_values, to_values
 from protocol.services import (
@@ -41,7 +41,7 @@ from protocol.services import (
 from protocol.signing import load_key
 from sim_robot.lockstep import Robot
 from sim_robot.onboard_log import open_onboard_log
-from sim_robot.params import PARAM_SPECS, RobotParams
+from sim_robot.params import PARAM_SPECS, RESTART_PARAMS, RobotParams
 
 Clock = Callable[[], float]
 
@@ -49,8 +49,12 @@ LOG_BATCH_S: Final = 1.0
 FINE_WAIT_S: Final = 0.0015
 SPIN_S: Final = 0.0001
 STATS_PERIOD_S: Final = 1.0
-# Share of a serial link's bytes that BALANCE_STATE may take; the rest is for the others.
-SERIAL_STATE_SHARE: Final = 0.6
+# Shares of a serial line's bytes (baud / 10 a second): the telemetry streams together,
+# and parameter listing; the rest is for heartbeats, replies and texts.
+SERIAL_TELEMETRY_SHARE: Final = 0.7
+SERIAL_PARAM_SHARE: Final = 0.15
+FRAME_OVERHEAD: Final = 12  # MAVLink 2 header and checksum
+SIGNATURE_LEN: Final = 13
 _INT_TYPES: Final = ("uint", "int")
 
 
@@ -58,7 +62,7 @@ _INT_TYPES: Final = ("uint", "int")
 class ServeConfig:
     """What ``sim serve`` was asked for. ``listen`` None means a new pty."""
 
-    listen: str | None = "udpin:127.0.0.1:14550"
+    listen: str | None = ROBOT_DEFAULT_URL
     overrides: Mapping[str, float] = field(default_factory=dict)
     log: Path | None = None
     key: Path | None = None
@@ -165,17 +169,20 @@ class RobotServer:
             system_id=own[0],
             component_id=own[1],
             text_ids=self._text_ids,
+            # A serial line gets one PARAM_VALUE at a time, paced in tick().
+            max_per_tick=1 if baud else 8,
         )
         self._register_commands()
-        self._intervals: dict[
-            int, float
-        ] = {}  # message id -> s (0 = off), from SET_MESSAGE_INTERVAL
+        # Message id -> s (0 = off), from SET_MESSAGE_INTERVAL.
+        self._intervals: dict[int, float] = {}
+        self._plan: dict[int, float] | None = None
         self._due: dict[int, float] = {}
+        self._notes: list[str] = []
+        self._param_due = clock()
         self._rows: list[Mapping[str, Mapping[str, np.ndarray]]] = []
         self._last_log_flush = clock()
         self._north = 0.0
         self._east = 0.0
-        self._last_state: Mapping[str, np.ndarray] | None = None
         self.stats = LoopStats(1.0 / robot.active_params.loop_rate_hz)
         self._next_stats = clock() + STATS_PERIOD_S
         self._loop_report = self.stats.report()
@@ -188,7 +195,9 @@ class RobotServer:
     def handle(self, peer: Peer, msg: m.Message) -> None:
         self.heartbeat.on_message(peer, msg)
         if isinstance(msg, m.Heartbeat):
-            if msg.type == m.MAV_TYPE_GCS:
+            # With signing on, an unsigned heartbeat passes (the spec lets other systems'
+            # heartbeats through) but must not keep the link-loss failsafe quiet.
+            if msg.type == m.MAV_TYPE_GCS and (not self.endpoint.signed or msg._signed):
                 self.robot.gcs_heartbeat()
         elif isinstance(msg, m.CommandLong):
             self.commands.on_message(peer, msg)
@@ -230,6 +239,8 @@ class RobotServer:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
 
     def _set_mode(self, c: m.CommandLong) -> tuple[m.Result, str]:
+        if not math.isfinite(c.param2):
+            return m.Result.DENIED, f"custom mode {c.param2} is not a number"
         mode = int(c.param2)
         if mode == m.BalanceMode.IDLE:
             return _result(self.robot.stop())
@@ -244,6 +255,8 @@ class RobotServer:
         )
 
     def _set_interval(self, c: m.CommandLong) -> tuple[m.Result, str]:
+        if not math.isfinite(c.param1):
+            return m.Result.DENIED, f"message id {c.param1} is not a number"
         msg_id = int(c.param1)
         if msg_id not in m.dialect.mavlink_map:
             return m.Result.DENIED, f"no message with id {msg_id}"
@@ -256,28 +269,14 @@ class RobotServer:
             self._intervals[msg_id] = us * 1e-6
         else:
             return m.Result.DENIED, f"interval {us:g} us: want -1, 0 or > 0"
+        self._plan = None
         return m.Result.ACCEPTED, ""
 
     def _request_message(self, c: m.CommandLong) -> tuple[m.Result, str]:
-        msg_id = int(c.param1)
-        if msg_id == m.Heartbeat.id:
-            status = self._own_status()
-            self._send(
-                m.Heartbeat(
-                    m.MAV_TYPE_GROUND_ROVER,
-                    m.MAV_AUTOPILOT_GENERIC,
-                    status.base_mode,
-                    status.custom_mode,
-                    status.system_status,
-                    3,
-                ),
-                None,
-            )
-        elif msg_id == m.BalanceLoop.id:
+        if math.isfinite(c.param1) and int(c.param1) == m.BalanceLoop.id:
             self._send(self._loop_message(), None)
-        else:
-            return m.Result.UNSUPPORTED, f"message {msg_id} cannot be requested"
-        return m.Result.ACCEPTED, ""
+            return m.Result.ACCEPTED, ""
+        return m.Result.UNSUPPORTED, f"message {c.param1:g} cannot be requested"
 
     # -- parameters ------------------------------------------------------------------------
 
@@ -287,9 +286,11 @@ class RobotServer:
 
     def _param_changed(self, name: str, value: float) -> None:
         params = from_values(RobotParams, {name: value}, base=self.robot.params)
-        _ok, note = self.robot.set_params(params)
-        if note:
-            self._statustext(m.Severity.NOTICE, note)
+        self.robot.set_params(params)
+        self._plan = None
+        if name in RESTART_PARAMS:
+            # Sent from tick(), after the PARAM_VALUE echo that confirms the set.
+            self._notes.append(f"{name} {value:g} stored: takes effect at restart")
         if self.log is not None:
             self.log.write(
                 m.ParamValue(
@@ -312,21 +313,37 @@ class RobotServer:
             if self.log is not None:
                 self.log.write(msg, self.robot.time_usec * 1000)
 
-    def _interval(self, msg_id: int, default_hz: float) -> float:
-        if msg_id in self._intervals:
-            return self._intervals[msg_id]
-        return 1.0 / default_hz if default_hz > 0 else 0.0
-
-    def _state_interval(self) -> float:
+    def plan(self) -> dict[int, float]:
+        """Each telemetry stream's interval (s; 0 = off): the TEL_ parameters, then
+        SET_MESSAGE_INTERVAL, then, on a serial line, all slowed alike to fit its share."""
+        if self._plan is not None:
+            return self._plan
         p = self.robot.active_params
-        if m.BalanceState.id in self._intervals:
-            return self._intervals[m.BalanceState.id]
-        period = 1.0 / p.tel_state_hz if p.tel_state_hz > 0 else 1.0 / p.loop_rate_hz
+
+        def every(hz: float) -> float:
+            return 1.0 / hz if hz > 0 else 0.0
+
+        plan = {
+            m.BalanceState.id: every(p.tel_state_hz) or 1.0 / p.loop_rate_hz,
+            m.BalanceTruth.id: every(p.tel_truth_hz),
+            m.BalanceSensors.id: every(p.tel_sens_hz),
+            m.Attitude.id: every(p.tel_att_hz),
+            m.LocalPositionNed.id: every(p.tel_att_hz),
+            m.SysStatus.id: every(p.tel_att_hz),
+        }
+        plan.update((k, v) for k, v in self._intervals.items() if k in plan)
         if self._baud:
-            # 10 bits a byte on the line; a signed frame is 13 bytes longer.
-            frame = 12 + 87 + (13 if self.endpoint.signed else 0)
-            period = max(period, frame / (SERIAL_STATE_SHARE * self._baud / 10.0))
-        return period
+            budget = SERIAL_TELEMETRY_SHARE * self._baud / 10.0
+            load = sum(self._frame_bytes(k) / dt for k, dt in plan.items() if dt > 0)
+            if load > budget:
+                plan = {k: dt * load / budget for k, dt in plan.items()}
+        self._plan = plan
+        return plan
+
+    def _frame_bytes(self, msg_id: int) -> int:
+        cls = m.dialect.mavlink_map[msg_id]
+        extra = SIGNATURE_LEN if self.endpoint.signed else 0
+        return FRAME_OVERHEAD + int(cls.unpacker.size) + extra
 
     def _is_due(self, msg_id: int, interval: float, now: float) -> bool:
         if interval <= 0:
@@ -348,30 +365,37 @@ class RobotServer:
         # Plane position from track speed and heading (yaw left-positive; NED east = right).
         self._north += v * math.cos(yaw) * dt
         self._east -= v * math.sin(yaw) * dt
+        plan = self.plan()
         sends: list[m.Message] = []
-        if self._is_due(m.BalanceState.id, self._state_interval(), now):
+        if self._is_due(m.BalanceState.id, plan[m.BalanceState.id], now):
             sends.append(message_from_columns(m.BalanceState, state, 0))
-        if self._is_due(m.BalanceTruth.id, self._interval(m.BalanceTruth.id, p.tel_truth_hz), now):
+        if self._is_due(m.BalanceTruth.id, plan[m.BalanceTruth.id], now):
             sends.append(message_from_columns(m.BalanceTruth, tel["BALANCE_TRUTH"], 0))
-        if self._is_due(
-            m.BalanceSensors.id, self._interval(m.BalanceSensors.id, p.tel_sens_hz), now
-        ):
+        if self._is_due(m.BalanceSensors.id, plan[m.BalanceSensors.id], now):
             sends.append(message_from_columns(m.BalanceSensors, tel["BALANCE_SENSORS"], 0))
-        if self._is_due(m.Attitude.id, self._interval(m.Attitude.id, p.tel_att_hz), now):
+        if self._is_due(m.Attitude.id, plan[m.Attitude.id], now):
             sends.append(self._attitude(state, tel["BALANCE_SENSORS"]))
-        if self._is_due(
-            m.LocalPositionNed.id, self._interval(m.LocalPositionNed.id, p.tel_att_hz), now
-        ):
+        if self._is_due(m.LocalPositionNed.id, plan[m.LocalPositionNed.id], now):
             sends.append(self._position(state))
-        if self._is_due(m.SysStatus.id, self._interval(m.SysStatus.id, p.tel_att_hz), now):
+        if self._is_due(m.SysStatus.id, plan[m.SysStatus.id], now):
             sends.append(self._sys_status())
         for msg in sends:
             self._send(msg, None)
         for _t, severity, text in self.robot.pop_timed_events():
             self._statustext(severity, text)
+        for note in self._notes:
+            self._statustext(m.Severity.INFO, note)
+        self._notes.clear()
         self.heartbeat.tick(now)
         self.commands.tick(now)
-        self.params.tick(now)
+        if now >= self._param_due:
+            self.params.tick(now)
+            if self._baud:
+                # One PARAM_VALUE per call on a serial line, paced to its share.
+                share = SERIAL_PARAM_SHARE * self._baud / 10.0
+                self._param_due = now + self._frame_bytes(m.ParamValue.id) / share
+            else:
+                self._param_due = now
         if now >= self._next_stats:
             self._next_stats = now + STATS_PERIOD_S
             self._loop_report = self.stats.report()
@@ -402,7 +426,8 @@ class RobotServer:
             int(state["time_usec"][0] // 1000),
             0.0,
             -float(state["pitch"][0]),
-            -float(state["yaw"][0]),
+            # ATTITUDE.yaw is -pi .. pi; the encoders' yaw counts whole turns.
+            math.remainder(-float(state["yaw"][0]), math.tau),
             0.0,
             -float(state["pitch_rate"][0]),
             -float(sensors["gyro_yaw"][0]),
@@ -511,7 +536,7 @@ def _open_endpoint(config: ServeConfig, key: bytes | None) -> tuple[Endpoint, st
     else:
         spec = parse_url(config.listen)
         link = open_link(spec)
-        where = spec.url
+        where = link.url  # with the port the system chose for port 0
         if spec.kind == "serial":
             baud = spec.baud
     accept = allow_heartbeats_from_others(m.ROBOT_SYSID) if key is not None else None

@@ -33,6 +33,18 @@ def check_output(path: Path | None) -> None:
         raise GroundstationError(f"cannot write {path}: no folder {path.parent}")
 
 
+FIGURE_FORMATS = (".png", ".pdf", ".svg")
+
+
+def check_figure(path: Path | None) -> None:
+    """Refuse a figure path matplotlib cannot write, before any work is done."""
+    check_output(path)
+    if path is not None and path.suffix.lower() not in FIGURE_FORMATS:
+        raise GroundstationError(
+            f"cannot write figure {path}: use one of {', '.join(FIGURE_FORMATS)}"
+        )
+
+
 def _overrides(assignments: list[str] | None) -> dict[str, float]:
     return dict(parse_assignment(a) for a in assignments or [])
 
@@ -130,7 +142,7 @@ def scenario(
     from sim_robot.scenarios import run_scenario
 
     check_output(out)
-    check_output(plot)
+    check_figure(plot)
     run = run_scenario(
         name,
         overrides=_overrides(set_),

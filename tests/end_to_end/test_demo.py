@@ -21,6 +21,9 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
         assert (out / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
     info, records = read_log(out / "recording.mcap")
     assert info.info["clock"] == "unix"
+    # Every message came with its frame, and the parameters listed are the metadata.
+    assert info.raw_frames == len(records)
+    assert info.params["BAL_K1"] == pytest.approx(110.5)
     state = columns(records, "BALANCE_STATE")
     # The robot was sent to 0.5 m and recorded getting there.
     assert state["x"][-1] == pytest.approx(0.5, abs=0.05)

@@ -119,6 +119,7 @@ def test_same_seed_same_log(tmp_path: Path) -> None:
         (["sim", "scenario", "fig11", "--set", "BAL_K1=nan"], "BAL_K1"),
         (["sim", "scenario", "fig11", "--set", "BAL_K1"], "NAME=VALUE"),
         (["sim", "scenario", "fig11", "--set", "LOOP_RATE=5000"], "100"),
+        (["sim", "scenario", "fig11", "--plot", "fig.notanimage"], ".png"),
     ],
 )
 def test_bad_input_is_one_clear_line(args: list[str], needle: str) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import re
+import select
 import signal
 import socket
 import subprocess
@@ -19,7 +20,9 @@ import pytest
 
 from protocol import messages as m
 from protocol.client import Connection
-from protocol.errors import CommandError
+from protocol.endpoint import Endpoint
+from protocol.errors import CommandError, ParamError
+from protocol.links import open_link
 from protocol.mcaplog import columns, read_log
 from protocol.signing import load_key, write_key
 
@@ -33,39 +36,37 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
 
 
 class Served:
-    """A `sim serve` process, stopped by its own handle."""
+    """A `sim serve` process, stopped by its own handle.
+
+    Its stderr goes to a file (a pipe nobody drains could fill and stall it); the banner
+    line on stdout is read with a deadline, so a robot that hangs fails the test.
+    """
 
     def __init__(self, args: list[str], tmp: Path):
-        self.log = tmp / "onboard.mcap"
-        cmd = [
-            sys.executable,
-            "-m",
-            "groundstation.cli",
-            "sim",
-            "serve",
-            "--log",
-            str(self.log),
-            *args,
-        ]
-        self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=dict(os.environ)
-        )
+        self.log = tmp / f"onboard-{len(list(tmp.glob('onboard-*')))}.mcap"
+        self.errors = tmp / f"{self.log.stem}.stderr"
+        cmd = [sys.executable, "-m", "groundstation.cli", "sim", "serve", "--log", str(self.log)]
+        with open(self.errors, "w") as err:
+            self.proc = subprocess.Popen(
+                [*cmd, *args], stdout=subprocess.PIPE, stderr=err, text=True, env=dict(os.environ)
+            )
         assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()
+        ready, _, _ = select.select([self.proc.stdout], [], [], SERVE_WAIT_S)
+        line = self.proc.stdout.readline() if ready else ""
         if not line:
-            _out, err = self.proc.communicate(timeout=10)
-            raise AssertionError(f"sim serve did not start: {err}")
+            self.stop()
+            raise AssertionError(f"sim serve did not start: {self.errors.read_text()}")
         self.banner = line.strip()
 
-    def stop(self) -> tuple[str, str]:
+    def stop(self) -> str:
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
         try:
-            out, err = self.proc.communicate(timeout=20)
+            self.proc.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             self.proc.kill()
-            out, err = self.proc.communicate(timeout=5)
-        return out, err
+            self.proc.communicate(timeout=5)
+        return self.errors.read_text()
 
 
 @pytest.fixture
@@ -140,8 +141,12 @@ def test_udp_robot_speaks_standard_mavlink_and_runs_commands(serve: Callable[...
         params = gcs.param_list()
         assert params["BAL_K1"] == pytest.approx(110.5) and len(params) >= 40
         assert gcs.param_set("POS_KD", 8.0) == pytest.approx(8.0)
-        with pytest.raises(Exception, match="LOOP_RATE"):
+        with pytest.raises(
+            ParamError, match=r"LOOP_RATE: 50000 is outside the range 100 \.\. 1000"
+        ):
             gcs.param_set("LOOP_RATE", 50000)
+        # A restart-only parameter is accepted, with a note that is not a refusal.
+        assert gcs.param_set("LOOP_RATE", 100) == 100
 
         # A refused command comes back with its reason.
         refused = gcs.command(m.Cmd.DO_SET_MODE, 1, 99)
@@ -226,10 +231,25 @@ def test_losing_the_ground_station_while_driving_stops_the_robot(
         wait_mode(gcs, m.BalanceMode.BALANCE)
         assert gcs.command(m.Cmd.DRIVE, 0.3, 0.0).accepted
         wait_mode(gcs, m.BalanceMode.DRIVE)
-        time.sleep(0.5)
     # The ground station is gone: no more heartbeats (they came at 1 Hz, well inside the
-    # 2 s timeout). Give the robot time to notice and to come to a stop.
-    time.sleep(5.0)
+    # 2 s timeout). A passive observer, which sends no heartbeat, watches the robot notice.
+    observer = Endpoint(open_link(f"udpout:127.0.0.1:{port}"), 254, 1)
+    try:
+        ask = m.ParamRequestRead(1, 1, b"FS_TILT", -1)
+
+        def stopped() -> bool:
+            observer.send(ask)  # any frame makes the robot send us its telemetry
+            states = [x for _p, x in observer.poll(0.1) if isinstance(x, m.BalanceState)]
+            return any(
+                s.flags & m.StateFlags.GCS_LOST
+                and s.mode == m.BalanceMode.BALANCE
+                and abs(s.velocity) < 0.02
+                for s in states
+            )
+
+        wait_for(stopped, 20, "the robot to stop and hold after losing the ground station")
+    finally:
+        observer.link.close()
     robot.stop()
     _info, records = read_log(robot.log)
     state = columns(records, "BALANCE_STATE")
@@ -238,10 +258,7 @@ def test_losing_the_ground_station_while_driving_stops_the_robot(
     assert drove.size, "never drove"
     after = modes[drove[-1] + 1 :]
     assert after.size and (after == m.BalanceMode.BALANCE).all()
-    v = state["velocity"]
-    assert v[drove].max() > 0.2
-    # Stopped and holding: the last second's mean speed is a small fraction of the drive's.
-    assert abs(v[-200:].mean()) < 0.05
+    assert state["velocity"][drove].max() > 0.2
     texts = [r.fields["text"] for r in records if r.name == "STATUSTEXT"]
     assert any("ground station" in t.lower() or "gcs" in t.lower() for t in texts), texts
 

@@ -1,0 +1,134 @@
+"""The real-time robot's MAVLink shell in-process: MAVLink conventions of what it sends,
+and the byte budget of a serial line, over a real loopback UDP link."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from protocol import messages as m
+from protocol.client import Connection
+from protocol.endpoint import Endpoint
+from protocol.links import open_link
+from sim_robot.lockstep import Robot
+from sim_robot.params import RobotParams
+from sim_robot.realtime import RobotServer, run_loop
+
+
+@pytest.fixture
+def robot_and_gcs() -> Iterator[tuple[RobotServer, Connection]]:
+    params = RobotParams(tel_att_hz=50.0)
+    link = open_link("udpin:127.0.0.1:0")
+    server = RobotServer(Robot(params, 0), Endpoint(link, m.ROBOT_SYSID, m.ROBOT_COMPID))
+    stop = threading.Event()
+    loop = threading.Thread(target=run_loop, args=(server,), kwargs={"stop": stop})
+    loop.start()
+    gcs = Connection(f"udpout:127.0.0.1:{link.url.rsplit(':', 1)[1]}")
+    try:
+        gcs.wait_heartbeat(30)
+        yield server, gcs
+    finally:
+        gcs.close()
+        stop.set()
+        loop.join(10)
+        link.close()
+    assert not loop.is_alive()
+
+
+def _next(gcs: Connection, cls: type[Any], timeout: float = 5.0) -> Any:
+    sub = gcs.subscribe(cls)
+    try:
+        return sub.get(timeout).msg
+    finally:
+        gcs.unsubscribe(sub)
+
+
+def _until(gcs: Connection, pred: Any, timeout: float = 30.0) -> Any:
+    sub = gcs.subscribe(m.BalanceState)
+    try:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            state = sub.get(timeout).msg
+            if pred(state):
+                return state
+        raise AssertionError("condition not reached")
+    finally:
+        gcs.unsubscribe(sub)
+
+
+def test_attitude_and_position_follow_mavlink_conventions(
+    robot_and_gcs: tuple[RobotServer, Connection],
+) -> None:
+    _server, gcs = robot_and_gcs
+    assert gcs.command(m.Cmd.BALANCE).accepted
+    _until(gcs, lambda s: s.mode == m.BalanceMode.BALANCE)
+
+    # Forward along the track with yaw 0 is north in LOCAL_POSITION_NED.
+    assert gcs.command(m.Cmd.GOTO, 0.4).accepted
+    _until(gcs, lambda s: abs(s.x - 0.4) < 0.01 and abs(s.velocity) < 0.01)
+    pos = _next(gcs, m.LocalPositionNed)
+    assert pos.x == pytest.approx(0.4, abs=0.02) and abs(pos.y) < 0.01
+
+    # A left turn (yaw positive left) is a negative, counter-clockwise MAVLink yaw.
+    assert gcs.command(m.Cmd.TURN, 90.0).accepted
+    _until(gcs, lambda s: abs(s.yaw - math.pi / 2) < 0.02)
+    att = _next(gcs, m.Attitude)
+    assert att.yaw == pytest.approx(-math.pi / 2, abs=0.05)
+
+    # Leaning forward (theta > 0) is nose-down: ATTITUDE.pitch = -theta.
+    assert gcs.command(m.Cmd.PITCH, 5.0).accepted
+    state = _until(gcs, lambda s: abs(s.pitch - math.radians(5)) < math.radians(0.5))
+    att = _next(gcs, m.Attitude)
+    assert state.pitch > 0
+    assert att.pitch == pytest.approx(-math.radians(5), abs=math.radians(1))
+
+
+def test_serial_line_is_never_asked_for_more_than_it_carries() -> None:
+    # The robot's shell at 57600 baud, ticked on a virtual clock: every stream at its
+    # default rate, BALANCE_TRUTH and BALANCE_SENSORS on, and a full parameter list asked.
+    baud = 57600
+    params = RobotParams(tel_sens_hz=50.0)
+    now = [0.0]
+    link = open_link("udpin:127.0.0.1:0")
+    client = Endpoint(open_link(f"udpout:127.0.0.1:{link.url.rsplit(':', 1)[1]}"), 255, 190)
+    try:
+        server = RobotServer(
+            Robot(params, 0, start="balance"),
+            Endpoint(link, 1, 1, clock=lambda: now[0]),
+            clock=lambda: now[0],
+            baud=baud,
+        )
+        client.send(m.ParamRequestList(1, 1))
+        peer = None
+        end = time.monotonic() + 10
+        while peer is None and time.monotonic() < end:
+            for p, msg in server.endpoint.poll(0.1):
+                server.handle(p, msg)
+                peer = p
+        assert peer is not None
+        seconds = 20.0
+        ticks = round(seconds * params.loop_rate_hz)
+        indices: set[int] = set()
+        for _ in range(ticks):
+            server.tick(now[0])
+            now[0] += 1.0 / params.loop_rate_hz
+            for _p, msg in client.poll(0.0):
+                if isinstance(msg, m.ParamValue):
+                    indices.add(msg.param_index)
+        for _p, msg in client.poll(0.5):
+            if isinstance(msg, m.ParamValue):
+                indices.add(msg.param_index)
+        sent = server.endpoint.stats()[peer].bytes_out
+        assert sent / seconds <= 0.95 * baud / 10
+        assert sent > 0.5 * baud / 10 * seconds  # the line is used, not starved
+        # BALANCE_STATE was slowed to fit, and the parameter list still came whole.
+        assert server.plan()[m.BalanceState.id] > 1.0 / params.loop_rate_hz
+        assert indices == set(range(len(server.table)))
+    finally:
+        client.link.close()
+        link.close()
