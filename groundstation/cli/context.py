@@ -6,14 +6,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
-# The simulator listens here by default (`sim serve`), on loopback.
-DEFAULT_LISTEN: Final = "udpin:127.0.0.1:14550"
-DEFAULT_CONNECT: Final = "udpout:127.0.0.1:14550"
+from protocol.links import GCS_DEFAULT_URL, ROBOT_DEFAULT_URL
+
+# The simulator listens on loopback by default (`sim serve`); the ground station's
+# default reaches it there.
+DEFAULT_LISTEN: Final = ROBOT_DEFAULT_URL
+DEFAULT_CONNECT: Final = GCS_DEFAULT_URL
 
 
 @dataclass(frozen=True)
 class Options:
-    """The top-level ``--connect`` and ``--key``."""
+    """The top-level ``--connect`` and ``--key``, for the commands that reach a robot."""
 
     connect: str = DEFAULT_CONNECT
     key: Path | None = None
