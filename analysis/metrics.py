@@ -49,10 +49,13 @@ def settling_time(t: ArrayLike, y: ArrayLike, target: float, band: float) -> flo
     return float(tt[last + 1] - tt[0])
 
 
-def overshoot(y: ArrayLike, start: float, target: float) -> float:
-    """Largest excursion of ``y`` beyond ``target``, away from ``start`` (>= 0, y's unit)."""
+def overshoot(y: ArrayLike, start: float, target: float, band: float = 0.0) -> float:
+    """Largest excursion of ``y`` beyond ``target``, away from ``start`` (>= 0, y's unit).
+
+    0.0 when ``|target - start| <= band``: a hold has no direction to overshoot in (its
+    excursions are errors, not overshoot), and noise in ``start`` must not pick one."""
     yy = _arr(y)
-    if yy.size == 0 or target == start:
+    if yy.size == 0 or abs(target - start) <= band:
         return 0.0
     direction = 1.0 if target > start else -1.0
     return float(max(0.0, np.max(direction * (yy - target))))
@@ -119,7 +122,8 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
     band around the final pitch target: the pitch reference in PITCH mode, else 0),
     ``position_settling_s`` (2 cm band around the final x_ref; None in PITCH mode),
     ``max_abs_pitch_deg``, ``rms_pitch_deg``, ``max_abs_position_error_m``,
-    ``rms_position_error_m``, ``final_position_error_m``, ``position_overshoot_m``,
+    ``rms_position_error_m``, ``final_position_error_m``, ``position_overshoot_m`` (0.0
+    when the final x_ref is within the 2 cm band of the start: a hold),
     ``peak_torque_nm``, ``peak_wheel_torque_nm``, ``saturated_fraction``, ``fell``,
     ``fell_after_s``. Times are from ``t0_s``.
     """
@@ -181,7 +185,7 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
     out["max_abs_position_error_m"] = max_abs(err_x)
     out["rms_position_error_m"] = rms(err_x)
     out["final_position_error_m"] = float(abs(err_x[-1]))
-    out["position_overshoot_m"] = overshoot(xs, float(xs[0]), x_target)
+    out["position_overshoot_m"] = overshoot(xs, float(xs[0]), x_target, POSITION_BAND_M)
 
     st_sel = t_state >= t0
     tl = _arr(state["torque_left"])[st_sel]

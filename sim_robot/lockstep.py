@@ -194,8 +194,9 @@ class Robot:
         return modes.cmd_pitch(self._st[0], self._active, float(deg))
 
     def manual(self, x: float, r: float) -> tuple[bool, str]:
-        """RF remote sticks, each -1 .. 1: ``x`` forward speed, ``r`` yaw rate (left +)."""
-        return modes.cmd_manual(self._st[0], float(x), float(r))
+        """RF remote sticks, each -1 .. 1: ``x`` forward speed, ``r`` yaw rate (left +).
+        Centred sticks (within MANUAL_DEADBAND) leave any other mode alone."""
+        return modes.cmd_manual(self._st[0], self._active, float(x), float(r))
 
     def push(self, force_n: float, duration_s: float) -> tuple[bool, str]:
         """Simulator only: a horizontal push (N, positive forward) on the body for a while."""
@@ -205,7 +206,8 @@ class Robot:
         """The ground station's presence, for callers that track it themselves.
 
         ``True``: a heartbeat now and continuously (arms the watchdog); ``False``: the
-        heartbeats stop now, and after FS_GCS_TIMEOUT the robot stops driving."""
+        heartbeats stop now, and after FS_GCS_TIMEOUT the robot stops moving and refuses
+        motion commands until the next heartbeat."""
         s = self._st[0]
         s["gcs_armed"] = 1.0
         s["gcs_cont"] = 1.0 if alive else 0.0
@@ -237,8 +239,10 @@ class Robot:
         return True, ""
 
     def set_params(self, params: RobotParams) -> tuple[bool, str]:
-        """Change parameters live. LOOP_RATE, SIM_PHYS_HZ, SIM_GYR_BIAS0 and KF_P0 are
-        stored but take effect only in a new Robot (the reason lists them)."""
+        """Change parameters live. Those in RESTART_PARAMS (LOOP_RATE, SIM_PHYS_HZ,
+        SIM_GYR_BIAS0, KF_P0 and the encoder and odometry scales SIM_ENC_CPR, SIM_R,
+        SIM_D, MDL_R, MDL_D) are stored but take effect only in a new Robot (the reason
+        lists them). A lower DRV_SPEED_MAX also slows a motion already under way."""
         old = to_values(self._active)
         new = to_values(params)
         deferred = sorted(n for n in RESTART_PARAMS if new[n] != old[n])
@@ -250,6 +254,12 @@ class Robot:
         self._params = params
         self._active = dataclasses.replace(params, **keep)
         self._prm = pack_params(self._active)
+        # A motion commanded under a higher limit would otherwise go on beyond the new
+        # one; the shaper slows the reference to it at DRV_ACCEL.
+        s = self._st[0]
+        vmax = self._active.drv_speed_max_m_s
+        s["ref_vmax"] = min(float(s["ref_vmax"]), vmax)
+        s["ref_v_tgt"] = min(max(float(s["ref_v_tgt"]), -vmax), vmax)
         if deferred:
             return True, f"{', '.join(deferred)}: takes effect at restart"
         return True, ""

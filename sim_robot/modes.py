@@ -7,7 +7,8 @@ Modes (:class:`protocol.messages.BalanceMode`):
 - STARTUP: motors off and the robot held still for KF_HOLD s while the filter converges
   (restarted as at boot: angle 0, bias 0, covariance KF_P0) and the gyro bias is
   averaged; then the bias estimate is set to that average and the robot is released
-  into BALANCE at the position where it stands.
+  into BALANCE at the position where it stands, or, if the estimate is beyond FS_TILT
+  then, let go into FALLEN without the motors ever engaging.
 - BALANCE: hold position (a moving reference brakes to a stop at DRV_ACCEL first).
 - DRIVE: the position reference moves at the commanded speed, reached at DRV_ACCEL;
   with a distance it stops there (trapezoidal profile), then BALANCE.
@@ -15,11 +16,16 @@ Modes (:class:`protocol.messages.BalanceMode`):
 - PITCH: the paper's theta_ref mode, position loop off. On the DC motors a speed guard
   (DRV_SPEED_MAX) brakes to a stop, since the motors would otherwise run out of torque.
 - MANUAL: the RF remote: stick x -> speed x DRV_SPEED, stick r -> yaw rate r TRN_RATE.
+  Sticks within MANUAL_DEADBAND of centre count as centred. A joystick streams
+  MANUAL_CONTROL all the time, so centred sticks do not take over from another mode;
+  in MANUAL they mean stand still.
 - FALLEN: tilt beyond FS_TILT; motors cut at once. Balance needs |pitch| < FS_UPRIGHT.
 
 Turning (a yaw reference moving at TRN_RATE or the commanded rate) combines with every
 motor mode. Losing the ground station (armed by a first heartbeat, then silence longer
-than FS_GCS_TIMEOUT) stops DRIVE, GOTO and MANUAL and holds balance.
+than FS_GCS_TIMEOUT) stops DRIVE, GOTO, PITCH, MANUAL and any turn and holds balance; for
+as long as it stays lost, motion commands (drive, goto, pitch, turn, manual with sticks
+off centre) are refused. The next heartbeat ends the loss.
 
 The per-tick machine (:func:`update_modes`) is compiled; the commands are plain Python
 functions on a state record (they run once per command, not per tick). Events are
@@ -91,6 +97,15 @@ def brake_to_hold(s: Any) -> None:
     s.ref_kind = REF_VELOCITY
     s.ref_v_tgt = 0.0
     s.mode = M_BALANCE
+
+
+@njit
+def fall(s: Any, p: Any, ev: Any) -> None:
+    """Tilt failsafe: FALLEN, motors cut from this tick on."""
+    s.mode = M_FALLEN
+    if s.fell_tick < 0:
+        s.fell_tick = s.tick
+    emit(s, ev, EV_FALLEN, abs(s.kf_th) / DEG, p.fs_tilt / DEG)
 
 
 @njit
@@ -181,26 +196,32 @@ def update_modes(s: Any, p: Any, ev: Any) -> None:
     if lost and s.gcs_lost < 0.5:
         s.gcs_lost = 1.0
         emit(s, ev, EV_GCS_LOST, s.gcs_age, 0.0)
-        if s.mode == M_DRIVE or s.mode == M_GOTO or s.mode == M_MANUAL:
-            brake_to_hold(s)
-            s.yaw_kind = YAW_HOLD
     elif not lost and s.gcs_lost > 0.5:
         s.gcs_lost = 0.0
         emit(s, ev, EV_GCS_BACK, 0.0, 0.0)
+    if lost:
+        # Every tick while lost, not only the tick the loss is noticed: nothing may set
+        # the robot moving again until the ground station is back.
+        if s.mode == M_DRIVE or s.mode == M_GOTO or s.mode == M_MANUAL or s.mode == M_PITCH:
+            brake_to_hold(s)
+        s.yaw_kind = YAW_HOLD
 
     # Tilt failsafe: cut the motors this very tick.
     if is_motor_mode(s.mode) and abs(s.kf_th) > p.fs_tilt:
-        s.mode = M_FALLEN
-        if s.fell_tick < 0:
-            s.fell_tick = s.tick
-        emit(s, ev, EV_FALLEN, abs(s.kf_th) / DEG, p.fs_tilt / DEG)
+        fall(s, p, ev)
 
     if s.mode == M_STARTUP:
         s.cal_sum += s.gyr_p
         s.cal_n += 1.0
         s.hold_left -= 1
         if s.hold_left <= 0:
-            release(s, ev)
+            if abs(s.kf_th) > p.fs_tilt:
+                # Released beyond FS_TILT the balance law would ask for full torque at
+                # once: let go with the motors off instead.
+                s.held = 0.0
+                fall(s, p, ev)
+            else:
+                release(s, ev)
         return
 
     mode = s.mode
@@ -246,6 +267,9 @@ Reply = tuple[bool, str]
 
 _MOTOR_MODES: Final = frozenset({M_BALANCE, M_DRIVE, M_GOTO, M_PITCH, M_MANUAL})
 
+#: Stick deflection (of full scale) below which a MANUAL_CONTROL axis counts as centred.
+MANUAL_DEADBAND: Final = 0.02
+
 
 def _mode_name(mode: int) -> str:
     return BalanceMode(int(mode)).name
@@ -263,6 +287,25 @@ def _need_motor_mode(s: Any) -> str:
     if mode == M_STARTUP:
         return f"starting up: balancing in {int(s['hold_left'])} ticks"
     return f"not balancing (mode {_mode_name(mode)}): send balance first"
+
+
+def _gcs_lost(s: Any, params: RobotParams) -> str:
+    """'' unless the ground station is lost, else why a motion command is refused.
+
+    The watchdog's own condition, not the flag of the last tick, so a heartbeat lets
+    the next command through at once."""
+    age = float(s["gcs_age"])
+    if float(s["gcs_armed"]) > 0.5 and age > params.fs_gcs_timeout_s:
+        return (
+            f"ground station lost: no heartbeat for {age:.1f} s"
+            f" (FS_GCS_TIMEOUT {params.fs_gcs_timeout_s:g} s); holding balance"
+        )
+    return ""
+
+
+def _may_move(s: Any, params: RobotParams) -> str:
+    """'' if a motion command may start now, else why not."""
+    return _need_motor_mode(s) or _gcs_lost(s, params)
 
 
 def _continue_reference(s: Any) -> None:
@@ -341,7 +384,7 @@ def _speed_check(speed: float, params: RobotParams) -> str:
 
 def cmd_drive(s: Any, params: RobotParams, speed_m_s: float, distance_m: float) -> Reply:
     """Drive at ``speed_m_s`` (signed); with ``distance_m`` > 0 stop after that distance."""
-    why = _need_motor_mode(s) or _speed_check(speed_m_s, params)
+    why = _may_move(s, params) or _speed_check(speed_m_s, params)
     if not why and not (math.isfinite(distance_m) and distance_m >= 0.0):
         why = f"distance {distance_m} must be a finite number >= 0"
     if why:
@@ -362,7 +405,7 @@ def cmd_goto(s: Any, params: RobotParams, x_m: float, speed_m_s: float, step: bo
     """Go to ``x_m`` along the shaped profile (``step``: jump the reference, as in the
     paper's simulation)."""
     speed = params.drv_speed_m_s if speed_m_s == 0.0 else abs(speed_m_s)
-    why = _need_motor_mode(s) or _speed_check(speed, params)
+    why = _may_move(s, params) or _speed_check(speed, params)
     if not why and not math.isfinite(x_m):
         why = f"position {x_m} is not a finite number"
     if why:
@@ -384,7 +427,7 @@ def cmd_goto(s: Any, params: RobotParams, x_m: float, speed_m_s: float, step: bo
 
 def cmd_turn(s: Any, params: RobotParams, angle_deg: float, rate_deg_s: float) -> Reply:
     """Turn by ``angle_deg`` (positive left) at ``rate_deg_s`` (0: TRN_RATE)."""
-    why = _need_motor_mode(s)
+    why = _may_move(s, params)
     if not why and not (math.isfinite(angle_deg) and math.isfinite(rate_deg_s)):
         why = "angle and rate must be finite numbers"
     if not why and not 0.0 <= rate_deg_s <= 720.0:
@@ -402,7 +445,7 @@ def cmd_turn(s: Any, params: RobotParams, angle_deg: float, rate_deg_s: float) -
 
 def cmd_pitch(s: Any, params: RobotParams, pitch_deg: float) -> Reply:
     """Track ``pitch_deg`` with the position loop off (the paper's theta_ref mode)."""
-    why = _need_motor_mode(s)
+    why = _may_move(s, params)
     limit = min(30.0, params.fs_tilt_deg)
     if not why and not (math.isfinite(pitch_deg) and abs(pitch_deg) < limit):
         why = f"pitch {pitch_deg:g} deg outside -{limit:g} .. {limit:g}"
@@ -413,11 +456,20 @@ def cmd_pitch(s: Any, params: RobotParams, pitch_deg: float) -> Reply:
     return True, ""
 
 
-def cmd_manual(s: Any, x: float, r: float) -> Reply:
-    """RF remote sticks: ``x`` forward, ``r`` yaw (left positive), each -1 .. 1."""
-    why = _need_motor_mode(s)
-    if not why and not (math.isfinite(x) and math.isfinite(r) and abs(x) <= 1.0 and abs(r) <= 1.0):
-        why = f"sticks ({x:g}, {r:g}) outside -1 .. 1"
+def cmd_manual(s: Any, params: RobotParams, x: float, r: float) -> Reply:
+    """RF remote sticks: ``x`` forward, ``r`` yaw (left positive), each -1 .. 1.
+
+    Each stick within MANUAL_DEADBAND of centre counts as centred. Centred sticks are
+    accepted in every mode but change only MANUAL (to standing still): a joystick
+    streams them all the time, and they must not override a goto, a drive or a turn."""
+    if not (math.isfinite(x) and math.isfinite(r) and abs(x) <= 1.0 and abs(r) <= 1.0):
+        return False, f"sticks ({x:g}, {r:g}) outside -1 .. 1"
+    x = 0.0 if abs(x) < MANUAL_DEADBAND else x
+    r = 0.0 if abs(r) < MANUAL_DEADBAND else r
+    centred = x == 0.0 and r == 0.0
+    if centred and int(s["mode"]) != M_MANUAL:
+        return True, ""
+    why = "" if centred else _may_move(s, params)
     if why:
         return False, why
     _continue_reference(s)
@@ -451,9 +503,11 @@ def event_text(code: int, a: float, b: float) -> tuple[int, str]:
     if code == EV_RELEASED:
         return int(Severity.INFO), f"balancing: gyro bias {a:.3f} deg/s from {b:.0f} samples"
     if code == EV_GCS_LOST:
-        return int(Severity.WARNING), f"GCS lost: no heartbeat for {a:.1f} s, holding balance"
+        return int(Severity.WARNING), (
+            f"GCS lost: no ground station heartbeat for {a:.1f} s, holding balance"
+        )
     if code == EV_GCS_BACK:
-        return int(Severity.INFO), "GCS link regained"
+        return int(Severity.INFO), "GCS link regained: ground station heartbeat back"
     if code == EV_ARRIVED:
         return int(Severity.INFO), f"goto: arrived at x {a:.2f} m"
     if code == EV_SPEED_GUARD:

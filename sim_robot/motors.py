@@ -19,26 +19,14 @@ from sim_robot._jit import njit
 
 
 @njit
-def current_window(p: Any, w_rel: float) -> tuple[float, float]:
-    """Armature current range (A) at wheel speed ``w_rel`` (rad/s, relative to the body)."""
-    emf = p.ke_gear * w_rel
-    lo = (-p.vsup - emf) / p.ra
-    hi = (p.vsup - emf) / p.ra
-    lo = max(lo, -p.imax)
-    hi = min(hi, p.imax)
-    if lo > hi:
-        # Beyond the top speed the back-EMF alone drives the current.
-        lo = hi
-    return lo, hi
-
-
-@njit
 def _dc_torque_window(p: Any, w_rel: float) -> tuple[float, float]:
-    # current_window times eff G k_t, with the constants folded (the physics' hot path).
+    # The current window of the module docstring times eff G k_t, with the constants
+    # folded (the physics' hot path).
     emf = p.ke_gear * w_rel
     lo = max((-p.vsup - emf) * p.tq_per_volt, -p.tq_max)
     hi = min((p.vsup - emf) * p.tq_per_volt, p.tq_max)
     if lo > hi:
+        # Beyond the top speed the back-EMF alone drives the current.
         lo = hi
     return lo, hi
 

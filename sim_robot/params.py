@@ -3,8 +3,9 @@
 Every field of :class:`RobotParams` is a MAVLink parameter made with
 :func:`protocol.params.param`: its name (ArduPilot style, at most 16 characters), default,
 unit, range and description feed the parameter protocol, ``sim params``, ``--set`` and
-the log's metadata. Values are validated on construction through
-:func:`protocol.params.from_values`.
+the log's metadata. Every field is validated against its declaration on construction,
+however the table is built (:func:`protocol.params.from_values`, the constructor,
+``dataclasses.replace``), so an invalid table cannot exist.
 
 Groups:
 
@@ -17,20 +18,31 @@ Groups:
   sensors; ``MOT_`` the motors and driver.
 - ``DRV_``/``TRN_`` reference shaping, ``FS_`` failsafes, ``LOOP_RATE``, ``TEL_`` rates.
 
-Parameters that only take effect when a robot is built (they size the loop or set the
-initial state): ``LOOP_RATE``, ``SIM_PHYS_HZ``, ``SIM_GYR_BIAS0`` and ``KF_P0``. Every
-other one can change while the robot runs (:meth:`sim_robot.lockstep.Robot.set_params`).
+Parameters that only take effect when a robot is built (:data:`RESTART_PARAMS`): those
+that size the loop or set the initial state (``LOOP_RATE``, ``SIM_PHYS_HZ``,
+``SIM_GYR_BIAS0``, ``KF_P0``), and the scales that turn wheel angle into encoder counts
+and counts into position and yaw (``SIM_ENC_CPR``, ``SIM_R``, ``SIM_D``, ``MDL_R``,
+``MDL_D``). A live change of one of those would leave state measured on the old scale
+(the previous encoder counts, the position and yaw references) against new readings: a
+one-tick jump of the speed, position or yaw estimate, and a torque spike. Every other
+one can change while the robot runs (:meth:`sim_robot.lockstep.Robot.set_params`).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import numbers
 from dataclasses import dataclass
 
 from protocol.errors import ParamError
 from protocol.params import ParamSpec, param, specs_of
 
 #: Parameters read only when a robot is built; a live change waits for a restart.
-RESTART_PARAMS: frozenset[str] = frozenset({"LOOP_RATE", "SIM_PHYS_HZ", "SIM_GYR_BIAS0", "KF_P0"})
+RESTART_PARAMS: frozenset[str] = frozenset({
+    "LOOP_RATE", "SIM_PHYS_HZ", "SIM_GYR_BIAS0", "KF_P0",
+    # Encoder and odometry scales: the state holds counts, positions and yaw on them.
+    "SIM_ENC_CPR", "SIM_R", "SIM_D", "MDL_R", "MDL_D",
+})
 
 
 @dataclass(frozen=True)
@@ -325,6 +337,17 @@ class RobotParams:
     )
 
     def __post_init__(self) -> None:
+        # Each field against its declaration, whoever built the table: the compiled core
+        # trusts these values (a NaN gain would turn the whole state NaN).
+        for f in dataclasses.fields(self):
+            if "param" not in f.metadata:
+                continue
+            spec: ParamSpec = f.metadata["param"]
+            raw = getattr(self, f.name)
+            if not isinstance(raw, numbers.Real):
+                raise ParamError(f"{spec.name}: {raw!r} is not a number")
+            value = spec.check(float(raw))
+            object.__setattr__(self, f.name, int(value) if spec.kind == "int" else value)
         # Ranges are per parameter; these relations span two of them.
         if self.fs_upright_deg > self.fs_tilt_deg:
             raise ParamError(

@@ -90,3 +90,26 @@ def test_control_metrics_of_a_simulated_run() -> None:
     assert m["source"] == "truth" and m["fell"] is False
     assert 0.0 < m["pitch_settling_s"] < 5.0 and 0.0 < m["position_settling_s"] < 6.0
     assert m["max_abs_pitch_deg"] >= 5.0
+    assert m["position_overshoot_m"] == 0.0  # fig11 holds where it is released
+
+
+def test_a_hold_has_no_position_overshoot() -> None:
+    # Holding at 0 from a start 3 mm off: the sign of that noise must not pick a direction.
+    wobble = np.array([0.003, -0.05, 0.075, -0.01, 0.0])
+    assert overshoot(wobble, 0.003, 0.0, band=0.02) == 0.0
+    assert overshoot(wobble, 0.003, 0.0) == pytest.approx(0.05)  # no band: as before
+    t = np.linspace(0.0, 10.0, 2001)
+    step = 1.0 - np.exp(-0.5 * t) * np.cos(2.0 * t)
+    assert overshoot(step, 0.0, 1.0, band=0.02) == pytest.approx(np.max(step) - 1.0)
+
+    tel = _synthetic()
+    on = tel["BALANCE_STATE"]["flags"] != 0
+    since = np.clip(tel["BALANCE_TRUTH"]["time_usec"] * 1e-6 - 0.5, 0, None)
+    x = 0.003 - 0.06 * np.sin(2.0 * since) * np.exp(-since)
+    tel["BALANCE_TRUTH"]["x"] = x
+    tel["BALANCE_STATE"]["x"] = x
+    tel["BALANCE_STATE"]["x_ref"] = np.zeros_like(x)
+    assert on.any()
+    m = control_metrics(tel, RobotParams())
+    assert m["position_overshoot_m"] == 0.0
+    assert m["max_abs_position_error_m"] > 0.025  # the excursion is reported as an error

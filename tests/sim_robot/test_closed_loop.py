@@ -195,3 +195,94 @@ def test_losing_the_ground_station_while_driving_stops_and_holds(seed: int) -> N
     assert np.max(np.abs(v[t > 9.0])) < 0.05, f"seed {seed}"
     assert np.max(np.abs(th)) < 10.0, f"seed {seed}"
     assert any(text.startswith("GCS lost") for _, text in robot.pop_events())
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_while_the_ground_station_is_lost_motion_is_refused_until_its_next_heartbeat(
+    seed: int,
+) -> None:
+    params = from_values(RobotParams, {"FS_GCS_TIMEOUT": 2.0})
+    robot = Robot(params, seed, start="balance")
+    robot.advance(200)
+    robot.gcs_heartbeat()  # t = 1 s: the watchdog is armed, then silence
+    assert robot.goto(1.0) == (True, "")
+    parts = [robot.run(round(2.5 * 200))]  # lost at t = 3 s, half way there
+    assert robot.mode == BalanceMode.BALANCE
+    replies = {
+        "drive": robot.drive(0.3),
+        "goto": robot.goto(0.5),
+        "goto step": robot.goto(0.5, step=True),
+        "pitch": robot.pitch(2.0),
+        "turn": robot.turn(90.0),
+        "manual": robot.manual(0.5, 0.0),
+    }
+    for name, (ok, why) in replies.items():
+        assert not ok and why.startswith("ground station lost: no heartbeat for"), (name, why)
+    assert robot.manual(0.0, 0.0) == (True, "")  # centred sticks ask for nothing
+    assert robot.balance() == (True, "")  # holding is what the failsafe does anyway
+    parts.append(robot.run(5 * 200))
+    assert robot.mode == BalanceMode.BALANCE
+    tel = concat_telemetry(parts)
+    t, th, x = _truth(tel, 0.0)
+    v = tel["BALANCE_TRUTH"]["x_dot"]
+    assert np.max(np.abs(v[t > 7.0])) < 0.05, f"seed {seed}"
+    assert np.ptp(x[t > 7.0]) < 0.02, f"seed {seed}"
+    assert np.max(np.abs(th)) < 10.0, f"seed {seed}"
+    texts = [text for _, text in robot.pop_events()]
+    assert any(s.startswith("GCS lost") and "ground station" in s for s in texts), texts
+    # The next heartbeat ends the loss: commands are accepted at once, and go on.
+    robot.gcs_heartbeat()
+    assert robot.drive(0.3) == (True, "")
+    robot.advance(200)
+    assert robot.mode == BalanceMode.DRIVE
+    assert robot.state()["gcs_lost"] == 0.0
+    assert "GCS link regained: ground station heartbeat back" in [
+        text for _, text in robot.pop_events()
+    ]
+
+
+def test_losing_the_ground_station_stops_pitch_mode_too() -> None:
+    # Ideal motors: no speed guard, so only the GCS failsafe can stop the pitch mode.
+    params = from_values(RobotParams, {"FS_GCS_TIMEOUT": 2.0, "MOT_MODEL": 0, "SIM_NOISE": 0})
+    robot = Robot(params, 0, start="balance")
+    parts = [robot.run(200)]
+    robot.set_gcs_alive(True)
+    assert robot.pitch(1.0) == (True, "")
+    parts.append(robot.run(200))
+    robot.set_gcs_alive(False)  # heartbeats stop at t = 2 s, lost at t = 4 s
+    parts.append(robot.run(8 * 200))
+    tel = concat_telemetry(parts)
+    t, th, x = _truth(tel, 0.0)
+    v = tel["BALANCE_TRUTH"]["x_dot"]
+    st = tel["BALANCE_STATE"]
+    lost = np.flatnonzero(st["flags"] & int(StateFlags.GCS_LOST))
+    assert lost.size and t[lost[0]] == pytest.approx(4.0, abs=0.011)
+    assert np.all(st["mode"][lost] == int(BalanceMode.BALANCE))
+    assert float(np.mean(v[(t > 3.8) & (t < 4.0)])) > 0.2  # it was driving away
+    assert robot.mode == BalanceMode.BALANCE
+    assert np.max(np.abs(v[t > 8.0])) < 0.05
+    assert np.ptp(x[t > 8.0]) < 0.02
+    assert np.max(np.abs(th)) < 10.0
+    texts = [text for _, text in robot.pop_events()]
+    assert any(s.startswith("GCS lost") for s in texts), texts
+    assert not any(s.startswith("pitch: speed") for s in texts), texts
+
+
+@pytest.mark.parametrize("mot_model", [0, 1])
+def test_released_beyond_fs_tilt_the_motors_never_engage(mot_model: int) -> None:
+    params = from_values(RobotParams, {"MOT_MODEL": mot_model, "SIM_NOISE": 0})
+    robot = Robot(params, 0, theta0_rad=math.radians(60.0), start="balance")
+    tel = robot.run(2 * 200)
+    st = tel["BALANCE_STATE"]
+    assert np.all((st["flags"] & MOTORS_ON) == 0)
+    assert np.all(st["torque_left"] == 0.0) and np.all(st["torque_right"] == 0.0)
+    assert robot.mode == BalanceMode.FALLEN
+    assert robot.release_time_s is None
+    # Let go with the motors off, it lies on the floor.
+    assert tel["BALANCE_TRUTH"]["theta"][-1] == pytest.approx(math.radians(75.0))
+    texts = [text for _, text in robot.pop_events()]
+    assert any(re.fullmatch(r"fallen: tilt \d+(\.\d)? deg > FS_TILT 45", s) for s in texts), texts
+    assert robot.lift(0.0) == (True, "")
+    assert robot.balance() == (True, "")
+    robot.advance(3 * 200)
+    assert robot.mode == BalanceMode.BALANCE

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from protocol.messages import BalanceMode, BalanceSensors, BalanceState, BalanceTruth, StateFlags
-from protocol.params import from_values
+from protocol.params import from_values, to_values
 from sim_robot.errors import SettingError, SimError
 from sim_robot.layout import TEL_FIELDS, concat_telemetry
 from sim_robot.lockstep import Robot, run_batch
@@ -197,3 +197,88 @@ def test_events_are_popped_once() -> None:
     assert robot.pop_events() == []
     assert robot.release_time_s == pytest.approx(0.995)
     assert robot.time_usec == 250 * 5000 and robot.ticks == 250
+
+
+def test_a_joystick_streaming_centred_sticks_leaves_goto_and_turn_alone() -> None:
+    params = RobotParams()
+    robot = Robot(params, 4, start="balance")
+    robot.advance(200)
+    assert robot.goto(0.5) == (True, "")
+    assert robot.turn(45.0) == (True, "")
+    for _ in range(60):  # 6 s of MANUAL_CONTROL at 10 Hz, sticks at rest (a little off)
+        assert robot.manual(0.01, -0.015) == (True, "")
+        assert robot.mode != BalanceMode.MANUAL
+        robot.advance(20)
+    assert robot.mode == BalanceMode.BALANCE
+    state = robot.state()
+    assert state["x_ref"] == 0.5
+    assert math.degrees(state["yaw_ref"]) == pytest.approx(45.0, abs=1e-9)
+    texts = [text for _, text in robot.pop_events()]
+    assert any(t.startswith("goto: arrived") for t in texts), texts
+    assert any(t.startswith("turn: done") for t in texts), texts
+    assert robot.manual(0.0, 0.0) == (True, "")
+    assert robot.turn(-45.0) == (True, "")  # not refused as "manual control owns the yaw"
+    # Sticks off centre take over; centred again, MANUAL stands still.
+    assert robot.manual(0.5, 0.0) == (True, "")
+    assert robot.mode == BalanceMode.MANUAL
+    robot.advance(400)
+    assert robot.manual(0.01, 0.0) == (True, "")
+    tel = robot.run(6 * 200)
+    assert robot.mode == BalanceMode.MANUAL
+    assert robot.state()["man_x"] == 0.0 and robot.state()["man_r"] == 0.0
+    assert abs(tel["BALANCE_TRUTH"]["x_dot"][-1]) < 0.03
+
+
+def test_centred_sticks_are_ignored_by_a_robot_that_is_not_balancing() -> None:
+    robot = Robot(RobotParams(), 0)
+    assert robot.manual(0.0, 0.0) == (True, "")
+    assert robot.mode == BalanceMode.IDLE
+    assert robot.manual(0.3, 0.0) == (False, "not balancing (mode IDLE): send balance first")
+
+
+_SCALES = [
+    ("SIM_ENC_CPR", 44_000), ("SIM_R", 0.077), ("SIM_D", 0.45), ("MDL_R", 0.077), ("MDL_D", 0.45),
+]
+
+
+@pytest.mark.parametrize(("name", "value"), _SCALES)
+def test_a_live_change_of_an_encoder_or_odometry_scale_waits_for_a_restart(
+    name: str, value: float
+) -> None:
+    # Applied live, each would meet state kept on the old scale (the previous counts,
+    # the position and yaw references): a jump of 10 cm, 9 deg or 26 m/s in the estimate.
+    params = RobotParams()
+    robot = Robot(params, 0, start="balance")
+    robot.advance(200)
+    robot.turn(90.0)
+    robot.advance(600)
+    robot.drive(0.4)
+    robot.advance(600)
+    before = robot.run(1)["BALANCE_STATE"]
+    reply = robot.set_params(from_values(RobotParams, {name: value}, base=params))
+    after = robot.run(20)["BALANCE_STATE"]
+    x = np.concatenate([before["x"], after["x"]])
+    yaw = np.concatenate([before["yaw"], after["yaw"]])
+    dt = 1.0 / params.loop_rate_hz
+    assert np.max(np.abs(np.diff(x))) < 0.5 * dt * 1.5
+    assert np.max(np.abs(after["velocity"] - 0.4)) < 0.1
+    assert np.max(np.abs(np.diff(yaw))) < 1e-3
+    assert np.max(np.abs(after["torque_left"] + after["torque_right"])) < 1.0
+    assert np.max(np.abs(after["torque_right"] - after["torque_left"])) < 1.0
+    assert reply == (True, f"{name}: takes effect at restart")
+    assert to_values(robot.params)[name] == value
+    assert to_values(robot.active_params)[name] == to_values(params)[name]
+
+
+def test_lowering_drv_speed_max_slows_a_drive_under_way() -> None:
+    params = RobotParams()
+    robot = Robot(params, 5, start="balance")
+    robot.advance(200)
+    assert robot.drive(0.6) == (True, "")
+    robot.advance(3 * 200)
+    lower = from_values(RobotParams, {"DRV_SPEED_MAX": 0.4}, base=params)
+    assert robot.set_params(lower) == (True, "")
+    tel = robot.run(4 * 200)
+    v_ref = np.diff(tel["BALANCE_STATE"]["x_ref"]) * params.loop_rate_hz
+    assert abs(v_ref[-1]) == pytest.approx(0.4, abs=1e-9)
+    assert float(np.median(tel["BALANCE_TRUTH"]["x_dot"][-200:])) == pytest.approx(0.4, abs=0.03)

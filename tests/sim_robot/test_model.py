@@ -124,3 +124,17 @@ def test_dc_motor_limits_torque_by_current_and_back_emf() -> None:
     assert wheel_torque(rec, 1.0, 0.0, 0.0) == 0.0
     ideal = pack_params(from_values(RobotParams, {"MOT_MODEL": 0}))[0]
     assert wheel_torque(ideal, 100.0, 50.0, 1.0) == 100.0
+
+
+def test_dc_torque_window_is_the_current_window_times_the_torque_per_amp() -> None:
+    # Second implementation: the armature current window of the motors module docstring,
+    # i in [(-V - k_e G w) / R_a, (V - k_e G w) / R_a] within +-MOT_IMAX, times eff G k_t.
+    p = RobotParams()
+    rec = pack_params(p)[0]
+    per_amp = p.mot_eff * p.mot_gear * p.mot_kt
+    for w in np.linspace(-40.0, 40.0, 161):  # past the top speed (18.9 rad/s) both ways
+        emf = p.mot_kt * p.mot_gear * w
+        lo = max((-p.mot_vsup_v - emf) / p.mot_ra_ohm, -p.mot_imax_a)
+        hi = min((p.mot_vsup_v - emf) / p.mot_ra_ohm, p.mot_imax_a)
+        lo = min(lo, hi)
+        assert torque_window(rec, w) == pytest.approx((lo * per_amp, hi * per_amp), abs=1e-12)

@@ -88,3 +88,35 @@ def test_packed_record_is_in_si_units() -> None:
     assert rec["q_angle"] == pytest.approx(0.001 * (math.pi / 180) ** 2)
     # Yaw gain of design notes section 1: delta'' = 19.8 (C_L - C_R).
     assert rec["yaw_gain"] == pytest.approx(19.8, abs=0.05)
+
+
+_FIELDS = [f for f in dataclasses.fields(RobotParams) if "param" in f.metadata]
+
+
+@pytest.mark.parametrize("field", _FIELDS, ids=[f.metadata["param"].name for f in _FIELDS])
+def test_every_field_is_checked_however_the_table_is_built(field: dataclasses.Field) -> None:
+    # The constructor and dataclasses.replace, not only from_values, check each field
+    # against its declaration.
+    spec = field.metadata["param"]
+    too_big = spec.maximum + max(1.0, abs(spec.maximum))
+    with pytest.raises(ParamError, match=rf"^{spec.name}: .* is outside the range"):
+        RobotParams(**{field.name: too_big})
+    with pytest.raises(ParamError, match=rf"^{spec.name}: nan is not a finite number"):
+        dataclasses.replace(RobotParams(), **{field.name: math.nan})
+
+
+def test_constructor_refuses_what_from_values_refuses() -> None:
+    with pytest.raises(ParamError, match=r"^BAL_K1: -5 is outside the range 0\.01 \.\. 1000 1/s"):
+        RobotParams(bal_k1=-5)
+    with pytest.raises(ParamError, match=r"^FS_TILT: inf is not a finite number"):
+        RobotParams(fs_tilt_deg=math.inf)
+    with pytest.raises(ParamError, match=r"^LOOP_RATE: 0 is outside the range 100 \.\. 1000 Hz"):
+        RobotParams(loop_rate_hz=0)
+    with pytest.raises(ParamError, match=r"^POS_MODE: 0\.5 is not a whole number"):
+        RobotParams(pos_mode=0.5)  # type: ignore[arg-type]
+    with pytest.raises(ParamError, match=r"^BAL_K1: '5' is not a number"):
+        RobotParams(bal_k1="5")  # type: ignore[arg-type]
+    # What is accepted is stored in the declared kind.
+    p = RobotParams(pos_mode=1.0, bal_k1=100)  # type: ignore[arg-type]
+    assert type(p.pos_mode) is int and type(p.bal_k1) is float
+    assert p == from_values(RobotParams, {"POS_MODE": 1, "BAL_K1": 100})

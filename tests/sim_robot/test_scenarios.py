@@ -43,6 +43,13 @@ def test_unknown_parameter_and_out_of_range_value_are_refused() -> None:
         run_scenario("fig11", overrides={"LOOP_RATE": 5000})
 
 
+def test_a_start_beyond_fs_tilt_is_reported_not_run_at_full_torque() -> None:
+    # Released at 88 deg, the balance law asked for 2753 N m for a tick; now the robot
+    # falls with the motors off and the scenario says it never engaged.
+    with pytest.raises(SettingError, match="fig12: the robot did not engage"):
+        run_scenario("fig12", theta0_deg=88.0)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "text"),
     [
