@@ -430,7 +430,8 @@ class Endpoint:
         with self._tx_lock:
             targets = self.link.peers() if peer is None else [peer]
             if not targets:
-                self._pack_locked(msg)
+                # Nobody to send to (a udpin link before its first client): packing and
+                # signing would be wasted. Sequence numbers are per peer, so none is skipped.
                 return
             packed: dict[int, bytes] = {}
             for target in targets:
@@ -444,10 +445,6 @@ class Endpoint:
                 state = self._peers.get(target) or self._state(target)
                 state.stats.frames_out += 1
                 state.stats.bytes_out += len(data)
-
-    def send_to_all(self, msg: Message) -> None:
-        """Send ``msg`` to every peer of the link."""
-        self.send(msg, None)
 
     # -- counters --------------------------------------------------------------------------
 

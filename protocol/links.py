@@ -12,7 +12,8 @@ pymavlink and MAVProxy:
   reopened when it disappears and comes back.
 
 :func:`open_pty_pair` gives the master end of a pty as a link and the slave's path, for a
-simulated robot that a serial client can reach.
+simulated robot that a serial client can reach. A client may open the slave long after
+the robot started: it gets recent frames, not the oldest (see :class:`_PtyMasterLink`).
 
 A link never blocks its caller on send: what the socket or device cannot take now waits in
 a bounded per-peer buffer, and once that is full whole chunks are dropped and counted in
@@ -57,6 +58,7 @@ _FORMS: Final = (
     "expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT"
     " or DEVICE[,BAUD] such as /dev/ttyUSB0,57600"
 )
+_DIGITS: Final = re.compile(r"[0-9]+")
 _READ_SIZE: Final = 65536
 _MAX_DATAGRAMS: Final = 512  # per recv call, so one busy peer cannot starve the caller
 _RETRY_MIN: Final = 0.05  # s, first reconnect delay
@@ -120,7 +122,8 @@ def _split_host_port(url: str, rest: str) -> tuple[str, int]:
             raise _bad(url, "missing :PORT")
         if ":" in host:
             raise _bad(url, "an IPv6 address must be written in brackets, [ADDRESS]:PORT")
-    if not port_text.isdigit() or not 0 <= int(port_text) <= 65535:
+    # Not str.isdigit: it takes '²' (which int() refuses) and '٣' (which int() reads as 3).
+    if not _DIGITS.fullmatch(port_text) or not 0 <= int(port_text) <= 65535:
         raise _bad(url, f"port {port_text!r} is not a number from 0 to 65535")
     return host, int(port_text)
 
@@ -142,11 +145,11 @@ def parse_url(url: str) -> LinkSpec:
         if port == 0 and not spec.listens:
             raise _bad(url, f"{kind} needs a port from 1 to 65535")
         return spec
-    if text.startswith(("/", ".", "~")) or re.fullmatch(r"(?i)COM\d+(,.*)?", text):
+    if text.startswith(("/", ".", "~")) or re.fullmatch(r"(?i)COM[0-9]+(,.*)?", text):
         device, sep, baud_text = text.partition(",")
         baud = DEFAULT_BAUD
         if sep:
-            if not baud_text.strip().isdigit() or int(baud_text) <= 0:
+            if not _DIGITS.fullmatch(baud_text.strip()) or int(baud_text) <= 0:
                 raise _bad(url, f"baud rate {baud_text!r} is not a positive whole number")
             baud = int(baud_text)
         if not device.strip():
@@ -215,6 +218,71 @@ class _Stream:
             if n <= 0:
                 return
             del self.pending[:n]
+
+
+class _FreshStream(_Stream):
+    """A stream that keeps the newest data: when the pending buffer is full, the oldest
+    whole chunks give way, and ``on_full()`` is called first to discard what the device
+    itself still holds (for a pty master: the kernel's queue towards the slave).
+
+    Meant for a reader that may be absent for a long time: it should find the present
+    when it comes, not what was sent when it left.
+    """
+
+    __slots__ = ("head_sent", "on_full", "sizes")
+
+    def __init__(
+        self, write: Callable[[bytes | bytearray], int], limit: int, on_full: Callable[[], None]
+    ):
+        super().__init__(write, limit)
+        self.on_full = on_full
+        self.sizes: deque[int] = deque()  # the chunks in ``pending``, oldest first
+        self.head_sent = 0  # bytes of the oldest chunk already written
+
+    def offer(self, data: bytes) -> int:
+        if not self.pending:
+            try:
+                n = self.write(data)
+            except BlockingIOError:
+                n = 0
+            if n < len(data):
+                self.pending += data[n:]
+                self.sizes.append(len(data))
+                self.head_sent = n
+            return 0
+        dropped = 0
+        if len(self.pending) + len(data) > self.limit:
+            self.on_full()
+            if self.head_sent:
+                # The start of this chunk was just discarded with the device's queue:
+                # the rest alone would be a torn frame.
+                size = self.sizes.popleft()
+                del self.pending[: size - self.head_sent]
+                self.head_sent = 0
+                dropped += size
+            while self.pending and len(self.pending) + len(data) > self.limit:
+                size = self.sizes.popleft()
+                del self.pending[:size]
+                dropped += size
+        self.pending += data
+        self.sizes.append(len(data))
+        self.flush()
+        return dropped
+
+    def flush(self) -> None:
+        while self.pending:
+            try:
+                n = self.write(self.pending)
+            except BlockingIOError:
+                return
+            if n <= 0:
+                return
+            del self.pending[:n]
+            sizes = self.sizes
+            n += self.head_sent
+            while sizes and n >= sizes[0]:
+                n -= sizes.popleft()
+            self.head_sent = n
 
 
 class Link(abc.ABC):
@@ -329,6 +397,13 @@ class Link(abc.ABC):
 
     # -- helpers ---------------------------------------------------------------------------
 
+    def _abandon(self, *socks: socket.socket | None) -> None:
+        """Release what a failed constructor had opened, before it raises: nothing leaks."""
+        for sock in socks:
+            if sock is not None:
+                sock.close()
+        self._sel.close()
+
     def _watch(self, fd: int, mask: int) -> None:
         """Make the selector watch ``fd`` for ``mask`` (0 stops watching)."""
         old = self._masks.get(fd, 0)
@@ -357,19 +432,22 @@ class _UdpLink(Link):
         super().__init__(spec.url, max_pending=max_pending, clock=clock)
         self._listen = spec.listens
         self._peer_timeout = peer_timeout
-        family, addr = _resolve(spec, socket.SOCK_DGRAM)
-        sock = socket.socket(family, socket.SOCK_DGRAM)
-        sock.setblocking(False)
+        sock: socket.socket | None = None
         try:
+            family, addr = _resolve(spec, socket.SOCK_DGRAM)
+            sock = socket.socket(family, socket.SOCK_DGRAM)
+            sock.setblocking(False)
             if self._listen:
                 sock.bind(addr)
             else:
                 sock.connect(addr)
         except OSError as exc:
-            sock.close()
-            self._sel.close()
+            self._abandon(sock)
             verb = "listen on" if self._listen else "send to"
             raise LinkError(f"cannot {verb} {spec.url}: {_reason(exc)}") from None
+        except BaseException:
+            self._abandon(sock)
+            raise
         self._sock = sock
         self._fd = sock.fileno()
         if self._listen:
@@ -516,19 +594,22 @@ class _TcpServerLink(Link):
 
     def __init__(self, spec: LinkSpec, *, max_pending: int, clock: Clock):
         super().__init__(spec.url, max_pending=max_pending, clock=clock)
-        family, addr = _resolve(spec, socket.SOCK_STREAM)
-        server = socket.socket(family, socket.SOCK_STREAM)
-        # SO_REUSEADDR lets a restarted robot bind despite TIME_WAIT; on Linux it still
-        # refuses a port that another socket is listening on.
-        server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        server.setblocking(False)
+        server: socket.socket | None = None
         try:
+            family, addr = _resolve(spec, socket.SOCK_STREAM)
+            server = socket.socket(family, socket.SOCK_STREAM)
+            # SO_REUSEADDR lets a restarted robot bind despite TIME_WAIT; on Linux it still
+            # refuses a port that another socket is listening on.
+            server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            server.setblocking(False)
             server.bind(addr)
             server.listen(16)
         except OSError as exc:
-            server.close()
-            self._sel.close()
+            self._abandon(server)
             raise LinkError(f"cannot listen on {spec.url}: {_reason(exc)}") from None
+        except BaseException:
+            self._abandon(server)
+            raise
         self._server = server
         self._server_fd = server.fileno()
         self._url = f"tcpin:{_format_addr(server.getsockname())}"
@@ -622,7 +703,6 @@ class _TcpClientLink(Link):
 
     def __init__(self, spec: LinkSpec, *, max_pending: int, clock: Clock):
         super().__init__(spec.url, max_pending=max_pending, clock=clock)
-        self._family, self._addr = _resolve(spec, socket.SOCK_STREAM)
         self._peer = Peer("tcp", f"{_join_host(spec.host)}:{spec.port}")
         self._sock: socket.socket | None = None
         self._stream: _Stream | None = None
@@ -630,7 +710,12 @@ class _TcpClientLink(Link):
         self._retry_at = 0.0
         self._backoff = _RETRY_MIN
         self._connected_at = 0.0
-        self._start_connect(clock())
+        try:
+            self._family, self._addr = _resolve(spec, socket.SOCK_STREAM)
+            self._start_connect(clock())
+        except BaseException:
+            self._abandon(self._sock)
+            raise
 
     @property
     def connected(self) -> bool:
@@ -646,9 +731,16 @@ class _TcpClientLink(Link):
         return f"{self._url} ({state}{': ' + self.last_error if self.last_error else ''})"
 
     def _start_connect(self, now: float) -> None:
-        sock = socket.socket(self._family, socket.SOCK_STREAM)
-        _tune_tcp(sock)
-        code = sock.connect_ex(self._addr)
+        try:
+            sock = socket.socket(self._family, socket.SOCK_STREAM)
+        except OSError as exc:  # out of descriptors, say: try again later
+            self._lost(now, _reason(exc))
+            return
+        try:
+            _tune_tcp(sock)
+            code = sock.connect_ex(self._addr)
+        except OSError as exc:
+            code = exc.errno or errno.EIO
         if code not in (0, errno.EINPROGRESS, errno.EWOULDBLOCK):
             sock.close()
             self._lost(now, os.strerror(code).lower())
@@ -829,8 +921,8 @@ class _SerialLink(_FdLink):
         self._backoff = _RETRY_MIN
         try:
             self._open()
-        except LinkError:
-            self._sel.close()
+        except BaseException:
+            self._abandon()
             raise
 
     def _open(self) -> None:
@@ -885,10 +977,22 @@ class _SerialLink(_FdLink):
 
 
 class _PtyMasterLink(_FdLink):
-    """The master end of a pty; the slave's path is what a serial client opens."""
+    """The master end of a pty; the slave's path is what a serial client opens.
+
+    The link holds the slave open, so while no client reads, what is sent piles up in
+    the kernel's queue towards the slave and then in the pending buffer. A client that
+    comes late must not first read seconds or minutes of old frames: once the pending
+    buffer is full, the kernel's queue is flushed (counted in :attr:`stale_flushes`; the
+    kernel does not say how much of it a reader had taken, so those bytes are not in
+    :attr:`dropped_bytes`) and the oldest pending chunks give way to the new ones. A
+    client then reads at most the kernel's queue and the pending buffer of old data.
+    """
 
     def __init__(self, *, max_pending: int, clock: Clock):
-        master, slave = os.openpty()
+        try:
+            master, slave = os.openpty()
+        except OSError as exc:
+            raise LinkError(f"cannot open a pty: {_reason(exc)}") from None
         try:
             # Raw mode: no echo, no line editing, no CR/LF translation; bytes pass unchanged.
             tty.setraw(slave, termios.TCSANOW)
@@ -904,7 +1008,17 @@ class _PtyMasterLink(_FdLink):
         self._slave = slave
         self._master = master
         self.path = path
+        #: How often the kernel's queue of unread data was discarded as stale.
+        self.stale_flushes = 0
         self._attach(master)
+        self._stream = _FreshStream(_fd_writer(master), max_pending, self._flush_stale)
+
+    def _flush_stale(self) -> None:
+        # Written to the master, the data waits in the slave's input queue: TCIFLUSH on
+        # the slave discards it (TCOFLUSH on the master does not).
+        with contextlib.suppress(OSError):
+            termios.tcflush(self._slave, termios.TCIFLUSH)
+            self.stale_flushes += 1
 
     def describe(self) -> str:
         return f"pty master, serial clients open {self.path}"
@@ -943,6 +1057,10 @@ def open_link(
 def open_pty_pair(
     *, max_pending: int = DEFAULT_MAX_PENDING, clock: Clock = time.monotonic
 ) -> tuple[Link, str]:
-    """A new pty: its master end as a Link, and the slave path a serial client opens."""
+    """A new pty: its master end as a Link, and the slave path a serial client opens.
+
+    While nobody reads the slave, what waits is kept to the newest ``max_pending`` bytes
+    (and the kernel's own queue), so a client that opens it late starts near the present.
+    """
     link = _PtyMasterLink(max_pending=max_pending, clock=clock)
     return link, link.path

@@ -35,9 +35,9 @@ from typing import IO, Any, Final
 
 import numpy as np
 from mcap.exceptions import InvalidMagic, McapError
-from mcap.records import Channel, DataEnd, Footer, Metadata
+from mcap.records import Channel, Chunk, DataEnd, Footer, Metadata
 from mcap.records import Message as McapMessage
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, Writer
 
 from protocol.errors import LogError
@@ -328,12 +328,25 @@ class LogRecord:
 
 @dataclass
 class LogContents:
-    """What a log holds besides its messages; ``truncated`` says the file was not finished."""
+    """What a log holds besides its messages, and what was wrong with it.
+
+    ``truncated``: the file was not finished (its writer was killed), so it ends after
+    its last complete chunk. ``corrupt``: damaged data was found and skipped; each
+    ``problems`` line says what was lost. ``bad_messages`` counts the messages skipped
+    because their JSON could not be read.
+    """
 
     info: dict[str, str] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
     truncated: bool = False
     raw_frames: int = 0
+    corrupt: bool = False
+    bad_messages: int = 0
+    problems: list[str] = field(default_factory=list)
+
+    def _problem(self, text: str) -> None:
+        self.corrupt = True
+        self.problems.append(text)
 
 
 def _open(path: str | Path) -> IO[bytes]:
@@ -350,50 +363,132 @@ def read_log(path: str | Path) -> tuple[LogContents, list[LogRecord]]:
 
     One pass over the records in file order, so a file whose writer was killed before
     closing reads the same way as a finished one, up to its last complete chunk, and is
-    reported with ``truncated=True``. A file that is not MCAP raises LogError.
+    reported with ``truncated=True``. Damage is skipped and reported (``corrupt``,
+    ``problems``): a chunk that does not decompress or fails its CRC is lost alone and
+    reading resumes at the next one (the channels it declared come back from the summary
+    of a finished file); a message whose JSON cannot be read is counted and skipped.
+    Damage to the records between chunks (their lengths) loses the rest of the file.
+    Raises LogError for a file that is not MCAP or where no message could be read.
     """
     contents = LogContents(truncated=True)
     records: list[LogRecord] = []
     topics: dict[int, str] = {}
+    # Messages on a channel not declared (yet): its declaration was in a lost chunk.
+    orphans: list[McapMessage] = []
+    started = False
+
+    def take(record: object) -> None:
+        if isinstance(record, McapMessage):
+            topic = topics.get(record.channel_id)
+            if topic is None:
+                orphans.append(record)
+            else:
+                _take_message(contents, records, topic, record)
+        elif isinstance(record, Channel):
+            topics[record.id] = record.topic
+        elif isinstance(record, Metadata):
+            _take_metadata(contents, record.name, record.metadata)
+        elif isinstance(record, DataEnd | Footer):
+            contents.truncated = False
+
     with _open(path) as stream:
-        reader = StreamReader(stream, skip_magic=False)
+        finished = _ends_with_magic(stream)
+        reader = StreamReader(stream, skip_magic=False, emit_chunks=True)
         try:
             for record in reader.records:
-                if isinstance(record, Channel):
-                    topics[record.id] = record.topic
-                elif isinstance(record, McapMessage):
-                    topic = topics.get(record.channel_id, "")
-                    if topic == RAW_TOPIC:
-                        contents.raw_frames += 1
-                    elif topic.startswith(TOPIC_PREFIX):
-                        records.append(
-                            LogRecord(
-                                topic[len(TOPIC_PREFIX) :],
-                                record.log_time,
-                                json.loads(record.data),
-                                record.sequence,
-                            )
-                        )
-                elif isinstance(record, Metadata):
-                    _take_metadata(contents, record.name, record.metadata)
-                elif isinstance(record, DataEnd | Footer):
-                    contents.truncated = False
+                started = True
+                if not isinstance(record, Chunk):
+                    take(record)
+                    continue
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except Exception as exc:  # zstd, CRC or framing errors: this chunk is lost
+                    contents._problem(
+                        f"chunk of log time {record.message_start_time / 1e9:.3f}"
+                        f" to {record.message_end_time / 1e9:.3f} s lost: {_why(exc)}"
+                    )
+                    continue
+                for item in inner:
+                    take(item)
         except InvalidMagic:
-            raise LogError(f"{path}: not an MCAP file") from None
+            if not started:
+                raise LogError(f"{path}: not an MCAP file") from None
+            contents._problem("the closing magic is damaged")
         except (McapError, EOFError, ValueError, OSError, struct.error) as exc:
-            # A killed writer leaves a partial record at the end: keep what came before.
             if not records and not contents.info:
-                raise LogError(f"{path}: not a readable MCAP file ({exc})") from None
-            contents.truncated = True
+                raise LogError(f"{path}: not a readable MCAP file ({_why(exc)})") from None
+            if finished:
+                # A finished file has no partial record at its end: this is damage.
+                contents.truncated = False
+                contents._problem(f"the rest of the file is unreadable: {_why(exc)}")
+            else:
+                # A killed writer leaves a partial record at the end: keep what came before.
+                contents.truncated = True
+    lost = 0
+    for record in orphans:
+        topic = topics.get(record.channel_id)
+        if topic is None:
+            lost += 1
+        else:
+            _take_message(contents, records, topic, record)
+    if lost:
+        contents._problem(f"{lost} messages on channels that were never declared skipped")
+    if contents.bad_messages:
+        contents._problem(f"{contents.bad_messages} messages with unreadable JSON skipped")
+    if contents.corrupt and not records:
+        raise LogError(f"{path}: no message could be read ({contents.problems[0]})")
     records.sort(key=lambda r: (r.log_time_ns, r.sequence))
     return contents, records
+
+
+_MAGIC: Final = b"\x89MCAP0\r\n"
+
+
+def _ends_with_magic(stream: IO[bytes]) -> bool:
+    """Whether the file ends as a finished MCAP file does; leaves the stream at its start."""
+    try:
+        size = stream.seek(0, 2)
+        if size < 2 * len(_MAGIC):
+            return False
+        stream.seek(size - len(_MAGIC))
+        return stream.read(len(_MAGIC)) == _MAGIC
+    finally:
+        stream.seek(0)
+
+
+def _why(exc: BaseException) -> str:
+    return str(exc) or type(exc).__name__
+
+
+def _take_message(
+    contents: LogContents, records: list[LogRecord], topic: str, record: McapMessage
+) -> None:
+    if topic == RAW_TOPIC:
+        contents.raw_frames += 1
+    elif topic.startswith(TOPIC_PREFIX):
+        try:
+            fields = json.loads(record.data)
+        except (ValueError, RecursionError):  # garbage bytes, bad UTF-8, absurd nesting
+            fields = None
+        if not isinstance(fields, dict):
+            contents.bad_messages += 1
+            return
+        records.append(
+            LogRecord(topic[len(TOPIC_PREFIX) :], record.log_time, fields, record.sequence)
+        )
 
 
 def _take_metadata(contents: LogContents, name: str, data: Mapping[str, str]) -> None:
     if name == "log":
         contents.info = dict(data)
     elif name == "params":
-        contents.params = {k: float(v) for k, v in data.items()}
+        params: dict[str, float] = {}
+        for key, text in data.items():
+            try:
+                params[key] = float(text)
+            except ValueError:
+                contents._problem(f"parameter {key!r} has an unreadable value {text!r}")
+        contents.params = params
 
 
 def columns(records: list[LogRecord], name: str) -> dict[str, np.ndarray]:

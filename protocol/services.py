@@ -23,17 +23,29 @@ Conventions of this project, beyond MAVLink's:
   unchanged value back, to the requester; an accepted one is broadcast, so every ground
   station sees the change. Every value is sent as MAV_PARAM_TYPE_REAL32, which every
   ground station shows correctly (integer parameters hold whole numbers).
-- The parameter client takes a STATUSTEXT from the target that names the parameter, after
-  its request went out, as the refusal reason.
+- STATUSTEXTs are one message of id 0 when they fit in 50 characters, else chunks of an
+  id from the system's :class:`StatustextIds` (:func:`statustext_messages` chooses).
+- A COMMAND_ACK of UNSUPPORTED comes without STATUSTEXT: ground stations probe commands
+  at connect time, and the result says it all.
+- The parameter client verifies values, not texts. A set succeeds when a PARAM_VALUE of
+  the name carries the float32 of the requested value, a get when a PARAM_VALUE of the
+  name arrives, whatever STATUSTEXTs came (the robot may broadcast a NOTICE such as
+  "LOOP_RATE: takes effect at restart" with an accepted set). A STATUSTEXT from the
+  target that names the parameter, has severity WARNING or more serious, and arrives
+  after the request went out is the refusal reason only if the echo carries another
+  value (a refused set) or no PARAM_VALUE follows it within :data:`REASON_WAIT` s (an
+  unknown name).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import difflib
+import logging
 import math
 import re
 import struct
+import threading
 import time
 from collections import OrderedDict, deque
 from collections.abc import Callable, Sequence
@@ -63,6 +75,7 @@ from protocol.messages import (
     Result,
     Severity,
     Statustext,
+    dialect,
 )
 from protocol.params import MAX_NAME_LEN, ParamTable
 
@@ -71,7 +84,11 @@ Clock = Callable[[], float]
 
 STATUSTEXT_LEN: Final = 50
 MAVLINK_VERSION: Final = 3
+#: How long (s) the parameter client waits after a refusal reason for the PARAM_VALUE
+#: that may still prove the operation good; the server sends both back to back.
+REASON_WAIT: Final = 0.25
 _F32: Final = struct.Struct("<f")
+_log = logging.getLogger(__name__)
 
 
 # -- small helpers ------------------------------------------------------------------------
@@ -108,15 +125,26 @@ def same_float32(a: float, b: float) -> bool:
 
 
 def statustext_messages(
-    text: str, severity: int = Severity.WARNING, text_id: int = 0
+    text: str,
+    severity: int = Severity.WARNING,
+    text_id: int | None = None,
+    *,
+    ids: StatustextIds | None = None,
 ) -> list[Message]:
     """STATUSTEXT messages carrying ``text``.
 
-    With ``text_id`` 0 the text is one message, cut to 50 characters. With an id, a
-    longer text is split into 50-character chunks of that id; the last chunk is shorter
-    than 50 (an empty one is added if needed), which is how a receiver knows it is last.
+    With ``text_id`` None (the usual call) the function chooses: a text of at most 50
+    characters is one message of id 0; a longer one is split into chunks of a new id
+    from ``ids``, the system's :class:`StatustextIds` (a process-wide one if None).
+
+    An explicit ``text_id`` forces the form: 0 gives one message, cut to 50 characters;
+    another id gives chunks of that id even for a short text (as a COMMAND_ACK that
+    names its reason's id needs). Chunks are 50 characters; the last is shorter (an
+    empty one is added if needed), which is how a receiver knows it is last.
     """
     raw = text.encode("ascii", errors="replace")
+    if text_id is None:
+        text_id = 0 if len(raw) <= STATUSTEXT_LEN else (ids or _SHARED_IDS).next()
     if text_id == 0:
         return [Statustext(severity, raw[:STATUSTEXT_LEN], 0, 0)]
     chunks = [raw[k : k + STATUSTEXT_LEN] for k in range(0, len(raw), STATUSTEXT_LEN)] or [b""]
@@ -164,10 +192,16 @@ class StatustextIds:
 
     def __init__(self) -> None:
         self._last = 0
+        self._lock = threading.Lock()  # the robot's loop and a logger may share one
 
     def next(self) -> int:
-        self._last = self._last % 0xFFFF + 1
-        return self._last
+        with self._lock:
+            self._last = self._last % 0xFFFF + 1
+            return self._last
+
+
+# For callers of statustext_messages that have no StatustextIds of their own.
+_SHARED_IDS: Final = StatustextIds()
 
 
 def _targets_us(msg: Message, system_id: int, component_id: int) -> bool:
@@ -180,6 +214,12 @@ def _command_name(command: int) -> str:
         return Cmd(command).name
     except ValueError:
         return f"command {command}"
+
+
+def _mav_cmd_name(command: int) -> str:
+    """The dialect's name of a command ("MAV_CMD_COMPONENT_ARM_DISARM"), for texts."""
+    entry = dialect.enums["MAV_CMD"].get(command)
+    return entry.name if entry is not None else f"command {command}"
 
 
 # -- heartbeat -----------------------------------------------------------------------------
@@ -213,6 +253,8 @@ class HeartbeatService:
     A remote (peer, system id) is up from its first HEARTBEAT until ``timeout`` s pass
     without one (3.5 s, as QGroundControl). ``on_change(remote)`` is called on each up or
     down transition. ``status()`` supplies base mode, custom mode and system status.
+    A remote silent for ``forget_after`` s is dropped from :meth:`remotes`: every new UDP
+    client port is a new peer, so the table would otherwise only grow.
     """
 
     def __init__(
@@ -228,6 +270,7 @@ class HeartbeatService:
         period: float = 1.0,
         timeout: float = 3.5,
         on_change: Callable[[Remote], None] | None = None,
+        forget_after: float = 60.0,
     ):
         self._send = send
         self._clock = clock
@@ -237,6 +280,7 @@ class HeartbeatService:
         self._status = status or OwnStatus
         self.period = period
         self.timeout = timeout
+        self.forget_after = max(forget_after, timeout)
         self._on_change = on_change
         self._next = -math.inf
         self._remotes: dict[tuple[Peer, int], Remote] = {}
@@ -277,10 +321,16 @@ class HeartbeatService:
             )
             # Keep the 1 Hz grid, but do not burst to catch up after a stall.
             self._next = max(self._next + self.period, now + 0.5 * self.period)
-        for remote in self._remotes.values():
-            if remote.up and now - remote.last_seen > self.timeout:
+        gone: list[tuple[Peer, int]] = []
+        for key, remote in self._remotes.items():
+            silent = now - remote.last_seen
+            if remote.up and silent > self.timeout:
                 remote.up = False
                 self._changed(remote)
+            if not remote.up and silent > self.forget_after:
+                gone.append(key)
+        for key in gone:
+            del self._remotes[key]
 
     def _changed(self, remote: Remote) -> None:
         if self._on_change is not None:
@@ -296,7 +346,7 @@ class HeartbeatService:
         )
 
     def remotes(self) -> list[Remote]:
-        """A snapshot of every remote seen, up or down."""
+        """A snapshot of every remote seen, up or down (until ``forget_after``)."""
         return [dataclasses.replace(r) for r in self._remotes.values()]
 
     def heartbeat_of(self, system_id: int) -> Message | None:
@@ -316,6 +366,9 @@ class HeartbeatService:
 # -- commands ------------------------------------------------------------------------------
 
 CommandHandler = Callable[[Message], tuple[Result, str]]
+
+#: The results whose reason travels as STATUSTEXT.
+_EXPLAINED: Final = frozenset({Result.DENIED, Result.FAILED, Result.TEMPORARILY_REJECTED})
 
 
 @dataclass
@@ -338,11 +391,15 @@ class CommandServer:
     """Answers every COMMAND_LONG for us (or for everyone) with a COMMAND_ACK.
 
     ``register(command_id, handler)``; ``handler(msg)`` returns (MAV_RESULT, reason).
-    Unknown commands get UNSUPPORTED. A resend (confirmation > 0) of the command last run
-    for the same sender, with bitwise-identical parameters, within ``dedupe_window`` s, is
-    answered again from the stored result without running the handler again. (MAVLink has
-    no command instance id: if the first try of a new but identical command is lost and a
-    retry arrives inside the window, it is taken for a resend of the previous one.)
+    Unknown commands get UNSUPPORTED, without STATUSTEXT. A reason is sent (as STATUSTEXT,
+    its id in the ACK) for DENIED, FAILED and TEMPORARILY_REJECTED. A handler that raises
+    is answered FAILED with a short reason naming the command, never Python's message
+    (that goes to this module's logger). A resend (confirmation > 0) of the command last
+    run for the same sender, with bitwise-identical parameters, within ``dedupe_window``
+    s, is answered again from the stored result without running the handler again.
+    (MAVLink has no command instance id: if the first try of a new but identical command
+    is lost and a retry arrives inside the window, it is taken for a resend of the
+    previous one.)
     """
 
     def __init__(
@@ -387,19 +444,30 @@ class CommandServer:
             self._reply(peer, msg, done)
             return
         handler = self._handlers.get(msg.command)
+        result: int
         if handler is None:
-            result, reason = Result.UNSUPPORTED, f"{_command_name(msg.command)} is not supported"
+            result, reason = Result.UNSUPPORTED, ""
         else:
-            try:
-                result, reason = handler(msg)
-            except Exception as exc:  # a robot must answer, even when a handler is broken
-                result, reason = Result.FAILED, f"{_command_name(msg.command)} failed: {exc}"
+            result, reason = self._run(handler, msg)
         text_id = 0
-        if result != Result.ACCEPTED and reason:
+        if reason and result in _EXPLAINED:
             text_id = self._text_ids.next()
         done = _Answered(params, int(result), reason, text_id, now)
         self._answered[key] = done
         self._reply(peer, msg, done)
+
+    @staticmethod
+    def _run(handler: CommandHandler, msg: Message) -> tuple[int, str]:
+        name = _mav_cmd_name(msg.command)
+        try:
+            return handler(msg)
+        except (ValueError, TypeError, ArithmeticError):
+            # int(nan), a bad enum value: the sender's parameters, not the robot, are wrong.
+            _log.info("%s: handler refused its parameters", name, exc_info=True)
+            return Result.FAILED, f"{name}: bad parameters"
+        except Exception:  # a robot must answer, even when a handler is broken
+            _log.warning("%s: handler failed", name, exc_info=True)
+            return Result.FAILED, f"{name}: internal error"
 
     def _reply(self, peer: Peer, msg: Message, done: _Answered) -> None:
         if done.text_id:
@@ -646,8 +714,7 @@ class ParamServer:
         return param_value_message(self.table, self._names[index])
 
     def _refuse(self, peer: Peer, reason: str) -> None:
-        text_id = 0 if len(reason) <= STATUSTEXT_LEN else self._text_ids.next()
-        for text in statustext_messages(reason, self.severity, text_id):
+        for text in statustext_messages(reason, self.severity, ids=self._text_ids):
             self._send(text, peer)
 
     def _unknown(self, name: str) -> str:
@@ -836,7 +903,11 @@ class ParamListOp(ParamOp):
 
 
 class ParamGetOp(ParamOp):
-    """Read one parameter by name; ``value`` once done without error."""
+    """Read one parameter by name; ``value`` once done without error.
+
+    Done when a PARAM_VALUE of the name arrives. A refusal reason (see the module
+    docstring) ends it only if no PARAM_VALUE follows within :data:`REASON_WAIT` s.
+    """
 
     def __init__(self, name: str, *, tries: int, timeout: float):
         super().__init__()
@@ -846,6 +917,7 @@ class ParamGetOp(ParamOp):
         self.value: float | None = None
         self._attempts = 0
         self._deadline = 0.0
+        self._reason: str | None = None
 
     def start(self, client: ParamClient, now: float) -> None:
         self._send(client, now)
@@ -864,12 +936,15 @@ class ParamGetOp(ParamOp):
 
     def on_text(self, client: ParamClient, text: str, now: float) -> None:
         if _mentions(text, self.name):
-            self._finish(text)
+            self._reason = text
+            self._deadline = min(self._deadline, now + min(REASON_WAIT, self.timeout))
 
     def tick(self, client: ParamClient, now: float) -> None:
         if self.done or now < self._deadline:
             return
-        if self._attempts >= self.tries:
+        if self._reason is not None:
+            self._finish(self._reason)  # no PARAM_VALUE came after it: an unknown name
+        elif self._attempts >= self.tries:
             self._finish(f"{self.name}: no PARAM_VALUE after {self._attempts} requests")
         else:
             self._send(client, now)
@@ -878,10 +953,11 @@ class ParamGetOp(ParamOp):
 class ParamSetOp(ParamOp):
     """Set one parameter and verify the echo; ``value`` is the value the robot holds.
 
-    Done when a PARAM_VALUE of the name carries the float32 of the requested value, or a
-    STATUSTEXT naming the parameter gives a refusal reason. A different echo without a
-    reason (it may be stale, or the reason was lost) leads to a resend after ``timeout``
-    s, up to ``tries`` sends.
+    Done when a PARAM_VALUE of the name carries the float32 of the requested value,
+    whatever texts came. A refusal reason (see the module docstring) ends it when an
+    echo carries another value, or when no PARAM_VALUE follows the reason within
+    :data:`REASON_WAIT` s. A different echo without a reason (it may be stale, or the
+    reason was lost) leads to a resend after ``timeout`` s, up to ``tries`` sends.
     """
 
     def __init__(self, name: str, value: float, *, tries: int, timeout: float):
@@ -894,6 +970,7 @@ class ParamSetOp(ParamOp):
         self.value: float | None = None
         self._attempts = 0
         self._deadline = 0.0
+        self._reason: str | None = None
 
     def start(self, client: ParamClient, now: float) -> None:
         self._send(client, now)
@@ -911,15 +988,21 @@ class ParamSetOp(ParamOp):
         self.value = value
         if same_float32(value, self.expected):
             self._finish()
+        elif self._reason is not None:
+            self._finish(self._reason)  # refused: the robot kept another value
 
     def on_text(self, client: ParamClient, text: str, now: float) -> None:
         if _mentions(text, self.name):
-            self._finish(text)
+            # Not yet a refusal: the echo that follows may carry the requested value.
+            self._reason = text
+            self._deadline = min(self._deadline, now + min(REASON_WAIT, self.timeout))
 
     def tick(self, client: ParamClient, now: float) -> None:
         if self.done or now < self._deadline:
             return
-        if self._attempts < self.tries:
+        if self._reason is not None:
+            self._finish(self._reason)  # no PARAM_VALUE came after it: an unknown name
+        elif self._attempts < self.tries:
             self._send(client, now)
         elif self.value is not None:
             self._finish(
@@ -935,7 +1018,8 @@ class ParamClient:
 
     ``start_list``, ``start_get`` and ``start_set`` return operations that complete
     through :meth:`on_message` and :meth:`tick`. ``values`` caches every PARAM_VALUE seen
-    from the target.
+    from the target. Only STATUSTEXTs of severity WARNING or more serious reach the
+    operations as possible refusal reasons.
     """
 
     def __init__(
@@ -1039,7 +1123,8 @@ class ParamClient:
             self._prune()
         elif isinstance(msg, Statustext):
             text = self._assembler.feed(msg)
-            if text is None:
+            # MAV_SEVERITY counts down: EMERGENCY is 0, DEBUG 7.
+            if text is None or int(msg.severity) > Severity.WARNING:
                 return
             now = self._clock()
             for op in list(self._ops):

@@ -10,7 +10,7 @@ import numpy as np
 
 from protocol.mcaplog import LogWriter
 from protocol.params import to_values
-from protocol.services import STATUSTEXT_LEN, statustext_messages
+from protocol.services import StatustextIds, statustext_messages
 from sim_robot.params import RobotParams
 
 Telemetry = Mapping[str, Mapping[str, np.ndarray]]
@@ -38,8 +38,9 @@ def open_onboard_log(
 
 def write_events(log: LogWriter, events: Iterable[tuple[int, int, str]]) -> None:
     """Write (time_usec, severity, text) events as STATUSTEXT messages."""
-    for n, (time_usec, severity, text) in enumerate(events, start=1):
-        for msg in statustext_messages(text, severity, n if len(text) > STATUSTEXT_LEN else 0):
+    ids = StatustextIds()
+    for time_usec, severity, text in events:
+        for msg in statustext_messages(text, severity, ids=ids):
             log.write(msg, int(time_usec) * 1000)
 
 

@@ -306,9 +306,7 @@ class RobotServer:
     # -- ticking ---------------------------------------------------------------------------
 
     def _statustext(self, severity: int, text: str) -> None:
-        for msg in statustext_messages(
-            text, severity, self._text_ids.next() if len(text) > 50 else 0
-        ):
+        for msg in statustext_messages(text, severity, ids=self._text_ids):
             self._send(msg, None)
             if self.log is not None:
                 self.log.write(msg, self.robot.time_usec * 1000)

@@ -75,6 +75,7 @@ class RobotStub:
     table: ParamTable = field(default_factory=lambda: ParamTable(demo_specs()))
     max_per_tick: int = 8
     validate: Callable[[str, float], None] | None = None
+    on_change: Callable[[str, float], None] | None = None
     handler_calls: dict[int, int] = field(default_factory=dict)
     received: list[tuple[Peer, Message]] = field(default_factory=list)
 
@@ -100,9 +101,11 @@ class RobotStub:
         self.commands = CommandServer(
             send, system_id=ROBOT_SYSID, component_id=ROBOT_COMPID, text_ids=ids
         )
+        self.text_ids = ids
         self.params = ParamServer(
             self.table,
             send,
+            on_change=self.on_change,
             validate=self.validate,
             system_id=ROBOT_SYSID,
             component_id=ROBOT_COMPID,

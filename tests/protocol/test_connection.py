@@ -6,6 +6,7 @@ put a seeded UDP relay that drops 30 % of the frames each way between the two.
 
 from __future__ import annotations
 
+import math
 import queue
 import random
 import threading
@@ -16,10 +17,21 @@ from typing import Any
 import pytest
 
 from protocol.client import Connection
-from protocol.endpoint import allow_heartbeats_from_others
+from protocol.endpoint import Endpoint, allow_heartbeats_from_others
 from protocol.errors import CommandError, LinkError, ParamError
-from protocol.messages import Attitude, Cmd, Heartbeat, ManualControl, Result
-from protocol.services import float32
+from protocol.links import Peer, open_link
+from protocol.messages import (
+    Attitude,
+    Cmd,
+    Heartbeat,
+    ManualControl,
+    Message,
+    Result,
+    Severity,
+    Statustext,
+)
+from protocol.params import ParamSpec, ParamTable
+from protocol.services import ParamClient, ParamServer, float32, statustext_messages
 
 KEY = bytes(range(3, 35))
 # The fixtures of conftest.py: a RobotStub factory and a LossyUdpProxy factory.
@@ -239,3 +251,137 @@ def test_sends_from_many_threads_do_not_interleave(robot_factory: Robots) -> Non
             time.sleep(0.02)
         stats = robot.stats_of(255)[0]
         assert stats.bad_crc == 0 and stats.seq_lost == 0  # type: ignore[attr-defined]
+
+
+# -- texts that are not refusals -----------------------------------------------------------
+
+RESTART_NOTE = "LOOP_RATE: takes effect at restart"
+
+
+def _with_loop_rate() -> ParamTable:
+    return ParamTable(
+        [
+            ParamSpec("TST_P01", 1.0, "m", -100.0, 100.0, "a parameter that applies at once"),
+            ParamSpec("LOOP_RATE", 200.0, "Hz", 50.0, 1000.0, "applies at restart", "int"),
+        ]
+    )
+
+
+def _broadcast_note(endpoint: Endpoint) -> None:
+    for msg in statustext_messages(RESTART_NOTE, Severity.NOTICE):
+        endpoint.send(msg, None)
+
+
+@pytest.mark.parametrize("when", ["before", "after"])
+def test_an_accepted_set_with_a_notice_succeeds(robot_factory: Robots, when: str) -> None:
+    """The robot accepts a restart-only parameter and says so in a broadcast NOTICE."""
+    robots: list[Any] = []
+    queued: list[str] = []
+
+    def changed(name: str, value: float) -> None:
+        if name != "LOOP_RATE":
+            return
+        if when == "before":
+            _broadcast_note(robots[0].endpoint)  # on_change runs before the echo goes out
+        else:
+            queued.append(name)
+
+    def after_echo(now: float) -> None:
+        while queued:
+            queued.pop()
+            _broadcast_note(robots[0].endpoint)
+
+    robot = robot_factory(table=_with_loop_rate(), on_change=changed)
+    robots.append(robot)
+    robot.every_tick(after_echo)
+    with connect(udp_url(robot)) as gcs, connect(udp_url(robot), system_id=254) as other:
+        notes = other.subscribe(Statustext)
+        gcs.wait_heartbeat(5.0)
+        other.wait_heartbeat(5.0)
+        assert gcs.param_set("LOOP_RATE", 100) == 100.0
+        assert robot.table.get("LOOP_RATE") == 100.0
+        assert notes.get(timeout=5.0).msg.text == RESTART_NOTE  # the NOTICE did come
+
+
+@pytest.mark.parametrize("when", ["before", "after"])
+def test_a_broadcast_notice_fails_no_operation_in_flight(when: str) -> None:
+    """Ground station B reads LOOP_RATE while A sets it; the robot takes A's set first, so
+    B hears the broadcast NOTICE while its read is in flight. Driven by hand, in that
+    order, over real UDP sockets."""
+    robot_link = open_link("udpin:127.0.0.1:0")
+    port = robot_link.url.rpartition(":")[2]
+    robot = Endpoint(robot_link, 1, 1)
+
+    def changed(name: str, value: float) -> None:
+        if when == "before":
+            _broadcast_note(robot)
+
+    server = ParamServer(_with_loop_rate(), robot.send, on_change=changed)
+    a_ep = Endpoint(open_link(f"udpout:127.0.0.1:{port}"), 255, 190)
+    b_ep = Endpoint(open_link(f"udpout:127.0.0.1:{port}"), 254, 190)
+    a, b = ParamClient(a_ep.send), ParamClient(b_ep.send)
+    try:
+        get = b.start_get("LOOP_RATE")
+        put = a.start_set("LOOP_RATE", 100)
+        requests: dict[int, tuple[Peer, Message]] = {}
+        deadline = time.monotonic() + 10  # a hang guard only
+        while len(requests) < 2:
+            assert time.monotonic() < deadline, "the robot did not get both requests"
+            requests.update({m.get_srcSystem(): (p, m) for p, m in robot.poll(0.02)})
+        server.on_message(*requests[255])  # A's set: NOTICE and echo, broadcast
+        if when == "after":
+            _broadcast_note(robot)
+        server.on_message(*requests[254])  # B's read
+        while not (get.done and put.done):
+            assert time.monotonic() < deadline, "the operations did not finish"
+            for client, endpoint in ((a, a_ep), (b, b_ep)):
+                for peer, msg in endpoint.poll(0.01):
+                    client.on_message(peer, msg)
+                client.tick(time.monotonic())
+        assert (put.error, put.value) == (None, 100.0)
+        assert (get.error, get.value) == (None, 100.0)
+    finally:
+        for endpoint in (a_ep, b_ep, robot):
+            endpoint.link.close()
+
+
+# -- commands: probes and broken handlers --------------------------------------------------
+
+
+def test_unsupported_commands_come_without_statustext(robot_factory: Robots) -> None:
+    robot = robot_factory()
+    with connect(udp_url(robot)) as gcs:
+        texts = gcs.subscribe(Statustext)
+        gcs.wait_heartbeat(5.0)
+        # What QGroundControl asks a new vehicle, among others.
+        for probe in (520, 512, 519, 31000):
+            assert gcs.command(probe).result == Result.UNSUPPORTED
+        # One more round trip: whatever came before the last ACK has reached `texts`.
+        assert gcs.param_get("TST_P01") == 1.0
+        assert texts.drain() == []
+
+
+def test_a_handler_that_raises_gives_a_short_reason(robot_factory: Robots) -> None:
+    robot = robot_factory()
+
+    def whole_metres(msg: Message) -> tuple[Result, str]:
+        int(msg.param1)  # ValueError for NaN, OverflowError for inf
+        return Result.ACCEPTED, ""
+
+    def broken(msg: Message) -> tuple[Result, str]:
+        return {}["missing"]  # type: ignore[no-any-return]
+
+    robot.register_handler(Cmd.DRIVE, whole_metres)
+    robot.register_handler(Cmd.TURN, broken)
+    with connect(udp_url(robot)) as gcs:
+        gcs.wait_heartbeat(5.0)
+        assert gcs.command(Cmd.DRIVE, 2.0).accepted
+        for bad in (math.nan, math.inf):
+            outcome = gcs.command(Cmd.DRIVE, bad)
+            assert outcome.result == Result.FAILED
+            assert outcome.reason == "MAV_CMD_BALANCE_DRIVE: bad parameters"
+        outcome = gcs.command(Cmd.TURN)
+        assert (outcome.result, outcome.reason) == (
+            Result.FAILED,
+            "MAV_CMD_BALANCE_TURN: internal error",
+        )

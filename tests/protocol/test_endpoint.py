@@ -189,3 +189,23 @@ def test_outgoing_counters_and_packing_once(link: Link) -> None:
     second = endpoint.pack(Heartbeat(10, 8, 0, 2, 4, 3))
     assert (first[4], second[4]) == (0, 1)  # one sequence for everything this endpoint sends
     assert (first[5], first[6]) == (1, 1)
+
+
+def test_sending_to_nobody_packs_nothing() -> None:
+    # A udpin link before its first client has no peer: a send must cost nothing and leave
+    # no trace, so the next frame is what a fresh endpoint would pack (same sequence, same
+    # signing timestamp on a fixed wall clock).
+    key = bytes(range(32))
+
+    def wall() -> float:
+        return 1_800_000_000.0
+
+    with open_link("udpin:127.0.0.1:0") as lonely:
+        assert lonely.peers() == []
+        busy = Endpoint(lonely, 1, 1, key, wall_clock=wall)
+        for _ in range(100):
+            busy.send(Heartbeat(10, 8, 0, 2, 4, 3))
+        fresh = Endpoint(lonely, 1, 1, key, wall_clock=wall)
+        beat = Heartbeat(10, 8, 0, 2, 4, 3)
+        assert busy.pack(beat) == fresh.pack(beat)
+        assert busy.stats() == {}

@@ -88,6 +88,13 @@ def test_parse_url_accepts_the_pymavlink_forms(url: str, spec: LinkSpec) -> None
         ("/dev/ttyUSB0,fast", "baud rate 'fast'"),
         ("/dev/ttyUSB0,0", "baud rate '0'"),
         ("ttyUSB0", "not a link URL"),
+        # Digits to str.isdigit, but not ASCII ones: int() refuses '²' and reads '٣' as 3.
+        ("udpin:127.0.0.1:²", "port '²'"),
+        ("udpin:127.0.0.1:٣", "port '٣'"),
+        ("tcp:127.0.0.1:5７60", "port '5７60'"),
+        ("/dev/ttyUSB0,５7600", "baud rate '５7600'"),
+        ("/dev/ttyUSB0,²", "baud rate '²'"),
+        ("COM٣", "not a link URL"),
     ],
 )
 def test_malformed_urls_raise_one_clear_line(url: str, what: str) -> None:
@@ -118,8 +125,44 @@ def test_missing_serial_device(tmp_path: Path) -> None:
 
 
 def test_unresolvable_host() -> None:
-    with pytest.raises(LinkError, match=r"^cannot resolve host 'no-such-host\.invalid'"):
-        open_link("udpout:no-such-host.invalid:14550")
+    # A name the IDNA codec refuses fails before any resolver is asked: tests send
+    # nothing beyond loopback, not even a DNS query.
+    with pytest.raises(LinkError, match=r"^cannot resolve host 'x\.\.y'"):
+        open_link("udpout:x..y:14550")
+
+
+def _open_fds() -> int:
+    return len(os.listdir("/proc/self/fd"))
+
+
+@pytest.mark.parametrize(
+    ("url", "times"),
+    [
+        # Names the IDNA codec refuses: no DNS query leaves the machine.
+        ("tcp:x..y:1", 50),
+        ("udpout:x..y:1", 50),
+        ("udpin:x..y:0", 50),
+        ("tcpin:x..y:0", 50),
+    ],
+)
+def test_failed_opens_leak_no_descriptors(url: str, times: int) -> None:
+    with pytest.raises(LinkError):
+        open_link(url)  # once first: a resolver may open what it keeps
+    before = _open_fds()
+    for _ in range(times):
+        with pytest.raises(LinkError, match="cannot resolve host"):
+            open_link(url)
+    assert _open_fds() == before
+
+
+@pytest.mark.parametrize("kind", ["udpin", "tcpin"])
+def test_a_port_in_use_leaks_no_descriptors(links: Callable[[str], Link], kind: str) -> None:
+    url = f"{kind}:127.0.0.1:{port_of(links(f'{kind}:127.0.0.1:0'))}"
+    before = _open_fds()
+    for _ in range(50):
+        with pytest.raises(LinkError, match="address already in use"):
+            open_link(url)
+    assert _open_fds() == before
 
 
 def _open_as_nobody(url: str) -> str:
@@ -434,6 +477,48 @@ def test_a_pty_nobody_reads_never_blocks_send() -> None:
         assert master.dropped_bytes % size == 0
         assert 0 < master.pending_bytes() <= 8192
     finally:
+        master.close()
+
+
+def test_a_late_pty_reader_starts_near_the_present() -> None:
+    # The robot holds the slave open, so nobody reading means the kernel's queue and then
+    # the pending buffer fill up. A client that opens the slave later must get the newest
+    # frames, whole, not what was sent when the queue filled.
+    master, path = open_pty_pair(max_pending=8192)
+    reader_fd = -1
+    try:
+        packer = Endpoint(master, 1, 1)
+        total = 3000  # about 800 KB, far more than the kernel and the buffer hold
+        for k in range(total):
+            master.send(_frame(packer, k))
+        reader_fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+        reader = Endpoint(master, 255, 190)  # used for parsing only
+        peer = Peer("pty", "late reader")
+        frames: list[Message] = []
+        quiet = 0
+        deadline = time.monotonic() + 10  # a hang guard only
+        while quiet < 3:  # until the master holds nothing and the reader finds nothing
+            assert time.monotonic() < deadline, "the pty did not drain"
+            master.recv(0.02)  # lets the master flush its pending buffer
+            try:
+                data = os.read(reader_fd, 65536)
+            except BlockingIOError:
+                data = b""
+            if data:
+                frames.extend(reader.feed(peer, data))
+                quiet = 0
+            elif master.pending_bytes() == 0:
+                quiet += 1
+        numbers = [m.seqnr for m in frames]
+        assert numbers[-1] == total - 1  # the newest frames were kept
+        # At most the kernel's queue (64 KiB on any Linux) and the buffer: the present.
+        assert numbers[0] >= total - (65536 + 8192) // len(_frame(packer, 0))
+        assert numbers == list(range(numbers[0], total))  # in order, no gap, no repeat
+        stats = reader.stats()[peer]
+        assert stats.bad_crc == 0 and stats.junk_bytes == 0  # no torn frame at the cut
+    finally:
+        if reader_fd >= 0:
+            os.close(reader_fd)
         master.close()
 
 

@@ -7,6 +7,7 @@ import io
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -148,7 +149,7 @@ def test_killed_writer_loses_at_most_one_second(tmp_path: Path) -> None:
     path = tmp_path / "killed.mcap"
     path.write_bytes(data + b"\x05\x00garbage-partial-record")
     info, records = read_log(path)
-    assert info.truncated
+    assert info.truncated and not info.corrupt
     last = records[-1].log_time_ns
     assert last >= (2000 - 1) * 5_000_000 - 1_000_000_000
     assert [r.log_time_ns for r in records] == [i * 5_000_000 for i in range(len(records))]
@@ -172,3 +173,137 @@ def test_unknown_message_name_is_refused() -> None:
     log = LogWriter(io.BytesIO(), source="t")
     with pytest.raises(LogError, match="NOT_A_MESSAGE"):
         log.write_fields("NOT_A_MESSAGE", {}, 0)
+
+
+def _ten_seconds(path: Path) -> bytes:
+    """A finished 200 Hz log of 10 s: ten chunks of one second."""
+    with LogWriter(path, source="test", params={"BAL_K1": 110.5}) as log:
+        for i in range(2000):
+            log.write(_state(i * 5000, 0.0), i * 5_000_000)
+    return path.read_bytes()
+
+
+def _flip(data: bytes, offset: int, count: int = 8) -> bytes:
+    return (
+        data[:offset]
+        + bytes(b ^ 0xFF for b in data[offset : offset + count])
+        + data[offset + count :]
+    )
+
+
+def test_a_corrupt_chunk_is_skipped_and_reported(tmp_path: Path) -> None:
+    path = tmp_path / "rec.mcap"
+    path.write_bytes(_flip(_ten_seconds(path), 2000))  # inside the first chunk
+    info, records = read_log(path)
+    assert info.corrupt and not info.truncated
+    assert len(info.problems) == 1
+    assert "chunk of log time 0.000 to 1.000 s lost" in info.problems[0]
+    assert "Data corruption detected" in info.problems[0]
+    assert info.info["source"] == "test" and info.params == {"BAL_K1": 110.5}
+    # The first chunk also declared the channel: the summary declares it again, so every
+    # later chunk is read back in full.
+    times = [r.log_time_ns for r in records]
+    assert times == [i * 5_000_000 for i in range(2000) if i * 5_000_000 > 1_000_000_000]
+    assert {r.name for r in records} == {"BALANCE_STATE"}
+
+
+def _chunks(data: bytes) -> list[tuple[int, Any]]:
+    """(offset of its compressed data, record) of every chunk of an MCAP file."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    stream = io.BytesIO(data)
+    out = []
+    for record in StreamReader(stream, emit_chunks=True).records:
+        if isinstance(record, Chunk):
+            out.append((stream.tell() - len(record.data), record))
+    return out
+
+
+def test_a_chunk_that_decompresses_but_fails_its_crc(tmp_path: Path) -> None:
+    import zstandard
+
+    path = tmp_path / "rec.mcap"
+    data = _ten_seconds(path)
+    start, chunk = _chunks(data)[3]
+    # Most single-bit flips still decompress, to other bytes: the CRC catches those.
+    for k in range(len(chunk.data) // 2, len(chunk.data)):
+        damaged = bytearray(chunk.data)
+        damaged[k] ^= 0x01
+        try:
+            if zstandard.decompress(
+                bytes(damaged), chunk.uncompressed_size
+            ) != zstandard.decompress(chunk.data):
+                break
+        except zstandard.ZstdError:
+            continue
+    else:
+        pytest.fail("no flip that decompresses")
+    path.write_bytes(data[: start + k] + bytes([data[start + k] ^ 0x01]) + data[start + k + 1 :])
+    info, records = read_log(path)
+    assert info.corrupt and not info.truncated
+    (problem,) = info.problems
+    assert problem.startswith(f"chunk of log time 3.005 to 4.000 s lost: {_crc_text(chunk)}")
+    times = [r.log_time_ns for r in records]
+    assert times == [i * 5_000_000 for i in range(2000) if not 600 < i <= 800]
+
+
+def _crc_text(chunk: Any) -> str:
+    return f"crc validation failed in Chunk, expected: {chunk.uncompressed_crc}, calculated: "
+
+
+def _heartbeat(i: int) -> dict[str, int]:
+    return {
+        "type": 10,
+        "autopilot": 8,
+        "base_mode": 0,
+        "custom_mode": i,
+        "system_status": 4,
+        "mavlink_version": 3,
+    }
+
+
+def test_nothing_readable_is_a_log_error(tmp_path: Path) -> None:
+    path = tmp_path / "rec.mcap"
+    data = _ten_seconds(path)
+    # Flip bytes in the middle of every chunk's compressed data.
+    chunks = _chunks(data)
+    assert len(chunks) == 10
+    for start, chunk in chunks:
+        data = _flip(data, start + len(chunk.data) // 2)
+    path.write_bytes(data)
+    with pytest.raises(LogError, match=r"no message could be read \(chunk of log time 0\.000"):
+        read_log(path)
+
+
+def test_garbage_message_data_is_counted_and_skipped(tmp_path: Path) -> None:
+    from mcap.writer import Writer
+
+    path = tmp_path / "rec.mcap"
+    with open(path, "wb") as out:
+        writer = Writer(out)
+        writer.start()
+        schema = writer.register_schema("HEARTBEAT", "jsonschema", b"{}")
+        channel = writer.register_channel(topic_of("HEARTBEAT"), "json", schema)
+        payloads = [
+            json.dumps(_heartbeat(0)).encode(),
+            b"\xff\xfe not JSON",
+            b"[1, 2, 3]",  # JSON, but not a message's fields
+            b"[" * 100_000,  # nesting deep enough to exhaust the recursion limit
+            json.dumps(_heartbeat(4)).encode(),
+        ]
+        for k, data in enumerate(payloads):
+            writer.add_message(channel, k, data, k, k)
+        writer.finish()
+    info, records = read_log(path)
+    assert [r.fields["custom_mode"] for r in records] == [0, 4]
+    assert info.bad_messages == 3 and info.corrupt and not info.truncated
+    assert info.problems == ["3 messages with unreadable JSON skipped"]
+
+
+def test_a_finished_log_is_neither_truncated_nor_corrupt(tmp_path: Path) -> None:
+    path = tmp_path / "rec.mcap"
+    _ten_seconds(path)
+    info, records = read_log(path)
+    assert not info.truncated and not info.corrupt and info.problems == []
+    assert info.bad_messages == 0 and len(records) == 2000

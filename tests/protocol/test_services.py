@@ -30,6 +30,7 @@ from protocol.messages import (
     ParamSet,
     ParamValue,
     Result,
+    Severity,
     Statustext,
 )
 from protocol.params import ParamSpec, ParamTable
@@ -187,9 +188,24 @@ def test_long_texts_travel_in_chunks_and_come_back_whole(link: Link, length: int
     assert results[-1] == text
 
 
-def test_a_text_without_id_is_one_message_cut_to_50() -> None:
-    (only,) = statustext_messages("x" * 80)
-    assert only.text == "x" * 50 and only.id == 0
+def test_statustext_messages_choose_the_id() -> None:
+    ids = StatustextIds()
+    (short,) = statustext_messages("x" * 50, Severity.NOTICE, ids=ids)
+    assert (short.text, short.id, short.severity) == ("x" * 50, 0, Severity.NOTICE)
+    first = statustext_messages("y" * 51, ids=ids)
+    second = statustext_messages("z" * 120, ids=ids)
+    assert [m.id for m in first] == [1, 1] and [m.id for m in second] == [2, 2, 2]
+    assert [m.chunk_seq for m in second] == [0, 1, 2]
+    # Without a StatustextIds of its own, a caller still gets a fresh id for each long text.
+    a, b = statustext_messages("w" * 80), statustext_messages("w" * 80)
+    assert len(a) == 2 and a[0].id != 0 and b[0].id not in (0, a[0].id)
+
+
+def test_an_explicit_text_id_forces_the_form() -> None:
+    (cut,) = statustext_messages("x" * 80, Severity.WARNING, 0)  # the former call
+    assert cut.text == "x" * 50 and cut.id == 0
+    (named,) = statustext_messages("short", Severity.WARNING, 77)  # as a COMMAND_ACK reason
+    assert named.id == 77
 
 
 # -- heartbeat -----------------------------------------------------------------------------
@@ -273,7 +289,9 @@ def test_unknown_command_is_unsupported(link: Link, rng: random.Random) -> None:
     op = client.start(31337)
     wire.run(lambda: op.done)
     assert op.outcome is not None and op.outcome.result == Result.UNSUPPORTED
-    assert op.outcome.reason == "command 31337 is not supported"
+    assert op.outcome.reason == ""
+    # Ground stations probe commands at connect time: the ACK says it, no text.
+    assert [type(m) for m, _ in wire.sent_by_robot] == [CommandAck]
 
 
 def test_a_resend_is_answered_without_running_the_handler_again(link: Link) -> None:
@@ -523,3 +541,133 @@ def test_names_longer_than_16_are_refused_before_sending(link: Link, rng: random
     _, client = gcs_services(wire)
     with pytest.raises(ParamError, match="longer than 16"):
         client.start_set("A_NAME_OF_17_CHAR", 1.0)
+
+
+class TextingServer:
+    """Answers PARAM_SET and PARAM_REQUEST_READ with a STATUSTEXT naming the parameter,
+    then (``answer``) the requested value, the old value 1.0, or nothing."""
+
+    def __init__(self, send: Callable[[Message, Peer | None], None], severity: int, answer: str):
+        self.send = send
+        self.severity = severity
+        self.answer = answer
+        self.requests = 0
+
+    def on_message(self, peer: Peer, msg: Message) -> None:
+        from protocol.messages import ParamRequestRead
+
+        if not isinstance(msg, ParamSet | ParamRequestRead):
+            return
+        self.requests += 1
+        name = decode_name(msg.param_id)
+        for text in statustext_messages(f"{name}: check the wheel radius", self.severity):
+            self.send(text, None)
+        requested = msg.param_value if isinstance(msg, ParamSet) else 1.0
+        value = {"requested": requested, "old": 1.0}.get(self.answer)
+        if value is not None:
+            self.send(ParamValue(msg._param_id_raw, value, 9, 1, 0), None)
+
+    def tick(self, now: float) -> None:
+        pass
+
+
+TEXT = "TST_P01: check the wheel radius"
+
+
+@pytest.mark.parametrize(
+    ("severity", "answer", "error", "requests"),
+    [
+        # The echo carries the requested value: a success, whatever the text says.
+        (Severity.WARNING, "requested", None, 1),
+        (Severity.NOTICE, "requested", None, 1),
+        # Another value, after a serious enough text: refused, with that reason.
+        (Severity.WARNING, "old", TEXT, 1),
+        (Severity.ERROR, "old", TEXT, 1),
+        # A NOTICE is no reason: an echo without one is resent, then reported.
+        (Severity.NOTICE, "old", "TST_P01: the robot holds 1, not 2, after 3 tries", 3),
+        # No PARAM_VALUE at all (an unknown name): the reason, if it was serious enough.
+        (Severity.WARNING, "none", TEXT, 1),
+        (Severity.INFO, "none", "TST_P01: no PARAM_VALUE after 3 tries", 3),
+    ],
+)
+def test_set_outcome_follows_the_echo_and_serious_texts_only(
+    link: Link, rng: random.Random, severity: int, answer: str, error: str | None, requests: int
+) -> None:
+    wire = Wire(link, rng)
+    server = TextingServer(wire.robot_send, severity, answer)
+    wire.robot.append(server)
+    _, client = gcs_services(wire)
+    op = client.start_set("TST_P01", 2.0, tries=3, timeout=1.0)
+    wire.run(lambda: op.done)
+    assert op.error == error
+    assert server.requests == requests
+    if error is None:
+        assert op.value == 2.0
+
+
+@pytest.mark.parametrize(
+    ("severity", "answer", "error"),
+    [
+        (Severity.WARNING, "requested", None),
+        (Severity.CRITICAL, "none", TEXT),
+        (Severity.NOTICE, "none", "TST_P01: no PARAM_VALUE after 3 requests"),
+    ],
+)
+def test_get_succeeds_when_a_value_arrives_whatever_the_texts(
+    link: Link, rng: random.Random, severity: int, answer: str, error: str | None
+) -> None:
+    wire = Wire(link, rng)
+    wire.robot.append(TextingServer(wire.robot_send, severity, answer))
+    _, client = gcs_services(wire)
+    op = client.start_get("TST_P01", tries=3, timeout=1.0)
+    wire.run(lambda: op.done)
+    assert op.error == error
+    if error is None:
+        assert op.value == 1.0
+
+
+# -- heartbeat: a bounded table of remotes -------------------------------------------------
+
+
+def test_remotes_long_silent_are_forgotten() -> None:
+    from protocol.messages import Heartbeat
+
+    now = 0.0
+    robot_link = open_link("udpin:127.0.0.1:0")
+    port = robot_link.url.rpartition(":")[2]
+    robot_ep = Endpoint(robot_link, 1, 1)
+    service = HeartbeatService(robot_ep.send, lambda: now, system_id=1, component_id=1)
+    beat = Heartbeat(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 4, 3)
+
+    def heard_from(client: Endpoint) -> None:
+        client.send(beat)
+        got: list[tuple[Peer, Message]] = []
+        for _ in range(500):  # a hang guard only: loopback delivers at once
+            got += robot_ep.poll(0.02)
+            if got:
+                break
+        assert got, "the robot heard nothing"
+        for peer, msg in got:
+            service.on_message(peer, msg)
+
+    steady = Endpoint(open_link(f"udpout:127.0.0.1:{port}"), 254, 190)
+    try:
+        heard_from(steady)
+        # A ground station restarted 20 times: each run is a new UDP port, a new peer.
+        for _ in range(20):
+            with open_link(f"udpout:127.0.0.1:{port}") as link:
+                heard_from(Endpoint(link, 255, 190))
+        assert len(service.remotes()) == 21
+        for step in range(1, 71):
+            now = float(step)
+            heard_from(steady)  # this one keeps beating
+            service.tick(now)
+            if step == 10:
+                remotes = service.remotes()
+                assert len(remotes) == 21  # down, but still listed for a while
+                assert [r.system_id for r in remotes if r.up] == [254]
+        (only,) = service.remotes()
+        assert only.system_id == 254 and only.up
+    finally:
+        steady.link.close()
+        robot_link.close()
