@@ -47,6 +47,7 @@ import re
 import struct
 import threading
 import time
+import zlib
 from collections import OrderedDict, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -135,7 +136,8 @@ def statustext_messages(
 
     With ``text_id`` None (the usual call) the function chooses: a text of at most 50
     characters is one message of id 0; a longer one is split into chunks of a new id
-    from ``ids``, the system's :class:`StatustextIds` (a process-wide one if None).
+    from ``ids``, the system's :class:`StatustextIds` (without one, an id derived from
+    the text itself, so that no state is kept between calls).
 
     An explicit ``text_id`` forces the form: 0 gives one message, cut to 50 characters;
     another id gives chunks of that id even for a short text (as a COMMAND_ACK that
@@ -144,7 +146,10 @@ def statustext_messages(
     """
     raw = text.encode("ascii", errors="replace")
     if text_id is None:
-        text_id = 0 if len(raw) <= STATUSTEXT_LEN else (ids or _SHARED_IDS).next()
+        if len(raw) <= STATUSTEXT_LEN:
+            text_id = 0
+        else:
+            text_id = ids.next() if ids is not None else 1 + zlib.crc32(raw) % 0xFFFF
     if text_id == 0:
         return [Statustext(severity, raw[:STATUSTEXT_LEN], 0, 0)]
     chunks = [raw[k : k + STATUSTEXT_LEN] for k in range(0, len(raw), STATUSTEXT_LEN)] or [b""]
@@ -198,10 +203,6 @@ class StatustextIds:
         with self._lock:
             self._last = self._last % 0xFFFF + 1
             return self._last
-
-
-# For callers of statustext_messages that have no StatustextIds of their own.
-_SHARED_IDS: Final = StatustextIds()
 
 
 def _targets_us(msg: Message, system_id: int, component_id: int) -> bool:
@@ -606,8 +607,10 @@ class CommandClient:
                 self._texts[int(msg.id)] = text
                 while len(self._texts) > 64:
                     self._texts.popitem(last=False)
-            for pending in self._ops.values():
-                pending.fallback_reason = text
+            if msg.severity <= Severity.WARNING:
+                # Only a warning or worse can be a refusal's reason, as for parameters.
+                for pending in self._ops.values():
+                    pending.fallback_reason = text
             return
         if not isinstance(msg, CommandAck):
             return

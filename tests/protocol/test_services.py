@@ -196,9 +196,9 @@ def test_statustext_messages_choose_the_id() -> None:
     second = statustext_messages("z" * 120, ids=ids)
     assert [m.id for m in first] == [1, 1] and [m.id for m in second] == [2, 2, 2]
     assert [m.chunk_seq for m in second] == [0, 1, 2]
-    # Without a StatustextIds of its own, a caller still gets a fresh id for each long text.
-    a, b = statustext_messages("w" * 80), statustext_messages("w" * 80)
-    assert len(a) == 2 and a[0].id != 0 and b[0].id not in (0, a[0].id)
+    # Without a StatustextIds, the id comes from the text: no state kept between calls.
+    a, b, c = (statustext_messages(t) for t in ("w" * 80, "w" * 80, "v" * 80))
+    assert len(a) == 2 and a[0].id != 0 and a[0].id == b[0].id != c[0].id
 
 
 def test_an_explicit_text_id_forces_the_form() -> None:
