@@ -116,92 +116,85 @@ def interpreted_tick_rate(ticks: int = 400) -> dict[str, float]:
 
 
 def lockstep_with_log(sim_seconds: float = 60.0) -> dict[str, float]:
-    """Real-time factor of a lockstep run that also writes the on-board MCAP log."""
+    """Real-time factor of ``sim scenario fig15 --out``: the run, then its on-board log."""
     import tempfile
 
-    from sim_robot.onboard_log import open_onboard_log
+    from sim_robot.onboard_log import write_scenario_log
+    from sim_robot.scenarios import run_scenario
 
-    params = RobotParams()
-    rate = params.loop_rate_hz
-    ticks = round(sim_seconds * rate)
-    Robot(params, 0, start="balance").run(rate)  # warm-up
-    robot = Robot(params, 0, start="balance")
+    run_scenario("fig15", duration=1.0)  # warm-up
     t0 = time.perf_counter()
-    robot.run(ticks)
+    run = run_scenario("fig15", duration=sim_seconds)
     sim_only = time.perf_counter() - t0
-    robot = Robot(params, 0, start="balance")
     with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "bench.mcap"
         t0 = time.perf_counter()
-        tel = robot.run(ticks)
-        with open_onboard_log(Path(tmp) / "bench.mcap", params, {"mode": "bench"}) as log:
-            log.write_columns(tel)
-        with_log = time.perf_counter() - t0
-        size = (Path(tmp) / "bench.mcap").stat().st_size
+        write_scenario_log(out, run)
+        with_log = sim_only + time.perf_counter() - t0
+        size = out.stat().st_size
+    total = len(run.telemetry["BALANCE_STATE"]["time_usec"]) / run.params.loop_rate_hz
     return {
-        "sim_seconds": sim_seconds,
-        "realtime_factor_with_log": sim_seconds / with_log,
-        "realtime_factor_without_log": sim_seconds / sim_only,
-        "log_bytes_per_sim_s": size / sim_seconds,
+        "sim_seconds": total,
+        "realtime_factor_with_log": total / with_log,
+        "realtime_factor_without_log": total / sim_only,
+        "log_bytes_per_sim_s": size / total,
     }
 
 
 def realtime_loop_error(seconds: float = 6.0) -> dict[str, float]:
-    """p99 loop period error of the real-time robot streaming to a ground station."""
+    """Loop period error of the real-time robot writing its on-board log and streaming to
+    a ground station, from its own BALANCE_LOOP reports (one per second)."""
     import contextlib
     import queue
-    import threading
+    import tempfile
 
     import numpy as np
 
     from protocol import messages as m
     from protocol.client import Connection
-    from protocol.endpoint import Endpoint
-    from protocol.links import open_link
-    from sim_robot.realtime import RobotServer, run_loop
+    from sim_robot.onboard_log import open_onboard_log
+    from sim_robot.realtime import running_robot
 
     params = RobotParams()
-    Robot(params, 0).run(1)  # warm-up
-    link = open_link("udpin:127.0.0.1:0")
-    port = link.url.rsplit(":", 1)[1]
-    server = RobotServer(Robot(params, 0, start="balance"), Endpoint(link, 1, 1))
-    stop = threading.Event()
-    thread = threading.Thread(target=run_loop, args=(server,), kwargs={"stop": stop})
-    thread.start()
-    p99s: list[float] = []
+    reports = []
     frames = 0
-    try:
-        with Connection(f"udpout:127.0.0.1:{port}") as gcs:
-            gcs.wait_heartbeat(10)
-            every = gcs.subscribe()
-            loop = gcs.subscribe(m.BalanceLoop)
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
-                with contextlib.suppress(queue.Empty):
-                    p99s.append(loop.get(0.5).msg.period_err_p99)
-                frames += len(every.drain())
-    finally:
-        stop.set()
-        thread.join(10)
-        link.close()
-    p99s = p99s[1:]  # the first window holds the connection's start
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        open_onboard_log(Path(tmp) / "rt.mcap", params, {"mode": "bench"}) as log,
+        running_robot(params, start="balance", log=log) as (_server, url),
+        Connection(url) as gcs,
+    ):
+        gcs.wait_heartbeat(10)
+        every = gcs.subscribe()
+        loop = gcs.subscribe(m.BalanceLoop)
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            with contextlib.suppress(queue.Empty):
+                reports.append(loop.get(0.5).msg)
+            frames += len(every.drain())
+    reports = reports[1:]  # the first window holds the connection's start
+    p99s = [r.period_err_p99 for r in reports]
     # Reference: a bare loop on the same clock that only sleeps to each deadline.
     period = 1.0 / params.loop_rate_hz
     errs = []
-    deadline = last = time.monotonic()
+    deadline = time.monotonic()
+    last = None
     for _ in range(round(seconds * params.loop_rate_hz)):
         now = time.monotonic()
         if now < deadline:
             time.sleep(deadline - now)
             now = time.monotonic()
-        errs.append(abs((now - last) - period))
+        if last is not None:
+            errs.append(abs((now - last) - period))
         last = now
         deadline += period
-    bare = float(np.percentile(errs[1:], 99)) * 1e6
     return {
-        "windows": len(p99s),
+        "windows": len(reports),
         "p99_us_median_window": float(np.median(p99s)) if p99s else float("nan"),
         "p99_us_worst_window": max(p99s) if p99s else float("nan"),
-        "bare_timer_p99_us": bare,
+        "max_us": max((r.period_err_max for r in reports), default=float("nan")),
+        "overruns": reports[-1].overruns if reports else -1,
+        "bare_timer_p99_us": float(np.percentile(errs, 99)) * 1e6,
         "frames_per_s_to_gcs": frames / seconds,
     }
 
@@ -214,17 +207,23 @@ def main(argv: list[str] | None = None) -> int:
 
     single = lockstep_realtime_factor(120.0 * scale)
     print("lockstep, one robot (1 kHz physics, 200 Hz sensors/filter/controller, no log):")
-    print(f"  real-time factor, telemetry kept : {single['realtime_factor_with_telemetry']:9.0f}x"
-          "   (goal >= 500x)")
+    print(
+        f"  real-time factor, telemetry kept : {single['realtime_factor_with_telemetry']:9.0f}x"
+        "   (goal >= 500x)"
+    )
     print(f"  real-time factor, no telemetry   : {single['realtime_factor_bare']:9.0f}x")
     print(f"  robot-steps/s, one robot         : {single['single_robot_steps_per_s']:12,.0f}")
 
     batch = batch_rate(round(2000 * scale) or 1, 10.0)
     ratio = batch["robot_steps_per_s"] / single["single_robot_steps_per_s"]
-    print(f"many robots ({batch['robots']} robots x {batch['sim_seconds']:g} s,"
-          f" {batch['threads']} threads):")
-    print(f"  robot-steps/s                    : {batch['robot_steps_per_s']:12,.0f}"
-          "   (goal >= 1,000,000)")
+    print(
+        f"many robots ({batch['robots']} robots x {batch['sim_seconds']:g} s,"
+        f" {batch['threads']} threads):"
+    )
+    print(
+        f"  robot-steps/s                    : {batch['robot_steps_per_s']:12,.0f}"
+        "   (goal >= 1,000,000)"
+    )
     print(f"  ratio to the one-robot path      : {ratio:9.2f}")
 
     interp = interpreted_tick_rate(round(400 * scale) or 1)
@@ -235,18 +234,26 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  many-robots path                 : {batch['robot_steps_per_s'] / base:9.0f}x")
 
     logged = lockstep_with_log(60.0 * scale)
-    print("lockstep, one robot, writing the on-board MCAP log:")
-    print(f"  real-time factor, with log       : {logged['realtime_factor_with_log']:9.0f}x"
-          "   (goal >= 100x)")
-    print(f"  ratio to the same run, no log    : "
-          f"{logged['realtime_factor_with_log'] / logged['realtime_factor_without_log']:9.2f}")
+    print("lockstep fig15 (DC motors, noise), then its on-board MCAP log (sim scenario --out):")
+    print(
+        f"  real-time factor, with log       : {logged['realtime_factor_with_log']:9.0f}x"
+        "   (goal >= 100x)"
+    )
+    print(
+        f"  ratio to the same run, no log    : "
+        f"{logged['realtime_factor_with_log'] / logged['realtime_factor_without_log']:9.2f}"
+    )
     print(f"  log size                         : {logged['log_bytes_per_sim_s'] / 1024:9.1f} KiB/s")
 
     rt = realtime_loop_error(max(3.0, 6.0 * scale))
-    print("real-time robot at 200 Hz, streaming to a ground station over loopback UDP:")
-    print(f"  period error p99, median window  : {rt['p99_us_median_window']:9.0f} us"
-          "   (goal <= 1000 us)")
+    print("real-time robot at 200 Hz, logging, streaming to a ground station over UDP:")
+    print(
+        f"  period error p99, median window  : {rt['p99_us_median_window']:9.0f} us"
+        "   (goal <= 1000 us)"
+    )
     print(f"  period error p99, worst window   : {rt['p99_us_worst_window']:9.0f} us")
+    print(f"  period error max                 : {rt['max_us']:9.0f} us")
+    print(f"  overruns                         : {rt['overruns']:9.0f}")
     print(f"  bare timer loop p99 (reference)  : {rt['bare_timer_p99_us']:9.0f} us")
     print(f"  frames/s received by the GCS     : {rt['frames_per_s_to_gcs']:9.0f}")
     return 0

@@ -8,7 +8,6 @@
 from __future__ import annotations
 
 import json
-import threading
 import time
 from pathlib import Path
 
@@ -16,8 +15,6 @@ import typer
 
 from protocol import messages as m
 from protocol.client import Connection
-from protocol.endpoint import Endpoint
-from protocol.links import open_link
 from protocol.mcaplog import LogWriter, columns, read_log
 
 
@@ -32,7 +29,7 @@ def run_demo(out: Path) -> None:
     for name in ("fig11", "fig14", "fig17"):
         run = run_scenario(name, seed=0)
         log, png = out / f"{name}.mcap", out / f"{name}.png"
-        write_scenario_log(log, run, seed=0)
+        write_scenario_log(log, run)
         pitch_position_figure(run.telemetry, png, title=f"{name}: {run.scenario.description}")
         metrics = run.metrics
         typer.echo(
@@ -50,52 +47,35 @@ def run_demo(out: Path) -> None:
 
 
 def _realtime_demo(recording: Path) -> None:
-    from sim_robot.lockstep import Robot
-    from sim_robot.params import RobotParams
-    from sim_robot.realtime import RobotServer, run_loop
+    from sim_robot.realtime import running_robot
 
-    params = RobotParams()
-    Robot(params, 0).run(1)  # load the compiled core before the clock starts
-    link = open_link("udpin:127.0.0.1:0")
-    port = link.url.rsplit(":", 1)[1]
-    server = RobotServer(Robot(params, 0), Endpoint(link, m.ROBOT_SYSID, m.ROBOT_COMPID))
-    stop = threading.Event()
-    loop = threading.Thread(target=run_loop, args=(server,), kwargs={"stop": stop}, daemon=True)
-    loop.start()
-    try:
-        with Connection(f"udpout:127.0.0.1:{port}") as gcs:
-            everything = gcs.subscribe()
-            hb = gcs.wait_heartbeat(10)
-            typer.echo(
-                f"   robot on udpin:127.0.0.1:{port}: mode {m.BalanceMode(hb.custom_mode).name}"
-            )
-            params_seen = gcs.param_list()
-            typer.echo(f"   {len(params_seen)} parameters listed")
-            with LogWriter(
-                recording, source="groundstation demo", clock="unix", params=params_seen
-            ) as rec:
+    with running_robot() as (_server, url), Connection(url) as gcs:
+        everything = gcs.subscribe()
+        hb = gcs.wait_heartbeat(10)
+        typer.echo(f"   robot on {url}: mode {m.BalanceMode(hb.custom_mode).name}")
+        params_seen = gcs.param_list()
+        typer.echo(f"   {len(params_seen)} parameters listed")
+        with LogWriter(
+            recording, source="groundstation demo", clock="unix", params=params_seen
+        ) as rec:
 
-                def record_for(seconds: float) -> None:
-                    end = time.monotonic() + seconds
-                    while time.monotonic() < end:
-                        for item in everything.drain():
-                            raw = bytes(item.msg.get_msgbuf())
-                            rec.write(item.msg, int(item.time * 1e9), raw=raw, peer=str(item.peer))
-                        time.sleep(0.05)
+            def record_for(seconds: float) -> None:
+                end = time.monotonic() + seconds
+                while time.monotonic() < end:
+                    for item in everything.drain():
+                        raw = bytes(item.msg.get_msgbuf())
+                        rec.write(item.msg, int(item.time * 1e9), raw=raw, peer=str(item.peer))
+                    time.sleep(0.05)
 
-                typer.echo(f"   balance: {gcs.command(m.Cmd.BALANCE).describe()}")
-                record_for(2.0)
-                value = gcs.param_set("KF_R", 0.2)
-                typer.echo(f"   param set KF_R 0.2: verified {value:.6g}")
-                typer.echo(f"   goto 0.5 m: {gcs.command(m.Cmd.GOTO, 0.5).describe()}")
-                record_for(6.0)
-                typer.echo(f"   stop: {gcs.command(m.Cmd.STOP).describe()}")
-                record_for(0.5)
-            stats = list(gcs.stats().values())
-    finally:
-        stop.set()
-        loop.join(5)
-        link.close()
+            typer.echo(f"   balance: {gcs.command(m.Cmd.BALANCE).describe()}")
+            record_for(2.0)
+            value = gcs.param_set("KF_R", 0.2)
+            typer.echo(f"   param set KF_R 0.2: verified {value:.6g}")
+            typer.echo(f"   goto 0.5 m: {gcs.command(m.Cmd.GOTO, 0.5).describe()}")
+            record_for(6.0)
+            typer.echo(f"   stop: {gcs.command(m.Cmd.STOP).describe()}")
+            record_for(0.5)
+        stats = list(gcs.stats().values())
     _info, records = read_log(recording)
     state = columns(records, "BALANCE_STATE")
     loops = [r.fields for r in records if r.name == "BALANCE_LOOP"]

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import abc
 import contextlib
+import dataclasses
 import errno
 import os
 import re
@@ -158,6 +159,16 @@ def parse_url(url: str) -> LinkSpec:
     if sep and "/" not in prefix:
         raise _bad(url, f"unknown link type {prefix!r}")
     raise _bad(url, "not a link URL")
+
+
+def reaching_url(url: str) -> str:
+    """The URL a peer opens to reach the listening link at ``url`` (udpin -> udpout,
+    tcpin -> tcp, same host and port). Raises LinkError for a link that does not listen."""
+    spec = parse_url(url)
+    kinds: dict[str, Kind] = {"udpin": "udpout", "tcpin": "tcp"}
+    if spec.kind not in kinds:
+        raise LinkError(f"{url} does not listen: nothing to reach")
+    return dataclasses.replace(spec, kind=kinds[spec.kind]).url
 
 
 def _reason(exc: OSError) -> str:

@@ -37,8 +37,16 @@ from sim_robot.motors import torque_window
 
 @njit
 def backstepping(
-    th: float, thd: float, th_ref: float, z1: float,
-    k1: float, k2: float, c1: float, f1: float, f2: float, g1: float,
+    th: float,
+    thd: float,
+    th_ref: float,
+    z1: float,
+    k1: float,
+    k2: float,
+    c1: float,
+    f1: float,
+    f2: float,
+    g1: float,
 ) -> tuple[float, float, float]:
     """Law (31) with zero reference derivatives: returns (C (N m), e1 (rad), e2 (rad/s))."""
     e1 = th_ref - th

@@ -39,8 +39,17 @@ def kf_noise_si(q_angle: float, q_bias: float, r: float) -> tuple[float, float, 
 
 @njit
 def kf_step(
-    th: float, b: float, p00: float, p01: float, p11: float,
-    u: float, z: float, dt: float, q_angle: float, q_bias: float, r: float,
+    th: float,
+    b: float,
+    p00: float,
+    p01: float,
+    p11: float,
+    u: float,
+    z: float,
+    dt: float,
+    q_angle: float,
+    q_bias: float,
+    r: float,
 ) -> tuple[float, float, float, float, float, float, float, float, float]:
     """One predict + update of the tilt filter, SI units throughout.
 
@@ -71,8 +80,13 @@ def kf_step(
 
 @njit
 def compensated_force(
-    acc_fwd: float, acc_up: float, a_wheel: float, alpha: float, omega: float,
-    th_prev: float, h: float,
+    acc_fwd: float,
+    acc_up: float,
+    a_wheel: float,
+    alpha: float,
+    omega: float,
+    th_prev: float,
+    h: float,
 ) -> tuple[float, float]:
     """The specific force (m/s^2, body forward/up axes) less the robot's own acceleration:
     the wheel acceleration ``a_wheel`` (m/s^2, world horizontal, rotated into body axes
@@ -123,8 +137,13 @@ def estimate(s: Any, p: Any) -> None:
         alpha = (u - s.u_prev2) / (2.0 * dt)
         omega = s.u_prev - s.kf_b
         fx, fz = compensated_force(
-            0.5 * (s.acc_x + s.acc_x_prev), 0.5 * (s.acc_z + s.acc_z_prev),
-            a_wheel, alpha, omega, s.kf_th, p.m_h,
+            0.5 * (s.acc_x + s.acc_x_prev),
+            0.5 * (s.acc_z + s.acc_z_prev),
+            a_wheel,
+            alpha,
+            omega,
+            s.kf_th,
+            p.m_h,
         )
         # Encoder quantisation makes the second difference noisy (one count is
         # 11 um / dt^2); smooth before the angle is taken, not after, where the atan2
@@ -165,8 +184,18 @@ def estimate(s: Any, p: Any) -> None:
 
 @njit
 def _refilter_loop(
-    u: Any, z: Any, dt: Any, qa: float, qb: float, r: float,
-    th: float, b: float, p00: float, p01: float, p11: float, out: Any,
+    u: Any,
+    z: Any,
+    dt: Any,
+    qa: float,
+    qb: float,
+    r: float,
+    th: float,
+    b: float,
+    p00: float,
+    p01: float,
+    p11: float,
+    out: Any,
 ) -> None:
     for k in range(u.shape[0]):
         th, b, p00, p01, p11, y, sv, k0, k1 = kf_step(
@@ -229,8 +258,18 @@ def refilter(
     p = initial_covariance() if P0 is None else np.asarray(P0, dtype=np.float64).reshape(2, 2)
     out = np.empty((len(REFILTER_KEYS), u.shape[0]))
     _refilter_loop(
-        u, z, dts, qa, qb, rr, float(x[0]), float(x[1]),
-        float(p[0, 0]), float(p[0, 1]), float(p[1, 1]), out,
+        u,
+        z,
+        dts,
+        qa,
+        qb,
+        rr,
+        float(x[0]),
+        float(x[1]),
+        float(p[0, 0]),
+        float(p[0, 1]),
+        float(p[1, 1]),
+        out,
     )
     return {key: out[i] for i, key in enumerate(REFILTER_KEYS)}
 
@@ -262,8 +301,17 @@ def kalman_step(
     pm = np.asarray(P, dtype=np.float64).reshape(2, 2)
     qa, qb, rr = kf_noise_si(q_angle, q_bias, r)
     th, b, p00, p01, p11, y, s, k0, k1 = kf_step(
-        float(xv[0]), float(xv[1]), float(pm[0, 0]), float(pm[0, 1]), float(pm[1, 1]),
-        float(u), float(z), float(dt), qa, qb, rr,
+        float(xv[0]),
+        float(xv[1]),
+        float(pm[0, 0]),
+        float(pm[0, 1]),
+        float(pm[1, 1]),
+        float(u),
+        float(z),
+        float(dt),
+        qa,
+        qb,
+        rr,
     )
     return KalmanStep(
         x=np.array([th, b]),

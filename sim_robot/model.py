@@ -99,8 +99,15 @@ def plant_accel(
 
 @njit
 def derivative(
-    p: Any, th: float, thd: float, xd: float, yawd: float,
-    cmd_l: float, cmd_r: float, enabled: float, f_push: float,
+    p: Any,
+    th: float,
+    thd: float,
+    xd: float,
+    yawd: float,
+    cmd_l: float,
+    cmd_r: float,
+    enabled: float,
+    f_push: float,
 ) -> tuple[float, float, float, float, float]:
     """(th'', x'', yaw'', C_L, C_R): accelerations and the wheel torques the motors deliver
     for the torque demands ``cmd_l``, ``cmd_r`` (N m) at this state."""

@@ -239,8 +239,7 @@ def update_modes(s: Any, p: Any, ev: Any) -> None:
             s.mode = M_BALANCE
             emit(s, ev, EV_DRIVE_DONE, s.x_ref, 0.0)
         elif (
-            mode == M_DRIVE and s.ref_kind == REF_VELOCITY
-            and s.ref_v_tgt == 0.0 and s.v_ref == 0.0
+            mode == M_DRIVE and s.ref_kind == REF_VELOCITY and s.ref_v_tgt == 0.0 and s.v_ref == 0.0
         ):
             s.mode = M_BALANCE
     elif mode == M_PITCH:

@@ -2,29 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import IO, Any, Protocol
-
-import numpy as np
+from typing import IO
 
 from protocol.mcaplog import LogWriter
 from protocol.params import to_values
 from protocol.services import StatustextIds, statustext_messages
 from sim_robot.params import RobotParams
-
-Telemetry = Mapping[str, Mapping[str, np.ndarray]]
-
-
-class _Run(Protocol):
-    @property
-    def telemetry(self) -> Telemetry: ...
-    @property
-    def params(self) -> RobotParams: ...
-    @property
-    def events(self) -> list[Any]: ...
-    @property
-    def scenario(self) -> Any: ...
+from sim_robot.scenarios import ScenarioRun
 
 
 def open_onboard_log(
@@ -44,9 +31,16 @@ def write_events(log: LogWriter, events: Iterable[tuple[int, int, str]]) -> None
             log.write(msg, int(time_usec) * 1000)
 
 
-def write_scenario_log(out: str | Path, run: _Run, *, seed: int) -> None:
-    """Write a lockstep run's telemetry and events as the on-board log at ``out``."""
-    meta = {"scenario": str(run.scenario.name), "seed": str(seed), "mode": "lockstep"}
+def write_scenario_log(out: str | Path, run: ScenarioRun) -> None:
+    """Write a lockstep run's telemetry and events as the on-board log at ``out``.
+
+    The ``log`` metadata names the scenario, the seed and every setting in force (the
+    scenario's own with the caller's overrides), so the log says what was run.
+    """
+    meta = {"scenario": run.scenario.name, "seed": str(run.seed), "mode": "lockstep"}
+    for f in dataclasses.fields(run.settings):
+        if f.name != "overrides":  # those are in the params metadata already
+            meta[f"setting.{f.name}"] = repr(getattr(run.settings, f.name))
     with open_onboard_log(out, run.params, meta) as log:
         log.write_columns(run.telemetry)
         write_events(log, run.events)

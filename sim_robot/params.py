@@ -38,11 +38,20 @@ from protocol.errors import ParamError
 from protocol.params import ParamSpec, param, specs_of
 
 #: Parameters read only when a robot is built; a live change waits for a restart.
-RESTART_PARAMS: frozenset[str] = frozenset({
-    "LOOP_RATE", "SIM_PHYS_HZ", "SIM_GYR_BIAS0", "KF_P0",
-    # Encoder and odometry scales: the state holds counts, positions and yaw on them.
-    "SIM_ENC_CPR", "SIM_R", "SIM_D", "MDL_R", "MDL_D",
-})
+RESTART_PARAMS: frozenset[str] = frozenset(
+    {
+        "LOOP_RATE",
+        "SIM_PHYS_HZ",
+        "SIM_GYR_BIAS0",
+        "KF_P0",
+        # Encoder and odometry scales: the state holds counts, positions and yaw on them.
+        "SIM_ENC_CPR",
+        "SIM_R",
+        "SIM_D",
+        "MDL_R",
+        "MDL_D",
+    }
+)
 
 
 @dataclass(frozen=True)

@@ -14,11 +14,12 @@ every event. SET_MESSAGE_INTERVAL overrides a rate for the session.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import signal
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -27,7 +28,15 @@ import numpy as np
 
 from protocol import messages as m
 from protocol.endpoint import Endpoint, allow_heartbeats_from_others
-from protocol.links import ROBOT_DEFAULT_URL, Link, Peer, open_link, open_pty_pair, parse_url
+from protocol.links import (
+    ROBOT_DEFAULT_URL,
+    Link,
+    Peer,
+    open_link,
+    open_pty_pair,
+    parse_url,
+    reaching_url,
+)
 from protocol.mcaplog import LogWriter
 from protocol.params import ParamTable, from_values, to_values
 from protocol.services import (
@@ -36,17 +45,26 @@ from protocol.services import (
     OwnStatus,
     ParamServer,
     StatustextIds,
+    param_value_message,
     statustext_messages,
 )
 from protocol.signing import load_key
-from sim_robot.lockstep import Robot
+from sim_robot.lockstep import Robot, Start
 from sim_robot.onboard_log import open_onboard_log
-from sim_robot.params import PARAM_SPECS, RESTART_PARAMS, RobotParams
+from sim_robot.params import PARAM_SPECS, RobotParams
 
 Clock = Callable[[], float]
 
-LOG_BATCH_S: Final = 1.0
 FINE_WAIT_S: Final = 0.0015
+# The telemetry streams the robot schedules (what SET_MESSAGE_INTERVAL can change).
+STREAMS: Final = (
+    m.BalanceState.id,
+    m.BalanceTruth.id,
+    m.BalanceSensors.id,
+    m.Attitude.id,
+    m.LocalPositionNed.id,
+    m.SysStatus.id,
+)
 SPIN_S: Final = 0.0001
 STATS_PERIOD_S: Final = 1.0
 # Shares of a serial line's bytes (baud / 10 a second): the telemetry streams together,
@@ -127,8 +145,8 @@ class RobotServer:
     """The MAVLink shell around a :class:`Robot`: services in, telemetry out.
 
     Single-threaded: :meth:`handle` for each received message, :meth:`tick` once per
-    control period. ``baud`` (serial links) caps the BALANCE_STATE rate to what the
-    line can carry.
+    control period. ``baud`` (serial links) sets the byte budget of :meth:`plan`.
+    ``clock`` gives the seconds of the first reports' schedule.
     """
 
     def __init__(
@@ -143,7 +161,6 @@ class RobotServer:
         self.robot = robot
         self.endpoint = endpoint
         self.log = log
-        self._clock = clock
         self._baud = baud
         send = self._send
         own = (m.ROBOT_SYSID, m.ROBOT_COMPID)
@@ -178,9 +195,8 @@ class RobotServer:
         self._plan: dict[int, float] | None = None
         self._due: dict[int, float] = {}
         self._notes: list[str] = []
+        self._checked: tuple[str, float, RobotParams] | None = None
         self._param_due = clock()
-        self._rows: list[Mapping[str, Mapping[str, np.ndarray]]] = []
-        self._last_log_flush = clock()
         self._north = 0.0
         self._east = 0.0
         self.stats = LoopStats(1.0 / robot.active_params.loop_rate_hz)
@@ -258,8 +274,9 @@ class RobotServer:
         if not math.isfinite(c.param1):
             return m.Result.DENIED, f"message id {c.param1} is not a number"
         msg_id = int(c.param1)
-        if msg_id not in m.dialect.mavlink_map:
-            return m.Result.DENIED, f"no message with id {msg_id}"
+        if msg_id not in STREAMS:
+            names = ", ".join(m.dialect.mavlink_map[i].msgname for i in STREAMS)
+            return m.Result.DENIED, f"message {msg_id} is not a stream; streams: {names}"
         us = c.param2
         if us == -1:
             self._intervals[msg_id] = 0.0
@@ -281,35 +298,33 @@ class RobotServer:
     # -- parameters ------------------------------------------------------------------------
 
     def _param_valid(self, name: str, value: float) -> None:
-        # The table checked the range; building the dataclass checks the rest.
-        from_values(RobotParams, {name: value}, base=self.robot.params)
+        # The table checked the range; building the dataclass checks the rest. Kept for
+        # _param_changed, which the server calls next when this does not raise.
+        params = from_values(RobotParams, {name: value}, base=self.robot.params)
+        self._checked = (name, value, params)
 
     def _param_changed(self, name: str, value: float) -> None:
-        params = from_values(RobotParams, {name: value}, base=self.robot.params)
-        self.robot.set_params(params)
+        checked, self._checked = self._checked, None
+        if checked is not None and checked[:2] == (name, value):
+            params = checked[2]
+        else:
+            params = from_values(RobotParams, {name: value}, base=self.robot.params)
+        _ok, note = self.robot.set_params(params)
         self._plan = None
-        if name in RESTART_PARAMS:
+        if note:
             # Sent from tick(), after the PARAM_VALUE echo that confirms the set.
-            self._notes.append(f"{name} {value:g} stored: takes effect at restart")
+            self._notes.append(note)
         if self.log is not None:
-            self.log.write(
-                m.ParamValue(
-                    name.encode(),
-                    float(value),
-                    m.MAV_PARAM_TYPE_REAL32,
-                    len(self.table),
-                    self.table.index(name),
-                ),
-                self.robot.time_usec * 1000,
-            )
+            self.log.write(param_value_message(self.table, name), self.robot.time_usec * 1000)
 
     # -- ticking ---------------------------------------------------------------------------
 
-    def _statustext(self, severity: int, text: str) -> None:
+    def _statustext(self, severity: int, text: str, time_usec: int | None = None) -> None:
+        stamp = (self.robot.time_usec if time_usec is None else time_usec) * 1000
         for msg in statustext_messages(text, severity, ids=self._text_ids):
             self._send(msg, None)
             if self.log is not None:
-                self.log.write(msg, self.robot.time_usec * 1000)
+                self.log.write(msg, stamp)
 
     def plan(self) -> dict[int, float]:
         """Each telemetry stream's interval (s; 0 = off): the TEL_ parameters, then
@@ -329,7 +344,7 @@ class RobotServer:
             m.LocalPositionNed.id: every(p.tel_att_hz),
             m.SysStatus.id: every(p.tel_att_hz),
         }
-        plan.update((k, v) for k, v in self._intervals.items() if k in plan)
+        plan.update(self._intervals)
         if self._baud:
             budget = SERIAL_TELEMETRY_SHARE * self._baud / 10.0
             load = sum(self._frame_bytes(k) / dt for k, dt in plan.items() if dt > 0)
@@ -374,13 +389,13 @@ class RobotServer:
         if self._is_due(m.Attitude.id, plan[m.Attitude.id], now):
             sends.append(self._attitude(state, tel["BALANCE_SENSORS"]))
         if self._is_due(m.LocalPositionNed.id, plan[m.LocalPositionNed.id], now):
-            sends.append(self._position(state))
+            sends.append(self._position(int(state["time_usec"][0]), v, yaw))
         if self._is_due(m.SysStatus.id, plan[m.SysStatus.id], now):
             sends.append(self._sys_status())
         for msg in sends:
             self._send(msg, None)
-        for _t, severity, text in self.robot.pop_timed_events():
-            self._statustext(severity, text)
+        for time_usec, severity, text in self.robot.pop_timed_events():
+            self._statustext(severity, text, time_usec)
         for note in self._notes:
             self._statustext(m.Severity.INFO, note)
         self._notes.clear()
@@ -399,22 +414,9 @@ class RobotServer:
             self._loop_report = self.stats.report()
             self._send(self._loop_message(), None)
         if self.log is not None:
-            self._rows.append(tel)
-            if now - self._last_log_flush >= LOG_BATCH_S:
-                self.flush_log()
-                self._last_log_flush = now
-
-    def flush_log(self) -> None:
-        """Write the telemetry gathered since the last call to the on-board log."""
-        if self.log is None or not self._rows:
-            return
-        tables = {
-            name: {f: np.concatenate([r[name][f] for r in self._rows]) for f in self._rows[0][name]}
-            for name in self._rows[0]
-        }
-        self._rows = []
-        self.log.write_columns(tables)
-        self.log.flush()
+            # Every tick, a little at a time: the writer closes a chunk each second of
+            # log time, so a batch never stalls the loop.
+            self.log.write_columns(tel)
 
     def _attitude(
         self, state: Mapping[str, np.ndarray], sensors: Mapping[str, np.ndarray]
@@ -431,10 +433,9 @@ class RobotServer:
             -float(sensors["gyro_yaw"][0]),
         )
 
-    def _position(self, state: Mapping[str, np.ndarray]) -> m.Message:
-        v, yaw = float(state["velocity"][0]), float(state["yaw"][0])
+    def _position(self, time_usec: int, v: float, yaw: float) -> m.Message:
         return m.LocalPositionNed(
-            int(state["time_usec"][0] // 1000),
+            time_usec // 1000,
             self._north,
             self._east,
             0.0,
@@ -497,7 +498,7 @@ def run_loop(
     start = clock()
     period = 1.0 / server.robot.active_params.loop_rate_hz
     deadline = start
-    last = start
+    last: float | None = None  # no period before the first tick
     while not stop.is_set():
         now = clock()
         if duration is not None and now - start >= duration:
@@ -518,12 +519,48 @@ def run_loop(
         for peer, msg in server.endpoint.poll(0.0):
             server.handle(peer, msg)
         server.tick(tick_start)
-        server.stats.record(tick_start - last, clock() - tick_start)
+        if last is not None:
+            server.stats.record(tick_start - last, clock() - tick_start)
         last = tick_start
         deadline += period
         if clock() - deadline > period:
             # Far behind (a stall): start again from now rather than run a burst of ticks.
             deadline = clock()
+
+
+@contextlib.contextmanager
+def running_robot(
+    params: RobotParams | None = None,
+    seed: int = 0,
+    *,
+    listen: str = "udpin:127.0.0.1:0",
+    start: Start = "idle",
+    log: LogWriter | None = None,
+) -> Iterator[tuple[RobotServer, str]]:
+    """A real-time robot on a thread of its own, for the demo, benchmarks and tests.
+
+    Yields the server and the URL a ground station reaches it at (port 0 picks a free
+    port). On exit the loop is stopped and joined and the link closed.
+    """
+    params = params or RobotParams()
+    Robot(params, seed).run(1)  # load the compiled core before the clock starts
+    link = open_link(listen)
+    try:
+        server = RobotServer(
+            Robot(params, seed, start=start), Endpoint(link, m.ROBOT_SYSID, m.ROBOT_COMPID), log=log
+        )
+        stop = threading.Event()
+        thread = threading.Thread(
+            target=run_loop, args=(server,), kwargs={"stop": stop}, name="robot-loop"
+        )
+        thread.start()
+        try:
+            yield server, reaching_url(link.url)
+        finally:
+            stop.set()
+            thread.join(10)
+    finally:
+        link.close()
 
 
 def _open_endpoint(config: ServeConfig, key: bytes | None) -> tuple[Endpoint, str, int | None]:
@@ -572,7 +609,6 @@ def serve_forever(config: ServeConfig, announce: Callable[[str], None] = lambda 
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-            server.flush_log()
     finally:
         if log is not None:
             log.close()

@@ -61,58 +61,65 @@ class Scenario:
     settings: ScenarioSettings
 
 
-SCENARIOS: Mapping[str, Scenario] = MappingProxyType({
-    s.name: s
-    for s in (
-        Scenario(
-            "fig11",
-            "equilibrium from a small tilt, theta0 = 5 deg (ideal actuators, no noise)",
-            ScenarioSettings("ideal", False, 10.0, theta0_deg=5.0),
-        ),
-        Scenario(
-            "fig12",
-            "equilibrium from a large tilt, theta0 = 25 deg (ideal actuators, no noise)",
-            ScenarioSettings("ideal", False, 25.0, theta0_deg=25.0),
-        ),
-        Scenario(
-            "fig13",
-            "pitch reference theta_ref = 5 deg, position loop off (ideal actuators, no noise)",
-            ScenarioSettings("ideal", False, 5.0, pitch_ref_deg=5.0),
-        ),
-        Scenario(
-            "fig14",
-            "move to x_ref = 2 m, a step (ideal actuators, no noise)",
-            ScenarioSettings("ideal", False, 40.0, x_ref=2.0),
-        ),
-        Scenario(
-            "fig15",
-            "equilibrium for 60 s (DC motors, sensor noise)",
-            ScenarioSettings("realistic", True, 60.0),
-        ),
-        Scenario(
-            "fig16",
-            "a sharp push (250 N for 10 ms at the top of the body), position loop off"
-            " (DC motors, sensor noise)",
-            ScenarioSettings(
-                "realistic", True, 8.0, pitch_ref_deg=0.0,
-                push_force_n=250.0, push_duration_s=0.01, push_at_s=2.0,
-                # A push at the centre of mass mostly rolls the robot away; at the top of
-                # the 0.6 m body it tilts it.
-                overrides=MappingProxyType({"SIM_PUSH_H": 0.6}),
+SCENARIOS: Mapping[str, Scenario] = MappingProxyType(
+    {
+        s.name: s
+        for s in (
+            Scenario(
+                "fig11",
+                "equilibrium from a small tilt, theta0 = 5 deg (ideal actuators, no noise)",
+                ScenarioSettings("ideal", False, 10.0, theta0_deg=5.0),
             ),
-        ),
-        Scenario(
-            "fig17",
-            "move forward to x_ref = 0.8 m, shaped reference (DC motors, sensor noise)",
-            ScenarioSettings("realistic", True, 15.0, x_ref=0.8, shaped=True),
-        ),
-        Scenario(
-            "fig18",
-            "move back to x_ref = -0.4 m, shaped reference (DC motors, sensor noise)",
-            ScenarioSettings("realistic", True, 15.0, x_ref=-0.4, shaped=True),
-        ),
-    )
-})
+            Scenario(
+                "fig12",
+                "equilibrium from a large tilt, theta0 = 25 deg (ideal actuators, no noise)",
+                ScenarioSettings("ideal", False, 25.0, theta0_deg=25.0),
+            ),
+            Scenario(
+                "fig13",
+                "pitch reference theta_ref = 5 deg, position loop off (ideal actuators, no noise)",
+                ScenarioSettings("ideal", False, 5.0, pitch_ref_deg=5.0),
+            ),
+            Scenario(
+                "fig14",
+                "move to x_ref = 2 m, a step (ideal actuators, no noise)",
+                ScenarioSettings("ideal", False, 40.0, x_ref=2.0),
+            ),
+            Scenario(
+                "fig15",
+                "equilibrium for 60 s (DC motors, sensor noise)",
+                ScenarioSettings("realistic", True, 60.0),
+            ),
+            Scenario(
+                "fig16",
+                "a sharp push (250 N for 10 ms at the top of the body), position loop off"
+                " (DC motors, sensor noise)",
+                ScenarioSettings(
+                    "realistic",
+                    True,
+                    8.0,
+                    pitch_ref_deg=0.0,
+                    push_force_n=250.0,
+                    push_duration_s=0.01,
+                    push_at_s=2.0,
+                    # A push at the centre of mass mostly rolls the robot away; at the top of
+                    # the 0.6 m body it tilts it.
+                    overrides=MappingProxyType({"SIM_PUSH_H": 0.6}),
+                ),
+            ),
+            Scenario(
+                "fig17",
+                "move forward to x_ref = 0.8 m, shaped reference (DC motors, sensor noise)",
+                ScenarioSettings("realistic", True, 15.0, x_ref=0.8, shaped=True),
+            ),
+            Scenario(
+                "fig18",
+                "move back to x_ref = -0.4 m, shaped reference (DC motors, sensor noise)",
+                ScenarioSettings("realistic", True, 15.0, x_ref=-0.4, shaped=True),
+            ),
+        )
+    }
+)
 """The scenarios by name (read-only)."""
 
 

@@ -155,7 +155,7 @@ def scenario(
     )
     metrics = run.metrics
     if out is not None:
-        write_scenario_log(out, run, seed=seed)
+        write_scenario_log(out, run)
     if plot is not None:
         from analysis.plots import pitch_position_figure
 

@@ -58,9 +58,15 @@ def _synthetic(n: int = 400, rate: int = 200) -> dict[str, dict[str, np.ndarray]
     x = np.where(on, 0.1 * (1 - np.exp(-3.0 * since)), 0.0)
     flags = np.where(on, int(StateFlags.MOTORS_ON), 0).astype(np.uint8)
     state = {
-        "time_usec": t_us, "pitch": theta + 0.001, "pitch_ref": np.zeros(n), "x": x + 0.001,
-        "x_ref": np.where(on, 0.1, 0.0), "torque_left": np.where(on, 1.0, 0.0),
-        "torque_right": np.where(on, 2.0, 0.0), "mode": np.full(n, 2, np.uint8), "flags": flags,
+        "time_usec": t_us,
+        "pitch": theta + 0.001,
+        "pitch_ref": np.zeros(n),
+        "x": x + 0.001,
+        "x_ref": np.where(on, 0.1, 0.0),
+        "torque_left": np.where(on, 1.0, 0.0),
+        "torque_right": np.where(on, 2.0, 0.0),
+        "mode": np.full(n, 2, np.uint8),
+        "flags": flags,
     }
     truth = {"time_usec": t_us, "theta": theta, "x": x}
     return {"BALANCE_STATE": state, "BALANCE_TRUTH": truth}

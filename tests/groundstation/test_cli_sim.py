@@ -80,6 +80,8 @@ def test_scenario_writes_log_figure_and_metrics(tmp_path: Path) -> None:
             str(png),
             "--set",
             "KF_R=0.2",
+            "--pitch-ref",
+            "4",
             "--json",
         ],
     )
@@ -90,6 +92,9 @@ def test_scenario_writes_log_figure_and_metrics(tmp_path: Path) -> None:
     assert not info.truncated
     assert info.params["KF_R"] == pytest.approx(0.2)
     assert info.info["scenario"] == "fig13"
+    # The log says what was run: the scenario's settings with the overrides.
+    assert info.info["setting.pitch_ref_deg"] == "4.0"
+    assert info.info["setting.duration_s"] == "2.0"
     state = columns(records, "BALANCE_STATE")
     truth = columns(records, "BALANCE_TRUTH")
     rate = info.params["LOOP_RATE"]

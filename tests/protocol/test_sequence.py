@@ -6,14 +6,13 @@ import time
 
 from protocol import messages as m
 from protocol.endpoint import Endpoint
-from protocol.links import open_link
+from protocol.links import open_link, reaching_url
 
 
 def test_unicast_replies_do_not_look_like_loss_to_other_clients() -> None:
     server_link = open_link("udpin:127.0.0.1:0")
-    port = server_link.url.rsplit(":", 1)[1]
-    a = Endpoint(open_link(f"udpout:127.0.0.1:{port}"), 255, 190)
-    b = Endpoint(open_link(f"udpout:127.0.0.1:{port}"), 254, 190)
+    a = Endpoint(open_link(reaching_url(server_link.url)), 255, 190)
+    b = Endpoint(open_link(reaching_url(server_link.url)), 254, 190)
     server = Endpoint(server_link, 1, 1)
     try:
         hb = m.Heartbeat(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3)

@@ -65,7 +65,9 @@ def test_filter_equals_filterpy_in_radians_and_in_the_papers_degrees(seed: int) 
             np.testing.assert_allclose(
                 (ours["P01"][i] * k * k, ours["P11"][i] * k * k, ours["innovation"][i] * k),
                 (kf.P[0, 1], kf.P[1, 1], kf.y[0, 0]),
-                rtol=1e-9, atol=1e-12, err_msg=f"seed {seed} i {i}",
+                rtol=1e-9,
+                atol=1e-12,
+                err_msg=f"seed {seed} i {i}",
             )
             assert ours["S"][i] * k * k == pytest.approx(kf.S[0, 0], rel=1e-9)
 
@@ -75,7 +77,10 @@ def test_kalman_step_and_refilter_are_the_same_step() -> None:
     a = kalman_step((0.0, 0.0), initial_covariance(), 0.1, 0.01, 0.005)
     b = kalman_step(a.x, a.P, 0.2, 0.02, 0.005)
     assert (a.x[0], b.x[0], b.P[0, 1], b.S) == (
-        out["pitch"][0], out["pitch"][1], out["P01"][1], out["S"][1]
+        out["pitch"][0],
+        out["pitch"][1],
+        out["P01"][1],
+        out["S"][1],
     )
 
 
@@ -96,8 +101,14 @@ def test_refilter_reproduces_the_onboard_estimate_exactly(noisy_run: tuple) -> N
     kf = (params.kf_q_angle, params.kf_q_bias, params.kf_r)
     release = int(np.flatnonzero(st["mode"] == M_BALANCE)[0])
     # From boot up to the start-up hold's end (where the bias is reset to its average).
-    boot = refilter(st["gyro_rate"][:release], st["accel_pitch"][:release], dt, *kf,
-                    x0=(0.0, 0.0), P0=initial_covariance(params.kf_p0))
+    boot = refilter(
+        st["gyro_rate"][:release],
+        st["accel_pitch"][:release],
+        dt,
+        *kf,
+        x0=(0.0, 0.0),
+        P0=initial_covariance(params.kf_p0),
+    )
     assert np.array_equal(boot["pitch"], st["pitch"][:release])
     assert np.array_equal(boot["P00"], st["cov_angle"][:release])
     # From a logged row on, as a replay after a gap would.
@@ -106,12 +117,24 @@ def test_refilter_reproduces_the_onboard_estimate_exactly(noisy_run: tuple) -> N
         [st["cov_angle"][k], st["cov_angle_bias"][k]],
         [st["cov_angle_bias"][k], st["cov_bias"][k]],
     ]
-    out = refilter(st["gyro_rate"][k + 1:], st["accel_pitch"][k + 1:], dt, *kf,
-                   x0=(st["pitch"][k], st["gyro_bias"][k]), P0=p0)
-    for ours, logged in [("pitch", "pitch"), ("bias", "gyro_bias"), ("P00", "cov_angle"),
-                         ("P01", "cov_angle_bias"), ("P11", "cov_bias"),
-                         ("innovation", "innovation"), ("S", "innovation_var")]:
-        assert np.array_equal(out[ours], st[logged][k + 1:]), ours
+    out = refilter(
+        st["gyro_rate"][k + 1 :],
+        st["accel_pitch"][k + 1 :],
+        dt,
+        *kf,
+        x0=(st["pitch"][k], st["gyro_bias"][k]),
+        P0=p0,
+    )
+    for ours, logged in [
+        ("pitch", "pitch"),
+        ("bias", "gyro_bias"),
+        ("P00", "cov_angle"),
+        ("P01", "cov_angle_bias"),
+        ("P11", "cov_bias"),
+        ("innovation", "innovation"),
+        ("S", "innovation_var"),
+    ]:
+        assert np.array_equal(out[ours], st[logged][k + 1 :]), ours
 
 
 def test_compensation_removes_the_robots_own_acceleration(noisy_run: tuple) -> None:

@@ -78,7 +78,11 @@ def test_idle_robot_stays_on_its_stand_and_refuses_motion() -> None:
     assert np.all((tel["BALANCE_STATE"]["flags"] & int(StateFlags.MOTORS_ON)) == 0)
     assert robot.mode == BalanceMode.IDLE
     replies = (
-        robot.drive(0.2), robot.goto(1.0), robot.pitch(2.0), robot.turn(90), robot.manual(0.5, 0)
+        robot.drive(0.2),
+        robot.goto(1.0),
+        robot.pitch(2.0),
+        robot.turn(90),
+        robot.manual(0.5, 0),
     )
     for reply in replies:
         assert reply == (False, "not balancing (mode IDLE): send balance first")
@@ -237,7 +241,11 @@ def test_centred_sticks_are_ignored_by_a_robot_that_is_not_balancing() -> None:
 
 
 _SCALES = [
-    ("SIM_ENC_CPR", 44_000), ("SIM_R", 0.077), ("SIM_D", 0.45), ("MDL_R", 0.077), ("MDL_D", 0.45),
+    ("SIM_ENC_CPR", 44_000),
+    ("SIM_R", 0.077),
+    ("SIM_D", 0.45),
+    ("MDL_R", 0.077),
+    ("MDL_D", 0.45),
 ]
 
 

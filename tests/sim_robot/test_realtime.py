@@ -22,17 +22,11 @@ from protocol import messages as m
 from protocol.client import Connection
 from protocol.endpoint import Endpoint
 from protocol.errors import CommandError, ParamError
-from protocol.links import open_link
+from protocol.links import open_link, reaching_url
 from protocol.mcaplog import columns, read_log
 from protocol.signing import load_key, write_key
 
 SERVE_WAIT_S = 60.0
-
-
-def free_port(kind: int = socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 class Served:
@@ -57,6 +51,14 @@ class Served:
             self.stop()
             raise AssertionError(f"sim serve did not start: {self.errors.read_text()}")
         self.banner = line.strip()
+        # Port 0 lets the system choose; the banner names what was bound.
+        where = re.search(r"serving on (\S+)", self.banner)
+        self.where = where.group(1) if where else ""
+
+    @property
+    def url(self) -> str:
+        """The URL a ground station reaches this robot at."""
+        return reaching_url(self.where)
 
     def stop(self) -> str:
         if self.proc.poll() is None:
@@ -114,10 +116,9 @@ def wait_mode(conn: Connection, mode: m.BalanceMode, timeout: float = 20.0) -> N
 
 
 def test_udp_robot_speaks_standard_mavlink_and_runs_commands(serve: Callable[..., Served]) -> None:
-    port = free_port()
-    robot = serve("--listen", f"udpin:127.0.0.1:{port}")
-    assert f"127.0.0.1:{port}" in robot.banner
-    with Connection(f"udpout:127.0.0.1:{port}") as gcs:
+    robot = serve("--listen", "udpin:127.0.0.1:0")
+    assert re.fullmatch(r"udpin:127\.0\.0\.1:[1-9][0-9]*", robot.where), robot.banner
+    with Connection(robot.url) as gcs:
         hb = gcs.wait_heartbeat(SERVE_WAIT_S)
         assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
         assert hb.type == m.MAV_TYPE_GROUND_ROVER and hb.autopilot == m.MAV_AUTOPILOT_GENERIC
@@ -173,9 +174,8 @@ def test_udp_robot_speaks_standard_mavlink_and_runs_commands(serve: Callable[...
 
 
 def test_two_clients_share_the_robot(serve: Callable[..., Served]) -> None:
-    port = free_port()
-    serve("--listen", f"udpin:127.0.0.1:{port}")
-    with Connection(f"udpout:127.0.0.1:{port}") as a, Connection(f"udpout:127.0.0.1:{port}") as b:
+    robot = serve("--listen", "udpin:127.0.0.1:0")
+    with Connection(robot.url) as a, Connection(robot.url) as b:
         a.wait_heartbeat(SERVE_WAIT_S)
         b.wait_heartbeat(SERVE_WAIT_S)
         assert a.command(m.Cmd.BALANCE).accepted
@@ -191,12 +191,11 @@ def test_signed_robot_ignores_unsigned_commands(
     key_file = tmp_path / "robot.key"
     write_key(key_file)
     key = load_key(key_file)
-    port = free_port()
-    robot = serve("--listen", f"udpin:127.0.0.1:{port}", "--key", str(key_file))
+    robot = serve("--listen", "udpin:127.0.0.1:0", "--key", str(key_file))
     assert "signed" in robot.banner
-    with Connection(f"udpout:127.0.0.1:{port}", key=key) as signed:
+    with Connection(robot.url, key=key) as signed:
         signed.wait_heartbeat(SERVE_WAIT_S)
-        with Connection(f"udpout:127.0.0.1:{port}") as plain, pytest.raises(CommandError):
+        with Connection(robot.url) as plain, pytest.raises(CommandError):
             plain.command(m.Cmd.BALANCE, tries=2, timeout=0.5)
         assert latest(signed, m.BalanceState).mode == m.BalanceMode.IDLE
         assert signed.command(m.Cmd.BALANCE).accepted
@@ -213,9 +212,8 @@ def test_pty_robot(serve: Callable[..., Served]) -> None:
 
 
 def test_tcp_robot(serve: Callable[..., Served]) -> None:
-    port = free_port(socket.SOCK_STREAM)
-    serve("--listen", f"tcpin:127.0.0.1:{port}")
-    with Connection(f"tcp:127.0.0.1:{port}") as gcs:
+    robot = serve("--listen", "tcpin:127.0.0.1:0")
+    with Connection(robot.url) as gcs:
         gcs.wait_heartbeat(SERVE_WAIT_S)
         assert gcs.command(m.Cmd.BALANCE).accepted
 
@@ -223,9 +221,8 @@ def test_tcp_robot(serve: Callable[..., Served]) -> None:
 def test_losing_the_ground_station_while_driving_stops_the_robot(
     serve: Callable[..., Served],
 ) -> None:
-    port = free_port()
-    robot = serve("--listen", f"udpin:127.0.0.1:{port}", "--set", "FS_GCS_TIMEOUT=2")
-    with Connection(f"udpout:127.0.0.1:{port}") as gcs:
+    robot = serve("--listen", "udpin:127.0.0.1:0", "--set", "FS_GCS_TIMEOUT=2")
+    with Connection(robot.url) as gcs:
         gcs.wait_heartbeat(SERVE_WAIT_S)
         assert gcs.command(m.Cmd.BALANCE).accepted
         wait_mode(gcs, m.BalanceMode.BALANCE)
@@ -233,7 +230,7 @@ def test_losing_the_ground_station_while_driving_stops_the_robot(
         wait_mode(gcs, m.BalanceMode.DRIVE)
     # The ground station is gone: no more heartbeats (they came at 1 Hz, well inside the
     # 2 s timeout). A passive observer, which sends no heartbeat, watches the robot notice.
-    observer = Endpoint(open_link(f"udpout:127.0.0.1:{port}"), 254, 1)
+    observer = Endpoint(open_link(robot.url), 254, 1)
     try:
         ask = m.ParamRequestRead(1, 1, b"FS_TILT", -1)
 
@@ -263,6 +260,21 @@ def test_losing_the_ground_station_while_driving_stops_the_robot(
     assert any("ground station" in t.lower() or "gcs" in t.lower() for t in texts), texts
 
 
+def serve_error(args: list[str]) -> str:
+    """The one line `sim serve` prints on stderr when it refuses ``args``."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", "sim", "serve", "--duration", "1", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode != 0
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    return lines[0]
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
@@ -273,45 +285,15 @@ def test_losing_the_ground_station_while_driving_stops_the_robot(
         (["--set", "BAL_K1=inf"], "BAL_K1"),
     ],
 )
-def test_bad_input_is_one_line_and_no_traceback(
-    args: list[str], needle: str, tmp_path: Path
-) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "groundstation.cli", "sim", "serve", "--duration", "1", *args],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert proc.returncode != 0
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and needle in lines[0], proc.stderr
-    assert "Traceback" not in proc.stderr
+def test_bad_input_is_one_line_and_no_traceback(args: list[str], needle: str) -> None:
+    assert needle in serve_error(args)
 
 
 def test_port_in_use_and_short_key(tmp_path: Path) -> None:
+    short = tmp_path / "short.key"
+    short.write_bytes(b"0123")
+    assert "short.key" in serve_error(["--key", str(short)])
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-        short = tmp_path / "short.key"
-        short.write_bytes(b"0123")
-        for args, needle in (
-            (["--listen", f"udpin:127.0.0.1:{port}"], str(port)),
-            (["--key", str(short)], "short.key"),
-        ):
-            proc = subprocess.run(
-                [
-                    sys.executable,
-                    "-m",
-                    "groundstation.cli",
-                    "sim",
-                    "serve",
-                    "--duration",
-                    "1",
-                    *args,
-                ],
-                capture_output=True,
-                text=True,
-                timeout=60,
-            )
-            lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-            assert proc.returncode != 0 and len(lines) == 1 and needle in lines[0], proc.stderr
+        assert "already in use" in serve_error(["--listen", f"udpin:127.0.0.1:{port}"])

@@ -4,7 +4,6 @@ and the byte budget of a serial line, over a real loopback UDP link."""
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections.abc import Iterator
 from typing import Any
@@ -14,30 +13,17 @@ import pytest
 from protocol import messages as m
 from protocol.client import Connection
 from protocol.endpoint import Endpoint
-from protocol.links import open_link
+from protocol.links import open_link, reaching_url
 from sim_robot.lockstep import Robot
 from sim_robot.params import RobotParams
-from sim_robot.realtime import RobotServer, run_loop
+from sim_robot.realtime import RobotServer, running_robot
 
 
 @pytest.fixture
 def robot_and_gcs() -> Iterator[tuple[RobotServer, Connection]]:
-    params = RobotParams(tel_att_hz=50.0)
-    link = open_link("udpin:127.0.0.1:0")
-    server = RobotServer(Robot(params, 0), Endpoint(link, m.ROBOT_SYSID, m.ROBOT_COMPID))
-    stop = threading.Event()
-    loop = threading.Thread(target=run_loop, args=(server,), kwargs={"stop": stop})
-    loop.start()
-    gcs = Connection(f"udpout:127.0.0.1:{link.url.rsplit(':', 1)[1]}")
-    try:
+    with running_robot(RobotParams(tel_att_hz=50.0)) as (server, url), Connection(url) as gcs:
         gcs.wait_heartbeat(30)
         yield server, gcs
-    finally:
-        gcs.close()
-        stop.set()
-        loop.join(10)
-        link.close()
-    assert not loop.is_alive()
 
 
 def _next(gcs: Connection, cls: type[Any], timeout: float = 5.0) -> Any:
@@ -95,7 +81,7 @@ def test_serial_line_is_never_asked_for_more_than_it_carries() -> None:
     params = RobotParams(tel_sens_hz=50.0)
     now = [0.0]
     link = open_link("udpin:127.0.0.1:0")
-    client = Endpoint(open_link(f"udpout:127.0.0.1:{link.url.rsplit(':', 1)[1]}"), 255, 190)
+    client = Endpoint(open_link(reaching_url(link.url)), 255, 190)
     try:
         server = RobotServer(
             Robot(params, 0, start="balance"),
