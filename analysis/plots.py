@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.errors import AnalysisError
+
 Table = Mapping[str, np.ndarray]
 
 
@@ -19,16 +21,15 @@ def pitch_position_figure(
     loader gives). The estimate is drawn from BALANCE_STATE and, when the log has it,
     the plant's truth from BALANCE_TRUTH. Returns the path written.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    # A Figure of its own, drawn by the Agg canvas: no pyplot, no global backend switch.
+    from matplotlib.figure import Figure
 
     state = telemetry.get("BALANCE_STATE", {})
     truth = telemetry.get("BALANCE_TRUTH", {})
     if "time_usec" not in state and "time_usec" not in truth:
-        raise ValueError("no BALANCE_STATE or BALANCE_TRUTH samples to plot")
-    fig, (ax_pitch, ax_x) = plt.subplots(2, 1, sharex=True, figsize=(8, 6), constrained_layout=True)
+        raise AnalysisError("no BALANCE_STATE or BALANCE_TRUTH samples to plot")
+    fig = Figure(figsize=(8, 6), layout="constrained")
+    ax_pitch, ax_x = fig.subplots(2, 1, sharex=True)
     if "time_usec" in truth:
         t = np.asarray(truth["time_usec"]) * 1e-6
         ax_pitch.plot(t, np.degrees(truth["theta"]), label="pitch (true)", color="tab:blue")
@@ -52,8 +53,5 @@ def pitch_position_figure(
     if title:
         ax_pitch.set_title(title)
     path = Path(out)
-    try:
-        fig.savefig(path, dpi=100)
-    finally:
-        plt.close(fig)
+    fig.savefig(path, dpi=100)
     return path

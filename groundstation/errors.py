@@ -9,22 +9,22 @@ from typing import ParamSpec, TypeVar
 
 import typer
 
+from analysis.errors import AnalysisError
 from protocol.errors import ProtocolError
+from sim_robot.errors import SimError
 
 
 class GroundstationError(Exception):
     """Root of the errors the ground station raises itself."""
 
 
-def _known_roots() -> tuple[type[BaseException], ...]:
-    roots: list[type[BaseException]] = [GroundstationError, ProtocolError]
-    try:
-        from sim_robot.errors import SimError
-
-        roots.append(SimError)
-    except ImportError:  # pragma: no cover - sim_robot is part of this distribution
-        pass
-    return tuple(roots)
+# The exception roots of the project's packages: their errors are the user's to read.
+KNOWN_ERRORS: tuple[type[Exception], ...] = (
+    GroundstationError,
+    ProtocolError,
+    SimError,
+    AnalysisError,
+)
 
 
 P = ParamSpec("P")
@@ -38,7 +38,7 @@ def report_errors(fn: Callable[P, R]) -> Callable[P, R]:
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return fn(*args, **kwargs)
-        except _known_roots() as exc:
+        except KNOWN_ERRORS as exc:
             print(f"groundstation: error: {exc}", file=sys.stderr)
             raise typer.Exit(1) from None
         except OSError as exc:

@@ -48,12 +48,6 @@ TOPIC_PREFIX: Final = "/mavlink/"
 FLUSH_INTERVAL_NS: Final = 1_000_000_000
 LIBRARY: Final = "balancebot-mcaplog 1"
 
-_JSON_TYPES: Final = {
-    "float": "number",
-    "double": "number",
-    "char": "string",
-}
-
 
 def topic_of(name: str) -> str:
     """The MCAP topic of MAVLink message ``name``."""
@@ -65,14 +59,16 @@ def json_schema(cls: type[Message]) -> dict[str, Any]:
     props: dict[str, Any] = {}
     units: dict[str, str] = getattr(cls, "fieldunits_by_name", {})
     enums: dict[str, str] = getattr(cls, "fieldenums_by_name", {})
-    for name, ftype, alen in zip(
-        cls.fieldnames, _types_in_field_order(cls), _lengths(cls), strict=True
-    ):
+    # fieldtypes follows fieldnames (declaration order), array suffixes included.
+    for name, ftype, alen in zip(cls.fieldnames, cls.fieldtypes, _lengths(cls), strict=True):
         base = ftype.split("[")[0]
-        scalar: dict[str, Any] = {"type": _JSON_TYPES.get(base, "integer")}
+        scalar: dict[str, Any]
         if base.startswith(("float", "double")):
-            # NaN is written as null.
-            scalar = {"type": ["number", "null"]}
+            scalar = {"type": ["number", "null"]}  # NaN is written as null
+        elif base == "char":
+            scalar = {"type": "string"}
+        else:
+            scalar = {"type": "integer"}
         desc = [ftype]
         if name in units:
             desc.append(f"unit {units[name]}")
@@ -90,11 +86,6 @@ def json_schema(cls: type[Message]) -> dict[str, Any]:
         "type": "object",
         "properties": props,
     }
-
-
-def _types_in_field_order(cls: type[Message]) -> list[str]:
-    # fieldtypes follows fieldnames (declaration order); keep array suffixes for the docs.
-    return list(cls.fieldtypes)
 
 
 def _lengths(cls: type[Message]) -> list[int]:
@@ -318,7 +309,8 @@ class LogWriter:
 
 @dataclass
 class LogRecord:
-    """One message read back: its MAVLink name, log time (ns), fields and raw frame."""
+    """One message read back: its MAVLink name, log time (ns), fields and MCAP sequence
+    (shared with its raw frame on RAW_TOPIC, when the log has it)."""
 
     name: str
     log_time_ns: int

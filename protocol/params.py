@@ -47,14 +47,12 @@ class ParamSpec:
                 raise ParamError(f"{self.name}: {value} is not a whole number")
             value = float(round(value))
         if not self.minimum <= value <= self.maximum:
-            raise ParamError(
-                f"{self.name}: {value:g} is outside the range"
-                f" {self.minimum:g} .. {self.maximum:g}{' ' + self.unit if self.unit else ''}"
-            )
+            raise ParamError(f"{self.name}: {value:g} is outside the range {self.describe_range()}")
         return value
 
-    def describe_range(self) -> str:
-        unit = f" {self.unit}" if self.unit else ""
+    def describe_range(self, *, with_unit: bool = True) -> str:
+        """``min .. max`` and the unit, as every listing and error shows a range."""
+        unit = f" {self.unit}" if self.unit and with_unit else ""
         return f"{self.minimum:g} .. {self.maximum:g}{unit}"
 
 

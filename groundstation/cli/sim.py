@@ -95,7 +95,7 @@ def params(
         return
     typer.echo(f"{'NAME':<16} {'DEFAULT':>10} {'UNIT':<8} {'RANGE':<22} DESCRIPTION")
     for s in PARAM_SPECS:
-        rng = f"{s.minimum:g} .. {s.maximum:g}"
+        rng = s.describe_range(with_unit=False)
         typer.echo(f"{s.name:<16} {s.default:>10g} {s.unit:<8} {rng:<22} {s.description}")
 
 
@@ -106,7 +106,7 @@ def params_markdown() -> str:
     lines = ["| name | default | unit | range | description |", "|---|---|---|---|---|"]
     for s in PARAM_SPECS:
         unit = s.unit or "-"
-        rng = f"{s.minimum:g} .. {s.maximum:g}"
+        rng = s.describe_range(with_unit=False)
         lines.append(f"| `{s.name}` | {s.default:g} | {unit} | {rng} | {s.description} |")
     return "\n".join(lines)
 
