@@ -24,33 +24,17 @@ def test_params_lists_every_declared_parameter() -> None:
     assert result.exit_code == 0, result.output
     rows = json.loads(result.stdout)
     assert [r["name"] for r in rows] == [s.name for s in PARAM_SPECS]
-    by_name = {r["name"]: r for r in rows}
-    # The spec's names and the paper's values.
-    for name, value in {
-        "BAL_K1": 110.5,
-        "BAL_K2": 21.4,
-        "BAL_C1": 3,
-        "POS_KP": 60,
-        "POS_KD": 7.5,
-        "ROT_KP": 47.5,
-        "ROT_KI": 5,
-        "KF_Q_ANGLE": 0.001,
-        "KF_Q_BIAS": 0.004,
-        "KF_R": 0.15,
-        "KF_P0": 1,
-        "MDL_MW": 0.5,
-        "MDL_MB": 7,
-        "MDL_R": 0.07,
-        "MDL_L": 0.3,
-        "MDL_D": 0.41,
-        "SIM_MW": 0.5,
-        "SIM_MB": 7,
-        "SIM_R": 0.07,
-        "SIM_L": 0.3,
-        "SIM_D": 0.41,
-        "LOOP_RATE": 200,
-    }.items():
-        assert by_name[name]["default"] == pytest.approx(value), name
+    # Every row is the declaration's own (the paper's values are checked there, in
+    # tests/sim_robot/test_params.py).
+    for row, spec in zip(rows, PARAM_SPECS, strict=True):
+        assert (row["default"], row["min"], row["max"], row["unit"], row["type"]) == (
+            spec.default,
+            spec.minimum,
+            spec.maximum,
+            spec.unit,
+            spec.kind,
+        ), spec.name
+        assert row["description"] == spec.description
     for r in rows:
         assert r["description"] and r["min"] <= r["default"] <= r["max"]
     plain = runner.invoke(app, ["sim", "params"])
