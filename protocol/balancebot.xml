@@ -59,6 +59,10 @@
         <param index="1" label="Force" units="N">Force at the body's centre of mass, positive forward.</param>
         <param index="2" label="Duration" units="s" minValue="0">How long the force acts.</param>
       </entry>
+      <entry value="44107" name="MAV_CMD_BALANCE_RESET" hasLocation="false" isDestination="false">
+        <description>Simulator only: stand the robot upright again and hold it still, motors off, as a person's hands do with a real robot; balance follows with MAV_CMD_BALANCE_BALANCE. Refused while the motors are on.</description>
+        <param index="1" label="Tilt" units="deg">Tilt to hold it at, positive leaning forward (0: upright; NaN: 0).</param>
+      </entry>
     </enum>
   </enums>
   <messages>

@@ -87,6 +87,7 @@ class Cmd(enum.IntEnum):
     GOTO = _gen.MAV_CMD_BALANCE_GOTO
     PITCH = _gen.MAV_CMD_BALANCE_PITCH
     PUSH = _gen.MAV_CMD_BALANCE_PUSH
+    RESET = _gen.MAV_CMD_BALANCE_RESET
 
 
 class Result(enum.IntEnum):

@@ -246,6 +246,7 @@ class RobotServer:
         reg(m.Cmd.GOTO, lambda c: _result(r.goto(c.param1, c.param2)))
         reg(m.Cmd.PITCH, lambda c: _result(r.pitch(c.param1)))
         reg(m.Cmd.PUSH, lambda c: _result(r.push(c.param1, c.param2)))
+        reg(m.Cmd.RESET, self._reset)
         reg(m.Cmd.COMPONENT_ARM_DISARM, self._arm)
         reg(m.Cmd.DO_SET_MODE, self._set_mode)
         reg(m.Cmd.SET_MESSAGE_INTERVAL, self._set_interval)
@@ -253,6 +254,11 @@ class RobotServer:
 
     def _arm(self, c: m.CommandLong) -> tuple[m.Result, str]:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
+
+    def _reset(self, c: m.CommandLong) -> tuple[m.Result, str]:
+        # Simulator only: a person's hands stand the robot up (an unused param is NaN).
+        tilt = c.param1 if math.isfinite(c.param1) else 0.0
+        return _result(self.robot.lift(tilt))
 
     def _set_mode(self, c: m.CommandLong) -> tuple[m.Result, str]:
         if not math.isfinite(c.param2):

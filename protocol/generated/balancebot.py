@@ -2739,8 +2739,18 @@ enums["MAV_CMD"][44106].param[4] = """Reserved (default:0)"""
 enums["MAV_CMD"][44106].param[5] = """Reserved (default:0)"""
 enums["MAV_CMD"][44106].param[6] = """Reserved (default:0)"""
 enums["MAV_CMD"][44106].param[7] = """Reserved (default:0)"""
-MAV_CMD_ENUM_END = 44107
-enums["MAV_CMD"][44107] = EnumEntry("MAV_CMD_ENUM_END", """""")
+MAV_CMD_BALANCE_RESET = 44107
+enums["MAV_CMD"][44107] = EnumEntry("MAV_CMD_BALANCE_RESET", """Simulator only: stand the robot upright again and hold it still, motors off, as a person's hands do with a real robot; balance follows with MAV_CMD_BALANCE_BALANCE. Refused while the motors are on.""")
+enums["MAV_CMD"][44107].param[1] = """Tilt to hold it at, positive leaning forward (0: upright; NaN: 0)."""
+enums["MAV_CMD"][44107].label[1] = """Tilt"""
+enums["MAV_CMD"][44107].param[2] = """Reserved (default:0)"""
+enums["MAV_CMD"][44107].param[3] = """Reserved (default:0)"""
+enums["MAV_CMD"][44107].param[4] = """Reserved (default:0)"""
+enums["MAV_CMD"][44107].param[5] = """Reserved (default:0)"""
+enums["MAV_CMD"][44107].param[6] = """Reserved (default:0)"""
+enums["MAV_CMD"][44107].param[7] = """Reserved (default:0)"""
+MAV_CMD_ENUM_END = 44108
+enums["MAV_CMD"][44108] = EnumEntry("MAV_CMD_ENUM_END", """""")
 
 # HL_FAILURE_FLAG
 enums["HL_FAILURE_FLAG"] = Enum()
