@@ -129,10 +129,11 @@ class Subscription:
 class Connection:
     """A ground station's link to one robot (``target_system``/``target_component``).
 
-    Opens ``url`` (see :mod:`protocol.links`), signs with ``key`` if given (and then
-    accepts only frames signed with it, unless ``accept_unsigned`` says otherwise), and
-    sends its own HEARTBEAT (MAV_TYPE_GCS) at 1 Hz. Raises LinkError if the URL is bad or
-    the link cannot be opened. Close it, or use it as a context manager.
+    Opens ``url`` (see :mod:`protocol.links`), or takes over ``link`` if given, signs with
+    ``key`` if given (and then accepts only frames signed with it, unless
+    ``accept_unsigned`` says otherwise), and sends its own HEARTBEAT (MAV_TYPE_GCS) at
+    1 Hz. Raises LinkError if the URL is bad or the link cannot be opened. Close it, or
+    use it as a context manager.
     """
 
     def __init__(
@@ -147,13 +148,15 @@ class Connection:
         accept_unsigned: AcceptUnsigned | None = None,
         poll_interval: float = 0.02,
         clock: Clock = time.monotonic,
+        link: Link | None = None,
     ):
         self.url = url
         self.target_system = target_system
         self.target_component = target_component
         self._clock = clock
         self._poll_interval = poll_interval
-        self.link: Link = open_link(url, clock=clock)
+        # A link opened by the caller (a shared serial device, say) is owned from here on.
+        self.link: Link = link if link is not None else open_link(url, clock=clock)
         try:
             self.endpoint = Endpoint(
                 self.link,

@@ -11,6 +11,10 @@ class LinkError(ProtocolError):
     """A link could not be opened or used (bad URL, missing device, port in use)."""
 
 
+class UrlError(LinkError):
+    """A link URL is malformed (nothing was opened)."""
+
+
 class KeyFileError(ProtocolError):
     """A signing key file is missing, unreadable or not 32 bytes."""
 

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from types import MappingProxyType, TracebackType
 from typing import Any, Final, Literal
 
-from protocol.errors import LinkError
+from protocol.errors import LinkError, UrlError
 
 Clock = Callable[[], float]
 
@@ -103,8 +103,8 @@ class Peer:
         return f"{self.kind}:{self.address}"
 
 
-def _bad(url: str, what: str) -> LinkError:
-    return LinkError(f"bad link URL {url!r}: {what}; {_FORMS}")
+def _bad(url: str, what: str) -> UrlError:
+    return UrlError(f"bad link URL {url!r}: {what}; {_FORMS}")
 
 
 def _join_host(host: str) -> str:
@@ -923,10 +923,12 @@ class _FdLink(Link):
 class _SerialLink(_FdLink):
     """A serial device opened with pyserial, reopened when it disappears and comes back."""
 
-    def __init__(self, spec: LinkSpec, *, max_pending: int, clock: Clock):
+    def __init__(self, spec: LinkSpec, *, max_pending: int, clock: Clock, exclusive: bool = False):
         peer = Peer("serial", spec.device)
         super().__init__(spec.url, peer, max_pending=max_pending, clock=clock)
         self._spec = spec
+        # An exclusive lock (flock) keeps a second program from reading half the bytes.
+        self._exclusive = exclusive
         self._serial: Any = None
         self._retry_at = 0.0
         self._backoff = _RETRY_MIN
@@ -941,11 +943,17 @@ class _SerialLink(_FdLink):
 
         try:
             port = serial.Serial(
-                port=self._spec.device, baudrate=self._spec.baud, timeout=0, write_timeout=0
+                port=self._spec.device,
+                baudrate=self._spec.baud,
+                timeout=0,
+                write_timeout=0,
+                exclusive=self._exclusive or None,
             )
         except serial.SerialException as exc:
             why = _reason(exc) if isinstance(exc.errno, int) else str(exc)
             hint = " (is the user in the dialout group?)" if exc.errno == errno.EACCES else ""
+            if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK) and self._exclusive:
+                why, hint = "in use", " (another program holds it)"
             raise LinkError(f"cannot open serial device {self._spec.device}: {why}{hint}") from None
         except (ValueError, OSError) as exc:
             raise LinkError(f"cannot open serial device {self._spec.url}: {exc}") from None

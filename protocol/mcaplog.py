@@ -25,6 +25,7 @@ Times: ``log_time`` is nanoseconds on the clock named in the ``log`` metadata, `
 from __future__ import annotations
 
 import base64
+import contextlib
 import json
 import math
 import struct
@@ -164,6 +165,7 @@ class LogWriter:
         self._sequence = 0
         self._flush_interval = flush_interval_ns
         self._last_flush: int | None = None
+        self._unflushed = False
         self._closed = False
         self.messages_written = 0
 
@@ -197,11 +199,32 @@ class LogWriter:
 
     def _after(self, log_time_ns: int) -> None:
         self.messages_written += 1
+        self._unflushed = True
         if self._last_flush is None:
             self._last_flush = log_time_ns
         elif log_time_ns - self._last_flush >= self._flush_interval:
-            self._writer.flush()
+            self.flush()
             self._last_flush = log_time_ns
+
+    def flush_if_due(self, log_time_ns: int) -> bool:
+        """Flush what waits if the last flush is ``flush_interval_ns`` old at
+        ``log_time_ns``: for a writer whose messages stop coming (a quiet link), so that
+        what was written last does not wait in memory for the next message. Returns
+        whether it flushed."""
+        if not self._unflushed or self._last_flush is None:
+            return False
+        if log_time_ns - self._last_flush < self._flush_interval:
+            return False
+        self.flush()
+        self._last_flush = log_time_ns
+        return True
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Write a metadata record (``log`` and ``params`` are the writer's own, at the
+        start; a recorder adds others, such as a new segment or its closing counts)."""
+        if name in ("log", "params"):
+            raise LogError(f"metadata {name!r} is written once, at the start")
+        self._writer.add_metadata(name, dict(data))
 
     def write(
         self, msg: Message, log_time_ns: int, raw: bytes | None = None, peer: str = ""
@@ -291,6 +314,7 @@ class LogWriter:
     def flush(self) -> None:
         """Finish the chunk in progress and flush it to the stream."""
         self._writer.flush()
+        self._unflushed = False
 
     def close(self) -> None:
         if self._closed:
@@ -299,6 +323,16 @@ class LogWriter:
         self._writer.finish()
         if self._file is not None:
             self._file.close()
+
+    def abandon(self) -> None:
+        """Close the file without finishing it, after a write failed (a full disk): what
+        reached the file reads back up to its last complete chunk."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._file is not None:
+            with contextlib.suppress(OSError):  # the buffered tail cannot be written either
+                self._file.close()
 
     def __enter__(self) -> LogWriter:
         return self
@@ -325,11 +359,13 @@ class LogContents:
     ``truncated``: the file was not finished (its writer was killed), so it ends after
     its last complete chunk. ``corrupt``: damaged data was found and skipped; each
     ``problems`` line says what was lost. ``bad_messages`` counts the messages skipped
-    because their JSON could not be read.
+    because their JSON could not be read. ``metadata`` holds the other metadata records,
+    (name, data) in file order (a recording's ``segment`` and ``recorder`` records).
     """
 
     info: dict[str, str] = field(default_factory=dict)
     params: dict[str, float] = field(default_factory=dict)
+    metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
     truncated: bool = False
     raw_frames: int = 0
     corrupt: bool = False
@@ -481,6 +517,8 @@ def _take_metadata(contents: LogContents, name: str, data: Mapping[str, str]) ->
             except ValueError:
                 contents._problem(f"parameter {key!r} has an unreadable value {text!r}")
         contents.params = params
+    else:
+        contents.metadata.append((name, dict(data)))
 
 
 def columns(records: list[LogRecord], name: str) -> dict[str, np.ndarray]:
