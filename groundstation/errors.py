@@ -1,21 +1,61 @@
-"""The ground station's exceptions and the one place errors become an exit status."""
+"""The ground station's exceptions and the one place errors become an exit status.
+
+Exit statuses, the same for every command (:data:`EXIT_CODES_HELP` says it in ``--help``):
+
+- 0: done (a robot command accepted, and finished with ``--wait``);
+- 1: refused (by the robot, with its reason; or by the ground station's own checks, a
+  parameter file with a value out of range) or failed part way (a full disk);
+- 2: usage error (an unknown option, a value that is not a number, a malformed URL, a
+  file that cannot be read or written, a bad line in a parameter file);
+- 3: no answer or link error (nobody answers, a port in use, a missing device, a
+  motion not finished within its timeout).
+"""
 
 from __future__ import annotations
 
 import functools
 import sys
 from collections.abc import Callable
-from typing import ParamSpec, TypeVar
+from typing import ClassVar, Final, ParamSpec, TypeVar
 
 import typer
 
 from analysis.errors import AnalysisError
-from protocol.errors import ProtocolError
+from protocol.errors import CommandError, KeyFileError, LinkError, ProtocolError, UrlError
 from sim_robot.errors import SimError
+
+EXIT_REFUSED: Final = 1
+EXIT_USAGE: Final = 2
+EXIT_NO_ANSWER: Final = 3
+
+EXIT_CODES_HELP: Final = (
+    "Exit status: 0 done (accepted, and finished with --wait); 1 refused (the robot's"
+    " reason on stderr); 2 usage error; 3 no answer or link error."
+)
 
 
 class GroundstationError(Exception):
     """Root of the errors the ground station raises itself."""
+
+    exit_code: ClassVar[int] = EXIT_REFUSED
+
+
+class Refused(GroundstationError):
+    """The robot (or the ground station's check of what would be sent) said no."""
+
+    exit_code = EXIT_REFUSED
+
+
+class UsageError(GroundstationError):
+    """The command was called wrongly or given a file it cannot use; nothing was sent."""
+
+    exit_code = EXIT_USAGE
+
+
+class NoAnswer(GroundstationError):
+    """Nobody answered in time, or the link failed."""
+
+    exit_code = EXIT_NO_ANSWER
 
 
 # The exception roots of the project's packages: their errors are the user's to read.
@@ -27,12 +67,25 @@ KNOWN_ERRORS: tuple[type[Exception], ...] = (
 )
 
 
+def exit_code_of(exc: BaseException) -> int:
+    """The exit status of a project error: its own; 2 for a malformed URL or key file;
+    3 for the link's; else 1."""
+    if isinstance(exc, GroundstationError):
+        return exc.exit_code
+    if isinstance(exc, UrlError | KeyFileError):
+        return EXIT_USAGE
+    if isinstance(exc, LinkError | CommandError):
+        return EXIT_NO_ANSWER
+    return EXIT_REFUSED
+
+
 P = ParamSpec("P")
 R = TypeVar("R")
 
 
 def report_errors(fn: Callable[P, R]) -> Callable[P, R]:
-    """Turn the project's errors into one line on stderr and exit status 1, no traceback."""
+    """Turn the project's errors into one line on stderr and their exit status (see the
+    module docstring), never a traceback."""
 
     @functools.wraps(fn)
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
@@ -40,11 +93,11 @@ def report_errors(fn: Callable[P, R]) -> Callable[P, R]:
             return fn(*args, **kwargs)
         except KNOWN_ERRORS as exc:
             print(f"groundstation: error: {exc}", file=sys.stderr)
-            raise typer.Exit(1) from None
+            raise typer.Exit(exit_code_of(exc)) from None
         except OSError as exc:
             where = f"{exc.filename}: " if exc.filename else ""
             print(f"groundstation: error: {where}{exc.strerror or exc}", file=sys.stderr)
-            raise typer.Exit(1) from None
+            raise typer.Exit(EXIT_REFUSED) from None
         except KeyboardInterrupt:
             raise typer.Exit(130) from None
 

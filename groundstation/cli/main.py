@@ -12,9 +12,13 @@ from typing import Annotated
 
 import typer
 
+from groundstation.cli import param as param_cli
+from groundstation.cli import record as record_cli
+from groundstation.cli import robot as robot_cli
 from groundstation.cli import sim as sim_cli
+from groundstation.cli import status as status_cli
 from groundstation.cli.context import DEFAULT_CONNECT, Options
-from groundstation.errors import report_errors
+from groundstation.errors import EXIT_CODES_HELP, report_errors
 from protocol import signing
 
 app = typer.Typer(
@@ -22,7 +26,13 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
+    epilog=EXIT_CODES_HELP,
 )
+# The robot commands, status and record are top-level commands; the groups have names.
+app.add_typer(robot_cli.app)
+app.add_typer(status_cli.app)
+app.add_typer(record_cli.app)
+app.add_typer(param_cli.app, name="param")
 app.add_typer(sim_cli.app, name="sim")
 
 

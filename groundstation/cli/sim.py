@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from groundstation.cli.context import DEFAULT_LISTEN
-from groundstation.errors import GroundstationError, report_errors
+from groundstation.errors import EXIT_CODES_HELP, GroundstationError, report_errors
 from protocol.params import parse_assignment
 
 app = typer.Typer(help="The simulated robot.", no_args_is_help=True)
@@ -207,3 +207,29 @@ def serve(
         seed=seed,
     )
     serve_forever(config, announce=typer.echo)
+
+
+@app.command("reset", epilog=EXIT_CODES_HELP)
+@report_errors
+def reset(
+    ctx: typer.Context,
+    tilt: Annotated[
+        float, typer.Option("--tilt", min=-89.0, max=89.0, help="Tilt to hold it at, deg.")
+    ] = 0.0,
+    balance: Annotated[
+        bool, typer.Option("--balance", help="Then balance, and wait until it does.")
+    ] = False,
+) -> None:
+    """Stand a fallen simulated robot upright again, held still with the motors off (what
+    a person's hands do with a real robot), through --connect. Then `balance`."""
+    from groundstation import motion
+    from groundstation.cli.context import Options
+    from groundstation.session import open_session
+
+    options: Options = ctx.obj
+    with open_session(options.connect, options.key, "sim reset") as session:
+        motion.run(session, motion.reset(tilt), wait=False)
+        typer.echo(f"sim reset: the robot stands at {tilt:g} deg, held, motors off")
+        if balance:
+            done = motion.run(session, motion.balance(), wait=True)
+            typer.echo(f"balance: done: {done}")

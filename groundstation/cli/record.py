@@ -1,0 +1,83 @@
+"""``groundstation record``: the telemetry link, recorded to MCAP."""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from groundstation.cli.context import Options
+from groundstation.cli.paths import check_writable
+from groundstation.errors import EXIT_CODES_HELP, report_errors
+
+app = typer.Typer()
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def record(
+    ctx: typer.Context,
+    file: Annotated[Path, typer.Argument(help="The MCAP file to write.")],
+    duration: Annotated[
+        float | None, typer.Option("--duration", min=0.0, help="Stop after this many seconds.")
+    ] = None,
+) -> None:
+    """Record every message of the link to MCAP until Ctrl-C (or SIGTERM, or --duration).
+
+    One JSON channel per message type with its schema, every frame as received on
+    /raw/mavlink, the parameters at the start as metadata and every change after. Chunks
+    are flushed at least twice a second, so a killed recording loses at most that much.
+    A robot that restarts starts a new segment; a link that comes back is picked up.
+    """
+    from groundstation.recorder import Recorder, open_recording
+    from groundstation.session import open_session
+
+    check_writable(file)
+    options: Options = ctx.obj
+    stop = threading.Event()
+    previous = {
+        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        with open_session(options.connect, options.key, "record") as session:
+            # Subscribed first: what arrives while the parameters are listed is kept too.
+            sub = session.subscribe()
+            session.wait_robot()
+            params = session.param_list()
+            writer = open_recording(
+                file,
+                source="groundstation record",
+                params=params,
+                metadata={"url": session.describe()},
+            )
+            segments = threading.Event()
+            recorder = Recorder(
+                writer, robot_system=session.target, on_segment=lambda _: segments.set(), path=file
+            )
+            pump = session.attach(recorder, "recorder", sub=sub)
+            typer.echo(f"recording {session.describe()} to {file} (Ctrl-C to stop)")
+            end = None if duration is None else time.monotonic() + duration
+            try:
+                while not stop.is_set() and pump.alive:
+                    if end is not None and time.monotonic() >= end:
+                        break
+                    stop.wait(0.1)
+                    if segments.is_set():
+                        # The robot restarted: its parameters may have changed, and a
+                        # new list is recorded as PARAM_VALUE messages.
+                        segments.clear()
+                        typer.echo("the robot restarted: new segment, listing its parameters")
+                        session.param_list()
+            finally:
+                pump.stop()
+                recorder.close(dropped=pump.dropped)
+            if pump.error is not None:
+                raise pump.error
+            typer.echo(f"recorded {recorder.summary(pump.dropped)} -> {file}")
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

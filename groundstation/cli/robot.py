@@ -1,0 +1,199 @@
+"""The robot commands, at the top level: ``balance``, ``stop``, ``forward``, ``back``,
+``turn``, ``goto``, ``pitch``.
+
+Each sends one command, waits for its COMMAND_ACK (resent up to three times) and, with
+``--wait``, watches the telemetry until the motion is done (see
+:mod:`groundstation.motion`), printing its progress.
+"""
+
+from __future__ import annotations
+
+import sys
+from enum import StrEnum
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from groundstation.cli.context import Options
+from groundstation.errors import EXIT_CODES_HELP, report_errors
+
+if TYPE_CHECKING:
+    from groundstation.motion import Motion
+
+app = typer.Typer()
+
+# Negative numbers (goto -0.4, pitch -5) are values, not options.
+NUMBERS = {"ignore_unknown_options": True}
+
+WaitOption = Annotated[
+    bool, typer.Option("--wait", help="Also wait until the motion is done, printing progress.")
+]
+TimeoutOption = Annotated[
+    float | None,
+    typer.Option(
+        "--timeout",
+        min=0.1,
+        help="With --wait: give up after this many seconds (default: the motion's own"
+        " duration and 15 s to settle).",
+    ),
+]
+
+
+def run_motion(
+    ctx: typer.Context, motion: Motion, wait: bool, timeout: float | None = None
+) -> None:
+    """Send ``motion`` from the top-level options' session and report how it went."""
+    from groundstation import motion as motions
+    from groundstation.session import open_session
+
+    options: Options = ctx.obj
+    with open_session(options.connect, options.key, motion.name) as session:
+        if wait and motion.watch is not None:
+            typer.echo(f"{motion.name}: sent, waiting until done")
+            progress = ProgressPrinter()
+            done = motions.run(session, motion, wait=True, timeout=timeout, progress=progress)
+            progress.finish()
+            typer.echo(f"{motion.name}: done: {done}")
+        else:
+            motions.run(session, motion, wait=False)
+            typer.echo(f"{motion.name}: accepted")
+
+
+class ProgressPrinter:
+    """Progress lines: rewritten in place on a terminal, one per line otherwise."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stdout.isatty()
+        self.shown = False
+
+    def __call__(self, text: str) -> None:
+        if self.tty:
+            sys.stdout.write("\r\033[K  " + text)
+            sys.stdout.flush()
+        else:
+            typer.echo("  " + text)
+        self.shown = True
+
+    def finish(self) -> None:
+        if self.tty and self.shown:
+            sys.stdout.write("\r\033[K")
+            sys.stdout.flush()
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def balance(ctx: typer.Context, wait: WaitOption = False, timeout: TimeoutOption = None) -> None:
+    """Stand up and hold balance where the robot is (the paper's "upright and balance")."""
+    from groundstation import motion
+
+    run_motion(ctx, motion.balance(), wait, timeout)
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def stop(ctx: typer.Context, wait: WaitOption = False) -> None:
+    """Motors off (a robot off its stand falls over)."""
+    from groundstation import motion
+
+    run_motion(ctx, motion.stop(), wait)
+
+
+SpeedOption = Annotated[
+    float, typer.Option("--speed", min=0.01, help="Speed, m/s (at most the robot's DRV_SPEED_MAX).")
+]
+DistanceOption = Annotated[
+    float,
+    typer.Option(
+        "--distance", min=0.0, help="Distance, m, then hold there; 0 drives until the next command."
+    ),
+]
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def forward(
+    ctx: typer.Context,
+    speed: SpeedOption = 0.3,
+    distance: DistanceOption = 0.0,
+    wait: WaitOption = False,
+    timeout: TimeoutOption = None,
+) -> None:
+    """Drive forward along a speed- and acceleration-limited position reference."""
+    from groundstation import motion
+
+    run_motion(ctx, motion.drive(speed, distance), wait, timeout)
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def back(
+    ctx: typer.Context,
+    speed: SpeedOption = 0.3,
+    distance: DistanceOption = 0.0,
+    wait: WaitOption = False,
+    timeout: TimeoutOption = None,
+) -> None:
+    """Drive backwards (as forward, the other way)."""
+    from groundstation import motion
+
+    run_motion(ctx, motion.drive(-speed, distance), wait, timeout)
+
+
+class Side(StrEnum):
+    left = "left"
+    right = "right"
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def turn(
+    ctx: typer.Context,
+    side: Annotated[Side, typer.Argument(help="left (counter-clockwise from above) or right.")],
+    angle: Annotated[
+        float, typer.Option("--angle", min=0.0, max=3600.0, help="Angle, deg.")
+    ] = 90.0,
+    rate: Annotated[
+        float,
+        typer.Option(
+            "--rate", min=0.0, max=720.0, help="Turn rate, deg/s (0: the robot's TRN_RATE)."
+        ),
+    ] = 0.0,
+    wait: WaitOption = False,
+    timeout: TimeoutOption = None,
+) -> None:
+    """Turn on the spot, or while driving (PI rotation loop)."""
+    from groundstation import motion
+
+    signed = angle if side is Side.left else -angle
+    run_motion(ctx, motion.turn(signed, rate), wait, timeout)
+
+
+@app.command(epilog=EXIT_CODES_HELP, context_settings=NUMBERS)
+@report_errors
+def goto(
+    ctx: typer.Context,
+    x: Annotated[float, typer.Argument(help="Target position along the track, m.")],
+    speed: Annotated[
+        float, typer.Option("--speed", min=0.0, help="Speed limit, m/s (0: the robot's DRV_SPEED).")
+    ] = 0.0,
+    wait: WaitOption = False,
+    timeout: TimeoutOption = None,
+) -> None:
+    """Go to position x_ref = X (PD position loop), along a shaped reference."""
+    from groundstation import motion
+
+    run_motion(ctx, motion.goto(x, speed), wait, timeout)
+
+
+@app.command(epilog=EXIT_CODES_HELP, context_settings=NUMBERS)
+@report_errors
+def pitch(
+    ctx: typer.Context,
+    deg: Annotated[float, typer.Argument(help="Pitch reference, deg, positive leaning forward.")],
+    wait: WaitOption = False,
+    timeout: TimeoutOption = None,
+) -> None:
+    """The paper's pitch-reference mode: theta_ref = DEG with the position loop off."""
+    from groundstation import motion
+
+    run_motion(ctx, motion.pitch(deg), wait, timeout)

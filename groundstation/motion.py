@@ -1,0 +1,360 @@
+"""The robot commands, and how ``--wait`` knows a motion is done.
+
+A :class:`Motion` is what one CLI command sends (a MAV_CMD and its parameters) and, for
+``--wait``, a watcher: a sans-I/O object started with the last BALANCE_STATE before the
+command went out and then fed every BALANCE_STATE after it, which says each time how
+far the motion is (:class:`Progress`). It is done when the robot's own reference has
+reached the target (the robot sets it exactly there) and the robot has stayed within
+the band around it for ``dwell`` s of robot time; it has failed when the robot left the
+motion without finishing it (fell, motors off, the ground station lost). Times are the
+robot's (BALANCE_STATE.time_usec), so a loaded ground station does not change the verdict.
+
+:func:`run` is the shell: it sends the command through a Session and feeds the watcher
+from a subscription until done, failed or out of time.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Final
+
+from groundstation.errors import NoAnswer, Refused
+from groundstation.session import Session
+from protocol import messages as m
+
+#: Position band of goto and drive (m), and the speed below which the robot stands (m/s).
+POSITION_BAND_M: Final = 0.02
+STILL_M_S: Final = 0.05
+#: Turn band (deg), pitch band (deg).
+TURN_BAND_DEG: Final = 2.0
+PITCH_BAND_DEG: Final = 0.5
+#: How long the robot must stay within the band (s of robot time).
+DWELL_S: Final = 0.5
+#: The robot's reference lands exactly on its target; float32 telemetry rounds it.
+_REF_EPS: Final = 1e-4
+
+_MOTOR_MODES: Final = frozenset(
+    {
+        m.BalanceMode.BALANCE,
+        m.BalanceMode.DRIVE,
+        m.BalanceMode.GOTO,
+        m.BalanceMode.PITCH,
+        m.BalanceMode.MANUAL,
+    }
+)
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Where a motion is: ``done``, or ``failed`` (why), and one line for the user."""
+
+    done: bool
+    failed: str | None
+    text: str
+
+
+class Watch:
+    """Base of the watchers: dwell bookkeeping and the failures every motion shares."""
+
+    dwell_s = DWELL_S
+
+    def __init__(self) -> None:
+        self._since: float | None = None  # robot time (s) the condition has held from
+        #: How long the motion should take (s), known once started; the timeout adds
+        #: SETTLE_S to it.
+        self.expected_s = 0.0
+
+    def start(self, state: m.Message) -> None:
+        """The last BALANCE_STATE before the command was sent."""
+
+    def feed(self, state: m.Message) -> Progress:
+        raise NotImplementedError
+
+    def _held(self, ok: bool, state: m.Message) -> bool:
+        """Whether ``ok`` has held for ``dwell_s`` s of robot time up to ``state``."""
+        t = float(state.time_usec) * 1e-6
+        if not ok:
+            self._since = None
+            return False
+        if self._since is None or t < self._since:
+            self._since = t
+        return t - self._since >= self.dwell_s
+
+    @staticmethod
+    def _broken(state: m.Message, motion_modes: frozenset[int]) -> str | None:
+        """Why the robot cannot be carrying out the motion any more, or None."""
+        mode = int(state.mode)
+        if mode == m.BalanceMode.FALLEN:
+            return "the robot fell"
+        if mode not in _MOTOR_MODES:
+            return f"motors off (mode {m.BalanceMode(mode).name})"
+        if int(state.flags) & m.StateFlags.GCS_LOST:
+            return "the robot lost the ground station's heartbeat and holds balance"
+        if mode not in motion_modes:
+            return f"interrupted (mode {m.BalanceMode(mode).name})"
+        return None
+
+
+class BalanceWatch(Watch):
+    """``balance``: done once the robot balances (after its start-up hold)."""
+
+    dwell_s = 0.2
+
+    def feed(self, state: m.Message) -> Progress:
+        mode = int(state.mode)
+        pitch = math.degrees(float(state.pitch))
+        if mode == m.BalanceMode.FALLEN:
+            return Progress(False, "the robot fell", f"fallen, pitch {pitch:.1f} deg")
+        if mode == m.BalanceMode.STARTUP:
+            self._held(False, state)
+            return Progress(False, None, "starting up: held still while the filter converges")
+        if mode == m.BalanceMode.IDLE:
+            return Progress(False, "motors off (mode IDLE)", "idle")
+        done = self._held(mode in _MOTOR_MODES, state)
+        return Progress(done, None, f"balancing, pitch {pitch:+.2f} deg, x {state.x:+.3f} m")
+
+
+class StopWatch(Watch):
+    """``stop``: done once the motors are off."""
+
+    dwell_s = 0.0
+
+    def feed(self, state: m.Message) -> Progress:
+        off = not int(state.flags) & m.StateFlags.MOTORS_ON
+        mode = m.BalanceMode(int(state.mode)).name
+        return Progress(off, None, f"mode {mode}, motors {'off' if off else 'on'}")
+
+
+class PositionWatch(Watch):
+    """``goto X`` (``target`` given) or a drive by ``distance`` (signed, m) from the
+    position reference in force when the command was sent."""
+
+    def __init__(
+        self,
+        *,
+        target: float | None = None,
+        distance: float | None = None,
+        speed: float = 0.3,
+        band: float = POSITION_BAND_M,
+        modes: frozenset[int] = frozenset({m.BalanceMode.GOTO, m.BalanceMode.BALANCE}),
+    ):
+        super().__init__()
+        if (target is None) == (distance is None):
+            raise ValueError("give a target or a distance")
+        self.target = target
+        self.distance = distance
+        self.speed = speed
+        self.band = band
+        self.modes = modes
+
+    def start(self, state: m.Message) -> None:
+        if self.distance is not None:
+            self.target = float(state.x_ref) + self.distance
+        assert self.target is not None
+        span = self.target - float(state.x_ref)
+        self.expected_s = _shaped_time(span, self.speed, DEFAULT_ACCEL)
+
+    def feed(self, state: m.Message) -> Progress:
+        target = self.target
+        assert target is not None, "start() gives a drive its target"
+        x, v = float(state.x), float(state.velocity)
+        text = f"x {x:+.3f} m, target {target:+.3f} m ({target - x:+.3f} to go), {v:+.2f} m/s"
+        broken = self._broken(state, self.modes)
+        if broken is not None:
+            return Progress(False, broken, text)
+        arrived = int(state.mode) == m.BalanceMode.BALANCE and abs(
+            float(state.x_ref) - target
+        ) <= _REF_EPS * max(1.0, abs(target))
+        settled = arrived and abs(x - target) <= self.band and abs(v) <= STILL_M_S
+        return Progress(self._held(settled, state), None, text)
+
+
+class TurnWatch(Watch):
+    """``turn``: by ``angle_deg`` (positive left) from the yaw reference in force."""
+
+    def __init__(self, angle_deg: float, rate_deg_s: float, band_deg: float = TURN_BAND_DEG):
+        super().__init__()
+        self.angle = math.radians(angle_deg)
+        self.band = math.radians(band_deg)
+        self.target: float | None = None
+        self.modes = frozenset(_MOTOR_MODES - {m.BalanceMode.MANUAL})
+        self.expected_s = abs(angle_deg) / max(rate_deg_s, 1e-3)
+
+    def start(self, state: m.Message) -> None:
+        self.target = float(state.yaw_ref) + self.angle
+
+    def feed(self, state: m.Message) -> Progress:
+        target = self.target
+        assert target is not None, "start() gives a turn its target"
+        yaw = float(state.yaw)
+        text = (
+            f"yaw {math.degrees(yaw):+.1f} deg, target {math.degrees(target):+.1f} deg"
+            f" ({math.degrees(target - yaw):+.1f} to go)"
+        )
+        broken = self._broken(state, self.modes)
+        if broken is not None:
+            return Progress(False, broken, text)
+        turning = bool(int(state.flags) & m.StateFlags.TURNING)
+        arrived = not turning and abs(float(state.yaw_ref) - target) <= 1e-3
+        settled = arrived and abs(yaw - target) <= self.band
+        return Progress(self._held(settled, state), None, text)
+
+
+class PitchWatch(Watch):
+    """``pitch DEG``: done when the pitch stays within the band of the reference."""
+
+    dwell_s = 0.2
+
+    def __init__(self, pitch_deg: float, band_deg: float = PITCH_BAND_DEG):
+        super().__init__()
+        self.pitch = pitch_deg
+        self.band = band_deg
+
+    def feed(self, state: m.Message) -> Progress:
+        pitch = math.degrees(float(state.pitch))
+        text = f"pitch {pitch:+.2f} deg, reference {self.pitch:+.2f} deg, {state.velocity:+.2f} m/s"
+        broken = self._broken(state, frozenset({m.BalanceMode.PITCH}))
+        if broken is not None:
+            return Progress(False, broken, text)
+        return Progress(self._held(abs(pitch - self.pitch) <= self.band, state), None, text)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """One robot command: its name, what is sent, and what ``--wait`` watches."""
+
+    name: str
+    command: int
+    params: tuple[float, ...]
+    watch: Watch | None
+
+
+def _shaped_time(distance: float, speed: float, accel: float) -> float:
+    """Time (s) of a trapezoidal move of ``distance`` m at ``speed`` m/s, ``accel`` m/s^2."""
+    d, v = abs(distance), max(abs(speed), 1e-3)
+    if d * accel >= v * v:
+        return d / v + v / accel
+    return 2.0 * math.sqrt(d / accel)
+
+
+#: Time a motion is given beyond its own duration before ``--wait`` gives up (s).
+SETTLE_S: Final = 15.0
+#: The defaults of DRV_SPEED (m/s), DRV_ACCEL (m/s^2) and TRN_RATE (deg/s), which the
+#: robot uses when a command leaves them 0; here only for the timeouts.
+DEFAULT_SPEED: Final = 0.3
+DEFAULT_ACCEL: Final = 0.5
+DEFAULT_TURN_RATE: Final = 45.0
+
+
+def balance() -> Motion:
+    return Motion("balance", m.Cmd.BALANCE, (), BalanceWatch())
+
+
+def stop() -> Motion:
+    return Motion("stop", m.Cmd.STOP, (), StopWatch())
+
+
+def drive(speed: float, distance: float) -> Motion:
+    """Drive at ``speed`` (signed, m/s); ``distance`` > 0 stops after it, 0 drives on."""
+    watch = None
+    if distance > 0:
+        watch = PositionWatch(
+            distance=math.copysign(distance, speed),
+            speed=speed,
+            modes=frozenset({m.BalanceMode.DRIVE, m.BalanceMode.BALANCE}),
+        )
+    name = "forward" if speed >= 0 else "back"
+    return Motion(name, m.Cmd.DRIVE, (speed, distance), watch)
+
+
+def turn(angle_deg: float, rate_deg_s: float = 0.0) -> Motion:
+    """Turn by ``angle_deg`` (positive left) at ``rate_deg_s`` (0: the robot's TRN_RATE)."""
+    watch = TurnWatch(angle_deg, rate_deg_s or DEFAULT_TURN_RATE)
+    return Motion("turn", m.Cmd.TURN, (angle_deg, rate_deg_s), watch)
+
+
+def goto(x: float, speed: float = 0.0) -> Motion:
+    """Go to ``x`` m at ``speed`` (0: the robot's DRV_SPEED)."""
+    return Motion(
+        "goto", m.Cmd.GOTO, (x, speed), PositionWatch(target=x, speed=speed or DEFAULT_SPEED)
+    )
+
+
+def pitch(deg: float) -> Motion:
+    return Motion("pitch", m.Cmd.PITCH, (deg,), PitchWatch(deg))
+
+
+def reset(tilt_deg: float = 0.0) -> Motion:
+    """Simulator only: stand the robot up (held still, motors off)."""
+    return Motion("sim reset", m.Cmd.RESET, (tilt_deg,), None)
+
+
+def run(
+    session: Session,
+    motion: Motion,
+    *,
+    wait: bool,
+    timeout: float | None = None,
+    progress: Callable[[str], None] = lambda text: None,
+    every: float = 0.5,
+) -> str:
+    """Send ``motion``'s command; with ``wait``, watch it until done. Returns the last
+    progress line (empty without ``wait``).
+
+    Raises Refused (the robot's reason, or why the motion ended unfinished, with the
+    robot's last warning), NoAnswer (no ACK; or not done within ``timeout`` s, by default
+    the motion's own duration and SETTLE_S). ``progress`` gets a line every ``every`` s.
+    """
+    watch = motion.watch if wait else None
+    if watch is None:
+        session.command(motion.command, *motion.params)
+        return ""
+    sub = session.subscribe(m.BalanceState, m.Statustext, maxsize=4096)
+    try:
+        before = session.wait_robot(10.0, m.BalanceState).msg
+        for item in sub.drain():  # the newest state before sending
+            if isinstance(item.msg, m.BalanceState):
+                before = item.msg
+        watch.start(before)
+        session.command(motion.command, *motion.params)
+        # States sent before the robot ran the command may still be on their way: only
+        # those received after its ACK show the command's effect.
+        acked = time.time()
+        limit = watch.expected_s + SETTLE_S if timeout is None else timeout
+        deadline = time.monotonic() + limit
+        next_report = time.monotonic() + every
+        last = Progress(False, None, "waiting for telemetry")
+        warning = ""
+        while True:
+            now = time.monotonic()
+            if now >= deadline:
+                raise NoAnswer(f"{motion.name}: not done within {limit:g} s: {last.text}")
+            try:
+                item = sub.get(min(0.2, deadline - now))
+            except queue.Empty:
+                continue
+            msg = item.msg
+            if isinstance(msg, m.Statustext):
+                if (
+                    int(msg.severity) <= m.Severity.WARNING
+                    and msg.get_srcSystem() == session.target
+                ):
+                    warning = str(msg.text).rstrip("\x00")
+                continue
+            if item.time <= acked:
+                continue
+            last = watch.feed(msg)
+            if last.failed is not None:
+                said = f" (the robot said: {warning})" if warning else ""
+                raise Refused(f"{motion.name}: {last.failed}{said}: {last.text}")
+            if last.done:
+                return last.text
+            if now >= next_report:
+                progress(last.text)
+                next_report = now + every
+    finally:
+        session.unsubscribe(sub)

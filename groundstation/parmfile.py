@@ -1,0 +1,141 @@
+"""Parameter files as MAVProxy and QGroundControl write them, read and written.
+
+- MAVProxy's ``.parm`` (also Mission Planner's): one ``NAME VALUE`` a line (a comma may
+  stand for the space), ``#`` starts a comment. Written with the name padded to 16
+  characters, as MAVProxy's ``param save`` does.
+- QGroundControl's ``.params``: ``#`` comment lines, then one tab-separated line per
+  parameter: vehicle id, component id, name, value, MAV_PARAM_TYPE.
+
+Both are read by :func:`read_param_file`, whatever the file's name; :func:`write_param_file`
+chooses by the extension (``.params``: QGroundControl, anything else: MAVProxy). Values
+are written with the fewest digits that give the float32 back exactly (what the robot
+holds), so a file saved and loaded again changes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import struct
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Final
+
+from groundstation.errors import UsageError
+
+MAX_NAME_LEN: Final = 16
+_NAME: Final = re.compile(r"[A-Za-z0-9_]+")
+_F32: Final = struct.Struct("<f")
+MAV_PARAM_TYPE_REAL32: Final = 9
+
+
+@dataclass(frozen=True)
+class ParamLine:
+    """One parameter of a file and the line (1-based) it is on."""
+
+    name: str
+    value: float
+    line: int
+
+
+def format_value(value: float) -> str:
+    """The shortest decimal text that reads back as the same float32 as ``value``."""
+    if not math.isfinite(value):
+        return repr(value)
+    target = _F32.pack(value)
+    for digits in range(1, 10):
+        text = f"{value:.{digits}g}"
+        if _F32.pack(float(text)) == target:
+            return text
+    return f"{value:.9g}"
+
+
+def _problem(path: Path, line: int, raw: str, why: str) -> UsageError:
+    return UsageError(f"{path}:{line}: {raw.strip()!r}: {why}")
+
+
+def read_param_file(path: Path) -> list[ParamLine]:
+    """The parameters of a .parm or .params file, in file order.
+
+    Raises UsageError naming the file, the line number and what is wrong with it: a line
+    that is not NAME VALUE (or QGroundControl's five fields), a value that is not a
+    finite number, a name that is not a parameter name, a name given twice.
+    """
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except FileNotFoundError:
+        raise UsageError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise UsageError(f"{path}: is a folder") from None
+    except OSError as exc:
+        raise UsageError(f"cannot read {path}: {exc.strerror}") from None
+    out: list[ParamLine] = []
+    seen: dict[str, int] = {}
+    for number, raw in enumerate(text.splitlines(), start=1):
+        body = raw.split("#", 1)[0].strip()
+        if not body:
+            continue
+        fields = body.split("\t")
+        if len(fields) == 5:  # QGroundControl: vehicle, component, name, value, type
+            name, value_text = fields[2].strip(), fields[3].strip()
+        else:
+            fields = body.replace(",", " ").split()
+            if len(fields) != 2:
+                raise _problem(
+                    path, number, raw, "expected NAME VALUE (or QGroundControl's 5 fields)"
+                )
+            name, value_text = fields
+        if not _NAME.fullmatch(name) or len(name) > MAX_NAME_LEN:
+            raise _problem(path, number, raw, f"{name!r} is not a parameter name")
+        try:
+            value = float(value_text)
+        except ValueError:
+            raise _problem(path, number, raw, f"{value_text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise _problem(path, number, raw, f"{value_text} is not a finite number")
+        if name in seen:
+            raise _problem(path, number, raw, f"{name} is given twice (line {seen[name]} too)")
+        seen[name] = number
+        out.append(ParamLine(name, value, number))
+    return out
+
+
+def render_param_file(
+    path: Path,
+    values: Mapping[str, float],
+    *,
+    source: str = "",
+    system: int = 1,
+    component: int = 1,
+) -> str:
+    """The text of a parameter file for ``values``, in the format ``path`` names."""
+    stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+    names = sorted(values)
+    if path.suffix.lower() == ".params":
+        lines = [
+            f"# Onboard parameters for Vehicle {system}",
+            "#",
+            f"# balancebot, saved {stamp}" + (f" from {source}" if source else ""),
+            "#",
+            "# Vehicle-Id Component-Id Name Value Type",
+        ]
+        lines += [
+            f"{system}\t{component}\t{n}\t{format_value(values[n])}\t{MAV_PARAM_TYPE_REAL32}"
+            for n in names
+        ]
+    else:
+        lines = [f"# balancebot parameters, saved {stamp}" + (f" from {source}" if source else "")]
+        lines += [f"{n:<16} {format_value(values[n])}" for n in names]
+    return "\n".join(lines) + "\n"
+
+
+def write_param_file(path: Path, values: Mapping[str, float], *, source: str = "") -> None:
+    """Write ``values`` to ``path`` (see :func:`render_param_file`). UsageError if the
+    file cannot be written."""
+    text = render_param_file(path, values, source=source)
+    try:
+        path.write_text(text)
+    except OSError as exc:
+        raise UsageError(f"cannot write {path}: {exc.strerror}") from None
