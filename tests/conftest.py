@@ -15,6 +15,8 @@ _HOME_VARS = (
     ("XDG_DATA_HOME", ".local/share"),
     ("XDG_CACHE_HOME", ".cache"),
     ("XDG_STATE_HOME", ".local/state"),
+    # Where a ground station says which serial device it holds (groundstation.serial_share).
+    ("XDG_RUNTIME_DIR", ".run"),
 )
 
 
