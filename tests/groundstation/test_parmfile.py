@@ -1,0 +1,89 @@
+"""Parameter files: round trips of any float32 in both formats (Hypothesis), the other
+tools' own layouts read, and bad lines named by number."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from groundstation.errors import UsageError
+from groundstation.parmfile import format_value, read_param_file, render_param_file
+
+
+def f32(v: float) -> float:
+    result: float = struct.unpack("<f", struct.pack("<f", v))[0]
+    return result
+
+
+names = st.from_regex(r"[A-Z][A-Z0-9_]{0,15}", fullmatch=True)
+values = st.floats(width=32, allow_nan=False, allow_infinity=False)
+
+
+@settings(max_examples=60, deadline=None)
+@given(params=st.dictionaries(names, values, min_size=1, max_size=30))
+def test_any_float32_survives_save_and_load(
+    params: dict[str, float], tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    folder = tmp_path_factory.mktemp("parm")
+    for suffix in (".parm", ".params"):
+        path = folder / f"robot{suffix}"
+        path.write_text(render_param_file(path, params, source="udpout:127.0.0.1:14550"))
+        # What a file holds is decimal text; as the float32 it travels as, it is exact.
+        back = {p.name: f32(p.value) for p in read_param_file(path)}
+        assert back == {k: f32(v) for k, v in params.items()}
+
+
+@given(values)
+def test_format_value_is_the_shortest_exact_text(value: float) -> None:
+    text = format_value(value)
+    assert f32(float(text)) == f32(value)
+    digits = len(text.lstrip("-").split("e")[0].replace(".", "").lstrip("0")) or 1
+    if digits > 1:  # one digit fewer would not give the float32 back
+        shorter = float(f"{value:.{digits - 1}g}")
+        assert abs(shorter) > 3.4028234663852886e38 or f32(shorter) != f32(value)
+
+
+def test_the_other_tools_layouts_are_read(tmp_path: Path) -> None:
+    mavproxy = tmp_path / "mavproxy.parm"
+    mavproxy.write_text(
+        "# MAVProxy param save\nBAL_K1           110.500000\n"
+        "KF_R,0.15  # comma, as Mission Planner\n\n"
+    )
+    assert [(p.name, p.value, p.line) for p in read_param_file(mavproxy)] == [
+        ("BAL_K1", 110.5, 2),
+        ("KF_R", 0.15, 3),
+    ]
+    qgc = tmp_path / "qgc.params"
+    qgc.write_text(
+        "# Onboard parameters for Vehicle 1\n#\n# Vehicle-Id Component-Id Name Value Type\n"
+        "1\t1\tPOS_KP\t60\t9\n1\t1\tPOS_MODE\t1\t6\n"
+    )
+    assert [(p.name, p.value) for p in read_param_file(qgc)] == [
+        ("POS_KP", 60.0),
+        ("POS_MODE", 1.0),
+    ]
+
+
+@pytest.mark.parametrize(
+    ("text", "line", "needle"),
+    [
+        ("BAL_K1 1\nKF_R\n", 2, "expected NAME VALUE"),
+        ("BAL_K1 one\n", 1, "'one' is not a number"),
+        ("# c\n\nBAL_K1 inf\n", 3, "not a finite number"),
+        ("A_NAME_LONGER_THAN_16 1\n", 1, "not a parameter name"),
+        ("BAL_K1 1\nBAL_K1 2\n", 2, "given twice (line 1 too)"),
+        ("1\t1\tKF-R\t1\t9\n", 1, "not a parameter name"),
+    ],
+)
+def test_a_bad_line_is_named_by_its_number(
+    tmp_path: Path, text: str, line: int, needle: str
+) -> None:
+    path = tmp_path / "bad.parm"
+    path.write_text(text)
+    with pytest.raises(UsageError) as err:
+        read_param_file(path)
+    assert str(err.value).startswith(f"{path}:{line}: ") and needle in str(err.value)

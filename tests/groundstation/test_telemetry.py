@@ -1,0 +1,94 @@
+"""The telemetry model, fed by hand: rates against the count fed, units against a
+closed-form conversion, restarts, texts and the JSON form."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from groundstation.telemetry import RATE_WINDOW_S, BootClock, TelemetryModel
+from protocol import messages as m
+from protocol.endpoint import PeerStats
+from protocol.services import float32, statustext_messages
+
+T0 = 1_800_000_000.0
+
+
+def state(t_usec: int, **fields: float) -> m.Message:
+    values = {name: 0.0 for name in m.BalanceState.fieldnames}
+    values.update(time_usec=t_usec, mode=int(m.BalanceMode.BALANCE), flags=1)
+    values.update(fields)
+    msg = m.BalanceState(*(values[n] for n in m.BalanceState.fieldnames))
+    msg.pack(m.MAVLink(None, m.ROBOT_SYSID, m.ROBOT_COMPID))  # sets its source
+    return msg
+
+
+def from_robot(msg: m.Message, system: int = m.ROBOT_SYSID) -> m.Message:
+    msg.pack(m.MAVLink(None, system, 1))
+    return msg
+
+
+def test_rates_and_values_from_a_200_hz_stream() -> None:
+    model = TelemetryModel()
+    n = 600  # 3 s at 200 Hz
+    for k in range(n):
+        model.feed(T0 + k / 200.0, state(k * 5000, pitch=0.05, x=0.25, yaw=-0.5, torque_left=1.5))
+        if k % 200 == 0:
+            beat = m.Heartbeat(m.MAV_TYPE_GROUND_ROVER, 8, m.MAV_MODE_FLAG_SAFETY_ARMED, 2, 4, 3)
+            model.feed(T0 + k / 200.0, from_robot(beat))
+    now = T0 + (n - 1) / 200.0
+    snap = model.snapshot(now, PeerStats(frames_ok=590, seq_lost=10))
+    # The window holds RATE_WINDOW_S s of samples: 200 Hz exactly, give or take one.
+    assert snap.link.rates_hz["BALANCE_STATE"] == pytest.approx(200.0, abs=1.0 / RATE_WINDOW_S)
+    assert snap.link.rates_hz["HEARTBEAT"] == pytest.approx(1.0, abs=0.5)
+    assert snap.link.loss_percent == pytest.approx(100 * 10 / 600)
+    assert snap.link.up and snap.link.heartbeat_age_s == pytest.approx(now - (T0 + 2.0))
+    assert snap.armed is True and snap.mode == "BALANCE" and snap.flags == ["MOTORS_ON"]
+    assert snap.pitch_deg == pytest.approx(math.degrees(float32(0.05)))
+    assert snap.yaw_deg == pytest.approx(math.degrees(float32(-0.5)))
+    assert snap.x_m == pytest.approx(float32(0.25)) and snap.torque_left_nm == 1.5
+    assert snap.boot_s == pytest.approx((n - 1) * 5000e-6)
+    # Heartbeat older than 3.5 s: the link is down.
+    assert not model.snapshot(now + 5.0).link.up
+
+
+def test_other_systems_are_not_the_robot() -> None:
+    model = TelemetryModel()
+    model.feed(T0, from_robot(m.Heartbeat(6, 8, 0, 0, 4, 3), system=255))
+    snap = model.snapshot(T0)
+    assert snap.mode is None and snap.link.heartbeat_age_s is None and not snap.link.rates_hz
+
+
+def test_restarts_texts_and_json() -> None:
+    model = TelemetryModel(texts_kept=3)
+    model.feed(T0, state(30_000_000))
+    model.feed(T0 + 1, state(30_005_000))
+    model.feed(T0 + 2, state(5_000))  # the boot clock went back: a restart
+    long_text = "fallen: tilt 46 deg > FS_TILT 45, and a long tail to need two chunks"
+    for msg in statustext_messages(long_text, m.Severity.CRITICAL, text_id=7):
+        model.feed(T0 + 3, from_robot(msg))
+    for k in range(4):
+        model.feed(T0 + 4, from_robot(statustext_messages(f"note {k}", m.Severity.INFO)[0]))
+    snap = model.snapshot(T0 + 4, PeerStats())
+    assert snap.restarts == 1
+    assert [t.text for t in snap.texts] == ["note 1", "note 2", "note 3"]
+    data = json.loads(json.dumps(snap.to_json()))
+    assert data["restarts"] == 1 and data["texts"][-1]["severity"] == "INFO"
+    assert data["loop"] is None and data["link"]["rates_hz"]["BALANCE_STATE"] > 0
+
+    model = TelemetryModel()
+    for msg in statustext_messages(long_text, m.Severity.CRITICAL, text_id=7):
+        model.feed(T0, from_robot(msg))
+    assert [t.text for t in model.snapshot(T0).texts] == [long_text]
+    # NaN (an unused field) comes out as null.
+    model.feed(T0, state(1, pitch=float("nan")))
+    assert model.snapshot(T0).to_json()["pitch_deg"] is None
+
+
+def test_boot_clock_ignores_small_steps_back() -> None:
+    clock = BootClock()
+    assert not clock.observe(10.0)
+    assert not clock.observe(9.5)  # reordered frames, not a restart
+    assert clock.observe(0.2) and clock.restarts == 1 and clock.latest == 0.2
