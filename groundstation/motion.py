@@ -82,7 +82,7 @@ class Watch:
             return False
         if self._since is None or t < self._since:
             self._since = t
-        return t - self._since >= self.dwell_s
+        return t - self._since >= self.dwell_s - 1e-6  # times are whole microseconds
 
     @staticmethod
     def _broken(state: m.Message, motion_modes: frozenset[int]) -> str | None:

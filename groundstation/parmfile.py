@@ -47,8 +47,11 @@ def format_value(value: float) -> str:
     target = _F32.pack(value)
     for digits in range(1, 10):
         text = f"{value:.{digits}g}"
-        if _F32.pack(float(text)) == target:
-            return text
+        try:
+            if _F32.pack(float(text)) == target:
+                return text
+        except OverflowError:  # rounded up past the largest float32
+            continue
     return f"{value:.9g}"
 
 
