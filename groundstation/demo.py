@@ -1,88 +1,219 @@
-"""``groundstation demo``: what runs end to end today, in one go.
+"""``groundstation demo``: the product end to end, in one run of well under two minutes.
 
-1. The paper's scenarios in lockstep: on-board logs, figures, metrics.
-2. The real-time robot on loopback UDP, driven by a ground-station Connection: balance,
-   a parameter change, go to 0.5 m; the telemetry it sends is recorded to MCAP.
+Each step is one function of :class:`Demo`, run in the order of :data:`STEPS`:
+
+1. the paper's scenarios in lockstep: on-board logs, figures, metrics;
+2. the simulator, ``sim serve`` on loopback UDP with its on-board log, in its own process;
+3. ``groundstation record`` in its own process, as in a second terminal;
+4. a scripted session through the CLI's own commands, each its own process as a user
+   types them: balance, a parameter change, forward, turn, back, goto 0.8, status, stop
+   and ``sim reset``;
+5. the recorder and the simulator stopped, the recording read back, and where every
+   file is.
+
+A later step (a Rerun stream of the session, a log summary, a re-filtering) is one more
+function in STEPS.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import re
+import select
+import signal
+import subprocess
+import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import typer
 
-from protocol import messages as m
-from protocol.client import Connection
-from protocol.mcaplog import LogWriter, columns, read_log
+from groundstation.errors import GroundstationError
+
+#: How long a process of the demo may take to start (s): the first run compiles the
+#: simulator's core.
+START_S = 120.0
+COMMAND_S = 60.0
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "groundstation.cli", *args]
+
+
+@dataclass
+class Demo:
+    """What the steps share: the output folder, the robot's URL, the running processes."""
+
+    out: Path
+    url: str = ""
+    files: dict[str, Path] = field(default_factory=dict)
+    processes: dict[str, subprocess.Popen[str]] = field(default_factory=dict)
+
+    # -- helpers -----------------------------------------------------------------------------
+
+    def command(self, *args: str) -> str:
+        """Run ``groundstation --connect URL ARGS`` as a user would, printing it and its output."""
+        typer.echo(f"   $ groundstation {' '.join(args)}")
+        proc = subprocess.run(
+            _cli("--connect", self.url, *args), capture_output=True, text=True, timeout=COMMAND_S
+        )
+        for line in proc.stdout.splitlines():
+            if not line.startswith("  "):  # progress lines are for a terminal
+                typer.echo(f"     {line}")
+        if proc.returncode != 0:
+            raise GroundstationError(
+                f"demo: `groundstation {' '.join(args)}` exited {proc.returncode}:"
+                f" {proc.stderr.strip()}"
+            )
+        return proc.stdout
+
+    def start(self, name: str, args: list[str], banner: str) -> str:
+        """Start a long-running process and return its first line once it shows ``banner``."""
+        log = self.out / f"{name}.log"
+        with open(log, "w") as err:
+            proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=err, text=True)
+        self.processes[name] = proc
+        assert proc.stdout is not None
+        ready, _, _ = select.select([proc.stdout], [], [], START_S)
+        line = proc.stdout.readline() if ready else ""
+        if banner not in line:
+            raise GroundstationError(f"demo: {name} did not start: {log.read_text().strip()}")
+        return line.strip()
+
+    def stop(self, name: str) -> None:
+        """Stop a started process with SIGINT, as Ctrl-C would, and wait for it."""
+        proc = self.processes.pop(name, None)
+        if proc is None:
+            return
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out, _ = proc.communicate(timeout=5)
+        for line in (out or "").splitlines():
+            typer.echo(f"     {line}")
+
+    def stop_all(self) -> None:
+        for name in list(self.processes):
+            self.stop(name)
+
+    # -- the steps ---------------------------------------------------------------------------
+
+    def scenarios(self) -> None:
+        """The paper's scenarios in lockstep: on-board logs, figures, metrics."""
+        from analysis.plots import pitch_position_figure
+        from sim_robot.onboard_log import write_scenario_log
+        from sim_robot.scenarios import run_scenario
+
+        typer.echo("1. The paper's scenarios, in lockstep")
+        for name in ("fig11", "fig14", "fig17"):
+            run = run_scenario(name, seed=0)
+            log, png = self.out / f"{name}.mcap", self.out / f"{name}.png"
+            write_scenario_log(log, run)
+            title = f"{name}: {run.scenario.description}"
+            pitch_position_figure(run.telemetry, png, title=title)
+            self.files[f"{name} on-board log"] = log
+            self.files[f"{name} figure"] = png
+            metrics = run.metrics
+            typer.echo(
+                f"   {title}\n      pitch settles in {metrics['pitch_settling_s']} s, position in"
+                f" {metrics['position_settling_s']} s, peak torque"
+                f" {metrics['peak_torque_nm']:.1f} N m"
+            )
+
+    def serve(self) -> None:
+        """The real-time simulator in its own process, on a port the system chooses."""
+        from protocol.links import reaching_url
+
+        typer.echo("2. The simulator: groundstation sim serve, on loopback UDP")
+        onboard = self.out / "onboard.mcap"
+        banner = self.start(
+            "sim-serve",
+            _cli("sim", "serve", "--listen", "udpin:127.0.0.1:0", "--log", str(onboard)),
+            "serving on",
+        )
+        where = re.search(r"serving on (\S+)", banner)
+        assert where is not None
+        self.url = reaching_url(where.group(1))
+        self.files["the robot's on-board log"] = onboard
+        typer.echo(f"   {banner}; the ground station reaches it at {self.url}")
+
+    def record(self) -> None:
+        """``groundstation record`` in its own process, as in a second terminal."""
+        typer.echo("3. Recording, in another process")
+        recording = self.out / "recording.mcap"
+        banner = self.start(
+            "record", _cli("--connect", self.url, "record", str(recording)), "recording"
+        )
+        self.files["the ground station's recording"] = recording
+        typer.echo(f"   $ groundstation record {recording}\n     {banner}")
+
+    def session(self) -> None:
+        """The scripted session, through the CLI's own commands."""
+        typer.echo("4. A session from the command line, while recording")
+        self.command("balance", "--wait")
+        self.command("param", "set", "KF_R", "0.2")
+        self.command("forward", "--distance", "0.5", "--wait")
+        self.command("turn", "left", "--angle", "90", "--wait")
+        self.command("back", "--distance", "0.3", "--wait")
+        self.command("goto", "0.8", "--wait")
+        self.command("status")
+        self.command("stop")
+        time.sleep(1.0)  # motors off: the robot tips over onto the floor
+        self.command("sim", "reset")
+
+    def finish(self) -> None:
+        """Stop the recorder and the simulator; read the recording back; list the files."""
+        from protocol.mcaplog import columns, read_log
+        from protocol.messages import BalanceMode
+
+        typer.echo("5. Stopped, and read back")
+        self.stop("record")
+        self.stop("sim-serve")
+        recording = self.files["the ground station's recording"]
+        contents, records = read_log(recording)
+        state = columns(records, "BALANCE_STATE")
+        modes = state["mode"]
+        balancing = [i for i, mode in enumerate(modes.tolist()) if mode == BalanceMode.BALANCE]
+        last = balancing[-1] if balancing else len(modes) - 1
+        summary = {
+            "messages": len(records),
+            "raw_frames": contents.raw_frames,
+            "held_at_x_m": round(float(state["x"][last]), 3),
+            "held_at_yaw_deg": round(math.degrees(float(state["yaw"][last])), 1),
+        }
+        typer.echo("   " + json.dumps(summary))
+        typer.echo("Where everything is:")
+        width = max(len(k) for k in self.files)
+        for what, path in self.files.items():
+            size = path.stat().st_size if path.exists() else 0
+            typer.echo(f"   {what:<{width}}  {path} ({size / 1024:.0f} KiB)")
+
+
+#: The demo's steps, in order; each takes the Demo and prints what it did.
+STEPS: list[Callable[[Demo], None]] = [
+    Demo.scenarios,
+    Demo.serve,
+    Demo.record,
+    Demo.session,
+    Demo.finish,
+]
 
 
 def run_demo(out: Path) -> None:
-    """Run the demo, writing its logs and figures into ``out``."""
-    from analysis.plots import pitch_position_figure
-    from sim_robot.onboard_log import write_scenario_log
-    from sim_robot.scenarios import run_scenario
-
+    """Run every step of the demo, writing its files into ``out``; processes it started
+    are stopped whatever happens."""
     out.mkdir(parents=True, exist_ok=True)
-    typer.echo("1. The paper's scenarios, in lockstep")
-    for name in ("fig11", "fig14", "fig17"):
-        run = run_scenario(name, seed=0)
-        log, png = out / f"{name}.mcap", out / f"{name}.png"
-        write_scenario_log(log, run)
-        pitch_position_figure(run.telemetry, png, title=f"{name}: {run.scenario.description}")
-        metrics = run.metrics
-        typer.echo(
-            f"   {name}: {run.scenario.description}\n"
-            f"      pitch settles in {metrics['pitch_settling_s']} s, position in"
-            f" {metrics['position_settling_s']} s, peak torque {metrics['peak_torque_nm']:.1f} N m"
-            f" -> {log}, {png}"
-        )
-    typer.echo("2. The real-time robot, driven over loopback UDP and recorded")
-    _realtime_demo(out / "recording.mcap")
-    typer.echo(
-        "Coming next: the ground station's commands (balance, forward, turn, goto, param,"
-        " status, monitor, drive, record), Rerun streaming and the log analysis."
-    )
-
-
-def _realtime_demo(recording: Path) -> None:
-    from sim_robot.realtime import running_robot
-
-    with running_robot() as (_server, url), Connection(url) as gcs:
-        everything = gcs.subscribe()
-        hb = gcs.wait_heartbeat(10)
-        typer.echo(f"   robot on {url}: mode {m.BalanceMode(hb.custom_mode).name}")
-        params_seen = gcs.param_list()
-        typer.echo(f"   {len(params_seen)} parameters listed")
-        with LogWriter(
-            recording, source="groundstation demo", clock="unix", params=params_seen
-        ) as rec:
-
-            def record_for(seconds: float) -> None:
-                end = time.monotonic() + seconds
-                while time.monotonic() < end:
-                    for item in everything.drain():
-                        raw = bytes(item.msg.get_msgbuf())
-                        rec.write(item.msg, int(item.time * 1e9), raw=raw, peer=str(item.peer))
-                    time.sleep(0.05)
-
-            typer.echo(f"   balance: {gcs.command(m.Cmd.BALANCE).describe()}")
-            record_for(2.0)
-            value = gcs.param_set("KF_R", 0.2)
-            typer.echo(f"   param set KF_R 0.2: verified {value:.6g}")
-            typer.echo(f"   goto 0.5 m: {gcs.command(m.Cmd.GOTO, 0.5).describe()}")
-            record_for(6.0)
-            typer.echo(f"   stop: {gcs.command(m.Cmd.STOP).describe()}")
-            record_for(0.5)
-        stats = list(gcs.stats().values())
-    _info, records = read_log(recording)
-    state = columns(records, "BALANCE_STATE")
-    loops = [r.fields for r in records if r.name == "BALANCE_LOOP"]
-    summary = {
-        "frames_recorded": len(records),
-        "final_x_m": round(float(state["x"][-1]), 3) if len(state) else None,
-        "loss_percent": round(stats[0].loss_percent, 2) if stats else None,
-        "loop_p99_us": round(loops[-1]["period_err_p99"]) if loops else None,
-    }
-    typer.echo("   " + json.dumps(summary) + f" -> {recording}")
+    demo = Demo(out.resolve())
+    start = time.monotonic()
+    try:
+        for step in STEPS:
+            step(demo)
+    finally:
+        demo.stop_all()
+    typer.echo(f"Demo done in {time.monotonic() - start:.0f} s.")

@@ -229,10 +229,12 @@ class TelemetryModel:
         for name, times in self._times.items():
             while times and times[0] < cutoff:
                 times.popleft()
-            if times and self.first_time is not None:
-                # Until the window has filled, count over the time the model has listened.
-                span = min(RATE_WINDOW_S, max(now - self.first_time, 1e-3))
-                out[name] = len(times) / span
+            if len(times) >= 2 and times[-1] > times[0]:
+                # Intervals between the messages in the window: right for a 1 Hz stream
+                # seen twice as for a 200 Hz one, before the window has filled too.
+                out[name] = (len(times) - 1) / (times[-1] - times[0])
+            elif times and self.first_time is not None:
+                out[name] = len(times) / min(RATE_WINDOW_S, max(now - self.first_time, 1e-3))
         return dict(sorted(out.items()))
 
     def snapshot(self, now: float, stats: PeerStats | None = None) -> Snapshot:

@@ -1,33 +1,48 @@
-"""`groundstation demo`: the whole of today's product in one run, checked by its outputs."""
+"""`groundstation demo`: the scripted session end to end, checked by the files it leaves."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
 from groundstation.cli.main import app
+from protocol import messages as m
 from protocol.mcaplog import columns, read_log
 
 
-def test_demo_runs_end_to_end(tmp_path: Path) -> None:
+def test_demo_runs_the_scripted_session_and_records_it(tmp_path: Path) -> None:
     out = tmp_path / "demo"
     result = CliRunner().invoke(app, ["demo", "--out", str(out)])
     assert result.exit_code == 0, result.output
     for name in ("fig11", "fig14", "fig17"):
-        info, records = read_log(out / f"{name}.mcap")
+        info, _records = read_log(out / f"{name}.mcap")
         assert info.info["scenario"] == name and not info.truncated
         assert (out / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
+        assert str(out / f"{name}.mcap") in result.output
+
     info, records = read_log(out / "recording.mcap")
-    assert info.info["clock"] == "unix"
+    assert info.info["clock"] == "unix" and not info.truncated
     # Every message came with its frame, and the parameters listed are the metadata.
     assert info.raw_frames == len(records)
     assert info.params["BAL_K1"] == pytest.approx(110.5)
     state = columns(records, "BALANCE_STATE")
-    # The robot was sent to 0.5 m and recorded getting there.
-    assert state["x"][-1] == pytest.approx(0.5, abs=0.05)
+    modes = state["mode"].tolist()
+    # The session in order: start-up, balance, drive, goto, and motors off at the end.
+    first = {mode: modes.index(mode) for mode in set(modes)}
+    assert first[m.BalanceMode.STARTUP] < first[m.BalanceMode.DRIVE] < first[m.BalanceMode.GOTO]
+    assert modes[-1] in (m.BalanceMode.IDLE, m.BalanceMode.FALLEN)
+    # Where goto 0.8 left it, facing 90 deg left, before the stop.
+    held = max(i for i, mode in enumerate(modes) if mode == m.BalanceMode.BALANCE)
+    assert state["x"][held] == pytest.approx(0.8, abs=0.04)
+    assert math.degrees(state["yaw"][held]) == pytest.approx(90.0, abs=3.0)
     values = [
         r.fields for r in records if r.name == "PARAM_VALUE" and r.fields["param_id"] == "KF_R"
     ]
     assert values and values[-1]["param_value"] == pytest.approx(0.2)
+    # The robot's own log of the same session, finished when sim serve was stopped.
+    onboard, onboard_records = read_log(out / "onboard.mcap")
+    assert not onboard.truncated and onboard.info["clock"] == "boot"
+    assert len(columns(onboard_records, "BALANCE_STATE")["x"]) > len(state["x"])
