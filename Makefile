@@ -29,6 +29,7 @@ pytest: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/protocol.py
 	$(PY) bench/sim.py
+	$(PY) bench/ingest.py
 
 clean:
 	rm -rf $(VENV)
