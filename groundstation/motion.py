@@ -100,9 +100,11 @@ class Watch:
 
 
 class BalanceWatch(Watch):
-    """``balance``: done once the robot balances (after its start-up hold)."""
+    """``balance``: done once the robot balances (after its start-up hold), its pitch
+    within ``band_deg`` of upright for the dwell."""
 
-    dwell_s = 0.2
+    dwell_s = 0.3
+    band_deg = 3.0
 
     def feed(self, state: m.Message) -> Progress:
         mode = int(state.mode)
@@ -114,7 +116,7 @@ class BalanceWatch(Watch):
             return Progress(False, None, "starting up: held still while the filter converges")
         if mode == m.BalanceMode.IDLE:
             return Progress(False, "motors off (mode IDLE)", "idle")
-        done = self._held(mode in _MOTOR_MODES, state)
+        done = self._held(mode in _MOTOR_MODES and abs(pitch) <= self.band_deg, state)
         return Progress(done, None, f"balancing, pitch {pitch:+.2f} deg, x {state.x:+.3f} m")
 
 

@@ -17,6 +17,7 @@ with the later ones through its relay (see :mod:`groundstation.serial_share`).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import queue
 import threading
 import time
@@ -203,24 +204,12 @@ class Session:
         """The endpoint's counters, summed over the peers of the link (one for a robot
         reached with udpout, tcp or a serial device)."""
         total = PeerStats()
-        for s in self.connection.stats().values():
-            for name in (
-                "frames_ok",
-                "frames_out",
-                "bytes_in",
-                "bytes_out",
-                "bad_crc",
-                "junk_bytes",
-                "unknown_ids",
-                "seq_lost",
-                "signing_rejects",
-                "unsigned_rejects",
-                "bad_signatures",
-                "replays",
-            ):
-                setattr(total, name, getattr(total, name) + getattr(s, name))
-            if s.last_rx is not None and (total.last_rx is None or s.last_rx > total.last_rx):
-                total.last_rx = s.last_rx
+        for stats in self.connection.stats().values():
+            for f in dataclasses.fields(PeerStats):
+                if f.name != "last_rx":
+                    setattr(total, f.name, getattr(total, f.name) + getattr(stats, f.name))
+            if stats.last_rx is not None:
+                total.last_rx = max(stats.last_rx, total.last_rx or stats.last_rx)
         return total
 
     @property

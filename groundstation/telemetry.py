@@ -28,13 +28,10 @@ from protocol.services import StatustextAssembler
 HEARTBEAT_TIMEOUT_S: Final = 3.5
 #: Message rates are counted over this window (s).
 RATE_WINDOW_S: Final = 2.0
-#: A boot clock that goes back by more than this (s) is a robot restart.
-RESTART_JUMP_S: Final = 1.0
+#: A boot clock that goes back by more than this (s) is a robot restart (less is frames
+#: out of order).
+RESTART_JUMP_S: Final = 0.5
 TEXTS_KEPT: Final = 20
-
-
-def _deg(rad: float) -> float:
-    return math.degrees(rad)
 
 
 def boot_time_s(msg: m.Message) -> float | None:
@@ -305,7 +302,7 @@ class TelemetryModel:
             torque_left_nm=of("torque_left"),
             torque_right_nm=of("torque_right"),
             flags=[] if st is None else flag_names(int(st.flags)),
-            truth_pitch_deg=None if self.truth is None else _deg(float(self.truth.theta)),
+            truth_pitch_deg=None if self.truth is None else float(self.truth.theta) * deg,
             truth_x_m=None if self.truth is None else float(self.truth.x),
             loop=timing,
             battery_v=battery,

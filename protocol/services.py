@@ -615,7 +615,13 @@ class CommandClient:
         if not isinstance(msg, CommandAck):
             return
         op = self._ops.get(msg.command)
-        if op is None or msg.target_system not in (0, self.system_id):
+        # Addressed to this component too: two ground stations of one system id (behind
+        # one serial relay, say) must not take each other's ACKs.
+        if (
+            op is None
+            or msg.target_system not in (0, self.system_id)
+            or msg.target_component not in (0, self.component_id)
+        ):
             return
         now = self._clock()
         if msg.result == Result.IN_PROGRESS:

@@ -2,17 +2,20 @@
 
 from __future__ import annotations
 
-import signal
+import sys
 import threading
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from groundstation.cli.context import Options
+from groundstation.cli.context import Options, stop_on_signals
 from groundstation.cli.paths import check_writable
-from groundstation.errors import EXIT_CODES_HELP, report_errors
+from groundstation.errors import EXIT_CODES_HELP, NoAnswer, report_errors
+
+if TYPE_CHECKING:
+    from groundstation.session import Session
 
 app = typer.Typer()
 
@@ -38,46 +41,43 @@ def record(
 
     check_writable(file)
     options: Options = ctx.obj
-    stop = threading.Event()
-    previous = {
-        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
+    with stop_on_signals() as stop, open_session(options.connect, options.key, "record") as session:
+        # Subscribed first: what arrives while the parameters are listed is kept too.
+        sub = session.subscribe()
+        session.wait_robot()
+        params = session.param_list()
+        writer = open_recording(
+            file, source="groundstation record", params=params, metadata={"url": session.describe()}
+        )
+        segments = threading.Event()
+        recorder = Recorder(
+            writer, robot_system=session.target, on_segment=lambda _: segments.set(), path=file
+        )
+        pump = session.attach(recorder, "recorder", sub=sub)
+        typer.echo(f"recording {session.describe()} to {file} (Ctrl-C to stop)")
+        end = None if duration is None else time.monotonic() + duration
+        try:
+            while not stop.is_set() and pump.alive:
+                if end is not None and time.monotonic() >= end:
+                    break
+                stop.wait(0.1)
+                if segments.is_set():
+                    segments.clear()
+                    _relist(session)
+        finally:
+            pump.stop()
+            recorder.close(dropped=pump.dropped)
+        if pump.error is not None:
+            raise pump.error
+        typer.echo(f"recorded {recorder.summary(pump.dropped)} -> {file}")
+
+
+def _relist(session: Session) -> None:
+    """The robot restarted: its parameters may have changed, and listing them again
+    records them as PARAM_VALUE messages of the new segment. A robot gone again is
+    said, and the recording goes on."""
+    typer.echo("the robot restarted: new segment, listing its parameters")
     try:
-        with open_session(options.connect, options.key, "record") as session:
-            # Subscribed first: what arrives while the parameters are listed is kept too.
-            sub = session.subscribe()
-            session.wait_robot()
-            params = session.param_list()
-            writer = open_recording(
-                file,
-                source="groundstation record",
-                params=params,
-                metadata={"url": session.describe()},
-            )
-            segments = threading.Event()
-            recorder = Recorder(
-                writer, robot_system=session.target, on_segment=lambda _: segments.set(), path=file
-            )
-            pump = session.attach(recorder, "recorder", sub=sub)
-            typer.echo(f"recording {session.describe()} to {file} (Ctrl-C to stop)")
-            end = None if duration is None else time.monotonic() + duration
-            try:
-                while not stop.is_set() and pump.alive:
-                    if end is not None and time.monotonic() >= end:
-                        break
-                    stop.wait(0.1)
-                    if segments.is_set():
-                        # The robot restarted: its parameters may have changed, and a
-                        # new list is recorded as PARAM_VALUE messages.
-                        segments.clear()
-                        typer.echo("the robot restarted: new segment, listing its parameters")
-                        session.param_list()
-            finally:
-                pump.stop()
-                recorder.close(dropped=pump.dropped)
-            if pump.error is not None:
-                raise pump.error
-            typer.echo(f"recorded {recorder.summary(pump.dropped)} -> {file}")
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        session.param_list()
+    except NoAnswer as exc:
+        print(f"groundstation: warning: {exc}", file=sys.stderr)

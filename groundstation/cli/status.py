@@ -3,14 +3,12 @@
 from __future__ import annotations
 
 import json
-import signal
-import threading
 import time
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from groundstation.cli.context import Options
+from groundstation.cli.context import Options, stop_on_signals
 from groundstation.errors import EXIT_CODES_HELP, report_errors
 
 if TYPE_CHECKING:
@@ -48,45 +46,37 @@ def status(
     from groundstation.telemetry import TelemetryModel
 
     options: Options = ctx.obj
-    stop = threading.Event()
-    previous = {
-        sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)
-    }
-    try:
-        with open_session(options.connect, options.key, "status") as session:
-            model = TelemetryModel(session.target)
-            sub = session.subscribe()
+    with stop_on_signals() as stop, open_session(options.connect, options.key, "status") as session:
+        model = TelemetryModel(session.target)
+        sub = session.subscribe()
 
-            def update(wait: float) -> None:
-                end = time.monotonic() + wait
-                while not stop.is_set():
-                    for item in sub.drain():
-                        model.feed(item.time, item.msg)
-                    left = end - time.monotonic()
-                    if left <= 0:
-                        return
-                    stop.wait(min(left, 0.05))
+        def update(wait: float) -> None:
+            end = time.monotonic() + wait
+            while not stop.is_set():
+                for item in sub.drain():
+                    model.feed(item.time, item.msg)
+                left = end - time.monotonic()
+                if left <= 0:
+                    return
+                stop.wait(min(left, 0.05))
 
-            session.wait_robot()  # the subscription has that message too
-            update(LISTEN_S)
-            shown = 0
-            while True:
-                snap = model.snapshot(time.time(), session.robot_stats())
-                if as_json:
-                    typer.echo(json.dumps({"url": session.describe(), **snap.to_json()}))
-                else:
-                    typer.echo(render(snap, session.describe()))
-                shown += 1
-                if not watch or stop.is_set() or (count is not None and shown >= count):
-                    return
-                if not as_json:
-                    typer.echo("")
-                update(interval)
-                if stop.is_set():
-                    return
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+        session.wait_robot()  # the subscription has that message too
+        update(LISTEN_S)
+        shown = 0
+        while True:
+            snap = model.snapshot(time.time(), session.robot_stats())
+            if as_json:
+                typer.echo(json.dumps({"url": session.describe(), **snap.to_json()}))
+            else:
+                typer.echo(render(snap, session.describe()))
+            shown += 1
+            if not watch or stop.is_set() or (count is not None and shown >= count):
+                return
+            if not as_json:
+                typer.echo("")
+            update(interval)
+            if stop.is_set():
+                return
 
 
 def _num(value: float | None, fmt: str, unit: str = "") -> str:

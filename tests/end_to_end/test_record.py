@@ -131,7 +131,7 @@ def test_a_restarted_robot_starts_a_new_segment(
     path = tmp_path / "restart.mcap"
     rec = spawn(first.url, "record", str(path))
     rec.wait_for("recording")
-    time.sleep(1.0)
+    time.sleep(3.0)  # the new robot's clock starts again from 0: well behind this one
     first.stop()
     # The same address again: the recorder's heartbeats reach the new robot, which then
     # streams to it.

@@ -69,10 +69,10 @@ def test_every_command_over_udp_moves_the_robot(
     assert refused.code == 1 and "not balancing" in refused.one_error()
     refused = gs(r.url, "balance")
     assert refused.code == 1 and "stand it up" in refused.one_error()
-    gs(r.url, "sim", "reset").ok()
-    assert abs(obs.truth().theta) < math.radians(1)
-    gs(r.url, "balance", "--wait").ok()
+    out = gs(r.url, "sim", "reset", "--balance").ok()
+    assert "stands at 0 deg" in out and "balance: done" in out
     assert obs.state().mode == m.BalanceMode.BALANCE
+    assert abs(obs.truth().theta) < math.radians(5)
 
 
 @pytest.mark.parametrize("transport", ["tcp", "pty"])

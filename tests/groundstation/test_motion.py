@@ -80,6 +80,8 @@ def test_balance_waits_out_the_start_up_hold() -> None:
     assert watch is not None
     hold = [state(0.005 * k, MODE.STARTUP, flags=0) for k in range(200)]
     assert not any(p.done or p.failed for p in run(watch, hold))
-    up = [state(1.0 + 0.005 * k) for k in range(50)]
+    wobbling = [state(1.0 + 0.005 * k, pitch=math.radians(4)) for k in range(100)]
+    assert not any(p.done for p in run(watch, wobbling))
+    up = [state(1.5 + 0.005 * k, pitch=math.radians(1)) for k in range(80)]
     done = [p.done for p in run(watch, up)]
-    assert done.index(True) == 40  # 0.2 s of balancing
+    assert done.index(True) == 60  # 0.3 s of balancing within 3 deg

@@ -90,5 +90,5 @@ def test_restarts_texts_and_json() -> None:
 def test_boot_clock_ignores_small_steps_back() -> None:
     clock = BootClock()
     assert not clock.observe(10.0)
-    assert not clock.observe(9.5)  # reordered frames, not a restart
+    assert not clock.observe(9.8)  # frames out of order, not a restart
     assert clock.observe(0.2) and clock.restarts == 1 and clock.latest == 0.2

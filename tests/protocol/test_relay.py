@@ -21,7 +21,12 @@ def test_two_ground_stations_share_one_serial_line(robot_factory: Robots) -> Non
     robot = robot_factory("pty")
     robot.register(Cmd.BALANCE, Result.ACCEPTED)
     shared = SharedSerialLink(robot.pty_path)
-    with Connection(shared.url, link=shared) as owner, Connection(shared.relay_url) as other:
+    # A second ground station of the same system takes its own component id, so that
+    # neither takes the other's COMMAND_ACK for its own.
+    with (
+        Connection(shared.url, link=shared) as owner,
+        Connection(shared.relay_url, component_id=191) as other,
+    ):
         owner.wait_heartbeat(10)
         other.wait_heartbeat(10)
         assert owner.command(Cmd.BALANCE).accepted
