@@ -35,7 +35,6 @@ from sim_robot.errors import SettingError
 from sim_robot.layout import (
     DEG,
     M_FALLEN,
-    M_STARTUP,
     STATE_DTYPE,
     TEL_DTYPE,
     Telemetry,
@@ -45,7 +44,7 @@ from sim_robot.layout import (
 )
 from sim_robot.params import RESTART_PARAMS, RobotParams
 from sim_robot.sensors import N_NOISE
-from sim_robot.tick import tick
+from sim_robot.tick import tick, tick_control, tick_plant
 
 Start = Literal["idle", "balance"]
 
@@ -68,24 +67,31 @@ def _run_ticks(st: Any, prm: Any, noise: Any, ev: Any, tel: Any, n: int) -> None
 
 
 @njit
-def _run_one(s: Any, p: Any, noise: Any, ev: Any, tel: Any, n: int) -> None:
+def _run_traced(s: Any, p: Any, noise: Any, ev: Any, n: int, trace: Any) -> None:
+    # The lone robot's tick (tick_control, then tick_plant), with the truth pitch and
+    # position and the position reference kept at column s.tick of ``trace`` (3, width).
     zero = np.zeros(N_NOISE)
     use_noise = noise.shape[0] >= n
+    width = trace.shape[1]
     for k in range(n):
         if use_noise:
-            tick(s, p, noise[k], ev, tel, -1)
+            tick_control(s, p, noise[k], ev)
         else:
-            tick(s, p, zero, ev, tel, -1)
+            tick_control(s, p, zero, ev)
+        j = s.tick
+        if j < width:
+            trace[0, j] = s.th
+            trace[1, j] = s.x
+            trace[2, j] = s.x_ref
+        tick_plant(s, p)
 
 
 @njit_parallel
-def _run_many(st: Any, prm: Any, noise: Any, ev: Any, tel: Any, n: int) -> None:
-    with_noise = noise.shape[0] == st.shape[0]
+def _run_many(st: Any, prm: Any, noise: Any, ev: Any, n_ticks: Any, trace: Any) -> None:
+    shared = prm.shape[0] == 1
     for i in prange(st.shape[0]):
-        if with_noise:
-            _run_one(st[i], prm[0], noise[i], ev, tel, n)
-        else:
-            _run_one(st[i], prm[0], noise[0], ev, tel, n)
+        p = prm[0] if shared else prm[i]
+        _run_traced(st[i], p, noise[i], ev, n_ticks[i], trace[i])
 
 
 def _check_start(theta0_rad: float, x0: float, start: str) -> None:
@@ -311,6 +317,89 @@ class Robot:
         return {name: float(s[name]) for name in STATE_DTYPE.names or ()}
 
 
+class Batch:
+    """Many independent robots stepped together on all cores.
+
+    Args:
+        params: one parameter table for every robot, or one per robot.
+        seeds: each robot's noise seed.
+        theta0_rad: initial pitch of each robot (or one for all).
+        x0_m: initial position of each robot (or one for all).
+        start: as for :class:`Robot`.
+        trace_ticks: keep the plant's true pitch (rad) and position (m) and the position
+            reference (m) of every robot's first ``trace_ticks`` ticks in :attr:`trace`.
+
+    Robot ``i`` follows exactly the path of ``Robot(params[i], seeds[i],
+    theta0_rad=theta0_rad[i], x0=x0_m[i], start=start)`` given the same commands and
+    tick counts: the same compiled tick, the same noise stream. Commands go to a robot's
+    state record, :meth:`state` ``(i)``, through the functions of :mod:`sim_robot.modes`.
+    """
+
+    def __init__(
+        self,
+        params: RobotParams | Sequence[RobotParams],
+        seeds: Sequence[int],
+        *,
+        theta0_rad: ArrayLike = 0.0,
+        x0_m: ArrayLike = 0.0,
+        start: Start = "balance",
+        trace_ticks: int = 0,
+    ) -> None:
+        n = len(seeds)
+        table = [params] * n if isinstance(params, RobotParams) else list(params)
+        if len(table) != n:
+            raise SettingError(f"{len(table)} parameter tables for {n} robots")
+        th0 = np.broadcast_to(np.asarray(theta0_rad, dtype=np.float64), (n,)).copy()
+        xs = np.broadcast_to(np.asarray(x0_m, dtype=np.float64), (n,)).copy()
+        for t, x in zip(th0, xs, strict=True):
+            _check_start(float(t), float(x), start)
+        self.params: list[RobotParams] = table
+        self.seeds = [int(v) for v in seeds]
+        # One record per robot, or one shared: the compiled loop reads either.
+        if isinstance(params, RobotParams) or n == 0:
+            self._prm = pack_params(table[0] if table else RobotParams())
+        else:
+            self._prm = np.concatenate([pack_params(p) for p in table])
+        self.st = np.zeros(n, STATE_DTYPE)
+        for i, p in enumerate(table):
+            self.st[i] = new_state(p, float(th0[i]), float(xs[i]), held=True)[0]
+        self._noisy = [bool(p.sim_noise) for p in table]
+        self._rngs = [np.random.default_rng(sd) for sd in self.seeds]
+        self.trace = np.zeros((n, 3, max(0, int(trace_ticks))))
+        """(robot, [true pitch rad, true position m, position reference m], tick)."""
+        if start == "balance":
+            for i, p in enumerate(table):
+                modes.cmd_balance(self.st[i], p)
+
+    def __len__(self) -> int:
+        return self.st.shape[0]
+
+    def state(self, i: int) -> Any:
+        """Robot ``i``'s state record (a numpy record: commands write to it)."""
+        return self.st[i]
+
+    def advance(self, n_ticks: ArrayLike) -> None:
+        """Advance robot ``i`` by ``n_ticks[i]`` control ticks (or all by one count)."""
+        n = len(self)
+        todo = np.broadcast_to(np.asarray(n_ticks, dtype=np.int64), (n,)).copy()
+        if n == 0 or np.any(todo < 0):
+            if np.any(todo < 0):
+                raise SettingError("tick counts must be >= 0")
+            return
+        chunk = max(1, _NOISE_CHUNK_VALUES // max(1, n * N_NOISE))
+        ev = np.zeros((0, 4))
+        any_noise = any(self._noisy)
+        while np.any(todo > 0):
+            step = np.minimum(todo, chunk)
+            m = int(step.max())
+            noise = np.zeros((n, m if any_noise else 0, N_NOISE))
+            for i, rng in enumerate(self._rngs):
+                if self._noisy[i] and step[i] > 0:
+                    rng.standard_normal(out=noise[i, : step[i]])
+            _run_many(self.st, self._prm, noise, ev, step, self.trace)
+            todo -= step
+
+
 @dataclass(frozen=True)
 class BatchResult:
     """Outcome of :func:`run_batch`, one entry per robot (arrays of shape (n,))."""
@@ -331,7 +420,7 @@ class BatchResult:
 
 
 def run_batch(
-    params: RobotParams,
+    params: RobotParams | Sequence[RobotParams],
     *,
     duration_s: float,
     seeds: Sequence[int] | NDArray[np.integer[Any]] | None = None,
@@ -341,45 +430,37 @@ def run_batch(
 ) -> BatchResult:
     """Run many independent robots for ``duration_s`` s (from boot), on all cores.
 
-    The number of robots is the length of ``seeds`` or of ``theta0_rad`` (the other is
-    broadcast; seeds default to 0, 1, ...). Robot ``i`` follows exactly the path of
-    ``Robot(params, seeds[i], theta0_rad=theta0_rad[i], x0=x0_m[i], start=start)``.
+    ``params`` is one table for all or one per robot. The number of robots is the length
+    of ``seeds``, of ``theta0_rad`` or of ``params`` (the others are broadcast; seeds
+    default to 0, 1, ...). Robot ``i`` follows exactly the path of
+    ``Robot(params[i], seeds[i], theta0_rad=theta0_rad[i], x0=x0_m[i], start=start)``.
     """
     th0 = np.atleast_1d(np.asarray(0.0 if theta0_rad is None else theta0_rad, dtype=np.float64))
-    n = len(seeds) if seeds is not None else th0.shape[0]
+    table = None if isinstance(params, RobotParams) else list(params)
+    if seeds is not None:
+        n = len(seeds)
+    elif table is not None:
+        n = len(table)
+    else:
+        n = th0.shape[0]
     seed_list = list(range(n)) if seeds is None else [int(v) for v in seeds]
-    th0 = np.broadcast_to(th0, (n,)).copy()
-    xs = np.broadcast_to(np.asarray(x0_m, dtype=np.float64), (n,)).copy()
-    for t, x in zip(th0, xs, strict=True):
-        _check_start(float(t), float(x), start)
     if not (math.isfinite(duration_s) and duration_s >= 0.0):
         raise SettingError(f"duration {duration_s!r} s must be a finite number >= 0")
-    n_ticks = round(duration_s * params.loop_rate_hz)
-    st = new_state(params, 0.0, 0.0, held=True, n=n)
-    st["th"] = th0
-    st["x"] = xs
-    if start == "balance":
-        st["mode"] = M_STARTUP
-        st["hold_left"] = round(params.kf_hold_s * params.loop_rate_hz)
-    prm = pack_params(params)
-    ev = np.zeros((0, 4))
-    tel = np.zeros(0, TEL_DTYPE)
-    rngs = [np.random.default_rng(sd) for sd in seed_list] if params.sim_noise else []
-    chunk = max(1, _NOISE_CHUNK_VALUES // max(1, n * N_NOISE))
-    done = 0
-    while done < n_ticks:
-        m = min(chunk, n_ticks - done)
-        if rngs:
-            noise = np.empty((n, m, N_NOISE))
-            for i, rng in enumerate(rngs):
-                rng.standard_normal(out=noise[i])
-        else:
-            noise = np.zeros((1, 0, N_NOISE))
-        _run_many(st, prm, noise, ev, tel, m)
-        done += m
+    batch = Batch(
+        params if table is None else table,
+        seed_list,
+        theta0_rad=np.broadcast_to(th0, (n,)),
+        x0_m=x0_m,
+        start=start,
+    )
+    rates = np.array([p.loop_rate_hz for p in batch.params], dtype=np.int64)
+    n_ticks = np.array([round(duration_s * r) for r in rates], dtype=np.int64)
+    batch.advance(n_ticks)
+    st = batch.st
+    fs_tilt = np.radians([p.fs_tilt_deg for p in batch.params])
     fell_tick = st["fell_tick"].astype(np.int64)
-    fell = (fell_tick >= 0) | (st["max_abs_th"] > math.radians(params.fs_tilt_deg))
-    fell_time = np.where(fell_tick >= 0, fell_tick / params.loop_rate_hz, np.nan)
+    fell = (fell_tick >= 0) | (st["max_abs_th"] > fs_tilt)
+    fell_time = np.where(fell_tick >= 0, fell_tick / rates, np.nan)
     return BatchResult(
         theta_rad=st["th"].copy(),
         theta_dot_rad_s=st["thd"].copy(),
@@ -389,5 +470,5 @@ def run_batch(
         fell=np.asarray(fell, dtype=np.bool_),
         fell_time_s=fell_time.astype(np.float64),
         mode=st["mode"].astype(np.int64),
-        robot_steps=n * n_ticks,
+        robot_steps=int(n_ticks.sum()),
     )

@@ -89,6 +89,32 @@ def write_row(r: Any, s: Any, p: Any) -> None:
 
 
 @njit
+def tick_control(s: Any, p: Any, nz: Any, ev: Any) -> None:
+    """Steps 1-4 of a tick on state record ``s``: sensors, estimate, modes, control.
+
+    ``nz``: standard normal samples, shape (N_NOISE,) (ignored with SIM_NOISE 0);
+    ``ev``: event rows, shape (cap, 4). The state is then what the tick's telemetry row
+    shows (:func:`write_row`), until :func:`tick_plant` ends the tick.
+    """
+    sample_sensors(s, p, nz)
+    estimate(s, p)
+    update_modes(s, p, ev)
+    control(s, p)
+    s.status = _flags(s, p)
+
+
+@njit
+def tick_plant(s: Any, p: Any) -> None:
+    """Step 6 of a tick: the plant to the next tick, the worst tilt, the tick count."""
+    advance_plant(s, p)
+    if s.release_tick >= 0:
+        a = abs(s.th)
+        if a > s.max_abs_th:
+            s.max_abs_th = a
+    s.tick += 1
+
+
+@njit
 def tick(s: Any, p: Any, nz: Any, ev: Any, tel: Any, k: int) -> None:
     """Run one control tick on state record ``s`` with parameter record ``p``.
 
@@ -96,21 +122,12 @@ def tick(s: Any, p: Any, nz: Any, ev: Any, tel: Any, k: int) -> None:
     ``ev``: event rows, shape (cap, 4); ``tel``: telemetry records, written at row ``k``
     when 0 <= k < len(tel).
     """
-    sample_sensors(s, p, nz)
-    estimate(s, p)
-    update_modes(s, p, ev)
-    control(s, p)
-    s.status = _flags(s, p)
+    tick_control(s, p, nz, ev)
     record = 0 <= k < tel.shape[0]
     if record:
         write_row(tel[k], s, p)
-    advance_plant(s, p)
+    tick_plant(s, p)
     if record:
         r = tel[k]
         r.s_torque_left = s.tq_l
         r.s_torque_right = s.tq_r
-    if s.release_tick >= 0:
-        a = abs(s.th)
-        if a > s.max_abs_th:
-            s.max_abs_th = a
-    s.tick += 1

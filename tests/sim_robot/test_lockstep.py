@@ -15,7 +15,8 @@ from protocol.messages import BalanceMode, BalanceSensors, BalanceState, Balance
 from protocol.params import from_values, to_values
 from sim_robot.errors import SettingError, SimError
 from sim_robot.layout import TEL_FIELDS, concat_telemetry
-from sim_robot.lockstep import Robot, run_batch
+from sim_robot import modes
+from sim_robot.lockstep import Batch, Robot, run_batch
 from sim_robot.params import RobotParams
 
 _NUMPY_OF = {"uint64_t": np.uint64, "float": np.float64, "uint8_t": np.uint8, "int32_t": np.int32}
@@ -60,6 +61,47 @@ def test_a_batch_robot_follows_the_lone_robot_with_its_seed() -> None:
         assert batch.x_dot_m_s[i] == state["xd"]
         assert batch.max_abs_theta_rad[i] == state["max_abs_th"]
     assert not batch.fell.any()
+
+
+def test_robots_with_their_own_parameters_follow_their_lone_paths() -> None:
+    # Plant, controller, loop rate and noise differ robot by robot in one batch.
+    tables = [
+        from_values(RobotParams, values)
+        for values in (
+            {"SIM_L": 0.36},
+            {"LOOP_RATE": 300, "SIM_NOISE": 0},
+            {"MDL_MB": 9.0, "POS_MODE": 1},
+            {"KF_HOLD": 0.5, "MOT_MODEL": 0},
+        )
+    ]
+    seeds, tilts = [4, 5, 6, 7], [0.1, -0.05, 0.0, 0.2]
+    batch = run_batch(tables, duration_s=2.5, seeds=seeds, theta0_rad=tilts)
+    rates = [p.loop_rate_hz for p in tables]
+    assert batch.robot_steps == sum(round(2.5 * r) for r in rates)
+    for i, params in enumerate(tables):
+        robot = Robot(params, seeds[i], theta0_rad=tilts[i], start="balance")
+        robot.advance(round(2.5 * rates[i]))
+        state = robot.state()
+        assert batch.theta_rad[i] == state["th"] and batch.x_m[i] == state["x"], i
+        assert batch.max_abs_theta_rad[i] == state["max_abs_th"], i
+
+
+def test_a_batch_keeps_each_robots_trace_and_takes_commands() -> None:
+    params = RobotParams()
+    batch = Batch(params, [1, 2], theta0_rad=[0.0, 0.1], trace_ticks=500)
+    batch.advance([200, 200])
+    assert modes.cmd_goto(batch.state(0), params, 0.5, 0.0, False) == (True, "")
+    batch.advance([300, 0])  # the second robot stays at tick 200
+    lone = Robot(params, 1, start="balance")
+    tel = [lone.run(200)]
+    assert lone.goto(0.5) == (True, "")
+    tel.append(lone.run(300))
+    truth = concat_telemetry(tel)["BALANCE_TRUTH"]
+    state = concat_telemetry(tel)["BALANCE_STATE"]
+    assert np.array_equal(batch.trace[0, 0], truth["theta"])
+    assert np.array_equal(batch.trace[0, 1], truth["x"])
+    assert np.array_equal(batch.trace[0, 2], state["x_ref"])
+    assert int(batch.st["tick"][1]) == 200 and np.all(batch.trace[1, :, 200:] == 0.0)
 
 
 def test_batch_flags_the_robots_that_fall() -> None:
