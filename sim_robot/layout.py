@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from protocol.messages import BalanceMode, StateFlags
 from sim_robot.estimator import kf_noise_si
 from sim_robot.params import RobotParams
+from sim_robot.position_design import position_design
 
 _CORE_MODULES: Final = (
     "_jit",
@@ -98,6 +99,15 @@ _PARAM_FIELDS: Final = (
     "pos_kd",
     "pos_mode",
     "pos_max_pitch",
+    "pos_c",
+    "pos_kg",
+    "pos_vmax",
+    "pos_vshrink",
+    "pos_vkp",
+    "pos_xkp",
+    "pos_brake",
+    "pos_ref_tc",
+    "pos_obs_beta",
     "rot_kp",
     "rot_ki",
     "rot_kd",
@@ -179,6 +189,7 @@ def pack_params(params: RobotParams) -> NDArray[np.void]:
     dt = 1.0 / p.loop_rate_hz
     n_sub = substeps(p)
     q_angle, q_bias, r_meas = kf_noise_si(p.kf_q_angle, p.kf_q_bias, p.kf_r)
+    design = position_design(p)
     values: dict[str, float] = {
         "dt": dt,
         "n_sub": n_sub,
@@ -191,6 +202,16 @@ def pack_params(params: RobotParams) -> NDArray[np.void]:
         "pos_kd": p.pos_kd,
         "pos_mode": p.pos_mode,
         "pos_max_pitch": p.pos_max_pitch_deg * DEG,
+        # The speed-aware loop (POS_MODE 2): its derived design.
+        "pos_c": design.point_height_m,
+        "pos_kg": design.lean_accel_m_s2,
+        "pos_vmax": design.speed_limit_m_s,
+        "pos_vshrink": design.shrink_from_m_s,
+        "pos_vkp": design.speed_kp_rad_s_m,
+        "pos_xkp": design.position_kp_1_s,
+        "pos_brake": design.brake_m_s2,
+        "pos_ref_tc": design.reference_tc_s,
+        "pos_obs_beta": dt / (design.observer_tc_s + dt),
         "rot_kp": p.rot_kp,
         "rot_ki": p.rot_ki,
         "rot_kd": p.rot_kd,
@@ -317,6 +338,14 @@ _STATE_FIELDS: Final[list[tuple[str, Any]]] = [
     ("rot_i", np.float64),
     ("th_ref", np.float64),
     ("sat", np.float64),
+    # speed-aware position loop: the torque-free point's speed estimate; the smoothed
+    # reference (position, speed, acceleration) and the raw one it last saw
+    ("pt_v_h", np.float64),
+    ("rf_x", np.float64),
+    ("rf_v", np.float64),
+    ("rf_a", np.float64),
+    ("rf_src_x", np.float64),
+    ("rf_src_v", np.float64),
     # mode machine
     ("mode", np.int64),
     ("hold_left", np.int64),

@@ -12,7 +12,9 @@ Modes (:class:`protocol.messages.BalanceMode`):
 - BALANCE: hold position (a moving reference brakes to a stop at DRV_ACCEL first).
 - DRIVE: the position reference moves at the commanded speed, reached at DRV_ACCEL;
   with a distance it stops there (trapezoidal profile), then BALANCE.
-- GOTO: the same shaped profile to a set position, then BALANCE.
+- GOTO: the same shaped profile to a set position, then BALANCE. With the speed-aware
+  position loop (POS_MODE 2) a shaped reference moves no faster than that loop's speed
+  limit.
 - PITCH: the paper's theta_ref mode, position loop off. On the DC motors a speed guard
   (DRV_SPEED_MAX) brakes to a stop, since the motors would otherwise run out of torque.
 - MANUAL: the RF remote: stick x -> speed x DRV_SPEED, stick r -> yaw rate r TRN_RATE.
@@ -146,6 +148,9 @@ def shape_position(s: Any, p: Any) -> bool:
     else:
         d = 0.0
         v_des = s.ref_v_tgt
+    if p.pos_mode > 1.5:
+        # The speed-aware loop cannot follow a reference faster than its speed limit.
+        v_des = min(max(v_des, -p.pos_vmax), p.pos_vmax)
     s.v_ref += min(max(v_des - s.v_ref, -dv_max), dv_max)
     step = s.v_ref * dt
     landing = step * d >= 0.0 and abs(step) >= abs(d)

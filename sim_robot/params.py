@@ -80,7 +80,8 @@ class RobotParams:
         "deg/m",
         0.0,
         1000.0,
-        "Position P gain: deg of pitch reference per m (cascade), N.m per m (additive)",
+        "Position P gain (POS_MODE 0, 1): deg of pitch reference per m (cascade), N.m per m"
+        " (additive)",
     )
     pos_kd: float = param(
         "POS_KD",
@@ -88,15 +89,16 @@ class RobotParams:
         "deg.s/m",
         0.0,
         1000.0,
-        "Position D gain: deg per m/s (cascade), N.m per m/s (additive)",
+        "Position D gain (POS_MODE 0, 1): deg per m/s (cascade), N.m per m/s (additive)",
     )
     pos_mode: int = param(
         "POS_MODE",
-        1,
+        2,
         "enum",
         0,
-        1,
-        "Position loop form: 0 additive torque (paper), 1 cascade onto the pitch reference",
+        2,
+        "Position loop form: 0 additive torque (paper), 1 cascade onto the pitch reference,"
+        " 2 speed-aware cascade",
         kind="int",
     )
     pos_max_pitch_deg: float = param(
@@ -105,7 +107,60 @@ class RobotParams:
         "deg",
         0.5,
         30.0,
-        "Cascade: clip of the pitch reference the position loop may ask for",
+        "Cascades: clip of the pitch reference the position loop may ask for",
+    )
+    pos_spd_frac: float = param(
+        "POS_SPD_FRAC",
+        0.65,
+        "fraction",
+        0.1,
+        0.95,
+        "Speed-aware: speed limit, share of the motors' no-load speed at MOT_VSUP (0.86 m/s)",
+    )
+    pos_spd_kp: float = param(
+        "POS_SPD_KP",
+        0.0,
+        "deg.s/m",
+        0.0,
+        1000.0,
+        "Speed-aware: pitch reference per m/s of speed error; 0: POS_MAX_PITCH per speed"
+        " limit (11.7)",
+    )
+    pos_x_kp: float = param(
+        "POS_X_KP",
+        0.0,
+        "1/s",
+        0.0,
+        100.0,
+        "Speed-aware: speed reference per m of position error; 0: half the speed loop's"
+        " bandwidth (0.78)",
+    )
+    pos_brake_m_s2: float = param(
+        "POS_BRAKE",
+        0.0,
+        "m/s^2",
+        0.0,
+        20.0,
+        "Speed-aware: deceleration planned to a position target; 0: half what POS_MAX_PITCH"
+        " gives (0.67)",
+    )
+    pos_lim_thr: float = param(
+        "POS_LIM_THR",
+        0.6,
+        "fraction",
+        0.0,
+        0.99,
+        "Speed-aware: share of the speed limit beyond which the lean towards more speed"
+        " shrinks, to 0 at the limit",
+    )
+    pos_ref_tc_s: float = param(
+        "POS_REF_TC",
+        0.0,
+        "s",
+        0.0,
+        5.0,
+        "Speed-aware: smoothing of a shaped reference; 0: 1.5 / the wheels' reverse-motion"
+        " zero (0.33)",
     )
 
     # --- Rotation loop ---

@@ -13,6 +13,7 @@ import re
 import numpy as np
 import pytest
 
+from analysis.metrics import control_metrics
 from protocol.messages import BalanceMode, StateFlags
 from protocol.params import from_values
 from sim_robot.layout import Telemetry, concat_telemetry
@@ -137,10 +138,13 @@ def test_dc_motors_go_two_metres_without_falling(seed: int) -> None:
     assert _worst_after(t, x - 2.0, 15.0) < 0.04, f"seed {seed}"
 
 
-def test_the_literal_scheme_needs_compensation_and_the_hold() -> None:
-    # Design notes section 7: without either change the robot falls.
-    assert run_scenario("fig11", overrides={"KF_COMP": 0}).metrics["fell"]
-    assert run_scenario("fig12", overrides={"KF_HOLD": 0}).metrics["fell"]
+@pytest.mark.parametrize("overrides", [{"KF_COMP": 0}, {"KF_HOLD": 0}])
+def test_the_literal_scheme_needs_compensation_and_the_hold(overrides: dict) -> None:
+    # Design notes section 7: without either change the paper's scheme (its additive
+    # position loop) falls.
+    for name in ("fig11", "fig12"):
+        run = run_scenario(name, overrides={"POS_MODE": 0, **overrides})
+        assert control_metrics(run.telemetry, run.params)["fell"], (name, overrides)
 
 
 @pytest.mark.parametrize("seed", SEEDS)

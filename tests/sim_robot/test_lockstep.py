@@ -13,9 +13,9 @@ import pytest
 
 from protocol.messages import BalanceMode, BalanceSensors, BalanceState, BalanceTruth, StateFlags
 from protocol.params import from_values, to_values
+from sim_robot import modes
 from sim_robot.errors import SettingError, SimError
 from sim_robot.layout import TEL_FIELDS, concat_telemetry
-from sim_robot import modes
 from sim_robot.lockstep import Batch, Robot, run_batch
 from sim_robot.params import RobotParams
 

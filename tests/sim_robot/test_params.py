@@ -62,8 +62,16 @@ def test_defaults_are_the_papers_and_the_design_notes() -> None:
         "MOT_VSUP": 24,
         "KF_COMP": 1,
         "KF_HOLD": 1,
-        "POS_MODE": 1,
+        # The speed-aware loop is the default; its gains are derived (0) from the robot's
+        # numbers (tests/sim_robot/test_position_design.py).
+        "POS_MODE": 2,
         "POS_MAX_PITCH": 10,
+        "POS_SPD_FRAC": 0.65,
+        "POS_SPD_KP": 0,
+        "POS_X_KP": 0,
+        "POS_BRAKE": 0,
+        "POS_LIM_THR": 0.6,
+        "POS_REF_TC": 0,
         "LOOP_RATE": 200,
         "TEL_STATE_HZ": 0,
         "TEL_TRUTH_HZ": 50,
