@@ -16,12 +16,12 @@ from boot (the hold is in the log).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from collections.abc import Collection, Mapping
+from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
 from typing import Any, Literal
 
-from protocol.params import from_values
+from protocol.params import from_values, to_values
 from sim_robot.errors import SettingError, UnknownScenarioError
 from sim_robot.layout import Telemetry, concat_telemetry
 from sim_robot.lockstep import Robot
@@ -141,6 +141,59 @@ class ScenarioRun:
     """When the motors engaged (s since boot): the scenario's t = 0."""
 
 
+def overrides_in_force(settings: ScenarioSettings, params: RobotParams) -> dict[str, float]:
+    """The parameters of a run that differ from its scenario's own (MAVLink name -> value),
+    actuators and noise aside (the settings' description names those)."""
+    own = to_values(scenario_params(settings, {}))
+    return {
+        name: value
+        for name, value in to_values(params).items()
+        if value != own[name] and name not in ("MOT_MODEL", "SIM_NOISE")
+    }
+
+
+def describe_settings(
+    settings: ScenarioSettings, params: RobotParams, seed: int, swept: Collection[str] = ()
+) -> str:
+    """What a run did, in one line of ``; ``-separated groups: the command and start, the
+    actuators, noise, duration and seed, the parameters set beyond the scenario's own.
+    Settings named in ``swept`` (``theta0``, ``x_ref``) are said to vary instead."""
+    what: list[str] = []
+    kind = "shaped" if settings.shaped else "a step"
+    if "x_ref" in swept:
+        what.append(f"x_ref swept ({kind})")
+    elif settings.pitch_ref_deg is not None:
+        what.append(f"theta_ref = {settings.pitch_ref_deg:g} deg, position loop off")
+    elif settings.x_ref is not None:
+        what.append(f"x_ref = {settings.x_ref:g} m ({kind})")
+    else:
+        what.append("hold position")
+    if "theta0" in swept:
+        what.append("theta0 swept")
+    elif settings.theta0_deg != 0.0:
+        what.append(f"from theta0 = {settings.theta0_deg:g} deg")
+    if settings.push_duration_s > 0.0:
+        what.append(
+            f"push {settings.push_force_n:g} N for {settings.push_duration_s * 1e3:g} ms"
+            f" at {settings.push_at_s:g} s"
+        )
+    how = ["DC motors" if params.mot_model else "ideal actuators"]
+    how.append(f"sensor noise, seed {seed}" if params.sim_noise else "no noise")
+    how.append(f"{settings.duration_s:g} s")
+    groups = [", ".join(what), ", ".join(how)]
+    extra = overrides_in_force(settings, params)
+    if extra:
+        groups.append(", ".join(f"{name}={value:g}" for name, value in extra.items()))
+    return "; ".join(groups)
+
+
+def settings_dict(settings: ScenarioSettings) -> dict[str, Any]:
+    """The settings as JSON values (the scenario's own parameter overrides as a dict)."""
+    out = {f.name: getattr(settings, f.name) for f in fields(settings)}
+    out["overrides"] = dict(settings.overrides)
+    return out
+
+
 def get_scenario(name: str) -> Scenario:
     """The scenario called ``name``, or UnknownScenarioError listing the valid names."""
     try:
@@ -151,7 +204,7 @@ def get_scenario(name: str) -> Scenario:
         ) from None
 
 
-def _settings(
+def override_settings(
     base: ScenarioSettings,
     theta0_deg: float | None,
     x_ref: float | None,
@@ -159,6 +212,8 @@ def _settings(
     duration: float | None,
     actuators: str | None,
 ) -> ScenarioSettings:
+    """``base`` with the caller's changes (None keeps a setting), validated (SettingError).
+    A position reference replaces a pitch reference and the other way round."""
     if x_ref is not None and pitch_ref_deg is not None:
         raise SettingError("give either a position reference or a pitch reference, not both")
     s = base
@@ -195,6 +250,18 @@ def scenario_params(settings: ScenarioSettings, overrides: Mapping[str, float]) 
     return from_values(RobotParams, values)
 
 
+def run_plan(settings: ScenarioSettings, params: RobotParams) -> tuple[int, int, int]:
+    """A run's tick counts: (hold, total, push). ``hold`` ticks from boot cover the
+    start-up hold (the release happens in its last tick; the scenario's command follows
+    at the next one); ``total`` ticks of the scenario follow; the push, if any, comes
+    ``push`` ticks into them (-1: none)."""
+    rate = params.loop_rate_hz
+    hold = max(1, round(params.kf_hold_s * rate))
+    total = round(settings.duration_s * rate)
+    push = round(settings.push_at_s * rate) if settings.push_duration_s > 0.0 else -1
+    return hold, total, push
+
+
 def run_scenario(
     name: str,
     *,
@@ -218,15 +285,15 @@ def run_scenario(
     from analysis.metrics import control_metrics
 
     scenario = get_scenario(name)
-    settings = _settings(scenario.settings, theta0_deg, x_ref, pitch_ref_deg, duration, actuators)
+    settings = override_settings(
+        scenario.settings, theta0_deg, x_ref, pitch_ref_deg, duration, actuators
+    )
     params = scenario_params(settings, overrides or {})
-    rate = params.loop_rate_hz
     robot = Robot(params, seed, theta0_rad=math.radians(settings.theta0_deg), start="balance")
 
     parts: list[Telemetry] = []
-    hold_ticks = round(params.kf_hold_s * rate)
-    # The release happens in the last hold tick; the command follows at the next one.
-    parts.append(robot.run(max(1, hold_ticks)))
+    hold_ticks, total, push_tick = run_plan(settings, params)
+    parts.append(robot.run(hold_ticks))
     release = robot.release_time_s
     if release is None:
         raise SettingError(f"{name}: the robot did not engage after the start-up hold")
@@ -234,8 +301,6 @@ def run_scenario(
         _expect(robot.pitch(settings.pitch_ref_deg), name)
     elif settings.x_ref is not None:
         _expect(robot.goto(settings.x_ref, step=not settings.shaped), name)
-    total = round(settings.duration_s * rate)
-    push_tick = round(settings.push_at_s * rate) if settings.push_duration_s > 0.0 else -1
     done = 0
     if 0 <= push_tick < total:
         parts.append(robot.run(push_tick))
