@@ -5,13 +5,16 @@ from __future__ import annotations
 import json
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from groundstation.cli.context import DEFAULT_LISTEN
 from groundstation.errors import GroundstationError, report_errors
 from protocol.params import parse_assignment
+
+if TYPE_CHECKING:
+    from sim_robot.sweep import SweepResult
 
 app = typer.Typer(help="The simulated robot.", no_args_is_help=True)
 
@@ -138,8 +141,14 @@ def scenario(
     as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
 ) -> None:
     """Run a scenario in lockstep, as fast as the machine allows."""
+    from analysis.metrics import control_metrics
     from sim_robot.onboard_log import write_scenario_log
-    from sim_robot.scenarios import run_scenario
+    from sim_robot.scenarios import (
+        describe_settings,
+        overrides_in_force,
+        run_scenario,
+        settings_dict,
+    )
 
     check_output(out)
     check_figure(plot)
@@ -153,22 +162,147 @@ def scenario(
         actuators=actuators.value if actuators else None,
         seed=seed,
     )
-    metrics = run.metrics
+    metrics = control_metrics(run.telemetry, run.params)
+    # What was run, the caller's changes included: the figure and the JSON say it.
+    description = describe_settings(run.settings, run.params, run.seed)
     if out is not None:
         write_scenario_log(out, run)
     if plot is not None:
         from analysis.plots import pitch_position_figure
 
-        pitch_position_figure(run.telemetry, plot, title=f"{name}: {run.scenario.description}")
+        title = f"{name}: " + description.replace("; ", "\n")
+        pitch_position_figure(run.telemetry, plot, title=title)
     if as_json:
-        typer.echo(json.dumps({"scenario": name, "seed": seed, **metrics}, indent=2))
+        what = {
+            "scenario": name,
+            "seed": seed,
+            "description": description,
+            "settings": settings_dict(run.settings),
+            "overrides": overrides_in_force(run.settings, run.params),
+        }
+        typer.echo(json.dumps({**what, **metrics}, indent=2))
     else:
+        typer.echo(f"{name}: {description}")
         for key, value in metrics.items():
             typer.echo(f"{key:<28} {value}")
         if out is not None:
             typer.echo(f"log written to {out}")
         if plot is not None:
             typer.echo(f"figure written to {plot}")
+
+
+class SweepFigure(StrEnum):
+    pitch_settling_s = "pitch_settling_s"
+    position_settling_s = "position_settling_s"
+    max_abs_pitch_deg = "max_abs_pitch_deg"
+    max_abs_position_error_m = "max_abs_position_error_m"
+    final_position_error_m = "final_position_error_m"
+    position_overshoot_m = "position_overshoot_m"
+    fell_after_s = "fell_after_s"
+
+
+@app.command("sweep")
+@report_errors
+def sweep(
+    name: Annotated[str, typer.Argument(help="Scenario name; see `sim scenarios`.")],
+    grid: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--grid",
+            help="An axis NAME=LO:HI:N (twice): a parameter (see `sim params`), theta0 (deg)"
+            " or x_ref (m).",
+        ),
+    ] = None,
+    set_: SetOption = None,
+    theta0: Annotated[float | None, typer.Option("--theta0", help="Initial pitch, deg.")] = None,
+    x_ref: Annotated[float | None, typer.Option("--x-ref", help="Position reference, m.")] = None,
+    pitch_ref: Annotated[
+        float | None, typer.Option("--pitch-ref", help="Pitch reference, deg (position loop off).")
+    ] = None,
+    duration: Annotated[
+        float | None, typer.Option("--duration", min=0.1, max=3600.0, help="Simulated time, s.")
+    ] = None,
+    actuators: Annotated[
+        Actuators | None,
+        typer.Option("--actuators", help="ideal (the paper's simulations) or realistic."),
+    ] = None,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="First noise seed.")] = 0,
+    seeds: Annotated[
+        int, typer.Option("--seeds", min=1, help="Seeds per cell (a cell shows the worst).")
+    ] = 1,
+    figure: Annotated[
+        SweepFigure | None,
+        typer.Option("--figure", help="What the map and the table show (default: by scenario)."),
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Write the map as a heatmap (PNG).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print every cell as JSON.")] = False,
+) -> None:
+    """Map a scenario over a grid of two parameters: many robots at once, seeded."""
+    import time
+
+    from sim_robot.sweep import default_figure, parse_axis, plan_sweep, run_sweep, sweep_json
+
+    check_figure(plot)
+    axes = [parse_axis(text) for text in grid or []]
+    plan = plan_sweep(
+        name,
+        axes,
+        overrides=_overrides(set_),
+        theta0_deg=theta0,
+        x_ref=x_ref,
+        pitch_ref_deg=pitch_ref,
+        duration=duration,
+        actuators=actuators.value if actuators else None,
+        seed=seed,
+        seeds=seeds,
+    )
+    shown = figure.value if figure else default_figure(plan)
+    started = time.perf_counter()
+    result = run_sweep(plan)
+    wall = time.perf_counter() - started
+    if plot is not None:
+        from sim_robot.sweep_figure import sweep_figure
+
+        sweep_figure(result, plot, figure=shown)
+    if as_json:
+        typer.echo(json.dumps(sweep_json(result), indent=2))
+        return
+    for line in sweep_table(result, shown):
+        typer.echo(line)
+    n0, n1 = plan.shape
+    typer.echo(
+        f"{n0 * n1} cells x {len(plan.seeds)} seed(s), {int(result.fell.sum())} fell;"
+        f" {result.robot_steps:,} robot-steps in {wall:.1f} s"
+    )
+    if plot is not None:
+        typer.echo(f"map written to {plot}")
+
+
+def sweep_table(result: SweepResult, figure: str) -> list[str]:
+    """The map as text: axis 1 down, axis 0 across, FELL where a seed fell, - for none."""
+    from sim_robot.sweep import describe_plan, figure_unit
+
+    plan = result.plan
+    a0, a1 = plan.axes
+    values = result.figures[figure]
+    lines = [f"{plan.scenario.name}: {describe_plan(plan)}"]
+    lines.append(f"{figure} [{figure_unit(figure)}], {a1.name} down, {a0.name} across")
+    head = f"{a1.name:>12} " + " ".join(f"{v:>9.4g}" for v in a0.values)
+    lines.append(head)
+    for j, v1 in enumerate(a1.values):
+        cells = []
+        for i in range(len(a0.values)):
+            v = float(values[i, j])
+            if result.fell[i, j]:
+                cells.append(f"{'FELL':>9}")
+            elif v != v:  # NaN: the figure does not exist
+                cells.append(f"{'-':>9}")
+            else:
+                cells.append(f"{v:>9.4g}")
+        lines.append(f"{v1:>12.4g} " + " ".join(cells))
+    return lines
 
 
 @app.command("serve")

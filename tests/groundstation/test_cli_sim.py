@@ -128,6 +128,7 @@ def test_bad_input_is_one_clear_line(args: list[str], needle: str) -> None:
         (["sim", "scenario"], "name"),
         (["sim", "scenario", "fig11", "--out", "/nonexistent-dir/x.mcap"], "/nonexistent-dir"),
         (["nonsense-command"], "nonsense-command"),
+        (["sim", "sweep", "fig15", "--grid", "SIM_L=0.3:0.4:2", "--seeds", "0"], "--seeds"),
     ],
 )
 def test_console_script_usage_errors_are_one_line(args: list[str], needle: str) -> None:
@@ -141,3 +142,115 @@ def test_console_script_usage_errors_are_one_line(args: list[str], needle: str) 
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and needle in lines[0], proc.stderr
     assert lines[0].startswith("groundstation: error:")
+
+
+# ------------------------------------------------------------------ what a run says it was
+def test_scenario_json_says_what_was_run_overrides_included() -> None:
+    # The example: drawn as "theta0 = 25 deg (ideal actuators, no noise)" before.
+    result = runner.invoke(
+        app,
+        [
+            "sim", "scenario", "fig12", "--actuators", "realistic", "--theta0", "30",
+            "--set", "SIM_L=0.33", "--set", "SIM_NOISE=1", "--seed", "2", "--duration", "2",
+            "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["description"] == (
+        "hold position, from theta0 = 30 deg; DC motors, sensor noise, seed 2, 2 s; SIM_L=0.33"
+    )
+    assert doc["settings"]["theta0_deg"] == 30.0 and doc["settings"]["actuators"] == "realistic"
+    assert doc["overrides"] == {"SIM_L": 0.33}
+    assert doc["seed"] == 2 and doc["fell"] is False
+    plain = runner.invoke(app, ["sim", "scenario", "fig13", "--duration", "1", "--pitch-ref", "3"])
+    assert plain.stdout.splitlines()[0] == (
+        "fig13: theta_ref = 3 deg, position loop off; ideal actuators, no noise, 1 s"
+    )
+
+
+# ------------------------------------------------------------------ sim sweep
+def _scenario_json(*args: str) -> dict:
+    result = runner.invoke(app, ["sim", "scenario", *args, "--json"])
+    assert result.exit_code == 0, result.output
+    doc: dict = json.loads(result.stdout)
+    return doc
+
+
+def test_sweep_cells_are_the_scenario_runs_of_the_same_cells() -> None:
+    result = runner.invoke(
+        app,
+        [
+            "sim", "sweep", "fig15", "--grid", "SIM_L=0.24:0.36:2", "--grid",
+            "MOT_VSUP=12:24:2", "--set", "KF_R=0.2", "--duration", "4", "--seed", "1", "--json",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["overrides"] == {"KF_R": 0.2} and doc["seeds"] == [1]
+    assert [a["name"] for a in doc["axes"]] == ["SIM_L", "MOT_VSUP"]
+    assert "grid SIM_L 0.24 .. 0.36 (2) x MOT_VSUP 12 .. 24 (2)" in doc["description"]
+    assert len(doc["cells"]) == 4
+    for cell in doc["cells"]:
+        single = _scenario_json(
+            "fig15", "--duration", "4", "--seed", "1", "--set", "KF_R=0.2",
+            "--set", f"SIM_L={cell['SIM_L']!r}", "--set", f"MOT_VSUP={cell['MOT_VSUP']!r}",
+        )
+        for key in (
+            "fell", "pitch_settling_s", "position_settling_s", "max_abs_pitch_deg",
+            "max_abs_position_error_m", "final_position_error_m", "position_overshoot_m",
+        ):
+            if isinstance(single[key], float):
+                assert cell[key] == pytest.approx(single[key], rel=1e-12), (cell, key)
+            else:
+                assert cell[key] == single[key], (cell, key)
+
+
+def test_sweep_prints_its_map_and_draws_it(tmp_path: Path) -> None:
+    png = tmp_path / "map.png"
+    result = runner.invoke(
+        app,
+        [
+            "sim", "sweep", "fig12", "--grid", "theta0=10:40:3", "--grid", "POS_MODE=1:2:2",
+            "--actuators", "realistic", "--duration", "6", "--plot", str(png),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    lines = result.stdout.splitlines()
+    assert lines[0].startswith("fig12: hold position, theta0 swept; DC motors, no noise, 6 s")
+    assert lines[1] == "pitch_settling_s [s], POS_MODE down, theta0 across"
+    rows = {float(ln.split()[0]): ln.split()[1:] for ln in lines[3:5]}
+    assert rows[1.0][-1] == "FELL" and rows[2.0][-1] == "FELL"  # 40 deg: beyond the motors
+    assert rows[2.0][0] != "FELL"
+    assert lines[5].startswith("6 cells x 1 seed(s), 2 fell;")
+    from PIL import Image
+
+    with Image.open(png) as image:
+        assert image.format == "PNG" and image.size[0] > 600
+        title = image.text["Title"]
+    assert title.startswith("fig12 sweep: hold position, theta0 swept; DC motors")
+    assert "grid theta0 10 .. 40 (3) x POS_MODE 1 .. 2 (2)" in title
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--grid", "NOPE=1:2:3", "--grid", "SIM_L=0.3:0.4:2"], "unknown parameter 'NOPE'"),
+        (["--grid", "POS_KP=0:2000:3", "--grid", "SIM_L=0.3:0.4:2"], "outside POS_KP's range"),
+        (["--grid", "SIM_L=0.3:0.4:0", "--grid", "SIM_MB=5:9:2"], "an empty axis"),
+        (["--grid", "SIM_L=0.3:0.4:2"], "a sweep takes two --grid axes, not 1"),
+        ([], "a sweep takes two --grid axes, not 0"),
+        (
+            ["--grid", "SIM_L=0.2:0.4:10000", "--grid", "SIM_MB=4:10:10000"],
+            "GiB of memory",
+        ),
+        (["--grid", "SIM_L=0.3:0.4:2", "--grid", "SIM_MB=5:9:2", "--plot", "m.jpg"], ".png"),
+    ],
+)
+def test_sweep_bad_input_is_one_clear_line(args: list[str], needle: str) -> None:
+    result = runner.invoke(app, ["sim", "sweep", "fig15", *args])
+    assert result.exit_code == 1
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, result.stderr
+    assert lines[0].startswith("groundstation: error:") and needle in lines[0]
+    assert "Traceback" not in result.output
