@@ -154,10 +154,11 @@ def _point_speed(s: Any, p: Any) -> None:
     """Update ``pt_v_h``, the speed (m/s) of the torque-free point y = x + c theta.
 
     Measured as v + c theta' (encoders, gyro) and predicted between ticks with
-    y'' = k_g theta. The measurement alone carries the gyro's pitch rate straight into
-    the pitch reference; on a body lighter and shorter than the model the pitch loop
-    amplifies that at half the loop rate. The prediction keeps the estimate free of lag
-    where the speed loop works."""
+    y'' = k_g theta; the measurement is trusted below the wheels' reverse-motion zero
+    (time constant 1 / omega_z). Above it, a body taller than the model puts its own
+    reverse motion into the measured speed (c is the model's), and the gyro's rate would
+    reach the pitch reference at the loop rate, which a light, short body amplifies. The
+    prediction keeps the estimate free of lag where the speed loop works."""
     meas = s.v_h + p.pos_c * s.rate_h
     if s.mot_en < 0.5:
         s.pt_v_h = meas

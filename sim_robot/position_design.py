@@ -35,8 +35,16 @@ balance gains (BAL_); a parameter left at 0 takes the derived value:
   the point by (c / k_g) |y''| while braking; it stays short of the target only if the
   reference's final approach is no faster than exp(-omega_z t) (a 20 % taller body moves
   omega_z down to 4.2 rad/s: the margin);
-- speed-observer time constant: the pitch loop's own time constant, 1 / omega_p, the
-  slower root of s^2 + (k1 + k2) s + (1 + c1 + k1 k2) (0.047 s; kept within 5-100 ms).
+- the point's speed is measured (encoders and gyro) and predicted with y'' = k_g th; the
+  measurement is trusted below omega_z (time constant 1 / omega_z, 0.22 s). Above it is
+  where a body taller than the model puts its own reverse motion into the measured speed
+  (c is the model's), and where the gyro's rate would reach the pitch reference at the
+  loop rate. A body 2.7 times as tall as the model still holds with it; with the pitch
+  loop's time constant instead (0.047 s) the limit was 1.8 times.
+
+The pitch loop's bandwidth omega_p (the slower root of s^2 + (k1 + k2) s + (1 + c1 +
+k1 k2), 21.4 rad/s with Table IV gains) stays well above the speed loop's (k_g Kv,
+1.6 rad/s): the two loops are separated by more than a decade.
 """
 
 from __future__ import annotations
@@ -83,9 +91,9 @@ def position_design(p: RobotParams) -> PositionDesign:
     k_g = mb * g * lc / (mb * lc + r * m3)
     k1, k2, c1 = p.bal_k1, p.bal_k2, p.bal_c1
     b, q = k1 + k2, 1.0 + c1 + k1 * k2
-    omega_p = 0.5 * (b - math.sqrt(max(0.0, b * b - 4.0 * q)))
-    if omega_p <= 0.0:
-        omega_p = 0.5 * b  # complex pair: their real part
+    disc = b * b - 4.0 * q
+    # The slower real root, or a complex pair's real part.
+    omega_p = 0.5 * (b - math.sqrt(disc)) if disc >= 0.0 else 0.5 * b
     top = p.mot_vsup_v / (p.mot_kt * p.mot_gear) * r
     v_max = p.pos_spd_frac * top
     th_max = p.pos_max_pitch_deg * DEG
@@ -107,6 +115,5 @@ def position_design(p: RobotParams) -> PositionDesign:
         brake_m_s2=brake,
         shrink_from_m_s=p.pos_lim_thr * v_max,
         reference_tc_s=tc,
-        # Bounded for pitch gains far from Table IV (BAL_K2 0 leaves a pole near 0).
-        observer_tc_s=min(max(1.0 / max(omega_p, 1e-3), 0.005), 0.1),
+        observer_tc_s=1.0 / omega_z,
     )

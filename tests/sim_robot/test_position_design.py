@@ -59,7 +59,9 @@ def test_derived_defaults_come_from_the_motors_the_model_and_the_lean_limit() ->
     assert d.reference_tc_s == pytest.approx(0.33, abs=0.005)
     # The pitch loop's slower pole (design notes section 2: -21.4).
     assert d.pitch_rate_rad_s == pytest.approx(21.4, abs=0.05)
-    assert d.observer_tc_s == pytest.approx(1.0 / d.pitch_rate_rad_s)
+    assert d.observer_tc_s == pytest.approx(1.0 / d.zero_rad_s)
+    # The loops are more than a decade apart.
+    assert d.pitch_rate_rad_s > 10.0 * d.lean_accel_m_s2 * d.speed_kp_rad_s_m
     assert d.shrink_from_m_s == pytest.approx(0.6 * d.speed_limit_m_s)
 
 
