@@ -9,6 +9,9 @@ speeds are given as ratios to references measured in this same run:
   no log written. Goal: >= 500x;
 - the many-robots rate in robot-steps/s (one robot-step = one control tick with its
   physics substeps), against the single-robot compiled path. Goal: >= 1M/s;
+- ``sim sweep``: a 20 x 20 grid of 20 s runs (fig15 over SIM_L and SIM_MB, a parameter
+  table per robot, each robot's trace and figures), in cells/s, and its robot-steps/s as
+  a ratio to the many-robots path. Goal: the whole grid in under a minute;
 - the same tick interpreted by plain Python (numba disabled, in a subprocess), the
   reference the compiled paths are measured against;
 - the lockstep real-time factor with the on-board MCAP log written (goal >= 100x), as a
@@ -73,6 +76,30 @@ def batch_rate(n_robots: int = 2000, sim_seconds: float = 10.0) -> dict[str, flo
         "robot_steps_per_s": res.robot_steps / wall,
         "fell": int(res.fell.sum()),
         "threads": _threads(),
+    }
+
+
+def sweep_rate(n_side: int = 20, sim_seconds: float = 20.0) -> dict[str, float]:
+    """Cells per second of ``sim sweep fig15`` over an n_side x n_side grid (one seed)."""
+    from sim_robot.sweep import parse_axis, plan_sweep, run_sweep
+
+    def plan(n: int, seconds: float):  # type: ignore[no-untyped-def]
+        axes = [parse_axis(f"SIM_L=0.24:0.36:{n}"), parse_axis(f"SIM_MB=4.9:9.1:{n}")]
+        return plan_sweep("fig15", axes, duration=seconds)
+
+    run_sweep(plan(2, 0.1))  # warm-up
+    t0 = time.perf_counter()
+    p = plan(n_side, sim_seconds)
+    result = run_sweep(p)
+    wall = time.perf_counter() - t0
+    cells = n_side * n_side
+    return {
+        "cells": cells,
+        "sim_seconds": sim_seconds,
+        "wall_s": wall,
+        "cells_per_s": cells / wall,
+        "robot_steps_per_s": result.robot_steps / wall,
+        "fell": int(result.fell.sum()),
     }
 
 
@@ -225,6 +252,21 @@ def main(argv: list[str] | None = None) -> int:
         "   (goal >= 1,000,000)"
     )
     print(f"  ratio to the one-robot path      : {ratio:9.2f}")
+
+    sweep = sweep_rate(20, 20.0 * scale)
+    print(
+        f"sim sweep fig15, {sweep['cells']} cells x {sweep['sim_seconds']:g} s"
+        " (a parameter table per robot, traces, figures):"
+    )
+    print(
+        f"  whole grid                       : {sweep['wall_s']:9.1f} s"
+        "   (goal < 60 s for 20 s runs)"
+    )
+    print(f"  cells/s                          : {sweep['cells_per_s']:9.0f}")
+    print(
+        f"  ratio to the many-robots path    : "
+        f"{sweep['robot_steps_per_s'] / batch['robot_steps_per_s']:9.2f}"
+    )
 
     interp = interpreted_tick_rate(round(400 * scale) or 1)
     print("reference: the same tick interpreted (numba disabled):")

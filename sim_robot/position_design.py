@@ -14,10 +14,12 @@ above the axle, y = x + c th, accelerates as y'' = k_g th with k_g = M_b g L / (
 R M_b') (7.64 m/s^2 per rad): the lean alone moves it, the torque does not. The wheel
 position itself is x = y - (c / k_g) y'': a non-minimum-phase response with zeros at
 +-omega_z = +-sqrt(k_g / c) (4.57 rad/s), the wheels rolling back under a body that
-starts to lean. A position loop on the axle feeds that fast reverse motion back: above
-about 20 rad/s its speed term has the wrong sign, which is why today's cascade
-(POS_MODE 1) cycles at 3-5 Hz on a body 20 % taller. Fed back the point y instead, the
-outer loops see a double integrator behind the pitch loop, with no reverse motion.
+starts to lean; well above omega_z a lean moves the axle by -c theta at once. A position
+loop on the axle feeds that back: the loop gain of its speed term rises with frequency
+until the pitch loop's bandwidth cuts it off, which is why the plain cascade (POS_MODE 1)
+has a gain margin of 1.15 on POS_KD and cycles at 3-5 Hz on a body 20 % taller. Fed
+back the point y instead, the outer loops see a double integrator behind the pitch
+loop, with no reverse motion.
 
 Every default of the loop follows from the model (MDL_), the motors (MOT_) and the
 balance gains (BAL_); a parameter left at 0 takes the derived value:
