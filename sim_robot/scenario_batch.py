@@ -47,6 +47,18 @@ BLOCK_TRACE_BYTES: Final = 256 * 2**20
 ROBOT_BYTES: Final = 16 * 2**10
 
 
+#: The figures of a robot's run beyond whether it engaged and fell (NaN: none).
+FIGURES: Final = (
+    "fell_after_s",
+    "pitch_settling_s",
+    "position_settling_s",
+    "max_abs_pitch_deg",
+    "max_abs_position_error_m",
+    "final_position_error_m",
+    "position_overshoot_m",
+)
+
+
 @dataclass(frozen=True)
 class Cell:
     """One robot of a batch: the parameters in force, the scenario's settings, a seed."""
@@ -169,18 +181,7 @@ def _settling(
 def cell_figures(batch: Batch, n_ticks: NDArray[np.int64]) -> CellFigures:
     """The figures of every robot of ``batch`` from its trace of ``n_ticks[i]`` ticks."""
     n = len(batch)
-    out = {
-        name: np.full(n, math.nan)
-        for name in (
-            "fell_after_s",
-            "pitch_settling_s",
-            "position_settling_s",
-            "max_abs_pitch_deg",
-            "max_abs_position_error_m",
-            "final_position_error_m",
-            "position_overshoot_m",
-        )
-    }
+    out = {name: np.full(n, math.nan) for name in FIGURES}
     engaged = np.zeros(n, dtype=np.bool_)
     fell = np.zeros(n, dtype=np.bool_)
     st = batch.st

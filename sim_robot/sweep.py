@@ -29,6 +29,7 @@ from protocol.params import unknown_message
 from sim_robot.errors import SettingError
 from sim_robot.params import PARAM_SPECS, RobotParams
 from sim_robot.scenario_batch import (
+    FIGURES,
     PITCH_BAND_DEG,
     POSITION_BAND_M,
     ROBOT_BYTES,
@@ -52,16 +53,6 @@ from sim_robot.scenarios import (
 #: Scenario settings an axis may sweep, with their units.
 SETTING_AXES: Final = {"theta0": "deg", "x_ref": "m"}
 
-#: The per-cell figures, in the order the JSON and the text table give them.
-FIGURES: Final = (
-    "fell_after_s",
-    "pitch_settling_s",
-    "position_settling_s",
-    "max_abs_pitch_deg",
-    "max_abs_position_error_m",
-    "final_position_error_m",
-    "position_overshoot_m",
-)
 _UNITS: Final = {
     "fell_after_s": "s",
     "pitch_settling_s": "s",

@@ -30,6 +30,21 @@ SetOption = Annotated[
 ]
 
 
+# The scenario's own settings, changed alike by `sim scenario` and `sim sweep`.
+Theta0Option = Annotated[float | None, typer.Option("--theta0", help="Initial pitch, deg.")]
+XRefOption = Annotated[float | None, typer.Option("--x-ref", help="Position reference, m.")]
+PitchRefOption = Annotated[
+    float | None, typer.Option("--pitch-ref", help="Pitch reference, deg (position loop off).")
+]
+DurationOption = Annotated[
+    float | None, typer.Option("--duration", min=0.1, max=3600.0, help="Simulated time, s.")
+]
+ActuatorsOption = Annotated[
+    Actuators | None,
+    typer.Option("--actuators", help="ideal (the paper's simulations) or realistic."),
+]
+
+
 def check_output(path: Path | None) -> None:
     """Refuse an output path whose folder does not exist, before any work is done."""
     if path is not None and not path.resolve().parent.is_dir():
@@ -125,18 +140,11 @@ def scenario(
         Path | None, typer.Option("--plot", help="Write the paper-style figure (PNG).")
     ] = None,
     set_: SetOption = None,
-    theta0: Annotated[float | None, typer.Option("--theta0", help="Initial pitch, deg.")] = None,
-    x_ref: Annotated[float | None, typer.Option("--x-ref", help="Position reference, m.")] = None,
-    pitch_ref: Annotated[
-        float | None, typer.Option("--pitch-ref", help="Pitch reference, deg (position loop off).")
-    ] = None,
-    duration: Annotated[
-        float | None, typer.Option("--duration", min=0.1, max=3600.0, help="Simulated time, s.")
-    ] = None,
-    actuators: Annotated[
-        Actuators | None,
-        typer.Option("--actuators", help="ideal (the paper's simulations) or realistic."),
-    ] = None,
+    theta0: Theta0Option = None,
+    x_ref: XRefOption = None,
+    pitch_ref: PitchRefOption = None,
+    duration: DurationOption = None,
+    actuators: ActuatorsOption = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Noise seed.")] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
 ) -> None:
@@ -214,18 +222,11 @@ def sweep(
         ),
     ] = None,
     set_: SetOption = None,
-    theta0: Annotated[float | None, typer.Option("--theta0", help="Initial pitch, deg.")] = None,
-    x_ref: Annotated[float | None, typer.Option("--x-ref", help="Position reference, m.")] = None,
-    pitch_ref: Annotated[
-        float | None, typer.Option("--pitch-ref", help="Pitch reference, deg (position loop off).")
-    ] = None,
-    duration: Annotated[
-        float | None, typer.Option("--duration", min=0.1, max=3600.0, help="Simulated time, s.")
-    ] = None,
-    actuators: Annotated[
-        Actuators | None,
-        typer.Option("--actuators", help="ideal (the paper's simulations) or realistic."),
-    ] = None,
+    theta0: Theta0Option = None,
+    x_ref: XRefOption = None,
+    pitch_ref: PitchRefOption = None,
+    duration: DurationOption = None,
+    actuators: ActuatorsOption = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="First noise seed.")] = 0,
     seeds: Annotated[
         int, typer.Option("--seeds", min=1, help="Seeds per cell (a cell shows the worst).")
