@@ -232,6 +232,13 @@ def test_sweep_prints_its_map_and_draws_it(tmp_path: Path) -> None:
     assert "grid theta0 10 .. 40 (3) x POS_MODE 1 .. 2 (2)" in title
 
 
+def test_sweep_offers_every_figure_a_cell_has() -> None:
+    from groundstation.cli.sim import SweepFigure
+    from sim_robot.scenario_batch import FIGURES
+
+    assert sorted(f.value for f in SweepFigure) == sorted(FIGURES)
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [

@@ -82,6 +82,41 @@ def test_the_issues_taller_plant_holds_where_the_cascade_on_the_axle_cycles() ->
             assert worst < bound
 
 
+@pytest.mark.parametrize(
+    ("overrides", "pitch_bound"),
+    [
+        # The corners of the wider map: bodies 0.67-3x as tall, 0.43-2.1x as heavy.
+        ({"SIM_L": 0.2, "SIM_MB": 3.0}, 1.0),
+        ({"SIM_L": 0.2, "SIM_MB": 15.0}, 1.0),
+        ({"SIM_L": 0.9, "SIM_MB": 3.0}, 1.0),
+        ({"SIM_L": 0.9, "SIM_MB": 15.0}, 1.0),
+        # A model wrong the other way: it believes the body taller, or heavier.
+        ({"MDL_L": 0.5, "SIM_L": 0.2}, 0.5),
+        ({"MDL_MB": 12.0, "SIM_MB": 4.0}, 0.5),
+    ],
+)
+def test_far_beyond_the_grid_the_corners_of_the_map_hold(
+    overrides: dict, pitch_bound: float
+) -> None:
+    f = run_cells(_cells("fig15", overrides, duration=20.0))
+    assert not f.fell.any()
+    assert np.max(f.max_abs_pitch_deg) < pitch_bound, f.max_abs_pitch_deg
+
+
+def test_the_plain_cascade_falls_where_the_speed_aware_loop_holds() -> None:
+    # A body twice the model's height: the cascade on the axle falls on every seed.
+    f = run_cells(_cells("fig15", {"SIM_L": 0.6, "POS_MODE": 1}, duration=20.0))
+    assert f.fell.all()
+
+
+@pytest.mark.parametrize("supply", [12.0, 30.0])
+def test_a_3_m_step_arrives_on_a_weaker_or_stronger_supply(supply: float) -> None:
+    f = run_cells(_cells("fig14", {"MOT_VSUP": supply}, x_ref=3.0, duration=20.0))
+    assert not f.fell.any()
+    assert np.all(f.position_overshoot_m <= 0.10 * 3.0)
+    assert np.all(f.position_settling_s < 15.0)
+
+
 TILTS = np.arange(0.0, 36.01, 0.5)
 
 
