@@ -12,6 +12,8 @@ from sim_robot.sweep import SweepResult, describe_plan, figure_unit
 
 #: Cells annotated with their value up to this many.
 _ANNOTATE_MAX: Final = 225
+#: Axes with a tick on every value up to this many.
+_TICKS_MAX: Final = 16
 _FELL_COLOUR: Final = "#d62728"
 _NONE_COLOUR: Final = "#bdbdbd"
 
@@ -70,6 +72,11 @@ def sweep_figure(result: SweepResult, out: str | Path, *, figure: str) -> Path:
                 )
     ax.set_xlim(x_edges[0], x_edges[-1])
     ax.set_ylim(y_edges[0], y_edges[-1])
+    # A tick on every cell's value while they fit; matplotlib's own ticks beyond.
+    if len(a0.values) <= _TICKS_MAX:
+        ax.set_xticks(a0.values, [f"{v:.4g}" for v in a0.values])
+    if len(a1.values) <= _TICKS_MAX:
+        ax.set_yticks(a1.values, [f"{v:.4g}" for v in a1.values])
     ax.set_xlabel(a0.label)
     ax.set_ylabel(a1.label)
     n_fell = int(result.fell.sum())
