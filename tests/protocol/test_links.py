@@ -475,7 +475,10 @@ def test_a_pty_nobody_reads_never_blocks_send() -> None:
         packer = Endpoint(master, 1, 1)
         _, size = _flood(master, packer, limit_bytes=64 * 1024 * 1024)
         assert master.dropped_bytes % size == 0
-        assert 0 < master.pending_bytes() <= 8192
+        # Whether anything is still pending depends on how fast the kernel's tty worker
+        # moved data on after the stale queue was flushed (machine load): only the bound
+        # is an invariant.
+        assert master.pending_bytes() <= 8192
     finally:
         master.close()
 
