@@ -20,6 +20,7 @@ from protocol.mcaplog import LogWriter, columns, read_log
 
 def run_demo(out: Path) -> None:
     """Run the demo, writing its logs and figures into ``out``."""
+    from analysis.metrics import control_metrics
     from analysis.plots import pitch_position_figure
     from sim_robot.onboard_log import write_scenario_log
     from sim_robot.scenarios import run_scenario
@@ -31,7 +32,7 @@ def run_demo(out: Path) -> None:
         log, png = out / f"{name}.mcap", out / f"{name}.png"
         write_scenario_log(log, run)
         pitch_position_figure(run.telemetry, png, title=f"{name}: {run.scenario.description}")
-        metrics = run.metrics
+        metrics = control_metrics(run.telemetry, run.params)
         typer.echo(
             f"   {name}: {run.scenario.description}\n"
             f"      pitch settles in {metrics['pitch_settling_s']} s, position in"

@@ -19,7 +19,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import Literal
 
 from protocol.params import from_values
 from sim_robot.errors import SettingError, UnknownScenarioError
@@ -134,8 +134,6 @@ class ScenarioRun:
     telemetry: Telemetry
     events: list[tuple[int, int, str]]
     """(time_usec since boot, MAV_SEVERITY, text)."""
-    metrics: dict[str, Any]
-    """:func:`analysis.metrics.control_metrics` of the run (times from the release)."""
     seed: int
     release_time_s: float
     """When the motors engaged (s since boot): the scenario's t = 0."""
@@ -215,8 +213,6 @@ def run_scenario(
 
     Raises UnknownScenarioError (listing the valid names), SettingError, ParamError.
     """
-    from analysis.metrics import control_metrics
-
     scenario = get_scenario(name)
     settings = _settings(scenario.settings, theta0_deg, x_ref, pitch_ref_deg, duration, actuators)
     params = scenario_params(settings, overrides or {})
@@ -249,7 +245,6 @@ def run_scenario(
         params=params,
         telemetry=telemetry,
         events=robot.pop_timed_events(),
-        metrics=control_metrics(telemetry, params),
         seed=seed,
         release_time_s=release,
     )

@@ -138,6 +138,7 @@ def scenario(
     as_json: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
 ) -> None:
     """Run a scenario in lockstep, as fast as the machine allows."""
+    from analysis.metrics import control_metrics
     from sim_robot.onboard_log import write_scenario_log
     from sim_robot.scenarios import run_scenario
 
@@ -153,7 +154,7 @@ def scenario(
         actuators=actuators.value if actuators else None,
         seed=seed,
     )
-    metrics = run.metrics
+    metrics = control_metrics(run.telemetry, run.params)
     if out is not None:
         write_scenario_log(out, run)
     if plot is not None:

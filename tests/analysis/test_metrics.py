@@ -91,8 +91,7 @@ def test_control_metrics_measure_from_motors_on_and_prefer_truth() -> None:
 
 def test_control_metrics_of_a_simulated_run() -> None:
     run = run_scenario("fig11")
-    m = run.metrics
-    assert m == control_metrics(run.telemetry, run.params)
+    m = control_metrics(run.telemetry, run.params)
     assert m["source"] == "truth" and m["fell"] is False
     assert 0.0 < m["pitch_settling_s"] < 5.0 and 0.0 < m["position_settling_s"] < 6.0
     assert m["max_abs_pitch_deg"] >= 5.0

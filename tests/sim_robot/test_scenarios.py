@@ -7,6 +7,7 @@ import json
 
 import pytest
 
+from analysis.metrics import control_metrics
 from protocol.errors import ParamError
 from sim_robot.errors import SettingError, SimError, UnknownScenarioError
 from sim_robot.scenarios import SCENARIOS, run_scenario
@@ -72,8 +73,8 @@ def test_overrides_reach_the_run_and_time_starts_at_the_release() -> None:
     assert run.settings.pitch_ref_deg == 3.0
     rate = run.params.loop_rate_hz
     assert run.release_time_s == pytest.approx(run.params.kf_hold_s - 1 / rate)
-    assert run.metrics["t0_s"] == pytest.approx(run.release_time_s)
+    assert control_metrics(run.telemetry, run.params)["t0_s"] == pytest.approx(run.release_time_s)
     n_rows = len(run.telemetry["BALANCE_STATE"]["time_usec"])
     assert n_rows == round((run.params.kf_hold_s + 1.0) * rate)
-    json.dumps(run.metrics)  # JSON-serialisable as sim scenario --json prints it
+    json.dumps(control_metrics(run.telemetry, run.params))  # JSON-serialisable as sim scenario --json prints it
     assert any("balancing" in text for _, _, text in run.events)
