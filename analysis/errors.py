@@ -5,3 +5,15 @@ from __future__ import annotations
 
 class AnalysisError(Exception):
     """Root of every error the analysis package raises (a log it cannot use, bad input)."""
+
+
+class LogFileError(AnalysisError):
+    """A file that is missing, not MCAP (or tlog), or not readable at all."""
+
+
+class MissingDataError(AnalysisError):
+    """A log without what the analysis asked for (a channel, the filter's inputs)."""
+
+
+class BadValueError(AnalysisError):
+    """A value the caller gave that cannot be used (a negative noise, an empty folder)."""

@@ -1,0 +1,288 @@
+"""Compiled decoding of one MCAP chunk's records and of flat JSON messages into columns.
+
+The project's logs store every MAVLink message as a flat JSON object of numbers (the
+dialect's scalar fields; NaN written as ``null``). Decoding them one ``json.loads`` at a
+time gives about 56k BALANCE_STATE messages a second; these kernels walk the records
+of a decompressed chunk and parse the numbers straight into preallocated columns, one
+pass over the bytes, so decoding costs less than reading.
+
+- :func:`index_records`: opcode, offset and length of every record in a chunk, and the
+  channel id of every message record.
+- :func:`decode_flat` parses the messages of one channel into float and integer columns
+  (shape (n_fields, capacity), filled from row ``row0``). Keys are matched against the
+  schema's field names in order, so a message written in declaration order costs one
+  comparison per key; any order is accepted. A float field (MAVLink ``float``) is
+  rounded to float32, which gives back exactly the value the wire carried (the writer
+  prints 9 significant digits or more); ``double`` fields keep the parsed float64.
+  Anything but a number, ``null``, ``true`` or ``false`` (a string, an array, broken
+  JSON) marks the message ``bad``: the caller decodes it again the slow way.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Final
+
+import numpy as np
+
+from analysis._jit import njit
+
+OP_SCHEMA: Final = 0x03
+OP_CHANNEL: Final = 0x04
+OP_MESSAGE: Final = 0x05
+# Field kinds.
+K_FLOAT32: Final = 0
+K_INT: Final = 1
+K_FLOAT64: Final = 2
+
+_POW10 = np.array([10.0**i for i in range(23)])
+
+
+@njit
+def index_records(buf: Any, ops: Any, starts: Any, lens: Any, chans: Any) -> int:
+    """Walk the records of a decompressed chunk ``buf`` (uint8). Fills ``ops``, ``starts``
+    (offset of each record's body), ``lens`` (body length) and ``chans`` (channel id of a
+    message, -1 otherwise); returns the number of records, or -(offset + 1) where a
+    record runs past the end (a damaged chunk)."""
+    n = 0
+    i = 0
+    size = buf.shape[0]
+    while i < size:
+        if i + 9 > size or n >= ops.shape[0]:
+            return -(i + 1)
+        op = buf[i]
+        ln = 0
+        for b in range(8):
+            ln |= np.int64(buf[i + 1 + b]) << (8 * b)
+        body = i + 9
+        if ln < 0 or body + ln > size:
+            return -(i + 1)
+        ops[n] = op
+        starts[n] = body
+        lens[n] = ln
+        if op == OP_MESSAGE and ln >= 22:
+            chans[n] = np.int64(buf[body]) | (np.int64(buf[body + 1]) << 8)
+        else:
+            chans[n] = -1
+        n += 1
+        i = body + ln
+    return n
+
+
+@njit
+def _u64(buf: Any, at: int) -> int:
+    v = 0
+    for b in range(8):
+        v |= np.int64(buf[at + b]) << (8 * b)
+    return v
+
+
+@njit
+def _u32(buf: Any, at: int) -> int:
+    v = 0
+    for b in range(4):
+        v |= np.int64(buf[at + b]) << (8 * b)
+    return v
+
+
+@njit
+def _ws(buf: Any, i: int, end: int) -> int:
+    while i < end and (buf[i] == 32 or buf[i] == 9 or buf[i] == 10 or buf[i] == 13):
+        i += 1
+    return i
+
+
+@njit
+def _key_is(buf: Any, ks: int, ke: int, keys: Any, koff: Any, j: int) -> bool:
+    a = koff[j]
+    b = koff[j + 1]
+    if b - a != ke - ks:
+        return False
+    for t in range(b - a):
+        if buf[ks + t] != keys[a + t]:
+            return False
+    return True
+
+
+@njit
+def decode_flat(
+    buf: Any,
+    starts: Any,
+    lens: Any,
+    keys: Any,
+    koff: Any,
+    kinds: Any,
+    slot: Any,
+    fcols: Any,
+    icols: Any,
+    log_time: Any,
+    sequence: Any,
+    bad: Any,
+    row0: int,
+) -> int:
+    """Decode the message records at ``starts``/``lens`` (record bodies in ``buf``) into
+    rows ``row0 ..``: ``fcols[slot[f], row]`` for float fields, ``icols[slot[f], row]``
+    for integer fields, ``log_time`` (ns) and ``sequence`` from the record header.
+    ``keys``/``koff`` hold the field names (UTF-8, concatenated; offsets, shape (nf+1,)),
+    ``kinds`` their K_ kind. A field absent from a message is NaN (float) or 0 (int).
+    Sets ``bad[m]`` for a message this parser cannot read. Returns the count of bad."""
+    nf = kinds.shape[0]
+    nbad = 0
+    for m in range(starts.shape[0]):
+        row = row0 + m
+        body = starts[m]
+        end = body + lens[m]
+        sequence[row] = _u32(buf, body + 2)
+        log_time[row] = _u64(buf, body + 6)
+        for f in range(nf):
+            if kinds[f] == K_INT:
+                icols[slot[f], row] = 0
+            else:
+                fcols[slot[f], row] = np.nan
+        i = _ws(buf, body + 22, end)
+        ok = i < end and buf[i] == 123  # {
+        i += 1
+        expected = 0
+        while ok:
+            i = _ws(buf, i, end)
+            if i >= end:
+                ok = False
+                break
+            if buf[i] == 125:  # }
+                break
+            if buf[i] != 34:  # "
+                ok = False
+                break
+            ks = i + 1
+            ke = ks
+            while ke < end and buf[ke] != 34 and buf[ke] != 92:
+                ke += 1
+            if ke >= end or buf[ke] != 34:
+                ok = False
+                break
+            i = _ws(buf, ke + 1, end)
+            if i >= end or buf[i] != 58:  # :
+                ok = False
+                break
+            i = _ws(buf, i + 1, end)
+            if i >= end:
+                ok = False
+                break
+            f = -1
+            if expected < nf and _key_is(buf, ks, ke, keys, koff, expected):
+                f = expected
+            else:
+                for j in range(nf):
+                    if _key_is(buf, ks, ke, keys, koff, j):
+                        f = j
+                        break
+            c = buf[i]
+            is_int = True
+            ival = 0
+            fval = 0.0
+            if c == 110:  # null
+                if i + 4 > end:
+                    ok = False
+                    break
+                i += 4
+                is_int = False
+                fval = np.nan
+            elif c == 116:  # true
+                i += 4
+                ival = 1
+                fval = 1.0
+            elif c == 102:  # false
+                i += 5
+            elif c == 45 or (48 <= c <= 57):
+                neg = c == 45
+                if neg:
+                    i += 1
+                mant = 0
+                sig = 0
+                exp10 = 0
+                digits = 0
+                while i < end and 48 <= buf[i] <= 57:
+                    d = buf[i] - 48
+                    digits += 1
+                    if sig < 18:
+                        mant = mant * 10 + d
+                        if mant > 0:
+                            sig += 1
+                    else:
+                        exp10 += 1
+                    i += 1
+                if i < end and buf[i] == 46:  # .
+                    is_int = False
+                    i += 1
+                    while i < end and 48 <= buf[i] <= 57:
+                        d = buf[i] - 48
+                        digits += 1
+                        if sig < 18:
+                            mant = mant * 10 + d
+                            if mant > 0:
+                                sig += 1
+                            exp10 -= 1
+                        i += 1
+                if i < end and (buf[i] == 101 or buf[i] == 69):  # e E
+                    is_int = False
+                    i += 1
+                    eneg = False
+                    if i < end and (buf[i] == 45 or buf[i] == 43):
+                        eneg = buf[i] == 45
+                        i += 1
+                    e = 0
+                    while i < end and 48 <= buf[i] <= 57:
+                        e = e * 10 + (buf[i] - 48)
+                        i += 1
+                    exp10 += -e if eneg else e
+                if digits == 0:
+                    ok = False
+                    break
+                if is_int and exp10 == 0:
+                    ival = -mant if neg else mant
+                    fval = float(ival)
+                else:
+                    fm = float(mant)
+                    if 0 <= exp10 <= 22:
+                        fval = fm * _POW10[exp10]
+                    elif -22 <= exp10 < 0:
+                        fval = fm / _POW10[-exp10]
+                    else:
+                        fval = fm * 10.0**exp10
+                    if neg:
+                        fval = -fval
+                    is_int = False
+            else:
+                ok = False  # a string, array or object: not a flat numeric message
+                break
+            if f >= 0:
+                k = kinds[f]
+                if k == K_INT:
+                    if is_int:
+                        icols[slot[f], row] = ival
+                    elif fval == fval:
+                        icols[slot[f], row] = np.int64(fval)
+                elif k == K_FLOAT32:
+                    fcols[slot[f], row] = np.float64(np.float32(fval))
+                else:
+                    fcols[slot[f], row] = fval
+                expected = f + 1
+            i = _ws(buf, i, end)
+            if i < end and buf[i] == 44:  # ,
+                i += 1
+            elif i < end and buf[i] == 125:
+                break
+            else:
+                ok = False
+        if not ok:
+            bad[m] = True
+            nbad += 1
+    return nbad
+
+
+@njit
+def message_headers(buf: Any, starts: Any, log_time: Any, sequence: Any) -> None:
+    """Log time (ns) and sequence of the message records whose bodies start at ``starts``."""
+    for m in range(starts.shape[0]):
+        s = starts[m]
+        sequence[m] = _u32(buf, s + 2)
+        log_time[m] = _u64(buf, s + 6)

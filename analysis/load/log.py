@@ -1,0 +1,648 @@
+"""The one log reader of the analysis: an MCAP log as columns per message type.
+
+:func:`load_log` streams a log (the robot's on-board log, a ground-station recording,
+an imported tlog, a re-filtered log) into a :class:`Log`: per message type a
+:class:`Table` of numpy columns named as the dialect's fields, with each message's
+``log_time_ns`` (receive time in a recording, robot time in an on-board log) and, where
+the message has one, its robot time (``time_usec`` or ``time_boot_ms``). Only the
+message types asked for are decoded; the chunks are decompressed one at a time and
+parsed by compiled code straight into columns allocated once (from the file's own
+message counts when it is finished), so the log is never held twice.
+
+A crashed file reads up to its last whole chunk (``truncated``); damaged chunks are
+skipped and each loss is a line of ``problems``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Collection, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from analysis.errors import LogFileError, MissingDataError
+from analysis.load import jsoncols as jc
+from analysis.load.mcapfile import (
+    ChannelRec,
+    ChunkRec,
+    MessageRec,
+    MetadataRec,
+    ScanState,
+    SchemaRec,
+    read_summary,
+    scan,
+)
+from protocol.mcaplog import RAW_TOPIC, TOPIC_PREFIX
+from protocol.messages import message_classes
+
+Progress = Callable[[int, int], None]
+"""progress(bytes_done, bytes_total)."""
+
+#: Tables whose rows carry strings; decoded the slow way (they are rare).
+_TEXT_TABLES: Final = ("STATUSTEXT", "PARAM_VALUE")
+
+
+@dataclass
+class Table:
+    """The messages of one type: ``columns[field]`` shape (n,) (float64 for float fields,
+    holding the float32 values the wire carried; int64 for integers; object arrays for
+    strings and arrays), ``log_time_ns`` and ``sequence`` shape (n,), in file order."""
+
+    name: str
+    topic: str
+    columns: dict[str, NDArray[Any]]
+    log_time_ns: NDArray[np.int64]
+    sequence: NDArray[np.int64]
+
+    def __len__(self) -> int:
+        return int(self.log_time_ns.shape[0])
+
+    @property
+    def robot_time_us(self) -> NDArray[np.int64] | None:
+        """Robot time of each message (us since boot), from ``time_usec`` or
+        ``time_boot_ms``; None for a message type that carries neither."""
+        if "time_usec" in self.columns:
+            return np.asarray(self.columns["time_usec"], dtype=np.int64)
+        if "time_boot_ms" in self.columns:
+            return np.asarray(self.columns["time_boot_ms"], dtype=np.int64) * 1000
+        return None
+
+    def time_s(self) -> NDArray[np.float64]:
+        """Robot time in seconds where the message has it, else log time in seconds."""
+        t = self.robot_time_us
+        if t is not None:
+            return t * 1e-6
+        return self.log_time_ns * 1e-9
+
+    def take(self, rows: NDArray[Any] | slice) -> Table:
+        """The table restricted to ``rows`` (an index array, a mask or a slice)."""
+        return Table(
+            self.name,
+            self.topic,
+            {k: v[rows] for k, v in self.columns.items()},
+            self.log_time_ns[rows],
+            self.sequence[rows],
+        )
+
+
+@dataclass(frozen=True)
+class ParamChange:
+    """A PARAM_VALUE in the log: the value in force from then on."""
+
+    log_time_ns: int
+    sequence: int
+    name: str
+    value: float
+
+
+@dataclass(frozen=True)
+class Text:
+    """A STATUSTEXT (chunks of one id joined)."""
+
+    log_time_ns: int
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class ChannelInfo:
+    topic: str
+    name: str
+    message_encoding: str
+    count: int
+
+
+@dataclass
+class Log:
+    """A loaded log. ``info`` is the ``log`` metadata (source, clock, scenario ...),
+    ``params`` the parameters in force at the start, ``tables`` the decoded message
+    types by name."""
+
+    path: str
+    info: dict[str, str]
+    params: dict[str, float]
+    tables: dict[str, Table]
+    channels: list[ChannelInfo]
+    param_changes: list[ParamChange] = field(default_factory=list)
+    texts: list[Text] = field(default_factory=list)
+    raw_frames: int = 0
+    truncated: bool = False
+    problems: list[str] = field(default_factory=list)
+    bad_messages: int = 0
+    size_bytes: int = 0
+    max_channel_id: int = 0
+    max_schema_id: int = 0
+
+    @property
+    def clock(self) -> str:
+        """``boot`` (log time is robot time) or ``unix`` (receive time)."""
+        return self.info.get("clock", "boot")
+
+    @property
+    def source(self) -> str:
+        return self.info.get("source", "unknown")
+
+    def table(self, name: str) -> Table:
+        """The table of message ``name``, or MissingDataError naming what the log has."""
+        t = self.tables.get(name)
+        if t is None or len(t) == 0:
+            have = ", ".join(sorted(n for n, v in self.tables.items() if len(v))) or "nothing"
+            raise MissingDataError(f"{self.path}: no {name} messages in the log (it has {have})")
+        return t
+
+    def telemetry(self) -> dict[str, dict[str, NDArray[Any]]]:
+        """Message name -> field -> column: the shape the simulator's runs have, so the
+        metrics and figures take a log and a run alike."""
+        return {name: t.columns for name, t in self.tables.items() if len(t)}
+
+    def params_at(self, log_time_ns: int | None = None) -> dict[str, float]:
+        """The parameters in force at ``log_time_ns`` (None: at the end of the log)."""
+        out = dict(self.params)
+        for change in self.param_changes:
+            if log_time_ns is not None and change.log_time_ns > log_time_ns:
+                break
+            out[change.name] = change.value
+        return out
+
+
+# ---------------------------------------------------------------- decoding sinks
+@dataclass
+class _Fields:
+    names: list[str]
+    kinds: NDArray[np.int64]  # jc.K_*
+    fast: bool  # every field a numeric scalar
+
+
+def _dialect_fields(name: str) -> _Fields | None:
+    cls = message_classes().get(name)
+    if cls is None:
+        return None
+    names: list[str] = []
+    kinds: list[int] = []
+    fast = name not in _TEXT_TABLES
+    for fname, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
+        names.append(fname)
+        if "[" in ftype or ftype.startswith("char"):
+            fast = False
+            kinds.append(jc.K_FLOAT64)
+        elif ftype.startswith("float"):
+            kinds.append(jc.K_FLOAT32)
+        elif ftype.startswith("double"):
+            kinds.append(jc.K_FLOAT64)
+        else:
+            kinds.append(jc.K_INT)
+    return _Fields(names, np.asarray(kinds, dtype=np.int64), fast)
+
+
+def _schema_fields(schema: SchemaRec | None) -> _Fields | None:
+    """Fields of a JSON-schema channel that is not a MAVLink message (a re-filtering)."""
+    if schema is None or schema.encoding != "jsonschema":
+        return None
+    try:
+        props = json.loads(schema.data).get("properties", {})
+    except (ValueError, AttributeError):
+        return None
+    names, kinds, fast = [], [], True
+    for fname, spec in props.items():
+        types = spec.get("type", "") if isinstance(spec, dict) else ""
+        types = types if isinstance(types, list) else [types]
+        names.append(fname)
+        if "integer" in types:
+            kinds.append(jc.K_INT)
+        elif "number" in types:
+            kinds.append(jc.K_FLOAT64)
+        else:
+            kinds.append(jc.K_FLOAT64)
+            fast = False
+    return _Fields(names, np.asarray(kinds, dtype=np.int64), fast)
+
+
+class _FastSink:
+    """Columns of one message type, grown by doubling (or allocated once, exactly)."""
+
+    def __init__(self, name: str, topic: str, f: _Fields, capacity: int) -> None:
+        self.name, self.topic, self.f = name, topic, f
+        enc = [n.encode() for n in f.names]
+        self.keys = np.frombuffer(b"".join(enc) or b"\0", dtype=np.uint8).copy()
+        self.koff = np.cumsum([0, *[len(e) for e in enc]]).astype(np.int64)
+        is_int = f.kinds == jc.K_INT
+        self.slot = np.where(is_int, np.cumsum(is_int) - 1, np.cumsum(~is_int) - 1)
+        self.n_int = int(is_int.sum())
+        self.n_float = len(f.names) - self.n_int
+        self.n = 0
+        self._alloc(max(16, capacity))
+        self.slow_rows: list[tuple[int, bytes]] = []
+
+    def _alloc(self, cap: int) -> None:
+        old = getattr(self, "fcols", None)
+        fcols = np.empty((self.n_float, cap))
+        icols = np.empty((self.n_int, cap), dtype=np.int64)
+        lt = np.empty(cap, dtype=np.int64)
+        sq = np.empty(cap, dtype=np.int64)
+        if old is not None:
+            n = self.n
+            fcols[:, :n] = self.fcols[:, :n]
+            icols[:, :n] = self.icols[:, :n]
+            lt[:n] = self.log_time[:n]
+            sq[:n] = self.sequence[:n]
+        self.fcols, self.icols, self.log_time, self.sequence = fcols, icols, lt, sq
+        self.cap = cap
+
+    def add(self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lens: NDArray[np.int64]) -> None:
+        m = starts.shape[0]
+        if self.n + m > self.cap:
+            self._alloc(max(2 * self.cap, self.n + m))
+        bad = np.zeros(m, dtype=np.bool_)
+        nbad = jc.decode_flat(
+            buf,
+            starts,
+            lens,
+            self.keys,
+            self.koff,
+            self.f.kinds,
+            self.slot,
+            self.fcols,
+            self.icols,
+            self.log_time,
+            self.sequence,
+            bad,
+            self.n,
+        )
+        if nbad:
+            for k in np.flatnonzero(bad):
+                s, ln = int(starts[k]), int(lens[k])
+                self.slow_rows.append((self.n + int(k), bytes(buf[s + 22 : s + ln])))
+        self.n += m
+
+    def table(self) -> tuple[Table, int]:
+        """The finished table and the number of messages that could not be read."""
+        n = self.n
+        keep = np.ones(n, dtype=np.bool_)
+        lost = 0
+        for row, data in self.slow_rows:
+            fields = _json_fields(data)
+            if fields is None:
+                keep[row] = False
+                lost += 1
+                continue
+            for j, fname in enumerate(self.f.names):
+                v = fields.get(fname)
+                if self.f.kinds[j] == jc.K_INT:
+                    self.icols[self.slot[j], row] = int(v) if isinstance(v, int | float) else 0
+                else:
+                    fv = float(v) if isinstance(v, int | float) else math.nan
+                    if self.f.kinds[j] == jc.K_FLOAT32:
+                        fv = float(np.float32(fv))
+                    self.fcols[self.slot[j], row] = fv
+        cols: dict[str, NDArray[Any]] = {}
+        for j, fname in enumerate(self.f.names):
+            src = self.icols if self.f.kinds[j] == jc.K_INT else self.fcols
+            cols[fname] = src[self.slot[j], :n]
+        table = Table(self.name, self.topic, cols, self.log_time[:n], self.sequence[:n])
+        if lost:
+            table = table.take(keep)
+        return table, lost
+
+
+class _SlowSink:
+    """Rows decoded one ``json.loads`` at a time (strings, arrays: rare messages)."""
+
+    def __init__(self, name: str, topic: str, f: _Fields | None) -> None:
+        self.name, self.topic, self.f = name, topic, f
+        self.rows: list[dict[str, Any]] = []
+        self.log_time: list[int] = []
+        self.sequence: list[int] = []
+        self.lost = 0
+
+    def add_body(self, body: bytes | memoryview) -> None:
+        fields = _json_fields(bytes(body[22:]))
+        if fields is None:
+            self.lost += 1
+            return
+        self.rows.append(fields)
+        self.sequence.append(int.from_bytes(body[2:6], "little"))
+        self.log_time.append(int.from_bytes(body[6:14], "little"))
+
+    def add(self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lens: NDArray[np.int64]) -> None:
+        for s, ln in zip(starts.tolist(), lens.tolist(), strict=True):
+            self.add_body(memoryview(buf[s : s + ln]))
+
+    def table(self) -> tuple[Table, int]:
+        names = self.f.names if self.f is not None else list(self.rows[0] if self.rows else {})
+        kinds = dict(zip(names, self.f.kinds.tolist(), strict=True)) if self.f else {}
+        cols: dict[str, NDArray[Any]] = {}
+        for fname in names:
+            values = [r.get(fname) for r in self.rows]
+            kind = kinds.get(fname)
+            if all(isinstance(v, int | float) or v is None for v in values) and kind is not None:
+                if kind == jc.K_INT:
+                    cols[fname] = np.asarray([v or 0 for v in values], dtype=np.int64)
+                else:
+                    arr = np.asarray([math.nan if v is None else v for v in values], dtype=float)
+                    cols[fname] = arr.astype(np.float32).astype(np.float64) if kind == 0 else arr
+            else:
+                obj = np.empty(len(values), dtype=object)
+                obj[:] = values
+                cols[fname] = obj
+        lt = np.asarray(self.log_time, dtype=np.int64)
+        sq = np.asarray(self.sequence, dtype=np.int64)
+        return Table(self.name, self.topic, cols, lt, sq), self.lost
+
+
+def _json_fields(data: bytes) -> dict[str, Any] | None:
+    try:
+        fields = json.loads(data)
+    except (ValueError, RecursionError):
+        return None
+    return fields if isinstance(fields, dict) else None
+
+
+Sink = _FastSink | _SlowSink
+
+
+# ---------------------------------------------------------------- the loader
+class _Loader:
+    def __init__(self, where: str, wanted: Collection[str] | None) -> None:
+        self.where = where
+        self.wanted = None if wanted is None else set(wanted)
+        self.schemas: dict[int, SchemaRec] = {}
+        self.channels: dict[int, ChannelRec] = {}
+        self.counts: dict[int, int] = {}
+        self.sinks: dict[str, Sink] = {}
+        # channel id -> sink, or None to skip; a lookup table for whole chunks at once
+        self.by_channel: dict[int, Sink | None] = {}
+        self.channel_counts: dict[int, int] = {}
+        self.raw_channels: set[int] = set()
+        self.raw_frames = 0
+        self.info: dict[str, str] = {}
+        self.params: dict[str, float] = {}
+        self.problems: list[str] = []
+        self.orphans = 0
+        self._ops = np.empty(0, dtype=np.uint8)
+        self._starts = np.empty(0, dtype=np.int64)
+        self._lens = np.empty(0, dtype=np.int64)
+        self._chans = np.empty(0, dtype=np.int64)
+
+    def add_channel(self, ch: ChannelRec) -> None:
+        self.channels[ch.id] = ch
+        self.by_channel.pop(ch.id, None)
+
+    def sink_of(self, cid: int) -> Sink | None:
+        if cid in self.by_channel:
+            return self.by_channel[cid]
+        ch = self.channels.get(cid)
+        sink: Sink | None = None
+        if ch is None:
+            return None
+        if ch.topic == RAW_TOPIC:
+            self.raw_channels.add(cid)
+        elif ch.message_encoding == "json":
+            schema = self.schemas.get(ch.schema_id)
+            name = schema.name if schema is not None else ch.topic
+            if ch.topic.startswith(TOPIC_PREFIX):
+                name = ch.topic[len(TOPIC_PREFIX) :]
+                fields = _dialect_fields(name) or _schema_fields(schema)
+            else:
+                fields = _schema_fields(schema)
+            if self.wanted is None or name in self.wanted:
+                sink = self.sinks.get(name)
+                if sink is None:
+                    if fields is not None and fields.fast:
+                        sink = _FastSink(name, ch.topic, fields, self.counts.get(cid, 0))
+                    else:
+                        sink = _SlowSink(name, ch.topic, fields)
+                    self.sinks[name] = sink
+            elif name in _TEXT_TABLES:
+                # Parameter changes and texts are always read: replay and info need them.
+                sink = self.sinks.get(name)
+                if sink is None:
+                    sink = self.sinks[name] = _SlowSink(name, ch.topic, fields)
+        self.by_channel[cid] = sink
+        return sink
+
+    def take_chunk(self, chunk: ChunkRec) -> None:
+        buf = chunk.records
+        if buf is None:
+            return
+        cap = buf.shape[0] // 9 + 1
+        if self._ops.shape[0] < cap:
+            self._ops = np.empty(cap, dtype=np.uint8)
+            self._starts = np.empty(cap, dtype=np.int64)
+            self._lens = np.empty(cap, dtype=np.int64)
+            self._chans = np.empty(cap, dtype=np.int64)
+        n = jc.index_records(buf, self._ops, self._starts, self._lens, self._chans)
+        if n < 0:
+            self.problems.append(
+                f"chunk of log time {chunk.start_ns / 1e9:.3f} s damaged at byte {-n - 1}:"
+                " the messages after it are lost"
+            )
+            return
+        ops, starts, lens, chans = (
+            self._ops[:n],
+            self._starts[:n],
+            self._lens[:n],
+            self._chans[:n],
+        )
+        for k in np.flatnonzero(ops != jc.OP_MESSAGE).tolist():
+            body = bytes(buf[starts[k] : starts[k] + lens[k]])
+            try:
+                if ops[k] == jc.OP_SCHEMA:
+                    from analysis.load.mcapfile import parse_schema
+
+                    s = parse_schema(body)
+                    self.schemas[s.id] = s
+                elif ops[k] == jc.OP_CHANNEL:
+                    from analysis.load.mcapfile import parse_channel
+
+                    self.add_channel(parse_channel(body))
+            except (ValueError, UnicodeDecodeError):
+                self.problems.append("a damaged channel or schema record skipped")
+        is_msg = chans >= 0
+        if not is_msg.any():
+            return
+        mchans = chans[is_msg]
+        mstarts = starts[is_msg]
+        mlens = lens[is_msg]
+        present = np.unique(mchans)
+        for cid in present.tolist():
+            self.channel_counts[cid] = self.channel_counts.get(cid, 0)
+            sel = mchans == cid
+            count = int(np.count_nonzero(sel))
+            self.channel_counts[cid] += count
+            if cid not in self.channels:
+                self.orphans += count
+                continue
+            sink = self.sink_of(cid)
+            if cid in self.raw_channels:
+                self.raw_frames += count
+            if sink is None:
+                continue
+            if present.shape[0] == 1:
+                sink.add(buf, mstarts, mlens)
+            else:
+                sink.add(buf, mstarts[sel], mlens[sel])
+
+    def take_message(self, msg: MessageRec) -> None:
+        self.channel_counts[msg.channel_id] = self.channel_counts.get(msg.channel_id, 0) + 1
+        if msg.channel_id not in self.channels:
+            self.orphans += 1
+            return
+        sink = self.sink_of(msg.channel_id)
+        if msg.channel_id in self.raw_channels:
+            self.raw_frames += 1
+        if sink is None:
+            return
+        buf = np.frombuffer(msg.body, dtype=np.uint8)
+        sink.add(buf, np.zeros(1, dtype=np.int64), np.array([len(msg.body)], dtype=np.int64))
+
+    def take_metadata(self, md: MetadataRec) -> None:
+        if md.name == "log":
+            self.info = dict(md.data)
+        elif md.name == "params":
+            for key, text in md.data.items():
+                try:
+                    self.params[key] = float(text)
+                except ValueError:
+                    self.problems.append(f"parameter {key!r} has an unreadable value {text!r}")
+
+
+def load_log(
+    path: str | Path,
+    messages: Collection[str] | None = None,
+    *,
+    progress: Progress | None = None,
+) -> Log:
+    """Load the log at ``path``: the message types named in ``messages`` (None: all),
+    plus PARAM_VALUE and STATUSTEXT always.
+
+    Raises LogFileError for a missing file, a file that is not MCAP or one with no
+    readable message. Damage is reported in the returned log's ``problems``.
+    """
+    where = str(path)
+    try:
+        stream = open(path, "rb")  # noqa: SIM115 - closed below
+    except FileNotFoundError:
+        raise LogFileError(f"{where}: no such file") from None
+    except IsADirectoryError:
+        raise LogFileError(f"{where}: is a folder, not a log file") from None
+    except OSError as exc:
+        raise LogFileError(f"cannot read {where}: {exc.strerror}") from None
+    loader = _Loader(where, messages)
+    state = ScanState()
+    with stream:
+        from analysis.load.mcapfile import file_size
+
+        size = file_size(stream)
+        summary = read_summary(stream, size)
+        stream.seek(0)
+        if summary is not None:
+            loader.schemas.update(summary.schemas)
+            for ch in summary.channels.values():
+                loader.add_channel(ch)
+            loader.counts = summary.message_counts
+        tick = (lambda done: progress(done, size)) if progress is not None else None
+        for rec in scan(stream, state, where=where, progress=tick):
+            if isinstance(rec, ChunkRec):
+                loader.take_chunk(rec)
+            elif isinstance(rec, SchemaRec):
+                loader.schemas[rec.id] = rec
+            elif isinstance(rec, ChannelRec):
+                loader.add_channel(rec)
+            elif isinstance(rec, MetadataRec):
+                loader.take_metadata(rec)
+            elif isinstance(rec, MessageRec):
+                loader.take_message(rec)
+        if progress is not None:
+            progress(size, size)
+    tables: dict[str, Table] = {}
+    bad = 0
+    for name, sink in loader.sinks.items():
+        table, lost = sink.table()
+        tables[name] = table
+        bad += lost
+    problems = state.problems + loader.problems
+    if loader.orphans:
+        problems.append(f"{loader.orphans} messages on channels that were never declared skipped")
+    if bad:
+        problems.append(f"{bad} messages with unreadable JSON skipped")
+    total = sum(loader.channel_counts.values())
+    if total == 0 and not loader.info:
+        why = f" ({problems[0]})" if problems else ""
+        raise LogFileError(f"{where}: no message could be read{why}")
+    channels = []
+    for cid, ch in sorted(loader.channels.items()):
+        schema = loader.schemas.get(ch.schema_id)
+        name = ch.topic[len(TOPIC_PREFIX) :] if ch.topic.startswith(TOPIC_PREFIX) else (
+            schema.name if schema is not None else ch.topic
+        )
+        channels.append(
+            ChannelInfo(ch.topic, name, ch.message_encoding, loader.channel_counts.get(cid, 0))
+        )
+    log = Log(
+        path=where,
+        info=loader.info,
+        params=loader.params,
+        tables=tables,
+        channels=channels,
+        raw_frames=loader.raw_frames,
+        truncated=state.truncated,
+        problems=problems,
+        bad_messages=bad,
+        size_bytes=size,
+        max_channel_id=max(loader.channels, default=0),
+        max_schema_id=max(loader.schemas, default=0),
+    )
+    log.param_changes = _param_changes(tables.get("PARAM_VALUE"))
+    log.texts = _texts(tables.get("STATUSTEXT"))
+    return log
+
+
+def _param_changes(table: Table | None) -> list[ParamChange]:
+    if table is None or len(table) == 0:
+        return []
+    ids = table.columns.get("param_id")
+    values = table.columns.get("param_value")
+    if ids is None or values is None:
+        return []
+    out = []
+    for t, s, name, value in zip(
+        table.log_time_ns.tolist(), table.sequence.tolist(), ids, values, strict=True
+    ):
+        if isinstance(name, str) and value is not None and math.isfinite(float(value)):
+            out.append(ParamChange(t, s, name.rstrip("\0"), float(value)))
+    out.sort(key=lambda c: (c.log_time_ns, c.sequence))
+    return out
+
+
+def _texts(table: Table | None) -> list[Text]:
+    if table is None or len(table) == 0:
+        return []
+    out: list[Text] = []
+    pending: dict[int, list[Any]] = {}
+    cols = table.columns
+    for k in range(len(table)):
+        text = str(cols["text"][k] or "").rstrip("\0")
+        tid = int(cols.get("id", np.zeros(len(table), dtype=np.int64))[k] or 0)
+        sev = int(cols["severity"][k] or 0)
+        t = int(table.log_time_ns[k])
+        if tid == 0:
+            out.append(Text(t, sev, text))
+            continue
+        part = pending.setdefault(tid, [t, sev, ""])
+        part[2] += text
+        if len(text) < 50:
+            out.append(Text(part[0], part[1], part[2]))
+            del pending[tid]
+    out.extend(Text(t, sev, text) for t, sev, text in pending.values())
+    out.sort(key=lambda x: x.log_time_ns)
+    return out
+
+
+def as_columns(tables: Mapping[str, Table]) -> dict[str, dict[str, NDArray[Any]]]:
+    """Message name -> field -> column, for the metrics and figures."""
+    return {name: t.columns for name, t in tables.items()}

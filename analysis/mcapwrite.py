@@ -1,0 +1,300 @@
+"""Writing MCAP files whole from parts: chunks copied as stored, chunks of new messages.
+
+A re-filtering keeps every channel of the log it came from and adds its own; a
+recovered file is the readable part of a crashed one. Decoding and encoding every
+message again would cost seconds per hour of log, so :class:`McapRewriter` copies the
+original chunks byte for byte and writes what a finished file needs around them: the
+schemas and channels before the first chunk, a message index after each chunk, and
+the summary (schemas, channels, statistics, chunk and metadata indexes, summary
+offsets) and footer at the end. Any MCAP reader, seeking or streaming, reads the result.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections import defaultdict
+from collections.abc import Mapping, Sequence
+from typing import IO, Any, Final
+
+import numpy as np
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Channel,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+from numpy.typing import NDArray
+
+from analysis.load import jsoncols as jc
+from analysis.load.mcapfile import MAGIC, ChannelRec, ChunkRec, SchemaRec
+
+LIBRARY: Final = "balancebot-analysis 1"
+CHUNK_BYTES: Final = 1 << 20
+_MSG_HEAD: Final = struct.Struct("<BQHIQQ")
+
+
+class McapRewriter:
+    """Write an MCAP file to ``stream`` from schemas, channels, metadata, copied chunks
+    and new messages; :meth:`finish` writes the summary and footer."""
+
+    def __init__(self, stream: IO[bytes], *, profile: str = "") -> None:
+        self._out = stream
+        self._pos = 0
+        self._schemas: dict[int, SchemaRec] = {}
+        self._channels: dict[int, ChannelRec] = {}
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._counts: defaultdict[int, int] = defaultdict(int)
+        self._start: int | None = None
+        self._end = 0
+        self._chunks = 0
+        self._zstd = zstandard.ZstdCompressor(level=3)
+        self._write(MAGIC)
+        self._record(Header(profile=profile, library=LIBRARY))
+
+    # -- low level ---------------------------------------------------------------------
+    def _write(self, data: bytes | bytearray | memoryview) -> None:
+        self._out.write(data)
+        self._pos += len(data)
+
+    def _record(self, rec: Any) -> int:
+        b = RecordBuilder()
+        rec.write(b)
+        data = b.end()
+        at = self._pos
+        self._write(data)
+        return len(data) if at >= 0 else 0
+
+    # -- declarations ------------------------------------------------------------------
+    def add_schema(self, s: SchemaRec) -> None:
+        if s.id in self._schemas:
+            return
+        self._schemas[s.id] = s
+        self._record(Schema(id=s.id, data=s.data, encoding=s.encoding, name=s.name))
+
+    def add_channel(self, c: ChannelRec) -> None:
+        if c.id in self._channels:
+            return
+        self._channels[c.id] = c
+        self._record(
+            Channel(
+                id=c.id,
+                topic=c.topic,
+                message_encoding=c.message_encoding,
+                metadata=dict(c.metadata),
+                schema_id=c.schema_id,
+            )
+        )
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        at = self._pos
+        length = self._record(Metadata(name=name, metadata=dict(data)))
+        self._metadata_indexes.append(MetadataIndex(offset=at, length=length, name=name))
+
+    @property
+    def channel_ids(self) -> set[int]:
+        return set(self._channels)
+
+    @property
+    def schema_ids(self) -> set[int]:
+        return set(self._schemas)
+
+    # -- chunks ------------------------------------------------------------------------
+    def copy_chunk(self, chunk: ChunkRec) -> None:
+        """Copy a chunk as stored (it must have decompressed: its records index it)."""
+        assert chunk.records is not None
+        index = _index(chunk.records)
+        if index is None:
+            return
+        self._chunk(chunk.raw, chunk.records.shape[0], index, _compression(chunk.raw))
+
+    def add_messages(
+        self,
+        channel_id: int,
+        log_time_ns: NDArray[np.int64],
+        sequence: NDArray[np.int64],
+        data: Sequence[bytes],
+    ) -> None:
+        """Write new messages on a declared channel, in chunks of about 1 MiB."""
+        n = len(data)
+        k = 0
+        while k < n:
+            parts: list[bytes] = []
+            size = 0
+            first = k
+            while k < n and size < CHUNK_BYTES:
+                d = data[k]
+                t = int(log_time_ns[k])
+                parts.append(_MSG_HEAD.pack(Opcode.MESSAGE, 22 + len(d), channel_id, int(sequence[k]) & 0xFFFFFFFF, t, t))
+                parts.append(d)
+                size += 31 + len(d)
+                k += 1
+            records = b"".join(parts)
+            compressed = self._zstd.compress(records)
+            t0, t1 = int(log_time_ns[first : k].min()), int(log_time_ns[first : k].max())
+            body = bytearray()
+            body += struct.pack("<QQQI", t0, t1, len(records), zlib.crc32(records))
+            body += struct.pack("<I", 4) + b"zstd"
+            body += struct.pack("<Q", len(compressed)) + compressed
+            raw = struct.pack("<BQ", Opcode.CHUNK, len(body)) + bytes(body)
+            buf = np.frombuffer(records, dtype=np.uint8)
+            index = _index(buf)
+            assert index is not None
+            self._chunk(raw, len(records), index, "zstd")
+
+    def _chunk(
+        self,
+        raw: bytes,
+        uncompressed: int,
+        index: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]],
+        compression: str,
+    ) -> None:
+        start = self._pos
+        self._write(raw)
+        index_start = self._pos
+        offsets: dict[int, int] = {}
+        t0, t1 = None, 0
+        for cid, (times, offs) in index.items():
+            offsets[cid] = self._pos
+            pairs = np.empty((times.shape[0], 2), dtype="<u8")
+            pairs[:, 0] = times
+            pairs[:, 1] = offs
+            body = struct.pack("<HI", cid, pairs.nbytes) + pairs.tobytes()
+            self._write(struct.pack("<BQ", Opcode.MESSAGE_INDEX, len(body)) + body)
+            self._counts[cid] += int(times.shape[0])
+            lo, hi = int(times.min()), int(times.max())
+            t0 = lo if t0 is None else min(t0, lo)
+            t1 = max(t1, hi)
+        if t0 is None:
+            t0 = 0
+        self._start = t0 if self._start is None else min(self._start, t0)
+        self._end = max(self._end, t1)
+        self._chunks += 1
+        (ln,) = struct.unpack_from("<Q", raw, 1)
+        comp_size = _compressed_size(raw)
+        self._chunk_indexes.append(
+            ChunkIndex(
+                chunk_length=len(raw),
+                chunk_start_offset=start,
+                compression=compression,
+                compressed_size=comp_size,
+                message_end_time=t1,
+                message_index_length=self._pos - index_start,
+                message_index_offsets=offsets,
+                message_start_time=t0,
+                uncompressed_size=uncompressed,
+            )
+        )
+
+    # -- the end -------------------------------------------------------------------------
+    def finish(self) -> None:
+        """Write the data end, the summary and the footer."""
+        self._record(DataEnd(data_section_crc=0))
+        summary_start = self._pos
+        b = RecordBuilder()
+        groups: list[tuple[int, int, int]] = []
+
+        def group(opcode: int, records: list[Any]) -> None:
+            at = b.count
+            for r in records:
+                r.write(b)
+            groups.append((opcode, summary_start + at, b.count - at))
+
+        group(
+            Opcode.SCHEMA,
+            [Schema(id=s.id, data=s.data, encoding=s.encoding, name=s.name) for s in self._schemas.values()],
+        )
+        group(
+            Opcode.CHANNEL,
+            [
+                Channel(
+                    id=c.id,
+                    topic=c.topic,
+                    message_encoding=c.message_encoding,
+                    metadata=dict(c.metadata),
+                    schema_id=c.schema_id,
+                )
+                for c in self._channels.values()
+            ],
+        )
+        group(
+            Opcode.STATISTICS,
+            [
+                Statistics(
+                    attachment_count=0,
+                    channel_count=len(self._channels),
+                    channel_message_counts=dict(self._counts),
+                    chunk_count=self._chunks,
+                    message_count=sum(self._counts.values()),
+                    message_end_time=self._end,
+                    message_start_time=self._start or 0,
+                    metadata_count=len(self._metadata_indexes),
+                    schema_count=len(self._schemas),
+                )
+            ],
+        )
+        group(Opcode.CHUNK_INDEX, list(self._chunk_indexes))
+        group(Opcode.METADATA_INDEX, list(self._metadata_indexes))
+        offsets_start = summary_start + b.count
+        for opcode, start, length in groups:
+            SummaryOffset(group_opcode=opcode, group_start=start, group_length=length).write(b)
+        summary = b.end()
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start), crc)
+        self._write(summary)
+        self._record(
+            Footer(summary_start=summary_start, summary_offset_start=offsets_start, summary_crc=crc)
+        )
+        self._write(MAGIC)
+
+
+def _index(buf: NDArray[np.uint8]) -> dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] | None:
+    """Per channel: log times and record offsets of the messages in a chunk's records."""
+    cap = buf.shape[0] // 9 + 1
+    ops = np.empty(cap, dtype=np.uint8)
+    starts = np.empty(cap, dtype=np.int64)
+    lens = np.empty(cap, dtype=np.int64)
+    chans = np.empty(cap, dtype=np.int64)
+    n = jc.index_records(buf, ops, starts, lens, chans)
+    if n < 0:
+        return None
+    is_msg = chans[:n] >= 0
+    ms = starts[:n][is_msg]
+    mc = chans[:n][is_msg]
+    times = np.empty(ms.shape[0], dtype=np.int64)
+    seqs = np.empty(ms.shape[0], dtype=np.int64)
+    jc.message_headers(buf, ms, times, seqs)
+    out = {}
+    for cid in np.unique(mc).tolist():
+        sel = mc == cid
+        out[int(cid)] = (times[sel], ms[sel] - 9)
+    return out
+
+
+def _compression(raw: bytes) -> str:
+    (n,) = struct.unpack_from("<I", raw, 9 + 28)
+    return raw[9 + 32 : 9 + 32 + n].decode()
+
+
+def _compressed_size(raw: bytes) -> int:
+    (n,) = struct.unpack_from("<I", raw, 9 + 28)
+    (size,) = struct.unpack_from("<Q", raw, 9 + 32 + n)
+    return int(size)
+
+
+def chunk_channels(buf: NDArray[np.uint8] | None) -> set[int]:
+    """The channel ids of the messages in a chunk's records."""
+    if buf is None:
+        return set()
+    index = _index(buf)
+    return set(index) if index else set()

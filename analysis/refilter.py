@@ -1,0 +1,345 @@
+"""Re-filtering a log: the robot's filter with other Q, R on the logged inputs.
+
+:func:`refilter` replays the log with the logged parameters (the replay identity, see
+:mod:`analysis.replay`), then with the new ones, and measures both against the plant's
+truth where the log has BALANCE_TRUTH. :func:`write_refiltered` writes an MCAP with
+every original channel, copied as stored, and the re-filtered estimate beside them on
+``/refilter/estimate`` (each message at the log time of its BALANCE_STATE row, so any
+viewer overlays the two).
+
+KF_COMP on or off changes the measurement itself, which the robot computes from its raw
+sensors: that re-filtering runs the robot's whole estimator (:mod:`analysis.estimator`)
+over BALANCE_SENSORS, which the on-board log holds at the loop rate.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from analysis.errors import BadValueError, MissingDataError
+from analysis.load import Log, load_log
+from analysis.replay import FilterLog, ReplayCheck, check_replay, filter_log, fold
+
+TOPIC: Final = "/refilter/estimate"
+SCHEMA_NAME: Final = "REFILTER_ESTIMATE"
+FIELDS: Final = (
+    ("pitch", "rad", "re-filtered pitch"),
+    ("gyro_bias", "rad/s", "re-filtered gyro bias"),
+    ("cov_angle", "rad^2", "P[0][0]"),
+    ("cov_angle_bias", "rad^2/s", "P[0][1]"),
+    ("cov_bias", "rad^2/s^2", "P[1][1]"),
+    ("innovation", "rad", "z - H x- (null where the replay restarted from the log)"),
+    ("innovation_var", "rad^2", "S"),
+    ("accel_pitch", "rad", "the measurement used"),
+)
+_KEYS: Final = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S")
+LOG_MESSAGES: Final = ("BALANCE_STATE", "BALANCE_TRUTH", "BALANCE_SENSORS")
+
+
+def check_noise(name: str, value: float | None) -> None:
+    """Refuse a noise parameter that is not a finite positive number (KF_ units)."""
+    if value is None:
+        return
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+        raise BadValueError(f"{name} must be a finite number > 0, not {value!r}")
+
+
+@dataclass(frozen=True)
+class FilterParams:
+    """Q and R in the KF_ parameters' units (deg^2/s, deg^2/s^3, deg^2); KF_COMP."""
+
+    q_angle: float
+    q_bias: float
+    r: float
+    kf_comp: int
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "KF_Q_ANGLE": self.q_angle,
+            "KF_Q_BIAS": self.q_bias,
+            "KF_R": self.r,
+            "KF_COMP": float(self.kf_comp),
+        }
+
+
+@dataclass
+class Refiltering:
+    """A re-filtering of a log: SI arrays of shape (n,) over its BALANCE_STATE rows."""
+
+    path: str
+    logged: FilterParams
+    """The parameters at the start of the log (they may change within it)."""
+    new: FilterParams
+    time_us: NDArray[np.int64]
+    log_time_ns: NDArray[np.int64]
+    sequence: NDArray[np.int64]
+    z: NDArray[np.float64]
+    estimate: dict[str, NDArray[np.float64]]
+    logged_pitch: NDArray[np.float64]
+    replay: ReplayCheck
+    true_pitch: NDArray[np.float64] | None = None
+    """The plant's pitch at each row (NaN where BALANCE_TRUTH has no sample)."""
+    rmse_deg: dict[str, float] = field(default_factory=dict)
+    """Pitch error against truth: ``logged`` and ``refiltered`` (deg), where known."""
+    max_channel_id: int = 0
+    max_schema_id: int = 0
+
+    def summary(self) -> dict[str, Any]:
+        """What `log refilter --json` prints."""
+        return {
+            "log": self.path,
+            "samples": int(self.time_us.shape[0]),
+            "segments": len(self.replay.segments),
+            "logged": self.logged.as_dict(),
+            "refiltered": self.new.as_dict(),
+            "replay_max_pitch_diff_rad": self.replay.max_pitch_diff_rad,
+            "replay_exact": self.replay.exact,
+            "unexplained_restarts": self.replay.unexplained_restarts,
+            "pitch_rmse_deg": self.rmse_deg or None,
+            "max_pitch_change_deg": float(
+                np.degrees(np.nanmax(np.abs(self.estimate["pitch"] - self.logged_pitch)))
+            )
+            if self.time_us.size
+            else 0.0,
+        }
+
+
+def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.float64] | None:
+    """The plant's pitch (rad) at each robot time in ``time_us`` (NaN where BALANCE_TRUTH
+    has no sample at that time); None when the log has no truth."""
+    truth = log.tables.get("BALANCE_TRUTH")
+    if truth is None or len(truth) == 0:
+        return None
+    tt = np.asarray(truth.columns["time_usec"], dtype=np.int64)
+    th = truth.columns["theta"]
+    order = np.argsort(tt, kind="stable")
+    tt, th = tt[order], th[order]
+    idx = np.clip(np.searchsorted(tt, time_us), 0, tt.shape[0] - 1)
+    out = np.where(tt[idx] == time_us, th[idx], np.nan)
+    return np.asarray(out, dtype=np.float64)
+
+
+def rmse_deg(estimate: NDArray[np.float64], truth: NDArray[np.float64], use: NDArray[np.bool_]) -> float:
+    """RMS of estimate - truth (rad in, deg out) over the rows ``use`` where both exist."""
+    d = (estimate - truth)[use]
+    d = d[np.isfinite(d)]
+    return float(np.degrees(np.sqrt(np.mean(d * d)))) if d.size else math.nan
+
+
+def error_rows(fl: FilterLog) -> NDArray[np.bool_]:
+    """Rows where an estimate error means something: the robot upright and free (not
+    fallen, not idle) and past the first second after every restart of the filter."""
+    from protocol.messages import BalanceMode
+
+    ok = ~np.isin(fl.mode, (int(BalanceMode.FALLEN), int(BalanceMode.IDLE)))
+    settle = max(1, round(1.0 / fl.dt_s))
+    restarts = np.flatnonzero((fl.action & 3) != 0)
+    for k in restarts.tolist():
+        ok[k : k + settle] = False
+    return ok
+
+
+def refilter(
+    log: Log | str | Path,
+    *,
+    q_angle: float | None = None,
+    q_bias: float | None = None,
+    r: float | None = None,
+    kf_comp: int | None = None,
+) -> Refiltering:
+    """Re-run the robot's filter over a log with new Q, R (KF_ units; None keeps the
+    logged value) and KF_COMP (None keeps it).
+
+    Raises BadValueError for a Q or R that is not finite and positive, MissingDataError
+    for a log without the filter's inputs (or, for KF_COMP, without BALANCE_SENSORS).
+    """
+    for name, value in (("q_angle", q_angle), ("q_bias", q_bias), ("r", r)):
+        check_noise(name, value)
+    if kf_comp is not None and kf_comp not in (0, 1):
+        raise BadValueError(f"kf_comp must be 0 or 1, not {kf_comp!r}")
+    if not isinstance(log, Log):
+        log = load_log(log, LOG_MESSAGES)
+    fl = filter_log(log)
+    replay = check_replay(fl)
+    state = log.table("BALANCE_STATE")
+    logged_comp = int(log.params.get("KF_COMP", 1.0))
+    logged = FilterParams(
+        float(fl.q_angle[0]), float(fl.q_bias[0]), float(fl.r[0]), logged_comp
+    )
+    new = FilterParams(
+        logged.q_angle if q_angle is None else float(q_angle),
+        logged.q_bias if q_bias is None else float(q_bias),
+        logged.r if r is None else float(r),
+        logged_comp if kf_comp is None else int(kf_comp),
+    )
+    z = fl.z
+    comp_rows = (fl.flags & 4) != 0
+    if kf_comp is not None and bool(np.any(comp_rows != bool(kf_comp))):
+        from analysis.estimator import measurement_from_sensors
+
+        z = measurement_from_sensors(log, fl, kf_comp=int(kf_comp))
+    est = fold(fl, q_angle=q_angle, q_bias=q_bias, r=r, z=z)
+    out = Refiltering(
+        path=log.path,
+        logged=logged,
+        new=new,
+        time_us=fl.time_us,
+        log_time_ns=state.log_time_ns,
+        sequence=state.sequence,
+        z=z,
+        estimate=est,
+        logged_pitch=fl.seed[0],
+        replay=replay,
+        max_channel_id=log.max_channel_id,
+        max_schema_id=log.max_schema_id,
+    )
+    truth = truth_at(log, fl.time_us)
+    if truth is not None:
+        use = error_rows(fl)
+        out.true_pitch = truth
+        out.rmse_deg = {
+            "logged": rmse_deg(fl.seed[0], truth, use),
+            "refiltered": rmse_deg(est["pitch"], truth, use),
+        }
+    return out
+
+
+def _schema() -> bytes:
+    props: dict[str, Any] = {"time_usec": {"type": "integer", "description": "us since boot"}}
+    for name, unit, desc in FIELDS:
+        props[name] = {"type": ["number", "null"], "description": f"{desc}, unit {unit}"}
+    return json.dumps(
+        {
+            "title": SCHEMA_NAME,
+            "description": "The robot's Kalman filter re-run on the logged inputs",
+            "type": "object",
+            "properties": props,
+        }
+    ).encode()
+
+
+def encode_rows(result: Refiltering) -> list[bytes]:
+    """The re-filtered estimate as JSON messages, one per BALANCE_STATE row."""
+    e = result.estimate
+    cols = [e["pitch"], e["bias"], e["P00"], e["P01"], e["P11"], e["innovation"], e["S"], result.z]
+    template = '{"time_usec":%d,' + ",".join(f'"{n}":%s' for n, _u, _d in FIELDS) + "}"
+    stacked = np.vstack(cols)
+    finite = np.isfinite(stacked).all(axis=0)
+    rows = list(zip(result.time_us.tolist(), *[c.tolist() for c in cols], strict=True))
+    fast = template.replace("%s", "%r")
+    out: list[bytes] = []
+    append = out.append
+    for row, ok in zip(rows, finite.tolist(), strict=True):
+        if ok:
+            append((fast % row).encode())
+        else:
+            vals = [("null" if not math.isfinite(v) else repr(v)) for v in row[1:]]
+            append((template % (row[0], *vals)).encode())
+    return out
+
+
+def write_refiltered(
+    result: Refiltering,
+    out: str | Path,
+    *,
+    progress: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Write the log of ``result`` again at ``out`` with the re-filtered estimate beside
+    its channels (a re-filtering already in it is replaced). Written to a temporary file
+    first, so nothing half-written is left behind."""
+    from analysis.load.mcapfile import (
+        ChannelRec,
+        ChunkRec,
+        MetadataRec,
+        ScanState,
+        SchemaRec,
+        file_size,
+        read_summary,
+        scan,
+    )
+    from analysis.mcapwrite import McapRewriter
+    from analysis.outputs import atomic_output
+
+    source = Path(result.path)
+    datas = encode_rows(result)
+    times = result.log_time_ns
+    order = np.argsort(times, kind="stable")
+    times_sorted = times[order]
+    meta = {
+        "source_log": str(source),
+        **{k: repr(v) for k, v in result.new.as_dict().items()},
+        "replay_max_pitch_diff_rad": repr(result.replay.max_pitch_diff_rad),
+    }
+    with atomic_output(out) as tmp, open(source, "rb") as src, open(tmp, "wb") as dst:
+        size = file_size(src)
+        summary = read_summary(src, size)
+        src.seek(0)
+        w = McapRewriter(dst)
+        old: set[int] = set()
+
+        def declare(rec: SchemaRec | ChannelRec) -> None:
+            if isinstance(rec, SchemaRec):
+                if rec.name != SCHEMA_NAME:
+                    w.add_schema(rec)
+            elif rec.topic == TOPIC:
+                old.add(rec.id)
+            else:
+                w.add_channel(rec)
+
+        if summary is not None:
+            for sc in summary.schemas.values():
+                declare(sc)
+            for ch in summary.channels.values():
+                declare(ch)
+        schema_id = max(result.max_schema_id, *w.schema_ids, 0) + 1
+        channel_id = max(result.max_channel_id, *w.channel_ids, *old, 0) + 1
+        w.add_schema(SchemaRec(schema_id, SCHEMA_NAME, "jsonschema", _schema()))
+        w.add_channel(ChannelRec(channel_id, schema_id, TOPIC, "json", meta))
+        done = 0
+
+        def emit_until(t_end: int | None) -> None:
+            nonlocal done
+            stop = len(order) if t_end is None else int(np.searchsorted(times_sorted, t_end, "right"))
+            if stop > done:
+                idx = order[done:stop]
+                w.add_messages(
+                    channel_id, times[idx], result.sequence[idx], [datas[i] for i in idx.tolist()]
+                )
+                done = stop
+
+        metadata: list[MetadataRec] = []
+        state = ScanState()
+        tick = (lambda d: progress(d, size)) if progress is not None else None
+        for rec in scan(src, state, where=str(source), progress=tick):
+            if isinstance(rec, SchemaRec | ChannelRec):
+                declare(rec)
+            elif isinstance(rec, MetadataRec):
+                metadata.append(rec)
+            elif isinstance(rec, ChunkRec) and rec.records is not None:
+                if old and _only_channels(rec, old):
+                    continue
+                w.copy_chunk(rec)
+                emit_until(rec.end_ns)
+        emit_until(None)
+        for md in metadata:
+            if md.name != "refilter":
+                w.add_metadata(md.name, md.data)
+        w.add_metadata("refilter", meta)
+        w.finish()
+    return Path(out)
+
+
+def _only_channels(chunk: Any, channels: set[int]) -> bool:
+    """Whether every message of a chunk is on one of ``channels``."""
+    from analysis.mcapwrite import chunk_channels
+
+    present = chunk_channels(chunk.records)
+    return bool(present) and present <= channels

@@ -1,0 +1,96 @@
+"""Telemetry segments: where a log's robot time runs on without a break.
+
+A segment ends where samples are missing (a *gap*: the robot time jumps by more than
+1.5 periods; a link lost them or the recorder did) or where the robot time goes back
+(a *restart*: the robot rebooted and its clock began again) or repeats (a duplicated
+frame). Within a segment every row follows the previous one by one period, so a replay
+can run the filter straight through it; at a segment's start it restarts from the
+logged state and covariance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Boundary = Literal["start", "gap", "restart", "repeat"]
+GAP_FACTOR = 1.5
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Rows ``start`` .. ``stop`` - 1 of a table, robot time ``t0_s`` .. ``t1_s``.
+
+    ``begins_with`` says why a segment begins there; ``missing`` counts the samples
+    lost in the gap before it (0 unless a gap)."""
+
+    start: int
+    stop: int
+    t0_s: float
+    t1_s: float
+    begins_with: Boundary
+    missing: int = 0
+
+    @property
+    def rows(self) -> int:
+        return self.stop - self.start
+
+    @property
+    def duration_s(self) -> float:
+        return self.t1_s - self.t0_s
+
+
+def nominal_period_us(time_us: ArrayLike, params: Mapping[str, float] | None = None) -> float:
+    """The sample period (us): 1 / LOOP_RATE (or TEL_STATE_HZ when set) from the
+    parameters, else the median step of ``time_us``."""
+    if params:
+        tel = float(params.get("TEL_STATE_HZ", 0.0) or 0.0)
+        rate = tel if tel > 0 else float(params.get("LOOP_RATE", 0.0) or 0.0)
+        if rate > 0:
+            return 1e6 / rate
+    t = np.asarray(time_us, dtype=np.int64)
+    d = np.diff(t)
+    d = d[d > 0]
+    return float(np.median(d)) if d.size else 0.0
+
+
+def find_segments(
+    time_us: ArrayLike, period_us: float, gap_factor: float = GAP_FACTOR
+) -> list[Segment]:
+    """Split rows with robot times ``time_us`` (shape (n,), us) into segments."""
+    t = np.asarray(time_us, dtype=np.int64)
+    n = t.shape[0]
+    if n == 0:
+        return []
+    d = np.diff(t)
+    limit = gap_factor * period_us if period_us > 0 else np.inf
+    cut = np.flatnonzero((d <= 0) | (d > limit)) + 1
+    starts = np.concatenate([[0], cut])
+    stops = np.concatenate([cut, [n]])
+    out = []
+    for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+        kind: Boundary = "start"
+        missing = 0
+        if a > 0:
+            step = int(t[a] - t[a - 1])
+            if step < 0:
+                kind = "restart"
+            elif step == 0:
+                kind = "repeat"
+            else:
+                kind = "gap"
+                missing = max(0, round(step / period_us) - 1) if period_us > 0 else 0
+        out.append(Segment(a, b, t[a] * 1e-6, t[b - 1] * 1e-6, kind, missing))
+    return out
+
+
+def segment_starts(segments: list[Segment], n: int) -> NDArray[np.bool_]:
+    """A mask, shape (n,), true at the first row of every segment."""
+    mask = np.zeros(n, dtype=np.bool_)
+    for s in segments:
+        mask[s.start] = True
+    return mask
