@@ -135,11 +135,11 @@ def rmse_deg(estimate: NDArray[np.float64], truth: NDArray[np.float64], use: NDA
 
 
 def error_rows(fl: FilterLog) -> NDArray[np.bool_]:
-    """Rows where an estimate error means something: the robot upright and free (not
-    fallen, not idle) and past the first second after every restart of the filter."""
+    """Rows where an estimate error means something: the robot not lying fallen, and
+    past the first second after every restart of the filter (its transient)."""
     from protocol.messages import BalanceMode
 
-    ok = ~np.isin(fl.mode, (int(BalanceMode.FALLEN), int(BalanceMode.IDLE)))
+    ok = fl.mode != int(BalanceMode.FALLEN)
     settle = max(1, round(1.0 / fl.dt_s))
     restarts = np.flatnonzero((fl.action & 3) != 0)
     for k in restarts.tolist():
@@ -180,13 +180,15 @@ def refilter(
         logged.r if r is None else float(r),
         logged_comp if kf_comp is None else int(kf_comp),
     )
-    z = fl.z
     comp_rows = (fl.flags & 4) != 0
     if kf_comp is not None and bool(np.any(comp_rows != bool(kf_comp))):
-        from analysis.estimator import measurement_from_sensors
+        from analysis.estimator import refilter_from_sensors
 
-        z = measurement_from_sensors(log, fl, kf_comp=int(kf_comp))
-    est = fold(fl, q_angle=q_angle, q_bias=q_bias, r=r, z=z)
+        est = refilter_from_sensors(log, fl, kf_comp=int(kf_comp), q_angle=q_angle, q_bias=q_bias, r=r)
+        z = est.pop("z")
+    else:
+        est = fold(fl, q_angle=q_angle, q_bias=q_bias, r=r)
+        z = fl.z
     out = Refiltering(
         path=log.path,
         logged=logged,

@@ -1,0 +1,118 @@
+"""Innovation maximum likelihood over (q_angle, q_bias, R), on log-parameters.
+
+-log L = 1/2 sum (log 2 pi S_k + y_k^2 / S_k) over the innovations of the robot's filter
+run with the candidate parameters. The search works on the logarithms (positivity for
+free, and a scale the three parameters share); each gradient is a central difference
+whose 7 likelihoods are evaluated in one call on all cores, so L-BFGS costs a few dozen
+passes over the log. The Hessian at the optimum gives the curvature: its inverse is
+the covariance of the log-parameters when the innovation model holds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from analysis.replay import FilterLog, negative_log_likelihood
+
+_H: Final = 1e-3
+#: The KF_ parameters' ranges (sim_robot.params): the answer must be settable.
+BOUNDS: Final = np.array([[1e-9, 10.0], [1e-9, 10.0], [1e-9, 100.0]])
+
+
+@dataclass(frozen=True)
+class MlResult:
+    """The optimum (KF_ units: q_angle, q_bias, r), -log L there, the Hessian of -log L in
+    natural-log parameters (3, 3), the samples used and the passes over the log."""
+
+    params: tuple[float, float, float]
+    nll: float
+    hessian: NDArray[np.float64]
+    samples: int
+    evaluations: int
+    converged: bool
+
+
+def nll_at(fl: FilterLog, use: NDArray[np.bool_], logp: NDArray[np.float64]) -> NDArray[np.float64]:
+    """-log L at each row of ``logp`` (shape (m, 3): natural logs of the KF_ values)."""
+    p = np.exp(np.atleast_2d(logp))
+    return negative_log_likelihood(fl, use, p[:, 0], p[:, 1], p[:, 2])
+
+
+def _gradient_points(x: NDArray[np.float64]) -> NDArray[np.float64]:
+    pts = [x]
+    for i in range(3):
+        for s in (1.0, -1.0):
+            e = x.copy()
+            e[i] += s * _H
+            pts.append(e)
+    return np.asarray(pts)
+
+
+def hessian(fl: FilterLog, use: NDArray[np.bool_], x: NDArray[np.float64], h: float = 0.05) -> NDArray[np.float64]:
+    """Central-difference Hessian of -log L in log-parameters at ``x`` (one batch)."""
+    pts = [x]
+    pairs = []
+    for i in range(3):
+        for j in range(i, 3):
+            for si, sj in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                e = x.copy()
+                e[i] += si * h
+                e[j] += sj * h
+                pts.append(e)
+            pairs.append((i, j))
+    f = nll_at(fl, use, np.asarray(pts))
+    out = np.empty((3, 3))
+    k = 1
+    for i, j in pairs:
+        fpp, fpm, fmp, fmm = f[k : k + 4]
+        k += 4
+        out[i, j] = out[j, i] = (fpp - fpm - fmp + fmm) / (4 * h * h)
+    return out
+
+
+def maximise_likelihood(
+    fl: FilterLog,
+    use: NDArray[np.bool_],
+    start: tuple[float, float, float],
+    *,
+    max_iterations: int = 60,
+) -> MlResult:
+    """L-BFGS on -log L from ``start`` (KF_ units, each > 0), within the parameters' ranges."""
+    from scipy.optimize import minimize
+
+    evals = 0
+
+    def fun(x: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
+        nonlocal evals
+        f = nll_at(fl, use, _gradient_points(x))
+        evals += 7
+        g = np.array([(f[1 + 2 * i] - f[2 + 2 * i]) / (2 * _H) for i in range(3)])
+        return float(f[0]), g
+
+    lo, hi = np.log(BOUNDS[:, 0]), np.log(BOUNDS[:, 1])
+    x0 = np.clip(np.log(np.asarray(start, dtype=np.float64)), lo + 2 * _H, hi - 2 * _H)
+    bounds = [(float(a) + 2 * _H, float(b) - 2 * _H) for a, b in zip(lo, hi, strict=True)]
+    res = minimize(
+        fun,
+        x0,
+        jac=True,
+        method="L-BFGS-B",
+        bounds=bounds,
+        options={"maxiter": max_iterations, "ftol": 1e-12, "gtol": 1e-3},
+    )
+    x = np.asarray(res.x, dtype=np.float64)
+    hess = hessian(fl, use, x)
+    evals += 25
+    return MlResult(
+        params=(math.exp(x[0]), math.exp(x[1]), math.exp(x[2])),
+        nll=float(res.fun),
+        hessian=hess,
+        samples=int(np.count_nonzero(use)),
+        evaluations=evals,
+        converged=bool(res.success) or float(np.max(np.abs(res.jac))) < 1.0,
+    )
