@@ -195,3 +195,128 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
     sat = (flags[st_sel] & int(StateFlags.SATURATED)) != 0
     out["saturated_fraction"] = float(np.mean(sat)) if sat.size else 0.0
     return out
+
+
+# ---------------------------------------------------------------- steps, holds, modes
+def steady_state_error(
+    t: ArrayLike, y: ArrayLike, target: float, window: float = 1.0
+) -> float | None:
+    """Mean |y - target| over the last ``window`` (t's unit) of the signal; None if empty."""
+    tt, yy = _arr(t), _arr(y)
+    if tt.size == 0:
+        return None
+    sel = tt >= tt[-1] - window
+    return float(np.mean(np.abs(yy[sel] - target)))
+
+
+def step_response(
+    t: ArrayLike, y: ArrayLike, start: float, target: float, band: float
+) -> dict[str, float | None]:
+    """Settling time (from t[0]), overshoot beyond ``target`` away from ``start``, and the
+    steady-state error (last second) of a response ``y`` to a step ``start -> target``."""
+    return {
+        "settling_s": _opt(settling_time(t, y, target, band)),
+        "overshoot": overshoot(y, start, target, band),
+        "steady_state_error": steady_state_error(t, y, target),
+    }
+
+
+def runs_of(values: ArrayLike) -> list[tuple[int, int]]:
+    """(start, stop) row ranges over which ``values`` stays the same."""
+    v = np.asarray(values)
+    if v.size == 0:
+        return []
+    cut = np.flatnonzero(v[1:] != v[:-1]) + 1
+    starts = np.concatenate([[0], cut])
+    stops = np.concatenate([cut, [v.size]])
+    return list(zip(starts.tolist(), stops.tolist(), strict=True))
+
+
+def mode_timeline(t: ArrayLike, mode: ArrayLike) -> list[dict[str, Any]]:
+    """The modes in order: name, start and end time (t's unit), one entry per stretch."""
+    tt, md = _arr(t), np.asarray(mode).astype(np.int64)
+    out = []
+    for a, b in runs_of(md):
+        try:
+            name = BalanceMode(int(md[a])).name
+        except ValueError:
+            name = str(int(md[a]))
+        end = float(tt[b]) if b < tt.size else float(tt[-1])
+        out.append({"mode": name, "start_s": _opt(float(tt[a])), "end_s": _opt(end)})
+    return out
+
+
+_POSITION_MODES = (
+    int(BalanceMode.BALANCE),
+    int(BalanceMode.DRIVE),
+    int(BalanceMode.GOTO),
+    int(BalanceMode.MANUAL),
+)
+
+
+def reference_steps(
+    t: ArrayLike,
+    ref: ArrayLike,
+    active: ArrayLike,
+    y: ArrayLike,
+    band: float,
+    tol: float = 1e-6,
+) -> list[dict[str, Any]]:
+    """The steps of a reference while ``active`` (bool per row): each change of ``ref``
+    (a jump or a ramp) to a new constant value farther than ``band`` from where it
+    started, with :func:`step_response` of ``y`` from the change until the next one."""
+    tt, rr, yy = _arr(t), _arr(ref), _arr(y)
+    act = np.asarray(active, dtype=bool)
+    if tt.size < 2:
+        return []
+    moving = np.zeros(tt.size, dtype=bool)
+    moving[1:] = (np.abs(np.diff(rr)) > tol) & act[1:] & act[:-1]
+    steps = []
+    k = 1
+    n = tt.size
+    while k < n:
+        if not moving[k]:
+            k += 1
+            continue
+        a = k
+        while k < n and moving[k]:
+            k += 1
+        start, target = float(rr[a - 1]), float(rr[k - 1])
+        nxt = k
+        while nxt < n and not moving[nxt] and act[nxt]:
+            nxt += 1
+        if abs(target - start) > band:
+            resp = step_response(tt[a:nxt], yy[a:nxt], start, target, band)
+            steps.append(
+                {
+                    "t_s": _opt(float(tt[a])),
+                    "from": start,
+                    "to": target,
+                    "reference_moves_for_s": _opt(float(tt[k - 1] - tt[a])),
+                    **resp,
+                }
+            )
+        k = max(k, nxt)
+    return steps
+
+
+def hold_rows(
+    t: ArrayLike, ref: ArrayLike, mode: ArrayLike, y: ArrayLike, band: float, tol: float = 1e-6
+) -> tuple[NDArray[np.bool_], int]:
+    """Rows where the robot holds a position: BALANCE mode with a constant reference,
+    from the time ``y`` has settled within ``band`` of it to the end of that stretch.
+    Returns the mask and the number of stretches that never settled."""
+    tt, rr, yy = _arr(t), _arr(ref), _arr(y)
+    md = np.asarray(mode).astype(np.int64)
+    mask = np.zeros(tt.size, dtype=bool)
+    unsettled = 0
+    key = np.where(md == int(BalanceMode.BALANCE), np.round(rr / max(tol, 1e-12)), np.nan)
+    for a, b in runs_of(np.nan_to_num(key, nan=-1e300)):
+        if md[a] != int(BalanceMode.BALANCE) or b - a < 2:
+            continue
+        st = settling_time(tt[a:b], yy[a:b], float(rr[a]), band)
+        if st is None:
+            unsettled += 1
+            continue
+        mask[a:b] = tt[a:b] >= tt[a] + st
+    return mask, unsettled

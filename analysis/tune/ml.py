@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from analysis.replay import FilterLog, negative_log_likelihood
 
 _H: Final = 1e-3
+_SCAN: Final = 25
 #: The KF_ parameters' ranges (sim_robot.params): the answer must be settable.
 BOUNDS: Final = np.array([[1e-9, 10.0], [1e-9, 10.0], [1e-9, 100.0]])
 
@@ -94,25 +95,44 @@ def maximise_likelihood(
         g = np.array([(f[1 + 2 * i] - f[2 + 2 * i]) / (2 * _H) for i in range(3)])
         return float(f[0]), g
 
-    lo, hi = np.log(BOUNDS[:, 0]), np.log(BOUNDS[:, 1])
-    x0 = np.clip(np.log(np.asarray(start, dtype=np.float64)), lo + 2 * _H, hi - 2 * _H)
-    bounds = [(float(a) + 2 * _H, float(b) - 2 * _H) for a, b in zip(lo, hi, strict=True)]
-    res = minimize(
-        fun,
-        x0,
-        jac=True,
-        method="L-BFGS-B",
-        bounds=bounds,
-        options={"maxiter": max_iterations, "ftol": 1e-12, "gtol": 1e-3},
-    )
-    x = np.asarray(res.x, dtype=np.float64)
+    lo, hi = np.log(BOUNDS[:, 0]) + 2 * _H, np.log(BOUNDS[:, 1]) - 2 * _H
+    x = np.clip(np.log(np.asarray(start, dtype=np.float64)), lo, hi)
+    bounds = list(zip(lo.tolist(), hi.tolist(), strict=True))
+    fx = math.inf
+    converged = False
+    # Along a flat direction the gradient vanishes far from the optimum and L-BFGS stops
+    # there: after each descent, scan every parameter over its whole range (one batch)
+    # and descend again from a better point if there is one.
+    for _ in range(4):
+        res = minimize(
+            fun,
+            x,
+            jac=True,
+            method="L-BFGS-B",
+            bounds=bounds,
+            options={"maxiter": max_iterations, "ftol": 1e-12, "gtol": 1e-4},
+        )
+        x, fx = np.asarray(res.x, dtype=np.float64), float(res.fun)
+        converged = bool(res.success)
+        pts = []
+        for i in range(3):
+            for v in np.linspace(lo[i], hi[i], _SCAN):
+                e = x.copy()
+                e[i] = v
+                pts.append(e)
+        f = nll_at(fl, use, np.asarray(pts))
+        evals += len(pts)
+        k = int(np.nanargmin(f))
+        if not f[k] < fx - 1e-3:
+            break
+        x = np.asarray(pts[k])
     hess = hessian(fl, use, x)
     evals += 25
     return MlResult(
         params=(math.exp(x[0]), math.exp(x[1]), math.exp(x[2])),
-        nll=float(res.fun),
+        nll=fx,
         hessian=hess,
         samples=int(np.count_nonzero(use)),
         evaluations=evals,
-        converged=bool(res.success) or float(np.max(np.abs(res.jac))) < 1.0,
+        converged=converged,
     )

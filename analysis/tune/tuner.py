@@ -127,10 +127,16 @@ def surface(
 ) -> Surface:
     """The likelihood around ``at``: a (q_bias, R) grid and a q_angle line (decades)."""
     qa, qb, r = at
-    gb = qb * np.logspace(-span, span, n)
-    gr = r * np.logspace(-span, span, n)
+
+    def axis(v: float, i: int, decades: float, count: int) -> NDArray[np.float64]:
+        lo = max(float(BOUNDS[i, 0]), v * 10.0**-decades)
+        hi = min(float(BOUNDS[i, 1]), v * 10.0**decades)
+        return np.logspace(np.log10(lo), np.log10(hi), count)
+
+    gb = axis(qb, 1, span, n)
+    gr = axis(r, 2, span, n)
     bb, rr = np.meshgrid(gb, gr, indexing="ij")
-    ga = qa * np.logspace(-3.0, 3.0, 2 * n - 1)
+    ga = axis(qa, 0, 3.0, 2 * n - 1)
     logp = np.log(
         np.concatenate(
             [
@@ -192,8 +198,8 @@ def tune(
     base = fold(fl)
     gain = steady_gain(fl.dt_s, *logged)
     start = als(base["innovation"], use & np.isfinite(base["innovation"]), run, fl.dt_s, gain)
-    # ALS may put a parameter at zero; the likelihood needs a positive start.
-    x0 = tuple(max(v, _FLOOR, 1e-3 * p) for v, p in zip(start.params, logged, strict=True))
+    # ALS may put a parameter at zero (it cannot see it): start that one where it was.
+    x0 = tuple(v if v > _FLOOR else p for v, p in zip(start.params, logged, strict=True))
     evaluations = 1
     if method == "als":
         params = (x0[0], x0[1], x0[2])

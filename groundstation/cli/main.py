@@ -12,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from groundstation.cli import log as log_cli
 from groundstation.cli import sim as sim_cli
 from groundstation.cli.context import DEFAULT_CONNECT, Options
 from groundstation.errors import report_errors
@@ -24,6 +25,7 @@ app = typer.Typer(
     add_completion=False,
 )
 app.add_typer(sim_cli.app, name="sim")
+app.add_typer(log_cli.app, name="log")
 
 
 @app.callback()

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.errors import AnalysisError
+from analysis.plots.save import save
 
 Table = Mapping[str, np.ndarray]
 
@@ -52,6 +53,4 @@ def pitch_position_figure(
         ax.legend(loc="best", fontsize=8)
     if title:
         ax_pitch.set_title(title)
-    path = Path(out)
-    fig.savefig(path, dpi=100)
-    return path
+    return save(fig, out)

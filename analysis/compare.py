@@ -1,0 +1,117 @@
+"""`log compare`: several runs (or re-filterings of one) side by side.
+
+Each log becomes a :class:`Run`: pitch and position against robot time (the plant's
+truth where the log has it, else the estimate), the references, and the re-filtered
+pitch when the log is the output of `log refilter`. Time is counted from when the
+motors engaged, so runs started at different moments line up. The table is the
+:func:`analysis.metrics.control_metrics` of each run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from analysis.errors import BadValueError
+from analysis.load import Log, load_log
+from analysis.metrics import control_metrics
+from analysis.refilter import SCHEMA_NAME
+from protocol.messages import StateFlags
+
+MESSAGES = ("BALANCE_STATE", "BALANCE_TRUTH", SCHEMA_NAME)
+
+
+@dataclass
+class Run:
+    """One log's signals for an overlay; arrays of shape (n,), SI (rad, m)."""
+
+    label: str
+    time_s: NDArray[np.float64]
+    pitch: NDArray[np.float64]
+    pitch_is_truth: bool
+    x: NDArray[np.float64]
+    x_is_truth: bool
+    x_ref: NDArray[np.float64]
+    t0_s: float
+    refiltered: NDArray[np.float64] | None
+    metrics: dict[str, Any]
+
+
+def run_of(log: Log, label: str | None = None) -> Run:
+    """The overlay signals of a loaded log (its BALANCE_STATE is required)."""
+    state = log.table("BALANCE_STATE")
+    c = state.columns
+    t_us = np.asarray(c["time_usec"], dtype=np.int64)
+    pitch, x = np.asarray(c["pitch"], dtype=float), np.asarray(c["x"], dtype=float)
+    truth_p = truth_x = False
+    truth = log.tables.get("BALANCE_TRUTH")
+    if truth is not None and len(truth):
+        tt = np.asarray(truth.columns["time_usec"], dtype=np.int64)
+        idx = np.clip(np.searchsorted(tt, t_us), 0, tt.size - 1)
+        if np.all(tt[idx] == t_us):
+            pitch, x = truth.columns["theta"][idx], truth.columns["x"][idx]
+            truth_p = truth_x = True
+    on = np.flatnonzero((np.asarray(c["flags"], dtype=np.int64) & int(StateFlags.MOTORS_ON)) != 0)
+    t = t_us * 1e-6
+    t0 = float(t[on[0]]) if on.size else float(t[0])
+    ref = None
+    est = log.tables.get(SCHEMA_NAME)
+    if est is not None and len(est) == len(state):
+        ref = np.asarray(est.columns["pitch"], dtype=float)
+    name = label or Path(log.path).name
+    scen = log.info.get("scenario")
+    if label is None and scen:
+        name = f"{name} ({scen})"
+    return Run(
+        label=name,
+        time_s=t,
+        pitch=np.asarray(pitch, dtype=float),
+        pitch_is_truth=truth_p,
+        x=np.asarray(x, dtype=float),
+        x_is_truth=truth_x,
+        x_ref=np.asarray(c["x_ref"], dtype=float),
+        t0_s=t0,
+        refiltered=ref,
+        metrics=control_metrics(log.telemetry(), log.params),
+    )
+
+
+def compare(paths: Sequence[str | Path]) -> list[Run]:
+    """The runs of several logs, in the order given (at least one)."""
+    if not paths:
+        raise BadValueError("give at least one log to compare")
+    return [run_of(load_log(p, MESSAGES)) for p in paths]
+
+
+COLUMNS = (
+    ("pitch_settling_s", "pitch settles [s]"),
+    ("position_settling_s", "position settles [s]"),
+    ("max_abs_pitch_deg", "max |pitch| [deg]"),
+    ("rms_pitch_deg", "RMS pitch [deg]"),
+    ("max_abs_position_error_m", "max pos. error [m]"),
+    ("peak_torque_nm", "peak torque [N m]"),
+    ("fell", "fell"),
+)
+
+
+def table_rows(runs: Sequence[Run]) -> list[list[str]]:
+    """The comparison as text cells: a header and one row per run."""
+    rows = [["log", *[label for _k, label in COLUMNS]]]
+    for r in runs:
+        cells = [r.label]
+        for key, _label in COLUMNS:
+            v = r.metrics.get(key)
+            if isinstance(v, bool):
+                cells.append("yes" if v else "no")
+            elif isinstance(v, float) and math.isfinite(v):
+                cells.append(f"{v:.4g}")
+            else:
+                cells.append("-")
+        rows.append(cells)
+    return rows

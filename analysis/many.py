@@ -1,0 +1,216 @@
+"""Many logs at once on Dask: `log summary DIR` and `log tune DIR`.
+
+One task per log file, each a plain function of its path that returns one flat row
+(:func:`summary_row`, :func:`tune_row`), so a log that cannot be read becomes a row with
+its ``error`` instead of stopping the fleet's table. By default the tasks run on a
+``distributed.LocalCluster`` of worker processes on this machine (one per core, one
+thread each: the kernels are compiled and hold no GIL, but the decoding around them
+does); ``scheduler="tcp://HOST:PORT"`` sends the same tasks to a running Dask cluster,
+whose workers must have this package installed and see the same paths.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any, Final
+
+from analysis.errors import AnalysisError, BadValueError
+from analysis.outputs import atomic_output
+
+SUMMARY_COLUMNS: Final = (
+    "log",
+    "source",
+    "scenario",
+    "duration_s",
+    "segments",
+    "samples_lost",
+    "loss_percent",
+    "robot_restarts",
+    "falls",
+    "fell",
+    "pitch_settling_s",
+    "position_settling_s",
+    "max_abs_pitch_deg",
+    "holding_rms_pitch_error_deg",
+    "holding_rms_position_error_m",
+    "peak_torque_nm",
+    "saturated_fraction",
+    "error",
+)
+TUNE_COLUMNS: Final = (
+    "log",
+    "method",
+    "samples",
+    "KF_Q_ANGLE",
+    "KF_Q_BIAS",
+    "KF_R",
+    "KF_Q_ANGLE_identifiable",
+    "KF_Q_BIAS_identifiable",
+    "KF_R_identifiable",
+    "nis_mean",
+    "nis_consistent",
+    "ljung_box_p",
+    "rmse_logged_deg",
+    "rmse_tuned_deg",
+    "error",
+)
+
+
+def log_files(folder: str | Path) -> list[Path]:
+    """The MCAP logs under ``folder`` (recursively), sorted; BadValueError when none."""
+    root = Path(folder)
+    if not root.is_dir():
+        raise BadValueError(f"{root}: no such folder")
+    files = sorted(p for p in root.rglob("*.mcap") if p.is_file() and not p.name.startswith("."))
+    if not files:
+        raise BadValueError(f"{root}: no .mcap logs in this folder")
+    return files
+
+
+def _blank(columns: Sequence[str], path: str | Path) -> dict[str, Any]:
+    row: dict[str, Any] = dict.fromkeys(columns)
+    row["log"] = str(path)
+    return row
+
+
+def summary_row(path: str | Path) -> dict[str, Any]:
+    """One log's summary as a flat row of SUMMARY_COLUMNS."""
+    from analysis.summary import summarise
+
+    row = _blank(SUMMARY_COLUMNS, path)
+    try:
+        s = summarise(path)
+    except AnalysisError as exc:
+        row["error"] = str(exc)
+        return row
+    tq = s["telemetry"]
+    bs = tq.get("balance_state", {})
+    run = s.get("run", {})
+    row.update(
+        source=s.get("source"),
+        scenario=s.get("scenario"),
+        duration_s=tq.get("duration_s"),
+        segments=bs.get("segments"),
+        samples_lost=bs.get("samples_lost"),
+        loss_percent=bs.get("loss_percent"),
+        robot_restarts=bs.get("robot_restarts"),
+        falls=s.get("falls", {}).get("count"),
+        fell=run.get("fell"),
+        pitch_settling_s=run.get("pitch_settling_s"),
+        position_settling_s=run.get("position_settling_s"),
+        max_abs_pitch_deg=run.get("max_abs_pitch_deg"),
+        holding_rms_pitch_error_deg=s.get("holding", {}).get("rms_pitch_error_deg"),
+        holding_rms_position_error_m=s.get("holding", {}).get("rms_position_error_m"),
+        peak_torque_nm=run.get("peak_torque_nm"),
+        saturated_fraction=run.get("saturated_fraction"),
+    )
+    return row
+
+
+def tune_row(path: str | Path, method: str = "ml") -> dict[str, Any]:
+    """One log's tuning as a flat row of TUNE_COLUMNS."""
+    from analysis.tune import tune
+
+    row = _blank(TUNE_COLUMNS, path)
+    row["method"] = method
+    try:
+        r = tune(path, method, with_surface=False)
+    except AnalysisError as exc:
+        row["error"] = str(exc)
+        return row
+    row["samples"] = r.samples
+    for iv in r.intervals:
+        row[iv.name] = iv.value
+        row[f"{iv.name}_identifiable"] = iv.identifiable
+    row.update(
+        nis_mean=r.nis.mean,
+        nis_consistent=r.nis.consistent,
+        ljung_box_p=r.whiteness.p_value,
+        rmse_logged_deg=r.rmse_deg.get("logged"),
+        rmse_tuned_deg=r.rmse_deg.get("tuned"),
+    )
+    return row
+
+
+def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
+    """A Dask client and the local cluster it owns (None with ``scheduler``)."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        if not scheduler.startswith(("tcp://", "tls://", "inproc://")):
+            raise BadValueError(f"scheduler {scheduler!r}: give it as tcp://HOST:PORT")
+        try:
+            return Client(scheduler, timeout="5s"), None
+        except (OSError, TimeoutError) as exc:
+            raise BadValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+    n = workers or os.cpu_count() or 1
+    with dask.config.set({"distributed.worker.daemon": False, "logging.distributed": "error"}):
+        cluster = LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
+        )
+    return Client(cluster), cluster
+
+
+def run_many(
+    fn: Callable[[Path], dict[str, Any]],
+    paths: Sequence[Path],
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[dict[str, Any]]:
+    """``fn`` of every path on Dask; rows in the order of ``paths``."""
+    from distributed import as_completed
+
+    client, cluster = _client(scheduler, workers)
+    try:
+        futures = client.map(fn, list(paths), pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        rows: list[dict[str, Any] | None] = [None] * len(futures)
+        done = 0
+        for fut in as_completed(futures):
+            rows[index[fut.key]] = fut.result()
+            done += 1
+            if progress is not None:
+                progress(done, len(futures))
+        return [r for r in rows if r is not None]
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def summarise_many(folder: str | Path, **kw: Any) -> list[dict[str, Any]]:
+    """summary_row of every log under ``folder`` (see :func:`run_many`)."""
+    return run_many(summary_row, log_files(folder), **kw)
+
+
+def tune_many(folder: str | Path, method: str = "ml", **kw: Any) -> list[dict[str, Any]]:
+    """tune_row of every log under ``folder`` (see :func:`run_many`)."""
+    from analysis.tune.tuner import METHODS
+
+    if method not in METHODS:
+        raise BadValueError(f"unknown tuning method {method!r}; methods: {', '.join(METHODS)}")
+    return run_many(partial(tune_row, method=method), log_files(folder), **kw)
+
+
+def write_parquet(rows: Sequence[dict[str, Any]], columns: Sequence[str], out: str | Path) -> Path:
+    """The rows as one Parquet table at ``out`` (columns in the order given)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    data = {c: [_plain(r.get(c)) for r in rows] for c in columns}
+    with atomic_output(out) as tmp:
+        pq.write_table(pa.table(data), tmp)
+    return Path(out)
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v

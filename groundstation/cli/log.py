@@ -1,0 +1,426 @@
+"""``groundstation log``: the analysis of recorded logs.
+
+Each command is a thin shell over the analysis package; long work shows a progress bar
+on stderr (a terminal only), so ``--json`` output on stdout stays clean. ``log view``
+and ``log compare --rerun`` come with the Rerun viewer support.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+from collections.abc import Callable, Iterator
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from groundstation.errors import report_errors
+
+app = typer.Typer(help="Analyse logs: info, summary, re-filtering, tuning, figures, export.", no_args_is_help=True)
+
+Progress = Callable[[int, int], None]
+
+
+@contextlib.contextmanager
+def progress_bar(description: str) -> Iterator[Progress]:
+    """A rich progress bar on stderr while the block runs; update(done, total)."""
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
+
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TaskProgressColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=True,
+        disable=not console.is_terminal,
+    ) as bar:
+        task = bar.add_task(description, total=None)
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update
+
+
+def _echo_json(data: Any) -> None:
+    typer.echo(json.dumps(data, indent=2, default=_json_default, allow_nan=False))
+
+
+def _json_default(v: Any) -> Any:
+    if hasattr(v, "item"):
+        return v.item()
+    if isinstance(v, Path):
+        return str(v)
+    raise TypeError(f"not JSON: {type(v).__name__}")
+
+
+def _clean(v: Any) -> Any:
+    """NaN and infinities as null, for strict JSON."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {k: _clean(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [_clean(x) for x in v]
+    return v
+
+
+def _table(rows: list[list[str]]) -> list[str]:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
+
+
+JsonOption = Annotated[bool, typer.Option("--json", help="Print as JSON.")]
+
+
+# ---------------------------------------------------------------- info
+@app.command("info")
+@report_errors
+def info(
+    file: Annotated[Path, typer.Argument(help="An MCAP log.")],
+    as_json: JsonOption = False,
+) -> None:
+    """Channels, counts, rates, duration, gaps, segments, parameters and source of a log."""
+    from analysis.info import describe, log_info
+
+    with progress_bar(f"reading {file.name}") as bar:
+        data = log_info(file, progress=bar)
+    if as_json:
+        _echo_json(_clean(data))
+    else:
+        for line in describe(data):
+            typer.echo(line)
+
+
+# ---------------------------------------------------------------- summary
+@app.command("summary")
+@report_errors
+def summary(
+    path: Annotated[Path, typer.Argument(help="An MCAP log, or a folder of them.")],
+    as_json: JsonOption = False,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="With a folder: the table's Parquet file.")
+    ] = None,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="With a folder: a Dask scheduler, tcp://HOST:PORT.")
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option("--workers", min=1, help="With a folder: local worker processes.")
+    ] = None,
+) -> None:
+    """Settling times, overshoot, errors while holding, torque use, falls, modes, loss.
+
+    With a folder: one row per log, on Dask (local worker processes unless --scheduler),
+    printed as a table and written as Parquet (--out, default DIR/summary.parquet)."""
+    if path.is_dir():
+        from analysis.many import SUMMARY_COLUMNS, summarise_many
+
+        _many(path, summarise_many, SUMMARY_COLUMNS, out or path / "summary.parquet", as_json, scheduler, workers, {})
+        return
+    from analysis.summary import describe, summarise
+
+    with progress_bar(f"reading {path.name}") as bar:
+        data = summarise(path, progress=bar)
+    if as_json:
+        _echo_json(_clean(data))
+    else:
+        for line in describe(data):
+            typer.echo(line)
+
+
+_SHOWN = {
+    "summary": ("log", "duration_s", "loss_percent", "falls", "pitch_settling_s", "position_settling_s", "max_abs_pitch_deg", "peak_torque_nm", "error"),
+    "tune": ("log", "samples", "KF_Q_ANGLE", "KF_Q_BIAS", "KF_R", "nis_mean", "rmse_logged_deg", "rmse_tuned_deg", "error"),
+}
+
+
+def _many(
+    folder: Path,
+    run: Callable[..., list[dict[str, Any]]],
+    columns: tuple[str, ...],
+    out: Path,
+    as_json: bool,
+    scheduler: str | None,
+    workers: int | None,
+    extra: dict[str, Any],
+) -> None:
+    from analysis.many import log_files, write_parquet
+    from analysis.outputs import check_folder
+
+    check_folder(out)
+    files = log_files(folder)
+    with progress_bar(f"{len(files)} logs on Dask") as bar:
+        rows = run(folder, scheduler=scheduler, workers=workers, progress=bar, **extra)
+    write_parquet(rows, columns, out)
+    if as_json:
+        _echo_json(_clean(rows))
+        return
+    kind = "tune" if "KF_R" in columns else "summary"
+    shown = _SHOWN[kind]
+    cells = [list(shown)]
+    for r in rows:
+        row = []
+        for c in shown:
+            v = r.get(c)
+            if c == "log":
+                v = str(Path(str(v)).relative_to(folder)) if str(v).startswith(str(folder)) else v
+            row.append("-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v)))
+        cells.append(row)
+    for line in _table(cells):
+        typer.echo(line)
+    typer.echo(f"{len(rows)} logs; table written to {out}")
+
+
+# ---------------------------------------------------------------- refilter
+class KfComp(StrEnum):
+    off = "0"
+    on = "1"
+
+
+@app.command("refilter")
+@report_errors
+def refilter(
+    file: Annotated[Path, typer.Argument(help="An MCAP log with BALANCE_STATE.")],
+    q_angle: Annotated[float | None, typer.Option("--q-angle", help="KF_Q_ANGLE, deg^2/s (default: as logged).")] = None,
+    q_bias: Annotated[float | None, typer.Option("--q-bias", help="KF_Q_BIAS, deg^2/s^3 (default: as logged).")] = None,
+    r: Annotated[float | None, typer.Option("--r", help="KF_R, deg^2 (default: as logged).")] = None,
+    kf_comp: Annotated[
+        KfComp | None, typer.Option("--kf-comp", help="Acceleration compensation 0 or 1 (needs BALANCE_SENSORS).")
+    ] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Write the log with the re-filtered estimate (MCAP).")] = None,
+    plot: Annotated[Path | None, typer.Option("--plot", help="Logged, re-filtered and true pitch (PNG).")] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Re-run the robot's Kalman filter on the logged sensor inputs.
+
+    First the replay with the logged parameters (it must reproduce the logged estimate),
+    then with the new Q, R (and KF_COMP): the error against truth where the log has it."""
+    from analysis.load import load_log
+    from analysis.outputs import check_folder
+    from analysis.plots.save import check_figure
+    from analysis.refilter import LOG_MESSAGES, check_noise, refilter as run, write_refiltered
+
+    for name, value in (("--q-angle", q_angle), ("--q-bias", q_bias), ("--r", r)):
+        check_noise(name, value)
+    if out is not None:
+        check_folder(out)
+        if out.resolve() == file.resolve():
+            from analysis.errors import BadValueError
+
+            raise BadValueError(f"write the re-filtered log to a new file, not over {file}")
+    if plot is not None:
+        check_figure(plot)
+    with progress_bar(f"reading {file.name}") as bar:
+        log = load_log(file, LOG_MESSAGES, progress=bar)
+    result = run(log, q_angle=q_angle, q_bias=q_bias, r=r, kf_comp=None if kf_comp is None else int(kf_comp.value))
+    written = []
+    if out is not None:
+        with progress_bar(f"writing {out.name}") as bar:
+            written.append(write_refiltered(result, out, progress=bar))
+    if plot is not None:
+        from analysis.plots import refilter_figure
+
+        written.append(refilter_figure(result, plot))
+    data = result.summary()
+    data["written"] = [str(p) for p in written]
+    if as_json:
+        _echo_json(_clean(data))
+        return
+    rp = result.replay
+    typer.echo(
+        f"{file}: {data['samples']} samples in {data['segments']} segments;"
+        f" replay with the logged parameters: max pitch difference {rp.max_pitch_diff_rad:.2g} rad"
+        f" ({'exact' if rp.exact else 'NOT exact'}; {rp.unexplained_restarts} unexplained restarts)"
+    )
+    old, new = result.logged, result.new
+    typer.echo(
+        f"logged:      KF_Q_ANGLE {old.q_angle:.4g}  KF_Q_BIAS {old.q_bias:.4g}  KF_R {old.r:.4g}  KF_COMP {old.kf_comp}"
+    )
+    typer.echo(
+        f"re-filtered: KF_Q_ANGLE {new.q_angle:.4g}  KF_Q_BIAS {new.q_bias:.4g}  KF_R {new.r:.4g}  KF_COMP {new.kf_comp}"
+    )
+    if result.rmse_deg:
+        typer.echo(
+            f"pitch RMSE against truth: logged {result.rmse_deg['logged']:.4f} deg,"
+            f" re-filtered {result.rmse_deg['refiltered']:.4f} deg"
+        )
+    else:
+        typer.echo(f"no BALANCE_TRUTH in the log; largest change of the estimate {data['max_pitch_change_deg']:.4f} deg")
+    for p in written:
+        typer.echo(f"wrote {p}")
+
+
+# ---------------------------------------------------------------- tune
+class Method(StrEnum):
+    ml = "ml"
+    als = "als"
+    grid = "grid"
+
+
+@app.command("tune")
+@report_errors
+def tune(
+    path: Annotated[Path, typer.Argument(help="An MCAP log, or a folder of them.")],
+    method: Annotated[Method, typer.Option("--method", help="ml (default), als or grid.")] = Method.ml,
+    as_json: JsonOption = False,
+    plot: Annotated[Path | None, typer.Option("--plot", help="The likelihood surface (PNG).")] = None,
+    parm: Annotated[Path | None, typer.Option("--parm", help="Write the answer as a .parm file.")] = None,
+    out: Annotated[Path | None, typer.Option("--out", help="With a folder: the table's Parquet file.")] = None,
+    scheduler: Annotated[str | None, typer.Option("--scheduler", help="With a folder: a Dask scheduler, tcp://HOST:PORT.")] = None,
+    workers: Annotated[int | None, typer.Option("--workers", min=1, help="With a folder: local worker processes.")] = None,
+) -> None:
+    """Estimate the filter's Q and R from a log: NIS, whiteness, error against truth.
+
+    Prints the report card and the `param set` lines; --parm writes a .parm file for
+    `param load` or MAVProxy. With a folder: one row per log on Dask, as for summary."""
+    if path.is_dir():
+        from analysis.many import TUNE_COLUMNS, tune_many
+
+        _many(path, tune_many, TUNE_COLUMNS, out or path / "tune.parquet", as_json, scheduler, workers, {"method": method.value})
+        return
+    from analysis.load import load_log
+    from analysis.outputs import atomic_output, check_folder
+    from analysis.plots.save import check_figure
+    from analysis.refilter import LOG_MESSAGES
+    from analysis.tune import describe, tune as run
+    from analysis.tune.report import param_set_lines
+
+    if plot is not None:
+        check_figure(plot)
+    if parm is not None:
+        check_folder(parm)
+    with progress_bar(f"reading {path.name}") as bar:
+        log = load_log(path, LOG_MESSAGES, progress=bar)
+    result = run(log, method.value, with_surface=plot is not None)
+    written = []
+    if plot is not None:
+        from analysis.plots import tuning_figure
+
+        written.append(tuning_figure(result, plot))
+    if parm is not None:
+        with atomic_output(parm) as tmp:
+            tmp.write_text(result.parm())
+        written.append(parm)
+    if as_json:
+        data = result.as_dict()
+        data["parm"] = result.parm()
+        data["written"] = [str(p) for p in written]
+        _echo_json(_clean(data))
+        return
+    for line in describe(result):
+        typer.echo(line)
+    typer.echo("to use it:")
+    for line in param_set_lines(result.values):
+        typer.echo(f"  {line}")
+    for p in written:
+        typer.echo(f"wrote {p}")
+
+
+# ---------------------------------------------------------------- compare, plot
+@app.command("compare")
+@report_errors
+def compare(
+    files: Annotated[list[Path], typer.Argument(help="MCAP logs (runs or re-filtered logs).")],
+    plot: Annotated[Path | None, typer.Option("--plot", help="Overlay of pitch and position (PNG).")] = None,
+    as_json: JsonOption = False,
+) -> None:
+    """Overlay runs or re-filterings: a table of their metrics, and a figure."""
+    from analysis.compare import compare as run, table_rows
+    from analysis.plots.save import check_figure
+
+    if plot is not None:
+        check_figure(plot)
+    runs = run(files)
+    if plot is not None:
+        from analysis.plots import compare_figure
+
+        compare_figure(runs, plot, title=f"{len(runs)} runs")
+    if as_json:
+        _echo_json(_clean([{"log": str(f), "label": r.label, **r.metrics} for f, r in zip(files, runs, strict=True)]))
+        return
+    for line in _table(table_rows(runs)):
+        typer.echo(line)
+    if plot is not None:
+        typer.echo(f"wrote {plot}")
+
+
+@app.command("plot")
+@report_errors
+def plot(
+    file: Annotated[Path, typer.Argument(help="An MCAP log.")],
+    out: Annotated[Path | None, typer.Option("--out", help="The figure (PNG); default FILE.png.")] = None,
+) -> None:
+    """The paper's figure of a log: pitch (deg) above, position (m) below."""
+    from analysis.load import load_log
+    from analysis.plots import pitch_position_figure
+    from analysis.plots.save import check_figure
+
+    target = out or file.with_suffix(".png")
+    check_figure(target)
+    with progress_bar(f"reading {file.name}") as bar:
+        log = load_log(file, ("BALANCE_STATE", "BALANCE_TRUTH"), progress=bar)
+    log.table("BALANCE_STATE")
+    title = Path(file).name + (f": {log.info['scenario']}" if log.info.get("scenario") else "")
+    pitch_position_figure(log.telemetry(), target, title=title)
+    typer.echo(f"wrote {target}")
+
+
+# ---------------------------------------------------------------- export, import, recover
+class Format(StrEnum):
+    csv = "csv"
+    parquet = "parquet"
+
+
+@app.command("export")
+@report_errors
+def export(
+    file: Annotated[Path, typer.Argument(help="An MCAP log.")],
+    fmt: Annotated[Format, typer.Option("--format", help="csv or parquet.")],
+    out: Annotated[Path, typer.Option("--out", help="Folder for one file per message type.")],
+    messages: Annotated[
+        list[str] | None, typer.Option("--message", help="Only this message type (repeatable).")
+    ] = None,
+) -> None:
+    """Columnar export: a table per message type (OUT/<MESSAGE>.csv or .parquet)."""
+    from analysis.export import export_log
+
+    written = export_log(file, fmt.value, out, messages or None)
+    for p in written:
+        typer.echo(f"wrote {p}")
+
+
+@app.command("import-tlog")
+@report_errors
+def import_tlog(
+    file: Annotated[Path, typer.Argument(help="A MAVProxy / QGroundControl .tlog.")],
+    out: Annotated[Path, typer.Option("--out", help="The MCAP log to write.")],
+) -> None:
+    """Convert a MAVProxy tlog into the project's MCAP layout (clock unix, raw frames)."""
+    from analysis.tlog import import_tlog as run
+
+    with progress_bar(f"importing {file.name}") as bar:
+        done = run(file, out, progress=bar)
+    typer.echo(
+        f"{done.source}: {done.messages} messages ({done.skipped} skipped), {done.params} parameters -> {done.out}"
+    )
+
+
+@app.command("recover")
+@report_errors
+def recover(
+    file: Annotated[Path, typer.Argument(help="A crashed or damaged MCAP recording.")],
+    out: Annotated[Path, typer.Option("--out", help="Where to write the repaired log.")],
+) -> None:
+    """Rewrite a crashed recording whole: every complete chunk, a fresh summary."""
+    from analysis.recover import recover as run
+
+    done = run(file, out)
+    typer.echo(done.describe())
+    for p in done.problems:
+        typer.echo(f"  {p}")
