@@ -217,7 +217,8 @@ def refilter(
 def _schema() -> bytes:
     props: dict[str, Any] = {"time_usec": {"type": "integer", "description": "us since boot"}}
     for name, unit, desc in FIELDS:
-        props[name] = {"type": ["number", "null"], "description": f"{desc}, unit {unit}"}
+        # The description names the type first, as the dialect's schemas do (float32).
+        props[name] = {"type": ["number", "null"], "description": f"float, unit {unit}: {desc}"}
     return json.dumps(
         {
             "title": SCHEMA_NAME,
@@ -229,22 +230,25 @@ def _schema() -> bytes:
 
 
 def encode_rows(result: Refiltering) -> list[bytes]:
-    """The re-filtered estimate as JSON messages, one per BALANCE_STATE row."""
+    """The re-filtered estimate as JSON messages, one per BALANCE_STATE row, in the
+    log's own number format: float32 values with 9 significant digits (exact), NaN as
+    null."""
     e = result.estimate
     cols = [e["pitch"], e["bias"], e["P00"], e["P01"], e["P11"], e["innovation"], e["S"], result.z]
-    template = '{"time_usec":%d,' + ",".join(f'"{n}":%s' for n, _u, _d in FIELDS) + "}"
-    stacked = np.vstack(cols)
+    stacked = np.vstack(cols).astype(np.float32)
     finite = np.isfinite(stacked).all(axis=0)
-    rows = list(zip(result.time_us.tolist(), *[c.tolist() for c in cols], strict=True))
-    fast = template.replace("%s", "%r")
+    names = [n for n, _u, _d in FIELDS]
+    fast = '{"time_usec":%d,' + ",".join(f'"{n}":%.9g' for n in names) + "}"
+    slow = '{"time_usec":%d,' + ",".join(f'"{n}":%s' for n in names) + "}"
+    rows = zip(result.time_us.tolist(), *stacked.astype(np.float64).tolist(), strict=True)
     out: list[bytes] = []
     append = out.append
     for row, ok in zip(rows, finite.tolist(), strict=True):
         if ok:
             append((fast % row).encode())
         else:
-            vals = [("null" if not math.isfinite(v) else repr(v)) for v in row[1:]]
-            append((template % (row[0], *vals)).encode())
+            vals = ["null" if not math.isfinite(v) else "%.9g" % v for v in row[1:]]
+            append((slow % (row[0], *vals)).encode())
     return out
 
 

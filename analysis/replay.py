@@ -99,21 +99,35 @@ class FilterLog:
         return int(self.u.shape[0])
 
 
-def param_series(log: Log, table: Table, names: tuple[str, ...]) -> dict[str, NDArray[np.float64]]:
-    """Each parameter's value in force at every row of ``table``, shape (n,)."""
+def param_series(
+    log: Log, table: Table, names: tuple[str, ...], restarts: tuple[int, ...] = ()
+) -> dict[str, NDArray[np.float64]]:
+    """Each parameter's value in force at every row of ``table``, shape (n,).
+
+    A PARAM_VALUE applies from the first row after it in the file (by MCAP sequence,
+    or by log time when the writer left no sequence). At a robot restart (rows
+    ``restarts``) the values go back to those at the start of the log: a robot boots
+    with its stored parameters, which are what the log began with unless they were
+    saved in between."""
     n = len(table)
-    out = {name: np.full(n, log.params.get(name, _DEFAULTS.get(name, math.nan))) for name in names}
-    changes = [c for c in log.param_changes if c.name in out]
-    if not changes:
-        return out
+    start = {name: log.params.get(name, _DEFAULTS.get(name, math.nan)) for name in names}
+    out = {name: np.full(n, v) for name, v in start.items()}
     seq = table.sequence
     by_sequence = n > 1 and bool(np.all(seq[1:] > seq[:-1])) and int(seq[0]) > 0
-    for c in changes:
+    events: list[tuple[int, int, int, str, float]] = []
+    for c in log.param_changes:
+        if c.name not in out:
+            continue
         if by_sequence:
             at = int(np.searchsorted(seq, c.sequence, side="right"))
         else:
             at = int(np.searchsorted(table.log_time_ns, c.log_time_ns, side="left"))
-        out[c.name][at:] = c.value
+        events.append((at, 1, len(events), c.name, c.value))
+    for at in restarts:
+        events.extend((at, 0, 0, name, v) for name, v in start.items())
+    # At one row a restart comes first, then the changes logged after it, in file order.
+    for at, _prio, _order, name, value in sorted(events):
+        out[name][at:] = value
     return out
 
 
@@ -154,6 +168,7 @@ def filter_log(log: Log) -> FilterLog:
     rate = float(log.params.get("LOOP_RATE", 0.0) or 0.0)
     dt = 1.0 / rate if rate > 0 else period_us * 1e-6
     segs = find_segments(t, period_us)
+    restarts = tuple(sg.start for sg in segs if sg.begins_with == "restart")
     n = len(table)
     seed = np.vstack(
         [cols["pitch"], cols["gyro_bias"], cols["cov_angle"], cols["cov_angle_bias"], cols["cov_bias"]]
@@ -164,7 +179,7 @@ def filter_log(log: Log) -> FilterLog:
     s_var = np.asarray(cols["innovation_var"], dtype=np.float64)
     mode = np.asarray(cols["mode"], dtype=np.int64)
     flags = np.asarray(cols.get("flags", np.zeros(n, dtype=np.int64)), dtype=np.int64)
-    ps = param_series(log, table, FILTER_PARAMS)
+    ps = param_series(log, table, FILTER_PARAMS, restarts)
 
     action = np.zeros(n, dtype=np.int64)
     starts = segment_starts(segs, n)

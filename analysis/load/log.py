@@ -212,10 +212,12 @@ def _schema_fields(schema: SchemaRec | None) -> _Fields | None:
         types = spec.get("type", "") if isinstance(spec, dict) else ""
         types = types if isinstance(types, list) else [types]
         names.append(fname)
+        desc = str(spec.get("description", "")) if isinstance(spec, dict) else ""
         if "integer" in types:
             kinds.append(jc.K_INT)
         elif "number" in types:
-            kinds.append(jc.K_FLOAT64)
+            # The project's schemas name the MAVLink type first: "float, unit rad ...".
+            kinds.append(jc.K_FLOAT32 if desc.startswith("float") else jc.K_FLOAT64)
         else:
             kinds.append(jc.K_FLOAT64)
             fast = False

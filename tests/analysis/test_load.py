@@ -1,0 +1,126 @@
+"""The columnar loader against the protocol's reference reader, on real logs."""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+from analysis.errors import LogFileError
+from analysis.load import load_log
+from analysis.segments import find_segments
+from protocol.mcaplog import columns, read_log
+
+
+def test_columns_equal_the_reference_reader_as_float32(scenario_log) -> None:
+    log = load_log(scenario_log)
+    info, records = read_log(scenario_log)
+    assert log.info == info.info and log.params == info.params and not log.truncated
+    for name in ("BALANCE_STATE", "BALANCE_TRUTH", "BALANCE_SENSORS"):
+        ref = columns(records, name)
+        ours = log.tables[name].columns
+        assert set(ref) == set(ours)
+        for field, col in ref.items():
+            if col.dtype == np.float64:
+                # The JSON holds 9 significant digits of a float32: the loader gives the
+                # float32 itself, the reference the nearest double of the decimal.
+                assert np.array_equal(ours[field], col.astype(np.float32).astype(np.float64)), field
+            else:
+                assert np.array_equal(ours[field], col), field
+    assert [t.text for t in log.texts] == [
+        r.fields["text"] for r in records if r.name == "STATUSTEXT"
+    ]
+    state = log.tables["BALANCE_STATE"]
+    assert np.array_equal(state.robot_time_us * 1000, state.log_time_ns)  # boot clock
+
+
+def test_only_the_message_types_asked_for_are_decoded(scenario_log) -> None:
+    log = load_log(scenario_log, ["BALANCE_TRUTH"])
+    assert set(log.tables) == {"BALANCE_TRUTH", "STATUSTEXT"}
+    # The channels are listed with their counts all the same.
+    counts = {c.name: c.count for c in log.channels}
+    assert counts["BALANCE_STATE"] == len(log.tables["BALANCE_TRUTH"])
+
+
+def test_a_recording_has_receive_times_raw_frames_and_parameter_changes(recording) -> None:
+    log = load_log(recording.path)
+    info, records = read_log(recording.path)
+    assert log.clock == "unix" and log.raw_frames == info.raw_frames == len(records)
+    state = log.tables["BALANCE_STATE"]
+    assert np.all(np.diff(state.log_time_ns) >= 0)
+    assert any(c.name == "KF_R" and c.value == pytest.approx(0.2) for c in log.param_changes)
+
+
+def test_a_truncated_file_loads_its_whole_part(scenario_log, tmp_path) -> None:
+    full = load_log(scenario_log)
+    data = scenario_log.read_bytes()
+    # A writer killed mid-file: everything up to somewhere inside the last chunks.
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    part = load_log(cut)
+    assert part.truncated and part.params == full.params
+    n = len(part.tables["BALANCE_STATE"])
+    assert 0 < n < len(full.tables["BALANCE_STATE"])
+    for field, col in part.tables["BALANCE_STATE"].columns.items():
+        assert np.array_equal(col, full.tables["BALANCE_STATE"].columns[field][:n]), field
+    # It is exactly what the protocol's streaming reader recovers.
+    info, records = read_log(cut)
+    assert info.truncated and n == sum(1 for r in records if r.name == "BALANCE_STATE")
+
+
+def test_a_damaged_chunk_is_skipped_and_reported(scenario_log, tmp_path) -> None:
+    data = bytearray(scenario_log.read_bytes())
+    chunks = _chunk_offsets(bytes(data))
+    at, length = chunks[len(chunks) // 2]
+    mid = at + length // 2
+    data[mid : mid + 64] = bytes(64)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    log = load_log(bad)
+    full = load_log(scenario_log)
+    assert log.problems and "lost" in log.problems[0]
+    assert 0 < len(log.tables["BALANCE_STATE"]) < len(full.tables["BALANCE_STATE"])
+
+
+def _chunk_offsets(data: bytes) -> list[tuple[int, int]]:
+    """(offset, length) of every chunk record, walking the top-level records."""
+    out, at = [], 8
+    while at + 9 <= len(data):
+        op, length = data[at], int.from_bytes(data[at + 1 : at + 9], "little")
+        if op == 0x06:
+            out.append((at, 9 + length))
+        if op == 0x0F:
+            break
+        at += 9 + length
+    return out
+
+
+def test_not_an_mcap_file(tmp_path) -> None:
+    p = tmp_path / "x.mcap"
+    p.write_bytes(b"hello, not a log" * 10)
+    with pytest.raises(LogFileError, match="not an MCAP file"):
+        load_log(p)
+    with pytest.raises(LogFileError, match="no such file"):
+        load_log(tmp_path / "missing.mcap")
+    with pytest.raises(LogFileError, match="folder"):
+        load_log(tmp_path)
+
+
+def test_segments_of_hand_made_times() -> None:
+    t = np.array([0, 5000, 10000, 25000, 30000, 0, 5000, 5000, 10000])
+    segs = find_segments(t, 5000.0)
+    assert [(s.start, s.stop, s.begins_with, s.missing) for s in segs] == [
+        (0, 3, "start", 0),
+        (3, 5, "gap", 2),
+        (5, 7, "restart", 0),
+        (7, 9, "repeat", 0),
+    ]
+    assert segs[1].t0_s == pytest.approx(0.025)
+
+
+def test_copy_keeps_loading_identical(scenario_log, tmp_path) -> None:
+    copy = tmp_path / "copy.mcap"
+    shutil.copy(scenario_log, copy)
+    a, b = load_log(scenario_log), load_log(copy)
+    assert all(np.array_equal(a.tables[k].log_time_ns, b.tables[k].log_time_ns) for k in a.tables)
