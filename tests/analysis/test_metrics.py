@@ -118,3 +118,58 @@ def test_a_hold_has_no_position_overshoot() -> None:
     m = control_metrics(tel, RobotParams())
     assert m["position_overshoot_m"] == 0.0
     assert m["max_abs_position_error_m"] > 0.025  # the excursion is reported as an error
+
+
+def test_step_analysis_of_a_synthetic_position_move() -> None:
+    from analysis.metrics import hold_rows, mode_timeline, reference_steps, step_response
+
+    t = np.arange(0.0, 20.0, 0.005)
+    # A reference ramp 0 -> 1 m over 2..4 s, the robot following a second-order lag.
+    ref = np.clip((t - 2.0) / 2.0, 0.0, 1.0)
+    since = np.clip(t - 4.0, 0.0, None)
+    y = np.where(t < 4.0, ref * 0.9, 1.0 - 0.1 * np.exp(-1.0 * since) * np.cos(3.0 * since))
+    mode = np.where((t >= 2.0) & (t < 4.0), int(BalanceMode.GOTO), int(BalanceMode.BALANCE))
+    steps = reference_steps(t, ref, np.ones_like(t, dtype=bool), y, 0.02)
+    assert len(steps) == 1
+    s = steps[0]
+    assert s["from"] == 0.0 and s["to"] == 1.0 and s["t_s"] == pytest.approx(2.005, abs=0.006)
+    assert s["reference_moves_for_s"] == pytest.approx(2.0, abs=0.01)
+    # |0.1 e^-t cos 3t| <= 0.02 for good after the last crossing before ln(5) s.
+    assert 4.0 + 0.9 < 2.005 + s["settling_s"] < 4.0 + math.log(5) + 0.01
+    # The overshoot: beyond 1 m, the largest of -0.1 e^-t cos 3t, at t = pi/3 s.
+    expected = max(0.0, float(np.max(-0.1 * np.exp(-since) * np.cos(3 * since))))
+    assert s["overshoot"] == pytest.approx(expected, rel=1e-3)
+    assert s["steady_state_error"] == pytest.approx(0.0, abs=1e-6)
+    direct = step_response(t[t >= 2.005], y[t >= 2.005], 0.0, 1.0, 0.02)
+    assert direct["settling_s"] == s["settling_s"]
+    hold, unsettled = hold_rows(t, ref, mode, y, 0.02)
+    assert unsettled == 0 and hold[-1] and hold[t < 2.0].all()
+    assert not hold[(t >= 2.0) & (t < 4.9)].any()  # moving, then settling
+    tl = mode_timeline(t, mode)
+    assert [m["mode"] for m in tl] == ["BALANCE", "GOTO", "BALANCE"]
+    assert tl[1]["start_s"] == pytest.approx(2.0) and tl[1]["end_s"] == pytest.approx(4.0)
+
+
+def test_summary_of_a_scenario_uses_the_scenario_metrics(scenario_log) -> None:
+    from analysis.load import load_log
+    from analysis.summary import summarise
+
+    log = load_log(scenario_log)
+    s = summarise(log)
+    assert s["run"] == control_metrics(log.telemetry(), log.params)
+    (step,) = s["position_steps"]
+    assert step["to"] == pytest.approx(0.8, abs=1e-6)
+    assert step["settling_s"] == pytest.approx(s["run"]["position_settling_s"], abs=0.05)
+    assert s["telemetry"]["balance_state"]["samples_lost"] == 0
+    assert s["falls"]["count"] == 0 and s["signals"] == "truth"
+    json.dumps(s)
+
+
+def test_summary_counts_the_loss_of_a_recording(recording) -> None:
+    from analysis.summary import summarise
+
+    s = summarise(recording.path)
+    bs = s["telemetry"]["balance_state"]
+    assert bs["robot_restarts"] == 1 and bs["samples_lost"] > 0
+    assert 0.5 < bs["loss_percent"] < 10.0
+    assert "receive_jitter_ms" in s["telemetry"]
