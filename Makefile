@@ -29,6 +29,7 @@ pytest: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/protocol.py
 	$(PY) bench/sim.py
+	$(PY) bench/analysis.py
 
 clean:
 	rm -rf $(VENV)
