@@ -58,7 +58,7 @@ def run_of(log: Log, label: str | None = None) -> Run:
             pitch, x = truth.columns["theta"][idx], truth.columns["x"][idx]
             truth_p = truth_x = True
     on = np.flatnonzero((np.asarray(c["flags"], dtype=np.int64) & int(StateFlags.MOTORS_ON)) != 0)
-    t = t_us * 1e-6
+    t = np.asarray(t_us * 1e-6, dtype=np.float64)
     t0 = float(t[on[0]]) if on.size else float(t[0])
     ref = None
     est = log.tables.get(SCHEMA_NAME)

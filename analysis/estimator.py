@@ -23,7 +23,18 @@ from sim_robot.estimator import DEG2, estimate
 
 
 @njit
-def _run(st: Any, prm: Any, sens: Any, action: Any, seed: Any, qa: Any, qb: Any, r: Any, p0: Any, out: Any) -> None:
+def _run(
+    st: Any,
+    prm: Any,
+    sens: Any,
+    action: Any,
+    seed: Any,
+    qa: Any,
+    qb: Any,
+    r: Any,
+    p0: Any,
+    out: Any,
+) -> None:
     s = st[0]
     p = prm[0]
     for k in range(sens.shape[1]):

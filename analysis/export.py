@@ -29,10 +29,16 @@ FORMATS: Final = ("csv", "parquet")
 def _arrow_table(table: Table, metadata: dict[str, str] | None = None) -> Any:
     import pyarrow as pa
 
-    arrays: dict[str, Any] = {"log_time_ns": pa.array(table.log_time_ns), "sequence": pa.array(table.sequence)}
+    arrays: dict[str, Any] = {
+        "log_time_ns": pa.array(table.log_time_ns),
+        "sequence": pa.array(table.sequence),
+    }
     for name, col in table.columns.items():
         if col.dtype == object:
-            arrays[name] = pa.array([None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in col], type=pa.string())
+            arrays[name] = pa.array(
+                [None if v is None else (v if isinstance(v, str) else json.dumps(v)) for v in col],
+                type=pa.string(),
+            )
         else:
             arrays[name] = pa.array(col)
     t = pa.table(arrays)

@@ -13,7 +13,9 @@ from analysis.segments import find_segments, nominal_period_us
 SHOWN_SEGMENTS = 10
 
 
-def log_info(path: str | Path, *, progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+def log_info(
+    path: str | Path, *, progress: Callable[[int, int], None] | None = None
+) -> dict[str, Any]:
     """Channels (topic, messages, rate), duration, BALANCE_STATE gaps and segments, the
     parameters at the start and their changes, the metadata and what was damaged."""
     log = load_log(path, ("BALANCE_STATE",), progress=progress)
@@ -44,7 +46,8 @@ def log_info(path: str | Path, *, progress: Callable[[int, int], None] | None = 
         ],
         "params": log.params,
         "param_changes": [
-            {"t_s": c.log_time_ns * 1e-9, "name": c.name, "value": c.value} for c in log.param_changes
+            {"t_s": c.log_time_ns * 1e-9, "name": c.name, "value": c.value}
+            for c in log.param_changes
         ],
     }
     state = log.tables.get("BALANCE_STATE")
@@ -75,8 +78,10 @@ def log_info(path: str | Path, *, progress: Callable[[int, int], None] | None = 
 def describe(info: dict[str, Any]) -> list[str]:
     """The info as lines for the terminal."""
     lines = [
-        f"{info['log']}: {info['size_bytes'] / 1e6:.2f} MB, source {info['source']}, clock {info['clock']}",
-        f"  duration {info['duration_s']:.3f} s" + ("  (TRUNCATED: the writer did not finish)" if info["truncated"] else ""),
+        f"{info['log']}: {info['size_bytes'] / 1e6:.2f} MB, source {info['source']}, clock "
+        f"{info['clock']}",
+        f"  duration {info['duration_s']:.3f} s"
+        + ("  (TRUNCATED: the writer did not finish)" if info["truncated"] else ""),
     ]
     meta = {k: v for k, v in info["metadata"].items() if k not in ("source", "clock", "dialect")}
     if meta:
@@ -90,16 +95,25 @@ def describe(info: dict[str, Any]) -> list[str]:
     bs = info.get("balance_state")
     if bs:
         lines.append(
-            f"  BALANCE_STATE every {bs['period_ms']:g} ms, robot time {bs['robot_time_s'][0]:.3f} .. {bs['robot_time_s'][1]:.3f} s:"
-            f" {len(bs['segments'])} segments, {bs['gaps']} gaps ({bs['samples_lost']} samples lost), {bs['restarts']} robot restarts"
+            f"  BALANCE_STATE every {bs['period_ms']:g} ms, robot time "
+            f"{bs['robot_time_s'][0]:.3f} .. {bs['robot_time_s'][1]:.3f} s:"
+            f" {len(bs['segments'])} segments, {bs['gaps']} gaps ({bs['samples_lost']} samples "
+            f"lost), {bs['restarts']} robot restarts"
         )
         for s in bs["segments"][:SHOWN_SEGMENTS]:
-            why = s["begins_with"] + (f" after {s['missing_before']} lost" if s["missing_before"] else "")
-            lines.append(f"    {s['start_s']:10.3f} .. {s['end_s']:10.3f} s  {s['rows']:>8} rows  ({why})")
+            why = s["begins_with"] + (
+                f" after {s['missing_before']} lost" if s["missing_before"] else ""
+            )
+            lines.append(
+                f"    {s['start_s']:10.3f} .. {s['end_s']:10.3f} s  {s['rows']:>8} rows  ({why})"
+            )
         if len(bs["segments"]) > SHOWN_SEGMENTS:
             lines.append(f"    ... {len(bs['segments']) - SHOWN_SEGMENTS} more")
     kf = {k: v for k, v in info["params"].items() if k.startswith(("KF_", "LOOP_", "TEL_"))}
-    lines.append(f"  {len(info['params'])} parameters at the start" + (": " + ", ".join(f"{k} {v:g}" for k, v in kf.items()) if kf else ""))
+    lines.append(
+        f"  {len(info['params'])} parameters at the start"
+        + (": " + ", ".join(f"{k} {v:g}" for k, v in kf.items()) if kf else "")
+    )
     for c in info["param_changes"][:20]:
         lines.append(f"    at {c['t_s']:.3f} s: {c['name']} = {c['value']:g}")
     for p in info["problems"]:

@@ -172,10 +172,8 @@ def run_many(
         futures = client.map(fn, list(paths), pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         rows: list[dict[str, Any] | None] = [None] * len(futures)
-        done = 0
-        for fut in as_completed(futures):
+        for done, fut in enumerate(as_completed(futures), start=1):
             rows[index[fut.key]] = fut.result()
-            done += 1
             if progress is not None:
                 progress(done, len(futures))
         return [r for r in rows if r is not None]

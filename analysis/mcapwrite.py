@@ -135,13 +135,17 @@ class McapRewriter:
             while k < n and size < CHUNK_BYTES:
                 d = data[k]
                 t = int(log_time_ns[k])
-                parts.append(_MSG_HEAD.pack(Opcode.MESSAGE, 22 + len(d), channel_id, int(sequence[k]) & 0xFFFFFFFF, t, t))
+                parts.append(
+                    _MSG_HEAD.pack(
+                        Opcode.MESSAGE, 22 + len(d), channel_id, int(sequence[k]) & 0xFFFFFFFF, t, t
+                    )
+                )
                 parts.append(d)
                 size += 31 + len(d)
                 k += 1
             records = b"".join(parts)
             compressed = self._zstd.compress(records)
-            t0, t1 = int(log_time_ns[first : k].min()), int(log_time_ns[first : k].max())
+            t0, t1 = int(log_time_ns[first:k].min()), int(log_time_ns[first:k].max())
             body = bytearray()
             body += struct.pack("<QQQI", t0, t1, len(records), zlib.crc32(records))
             body += struct.pack("<I", 4) + b"zstd"
@@ -180,7 +184,6 @@ class McapRewriter:
         self._start = t0 if self._start is None else min(self._start, t0)
         self._end = max(self._end, t1)
         self._chunks += 1
-        (ln,) = struct.unpack_from("<Q", raw, 1)
         comp_size = _compressed_size(raw)
         self._chunk_indexes.append(
             ChunkIndex(
@@ -212,7 +215,10 @@ class McapRewriter:
 
         group(
             Opcode.SCHEMA,
-            [Schema(id=s.id, data=s.data, encoding=s.encoding, name=s.name) for s in self._schemas.values()],
+            [
+                Schema(id=s.id, data=s.data, encoding=s.encoding, name=s.name)
+                for s in self._schemas.values()
+            ],
         )
         group(
             Opcode.CHANNEL,

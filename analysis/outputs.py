@@ -24,7 +24,9 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
     """A temporary path beside ``path``, renamed to it when the block succeeds and
     removed when it fails."""
     target = check_folder(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.resolve().parent)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{target.name}.", suffix=".part", dir=target.resolve().parent
+    )
     os.close(fd)
     try:
         yield Path(tmp)

@@ -57,7 +57,8 @@ def refiltering_of_recording(
     png = refilter_figure(result, folder / f"{src.stem}.refilter.png")
     s = result.summary()
     lines.append(
-        f"replay of the logged filter: max pitch difference {s['replay_max_pitch_diff_rad']:.2g} rad"
+        f"replay of the logged filter: max pitch difference {s['replay_max_pitch_diff_rad']:.2g} "
+        "rad"
         f" over {s['segments']} segments"
     )
     if result.rmse_deg:

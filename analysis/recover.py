@@ -77,7 +77,8 @@ def recover(path: str | Path, out: str | Path) -> Recovery:
                 if not chunk_channels(rec.records) <= w.channel_ids:
                     result.chunks_lost += 1
                     result.problems.append(
-                        f"chunk at {rec.start_ns / 1e9:.3f} s has messages on undeclared channels: dropped"
+                        f"chunk at {rec.start_ns / 1e9:.3f} s has messages on undeclared "
+                        "channels: dropped"
                     )
                     continue
                 w.copy_chunk(rec)

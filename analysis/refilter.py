@@ -24,7 +24,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
-from analysis.errors import BadValueError, MissingDataError
+from analysis.errors import BadValueError
 from analysis.load import Log, load_log
 from analysis.replay import FilterLog, ReplayCheck, check_replay, filter_log, fold
 
@@ -127,7 +127,9 @@ def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.float64] | None
     return np.asarray(out, dtype=np.float64)
 
 
-def rmse_deg(estimate: NDArray[np.float64], truth: NDArray[np.float64], use: NDArray[np.bool_]) -> float:
+def rmse_deg(
+    estimate: NDArray[np.float64], truth: NDArray[np.float64], use: NDArray[np.bool_]
+) -> float:
     """RMS of estimate - truth (rad in, deg out) over the rows ``use`` where both exist."""
     d = (estimate - truth)[use]
     d = d[np.isfinite(d)]
@@ -139,7 +141,7 @@ def error_rows(fl: FilterLog) -> NDArray[np.bool_]:
     past the first second after every restart of the filter (its transient)."""
     from protocol.messages import BalanceMode
 
-    ok = fl.mode != int(BalanceMode.FALLEN)
+    ok: NDArray[np.bool_] = np.asarray(fl.mode != int(BalanceMode.FALLEN), dtype=np.bool_)
     settle = max(1, round(1.0 / fl.dt_s))
     restarts = np.flatnonzero((fl.action & 3) != 0)
     for k in restarts.tolist():
@@ -171,9 +173,7 @@ def refilter(
     replay = check_replay(fl)
     state = log.table("BALANCE_STATE")
     logged_comp = int(log.params.get("KF_COMP", 1.0))
-    logged = FilterParams(
-        float(fl.q_angle[0]), float(fl.q_bias[0]), float(fl.r[0]), logged_comp
-    )
+    logged = FilterParams(float(fl.q_angle[0]), float(fl.q_bias[0]), float(fl.r[0]), logged_comp)
     new = FilterParams(
         logged.q_angle if q_angle is None else float(q_angle),
         logged.q_bias if q_bias is None else float(q_bias),
@@ -184,7 +184,9 @@ def refilter(
     if kf_comp is not None and bool(np.any(comp_rows != bool(kf_comp))):
         from analysis.estimator import refilter_from_sensors
 
-        est = refilter_from_sensors(log, fl, kf_comp=int(kf_comp), q_angle=q_angle, q_bias=q_bias, r=r)
+        est = refilter_from_sensors(
+            log, fl, kf_comp=int(kf_comp), q_angle=q_angle, q_bias=q_bias, r=r
+        )
         z = est.pop("z")
     else:
         est = fold(fl, q_angle=q_angle, q_bias=q_bias, r=r)
@@ -243,11 +245,12 @@ def encode_rows(result: Refiltering) -> list[bytes]:
     rows = zip(result.time_us.tolist(), *stacked.astype(np.float64).tolist(), strict=True)
     out: list[bytes] = []
     append = out.append
-    for row, ok in zip(rows, finite.tolist(), strict=True):
+    flags: list[bool] = [bool(v) for v in np.atleast_1d(finite).tolist()]
+    for row, ok in zip(rows, flags, strict=True):
         if ok:
             append((fast % row).encode())
         else:
-            vals = ["null" if not math.isfinite(v) else "%.9g" % v for v in row[1:]]
+            vals = ["null" if not math.isfinite(v) else f"{v:.9g}" for v in row[1:]]
             append((slow % (row[0], *vals)).encode())
     return out
 
@@ -313,7 +316,9 @@ def write_refiltered(
 
         def emit_until(t_end: int | None) -> None:
             nonlocal done
-            stop = len(order) if t_end is None else int(np.searchsorted(times_sorted, t_end, "right"))
+            stop = (
+                len(order) if t_end is None else int(np.searchsorted(times_sorted, t_end, "right"))
+            )
             if stop > done:
                 idx = order[done:stop]
                 w.add_messages(

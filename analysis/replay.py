@@ -171,7 +171,13 @@ def filter_log(log: Log) -> FilterLog:
     restarts = tuple(sg.start for sg in segs if sg.begins_with == "restart")
     n = len(table)
     seed = np.vstack(
-        [cols["pitch"], cols["gyro_bias"], cols["cov_angle"], cols["cov_angle_bias"], cols["cov_bias"]]
+        [
+            cols["pitch"],
+            cols["gyro_bias"],
+            cols["cov_angle"],
+            cols["cov_angle_bias"],
+            cols["cov_bias"],
+        ]
     ).astype(np.float64)
     u = np.ascontiguousarray(cols["gyro_rate"], dtype=np.float64)
     z = np.ascontiguousarray(cols["accel_pitch"], dtype=np.float64)

@@ -32,9 +32,9 @@ from numpy.typing import NDArray
 
 from analysis.load import Log, load_log
 from analysis.metrics import (
+    _POSITION_MODES,
     PITCH_BAND_DEG,
     POSITION_BAND_M,
-    _POSITION_MODES,
     control_metrics,
     hold_rows,
     max_abs,
@@ -48,7 +48,9 @@ from protocol.messages import BalanceMode, StateFlags
 SUMMARY_MESSAGES: Final = ("BALANCE_STATE", "BALANCE_TRUTH", "BALANCE_LOOP", "HEARTBEAT")
 
 
-def _truth_rows(log: Log, t_us: NDArray[np.int64]) -> tuple[NDArray[np.int64], dict[str, NDArray[Any]]] | None:
+def _truth_rows(
+    log: Log, t_us: NDArray[np.int64]
+) -> tuple[NDArray[np.int64], dict[str, NDArray[Any]]] | None:
     truth = log.tables.get("BALANCE_TRUTH")
     if truth is None or len(truth) == 0:
         return None
@@ -71,7 +73,10 @@ def telemetry_quality(log: Log) -> dict[str, Any]:
         "clock": log.clock,
         "duration_s": round(duration, 6),
         "channels": {
-            c.name: {"messages": c.count, "rate_hz": round(c.count / duration, 2) if duration > 0 else None}
+            c.name: {
+                "messages": c.count,
+                "rate_hz": round(c.count / duration, 2) if duration > 0 else None,
+            }
             for c in log.channels
         },
     }
@@ -86,7 +91,9 @@ def telemetry_quality(log: Log) -> dict[str, Any]:
             "period_ms": round(period * 1e-3, 6),
             "segments": len(segs),
             "gaps": len(gaps),
-            "longest_gap_s": round(max((s.missing + 1) * period * 1e-6 for s in gaps), 6) if gaps else 0.0,
+            "longest_gap_s": round(max((s.missing + 1) * period * 1e-6 for s in gaps), 6)
+            if gaps
+            else 0.0,
             "samples_lost": missing,
             "loss_percent": round(100.0 * missing / (missing + len(state)), 3),
             "robot_restarts": sum(1 for s in segs if s.begins_with == "restart"),
@@ -112,7 +119,9 @@ def telemetry_quality(log: Log) -> dict[str, Any]:
     return out
 
 
-def summarise(log: Log | str | Path, *, progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+def summarise(
+    log: Log | str | Path, *, progress: Callable[[int, int], None] | None = None
+) -> dict[str, Any]:
     """The summary of a log (see the module docstring), JSON-serialisable."""
     if not isinstance(log, Log):
         log = load_log(log, SUMMARY_MESSAGES, progress=progress)
@@ -161,7 +170,9 @@ def summarise(log: Log | str | Path, *, progress: Callable[[int, int], None] | N
     err_x = (x - x_ref)[hold]
     th = (theta - p_ref)[hold]
     out["holding"] = {
-        "seconds": round(float(np.count_nonzero(hold)) * (float(np.median(np.diff(t))) if t.size > 1 else 0.0), 3),
+        "seconds": round(
+            float(np.count_nonzero(hold)) * (float(np.median(np.diff(t))) if t.size > 1 else 0.0), 3
+        ),
         "rms_pitch_error_deg": math.degrees(rms(th)),
         "max_pitch_error_deg": math.degrees(max_abs(th)),
         "rms_position_error_m": rms(err_x),
@@ -176,15 +187,20 @@ def summarise(log: Log | str | Path, *, progress: Callable[[int, int], None] | N
         "peak_total_nm": max_abs(total),
         "rms_total_nm": rms(total),
         "peak_wheel_nm": max(max_abs(tl[on]), max_abs(tr[on])),
-        "saturated_fraction": float(np.mean((flags[on] & int(StateFlags.SATURATED)) != 0)) if on.any() else 0.0,
-        "motors_on_s": round(float(np.count_nonzero(on)) * nominal_period_us(t_us, log.params) * 1e-6, 3),
+        "saturated_fraction": float(np.mean((flags[on] & int(StateFlags.SATURATED)) != 0))
+        if on.any()
+        else 0.0,
+        "motors_on_s": round(
+            float(np.count_nonzero(on)) * nominal_period_us(t_us, log.params) * 1e-6, 3
+        ),
     }
     timeline = mode_timeline(t_us * 1e-6, mode)
     out["modes"] = timeline
     falls = [m["start_s"] for m in timeline if m["mode"] == BalanceMode.FALLEN.name]
     out["falls"] = {"count": len(falls), "at_s": falls}
     out["texts"] = [
-        {"t_s": round(x.log_time_ns * 1e-9, 3), "severity": x.severity, "text": x.text} for x in log.texts
+        {"t_s": round(x.log_time_ns * 1e-9, 3), "severity": x.severity, "text": x.text}
+        for x in log.texts
     ]
     return out
 
@@ -201,14 +217,19 @@ def _fmt(v: Any, unit: str = "", digits: int = 3) -> str:
 
 def describe(summary: dict[str, Any]) -> list[str]:
     """The summary as lines for the terminal."""
-    lines = [f"{summary['log']}: {summary.get('source')}" + (f", scenario {summary['scenario']}" if summary.get("scenario") else "")]
+    lines = [
+        f"{summary['log']}: {summary.get('source')}"
+        + (f", scenario {summary['scenario']}" if summary.get("scenario") else "")
+    ]
     tq = summary["telemetry"]
     lines.append(f"  duration {tq['duration_s']:.2f} s ({tq['clock']} clock)")
     bs = tq.get("balance_state")
     if bs:
         lines.append(
-            f"  BALANCE_STATE every {bs['period_ms']:g} ms: {bs['segments']} segments, {bs['gaps']} gaps"
-            f" (longest {bs['longest_gap_s']:g} s), {bs['samples_lost']} samples lost ({bs['loss_percent']:g} %),"
+            f"  BALANCE_STATE every {bs['period_ms']:g} ms: {bs['segments']} segments, "
+            f"{bs['gaps']} gaps"
+            f" (longest {bs['longest_gap_s']:g} s), {bs['samples_lost']} samples lost "
+            f"({bs['loss_percent']:g} %),"
             f" {bs['robot_restarts']} robot restarts"
         )
     if "receive_jitter_ms" in tq:
@@ -216,40 +237,58 @@ def describe(summary: dict[str, Any]) -> list[str]:
         lines.append(f"  receive jitter: std {j['std']} ms, p99 {j['p99']} ms, max {j['max']} ms")
     if "robot_loop_us" in tq:
         rl = tq["robot_loop_us"]
-        lines.append(f"  robot loop: period error p99 {rl['period_err_p99_median']} us (median window), max {rl['period_err_max']} us, {rl['overruns']} overruns")
+        lines.append(
+            f"  robot loop: period error p99 {rl['period_err_p99_median']} us (median window), "
+            f"max {rl['period_err_max']} us, {rl['overruns']} overruns"
+        )
     if "run" not in summary:
         lines.append(f"  {summary.get('note', '')}")
         return lines
     run = summary["run"]
-    lines.append(f"  signals from the {summary['signals']}; motors on at {_fmt(run.get('t0_s'), 's')}")
+    lines.append(
+        f"  signals from the {summary['signals']}; motors on at {_fmt(run.get('t0_s'), 's')}"
+    )
     lines.append(
         f"  whole run: pitch settles in {_fmt(run.get('pitch_settling_s'), 's')}, position in"
-        f" {_fmt(run.get('position_settling_s'), 's')}, max |pitch| {_fmt(run.get('max_abs_pitch_deg'), 'deg')},"
+        f" {_fmt(run.get('position_settling_s'), 's')}, max |pitch| "
+        f"{_fmt(run.get('max_abs_pitch_deg'), 'deg')},"
         f" max position error {_fmt(run.get('max_abs_position_error_m'), 'm')}"
     )
     for kind, unit in (("position_steps", "m"), ("pitch_steps", "deg")):
         for s in summary.get(kind, []):
             lines.append(
-                f"  {kind.split('_')[0]} step at {s['t_s']:.2f} s: {s['from']:.3g} -> {s['to']:.3g} {unit},"
+                f"  {kind.split('_')[0]} step at {s['t_s']:.2f} s: {s['from']:.3g} -> "
+                f"{s['to']:.3g} {unit},"
                 f" settles in {_fmt(s['settling_s'], 's')}, overshoot {_fmt(s['overshoot'], unit)},"
                 f" steady-state error {_fmt(s['steady_state_error'], unit)}"
             )
     h = summary["holding"]
     lines.append(
-        f"  holding ({h['seconds']:g} s): pitch error RMS {_fmt(h['rms_pitch_error_deg'], 'deg')}, max"
-        f" {_fmt(h['max_pitch_error_deg'], 'deg')}; position error RMS {_fmt(h['rms_position_error_m'], 'm')},"
+        f"  holding ({h['seconds']:g} s): pitch error RMS "
+        f"{_fmt(h['rms_pitch_error_deg'], 'deg')}, max"
+        f" {_fmt(h['max_pitch_error_deg'], 'deg')}; position error RMS "
+        f"{_fmt(h['rms_position_error_m'], 'm')},"
         f" max {_fmt(h['max_position_error_m'], 'm')}"
     )
     tqr = summary["torque"]
     lines.append(
-        f"  torque: peak {_fmt(tqr['peak_total_nm'], 'N m')} total, {_fmt(tqr['peak_wheel_nm'], 'N m')} per wheel,"
-        f" RMS {_fmt(tqr['rms_total_nm'], 'N m')}, saturated {100 * tqr['saturated_fraction']:.2f} % of {tqr['motors_on_s']:g} s"
+        f"  torque: peak {_fmt(tqr['peak_total_nm'], 'N m')} total, "
+        f"{_fmt(tqr['peak_wheel_nm'], 'N m')} per wheel,"
+        f" RMS {_fmt(tqr['rms_total_nm'], 'N m')}, saturated "
+        f"{100 * tqr['saturated_fraction']:.2f} % of {tqr['motors_on_s']:g} s"
     )
     f = summary["falls"]
-    lines.append(f"  falls: {f['count']}" + (f" at {', '.join(f'{v:g} s' for v in f['at_s'])}" if f["count"] else ""))
+    lines.append(
+        f"  falls: {f['count']}"
+        + (f" at {', '.join(f'{v:g} s' for v in f['at_s'])}" if f["count"] else "")
+    )
     modes = summary["modes"]
     shown = modes[:12]
-    lines.append("  modes: " + ", ".join(f"{m['mode']} {m['start_s']:.2f}-{m['end_s']:.2f} s" for m in shown) + (" ..." if len(modes) > len(shown) else ""))
+    lines.append(
+        "  modes: "
+        + ", ".join(f"{m['mode']} {m['start_s']:.2f}-{m['end_s']:.2f} s" for m in shown)
+        + (" ..." if len(modes) > len(shown) else "")
+    )
     for p in summary.get("problems", []):
         lines.append(f"  problem: {p}")
     return lines

@@ -69,21 +69,27 @@ def import_tlog(
         raise LogFileError(f"{src}: no MAVLink frame found: not a tlog")
     written = skipped = 0
     size = src.stat().st_size
-    with atomic_output(out) as tmp:
-        with LogWriter(
-            tmp, source="tlog import", clock="unix", params=params or None, metadata={"tlog": src.name}
-        ) as log:
-            for t, msg in _frames(src):
-                name = msg.get_type()
-                if name == "BAD_DATA":
-                    skipped += 1
-                    continue
-                try:
-                    log.write(msg, int(round(t * 1e9)), raw=bytes(msg.get_msgbuf()), peer="tlog")
-                except Exception:  # a message of another dialect: count it, keep going
-                    skipped += 1
-                    continue
-                written += 1
-                if progress is not None and written % 2000 == 0:
-                    progress(min(size, written * 60), size)
+    with (
+        atomic_output(out) as tmp,
+        LogWriter(
+            tmp,
+            source="tlog import",
+            clock="unix",
+            params=params or None,
+            metadata={"tlog": src.name},
+        ) as log,
+    ):
+        for t, msg in _frames(src):
+            name = msg.get_type()
+            if name == "BAD_DATA":
+                skipped += 1
+                continue
+            try:
+                log.write(msg, round(t * 1e9), raw=bytes(msg.get_msgbuf()), peer="tlog")
+            except Exception:  # a message of another dialect: count it, keep going
+                skipped += 1
+                continue
+            written += 1
+            if progress is not None and written % 2000 == 0:
+                progress(min(size, written * 60), size)
     return Imported(str(src), str(out), written, skipped, len(params))

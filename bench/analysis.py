@@ -24,7 +24,6 @@ import argparse
 import ctypes
 import json
 import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -106,12 +105,32 @@ def refilter_speed(n: int, filterpy_n: int) -> dict[str, float]:
         subprocess.run(["gcc", "-O2", "-shared", "-fPIC", "-o", str(lib), str(src)], check=True)
         so = ctypes.CDLL(str(lib))
         dp = ctypes.POINTER(ctypes.c_double)
-        so.refilter.argtypes = [dp, dp, ctypes.c_size_t, ctypes.c_double, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp, dp]
+        so.refilter.argtypes = [
+            dp,
+            dp,
+            ctypes.c_size_t,
+            ctypes.c_double,
+            ctypes.c_double,
+            ctypes.c_double,
+            ctypes.c_double,
+            dp,
+            dp,
+        ]
         out = np.empty(n)
 
         def c_run() -> None:
             state = np.array([0.0, 0.0, (math.pi / 180) ** 2, 0.0, (math.pi / 180) ** 2])
-            so.refilter(u.ctypes.data_as(dp), z.ctypes.data_as(dp), n, dt, qa, qb, r, state.ctypes.data_as(dp), out.ctypes.data_as(dp))
+            so.refilter(
+                u.ctypes.data_as(dp),
+                z.ctypes.data_as(dp),
+                n,
+                dt,
+                qa,
+                qb,
+                r,
+                state.ctypes.data_as(dp),
+                out.ctypes.data_as(dp),
+            )
 
         c_s = _best(c_run)
     return {
@@ -128,7 +147,18 @@ def refilter_speed(n: int, filterpy_n: int) -> dict[str, float]:
 
 def make_log(folder: Path, seconds: float) -> Path:
     path = folder / f"fig15_{int(seconds)}s.mcap"
-    cmd = [sys.executable, "-m", "groundstation.cli", "sim", "scenario", "fig15", "--duration", str(seconds), "--out", str(path)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "groundstation.cli",
+        "sim",
+        "scenario",
+        "fig15",
+        "--duration",
+        str(seconds),
+        "--out",
+        str(path),
+    ]
     subprocess.run(cmd, check=True, capture_output=True, cwd=ROOT)
     return path
 
@@ -184,12 +214,17 @@ def tuning_speed(path: Path) -> dict[str, float]:
     tune(log, "als", with_surface=False)  # warm: the compiled kernels
     t0 = time.perf_counter()
     r = tune(log, "ml", with_surface=False)
-    return {"samples": r.samples, "ml_seconds": time.perf_counter() - t0, "likelihood_passes": r.evaluations}
+    return {
+        "samples": r.samples,
+        "ml_seconds": time.perf_counter() - t0,
+        "likelihood_passes": r.evaluations,
+    }
 
 
 _PEAK = (
     "import atexit, resource, sys\n"
-    "atexit.register(lambda: print('PEAK_KIB', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr))\n"
+    "atexit.register(lambda: print('PEAK_KIB', "
+    "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr))\n"
     "sys.argv = ['groundstation', *sys.argv[1:]]\n"
     "from groundstation.cli.main import main\n"
     "main()\n"
@@ -200,11 +235,26 @@ def end_to_end(path: Path, folder: Path) -> dict[str, float]:
     """`log refilter` and `log tune` as processes: wall time and peak resident memory."""
     out = {}
     for name, args in (
-        ("refilter", ["log", "refilter", str(path), "--q-bias", "0.0003", "--r", "0.2", "--out", str(folder / "ref.mcap")]),
+        (
+            "refilter",
+            [
+                "log",
+                "refilter",
+                str(path),
+                "--q-bias",
+                "0.0003",
+                "--r",
+                "0.2",
+                "--out",
+                str(folder / "ref.mcap"),
+            ],
+        ),
         ("tune", ["log", "tune", str(path)]),
     ):
         t0 = time.perf_counter()
-        done = subprocess.run([sys.executable, "-c", _PEAK, *args], capture_output=True, text=True, cwd=ROOT)
+        done = subprocess.run(
+            [sys.executable, "-c", _PEAK, *args], capture_output=True, text=True, cwd=ROOT
+        )
         wall = time.perf_counter() - t0
         if done.returncode != 0:
             raise SystemExit(done.stderr)
@@ -222,25 +272,59 @@ def main() -> None:
     print("re-filtering 1M samples (one core)")
     rf = refilter_speed(1_000_000, 5_000 if a.quick else 30_000)
     print(f"  robot's step (numba)  {rf['ours_samples_per_s'] / 1e6:8.1f} M samples/s")
-    print(f"  filterpy              {rf['filterpy_samples_per_s'] / 1e3:8.1f} k samples/s   ratio {rf['vs_filterpy']:8.0f}x  (goal >= 500x)")
-    print(f"  C -O2 loop            {rf['c_samples_per_s'] / 1e6:8.1f} M samples/s   C is {rf['c_over_ours']:.2f}x faster  (goal <= 3x)")
-    print(f"  agreement: filterpy {rf['max_diff_filterpy_rad']:.1e} rad, C {rf['max_diff_c_rad']:.1e} rad")
+    print(
+        f"  filterpy              {rf['filterpy_samples_per_s'] / 1e3:8.1f} k samples/s   ratio "
+        f"{rf['vs_filterpy']:8.0f}x  (goal >= 500x)"
+    )
+    print(
+        f"  C -O2 loop            {rf['c_samples_per_s'] / 1e6:8.1f} M samples/s   C is "
+        f"{rf['c_over_ours']:.2f}x faster  (goal <= 3x)"
+    )
+    print(
+        f"  agreement: filterpy {rf['max_diff_filterpy_rad']:.1e} rad, C "
+        f"{rf['max_diff_c_rad']:.1e} rad"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         t0 = time.perf_counter()
         path = make_log(folder, seconds)
-        print(f"on-board log of {seconds:.0f} s at 200 Hz: {path.stat().st_size / 1e6:.0f} MB, written in {time.perf_counter() - t0:.0f} s")
+        print(
+            f"on-board log of {seconds:.0f} s at 200 Hz: {path.stat().st_size / 1e6:.0f} MB, "
+            f"written in {time.perf_counter() - t0:.0f} s"
+        )
         ld = load_speed(path)
         print(f"loading BALANCE_STATE ({ld['balance_state_messages']} messages)")
-        print(f"  ours                  {ld['ours_messages_per_s'] / 1e3:8.0f} k messages/s  (goal >= 150k)")
-        print(f"  ours, every channel   {ld['ours_all_channels_messages_per_s'] / 1e3:8.0f} k messages/s")
-        print(f"  mcap StreamReader     {ld['streamreader_records_per_s'] / 1e3:8.0f} k records/s, {ld['streamreader_balance_state_per_s'] / 1e3:.0f} k BALANCE_STATE/s undecoded: ours {ld['vs_streamreader']:.1f}x")
-        print(f"  indexed + json.loads  {ld['indexed_json_loads_per_s'] / 1e3:8.0f} k messages/s: ours {ld['vs_indexed_json']:.1f}x")
+        print(
+            f"  ours                  {ld['ours_messages_per_s'] / 1e3:8.0f} k messages/s  (goal "
+            ">= 150k)"
+        )
+        print(
+            f"  ours, every channel   {ld['ours_all_channels_messages_per_s'] / 1e3:8.0f} k "
+            "messages/s"
+        )
+        print(
+            f"  mcap StreamReader     {ld['streamreader_records_per_s'] / 1e3:8.0f} k records/s, "
+            f"{ld['streamreader_balance_state_per_s'] / 1e3:.0f} k BALANCE_STATE/s undecoded: "
+            f"ours {ld['vs_streamreader']:.1f}x"
+        )
+        print(
+            f"  indexed + json.loads  {ld['indexed_json_loads_per_s'] / 1e3:8.0f} k messages/s: "
+            f"ours {ld['vs_indexed_json']:.1f}x"
+        )
         tu = tuning_speed(path)
-        print(f"maximum-likelihood tuning of {tu['samples']} samples: {tu['ml_seconds']:.1f} s, {tu['likelihood_passes']} likelihoods  (goal <= 10 s)")
+        print(
+            f"maximum-likelihood tuning of {tu['samples']} samples: {tu['ml_seconds']:.1f} s, "
+            f"{tu['likelihood_passes']} likelihoods  (goal <= 10 s)"
+        )
         e2e = end_to_end(path, folder)
-        print(f"`log refilter` end to end: {e2e['refilter_seconds']:.1f} s (goal <= 10 s), peak memory {e2e['refilter_peak_mb']:.0f} MB (goal <= 500 MB)")
-        print(f"`log tune` end to end:     {e2e['tune_seconds']:.1f} s, peak memory {e2e['tune_peak_mb']:.0f} MB")
+        print(
+            f"`log refilter` end to end: {e2e['refilter_seconds']:.1f} s (goal <= 10 s), peak "
+            f"memory {e2e['refilter_peak_mb']:.0f} MB (goal <= 500 MB)"
+        )
+        print(
+            f"`log tune` end to end:     {e2e['tune_seconds']:.1f} s, peak memory "
+            f"{e2e['tune_peak_mb']:.0f} MB"
+        )
 
 
 if __name__ == "__main__":

@@ -52,7 +52,7 @@ def index_records(buf: Any, ops: Any, starts: Any, lens: Any, chans: Any) -> int
         op = buf[i]
         ln = 0
         for b in range(8):
-            ln |= np.int64(buf[i + 1 + b]) << (8 * b)
+            ln |= int(buf[i + 1 + b]) << (8 * b)
         body = i + 9
         if ln < 0 or body + ln > size:
             return -(i + 1)
@@ -60,7 +60,7 @@ def index_records(buf: Any, ops: Any, starts: Any, lens: Any, chans: Any) -> int
         starts[n] = body
         lens[n] = ln
         if op == OP_MESSAGE and ln >= 22:
-            chans[n] = np.int64(buf[body]) | (np.int64(buf[body + 1]) << 8)
+            chans[n] = int(buf[body]) | (int(buf[body + 1]) << 8)
         else:
             chans[n] = -1
         n += 1
@@ -72,7 +72,7 @@ def index_records(buf: Any, ops: Any, starts: Any, lens: Any, chans: Any) -> int
 def _u64(buf: Any, at: int) -> int:
     v = 0
     for b in range(8):
-        v |= np.int64(buf[at + b]) << (8 * b)
+        v |= int(buf[at + b]) << (8 * b)
     return v
 
 
@@ -80,7 +80,7 @@ def _u64(buf: Any, at: int) -> int:
 def _u32(buf: Any, at: int) -> int:
     v = 0
     for b in range(4):
-        v |= np.int64(buf[at + b]) << (8 * b)
+        v |= int(buf[at + b]) << (8 * b)
     return v
 
 
@@ -97,7 +97,7 @@ def _key_is(buf: Any, ks: int, ke: int, keys: Any, koff: Any, j: int) -> bool:
     b = koff[j + 1]
     if b - a != ke - ks:
         return False
-    for t in range(b - a):
+    for t in range(b - a):  # noqa: SIM110 - compiled: a plain loop, no generator
         if buf[ks + t] != keys[a + t]:
             return False
     return True

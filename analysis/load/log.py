@@ -76,8 +76,8 @@ class Table:
         """Robot time in seconds where the message has it, else log time in seconds."""
         t = self.robot_time_us
         if t is not None:
-            return t * 1e-6
-        return self.log_time_ns * 1e-9
+            return np.asarray(t * 1e-6, dtype=np.float64)
+        return np.asarray(self.log_time_ns * 1e-9, dtype=np.float64)
 
     def take(self, rows: NDArray[Any] | slice) -> Table:
         """The table restricted to ``rows`` (an index array, a mask or a slice)."""
@@ -237,11 +237,16 @@ class _FastSink:
         self.n_int = int(is_int.sum())
         self.n_float = len(f.names) - self.n_int
         self.n = 0
+        self.fcols: NDArray[np.float64] = np.empty((0, 0))
+        self.icols: NDArray[np.int64] = np.empty((0, 0), dtype=np.int64)
+        self.log_time: NDArray[np.int64] = np.empty(0, dtype=np.int64)
+        self.sequence: NDArray[np.int64] = np.empty(0, dtype=np.int64)
+        self.cap = 0
         self._alloc(max(16, capacity))
         self.slow_rows: list[tuple[int, bytes]] = []
 
     def _alloc(self, cap: int) -> None:
-        old = getattr(self, "fcols", None)
+        old = self.fcols if self.cap else None
         fcols = np.empty((self.n_float, cap))
         icols = np.empty((self.n_int, cap), dtype=np.int64)
         lt = np.empty(cap, dtype=np.int64)
@@ -255,7 +260,9 @@ class _FastSink:
         self.fcols, self.icols, self.log_time, self.sequence = fcols, icols, lt, sq
         self.cap = cap
 
-    def add(self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lens: NDArray[np.int64]) -> None:
+    def add(
+        self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lens: NDArray[np.int64]
+    ) -> None:
         m = starts.shape[0]
         if self.n + m > self.cap:
             self._alloc(max(2 * self.cap, self.n + m))
@@ -330,9 +337,11 @@ class _SlowSink:
         self.sequence.append(int.from_bytes(body[2:6], "little"))
         self.log_time.append(int.from_bytes(body[6:14], "little"))
 
-    def add(self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lens: NDArray[np.int64]) -> None:
+    def add(
+        self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lens: NDArray[np.int64]
+    ) -> None:
         for s, ln in zip(starts.tolist(), lens.tolist(), strict=True):
-            self.add_body(memoryview(buf[s : s + ln]))
+            self.add_body(buf[s : s + ln].tobytes())
 
     def table(self) -> tuple[Table, int]:
         names = self.f.names if self.f is not None else list(self.rows[0] if self.rows else {})
@@ -579,8 +588,10 @@ def load_log(
     channels = []
     for cid, ch in sorted(loader.channels.items()):
         schema = loader.schemas.get(ch.schema_id)
-        name = ch.topic[len(TOPIC_PREFIX) :] if ch.topic.startswith(TOPIC_PREFIX) else (
-            schema.name if schema is not None else ch.topic
+        name = (
+            ch.topic[len(TOPIC_PREFIX) :]
+            if ch.topic.startswith(TOPIC_PREFIX)
+            else (schema.name if schema is not None else ch.topic)
         )
         channels.append(
             ChannelInfo(ch.topic, name, ch.message_encoding, loader.channel_counts.get(cid, 0))

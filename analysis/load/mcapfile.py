@@ -186,7 +186,7 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     if compression == "lz4":
         try:
-            import lz4.frame  # type: ignore[import-not-found]
+            import lz4.frame  # type: ignore[import-untyped, import-not-found, unused-ignore]
         except ImportError:
             raise ValueError("lz4 compression needs the lz4 package") from None
         return bytes(lz4.frame.decompress(data))

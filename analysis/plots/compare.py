@@ -22,9 +22,23 @@ def compare_figure(runs: Sequence[Run], out: str | Path, *, title: str = "") -> 
     for k, run in enumerate(runs):
         c = colors[k % len(colors)]
         t = run.time_s - run.t0_s
-        ax_p.plot(t, np.degrees(run.pitch), color=c, lw=0.9, ls="-" if run.pitch_is_truth else "--", label=run.label)
+        ax_p.plot(
+            t,
+            np.degrees(run.pitch),
+            color=c,
+            lw=0.9,
+            ls="-" if run.pitch_is_truth else "--",
+            label=run.label,
+        )
         if run.refiltered is not None:
-            ax_p.plot(t, np.degrees(run.refiltered), color=c, lw=0.8, ls=":", label=f"{run.label} (re-filtered)")
+            ax_p.plot(
+                t,
+                np.degrees(run.refiltered),
+                color=c,
+                lw=0.8,
+                ls=":",
+                label=f"{run.label} (re-filtered)",
+            )
         ax_x.plot(t, run.x, color=c, lw=0.9, ls="-" if run.x_is_truth else "--", label=run.label)
         ax_x.plot(t, run.x_ref, color=c, lw=0.6, ls=(0, (1, 3)))
     ax_p.set_ylabel("pitch [deg]")

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.refilter import Refiltering
 from analysis.plots.save import save
+from analysis.refilter import Refiltering
 
 
 def _decimate(n: int, limit: int = 20000) -> slice:
@@ -24,13 +24,19 @@ def refilter_figure(result: Refiltering, out: str | Path) -> Path:
     fig = Figure(figsize=(10, 6.5), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=[3, 2])
     new = result.new
-    label_new = f"re-filtered (Q {new.q_angle:.3g}, {new.q_bias:.3g}; R {new.r:.3g}; COMP {new.kf_comp})"
+    label_new = (
+        f"re-filtered (Q {new.q_angle:.3g}, {new.q_bias:.3g}; R {new.r:.3g}; COMP {new.kf_comp})"
+    )
     old = result.logged
     label_old = f"logged (Q {old.q_angle:.3g}, {old.q_bias:.3g}; R {old.r:.3g}; COMP {old.kf_comp})"
     if result.true_pitch is not None:
         top.plot(t[sl], np.degrees(result.true_pitch[sl]), color="k", lw=1.2, label="true pitch")
-    top.plot(t[sl], np.degrees(result.logged_pitch[sl]), color="tab:orange", lw=0.8, label=label_old)
-    top.plot(t[sl], np.degrees(result.estimate["pitch"][sl]), color="tab:blue", lw=0.8, label=label_new)
+    top.plot(
+        t[sl], np.degrees(result.logged_pitch[sl]), color="tab:orange", lw=0.8, label=label_old
+    )
+    top.plot(
+        t[sl], np.degrees(result.estimate["pitch"][sl]), color="tab:blue", lw=0.8, label=label_new
+    )
     top.set_ylabel("pitch [deg]")
     top.legend(loc="best", fontsize=8)
     top.set_title(f"{Path(result.path).name}: re-filtering", fontsize=10)

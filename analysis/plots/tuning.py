@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from analysis.errors import AnalysisError
-from analysis.tune.tuner import PAPER, TuneResult
 from analysis.plots.save import save
+from analysis.tune.tuner import PAPER, TuneResult
 
 LEVELS = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0, 1000.0, 3000.0, 10000.0)
 
@@ -26,13 +26,34 @@ def tuning_figure(result: TuneResult, out: str | Path) -> Path:
     fig = Figure(figsize=(11, 4.8), layout="constrained")
     ax, ax2 = fig.subplots(1, 2, width_ratios=[3, 2])
     z = np.clip(s.dnll.T, 1e-2, None)
-    mesh = ax.pcolormesh(s.q_bias, s.r, z, norm=LogNorm(vmin=0.1, vmax=max(10.0, float(z.max()))), cmap="viridis_r", shading="auto")
-    cs = ax.contour(s.q_bias, s.r, s.dnll.T, levels=[v for v in LEVELS if v < z.max()], colors="w", linewidths=0.6)
+    mesh = ax.pcolormesh(
+        s.q_bias,
+        s.r,
+        z,
+        norm=LogNorm(vmin=0.1, vmax=max(10.0, float(z.max()))),
+        cmap="viridis_r",
+        shading="auto",
+    )
+    cs = ax.contour(
+        s.q_bias,
+        s.r,
+        s.dnll.T,
+        levels=[v for v in LEVELS if v < z.max()],
+        colors="w",
+        linewidths=0.6,
+    )
     ax.clabel(cs, fmt="%g", fontsize=7)
     fig.colorbar(mesh, ax=ax, label="-log L above its minimum")
     qa, qb, r = result.params
     ax.plot(qb, r, "r*", ms=14, label=f"{result.method}: q_bias {qb:.3g}, R {r:.3g}")
-    ax.plot(result.als.params[1] or np.nan, result.als.params[2] or np.nan, "wo", mfc="none", ms=9, label="ALS start")
+    ax.plot(
+        result.als.params[1] or np.nan,
+        result.als.params[2] or np.nan,
+        "wo",
+        mfc="none",
+        ms=9,
+        label="ALS start",
+    )
     ax.plot(result.logged[1], result.logged[2], "ks", mfc="none", ms=8, label="logged")
     if (PAPER[1], PAPER[2]) != (result.logged[1], result.logged[2]):
         ax.plot(PAPER[1], PAPER[2], "k^", mfc="none", ms=8, label="paper")

@@ -54,7 +54,9 @@ def _gradient_points(x: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(pts)
 
 
-def hessian(fl: FilterLog, use: NDArray[np.bool_], x: NDArray[np.float64], h: float = 0.05) -> NDArray[np.float64]:
+def hessian(
+    fl: FilterLog, use: NDArray[np.bool_], x: NDArray[np.float64], h: float = 0.05
+) -> NDArray[np.float64]:
     """Central-difference Hessian of -log L in log-parameters at ``x`` (one batch)."""
     pts = [x]
     pairs = []

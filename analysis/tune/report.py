@@ -100,7 +100,9 @@ def whiteness(
     e = np.where(ok, y / np.sqrt(np.where(ok, s, 1.0)), 0.0)
     n = int(np.count_nonzero(ok))
     if n < 2:
-        return Whiteness(tuple(lags), tuple(math.nan for _ in lags), math.nan, math.nan, h, math.nan)
+        return Whiteness(
+            tuple(lags), tuple(math.nan for _ in lags), math.nan, math.nan, h, math.nan
+        )
     mean = float(e[ok].mean())
     e = np.where(ok, e - mean, 0.0)
     var = float(np.sum(e * e)) / n

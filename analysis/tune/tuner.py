@@ -13,7 +13,6 @@ says nothing about Q and R).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final, Literal
@@ -109,7 +108,7 @@ def tuning_rows(fl: FilterLog) -> NDArray[np.bool_]:
     """Rows whose innovations the tuner counts (see the module's docstring)."""
     from protocol.messages import BalanceMode
 
-    ok = fl.mode != int(BalanceMode.FALLEN)
+    ok: NDArray[np.bool_] = np.asarray(fl.mode != int(BalanceMode.FALLEN), dtype=np.bool_)
     ok &= np.isfinite(fl.u) & np.isfinite(fl.z)
     settle = max(1, round(1.0 / fl.dt_s))
     for k in np.flatnonzero((fl.action & 3) != 0).tolist():
@@ -123,7 +122,11 @@ def runs(fl: FilterLog) -> NDArray[np.int64]:
 
 
 def surface(
-    fl: FilterLog, use: NDArray[np.bool_], at: tuple[float, float, float], n: int = 21, span: float = 1.5
+    fl: FilterLog,
+    use: NDArray[np.bool_],
+    at: tuple[float, float, float],
+    n: int = 21,
+    span: float = 1.5,
 ) -> Surface:
     """The likelihood around ``at``: a (q_bias, R) grid and a q_angle line (decades)."""
     qa, qb, r = at
@@ -165,7 +168,10 @@ def _grid_search(
 
 
 def _diagnostics(
-    fl: FilterLog, use: NDArray[np.bool_], run: NDArray[np.int64], params: tuple[float, float, float]
+    fl: FilterLog,
+    use: NDArray[np.bool_],
+    run: NDArray[np.int64],
+    params: tuple[float, float, float],
 ) -> tuple[report.Nis, report.Whiteness, dict[str, NDArray[np.float64]]]:
     est = fold(fl, *params)
     y, s = est["innovation"], est["S"]
@@ -248,17 +254,27 @@ def describe(result: TuneResult) -> list[str]:
     """The report card as text lines, for the terminal."""
     lines = [f"{result.path}: {result.samples} samples, method {result.method}"]
     lines.append(f"{'':<12} {'logged':>11} {'ALS':>11} {'tuned':>11}   95 % interval")
-    for i, (iv, lg, a) in enumerate(zip(result.intervals, result.logged, result.als.params, strict=True)):
+    for i, (iv, lg, a) in enumerate(
+        zip(result.intervals, result.logged, result.als.params, strict=True)
+    ):
         hi = f"{iv.hi:.3g}"
         flag = "" if iv.identifiable else "   not identifiable"
         lines.append(
             f"{iv.name:<12} {lg:>11.4g} {a:>11.4g} {iv.value:>11.4g}   {iv.lo:.3g} .. {hi}"
             f" {report.UNITS[i]}{flag}"
         )
-    lines.append(f"log-likelihood gain over the logged parameters: {result.nll_logged - result.nll:.1f}")
+    lines.append(
+        f"log-likelihood gain over the logged parameters: {result.nll_logged - result.nll:.1f}"
+    )
     for label, n in (("tuned", result.nis), ("logged", result.nis_logged)):
-        verdict = "consistent" if n.consistent else ("too large: Q, R too small" if n.mean > n.hi else "too small: Q, R too large")
-        lines.append(f"mean NIS ({label}): {n.mean:.3f}, 95 % band {n.lo:.3f} .. {n.hi:.3f}: {verdict}")
+        verdict = (
+            "consistent"
+            if n.consistent
+            else ("too large: Q, R too small" if n.mean > n.hi else "too small: Q, R too large")
+        )
+        lines.append(
+            f"mean NIS ({label}): {n.mean:.3f}, 95 % band {n.lo:.3f} .. {n.hi:.3f}: {verdict}"
+        )
     for label, w in (("tuned", result.whiteness), ("logged", result.whiteness_logged)):
         ac = ", ".join(f"{lag}: {v:+.3f}" for lag, v in zip(w.lags, w.autocorrelation, strict=True))
         lines.append(

@@ -19,7 +19,9 @@ import typer
 
 from groundstation.errors import report_errors
 
-app = typer.Typer(help="Analyse logs: info, summary, re-filtering, tuning, figures, export.", no_args_is_help=True)
+app = typer.Typer(
+    help="Analyse logs: info, summary, re-filtering, tuning, figures, export.", no_args_is_help=True
+)
 
 Progress = Callable[[int, int], None]
 
@@ -28,7 +30,13 @@ Progress = Callable[[int, int], None]
 def progress_bar(description: str) -> Iterator[Progress]:
     """A rich progress bar on stderr while the block runs; update(done, total)."""
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TaskProgressColumn, TextColumn, TimeRemainingColumn
+    from rich.progress import (
+        BarColumn,
+        Progress,
+        TaskProgressColumn,
+        TextColumn,
+        TimeRemainingColumn,
+    )
 
     console = Console(stderr=True)
     with Progress(
@@ -108,7 +116,8 @@ def summary(
         Path | None, typer.Option("--out", help="With a folder: the table's Parquet file.")
     ] = None,
     scheduler: Annotated[
-        str | None, typer.Option("--scheduler", help="With a folder: a Dask scheduler, tcp://HOST:PORT.")
+        str | None,
+        typer.Option("--scheduler", help="With a folder: a Dask scheduler, tcp://HOST:PORT."),
     ] = None,
     workers: Annotated[
         int | None, typer.Option("--workers", min=1, help="With a folder: local worker processes.")
@@ -121,7 +130,16 @@ def summary(
     if path.is_dir():
         from analysis.many import SUMMARY_COLUMNS, summarise_many
 
-        _many(path, summarise_many, SUMMARY_COLUMNS, out or path / "summary.parquet", as_json, scheduler, workers, {})
+        _many(
+            path,
+            summarise_many,
+            SUMMARY_COLUMNS,
+            out or path / "summary.parquet",
+            as_json,
+            scheduler,
+            workers,
+            {},
+        )
         return
     from analysis.summary import describe, summarise
 
@@ -135,8 +153,28 @@ def summary(
 
 
 _SHOWN = {
-    "summary": ("log", "duration_s", "loss_percent", "falls", "pitch_settling_s", "position_settling_s", "max_abs_pitch_deg", "peak_torque_nm", "error"),
-    "tune": ("log", "samples", "KF_Q_ANGLE", "KF_Q_BIAS", "KF_R", "nis_mean", "rmse_logged_deg", "rmse_tuned_deg", "error"),
+    "summary": (
+        "log",
+        "duration_s",
+        "loss_percent",
+        "falls",
+        "pitch_settling_s",
+        "position_settling_s",
+        "max_abs_pitch_deg",
+        "peak_torque_nm",
+        "error",
+    ),
+    "tune": (
+        "log",
+        "samples",
+        "KF_Q_ANGLE",
+        "KF_Q_BIAS",
+        "KF_R",
+        "nis_mean",
+        "rmse_logged_deg",
+        "rmse_tuned_deg",
+        "error",
+    ),
 }
 
 
@@ -187,14 +225,26 @@ class KfComp(StrEnum):
 @report_errors
 def refilter(
     file: Annotated[Path, typer.Argument(help="An MCAP log with BALANCE_STATE.")],
-    q_angle: Annotated[float | None, typer.Option("--q-angle", help="KF_Q_ANGLE, deg^2/s (default: as logged).")] = None,
-    q_bias: Annotated[float | None, typer.Option("--q-bias", help="KF_Q_BIAS, deg^2/s^3 (default: as logged).")] = None,
-    r: Annotated[float | None, typer.Option("--r", help="KF_R, deg^2 (default: as logged).")] = None,
-    kf_comp: Annotated[
-        KfComp | None, typer.Option("--kf-comp", help="Acceleration compensation 0 or 1 (needs BALANCE_SENSORS).")
+    q_angle: Annotated[
+        float | None, typer.Option("--q-angle", help="KF_Q_ANGLE, deg^2/s (default: as logged).")
     ] = None,
-    out: Annotated[Path | None, typer.Option("--out", help="Write the log with the re-filtered estimate (MCAP).")] = None,
-    plot: Annotated[Path | None, typer.Option("--plot", help="Logged, re-filtered and true pitch (PNG).")] = None,
+    q_bias: Annotated[
+        float | None, typer.Option("--q-bias", help="KF_Q_BIAS, deg^2/s^3 (default: as logged).")
+    ] = None,
+    r: Annotated[
+        float | None, typer.Option("--r", help="KF_R, deg^2 (default: as logged).")
+    ] = None,
+    kf_comp: Annotated[
+        KfComp | None,
+        typer.Option("--kf-comp", help="Acceleration compensation 0 or 1 (needs BALANCE_SENSORS)."),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Write the log with the re-filtered estimate (MCAP)."),
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Logged, re-filtered and true pitch (PNG).")
+    ] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Re-run the robot's Kalman filter on the logged sensor inputs.
@@ -204,7 +254,8 @@ def refilter(
     from analysis.load import load_log
     from analysis.outputs import check_folder
     from analysis.plots.save import check_figure
-    from analysis.refilter import LOG_MESSAGES, check_noise, refilter as run, write_refiltered
+    from analysis.refilter import LOG_MESSAGES, check_noise, write_refiltered
+    from analysis.refilter import refilter as run
 
     for name, value in (("--q-angle", q_angle), ("--q-bias", q_bias), ("--r", r)):
         check_noise(name, value)
@@ -218,7 +269,13 @@ def refilter(
         check_figure(plot)
     with progress_bar(f"reading {file.name}") as bar:
         log = load_log(file, LOG_MESSAGES, progress=bar)
-    result = run(log, q_angle=q_angle, q_bias=q_bias, r=r, kf_comp=None if kf_comp is None else int(kf_comp.value))
+    result = run(
+        log,
+        q_angle=q_angle,
+        q_bias=q_bias,
+        r=r,
+        kf_comp=None if kf_comp is None else int(kf_comp.value),
+    )
     written = []
     if out is not None:
         with progress_bar(f"writing {out.name}") as bar:
@@ -240,10 +297,12 @@ def refilter(
     )
     old, new = result.logged, result.new
     typer.echo(
-        f"logged:      KF_Q_ANGLE {old.q_angle:.4g}  KF_Q_BIAS {old.q_bias:.4g}  KF_R {old.r:.4g}  KF_COMP {old.kf_comp}"
+        f"logged:      KF_Q_ANGLE {old.q_angle:.4g}  KF_Q_BIAS {old.q_bias:.4g}  KF_R {old.r:.4g} "
+        f" KF_COMP {old.kf_comp}"
     )
     typer.echo(
-        f"re-filtered: KF_Q_ANGLE {new.q_angle:.4g}  KF_Q_BIAS {new.q_bias:.4g}  KF_R {new.r:.4g}  KF_COMP {new.kf_comp}"
+        f"re-filtered: KF_Q_ANGLE {new.q_angle:.4g}  KF_Q_BIAS {new.q_bias:.4g}  KF_R {new.r:.4g} "
+        f" KF_COMP {new.kf_comp}"
     )
     if result.rmse_deg:
         typer.echo(
@@ -251,7 +310,10 @@ def refilter(
             f" re-filtered {result.rmse_deg['refiltered']:.4f} deg"
         )
     else:
-        typer.echo(f"no BALANCE_TRUTH in the log; largest change of the estimate {data['max_pitch_change_deg']:.4f} deg")
+        typer.echo(
+            "no BALANCE_TRUTH in the log; largest change of the estimate "
+            f"{data['max_pitch_change_deg']:.4f} deg"
+        )
     for p in written:
         typer.echo(f"wrote {p}")
 
@@ -267,13 +329,26 @@ class Method(StrEnum):
 @report_errors
 def tune(
     path: Annotated[Path, typer.Argument(help="An MCAP log, or a folder of them.")],
-    method: Annotated[Method, typer.Option("--method", help="ml (default), als or grid.")] = Method.ml,
+    method: Annotated[
+        Method, typer.Option("--method", help="ml (default), als or grid.")
+    ] = Method.ml,
     as_json: JsonOption = False,
-    plot: Annotated[Path | None, typer.Option("--plot", help="The likelihood surface (PNG).")] = None,
-    parm: Annotated[Path | None, typer.Option("--parm", help="Write the answer as a .parm file.")] = None,
-    out: Annotated[Path | None, typer.Option("--out", help="With a folder: the table's Parquet file.")] = None,
-    scheduler: Annotated[str | None, typer.Option("--scheduler", help="With a folder: a Dask scheduler, tcp://HOST:PORT.")] = None,
-    workers: Annotated[int | None, typer.Option("--workers", min=1, help="With a folder: local worker processes.")] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="The likelihood surface (PNG).")
+    ] = None,
+    parm: Annotated[
+        Path | None, typer.Option("--parm", help="Write the answer as a .parm file.")
+    ] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="With a folder: the table's Parquet file.")
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option("--scheduler", help="With a folder: a Dask scheduler, tcp://HOST:PORT."),
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option("--workers", min=1, help="With a folder: local worker processes.")
+    ] = None,
 ) -> None:
     """Estimate the filter's Q and R from a log: NIS, whiteness, error against truth.
 
@@ -282,13 +357,23 @@ def tune(
     if path.is_dir():
         from analysis.many import TUNE_COLUMNS, tune_many
 
-        _many(path, tune_many, TUNE_COLUMNS, out or path / "tune.parquet", as_json, scheduler, workers, {"method": method.value})
+        _many(
+            path,
+            tune_many,
+            TUNE_COLUMNS,
+            out or path / "tune.parquet",
+            as_json,
+            scheduler,
+            workers,
+            {"method": method.value},
+        )
         return
     from analysis.load import load_log
     from analysis.outputs import atomic_output, check_folder
     from analysis.plots.save import check_figure
     from analysis.refilter import LOG_MESSAGES
-    from analysis.tune import describe, tune as run
+    from analysis.tune import describe
+    from analysis.tune import tune as run
     from analysis.tune.report import param_set_lines
 
     if plot is not None:
@@ -327,11 +412,14 @@ def tune(
 @report_errors
 def compare(
     files: Annotated[list[Path], typer.Argument(help="MCAP logs (runs or re-filtered logs).")],
-    plot: Annotated[Path | None, typer.Option("--plot", help="Overlay of pitch and position (PNG).")] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Overlay of pitch and position (PNG).")
+    ] = None,
     as_json: JsonOption = False,
 ) -> None:
     """Overlay runs or re-filterings: a table of their metrics, and a figure."""
-    from analysis.compare import compare as run, table_rows
+    from analysis.compare import compare as run
+    from analysis.compare import table_rows
     from analysis.plots.save import check_figure
 
     if plot is not None:
@@ -342,7 +430,14 @@ def compare(
 
         compare_figure(runs, plot, title=f"{len(runs)} runs")
     if as_json:
-        _echo_json(_clean([{"log": str(f), "label": r.label, **r.metrics} for f, r in zip(files, runs, strict=True)]))
+        _echo_json(
+            _clean(
+                [
+                    {"log": str(f), "label": r.label, **r.metrics}
+                    for f, r in zip(files, runs, strict=True)
+                ]
+            )
+        )
         return
     for line in _table(table_rows(runs)):
         typer.echo(line)
@@ -354,7 +449,9 @@ def compare(
 @report_errors
 def plot(
     file: Annotated[Path, typer.Argument(help="An MCAP log.")],
-    out: Annotated[Path | None, typer.Option("--out", help="The figure (PNG); default FILE.png.")] = None,
+    out: Annotated[
+        Path | None, typer.Option("--out", help="The figure (PNG); default FILE.png.")
+    ] = None,
 ) -> None:
     """The paper's figure of a log: pitch (deg) above, position (m) below."""
     from analysis.load import load_log
@@ -407,7 +504,8 @@ def import_tlog(
     with progress_bar(f"importing {file.name}") as bar:
         done = run(file, out, progress=bar)
     typer.echo(
-        f"{done.source}: {done.messages} messages ({done.skipped} skipped), {done.params} parameters -> {done.out}"
+        f"{done.source}: {done.messages} messages ({done.skipped} skipped), {done.params} "
+        f"parameters -> {done.out}"
     )
 
 

@@ -97,7 +97,12 @@ def _record(sub: Subscription, log: LogWriter, seconds: float) -> int:
     n = 0
     while time.monotonic() < end:
         for item in sub.drain():
-            log.write(item.msg, int(item.time * 1e9), raw=bytes(item.msg.get_msgbuf()), peer=str(item.peer))
+            log.write(
+                item.msg,
+                int(item.time * 1e9),
+                raw=bytes(item.msg.get_msgbuf()),
+                peer=str(item.peer),
+            )
             n += 1
         time.sleep(0.02)
     return n

@@ -7,9 +7,7 @@ import json
 import shutil
 import subprocess
 import sys
-from pathlib import Path
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -47,7 +45,19 @@ def test_info_and_summary(scenario_log) -> None:
 def test_refilter_writes_log_and_figure(recording, tmp_path) -> None:
     out, png = tmp_path / "r.mcap", tmp_path / "r.png"
     data = json.loads(
-        _ok(["refilter", str(recording.path), "--r", "0.3", "--out", str(out), "--plot", str(png), "--json"])
+        _ok(
+            [
+                "refilter",
+                str(recording.path),
+                "--r",
+                "0.3",
+                "--out",
+                str(out),
+                "--plot",
+                str(png),
+                "--json",
+            ]
+        )
     )
     assert data["replay_exact"] and data["refiltered"]["KF_R"] == 0.3
     assert png.read_bytes()[:4] == b"\x89PNG"
@@ -60,7 +70,9 @@ def test_tune_prints_the_card_and_writes_parm_and_figure(scenario_log, tmp_path)
     text = _ok(["tune", str(scenario_log), "--parm", str(parm), "--plot", str(png)])
     assert "mean NIS" in text and "groundstation param set KF_R" in text
     assert png.read_bytes()[:4] == b"\x89PNG"
-    values = dict(line.split() for line in parm.read_text().splitlines() if not line.startswith("#"))
+    values = dict(
+        line.split() for line in parm.read_text().splitlines() if not line.startswith("#")
+    )
     assert set(values) == {"KF_Q_ANGLE", "KF_Q_BIAS", "KF_R"}
     data = json.loads(_ok(["tune", str(scenario_log), "--method", "als", "--json"]))
     assert data["method"] == "als" and data["nis"]["samples"] > 1000
@@ -103,8 +115,14 @@ def test_bad_input(scenario_log, tmp_path) -> None:
     _refused(["info", str(junk)], "not an MCAP file")
     _refused(["refilter", str(tmp_path / "none.mcap")], "no such file")
     out = tmp_path / "out.mcap"
-    _refused(["refilter", str(scenario_log), "--r", "-1", "--out", str(out)], "must be a finite number > 0")
-    _refused(["refilter", str(scenario_log), "--q-angle", "nan", "--out", str(out)], "must be a finite number > 0")
+    _refused(
+        ["refilter", str(scenario_log), "--r", "-1", "--out", str(out)],
+        "must be a finite number > 0",
+    )
+    _refused(
+        ["refilter", str(scenario_log), "--q-angle", "nan", "--out", str(out)],
+        "must be a finite number > 0",
+    )
     assert not out.exists()
     truth_only = tmp_path / "truth.mcap"
     from protocol.mcaplog import LogWriter
@@ -115,17 +133,35 @@ def test_bad_input(scenario_log, tmp_path) -> None:
     empty = tmp_path / "empty"
     empty.mkdir()
     _refused(["summary", str(empty)], "no .mcap logs")
-    _refused(["summary", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"], "cannot reach the Dask scheduler")
+    _refused(
+        ["summary", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"],
+        "cannot reach the Dask scheduler",
+    )
     _refused(["plot", str(scenario_log), "--out", str(tmp_path / "x.jpg")], "use one of")
-    _refused(["refilter", str(scenario_log), "--out", str(tmp_path / "no" / "dir.mcap")], "no folder")
+    _refused(
+        ["refilter", str(scenario_log), "--out", str(tmp_path / "no" / "dir.mcap")], "no folder"
+    )
     leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
     assert leftovers == []
 
 
 def test_log_help_as_a_process() -> None:
     done = subprocess.run(
-        [sys.executable, "-m", "groundstation.cli", "log", "--help"], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "groundstation.cli", "log", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert done.returncode == 0
-    for cmd in ("info", "summary", "refilter", "tune", "compare", "plot", "export", "import-tlog", "recover"):
+    for cmd in (
+        "info",
+        "summary",
+        "refilter",
+        "tune",
+        "compare",
+        "plot",
+        "export",
+        "import-tlog",
+        "recover",
+    ):
         assert cmd in done.stdout

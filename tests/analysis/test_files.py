@@ -30,7 +30,10 @@ def test_parquet_export_reads_back_with_pyarrow(recording, tmp_path) -> None:
             if col.dtype == object:
                 assert got == list(col), (name, field)
             else:
-                assert np.array_equal(np.asarray(got, dtype=col.dtype), col, equal_nan=True), (name, field)
+                assert np.array_equal(np.asarray(got, dtype=col.dtype), col, equal_nan=True), (
+                    name,
+                    field,
+                )
     meta = pq.read_table(written[0]).schema.metadata
     assert b"params" in meta and b"KF_R" in meta[b"params"]
 
@@ -56,10 +59,9 @@ def test_recover_a_crashed_recording(scenario_log, tmp_path) -> None:
     data = scenario_log.read_bytes()
     crashed = tmp_path / "crashed.mcap"
     crashed.write_bytes(data[: int(len(data) * 0.7)])
-    with open(crashed, "rb") as f:
-        # The seeking reader cannot open a crashed file at all.
-        with pytest.raises(Exception):  # noqa: B017, PT011 - mcap raises several kinds
-            make_reader(f).get_summary().statistics  # type: ignore[union-attr]
+    # The seeking reader finds no summary in a crashed file.
+    with open(crashed, "rb") as f, pytest.raises(Exception):  # noqa: B017 - mcap raises several kinds
+        _ = make_reader(f).get_summary().statistics  # type: ignore[union-attr]
     result = recover(crashed, tmp_path / "fixed.mcap")
     assert result.truncated and result.chunks > 0
     part = load_log(crashed)

@@ -8,14 +8,24 @@ from pathlib import Path
 import pytest
 
 from analysis.errors import BadValueError
-from analysis.many import log_files, summarise_many, summary_row, tune_many, tune_row, write_parquet, SUMMARY_COLUMNS
+from analysis.many import (
+    SUMMARY_COLUMNS,
+    log_files,
+    summarise_many,
+    summary_row,
+    tune_many,
+    tune_row,
+    write_parquet,
+)
 
 
 @pytest.fixture(scope="module")
 def cluster():
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c:
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as c:
         yield c
 
 
@@ -51,7 +61,7 @@ def test_tune_of_a_folder_on_a_cluster_equals_each_file(cluster, fleet) -> None:
 
 
 def test_bad_folders_and_schedulers(tmp_path, fleet) -> None:
-    with pytest.raises(BadValueError, match="no .mcap logs"):
+    with pytest.raises(BadValueError, match=r"no \.mcap logs"):
         summarise_many(tmp_path)
     with pytest.raises(BadValueError, match="no such folder"):
         summarise_many(tmp_path / "nope")

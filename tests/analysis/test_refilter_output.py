@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 from mcap.reader import make_reader
 
@@ -18,14 +20,17 @@ def test_refiltered_log_is_read_by_every_reader(recording, tmp_path) -> None:
         reader = make_reader(f)
         summary = reader.get_summary()
         assert summary is not None
-        counts = {c.topic: summary.statistics.channel_message_counts[i] for i, c in summary.channels.items()}
+        counts = {
+            c.topic: summary.statistics.channel_message_counts[i]
+            for i, c in summary.channels.items()
+        }
         decoded = [m for _s, _c, m in reader.iter_messages(topics=[TOPIC], log_time_order=True)]
     src = load_log(recording.path)
     for ch in src.channels:
         assert counts[ch.topic] == ch.count, ch.topic
     assert counts[TOPIC] == len(result.time_us) == len(decoded)
     # The streaming reader of the protocol package, and ours.
-    info, records = read_log(out)
+    info, _records = read_log(out)
     assert not info.truncated and not info.problems
     back = load_log(out)
     est = back.tables[SCHEMA_NAME].columns
@@ -43,7 +48,10 @@ def test_refiltered_log_is_read_by_every_reader(recording, tmp_path) -> None:
     for name, table in src.tables.items():
         for field, col in table.columns.items():
             if col.dtype != object:
-                assert np.array_equal(back.tables[name].columns[field], col, equal_nan=True), (name, field)
+                assert np.array_equal(back.tables[name].columns[field], col, equal_nan=True), (
+                    name,
+                    field,
+                )
     assert back.info == src.info and back.params == src.params
 
 
@@ -61,8 +69,6 @@ def test_a_failed_write_leaves_nothing_behind(scenario_log, tmp_path) -> None:
     result = refilter(scenario_log)
     result.path = str(tmp_path / "vanished.mcap")  # the source is gone by write time
     target = tmp_path / "out.mcap"
-    try:
+    with contextlib.suppress(OSError):
         write_refiltered(result, target)
-    except OSError:
-        pass
     assert not target.exists() and list(tmp_path.iterdir()) == []

@@ -109,6 +109,8 @@ def test_logs_without_what_the_filter_needs_are_refused(tmp_path) -> None:
     no_inputs = tmp_path / "no_inputs.mcap"
     with LogWriter(no_inputs, source="test") as w:
         for k in range(5):
-            w.write_fields("BALANCE_STATE", {"time_usec": 5000 * k, "pitch": 0.0, "mode": 2}, 5000 * k * 1000)
+            w.write_fields(
+                "BALANCE_STATE", {"time_usec": 5000 * k, "pitch": 0.0, "mode": 2}, 5000 * k * 1000
+            )
     with pytest.raises(MissingDataError, match="filter's inputs"):
         refilter(no_inputs)

@@ -21,7 +21,7 @@ def tuned(idle_log):
 
 
 def test_ml_recovers_q_bias_and_r_and_beats_the_paper_on_truth(idle_log, tuned) -> None:
-    qa, qb, r = tuned.params
+    _qa, qb, r = tuned.params
     assert qb == pytest.approx(idle_log.q_bias, rel=0.10)
     assert r == pytest.approx(idle_log.r, rel=0.10)
     assert tuned.rmse_deg["tuned"] < tuned.rmse_deg["paper_defaults"]
@@ -76,9 +76,9 @@ def test_grid_and_als_methods_and_the_parm_file(idle_log, tuned) -> None:
     assert grid.params[2] == pytest.approx(tuned.params[2], rel=0.8)
     assert grid.nll >= tuned.nll - 1e-6
     als = tune(idle_log.path, "als", with_surface=False)
-    assert als.params == pytest.approx(tuned.als.params, rel=1e-9) or als.params[2] == pytest.approx(
-        tuned.als.params[2]
-    )
+    assert als.params == pytest.approx(tuned.als.params, rel=1e-9) or als.params[
+        2
+    ] == pytest.approx(tuned.als.params[2])
     text = tuned.parm()
     values = {}
     for line in text.splitlines():

@@ -76,5 +76,6 @@ def test_overrides_reach_the_run_and_time_starts_at_the_release() -> None:
     assert control_metrics(run.telemetry, run.params)["t0_s"] == pytest.approx(run.release_time_s)
     n_rows = len(run.telemetry["BALANCE_STATE"]["time_usec"])
     assert n_rows == round((run.params.kf_hold_s + 1.0) * rate)
-    json.dumps(control_metrics(run.telemetry, run.params))  # JSON-serialisable as sim scenario --json prints it
+    # JSON-serialisable as sim scenario --json prints it
+    json.dumps(control_metrics(run.telemetry, run.params))
     assert any("balancing" in text for _, _, text in run.events)
