@@ -41,7 +41,26 @@ FIELDS: Final = (
     ("accel_pitch", "rad", "the measurement used"),
 )
 _KEYS: Final = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S")
-LOG_MESSAGES: Final = ("BALANCE_STATE", "BALANCE_TRUTH", "BALANCE_SENSORS")
+#: What a replay reads of a log: the filter's fields of BALANCE_STATE and the true pitch.
+LOG_MESSAGES: Final = {
+    "BALANCE_STATE": (
+        "time_usec",
+        "accel_pitch",
+        "gyro_rate",
+        "pitch",
+        "gyro_bias",
+        "cov_angle",
+        "cov_angle_bias",
+        "cov_bias",
+        "innovation",
+        "innovation_var",
+        "mode",
+        "flags",
+    ),
+    "BALANCE_TRUTH": ("time_usec", "theta"),
+}
+#: With KF_COMP switched the robot's estimator needs the raw sensors too.
+SENSOR_MESSAGES: Final = {**LOG_MESSAGES, "BALANCE_SENSORS": None}
 
 
 def check_noise(name: str, value: float | None) -> None:
@@ -168,7 +187,7 @@ def refilter(
     if kf_comp is not None and kf_comp not in (0, 1):
         raise BadValueError(f"kf_comp must be 0 or 1, not {kf_comp!r}")
     if not isinstance(log, Log):
-        log = load_log(log, LOG_MESSAGES)
+        log = load_log(log, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES)
     fl = filter_log(log)
     replay = check_replay(fl)
     state = log.table("BALANCE_STATE")
@@ -231,22 +250,23 @@ def _schema() -> bytes:
     ).encode()
 
 
-def encode_rows(result: Refiltering) -> list[bytes]:
-    """The re-filtered estimate as JSON messages, one per BALANCE_STATE row, in the
-    log's own number format: float32 values with 9 significant digits (exact), NaN as
-    null."""
+def encode_rows(result: Refiltering, rows: NDArray[np.int64] | None = None) -> list[bytes]:
+    """The re-filtered estimate of ``rows`` (None: all) as JSON messages, one per
+    BALANCE_STATE row, in the log's own number format: float32 values with 9 significant
+    digits (exact), NaN as null."""
     e = result.estimate
     cols = [e["pitch"], e["bias"], e["P00"], e["P01"], e["P11"], e["innovation"], e["S"], result.z]
-    stacked = np.vstack(cols).astype(np.float32)
+    idx = slice(None) if rows is None else rows
+    stacked = np.vstack([c[idx] for c in cols]).astype(np.float32)
     finite = np.isfinite(stacked).all(axis=0)
     names = [n for n, _u, _d in FIELDS]
     fast = '{"time_usec":%d,' + ",".join(f'"{n}":%.9g' for n in names) + "}"
     slow = '{"time_usec":%d,' + ",".join(f'"{n}":%s' for n in names) + "}"
-    rows = zip(result.time_us.tolist(), *stacked.astype(np.float64).tolist(), strict=True)
+    values = zip(result.time_us[idx].tolist(), *stacked.astype(np.float64).tolist(), strict=True)
     out: list[bytes] = []
     append = out.append
     flags: list[bool] = [bool(v) for v in np.atleast_1d(finite).tolist()]
-    for row, ok in zip(rows, flags, strict=True):
+    for row, ok in zip(values, flags, strict=True):
         if ok:
             append((fast % row).encode())
         else:
@@ -278,7 +298,6 @@ def write_refiltered(
     from analysis.outputs import atomic_output
 
     source = Path(result.path)
-    datas = encode_rows(result)
     times = result.log_time_ns
     order = np.argsort(times, kind="stable")
     times_sorted = times[order]
@@ -321,8 +340,9 @@ def write_refiltered(
             )
             if stop > done:
                 idx = order[done:stop]
+                # Encoded a chunk's worth at a time: an hour's rows as JSON would be 200 MB.
                 w.add_messages(
-                    channel_id, times[idx], result.sequence[idx], [datas[i] for i in idx.tolist()]
+                    channel_id, times[idx], result.sequence[idx], encode_rows(result, idx)
                 )
                 done = stop
 

@@ -198,28 +198,21 @@ def filter_log(log: Log) -> FilterLog:
     action[release] |= A_SETBIAS
 
     # The logged prior of each row against the step of the previous row's posterior
-    # (or of the restart state after a reset).
-    qa = ps["KF_Q_ANGLE"] * DEG2
-    r_si = ps["KF_R"] * DEG2
-    p0 = ps["KF_P0"] * DEG2
-    th_prev = np.concatenate([[0.0], seed[0, :-1]])
-    b_prev = np.concatenate([[0.0], seed[1, :-1]])
-    p00 = np.concatenate([[0.0], seed[2, :-1]])
-    p01 = np.concatenate([[0.0], seed[3, :-1]])
-    p11 = np.concatenate([[0.0], seed[4, :-1]])
-    th_prev = np.where(reset, 0.0, th_prev)
-    b_prev = np.where(reset, 0.0, b_prev)
-    p00 = np.where(reset, p0, p00)
-    p01 = np.where(reset, 0.0, p01)
-    p11 = np.where(reset, p0, p11)
-    prior_th = th_prev + dt * (u - b_prev)
-    prior_p00 = p00 + dt * (dt * p11 - 2.0 * p01 + qa)
-    logged_th = z - y
-    logged_p00 = s_var - r_si
-    with np.errstate(invalid="ignore"):
-        jump = (np.abs(prior_th - logged_th) > _PRIOR_JUMP_RAD) | (
-            np.abs(prior_p00 - logged_p00) > _PRIOR_JUMP_REL_P * np.abs(logged_p00) + 1e-15
-        )
+    # (or of the restart state after a reset): one compiled pass, no temporaries.
+    jump = np.zeros(n, dtype=np.bool_)
+    _prior_jumps(
+        seed,
+        u,
+        z,
+        y,
+        s_var,
+        dt,
+        ps["KF_Q_ANGLE"] * DEG2,
+        ps["KF_R"] * DEG2,
+        ps["KF_P0"] * DEG2,
+        reset,
+        jump,
+    )
     jump &= ~starts
     unexplained = np.flatnonzero(jump)
     action[unexplained] = A_RESEED
@@ -246,6 +239,35 @@ def filter_log(log: Log) -> FilterLog:
 
 
 # ---------------------------------------------------------------- kernels
+@njit
+def _prior_jumps(
+    seed: Any,
+    u: Any,
+    z: Any,
+    y: Any,
+    s_var: Any,
+    dt: float,
+    qa: Any,
+    r: Any,
+    p0: Any,
+    reset: Any,
+    out: Any,
+) -> None:
+    for k in range(1, u.shape[0]):
+        if reset[k]:
+            th, b, p00, p01, p11 = 0.0, 0.0, p0[k], 0.0, p0[k]
+        else:
+            th, b = seed[0, k - 1], seed[1, k - 1]
+            p00, p01, p11 = seed[2, k - 1], seed[3, k - 1], seed[4, k - 1]
+        prior_th = th + dt * (u[k] - b)
+        prior_p00 = p00 + dt * (dt * p11 - 2.0 * p01 + qa[k])
+        logged_p00 = s_var[k] - r[k]
+        d_th = abs(prior_th - (z[k] - y[k]))
+        d_p = abs(prior_p00 - logged_p00)
+        # NaN compares false: a row without a logged prior is not a jump.
+        out[k] = d_th > _PRIOR_JUMP_RAD or d_p > _PRIOR_JUMP_REL_P * abs(logged_p00) + 1e-15
+
+
 @njit
 def _fold(
     u: Any,

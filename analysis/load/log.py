@@ -43,6 +43,9 @@ from protocol.messages import message_classes
 Progress = Callable[[int, int], None]
 """progress(bytes_done, bytes_total)."""
 
+Wanted = Collection[str] | Mapping[str, Collection[str] | None] | None
+"""Message types to decode: names, or name -> the fields to keep (None: all of them)."""
+
 #: Tables whose rows carry strings; decoded the slow way (they are rare).
 _TEXT_TABLES: Final = ("STATUSTEXT", "PARAM_VALUE")
 
@@ -378,9 +381,13 @@ Sink = _FastSink | _SlowSink
 
 # ---------------------------------------------------------------- the loader
 class _Loader:
-    def __init__(self, where: str, wanted: Collection[str] | None) -> None:
+    def __init__(self, where: str, wanted: Wanted) -> None:
         self.where = where
-        self.wanted = None if wanted is None else set(wanted)
+        self.wanted: dict[str, set[str] | None] | None = None
+        if isinstance(wanted, Mapping):
+            self.wanted = {k: None if v is None else set(v) for k, v in wanted.items()}
+        elif wanted is not None:
+            self.wanted = dict.fromkeys(wanted)
         self.schemas: dict[int, SchemaRec] = {}
         self.channels: dict[int, ChannelRec] = {}
         self.counts: dict[int, int] = {}
@@ -422,6 +429,12 @@ class _Loader:
                 fields = _schema_fields(schema)
             if self.wanted is None or name in self.wanted:
                 sink = self.sinks.get(name)
+                only = None if self.wanted is None else self.wanted[name]
+                if sink is None and fields is not None and only is not None:
+                    keep = [i for i, f in enumerate(fields.names) if f in only]
+                    fields = _Fields(
+                        [fields.names[i] for i in keep], fields.kinds[keep], fields.fast
+                    )
                 if sink is None:
                     if fields is not None and fields.fast:
                         sink = _FastSink(name, ch.topic, fields, self.counts.get(cid, 0))
@@ -524,12 +537,12 @@ class _Loader:
 
 def load_log(
     path: str | Path,
-    messages: Collection[str] | None = None,
+    messages: Wanted = None,
     *,
     progress: Progress | None = None,
 ) -> Log:
-    """Load the log at ``path``: the message types named in ``messages`` (None: all),
-    plus PARAM_VALUE and STATUSTEXT always.
+    """Load the log at ``path``: the message types named in ``messages`` (None: all;
+    a mapping keeps only the fields it lists for each), plus PARAM_VALUE and STATUSTEXT.
 
     Raises LogFileError for a missing file, a file that is not MCAP or one with no
     readable message. Damage is reported in the returned log's ``problems``.

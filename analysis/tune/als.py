@@ -54,6 +54,12 @@ def steady_gain(dt: float, q_angle: float, q_bias: float, r: float) -> NDArray[n
     return np.array([k0, k1])
 
 
+def _lyapunov(a: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """X with X = A X A' + Q, for a 2 x 2 stable A (vec(X) = (I - A kron A)^-1 vec(Q))."""
+    x = np.linalg.solve(np.eye(4) - np.kron(a, a), q.reshape(4))
+    return np.asarray(x.reshape(2, 2), dtype=np.float64)
+
+
 def empirical_autocov(
     y: NDArray[np.float64], use: NDArray[np.bool_], run: NDArray[np.int64], lags: int
 ) -> tuple[NDArray[np.float64], int]:
@@ -82,7 +88,6 @@ def als(
     """Fit (q_angle, q_bias, R) to the innovations ``y`` (rad, shape (n,)) of a filter
     with steady gain ``gain`` (2,) and step ``dt`` (s); ``use`` marks the rows to count,
     ``run`` numbers the stretches the filter ran through without a restart."""
-    from scipy.linalg import solve_discrete_lyapunov
     from scipy.optimize import nnls
 
     emp, pairs = empirical_autocov(y, use, run, lags)
@@ -99,7 +104,7 @@ def als(
     powers = [np.linalg.matrix_power(abar, j) for j in range(lags)]
     cols = []
     for i, src in enumerate(sources):
-        p = solve_discrete_lyapunov(abar, src)
+        p = _lyapunov(abar, src)
         col = np.array([float((h @ powers[j] @ p @ h.T)[0, 0]) for j in range(lags)])
         if i == 2:
             col[0] += 1.0

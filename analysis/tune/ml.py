@@ -20,19 +20,18 @@ from numpy.typing import NDArray
 from analysis.replay import FilterLog, negative_log_likelihood
 
 _H: Final = 1e-3
-_SCAN: Final = 25
+_SCAN: Final = 13
 #: The KF_ parameters' ranges (sim_robot.params): the answer must be settable.
 BOUNDS: Final = np.array([[1e-9, 10.0], [1e-9, 10.0], [1e-9, 100.0]])
 
 
 @dataclass(frozen=True)
 class MlResult:
-    """The optimum (KF_ units: q_angle, q_bias, r), -log L there, the Hessian of -log L in
-    natural-log parameters (3, 3), the samples used and the passes over the log."""
+    """The optimum (KF_ units: q_angle, q_bias, r), -log L there, the samples used and
+    the likelihoods evaluated."""
 
     params: tuple[float, float, float]
     nll: float
-    hessian: NDArray[np.float64]
     samples: int
     evaluations: int
     converged: bool
@@ -127,13 +126,10 @@ def maximise_likelihood(
         k = int(np.nanargmin(f))
         if not f[k] < fx - 1e-3:
             break
-        x = np.asarray(pts[k])
-    hess = hessian(fl, use, x)
-    evals += 25
+        x, fx = np.asarray(pts[k]), float(f[k])
     return MlResult(
         params=(math.exp(x[0]), math.exp(x[1]), math.exp(x[2])),
         nll=fx,
-        hessian=hess,
         samples=int(np.count_nonzero(use)),
         evaluations=evals,
         converged=converged,

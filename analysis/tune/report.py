@@ -75,14 +75,26 @@ class Whiteness:
 
 def nis(y: NDArray[np.float64], s: NDArray[np.float64], use: NDArray[np.bool_]) -> Nis:
     """Mean NIS over the rows ``use`` and its 95 % chi-square band."""
-    from scipy.stats import chi2
-
     ok = use & np.isfinite(y) & np.isfinite(s) & (s > 0)
     n = int(np.count_nonzero(ok))
     if n == 0:
         return Nis(math.nan, math.nan, math.nan, 0)
     mean = float(np.mean(y[ok] ** 2 / s[ok]))
-    return Nis(mean, float(chi2.ppf(0.025, n) / n), float(chi2.ppf(0.975, n) / n), n)
+    return Nis(mean, chi2_quantile(0.025, n) / n, chi2_quantile(0.975, n) / n, n)
+
+
+def chi2_quantile(p: float, dof: int) -> float:
+    """The chi-square quantile (scipy.special, far lighter to import than scipy.stats)."""
+    from scipy.special import gammaincinv
+
+    return float(2.0 * gammaincinv(dof / 2.0, p))
+
+
+def chi2_survival(x: float, dof: int) -> float:
+    """P(chi-square with ``dof`` degrees of freedom > x)."""
+    from scipy.special import gammaincc
+
+    return float(gammaincc(dof / 2.0, x / 2.0))
 
 
 def whiteness(
@@ -94,8 +106,6 @@ def whiteness(
     h: int = LJUNG_BOX_LAGS,
 ) -> Whiteness:
     """Autocorrelation of the normalised innovations e = y / sqrt(S) within runs."""
-    from scipy.stats import chi2
-
     ok = use & np.isfinite(y) & np.isfinite(s) & (s > 0)
     e = np.where(ok, y / np.sqrt(np.where(ok, s, 1.0)), 0.0)
     n = int(np.count_nonzero(ok))
@@ -118,7 +128,7 @@ def whiteness(
     ac = tuple(rho(j) for j in lags)
     r = np.array([rho(j) for j in range(1, h + 1)])
     q = float(n * (n + 2) * np.nansum(r * r / (n - np.arange(1, h + 1))))
-    p = float(chi2.sf(q, h))
+    p = chi2_survival(q, h)
     return Whiteness(tuple(lags), ac, 1.96 / math.sqrt(n), q, h, p)
 
 

@@ -204,6 +204,15 @@ def tune(
     base = fold(fl)
     gain = steady_gain(fl.dt_s, *logged)
     start = als(base["innovation"], use & np.isfinite(base["innovation"]), run, fl.dt_s, gain)
+    nis_l = report.nis(base["innovation"], base["S"], use)
+    white_l = report.whiteness(base["innovation"], base["S"], use, run)
+    truth = truth_at(log, fl.time_us)
+    rows = error_rows(fl)
+    rmse: dict[str, float] = {}
+    if truth is not None:
+        rmse["logged"] = rmse_deg(base["pitch"], truth, rows)
+        rmse["paper_defaults"] = rmse_deg(fold(fl, *PAPER)["pitch"], truth, rows)
+    del base  # an hour's fold is 40 MB: keep one at a time
     # ALS may put a parameter at zero (it cannot see it): start that one where it was.
     x0 = tuple(v if v > _FLOOR else p for v, p in zip(start.params, logged, strict=True))
     evaluations = 1
@@ -218,8 +227,9 @@ def tune(
     hess = hessian(fl, use, np.log(np.asarray(params)))
     nll_logged = float(nll_at(fl, use, np.log([logged]))[0])
     nis_t, white_t, est = _diagnostics(fl, use, run, params)
-    nis_l = report.nis(base["innovation"], base["S"], use)
-    white_l = report.whiteness(base["innovation"], base["S"], use, run)
+    if truth is not None:
+        rmse["tuned"] = rmse_deg(est["pitch"], truth, rows)
+    del est
     result = TuneResult(
         path=log.path,
         method=method,
@@ -234,17 +244,9 @@ def tune(
         nis_logged=nis_l,
         whiteness=white_t,
         whiteness_logged=white_l,
+        rmse_deg=rmse,
         evaluations=evaluations,
     )
-    truth = truth_at(log, fl.time_us)
-    if truth is not None:
-        rows = error_rows(fl)
-        paper = fold(fl, *PAPER)
-        result.rmse_deg = {
-            "logged": rmse_deg(base["pitch"], truth, rows),
-            "paper_defaults": rmse_deg(paper["pitch"], truth, rows),
-            "tuned": rmse_deg(est["pitch"], truth, rows),
-        }
     if with_surface:
         result.surface = surface(fl, use, params)
     return result

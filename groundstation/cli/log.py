@@ -254,7 +254,7 @@ def refilter(
     from analysis.load import load_log
     from analysis.outputs import check_folder
     from analysis.plots.save import check_figure
-    from analysis.refilter import LOG_MESSAGES, check_noise, write_refiltered
+    from analysis.refilter import LOG_MESSAGES, SENSOR_MESSAGES, check_noise, write_refiltered
     from analysis.refilter import refilter as run
 
     for name, value in (("--q-angle", q_angle), ("--q-bias", q_bias), ("--r", r)):
@@ -268,7 +268,7 @@ def refilter(
     if plot is not None:
         check_figure(plot)
     with progress_bar(f"reading {file.name}") as bar:
-        log = load_log(file, LOG_MESSAGES, progress=bar)
+        log = load_log(file, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES, progress=bar)
     result = run(
         log,
         q_angle=q_angle,
