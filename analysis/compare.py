@@ -52,13 +52,21 @@ def run_of(log: Log, label: str | None = None) -> Run:
     truth_p = truth_x = False
     truth = log.tables.get("BALANCE_TRUTH")
     if truth is not None and len(truth):
-        tt = np.asarray(truth.columns["time_usec"], dtype=np.int64)
-        idx = np.clip(np.searchsorted(tt, t_us), 0, tt.size - 1)
-        if np.all(tt[idx] == t_us):
-            pitch, x = truth.columns["theta"][idx], truth.columns["x"][idx]
+        from analysis.segments import match_rows
+
+        idx = match_rows(t_us, truth.columns["time_usec"])
+        if np.any(idx >= 0):
+            # Truth where it came (a link may drop some), a break in the line elsewhere.
+            hit = idx >= 0
+            pitch = np.where(hit, truth.columns["theta"][np.maximum(idx, 0)], np.nan)
+            x = np.where(hit, truth.columns["x"][np.maximum(idx, 0)], np.nan)
             truth_p = truth_x = True
     on = np.flatnonzero((np.asarray(c["flags"], dtype=np.int64) & int(StateFlags.MOTORS_ON)) != 0)
-    t = np.asarray(t_us * 1e-6, dtype=np.float64)
+    # Robot time, or for a recording its receive time (which goes on across restarts).
+    if log.clock == "unix":
+        t = np.asarray((state.log_time_ns - state.log_time_ns[0]) * 1e-9, dtype=np.float64)
+    else:
+        t = np.asarray(t_us * 1e-6, dtype=np.float64)
     t0 = float(t[on[0]]) if on.size else float(t[0])
     ref = None
     est = log.tables.get(SCHEMA_NAME)

@@ -96,18 +96,16 @@ def sensors_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.float64]:
             " (BALANCE_SENSORS at the loop rate, as the on-board log has them; a recording"
             " needs TEL_SENS_HZ set)"
         )
-    tt = np.asarray(table.columns["time_usec"], dtype=np.int64)
-    order = np.argsort(tt, kind="stable")
-    tt = tt[order]
-    idx = np.clip(np.searchsorted(tt, time_us), 0, tt.shape[0] - 1)
-    found = tt[idx] == time_us
+    from analysis.segments import match_rows
+
+    rows = match_rows(time_us, table.columns["time_usec"])
+    found = rows >= 0
     if not found.all():
         missing = int(np.count_nonzero(~found))
         raise MissingDataError(
             f"{log.path}: {missing} of {found.size} BALANCE_STATE rows have no BALANCE_SENSORS"
             " sample: KF_COMP cannot be changed without the raw sensors at every tick"
         )
-    rows = order[idx]
     c = table.columns
     names = ("accel_x", "accel_z", "gyro_pitch", "gyro_yaw", "enc_left", "enc_right")
     return np.vstack([np.asarray(c[n], dtype=np.float64)[rows] for n in names])

@@ -110,6 +110,16 @@ class Refiltering:
     """Pitch error against truth: ``logged`` and ``refiltered`` (deg), where known."""
     max_channel_id: int = 0
     max_schema_id: int = 0
+    clock: str = "boot"
+    segment_starts: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    def plot_time(self) -> tuple[NDArray[np.float64], str]:
+        """A time axis that never goes back, and its label: robot time for an on-board
+        log, receive time since the start for a recording (whose robot may restart)."""
+        if self.clock == "unix" and self.log_time_ns.size:
+            t = (self.log_time_ns - self.log_time_ns[0]) * 1e-9
+            return np.asarray(t, dtype=np.float64), "time since the recording began [s]"
+        return np.asarray(self.time_us * 1e-6, dtype=np.float64), "robot time [s]"
 
     def summary(self) -> dict[str, Any]:
         """What `log refilter --json` prints."""
@@ -137,13 +147,11 @@ def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.float64] | None
     truth = log.tables.get("BALANCE_TRUTH")
     if truth is None or len(truth) == 0:
         return None
-    tt = np.asarray(truth.columns["time_usec"], dtype=np.int64)
-    th = truth.columns["theta"]
-    order = np.argsort(tt, kind="stable")
-    tt, th = tt[order], th[order]
-    idx = np.clip(np.searchsorted(tt, time_us), 0, tt.shape[0] - 1)
-    out = np.where(tt[idx] == time_us, th[idx], np.nan)
-    return np.asarray(out, dtype=np.float64)
+    from analysis.segments import match_rows
+
+    rows = match_rows(time_us, truth.columns["time_usec"])
+    th = np.asarray(truth.columns["theta"], dtype=np.float64)
+    return np.where(rows >= 0, th[np.maximum(rows, 0)], np.nan)
 
 
 def rmse_deg(
@@ -157,15 +165,25 @@ def rmse_deg(
 
 def error_rows(fl: FilterLog) -> NDArray[np.bool_]:
     """Rows where an estimate error means something: the robot not lying fallen, and
-    past the first second after every restart of the filter (its transient)."""
+    past the first second after every restart of the filter from KF_P0 (its transient;
+    a replay that goes on from the logged state after a gap has none)."""
     from protocol.messages import BalanceMode
 
     ok: NDArray[np.bool_] = np.asarray(fl.mode != int(BalanceMode.FALLEN), dtype=np.bool_)
-    settle = max(1, round(1.0 / fl.dt_s))
-    restarts = np.flatnonzero((fl.action & 3) != 0)
-    for k in restarts.tolist():
-        ok[k : k + settle] = False
+    for k in settling_starts(fl).tolist():
+        ok[k : k + max(1, round(1.0 / fl.dt_s))] = False
     return ok
+
+
+def settling_starts(fl: FilterLog) -> NDArray[np.int64]:
+    """Rows where the filter starts from KF_P0: its restarts at STARTUP, and the log's
+    first row when the log begins in STARTUP (a robot that just booted)."""
+    from protocol.messages import BalanceMode
+
+    rows = np.flatnonzero((fl.action & 2) != 0)
+    if len(fl) and int(fl.mode[0]) == int(BalanceMode.STARTUP):
+        rows = np.concatenate([[0], rows])
+    return rows.astype(np.int64)
 
 
 def refilter(
@@ -223,6 +241,8 @@ def refilter(
         replay=replay,
         max_channel_id=log.max_channel_id,
         max_schema_id=log.max_schema_id,
+        clock=log.clock,
+        segment_starts=np.asarray([s.start for s in fl.segments[1:]], dtype=np.int64),
     )
     truth = truth_at(log, fl.time_us)
     if truth is not None:

@@ -94,3 +94,35 @@ def segment_starts(segments: list[Segment], n: int) -> NDArray[np.bool_]:
     for s in segments:
         mask[s.start] = True
     return mask
+
+
+def epochs(time_us: ArrayLike) -> NDArray[np.int64]:
+    """A number per row that grows by one wherever the robot time goes back (a restart):
+    rows of one boot share it."""
+    t = np.asarray(time_us, dtype=np.int64)
+    out = np.zeros(t.shape[0], dtype=np.int64)
+    if t.shape[0] > 1:
+        out[1:] = np.cumsum(np.diff(t) < 0)
+    return out
+
+
+def match_rows(time_a: ArrayLike, time_b: ArrayLike) -> NDArray[np.int64]:
+    """For each row of table A, the row of table B with the same robot time in the same
+    boot (see :func:`epochs`), or -1. Both tables in file order, shape (n_a,) out."""
+    ta = np.asarray(time_a, dtype=np.int64)
+    tb = np.asarray(time_b, dtype=np.int64)
+    out = np.full(ta.shape[0], -1, dtype=np.int64)
+    if ta.size == 0 or tb.size == 0:
+        return out
+    ea, eb = epochs(ta), epochs(tb)
+    # One key per (boot, time): boots far apart on one axis, then a sorted search.
+    span = int(max(ta.max(), tb.max()) - min(ta.min(), tb.min())) + 1
+    base = int(min(ta.min(), tb.min()))
+    ka = ea * span + (ta - base)
+    kb = eb * span + (tb - base)
+    order = np.argsort(kb, kind="stable")
+    sorted_b = kb[order]
+    idx = np.clip(np.searchsorted(sorted_b, ka), 0, sorted_b.shape[0] - 1)
+    hit = sorted_b[idx] == ka
+    out[hit] = order[idx[hit]]
+    return out

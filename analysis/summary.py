@@ -54,13 +54,11 @@ def _truth_rows(
     truth = log.tables.get("BALANCE_TRUTH")
     if truth is None or len(truth) == 0:
         return None
-    tt = np.asarray(truth.columns["time_usec"], dtype=np.int64)
-    order = np.argsort(tt, kind="stable")
-    tt = tt[order]
-    idx = np.clip(np.searchsorted(tt, t_us), 0, tt.shape[0] - 1)
-    found = np.flatnonzero(tt[idx] == t_us)
-    rows = order[idx[found]]
-    return found, {k: v[rows] for k, v in truth.columns.items()}
+    from analysis.segments import match_rows
+
+    match = match_rows(t_us, truth.columns["time_usec"])
+    found = np.flatnonzero(match >= 0)
+    return found, {k: v[match[found]] for k, v in truth.columns.items()}
 
 
 def telemetry_quality(log: Log) -> dict[str, Any]:

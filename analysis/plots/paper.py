@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from analysis.errors import AnalysisError
+from analysis.load import Log
 from analysis.plots.save import save
 
 Table = Mapping[str, np.ndarray]
@@ -54,3 +55,16 @@ def pitch_position_figure(
     if title:
         ax_pitch.set_title(title)
     return save(fig, out)
+
+
+def log_figure(log: Log, out: str | Path) -> Path:
+    """The paper's figure of a loaded log. A recording is drawn against its receive time
+    (robot time restarts with the robot); an on-board log against robot time."""
+    tel = {name: dict(cols) for name, cols in log.telemetry().items()}
+    if log.clock == "unix":
+        t0 = min(int(log.tables[n].log_time_ns[0]) for n in tel if "time_usec" in tel[n])
+        for name in ("BALANCE_STATE", "BALANCE_TRUTH"):
+            if name in tel:
+                tel[name]["time_usec"] = (log.tables[name].log_time_ns - t0) // 1000
+    title = Path(log.path).name + (f": {log.info['scenario']}" if log.info.get("scenario") else "")
+    return pitch_position_figure(tel, out, title=title)

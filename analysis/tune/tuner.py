@@ -7,8 +7,9 @@ point of a log-spaced grid around it. Every method reports the same card
 (:mod:`analysis.tune.report`) and the likelihood surface around its answer.
 
 Rows used: every BALANCE_STATE row where the robot is not lying fallen, except the
-first second after each restart of the filter (the transient from the restart state
-says nothing about Q and R).
+first second after each restart of the filter from KF_P0 (the transient from the
+restart state says little about Q and R). After a gap the fold goes on from the logged
+state; the innovations of that row are not counted.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from numpy.typing import NDArray
 
 from analysis.errors import BadValueError, MissingDataError
 from analysis.load import Log, load_log
-from analysis.refilter import LOG_MESSAGES, error_rows, rmse_deg, truth_at
+from analysis.refilter import LOG_MESSAGES, error_rows, rmse_deg, settling_starts, truth_at
 from analysis.replay import FilterLog, filter_log, fold
 from analysis.tune import report
 from analysis.tune.als import AlsResult, als, steady_gain
@@ -111,7 +112,7 @@ def tuning_rows(fl: FilterLog) -> NDArray[np.bool_]:
     ok: NDArray[np.bool_] = np.asarray(fl.mode != int(BalanceMode.FALLEN), dtype=np.bool_)
     ok &= np.isfinite(fl.u) & np.isfinite(fl.z)
     settle = max(1, round(1.0 / fl.dt_s))
-    for k in np.flatnonzero((fl.action & 3) != 0).tolist():
+    for k in settling_starts(fl).tolist():
         ok[k : k + settle] = False
     return ok
 

@@ -455,7 +455,7 @@ def plot(
 ) -> None:
     """The paper's figure of a log: pitch (deg) above, position (m) below."""
     from analysis.load import load_log
-    from analysis.plots import pitch_position_figure
+    from analysis.plots.paper import log_figure
     from analysis.plots.save import check_figure
 
     target = out or file.with_suffix(".png")
@@ -463,8 +463,7 @@ def plot(
     with progress_bar(f"reading {file.name}") as bar:
         log = load_log(file, ("BALANCE_STATE", "BALANCE_TRUTH"), progress=bar)
     log.table("BALANCE_STATE")
-    title = Path(file).name + (f": {log.info['scenario']}" if log.info.get("scenario") else "")
-    pitch_position_figure(log.telemetry(), target, title=title)
+    log_figure(log, target)
     typer.echo(f"wrote {target}")
 
 
