@@ -86,15 +86,7 @@ class McapRewriter:
         if c.id in self._channels:
             return
         self._channels[c.id] = c
-        self._record(
-            Channel(
-                id=c.id,
-                topic=c.topic,
-                message_encoding=c.message_encoding,
-                metadata=dict(c.metadata),
-                schema_id=c.schema_id,
-            )
-        )
+        self._record(_channel(c))
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
         at = self._pos
@@ -220,19 +212,7 @@ class McapRewriter:
                 for s in self._schemas.values()
             ],
         )
-        group(
-            Opcode.CHANNEL,
-            [
-                Channel(
-                    id=c.id,
-                    topic=c.topic,
-                    message_encoding=c.message_encoding,
-                    metadata=dict(c.metadata),
-                    schema_id=c.schema_id,
-                )
-                for c in self._channels.values()
-            ],
-        )
+        group(Opcode.CHANNEL, [_channel(c) for c in self._channels.values()])
         group(
             Opcode.STATISTICS,
             [
@@ -264,19 +244,25 @@ class McapRewriter:
         self._write(MAGIC)
 
 
+def _channel(c: ChannelRec) -> Channel:
+    return Channel(
+        id=c.id,
+        topic=c.topic,
+        message_encoding=c.message_encoding,
+        metadata=dict(c.metadata),
+        schema_id=c.schema_id,
+    )
+
+
 def _index(buf: NDArray[np.uint8]) -> dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] | None:
     """Per channel: log times and record offsets of the messages in a chunk's records."""
-    cap = buf.shape[0] // 9 + 1
-    ops = np.empty(cap, dtype=np.uint8)
-    starts = np.empty(cap, dtype=np.int64)
-    lens = np.empty(cap, dtype=np.int64)
-    chans = np.empty(cap, dtype=np.int64)
-    n = jc.index_records(buf, ops, starts, lens, chans)
-    if n < 0:
+    found = jc.record_index(buf)
+    if found is None:
         return None
-    is_msg = chans[:n] >= 0
-    ms = starts[:n][is_msg]
-    mc = chans[:n][is_msg]
+    _ops, starts, _lens, chans = found
+    is_msg = chans >= 0
+    ms = starts[is_msg]
+    mc = chans[is_msg]
     times = np.empty(ms.shape[0], dtype=np.int64)
     seqs = np.empty(ms.shape[0], dtype=np.int64)
     jc.message_headers(buf, ms, times, seqs)

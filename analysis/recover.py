@@ -93,20 +93,16 @@ def recover(path: str | Path, out: str | Path) -> Recovery:
 
 def _declare_inner(w: McapRewriter, chunk: ChunkRec) -> None:
     """Declare in the data section the schemas and channels a chunk declares inside."""
-    import numpy as np
-
     from analysis.load import jsoncols as jc
     from analysis.load.mcapfile import parse_channel, parse_schema
 
     buf = chunk.records
     assert buf is not None
-    cap = buf.shape[0] // 9 + 1
-    ops = np.empty(cap, dtype=np.uint8)
-    starts = np.empty(cap, dtype=np.int64)
-    lens = np.empty(cap, dtype=np.int64)
-    chans = np.empty(cap, dtype=np.int64)
-    n = jc.index_records(buf, ops, starts, lens, chans)
-    for k in range(max(n, 0)):
+    found = jc.record_index(buf)
+    if found is None:
+        return
+    ops, starts, lens, _chans = found
+    for k in range(ops.shape[0]):
         if ops[k] in (jc.OP_SCHEMA, jc.OP_CHANNEL):
             body = bytes(buf[starts[k] : starts[k] + lens[k]])
             if ops[k] == jc.OP_SCHEMA:

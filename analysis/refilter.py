@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from analysis.errors import BadValueError
 from analysis.load import Log, load_log
-from analysis.replay import FilterLog, ReplayCheck, check_replay, filter_log, fold
+from analysis.replay import FILTER_FIELDS, FilterLog, ReplayCheck, check_replay, filter_log, fold
 
 TOPIC: Final = "/refilter/estimate"
 SCHEMA_NAME: Final = "REFILTER_ESTIMATE"
@@ -43,20 +43,7 @@ FIELDS: Final = (
 _KEYS: Final = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S")
 #: What a replay reads of a log: the filter's fields of BALANCE_STATE and the true pitch.
 LOG_MESSAGES: Final = {
-    "BALANCE_STATE": (
-        "time_usec",
-        "accel_pitch",
-        "gyro_rate",
-        "pitch",
-        "gyro_bias",
-        "cov_angle",
-        "cov_angle_bias",
-        "cov_bias",
-        "innovation",
-        "innovation_var",
-        "mode",
-        "flags",
-    ),
+    "BALANCE_STATE": FILTER_FIELDS,
     "BALANCE_TRUTH": ("time_usec", "theta"),
 }
 #: With KF_COMP switched the robot's estimator needs the raw sensors too.

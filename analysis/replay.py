@@ -131,7 +131,8 @@ def param_series(
     return out
 
 
-_NEEDED: Final = (
+#: The BALANCE_STATE fields a replay reads.
+FILTER_FIELDS: Final = (
     "time_usec",
     "accel_pitch",
     "gyro_rate",
@@ -143,6 +144,7 @@ _NEEDED: Final = (
     "innovation",
     "innovation_var",
     "mode",
+    "flags",
 )
 
 
@@ -153,7 +155,7 @@ def filter_log(log: Log) -> FilterLog:
     inputs (the accelerometer angle and the gyro rate) and state."""
     table = log.table("BALANCE_STATE")
     cols = table.columns
-    missing = [f for f in _NEEDED if f not in cols]
+    missing = [f for f in FILTER_FIELDS if f not in cols and f != "flags"]
     if not missing:
         missing = [
             f for f in ("accel_pitch", "gyro_rate", "pitch", "cov_angle") if np.isnan(cols[f]).all()
@@ -269,6 +271,19 @@ def _prior_jumps(
 
 
 @njit
+def _start(
+    a: int, k: int, seed: Any, p0: Any, th: float, b: float, p00: float, p01: float, p11: float
+) -> tuple[float, float, float, float, float]:
+    """The filter state before row ``k``'s step: the logged posterior (A_RESEED), the
+    boot state (A_RESET), or the running one."""
+    if a & A_RESEED:
+        return seed[0, k], seed[1, k], seed[2, k], seed[3, k], seed[4, k]
+    if a & A_RESET:
+        return 0.0, 0.0, p0[k], 0.0, p0[k]
+    return th, b, p00, p01, p11
+
+
+@njit
 def _fold(
     u: Any,
     z: Any,
@@ -288,21 +303,11 @@ def _fold(
     p11 = 0.0
     for k in range(u.shape[0]):
         a = action[k]
+        th, b, p00, p01, p11 = _start(a, k, seed, p0, th, b, p00, p01, p11)
         if a & A_RESEED:
-            th = seed[0, k]
-            b = seed[1, k]
-            p00 = seed[2, k]
-            p01 = seed[3, k]
-            p11 = seed[4, k]
             y = np.nan
             s = np.nan
         else:
-            if a & A_RESET:
-                th = 0.0
-                b = 0.0
-                p00 = p0[k]
-                p01 = 0.0
-                p11 = p0[k]
             th, b, p00, p01, p11, y, s, _, _ = kf_step(
                 th, b, p00, p01, p11, u[k], z[k], dt, qa[k], qb[k], r[k]
             )
@@ -339,19 +344,8 @@ def _nll_one(
     count = 0
     for k in range(u.shape[0]):
         a = action[k]
-        if a & A_RESEED:
-            th = seed[0, k]
-            b = seed[1, k]
-            p00 = seed[2, k]
-            p01 = seed[3, k]
-            p11 = seed[4, k]
-        else:
-            if a & A_RESET:
-                th = 0.0
-                b = 0.0
-                p00 = p0[k]
-                p01 = 0.0
-                p11 = p0[k]
+        th, b, p00, p01, p11 = _start(a, k, seed, p0, th, b, p00, p01, p11)
+        if not a & A_RESEED:
             th, b, p00, p01, p11, y, s, _, _ = kf_step(
                 th, b, p00, p01, p11, u[k], z[k], dt, qa, qb, r
             )

@@ -286,3 +286,17 @@ def message_headers(buf: Any, starts: Any, log_time: Any, sequence: Any) -> None
         s = starts[m]
         sequence[m] = _u32(buf, s + 2)
         log_time[m] = _u64(buf, s + 6)
+
+
+def record_index(buf: Any) -> tuple[Any, Any, Any, Any] | None:
+    """:func:`index_records` of a whole chunk: (ops, starts, lens, chans), each of the
+    record count's length; None for a damaged chunk."""
+    cap = buf.shape[0] // 9 + 1
+    ops = np.empty(cap, dtype=np.uint8)
+    starts = np.empty(cap, dtype=np.int64)
+    lens = np.empty(cap, dtype=np.int64)
+    chans = np.empty(cap, dtype=np.int64)
+    n = index_records(buf, ops, starts, lens, chans)
+    if n < 0:
+        return None
+    return ops[:n], starts[:n], lens[:n], chans[:n]
