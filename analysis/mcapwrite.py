@@ -14,7 +14,7 @@ from __future__ import annotations
 import struct
 import zlib
 from collections import defaultdict
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import IO, Any, Final
 
 import numpy as np
@@ -39,8 +39,6 @@ from analysis.load import jsoncols as jc
 from analysis.load.mcapfile import MAGIC, ChannelRec, ChunkRec, SchemaRec
 
 LIBRARY: Final = "balancebot-analysis 1"
-CHUNK_BYTES: Final = 1 << 20
-_MSG_HEAD: Final = struct.Struct("<BQHIQQ")
 
 
 class McapRewriter:
@@ -110,43 +108,26 @@ class McapRewriter:
             return
         self._chunk(chunk.raw, chunk.records.shape[0], index, _compression(chunk.raw))
 
-    def add_messages(
-        self,
-        channel_id: int,
-        log_time_ns: NDArray[np.int64],
-        sequence: NDArray[np.int64],
-        data: Sequence[bytes],
-    ) -> None:
-        """Write new messages on a declared channel, in chunks of about 1 MiB."""
-        n = len(data)
-        k = 0
-        while k < n:
-            parts: list[bytes] = []
-            size = 0
-            first = k
-            while k < n and size < CHUNK_BYTES:
-                d = data[k]
-                t = int(log_time_ns[k])
-                parts.append(
-                    _MSG_HEAD.pack(
-                        Opcode.MESSAGE, 22 + len(d), channel_id, int(sequence[k]) & 0xFFFFFFFF, t, t
-                    )
-                )
-                parts.append(d)
-                size += 31 + len(d)
-                k += 1
-            records = b"".join(parts)
-            compressed = self._zstd.compress(records)
-            t0, t1 = int(log_time_ns[first:k].min()), int(log_time_ns[first:k].max())
-            body = bytearray()
-            body += struct.pack("<QQQI", t0, t1, len(records), zlib.crc32(records))
-            body += struct.pack("<I", 4) + b"zstd"
-            body += struct.pack("<Q", len(compressed)) + compressed
-            raw = struct.pack("<BQ", Opcode.CHUNK, len(body)) + bytes(body)
-            buf = np.frombuffer(records, dtype=np.uint8)
-            index = _index(buf)
-            assert index is not None
-            self._chunk(raw, len(records), index, "zstd")
+    def add_records(self, records: bytes | NDArray[np.uint8]) -> None:
+        """Write message records (opcode, length, body each; channels declared) as one
+        zstd chunk with its message index."""
+        data = records.tobytes() if isinstance(records, np.ndarray) else records
+        if not data:
+            return
+        buf = np.frombuffer(data, dtype=np.uint8)
+        index = _index(buf)
+        if index is None:
+            raise ValueError("message records that do not parse")
+        times = np.concatenate([t for t, _o in index.values()])
+        compressed = self._zstd.compress(data)
+        body = bytearray()
+        body += struct.pack(
+            "<QQQI", int(times.min()), int(times.max()), len(data), zlib.crc32(data)
+        )
+        body += struct.pack("<I", 4) + b"zstd"
+        body += struct.pack("<Q", len(compressed)) + compressed
+        raw = struct.pack("<BQ", Opcode.CHUNK, len(body)) + bytes(body)
+        self._chunk(raw, len(data), index, "zstd")
 
     def _chunk(
         self,

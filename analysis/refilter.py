@@ -257,29 +257,39 @@ def _schema() -> bytes:
     ).encode()
 
 
-def encode_rows(result: Refiltering, rows: NDArray[np.int64] | None = None) -> list[bytes]:
-    """The re-filtered estimate of ``rows`` (None: all) as JSON messages, one per
-    BALANCE_STATE row, in the log's own number format: float32 values with 9 significant
-    digits (exact), NaN as null."""
+#: Re-filtered rows per chunk written: about 1 MB of records.
+CHUNK_ROWS: Final = 4000
+
+
+def encode_records(
+    result: Refiltering, channel_id: int, rows: NDArray[np.int64]
+) -> NDArray[np.uint8]:
+    """MCAP message records of the re-filtered estimate at ``rows`` (indexes into the
+    BALANCE_STATE rows), in the log's own number format: float32 values with 9
+    significant digits (exact), NaN as null. Compiled: an hour's rows take a second."""
+    from numba.typed import List
+
+    from analysis.load import jsoncols as jc
+
     e = result.estimate
     cols = [e["pitch"], e["bias"], e["P00"], e["P01"], e["P11"], e["innovation"], e["S"], result.z]
-    idx = slice(None) if rows is None else rows
-    stacked = np.vstack([c[idx] for c in cols]).astype(np.float32)
-    finite = np.isfinite(stacked).all(axis=0)
-    names = [n for n, _u, _d in FIELDS]
-    fast = '{"time_usec":%d,' + ",".join(f'"{n}":%.9g' for n in names) + "}"
-    slow = '{"time_usec":%d,' + ",".join(f'"{n}":%s' for n in names) + "}"
-    values = zip(result.time_us[idx].tolist(), *stacked.astype(np.float64).tolist(), strict=True)
-    out: list[bytes] = []
-    append = out.append
-    flags: list[bool] = [bool(v) for v in np.atleast_1d(finite).tolist()]
-    for row, ok in zip(values, flags, strict=True):
-        if ok:
-            append((fast % row).encode())
-        else:
-            vals = ["null" if not math.isfinite(v) else f"{v:.9g}" for v in row[1:]]
-            append((slow % (row[0], *vals)).encode())
-    return out
+    floats = np.vstack([c[rows] for c in cols]).astype(np.float32).astype(np.float64)
+    ints = result.time_us[rows].reshape(1, -1).astype(np.int64)
+    int_keys = List([np.frombuffer(b'"time_usec":', dtype=np.uint8)])
+    float_keys = List([np.frombuffer(f'"{n}":'.encode(), dtype=np.uint8) for n, _u, _d in FIELDS])
+    bound = rows.shape[0] * (31 + 2 + 40 + sum(len(n) + 4 + 16 for n, _u, _d in FIELDS))
+    out = np.empty(bound, dtype=np.uint8)
+    n = jc.encode_messages(
+        channel_id,
+        int_keys,
+        np.ascontiguousarray(ints),
+        float_keys,
+        np.ascontiguousarray(floats),
+        np.ascontiguousarray(result.log_time_ns[rows]),
+        np.ascontiguousarray(result.sequence[rows] & 0xFFFFFFFF),
+        out,
+    )
+    return out[:n]
 
 
 def write_refiltered(
@@ -341,16 +351,14 @@ def write_refiltered(
         done = 0
 
         def emit_until(t_end: int | None) -> None:
+            # The new chunks follow the original ones they overlap, a few seconds at a
+            # time, so that a streaming reader sees the log in about time order.
             nonlocal done
             stop = (
                 len(order) if t_end is None else int(np.searchsorted(times_sorted, t_end, "right"))
             )
-            if stop > done:
-                idx = order[done:stop]
-                # Encoded a chunk's worth at a time: an hour's rows as JSON would be 200 MB.
-                w.add_messages(
-                    channel_id, times[idx], result.sequence[idx], encode_rows(result, idx)
-                )
+            if stop - done >= CHUNK_ROWS or (t_end is None and stop > done):
+                w.add_records(encode_records(result, channel_id, order[done:stop]))
                 done = stop
 
         metadata: list[MetadataRec] = []

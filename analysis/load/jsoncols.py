@@ -300,3 +300,131 @@ def record_index(buf: Any) -> tuple[Any, Any, Any, Any] | None:
     if n < 0:
         return None
     return ops[:n], starts[:n], lens[:n], chans[:n]
+
+
+_POW10_ALL = np.array([10.0**k for k in range(-60, 61)])
+
+
+@njit
+def _write_uint(out: Any, at: int, v: int) -> int:
+    digits = np.empty(20, dtype=np.uint8)
+    n = 0
+    while True:
+        digits[n] = 48 + v % 10
+        v //= 10
+        n += 1
+        if v == 0:
+            break
+    for i in range(n):
+        out[at + i] = digits[n - 1 - i]
+    return at + n
+
+
+@njit
+def _write_text(out: Any, at: int, text: Any) -> int:
+    n: int = text.shape[0]
+    for i in range(n):
+        out[at + i] = text[i]
+    return at + n
+
+
+@njit
+def write_float32(out: Any, at: int, v: float) -> int:
+    """Write float32 value ``v`` as a JSON number of 9 significant digits (mantissa and
+    exponent, ``-123456789e-12``), which gives the float32 back exactly; NaN and
+    infinities as ``null``. Returns the position after it."""
+    if v != v or v == np.inf or v == -np.inf:
+        out[at] = 110  # n
+        out[at + 1] = 117  # u
+        out[at + 2] = 108  # l
+        out[at + 3] = 108
+        return at + 4
+    if v == 0.0:
+        out[at] = 48
+        return at + 1
+    if v < 0.0:
+        out[at] = 45
+        at += 1
+        v = -v
+    e = int(np.floor(np.log10(v))) - 8
+    m = int(np.rint(v / _POW10_ALL[e + 60]))
+    if m >= 1_000_000_000:
+        e += 1
+        m = int(np.rint(v / _POW10_ALL[e + 60]))
+    elif m < 100_000_000:
+        e -= 1
+        m = int(np.rint(v / _POW10_ALL[e + 60]))
+    while m % 10 == 0:
+        m //= 10
+        e += 1
+    at = _write_uint(out, at, m)
+    if e != 0:
+        out[at] = 101  # e
+        at += 1
+        if e < 0:
+            out[at] = 45
+            at += 1
+            e = -e
+        at = _write_uint(out, at, e)
+    return at
+
+
+@njit
+def encode_messages(
+    channel: int,
+    int_keys: Any,
+    int_cols: Any,
+    float_keys: Any,
+    float_cols: Any,
+    log_time: Any,
+    sequence: Any,
+    out: Any,
+) -> int:
+    """Message records (opcode, length, header, flat JSON) for ``n`` rows into ``out``
+    (uint8, large enough: see :func:`message_bytes_bound`). The JSON has the integer
+    fields first (``int_keys[j]`` is the bytes ``"name":``, ``int_cols`` shape (ki, n)),
+    then the float fields as float32 numbers. Returns the bytes written."""
+    at = 0
+    n = log_time.shape[0]
+    for k in range(n):
+        start = at
+        out[at] = 0x05
+        at += 9
+        out[at] = channel & 0xFF
+        out[at + 1] = (channel >> 8) & 0xFF
+        s = sequence[k]
+        for b in range(4):
+            out[at + 2 + b] = (s >> (8 * b)) & 0xFF
+        t = log_time[k]
+        for b in range(8):
+            out[at + 6 + b] = (t >> (8 * b)) & 0xFF
+            out[at + 14 + b] = (t >> (8 * b)) & 0xFF
+        at += 22
+        out[at] = 123  # {
+        at += 1
+        first = True
+        for j in range(len(int_keys)):
+            if not first:
+                out[at] = 44
+                at += 1
+            first = False
+            at = _write_text(out, at, int_keys[j])
+            v = int_cols[j, k]
+            if v < 0:
+                out[at] = 45
+                at += 1
+                v = -v
+            at = _write_uint(out, at, v)
+        for j in range(len(float_keys)):
+            if not first:
+                out[at] = 44
+                at += 1
+            first = False
+            at = _write_text(out, at, float_keys[j])
+            at = write_float32(out, at, float_cols[j, k])
+        out[at] = 125  # }
+        at += 1
+        length = at - start - 9
+        for b in range(8):
+            out[start + 1 + b] = (length >> (8 * b)) & 0xFF
+    return at
