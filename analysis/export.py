@@ -20,7 +20,7 @@ from typing import Any, Final
 import numpy as np
 
 from analysis.errors import BadValueError
-from analysis.load import Log, Table, load_log
+from analysis.load import Table, load_log
 from analysis.outputs import atomic_output
 
 FORMATS: Final = ("csv", "parquet")
@@ -100,7 +100,3 @@ def _write_csv(table: Table, path: Path) -> None:
             else:
                 texts.append([str(v) for v in c.tolist()])
         w.writerows(zip(*texts, strict=True))
-
-
-def log_of(path: str | Path) -> Log:
-    return load_log(path)

@@ -6,7 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from analysis.load import load_log
+from analysis.load import Log, load_log
 from analysis.segments import find_segments, nominal_period_us
 
 #: Segments listed one by one up to this many; beyond, only counted.
@@ -45,10 +45,7 @@ def log_info(
             for c in log.channels
         ],
         "params": log.params,
-        "param_changes": [
-            {"t_s": c.log_time_ns * 1e-9, "name": c.name, "value": c.value}
-            for c in log.param_changes
-        ],
+        "param_changes": _changes(log),
     }
     state = log.tables.get("BALANCE_STATE")
     if state is not None and len(state):
@@ -72,6 +69,18 @@ def log_info(
             "restarts": sum(1 for s in segs if s.begins_with == "restart"),
             "samples_lost": sum(s.missing for s in segs),
         }
+    return out
+
+
+def _changes(log: Log) -> list[dict[str, Any]]:
+    """The PARAM_VALUEs that changed a value (a parameter listing repeats them all)."""
+    now = dict(log.params)
+    out = []
+    for c in log.param_changes:
+        old = now.get(c.name)
+        if old is None or abs(old - c.value) > 1e-7 * max(1.0, abs(c.value)):
+            out.append({"t_s": c.log_time_ns * 1e-9, "name": c.name, "value": c.value})
+        now[c.name] = c.value
     return out
 
 
@@ -115,7 +124,8 @@ def describe(info: dict[str, Any]) -> list[str]:
         + (": " + ", ".join(f"{k} {v:g}" for k, v in kf.items()) if kf else "")
     )
     for c in info["param_changes"][:20]:
-        lines.append(f"    at {c['t_s']:.3f} s: {c['name']} = {c['value']:g}")
+        at = c["t_s"] - info["start_s"]
+        lines.append(f"    {at:.3f} s after the start: {c['name']} = {c['value']:g}")
     for p in info["problems"]:
         lines.append(f"  problem: {p}")
     return lines

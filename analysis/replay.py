@@ -342,15 +342,31 @@ def _nll_one(
     p11 = 0.0
     acc = 0.0
     count = 0
+    # The covariance recursion does not depend on the data and reaches a fixed point,
+    # bit for bit: from there on the gains and S are constants, and the step is the
+    # same arithmetic as kf_step's on the state alone.
+    steady = False
+    k0 = k1 = s = log_s = 0.0
     for k in range(u.shape[0]):
         a = action[k]
+        if a & (A_RESEED | A_RESET):
+            steady = False
         th, b, p00, p01, p11 = _start(a, k, seed, p0, th, b, p00, p01, p11)
         if not a & A_RESEED:
-            th, b, p00, p01, p11, y, s, _, _ = kf_step(
-                th, b, p00, p01, p11, u[k], z[k], dt, qa, qb, r
-            )
+            if steady:
+                th = th + dt * (u[k] - b)
+                y = z[k] - th
+                th = th + k0 * y
+                b = b + k1 * y
+            else:
+                th, b, n00, n01, n11, y, s, k0, k1 = kf_step(
+                    th, b, p00, p01, p11, u[k], z[k], dt, qa, qb, r
+                )
+                steady = n00 == p00 and n01 == p01 and n11 == p11
+                p00, p01, p11 = n00, n01, n11
+                log_s = math.log(s)
             if use[k]:
-                acc += math.log(s) + y * y / s
+                acc += log_s + y * y / s
                 count += 1
         if a & A_SETBIAS:
             b = seed[1, k]

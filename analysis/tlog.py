@@ -51,6 +51,7 @@ def import_tlog(
     path: str | Path, out: str | Path, *, progress: Callable[[int, int], None] | None = None
 ) -> Imported:
     """Convert the tlog at ``path`` into an MCAP log at ``out``."""
+    from protocol.errors import LogError
     from protocol.mcaplog import LogWriter
 
     src = Path(path)
@@ -86,7 +87,7 @@ def import_tlog(
                 continue
             try:
                 log.write(msg, round(t * 1e9), raw=bytes(msg.get_msgbuf()), peer="tlog")
-            except Exception:  # a message of another dialect: count it, keep going
+            except LogError:  # a message of another dialect: count it, keep going
                 skipped += 1
                 continue
             written += 1

@@ -667,8 +667,3 @@ def _texts(table: Table | None) -> list[Text]:
     out.extend(Text(t, sev, text) for t, sev, text in pending.values())
     out.sort(key=lambda x: x.log_time_ns)
     return out
-
-
-def as_columns(tables: Mapping[str, Table]) -> dict[str, dict[str, NDArray[Any]]]:
-    """Message name -> field -> column, for the metrics and figures."""
-    return {name: t.columns for name, t in tables.items()}
