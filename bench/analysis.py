@@ -221,10 +221,13 @@ def tuning_speed(path: Path) -> dict[str, float]:
     }
 
 
+# The child reports its own high-water mark (VmHWM): ru_maxrss would include the pages
+# it shared with this process at fork, which has an hour's log loaded by then.
 _PEAK = (
-    "import atexit, resource, sys\n"
-    "atexit.register(lambda: print('PEAK_KIB', "
-    "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr))\n"
+    "import atexit, sys\n"
+    "hwm = lambda: next(ln.split()[1] for ln in open('/proc/self/status')"
+    " if ln.startswith('VmHWM'))\n"
+    "atexit.register(lambda: print('PEAK_KIB', hwm(), file=sys.stderr))\n"
     "sys.argv = ['groundstation', *sys.argv[1:]]\n"
     "from groundstation.cli.main import main\n"
     "main()\n"
