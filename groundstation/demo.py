@@ -106,6 +106,7 @@ class Demo:
 
     def scenarios(self) -> None:
         """The paper's scenarios in lockstep: on-board logs, figures, metrics."""
+        from analysis.metrics import control_metrics
         from analysis.plots import pitch_position_figure
         from sim_robot.onboard_log import write_scenario_log
         from sim_robot.scenarios import run_scenario
@@ -119,7 +120,7 @@ class Demo:
             pitch_position_figure(run.telemetry, png, title=title)
             self.files[f"{name} on-board log"] = log
             self.files[f"{name} figure"] = png
-            metrics = run.metrics
+            metrics = control_metrics(run.telemetry, run.params)
             typer.echo(
                 f"   {title}\n      pitch settles in {metrics['pitch_settling_s']} s, position in"
                 f" {metrics['position_settling_s']} s, peak torque"
@@ -188,6 +189,24 @@ class Demo:
             "held_at_yaw_deg": round(math.degrees(float(state["yaw"][last])), 1),
         }
         typer.echo("   " + json.dumps(summary))
+
+    def analyse(self) -> None:
+        """The recording's summary, then a re-filtering of it with tuned Q and R."""
+        from analysis.recipes import refiltering_of_recording, summary_of_recording
+
+        recording = self.files["the ground station's recording"]
+        typer.echo(f"6. The recording analysed: groundstation log summary {recording.name}")
+        for line in summary_of_recording(recording).lines:
+            typer.echo(f"   {line}")
+        typer.echo("7. Re-filtered with tuned Q and R: groundstation log tune, log refilter")
+        shown = refiltering_of_recording(recording, self.out)
+        for line in shown.lines:
+            typer.echo(f"   {line}")
+        for path in shown.written:
+            self.files[f"re-filtering ({path.suffix[1:]})"] = path
+
+    def where(self) -> None:
+        """Every file the demo wrote."""
         typer.echo("Where everything is:")
         width = max(len(k) for k in self.files)
         for what, path in self.files.items():
@@ -202,6 +221,8 @@ STEPS: list[Callable[[Demo], None]] = [
     Demo.record,
     Demo.session,
     Demo.finish,
+    Demo.analyse,
+    Demo.where,
 ]
 
 

@@ -12,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from groundstation.cli import log as log_cli
 from groundstation.cli import param as param_cli
 from groundstation.cli import record as record_cli
 from groundstation.cli import robot as robot_cli
@@ -34,6 +35,7 @@ app.add_typer(status_cli.app)
 app.add_typer(record_cli.app)
 app.add_typer(param_cli.app, name="param")
 app.add_typer(sim_cli.app, name="sim")
+app.add_typer(log_cli.app, name="log")
 
 
 @app.callback()
