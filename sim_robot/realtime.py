@@ -364,14 +364,15 @@ class RobotServer:
         extra = SIGNATURE_LEN if self.endpoint.signed else 0
         return FRAME_OVERHEAD + int(cls.unpacker.size) + extra
 
-    def _is_due(self, msg_id: int, interval: float, now: float) -> bool:
+    def _is_due(self, msg_id: int, interval: float, t: float) -> bool:
+        """Whether stream ``msg_id`` sends at robot time ``t`` (s), every ``interval`` s."""
         if interval <= 0:
             return False
-        due = self._due.get(msg_id, now)
-        if now + 1e-9 < due:
+        due = self._due.get(msg_id, t)
+        if t + 1e-9 < due:
             return False
-        # Keep the phase; after a stall, do not send a burst.
-        self._due[msg_id] = max(due + interval, now + 0.5 * interval)
+        # Keep the phase; after a change of rate, do not send a burst.
+        self._due[msg_id] = max(due + interval, t + 0.5 * interval)
         return True
 
     def tick(self, now: float) -> None:
@@ -385,18 +386,22 @@ class RobotServer:
         self._north += v * math.cos(yaw) * dt
         self._east -= v * math.sin(yaw) * dt
         plan = self.plan()
+        # Streams are scheduled on the robot's own clock, which advances exactly one
+        # period a tick: a loop-rate stream then carries every tick, however late or
+        # bunched the ticks run against the wall clock on a loaded machine.
+        t = int(state["time_usec"][0]) * 1e-6
         sends: list[m.Message] = []
-        if self._is_due(m.BalanceState.id, plan[m.BalanceState.id], now):
+        if self._is_due(m.BalanceState.id, plan[m.BalanceState.id], t):
             sends.append(message_from_columns(m.BalanceState, state, 0))
-        if self._is_due(m.BalanceTruth.id, plan[m.BalanceTruth.id], now):
+        if self._is_due(m.BalanceTruth.id, plan[m.BalanceTruth.id], t):
             sends.append(message_from_columns(m.BalanceTruth, tel["BALANCE_TRUTH"], 0))
-        if self._is_due(m.BalanceSensors.id, plan[m.BalanceSensors.id], now):
+        if self._is_due(m.BalanceSensors.id, plan[m.BalanceSensors.id], t):
             sends.append(message_from_columns(m.BalanceSensors, tel["BALANCE_SENSORS"], 0))
-        if self._is_due(m.Attitude.id, plan[m.Attitude.id], now):
+        if self._is_due(m.Attitude.id, plan[m.Attitude.id], t):
             sends.append(self._attitude(state, tel["BALANCE_SENSORS"]))
-        if self._is_due(m.LocalPositionNed.id, plan[m.LocalPositionNed.id], now):
+        if self._is_due(m.LocalPositionNed.id, plan[m.LocalPositionNed.id], t):
             sends.append(self._position(int(state["time_usec"][0]), v, yaw))
-        if self._is_due(m.SysStatus.id, plan[m.SysStatus.id], now):
+        if self._is_due(m.SysStatus.id, plan[m.SysStatus.id], t):
             sends.append(self._sys_status())
         for msg in sends:
             self._send(msg, None)

@@ -118,3 +118,49 @@ def test_serial_line_is_never_asked_for_more_than_it_carries() -> None:
     finally:
         client.link.close()
         link.close()
+
+
+def test_every_tick_is_sent_however_the_ticks_fall_on_the_wall_clock() -> None:
+    # On a loaded machine ticks run late and then catch up: wall-clock gaps of 0 to 2.5
+    # periods. BALANCE_STATE at the loop rate must still carry every tick, and the
+    # 50 Hz BALANCE_TRUTH every fourth, so that a recording has no gaps of its own.
+    params = RobotParams()
+    period = 1.0 / params.loop_rate_hz
+    now = [0.0]
+    link = open_link("udpin:127.0.0.1:0")
+    client = Endpoint(open_link(reaching_url(link.url)), 255, 190)
+    try:
+        server = RobotServer(
+            Robot(params, 0, start="balance"),
+            Endpoint(link, 1, 1, clock=lambda: now[0]),
+            clock=lambda: now[0],
+        )
+        client.send(m.Heartbeat(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        end = time.monotonic() + 10
+        while not link.peers() and time.monotonic() < end:
+            for p, msg in server.endpoint.poll(0.1):
+                server.handle(p, msg)
+        assert link.peers()
+        ticks = 400
+        late = [0.0, 2.5, 0.1, 0.0, 1.9, 0.2, 0.05, 0.0]  # periods late, then caught up
+        states: list[int] = []
+        truths: list[int] = []
+        for k in range(ticks):
+            now[0] = (k + late[k % len(late)]) * period
+            server.tick(now[0])
+            for _p, msg in client.poll(0.0):
+                if isinstance(msg, m.BalanceState):
+                    states.append(msg.time_usec)
+                elif isinstance(msg, m.BalanceTruth):
+                    truths.append(msg.time_usec)
+        for _p, msg in client.poll(0.5):
+            if isinstance(msg, m.BalanceState):
+                states.append(msg.time_usec)
+            elif isinstance(msg, m.BalanceTruth):
+                truths.append(msg.time_usec)
+        step = round(period * 1e6)
+        assert states == [k * step for k in range(ticks)]
+        assert truths == [k * 4 * step for k in range(ticks // 4)]
+    finally:
+        client.link.close()
+        link.close()
