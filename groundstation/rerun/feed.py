@@ -1,0 +1,235 @@
+"""The live Rerun feed: decoded messages in, a batch of columns out every 50 ms.
+
+:class:`RerunFeed` has the shape of :mod:`protocol.services`: it is fed
+``Received(time, peer, msg)`` items (:meth:`~RerunFeed.on_message`), does its timed work
+in :meth:`~RerunFeed.tick` and has no socket or thread of its own. It keeps each message
+type's rows as columns and, every ``interval_s``, hands them as
+:class:`~groundstation.rerun.timebase.Table` s to ``submit`` (a
+:class:`~groundstation.rerun.worker.RerunWorker`'s, which never blocks). Each row carries
+its receive time and its robot time (its own ``time_usec``, or for untimed messages the
+latest timed message's robot time plus the receive time since; before any, none).
+
+:class:`LiveRerun` runs one on a :class:`~protocol.client.Subscription`: a thread of its
+own drains the subscription (which itself drops the oldest when it falls behind, so the
+link never waits) into the feed and the worker.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from groundstation.rerun.blueprint import default_blueprint
+from groundstation.rerun.mapping import MAPPED_TYPES, EntityMapper
+from groundstation.rerun.mode import RerunMode
+from groundstation.rerun.robot3d import RobotGeometry
+from groundstation.rerun.sink import Sink, open_sink
+from groundstation.rerun.timebase import REFERENCE_TYPES, Table
+from groundstation.rerun.worker import MAX_BATCHES, RerunWorker, Tables, WorkerStats
+from protocol.client import Received, Subscription
+from protocol.errors import LinkError
+from protocol.messages import message_classes
+
+#: How often the feed hands a batch over (s): 10 rows of a 200 Hz stream.
+INTERVAL_S: Final = 0.05
+Clock = Callable[[], float]
+
+
+@dataclass
+class _Rows:
+    """One message type's rows so far, column by column."""
+
+    names: list[str]
+    dtypes: list[Any]
+    values: list[list[Any]]
+    robot_ns: list[int]
+    receive_ns: list[int]
+
+
+class RerunFeed:
+    """Sans-I/O: batches decoded messages into timed tables (see the module docstring).
+
+    ``types`` are the message names kept (the mapping's, by default); ``fed`` counts the
+    messages kept per type.
+    """
+
+    def __init__(
+        self,
+        submit: Callable[[Tables], None],
+        *,
+        interval_s: float = INTERVAL_S,
+        types: Iterable[str] = MAPPED_TYPES,
+    ):
+        self._submit = submit
+        self.interval_s = interval_s
+        classes = message_classes()
+        self._types = {name: classes[name] for name in types}
+        self._rows: dict[str, _Rows] = {}
+        self._offset_ns: int | None = None
+        self._last_flush: float | None = None
+        self.fed: dict[str, int] = {}
+
+    def on_message(self, item: Received) -> None:
+        """Keep one received message (other types are ignored)."""
+        msg = item.msg
+        name = msg.get_type()
+        cls = self._types.get(name)
+        if cls is None:
+            return
+        rows = self._rows.get(name)
+        if rows is None:
+            names = list(cls.fieldnames)
+            rows = self._rows[name] = _Rows(
+                names,
+                [_dtype(t) for t in cls.fieldtypes],
+                [[] for _ in names],
+                [],
+                [],
+            )
+        for column, field in zip(rows.values, rows.names, strict=True):
+            column.append(getattr(msg, field))
+        receive_ns = round(item.time * 1e9)
+        rows.receive_ns.append(receive_ns)
+        own = getattr(msg, "time_usec", None)
+        if own is not None:
+            robot_ns = int(own) * 1000
+            if name in REFERENCE_TYPES:
+                self._offset_ns = robot_ns - receive_ns
+        elif self._offset_ns is not None:
+            robot_ns = receive_ns + self._offset_ns
+        else:
+            robot_ns = -1  # no timed message yet: receive time only
+        rows.robot_ns.append(robot_ns)
+        self.fed[name] = self.fed.get(name, 0) + 1
+
+    def tick(self, now: float) -> None:
+        """Hand over the rows kept so far if ``interval_s`` passed since the last time."""
+        if self._last_flush is None:
+            self._last_flush = now
+        elif now - self._last_flush >= self.interval_s:
+            self._last_flush = now
+            self.flush()
+
+    def flush(self) -> None:
+        """Hand over every row kept so far, now."""
+        tables: list[tuple[str, Table]] = []
+        for name, rows in self._rows.items():
+            if not rows.receive_ns:
+                continue
+            fields = {
+                n: np.asarray(v, dtype=d)
+                for n, v, d in zip(rows.names, rows.values, rows.dtypes, strict=True)
+            }
+            table = Table(
+                fields,
+                np.asarray(rows.robot_ns, dtype=np.int64),
+                np.asarray(rows.receive_ns, dtype=np.int64),
+            )
+            assert table.robot_ns is not None
+            known = table.robot_ns >= 0
+            if not known.all():
+                unknown = table.take(~known)
+                tables.append((name, Table(unknown.fields, None, unknown.receive_ns)))
+                table = table.take(known)
+            if len(table):
+                tables.append((name, table))
+            for column in rows.values:
+                column.clear()
+            rows.robot_ns.clear()
+            rows.receive_ns.clear()
+        if tables:
+            self._submit(tables)
+
+
+def _dtype(ftype: str) -> Any:
+    base = ftype.split("[")[0]
+    if "[" in ftype and base != "char":
+        return object
+    if base.startswith(("float", "double")):
+        return np.float64
+    if base == "char":
+        return object
+    return np.int64
+
+
+def follow(
+    sub: Subscription, feed: RerunFeed, stop: threading.Event, clock: Clock = time.monotonic
+) -> None:
+    """Feed ``feed`` from ``sub`` until ``stop`` is set or the subscription closes; then flush."""
+    while not stop.is_set():
+        try:
+            feed.on_message(sub.get(timeout=feed.interval_s))
+            for item in sub.drain():
+                feed.on_message(item)
+        except queue.Empty:
+            pass
+        except LinkError:
+            break
+        feed.tick(clock())
+    feed.flush()
+
+
+class LiveRerun:
+    """A subscription's messages streamed to Rerun: a :class:`RerunFeed` on a thread of its
+    own, handing batches to a :class:`RerunWorker` that opens ``mode``'s sink.
+
+    The sink is opened on the worker's thread; call :meth:`wait_open` to learn where the
+    data goes (and any note, such as spawn saving for want of a display). Close it (or use
+    it as a context manager); :meth:`close` is bounded and returns the final counts.
+    """
+
+    def __init__(
+        self,
+        sub: Subscription,
+        mode: RerunMode,
+        *,
+        fallback: Path,
+        recording_name: str,
+        geometry: RobotGeometry | None = None,
+        check: bool = True,
+        interval_s: float = INTERVAL_S,
+        max_batches: int = MAX_BATCHES,
+    ):
+        blueprint = default_blueprint(live=True)
+
+        def opener() -> Sink:
+            return open_sink(
+                mode,
+                blueprint=blueprint,
+                fallback=fallback,
+                recording_name=recording_name,
+                check=check,
+            )
+
+        self.worker = RerunWorker(opener, EntityMapper(geometry), max_batches=max_batches)
+        self.feed = RerunFeed(self.worker.submit, interval_s=interval_s)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(
+            target=follow, args=(sub, self.feed, self._stop), name="rerun-feed", daemon=True
+        )
+        self._thread.start()
+
+    def wait_open(self, timeout_s: float = 10.0) -> Sink | None:
+        return self.worker.wait_open(timeout_s)
+
+    def stats(self) -> WorkerStats:
+        return self.worker.stats()
+
+    def close(self, timeout_s: float = 2.0) -> WorkerStats:
+        """Stop feeding, send what is batched and close the sink (each step bounded)."""
+        self._stop.set()
+        self._thread.join(timeout_s)
+        return self.worker.close(timeout_s)
+
+    def __enter__(self) -> LiveRerun:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
