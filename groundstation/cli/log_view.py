@@ -1,0 +1,98 @@
+"""``groundstation log view FILE [--rerun MODE]``: a log in the Rerun viewer.
+
+The ``log`` command group registers it with :func:`register` (``log_view.register(app)``).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+
+from groundstation.errors import report_errors
+from groundstation.rerun.mode import SPAWN, RerunOption, SinkKind
+
+if TYPE_CHECKING:
+    from groundstation.rerun.offline import LogView
+
+#: How long the sink may take to take a whole log (s): files and loopback viewers take
+#: hundreds of thousands of rows a second.
+CLOSE_TIMEOUT_S = 30.0
+
+
+@report_errors
+def view(
+    file: Annotated[
+        Path,
+        typer.Argument(
+            help="An MCAP log: the robot's on-board log (sim scenario --out, sim serve --log)"
+            " or a ground-station recording.",
+            show_default=False,
+        ),
+    ],
+    rerun: RerunOption = SPAWN,
+) -> None:
+    # Without a display, spawn saves FILE.rrd beside the log (the sink's note says so).
+    """Show a log in Rerun: pitch, position, yaw, torques, filter, events, the 3D robot."""
+    from groundstation.rerun.blueprint import default_blueprint
+    from groundstation.rerun.errors import RerunError
+    from groundstation.rerun.offline import load_log, send_log
+    from groundstation.rerun.sink import open_sink
+
+    log = load_log(file)
+    sink = open_sink(
+        rerun,
+        blueprint=default_blueprint(),
+        fallback=file.with_suffix(".rrd"),
+        recording_name=file.name,
+    )
+    if sink.note:
+        print(f"groundstation: {sink.note}", file=sys.stderr)
+    try:
+        sent = send_log(sink, log)
+        typer.echo(f"{file}: {_describe(sent, log)} -> {sink.where}")
+        if sink.kind is SinkKind.SERVE:
+            typer.echo(f"open {sink.where} in a browser; Ctrl-C stops the server")
+            _wait_for_interrupt()
+    finally:
+        delivered = sink.close(CLOSE_TIMEOUT_S)
+    if not delivered:
+        raise RerunError(f"{sink.where} did not take the whole log within {CLOSE_TIMEOUT_S:g} s")
+
+
+def _describe(sent: dict[str, int], log: LogView) -> str:
+    """What was sent: messages per type and the robot time they span."""
+    from groundstation.rerun.offline import REQUIRED
+
+    parts = [f"{n:,} {name}" for name, n in sent.items() if n]
+    state = log.tables[REQUIRED]
+    span = ""
+    if state.robot_ns is not None and len(state.robot_ns):
+        span = f" over {(state.robot_ns[-1] - state.robot_ns[0]) / 1e9:.1f} s of robot time"
+    return ", ".join(parts) + span
+
+
+def _wait_for_interrupt() -> None:
+    """Block until Ctrl-C or SIGTERM, so the served viewer stays up; then return normally."""
+    stop = threading.Event()
+
+    def on_signal(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        while not stop.wait(0.2):
+            pass
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``view`` to the ``log`` command group ``app``."""
+    app.command("view")(view)
