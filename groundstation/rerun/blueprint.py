@@ -1,19 +1,21 @@
 """The default layout: the run readable at a glance, as a PlotJuggler or Foxglove user expects.
 
-    +------------------------------+-------------------+
-    | Pitch [deg]                  | Robot (3D)        |
-    +------------------------------+                   |
-    | Position [m]                 |                   |
-    +---------------+--------------+-------------------+
-    | Yaw [deg]     | Torque [N m] | Mode (state lane) |
-    +---------------+--------------+-------------------+
-    | Filter: innovation | covariance | gyro bias | loop | Events (text log) |
-    +------------------------------+-------------------+
+    +--------------------------------------+---------------------------+
+    | Pitch [deg]                          | Robot (3D)                |
+    +--------------------------------------+                           |
+    | Position [m]                         |                           |
+    +------------------+-------------------+---------------------------+
+    | Yaw [deg]        | Wheel torque      | Mode (one coloured lane)  |
+    +------------------+-------------------+---------------------------+
+    | tabs: innovation | covariance |      | Events (text log)         |
+    |       gyro bias | control loop       |                           |
+    +--------------------------------------+---------------------------+
 
 Every plot's time axis is linked (zoom or pan one, all follow) and on ``robot_time``.
 Live, the plots show a sliding window of the last :data:`LIVE_WINDOW_S` seconds; from a
 log, the whole run. The 3D view follows the robot from its right-hand side, slightly
-above, so a forward lean shows as a lean to the right.
+above, and looks from the robot's position, not its heading: the robot turns, leans and
+rolls on a floor that slides under it.
 """
 
 from __future__ import annotations

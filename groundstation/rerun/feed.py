@@ -28,7 +28,7 @@ import numpy as np
 
 from groundstation.rerun.blueprint import default_blueprint
 from groundstation.rerun.mapping import MAPPED_TYPES, EntityMapper
-from groundstation.rerun.mode import RerunMode
+from groundstation.rerun.mode import RerunMode, SinkKind
 from groundstation.rerun.robot3d import RobotGeometry
 from groundstation.rerun.sink import Sink, open_sink
 from groundstation.rerun.timebase import REFERENCE_TYPES, Table
@@ -37,8 +37,11 @@ from protocol.client import Received, Subscription
 from protocol.errors import LinkError
 from protocol.messages import message_classes
 
-#: How often the feed hands a batch over (s): 10 rows of a 200 Hz stream.
+#: How often the feed hands a batch over (s): 10 rows of a 200 Hz stream, for a viewer.
 INTERVAL_S: Final = 0.05
+#: For a file nobody watches live: each chunk costs rerun about 1.5 KB and a call, so a
+#: second's rows in one chunk make the file about ten times smaller.
+FILE_INTERVAL_S: Final = 1.0
 Clock = Callable[[], float]
 
 
@@ -183,6 +186,8 @@ class LiveRerun:
     The sink is opened on the worker's thread; call :meth:`wait_open` to learn where the
     data goes (and any note, such as spawn saving for want of a display). Close it (or use
     it as a context manager); :meth:`close` is bounded and returns the final counts.
+    ``interval_s`` defaults to :data:`INTERVAL_S` for a viewer and :data:`FILE_INTERVAL_S`
+    for ``save``.
     """
 
     def __init__(
@@ -194,9 +199,11 @@ class LiveRerun:
         recording_name: str,
         geometry: RobotGeometry | None = None,
         check: bool = True,
-        interval_s: float = INTERVAL_S,
+        interval_s: float | None = None,
         max_batches: int = MAX_BATCHES,
     ):
+        if interval_s is None:
+            interval_s = FILE_INTERVAL_S if mode.kind is SinkKind.SAVE else INTERVAL_S
         blueprint = default_blueprint(live=True)
 
         def opener() -> Sink:

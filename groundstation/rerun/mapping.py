@@ -96,7 +96,7 @@ def command_name(command: int) -> str:
         return Cmd(command).name
     except ValueError:
         entry = dialect.enums["MAV_CMD"].get(command)
-        return entry.name.removeprefix("MAV_CMD_") if entry is not None else f"command {command}"
+        return entry.name.removeprefix("MAV_CMD_") if entry is not None else str(command)
 
 
 def result_name(result: int) -> str:
