@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck pytest bench clean
+.PHONY: demo test lint typecheck pytest bench look clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -29,6 +29,17 @@ pytest: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/protocol.py
 	$(PY) bench/sim.py
+	$(PY) bench/rerun.py
+
+# Opt-in, outside `make test`: the Rerun viewer on a recorded session, rendered headless
+# with Debian's Vulkan software driver (lavapipe), screenshot to docs/rerun.png.
+SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
+look: $(STAMP)
+	@dpkg -s mesa-vulkan-drivers >/dev/null 2>&1 || { \
+	  echo "installing mesa-vulkan-drivers (the Vulkan software renderer) from Debian"; \
+	  $(SUDO) apt-get update -qq && \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers; }
+	$(PY) docs/look.py
 
 clean:
 	rm -rf $(VENV)
