@@ -45,6 +45,8 @@ def view(
     from groundstation.rerun.sink import open_sink
 
     log = load_log(file)
+    for note in log.notes:
+        print(f"groundstation: note: {note}", file=sys.stderr)
     sink = open_sink(
         rerun,
         blueprint=default_blueprint(),

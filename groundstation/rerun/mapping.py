@@ -38,15 +38,23 @@ from protocol.services import StatustextAssembler, decode_name, float32, same_fl
 
 DEG: Final = e.RAD_TO_DEG
 
+
+#: The fields of each mapped message that the mapping reads.
+FIELDS: Final[dict[str, tuple[str, ...]]] = {
+    "BALANCE_STATE": (
+        "accel_pitch", "pitch", "pitch_ref", "x", "x_ref", "yaw", "yaw_ref", "torque_left",
+        "torque_right", "innovation", "innovation_var", "cov_angle", "cov_angle_bias",
+        "cov_bias", "gyro_bias", "mode",
+    ),
+    "BALANCE_TRUTH": ("theta", "x", "yaw", "gyro_bias"),
+    "BALANCE_LOOP": ("period_err_p99", "period_err_max", "load"),
+    "STATUSTEXT": ("text", "id", "chunk_seq", "severity"),
+    "COMMAND_ACK": ("command", "result"),
+    "PARAM_VALUE": ("param_id", "param_value"),
+}  # fmt: skip
+
 #: The message types the mapping shows; any other is ignored.
-MAPPED_TYPES: Final = (
-    "BALANCE_STATE",
-    "BALANCE_TRUTH",
-    "BALANCE_LOOP",
-    "STATUSTEXT",
-    "COMMAND_ACK",
-    "PARAM_VALUE",
-)
+MAPPED_TYPES: Final = tuple(FIELDS)
 
 # MAV_SEVERITY to rerun's text log levels.
 _LEVELS: Final[dict[int, str]] = {

@@ -16,7 +16,7 @@ from typing import Final
 import numpy as np
 
 from groundstation.rerun.errors import RerunError
-from groundstation.rerun.mapping import MAPPED_TYPES, EntityMapper
+from groundstation.rerun.mapping import FIELDS, MAPPED_TYPES, EntityMapper
 from groundstation.rerun.robot3d import RobotGeometry
 from groundstation.rerun.sink import Sink
 from groundstation.rerun.timebase import Table, log_tables
@@ -37,6 +37,8 @@ class LogView:
     geometry: RobotGeometry
     counts: Mapping[str, int] = field(default_factory=dict)
     """Messages per type in the whole log, shown or not."""
+    notes: list[str] = field(default_factory=list)
+    """What will not be shown, and why (one line each)."""
 
 
 def log_columns(
@@ -57,7 +59,8 @@ def log_columns(
 
 def load_log(path: Path) -> LogView:
     """Read a log for viewing. Raises LogError for a file that is not a readable log and
-    RerunError for one without BALANCE_STATE (naming what it does have)."""
+    RerunError for one without a usable BALANCE_STATE (naming what it does have); other
+    message types without the fields the views read are left out, with a note."""
     contents, records = read_log(path)
     counts: dict[str, int] = {}
     for r in records:
@@ -68,8 +71,20 @@ def load_log(path: Path) -> LogView:
             f"{path}: no {REQUIRED} messages, which the pitch, position, yaw, torque, filter"
             f" and 3D views need (the log has {has})"
         )
-    tables = log_tables(log_columns(records, MAPPED_TYPES), contents.info.get("clock", "boot"))
-    return LogView(path, contents, tables, RobotGeometry.from_params(contents.params), counts)
+    cols = log_columns(records, MAPPED_TYPES)
+    notes = []
+    for name in list(cols):
+        missing = [f for f in FIELDS[name] if f not in cols[name]]
+        if not missing:
+            continue
+        what = f"{path}: {name} has no field {', '.join(missing)} (another dialect version?)"
+        if name == REQUIRED:
+            raise RerunError(what)
+        notes.append(f"{what}: not shown")
+        del cols[name]
+    tables = log_tables(cols, contents.info.get("clock", "boot"))
+    geometry = RobotGeometry.from_params(contents.params)
+    return LogView(path, contents, tables, geometry, counts, notes)
 
 
 def send_log(sink: Sink, log: LogView) -> dict[str, int]:

@@ -152,9 +152,11 @@ class Sink:
         return rows
 
     def close(self, timeout_s: float = 2.0) -> bool:
-        """Flush and close within about ``timeout_s`` (s); whether everything was delivered.
+        """Flush within ``timeout_s`` (s) and close; whether everything was delivered.
 
-        Never waits longer: what a viewer did not take by then is dropped.
+        Bounded whatever the viewer does: a flush that does not finish in ``timeout_s``
+        gives up on what was not taken, disconnecting takes at most a few seconds more,
+        and a served viewer's process is stopped (SIGTERM, then SIGKILL).
         """
         if self._closed:
             return bool(self.delivered)

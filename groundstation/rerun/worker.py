@@ -42,8 +42,9 @@ class WorkerStats:
     was full, the sink failed, or closing gave up on them) + ``queued`` (waiting) +
     ``in_flight`` (the send in progress). ``stalled_s``: how long that send has taken (0
     when idle): a viewer that stopped taking data shows as a stall that keeps growing.
-    ``error``: why the sink could not be opened. ``delivered``: once closed, whether the
-    sink took everything sent (None before).
+    ``error``: why the sink could not be opened (everything is then dropped), or the first
+    batch that could not be sent. ``delivered``: once closed, whether the sink took
+    everything sent (None before).
     """
 
     submitted: int
@@ -97,7 +98,7 @@ class RerunWorker:
             return
         with self._cond:
             self._submitted += rows
-            if self._stopping or self._error is not None:
+            if self._stopping or (self._error is not None and self.sink is None):
                 self._dropped += rows
                 return
             if len(self._queue) >= self._max_batches:
@@ -154,8 +155,16 @@ class RerunWorker:
                 tables, rows = self._queue.popleft()
                 self._busy_since = self._clock()
                 self._in_flight = rows
-            for name, table in tables:
-                sink.send(self._mapper.map(name, table))
+            try:
+                for name, table in tables:
+                    sink.send(self._mapper.map(name, table))
+            except Exception as exc:  # a batch that cannot be shown must not stop the rest
+                with self._cond:
+                    self._busy_since = None
+                    self._in_flight = 0
+                    self._dropped += rows
+                    self._error = self._error or f"a batch could not be sent: {exc}"
+                continue
             with self._cond:
                 self._busy_since = None
                 self._in_flight = 0

@@ -210,6 +210,29 @@ def test_a_log_without_balance_state_names_what_it_has(tmp_path: Path) -> None:
     assert not rrd.exists()
 
 
+def test_messages_without_the_fields_a_view_reads(tmp_path: Path) -> None:
+    state = {f: 0.0 for f in ("accel_pitch", "pitch", "pitch_ref", "x", "x_ref", "yaw")}
+    log = tmp_path / "old.mcap"
+    with LogWriter(log, source="test", clock="boot") as w:
+        w.write_fields("BALANCE_STATE", {"time_usec": 1, **state}, 1000)
+    result = run_cli("log", "view", str(log), "--rerun", f"save={tmp_path / 'old.rrd'}")
+    assert result.returncode == 1
+    line = one_error_line(result)
+    assert "BALANCE_STATE has no field yaw_ref, torque_left" in line
+
+    # Another type without its fields is left out, with a note; the rest is shown.
+    full = tmp_path / "truthless.mcap"
+    with LogWriter(full, source="test", clock="boot") as w:
+        w.write_fields("BALANCE_STATE", {f: 0 for f in m.BalanceState.fieldnames}, 1000)
+        w.write_fields("BALANCE_TRUTH", {"time_usec": 1, "theta": 0.0}, 1000)
+    rrd = tmp_path / "truthless.rrd"
+    result = run_cli("log", "view", str(full), "--rerun", f"save={rrd}")
+    assert result.returncode == 0, result.stderr
+    assert "note:" in result.stderr and "BALANCE_TRUTH has no field x, yaw" in result.stderr
+    got = summarize(rrd)
+    assert got.rows[e.PITCH.path] == 1 and e.PITCH_TRUE.path not in got.rows
+
+
 @pytest.mark.parametrize(
     ("content", "says"), [(None, "no such file"), (b"not a log at all\n", "not an MCAP file")]
 )
