@@ -145,19 +145,7 @@ def look(rrd: Path, at_s: float, shots: Path) -> list[str]:
         time.sleep(2.0)  # let the software renderer paint a few frames
         viewer.save_screenshot(str(SCREENSHOT))
         views = {v.name: v for v in viewer.get_state().views}
-        for name in (
-            bp.PITCH_VIEW,
-            bp.POSITION_VIEW,
-            bp.YAW_VIEW,
-            bp.TORQUE_VIEW,
-            bp.INNOVATION_VIEW,
-            bp.COVARIANCE_VIEW,
-            bp.GYRO_BIAS_VIEW,
-            bp.LOOP_VIEW,
-            bp.ROBOT_VIEW,
-            bp.MODE_VIEW,
-            bp.EVENTS_VIEW,
-        ):
+        for name in bp.ALL_VIEWS:
             view = views.get(name)
             if view is None:
                 failures.append(f"view {name!r} is not in the viewer's state")

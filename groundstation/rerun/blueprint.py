@@ -43,6 +43,20 @@ ROBOT_VIEW: Final = "Robot"
 MODE_VIEW: Final = "Mode"
 EVENTS_VIEW: Final = "Events"
 
+#: Every view of the layout.
+ALL_VIEWS: Final = (
+    PITCH_VIEW,
+    POSITION_VIEW,
+    YAW_VIEW,
+    TORQUE_VIEW,
+    INNOVATION_VIEW,
+    COVARIANCE_VIEW,
+    GYRO_BIAS_VIEW,
+    LOOP_VIEW,
+    ROBOT_VIEW,
+    MODE_VIEW,
+    EVENTS_VIEW,
+)
 #: The views shown when the blueprint opens (the others are behind tabs).
 VISIBLE_VIEWS: Final = (
     PITCH_VIEW,

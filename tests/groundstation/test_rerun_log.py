@@ -105,19 +105,7 @@ def _counts(path: Path) -> dict[str, int]:
     return counts
 
 
-ALL_VIEWS = {
-    bp.PITCH_VIEW,
-    bp.POSITION_VIEW,
-    bp.YAW_VIEW,
-    bp.TORQUE_VIEW,
-    bp.INNOVATION_VIEW,
-    bp.COVARIANCE_VIEW,
-    bp.GYRO_BIAS_VIEW,
-    bp.LOOP_VIEW,
-    bp.ROBOT_VIEW,
-    bp.MODE_VIEW,
-    bp.EVENTS_VIEW,
-}
+ALL_VIEWS = set(bp.ALL_VIEWS)
 STATE_ENTITIES = [s.path for s in (e.PITCH, e.PITCH_ACCEL, e.PITCH_REF, e.POSITION, e.YAW)] + [
     e.TORQUE_LEFT.path,
     e.INNOVATION_BOUND,
