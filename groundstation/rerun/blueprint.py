@@ -113,8 +113,8 @@ def default_blueprint(*, live: bool = False) -> rrb.Blueprint:
         contents=[f"{e.WORLD}/**"],
         line_grid=rrb.LineGrid3D(visible=False),
         eye_controls=rrb.EyeControls3D(
-            position=(0.55, -1.45, 0.55),
-            look_target=(0.0, 0.0, 0.22),
+            position=(0.45, -1.2, 0.5),
+            look_target=(0.05, 0.0, 0.27),
             eye_up=(0.0, 0.0, 1.0),
         ),
     )
