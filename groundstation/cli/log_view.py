@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.errors import report_errors
-from groundstation.rerun.mode import SPAWN, RerunOption, SinkKind
+from groundstation.rerun.mode import SPAWN, RerunMode, RerunOption, SinkKind
 
 if TYPE_CHECKING:
     from groundstation.rerun.offline import LogView
@@ -37,13 +37,23 @@ def view(
     ],
     rerun: RerunOption = SPAWN,
 ) -> None:
-    # Without a display, spawn saves FILE.rrd beside the log (the sink's note says so).
     """Show a log in Rerun: pitch, position, yaw, torques, filter, events, the 3D robot."""
-    from groundstation.rerun.blueprint import default_blueprint
     from groundstation.rerun.errors import RerunError
+
+    try:
+        _view(file, rerun)
+    except RerunError as exc:  # each with its status: 2 a file it cannot use, 3 no viewer
+        print(f"groundstation: error: {exc}", file=sys.stderr)
+        raise typer.Exit(exc.exit_code) from None
+
+
+def _view(file: Path, rerun: RerunMode) -> None:
+    from groundstation.rerun.blueprint import default_blueprint
+    from groundstation.rerun.errors import ViewerNotAnswering
     from groundstation.rerun.offline import load_log, send_log
     from groundstation.rerun.sink import open_sink
 
+    # Without a display, spawn saves FILE.rrd beside the log (the sink's note says so).
     log = load_log(file)
     for note in log.notes:
         print(f"groundstation: note: {note}", file=sys.stderr)
@@ -64,7 +74,9 @@ def view(
     finally:
         delivered = sink.close(CLOSE_TIMEOUT_S)
     if not delivered:
-        raise RerunError(f"{sink.where} did not take the whole log within {CLOSE_TIMEOUT_S:g} s")
+        raise ViewerNotAnswering(
+            f"{sink.where} did not take the whole log within {CLOSE_TIMEOUT_S:g} s"
+        )
 
 
 def _describe(sent: dict[str, int], log: LogView) -> str:

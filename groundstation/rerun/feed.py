@@ -9,9 +9,10 @@ type's rows as columns and, every ``interval_s``, hands them as
 its receive time and its robot time (its own ``time_usec``, or for untimed messages the
 latest timed message's robot time plus the receive time since; before any, none).
 
-:class:`LiveRerun` runs one on a :class:`~protocol.client.Subscription`: a thread of its
-own drains the subscription (which itself drops the oldest when it falls behind, so the
-link never waits) into the feed and the worker.
+:class:`LiveRerun` is the shell around one: the worker, and the consumer's shape
+(``feed``, ``tick``, ``close``) that a ground-station session pumps messages into; or a
+thread of its own that drains a :class:`~protocol.client.Subscription` (which itself
+drops the oldest when it falls behind, so the link never waits).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
@@ -180,24 +181,27 @@ def follow(
 
 
 class LiveRerun:
-    """A subscription's messages streamed to Rerun: a :class:`RerunFeed` on a thread of its
-    own, handing batches to a :class:`RerunWorker` that opens ``mode``'s sink.
+    """Live messages streamed to Rerun: a :class:`RerunFeed` handing batches to a
+    :class:`RerunWorker` that opens ``mode``'s sink.
 
-    The sink is opened on the worker's thread; call :meth:`wait_open` to learn where the
-    data goes (and any note, such as spawn saving for want of a display). Close it (or use
-    it as a context manager); :meth:`close` is bounded and returns the final counts.
+    It has the shape of a ground-station consumer (``feed(item)``, ``tick(now)``,
+    ``close()``), for whatever pumps messages into it; :meth:`follow` pumps a plain
+    :class:`~protocol.client.Subscription` on a thread of its own. Feed and tick it from
+    one thread. The sink is opened on the worker's thread: :meth:`wait_open` tells where
+    the data goes (and any note, such as spawn saving for want of a display), ``stats()``
+    why it could not be opened. :meth:`close` is bounded and returns the final counts.
     ``interval_s`` defaults to :data:`INTERVAL_S` for a viewer and :data:`FILE_INTERVAL_S`
     for ``save``.
     """
 
     def __init__(
         self,
-        sub: Subscription,
         mode: RerunMode,
         *,
         fallback: Path,
         recording_name: str,
         geometry: RobotGeometry | None = None,
+        params: Mapping[str, float] | None = None,
         check: bool = True,
         interval_s: float | None = None,
         max_batches: int = MAX_BATCHES,
@@ -215,11 +219,37 @@ class LiveRerun:
                 check=check,
             )
 
-        self.worker = RerunWorker(opener, EntityMapper(geometry), max_batches=max_batches)
-        self.feed = RerunFeed(self.worker.submit, interval_s=interval_s)
+        mapper = EntityMapper(geometry or RobotGeometry.from_params(params or {}), params)
+        self.worker = RerunWorker(opener, mapper, max_batches=max_batches)
+        self.rows = RerunFeed(self.worker.submit, interval_s=interval_s)
         self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # -- the consumer's shape ------------------------------------------------------------
+
+    def feed(self, item: Received) -> None:
+        """One decoded message with its receive time (never blocks)."""
+        self.rows.on_message(item)
+
+    def tick(self, now: float) -> None:
+        """Hand over a batch if one is due (``now``: any clock in seconds)."""
+        self.rows.tick(now)
+
+    def close(self, timeout_s: float = 2.0) -> WorkerStats:
+        """Stop following, send what is batched and close the sink (each step bounded)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        else:
+            self.rows.flush()
+        return self.worker.close(timeout_s)
+
+    # -- on its own ----------------------------------------------------------------------
+
+    def follow(self, sub: Subscription) -> None:
+        """Feed from ``sub`` on a thread of its own until :meth:`close`."""
         self._thread = threading.Thread(
-            target=follow, args=(sub, self.feed, self._stop), name="rerun-feed", daemon=True
+            target=follow, args=(sub, self.rows, self._stop), name="rerun-feed", daemon=True
         )
         self._thread.start()
 
@@ -228,12 +258,6 @@ class LiveRerun:
 
     def stats(self) -> WorkerStats:
         return self.worker.stats()
-
-    def close(self, timeout_s: float = 2.0) -> WorkerStats:
-        """Stop feeding, send what is batched and close the sink (each step bounded)."""
-        self._stop.set()
-        self._thread.join(timeout_s)
-        return self.worker.close(timeout_s)
 
     def __enter__(self) -> LiveRerun:
         return self

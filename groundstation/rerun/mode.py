@@ -6,9 +6,9 @@
     save=FILE.rrd    write a recording file, with the default blueprint in it
     serve[=PORT]     host a web viewer on loopback (port 9090 unless given; 0: any free)
 
-:func:`parse_rerun_mode` turns the text into a :class:`RerunMode` or raises RerunError
-with one line saying what is wrong; :data:`RerunOption` is the Typer option every command
-that streams to Rerun declares.
+:func:`parse_rerun_mode` turns the text into a :class:`RerunMode` or raises
+RerunUsageError with one line saying what is wrong; :data:`RerunOption` is the Typer
+option every command that streams to Rerun declares.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from urllib.parse import urlsplit
 
 import typer
 
-from groundstation.rerun.errors import RerunError
+from groundstation.rerun.errors import RerunUsageError
 
 #: Where rerun's own SDK and viewer meet by default.
 DEFAULT_VIEWER_PORT: Final = 9876
@@ -66,17 +66,17 @@ SPAWN: Final = RerunMode(SinkKind.SPAWN)
 
 
 def parse_rerun_mode(text: str) -> RerunMode:
-    """The mode ``text`` names. Raises RerunError (one line, naming the valid forms)."""
+    """The mode ``text`` names. Raises RerunUsageError (one line, naming the valid forms)."""
     if isinstance(text, RerunMode):  # Typer passes defaults through the parser too
         return text
     word, has_value, value = text.strip().partition("=")
     try:
         kind = SinkKind(word.lower())
     except ValueError:
-        raise RerunError(f"unknown Rerun mode {text!r}: use {MODES_HELP}") from None
+        raise RerunUsageError(f"unknown Rerun mode {text!r}: use {MODES_HELP}") from None
     if kind is SinkKind.SPAWN:
         if has_value:
-            raise RerunError(f"spawn takes no value (got {text!r})")
+            raise RerunUsageError(f"spawn takes no value (got {text!r})")
         return SPAWN
     if kind is SinkKind.CONNECT:
         return RerunMode(kind, url=viewer_url(value) if has_value else DEFAULT_VIEWER_URL)
@@ -89,28 +89,32 @@ def viewer_url(text: str) -> str:
     """A viewer's gRPC URL from ``rerun+http://HOST:PORT/proxy``, ``HOST:PORT`` or ``PORT``."""
     text = text.strip()
     if not text:
-        raise RerunError(f"connect= needs a viewer URL, such as {DEFAULT_VIEWER_URL}")
+        raise RerunUsageError(f"connect= needs a viewer URL, such as {DEFAULT_VIEWER_URL}")
     if text.isdigit():
         return f"rerun+http://127.0.0.1:{_port(text, 'connect', low=1)}/proxy"
     if "://" not in text:
         host, sep, port = text.rpartition(":")
         if not sep or not host:
-            raise RerunError(f"bad viewer address {text!r}: use HOST:PORT or {DEFAULT_VIEWER_URL}")
+            raise RerunUsageError(
+                f"bad viewer address {text!r}: use HOST:PORT or {DEFAULT_VIEWER_URL}"
+            )
         return f"rerun+http://{host}:{_port(port, 'connect', low=1)}/proxy"
     parts = urlsplit(text)
     if parts.scheme not in URL_SCHEMES:
-        raise RerunError(
+        raise RerunUsageError(
             f"bad viewer URL {text!r}: the scheme must be one of"
             f" {', '.join(s + '://' for s in URL_SCHEMES)}"
         )
     try:
         url_port = parts.port
     except ValueError:
-        raise RerunError(f"bad viewer URL {text!r}: the port is not a number in 1..65535") from None
+        raise RerunUsageError(
+            f"bad viewer URL {text!r}: the port is not a number in 1..65535"
+        ) from None
     if not parts.hostname or url_port == 0:
-        raise RerunError(f"bad viewer URL {text!r}: it needs a host and a port")
+        raise RerunUsageError(f"bad viewer URL {text!r}: it needs a host and a port")
     if parts.path != "/proxy":
-        raise RerunError(f"bad viewer URL {text!r}: its path must be /proxy, as rerun's are")
+        raise RerunUsageError(f"bad viewer URL {text!r}: its path must be /proxy, as rerun's are")
     return text
 
 
@@ -127,25 +131,25 @@ def _port(text: str, mode: str, low: int = 0) -> int:
     except ValueError:
         port = -1
     if not low <= port <= 65535:
-        raise RerunError(f"{mode}: port must be a number in {low}..65535 (got {text!r})")
+        raise RerunUsageError(f"{mode}: port must be a number in {low}..65535 (got {text!r})")
     return port
 
 
 def _rrd_path(text: str) -> Path:
     if not text.strip():
-        raise RerunError("save needs a file: save=FILE.rrd")
+        raise RerunUsageError("save needs a file: save=FILE.rrd")
     path = Path(text).expanduser()
     if path.suffix.lower() != ".rrd":
-        raise RerunError(f"save={text}: a Rerun recording is a .rrd file")
+        raise RerunUsageError(f"save={text}: a Rerun recording is a .rrd file")
     if not path.resolve().parent.is_dir():
-        raise RerunError(f"save={text}: no folder {path.parent}")
+        raise RerunUsageError(f"save={text}: no folder {path.parent}")
     return path
 
 
 def _typer_parse(text: str) -> RerunMode:
     try:
         return parse_rerun_mode(text)
-    except RerunError as exc:
+    except RerunUsageError as exc:
         raise typer.BadParameter(str(exc)) from None
 
 

@@ -15,7 +15,7 @@ from typing import Final
 
 import numpy as np
 
-from groundstation.rerun.errors import RerunError
+from groundstation.rerun.errors import RerunUsageError
 from groundstation.rerun.mapping import FIELDS, MAPPED_TYPES, EntityMapper
 from groundstation.rerun.robot3d import RobotGeometry
 from groundstation.rerun.sink import Sink
@@ -59,7 +59,7 @@ def log_columns(
 
 def load_log(path: Path) -> LogView:
     """Read a log for viewing. Raises LogError for a file that is not a readable log and
-    RerunError for one without a usable BALANCE_STATE (naming what it does have); other
+    RerunUsageError for one without a usable BALANCE_STATE (naming what it does have); other
     message types without the fields the views read are left out, with a note."""
     contents, records = read_log(path)
     counts: dict[str, int] = {}
@@ -67,7 +67,7 @@ def load_log(path: Path) -> LogView:
         counts[r.name] = counts.get(r.name, 0) + 1
     if REQUIRED not in counts:
         has = ", ".join(sorted(counts)) or "no messages"
-        raise RerunError(
+        raise RerunUsageError(
             f"{path}: no {REQUIRED} messages, which the pitch, position, yaw, torque, filter"
             f" and 3D views need (the log has {has})"
         )
@@ -79,7 +79,7 @@ def load_log(path: Path) -> LogView:
             continue
         what = f"{path}: {name} has no field {', '.join(missing)} (another dialect version?)"
         if name == REQUIRED:
-            raise RerunError(what)
+            raise RerunUsageError(what)
         notes.append(f"{what}: not shown")
         del cols[name]
     tables = log_tables(cols, contents.info.get("clock", "boot"))

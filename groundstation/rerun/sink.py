@@ -38,7 +38,7 @@ from urllib.parse import quote
 import rerun as rr
 import rerun.blueprint as rrb
 
-from groundstation.rerun.errors import RerunError
+from groundstation.rerun.errors import RerunError, RerunUsageError, ViewerNotAnswering
 from groundstation.rerun.mapping import Batch
 from groundstation.rerun.mode import DEFAULT_VIEWER_PORT, RerunMode, SinkKind, viewer_address
 
@@ -80,14 +80,14 @@ def free_port(host: str = "127.0.0.1") -> int:
 
 
 def check_viewer(url: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
-    """Raise RerunError unless something accepts connections at the viewer URL's address."""
+    """Raise ViewerNotAnswering unless something accepts connections at the URL's address."""
     host, port = viewer_address(url)
     try:
         with socket.create_connection((host, port), timeout=timeout_s):
             pass
     except OSError as exc:
         why = exc.strerror or str(exc) or type(exc).__name__
-        raise RerunError(
+        raise ViewerNotAnswering(
             f"no Rerun viewer answers at {url} ({why}): start one with `rerun`,"
             " or use --rerun spawn or --rerun save=FILE.rrd"
         ) from None
@@ -225,14 +225,14 @@ class _Server:
         while time.monotonic() < deadline:
             if self.process.poll() is not None:
                 self.stop()
-                raise RerunError(
+                raise ViewerNotAnswering(
                     f"cannot serve the web viewer on port {self.web_port}: {self._why()}"
                 )
             if _listening(self.grpc_port) and _listening(self.web_port):
                 return
             time.sleep(0.05)
         self.stop()
-        raise RerunError(f"the Rerun server did not start within {timeout_s:g} s")
+        raise ViewerNotAnswering(f"the Rerun server did not start within {timeout_s:g} s")
 
     def _why(self) -> str:
         self._log.seek(0)
@@ -275,14 +275,15 @@ def open_sink(
 
     ``fallback`` is where ``spawn`` saves without a display. ``check=False`` skips the
     reachability check of ``connect`` (the stream then buffers for a viewer to come).
-    Raises RerunError with one line when the mode cannot be followed.
+    Raises a RerunError (one line, with the exit status it means) when the mode cannot be
+    followed: ViewerNotAnswering, RerunUsageError (a file it cannot write), RerunError.
     """
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=uuid.uuid4())
     rec.send_recording_name(recording_name)
     kind = mode.kind
     if kind is SinkKind.SPAWN and not has_display(env):
         if not fallback.resolve().parent.is_dir():
-            raise RerunError(
+            raise RerunUsageError(
                 f"no display to spawn a viewer, and no folder {fallback.parent} to save in"
             )
         rec.save(fallback, default_blueprint=blueprint)
@@ -313,7 +314,7 @@ def open_sink(
         try:
             rec.save(mode.path, default_blueprint=blueprint)
         except Exception as exc:
-            raise RerunError(f"cannot write {mode.path}: {exc}") from None
+            raise RerunUsageError(f"cannot write {mode.path}: {exc}") from None
         return Sink(rec, kind, str(mode.path), path=mode.path)
     if kind is SinkKind.CONNECT:
         if check:
@@ -322,7 +323,7 @@ def open_sink(
         return Sink(rec, kind, mode.url)
     web_port = mode.web_port or free_port()
     if _listening(web_port):
-        raise RerunError(
+        raise ViewerNotAnswering(
             f"cannot serve the web viewer on port {web_port}: it is in use (try serve=0)"
         )
     server = _Server(web_port, free_port())

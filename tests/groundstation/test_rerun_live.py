@@ -49,8 +49,9 @@ def test_a_live_stream_saved_and_read_back(tmp_path: Path) -> None:
         gcs.wait_heartbeat(10)
         sub = gcs.subscribe()
         live = LiveRerun(
-            sub, RerunMode(SinkKind.SAVE, path=rrd), fallback=rrd, recording_name="live test"
+            RerunMode(SinkKind.SAVE, path=rrd), fallback=rrd, recording_name="live test"
         )
+        live.follow(sub)
         try:
             sink = live.wait_open(10)
             assert sink is not None and sink.where == str(rrd)
@@ -59,7 +60,7 @@ def test_a_live_stream_saved_and_read_back(tmp_path: Path) -> None:
         finally:
             stats = live.close()
             gcs.unsubscribe(sub)
-    fed = live.feed.fed
+    fed = live.rows.fed
     assert stats.dropped == 0 and stats.queued == 0 and stats.in_flight == 0
     assert stats.delivered is True
     assert stats.sent == stats.submitted == sum(fed.values())

@@ -179,7 +179,7 @@ def test_spawn_without_a_display_saves_beside_the_log(scenario_log: Path, tmp_pa
 def test_a_viewer_that_does_not_answer_is_one_clear_error(scenario_log: Path) -> None:
     port = free_port()  # nothing listens there
     result = run_cli("log", "view", str(scenario_log), "--rerun", f"connect=127.0.0.1:{port}")
-    assert result.returncode == 1
+    assert result.returncode == 3  # no answer
     line = one_error_line(result)
     assert f"no Rerun viewer answers at rerun+http://127.0.0.1:{port}/proxy" in line
 
@@ -191,7 +191,7 @@ def test_a_log_without_balance_state_names_what_it_has(tmp_path: Path) -> None:
         w.write(statustext_messages("hello", m.Severity.INFO)[0], 2000)
     rrd = tmp_path / "x.rrd"
     result = run_cli("log", "view", str(log), "--rerun", f"save={rrd}")
-    assert result.returncode == 1
+    assert result.returncode == 2  # a file it cannot use
     line = one_error_line(result)
     assert "no BALANCE_STATE messages" in line
     assert "the log has HEARTBEAT, STATUSTEXT" in line
@@ -204,7 +204,7 @@ def test_messages_without_the_fields_a_view_reads(tmp_path: Path) -> None:
     with LogWriter(log, source="test", clock="boot") as w:
         w.write_fields("BALANCE_STATE", {"time_usec": 1, **state}, 1000)
     result = run_cli("log", "view", str(log), "--rerun", f"save={tmp_path / 'old.rrd'}")
-    assert result.returncode == 1
+    assert result.returncode == 2
     line = one_error_line(result)
     assert "BALANCE_STATE has no field yaw_ref, torque_left" in line
 

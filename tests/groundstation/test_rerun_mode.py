@@ -78,6 +78,7 @@ def test_refused_forms_say_why(text: str, says: str) -> None:
         parse_rerun_mode(text)
     message = str(err.value)
     assert says in message
+    assert err.value.exit_code == 2
     assert "\n" not in message
 
 
