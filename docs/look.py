@@ -10,13 +10,15 @@
 4. Checks: every view of the blueprint is present by name in the viewer's state, none
    reports an error, and each visible view's own screenshot is not blank.
 
-Everything runs under a private home folder (rerun writes its analytics settings there).
+Everything runs under a private home folder, removed at the end (rerun writes its
+analytics settings there).
 Exit status 0 when every check passes; each failure is one line on stderr.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -169,7 +171,14 @@ def look(rrd: Path, at_s: float, shots: Path) -> list[str]:
 
 
 def main() -> int:
-    private_home()
+    home = private_home()
+    try:
+        return _main()
+    finally:
+        shutil.rmtree(home, ignore_errors=True)
+
+
+def _main() -> int:
     OUT.mkdir(parents=True, exist_ok=True)
     log, rrd = OUT / "session.mcap", OUT / "session.rrd"
     print(f"1. a real run of the real-time robot, recorded -> {log}")

@@ -189,7 +189,8 @@ class LiveRerun:
     :class:`~protocol.client.Subscription` on a thread of its own. Feed and tick it from
     one thread. The sink is opened on the worker's thread: :meth:`wait_open` tells where
     the data goes (and any note, such as spawn saving for want of a display), ``stats()``
-    why it could not be opened. :meth:`close` is bounded and returns the final counts.
+    why it could not be opened, and the counts (final once :meth:`close`, which is bounded,
+    returns).
     ``interval_s`` defaults to :data:`INTERVAL_S` for a viewer and :data:`FILE_INTERVAL_S`
     for ``save``.
     """
@@ -235,14 +236,15 @@ class LiveRerun:
         """Hand over a batch if one is due (``now``: any clock in seconds)."""
         self.rows.tick(now)
 
-    def close(self, timeout_s: float = 2.0) -> WorkerStats:
-        """Stop following, send what is batched and close the sink (each step bounded)."""
+    def close(self, timeout_s: float = 2.0) -> None:
+        """Stop following, send what is batched and close the sink (each step bounded);
+        :meth:`stats` then holds the final counts."""
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout_s)
         else:
             self.rows.flush()
-        return self.worker.close(timeout_s)
+        self.worker.close(timeout_s)
 
     # -- on its own ----------------------------------------------------------------------
 

@@ -58,8 +58,9 @@ def test_a_live_stream_saved_and_read_back(tmp_path: Path) -> None:
             assert gcs.command(m.Cmd.BALANCE).result == m.Result.ACCEPTED
             time.sleep(2.0)
         finally:
-            stats = live.close()
+            live.close()
             gcs.unsubscribe(sub)
+    stats = live.stats()
     fed = live.rows.fed
     assert stats.dropped == 0 and stats.queued == 0 and stats.in_flight == 0
     assert stats.delivered is True
