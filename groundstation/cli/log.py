@@ -2,7 +2,7 @@
 
 Each command is a thin shell over the analysis package; long work shows a progress bar
 on stderr (a terminal only), so ``--json`` output on stdout stays clean. ``log view``
-and ``log compare --rerun`` come with the Rerun viewer support.
+(:mod:`groundstation.cli.log_view`) shows a log in Rerun.
 """
 
 from __future__ import annotations
@@ -521,3 +521,12 @@ def recover(
     typer.echo(done.describe())
     for p in done.problems:
         typer.echo(f"  {p}")
+
+
+def _register_view() -> None:
+    from groundstation.cli import log_view
+
+    log_view.register(app)
+
+
+_register_view()
