@@ -125,7 +125,10 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
     ``rms_position_error_m``, ``final_position_error_m``, ``position_overshoot_m`` (0.0
     when the final x_ref is within the 2 cm band of the start: a hold),
     ``peak_torque_nm``, ``peak_wheel_torque_nm``, ``saturated_fraction``, ``fell``,
-    ``fell_after_s``. Times are from ``t0_s``.
+    ``fell_after_s``. Times are from ``t0_s``. The run measured ends at ``t1_s``, the last
+    sample with the motors on, when a command switched them off (a robot stopped falls
+    over loose: no fall of the controller's); after a fall (FALLEN) it runs to the end
+    and ``t1_s`` is absent.
     """
     state = telemetry.get("BALANCE_STATE", {})
     truth = telemetry.get("BALANCE_TRUTH", {})
@@ -151,14 +154,25 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
     pitch_ref = _hold(t_state, _arr(state["pitch_ref"]), t)
     mode_t = _hold(t_state, mode, t)
 
-    out["fell"] = fell(theta, mode, fs_tilt)
     beyond = np.abs(theta) > math.radians(fs_tilt)
-    fallen = np.flatnonzero(beyond | (mode_t == int(BalanceMode.FALLEN)))
     if motors.size == 0:
+        out["fell"] = fell(theta, mode, fs_tilt)
         out.update(t0_s=None, duration_s=0.0, note="the motors never engaged")
         return out
     t0 = float(t_state[motors[0]])
-    sel = t >= t0
+    # The controlled run ends with the last tick the motors were on, unless the tilt
+    # failsafe ended it: after a commanded stop the robot falls over loose, which is no
+    # fall of the controller's and no part of its settling.
+    if np.any((mode == int(BalanceMode.FALLEN)) & (t_state >= t0)):
+        t1 = math.inf
+    else:
+        t1 = float(t_state[motors[-1]])
+        out["t1_s"] = _opt(t1)
+    sel = (t >= t0) & (t <= t1)
+    out["fell"] = bool(np.any(beyond[sel])) or bool(
+        np.any(mode[(t_state >= t0) & (t_state <= t1)] == int(BalanceMode.FALLEN))
+    )
+    fallen = np.flatnonzero((beyond | (mode_t == int(BalanceMode.FALLEN))) & sel)
     ts, th, xs, xr, pr, md = t[sel], theta[sel], x[sel], x_ref[sel], pitch_ref[sel], mode_t[sel]
     out["t0_s"] = _opt(t0)
     out["duration_s"] = _opt(float(ts[-1] - t0)) if ts.size else 0.0
@@ -169,8 +183,7 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
     pitch_target = float(pr[-1]) if in_pitch_mode else 0.0
     x_target = float(xr[-1])
     err_x = xs - xr
-    after = fallen[fallen >= np.flatnonzero(sel)[0]] if fallen.size else fallen
-    out["fell_after_s"] = _opt(float(t[after[0]] - t0)) if after.size else None
+    out["fell_after_s"] = _opt(float(t[fallen[0]] - t0)) if fallen.size else None
     out["pitch_settling_s"] = _opt(
         settling_time(ts, th, pitch_target, math.radians(PITCH_BAND_DEG))
     )
@@ -187,7 +200,7 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
     out["final_position_error_m"] = float(abs(err_x[-1]))
     out["position_overshoot_m"] = overshoot(xs, float(xs[0]), x_target, POSITION_BAND_M)
 
-    st_sel = t_state >= t0
+    st_sel = (t_state >= t0) & (t_state <= t1)
     tl = _arr(state["torque_left"])[st_sel]
     tr = _arr(state["torque_right"])[st_sel]
     out["peak_torque_nm"] = peak_torque(tl, tr)

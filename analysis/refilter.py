@@ -150,26 +150,51 @@ def rmse_deg(
     return float(np.degrees(np.sqrt(np.mean(d * d)))) if d.size else math.nan
 
 
-def error_rows(fl: FilterLog) -> NDArray[np.bool_]:
-    """Rows where an estimate error means something: the robot not lying fallen, and
-    past the first second after every restart of the filter from KF_P0 (its transient;
-    a replay that goes on from the logged state after a gap has none)."""
+def loose_rows(fl: FilterLog) -> NDArray[np.bool_]:
+    """Rows where the robot is loose: FALLEN, or motors off after it balanced (a stop
+    lets it fall over) until it is held again (a start-up hold, or the state set from
+    outside as when it is lifted). The filter's model, an accelerometer angle that is
+    the pitch plus white noise, does not hold for a body falling over or lying down; a
+    robot held on its stand (IDLE from the start) is not loose."""
+    from analysis.replay import A_RESET, MOTOR_MODES
     from protocol.messages import BalanceMode
 
-    ok: NDArray[np.bool_] = np.asarray(fl.mode != int(BalanceMode.FALLEN), dtype=np.bool_)
+    n = len(fl.mode)
+    idx = np.arange(n)
+    motor = np.isin(fl.mode, MOTOR_MODES)
+    off = (fl.mode == int(BalanceMode.IDLE)) | (fl.mode == int(BalanceMode.FALLEN))
+    starts = off & np.concatenate([[False], motor[:-1]])
+    held = motor | ((fl.action & A_RESET) != 0)
+    held[fl.unexplained] = True
+    last_start = np.maximum.accumulate(np.where(starts, idx, -1))
+    last_held = np.maximum.accumulate(np.where(held & ~starts, idx, -1))
+    loose: NDArray[np.bool_] = (last_start > last_held) & ~motor
+    loose |= fl.mode == int(BalanceMode.FALLEN)
+    return loose
+
+
+def error_rows(fl: FilterLog) -> NDArray[np.bool_]:
+    """Rows where an estimate error means something: the robot not loose (see
+    :func:`loose_rows`), and past the first second after every restart of the filter
+    from KF_P0 (its transient; a replay that goes on from the logged state after a gap
+    has none)."""
+    ok: NDArray[np.bool_] = ~loose_rows(fl)
     for k in settling_starts(fl).tolist():
         ok[k : k + max(1, round(1.0 / fl.dt_s))] = False
     return ok
 
 
 def settling_starts(fl: FilterLog) -> NDArray[np.int64]:
-    """Rows where the filter starts from KF_P0: its restarts at STARTUP, and the log's
-    first row when the log begins in STARTUP (a robot that just booted)."""
+    """Rows after which the filter settles: its restarts from KF_P0 at STARTUP, the log's
+    first row when the log begins in STARTUP (a robot that just booted), and the rows
+    where its state was set from outside (a robot lifted by hand: the accelerometer
+    compensation still carries the motion before it)."""
     from protocol.messages import BalanceMode
 
     rows = np.flatnonzero((fl.action & 2) != 0)
     if len(fl) and int(fl.mode[0]) == int(BalanceMode.STARTUP):
         rows = np.concatenate([[0], rows])
+    rows = np.union1d(rows, fl.unexplained)
     return rows.astype(np.int64)
 
 

@@ -53,7 +53,7 @@ _PRIOR_JUMP_RAD: Final = 1e-6
 _PRIOR_JUMP_REL_P: Final = 1e-3
 FILTER_PARAMS: Final = ("KF_Q_ANGLE", "KF_Q_BIAS", "KF_R", "KF_P0")
 _DEFAULTS: Final = {"KF_Q_ANGLE": 0.001, "KF_Q_BIAS": 0.004, "KF_R": 0.15, "KF_P0": 1.0}
-_MOTOR_MODES: Final = tuple(
+MOTOR_MODES: Final = tuple(
     int(m)
     for m in (
         BalanceMode.BALANCE,
@@ -195,7 +195,7 @@ def filter_log(log: Log) -> FilterLog:
     prev_mode = np.concatenate([[-1], mode[:-1]])
     startup = int(BalanceMode.STARTUP)
     reset = (mode == startup) & (prev_mode != startup) & ~starts
-    release = (prev_mode == startup) & np.isin(mode, _MOTOR_MODES) & ~starts
+    release = (prev_mode == startup) & np.isin(mode, MOTOR_MODES) & ~starts
     action[reset] |= A_RESET
     action[release] |= A_SETBIAS
 

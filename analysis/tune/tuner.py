@@ -6,8 +6,9 @@ The method (``ml``, the default): autocovariance least squares gives a start in 
 point of a log-spaced grid around it. Every method reports the same card
 (:mod:`analysis.tune.report`) and the likelihood surface around its answer.
 
-Rows used: every BALANCE_STATE row where the robot is not lying fallen, except the
-first second after each restart of the filter from KF_P0 (the transient from the
+Rows used: every BALANCE_STATE row where the robot is not loose (fallen, or falling over
+after a stop: :func:`analysis.refilter.loose_rows`), except the first second after each
+restart of the filter from KF_P0 (the transient from the
 restart state says little about Q and R). After a gap the fold goes on from the logged
 state; the innovations of that row are not counted.
 """
@@ -23,7 +24,14 @@ from numpy.typing import NDArray
 
 from analysis.errors import BadValueError, MissingDataError
 from analysis.load import Log, load_log
-from analysis.refilter import LOG_MESSAGES, error_rows, rmse_deg, settling_starts, truth_at
+from analysis.refilter import (
+    LOG_MESSAGES,
+    error_rows,
+    loose_rows,
+    rmse_deg,
+    settling_starts,
+    truth_at,
+)
 from analysis.replay import FilterLog, filter_log, fold
 from analysis.tune import report
 from analysis.tune.als import AlsResult, als, steady_gain
@@ -107,9 +115,7 @@ class TuneResult:
 
 def tuning_rows(fl: FilterLog) -> NDArray[np.bool_]:
     """Rows whose innovations the tuner counts (see the module's docstring)."""
-    from protocol.messages import BalanceMode
-
-    ok: NDArray[np.bool_] = np.asarray(fl.mode != int(BalanceMode.FALLEN), dtype=np.bool_)
+    ok: NDArray[np.bool_] = ~loose_rows(fl)
     ok &= np.isfinite(fl.u) & np.isfinite(fl.z)
     settle = max(1, round(1.0 / fl.dt_s))
     for k in settling_starts(fl).tolist():
