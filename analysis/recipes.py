@@ -43,7 +43,8 @@ def refiltering_of_recording(
     folder = Path(out_dir)
     log = load_log(src, LOG_MESSAGES)
     lines = []
-    if q_angle is None and q_bias is None and r is None:
+    tuned = q_angle is None and q_bias is None and r is None
+    if tuned:
         from analysis.tune import tune
 
         t = tune(log, "ml", with_surface=False)
@@ -66,6 +67,12 @@ def refiltering_of_recording(
             f"pitch RMSE against truth: logged {result.rmse_deg['logged']:.4f} deg,"
             f" re-filtered {result.rmse_deg['refiltered']:.4f} deg"
         )
+        if tuned and result.rmse_deg["refiltered"] > result.rmse_deg["logged"]:
+            lines.append(
+                "(the tuned values explain the innovations best; where those are not white,"
+                " as on a balancing robot, that need not be the smallest error against"
+                " truth: see the report card of `log tune`)"
+            )
     else:
         lines.append(f"largest change of the pitch estimate: {s['max_pitch_change_deg']:.3f} deg")
     return Shown(lines, [mcap, png])

@@ -99,6 +99,8 @@ class Refiltering:
     max_schema_id: int = 0
     clock: str = "boot"
     segment_starts: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    error_rows: NDArray[np.bool_] | None = None
+    """The rows the error against truth counts (:func:`error_rows`), where truth is known."""
 
     def plot_time(self) -> tuple[NDArray[np.float64], str]:
         """A time axis that never goes back, and its label: robot time for an on-board
@@ -260,6 +262,7 @@ def refilter(
     if truth is not None:
         use = error_rows(fl)
         out.true_pitch = truth
+        out.error_rows = use
         out.rmse_deg = {
             "logged": rmse_deg(fl.seed[0], truth, use),
             "refiltered": rmse_deg(est["pitch"], truth, use),
