@@ -41,6 +41,9 @@ class Run:
     t0_s: float
     refiltered: NDArray[np.float64] | None
     metrics: dict[str, Any]
+    t1_s: float = float("inf")
+    """End of the controlled run on ``time_s``: the last tick with the motors on when
+    they were switched off (the robot then falls over loose), else the end."""
 
 
 def run_of(log: Log, label: str | None = None) -> Run:
@@ -68,6 +71,8 @@ def run_of(log: Log, label: str | None = None) -> Run:
     else:
         t = np.asarray(t_us * 1e-6, dtype=np.float64)
     t0 = float(t[on[0]]) if on.size else float(t[0])
+    metrics = control_metrics(log.telemetry(), log.params)
+    t1 = float(t[on[-1]]) if on.size and "t1_s" in metrics else float("inf")
     ref = None
     est = log.tables.get(SCHEMA_NAME)
     if est is not None and len(est) == len(state):
@@ -86,7 +91,8 @@ def run_of(log: Log, label: str | None = None) -> Run:
         x_ref=np.asarray(c["x_ref"], dtype=float),
         t0_s=t0,
         refiltered=ref,
-        metrics=control_metrics(log.telemetry(), log.params),
+        metrics=metrics,
+        t1_s=t1,
     )
 
 

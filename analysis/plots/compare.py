@@ -21,10 +21,15 @@ def compare_figure(runs: Sequence[Run], out: str | Path, *, title: str = "") -> 
     colors = [f"C{i}" for i in range(10)]
     for k, run in enumerate(runs):
         c = colors[k % len(colors)]
-        t = run.time_s - run.t0_s
+        # The controlled run only (a robot stopped at the end falls over loose), and the
+        # truth through the rows that have it (it comes at 50 Hz against 200).
+        shown = run.time_s <= run.t1_s
+        t_all = run.time_s[shown] - run.t0_s
+        has = np.isfinite(run.pitch[shown])
+        t = t_all[has]
         ax_p.plot(
             t,
-            np.degrees(run.pitch),
+            np.degrees(run.pitch[shown][has]),
             color=c,
             lw=0.9,
             ls="-" if run.pitch_is_truth else "--",
@@ -32,15 +37,24 @@ def compare_figure(runs: Sequence[Run], out: str | Path, *, title: str = "") -> 
         )
         if run.refiltered is not None:
             ax_p.plot(
-                t,
-                np.degrees(run.refiltered),
+                t_all,
+                np.degrees(run.refiltered[shown]),
                 color=c,
                 lw=0.8,
                 ls=":",
                 label=f"{run.label} (re-filtered)",
             )
-        ax_x.plot(t, run.x, color=c, lw=0.9, ls="-" if run.x_is_truth else "--", label=run.label)
-        ax_x.plot(t, run.x_ref, color=c, lw=0.6, ls=(0, (1, 3)))
+        x = run.x[shown]
+        has_x = np.isfinite(x)
+        ax_x.plot(
+            t_all[has_x],
+            x[has_x],
+            color=c,
+            lw=0.9,
+            ls="-" if run.x_is_truth else "--",
+            label=run.label,
+        )
+        ax_x.plot(t_all, run.x_ref[shown], color=c, lw=0.6, ls=(0, (1, 3)))
     ax_p.set_ylabel("pitch [deg]")
     ax_x.set_ylabel("position [m]  (dotted: reference)")
     ax_x.set_xlabel("time since motors on [s]")
