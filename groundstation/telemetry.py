@@ -22,6 +22,7 @@ from typing import Any, Final
 
 from protocol import messages as m
 from protocol.endpoint import PeerStats
+from protocol.modes import balance_mode_of
 from protocol.services import StatustextAssembler
 
 #: A robot is taken to be up while its HEARTBEAT is younger than this (s; QGC's 3.5 s).
@@ -260,7 +261,7 @@ class TelemetryModel:
         if st is not None:
             mode = _mode_name(int(st.mode))
         elif hb is not None:
-            mode = _mode_name(int(hb.custom_mode))
+            mode = _mode_name(balance_mode_of(int(hb.custom_mode)))
         armed = None
         if hb is not None:
             armed = bool(int(hb.base_mode) & m.MAV_MODE_FLAG_SAFETY_ARMED)

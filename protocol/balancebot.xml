@@ -8,7 +8,7 @@
   <dialect>44</dialect>
   <enums>
     <enum name="BALANCE_MODE">
-      <description>Operating mode of the balance robot (HEARTBEAT.custom_mode and BALANCE_STATE.mode).</description>
+      <description>Operating mode of the balance robot (BALANCE_STATE.mode, and the low byte of HEARTBEAT.custom_mode, whose bits 16-31 carry the same mode as a PX4 main and sub mode).</description>
       <entry value="0" name="BALANCE_MODE_IDLE"><description>Motors off.</description></entry>
       <entry value="1" name="BALANCE_MODE_STARTUP"><description>Motors off while the Kalman filter converges and the gyro bias is calibrated; balance follows.</description></entry>
       <entry value="2" name="BALANCE_MODE_BALANCE"><description>Upright and balance at a held position (position loop on).</description></entry>

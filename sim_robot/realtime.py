@@ -9,7 +9,13 @@ Telemetry, to every connected ground station: HEARTBEAT (1 Hz), BALANCE_STATE (e
 tick unless TEL_STATE_HZ says otherwise, or the link's baud rate cannot carry it),
 BALANCE_TRUTH (TEL_TRUTH_HZ), BALANCE_SENSORS (TEL_SENS_HZ), ATTITUDE,
 LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ), BALANCE_LOOP (1 Hz), STATUSTEXT for
-every event. SET_MESSAGE_INTERVAL overrides a rate for the session.
+every event; EXTENDED_SYS_STATE and HOME_POSITION when asked. SET_MESSAGE_INTERVAL
+overrides a rate for the session.
+
+Standard clients (MAVSDK, QGroundControl) get what they ask a vehicle for at connect:
+AUTOPILOT_VERSION, HOME_POSITION and EXTENDED_SYS_STATE on MAV_CMD_REQUEST_MESSAGE,
+AUTOPILOT_VERSION on MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, PING replies, and the mode
+in HEARTBEAT in a form they read (:mod:`protocol.modes`; :mod:`sim_robot.vehicle_info`).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from typing import Any, Final
 import numpy as np
 
 from protocol import messages as m
+from protocol import modes
 from protocol.endpoint import Endpoint, allow_heartbeats_from_others
 from protocol.links import (
     ROBOT_DEFAULT_URL,
@@ -52,6 +59,7 @@ from protocol.signing import load_key
 from sim_robot.lockstep import Robot, Start
 from sim_robot.onboard_log import open_onboard_log
 from sim_robot.params import PARAM_SPECS, RobotParams
+from sim_robot.vehicle_info import autopilot_version, extended_sys_state, home_position, ping_reply
 
 Clock = Callable[[], float]
 
@@ -64,7 +72,11 @@ STREAMS: Final = (
     m.Attitude.id,
     m.LocalPositionNed.id,
     m.SysStatus.id,
+    m.ExtendedSysState.id,
+    m.HomePosition.id,
 )
+# Streams that are off unless a client asks for them with SET_MESSAGE_INTERVAL.
+ON_REQUEST: Final = (m.ExtendedSysState.id, m.HomePosition.id)
 SPIN_S: Final = 0.0001
 STATS_PERIOD_S: Final = 1.0
 # Shares of a serial line's bytes (baud / 10 a second): the telemetry streams together,
@@ -202,6 +214,7 @@ class RobotServer:
         self.stats = LoopStats(1.0 / robot.active_params.loop_rate_hz)
         self._next_stats = clock() + STATS_PERIOD_S
         self._loop_report = self.stats.report()
+        self._requester: Peer | None = None
 
     # -- receiving -------------------------------------------------------------------------
 
@@ -210,6 +223,8 @@ class RobotServer:
 
     def handle(self, peer: Peer, msg: m.Message) -> None:
         self.heartbeat.on_message(peer, msg)
+        # A requested message goes to its requester only, like the ACK that follows it.
+        self._requester = peer
         if isinstance(msg, m.Heartbeat):
             # With signing on, an unsigned heartbeat passes (the spec lets other systems'
             # heartbeats through) but must not keep the link-loss failsafe quiet.
@@ -220,19 +235,20 @@ class RobotServer:
         elif isinstance(msg, m.ManualControl):
             if msg.target in (0, m.ROBOT_SYSID):
                 self.robot.manual(_stick(msg.x), _stick(msg.r))
+        elif isinstance(msg, m.Ping):
+            reply = ping_reply(msg)
+            if reply is not None:
+                self._send(reply, peer)
         else:
             self.params.on_message(peer, msg)
 
     def _own_status(self) -> OwnStatus:
-        mode = self.robot.mode
-        base = m.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
-        if mode not in (m.BalanceMode.IDLE, m.BalanceMode.FALLEN):
-            base |= m.MAV_MODE_FLAG_SAFETY_ARMED
-        status = {
-            m.BalanceMode.IDLE: m.MAV_STATE_STANDBY,
-            m.BalanceMode.FALLEN: m.MAV_STATE_CRITICAL,
-        }.get(mode, m.MAV_STATE_ACTIVE)
-        return OwnStatus(base_mode=base, custom_mode=int(mode), system_status=status)
+        mode = m.BalanceMode(self.robot.mode)
+        return OwnStatus(
+            base_mode=modes.base_mode(mode),
+            custom_mode=modes.custom_mode(mode),
+            system_status=modes.system_status(mode),
+        )
 
     # -- commands --------------------------------------------------------------------------
 
@@ -251,6 +267,7 @@ class RobotServer:
         reg(m.Cmd.DO_SET_MODE, self._set_mode)
         reg(m.Cmd.SET_MESSAGE_INTERVAL, self._set_interval)
         reg(m.Cmd.REQUEST_MESSAGE, self._request_message)
+        reg(m.Cmd.REQUEST_AUTOPILOT_CAPABILITIES, self._request_capabilities)
 
     def _arm(self, c: m.CommandLong) -> tuple[m.Result, str]:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
@@ -261,19 +278,23 @@ class RobotServer:
         return _result(self.robot.lift(tilt))
 
     def _set_mode(self, c: m.CommandLong) -> tuple[m.Result, str]:
+        # param2/param3: the PX4 main and sub mode that HEARTBEAT.custom_mode carries.
         if not math.isfinite(c.param2):
             return m.Result.DENIED, f"custom mode {c.param2} is not a number"
-        mode = int(c.param2)
+        mode = modes.mode_request(c.param2, c.param3)
         if mode == m.BalanceMode.IDLE:
             return _result(self.robot.stop())
         if mode == m.BalanceMode.BALANCE:
             return _result(self.robot.balance())
-        names = ", ".join(b.name for b in m.BalanceMode)
-        if mode not in set(m.BalanceMode):
-            return m.Result.DENIED, f"unknown mode {mode}; modes: {names}"
+        if mode == m.BalanceMode.MANUAL:
+            # MANUAL_CONTROL drives a balancing robot whenever its sticks leave centre.
+            if self.robot.mode in (m.BalanceMode.IDLE, m.BalanceMode.STARTUP, m.BalanceMode.FALLEN):
+                return m.Result.DENIED, "POSCTL: balance first (arm), then drive with the sticks"
+            return m.Result.ACCEPTED, ""
         return (
             m.Result.DENIED,
-            f"mode {m.BalanceMode(mode).name} needs its own command (drive, goto, pitch)",
+            f"mode {c.param2:g}/{c.param3:g}: settable are HOLD 4/3 (balance), READY 4/1"
+            " (motors off), POSCTL 3/0 (sticks); motions have their own commands",
         )
 
     def _set_interval(self, c: m.CommandLong) -> tuple[m.Result, str]:
@@ -296,10 +317,25 @@ class RobotServer:
         return m.Result.ACCEPTED, ""
 
     def _request_message(self, c: m.CommandLong) -> tuple[m.Result, str]:
-        if math.isfinite(c.param1) and int(c.param1) == m.BalanceLoop.id:
-            self._send(self._loop_message(), None)
-            return m.Result.ACCEPTED, ""
-        return m.Result.UNSUPPORTED, f"message {c.param1:g} cannot be requested"
+        msg_id = int(c.param1) if math.isfinite(c.param1) else -1
+        makers: dict[int, Callable[[], m.Message]] = {
+            m.BalanceLoop.id: self._loop_message,
+            m.AutopilotVersion.id: autopilot_version,
+            m.HomePosition.id: lambda: home_position(self.robot.time_usec),
+            m.ExtendedSysState.id: extended_sys_state,
+        }
+        make = makers.get(msg_id)
+        if make is None:
+            return m.Result.UNSUPPORTED, f"message {c.param1:g} cannot be requested"
+        self._send(make(), self._requester)
+        return m.Result.ACCEPTED, ""
+
+    def _request_capabilities(self, c: m.CommandLong) -> tuple[m.Result, str]:
+        # The older form of REQUEST_MESSAGE(AUTOPILOT_VERSION): param1 1 asks for it.
+        if not (math.isfinite(c.param1) and int(c.param1) == 1):
+            return m.Result.DENIED, f"param1 {c.param1:g}: 1 asks for AUTOPILOT_VERSION"
+        self._send(autopilot_version(), self._requester)
+        return m.Result.ACCEPTED, ""
 
     # -- parameters ------------------------------------------------------------------------
 
@@ -350,6 +386,7 @@ class RobotServer:
             m.LocalPositionNed.id: every(p.tel_att_hz),
             m.SysStatus.id: every(p.tel_att_hz),
         }
+        plan.update(dict.fromkeys(ON_REQUEST, 0.0))
         plan.update(self._intervals)
         if self._baud:
             budget = SERIAL_TELEMETRY_SHARE * self._baud / 10.0
@@ -398,6 +435,10 @@ class RobotServer:
             sends.append(self._position(int(state["time_usec"][0]), v, yaw))
         if self._is_due(m.SysStatus.id, plan[m.SysStatus.id], now):
             sends.append(self._sys_status())
+        if self._is_due(m.ExtendedSysState.id, plan[m.ExtendedSysState.id], now):
+            sends.append(extended_sys_state())
+        if self._is_due(m.HomePosition.id, plan[m.HomePosition.id], now):
+            sends.append(home_position(int(state["time_usec"][0])))
         for msg in sends:
             self._send(msg, None)
         for time_usec, severity, text in self.robot.pop_timed_events():

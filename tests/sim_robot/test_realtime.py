@@ -24,6 +24,7 @@ from protocol.endpoint import Endpoint
 from protocol.errors import CommandError, ParamError
 from protocol.links import open_link, reaching_url
 from protocol.mcaplog import columns, read_log
+from protocol.modes import custom_mode
 from protocol.signing import load_key, write_key
 
 SERVE_WAIT_S = 60.0
@@ -122,7 +123,7 @@ def test_udp_robot_speaks_standard_mavlink_and_runs_commands(serve: Callable[...
         hb = gcs.wait_heartbeat(SERVE_WAIT_S)
         assert (hb.get_srcSystem(), hb.get_srcComponent()) == (1, 1)
         assert hb.type == m.MAV_TYPE_GROUND_ROVER and hb.autopilot == m.MAV_AUTOPILOT_GENERIC
-        assert hb.custom_mode == m.BalanceMode.IDLE
+        assert hb.custom_mode == custom_mode(m.BalanceMode.IDLE)
 
         # BALANCE_STATE at the loop rate: consecutive samples are one tick apart.
         sub = gcs.subscribe(m.BalanceState)

@@ -1,0 +1,120 @@
+"""How the robot's BALANCE_MODE travels in HEARTBEAT, for standard clients too.
+
+The robot is ``MAV_AUTOPILOT_GENERIC``: no ground station knows its modes. MAVSDK (and
+pymavlink for a PX4 autopilot) read a generic autopilot's ``custom_mode`` as PX4 does:
+main mode in bits 16-23, sub mode in bits 24-31, the low 16 bits unused. So the robot
+sends both at once:
+
+- bits 0-7: the BALANCE_MODE itself (what this project's ground station reads);
+- bits 16-31: the PX4 mode that says the same to a stranger (MAVSDK shows it as
+  ``FlightMode``), from :data:`PX4_MODES`.
+
+``base_mode`` carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SAFETY_ARMED while the robot
+is armed (every mode but IDLE and FALLEN), and the generic flags a client can read
+without knowing the autopilot: STABILIZE while the balance loop holds the body up,
+GUIDED while it follows a commanded motion, MANUAL_INPUT while the sticks drive it.
+
+MAV_CMD_DO_SET_MODE takes the PX4 form back (param2 main mode, param3 sub mode), as
+MAVSDK sends it: see :func:`mode_request`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Final
+
+from protocol.messages import (
+    MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+    MAV_MODE_FLAG_GUIDED_ENABLED,
+    MAV_MODE_FLAG_MANUAL_INPUT_ENABLED,
+    MAV_MODE_FLAG_SAFETY_ARMED,
+    MAV_MODE_FLAG_STABILIZE_ENABLED,
+    MAV_STATE_ACTIVE,
+    MAV_STATE_CRITICAL,
+    MAV_STATE_STANDBY,
+    BalanceMode,
+)
+
+# PX4's px4_custom_mode.h: main modes and the AUTO sub modes used here.
+PX4_MANUAL: Final = 1
+PX4_POSCTL: Final = 3
+PX4_AUTO: Final = 4
+PX4_STABILIZED: Final = 7
+PX4_AUTO_READY: Final = 1
+PX4_AUTO_TAKEOFF: Final = 2
+PX4_AUTO_LOITER: Final = 3
+PX4_AUTO_MISSION: Final = 4
+PX4_AUTO_LAND: Final = 6
+
+#: BALANCE_MODE -> (PX4 main mode, sub mode); MAVSDK's name in the comment.
+PX4_MODES: Final[dict[BalanceMode, tuple[int, int]]] = {
+    BalanceMode.IDLE: (PX4_AUTO, PX4_AUTO_READY),  # READY: motors off, ready to stand up
+    BalanceMode.STARTUP: (PX4_AUTO, PX4_AUTO_TAKEOFF),  # TAKEOFF: getting up
+    BalanceMode.BALANCE: (PX4_AUTO, PX4_AUTO_LOITER),  # HOLD: holding its position
+    BalanceMode.DRIVE: (PX4_AUTO, PX4_AUTO_MISSION),  # MISSION: a commanded motion
+    BalanceMode.GOTO: (PX4_AUTO, PX4_AUTO_MISSION),  # MISSION
+    BalanceMode.PITCH: (PX4_STABILIZED, 0),  # STABILIZED: attitude only, no position hold
+    BalanceMode.MANUAL: (PX4_POSCTL, 0),  # POSCTL: sticks give speed, centred holds
+    BalanceMode.FALLEN: (PX4_AUTO, PX4_AUTO_LAND),  # LAND: on the floor, motors cut
+}
+
+_UNARMED: Final = frozenset({BalanceMode.IDLE, BalanceMode.FALLEN})
+_GUIDED: Final = frozenset({BalanceMode.DRIVE, BalanceMode.GOTO})
+_BALANCING: Final = frozenset(
+    {
+        BalanceMode.BALANCE,
+        BalanceMode.DRIVE,
+        BalanceMode.GOTO,
+        BalanceMode.PITCH,
+        BalanceMode.MANUAL,
+    }
+)
+
+
+def custom_mode(mode: BalanceMode) -> int:
+    """HEARTBEAT.custom_mode for ``mode``: the BALANCE_MODE and its PX4 equivalent."""
+    main, sub = PX4_MODES[mode]
+    return int(mode) | main << 16 | sub << 24
+
+
+def base_mode(mode: BalanceMode) -> int:
+    """HEARTBEAT.base_mode flags for ``mode``."""
+    flags = int(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+    if mode not in _UNARMED:
+        flags |= MAV_MODE_FLAG_SAFETY_ARMED
+    if mode in _BALANCING:
+        flags |= MAV_MODE_FLAG_STABILIZE_ENABLED
+    if mode in _GUIDED:
+        flags |= MAV_MODE_FLAG_GUIDED_ENABLED
+    if mode == BalanceMode.MANUAL:
+        flags |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+    return flags
+
+
+def system_status(mode: BalanceMode) -> int:
+    """HEARTBEAT.system_status: standby while idle, critical when fallen, else active."""
+    if mode == BalanceMode.IDLE:
+        return int(MAV_STATE_STANDBY)
+    if mode == BalanceMode.FALLEN:
+        return int(MAV_STATE_CRITICAL)
+    return int(MAV_STATE_ACTIVE)
+
+
+def balance_mode_of(custom: int) -> int:
+    """The BALANCE_MODE value inside a HEARTBEAT.custom_mode (its low byte)."""
+    return int(custom) & 0xFF
+
+
+def mode_request(main: float, sub: float) -> BalanceMode | None:
+    """The mode a DO_SET_MODE asks for in the PX4 form (param2, param3), or None.
+
+    Only the modes a mode change can enter by itself are answered: HOLD (balance where
+    it stands), READY (motors off) and POSCTL (the sticks drive it). The motions need
+    their parameters, so they have their own commands. NaN (an unused parameter) is 0.
+    """
+    key = tuple(int(v) if math.isfinite(v) else 0 for v in (main, sub))
+    return {
+        (PX4_AUTO, PX4_AUTO_LOITER): BalanceMode.BALANCE,
+        (PX4_AUTO, PX4_AUTO_READY): BalanceMode.IDLE,
+        (PX4_POSCTL, 0): BalanceMode.MANUAL,
+    }.get((key[0], key[1]))
