@@ -14,7 +14,8 @@ overrides a rate for the session.
 
 Standard clients (MAVSDK, QGroundControl) get what they ask a vehicle for at connect:
 AUTOPILOT_VERSION, HOME_POSITION and EXTENDED_SYS_STATE on MAV_CMD_REQUEST_MESSAGE,
-AUTOPILOT_VERSION on MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, PING replies, and the mode
+AUTOPILOT_VERSION on MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, HOME_POSITION on
+MAV_CMD_GET_HOME_POSITION (MAVProxy), PING replies, and the mode
 in HEARTBEAT in a form they read (:mod:`protocol.modes`; :mod:`sim_robot.vehicle_info`).
 """
 
@@ -268,6 +269,8 @@ class RobotServer:
         reg(m.Cmd.SET_MESSAGE_INTERVAL, self._set_interval)
         reg(m.Cmd.REQUEST_MESSAGE, self._request_message)
         reg(m.Cmd.REQUEST_AUTOPILOT_CAPABILITIES, self._request_capabilities)
+        # The older form of REQUEST_MESSAGE(HOME_POSITION), which MAVProxy asks every few s.
+        reg(m.Cmd.GET_HOME_POSITION, self._get_home)
 
     def _arm(self, c: m.CommandLong) -> tuple[m.Result, str]:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
@@ -328,6 +331,10 @@ class RobotServer:
         if make is None:
             return m.Result.UNSUPPORTED, f"message {c.param1:g} cannot be requested"
         self._send(make(), self._requester)
+        return m.Result.ACCEPTED, ""
+
+    def _get_home(self, c: m.CommandLong) -> tuple[m.Result, str]:
+        self._send(home_position(self.robot.time_usec), self._requester)
         return m.Result.ACCEPTED, ""
 
     def _request_capabilities(self, c: m.CommandLong) -> tuple[m.Result, str]:
@@ -498,8 +505,11 @@ class RobotServer:
         seen = sum(s.frames_ok for s in stats) + lost
         drop = int(10000 * lost / seen) if seen else 0
         load = int(10 * self._loop_report["load"])
+        # No fence, so never breached: MAVProxy reads a clear GEOFENCE health bit as a
+        # breach (ArduPilot sets it while no fence is breached).
+        health = sensors | m.dialect.MAV_SYS_STATUS_GEOFENCE
         return m.SysStatus(
-            sensors, sensors, sensors, min(load, 1000), 24000, -1, -1, drop, 0, 0, 0, 0, 0
+            sensors, sensors, health, min(load, 1000), 24000, -1, -1, drop, 0, 0, 0, 0, 0
         )
 
     def _loop_message(self) -> m.Message:

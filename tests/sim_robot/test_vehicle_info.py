@@ -124,6 +124,10 @@ def test_home_is_the_start_point_and_position_is_measured_from_it(
     sub = gcs.subscribe(m.HomePosition)
     assert gcs.command(m.Cmd.REQUEST_MESSAGE, m.HomePosition.id).accepted
     assert _first(sub, m.HomePosition).x == 0.0  # home stays where the robot started
+    # MAVProxy asks with the older command; the answer is the same.
+    assert gcs.command(m.Cmd.GET_HOME_POSITION).accepted
+    again = _first(sub, m.HomePosition)
+    assert (again.x, again.y, again.z) == (0.0, 0.0, 0.0)
 
 
 def test_extended_sys_state_streams_when_asked_and_stops(
