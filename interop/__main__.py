@@ -16,6 +16,7 @@ from pathlib import Path
 
 from interop.common import ROOT, TOOLS_PY, Outcome, private_env
 from interop.mavproxy_check import check_mavproxy
+from interop.mavsdk_check import check_mavsdk
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -58,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         return outcome
 
     run("mavproxy", mavproxy)
+    run("mavsdk", lambda: check_mavsdk(work, env))
     print_table(results)
     print(f"interop: files in {work}")
     return 1 if any(o.status == "FAIL" for o in results) else 0
