@@ -1,10 +1,16 @@
 # Two commands on a fresh machine: `make demo` and `make test`. Both create .venv.
+# `make interop` (opt-in, heavy) checks the robot and its logs with MAVProxy, MAVSDK,
+# pymavlink's mavlogdump, the TypeScript MCAP reader and rerun, in tool environments
+# of its own (.venv-interop, interop/node/node_modules).
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+IVENV := .venv-interop
+ISTAMP := $(IVENV)/.installed
+NODE_STAMP := interop/node/node_modules/.installed
 
-.PHONY: demo test lint typecheck pytest bench clean
+.PHONY: demo test lint typecheck pytest bench interop clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,7 +24,7 @@ demo: $(STAMP)
 test: $(STAMP) lint typecheck pytest
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check protocol sim_robot groundstation analysis tests bench
+	$(VENV)/bin/ruff check protocol sim_robot groundstation analysis tests bench interop
 
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
@@ -31,5 +37,23 @@ bench: $(STAMP)
 	$(PY) bench/sim.py
 	$(PY) bench/ingest.py
 
+# MAVProxy and mavlogdump read the robot's own messages with its dialect: the checked-in
+# module is copied beside pymavlink's (same mavgen version, pinned in requirements.txt).
+$(ISTAMP): interop/requirements.txt protocol/generated/balancebot.py
+	test -x $(IVENV)/bin/python || $(PYTHON) -m venv $(IVENV)
+	$(IVENV)/bin/python -m pip install --quiet --upgrade pip
+	$(IVENV)/bin/python -m pip install --quiet -r interop/requirements.txt
+	cp protocol/generated/balancebot.py "$$($(IVENV)/bin/python -c 'import os, pymavlink.dialects.v20 as d; print(os.path.dirname(d.__file__))')/balancebot.py"
+	touch $@
+
+$(NODE_STAMP): interop/node/package.json interop/node/package-lock.json
+	command -v node >/dev/null && command -v npm >/dev/null || \
+		(apt-get update && apt-get install -y --no-install-recommends nodejs npm)
+	cd interop/node && npm ci --no-audit --no-fund --loglevel=error
+	touch $@
+
+interop: $(STAMP) $(ISTAMP) $(NODE_STAMP)
+	$(PY) -m interop
+
 clean:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(IVENV) interop/node/node_modules

@@ -17,6 +17,8 @@ from pathlib import Path
 from interop.common import ROOT, TOOLS_PY, Outcome, private_env
 from interop.mavproxy_check import check_mavproxy
 from interop.mavsdk_check import check_mavsdk
+from interop.mcap_check import check_node, check_rerun, write_files
+from interop.tlog_check import check_tlog
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,8 +33,10 @@ def main(argv: list[str] | None = None) -> int:
         shutil.rmtree(work)
     work.mkdir(parents=True)
     if not TOOLS_PY.exists():
-        print(f"interop: no tool environment at {TOOLS_PY.parent.parent}: run make interop",
-              file=sys.stderr)
+        print(
+            f"interop: no tool environment at {TOOLS_PY.parent.parent}: run make interop",
+            file=sys.stderr,
+        )
         return 2
     env = private_env(work)
     wanted = set(args.only) if args.only else {"mavproxy", "mavsdk", "tlog", "mcap"}
@@ -60,6 +64,13 @@ def main(argv: list[str] | None = None) -> int:
 
     run("mavproxy", mavproxy)
     run("mavsdk", lambda: check_mavsdk(work, env))
+    run("tlog", lambda: check_tlog(work, env, tlog))
+
+    def mcap() -> list[Outcome]:
+        files = write_files(work, env)
+        return [check_node(files, env), check_rerun(files, env)]
+
+    run("mcap", mcap)
     print_table(results)
     print(f"interop: files in {work}")
     return 1 if any(o.status == "FAIL" for o in results) else 0

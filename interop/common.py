@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import select
@@ -10,7 +11,9 @@ import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
+
+from protocol.services import float32
 
 ROOT = Path(__file__).resolve().parent.parent
 TOOLS_VENV = ROOT / ".venv-interop"
@@ -108,3 +111,32 @@ class Robot:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def same_value(a: Any, b: Any) -> bool:
+    """Field values equal as MAVLink carries them: floats as float32 (NaN, which MCAP's
+    JSON writes as null, equals NaN), text without trailing NULs, arrays item by item."""
+    if isinstance(a, list | tuple) or isinstance(b, list | tuple):
+        if isinstance(a, str) or isinstance(b, str):
+            return _text(a) == _text(b)
+        return (
+            isinstance(a, list | tuple)
+            and isinstance(b, list | tuple)
+            and len(a) == len(b)
+            and all(same_value(x, y) for x, y in zip(a, b, strict=True))
+        )
+    if a is None or b is None:
+        other = b if a is None else a
+        return other is None or (isinstance(other, float) and math.isnan(other))
+    if isinstance(a, str) or isinstance(b, str):
+        return _text(a) == _text(b)
+    if isinstance(a, float) or isinstance(b, float):
+        fa, fb = float32(float(a)), float32(float(b))
+        return fa == fb or (math.isnan(fa) and math.isnan(fb))
+    return bool(a == b)
+
+
+def _text(v: Any) -> str:
+    if isinstance(v, list | tuple):
+        return bytes(int(x) for x in v).split(b"\0", 1)[0].decode("ascii", "replace")
+    return str(v).split("\0", 1)[0]

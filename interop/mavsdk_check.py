@@ -69,7 +69,10 @@ def check_mavsdk(work: Path, env: dict[str, str]) -> Outcome:
         )
 
     # Parameters: every one, with the declared defaults (float32), then the set.
-    listed = {**steps.get("params", {}).get("floats", {}), **steps.get("params", {}).get("ints", {})}
+    listed = {
+        **steps.get("params", {}).get("floats", {}),
+        **steps.get("params", {}).get("ints", {}),
+    }
     want_params = {s.name: float32(s.default) for s in PARAM_SPECS}
     out.check(set(listed) == set(want_params), "MAVSDK's parameter names differ from the robot's")
     wrong = {k: v for k, v in listed.items() if want_params.get(k) != float32(v)}

@@ -80,7 +80,12 @@ async def session(url: str) -> None:
             type=str(v.flight_sw_version_type),
         )
         att = await tel.attitude_euler()
-        emit("attitude", pitch_deg=att.pitch_deg, roll_deg=att.roll_deg, timestamp_us=att.timestamp_us)
+        emit(
+            "attitude",
+            pitch_deg=att.pitch_deg,
+            roll_deg=att.roll_deg,
+            timestamp_us=att.timestamp_us,
+        )
         home = await tel.home()
         emit("home", north=home.local_north_m, east=home.local_east_m, down=home.local_down_m)
         emit("landed", state=(await tel.landed_state()).name)
