@@ -18,6 +18,7 @@ from interop.common import ROOT, TOOLS_PY, Outcome, private_env
 from interop.mavproxy_check import check_mavproxy
 from interop.mavsdk_check import check_mavsdk
 from interop.mcap_check import check_node, check_rerun, write_files
+from interop.readme_check import check_readme_example
 from interop.tlog_check import check_tlog
 
 
@@ -64,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
 
     run("mavproxy", mavproxy)
     run("mavsdk", lambda: check_mavsdk(work, env))
+    run("mavsdk", lambda: check_readme_example(work, env))
     run("tlog", lambda: check_tlog(work, env, tlog))
 
     def mcap() -> list[Outcome]:
