@@ -28,6 +28,8 @@ lint: $(STAMP)
 
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
+	# interop's scripts import tools that only .venv-interop has (MAVSDK): Any here.
+	$(VENV)/bin/mypy --ignore-missing-imports interop
 
 pytest: $(STAMP)
 	$(VENV)/bin/pytest -q

@@ -118,8 +118,7 @@ def check_mavproxy(work: Path, env: dict[str, str]) -> tuple[Outcome, Path | Non
         finally:
             mp.close()
             (work / "mavproxy.out").write_text(mp.text)
-        acks = tap.acks_by_result()
-        refused = {f"{c} {r}": n for (c, r), n in tap.acks.items() if r != "ACCEPTED"}
+        counts = tap.snapshot()
         robot.stop()
         onboard = Onboard.read(robot.log)
     modes = onboard.modes()
@@ -136,8 +135,9 @@ def check_mavproxy(work: Path, env: dict[str, str]) -> tuple[Outcome, Path | Non
         changed.get(SET_NAME) == float32(SET_VALUE),
         f"{SET_NAME} in the robot's log: {changed.get(SET_NAME)}, want {SET_VALUE}",
     )
+    acks = counts.acks_by_result()
     out.check(acks.get("ACCEPTED", 0) >= 2, f"robot's COMMAND_ACKs: {dict(acks)}")
-    out.check(not refused, f"refused or unsupported commands: {refused}")
+    out.check(not counts.not_accepted(), f"commands not accepted: {counts.not_accepted()}")
     out.figures.append(f"robot moved {moved:.2f} m under MANUAL_CONTROL")
     out.figures.append("ACKs " + ", ".join(f"{k} {v}" for k, v in sorted(acks.items())))
     return out, tlog if tlog.is_file() else None

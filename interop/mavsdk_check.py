@@ -101,17 +101,12 @@ def check_mavsdk(work: Path, env: dict[str, str]) -> Outcome:
     out.figures.append(f"robot moved {moved:.2f} m")
 
     # Nothing MAVSDK asked was left UNSUPPORTED; every PING was answered.
-    acks = counts["acks"]
-    assert not isinstance(acks, int)
-    by_result: dict[str, int] = {}
-    for (_cmd, result), n in acks.items():  # type: ignore[misc]
-        by_result[result] = by_result.get(result, 0) + n
-    bad = {f"{c} {r}": n for (c, r), n in acks.items() if r != "ACCEPTED"}  # type: ignore[misc]
+    bad = counts.not_accepted()
     out.check(not bad, f"commands not accepted: {bad}")
-    asked = counts["commands"]
-    out.figures.append("asked " + ", ".join(f"{k} {v}" for k, v in sorted(asked.items())))  # type: ignore[union-attr]
+    asked = ", ".join(f"{k} {v}" for k, v in sorted(counts.commands.items()))
+    out.figures.append(f"asked {asked}")
+    by_result = counts.acks_by_result()
     out.figures.append("ACKs " + ", ".join(f"{k} {v}" for k, v in sorted(by_result.items())))
-    pings = counts["sent"]["PING"]  # type: ignore[index]
-    out.check(counts["unanswered_pings"] == 0, f"PINGs unanswered: {counts['unanswered_pings']}")
-    out.figures.append(f"PING {pings} answered")
+    out.check(counts.unanswered_pings == 0, f"PINGs unanswered: {counts.unanswered_pings}")
+    out.figures.append(f"PING {counts.sent['PING']} answered")
     return out

@@ -11,6 +11,7 @@ import select
 import socket
 import threading
 from collections import Counter
+from dataclasses import dataclass
 
 from protocol import messages as m
 
@@ -27,6 +28,27 @@ def _result_name(result: int) -> str:
         return m.Result(result).name
     except ValueError:
         return str(result)
+
+
+@dataclass(frozen=True)
+class TapCounts:
+    """What passed the tap: message types each way, commands asked, the robot's ACKs."""
+
+    sent: Counter[str]
+    received: Counter[str]
+    commands: Counter[str]
+    acks: Counter[tuple[str, str]]
+    unanswered_pings: int
+
+    def acks_by_result(self) -> Counter[str]:
+        out: Counter[str] = Counter()
+        for (_command, result), n in self.acks.items():
+            out[result] += n
+        return out
+
+    def not_accepted(self) -> dict[str, int]:
+        """``"COMMAND RESULT" -> count`` of every ACK that was not ACCEPTED."""
+        return {f"{c} {r}": n for (c, r), n in self.acks.items() if r != "ACCEPTED"}
 
 
 class UdpTap:
@@ -99,19 +121,12 @@ class UdpTap:
                     elif kind == "PING" and msg.target_system != 0:
                         self.unanswered_pings -= 1
 
-    def snapshot(self) -> dict[str, Counter[str] | Counter[tuple[str, str]] | int]:
+    def snapshot(self) -> TapCounts:
         with self._lock:
-            return {
-                "sent": Counter(self.sent),
-                "received": Counter(self.received),
-                "commands": Counter(self.commands),
-                "acks": Counter(self.acks),
-                "unanswered_pings": self.unanswered_pings,
-            }
-
-    def acks_by_result(self) -> Counter[str]:
-        with self._lock:
-            out: Counter[str] = Counter()
-            for (_cmd, result), n in self.acks.items():
-                out[result] += n
-            return out
+            return TapCounts(
+                Counter(self.sent),
+                Counter(self.received),
+                Counter(self.commands),
+                Counter(self.acks),
+                self.unanswered_pings,
+            )

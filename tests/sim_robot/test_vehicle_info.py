@@ -238,3 +238,20 @@ def test_heartbeat_and_do_set_mode_speak_the_px4_form(
     assert other.result == m.Result.DENIED and "HOLD 4/3" in other.reason
     assert gcs.command(m.Cmd.DO_SET_MODE, flags, modes.PX4_AUTO, modes.PX4_AUTO_READY).accepted
     _heartbeat_where(gcs, lambda hb: modes.balance_mode_of(hb.custom_mode) in (0, 7))
+
+
+def test_sys_status_has_no_fence_and_so_no_breach(
+    robot_and_gcs: tuple[RobotServer, Connection],
+) -> None:
+    # MAVProxy announces "fence breach" when the GEOFENCE health bit is clear.
+    _server, gcs = robot_and_gcs
+    sub = gcs.subscribe(m.SysStatus)
+    status = _first(sub, m.SysStatus)
+    gcs.unsubscribe(sub)
+    fence = m.dialect.MAV_SYS_STATUS_GEOFENCE
+    assert not status.onboard_control_sensors_present & fence
+    assert not status.onboard_control_sensors_enabled & fence
+    assert status.onboard_control_sensors_health & fence
+    # The sensors it has are present, enabled and healthy: 3D gyro and accelerometer.
+    assert status.onboard_control_sensors_present & 0b11 == 0b11
+    assert status.onboard_control_sensors_health & 0b11 == 0b11
