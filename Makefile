@@ -48,9 +48,12 @@ $(ISTAMP): interop/requirements.txt protocol/generated/balancebot.py
 	cp protocol/generated/balancebot.py "$$($(IVENV)/bin/python -c 'import os, pymavlink.dialects.v20 as d; print(os.path.dirname(d.__file__))')/balancebot.py"
 	touch $@
 
+SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 $(NODE_STAMP): interop/node/package.json interop/node/package-lock.json
-	command -v node >/dev/null && command -v npm >/dev/null || \
-		(apt-get update && apt-get install -y --no-install-recommends nodejs npm)
+	command -v node >/dev/null && command -v npm >/dev/null || { \
+	  echo "installing nodejs and npm from Debian"; \
+	  $(SUDO) apt-get update -qq && \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends nodejs npm; }
 	cd interop/node && npm ci --no-audit --no-fund --loglevel=error
 	touch $@
 
