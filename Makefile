@@ -1,10 +1,16 @@
 # Two commands on a fresh machine: `make demo` and `make test`. Both create .venv.
+# `make interop` (opt-in, heavy) checks the robot and its logs with MAVProxy, MAVSDK,
+# pymavlink's mavlogdump, the TypeScript MCAP reader and rerun, in tool environments
+# of its own (.venv-interop, interop/node/node_modules).
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+IVENV := .venv-interop
+ISTAMP := $(IVENV)/.installed
+NODE_STAMP := interop/node/node_modules/.installed
 
-.PHONY: demo test lint typecheck pytest bench look clean
+.PHONY: demo test lint typecheck pytest bench look interop clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,10 +24,12 @@ demo: $(STAMP)
 test: $(STAMP) lint typecheck pytest
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check protocol sim_robot groundstation analysis tests bench
+	$(VENV)/bin/ruff check protocol sim_robot groundstation analysis tests bench interop
 
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
+	# interop's scripts import tools that only .venv-interop has (MAVSDK): Any here.
+	$(VENV)/bin/mypy --ignore-missing-imports interop
 
 pytest: $(STAMP)
 	$(VENV)/bin/pytest -q
@@ -43,5 +51,26 @@ look: $(STAMP)
 	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers; }
 	$(PY) docs/look.py
 
+# MAVProxy and mavlogdump read the robot's own messages with its dialect: the checked-in
+# module is copied beside pymavlink's (same mavgen version, pinned in requirements.txt).
+$(ISTAMP): interop/requirements.txt protocol/generated/balancebot.py
+	test -x $(IVENV)/bin/python || $(PYTHON) -m venv $(IVENV)
+	$(IVENV)/bin/python -m pip install --quiet --upgrade pip
+	$(IVENV)/bin/python -m pip install --quiet -r interop/requirements.txt
+	cp protocol/generated/balancebot.py "$$($(IVENV)/bin/python -c 'import os, pymavlink.dialects.v20 as d; print(os.path.dirname(d.__file__))')/balancebot.py"
+	touch $@
+
+SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
+$(NODE_STAMP): interop/node/package.json interop/node/package-lock.json
+	command -v node >/dev/null && command -v npm >/dev/null || { \
+	  echo "installing nodejs and npm from Debian"; \
+	  $(SUDO) apt-get update -qq && \
+	  $(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends nodejs npm; }
+	cd interop/node && npm ci --no-audit --no-fund --loglevel=error
+	touch $@
+
+interop: $(STAMP) $(ISTAMP) $(NODE_STAMP)
+	$(PY) -m interop
+
 clean:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(IVENV) interop/node/node_modules
