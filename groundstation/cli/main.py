@@ -12,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from groundstation.cli import live as live_cli
 from groundstation.cli import param as param_cli
 from groundstation.cli import record as record_cli
 from groundstation.cli import robot as robot_cli
@@ -32,6 +33,7 @@ app = typer.Typer(
 app.add_typer(robot_cli.app)
 app.add_typer(status_cli.app)
 app.add_typer(record_cli.app)
+app.add_typer(live_cli.app)
 app.add_typer(param_cli.app, name="param")
 app.add_typer(sim_cli.app, name="sim")
 
