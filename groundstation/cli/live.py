@@ -12,6 +12,7 @@ its MANUAL mode, asks it to hold balance, before the terminal is given back.
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import threading
 from pathlib import Path
@@ -142,7 +143,7 @@ class Consumers:
         return lines
 
 
-def _runner(session: Session) -> CommandRunner:
+def command_runner(session: Session) -> CommandRunner:
     """The b and x keys: balance and motors off, as the commands of the same names."""
     from protocol import messages as m
 
@@ -190,15 +191,17 @@ def run_live(options: Options, *, record: Path | None, drive: bool) -> None:
                 url=session.describe(),
                 robot_system=session.target,
                 transmitter=transmitter,
-                commands=_runner(session) if drive else None,
+                commands=command_runner(session) if drive else None,
             )
             dash.run()
+            if dash.outcome.signal == "SIGHUP":
+                _terminal_gone()
         finally:
             held = None
             if transmitter is not None:
                 transmitter.close()
                 if dash is not None:
-                    held = _leave_manual(session, dash)
+                    held = leave_manual(session, dash)
             lines = consumers.close()
         for line in lines:
             typer.echo(line)
@@ -210,7 +213,16 @@ def run_live(options: Options, *, record: Path | None, drive: bool) -> None:
             typer.echo(f"drive: {held}")
 
 
-def _leave_manual(session: Session, dash: Dashboard) -> str | None:
+def _terminal_gone() -> None:
+    """The terminal hung up: what is still said (where the robot was left, a warning)
+    goes nowhere, rather than failing on a terminal that is not there."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    for fd in (1, 2):
+        os.dup2(devnull, fd)
+    os.close(devnull)
+
+
+def leave_manual(session: Session, dash: Dashboard) -> str | None:
     """After ``drive``: a robot still in MANUAL (sticks centred, standing still) is asked
     to hold balance, so that the next command (a turn, say) is not refused. Where the
     robot was left, in words."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final
@@ -24,6 +25,8 @@ from protocol import messages as m
 STREAM_HZ: Final = 20.0
 #: Centred sticks sent when closing (each one datagram, so that a loss or two still stops).
 CLOSE_REPEATS: Final = 3
+#: Sends kept in :attr:`Transmitter.log` (a few minutes of the stream).
+LOG_KEPT: Final = 10_000
 
 Clock = Callable[[], float]
 
@@ -70,6 +73,10 @@ class Transmitter:
         self._wake = threading.Event()
         self._closed = threading.Event()
         self.sent = 0
+        #: (clock time, sticks) of the latest sends, oldest first: what went to the robot.
+        self.log: deque[tuple[float, Sticks]] = deque(maxlen=LOG_KEPT)
+        #: Clock time of the latest key press.
+        self.last_key: float | None = None
         self.error: BaseException | None = None
         self._last: Sticks | None = None
         self._thread = threading.Thread(target=self._run, name="remote transmitter", daemon=True)
@@ -78,7 +85,9 @@ class Transmitter:
     def press(self, key: Key) -> None:
         """A key from the display (sent at once if it changes the sticks)."""
         with self._lock:
-            self.remote.press(key, self._clock())
+            now = self._clock()
+            self.remote.press(key, now)
+            self.last_key = now
         self._wake.set()
 
     def stop_now(self) -> None:
@@ -113,6 +122,7 @@ class Transmitter:
         self._send(m.ManualControl(self.target, x, 0, 0, r, 0))
         self.sent += 1
         self._last = sticks
+        self.log.append((self._clock(), sticks))
 
     def _run(self) -> None:
         due = self._clock()

@@ -1,0 +1,238 @@
+"""The dashboard and the remote against `sim serve` over UDP, run headless by Textual's
+test pilot: what the dashboard shows is checked against a second ground station (the
+test's observer, reading the robot's own BALANCE_STATE and the simulator's truth), and
+what the keys do is checked on the robot.
+
+A held key is posted to the app as a terminal sends it (a press, then repeats 30 times
+a second), the way the pilot's driver posts a key; the pilot's own ``press`` waits for
+the whole process to go idle, which a streaming session never does, so it is used for
+single keys only.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import re
+import time
+from collections.abc import Callable
+from itertools import pairwise
+from typing import Any
+
+import pytest
+from textual import events
+
+from groundstation.cli.live import command_runner, leave_manual
+from groundstation.dashboard.app import Dashboard, SessionFeed
+from groundstation.dashboard.remote import HOLD_S, Remote
+from groundstation.dashboard.transmitter import Transmitter
+from groundstation.session import Session
+from protocol import messages as m
+
+Fixture = Callable[..., Any]
+REPEAT_S = 1 / 30
+FULL = (120, 36)
+
+
+def screen_text(dash: Dashboard) -> str:
+    """The characters on the dashboard's screen, row by row."""
+    return "\n".join(strip.text for strip in dash.screen._compositor.render_strips())
+
+
+async def hold(dash: Dashboard, key: str, seconds: float) -> None:
+    """Hold ``key`` for ``seconds``: its press, then a terminal's repeats."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        dash.post_message(events.Key(key, key if len(key) == 1 else None))
+        await asyncio.sleep(REPEAT_S)
+
+
+async def settle(dash: Dashboard) -> None:
+    """Two frames, so that what came has been shown."""
+    await asyncio.sleep(2.5 / dash.refresh_hz)
+
+
+def balance(obs: Any) -> None:
+    obs.session.command(m.Cmd.BALANCE)
+    assert obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 30.0) is not None
+
+
+def number(pattern: str, text: str) -> float:
+    found = re.search(pattern, text)
+    assert found, f"{pattern!r} not on the screen:\n{text}"
+    return float(found.group(1))
+
+
+def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) -> None:
+    r = robot()
+    obs = observe(r.url)
+    balance(obs)
+    with Session(r.url, command="test monitor") as session:
+        sub = session.subscribe()
+        session.wait_robot()
+        dash = Dashboard(SessionFeed(session, sub), url=session.describe(), handle_signals=False)
+
+        async def run() -> None:
+            async with dash.run_test(size=FULL) as pilot:
+                # Commands from another ground station, as from another terminal.
+                await asyncio.to_thread(obs.session.command, m.Cmd.GOTO, 0.3, 0.0)
+                await asyncio.to_thread(obs.session.command, m.Cmd.TURN, 30.0, 0.0)
+                done = await asyncio.to_thread(
+                    obs.wait_state,
+                    lambda s: s.mode == m.BalanceMode.BALANCE
+                    and abs(s.x_ref - 0.3) < 1e-4
+                    and abs(math.degrees(s.yaw_ref) - 30.0) < 1e-3
+                    and abs(s.velocity) < 0.02,
+                    40.0,
+                )
+                assert done is not None, "the robot did not get there"
+                await settle(dash)
+                state = obs.state()
+                text = screen_text(dash)
+                assert "BALANCE" in text and "motors on" in text and "link up" in text
+                # The references are exact; the robot's own values move a little.
+                assert "ref +0.300 m" in text and "ref +30.0°" in text
+                assert number(r"position\s+([+-]\d+\.\d+) m", text) == pytest.approx(
+                    state.x, abs=0.02
+                )
+                assert number(r"yaw\s+([+-]\d+\.\d)°", text) == pytest.approx(
+                    math.degrees(state.yaw), abs=1.0
+                )
+                assert number(r"pitch\s+([+-]\d+\.\d+)°", text) == pytest.approx(
+                    math.degrees(state.pitch), abs=1.0
+                )
+                assert number(r"state (\d+) Hz", text) > 50
+                assert "goto: arrived at x 0.30 m" in text and "turn: done, yaw 30 deg" in text
+                # The plots: the last 10 s of the robot's position, the goto in view.
+                win = dash.history.window()
+                assert win.x_m[-1] == pytest.approx(state.x, abs=0.02)
+                assert win.x_m.min() < 0.05 and win.x_m.max() > 0.28
+                lo, hi = dash.query_one("#position").y_range
+                assert lo <= win.x_m.min() and win.x_m.max() <= hi
+                assert "pitch deg" in text and "position m" in text
+
+                # Too small for the plots: it says so and shows the values.
+                await pilot.resize_terminal(60, 18)
+                await settle(dash)
+                text = screen_text(dash)
+                assert "terminal 60x18 is too small for the plots (need 80x24)" in text
+                assert "pitch deg" not in text and "ref +0.300 m" in text
+                # Too small for the panels: a summary of what matters most.
+                await pilot.resize_terminal(34, 8)
+                await settle(dash)
+                text = screen_text(dash)
+                assert "terminal 34x8 too small" in text and "BALANCE" in text
+                now = obs.state().x
+                assert number(r"x ([+-]\d+\.\d+) m", text) == pytest.approx(now, abs=0.02)
+                await pilot.resize_terminal(*FULL)
+                await settle(dash)
+                assert "pitch deg" in screen_text(dash)
+                await pilot.press("q")
+            assert dash.return_code == 0 and dash.outcome.failure is None
+
+        asyncio.run(run())
+
+
+def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixture) -> None:
+    r = robot()
+    obs = observe(r.url)
+    balance(obs)
+    with Session(r.url, command="test drive") as session:
+        sub = session.subscribe()
+        session.wait_robot()
+        remote = Remote(session.param_get("DRV_SPEED"), session.param_get("TRN_RATE"))
+        tx = Transmitter(remote, session.connection.send, session.target)
+        dash = Dashboard(
+            SessionFeed(session, sub),
+            url=session.describe(),
+            transmitter=tx,
+            commands=command_runner(session),
+            handle_signals=False,
+        )
+
+        async def run() -> None:
+            async with dash.run_test(size=FULL) as pilot:
+                before = obs.truth()
+                await hold(dash, "up", 2.5)
+                moved = obs.truth()
+                assert "DRIVING" in screen_text(dash)
+                # Forward at 0.5 of DRV_SPEED (0.15 m/s) for 2.5 s, 0.3 s of it speeding up.
+                assert moved.x - before.x > 0.2
+                assert abs(math.degrees(moved.yaw - before.yaw)) < 3.0
+                await hold(dash, "a", 2.0)  # left, forward kept: an arc
+                arc = obs.truth()
+                assert math.degrees(arc.yaw - moved.yaw) > 20.0  # 22.5 deg/s, left positive
+                assert arc.x - moved.x > 0.1
+                await hold(dash, "d", 1.0)  # right: the yaw turns back
+                right = obs.truth()
+                assert math.degrees(right.yaw - arc.yaw) < -5.0
+                await pilot.press("space")  # stop: the sticks centre now, not HOLD_S later
+                assert "HOLDING" in screen_text(dash)
+                still = await asyncio.to_thread(
+                    obs.wait_state, lambda s: abs(s.velocity) < 0.03, HOLD_S + 2.0
+                )
+                assert still is not None and still.mode == m.BalanceMode.MANUAL
+
+                # Speed keys: two steps up, shown in m/s from the robot's DRV_SPEED.
+                await pilot.press("+", "+")
+                assert remote.speed_m_s == pytest.approx(0.7 * 0.3)
+                assert "speed 0.21 m/s" in screen_text(dash)
+                await pilot.press("-")
+                await pilot.press("]")
+                assert remote.speed_fraction == pytest.approx(0.6)
+                assert remote.turn_fraction == pytest.approx(0.6)
+
+                # The dead-man: a held key, then none; no space, no q.
+                states: list[Any] = []
+                watch = obs.conn.subscribe(m.BalanceState)
+                start = time.monotonic()
+                await hold(dash, "w", 1.5)
+                await asyncio.sleep(HOLD_S + remote.speed_m_s / 0.5 + 1.5)
+                states = [item.msg for item in watch.drain()]
+                obs.conn.unsubscribe(watch)
+                sent = [(t, s) for t, s in tx.log if t >= start]
+                first = next(t for t, s in sent if not s.centred)
+                centred = next(t for t, s in sent if t > first and s.centred)
+                assert tx.last_key is not None
+                assert tx.last_key + HOLD_S <= centred < tx.last_key + HOLD_S + 0.5
+                # On the robot, its reference moved from the first stick to the centred
+                # one and then braked at DRV_ACCEL (0.5 m/s^2): in its own clock, that
+                # lasted as long as the transmitter says plus the braking.
+                moving = [
+                    b.time_usec * 1e-6
+                    for a, b in pairwise(states)
+                    if b.x_ref != a.x_ref
+                ]
+                assert moving, "the reference never moved"
+                robot_s = moving[-1] - moving[0]
+                assert robot_s == pytest.approx(centred - first + remote.speed_m_s / 0.5, abs=0.1)
+                # And it holds there: the reference still for the last second, the robot
+                # settling onto it, still in MANUAL with its sticks centred.
+                end_s = states[-1].time_usec * 1e-6
+                last = [s for s in states if s.time_usec * 1e-6 > end_s - 1.0]
+                assert len({s.x_ref for s in last}) == 1
+                assert states[-1].mode == m.BalanceMode.MANUAL
+                assert abs(states[-1].x - states[-1].x_ref) < 0.1
+
+                # b: the balance command, its outcome shown in the remote panel.
+                await pilot.press("b")
+                end = time.monotonic() + 10
+                while "balance: accepted" not in screen_text(dash):
+                    assert time.monotonic() < end, screen_text(dash)
+                    await asyncio.sleep(0.1)
+                assert obs.state().mode == m.BalanceMode.BALANCE
+                await hold(dash, "up", 1.0)  # back into MANUAL, driving
+                await pilot.press("q")
+            assert dash.return_code == 0
+
+        asyncio.run(run())
+        tx.close()
+        # What drive does when it ends: sticks centred, and MANUAL left for BALANCE.
+        said = leave_manual(session, dash)
+        assert said is not None and said.endswith("BALANCE")
+    state = obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 5.0)
+    assert state is not None
+    time.sleep(1.5)  # braking to a stand
+    x_ref = obs.state().x_ref
+    time.sleep(1.0)
+    assert obs.state().x_ref == x_ref

@@ -1,0 +1,169 @@
+"""``groundstation drive`` and ``monitor`` as a person runs them: a process on a real
+pseudo-terminal, keys typed into it, the terminal closed under it.
+
+The pty is the process's controlling terminal, so closing its master end hangs it up as
+closing a terminal window does (SIGHUP). Checked on the robot (the test's observer) and
+on the terminal itself (its modes before and after).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import pty
+import struct
+import subprocess
+import sys
+import termios
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+from protocol import messages as m
+
+Fixture = Callable[..., Any]
+START_S = 60.0
+
+
+class Terminal:
+    """A command running on a new pty of ``cols`` x ``rows``; what it drew is kept."""
+
+    def __init__(self, args: list[str], cols: int = 120, rows: int = 36):
+        self.master, self.slave = pty.openpty()
+        fcntl.ioctl(self.slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
+        self.modes_before = termios.tcgetattr(self.slave)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "groundstation.cli", *args],
+            stdin=self.slave,
+            stdout=self.slave,
+            stderr=self.slave,
+            start_new_session=True,
+            # The pty becomes the controlling terminal, as in a terminal window.
+            preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0),
+        )
+        self._out = bytearray()
+        self._lock = threading.Lock()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        while True:
+            try:
+                data = os.read(self.master, 65536)
+            except OSError:
+                return
+            if not data:
+                return
+            with self._lock:
+                self._out += data
+
+    @property
+    def output(self) -> str:
+        with self._lock:
+            return self._out.decode(errors="replace")
+
+    def wait_for(self, needle: str, timeout: float = START_S) -> None:
+        end = time.monotonic() + timeout
+        while needle not in self.output:
+            if self.proc.poll() is not None or time.monotonic() > end:
+                raise AssertionError(f"{needle!r} never showed:\n{self.output[-3000:]}")
+            time.sleep(0.05)
+
+    def type(self, keys: bytes, seconds: float = 0.0, every: float = 1 / 30) -> None:
+        """Type ``keys`` once, or repeated every ``every`` s for ``seconds`` (a held key)."""
+        end = time.monotonic() + seconds
+        while True:
+            os.write(self.master, keys)
+            if time.monotonic() >= end:
+                return
+            time.sleep(every)
+
+    def hang_up(self) -> None:
+        """Close the terminal: the kernel sends SIGHUP to the process."""
+        os.close(self.master)
+        self.master = -1
+
+    def wait(self, timeout: float = 30.0) -> int:
+        return self.proc.wait(timeout)
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(10)
+        for fd in (self.master, self.slave):
+            if fd >= 0:
+                os.close(fd)
+        self.master = self.slave = -1
+        self._reader.join(5)
+
+
+@pytest.fixture
+def terminal() -> Iterator[Callable[..., Terminal]]:
+    made: list[Terminal] = []
+
+    def make(*args: str, cols: int = 120, rows: int = 36) -> Terminal:
+        t = Terminal(list(args), cols, rows)
+        made.append(t)
+        return t
+
+    yield make
+    for t in made:
+        t.close()
+
+
+def _balance(obs: Any) -> None:
+    obs.session.command(m.Cmd.BALANCE)
+    assert obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 30.0) is not None
+
+
+def test_drive_in_a_terminal_quits_and_hangs_up_safely(
+    robot: Fixture, observe: Fixture, terminal: Fixture
+) -> None:
+    r = robot()
+    obs = observe(r.url)
+    _balance(obs)
+
+    # q: the robot holds, the terminal is given back as it was, one line says where.
+    t = terminal("--connect", r.url, "drive")
+    t.wait_for("HOLDING")
+    x0 = obs.truth().x
+    t.type(b"w", seconds=1.5)
+    t.wait_for("DRIVING")
+    assert obs.wait_state(lambda s: s.velocity > 0.05, 5.0) is not None
+    t.type(b"q")
+    assert t.wait() == 0
+    assert termios.tcgetattr(t.slave) == t.modes_before
+    assert "drive: sticks centred; the robot is at x" in t.output and "BALANCE" in t.output
+    state = obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 5.0)
+    assert state is not None and obs.truth().x > x0 + 0.05
+
+    # The terminal closed while driving: the robot stops and holds all the same.
+    t = terminal("--connect", r.url, "drive")
+    t.wait_for("HOLDING")
+    t.type(b"\x1b[A", seconds=1.0)  # the up arrow, held
+    assert obs.wait_state(lambda s: s.mode == m.BalanceMode.MANUAL and s.velocity > 0.05, 5.0)
+    t.hang_up()
+    code = t.wait()
+    assert code == 0  # a clean end: it heard the hang-up and stopped the robot
+    assert obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 5.0) is not None
+    time.sleep(1.5)  # braking to a stand
+    x_ref = obs.state().x_ref
+    time.sleep(1.0)
+    assert obs.state().x_ref == x_ref
+
+
+def test_without_a_terminal_or_a_robot_one_line_and_the_exit_status(
+    robot: Fixture, gs: Fixture, terminal: Fixture
+) -> None:
+    r = robot()
+    ran = gs(r.url, "monitor")  # stdin and stderr are pipes here
+    assert ran.code == 2 and "needs a terminal" in ran.one_error()
+    r.stop()
+    t = terminal("--connect", r.url, "drive")
+    assert t.wait(60) == 3
+    lines = [ln for ln in t.output.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("groundstation: error: no answer"), t.output
+    assert "sim serve" in lines[0]
