@@ -72,15 +72,15 @@ COMMAND_KEYS: Final = {"b": "balance", "x": "motors off"}
 QUIT_KEYS: Final = frozenset({"q", "ctrl+c", "ctrl+q"})
 
 MONITOR_HELP: Final = (("q", "quit"),)
+# The keys that matter most first: a narrow terminal crops the end of the line.
 DRIVE_HELP: Final = (
-    ("↑↓ ws", "drive"),
-    ("←→ ad", "turn"),
+    ("↑↓←→ wasd", "drive"),
     ("space", "stop"),
-    ("+ -", "speed"),
-    ("[ ]", "turn rate"),
     ("b", "balance"),
     ("x", "motors off"),
     ("q", "quit"),
+    ("+ -", "speed"),
+    ("[ ]", "turn rate"),
 )
 
 

@@ -207,7 +207,7 @@ class Plot(Widget):
         self.border_title = f"[b]{title}[/b] [{LABEL}]{unit}[/]   {legend}"
         self.y_range: tuple[float, float] | None = None
         self._t: Array = np.zeros(0)
-        self._ys: list[Array] = []
+        self._ys: list[Array] = [np.zeros(0) for _ in self.series]
         self._span_s = 10.0
         self._lines: list[Strip] = []
         self._drawn_for: tuple[int, int] | None = None
@@ -537,8 +537,8 @@ def remote_lines(v: RemoteView, mode: str | None, note: Line | None) -> list[Lin
             (f" {v.hold_left_s:.1f} s", _LABEL),
         )
     x, r = v.sticks.x, v.sticks.r
-    speed = f" {abs(v.drive_m_s):.2f} m/s {'fwd' if x > 0 else 'back'}" if x else ""
-    rate = f" {abs(v.turn_deg_s):.0f}°/s {'left' if r > 0 else 'right'}" if r else ""
+    speed = f"  {abs(v.drive_m_s):.2f} m/s" if x else ""
+    rate = f" {abs(v.turn_deg_s):.0f}°/s" if r else ""
     drive = Line(("back ", _LABEL), *bar(x, 1.0, 14), (" fwd  ", _LABEL), (speed, _BOLD))
     # Yaw left is positive: drawn towards the left.
     turn = Line(("left ", _LABEL), *bar(-r, 1.0, 14), (" right", _LABEL), (rate, _BOLD))
@@ -599,10 +599,9 @@ class TopBar(LinesView):
             line.add("   robot time ", _LABEL).add(f"{snap.boot_s:.1f} s", _TEXT)
         line.add("   display ", _LABEL).add(f"{display_hz:.0f} Hz", _TEXT)
         if lag_s is not None:
-            late = lag_s > 0.25
-            line.add(", newest sample ", _LABEL)
-            line.add(f"{lag_s * 1000:.0f} ms", style(WARN) if late else _TEXT)
-            line.add(" old", _LABEL)
+            # How old the newest sample shown is: the display is never behind the link.
+            line.add(", lag ", _LABEL)
+            line.add(f"{lag_s * 1000:.0f} ms", style(WARN) if lag_s > 0.25 else _TEXT)
         self.set_lines([line])
 
 
@@ -617,5 +616,5 @@ class KeysBar(LinesView):
         super().__init__("", id=id)
         line = Line((" ", _TEXT))
         for key, what in keys:
-            line.add(f" {key} ", style(INK, bold=True, bg=LABEL)).add(f" {what}  ", _LABEL)
+            line.add(f" {key} ", style(INK, bold=True, bg=LABEL)).add(f" {what} ", _LABEL)
         self.lines = [line]

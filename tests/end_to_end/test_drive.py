@@ -57,6 +57,23 @@ def balance(obs: Any) -> None:
     assert obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 30.0) is not None
 
 
+def frame(dash: Dashboard, watch: Any) -> tuple[str, Any]:
+    """The screen now, and the observer's copy of the BALANCE_STATE it shows (the same
+    frame from the robot, received by the second ground station)."""
+    text = screen_text(dash)
+    shown = dash.model.state
+    assert shown is not None
+    for item in reversed(watch.drain()):
+        if item.msg.time_usec == shown.time_usec:
+            return text, item.msg
+    raise AssertionError(f"the observer never got the state at {shown.time_usec} us")
+
+
+def shows(label: str, value: str, text: str) -> bool:
+    """Whether ``label``, then ``value`` (after spaces), is on the screen."""
+    return re.search(re.escape(label) + r"\s+" + re.escape(value), text) is not None
+
+
 def number(pattern: str, text: str) -> float:
     found = re.search(pattern, text)
     assert found, f"{pattern!r} not on the screen:\n{text}"
@@ -73,7 +90,13 @@ def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) ->
         dash = Dashboard(SessionFeed(session, sub), url=session.describe(), handle_signals=False)
 
         async def run() -> None:
-            async with dash.run_test(size=FULL) as pilot:
+            # Started in a terminal too small for the plots, then made large enough.
+            async with dash.run_test(size=(70, 20)) as pilot:
+                await settle(dash)
+                assert "too small for the plots" in screen_text(dash)
+                await pilot.resize_terminal(*FULL)
+                await settle(dash)
+                assert "too small" not in screen_text(dash)
                 # Commands from another ground station, as from another terminal.
                 await asyncio.to_thread(obs.session.command, m.Cmd.GOTO, 0.3, 0.0)
                 await asyncio.to_thread(obs.session.command, m.Cmd.TURN, 30.0, 0.0)
@@ -86,21 +109,18 @@ def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) ->
                     40.0,
                 )
                 assert done is not None, "the robot did not get there"
+                watch = obs.conn.subscribe(m.BalanceState)
                 await settle(dash)
-                state = obs.state()
-                text = screen_text(dash)
+                text, state = frame(dash, watch)
                 assert "BALANCE" in text and "motors on" in text and "link up" in text
-                # The references are exact; the robot's own values move a little.
+                # The numbers shown are those of the robot's frame, as formatted.
                 assert "ref +0.300 m" in text and "ref +30.0°" in text
-                assert number(r"position\s+([+-]\d+\.\d+) m", text) == pytest.approx(
-                    state.x, abs=0.02
-                )
-                assert number(r"yaw\s+([+-]\d+\.\d)°", text) == pytest.approx(
-                    math.degrees(state.yaw), abs=1.0
-                )
-                assert number(r"pitch\s+([+-]\d+\.\d+)°", text) == pytest.approx(
-                    math.degrees(state.pitch), abs=1.0
-                )
+                assert shows("position", f"{state.x:+.3f} m", text)
+                assert shows("yaw", f"{math.degrees(state.yaw):+.1f}°", text)
+                assert shows("pitch", f"{math.degrees(state.pitch):+.2f}°  filtered", text)
+                assert shows("", f"{math.degrees(state.accel_pitch):+.2f}°  raw", text)
+                assert shows("L", f"{state.torque_left:+.2f}", text)
+                assert shows("R", f"{state.torque_right:+.2f}", text)
                 assert number(r"state (\d+) Hz", text) > 50
                 assert "goto: arrived at x 0.30 m" in text and "turn: done, yaw 30 deg" in text
                 # The plots: the last 10 s of the robot's position, the goto in view.
@@ -122,11 +142,13 @@ def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) ->
                 await settle(dash)
                 text = screen_text(dash)
                 assert "terminal 34x8 too small" in text and "BALANCE" in text
-                now = obs.state().x
-                assert number(r"x ([+-]\d+\.\d+) m", text) == pytest.approx(now, abs=0.02)
+                text, state = frame(dash, watch)
+                assert shows("x", f"{state.x:+.3f} m", text)
+                assert shows("pitch", f"{math.degrees(state.pitch):+.2f}°", text)
                 await pilot.resize_terminal(*FULL)
                 await settle(dash)
                 assert "pitch deg" in screen_text(dash)
+                obs.conn.unsubscribe(watch)
                 await pilot.press("q")
             assert dash.return_code == 0 and dash.outcome.failure is None
 
