@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint typecheck pytest bench clean
+.PHONY: demo test lint typecheck pytest bench screenshots clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -18,7 +18,7 @@ demo: $(STAMP)
 test: $(STAMP) lint typecheck pytest
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check protocol sim_robot groundstation analysis tests bench
+	$(VENV)/bin/ruff check protocol sim_robot groundstation analysis tests bench docs
 
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
@@ -30,6 +30,12 @@ bench: $(STAMP)
 	$(PY) bench/protocol.py
 	$(PY) bench/sim.py
 	$(PY) bench/ingest.py
+	$(PY) bench/dashboard.py
+
+# Opt-in, outside `make test`: the README's picture of the dashboard, from a real run
+# against `sim serve` (docs/drive.svg, and docs/drive.png drawn from the same frame).
+screenshots: $(STAMP)
+	$(PY) docs/screenshots.py
 
 clean:
 	rm -rf $(VENV)

@@ -45,7 +45,7 @@ from protocol.client import Received, Subscription
 from protocol.endpoint import PeerStats
 
 #: Frames a second the display aims for (the benchmark measures what it keeps up).
-REFRESH_HZ: Final = 15.0
+REFRESH_HZ: Final = 12.0
 #: The smallest terminal (columns, rows) for the full dashboard, and for the values.
 FULL_SIZE: Final = (80, 24)
 COMPACT_SIZE: Final = (40, 12)

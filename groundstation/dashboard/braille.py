@@ -92,13 +92,13 @@ def raster(
 
 
 def bits(mask: Mask) -> npt.NDArray[np.uint8]:
-    """The Braille bits (height, width) of a pixel mask (4 height, 2 width)."""
-    h4, w2 = mask.shape
-    cells = mask.reshape(h4 // 4, 4, w2 // 2, 2)
-    out = np.zeros((h4 // 4, w2 // 2), dtype=np.uint8)
+    """The Braille bits (..., height, width) of pixel masks (..., 4 height, 2 width)."""
+    *lead, h4, w2 = mask.shape
+    cells = mask.reshape(*lead, h4 // 4, 4, w2 // 2, 2)
+    out = np.zeros((*lead, h4 // 4, w2 // 2), dtype=np.uint8)
     for dy in range(4):
         for dx in range(2):
-            out |= cells[:, dy, :, dx].astype(np.uint8) * np.uint8(DOT_BITS[dy][dx])
+            out |= cells[..., dy, :, dx].astype(np.uint8) * np.uint8(DOT_BITS[dy][dx])
     return out
 
 
@@ -130,13 +130,13 @@ def cells(masks: Sequence[Mask]) -> tuple[list[str], npt.NDArray[np.int8]]:
     owner only, so a line drawn later stays readable across a cloud drawn before it."""
     if not masks:
         return [], np.zeros((0, 0), dtype=np.int8)
-    shown = bits(masks[0])
-    owner = np.where(shown != 0, 0, -1).astype(np.int8)
-    for i, mask in enumerate(masks[1:], start=1):
-        b = bits(mask)
-        mine = b != 0
-        shown[mine] = b[mine]
-        owner[mine] = i
+    every = bits(np.stack(masks))  # (series, height, width)
+    lit = every != 0
+    # The last series lit in each cell owns it.
+    last = len(masks) - 1 - np.argmax(lit[::-1], axis=0)
+    owner = np.where(lit.any(axis=0), last, -1).astype(np.int8)
+    shown = np.take_along_axis(every, np.maximum(owner, 0)[None], axis=0)[0]
+    shown[owner < 0] = 0
     rows = ["".join(_CHARS[v] for v in row) for row in shown.tolist()]
     return rows, owner
 

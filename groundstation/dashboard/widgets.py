@@ -16,6 +16,7 @@ spend most of the display's time in text layout it does not need.
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
@@ -35,6 +36,7 @@ from groundstation.dashboard.transmitter import RemoteView
 from groundstation.telemetry import Snapshot
 
 Array = npt.NDArray[np.float64]
+Mask = npt.NDArray[np.bool_]
 
 # The palette: one colour per quantity, the same in the plots and the panels.
 FILTERED: Final = "#5ad1ff"
@@ -74,7 +76,9 @@ SEVERITY_COLOURS: Final = {
 }
 
 
+@functools.lru_cache(maxsize=256)
 def style(colour: str, *, bold: bool = False, bg: str | None = None) -> Style:
+    """A text style (made once: the panels ask for the same few every frame)."""
     return Style(color=colour, bold=bold, bgcolor=bg)
 
 
@@ -212,6 +216,7 @@ class Plot(Widget):
         self._lines: list[Strip] = []
         self._drawn_for: tuple[int, int] | None = None
         self._styles = [style(ZERO_LINE)] + [style(s.colour) for s in self.series]
+        self._zero: tuple[tuple[int, int, tuple[float, float]], Mask] | None = None
         #: Frames painted (the benchmark counts them).
         self.paints = 0
 
@@ -258,13 +263,7 @@ class Plot(Widget):
         self.y_range = y_range = self._fit_range()
         lo, hi = y_range
         t_range = (-self._span_s, 0.0)
-        ends = np.array(t_range)
-        zero = (
-            braille.raster(ends, np.zeros(2), pw, ph, t_range, y_range)
-            if lo < 0.0 < hi
-            else np.zeros((4 * ph, 2 * pw), dtype=np.bool_)
-        )
-        masks = [zero]
+        masks = [self._zero_line(pw, ph, y_range)]
         for s, y in zip(self.series, self._ys, strict=True):
             if s.cloud:
                 masks.append(braille.points(self._t, y, pw, ph, t_range, y_range))
@@ -286,6 +285,21 @@ class Plot(Widget):
             self._lines.append(Strip(segs, width))
         if axis_row:
             self._lines.append(self._time_axis(pw))
+
+    def _zero_line(self, pw: int, ph: int, y_range: tuple[float, float]) -> Mask:
+        """The pixels of y = 0 (none if out of range), kept while the axis stays."""
+        key = (pw, ph, y_range)
+        if self._zero is None or self._zero[0] != key:
+            lo, hi = y_range
+            t_range = (-self._span_s, 0.0)
+            ends = np.array(t_range)
+            mask = (
+                braille.raster(ends, np.zeros(2), pw, ph, t_range, y_range)
+                if lo < 0.0 < hi
+                else np.zeros((4 * ph, 2 * pw), dtype=np.bool_)
+            )
+            self._zero = (key, mask)
+        return self._zero[1]
 
     def _labels(self, rows: int, lo: float, hi: float) -> dict[int, str]:
         """Axis labels by row: the top, the bottom and zero."""
