@@ -11,8 +11,9 @@ each ground-station process as a user runs it, for WINDOW_S after a warm-up:
 
 The pseudo-terminal answers Textual's query for synchronized output, so every frame the
 dashboard writes is framed by ``ESC [ ? 2026 h`` and can be counted: the refresh rate is
-frames written to the terminal per second (goal >= 10). CPU is the process's user + system time from /proc over the window, as a share of one
-core (goal <= 25 % for the dashboard with the recorder). Both recordings' counts are
+frames written to the terminal per second (goal >= 10). CPU is the process's user +
+system time from /proc over the window, as a share of one core (goal <= 25 % for the
+dashboard with the recorder). Both recordings' counts are
 printed: the dashboard must cost the recording nothing (0 dropped).
 """
 
@@ -31,6 +32,7 @@ import tempfile
 import termios
 import threading
 import time
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
@@ -189,7 +191,7 @@ def main() -> int:
         robot.stop()
 
     hz = len(frames) / WINDOW_S
-    gaps = [b - a for a, b in zip(frames, frames[1:], strict=False)]
+    gaps = [b - a for a, b in pairwise(frames)]
     print(f"dashboard: `monitor --record` on a {SIZE[0]}x{SIZE[1]} terminal, robot at 200 Hz")
     print(
         f"   refresh: {hz:.1f} frames/s written to the terminal over {WINDOW_S:g} s"

@@ -27,9 +27,8 @@ from textual import events
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from groundstation.dashboard.app import Dashboard, SessionFeed  # noqa: E402
-from groundstation.dashboard.remote import Remote  # noqa: E402
-from groundstation.dashboard.transmitter import Transmitter  # noqa: E402
+from groundstation.cli.live import open_dashboard  # noqa: E402
+from groundstation.dashboard.app import Dashboard  # noqa: E402
 from groundstation.session import Session  # noqa: E402
 from protocol import messages as m  # noqa: E402
 from protocol.client import Subscription  # noqa: E402
@@ -122,15 +121,9 @@ def render_png(dash: Dashboard, path: Path) -> None:
 
 
 async def shoot(session: Session, sub: Subscription, out: Path) -> None:
-    remote = Remote(session.param_get("DRV_SPEED"), session.param_get("TRN_RATE"))
-    transmitter = Transmitter(remote, session.connection.send, session.target)
-    dash = Dashboard(
-        SessionFeed(session, sub),
-        url=session.describe(),
-        transmitter=transmitter,
-        commands=lambda name: (True, f"{name}: accepted"),
-        handle_signals=False,
-    )
+    dash = open_dashboard(session, sub, drive=True, handle_signals=False)
+    transmitter = dash.transmitter
+    assert transmitter is not None
     try:
         async with dash.run_test(size=SIZE) as pilot:
             # A goto first, as a session would have one, then the remote.

@@ -33,6 +33,7 @@ from groundstation.errors import (
 
 if TYPE_CHECKING:
     from groundstation.dashboard.app import CommandRunner, Dashboard
+    from groundstation.dashboard.transmitter import Transmitter
     from groundstation.recorder import Recorder
     from groundstation.session import Consumer, Pump, Session
     from protocol.client import Subscription
@@ -159,11 +160,32 @@ def command_runner(session: Session) -> CommandRunner:
     return run
 
 
-def run_live(options: Options, *, record: Path | None, drive: bool) -> None:
-    """Open the session, attach the consumers, run the dashboard, and stop it all."""
+def open_dashboard(
+    session: Session, sub: Subscription, *, drive: bool, handle_signals: bool = True
+) -> Dashboard:
+    """The dashboard on ``session``, shown from ``sub``; with ``drive``, the remote too,
+    scaled by the robot's DRV_SPEED and TRN_RATE, its transmitter already streaming
+    (stop it with :func:`stop_driving`)."""
     from groundstation.dashboard.app import Dashboard, SessionFeed
     from groundstation.dashboard.remote import Remote
     from groundstation.dashboard.transmitter import Transmitter
+
+    transmitter = None
+    if drive:
+        remote = Remote(session.param_get("DRV_SPEED"), session.param_get("TRN_RATE"))
+        transmitter = Transmitter(remote, session.connection.send, session.target)
+    return Dashboard(
+        SessionFeed(session, sub),
+        url=session.describe(),
+        robot_system=session.target,
+        transmitter=transmitter,
+        commands=command_runner(session) if drive else None,
+        handle_signals=handle_signals,
+    )
+
+
+def run_live(options: Options, *, record: Path | None, drive: bool) -> None:
+    """Open the session, attach the consumers, run the dashboard, and stop it all."""
     from groundstation.session import open_session
 
     command = "drive" if drive else "monitor"
@@ -183,25 +205,14 @@ def run_live(options: Options, *, record: Path | None, drive: bool) -> None:
                 consumers.record(record, record_sub, f"groundstation {command}")
             # --rerun MODE: the Rerun feed is attached here, one more consumer:
             # consumers.attach(feed, "rerun", sub=...).
-            if drive:
-                remote = Remote(session.param_get("DRV_SPEED"), session.param_get("TRN_RATE"))
-                transmitter = Transmitter(remote, session.connection.send, session.target)
-            dash = Dashboard(
-                SessionFeed(session, view_sub),
-                url=session.describe(),
-                robot_system=session.target,
-                transmitter=transmitter,
-                commands=command_runner(session) if drive else None,
-            )
+            dash = open_dashboard(session, view_sub, drive=drive)
+            transmitter = dash.transmitter
             dash.run()
             if dash.outcome.signal == "SIGHUP":
                 _terminal_gone()
         finally:
-            held = None
-            if transmitter is not None:
-                transmitter.close()
-                if dash is not None:
-                    held = leave_manual(session, dash)
+            # Whatever ended it (q, a signal, a crash of the display), the robot first.
+            held = stop_driving(session, transmitter, dash) if transmitter is not None else None
             lines = consumers.close()
         for line in lines:
             typer.echo(line)
@@ -220,6 +231,13 @@ def _terminal_gone() -> None:
     for fd in (1, 2):
         os.dup2(devnull, fd)
     os.close(devnull)
+
+
+def stop_driving(session: Session, transmitter: Transmitter, dash: Dashboard | None) -> str | None:
+    """The end of ``drive``, however it came: the sticks centred and sent several
+    times, then the robot asked to leave MANUAL (see :func:`leave_manual`)."""
+    transmitter.close()
+    return None if dash is None else leave_manual(session, dash)
 
 
 def leave_manual(session: Session, dash: Dashboard) -> str | None:

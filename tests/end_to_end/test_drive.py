@@ -22,10 +22,9 @@ from typing import Any
 import pytest
 from textual import events
 
-from groundstation.cli.live import command_runner, leave_manual
-from groundstation.dashboard.app import Dashboard, SessionFeed
-from groundstation.dashboard.remote import HOLD_S, Remote
-from groundstation.dashboard.transmitter import Transmitter
+from groundstation.cli.live import open_dashboard, stop_driving
+from groundstation.dashboard.app import Dashboard
+from groundstation.dashboard.remote import HOLD_S
 from groundstation.session import Session
 from protocol import messages as m
 
@@ -87,7 +86,7 @@ def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) ->
     with Session(r.url, command="test monitor") as session:
         sub = session.subscribe()
         session.wait_robot()
-        dash = Dashboard(SessionFeed(session, sub), url=session.describe(), handle_signals=False)
+        dash = open_dashboard(session, sub, drive=False, handle_signals=False)
 
         async def run() -> None:
             # Started in a terminal too small for the plots, then made large enough.
@@ -162,15 +161,10 @@ def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixtur
     with Session(r.url, command="test drive") as session:
         sub = session.subscribe()
         session.wait_robot()
-        remote = Remote(session.param_get("DRV_SPEED"), session.param_get("TRN_RATE"))
-        tx = Transmitter(remote, session.connection.send, session.target)
-        dash = Dashboard(
-            SessionFeed(session, sub),
-            url=session.describe(),
-            transmitter=tx,
-            commands=command_runner(session),
-            handle_signals=False,
-        )
+        dash = open_dashboard(session, sub, drive=True, handle_signals=False)
+        tx = dash.transmitter
+        assert tx is not None
+        remote = tx.remote
 
         async def run() -> None:
             async with dash.run_test(size=FULL) as pilot:
@@ -244,13 +238,22 @@ def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixtur
                     await asyncio.sleep(0.1)
                 assert obs.state().mode == m.BalanceMode.BALANCE
                 await hold(dash, "up", 1.0)  # back into MANUAL, driving
-                await pilot.press("q")
-            assert dash.return_code == 0
 
-        asyncio.run(run())
-        tx.close()
-        # What drive does when it ends: sticks centred, and MANUAL left for BALANCE.
-        said = leave_manual(session, dash)
+                # The display crashes mid-drive (q and the signals are tested on a pty).
+                def crash() -> None:
+                    raise RuntimeError("the display crashed")
+
+                dash.call_later(crash)
+                await asyncio.sleep(1.0)
+
+        with pytest.raises(RuntimeError, match="the display crashed"):
+            asyncio.run(run())
+        assert dash.return_code == 1
+        # No key since: the dead-man has centred the sticks already ...
+        assert tx.log[-1][1].centred
+        # ... and what drive does when it ends, however: the sticks centred again, and
+        # MANUAL left for BALANCE, with where the robot was left.
+        said = stop_driving(session, tx, dash)
         assert said is not None and said.endswith("BALANCE")
     state = obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 5.0)
     assert state is not None
