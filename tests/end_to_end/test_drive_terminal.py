@@ -8,9 +8,12 @@ on the terminal itself (its modes before and after).
 
 from __future__ import annotations
 
+import base64
 import fcntl
+import json
 import os
 import pty
+import re
 import struct
 import subprocess
 import sys
@@ -18,11 +21,15 @@ import termios
 import threading
 import time
 from collections.abc import Callable, Iterator
+from itertools import pairwise
+from pathlib import Path
 from typing import Any
 
 import pytest
+from mcap.reader import make_reader
 
 from protocol import messages as m
+from protocol.mcaplog import RAW_TOPIC, columns, read_log
 
 Fixture = Callable[..., Any]
 START_S = 60.0
@@ -153,6 +160,38 @@ def test_drive_in_a_terminal_quits_and_hangs_up_safely(
     x_ref = obs.state().x_ref
     time.sleep(1.0)
     assert obs.state().x_ref == x_ref
+
+
+def test_monitor_records_every_frame_while_it_draws(
+    robot: Fixture, observe: Fixture, terminal: Fixture, tmp_path: Path
+) -> None:
+    r = robot()
+    obs = observe(r.url)
+    _balance(obs)
+    path = tmp_path / "monitor.mcap"
+    t = terminal("--connect", r.url, "monitor", "--record", str(path))
+    t.wait_for("link up")
+    obs.session.command(m.Cmd.GOTO, 0.3, 0.0)  # the plots move while it records
+    time.sleep(4.0)
+    t.type(b"q")
+    assert t.wait() == 0
+    assert re.search(r"recorded \d+ messages in [\d.]+ s \(\d+/s\), 0 dropped", t.output)
+    contents, records = read_log(path)
+    assert not contents.truncated and contents.params["KF_R"] == pytest.approx(0.15)
+    (recorder,) = [d for name, d in contents.metadata if name == "recorder"]
+    assert recorder["dropped"] == "0" and int(recorder["messages"]) == len(records)
+    assert len(columns(records, "BALANCE_STATE")["time_usec"]) > 600
+    # Every frame the robot sent is in the file, however the display kept up: the
+    # robot's frames carry sequence numbers, and none is missing.
+    parser = m.MAVLink(None)
+    seqs = []
+    with open(path, "rb") as f:
+        for _, _, message in make_reader(f).iter_messages(topics=[RAW_TOPIC]):
+            msg = parser.decode(bytearray(base64.b64decode(json.loads(message.data)["frame"])))
+            if msg.get_srcSystem() == m.ROBOT_SYSID:
+                seqs.append(msg.get_seq())
+    assert contents.raw_frames == len(records) and len(seqs) > 600
+    assert sum((b - a - 1) % 256 for a, b in pairwise(seqs)) == 0
 
 
 def test_without_a_terminal_or_a_robot_one_line_and_the_exit_status(
