@@ -126,17 +126,22 @@ class Consumers:
             self.session.param_list()
 
     def close(self) -> list[str]:
-        """Stop every consumer (the recorder finishes its file); lines for the user.
-        A consumer that failed raises its error once all are stopped."""
+        """Stop every consumer: feed what is queued, then close it (the recorder
+        finishes its file); lines for the user. A consumer that failed raises its error
+        once all are stopped."""
         lines: list[str] = []
         error: BaseException | None = None
         for name, pump in self.pumps:
             pump.stop()
-            if name == "recorder" and self.recorder is not None:
+            if pump.consumer is self.recorder and self.recorder is not None:
                 self.recorder.close(dropped=pump.dropped)
                 if pump.error is None:
                     summary = self.recorder.summary(pump.dropped)
                     lines.append(f"recorded {summary} -> {self.record_path}")
+            else:
+                pump.consumer.close()
+                if pump.dropped:
+                    lines.append(f"{name}: {pump.dropped} messages dropped behind it")
             error = error or pump.error
         self.pumps.clear()
         if error is not None:

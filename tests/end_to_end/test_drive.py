@@ -22,7 +22,7 @@ from typing import Any
 import pytest
 from textual import events
 
-from groundstation.cli.live import open_dashboard, stop_driving
+from groundstation.cli.live import Consumers, open_dashboard, stop_driving
 from groundstation.dashboard.app import Dashboard
 from groundstation.dashboard.remote import HOLD_S
 from groundstation.session import Session
@@ -79,12 +79,32 @@ def number(pattern: str, text: str) -> float:
     return float(found.group(1))
 
 
+class Counting:
+    """A consumer beside the dashboard (where the Rerun feed goes): counts what it gets."""
+
+    def __init__(self) -> None:
+        self.fed = 0
+        self.closed = 0
+
+    def feed(self, item: Any) -> None:
+        self.fed += 1
+
+    def tick(self, now: float) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed += 1
+
+
 def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) -> None:
     r = robot()
     obs = observe(r.url)
     balance(obs)
     with Session(r.url, command="test monitor") as session:
         sub = session.subscribe()
+        extra = Counting()
+        consumers = Consumers(session)
+        consumers.attach(extra, "extra", sub=session.subscribe())
         session.wait_robot()
         dash = open_dashboard(session, sub, drive=False, handle_signals=False)
 
@@ -152,6 +172,9 @@ def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) ->
             assert dash.return_code == 0 and dash.outcome.failure is None
 
         asyncio.run(run())
+        # The consumer beside it got the same stream, and is closed once.
+        assert consumers.close() == [] and extra.closed == 1
+        assert extra.fed >= dash.model.messages > 1000
 
 
 def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixture) -> None:
