@@ -10,8 +10,9 @@ compute nothing the telemetry model does not give them (scaling and layout aside
 - :class:`TopBar`, :class:`KeysBar`: one line each.
 
 The text panels are :class:`LinesView` widgets: lines of (text, style) parts turned
-straight into strips, because a panel that changes every frame at 15 Hz would otherwise
-spend most of the display's time in text layout it does not need.
+straight into strips, because a panel that changes every frame would otherwise spend
+most of the display's time in text layout it does not need; and only the rows that
+changed are painted again.
 """
 
 from __future__ import annotations
@@ -82,9 +83,9 @@ def style(colour: str, *, bold: bool = False, bg: str | None = None) -> Style:
     return Style(color=colour, bold=bold, bgcolor=bg)
 
 
-_LABEL = style(LABEL)
 TEXT_STYLE: Final = style(TEXT)
-_TEXT = style(TEXT)
+_TEXT = TEXT_STYLE
+_LABEL = style(LABEL)
 _BOLD = style(TEXT, bold=True)
 _DIM = style(DIM)
 
@@ -217,8 +218,6 @@ class Plot(Widget):
         self._drawn_for: tuple[int, int] | None = None
         self._styles = [style(ZERO_LINE)] + [style(s.colour) for s in self.series]
         self._zero: tuple[tuple[int, int, tuple[float, float]], Mask] | None = None
-        #: Frames painted (the benchmark counts them).
-        self.paints = 0
 
     def show(self, t: Array, ys: Sequence[Array], span_s: float) -> None:
         """New data: ``t`` (s, relative to the newest sample, shape (n,)), one ``y`` of
@@ -329,9 +328,7 @@ class Plot(Widget):
 
     def render_line(self, y: int) -> Strip:
         if self._drawn_for != (self.size.width, self.size.height):
-            self._draw()
-        if y == 0:
-            self.paints += 1
+            self._draw()  # resized since the last frame
         if 0 <= y < len(self._lines):
             return self._lines[y]
         return Strip.blank(self.size.width)
@@ -370,9 +367,11 @@ def mode_line(s: Snapshot) -> Line:
         line.add("  ● motors on", style(BAD, bold=True))
     else:
         line.add("  ○ motors off", _LABEL)
-    extra = [f for f in s.flags if f not in ("MOTORS_ON", "ACCEL_COMPENSATED")]
-    if extra:
-        line.add("  " + " ".join(f.lower().replace("_", " ") for f in extra), style(WARN))
+    # The flags worth a look: a warning (saturated, ground station lost) or what it does.
+    for flag in s.flags:
+        if flag not in ("MOTORS_ON", "ACCEL_COMPENSATED"):
+            colour = LABEL if flag == "TURNING" else WARN
+            line.add("  " + flag.lower().replace("_", " "), style(colour, bold=colour == WARN))
     return line
 
 
@@ -426,6 +425,7 @@ def robot_lines(s: Snapshot) -> list[Line]:
                 (f"{lp.rate_hz:.0f} Hz", _TEXT),
                 ("  jitter p99 ", _LABEL),
                 (f"{lp.period_err_p99_us / 1000:.2f} ms", style(WARN) if late else _TEXT),
+                (f", {lp.overruns} overruns" if lp.overruns else "", style(WARN)),
             )
         )
     else:
