@@ -423,9 +423,10 @@ def robot_lines(s: Snapshot) -> list[Line]:
             _row(
                 "loop",
                 (f"{lp.rate_hz:.0f} Hz", _TEXT),
-                ("  jitter p99 ", _LABEL),
+                # The period's error, p99 over the last second, and the ticks overrun.
+                ("  p99 ", _LABEL),
                 (f"{lp.period_err_p99_us / 1000:.2f} ms", style(WARN) if late else _TEXT),
-                (f", {lp.overruns} overruns" if lp.overruns else "", style(WARN)),
+                (f", {lp.overruns} late" if lp.overruns else "", style(WARN)),
             )
         )
     else:
