@@ -10,7 +10,7 @@ IVENV := .venv-interop
 ISTAMP := $(IVENV)/.installed
 NODE_STAMP := interop/node/node_modules/.installed
 
-.PHONY: demo test lint typecheck pytest bench look interop clean
+.PHONY: demo test lint typecheck pytest bench look interop screenshots clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -24,7 +24,7 @@ demo: $(STAMP)
 test: $(STAMP) lint typecheck pytest
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check protocol sim_robot groundstation analysis tests bench interop
+	$(VENV)/bin/ruff check protocol sim_robot groundstation analysis tests bench interop docs
 
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
@@ -40,6 +40,7 @@ bench: $(STAMP)
 	$(PY) bench/ingest.py
 	$(PY) bench/analysis.py
 	$(PY) bench/rerun.py
+	$(PY) bench/dashboard.py
 
 # Opt-in, outside `make test`: the Rerun viewer on a recorded session, rendered headless
 # with Debian's Vulkan software driver (lavapipe), screenshot to docs/rerun.png.
@@ -60,7 +61,6 @@ $(ISTAMP): interop/requirements.txt protocol/generated/balancebot.py
 	cp protocol/generated/balancebot.py "$$($(IVENV)/bin/python -c 'import os, pymavlink.dialects.v20 as d; print(os.path.dirname(d.__file__))')/balancebot.py"
 	touch $@
 
-SUDO := $(if $(filter 0,$(shell id -u)),,sudo)
 $(NODE_STAMP): interop/node/package.json interop/node/package-lock.json
 	command -v node >/dev/null && command -v npm >/dev/null || { \
 	  echo "installing nodejs and npm from Debian"; \
@@ -71,6 +71,11 @@ $(NODE_STAMP): interop/node/package.json interop/node/package-lock.json
 
 interop: $(STAMP) $(ISTAMP) $(NODE_STAMP)
 	$(PY) -m interop
+
+# Opt-in, outside `make test`: the README's picture of the dashboard, from a real run
+# against `sim serve` (docs/drive.svg, and docs/drive.png drawn from the same frame).
+screenshots: $(STAMP)
+	$(PY) docs/screenshots.py
 
 clean:
 	rm -rf $(VENV) $(IVENV) interop/node/node_modules

@@ -1,0 +1,286 @@
+"""The dashboard and the remote against `sim serve` over UDP, run headless by Textual's
+test pilot: what the dashboard shows is checked against a second ground station (the
+test's observer, reading the robot's own BALANCE_STATE and the simulator's truth), and
+what the keys do is checked on the robot.
+
+A held key is posted to the app as a terminal sends it (a press, then repeats 30 times
+a second), the way the pilot's driver posts a key; the pilot's own ``press`` waits for
+the whole process to go idle, which a streaming session never does, so it is used for
+single keys only.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import re
+import time
+from collections.abc import Callable
+from itertools import pairwise
+from typing import Any
+
+import pytest
+from textual import events
+
+from groundstation.cli.live import Consumers, open_dashboard, stop_driving
+from groundstation.dashboard.app import Dashboard
+from groundstation.dashboard.remote import HOLD_S
+from groundstation.session import Session
+from protocol import messages as m
+
+Fixture = Callable[..., Any]
+REPEAT_S = 1 / 30
+FULL = (120, 36)
+
+
+def screen_text(dash: Dashboard) -> str:
+    """The characters on the dashboard's screen, row by row."""
+    return "\n".join(strip.text for strip in dash.screen._compositor.render_strips())
+
+
+async def hold(dash: Dashboard, key: str, seconds: float) -> None:
+    """Hold ``key`` for ``seconds``: its press, then a terminal's repeats."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        dash.post_message(events.Key(key, key if len(key) == 1 else None))
+        await asyncio.sleep(REPEAT_S)
+
+
+async def settle(dash: Dashboard) -> None:
+    """Two frames, so that what came has been shown."""
+    await asyncio.sleep(2.5 / dash.refresh_hz)
+
+
+def balance(obs: Any) -> None:
+    obs.session.command(m.Cmd.BALANCE)
+    assert obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 30.0) is not None
+
+
+def frame(dash: Dashboard, watch: Any) -> tuple[str, Any]:
+    """The screen now, and the observer's copy of the BALANCE_STATE it shows (the same
+    frame from the robot, received by the second ground station)."""
+    text = screen_text(dash)
+    shown = dash.model.state
+    assert shown is not None
+    for item in reversed(watch.drain()):
+        if item.msg.time_usec == shown.time_usec:
+            return text, item.msg
+    raise AssertionError(f"the observer never got the state at {shown.time_usec} us")
+
+
+def shows(label: str, value: str, text: str) -> bool:
+    """Whether ``label``, then ``value`` (after spaces), is on the screen."""
+    return re.search(re.escape(label) + r"\s+" + re.escape(value), text) is not None
+
+
+def number(pattern: str, text: str) -> float:
+    found = re.search(pattern, text)
+    assert found, f"{pattern!r} not on the screen:\n{text}"
+    return float(found.group(1))
+
+
+class Counting:
+    """A consumer beside the dashboard (where the Rerun feed goes): counts what it gets."""
+
+    def __init__(self) -> None:
+        self.fed = 0
+        self.closed = 0
+
+    def feed(self, item: Any) -> None:
+        self.fed += 1
+
+    def tick(self, now: float) -> None:
+        pass
+
+    def close(self) -> None:
+        self.closed += 1
+
+
+def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) -> None:
+    r = robot()
+    obs = observe(r.url)
+    balance(obs)
+    with Session(r.url, command="test monitor") as session:
+        sub = session.subscribe()
+        extra = Counting()
+        consumers = Consumers(session)
+        consumers.attach(extra, "extra", sub=session.subscribe())
+        session.wait_robot()
+        dash = open_dashboard(session, sub, drive=False, handle_signals=False)
+
+        async def run() -> None:
+            # Started in a terminal too small for the plots, then made large enough.
+            async with dash.run_test(size=(70, 20)) as pilot:
+                await settle(dash)
+                assert "too small for the plots" in screen_text(dash)
+                await pilot.resize_terminal(*FULL)
+                await settle(dash)
+                assert "too small" not in screen_text(dash)
+                # Commands from another ground station, as from another terminal.
+                await asyncio.to_thread(obs.session.command, m.Cmd.GOTO, 0.3, 0.0)
+                await asyncio.to_thread(obs.session.command, m.Cmd.TURN, 30.0, 0.0)
+                done = await asyncio.to_thread(
+                    obs.wait_state,
+                    lambda s: s.mode == m.BalanceMode.BALANCE
+                    and abs(s.x_ref - 0.3) < 1e-4
+                    and abs(math.degrees(s.yaw_ref) - 30.0) < 1e-3
+                    and abs(s.velocity) < 0.02,
+                    40.0,
+                )
+                assert done is not None, "the robot did not get there"
+                watch = obs.conn.subscribe(m.BalanceState)
+                await settle(dash)
+                text, state = frame(dash, watch)
+                assert "BALANCE" in text and "motors on" in text and "link up" in text
+                # The numbers shown are those of the robot's frame, as formatted.
+                assert "ref +0.300 m" in text and "ref +30.0°" in text
+                assert shows("position", f"{state.x:+.3f} m", text)
+                assert shows("yaw", f"{math.degrees(state.yaw):+.1f}°", text)
+                assert shows("pitch", f"{math.degrees(state.pitch):+.2f}°  filtered", text)
+                assert shows("", f"{math.degrees(state.accel_pitch):+.2f}°  raw", text)
+                assert shows("L", f"{state.torque_left:+.2f}", text)
+                assert shows("R", f"{state.torque_right:+.2f}", text)
+                assert number(r"state (\d+) Hz", text) > 50
+                assert "goto: arrived at x 0.30 m" in text and "turn: done, yaw 30 deg" in text
+                # The plots: the last 10 s of the robot's position, the goto in view.
+                win = dash.history.window()
+                assert win.x_m[-1] == pytest.approx(state.x, abs=0.02)
+                assert win.x_m.min() < 0.05 and win.x_m.max() > 0.28
+                lo, hi = dash.query_one("#position").y_range
+                assert lo <= win.x_m.min() and win.x_m.max() <= hi
+                assert "pitch deg" in text and "position m" in text
+
+                # Too small for the plots: it says so and shows the values.
+                await pilot.resize_terminal(60, 18)
+                await settle(dash)
+                text = screen_text(dash)
+                assert "terminal 60x18 is too small for the plots (need 80x24)" in text
+                assert "pitch deg" not in text and "ref +0.300 m" in text
+                # Too small for the panels: a summary of what matters most.
+                await pilot.resize_terminal(34, 8)
+                await settle(dash)
+                text = screen_text(dash)
+                assert "terminal 34x8 too small" in text and "BALANCE" in text
+                text, state = frame(dash, watch)
+                assert shows("x", f"{state.x:+.3f} m", text)
+                assert shows("pitch", f"{math.degrees(state.pitch):+.2f}°", text)
+                await pilot.resize_terminal(*FULL)
+                await settle(dash)
+                assert "pitch deg" in screen_text(dash)
+                obs.conn.unsubscribe(watch)
+                await pilot.press("q")
+            assert dash.return_code == 0 and dash.outcome.failure is None
+
+        asyncio.run(run())
+        # The consumer beside it got the same stream, and is closed once.
+        assert consumers.close() == [] and extra.closed == 1
+        assert extra.fed >= dash.model.messages > 1000
+
+
+def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixture) -> None:
+    r = robot()
+    obs = observe(r.url)
+    balance(obs)
+    with Session(r.url, command="test drive") as session:
+        sub = session.subscribe()
+        session.wait_robot()
+        dash = open_dashboard(session, sub, drive=True, handle_signals=False)
+        tx = dash.transmitter
+        assert tx is not None
+        remote = tx.remote
+
+        async def run() -> None:
+            async with dash.run_test(size=FULL) as pilot:
+                before = obs.truth()
+                await hold(dash, "up", 2.5)
+                moved = obs.truth()
+                assert "DRIVING" in screen_text(dash)
+                # Forward at 0.5 of DRV_SPEED (0.15 m/s) for 2.5 s, 0.3 s of it speeding up.
+                assert moved.x - before.x > 0.2
+                assert abs(math.degrees(moved.yaw - before.yaw)) < 3.0
+                await hold(dash, "a", 2.0)  # left, forward kept: an arc
+                arc = obs.truth()
+                assert math.degrees(arc.yaw - moved.yaw) > 20.0  # 22.5 deg/s, left positive
+                assert arc.x - moved.x > 0.1
+                await hold(dash, "d", 1.0)  # right: the yaw turns back
+                right = obs.truth()
+                assert math.degrees(right.yaw - arc.yaw) < -5.0
+                await pilot.press("space")  # stop: the sticks centre now, not HOLD_S later
+                assert "HOLDING" in screen_text(dash)
+                still = await asyncio.to_thread(
+                    obs.wait_state, lambda s: abs(s.velocity) < 0.03, HOLD_S + 2.0
+                )
+                assert still is not None and still.mode == m.BalanceMode.MANUAL
+
+                # Speed keys: two steps up, shown in m/s from the robot's DRV_SPEED.
+                await pilot.press("+", "+")
+                assert remote.speed_m_s == pytest.approx(0.7 * 0.3)
+                assert "speed 0.21 m/s" in screen_text(dash)
+                await pilot.press("-")
+                await pilot.press("]")
+                assert remote.speed_fraction == pytest.approx(0.6)
+                assert remote.turn_fraction == pytest.approx(0.6)
+
+                # The dead-man: a held key, then none; no space, no q.
+                states: list[Any] = []
+                watch = obs.conn.subscribe(m.BalanceState)
+                start = time.monotonic()
+                await hold(dash, "w", 1.5)
+                await asyncio.sleep(HOLD_S + remote.speed_m_s / 0.5 + 1.5)
+                states = [item.msg for item in watch.drain()]
+                obs.conn.unsubscribe(watch)
+                sent = [(t, s) for t, s in tx.log if t >= start]
+                first = next(t for t, s in sent if not s.centred)
+                centred = next(t for t, s in sent if t > first and s.centred)
+                assert tx.last_key is not None
+                assert tx.last_key + HOLD_S <= centred < tx.last_key + HOLD_S + 0.5
+                # On the robot, its reference moved from the first stick to the centred
+                # one and then braked at DRV_ACCEL (0.5 m/s^2): in its own clock, that
+                # lasted as long as the transmitter says plus the braking.
+                moving = [
+                    b.time_usec * 1e-6
+                    for a, b in pairwise(states)
+                    if b.x_ref != a.x_ref
+                ]
+                assert moving, "the reference never moved"
+                robot_s = moving[-1] - moving[0]
+                assert robot_s == pytest.approx(centred - first + remote.speed_m_s / 0.5, abs=0.1)
+                # And it holds there: the reference still for the last second, the robot
+                # settling onto it, still in MANUAL with its sticks centred.
+                end_s = states[-1].time_usec * 1e-6
+                last = [s for s in states if s.time_usec * 1e-6 > end_s - 1.0]
+                assert len({s.x_ref for s in last}) == 1
+                assert states[-1].mode == m.BalanceMode.MANUAL
+                assert abs(states[-1].x - states[-1].x_ref) < 0.1
+
+                # b: the balance command, its outcome shown in the remote panel.
+                await pilot.press("b")
+                end = time.monotonic() + 10
+                while "balance: accepted" not in screen_text(dash):
+                    assert time.monotonic() < end, screen_text(dash)
+                    await asyncio.sleep(0.1)
+                assert obs.state().mode == m.BalanceMode.BALANCE
+                await hold(dash, "up", 1.0)  # back into MANUAL, driving
+
+                # The display crashes mid-drive (q and the signals are tested on a pty).
+                def crash() -> None:
+                    raise RuntimeError("the display crashed")
+
+                dash.call_later(crash)
+                await asyncio.sleep(1.0)
+
+        with pytest.raises(RuntimeError, match="the display crashed"):
+            asyncio.run(run())
+        assert dash.return_code == 1
+        # No key since: the dead-man has centred the sticks already ...
+        assert tx.log[-1][1].centred
+        # ... and what drive does when it ends, however: the sticks centred again, and
+        # MANUAL left for BALANCE, with where the robot was left.
+        said = stop_driving(session, tx, dash)
+        assert said is not None and said.endswith("BALANCE")
+    state = obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 5.0)
+    assert state is not None
+    time.sleep(1.5)  # braking to a stand
+    x_ref = obs.state().x_ref
+    time.sleep(1.0)
+    assert obs.state().x_ref == x_ref
