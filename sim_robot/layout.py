@@ -158,6 +158,7 @@ _PARAM_FIELDS: Final = (
     "trn_rate",
     "fs_tilt",
     "fs_gcs_timeout",
+    "fs_man_timeout",
     "fs_upright",
     # derived plant constants
     "m11",
@@ -256,6 +257,7 @@ def pack_params(params: RobotParams) -> NDArray[np.void]:
         "trn_rate": p.trn_rate_deg_s * DEG,
         "fs_tilt": p.fs_tilt_deg * DEG,
         "fs_gcs_timeout": p.fs_gcs_timeout_s,
+        "fs_man_timeout": p.fs_man_timeout_s,
         "fs_upright": p.fs_upright_deg * DEG,
         # Mass matrix of the planar model (design notes section 1).
         "m11": 4.0 / 3.0 * p.sim_mb_kg * p.sim_l_m**2,
@@ -366,6 +368,7 @@ _STATE_FIELDS: Final[list[tuple[str, Any]]] = [
     ("pitch_cmd", np.float64),
     ("man_x", np.float64),
     ("man_r", np.float64),
+    ("man_age", np.float64),  # s since the last MANUAL_CONTROL
     # ground-station link: armed by a first heartbeat, continuous, age, lost
     ("gcs_armed", np.float64),
     ("gcs_cont", np.float64),

@@ -20,7 +20,8 @@ Modes (:class:`protocol.messages.BalanceMode`):
 - MANUAL: the RF remote: stick x -> speed x DRV_SPEED, stick r -> yaw rate r TRN_RATE.
   Sticks within MANUAL_DEADBAND of centre count as centred. A joystick streams
   MANUAL_CONTROL all the time, so centred sticks do not take over from another mode;
-  in MANUAL they mean stand still.
+  in MANUAL they mean stand still. The sticks are a stream: with no MANUAL_CONTROL for
+  FS_MAN_TIMEOUT the robot brakes to a stop and holds balance (the remote is gone).
 - FALLEN: tilt beyond FS_TILT; motors cut at once. Balance needs |pitch| < FS_UPRIGHT.
 
 Turning (a yaw reference moving at TRN_RATE or the commanded rate) combines with every
@@ -68,6 +69,7 @@ EV_ARRIVED: Final = 5
 EV_SPEED_GUARD: Final = 6
 EV_DRIVE_DONE: Final = 7
 EV_TURN_DONE: Final = 8
+EV_MANUAL_LOST: Final = 9
 
 
 @njit
@@ -210,6 +212,17 @@ def update_modes(s: Any, p: Any, ev: Any) -> None:
         if s.mode == M_DRIVE or s.mode == M_GOTO or s.mode == M_MANUAL or s.mode == M_PITCH:
             brake_to_hold(s)
         s.yaw_kind = YAW_HOLD
+
+    # Remote failsafe: MANUAL_CONTROL is a stream (a remote sends its sticks all the
+    # time); when it stops, a remote is gone (a ground station killed mid-drive), and
+    # the robot must not drive on while other ground stations' heartbeats keep the link
+    # failsafe quiet.
+    if s.mode == M_MANUAL:
+        s.man_age += dt
+        if s.man_age > p.fs_man_timeout:
+            brake_to_hold(s)
+            s.yaw_kind = YAW_HOLD
+            emit(s, ev, EV_MANUAL_LOST, s.man_age, p.fs_man_timeout)
 
     # Tilt failsafe: cut the motors this very tick.
     if is_motor_mode(s.mode) and abs(s.kf_th) > p.fs_tilt:
@@ -468,6 +481,7 @@ def cmd_manual(s: Any, params: RobotParams, x: float, r: float) -> Reply:
     streams them all the time, and they must not override a goto, a drive or a turn."""
     if not (math.isfinite(x) and math.isfinite(r) and abs(x) <= 1.0 and abs(r) <= 1.0):
         return False, f"sticks ({x:g}, {r:g}) outside -1 .. 1"
+    s["man_age"] = 0.0  # the remote is there (FS_MAN_TIMEOUT)
     x = 0.0 if abs(x) < MANUAL_DEADBAND else x
     r = 0.0 if abs(r) < MANUAL_DEADBAND else r
     centred = x == 0.0 and r == 0.0
@@ -522,4 +536,8 @@ def event_text(code: int, a: float, b: float) -> tuple[int, str]:
         return int(Severity.INFO), f"drive: distance covered, holding at x {a:.2f} m"
     if code == EV_TURN_DONE:
         return int(Severity.INFO), f"turn: done, yaw {a:.0f} deg"
+    if code == EV_MANUAL_LOST:
+        return int(Severity.WARNING), (
+            f"manual: no MANUAL_CONTROL for {a:.1f} s (FS_MAN_TIMEOUT {b:g} s), holding balance"
+        )
     return int(Severity.DEBUG), f"event {code} ({a:g}, {b:g})"

@@ -363,6 +363,15 @@ class RobotParams:
         60.0,
         "Ground-station silence after which driving stops and balance holds",
     )
+    fs_man_timeout_s: float = param(
+        "FS_MAN_TIMEOUT",
+        1.0,
+        "s",
+        # A remote streams MANUAL_CONTROL at 10-50 Hz: a few frames lost must not trip it.
+        0.2,
+        60.0,
+        "MANUAL mode: remote silence (no MANUAL_CONTROL) after which the robot stops and holds",
+    )
     fs_upright_deg: float = param(
         "FS_UPRIGHT",
         10.0,

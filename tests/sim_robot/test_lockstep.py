@@ -15,7 +15,7 @@ from protocol.messages import BalanceMode, BalanceSensors, BalanceState, Balance
 from protocol.params import from_values, to_values
 from sim_robot import modes
 from sim_robot.errors import SettingError, SimError
-from sim_robot.layout import TEL_FIELDS, concat_telemetry
+from sim_robot.layout import TEL_FIELDS, Telemetry, concat_telemetry
 from sim_robot.lockstep import Batch, Robot, run_batch
 from sim_robot.params import RobotParams
 
@@ -203,21 +203,59 @@ def test_turn_on_the_spot_and_while_driving() -> None:
     assert np.median(tel["BALANCE_TRUTH"]["x_dot"][-400:]) == pytest.approx(0.3, abs=0.02)
 
 
+def _remote(robot: Robot, x: float, r: float, seconds: float, hz: float = 20.0) -> Telemetry:
+    """Stream the sticks as a remote does (MANUAL_CONTROL at ``hz``) for ``seconds``."""
+    ticks = round(200 / hz)
+    parts = []
+    for _ in range(round(seconds * hz)):
+        assert robot.manual(x, r) == (True, "")
+        parts.append(robot.run(ticks))
+    return concat_telemetry(parts)
+
+
 def test_manual_sticks_set_speed_and_yaw_rate() -> None:
     params = RobotParams()
     robot = Robot(params, 3, start="balance")
     robot.advance(200)
-    assert robot.manual(1.0, 0.5) == (True, "")
-    tel = robot.run(4 * 200)
+    tel = _remote(robot, 1.0, 0.5, 4.0)
     assert robot.mode == BalanceMode.MANUAL
     truth = tel["BALANCE_TRUTH"]
     assert truth["x_dot"][-1] == pytest.approx(params.drv_speed_m_s, abs=0.03)
     yaw_rate = math.degrees(truth["yaw_rate"][-1])
     assert yaw_rate == pytest.approx(0.5 * params.trn_rate_deg_s, abs=2.0)
-    robot.manual(0.0, 0.0)
-    tel = robot.run(6 * 200)
+    tel = _remote(robot, 0.0, 0.0, 6.0)
     assert abs(tel["BALANCE_TRUTH"]["x_dot"][-1]) < 0.03
     assert robot.mode == BalanceMode.MANUAL
+
+
+def test_a_remote_that_goes_silent_stops_the_robot_after_fs_man_timeout() -> None:
+    # The remote drives, then stops sending (killed) while the ground station's link
+    # stays alive: within FS_MAN_TIMEOUT the robot brakes to a stop and holds balance.
+    params = RobotParams()
+    robot = Robot(params, 3, start="balance")
+    robot.advance(200)
+    robot.set_gcs_alive(True)
+    _remote(robot, 1.0, 0.5, 3.0)
+    robot.pop_events()
+    assert robot.manual(1.0, 0.5) == (True, "")  # the remote's last frame
+    last = robot.time_usec
+    tel = robot.run(4 * 200)
+    state = tel["BALANCE_STATE"]
+    t = (state["time_usec"].astype(np.int64) - last) * 1e-6
+    manual = t[state["mode"] == int(BalanceMode.MANUAL)]
+    # In MANUAL until the timeout, then BALANCE: the reference brakes at DRV_ACCEL.
+    assert manual.max() == pytest.approx(params.fs_man_timeout_s, abs=0.011)
+    assert robot.mode == BalanceMode.BALANCE
+    brake = params.drv_speed_m_s / params.drv_accel_m_s2
+    after = t > params.fs_man_timeout_s + brake + 1.0
+    assert np.all(np.abs(tel["BALANCE_TRUTH"]["x_dot"][after]) < 0.03)
+    yaw_rate = np.degrees(tel["BALANCE_TRUTH"]["yaw_rate"][after])
+    assert np.all(np.abs(yaw_rate) < 2.0)
+    texts = [text for _sev, text in robot.pop_events()]
+    assert any(
+        text.startswith("manual: no MANUAL_CONTROL for") and "FS_MAN_TIMEOUT 1 s" in text
+        for text in texts
+    ), texts
 
 
 def test_live_parameter_change_and_restart_only_ones() -> None:
@@ -267,9 +305,8 @@ def test_a_joystick_streaming_centred_sticks_leaves_goto_and_turn_alone() -> Non
     # Sticks off centre take over; centred again, MANUAL stands still.
     assert robot.manual(0.5, 0.0) == (True, "")
     assert robot.mode == BalanceMode.MANUAL
-    robot.advance(400)
-    assert robot.manual(0.01, 0.0) == (True, "")
-    tel = robot.run(6 * 200)
+    _remote(robot, 0.5, 0.0, 2.0, hz=10.0)
+    tel = _remote(robot, 0.01, 0.0, 6.0, hz=10.0)
     assert robot.mode == BalanceMode.MANUAL
     assert robot.state()["man_x"] == 0.0 and robot.state()["man_r"] == 0.0
     assert abs(tel["BALANCE_TRUTH"]["x_dot"][-1]) < 0.03
