@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import os
 import random
-import selectors
-import socket
 import threading
 import time
 import zlib
@@ -28,6 +26,7 @@ from protocol.messages import (
     Message,
     Result,
 )
+from protocol.netem import Impairments, NetemProxy
 from protocol.params import ParamSpec, ParamTable
 from protocol.services import (
     CommandHandler,
@@ -187,63 +186,24 @@ def robot_factory() -> Iterator[Callable[..., RobotStub]]:
         robot.stop()
 
 
-class LossyUdpProxy:
-    """A UDP relay on loopback that drops each datagram with probability ``loss``.
+class LossyUdpProxy(NetemProxy):
+    """The project's netem with loss alone, each way, seeded from the test's ``rng``.
 
-    The client sends to :attr:`port`; the proxy forwards to ``upstream`` from its own
-    socket (so the server sees the proxy as its peer) and relays replies to the last
-    client address. One datagram is one MAVLink frame on our UDP links, so this drops
-    frames. Drops in each direction are counted.
+    The client sends to :attr:`port`; each client gets its own socket towards
+    ``upstream``, so the server sees the proxy as its peer. One datagram is one MAVLink
+    frame on our UDP links, so this drops frames. Drops in each direction are counted.
     """
 
     def __init__(self, upstream: tuple[str, int], loss: float, rng: random.Random):
-        self.upstream = upstream
-        self.loss = loss
-        self._rng = rng
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.front.bind(("127.0.0.1", 0))
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.bind(("127.0.0.1", 0))
-        self.port: int = self.front.getsockname()[1]
-        self.dropped = {"up": 0, "down": 0}
-        self.forwarded = {"up": 0, "down": 0}
-        self._client: tuple[str, int] | None = None
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="lossy-proxy", daemon=True)
-        self._thread.start()
+        super().__init__(upstream, Impairments(loss=loss), seed=rng.getrandbits(64))
 
-    def _run(self) -> None:
-        with selectors.DefaultSelector() as sel:
-            sel.register(self.front, selectors.EVENT_READ, "up")
-            sel.register(self.back, selectors.EVENT_READ, "down")
-            while not self._stop.is_set():
-                for key, _ in sel.select(0.02):
-                    sock: socket.socket = key.fileobj  # type: ignore[assignment]
-                    try:
-                        data, addr = sock.recvfrom(65536)
-                    except OSError:
-                        continue
-                    direction: str = key.data
-                    if direction == "up":
-                        self._client = addr
-                    if self._rng.random() < self.loss:
-                        self.dropped[direction] += 1
-                        continue
-                    self.forwarded[direction] += 1
-                    try:
-                        if direction == "up":
-                            self.back.sendto(data, self.upstream)
-                        elif self._client is not None:
-                            self.front.sendto(data, self._client)
-                    except OSError:
-                        pass
+    @property
+    def dropped(self) -> dict[str, int]:
+        return {way: s.dropped for way, s in self.stats().items()}
 
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(5.0)
-        assert not self._thread.is_alive(), "proxy thread did not stop"
-        self.front.close()
-        self.back.close()
+    @property
+    def forwarded(self) -> dict[str, int]:
+        return {way: s.sent for way, s in self.stats().items()}
 
 
 @pytest.fixture
