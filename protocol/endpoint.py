@@ -14,6 +14,12 @@ be checked), gives up only its first byte and the scan resumes inside it; an unf
 candidate at the end of the data is abandoned as soon as a complete, valid frame starts
 after it. Bad data is counted once per corrupt region, never raised.
 
+Loss is counted from the sequence numbers of each (system, component) stream, in a way
+that survives a network that reorders and duplicates: a frame that comes late fills the
+gap it had left (it is counted ``late``, not lost), and a frame received again within
+:data:`DUPLICATE_WINDOW` s (same sequence number, same checksum) is dropped and counted
+as a duplicate, so that no command runs twice because a radio sent it twice.
+
 Signing (with a key): outgoing frames are signed; incoming frames are accepted only if
 signed with the key, except those ``accept_unsigned`` allows. The check is stricter than
 pymavlink's own, which updates a stream's timestamp before it verifies the signature
@@ -79,7 +85,14 @@ class PeerStats:
     unknown_ids: int = 0
     """Frames with a message id outside the dialect."""
     seq_lost: int = 0
-    """Frames missing from the per-(system, component) sequence numbers, modulo 256."""
+    """Frames missing from the per-(system, component) sequence numbers, modulo 256; a
+    frame that comes late, after frames sent after it, is no longer counted missing."""
+    late: int = 0
+    """Frames that came after frames sent after them (reordered on the way)."""
+    duplicates: int = 0
+    """Frames received twice within :data:`DUPLICATE_WINDOW` s (the same sequence number
+    and checksum as one of the last 128 of their stream), dropped. With a key, a signed
+    frame received twice is refused and counted as one of the ``replays`` instead."""
     signing_rejects: int = 0
     """Frames refused by signing: the sum of the three counts below."""
     unsigned_rejects: int = 0
@@ -179,6 +192,34 @@ class _Parser(MAVLink):  # type: ignore[misc]
         return True
 
 
+_MISSING: Final = -1
+_UNKNOWN: Final = 0
+#: How long (s) after a frame the same frame again counts as a duplicate. Long enough for
+#: a network's duplicates (netem's, a radio's retransmissions); short enough that a
+#: sender that never increments its sequence number is heard at 1 Hz.
+DUPLICATE_WINDOW: Final = 0.5
+
+
+class _Sequence:
+    """What one (system, component) stream of a peer has shown of its sequence numbers.
+
+    ``last`` is the newest sequence number; ``marks[s]`` says, for the 128 numbers up to
+    it, whether frame ``s`` is missing or which checksum it carried (plus one), and
+    ``stamps[s]`` when it came, so that a late frame fills its gap and a frame received
+    twice is known as such. Numbers more than 128 behind the newest are taken for new
+    ones: that is how a stream that restarts from 0 comes back in step.
+    """
+
+    __slots__ = ("last", "marks", "stamps")
+
+    def __init__(self, seq: int, mark: int, now: float):
+        self.last = seq
+        self.marks = [_UNKNOWN] * 256
+        self.stamps = [0.0] * 256
+        self.marks[seq] = mark
+        self.stamps[seq] = now
+
+
 class _PeerState:
     __slots__ = ("parser", "rest", "seqs", "shadow", "stats")
 
@@ -186,7 +227,7 @@ class _PeerState:
         self.parser = _Parser(signing)
         self.rest: bytearray | None = None
         self.shadow = 0
-        self.seqs: dict[int, int] = {}
+        self.seqs: dict[int, _Sequence] = {}
         self.stats = PeerStats()
 
 
@@ -290,7 +331,7 @@ class Endpoint:
         unknown_cls = UnknownMessage
         check = self._signing is not None
         out: list[Message] = []
-        bad = unknown = junk = lost = 0
+        bad = unknown = junk = lost = late = dups = 0
         while i < n:
             c = buf[i]
             if c == _V2:
@@ -336,14 +377,32 @@ class Endpoint:
                     continue
             seq = buf[at]
             key = buf[at + 1] << 8 | buf[at + 2]
+            # The checksum (before the signature, if any) tells a frame received twice.
+            end = i + total - (_SIGNATURE_LEN if flags & _SIGNED else 0)
+            mark = 1 + (buf[end - 2] | buf[end - 1] << 8)
             i += total
             shadow = 0
             if check and not msg._signed and not self._allowed(st, msg, flags):
                 continue
-            last = seqs.get(key)
-            if last is not None and last != seq:
-                lost += (seq - last - 1) & 0xFF
-            seqs[key] = seq
+            stream = seqs.get(key)
+            if stream is None:
+                seqs[key] = _Sequence(seq, mark, now)
+            else:
+                ahead = (seq - stream.last) & 0xFF
+                marks = stream.marks
+                if 0 < ahead < 128:
+                    for skipped in range(stream.last + 1, stream.last + ahead):
+                        marks[skipped & 0xFF] = _MISSING
+                    lost += ahead - 1
+                    stream.last = seq
+                elif marks[seq] == mark and now - stream.stamps[seq] <= DUPLICATE_WINDOW:
+                    dups += 1
+                    continue
+                elif marks[seq] == _MISSING and ahead:
+                    lost -= 1
+                    late += 1
+                marks[seq] = mark
+                stream.stamps[seq] = now
             out.append(msg)
         if i < n:
             st.rest = buf[i:]
@@ -352,11 +411,13 @@ class Endpoint:
             st.rest = None
             st.shadow = 0
         stats.frames_ok += len(out)
-        if bad or unknown or junk or lost:
+        if bad or unknown or junk or lost or late or dups:
             stats.bad_crc += bad
             stats.unknown_ids += unknown
             stats.junk_bytes += junk
             stats.seq_lost += lost
+            stats.late += late
+            stats.duplicates += dups
         return out
 
     @staticmethod

@@ -8,6 +8,7 @@ must be counted; nothing may raise.
 from __future__ import annotations
 
 import random
+from collections import Counter
 from collections.abc import Iterator
 
 import pytest
@@ -17,6 +18,7 @@ from hypothesis import strategies as st
 from protocol.endpoint import Endpoint
 from protocol.links import Link, Peer, open_link
 from protocol.messages import Attitude, BalanceState, Heartbeat, MAVLink, Message, ParamValue
+from protocol.netem import Impairer, Impairments
 
 PEER = Peer("serial", "/dev/test")
 
@@ -173,12 +175,74 @@ def test_sequence_gaps_count_lost_frames(link: Link, rng: random.Random) -> None
     assert stats.loss_percent == pytest.approx(100.0 * lost / (kept + lost))
 
 
+@pytest.mark.parametrize("loss", [0.2, 0.4])
+def test_loss_is_counted_right_through_jitter_and_duplicates(
+    link: Link, rng: random.Random, loss: float
+) -> None:
+    """A 280 frames/s stream through netem's decisions (loss, 50 ms jitter that reorders,
+    5 % duplicates), fed in the order of arrival on a virtual clock: the count of lost
+    frames is exactly the frames that never came, and no duplicate gets through."""
+    source = Source(rng)
+    impairer = Impairer(Impairments(loss=loss, jitter_s=0.05, duplicate=0.05), rng)
+    arrivals: list[tuple[float, int, bytes]] = []
+    frames = [source.frame() for _ in range(5000)]
+    for k, frame in enumerate(frames):
+        arrivals += [(at, k, data) for at, data in impairer.admit(frame, k / 280.0)]
+    arrivals.sort()
+    now = [0.0]
+    endpoint = Endpoint(link, 255, 190, clock=lambda: now[0])
+    got: list[bytes] = []
+    for at, _, data in arrivals:
+        now[0] = at
+        got += [bytes(m.get_msgbuf()) for m in endpoint.feed(PEER, data)]
+    first = arrivals[0][1]
+    delivered = {k for _, k, _ in arrivals}
+    assert Counter(got) == Counter(frames[k] for k in delivered)  # each frame once
+    stats = endpoint.stats()[PEER]
+    newest = max(delivered)
+    assert stats.seq_lost == (newest - first + 1) - len({k for k in delivered if k >= first})
+    assert stats.duplicates == len(arrivals) - len(delivered)
+    assert stats.late > 100  # the jitter did reorder
+    assert abs(stats.loss_percent - 100 * loss) < 3
+
+
+def test_a_stream_that_restarts_from_zero_loses_nothing(link: Link, rng: random.Random) -> None:
+    now = [0.0]
+    endpoint = Endpoint(link, 255, 190, clock=lambda: now[0])
+    first, restarted = Source(rng), Source(rng)
+    for _ in range(70):
+        first.frame()
+    before = [first.frame() for _ in range(30)]
+    after = [restarted.frame() for _ in range(300)]
+    got = endpoint.feed(PEER, b"".join(before))
+    now[0] = 2.0  # a restart takes a while
+    got += endpoint.feed(PEER, b"".join(after))
+    assert [bytes(m.get_msgbuf()) for m in got] == before + after
+    assert endpoint.stats()[PEER].duplicates == 0
+
+
+def test_a_sender_that_never_counts_is_heard_every_second(link: Link) -> None:
+    """A sender that leaves its sequence number at 0 sends the same HEARTBEAT bytes each
+    second: they are not taken for duplicates."""
+    now = [0.0]
+    endpoint = Endpoint(link, 255, 190, clock=lambda: now[0])
+    frame = Heartbeat(6, 8, 0, 0, 4, 3).pack(MAVLink(None, 7, 1))
+    for k in range(5):
+        now[0] = float(k)
+        assert len(endpoint.feed(PEER, frame)) == 1
+    now[0] = 4.1  # ... but the same frame again at once is a duplicate
+    assert endpoint.feed(PEER, frame) == []
+    assert endpoint.stats()[PEER].duplicates == 1
+
+
 def test_mavlink1_frames_are_decoded(link: Link) -> None:
     mav = MAVLink(None, 1, 1)
     frame = Heartbeat(10, 8, 0, 2, 4, 3).pack(mav, force_mavlink1=True)
-    assert frame[0] == 0xFE
+    mav.seq += 1
+    second = Heartbeat(10, 8, 0, 2, 4, 3).pack(mav, force_mavlink1=True)
+    assert frame[0] == second[0] == 0xFE
     endpoint = Endpoint(link, 255, 190)
-    got = endpoint.feed(PEER, frame + b"\x00\x01" + frame)
+    got = endpoint.feed(PEER, frame + b"\x00\x01" + second)
     assert [type(m) for m in got] == [Heartbeat, Heartbeat]
     assert endpoint.stats()[PEER].junk_bytes == 2
 
