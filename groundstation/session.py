@@ -28,15 +28,15 @@ from typing import Any, Final, Protocol
 
 from groundstation.errors import GroundstationError, NoAnswer, Refused, UsageError
 from protocol import messages as m
-from protocol.client import Connection, Received, Subscription
+from protocol.client import ANSWER_DEADLINE_S, RESEND_S, Connection, Received, Subscription
 from protocol.endpoint import PeerStats
 from protocol.errors import CommandError, LinkError, ParamError, UrlError
 from protocol.links import Link, LinkSpec, parse_url
 from protocol.services import CommandOutcome
 
-#: How long a command waits for each COMMAND_ACK (s), and how often it is sent.
-ACK_TIMEOUT_S: Final = 1.0
-ACK_TRIES: Final = 3
+#: How often a command is resent until its COMMAND_ACK comes (s), and for how long.
+ACK_TIMEOUT_S: Final = RESEND_S
+ACK_DEADLINE_S: Final = ANSWER_DEADLINE_S
 #: How long to wait for a first message from the robot (s).
 ANSWER_TIMEOUT_S: Final = 5.0
 #: A consumer's queue: about 2.5 minutes of a 200 Hz robot's whole stream.
@@ -293,16 +293,22 @@ class Session:
     # -- commands ----------------------------------------------------------------------------
 
     def command(
-        self, command: int, *params: float, tries: int = ACK_TRIES, timeout: float = ACK_TIMEOUT_S
+        self,
+        command: int,
+        *params: float,
+        timeout: float = ACK_TIMEOUT_S,
+        deadline: float = ACK_DEADLINE_S,
     ) -> CommandOutcome:
-        """Send a command and wait for its ACK (resent ``tries`` times, ``timeout`` s
-        apart). Raises Refused with the robot's reason, NoAnswer if no ACK came."""
+        """Send a command and wait for its ACK (resent every ``timeout`` s for up to
+        ``deadline`` s). Raises Refused with the robot's reason, NoAnswer if no ACK came."""
         try:
-            outcome = self.connection.command(command, *params, tries=tries, timeout=timeout)
+            outcome = self.connection.command(command, *params, timeout=timeout, deadline=deadline)
         except CommandError:
             name = _command_name(command)
             raise NoAnswer(
-                self.why_silent(f"{name}: no COMMAND_ACK after {tries} tries, {timeout:g} s each")
+                self.why_silent(
+                    f"{name}: no COMMAND_ACK within {deadline:g} s, resent every {timeout:g} s"
+                )
             ) from None
         except LinkError as exc:
             raise NoAnswer(f"{self.requested_url}: {exc}") from None

@@ -16,7 +16,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from types import TracebackType
-from typing import Any, NamedTuple, TypeVar
+from typing import Any, Final, NamedTuple, TypeVar
 
 from protocol.endpoint import AcceptUnsigned, Endpoint, PeerStats
 from protocol.errors import CommandError, LinkError, ParamError
@@ -47,6 +47,14 @@ _Op = TypeVar("_Op", bound=ParamOp)
 
 #: How long close() waits for the receive thread (s); it wakes every poll interval.
 _JOIN_TIMEOUT = 2.0
+#: Commands and parameter reads and sets are resent this often (s) until answered, a
+#: few round trips of a radio link; a resend costs the robot one reply, never a rerun.
+RESEND_S: Final = 0.25
+#: ... until this many seconds pass. Under the robot's 10 s within which a resent
+#: command is known as a resend and not run again.
+ANSWER_DEADLINE_S: Final = 6.0
+#: The whole parameter list.
+LIST_DEADLINE_S: Final = 30.0
 
 
 class Received(NamedTuple):
@@ -306,12 +314,18 @@ class Connection:
                 self._heartbeat_seen.wait(min(left, 0.1))
 
     def command(
-        self, command: int, *params: float, tries: int = 3, timeout: float = 1.0
+        self,
+        command: int,
+        *params: float,
+        tries: int | None = None,
+        timeout: float = RESEND_S,
+        deadline: float | None = ANSWER_DEADLINE_S,
     ) -> CommandOutcome:
-        """Send a COMMAND_LONG and wait for its COMMAND_ACK (``timeout`` s per try).
+        """Send a COMMAND_LONG and wait for its COMMAND_ACK, resent every ``timeout`` s.
 
         A refusal is returned, with the robot's reason; CommandError only if no ACK came
-        after ``tries`` tries.
+        after ``tries`` tries or within ``deadline`` s, whichever comes first (None: no
+        limit of that kind).
         """
         done = threading.Event()
 
@@ -322,19 +336,26 @@ class Connection:
             self._check_alive()
             with self._lock:
                 op = self._commands.start(
-                    command, params, tries=tries, timeout=timeout, on_done=finished
+                    command,
+                    params,
+                    tries=tries,
+                    timeout=timeout,
+                    deadline=deadline,
+                    on_done=finished,
                 )
             self._wait(done)
         outcome = op.outcome
         assert outcome is not None
         if outcome.result is None:
             raise CommandError(
-                f"{outcome.describe()} ({timeout:g} s each) from system {self.target_system}"
-                f" on {self.link.url}"
+                f"{outcome.describe()}, one every {timeout:g} s, from system"
+                f" {self.target_system} on {self.link.url}"
             )
         return outcome
 
-    def _run_param_op(self, start: Callable[[Callable[[ParamOp], None]], _Op]) -> _Op:
+    def _run_param_op(
+        self, start: Callable[[Callable[[ParamOp], None]], _Op], what: str = ""
+    ) -> _Op:
         done = threading.Event()
 
         def finished(_: ParamOp) -> None:
@@ -345,58 +366,72 @@ class Connection:
             op = start(finished)
         self._wait(done)
         if op.error is not None:
-            raise ParamError(op.error)
+            raise ParamError(what + op.error)
         return op
 
     def param_list(
         self,
-        timeout: float = 30.0,
+        timeout: float = LIST_DEADLINE_S,
         *,
-        tries: int = 10,
-        request_timeout: float = 0.5,
+        tries: int | None = None,
+        request_timeout: float = RESEND_S,
         in_flight: int = 10,
     ) -> dict[str, float]:
         """Every parameter of the robot, by name. Raises ParamError if incomplete.
 
-        ``timeout`` bounds the whole listing (s); each missing index is re-requested up to
-        ``tries`` times, ``request_timeout`` s apart, ``in_flight`` at a time.
+        ``timeout`` bounds the whole listing (s); each missing index is re-requested
+        ``request_timeout`` s apart, ``in_flight`` at a time, until then (or ``tries``
+        times, if given).
         """
-        done = threading.Event()
-
-        def finished(_: ParamOp) -> None:
-            done.set()
-
-        self._check_alive()
-        with self._lock:
-            op = self._params.start_list(
-                tries=tries, timeout=request_timeout, in_flight=in_flight, on_done=finished
-            )
-        if not self._wait(done, timeout):
-            with self._lock:
-                op._finish("timed out")
-            raise ParamError(
-                f"parameter list incomplete after {timeout:g} s:"
-                f" {len(op.values)} of {op.count if op.count is not None else '?'} received"
-            )
-        if op.error is not None:
-            raise ParamError(f"parameter list incomplete: {op.error}")
+        op = self._run_param_op(
+            lambda cb: self._params.start_list(
+                tries=tries,
+                timeout=request_timeout,
+                in_flight=in_flight,
+                deadline=timeout,
+                on_done=cb,
+            ),
+            "parameter list incomplete: ",
+        )
         return dict(op.values)
 
-    def param_get(self, name: str, *, tries: int = 3, timeout: float = 1.0) -> float:
-        """The robot's value of ``name``. Raises ParamError (with the robot's reason)."""
+    def param_get(
+        self,
+        name: str,
+        *,
+        tries: int | None = None,
+        timeout: float = RESEND_S,
+        deadline: float | None = ANSWER_DEADLINE_S,
+    ) -> float:
+        """The robot's value of ``name``, requested every ``timeout`` s until it comes,
+        ``tries`` requests or ``deadline`` s. Raises ParamError (with the robot's
+        reason)."""
         op = self._run_param_op(
-            lambda cb: self._params.start_get(name, tries=tries, timeout=timeout, on_done=cb)
+            lambda cb: self._params.start_get(
+                name, tries=tries, timeout=timeout, deadline=deadline, on_done=cb
+            )
         )
         assert op.value is not None
         return op.value
 
-    def param_set(self, name: str, value: float, *, tries: int = 3, timeout: float = 1.0) -> float:
-        """Set ``name`` and verify the echo; return the value the robot now holds.
+    def param_set(
+        self,
+        name: str,
+        value: float,
+        *,
+        tries: int | None = None,
+        timeout: float = RESEND_S,
+        deadline: float | None = ANSWER_DEADLINE_S,
+    ) -> float:
+        """Set ``name`` and verify the echo; return the value the robot now holds. Sent
+        every ``timeout`` s until the echo comes, ``tries`` sends or ``deadline`` s.
 
         Raises ParamError with the robot's reason when it refuses, or when no echo came.
         """
         op = self._run_param_op(
-            lambda cb: self._params.start_set(name, value, tries=tries, timeout=timeout, on_done=cb)
+            lambda cb: self._params.start_set(
+                name, value, tries=tries, timeout=timeout, deadline=deadline, on_done=cb
+            )
         )
         assert op.value is not None
         return op.value

@@ -1,13 +1,21 @@
 """The command protocol, ground-station side: COMMAND_LONG resent until its COMMAND_ACK
 comes, with the robot's reason for a refusal.
+
+A command ends unacknowledged after ``tries`` sends, or when its ``deadline`` (s from
+the start) passes, whichever comes first; either may be left open (None). On a lossy link
+a deadline serves better than a count: at 40 % loss each way a try is answered with
+probability 0.36, so five tries fail one command in ten, while a resend every 0.25 s for
+6 s fails one in 40,000 at the same cost in time to give up on a robot that is not there.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Final
 
 from protocol.links import Peer
 from protocol.messages import (
@@ -34,6 +42,8 @@ class CommandOutcome:
     result: int | None
     reason: str
     attempts: int
+    elapsed: float = 0.0
+    """Seconds from the first send to the end."""
 
     @property
     def accepted(self) -> bool:
@@ -42,7 +52,8 @@ class CommandOutcome:
     def describe(self) -> str:
         name = _command_name(self.command)
         if self.result is None:
-            return f"{name}: no COMMAND_ACK after {self.attempts} tries"
+            within = f" in {self.elapsed:.1f} s" if self.elapsed else ""
+            return f"{name}: no COMMAND_ACK after {self.attempts} tries{within}"
         try:
             verdict = Result(self.result).name
         except ValueError:
@@ -50,19 +61,39 @@ class CommandOutcome:
         return f"{name}: {verdict}" + (f" ({self.reason})" if self.reason else "")
 
 
-class CommandOp:
-    """One command in flight. ``done`` once acknowledged or out of tries."""
+#: After a command that was resent, how long (s) the next one with the same command id
+#: waits before its first send: the ACKs of the resends may still be on their way, and
+#: COMMAND_ACK does not say which command instance it answers.
+STALE_ACK_S: Final = 0.5
 
-    def __init__(self, command: int, params: Sequence[float], tries: int, timeout: float):
+
+class CommandOp:
+    """One command in flight. ``done`` once acknowledged, out of tries or past its
+    deadline. ``deadline`` is when the current try times out (clock s); ``give_up_at``
+    when the command as a whole does (inf without a deadline)."""
+
+    def __init__(
+        self,
+        command: int,
+        params: Sequence[float],
+        tries: int | None,
+        timeout: float,
+        deadline: float | None = None,
+    ):
         if not 0 <= len(params) <= 7:
             raise ValueError("COMMAND_LONG carries at most 7 parameters")
+        if tries is None and deadline is None:
+            raise ValueError("a command needs a number of tries, a deadline, or both")
         self.command = int(command)
         self.params = [float(p) for p in params] + [0.0] * (7 - len(params))
-        self.tries = max(1, tries)
+        self.tries = max(1, tries) if tries is not None else None
         self.timeout = timeout
+        self.limit = deadline
         self.attempts = 0
         self.deadline = 0.0
         self.started = 0.0
+        self.last_sent = 0.0
+        self.give_up_at = math.inf
         self.outcome: CommandOutcome | None = None
         self.on_done: Callable[[CommandOp], None] | None = None
         self.fallback_reason = ""
@@ -71,13 +102,19 @@ class CommandOp:
     def done(self) -> bool:
         return self.outcome is not None
 
+    def may_resend(self, now: float) -> bool:
+        """Whether another try is allowed at clock time ``now``."""
+        return (self.tries is None or self.attempts < self.tries) and now < self.give_up_at
+
 
 class CommandClient:
     """Sends COMMAND_LONG to the target and waits for its COMMAND_ACK, resending on timeout.
 
     Each resend increments ``confirmation``. A refusal whose reason (the STATUSTEXT named
     by result_param2) was lost is asked once more, which the server answers from its
-    stored result. Only one command per command id is in flight at a time.
+    stored result. Only one command per command id is in flight at a time; one that
+    follows a resent command of the same id waits up to :data:`STALE_ACK_S` before its
+    first send, and an ACK that comes before that first send is ignored.
     """
 
     def __init__(
@@ -97,6 +134,8 @@ class CommandClient:
         self.target_system = target_system
         self.target_component = target_component
         self._ops: dict[int, CommandOp] = {}
+        # Command id -> clock s of the last send of a finished command that was resent.
+        self._resent: dict[int, float] = {}
         self._texts: OrderedDict[int, str] = OrderedDict()
         self._assembler = StatustextAssembler()
 
@@ -105,18 +144,29 @@ class CommandClient:
         command: int,
         params: Sequence[float] = (),
         *,
-        tries: int = 3,
+        tries: int | None = 3,
         timeout: float = 1.0,
+        deadline: float | None = None,
         on_done: Callable[[CommandOp], None] | None = None,
     ) -> CommandOp:
-        """Send a command; ``timeout`` s per try. Raises ValueError if one is in flight."""
-        op = CommandOp(command, params, tries, timeout)
+        """Send a command, resent every ``timeout`` s until acknowledged, ``tries`` sends
+        or ``deadline`` s (None: no limit of that kind). Raises ValueError if one with
+        the same command id is in flight."""
+        op = CommandOp(command, params, tries, timeout, deadline)
         if op.command in self._ops:
             raise ValueError(f"{_command_name(op.command)} is already in flight")
         op.on_done = on_done
-        op.started = self._clock()
+        now = self._clock()
+        op.started = now
+        if deadline is not None:
+            op.give_up_at = now + deadline
         self._ops[op.command] = op
-        self._transmit(op, op.started)
+        quiet_until = self._resent.pop(op.command, -math.inf) + STALE_ACK_S
+        if now < quiet_until:
+            op.deadline = quiet_until  # the first send, from tick()
+            op.give_up_at += quiet_until - now
+        else:
+            self._transmit(op, now)
         return op
 
     def _transmit(self, op: CommandOp, now: float) -> None:
@@ -129,11 +179,16 @@ class CommandClient:
         )
         op.attempts += 1
         op.deadline = now + op.timeout
+        op.last_sent = now
         self._send(msg, None)
 
     def _finish(self, op: CommandOp, result: int | None, reason: str) -> None:
         self._ops.pop(op.command, None)
-        op.outcome = CommandOutcome(op.command, result, reason, op.attempts)
+        now = self._clock()
+        if op.attempts > 1:
+            self._resent[op.command] = op.last_sent
+        elapsed = now - op.started if op.limit is not None else 0.0
+        op.outcome = CommandOutcome(op.command, result, reason, op.attempts, elapsed)
         if op.on_done is not None:
             op.on_done(op)
 
@@ -160,6 +215,7 @@ class CommandClient:
         # one serial relay, say) must not take each other's ACKs.
         if (
             op is None
+            or op.attempts == 0  # an answer to the command before it
             or msg.target_system not in (0, self.system_id)
             or msg.target_component not in (0, self.component_id)
         ):
@@ -167,13 +223,14 @@ class CommandClient:
         now = self._clock()
         if msg.result == Result.IN_PROGRESS:
             op.deadline = now + op.timeout  # the final ACK follows
+            op.give_up_at = max(op.give_up_at, op.deadline)
             return
         reason = ""
         if msg.result != Result.ACCEPTED:
             text_id = int(msg.result_param2)
             if text_id:
                 found = self._texts.get(text_id)
-                if found is None and op.attempts < op.tries:
+                if found is None and op.may_resend(now):
                     self._transmit(op, now)  # the reason was lost: ask again
                     return
                 reason = found or ""
@@ -183,9 +240,11 @@ class CommandClient:
 
     def tick(self, now: float) -> None:
         for op in list(self._ops.values()):
-            if now < op.deadline:
+            if now >= op.give_up_at:
+                self._finish(op, None, "")
+            elif now < op.deadline:
                 continue
-            if op.attempts < op.tries:
+            elif op.may_resend(now):
                 self._transmit(op, now)
             else:
                 self._finish(op, None, "")

@@ -1,9 +1,16 @@
 """The parameter protocol, ground-station side: the list fetched whole, reads, and sets
 verified against the echo.
+
+Each operation ends after its ``tries`` (per index, for a list) or at its ``deadline`` (s
+from the start), whichever comes first; either may be left open (None). A deadline is
+what a user means ("list the parameters within 30 s"), and on a lossy link a retry count
+is what fails: at 40 % loss each way ten requests of one index all fail one time in
+90, which a 61-parameter list meets every other time.
 """
 
 from __future__ import annotations
 
+import math
 import re
 import time
 from collections.abc import Callable
@@ -38,13 +45,20 @@ def _mentions(text: str, name: str) -> bool:
 class ParamOp:
     """A parameter operation in flight; ``error`` says why it failed, if it did."""
 
-    def __init__(self) -> None:
+    def __init__(self, deadline: float | None = None) -> None:
         self.done = False
         self.error: str | None = None
         self.on_done: Callable[[ParamOp], None] | None = None
+        self.limit = deadline
+        #: Clock s at which the operation gives up (inf without a deadline).
+        self.give_up_at = math.inf
 
     def start(self, client: ParamClient, now: float) -> None:
         pass
+
+    def expired(self) -> str:
+        """Why the operation failed when its deadline passed."""
+        return f"not done within {self.limit:g} s"
 
     def _finish(self, error: str | None = None) -> None:
         if self.done:
@@ -74,12 +88,20 @@ class ParamListOp(ParamOp):
     """Fetch every parameter: PARAM_REQUEST_LIST, then the missing indices one by one.
 
     Missing indices are requested once the stream has been quiet for ``quiet`` s (or has
-    reached its last index), ``in_flight`` at a time, each up to ``tries`` times
-    ``timeout`` s apart. ``values`` maps names to values as received.
+    reached its last index), ``in_flight`` at a time, each up to ``tries`` times (None:
+    until the deadline) ``timeout`` s apart. ``values`` maps names to values as received.
     """
 
-    def __init__(self, *, tries: int, timeout: float, in_flight: int, quiet: float):
-        super().__init__()
+    def __init__(
+        self,
+        *,
+        tries: int | None,
+        timeout: float,
+        in_flight: int,
+        quiet: float,
+        deadline: float | None = None,
+    ):
+        super().__init__(deadline)
         self.tries = tries
         self.timeout = timeout
         self.in_flight = in_flight
@@ -124,7 +146,7 @@ class ParamListOp(ParamOp):
             return
         if self.count is None:
             if now >= self._list_deadline:
-                if self._list_tries >= self.tries:
+                if self.tries is not None and self._list_tries >= self.tries:
                     self._finish(f"no PARAM_VALUE after {self._list_tries} list requests")
                 else:
                     self._request_list(client, now)
@@ -138,7 +160,7 @@ class ParamListOp(ParamOp):
         for index, (deadline, tries) in list(self._waiting.items()):
             if now < deadline:
                 continue
-            if tries >= self.tries:
+            if self.tries is not None and tries >= self.tries:
                 self._finish(f"parameter index {index} not received after {tries} requests")
                 return
             self._waiting[index] = (now + self.timeout, tries + 1)
@@ -151,6 +173,11 @@ class ParamListOp(ParamOp):
                     self._waiting[index] = (now + self.timeout, 1)
                     client.send_request_read(index=index)
 
+    def expired(self) -> str:
+        if self.count is None:
+            return f"no PARAM_VALUE within {self.limit:g} s ({self._list_tries} list requests)"
+        return f"{len(self._seen)} of {self.count} received within {self.limit:g} s"
+
 
 class ParamGetOp(ParamOp):
     """Read one parameter by name; ``value`` once done without error.
@@ -160,8 +187,10 @@ class ParamGetOp(ParamOp):
     :data:`REASON_WAIT` s.
     """
 
-    def __init__(self, name: str, *, tries: int, timeout: float):
-        super().__init__()
+    def __init__(
+        self, name: str, *, tries: int | None, timeout: float, deadline: float | None = None
+    ):
+        super().__init__(deadline)
         self.name = name
         self.tries = tries
         self.timeout = timeout
@@ -177,6 +206,11 @@ class ParamGetOp(ParamOp):
         self._attempts += 1
         self._deadline = now + self.timeout
         client.send_request_read(name=self.name)
+
+    def expired(self) -> str:
+        if self._reason is not None:
+            return self._reason
+        return f"{self.name}: no PARAM_VALUE within {self.limit:g} s ({self._attempts} requests)"
 
     def on_value(
         self, client: ParamClient, name: str, value: float, index: int, now: float
@@ -195,7 +229,7 @@ class ParamGetOp(ParamOp):
             return
         if self._reason is not None:
             self._finish(self._reason)  # no PARAM_VALUE came after it: an unknown name
-        elif self._attempts >= self.tries:
+        elif self.tries is not None and self._attempts >= self.tries:
             self._finish(f"{self.name}: no PARAM_VALUE after {self._attempts} requests")
         else:
             self._send(client, now)
@@ -208,11 +242,21 @@ class ParamSetOp(ParamOp):
     whatever texts came. A refusal reason (see :mod:`protocol.services`) ends it when an
     echo carries another value, or when no PARAM_VALUE follows the reason within
     :data:`REASON_WAIT` s. A different echo without a reason (it may be stale, or the
-    reason was lost) leads to a resend after ``timeout`` s, up to ``tries`` sends.
+    reason was lost) leads to a resend after ``timeout`` s, up to ``tries`` sends (None:
+    until the deadline). Sending the same value again is harmless: a resend whose first
+    try took effect only echoes it again.
     """
 
-    def __init__(self, name: str, value: float, *, tries: int, timeout: float):
-        super().__init__()
+    def __init__(
+        self,
+        name: str,
+        value: float,
+        *,
+        tries: int | None,
+        timeout: float,
+        deadline: float | None = None,
+    ):
+        super().__init__(deadline)
         self.name = name
         self.requested = value
         self.expected = float32(value)
@@ -253,15 +297,23 @@ class ParamSetOp(ParamOp):
             return
         if self._reason is not None:
             self._finish(self._reason)  # no PARAM_VALUE came after it: an unknown name
-        elif self._attempts < self.tries:
+        elif self.tries is None or self._attempts < self.tries:
             self._send(client, now)
-        elif self.value is not None:
-            self._finish(
-                f"{self.name}: the robot holds {self.value:g}, not {self.expected:g},"
-                f" after {self._attempts} tries"
-            )
         else:
-            self._finish(f"{self.name}: no PARAM_VALUE after {self._attempts} tries")
+            self._finish(self._failure(""))
+
+    def _failure(self, within: str) -> str:
+        if self.value is not None:
+            return (
+                f"{self.name}: the robot holds {self.value:g}, not {self.expected:g},"
+                f" after {self._attempts} tries{within}"
+            )
+        return f"{self.name}: no PARAM_VALUE after {self._attempts} tries{within}"
+
+    def expired(self) -> str:
+        if self._reason is not None:
+            return self._reason
+        return self._failure(f" in {self.limit:g} s")
 
 
 class ParamClient:
@@ -316,18 +368,28 @@ class ParamClient:
     def _begin(self, op: ParamOp, on_done: Callable[[ParamOp], None] | None) -> None:
         op.on_done = on_done
         self._ops.append(op)
-        op.start(self, self._clock())
+        now = self._clock()
+        if op.limit is not None:
+            op.give_up_at = now + op.limit
+        op.start(self, now)
 
     def start_list(
         self,
         *,
-        tries: int = 10,
+        tries: int | None = 10,
         timeout: float = 0.5,
         in_flight: int = 10,
         quiet: float = 0.3,
+        deadline: float | None = None,
         on_done: Callable[[ParamOp], None] | None = None,
     ) -> ParamListOp:
-        op = ParamListOp(tries=tries, timeout=timeout, in_flight=in_flight, quiet=quiet)
+        """Fetch the whole list; each index re-requested up to ``tries`` times,
+        ``timeout`` s apart, and the whole given up after ``deadline`` s (None: no
+        limit of that kind)."""
+        _needs_a_limit(tries, deadline)
+        op = ParamListOp(
+            tries=tries, timeout=timeout, in_flight=in_flight, quiet=quiet, deadline=deadline
+        )
         self._begin(op, on_done)
         return op
 
@@ -335,12 +397,16 @@ class ParamClient:
         self,
         name: str,
         *,
-        tries: int = 3,
+        tries: int | None = 3,
         timeout: float = 1.0,
+        deadline: float | None = None,
         on_done: Callable[[ParamOp], None] | None = None,
     ) -> ParamGetOp:
+        """Read ``name``, requested every ``timeout`` s up to ``tries`` times and within
+        ``deadline`` s."""
         encode_name(name)
-        op = ParamGetOp(name, tries=tries, timeout=timeout)
+        _needs_a_limit(tries, deadline)
+        op = ParamGetOp(name, tries=tries, timeout=timeout, deadline=deadline)
         self._begin(op, on_done)
         return op
 
@@ -349,12 +415,16 @@ class ParamClient:
         name: str,
         value: float,
         *,
-        tries: int = 3,
+        tries: int | None = 3,
         timeout: float = 1.0,
+        deadline: float | None = None,
         on_done: Callable[[ParamOp], None] | None = None,
     ) -> ParamSetOp:
+        """Set ``name`` and verify the echo, sent every ``timeout`` s up to ``tries``
+        times and within ``deadline`` s."""
         encode_name(name)
-        op = ParamSetOp(name, value, tries=tries, timeout=timeout)
+        _needs_a_limit(tries, deadline)
+        op = ParamSetOp(name, value, tries=tries, timeout=timeout, deadline=deadline)
         self._begin(op, on_done)
         return op
 
@@ -384,7 +454,10 @@ class ParamClient:
 
     def tick(self, now: float) -> None:
         for op in list(self._ops):
-            op.tick(self, now)
+            if now >= op.give_up_at:
+                op._finish(op.expired())
+            else:
+                op.tick(self, now)
         self._prune()
 
     def _prune(self) -> None:
@@ -394,3 +467,8 @@ class ParamClient:
         for op in self._ops:
             op._finish("cancelled")
         self._ops = []
+
+
+def _needs_a_limit(tries: int | None, deadline: float | None) -> None:
+    if tries is None and deadline is None:
+        raise ValueError("a parameter operation needs a number of tries, a deadline, or both")
