@@ -216,9 +216,15 @@ class RobotServer:
             if msg.type == m.MAV_TYPE_GCS and (not self.endpoint.signed or msg._signed):
                 self.robot.gcs_heartbeat()
         elif isinstance(msg, m.CommandLong):
+            if msg.target_system in (0, m.ROBOT_SYSID):
+                # A command is as good a sign of life as a heartbeat (ArduPilot counts
+                # its ground station's traffic too): on a lossy link three heartbeats in
+                # a row may go missing while the commands get through.
+                self.robot.gcs_heartbeat()
             self.commands.on_message(peer, msg)
         elif isinstance(msg, m.ManualControl):
             if msg.target in (0, m.ROBOT_SYSID):
+                self.robot.gcs_heartbeat()
                 self.robot.manual(_stick(msg.x), _stick(msg.r))
         else:
             self.params.on_message(peer, msg)
