@@ -317,14 +317,21 @@ def run(
         return ""
     sub = session.subscribe(m.BalanceState, m.Statustext, maxsize=4096)
     try:
-        before = session.wait_robot(10.0, m.BalanceState).msg
+        first = session.wait_robot(10.0, m.BalanceState)
+        before = first.msg
+        # Receive time minus the robot's time, at its least: the clock offset plus the
+        # quickest transit seen.
+        offset = first.time - first.msg.time_usec * 1e-6
         for item in sub.drain():  # the newest state before sending
             if isinstance(item.msg, m.BalanceState):
                 before = item.msg
+                offset = min(offset, item.time - item.msg.time_usec * 1e-6)
         watch.start(before)
         session.command(motion.command, *motion.params)
         # States sent before the robot ran the command may still be on their way: only
-        # those received after its ACK show the command's effect.
+        # those received after its ACK show the command's effect, and of those only the
+        # ones the robot sent after the ACK could have arrived (a jittery link delivers
+        # older states behind the ACK).
         acked = time.time()
         limit = watch.expected_s + SETTLE_S if timeout is None else timeout
         deadline = time.monotonic() + limit
@@ -347,7 +354,8 @@ def run(
                 ):
                     warning = str(msg.text).rstrip("\x00")
                 continue
-            if item.time <= acked:
+            offset = min(offset, item.time - msg.time_usec * 1e-6)
+            if item.time <= acked or msg.time_usec * 1e-6 <= acked - offset:
                 continue
             last = watch.feed(msg)
             if last.failed is not None:
