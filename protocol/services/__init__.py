@@ -30,6 +30,14 @@ Conventions of this project, beyond MAVLink's:
   ground station shows correctly (integer parameters hold whole numbers).
 - STATUSTEXTs are one message of id 0 when they fit in 50 characters, else chunks of an
   id from the system's :class:`StatustextIds` (:func:`statustext_messages` chooses).
+- The dialect's own commands carry an instance number in param7, which none of them
+  uses: a new one for each command, the same for its resends. The robot's test for a
+  resend (same sender, command and bitwise parameters) then tells a new ``turn 10`` from
+  a resend of the last one; without it (a client that leaves param7 at 0) a new command
+  identical to the previous one, whose first try is lost, is answered as a resend.
+- A ground station's client gives up on a command, a read or a set at a deadline (6 s;
+  30 s for the whole list), resending every 0.25 s until then, rather than after a
+  count of tries: on a lossy link the count is what fails.
 - A COMMAND_ACK of UNSUPPORTED comes without STATUSTEXT: ground stations probe commands
   at connect time, and the result says it all.
 - The parameter client verifies values, not texts. A set succeeds when a PARAM_VALUE of

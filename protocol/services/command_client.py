@@ -11,6 +11,7 @@ probability 0.36, so five tries fail one command in ten, while a resend every 0.
 from __future__ import annotations
 
 import math
+import secrets
 import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
@@ -23,6 +24,7 @@ from protocol.messages import (
     GCS_SYSID,
     ROBOT_COMPID,
     ROBOT_SYSID,
+    Cmd,
     CommandAck,
     CommandLong,
     Message,
@@ -60,6 +62,17 @@ class CommandOutcome:
             verdict = f"result {self.result}"
         return f"{name}: {verdict}" + (f" ({self.reason})" if self.reason else "")
 
+
+#: The dialect's own commands, which leave param7 unused: the client puts a number there
+#: that changes with every new command, so that the robot tells a resend of a command
+#: (the same number) from a new command with the same parameters (another number).
+#: MAVLink has no command instance id; without one, a new ``turn 10`` whose first try is
+#: lost and whose resend arrives is answered as a resend of the previous ``turn 10``.
+INSTANCE_COMMANDS: Final = frozenset(
+    int(c)
+    for c in (Cmd.BALANCE, Cmd.STOP, Cmd.DRIVE, Cmd.TURN, Cmd.GOTO, Cmd.PITCH, Cmd.PUSH, Cmd.RESET)
+)
+_INSTANCES: Final = 1 << 24  # whole numbers a float32 holds exactly
 
 #: After a command that was resent, how long (s) the next one with the same command id
 #: waits before its first send: the ACKs of the resends may still be on their way, and
@@ -110,7 +123,8 @@ class CommandOp:
 class CommandClient:
     """Sends COMMAND_LONG to the target and waits for its COMMAND_ACK, resending on timeout.
 
-    Each resend increments ``confirmation``. A refusal whose reason (the STATUSTEXT named
+    Each resend increments ``confirmation``; the dialect's own commands carry an instance
+    number in param7 (see :data:`INSTANCE_COMMANDS`). A refusal whose reason (the STATUSTEXT named
     by result_param2) was lost is asked once more, which the server answers from its
     stored result. Only one command per command id is in flight at a time; one that
     follows a resent command of the same id waits up to :data:`STALE_ACK_S` before its
@@ -126,6 +140,7 @@ class CommandClient:
         component_id: int = GCS_COMPID,
         target_system: int = ROBOT_SYSID,
         target_component: int = ROBOT_COMPID,
+        first_instance: int | None = None,
     ):
         self._send = send
         self._clock = clock
@@ -133,6 +148,11 @@ class CommandClient:
         self.component_id = component_id
         self.target_system = target_system
         self.target_component = target_component
+        # Where this client's instance numbers start (random: another process of the same
+        # system id behind one serial relay counts from elsewhere).
+        self._instance = (
+            first_instance if first_instance is not None else secrets.randbelow(_INSTANCES)
+        )
         self._ops: dict[int, CommandOp] = {}
         # Command id -> clock s of the last send of a finished command that was resent.
         self._resent: dict[int, float] = {}
@@ -155,6 +175,9 @@ class CommandClient:
         op = CommandOp(command, params, tries, timeout, deadline)
         if op.command in self._ops:
             raise ValueError(f"{_command_name(op.command)} is already in flight")
+        if op.command in INSTANCE_COMMANDS and len(params) < 7:
+            self._instance = self._instance % (_INSTANCES - 1) + 1  # 1 .. 2**24 - 1
+            op.params[6] = float(self._instance)
         op.on_done = on_done
         now = self._clock()
         op.started = now

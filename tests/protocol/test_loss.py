@@ -159,6 +159,31 @@ def test_every_command_is_acknowledged_and_runs_once(
 
 
 @pytest.mark.parametrize("loss", LOSSES)
+def test_the_same_command_again_runs_again(link: Link, rng: random.Random, loss: float) -> None:
+    """Ten identical relative turns are ten turns: the instance number in param7 tells a
+    new one whose first try was lost from a resend of the one before."""
+    wire = LossyWire(link, rng, impaired(loss))
+    calls: list[tuple[float, float]] = []
+
+    def turn(msg: Message) -> tuple[Result, str]:
+        calls.append((msg.param1, msg.param2))
+        return Result.ACCEPTED, ""
+
+    wire.commands.register(Cmd.TURN, turn)
+    first_lost = 0
+    for _ in range(60):
+        sent = wire.up.stats.dropped
+        op = wire.command_client.start(
+            Cmd.TURN, (10.0, 360.0), tries=None, timeout=RESEND_S, deadline=ANSWER_DEADLINE_S
+        )
+        first_lost += wire.up.stats.dropped > sent
+        wire.run(lambda op=op: op.done)
+        assert op.outcome is not None and op.outcome.accepted
+    assert calls == [(10.0, 360.0)] * 60
+    assert first_lost > 5  # the case that needs the instance number did occur
+
+
+@pytest.mark.parametrize("loss", LOSSES)
 def test_arm_and_disarm_in_a_row_each_get_their_own_answer(
     link: Link, rng: random.Random, loss: float
 ) -> None:
