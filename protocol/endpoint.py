@@ -29,6 +29,15 @@ address as a "new stream"). Here the signature is verified first; a timestamp mu
 the last one of its (link id, system, component) stream from that peer and lie within a
 minute of the newest time known; and a frame already accepted from any peer within that
 minute is refused as a replay.
+
+Restarts open no replay window, and nothing is written to disk for it: a timestamp must
+also be later than the moment the endpoint started (MAVLink timestamps are wall-clock
+time), so nothing captured before a restart is accepted after it; and the endpoint
+stamps its own frames with at least the wall clock and the newest timestamp it has
+accepted, so that after its own restart its frames are again newer than before. This
+asks of the two sides' clocks what MAVLink's one-minute window already does (to agree),
+and of each wall clock not to go back across a restart. A peer whose clock is behind
+catches up on the first frame it hears from us, as pymavlink's senders do.
 """
 
 from __future__ import annotations
@@ -127,6 +136,9 @@ class _Signing:
         self.hasher = hashlib.sha256(key)
         self.wall_clock = wall_clock
         self.timestamp = self.wall_ticks()
+        #: Nothing stamped before this endpoint started is accepted: what was sent before
+        #: a restart cannot be replayed after it, with no state kept across restarts.
+        self.floor = self.timestamp
         self.seen: set[bytes] = set()
         self.order: deque[tuple[int, bytes]] = deque()
 
@@ -178,7 +190,11 @@ class _Parser(MAVLink):  # type: ignore[misc]
         stamp = int.from_bytes(msgbuf[-12:-6], "little")
         stream = (msgbuf[-13], srcSystem, srcComponent)
         last = self.streams.get(stream)
-        if (last is not None and stamp <= last) or stamp < shared.timestamp - _WINDOW:
+        if (
+            (last is not None and stamp <= last)
+            or stamp < shared.timestamp - _WINDOW
+            or stamp < shared.floor
+        ):
             self.reject = _REJECT_REPLAY
             return False
         token = bytes(msgbuf[-_SIGNATURE_LEN:])

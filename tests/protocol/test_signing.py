@@ -18,6 +18,7 @@ KEY = bytes(range(32))
 OTHER_KEY = bytes(range(100, 132))
 GCS_PEER = Peer("udp", "127.0.0.1:50001")
 SPY_PEER = Peer("udp", "127.0.0.1:50002")
+ROBOT_PEER = Peer("udp", "127.0.0.1:14550")
 
 
 # -- key files -----------------------------------------------------------------------------
@@ -46,10 +47,25 @@ def test_write_key_refuses_to_overwrite(tmp_path: Path) -> None:
 def test_load_key_accepts_raw_bytes_and_hex(tmp_path: Path) -> None:
     raw = tmp_path / "raw.key"
     raw.write_bytes(KEY)
+    raw.chmod(0o600)
     assert load_key(raw) == KEY
     text = tmp_path / "hex.key"
     text.write_text("  " + KEY.hex().upper() + "\n")
+    text.chmod(0o400)
     assert load_key(text) == KEY
+
+
+@pytest.mark.parametrize("mode", [0o644, 0o640, 0o604, 0o620, 0o666])
+def test_a_key_others_can_reach_is_refused_as_ssh_does(tmp_path: Path, mode: int) -> None:
+    path = tmp_path / "robot.key"
+    write_key(path)
+    path.chmod(mode)
+    with pytest.raises(KeyFileError) as info:
+        load_key(path)
+    assert str(info.value) == (
+        f"signing key file {path}: permissions {mode:04o} are too open: a signing key"
+        f" must be accessible by its owner only (chmod 600 {path})"
+    )
 
 
 @pytest.mark.parametrize(
@@ -138,13 +154,48 @@ def test_replays_are_rejected_on_the_same_peer_and_from_another(link: Link) -> N
 
 
 def test_a_frame_older_than_a_minute_is_rejected(link: Link) -> None:
-    now = [1_800_000_000.0]
-    robot = Endpoint(link, 1, 1, KEY, wall_clock=lambda: now[0])
+    now = [1_800_000_000.0 - 120.0]
+    robot = Endpoint(link, 1, 1, KEY, wall_clock=lambda: now[0])  # started 2 minutes ago
+    now[0] += 120.0
+    robot.pack(heartbeat())  # it keeps its time as it sends
     old = Endpoint(link, 255, 190, KEY, wall_clock=lambda: now[0] - 61.0)
     recent = Endpoint(link, 254, 190, KEY, wall_clock=lambda: now[0] - 30.0)
     assert robot.feed(GCS_PEER, old.pack(command())) == []
     assert robot.stats()[GCS_PEER].replays == 1
     assert len(robot.feed(SPY_PEER, recent.pack(command()))) == 1
+
+
+def test_nothing_sent_before_a_restart_is_accepted_after_it(link: Link) -> None:
+    """The robot restarts: a frame captured from the ground station a second before, well
+    within MAVLink's minute, is refused; the ground station's next frame is accepted."""
+    now = [1_800_000_000.0]
+    gcs = Endpoint(link, 255, 190, KEY, wall_clock=lambda: now[0])
+    before = Endpoint(link, 1, 1, KEY, wall_clock=lambda: now[0])
+    captured = gcs.pack(command())
+    assert len(before.feed(GCS_PEER, captured)) == 1
+    now[0] += 1.0
+    after = Endpoint(link, 1, 1, KEY, wall_clock=lambda: now[0])  # the restarted robot
+    assert after.feed(GCS_PEER, captured) == []
+    assert after.feed(SPY_PEER, captured) == []  # nor from anywhere else
+    assert after.stats()[GCS_PEER].replays == after.stats()[SPY_PEER].replays == 1
+    now[0] += 0.01
+    assert len(after.feed(GCS_PEER, gcs.pack(command()))) == 1
+
+
+def test_a_restarted_sender_is_newer_than_before(link: Link) -> None:
+    """The ground station restarts (same system and component): its frames are newer than
+    the ones the robot last accepted from it, even after it had taken up the robot's
+    faster clock, once it has heard the robot again."""
+    now = [1_800_000_000.0]
+    robot = Endpoint(link, 1, 1, KEY, wall_clock=lambda: now[0] + 20.0)  # 20 s ahead
+    first = Endpoint(link, 255, 190, KEY, wall_clock=lambda: now[0])
+    first.feed(ROBOT_PEER, robot.pack(heartbeat()))  # takes up the robot's time
+    assert len(robot.feed(GCS_PEER, first.pack(command()))) == 1
+    now[0] += 1.0
+    second = Endpoint(link, 255, 190, KEY, wall_clock=lambda: now[0])  # restarted
+    assert robot.feed(GCS_PEER, second.pack(command())) == []  # 19 s behind its last frame
+    assert len(second.feed(ROBOT_PEER, robot.pack(heartbeat()))) == 1
+    assert len(robot.feed(GCS_PEER, second.pack(command()))) == 1
 
 
 def test_a_forged_future_timestamp_does_not_lock_out_the_real_sender(link: Link) -> None:
