@@ -11,6 +11,9 @@ pymavlink and MAVProxy:
 - ``DEVICE[,BAUD]`` is a serial device (``/dev/ttyUSB0,57600``, baud 57600 by default),
   reopened when it disappears and comes back.
 
+A listening URL without a host (``udpin::14550``) listens on loopback only; every
+interface is asked for by name (``udpin:0.0.0.0:14550``, ``tcpin:[::]:5760``).
+
 :func:`open_pty_pair` gives the master end of a pty as a link and the slave's path, for a
 simulated robot that a serial client can reach. :class:`SharedSerialLink` holds a serial
 device for one process and relays it to the others on loopback UDP.

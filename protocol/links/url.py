@@ -18,6 +18,8 @@ DEFAULT_BAUD: Final = 57600
 #: The simulated robot's default endpoint, and the ground station's way to reach it.
 ROBOT_DEFAULT_URL: Final = "udpin:127.0.0.1:14550"
 GCS_DEFAULT_URL: Final = "udpout:127.0.0.1:14550"
+#: Where a listening URL without a host listens.
+LOOPBACK: Final = "127.0.0.1"
 
 _FORMS: Final = (
     "expected udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT"
@@ -87,7 +89,9 @@ def parse_url(url: str) -> LinkSpec:
         if not host:
             if not spec.listens:
                 raise _bad(url, f"{kind} needs a host to reach")
-            spec = LinkSpec(kind, "0.0.0.0", port)
+            # Listening beyond this machine is asked for by name (0.0.0.0, [::]): a robot
+            # that anyone on the network can command should not be a default.
+            spec = LinkSpec(kind, LOOPBACK, port)
         if port == 0 and not spec.listens:
             raise _bad(url, f"{kind} needs a port from 1 to 65535")
         return spec

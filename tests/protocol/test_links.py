@@ -57,7 +57,8 @@ def port_of(link: Link) -> int:
     ("url", "spec"),
     [
         ("udpin:127.0.0.1:14550", LinkSpec("udpin", "127.0.0.1", 14550)),
-        ("udpin::14550", LinkSpec("udpin", "0.0.0.0", 14550)),
+        ("udpin::14550", LinkSpec("udpin", "127.0.0.1", 14550)),  # loopback unless told
+        ("tcpin::5760", LinkSpec("tcpin", "127.0.0.1", 5760)),
         ("udp:0.0.0.0:14550", LinkSpec("udpin", "0.0.0.0", 14550)),
         ("udpout:localhost:14550", LinkSpec("udpout", "localhost", 14550)),
         ("tcp:10.0.0.2:5760", LinkSpec("tcp", "10.0.0.2", 5760)),
