@@ -30,6 +30,7 @@ bench: $(STAMP)
 	$(PY) bench/protocol.py
 	$(PY) bench/sim.py
 	$(PY) bench/ingest.py
+	$(PY) bench/loss.py
 
 clean:
 	rm -rf $(VENV)

@@ -1,0 +1,263 @@
+"""The ground station's commands through a lossy link: `sim serve` behind `python -m
+protocol.netem` (20 % and 40 % loss each way, 50 ms of jitter, 5 % duplicates), each
+command a `groundstation` process, as a user on a bad radio link runs them.
+
+A passive observer on a clean link (it sends no heartbeat, so it cannot keep the robot's
+link-loss failsafe quiet) is the check: the robot's own telemetry and texts. Each turn
+is by 10 deg at 360 deg/s, relative to the reference: a turn run twice shows as 10 deg
+too many or as a yaw that is no multiple of 10. The netem seed is printed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+import zlib
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+from protocol import messages as m
+from protocol.endpoint import Endpoint
+from protocol.links import open_link
+from protocol.services import StatustextAssembler, float32
+from sim_robot.params import PARAM_SPECS
+
+Fixture = Callable[..., Any]
+DEG = math.pi / 180.0
+MOTOR_MODES = {m.BalanceMode.BALANCE, m.BalanceMode.DRIVE, m.BalanceMode.GOTO}
+
+
+@pytest.fixture
+def seed(request: pytest.FixtureRequest) -> int:
+    env = os.environ.get("PROTOCOL_SEED")
+    value = int(env) if env else zlib.crc32(request.node.nodeid.encode())
+    print(f"seed={value} (rerun with PROTOCOL_SEED={value})")
+    return value
+
+
+class Netem:
+    """A `python -m protocol.netem` process in front of a robot's udpin port."""
+
+    def __init__(self, robot_url: str, *args: str):
+        port = robot_url.rpartition(":")[2]
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "protocol.netem", "--to", f"127.0.0.1:{port}", *args],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        assert self.proc.stdout is not None
+        line = self.proc.stdout.readline()
+        found = re.search(r" at (udpout:\S+) through", line)
+        if not found:
+            self.stop()
+            raise AssertionError(f"netem did not start: {line}")
+        self.url = found.group(1)
+        self.summary = ""
+
+    def stop(self) -> str:
+        """Stop it; its closing counts."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+        try:
+            out, _ = self.proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            out, _ = self.proc.communicate(timeout=5)
+        self.summary = out
+        return out
+
+
+@pytest.fixture
+def netem() -> Iterator[Callable[..., Netem]]:
+    started: list[Netem] = []
+
+    def start(robot_url: str, *args: str) -> Netem:
+        n = Netem(robot_url, *args)
+        started.append(n)
+        return n
+
+    yield start
+    for n in started:
+        n.stop()
+
+
+class PassiveObserver:
+    """Watches the robot on a clean link without a heartbeat of its own: the worst
+    pitch while the motors are on, a fall, the robot's texts, its latest state."""
+
+    def __init__(self, url: str):
+        self.endpoint = Endpoint(open_link(url), 254, 1)
+        self.worst_pitch_deg = 0.0
+        self.fell = False
+        self.texts: list[str] = []
+        self.state: Any = None
+        self.params: dict[str, float] = {}
+        self._assembler = StatustextAssembler()
+        self._mode = m.BalanceMode.IDLE
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="observer", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        # Any frame makes a udpin robot send us its telemetry; a read is no heartbeat.
+        ask = m.ParamRequestRead(1, 1, b"FS_TILT", -1)
+        next_ask = 0.0
+        while not self._stop.is_set():
+            if time.monotonic() >= next_ask:
+                self.endpoint.send(ask)
+                next_ask = time.monotonic() + 0.5
+            for _peer, msg in self.endpoint.poll(0.05):
+                with self._lock:
+                    self._take(msg)
+
+    def _take(self, msg: Any) -> None:
+        if isinstance(msg, m.BalanceState):
+            self.state = msg
+            self._mode = m.BalanceMode(msg.mode)
+            self.fell |= self._mode == m.BalanceMode.FALLEN
+        elif isinstance(msg, m.BalanceTruth) and self._mode in MOTOR_MODES:
+            self.worst_pitch_deg = max(self.worst_pitch_deg, abs(msg.theta) / DEG)
+        elif isinstance(msg, m.ParamValue):
+            self.params[msg.param_id] = msg.param_value
+        elif isinstance(msg, m.Statustext):
+            text = self._assembler.feed(msg)
+            if text is not None:
+                self.texts.append(text)
+
+    def latest(self) -> Any:
+        with self._lock:
+            return self.state
+
+    def turns_done(self) -> list[str]:
+        with self._lock:
+            return [t for t in self.texts if t.startswith("turn: done")]
+
+    def param(self, name: str) -> float | None:
+        """The last value of ``name`` the robot broadcast (every accepted set is)."""
+        with self._lock:
+            return self.params.get(name)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(5)
+        assert not self._thread.is_alive()
+        self.endpoint.link.close()
+
+
+@pytest.fixture
+def passive() -> Iterator[Callable[[str], PassiveObserver]]:
+    made: list[PassiveObserver] = []
+
+    def make(url: str) -> PassiveObserver:
+        o = PassiveObserver(url)
+        made.append(o)
+        return o
+
+    yield make
+    for o in made:
+        o.stop()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", [20, 40])
+def test_commands_params_and_status_through_a_lossy_link(
+    robot: Fixture,
+    gs: Fixture,
+    spawn: Fixture,
+    netem: Callable[..., Netem],
+    passive: Fixture,
+    seed: int,
+    loss: int,
+) -> None:
+    r = robot()
+    watch = passive(r.url)
+    impairments = ("--loss", str(loss), "--jitter", "50", "--duplicate", "5")
+    link = netem(r.url, *impairments, "--seed", str(seed))
+    url = link.url
+
+    # The whole parameter list.
+    ran = gs(url, "param", "list", "--json")
+    listed = json.loads(ran.ok())
+    assert sorted(row["name"] for row in listed) == sorted(s.name for s in PARAM_SPECS)
+    print(f"loss {loss} %: param list in {ran.seconds:.1f} s (process start included)")
+
+    # Status watches from another terminal while the commands run.
+    status = spawn(url, "status", "--json", "--watch", "--interval", "1")
+    status_from = time.monotonic()
+
+    # Commands: each acknowledged, each run exactly once.
+    gs(url, "balance", "--wait").ok()
+    for k in range(10):
+        ran = gs(url, "turn", "left", "--angle", "10", "--rate", "360")
+        assert ran.ok().strip() == "turn: accepted", k
+    end = time.monotonic() + 10
+    while len(watch.turns_done()) < 10 and time.monotonic() < end:
+        time.sleep(0.05)
+    time.sleep(0.5)  # a turn run twice would show by now
+    assert watch.turns_done() == [f"turn: done, yaw {10 * (k + 1)} deg" for k in range(10)]
+    assert watch.latest().yaw_ref == pytest.approx(100 * DEG, abs=1e-3)
+
+    # Sets: each verified; a refused one says why and changes nothing.
+    values = [0.2 + 0.01 * k for k in range(8)]
+    for value in values:
+        out = gs(url, "param", "set", "DRV_SPEED", f"{value:g}").ok()
+        assert out.startswith(f"DRV_SPEED {value:g} "), out
+    refused = gs(url, "param", "set", "DRV_SPEED", "9")
+    assert refused.code == 1 and "outside the range" in refused.one_error()
+    assert watch.param("DRV_SPEED") == float32(values[-1])
+    assert float(gs(url, "param", "get", "DRV_SPEED").ok().split()[1]) == pytest.approx(
+        float32(values[-1]), rel=1e-6
+    )
+
+    # Status reports the loss the link has: over 20 s (about 5,600 frames), 3 points are
+    # more than 3.5 standard deviations of the loss actually drawn at 40 %.
+    time.sleep(max(0.0, status_from + 22.0 - time.monotonic()))
+    assert status.finish() == 0
+    last = json.loads(status.text().splitlines()[-1])["link"]
+    seen = last["frames"] + last["lost"]
+    print(f"loss {loss} %: status reports {last['loss_percent']:.1f} % of {seen} frames")
+    assert seen > 3000
+    assert abs(last["loss_percent"] - loss) <= 3
+
+    assert not watch.fell
+    assert watch.worst_pitch_deg < 3.0
+    print(f"loss {loss} %: worst pitch {watch.worst_pitch_deg:.2f} deg")
+    summary = link.stop()
+    print(summary)
+    # Towards the clients: tens of thousands of datagrams, dropped at the rate asked.
+    down = re.search(
+        r"down \(to the clients\): (\d+) received, \d+ dropped \(([0-9.]+) %\)", summary
+    )
+    assert down and int(down.group(1)) > 20_000 and abs(float(down.group(2)) - loss) < 1.5
+
+
+def test_a_command_is_a_sign_of_life_for_the_link_loss_failsafe(
+    robot: Fixture, gs: Fixture
+) -> None:
+    """A ground station whose heartbeats were lost for longer than FS_GCS_TIMEOUT, and
+    whose command gets through, is there: the command runs (ArduPilot counts its ground
+    station's traffic the same way)."""
+    r = robot("--set", "FS_GCS_TIMEOUT=1.5")
+    gs(r.url, "balance", "--wait").ok()  # its heartbeats armed the failsafe; now silence
+    time.sleep(2.5)
+    sender = Endpoint(open_link(r.url), 255, 190)  # sends no heartbeat, only the command
+    try:
+        sender.send(m.CommandLong(1, 1, m.Cmd.TURN, 0, 10, 360, 0, 0, 0, 0, 0))
+        end = time.monotonic() + 10
+        acks: list[Any] = []
+        while not acks and time.monotonic() < end:
+            acks = [x for _, x in sender.poll(0.1) if isinstance(x, m.CommandAck)]
+    finally:
+        sender.link.close()
+    assert acks and acks[0].result == m.Result.ACCEPTED
