@@ -29,6 +29,7 @@ import contextlib
 import json
 import math
 import struct
+import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -152,7 +153,9 @@ class LogWriter:
         else:
             self._file = None
             stream = out
-        self._writer = Writer(stream, compression=CompressionType.ZSTD)
+        # The data section's CRC lets a reader tell damage outside the chunks (metadata,
+        # channel declarations), which have no CRC of their own.
+        self._writer = Writer(stream, compression=CompressionType.ZSTD, enable_data_crcs=True)
         self._writer.start(profile="", library=LIBRARY)
         info = {"source": source, "dialect": DIALECT_NAME, "clock": clock}
         info.update(metadata or {})
@@ -394,13 +397,22 @@ def read_log(path: str | Path) -> tuple[LogContents, list[LogRecord]]:
     reported with ``truncated=True``. Damage is skipped and reported (``corrupt``,
     ``problems``): a chunk that does not decompress or fails its CRC is lost alone and
     reading resumes at the next one (the channels it declared come back from the summary
-    of a finished file); a message whose JSON cannot be read is counted and skipped.
-    Damage to the records between chunks (their lengths) loses the rest of the file.
-    Raises LogError for a file that is not MCAP or where no message could be read.
+    of a finished file, if the summary's CRC holds); a message whose JSON cannot be read
+    is counted and skipped. Damage to the records between chunks (their lengths) loses the
+    rest of the file. In a finished file written with a data-section CRC (this module's
+    writer writes one), damage outside the chunks (metadata, channel declarations) is
+    reported too; an unfinished file has no such CRC, so damage to its metadata cannot be
+    told. Raises LogError for a file that is not MCAP or where no message could be read.
     """
     contents = LogContents(truncated=True)
     records: list[LogRecord] = []
     topics: dict[int, str] = {}
+    # Channels declared in the summary of a finished file: used only for messages whose
+    # declaration was in a lost chunk, and only if the summary's CRC holds.
+    summary_topics: dict[int, str] = {}
+    footer: Footer | None = None
+    data_end: DataEnd | None = None
+    in_summary = False
     # Messages on a channel not declared (yet): its declaration was in a lost chunk.
     orphans: list[McapMessage] = []
     started = False
@@ -413,18 +425,28 @@ def read_log(path: str | Path) -> tuple[LogContents, list[LogRecord]]:
             else:
                 _take_message(contents, records, topic, record)
         elif isinstance(record, Channel):
-            topics[record.id] = record.topic
+            (summary_topics if in_summary else topics)[record.id] = record.topic
         elif isinstance(record, Metadata):
-            _take_metadata(contents, record.name, record.metadata)
+            if not in_summary:
+                _take_metadata(contents, record.name, record.metadata)
         elif isinstance(record, DataEnd | Footer):
             contents.truncated = False
 
     with _open(path) as stream:
         finished = _ends_with_magic(stream)
-        reader = StreamReader(stream, skip_magic=False, emit_chunks=True)
+        size = stream.seek(0, 2)
+        stream.seek(0)
+        # No record is longer than the file: a damaged length is damage, not a request to
+        # allocate gigabytes.
+        reader = StreamReader(stream, skip_magic=False, emit_chunks=True, record_size_limit=size)
         try:
             for record in reader.records:
                 started = True
+                if isinstance(record, DataEnd):
+                    in_summary = True
+                    data_end = record
+                if isinstance(record, Footer):
+                    footer = record
                 if not isinstance(record, Chunk):
                     take(record)
                     continue
@@ -442,7 +464,15 @@ def read_log(path: str | Path) -> tuple[LogContents, list[LogRecord]]:
             if not started:
                 raise LogError(f"{path}: not an MCAP file") from None
             contents._problem("the closing magic is damaged")
-        except (McapError, EOFError, ValueError, OSError, struct.error) as exc:
+        except (
+            McapError,
+            EOFError,
+            ValueError,
+            OSError,
+            struct.error,
+            OverflowError,
+            MemoryError,
+        ) as exc:
             if not records and not contents.info:
                 raise LogError(f"{path}: not a readable MCAP file ({_why(exc)})") from None
             if finished:
@@ -452,6 +482,23 @@ def read_log(path: str | Path) -> tuple[LogContents, list[LogRecord]]:
             else:
                 # A killed writer leaves a partial record at the end: keep what came before.
                 contents.truncated = True
+    if (
+        footer is not None
+        and data_end is not None
+        and not contents.corrupt
+        and not _data_intact(path, footer, data_end, size)
+    ):
+        # Every chunk passed its own CRC: something between them was changed.
+        contents._problem(
+            "the data section fails its CRC: damage outside the chunks (metadata or"
+            " channel declarations may be wrong)"
+        )
+    if summary_topics and footer is not None:
+        if _summary_intact(path, footer, size):
+            for channel_id, declared in summary_topics.items():
+                topics.setdefault(channel_id, declared)
+        else:
+            contents._problem("the summary fails its CRC: its channel declarations were not used")
     lost = 0
     for record in orphans:
         topic = topics.get(record.channel_id)
@@ -470,6 +517,55 @@ def read_log(path: str | Path) -> tuple[LogContents, list[LogRecord]]:
 
 
 _MAGIC: Final = b"\x89MCAP0\r\n"
+_FOOTER_OPCODE: Final = 0x02
+_FOOTER_LENGTH: Final = 8 + 8 + 4  # summary start, summary offset start, summary CRC
+
+
+_DATA_END_SIZE: Final = 1 + 8 + 4  # opcode, length, data section CRC
+
+
+def _crc_of(path: str | Path, start: int, end: int, crc: int = 0) -> int:
+    with _open(path) as stream:
+        stream.seek(start)
+        left = end - start
+        while left > 0:
+            block = stream.read(min(left, 1 << 20))
+            if not block:
+                break
+            crc = zlib.crc32(block, crc)
+            left -= len(block)
+    return crc
+
+
+def _data_intact(path: str | Path, footer: Footer, data_end: DataEnd, size: int) -> bool:
+    """Whether the data section (magic to DataEnd) matches its CRC (or it has none)."""
+    if data_end.data_section_crc == 0:
+        return True
+    footer_at = size - len(_MAGIC) - (1 + 8 + _FOOTER_LENGTH)
+    # The summary, if any, follows the DataEnd record directly.
+    end = (footer.summary_start or footer_at) - _DATA_END_SIZE
+    return 0 < end <= footer_at and bool(_crc_of(path, 0, end) == data_end.data_section_crc)
+
+
+def _summary_intact(path: str | Path, footer: Footer, size: int) -> bool:
+    """Whether the summary section and the footer match the footer's CRC (or it has none)."""
+    if footer.summary_crc == 0:
+        return True
+    footer_at = size - len(_MAGIC) - (1 + 8 + _FOOTER_LENGTH)
+    if not 0 < footer.summary_start <= footer_at:
+        return False
+    crc = _crc_of(path, footer.summary_start, footer_at)
+    crc = zlib.crc32(
+        struct.pack(
+            "<BQQQ",
+            _FOOTER_OPCODE,
+            _FOOTER_LENGTH,
+            footer.summary_start,
+            footer.summary_offset_start,
+        ),
+        crc,
+    )
+    return bool(crc == footer.summary_crc)
 
 
 def _ends_with_magic(stream: IO[bytes]) -> bool:
