@@ -43,6 +43,7 @@ catches up on the first frame it hears from us, as pymavlink's senders do.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import hmac
 import threading
@@ -114,6 +115,14 @@ class PeerStats:
         """Share of frames lost, from sequence gaps, in percent (0 before any frame)."""
         seen = self.frames_ok + self.seq_lost
         return 100.0 * self.seq_lost / seen if seen else 0.0
+
+    def describe(self) -> str:
+        """Every count as ``name value``, comma separated, for a log line."""
+        return ", ".join(
+            f"{f.name} {getattr(self, f.name)}"
+            for f in dataclasses.fields(self)
+            if f.name != "last_rx"
+        )
 
 
 def allow_heartbeats_from_others(own_system_id: int) -> AcceptUnsigned:

@@ -253,6 +253,20 @@ class NetemProxy:
         with self._lock:
             return len(self._clients)
 
+    def send_to_clients(self, data: bytes) -> int:
+        """Send ``data`` to every client now, as if from the service, past the
+        impairments (a test's way to put garbage into a client). Returns how many."""
+        with self._lock:
+            addrs = [c.addr for c in self._clients.values()]
+        sent = 0
+        for addr in addrs:
+            try:
+                self.front.sendto(data, addr)
+                sent += 1
+            except OSError:
+                pass  # a full buffer: UDP loses it
+        return sent
+
     # -- the thread --------------------------------------------------------------------------
 
     def _run(self) -> None:

@@ -618,6 +618,9 @@ def serve_forever(config: ServeConfig, announce: Callable[[str], None] = lambda 
         try:
             announce(f"robot serving on {where}" + (" (signed)" if key else ""))
             run_loop(server, duration=config.duration, stop=stop)
+            # What each peer sent, and what of it was garbage or refused.
+            for peer, stats in endpoint.stats().items():
+                announce(f"link {peer}: {stats.describe()}")
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
