@@ -49,6 +49,9 @@ COMMANDS = 30
 SETS = 30
 SEED = 20_261_210
 
+DEG = math.pi / 180.0
+MOTOR_MODES = frozenset({m.BalanceMode.BALANCE, m.BalanceMode.DRIVE, m.BalanceMode.GOTO})
+
 #: MAVProxy 1.8.75 on such a proxy (60 parameters; 30 sets), from the project's notes.
 MAVPROXY = {
     0.2: {"list": "about 5 s", "list_s": 5.0, "acked": "60-70 %", "false": "1-6 of 30"},
@@ -69,17 +72,21 @@ def _sim_serve() -> Any:
 
 
 class Watcher:
-    """The robot seen on a clean link that sends no heartbeat: its texts and the values
-    of every PARAM_VALUE it broadcast."""
+    """The robot seen on a clean link that sends no heartbeat (so it cannot keep the
+    link-loss failsafe quiet): its latest state, the worst plant pitch while its motors
+    are on, whether it fell, its texts, and every PARAM_VALUE it broadcast."""
 
     def __init__(self, url: str):
         self.endpoint = Endpoint(open_link(url), 254, 1)
+        self.state: Any = None
+        self.worst_pitch_deg = 0.0
+        self.fell = False
         self.texts: list[str] = []
         self.values: dict[str, list[float]] = {}
         self._assembler = StatustextAssembler()
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread = threading.Thread(target=self._run, name="watcher", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
@@ -91,16 +98,35 @@ class Watcher:
                 next_ask = time.monotonic() + 0.5
             for _peer, msg in self.endpoint.poll(0.05):
                 with self._lock:
-                    if isinstance(msg, m.Statustext):
-                        text = self._assembler.feed(msg)
-                        if text is not None:
-                            self.texts.append(text)
-                    elif isinstance(msg, m.ParamValue):
-                        self.values.setdefault(msg.param_id, []).append(msg.param_value)
+                    self._take(msg)
 
-    def turns(self) -> int:
+    def _take(self, msg: Any) -> None:
+        if isinstance(msg, m.BalanceState):
+            self.state = msg
+            self.fell |= msg.mode == m.BalanceMode.FALLEN
+        elif isinstance(msg, m.BalanceTruth):
+            if self.state is not None and self.state.mode in MOTOR_MODES:
+                self.worst_pitch_deg = max(self.worst_pitch_deg, abs(msg.theta) / DEG)
+        elif isinstance(msg, m.Statustext):
+            text = self._assembler.feed(msg)
+            if text is not None:
+                self.texts.append(text)
+        elif isinstance(msg, m.ParamValue):
+            self.values.setdefault(msg.param_id, []).append(msg.param_value)
+
+    def latest(self) -> Any:
         with self._lock:
-            return sum(1 for t in self.texts if t.startswith("turn: done"))
+            return self.state
+
+    def turns_done(self) -> list[str]:
+        with self._lock:
+            return [t for t in self.texts if t.startswith("turn: done")]
+
+    def param(self, name: str) -> float | None:
+        """The last value of ``name`` the robot broadcast (every accepted set is)."""
+        with self._lock:
+            seen = self.values.get(name)
+            return seen[-1] if seen else None
 
     def took(self, name: str, value: float) -> bool:
         with self._lock:
@@ -109,6 +135,8 @@ class Watcher:
     def stop(self) -> None:
         self._stop.set()
         self._thread.join(5)
+        if self._thread.is_alive():
+            raise RuntimeError("the watcher's thread did not stop")
         self.endpoint.link.close()
 
 
@@ -162,7 +190,7 @@ def measure(loss: float, old: bool, seed: int) -> Figures:
                     resends += outcome.attempts - 1
                 except CommandError:
                     pass
-                wait_until(lambda k=k: watcher.turns() >= k + 1, 0.5)
+                wait_until(lambda k=k: len(watcher.turns_done()) >= k + 1, 0.5)
             time.sleep(1.0)  # a late second run of a turn would show by now
             sets_failed = false_failures = 0
             for _ in range(SETS):
@@ -173,7 +201,9 @@ def measure(loss: float, old: bool, seed: int) -> Figures:
                     sets_failed += 1
                     if wait_until(lambda v=value: watcher.took("DRV_SPEED", v), 1.0):
                         false_failures += 1
-        return Figures(times, failed, acked, watcher.turns(), resends, sets_failed, false_failures)
+        return Figures(
+            times, failed, acked, len(watcher.turns_done()), resends, sets_failed, false_failures
+        )
     finally:
         proxy.stop()
         watcher.stop()

@@ -1,10 +1,13 @@
-"""Keep every test, and every process a test starts, out of the real home directory."""
+"""Keep every test, and every process a test starts, out of the real home directory; and
+the seeded randomness every test shares (``seed``, ``rng``)."""
 
 from __future__ import annotations
 
 import os
+import random
 import shutil
 import tempfile
+import zlib
 from pathlib import Path
 
 import pytest
@@ -40,3 +43,17 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 
 
 _home_key = pytest.StashKey[Path]()
+
+
+@pytest.fixture
+def seed(request: pytest.FixtureRequest) -> int:
+    """A per-test seed (PROTOCOL_SEED overrides it), printed so a failure shows it."""
+    env = os.environ.get("PROTOCOL_SEED")
+    value = int(env) if env else zlib.crc32(request.node.nodeid.encode())
+    print(f"seed={value} (rerun with PROTOCOL_SEED={value})")
+    return value
+
+
+@pytest.fixture
+def rng(seed: int) -> random.Random:
+    return random.Random(seed)

@@ -12,9 +12,7 @@ every byte. The seed is printed; ``PROTOCOL_SEED`` sets it.
 from __future__ import annotations
 
 import importlib.util
-import os
 import sys
-import zlib
 from pathlib import Path
 from typing import Any
 
@@ -33,14 +31,6 @@ def _load() -> Any:
 
 
 fuzz = _load()
-
-
-@pytest.fixture
-def seed(request: pytest.FixtureRequest) -> int:
-    env = os.environ.get("PROTOCOL_SEED")
-    value = int(env) if env else zlib.crc32(request.node.nodeid.encode())
-    print(f"seed={value} (rerun with PROTOCOL_SEED={value})")
-    return value
 
 
 def garbage_was_counted(run: Any) -> None:

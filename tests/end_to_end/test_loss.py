@@ -2,25 +2,25 @@
 protocol.netem` (20 % and 40 % loss each way, 50 ms of jitter, 5 % duplicates), each
 command a `groundstation` process, as a user on a bad radio link runs them.
 
-A passive observer on a clean link (it sends no heartbeat, so it cannot keep the robot's
-link-loss failsafe quiet) is the check: the robot's own telemetry and texts. Each turn
-is by 10 deg at 360 deg/s, relative to the reference: a turn run twice shows as 10 deg
-too many or as a yaw that is no multiple of 10. The netem seed is printed.
+A passive observer on a clean link (bench/loss.py's Watcher: it sends no heartbeat, so
+it cannot keep the robot's link-loss failsafe quiet) is the check: the robot's own
+telemetry and texts. Each turn is by 10 deg at 360 deg/s, relative to the reference: a
+turn run twice shows as 10 deg too many or as a yaw that is no multiple of 10. The netem
+seed is printed.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import math
-import os
 import re
 import signal
 import subprocess
 import sys
-import threading
 import time
-import zlib
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -28,20 +28,11 @@ import pytest
 from protocol import messages as m
 from protocol.endpoint import Endpoint
 from protocol.links import open_link
-from protocol.services import StatustextAssembler, float32
+from protocol.services import float32
 from sim_robot.params import PARAM_SPECS
 
 Fixture = Callable[..., Any]
 DEG = math.pi / 180.0
-MOTOR_MODES = {m.BalanceMode.BALANCE, m.BalanceMode.DRIVE, m.BalanceMode.GOTO}
-
-
-@pytest.fixture
-def seed(request: pytest.FixtureRequest) -> int:
-    env = os.environ.get("PROTOCOL_SEED")
-    value = int(env) if env else zlib.crc32(request.node.nodeid.encode())
-    print(f"seed={value} (rerun with PROTOCOL_SEED={value})")
-    return value
 
 
 class Netem:
@@ -91,76 +82,26 @@ def netem() -> Iterator[Callable[..., Netem]]:
         n.stop()
 
 
-class PassiveObserver:
-    """Watches the robot on a clean link without a heartbeat of its own: the worst
-    pitch while the motors are on, a fall, the robot's texts, its latest state."""
+def _bench_loss() -> Any:
+    """bench/loss.py, for its Watcher: the robot seen on a clean, heartbeat-free link."""
+    path = Path(__file__).resolve().parents[2] / "bench" / "loss.py"
+    spec = importlib.util.spec_from_file_location("bench_loss", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["bench_loss"] = module  # its dataclasses look their module up
+    spec.loader.exec_module(module)
+    return module
 
-    def __init__(self, url: str):
-        self.endpoint = Endpoint(open_link(url), 254, 1)
-        self.worst_pitch_deg = 0.0
-        self.fell = False
-        self.texts: list[str] = []
-        self.state: Any = None
-        self.params: dict[str, float] = {}
-        self._assembler = StatustextAssembler()
-        self._mode = m.BalanceMode.IDLE
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="observer", daemon=True)
-        self._thread.start()
 
-    def _run(self) -> None:
-        # Any frame makes a udpin robot send us its telemetry; a read is no heartbeat.
-        ask = m.ParamRequestRead(1, 1, b"FS_TILT", -1)
-        next_ask = 0.0
-        while not self._stop.is_set():
-            if time.monotonic() >= next_ask:
-                self.endpoint.send(ask)
-                next_ask = time.monotonic() + 0.5
-            for _peer, msg in self.endpoint.poll(0.05):
-                with self._lock:
-                    self._take(msg)
-
-    def _take(self, msg: Any) -> None:
-        if isinstance(msg, m.BalanceState):
-            self.state = msg
-            self._mode = m.BalanceMode(msg.mode)
-            self.fell |= self._mode == m.BalanceMode.FALLEN
-        elif isinstance(msg, m.BalanceTruth) and self._mode in MOTOR_MODES:
-            self.worst_pitch_deg = max(self.worst_pitch_deg, abs(msg.theta) / DEG)
-        elif isinstance(msg, m.ParamValue):
-            self.params[msg.param_id] = msg.param_value
-        elif isinstance(msg, m.Statustext):
-            text = self._assembler.feed(msg)
-            if text is not None:
-                self.texts.append(text)
-
-    def latest(self) -> Any:
-        with self._lock:
-            return self.state
-
-    def turns_done(self) -> list[str]:
-        with self._lock:
-            return [t for t in self.texts if t.startswith("turn: done")]
-
-    def param(self, name: str) -> float | None:
-        """The last value of ``name`` the robot broadcast (every accepted set is)."""
-        with self._lock:
-            return self.params.get(name)
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(5)
-        assert not self._thread.is_alive()
-        self.endpoint.link.close()
+Watcher = _bench_loss().Watcher
 
 
 @pytest.fixture
-def passive() -> Iterator[Callable[[str], PassiveObserver]]:
-    made: list[PassiveObserver] = []
+def passive() -> Iterator[Callable[[str], Any]]:
+    made: list[Any] = []
 
-    def make(url: str) -> PassiveObserver:
-        o = PassiveObserver(url)
+    def make(url: str) -> Any:
+        o = Watcher(url)
         made.append(o)
         return o
 

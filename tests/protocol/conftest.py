@@ -1,4 +1,5 @@
-"""Fixtures of the protocol tests: seeds, a robot-side stub and a lossy UDP proxy.
+"""Fixtures of the protocol tests: a robot-side stub and a lossy UDP proxy (the seeds are
+tests/conftest.py's).
 
 Everything here runs on loopback, and every thread and socket it starts is stopped by its
 own handle when the fixture ends.
@@ -6,11 +7,9 @@ own handle when the fixture ends.
 
 from __future__ import annotations
 
-import os
 import random
 import threading
 import time
-import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
@@ -35,20 +34,6 @@ from protocol.services import (
     ParamServer,
     StatustextIds,
 )
-
-
-@pytest.fixture
-def seed(request: pytest.FixtureRequest) -> int:
-    """A per-test seed (PROTOCOL_SEED overrides it), printed so a failure shows it."""
-    env = os.environ.get("PROTOCOL_SEED")
-    value = int(env) if env else zlib.crc32(request.node.nodeid.encode())
-    print(f"seed={value} (rerun with PROTOCOL_SEED={value})")
-    return value
-
-
-@pytest.fixture
-def rng(seed: int) -> random.Random:
-    return random.Random(seed)
 
 
 def demo_specs(count: int = 40) -> list[ParamSpec]:
