@@ -51,7 +51,9 @@ def build_frames(signed: bool, rng: random.Random) -> list[bytes]:
     if signed:
         mav.signing.secret_key = KEY
         mav.signing.sign_outgoing = True
-        mav.signing.timestamp = int((time.time() - EPOCH_2015) * 100_000)
+        # Stamped an hour ahead: each run's Endpoint, made later, refuses frames stamped
+        # before it started (what was sent before a restart).
+        mav.signing.timestamp = int((time.time() + 3600 - EPOCH_2015) * 100_000)
     frames = []
     for k in range(FRAMES):
         u = rng.uniform
