@@ -5,7 +5,8 @@ Each operation ends after its ``tries`` (per index, for a list) or at its ``dead
 from the start), whichever comes first; either may be left open (None). A deadline is
 what a user means ("list the parameters within 30 s"), and on a lossy link a retry count
 is what fails: at 40 % loss each way ten requests of one index all fail one time in
-90, which a 61-parameter list meets every other time.
+90, and a 61-parameter list, which misses some 25 indices on its first pass, then fails
+about one time in four.
 """
 
 from __future__ import annotations
