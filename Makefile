@@ -31,6 +31,7 @@ bench: $(STAMP)
 	$(PY) bench/sim.py
 	$(PY) bench/ingest.py
 	$(PY) bench/loss.py
+	$(PY) bench/fuzz.py
 
 clean:
 	rm -rf $(VENV)
