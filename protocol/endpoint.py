@@ -54,7 +54,7 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 from protocol.links import Link, Peer
-from protocol.messages import MAVLink, Message, UnknownMessage
+from protocol.messages import MAVLink, Message, UnknownMessage, dialect
 
 Clock = Callable[[], float]
 AcceptUnsigned = Callable[[Message], bool]
@@ -74,6 +74,9 @@ _MAX_REMEMBERED: Final = 200_000
 #: Peers gone from the link and silent this long (s) lose their state and counters.
 _FORGET_AFTER: Final = 60.0
 _PRUNE_EVERY: Final = 10.0
+
+mavlink_map: Final = dialect.mavlink_map
+x25crc: Final = dialect.x25crc
 
 _REJECT_BAD: Final = "bad signature"
 _REJECT_REPLAY: Final = "replayed"
@@ -256,6 +259,35 @@ class _PeerState:
         self.stats = PeerStats()
 
 
+def _frame_within(buf: bytearray, lo: int, hi: int, n: int) -> int | None:
+    """Where, in ``lo`` .. ``hi``, a complete frame with a valid checksum starts (its
+    signature unchecked: it may still be decoded once, by the caller), or None."""
+    j = _next_marker(buf, lo)
+    while j < hi:
+        if buf[j] == _V2:
+            if n - j >= 12 and not buf[j + 2] & 0xFE:
+                end = j + 10 + buf[j + 1]  # where its checksum is
+                msg_id = buf[j + 7] | buf[j + 8] << 8 | buf[j + 9] << 16
+                sig = _SIGNATURE_LEN if buf[j + 2] & _SIGNED else 0
+                if end + 2 + sig <= n and _checksum_ok(buf, j, end, msg_id):
+                    return j
+        elif n - j >= 8:
+            end = j + 6 + buf[j + 1]
+            if end + 2 <= n and _checksum_ok(buf, j, end, buf[j + 5]):
+                return j
+        j = _next_marker(buf, j + 1)
+    return None
+
+
+def _checksum_ok(buf: bytearray, start: int, end: int, msg_id: int) -> bool:
+    cls = mavlink_map.get(msg_id)
+    if cls is None:
+        return False
+    crc = x25crc(buf[start + 1 : end])
+    crc.accumulate(bytes([cls.crc_extra]))
+    return bool(crc.crc == (buf[end] | buf[end + 1] << 8))
+
+
 def _next_marker(buf: bytearray, start: int) -> int:
     """Index of the next 0xFD or 0xFE at or after ``start``, or len(buf)."""
     a = buf.find(_V2, start)
@@ -405,6 +437,16 @@ class Endpoint:
             # The checksum (before the signature, if any) tells a frame received twice.
             end = i + total - (_SIGNATURE_LEN if flags & _SIGNED else 0)
             mark = 1 + (buf[end - 2] | buf[end - 1] << 8)
+            if check and not msg._signed and flags & _SIGNED and st.parser.reject == _REJECT_BAD:
+                # A frame cut short in its signature takes the start of the next frame for
+                # the rest of it, and fails: let that frame have its bytes back.
+                nxt = _frame_within(buf, i + total - _SIGNATURE_LEN, i + total, n)
+                if nxt is not None:
+                    if i >= shadow:
+                        bad += 1
+                    i = nxt
+                    shadow = 0
+                    continue
             i += total
             shadow = 0
             if check and not msg._signed and not self._allowed(st, msg, flags):

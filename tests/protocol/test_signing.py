@@ -223,6 +223,18 @@ def test_pymavlink_alone_is_locked_out_by_a_forged_future_timestamp() -> None:
     assert not isinstance(after, Heartbeat)  # the genuine frame is now refused
 
 
+def test_a_frame_cut_in_its_signature_does_not_take_the_next_one(link: Link) -> None:
+    """Cut 5 bytes into its signature, a frame's checksum still holds, and the next
+    frame's first bytes would make up the rest of it: the next frame is kept whole."""
+    robot = Endpoint(link, 1, 1, KEY)
+    gcs = sender(link, KEY)
+    cut, good = gcs.pack(command())[:-8], gcs.pack(command())
+    got = robot.feed(GCS_PEER, cut + good)
+    assert [bytes(m.get_msgbuf()) for m in got] == [good]
+    stats = robot.stats()[GCS_PEER]
+    assert (stats.bad_crc, stats.bad_signatures) == (1, 0)  # counted as damage, not forgery
+
+
 def test_heartbeats_of_other_systems_pass_the_callback(link: Link) -> None:
     robot = Endpoint(link, 1, 1, KEY, accept_unsigned=allow_heartbeats_from_others(1))
     plain_gcs = sender(link, None, system_id=255)
