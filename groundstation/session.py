@@ -296,19 +296,22 @@ class Session:
         self,
         command: int,
         *params: float,
+        tries: int | None = None,
         timeout: float = ACK_TIMEOUT_S,
         deadline: float = ACK_DEADLINE_S,
     ) -> CommandOutcome:
-        """Send a command and wait for its ACK (resent every ``timeout`` s for up to
-        ``deadline`` s). Raises Refused with the robot's reason, NoAnswer if no ACK came."""
+        """Send a command and wait for its ACK, resent every ``timeout`` s for up to
+        ``deadline`` s (or ``tries`` sends, if given and sooner). Raises Refused with the
+        robot's reason, NoAnswer if no ACK came."""
         try:
-            outcome = self.connection.command(command, *params, timeout=timeout, deadline=deadline)
+            outcome = self.connection.command(
+                command, *params, tries=tries, timeout=timeout, deadline=deadline
+            )
         except CommandError:
             name = _command_name(command)
+            limit = f"after {tries} tries" if tries is not None else f"within {deadline:g} s"
             raise NoAnswer(
-                self.why_silent(
-                    f"{name}: no COMMAND_ACK within {deadline:g} s, resent every {timeout:g} s"
-                )
+                self.why_silent(f"{name}: no COMMAND_ACK {limit} (one every {timeout:g} s)")
             ) from None
         except LinkError as exc:
             raise NoAnswer(f"{self.requested_url}: {exc}") from None
