@@ -41,6 +41,8 @@ bench: $(STAMP)
 	$(PY) bench/analysis.py
 	$(PY) bench/rerun.py
 	$(PY) bench/dashboard.py
+	$(PY) bench/loss.py
+	$(PY) bench/fuzz.py
 
 # Opt-in, outside `make test`: the Rerun viewer on a recorded session, rendered headless
 # with Debian's Vulkan software driver (lavapipe), screenshot to docs/rerun.png.

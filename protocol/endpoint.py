@@ -14,6 +14,12 @@ be checked), gives up only its first byte and the scan resumes inside it; an unf
 candidate at the end of the data is abandoned as soon as a complete, valid frame starts
 after it. Bad data is counted once per corrupt region, never raised.
 
+Loss is counted from the sequence numbers of each (system, component) stream, in a way
+that survives a network that reorders and duplicates: a frame that comes late fills the
+gap it had left (it is counted ``late``, not lost), and a frame received again within
+:data:`DUPLICATE_WINDOW` s (same sequence number, same checksum) is dropped and counted
+as a duplicate, so that no command runs twice because a radio sent it twice.
+
 Signing (with a key): outgoing frames are signed; incoming frames are accepted only if
 signed with the key, except those ``accept_unsigned`` allows. The check is stricter than
 pymavlink's own, which updates a stream's timestamp before it verifies the signature
@@ -23,11 +29,21 @@ address as a "new stream"). Here the signature is verified first; a timestamp mu
 the last one of its (link id, system, component) stream from that peer and lie within a
 minute of the newest time known; and a frame already accepted from any peer within that
 minute is refused as a replay.
+
+Restarts open no replay window, and nothing is written to disk for it: a timestamp must
+also be later than the moment the endpoint started (MAVLink timestamps are wall-clock
+time), so nothing captured before a restart is accepted after it; and the endpoint
+stamps its own frames with at least the wall clock and the newest timestamp it has
+accepted, so that after its own restart its frames are again newer than before. This
+asks of the two sides' clocks what MAVLink's one-minute window already does (to agree),
+and of each wall clock not to go back across a restart. A peer whose clock is behind
+catches up on the first frame it hears from us, as pymavlink's senders do.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import hmac
 import threading
@@ -38,7 +54,7 @@ from dataclasses import dataclass
 from typing import Any, Final
 
 from protocol.links import Link, Peer
-from protocol.messages import MAVLink, Message, UnknownMessage
+from protocol.messages import MAVLink, Message, UnknownMessage, dialect
 
 Clock = Callable[[], float]
 AcceptUnsigned = Callable[[Message], bool]
@@ -58,6 +74,9 @@ _MAX_REMEMBERED: Final = 200_000
 #: Peers gone from the link and silent this long (s) lose their state and counters.
 _FORGET_AFTER: Final = 60.0
 _PRUNE_EVERY: Final = 10.0
+
+mavlink_map: Final = dialect.mavlink_map
+x25crc: Final = dialect.x25crc
 
 _REJECT_BAD: Final = "bad signature"
 _REJECT_REPLAY: Final = "replayed"
@@ -79,7 +98,14 @@ class PeerStats:
     unknown_ids: int = 0
     """Frames with a message id outside the dialect."""
     seq_lost: int = 0
-    """Frames missing from the per-(system, component) sequence numbers, modulo 256."""
+    """Frames missing from the per-(system, component) sequence numbers, modulo 256; a
+    frame that comes late, after frames sent after it, is no longer counted missing."""
+    late: int = 0
+    """Frames that came after frames sent after them (reordered on the way)."""
+    duplicates: int = 0
+    """Frames received twice within :data:`DUPLICATE_WINDOW` s (the same sequence number
+    and checksum as one of the last 128 of their stream), dropped. With a key, a signed
+    frame received twice is refused and counted as one of the ``replays`` instead."""
     signing_rejects: int = 0
     """Frames refused by signing: the sum of the three counts below."""
     unsigned_rejects: int = 0
@@ -92,6 +118,14 @@ class PeerStats:
         """Share of frames lost, from sequence gaps, in percent (0 before any frame)."""
         seen = self.frames_ok + self.seq_lost
         return 100.0 * self.seq_lost / seen if seen else 0.0
+
+    def describe(self) -> str:
+        """Every count as ``name value``, comma separated, for a log line."""
+        return ", ".join(
+            f"{f.name} {getattr(self, f.name)}"
+            for f in dataclasses.fields(self)
+            if f.name != "last_rx"
+        )
 
 
 def allow_heartbeats_from_others(own_system_id: int) -> AcceptUnsigned:
@@ -114,6 +148,9 @@ class _Signing:
         self.hasher = hashlib.sha256(key)
         self.wall_clock = wall_clock
         self.timestamp = self.wall_ticks()
+        #: Nothing stamped before this endpoint started is accepted: what was sent before
+        #: a restart cannot be replayed after it, with no state kept across restarts.
+        self.floor = self.timestamp
         self.seen: set[bytes] = set()
         self.order: deque[tuple[int, bytes]] = deque()
 
@@ -165,7 +202,11 @@ class _Parser(MAVLink):  # type: ignore[misc]
         stamp = int.from_bytes(msgbuf[-12:-6], "little")
         stream = (msgbuf[-13], srcSystem, srcComponent)
         last = self.streams.get(stream)
-        if (last is not None and stamp <= last) or stamp < shared.timestamp - _WINDOW:
+        if (
+            (last is not None and stamp <= last)
+            or stamp < shared.timestamp - _WINDOW
+            or stamp < shared.floor
+        ):
             self.reject = _REJECT_REPLAY
             return False
         token = bytes(msgbuf[-_SIGNATURE_LEN:])
@@ -179,6 +220,34 @@ class _Parser(MAVLink):  # type: ignore[misc]
         return True
 
 
+_MISSING: Final = -1
+_UNKNOWN: Final = 0
+#: How long (s) after a frame the same frame again counts as a duplicate. Long enough for
+#: a network's duplicates (netem's, a radio's retransmissions); short enough that a
+#: sender that never increments its sequence number is heard at 1 Hz.
+DUPLICATE_WINDOW: Final = 0.5
+
+
+class _Sequence:
+    """What one (system, component) stream of a peer has shown of its sequence numbers.
+
+    ``last`` is the newest sequence number; ``marks[s]`` says, for the 128 numbers up to
+    it, whether frame ``s`` is missing or which checksum it carried (plus one), and
+    ``stamps[s]`` when it came, so that a late frame fills its gap and a frame received
+    twice is known as such. Numbers more than 128 behind the newest are taken for new
+    ones: that is how a stream that restarts from 0 comes back in step.
+    """
+
+    __slots__ = ("last", "marks", "stamps")
+
+    def __init__(self, seq: int, mark: int, now: float):
+        self.last = seq
+        self.marks = [_UNKNOWN] * 256
+        self.stamps = [0.0] * 256
+        self.marks[seq] = mark
+        self.stamps[seq] = now
+
+
 class _PeerState:
     __slots__ = ("parser", "rest", "seqs", "shadow", "stats")
 
@@ -186,8 +255,37 @@ class _PeerState:
         self.parser = _Parser(signing)
         self.rest: bytearray | None = None
         self.shadow = 0
-        self.seqs: dict[int, int] = {}
+        self.seqs: dict[int, _Sequence] = {}
         self.stats = PeerStats()
+
+
+def _frame_within(buf: bytearray, lo: int, hi: int, n: int) -> int | None:
+    """Where, in ``lo`` .. ``hi``, a complete frame with a valid checksum starts (its
+    signature unchecked: it may still be decoded once, by the caller), or None."""
+    j = _next_marker(buf, lo)
+    while j < hi:
+        if buf[j] == _V2:
+            if n - j >= 12 and not buf[j + 2] & 0xFE:
+                end = j + 10 + buf[j + 1]  # where its checksum is
+                msg_id = buf[j + 7] | buf[j + 8] << 8 | buf[j + 9] << 16
+                sig = _SIGNATURE_LEN if buf[j + 2] & _SIGNED else 0
+                if end + 2 + sig <= n and _checksum_ok(buf, j, end, msg_id):
+                    return j
+        elif n - j >= 8:
+            end = j + 6 + buf[j + 1]
+            if end + 2 <= n and _checksum_ok(buf, j, end, buf[j + 5]):
+                return j
+        j = _next_marker(buf, j + 1)
+    return None
+
+
+def _checksum_ok(buf: bytearray, start: int, end: int, msg_id: int) -> bool:
+    cls = mavlink_map.get(msg_id)
+    if cls is None:
+        return False
+    crc = x25crc(buf[start + 1 : end])
+    crc.accumulate(bytes([cls.crc_extra]))
+    return bool(crc.crc == (buf[end] | buf[end + 1] << 8))
 
 
 def _next_marker(buf: bytearray, start: int) -> int:
@@ -290,7 +388,7 @@ class Endpoint:
         unknown_cls = UnknownMessage
         check = self._signing is not None
         out: list[Message] = []
-        bad = unknown = junk = lost = 0
+        bad = unknown = junk = lost = late = dups = 0
         while i < n:
             c = buf[i]
             if c == _V2:
@@ -336,14 +434,42 @@ class Endpoint:
                     continue
             seq = buf[at]
             key = buf[at + 1] << 8 | buf[at + 2]
+            # The checksum (before the signature, if any) tells a frame received twice.
+            end = i + total - (_SIGNATURE_LEN if flags & _SIGNED else 0)
+            mark = 1 + (buf[end - 2] | buf[end - 1] << 8)
+            if check and not msg._signed and flags & _SIGNED and st.parser.reject == _REJECT_BAD:
+                # A frame cut short in its signature takes the start of the next frame for
+                # the rest of it, and fails: let that frame have its bytes back.
+                nxt = _frame_within(buf, i + total - _SIGNATURE_LEN, i + total, n)
+                if nxt is not None:
+                    if i >= shadow:
+                        bad += 1
+                    i = nxt
+                    shadow = 0
+                    continue
             i += total
             shadow = 0
             if check and not msg._signed and not self._allowed(st, msg, flags):
                 continue
-            last = seqs.get(key)
-            if last is not None and last != seq:
-                lost += (seq - last - 1) & 0xFF
-            seqs[key] = seq
+            stream = seqs.get(key)
+            if stream is None:
+                seqs[key] = _Sequence(seq, mark, now)
+            else:
+                ahead = (seq - stream.last) & 0xFF
+                marks = stream.marks
+                if 0 < ahead < 128:
+                    for skipped in range(stream.last + 1, stream.last + ahead):
+                        marks[skipped & 0xFF] = _MISSING
+                    lost += ahead - 1
+                    stream.last = seq
+                elif marks[seq] == mark and now - stream.stamps[seq] <= DUPLICATE_WINDOW:
+                    dups += 1
+                    continue
+                elif marks[seq] == _MISSING and ahead:
+                    lost -= 1
+                    late += 1
+                marks[seq] = mark
+                stream.stamps[seq] = now
             out.append(msg)
         if i < n:
             st.rest = buf[i:]
@@ -352,11 +478,13 @@ class Endpoint:
             st.rest = None
             st.shadow = 0
         stats.frames_ok += len(out)
-        if bad or unknown or junk or lost:
+        if bad or unknown or junk or lost or late or dups:
             stats.bad_crc += bad
             stats.unknown_ids += unknown
             stats.junk_bytes += junk
             stats.seq_lost += lost
+            stats.late += late
+            stats.duplicates += dups
         return out
 
     @staticmethod

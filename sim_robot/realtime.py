@@ -232,9 +232,15 @@ class RobotServer:
             if msg.type == m.MAV_TYPE_GCS and (not self.endpoint.signed or msg._signed):
                 self.robot.gcs_heartbeat()
         elif isinstance(msg, m.CommandLong):
+            if msg.target_system in (0, m.ROBOT_SYSID):
+                # A command is as good a sign of life as a heartbeat (ArduPilot counts
+                # its ground station's traffic too): on a lossy link three heartbeats in
+                # a row may go missing while the commands get through.
+                self.robot.gcs_heartbeat()
             self.commands.on_message(peer, msg)
         elif isinstance(msg, m.ManualControl):
             if msg.target in (0, m.ROBOT_SYSID):
+                self.robot.gcs_heartbeat()
                 self.robot.manual(_stick(msg.x), _stick(msg.r))
         elif isinstance(msg, m.Ping):
             reply = ping_reply(msg)
@@ -668,6 +674,9 @@ def serve_forever(config: ServeConfig, announce: Callable[[str], None] = lambda 
         try:
             announce(f"robot serving on {where}" + (" (signed)" if key else ""))
             run_loop(server, duration=config.duration, stop=stop)
+            # What each peer sent, and what of it was garbage or refused.
+            for peer, stats in endpoint.stats().items():
+                announce(f"link {peer}: {stats.describe()}")
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
