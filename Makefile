@@ -32,7 +32,8 @@ typecheck: $(STAMP)
 	$(VENV)/bin/mypy --ignore-missing-imports interop
 
 pytest: $(STAMP)
-	$(VENV)/bin/pytest -q
+	# Two workers, a test file each at a time (module fixtures are built once).
+	$(VENV)/bin/pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(PY) bench/protocol.py
