@@ -10,7 +10,7 @@ IVENV := .venv-interop
 ISTAMP := $(IVENV)/.installed
 NODE_STAMP := interop/node/node_modules/.installed
 
-.PHONY: demo test lint typecheck pytest bench look interop screenshots clean
+.PHONY: demo test lint typecheck pytest bench look interop screenshots figures clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -79,6 +79,10 @@ interop: $(STAMP) $(ISTAMP) $(NODE_STAMP)
 # against `sim serve` (docs/drive.svg, and docs/drive.png drawn from the same frame).
 screenshots: $(STAMP)
 	$(PY) docs/screenshots.py
+
+# The README's tour, run as a user runs it: its figures and outputs into docs/tour/.
+figures: $(STAMP)
+	$(PY) docs/tour.py
 
 clean:
 	rm -rf $(VENV) $(IVENV) interop/node/node_modules

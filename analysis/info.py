@@ -106,8 +106,8 @@ def describe(info: dict[str, Any]) -> list[str]:
         lines.append(
             f"  BALANCE_STATE every {bs['period_ms']:g} ms, robot time "
             f"{bs['robot_time_s'][0]:.3f} .. {bs['robot_time_s'][1]:.3f} s:"
-            f" {len(bs['segments'])} segments, {bs['gaps']} gaps ({bs['samples_lost']} samples "
-            f"lost), {bs['restarts']} robot restarts"
+            f" {counted(len(bs['segments']), 'segment')}, {counted(bs['gaps'], 'gap')}"
+            f" ({bs['samples_lost']} samples lost), {counted(bs['restarts'], 'robot restart')}"
         )
         for s in bs["segments"][:SHOWN_SEGMENTS]:
             why = s["begins_with"] + (
@@ -129,3 +129,8 @@ def describe(info: dict[str, Any]) -> list[str]:
     for p in info["problems"]:
         lines.append(f"  problem: {p}")
     return lines
+
+
+def counted(n: int, noun: str) -> str:
+    """``1 gap``, ``3 gaps``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"

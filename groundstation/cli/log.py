@@ -289,11 +289,14 @@ def refilter(
     if as_json:
         _echo_json(_clean(data))
         return
+    from analysis.info import counted
+
     rp = result.replay
     typer.echo(
-        f"{file}: {data['samples']} samples in {data['segments']} segments;"
+        f"{file}: {data['samples']} samples in {counted(data['segments'], 'segment')};"
         f" replay with the logged parameters: max pitch difference {rp.max_pitch_diff_rad:.2g} rad"
-        f" ({'exact' if rp.exact else 'NOT exact'}; {rp.unexplained_restarts} unexplained restarts)"
+        f" ({'exact' if rp.exact else 'NOT exact'};"
+        f" {counted(rp.unexplained_restarts, 'unexplained restart')})"
     )
     old, new = result.logged, result.new
     typer.echo(

@@ -240,4 +240,4 @@ def diff(
         else:
             continue
         shown += 1
-    typer.echo(f"{shown} differences between the robot and {file}")
+    typer.echo(f"{shown} difference{'' if shown == 1 else 's'} between the robot and {file}")

@@ -34,7 +34,7 @@ def _refused(args: list[str], match: str) -> None:
 
 def test_info_and_summary(scenario_log) -> None:
     text = _ok(["info", str(scenario_log)])
-    assert "/mavlink/BALANCE_STATE" in text and "1 segments" in text
+    assert "/mavlink/BALANCE_STATE" in text and "1 segment, 0 gaps" in text
     data = json.loads(_ok(["info", str(scenario_log), "--json"]))
     assert data["balance_state"]["gaps"] == 0 and data["params"]["KF_R"] == 0.15
     s = json.loads(_ok(["summary", str(scenario_log), "--json"]))
