@@ -30,6 +30,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from analysis.info import counted
 from analysis.load import Log, load_log
 from analysis.metrics import (
     _POSITION_MODES,
@@ -224,11 +225,11 @@ def describe(summary: dict[str, Any]) -> list[str]:
     bs = tq.get("balance_state")
     if bs:
         lines.append(
-            f"  BALANCE_STATE every {bs['period_ms']:g} ms: {bs['segments']} segments, "
-            f"{bs['gaps']} gaps"
+            f"  BALANCE_STATE every {bs['period_ms']:g} ms: {counted(bs['segments'], 'segment')}, "
+            f"{counted(bs['gaps'], 'gap')}"
             f" (longest {bs['longest_gap_s']:g} s), {bs['samples_lost']} samples lost "
             f"({bs['loss_percent']:g} %),"
-            f" {bs['robot_restarts']} robot restarts"
+            f" {counted(bs['robot_restarts'], 'robot restart')}"
         )
     if "receive_jitter_ms" in tq:
         j = tq["receive_jitter_ms"]
