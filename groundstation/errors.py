@@ -9,11 +9,15 @@ Exit statuses, the same for every command (:data:`EXIT_CODES_HELP` says it in ``
   file that cannot be read or written, a bad line in a parameter file);
 - 3: no answer or link error (nobody answers, a port in use, a missing device, a
   motion not finished within its timeout).
+
+Output cut short by its reader (``groundstation param list | head``) ends the command
+quietly with status 0, as the reader has what it asked for.
 """
 
 from __future__ import annotations
 
 import functools
+import os
 import sys
 from collections.abc import Callable
 from typing import ClassVar, Final, ParamSpec, TypeVar
@@ -94,6 +98,13 @@ def report_errors(fn: Callable[P, R]) -> Callable[P, R]:
         except KNOWN_ERRORS as exc:
             print(f"groundstation: error: {exc}", file=sys.stderr)
             raise typer.Exit(exit_code_of(exc)) from None
+        except BrokenPipeError:
+            # The reader went away (`| head`): what it wanted it has. Nothing more is
+            # written, not even the flush at exit.
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            os.close(devnull)
+            raise typer.Exit(0) from None
         except OSError as exc:
             where = f"{exc.filename}: " if exc.filename else ""
             print(f"groundstation: error: {where}{exc.strerror or exc}", file=sys.stderr)

@@ -261,3 +261,19 @@ def test_sweep_bad_input_is_one_clear_line(args: list[str], needle: str) -> None
     assert len(lines) == 1, result.stderr
     assert lines[0].startswith("groundstation: error:") and needle in lines[0]
     assert "Traceback" not in result.output
+
+
+def test_output_cut_short_by_its_reader_ends_quietly() -> None:
+    # `groundstation sim params | head -1`: the pipe closes after the first line.
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "groundstation.cli", "sim", "params"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        bufsize=0,
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    err = proc.stderr.read()
+    assert proc.wait(timeout=60) == 0, err
+    assert first.startswith(b"NAME") and err == b""
