@@ -13,6 +13,7 @@ import typer
 from groundstation.cli.context import Options, stop_on_signals
 from groundstation.cli.paths import check_writable
 from groundstation.errors import EXIT_CODES_HELP, NoAnswer, report_errors
+from groundstation.rerun.mode import OptionalRerunOption
 
 if TYPE_CHECKING:
     from groundstation.session import Session
@@ -28,6 +29,7 @@ def record(
     duration: Annotated[
         float | None, typer.Option("--duration", min=0.0, help="Stop after this many seconds.")
     ] = None,
+    rerun: OptionalRerunOption = None,
 ) -> None:
     """Record every message of the link to MCAP until Ctrl-C (or SIGTERM, or --duration).
 
@@ -35,7 +37,11 @@ def record(
     /raw/mavlink, the parameters at the start as metadata and every change after. Chunks
     are flushed at least twice a second, so a killed recording loses at most that much.
     A robot that restarts starts a new segment; a link that comes back is picked up.
+
+    With --rerun MODE the same messages also stream to Rerun (spawn without a display
+    saves FILE.rrd beside the recording); the recording never waits for the viewer.
     """
+    from groundstation.cli import rerun_stream
     from groundstation.recorder import Recorder, open_recording
     from groundstation.session import open_session
 
@@ -44,6 +50,7 @@ def record(
     with stop_on_signals() as stop, open_session(options.connect, options.key, "record") as session:
         # Subscribed first: what arrives while the parameters are listed is kept too.
         sub = session.subscribe()
+        rerun_sub = rerun_stream.subscribe(session, rerun)
         session.wait_robot()
         params = session.param_list()
         writer = open_recording(
@@ -55,6 +62,16 @@ def record(
         )
         pump = session.attach(recorder, "recorder", sub=sub)
         typer.echo(f"recording {session.describe()} to {file} (Ctrl-C to stop)")
+        stream = None
+        if rerun is not None and rerun_sub is not None:
+            stream = rerun_stream.start(
+                session,
+                rerun,
+                rerun_sub,
+                fallback=file.with_suffix(".rrd"),
+                recording_name=f"record {file.name}",
+                params=params,
+            )
         end = None if duration is None else time.monotonic() + duration
         try:
             while not stop.is_set() and pump.alive:
@@ -67,9 +84,12 @@ def record(
         finally:
             pump.stop()
             recorder.close(dropped=pump.dropped)
+            rerun_line = stream.close() if stream is not None else None
         if pump.error is not None:
             raise pump.error
         typer.echo(f"recorded {recorder.summary(pump.dropped)} -> {file}")
+        if rerun_line is not None:
+            typer.echo(rerun_line)
 
 
 def _relist(session: Session) -> None:

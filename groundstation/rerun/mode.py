@@ -163,3 +163,16 @@ RerunOption = Annotated[
     ),
 ]
 """The option of every command that streams to Rerun: ``rerun: RerunOption = SPAWN``."""
+
+OptionalRerunOption = Annotated[
+    RerunMode | None,
+    typer.Option(
+        "--rerun",
+        metavar="MODE",
+        parser=_typer_parse,
+        help=f"Also stream to Rerun: {MODES_HELP}. Without a display, spawn saves a .rrd"
+        " instead. A viewer that is slow or gone costs the rest nothing: what it cannot take"
+        " is dropped and counted.",
+    ),
+]
+"""The same option for commands that stream to Rerun only when asked (``= None``)."""

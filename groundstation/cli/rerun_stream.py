@@ -1,0 +1,122 @@
+"""``--rerun MODE`` on the live commands (``record``, ``monitor``, ``drive``, ``demo``).
+
+The Rerun feed (:class:`~groundstation.rerun.feed.LiveRerun`) is one more consumer of the
+session: its own subscription, taken before the robot is first heard as the recorder's
+is, pumped on its own thread (:meth:`groundstation.session.Session.attach`). Nothing
+waits on it: the subscription drops its oldest messages if the pump falls behind, the
+feed's worker drops its oldest batches if Rerun does, and both are counted. A viewer
+that cannot be reached is said once on stderr and the command goes on without it (its
+messages are then counted as dropped); the recording and the dashboard are untouched.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Final
+
+import typer
+
+from groundstation.rerun.mode import RerunMode, SinkKind
+
+if TYPE_CHECKING:
+    from groundstation.rerun.feed import LiveRerun
+    from groundstation.session import Pump, Session
+    from protocol.client import Subscription
+
+#: How long a sink may take to open before the command goes on and says so (s): a
+#: served web viewer may take up to its start-up limit (15 s), a spawned viewer a few.
+OPEN_WAIT_S: Final = 20.0
+#: How long closing may take to hand over the last batch and close the sink (s).
+CLOSE_TIMEOUT_S: Final = 3.0
+
+
+@dataclass
+class RerunStream:
+    """A started Rerun feed: the feed, its pump, where its data goes."""
+
+    live: LiveRerun
+    pump: Pump
+    where: str = ""
+
+    def close(self) -> str:
+        """Stop the pump, hand over what is batched, close the sink (bounded); the
+        summary line for the user (messages sent and dropped, and where)."""
+        self.pump.stop()
+        self.live.close(CLOSE_TIMEOUT_S)
+        return self.summary()
+
+    def summary(self) -> str:
+        stats = self.live.stats()
+        dropped = stats.dropped + self.pump.dropped
+        line = f"rerun: {stats.sent:,} messages sent, {dropped:,} dropped"
+        if self.where:
+            line += f" -> {self.where}"
+        if stats.error is not None:
+            line += f" ({stats.error})"
+        elif stats.delivered is False and stats.sent:
+            line += " (the viewer did not take them all)"
+        return line
+
+
+def subscribe(session: Session, mode: RerunMode | None) -> Subscription | None:
+    """The feed's own subscription, to be taken before ``wait_robot`` (None without --rerun)."""
+    return None if mode is None else session.subscribe()
+
+
+def start(
+    session: Session,
+    mode: RerunMode,
+    sub: Subscription,
+    *,
+    fallback: Path,
+    recording_name: str,
+    params: Mapping[str, float] | None = None,
+) -> RerunStream:
+    """Attach a Rerun feed to ``session`` fed from ``sub``, and say where it goes.
+
+    ``fallback`` is the .rrd file ``spawn`` writes without a display; ``params`` the
+    robot's parameters (its dimensions for the 3D view; changes after them are events).
+    Prints one line on stdout (where the data goes), and on stderr the fallback's note
+    or why the sink could not be opened (the command goes on without it).
+    """
+    from groundstation.rerun.feed import LiveRerun
+
+    live = LiveRerun(mode, fallback=fallback, recording_name=recording_name, params=params)
+    pump = session.attach(live, "rerun", sub=sub)
+    stream = RerunStream(live, pump)
+    sink = live.wait_open(OPEN_WAIT_S)
+    if sink is not None:
+        stream.where = sink.where
+        if sink.note:
+            print(f"groundstation: {sink.note}", file=sys.stderr)
+        typer.echo(f"rerun: {_describe(sink.kind, sink.where)}")
+        return stream
+    error = live.stats().error
+    if error is None:
+        print(
+            f"groundstation: warning: rerun: {mode} did not open within {OPEN_WAIT_S:g} s;"
+            " going on (what it cannot take is dropped and counted)",
+            file=sys.stderr,
+        )
+    else:
+        print(
+            f"groundstation: warning: rerun: {error}; going on without it"
+            " (its messages are counted as dropped)",
+            file=sys.stderr,
+        )
+        return stream  # the summary gives the reason again, not a place
+    stream.where = str(mode)
+    return stream
+
+
+def _describe(kind: SinkKind, where: str) -> str:
+    if kind is SinkKind.SAVE:
+        return f"saving to {where}"
+    if kind is SinkKind.SERVE:
+        return f"web viewer at {where} (open it in a browser)"
+    if kind is SinkKind.SPAWN:
+        return f"streaming to the viewer started at {where}"
+    return f"streaming to the viewer at {where}"
