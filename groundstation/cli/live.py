@@ -4,9 +4,9 @@ keyboard RF remote, on one session with the robot.
 Both are thin shells over :class:`groundstation.dashboard.app.Dashboard`. The dashboard
 reads its own subscription of the session; everything else that consumes the telemetry
 is attached to the same session beside it (:class:`Consumers`): the recorder with
-``--record`` and, as one more consumer there, a Rerun feed. Leaving ``drive`` (``q``,
-Ctrl-C, SIGTERM, a closed terminal, a crash) centres the sticks and, if the robot is in
-its MANUAL mode, asks it to hold balance, before the terminal is given back.
+``--record`` and the Rerun feed with ``--rerun MODE``. Leaving ``drive`` (``q``, Ctrl-C,
+SIGTERM, a closed terminal, a crash) centres the sticks and, if the robot is in its
+MANUAL mode, asks it to hold balance, before the terminal is given back.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ import contextlib
 import os
 import sys
 import threading
+import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -30,11 +31,16 @@ from groundstation.errors import (
     UsageError,
     report_errors,
 )
+from groundstation.rerun.mode import OptionalRerunOption
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
+    from groundstation.cli.rerun_stream import RerunStream
     from groundstation.dashboard.app import CommandRunner, Dashboard
     from groundstation.dashboard.transmitter import Transmitter
     from groundstation.recorder import Recorder
+    from groundstation.rerun.mode import RerunMode
     from groundstation.session import Consumer, Pump, Session
     from protocol.client import Subscription
 
@@ -51,26 +57,30 @@ RecordOption = Annotated[
 
 @app.command(epilog=EXIT_CODES_HELP)
 @report_errors
-def monitor(ctx: typer.Context, record: RecordOption = None) -> None:
+def monitor(
+    ctx: typer.Context, record: RecordOption = None, rerun: OptionalRerunOption = None
+) -> None:
     """Live terminal dashboard: mode, pitch, position, torques, loop timing, link quality,
     the last 10 s of pitch and position, and the robot's messages. q quits.
 
     The display drops frames when it falls behind, never messages: a recording (in
-    another process or with --record) loses nothing.
+    another process or with --record) loses nothing, nor does it wait for --rerun's viewer.
     """
-    run_live(ctx.obj, record=record, drive=False)
+    run_live(ctx.obj, record=record, rerun=rerun, drive=False)
 
 
 @app.command(epilog=EXIT_CODES_HELP)
 @report_errors
-def drive(ctx: typer.Context, record: RecordOption = None) -> None:
+def drive(
+    ctx: typer.Context, record: RecordOption = None, rerun: OptionalRerunOption = None
+) -> None:
     """Keyboard RF remote on the live dashboard (the robot's MANUAL mode).
 
     Hold arrows or WASD to drive and turn; space stops; + and - change the speed, [ and ]
     the turn rate; b balances; x turns the motors off; q quits. With no key for 0.5 s the
     robot holds still; quitting, Ctrl-C, a closed terminal or a crash stop it.
     """
-    run_live(ctx.obj, record=record, drive=True)
+    run_live(ctx.obj, record=record, rerun=rerun, drive=True)
 
 
 def _need_terminal(command: str) -> None:
@@ -92,6 +102,7 @@ class Consumers:
         self.pumps: list[tuple[str, Pump]] = []
         self.recorder: Recorder | None = None
         self.record_path: Path | None = None
+        self.rerun: RerunStream | None = None
 
     def attach(self, consumer: Consumer, name: str, sub: Subscription | None = None) -> Pump:
         """Run ``consumer`` on its own thread, fed every message (from ``sub`` if given)."""
@@ -99,15 +110,17 @@ class Consumers:
         self.pumps.append((name, pump))
         return pump
 
-    def record(self, path: Path, sub: Subscription, source: str) -> None:
+    def record(
+        self, path: Path, sub: Subscription, source: str, params: Mapping[str, float]
+    ) -> None:
         """Record to ``path`` as ``record`` does, from ``sub`` (taken before the robot
-        was first heard, so the recording misses nothing)."""
+        was first heard, so the recording misses nothing); ``params``: the robot's, as
+        listed at the start."""
         from groundstation.recorder import Recorder, open_recording
 
         session = self.session
-        params = session.param_list()
         writer = open_recording(
-            path, source=source, params=params, metadata={"url": session.describe()}
+            path, source=source, params=dict(params), metadata={"url": session.describe()}
         )
 
         def relist(_: int) -> None:
@@ -119,6 +132,23 @@ class Consumers:
         )
         self.record_path = path
         self.attach(self.recorder, "recorder", sub=sub)
+
+    def stream(
+        self,
+        mode: RerunMode,
+        sub: Subscription,
+        *,
+        fallback: Path,
+        name: str,
+        params: Mapping[str, float],
+    ) -> None:
+        """Stream to Rerun as ``record --rerun`` does, from ``sub`` (taken with the
+        recorder's); says where the data goes."""
+        from groundstation.cli import rerun_stream
+
+        self.rerun = rerun_stream.start(
+            self.session, mode, sub, fallback=fallback, recording_name=name, params=params
+        )
 
     def _relist(self) -> None:
         # The recording goes on if the robot is gone again.
@@ -144,6 +174,10 @@ class Consumers:
                     lines.append(f"{name}: {pump.dropped} messages dropped behind it")
             error = error or pump.error
         self.pumps.clear()
+        if self.rerun is not None:
+            lines.append(self.rerun.close())
+            error = error or self.rerun.pump.error
+            self.rerun = None
         if error is not None:
             raise error
         return lines
@@ -189,8 +223,11 @@ def open_dashboard(
     )
 
 
-def run_live(options: Options, *, record: Path | None, drive: bool) -> None:
+def run_live(
+    options: Options, *, record: Path | None, rerun: RerunMode | None = None, drive: bool
+) -> None:
     """Open the session, attach the consumers, run the dashboard, and stop it all."""
+    from groundstation.cli import rerun_stream
     from groundstation.session import open_session
 
     command = "drive" if drive else "monitor"
@@ -201,15 +238,23 @@ def run_live(options: Options, *, record: Path | None, drive: bool) -> None:
         # Taken first: what comes while the robot is found is shown and recorded too.
         view_sub = session.subscribe()
         record_sub = session.subscribe() if record is not None else None
+        rerun_sub = rerun_stream.subscribe(session, rerun)
         session.wait_robot()
         consumers = Consumers(session)
         transmitter: Transmitter | None = None
         dash: Dashboard | None = None
         try:
+            params = session.param_list() if record is not None or rerun is not None else {}
             if record is not None and record_sub is not None:
-                consumers.record(record, record_sub, f"groundstation {command}")
-            # --rerun MODE: the Rerun feed is attached here, one more consumer:
-            # consumers.attach(feed, "rerun", sub=...).
+                consumers.record(record, record_sub, f"groundstation {command}", params)
+            if rerun is not None and rerun_sub is not None:
+                consumers.stream(
+                    rerun,
+                    rerun_sub,
+                    fallback=rerun_fallback(command, record),
+                    name=f"{command} {session.describe()}",
+                    params=params,
+                )
             dash = open_dashboard(session, view_sub, drive=drive)
             transmitter = dash.transmitter
             dash.run()
@@ -227,6 +272,14 @@ def run_live(options: Options, *, record: Path | None, drive: bool) -> None:
             raise GroundstationError("the dashboard stopped on an internal error (shown above)")
         if held is not None:
             typer.echo(f"drive: {held}")
+
+
+def rerun_fallback(command: str, record: Path | None) -> Path:
+    """Where ``spawn`` saves without a display: beside the recording, else a file named
+    after the command and the time in the current folder."""
+    if record is not None:
+        return record.with_suffix(".rrd")
+    return Path(f"{command}-{time.strftime('%Y%m%d-%H%M%S')}.rrd")
 
 
 def _terminal_gone() -> None:

@@ -27,8 +27,10 @@ if TYPE_CHECKING:
     from protocol.client import Subscription
 
 #: How long a sink may take to open before the command goes on and says so (s): a
-#: served web viewer may take up to its start-up limit (15 s), a spawned viewer a few.
-OPEN_WAIT_S: Final = 20.0
+#: served web viewer may take up to its start-up limit (15 s), a spawned viewer a few;
+#: a file opens at once, and a viewer that answers connects within a second.
+OPEN_WAIT_S: Final = {SinkKind.SERVE: 20.0, SinkKind.SPAWN: 20.0}
+OPEN_WAIT_OTHER_S: Final = 2.0
 #: How long closing may take to hand over the last batch and close the sink (s).
 CLOSE_TIMEOUT_S: Final = 3.0
 
@@ -87,7 +89,8 @@ def start(
     live = LiveRerun(mode, fallback=fallback, recording_name=recording_name, params=params)
     pump = session.attach(live, "rerun", sub=sub)
     stream = RerunStream(live, pump)
-    sink = live.wait_open(OPEN_WAIT_S)
+    wait_s = OPEN_WAIT_S.get(mode.kind, OPEN_WAIT_OTHER_S)
+    sink = live.wait_open(wait_s)
     if sink is not None:
         stream.where = sink.where
         if sink.note:
@@ -97,8 +100,9 @@ def start(
     error = live.stats().error
     if error is None:
         print(
-            f"groundstation: warning: rerun: {mode} did not open within {OPEN_WAIT_S:g} s;"
-            " going on (what it cannot take is dropped and counted)",
+            f"groundstation: warning: rerun: {mode} did not open within {wait_s:g} s (a"
+            " viewer that accepts connections but does not answer?); going on, and what it"
+            " cannot take is dropped and counted",
             file=sys.stderr,
         )
     else:
