@@ -206,3 +206,35 @@ def test_without_a_terminal_or_a_robot_one_line_and_the_exit_status(
     lines = [ln for ln in t.output.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("groundstation: error: no answer"), t.output
     assert "sim serve" in lines[0]
+
+
+def test_monitor_streams_to_rerun_what_it_records(
+    robot: Fixture, observe: Fixture, terminal: Fixture, tmp_path: Path
+) -> None:
+    from groundstation.rerun import blueprint as bp
+    from groundstation.rerun import entities as e
+    from groundstation.rerun.readback import summarize
+
+    r = robot()
+    obs = observe(r.url)
+    _balance(obs)
+    path, rrd = tmp_path / "monitor.mcap", tmp_path / "monitor.rrd"
+    t = terminal("--connect", r.url, "monitor", "--record", str(path), "--rerun", f"save={rrd}")
+    t.wait_for("link up")
+    assert f"rerun: saving to {rrd}" in t.output
+    obs.session.command(m.Cmd.GOTO, 0.3, 0.0)
+    time.sleep(3.0)
+    obs.close()
+    r.stop()  # nothing more comes: the recorder and the feed have seen the same messages
+    time.sleep(0.3)
+    t.type(b"q")
+    assert t.wait() == 0
+    found = re.search(r"rerun: ([\d,]+) messages sent, 0 dropped", t.output)
+    assert found is not None, t.output[-2000:]
+    _contents, records = read_log(path)
+    n_state = len(columns(records, "BALANCE_STATE")["time_usec"])
+    assert n_state > 400
+    got = summarize(rrd)
+    for entity in (e.PITCH.path, e.POSITION.path, e.TORQUE_RIGHT.path, "/world/robot"):
+        assert got.rows[entity] == n_state, entity
+    assert got.rows[e.MODE] >= 1 and bp.ROBOT_VIEW in {name for _cls, name in got.views}
