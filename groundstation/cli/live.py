@@ -127,9 +127,7 @@ class Consumers:
             # A robot restart: list its parameters into the new segment, off the pump.
             threading.Thread(target=self._relist, name="relist", daemon=True).start()
 
-        self.recorder = Recorder(
-            writer, robot_system=session.target, on_segment=relist, path=path
-        )
+        self.recorder = Recorder(writer, robot_system=session.target, on_segment=relist, path=path)
         self.record_path = path
         self.attach(self.recorder, "recorder", sub=sub)
 

@@ -18,6 +18,7 @@ from typing import Annotated, Any
 import typer
 
 from groundstation.errors import report_errors
+from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
 app = typer.Typer(
     help="Analyse logs: info, summary, re-filtering, tuning, figures, export.", no_args_is_help=True
@@ -416,8 +417,15 @@ def compare(
         Path | None, typer.Option("--plot", help="Overlay of pitch and position (PNG).")
     ] = None,
     as_json: JsonOption = False,
+    rerun: OptionalRerunOption = None,
 ) -> None:
-    """Overlay runs or re-filterings: a table of their metrics, and a figure."""
+    """Overlay runs or re-filterings: a table of their metrics, and a figure.
+
+    With --rerun MODE the runs are overlaid in Rerun too: each under its own entity
+    prefix /runs/NAME (the file's name), one plot per quantity with every run in its own
+    colour, time counted from when each run's motors engaged. Without a display, spawn
+    saves FIRST-compare.rrd beside the first log.
+    """
     from analysis.compare import compare as run
     from analysis.compare import table_rows
     from analysis.plots.save import check_figure
@@ -438,11 +446,30 @@ def compare(
                 ]
             )
         )
-        return
-    for line in _table(table_rows(runs)):
-        typer.echo(line)
-    if plot is not None:
-        typer.echo(f"wrote {plot}")
+    else:
+        for line in _table(table_rows(runs)):
+            typer.echo(line)
+        if plot is not None:
+            typer.echo(f"wrote {plot}")
+    if rerun is not None:
+        _compare_in_rerun(files, rerun, err=as_json)  # stdout stays one JSON document
+
+
+def _compare_in_rerun(files: list[Path], rerun: RerunMode, *, err: bool) -> None:
+    from groundstation.cli.log_view import show
+    from groundstation.rerun.compare import compare_blueprint, runs_of, send_runs
+    from groundstation.rerun.offline import load_log
+    from groundstation.rerun.sink import Sink
+
+    logs = [load_log(f) for f in files]
+
+    def send(sink: Sink) -> str:
+        sent = send_runs(sink, logs)
+        return f"rerun: {len(sent)} runs overlaid ({', '.join(sent)})"
+
+    fallback = files[0].with_name(f"{files[0].stem}-compare.rrd")
+    blueprint = compare_blueprint(runs_of(logs))
+    show(rerun, blueprint, fallback, f"compare {len(files)} runs", send, err=err)
 
 
 @app.command("plot")

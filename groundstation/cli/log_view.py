@@ -18,7 +18,12 @@ from groundstation.errors import report_errors
 from groundstation.rerun.mode import SPAWN, RerunMode, RerunOption, SinkKind
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
+    import rerun.blueprint as rrb
+
     from groundstation.rerun.offline import LogView
+    from groundstation.rerun.sink import Sink
 
 #: How long the sink may take to take a whole log (s): files and loopback viewers take
 #: hundreds of thousands of rows a second.
@@ -44,33 +49,49 @@ def view(
 
 def _view(file: Path, rerun: RerunMode) -> None:
     from groundstation.rerun.blueprint import default_blueprint
-    from groundstation.rerun.errors import ViewerNotAnswering
     from groundstation.rerun.offline import load_log, send_log
-    from groundstation.rerun.sink import open_sink
 
     # Without a display, spawn saves FILE.rrd beside the log (the sink's note says so).
     log = load_log(file)
     for note in log.notes:
         print(f"groundstation: note: {note}", file=sys.stderr)
-    sink = open_sink(
-        rerun,
-        blueprint=default_blueprint(),
-        fallback=file.with_suffix(".rrd"),
-        recording_name=file.name,
-    )
+
+    def send(sink: Sink) -> str:
+        return f"{file}: {_describe(send_log(sink, log), log)}"
+
+    show(rerun, default_blueprint(), file.with_suffix(".rrd"), file.name, send)
+
+
+def show(
+    rerun: RerunMode,
+    blueprint: rrb.Blueprint,
+    fallback: Path,
+    recording_name: str,
+    send: Callable[[Sink], str],
+    *,
+    err: bool = False,
+) -> None:
+    """Open ``rerun``'s sink, ``send`` to it (it returns what was sent, in words), say
+    where it went (on stderr with ``err``), keep a served viewer up until Ctrl-C, and
+    close the sink; raises ViewerNotAnswering if the sink did not take it all within
+    CLOSE_TIMEOUT_S."""
+    from groundstation.rerun.errors import ViewerNotAnswering
+    from groundstation.rerun.sink import open_sink
+
+    sink = open_sink(rerun, blueprint=blueprint, fallback=fallback, recording_name=recording_name)
     if sink.note:
         print(f"groundstation: {sink.note}", file=sys.stderr)
     try:
-        sent = send_log(sink, log)
-        typer.echo(f"{file}: {_describe(sent, log)} -> {sink.where}")
+        what = send(sink)
+        typer.echo(f"{what} -> {sink.where}", err=err)
         if sink.kind is SinkKind.SERVE:
-            typer.echo(f"open {sink.where} in a browser; Ctrl-C stops the server")
+            typer.echo(f"open {sink.where} in a browser; Ctrl-C stops the server", err=err)
             _wait_for_interrupt()
     finally:
         delivered = sink.close(CLOSE_TIMEOUT_S)
     if not delivered:
         raise ViewerNotAnswering(
-            f"{sink.where} did not take the whole log within {CLOSE_TIMEOUT_S:g} s"
+            f"{sink.where} did not take everything within {CLOSE_TIMEOUT_S:g} s"
         )
 
 

@@ -290,9 +290,7 @@ class Dashboard(App[None]):
         self._frame_times.append(now)
         while self._frame_times[0] < now - 1.0:
             self._frame_times.popleft()
-        self.query_one("#top", w.TopBar).show(
-            self.url, snap, self.display_hz, snap.state_age_s
-        )
+        self.query_one("#top", w.TopBar).show(self.url, snap, self.display_hz, snap.state_age_s)
         view = None
         if self.transmitter is not None:
             view = self.transmitter.view()

@@ -121,10 +121,12 @@ def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) ->
                 await asyncio.to_thread(obs.session.command, m.Cmd.TURN, 30.0, 0.0)
                 done = await asyncio.to_thread(
                     obs.wait_state,
-                    lambda s: s.mode == m.BalanceMode.BALANCE
-                    and abs(s.x_ref - 0.3) < 1e-4
-                    and abs(math.degrees(s.yaw_ref) - 30.0) < 1e-3
-                    and abs(s.velocity) < 0.02,
+                    lambda s: (
+                        s.mode == m.BalanceMode.BALANCE
+                        and abs(s.x_ref - 0.3) < 1e-4
+                        and abs(math.degrees(s.yaw_ref) - 30.0) < 1e-3
+                        and abs(s.velocity) < 0.02
+                    ),
                     40.0,
                 )
                 assert done is not None, "the robot did not get there"
@@ -237,11 +239,7 @@ def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixtur
                 # On the robot, its reference moved from the first stick to the centred
                 # one and then braked at DRV_ACCEL (0.5 m/s^2): in its own clock, that
                 # lasted as long as the transmitter says plus the braking.
-                moving = [
-                    b.time_usec * 1e-6
-                    for a, b in pairwise(states)
-                    if b.x_ref != a.x_ref
-                ]
+                moving = [b.time_usec * 1e-6 for a, b in pairwise(states) if b.x_ref != a.x_ref]
                 assert moving, "the reference never moved"
                 robot_s = moving[-1] - moving[0]
                 assert robot_s == pytest.approx(centred - first + remote.speed_m_s / 0.5, abs=0.1)

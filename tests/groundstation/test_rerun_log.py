@@ -281,3 +281,34 @@ def test_serve_hosts_the_web_viewer_on_loopback_until_interrupted(
     assert proc.wait(30) == 0
     for child in children:
         assert not child.is_running() or child.status() == psutil.STATUS_ZOMBIE
+
+
+def test_compare_overlays_each_run_under_its_own_prefix(
+    scenario_log: Path, recording: Path, tmp_path: Path
+) -> None:
+    from groundstation.rerun.compare import RUNS
+
+    rrd = tmp_path / "compare.rrd"
+    result = run_cli("log", "compare", str(scenario_log), str(recording), "--rerun", f"save={rrd}")
+    assert result.returncode == 0, result.stderr
+    assert f"rerun: 2 runs overlaid ({RUNS}/fig11, {RUNS}/recording) -> {rrd}" in result.stdout
+    got = summarize(rrd)
+    for log, prefix in ((scenario_log, f"{RUNS}/fig11"), (recording, f"{RUNS}/recording")):
+        counts = _counts(log)
+        for series in (e.PITCH, e.POSITION, e.YAW, e.TORQUE_LEFT):
+            assert got.rows[prefix + series.path] == counts["BALANCE_STATE"], (log, series)
+            assert got.timelines[prefix + series.path] == {ROBOT_TIME}  # aligned runs only
+        assert got.rows[prefix + e.PITCH_TRUE.path] == counts["BALANCE_TRUTH"]
+        assert prefix + e.PITCH.path in got.static  # its own colour and legend name
+        # Time from when its motors engaged: the first BALANCE_STATE with MOTORS_ON is 0.
+        _info, records = read_log(log)
+        state = columns(records, "BALANCE_STATE")
+        on = (state["flags"] & int(m.StateFlags.MOTORS_ON)) != 0
+        t, pitch = scalar_column(rrd, prefix + e.PITCH.path, ROBOT_TIME)
+        engaged = state["time_usec"][on][0] * 1000
+        order = np.argsort(state["time_usec"], kind="stable")
+        np.testing.assert_array_equal(t, state["time_usec"][order] * 1000 - engaged)
+        np.testing.assert_allclose(pitch, state["pitch"][order] * 180 / math.pi, rtol=1e-12)
+        assert 0 in t
+    assert not any(k.startswith("/world") or "/world/" in k for k in got.rows)
+    assert {name for _cls, name in got.views} >= {"Pitch [deg]", "Position [m]", "Mode"}
