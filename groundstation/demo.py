@@ -4,15 +4,18 @@ Each step is one function of :class:`Demo`, run in the order of :data:`STEPS`:
 
 1. the paper's scenarios in lockstep: on-board logs, figures, metrics;
 2. the simulator, ``sim serve`` on loopback UDP with its on-board log, in its own process;
-3. ``groundstation record`` in its own process, as in a second terminal;
+3. ``groundstation record --rerun MODE`` in its own process, as in a second terminal:
+   the session recorded, and streamed to Rerun (spawn, the default, saves
+   ``recording.rrd`` beside the recording when there is no display);
 4. a scripted session through the CLI's own commands, each its own process as a user
    types them: balance, a parameter change, forward, turn, back, goto 0.8, status, stop
    and ``sim reset``;
-5. the recorder and the simulator stopped, the recording read back, and where every
-   file is.
+5. the recorder (and its Rerun stream) and the simulator stopped, the recording read
+   back;
+6. the recording analysed: its summary, and a re-filtering with tuned Q and R; then
+   where every file is.
 
-A later step (a Rerun stream of the session, a log summary, a re-filtering) is one more
-function in STEPS.
+A later step is one more function in STEPS.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from pathlib import Path
 import typer
 
 from groundstation.errors import GroundstationError
+from groundstation.rerun.mode import SPAWN, RerunMode
 
 #: How long a process of the demo may take to start (s): the first run compiles the
 #: simulator's core.
@@ -48,6 +52,7 @@ class Demo:
     """What the steps share: the output folder, the robot's URL, the running processes."""
 
     out: Path
+    rerun: RerunMode = SPAWN
     url: str = ""
     files: dict[str, Path] = field(default_factory=dict)
     processes: dict[str, subprocess.Popen[str]] = field(default_factory=dict)
@@ -82,6 +87,13 @@ class Demo:
         if banner not in line:
             raise GroundstationError(f"demo: {name} did not start: {log.read_text().strip()}")
         return line.strip()
+
+    def next_line(self, name: str, timeout: float = START_S) -> str:
+        """The next line a started process prints ("" if none comes within ``timeout``)."""
+        proc = self.processes[name]
+        assert proc.stdout is not None
+        ready, _, _ = select.select([proc.stdout], [], [], timeout)
+        return proc.stdout.readline().strip() if ready else ""
 
     def stop(self, name: str) -> None:
         """Stop a started process with SIGINT, as Ctrl-C would, and wait for it."""
@@ -145,14 +157,23 @@ class Demo:
         typer.echo(f"   {banner}; the ground station reaches it at {self.url}")
 
     def record(self) -> None:
-        """``groundstation record`` in its own process, as in a second terminal."""
-        typer.echo("3. Recording, in another process")
+        """``groundstation record --rerun MODE`` in its own process, as in a second
+        terminal: the session recorded and streamed to Rerun."""
+        typer.echo("3. Recording, and streaming to Rerun, in another process")
         recording = self.out / "recording.mcap"
-        banner = self.start(
-            "record", _cli("--connect", self.url, "record", str(recording)), "recording"
-        )
+        args = ["record", str(recording), "--rerun", str(self.rerun)]
+        banner = self.start("record", _cli("--connect", self.url, *args), "recording")
         self.files["the ground station's recording"] = recording
-        typer.echo(f"   $ groundstation record {recording}\n     {banner}")
+        typer.echo(f"   $ groundstation {' '.join(args)}\n     {banner}")
+        where = self.next_line("record")  # where the Rerun stream goes, or why it cannot
+        if where:
+            typer.echo(f"     {where}")
+        saved = re.match(r"rerun: saving to (\S+\.rrd)$", where)
+        if saved:
+            self.files["the session in Rerun"] = Path(saved.group(1))
+        elif not where.startswith("rerun: "):
+            warning = (self.out / "record.log").read_text().strip()
+            typer.echo(f"     {warning or 'rerun: no word on the stream'}")
 
     def session(self) -> None:
         """The scripted session, through the CLI's own commands."""
@@ -226,11 +247,11 @@ STEPS: list[Callable[[Demo], None]] = [
 ]
 
 
-def run_demo(out: Path) -> None:
-    """Run every step of the demo, writing its files into ``out``; processes it started
-    are stopped whatever happens."""
+def run_demo(out: Path, rerun: RerunMode = SPAWN) -> None:
+    """Run every step of the demo, writing its files into ``out`` and streaming the
+    session to ``rerun``; processes it started are stopped whatever happens."""
     out.mkdir(parents=True, exist_ok=True)
-    demo = Demo(out.resolve())
+    demo = Demo(out.resolve(), rerun)
     start = time.monotonic()
     try:
         for step in STEPS:

@@ -21,6 +21,7 @@ from groundstation.cli import sim as sim_cli
 from groundstation.cli import status as status_cli
 from groundstation.cli.context import DEFAULT_CONNECT, Options
 from groundstation.errors import EXIT_CODES_HELP, report_errors
+from groundstation.rerun.mode import SPAWN, RerunOption
 from protocol import signing
 
 app = typer.Typer(
@@ -77,11 +78,16 @@ def demo(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for the demo's logs and figures.")
     ] = Path("demo-out"),
+    rerun: RerunOption = SPAWN,
 ) -> None:
-    """Run the end-to-end demo: simulator, recording, analysis."""
+    """Run the end-to-end demo: simulator, recording, Rerun, analysis.
+
+    The scripted session streams to Rerun as it is recorded: spawn (the default) opens
+    the viewer, or without a display saves OUT/recording.rrd and says where.
+    """
     from groundstation.demo import run_demo
 
-    run_demo(out)
+    run_demo(out, rerun)
 
 
 def main() -> None:

@@ -42,6 +42,15 @@ def test_demo_runs_the_scripted_session_and_records_it(tmp_path: Path) -> None:
         r.fields for r in records if r.name == "PARAM_VALUE" and r.fields["param_id"] == "KF_R"
     ]
     assert values and values[-1]["param_value"] == pytest.approx(0.2)
+    # The session streamed to Rerun beside it (spawn without a display saves): what the
+    # recorder kept, but for the last rows the robot sent while the two consumers of the
+    # record process were being stopped one after the other (a few ms at 200 Hz).
+    from groundstation.rerun import entities as e
+    from groundstation.rerun.readback import summarize
+
+    rrd = out / "recording.rrd"
+    assert f"rerun: saving to {rrd}" in result.output
+    assert abs(summarize(rrd).rows[e.PITCH.path] - len(state["x"])) <= 20
     # The robot's own log of the same session, finished when sim serve was stopped.
     onboard, onboard_records = read_log(out / "onboard.mcap")
     assert not onboard.truncated and onboard.info["clock"] == "boot"
