@@ -7,14 +7,18 @@ each ground-station process as a user runs it, for WINDOW_S after a warm-up:
 
 1. ``groundstation record FILE`` alone: the reference, the recorder's own cost;
 2. ``groundstation monitor --record FILE`` on a pseudo-terminal of 120 x 36: the
-   dashboard and the recorder in one process.
+   dashboard and the recorder in one process;
+3. the same with ``--rerun save=FILE.rrd``: the Rerun feed a third consumer, writing;
+4. the same with ``--rerun connect=PORT`` where no viewer listens: the feed's messages
+   are dropped and counted (the goal is the same: a missing viewer must cost nothing).
 
 The pseudo-terminal answers Textual's query for synchronized output, so every frame the
 dashboard writes is framed by ``ESC [ ? 2026 h`` and can be counted: the refresh rate is
 frames written to the terminal per second (goal >= 10). CPU is the process's user +
 system time from /proc over the window, as a share of one core (goal <= 25 % for the
-dashboard with the recorder). Both recordings' counts are
-printed: the dashboard must cost the recording nothing (0 dropped).
+dashboard with the recorder, with or without Rerun). Every recording's counts are
+printed, and the Rerun feed's: neither the dashboard nor Rerun may cost the recording
+anything (0 dropped).
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ import tempfile
 import termios
 import threading
 import time
+from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
 from typing import Any
@@ -150,7 +155,50 @@ def recorded(text: bytes) -> str:
     return f"{int(n):,} messages in {float(s):.1f} s ({int(rate)}/s), {int(dropped)} dropped"
 
 
+RERUN = re.compile(rb"rerun: ([\d,]+) messages sent, ([\d,]+) dropped")
+
+
+def rerun_counts(text: bytes) -> str:
+    found = RERUN.search(text)
+    if found is None:
+        return "no summary"
+    sent, dropped = (g.decode() for g in found.groups())
+    return f"{sent} messages sent to Rerun, {dropped} dropped"
+
+
+@dataclass
+class Monitored:
+    """One ``monitor`` run: its CPU share (%), the frame times in the window, its output."""
+
+    cpu: float
+    frames: list[float]
+    out: bytes
+
+
+def monitor(url: str, *args: str) -> Monitored:
+    """``monitor ARGS`` on a terminal of SIZE, measured (see :func:`measure`), then q."""
+    term = Pty(gcs(url, "monitor", *args))
+    try:
+        cpu = measure(term.proc)
+        end = time.monotonic()
+        start = end - WINDOW_S
+        frames = [t for t in term.frames if start <= t <= end]
+        term.type(b"q")
+        term.proc.wait(30)
+        time.sleep(0.2)
+        return Monitored(cpu, frames, term.tail)
+    finally:
+        term.close()
+
+
+def verdict(cpu: float) -> str:
+    met = "met" if cpu <= GOAL_CPU else "NOT met"
+    return f"goal <= {GOAL_CPU:g} %: {cpu / GOAL_CPU:.2f} of it, {met}"
+
+
 def main() -> int:
+    from groundstation.rerun.sink import free_port
+
     ingest = _load_ingest_bench()
     robot = ingest.SimServe()
     stop = threading.Event()
@@ -173,23 +221,30 @@ def main() -> int:
             rec.send_signal(signal.SIGINT)
             rec_out, _ = rec.communicate(timeout=30)
             # 2. The dashboard and the recorder in one process, on a terminal.
-            term = Pty(gcs(robot.url, "monitor", "--record", str(folder / "monitor.mcap")))
-            try:
-                cpu_mon = measure(term.proc)
-                end = time.monotonic()
-                start = end - WINDOW_S
-                frames = [t for t in term.frames if start <= t <= end]
-                term.type(b"q")
-                term.proc.wait(30)
-                time.sleep(0.2)
-                mon_out = term.tail
-            finally:
-                term.close()
+            mon = monitor(robot.url, "--record", str(folder / "monitor.mcap"))
+            # 3, 4. And the Rerun feed: saving, and to a viewer that is not there.
+            saved = monitor(
+                robot.url,
+                "--record",
+                str(folder / "saved.mcap"),
+                "--rerun",
+                f"save={folder / 'saved.rrd'}",
+            )
+            rrd_mb = (folder / "saved.rrd").stat().st_size / 1e6
+            absent = monitor(
+                robot.url,
+                "--record",
+                str(folder / "absent.mcap"),
+                "--rerun",
+                f"connect={free_port()}",
+            )
     finally:
         stop.set()
         mover.join(10)
         robot.stop()
 
+    frames = mon.frames
+    cpu_mon = mon.cpu
     hz = len(frames) / WINDOW_S
     gaps = [b - a for a, b in pairwise(frames)]
     print(f"dashboard: `monitor --record` on a {SIZE[0]}x{SIZE[1]} terminal, robot at 200 Hz")
@@ -202,13 +257,21 @@ def main() -> int:
     )
     print(
         f"   CPU, share of one core: monitor + recorder {cpu_mon:.1f} %"
-        f" (goal <= {GOAL_CPU:g} %: {cpu_mon / GOAL_CPU:.2f} of it,"
-        f" {'met' if cpu_mon <= GOAL_CPU else 'NOT met'}); the recorder alone"
+        f" ({verdict(cpu_mon)}); the recorder alone"
         f" {cpu_rec:.1f} %, so the dashboard adds {cpu_mon - cpu_rec:.1f} %"
         f" ({cpu_mon / cpu_rec:.1f}x the recorder alone)"
     )
-    print(f"   recorded beside the dashboard: {recorded(mon_out)}")
+    print(f"   recorded beside the dashboard: {recorded(mon.out)}")
     print(f"   recorded alone:                {recorded(rec_out)}")
+    print("Rerun beside them: `monitor --record FILE --rerun MODE`, robot at 200 Hz")
+    for name, run in (("save=FILE.rrd", saved), ("connect=PORT, no viewer", absent)):
+        hz_run = len(run.frames) / WINDOW_S
+        print(
+            f"   {name:<24} CPU {run.cpu:.1f} % of one core ({verdict(run.cpu)});"
+            f" {run.cpu - cpu_mon:+.1f} % over monitor + recorder; refresh {hz_run:.1f} frames/s"
+        )
+        print(f"   {'':<24} recorded: {recorded(run.out)}; {rerun_counts(run.out)}")
+    print(f"   the saved .rrd: {rrd_mb:.1f} MB for about {WARMUP_S + WINDOW_S:.0f} s")
     return 0
 
 

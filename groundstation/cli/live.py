@@ -174,7 +174,6 @@ class Consumers:
         self.pumps.clear()
         if self.rerun is not None:
             lines.append(self.rerun.close())
-            error = error or self.rerun.pump.error
             self.rerun = None
         if error is not None:
             raise error
@@ -234,9 +233,11 @@ def run_live(
         check_writable(record)
     with open_session(options.connect, options.key, command) as session:
         # Taken first: what comes while the robot is found is shown and recorded too.
+        # The feed's first (it imports rerun, which takes a while), then the others at
+        # once: they see the same messages.
+        rerun_sub = rerun_stream.subscribe(session, rerun)
         view_sub = session.subscribe()
         record_sub = session.subscribe() if record is not None else None
-        rerun_sub = rerun_stream.subscribe(session, rerun)
         session.wait_robot()
         consumers = Consumers(session)
         transmitter: Transmitter | None = None

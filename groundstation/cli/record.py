@@ -49,8 +49,10 @@ def record(
     options: Options = ctx.obj
     with stop_on_signals() as stop, open_session(options.connect, options.key, "record") as session:
         # Subscribed first: what arrives while the parameters are listed is kept too.
-        sub = session.subscribe()
+        # The feed's first (it imports rerun, which takes a while), then the recorder's
+        # at once: the two see the same messages.
         rerun_sub = rerun_stream.subscribe(session, rerun)
+        sub = session.subscribe()
         session.wait_robot()
         params = session.param_list()
         writer = open_recording(

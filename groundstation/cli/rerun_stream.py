@@ -1,10 +1,11 @@
 """``--rerun MODE`` on the live commands (``record``, ``monitor``, ``drive``, ``demo``).
 
 The Rerun feed (:class:`~groundstation.rerun.feed.LiveRerun`) is one more consumer of the
-session: its own subscription, taken before the robot is first heard as the recorder's
-is, pumped on its own thread (:meth:`groundstation.session.Session.attach`). Nothing
-waits on it: the subscription drops its oldest messages if the pump falls behind, the
-feed's worker drops its oldest batches if Rerun does, and both are counted. A viewer
+session: its own subscription (of the message types it shows), taken before the robot
+is first heard as the recorder's is, drained on its own thread once per batch
+(:meth:`~groundstation.rerun.feed.LiveRerun.follow`). Nothing waits on it: the
+subscription drops its oldest messages if the thread falls behind, the feed's worker
+drops its oldest batches if Rerun does, and both are counted. A viewer
 that cannot be reached is said once on stderr and the command goes on without it (its
 messages are then counted as dropped); the recording and the dashboard are untouched.
 """
@@ -23,7 +24,7 @@ from groundstation.rerun.mode import RerunMode, SinkKind
 
 if TYPE_CHECKING:
     from groundstation.rerun.feed import LiveRerun
-    from groundstation.session import Pump, Session
+    from groundstation.session import Session
     from protocol.client import Subscription
 
 #: How long a sink may take to open before the command goes on and says so (s): a
@@ -37,22 +38,23 @@ CLOSE_TIMEOUT_S: Final = 3.0
 
 @dataclass
 class RerunStream:
-    """A started Rerun feed: the feed, its pump, where its data goes."""
+    """A started Rerun feed: the session, the feed and its subscription, where it goes."""
 
+    session: Session
     live: LiveRerun
-    pump: Pump
+    sub: Subscription
     where: str = ""
 
     def close(self) -> str:
-        """Stop the pump, hand over what is batched, close the sink (bounded); the
+        """Stop following, hand over what is batched, close the sink (bounded); the
         summary line for the user (messages sent and dropped, and where)."""
-        self.pump.stop()
+        self.session.unsubscribe(self.sub)
         self.live.close(CLOSE_TIMEOUT_S)
         return self.summary()
 
     def summary(self) -> str:
         stats = self.live.stats()
-        dropped = stats.dropped + self.pump.dropped
+        dropped = stats.dropped + self.sub.dropped
         line = f"rerun: {stats.sent:,} messages sent, {dropped:,} dropped"
         if self.where:
             line += f" -> {self.where}"
@@ -64,8 +66,16 @@ class RerunStream:
 
 
 def subscribe(session: Session, mode: RerunMode | None) -> Subscription | None:
-    """The feed's own subscription, to be taken before ``wait_robot`` (None without --rerun)."""
-    return None if mode is None else session.subscribe()
+    """The feed's own subscription, of the message types it shows, to be taken before
+    ``wait_robot`` and just before the recorder's (None without --rerun): it imports
+    rerun first, which takes most of a second."""
+    if mode is None:
+        return None
+    from groundstation.rerun.mapping import MAPPED_TYPES
+    from protocol.messages import message_classes
+
+    classes = message_classes()
+    return session.subscribe(*(classes[name] for name in MAPPED_TYPES))
 
 
 def start(
@@ -87,8 +97,8 @@ def start(
     from groundstation.rerun.feed import LiveRerun
 
     live = LiveRerun(mode, fallback=fallback, recording_name=recording_name, params=params)
-    pump = session.attach(live, "rerun", sub=sub)
-    stream = RerunStream(live, pump)
+    live.follow(sub)
+    stream = RerunStream(session, live, sub)
     wait_s = OPEN_WAIT_S.get(mode.kind, OPEN_WAIT_OTHER_S)
     sink = live.wait_open(wait_s)
     if sink is not None:

@@ -17,7 +17,6 @@ drops the oldest when it falls behind, so the link never waits).
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -35,7 +34,6 @@ from groundstation.rerun.sink import Sink, open_sink
 from groundstation.rerun.timebase import REFERENCE_TYPES, Table
 from groundstation.rerun.worker import MAX_BATCHES, RerunWorker, Tables, WorkerStats
 from protocol.client import Received, Subscription
-from protocol.errors import LinkError
 from protocol.messages import message_classes
 
 #: How often the feed hands a batch over (s): 10 rows of a 200 Hz stream, for a viewer.
@@ -166,15 +164,18 @@ def _dtype(ftype: str) -> Any:
 def follow(
     sub: Subscription, feed: RerunFeed, stop: threading.Event, clock: Clock = time.monotonic
 ) -> None:
-    """Feed ``feed`` from ``sub`` until ``stop`` is set or the subscription closes; then flush."""
-    while not stop.is_set():
-        try:
-            feed.on_message(sub.get(timeout=feed.interval_s))
-            for item in sub.drain():
-                feed.on_message(item)
-        except queue.Empty:
-            pass
-        except LinkError:
+    """Feed ``feed`` from ``sub`` until ``stop`` is set or the subscription closes; then
+    feed what is still queued and flush.
+
+    It wakes once per ``feed.interval_s`` and takes everything queued since, not once per
+    message: a batch goes out per interval anyway, and beside a dashboard and a recorder
+    each wake-up costs a thread switch and the GIL (a 200 Hz robot sends ~270 messages/s).
+    """
+    while True:
+        stopping = stop.wait(feed.interval_s)
+        for item in sub.drain():
+            feed.on_message(item)
+        if stopping or sub.closed:
             break
         feed.tick(clock())
     feed.flush()
