@@ -12,6 +12,9 @@ each ground-station process as a user runs it, for WINDOW_S after a warm-up:
 4. the same with ``--rerun connect=PORT`` where no viewer listens: the feed's messages
    are dropped and counted (the goal is the same: a missing viewer must cost nothing).
 
+2 to 4 run in turn, twice: on a shared machine the load drifts between runs; the mean
+and the range are printed.
+
 The pseudo-terminal answers Textual's query for synchronized output, so every frame the
 dashboard writes is framed by ``ESC [ ? 2026 h`` and can be counted: the refresh rate is
 frames written to the terminal per second (goal >= 10). CPU is the process's user +
@@ -39,6 +42,7 @@ import time
 from dataclasses import dataclass
 from itertools import pairwise
 from pathlib import Path
+from statistics import mean
 from typing import Any
 
 _ROOT = Path(__file__).resolve().parent.parent
@@ -191,6 +195,23 @@ def monitor(url: str, *args: str) -> Monitored:
         term.close()
 
 
+ROUNDS = 2
+BASE = "monitor + recorder"
+#: The runs of ``monitor --record FILE`` and what is added (PORT: a free port, DIR: a
+#: scratch folder).
+CONFIGS: dict[str, list[str]] = {
+    BASE: [],
+    "save=FILE.rrd": ["--rerun", "save=DIR/saved.rrd"],
+    "connect=PORT, no viewer": ["--rerun", "connect=PORT"],
+}
+
+
+def spread(runs: list[Monitored]) -> str:
+    """The range of the runs' CPU shares, as (low-high)."""
+    cpus = [r.cpu for r in runs]
+    return f"({min(cpus):.1f}-{max(cpus):.1f})"
+
+
 def verdict(cpu: float) -> str:
     met = "met" if cpu <= GOAL_CPU else "NOT met"
     return f"goal <= {GOAL_CPU:g} %: {cpu / GOAL_CPU:.2f} of it, {met}"
@@ -220,31 +241,25 @@ def main() -> int:
             cpu_rec = measure(rec)
             rec.send_signal(signal.SIGINT)
             rec_out, _ = rec.communicate(timeout=30)
-            # 2. The dashboard and the recorder in one process, on a terminal.
-            mon = monitor(robot.url, "--record", str(folder / "monitor.mcap"))
-            # 3, 4. And the Rerun feed: saving, and to a viewer that is not there.
-            saved = monitor(
-                robot.url,
-                "--record",
-                str(folder / "saved.mcap"),
-                "--rerun",
-                f"save={folder / 'saved.rrd'}",
-            )
+            # 2. The dashboard and the recorder in one process, on a terminal; 3, 4. and
+            # the Rerun feed beside them, saving, and to a viewer that is not there. In
+            # turn, ROUNDS times: on a shared machine the load drifts between runs.
+            runs: dict[str, list[Monitored]] = {name: [] for name in CONFIGS}
+            for k in range(ROUNDS):
+                for i, (name, extra) in enumerate(CONFIGS.items()):
+                    args = [a.replace("PORT", str(free_port())).replace("DIR", tmp) for a in extra]
+                    runs[name].append(
+                        monitor(robot.url, "--record", str(folder / f"{k}-{i}.mcap"), *args)
+                    )
             rrd_mb = (folder / "saved.rrd").stat().st_size / 1e6
-            absent = monitor(
-                robot.url,
-                "--record",
-                str(folder / "absent.mcap"),
-                "--rerun",
-                f"connect={free_port()}",
-            )
     finally:
         stop.set()
         mover.join(10)
         robot.stop()
 
+    mon = runs[BASE][0]
     frames = mon.frames
-    cpu_mon = mon.cpu
+    cpu_mon = mean(r.cpu for r in runs[BASE])
     hz = len(frames) / WINDOW_S
     gaps = [b - a for a, b in pairwise(frames)]
     print(f"dashboard: `monitor --record` on a {SIZE[0]}x{SIZE[1]} terminal, robot at 200 Hz")
@@ -256,7 +271,7 @@ def main() -> int:
         else f"   refresh: {hz:.1f} frames/s (NOT met)"
     )
     print(
-        f"   CPU, share of one core: monitor + recorder {cpu_mon:.1f} %"
+        f"   CPU, share of one core: monitor + recorder {cpu_mon:.1f} % {spread(runs[BASE])}"
         f" ({verdict(cpu_mon)}); the recorder alone"
         f" {cpu_rec:.1f} %, so the dashboard adds {cpu_mon - cpu_rec:.1f} %"
         f" ({cpu_mon / cpu_rec:.1f}x the recorder alone)"
@@ -264,13 +279,17 @@ def main() -> int:
     print(f"   recorded beside the dashboard: {recorded(mon.out)}")
     print(f"   recorded alone:                {recorded(rec_out)}")
     print("Rerun beside them: `monitor --record FILE --rerun MODE`, robot at 200 Hz")
-    for name, run in (("save=FILE.rrd", saved), ("connect=PORT, no viewer", absent)):
-        hz_run = len(run.frames) / WINDOW_S
+    for name in CONFIGS:
+        if name == BASE:
+            continue
+        cpu = mean(r.cpu for r in runs[name])
+        hz_run = mean(len(r.frames) for r in runs[name]) / WINDOW_S
         print(
-            f"   {name:<24} CPU {run.cpu:.1f} % of one core ({verdict(run.cpu)});"
-            f" {run.cpu - cpu_mon:+.1f} % over monitor + recorder; refresh {hz_run:.1f} frames/s"
+            f"   {name:<24} CPU {cpu:.1f} % {spread(runs[name])} of one core ({verdict(cpu)});"
+            f" {cpu - cpu_mon:+.1f} % over monitor + recorder; refresh {hz_run:.1f} frames/s"
         )
-        print(f"   {'':<24} recorded: {recorded(run.out)}; {rerun_counts(run.out)}")
+        for r in runs[name]:
+            print(f"   {'':<24} recorded: {recorded(r.out)}; {rerun_counts(r.out)}")
     print(f"   the saved .rrd: {rrd_mb:.1f} MB for about {WARMUP_S + WINDOW_S:.0f} s")
     return 0
 

@@ -41,6 +41,8 @@ ACK_DEADLINE_S: Final = ANSWER_DEADLINE_S
 ANSWER_TIMEOUT_S: Final = 5.0
 #: A consumer's queue: about 2.5 minutes of a 200 Hz robot's whole stream.
 CONSUMER_QUEUE: Final = 50_000
+#: How long a consumer's pump lets messages gather before it takes them (s).
+PUMP_BATCH_S: Final = 0.02
 
 
 class Consumer(Protocol):
@@ -62,12 +64,25 @@ class Pump:
     The link's receive thread never waits for a consumer: the subscription holds up to
     ``maxsize`` messages, and beyond that drops the oldest and counts them
     (:attr:`dropped`). A consumer that raises stops being fed; :attr:`error` keeps why.
+
+    Once a message has come, the pump waits ``batch_s`` before taking what else is
+    queued: a 200 Hz robot sends ~270 messages a second, and a thread woken for each
+    pays a thread switch and the GIL each time (about 1.4 % of a core for the recorder
+    beside the dashboard), for a consumer that needs no lower latency than that.
     """
 
-    def __init__(self, sub: Subscription, consumer: Consumer, name: str, idle: float = 0.1):
+    def __init__(
+        self,
+        sub: Subscription,
+        consumer: Consumer,
+        name: str,
+        idle: float = 0.1,
+        batch_s: float = PUMP_BATCH_S,
+    ):
         self.sub = sub
         self.consumer = consumer
         self.idle = idle
+        self.batch_s = batch_s
         self.error: BaseException | None = None
         self.fed = 0
         self._thread = threading.Thread(target=self._run, name=f"pump {name}", daemon=True)
@@ -93,6 +108,8 @@ class Pump:
                     break
                 self.consumer.feed(item)
                 self.fed += 1
+                if self.batch_s > 0 and not self.sub.closed:
+                    time.sleep(self.batch_s)
                 for more in self.sub.drain():
                     self.consumer.feed(more)
                     self.fed += 1
