@@ -158,3 +158,22 @@ def test_record_to_a_viewer_that_hangs_keeps_every_frame_and_exits(
         assert f"connect={url} did not open" in out and sent == 0
     frames, missing = _robot_gaps(path)
     assert missing == 0 and frames > 200 * RECORD_S
+
+
+@pytest.mark.parametrize(
+    ("command", "mode", "says"),
+    [
+        (("record", "TMP/x.mcap"), "save=TMP/x.txt", "a Rerun recording is a .rrd file"),
+        (("monitor",), "bogus", "unknown Rerun mode 'bogus'"),
+        (("drive",), "connect=host:0", "port must be a number in 1..65535"),
+        (("log", "compare", "a.mcap"), "save=/nowhere/x.rrd", "no folder /nowhere"),
+    ],
+)
+def test_a_bad_mode_is_one_line_and_a_usage_error(
+    gs: Fixture, tmp_path: Path, command: tuple[str, ...], mode: str, says: str
+) -> None:
+    # Refused before anything is opened: no robot is needed, and no file is written.
+    args = [a.replace("TMP", str(tmp_path)) for a in (*command, "--rerun", mode)]
+    ran = gs(None, *args)
+    assert ran.code == 2 and says in ran.one_error()
+    assert not list(tmp_path.iterdir())
