@@ -94,8 +94,8 @@ def _need_terminal(command: str) -> None:
 
 class Consumers:
     """What consumes the session's telemetry beside the dashboard, each from its own
-    queue on its own thread: the recorder (``--record``), and the Rerun feed
-    (``--rerun MODE``) attached the same way with :meth:`attach`."""
+    queue on its own thread: the recorder (``--record``, :meth:`record`) and the Rerun
+    feed (``--rerun MODE``, :meth:`stream`); any other with :meth:`attach`."""
 
     def __init__(self, session: Session):
         self.session = session
