@@ -568,7 +568,13 @@ def load_log(
             loader.schemas.update(summary.schemas)
             for ch in summary.channels.values():
                 loader.add_channel(ch)
-            loader.counts = summary.message_counts
+            # The summary's counts size the columns at once; a damaged count must not
+            # ask for petabytes: no more messages than the file has bytes (a message
+            # takes at least one byte of a chunk, however well it compresses), so an
+            # impossible count only costs the columns their doubling.
+            loader.counts = {
+                cid: min(count, size) for cid, count in summary.message_counts.items()
+            }
         tick = (lambda done: progress(done, size)) if progress is not None else None
         for rec in scan(stream, state, where=where, progress=tick):
             if isinstance(rec, ChunkRec):

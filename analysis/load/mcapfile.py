@@ -247,6 +247,21 @@ def read_summary(stream: IO[bytes], size: int) -> Summary | None:
     return out
 
 
+def _data_end_at(stream: IO[bytes], size: int) -> int | None:
+    """Where a finished file's DataEnd record starts, from its footer (None when the
+    footer is unreadable)."""
+    footer_at = size - len(MAGIC) - _FOOTER_LEN
+    if footer_at < len(MAGIC):
+        return None
+    stream.seek(footer_at)
+    footer = stream.read(_FOOTER_LEN)
+    if len(footer) != _FOOTER_LEN or footer[0] != OP_FOOTER:
+        return None
+    summary_start = int.from_bytes(footer[9:17], "little")
+    end = (summary_start if summary_start else footer_at) - 13  # DataEnd: 9 + 4 bytes
+    return end if len(MAGIC) <= end < footer_at else None
+
+
 def file_size(stream: IO[bytes]) -> int:
     size = stream.seek(0, io.SEEK_END)
     stream.seek(0)
@@ -270,11 +285,18 @@ def scan(
     if stream.read(len(MAGIC)) != MAGIC:
         raise LogFileError(f"{where}: not an MCAP file")
     pos = len(MAGIC)
+    # The data section's CRC (in DataEnd) covers what no chunk CRC does: the records
+    # outside the chunks and the chunks' own headers (a zeroed header reads as an empty
+    # chunk).
+    crc = zlib.crc32(MAGIC)
     finished_file = False
+    data_end_at: int | None = None
     if state.size >= 2 * len(MAGIC):
         stream.seek(state.size - len(MAGIC))
         finished_file = stream.read(len(MAGIC)) == MAGIC
+        data_end_at = _data_end_at(stream, state.size) if finished_file else None
         stream.seek(pos)
+    footer_at = state.size - len(MAGIC) - _FOOTER_LEN
     while True:
         head = stream.read(9)
         if len(head) == 0:
@@ -288,8 +310,23 @@ def scan(
         op = head[0]
         (ln,) = struct.unpack_from("<Q", head, 1)
         if op in (OP_DATA_END, OP_FOOTER):
-            state.finished = True
-            return
+            # Where the data section can end: a chunk's opcode with one bit flipped
+            # (0x06 -> 0x02) reads as a footer, and must not end the walk in silence.
+            if op == OP_FOOTER and ln == _FOOTER_LEN - 9 and pos == footer_at:
+                state.finished = True
+                return
+            if op == OP_DATA_END and ln == 4 and data_end_at in (None, pos):
+                state.finished = True
+                expected = int.from_bytes(stream.read(4), "little")
+                if expected not in (0, crc):
+                    state.problems.append(
+                        "the data section fails its CRC: damage outside the chunks"
+                        " (metadata or channel declarations may be wrong)"
+                    )
+                return
+            state.problems.append(
+                f"damaged record at byte {pos} skipped: an end record where the data goes on"
+            )
         if ln > state.size - pos - 9:
             if finished_file:
                 state.problems.append(
@@ -305,10 +342,11 @@ def scan(
             OP_METADATA,
             OP_MESSAGE,
         ):
-            stream.seek(ln, io.SEEK_CUR)
+            crc = zlib.crc32(stream.read(ln), zlib.crc32(head, crc))
             pos += 9 + ln
             continue
         body = stream.read(ln)
+        crc = zlib.crc32(body, zlib.crc32(head, crc))
         pos += 9 + ln
         try:
             if op == OP_CHUNK:

@@ -83,6 +83,57 @@ def test_a_damaged_chunk_is_skipped_and_reported(scenario_log, tmp_path) -> None
     assert 0 < len(log.tables["BALANCE_STATE"]) < len(full.tables["BALANCE_STATE"])
 
 
+def test_a_chunk_whose_opcode_reads_as_a_footer_is_reported(scenario_log, tmp_path) -> None:
+    # One bit turns a chunk (0x06) into a footer (0x02): the walk must not end there in
+    # silence with the rest of the file unread.
+    data = bytearray(scenario_log.read_bytes())
+    at, _ = _chunk_offsets(bytes(data))[1]
+    data[at] ^= 0x04
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    log, full = load_log(bad), load_log(scenario_log)
+    assert any("end record where the data goes on" in p for p in log.problems), log.problems
+    # Only that chunk is lost: the walk went on past it.
+    n, whole = len(log.tables["BALANCE_STATE"]), len(full.tables["BALANCE_STATE"])
+    assert whole // 2 < n < whole
+
+
+def test_a_zeroed_chunk_header_fails_the_data_section_crc(scenario_log, tmp_path) -> None:
+    # Zeroed from its start time to its data: size 0, CRC 0 (unchecked), no compression,
+    # no data: a chunk that reads as empty. Only the data section's CRC tells.
+    data = bytearray(scenario_log.read_bytes())
+    at, _ = _chunk_offsets(bytes(data))[1]
+    data[at + 9 : at + 9 + 44] = bytes(44)
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    log, full = load_log(bad), load_log(scenario_log)
+    assert any("data section fails its CRC" in p for p in log.problems), log.problems
+    assert len(log.tables["BALANCE_STATE"]) < len(full.tables["BALANCE_STATE"])
+    assert not full.problems
+
+
+def test_an_impossible_message_count_in_the_summary_is_only_a_hint(
+    scenario_log, tmp_path
+) -> None:
+    # The Statistics record's per-channel counts size the columns up front: a count of
+    # 2^46 (a flipped bit) must not ask for petabytes.
+    data = bytearray(scenario_log.read_bytes())
+    summary_start = int.from_bytes(data[-28:-20], "little")  # the footer's first field
+    at = summary_start
+    while data[at] != 0x0B:  # Statistics
+        at += 9 + int.from_bytes(data[at + 1 : at + 9], "little")
+    # After the counts and times (42 bytes), the map's length (4) and the first channel
+    # id (2): the first count.
+    first_count = at + 9 + 42 + 4 + 2
+    data[first_count + 5] |= 0x40  # about 2^46 more
+    assert int.from_bytes(data[first_count : first_count + 8], "little") > 2**45
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    log, full = load_log(bad), load_log(scenario_log)
+    for name, table in full.tables.items():
+        assert len(log.tables[name]) == len(table), name
+
+
 def _chunk_offsets(data: bytes) -> list[tuple[int, int]]:
     """(offset, length) of every chunk record, walking the top-level records."""
     out, at = [], 8

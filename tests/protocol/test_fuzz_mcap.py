@@ -63,8 +63,57 @@ def mcaplog_rows(path: Path) -> Rows:
     return rows, meta, contents.truncated or contents.corrupt
 
 
+def _cell(v: Any) -> Any:
+    """A column value as JSON can hold it (numpy scalars, arrays, NaN kept as text)."""
+    if isinstance(v, np.ndarray):
+        return [_cell(x) for x in v.tolist()]
+    if isinstance(v, list | tuple):
+        return [_cell(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float):
+        return repr(v)  # NaN == NaN as text, and no rounding
+    if isinstance(v, bytes | bytearray):
+        return v.decode("latin-1")
+    return v
+
+
+def analysis_rows(path: Path) -> Rows:
+    """The analyser's loader (every ``log`` command goes through it): a row per message
+    of each table, its columns read across."""
+    from analysis.load import load_log
+
+    log = load_log(path)
+    rows: list[Hashable] = []
+    for name, table in sorted(log.tables.items()):
+        cols = sorted(table.columns)
+        for k in range(len(table)):
+            fields = {c: _cell(table.columns[c][k]) for c in cols}
+            rows.append(
+                (
+                    name,
+                    int(table.log_time_ns[k]),
+                    int(table.sequence[k]),
+                    json.dumps(fields, sort_keys=True),
+                )
+            )
+    meta: list[Hashable] = [
+        ("log", json.dumps(log.info, sort_keys=True)),
+        ("params", json.dumps(log.params, sort_keys=True)),
+        ("raw_frames", log.raw_frames),
+    ]
+    return rows, meta, log.truncated or bool(log.problems)
+
+
+def _analysis_errors() -> tuple[type[BaseException], ...]:
+    from analysis.errors import AnalysisError
+
+    return (AnalysisError,)
+
+
 READERS = [
     Reader("protocol.mcaplog.read_log", mcaplog_rows, (LogError,)),
+    Reader("analysis.load.load_log", analysis_rows, _analysis_errors()),
 ]
 
 PER_KIND = int(os.environ.get("FUZZ_MCAP", "40"))
