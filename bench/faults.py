@@ -482,6 +482,9 @@ class Replug:
     segments: int
     second_part: int
     """BALANCE_STATE messages recorded from the second device."""
+    shared: bool
+    """A `status` on the same path afterwards went through the recorder's relay."""
+    status_error: str
 
 
 def serial_replug(tmp: Path) -> Replug:
@@ -495,16 +498,22 @@ def serial_replug(tmp: Path) -> Replug:
     second: Serve | None = None
     try:
         rec.wait_for("recording")
+        # The device that comes back gets another node (as a USB adapter may come back
+        # as ttyUSB1): the second robot's pty is opened while the first still holds its.
+        second = Serve(pty_=True)
         time.sleep(1.5)
         first.kill()  # the cable pulled: the device goes away
         time.sleep(0.5)
-        second = Serve(pty_=True)
         fresh = link.with_suffix(".new")
         fresh.symlink_to(second.where)
         plugged_at = time.time()
         os.replace(fresh, link)  # the same path, a new device behind it
         rec.wait_for("new segment", timeout=30)
-        time.sleep(1.5)
+        # Another ground station given the same path finds the recorder's relay.
+        status = subprocess.run(
+            gs_command(f"{link},115200", "status"), capture_output=True, text=True, timeout=90
+        )
+        time.sleep(0.5)
         rec.finish()
     finally:
         if rec.proc.poll() is None:
@@ -519,7 +528,8 @@ def serial_replug(tmp: Path) -> Replug:
         r for r in records if r.name == "BALANCE_STATE" and starts and r.log_time_ns >= starts[0]
     ]
     pickup = starts[0] * 1e-9 - plugged_at if starts else float("nan")
-    return Replug(pickup, len(starts), len(after))
+    shared = status.returncode == 0 and "shared by another ground station" in status.stdout
+    return Replug(pickup, len(starts), len(after), shared, status.stderr.strip())
 
 
 # ---------------------------------------------------------------- the report

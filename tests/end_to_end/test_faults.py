@@ -87,6 +87,9 @@ def test_a_serial_device_unplugged_and_back_is_recorded_again(tmp_path: Path) ->
     run = faults.serial_replug(tmp_path)
     assert run.segments == 1 and run.second_part > 100, run
     assert run.pickup_s <= 3.0, run
+    # The path now names another node: a second ground station on the same path still
+    # finds the recorder's relay rather than the device locked by it.
+    assert run.shared, run.status_error
 
 
 def test_log_recover_makes_a_killed_recording_whole_for_every_reader(
