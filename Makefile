@@ -44,6 +44,7 @@ bench: $(STAMP)
 	$(PY) bench/dashboard.py
 	$(PY) bench/loss.py
 	$(PY) bench/fuzz.py
+	$(PY) bench/faults.py
 
 # Opt-in, outside `make test`: the Rerun viewer on a recorded session, rendered headless
 # with Debian's Vulkan software driver (lavapipe), screenshot to docs/rerun.png.

@@ -584,7 +584,8 @@ def main() -> int:
         f"faults: serial device replugged ({replugs} runs):"
         f" picked up {span([r.pickup_s for r in rp])}"
         f" after the device came back (goal <= 3 s), {min(r.second_part for r in rp)} states"
-        " recorded from it at least"
+        f" recorded from it at least; a second ground station on the path shared it in"
+        f" {sum(r.shared for r in rp)} of {replugs}"
     )
     return 0
 
