@@ -438,9 +438,11 @@ class RobotRestart:
     segments: int
 
 
-def robot_restart(tmp: Path) -> RobotRestart:
-    """`record` on while the robot is killed with -9 and started again at its address."""
-    first = Serve()
+def robot_restart(tmp: Path, listen: str = "udpin:127.0.0.1:0") -> RobotRestart:
+    """`record` on while the robot is killed with -9 and started again at its address
+    (``listen``: UDP, where the recorder's heartbeats find the new robot, or TCP, where
+    the recorder reconnects)."""
+    first = Serve(listen=listen)
     path = tmp / f"restart-{time.monotonic_ns()}.mcap"
     rec = Command(first.url, "record", str(path), out=path.with_suffix(".out"))
     second: Serve | None = None
@@ -550,6 +552,7 @@ def main() -> int:
         alone = [drive_kill(tmp, other_gcs=False) for _ in range(drives)]
         shared = [drive_kill(tmp, other_gcs=True) for _ in range(drives)]
         rs = [robot_restart(tmp) for _ in range(restarts)]
+        rs += [robot_restart(tmp, "tcpin:127.0.0.1:0") for _ in range(restarts)]
         rp = [serial_replug(tmp) for _ in range(replugs)]
 
     def span(xs: list[float]) -> str:
@@ -574,7 +577,8 @@ def main() -> int:
         )
     gaps = [g for r in rs for g in r.gaps]
     print(
-        f"faults: robot killed -9 and restarted ({restarts} runs): {sum(gaps)} frames missing"
+        f"faults: robot killed -9 and restarted ({len(rs)} runs, UDP and TCP):"
+        f" {sum(gaps)} frames missing"
         f" inside {len(gaps)} segments (goal 0),"
         f" {statistics.median(f for r in rs for f in r.frames)}"
         f" frames per segment; last state before the kill missing from the file by"

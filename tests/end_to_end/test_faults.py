@@ -48,10 +48,11 @@ def _bench_faults() -> Any:
 faults = _bench_faults()
 
 
+@pytest.mark.parametrize("listen", ["udpin:127.0.0.1:0", "tcpin:127.0.0.1:0"], ids=["udp", "tcp"])
 def test_a_robot_killed_and_restarted_loses_nothing_the_recorder_received(
-    tmp_path: Path,
+    tmp_path: Path, listen: str
 ) -> None:
-    run = faults.robot_restart(tmp_path)
+    run = faults.robot_restart(tmp_path, listen)
     assert run.segments == 1
     # Inside each segment the robot's sequence numbers run on without a gap (loopback
     # drops nothing), and each holds seconds of the 200 Hz stream.
