@@ -146,6 +146,12 @@ class Command:
         self.proc.wait(10)
         return at
 
+    def close(self) -> None:
+        """Killed if still running (the end of a scenario that failed midway)."""
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait(10)
+
     def finish(self, sig: int = signal.SIGINT) -> int:
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
@@ -311,15 +317,12 @@ class RecordKill:
 def record_kill(tmp: Path, serve: Serve, hold_s: float) -> RecordKill:
     """`record` for ``hold_s`` s, then SIGKILL; what the file kept."""
     path = tmp / f"killed-{time.monotonic_ns()}.mcap"
-    rec = Command(serve.url, "record", str(path), out=path.with_suffix(".out"))
-    try:
+    with contextlib.ExitStack() as stack:
+        rec = Command(serve.url, "record", str(path), out=path.with_suffix(".out"))
+        stack.callback(rec.close)
         rec.wait_for("recording")
         time.sleep(hold_s)
         killed_at = rec.kill()
-    finally:
-        if rec.proc.poll() is None:
-            rec.proc.kill()
-            rec.proc.wait(10)
     _contents, records = read_log(path)
     last = max(r.log_time_ns for r in records) * 1e-9
     return RecordKill(killed_at - last, len(records))
@@ -349,12 +352,11 @@ class DriveKill:
 def drive_kill(tmp: Path, *, other_gcs: bool, watch_s: float = 4.0) -> DriveKill:
     """`drive` killed with -9 while the robot drives forward; ``other_gcs`` keeps a
     `status --watch` connected meanwhile."""
-    serve = Serve(*[a for s in FAILSAFE_SETS for a in ("--set", s)])
-    timeline: Timeline | None = None
-    term: Terminal | None = None
-    other: Command | None = None
-    try:
+    with contextlib.ExitStack() as stack:  # each stopped, whatever the others do
+        serve = Serve(*[a for s in FAILSAFE_SETS for a in ("--set", s)])
+        stack.callback(serve.stop)
         timeline = Timeline(serve.url)
+        stack.callback(timeline.stop)
         subprocess.run(
             gs_command(serve.url, "balance", "--wait"), check=True, capture_output=True, timeout=90
         )
@@ -362,11 +364,13 @@ def drive_kill(tmp: Path, *, other_gcs: bool, watch_s: float = 4.0) -> DriveKill
             other = Command(
                 serve.url, "status", "--watch", "--interval", "0.5", out=tmp / "status.out"
             )
+            stack.callback(other.finish)
             other.wait_for("mode")
         term = Terminal(serve.url, "drive")
+        stack.callback(term.close)
         term.wait_for("HOLDING")
         end = time.monotonic() + 20
-        while time.monotonic() < end:  # the key held until it drives at full stick
+        while time.monotonic() < end:  # the key held until it drives
             term.type(b"w")
             time.sleep(1 / 30)
             s = timeline.latest()
@@ -379,14 +383,6 @@ def drive_kill(tmp: Path, *, other_gcs: bool, watch_s: float = 4.0) -> DriveKill
         time.sleep(max(watch_s, FS_GCS_TIMEOUT_S + 2.0))
         after = timeline.since(t_kill)
         texts = timeline.texts_since(t_kill)
-    finally:
-        if term is not None:
-            term.close()
-        if other is not None:
-            other.finish()
-        if timeline is not None:
-            timeline.stop()
-        serve.stop()
     still = still_from(after)
     lost = [at for at, text in texts if text.startswith("GCS lost")]
     return DriveKill(
@@ -442,12 +438,14 @@ def robot_restart(tmp: Path, listen: str = "udpin:127.0.0.1:0") -> RobotRestart:
     """`record` on while the robot is killed with -9 and started again at its address
     (``listen``: UDP, where the recorder's heartbeats find the new robot, or TCP, where
     the recorder reconnects)."""
-    first = Serve(listen=listen)
     path = tmp / f"restart-{time.monotonic_ns()}.mcap"
-    rec = Command(first.url, "record", str(path), out=path.with_suffix(".out"))
-    second: Serve | None = None
-    timeline = Timeline(first.url)
-    try:
+    with contextlib.ExitStack() as stack:  # each stopped, whatever the others do
+        first = Serve(listen=listen)
+        stack.callback(first.stop)
+        rec = Command(first.url, "record", str(path), out=path.with_suffix(".out"))
+        stack.callback(rec.close)
+        timeline = Timeline(first.url)
+        stack.callback(timeline.stop)
         rec.wait_for("recording")
         time.sleep(2.0)
         first.kill()
@@ -455,17 +453,10 @@ def robot_restart(tmp: Path, listen: str = "udpin:127.0.0.1:0") -> RobotRestart:
         timeline.stop()
         last_seen = timeline.latest().time_usec
         second = Serve(listen=first.where)
+        stack.callback(second.stop)
         rec.wait_for("new segment", timeout=30)
         time.sleep(1.5)
         rec.finish()
-    finally:
-        if rec.proc.poll() is None:
-            rec.proc.kill()
-            rec.proc.wait(10)
-        timeline.stop()
-        first.stop()
-        if second is not None:
-            second.stop()
     contents, records = read_log(path)
     starts = [int(d["log_time_ns"]) for n, d in contents.metadata if n == "segment"]
     before = [
@@ -493,16 +484,18 @@ def serial_replug(tmp: Path) -> Replug:
     """`record` on a symlink to the robot's pty; the robot stopped (the device gone) and a
     new one started on a new pty, the symlink pointed at it."""
     link = tmp / f"ttyROBOT-{time.monotonic_ns()}"
-    first = Serve(pty_=True)
-    link.symlink_to(first.where)
     path = tmp / f"replug-{time.monotonic_ns()}.mcap"
-    rec = Command(f"{link},115200", "record", str(path), out=path.with_suffix(".out"))
-    second: Serve | None = None
-    try:
+    with contextlib.ExitStack() as stack:  # each stopped, whatever the others do
+        first = Serve(pty_=True)
+        stack.callback(first.stop)
+        link.symlink_to(first.where)
+        rec = Command(f"{link},115200", "record", str(path), out=path.with_suffix(".out"))
+        stack.callback(rec.close)
         rec.wait_for("recording")
         # The device that comes back gets another node (as a USB adapter may come back
         # as ttyUSB1): the second robot's pty is opened while the first still holds its.
         second = Serve(pty_=True)
+        stack.callback(second.stop)
         time.sleep(1.5)
         first.kill()  # the cable pulled: the device goes away
         time.sleep(0.5)
@@ -517,13 +510,6 @@ def serial_replug(tmp: Path) -> Replug:
         )
         time.sleep(0.5)
         rec.finish()
-    finally:
-        if rec.proc.poll() is None:
-            rec.proc.kill()
-            rec.proc.wait(10)
-        first.stop()
-        if second is not None:
-            second.stop()
     contents, records = read_log(path)
     starts = [int(d["log_time_ns"]) for n, d in contents.metadata if n == "segment"]
     after = [
