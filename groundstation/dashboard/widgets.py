@@ -21,7 +21,6 @@ import functools
 import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from itertools import groupby
 from typing import Final
 
 import numpy as np
@@ -275,12 +274,12 @@ class Plot(Widget):
                 Segment(labels.get(r, "").rjust(self.GUTTER - 2) + " ", _LABEL),
                 Segment("┤" if r in labels else "│", _DIM),
             ]
-            text = rows[r]
-            col = 0
-            for who, run in groupby(owner[r].tolist()):
-                n = sum(1 for _ in run)
-                segs.append(Segment(text[col : col + n], self._styles[who] if who >= 0 else None))
-                col += n
+            text, who = rows[r], owner[r]
+            # Runs of cells drawn by the same series: one segment each.
+            starts = [0, *(np.flatnonzero(who[1:] != who[:-1]) + 1).tolist()]
+            owners = who[starts].tolist()
+            for a, b, w in zip(starts, [*starts[1:], len(who)], owners, strict=True):
+                segs.append(Segment(text[a:b], self._styles[w] if w >= 0 else None))
             self._lines.append(Strip(segs, width))
         if axis_row:
             self._lines.append(self._time_axis(pw))

@@ -162,7 +162,11 @@ def _dtype(ftype: str) -> Any:
 
 
 def follow(
-    sub: Subscription, feed: RerunFeed, stop: threading.Event, clock: Clock = time.monotonic
+    sub: Subscription,
+    feed: RerunFeed,
+    stop: threading.Event,
+    clock: Clock = time.monotonic,
+    worker: RerunWorker | None = None,
 ) -> None:
     """Feed ``feed`` from ``sub`` until ``stop`` is set or the subscription closes; then
     feed what is still queued and flush.
@@ -170,11 +174,17 @@ def follow(
     It wakes once per ``feed.interval_s`` and takes everything queued since, not once per
     message: a batch goes out per interval anyway, and beside a dashboard and a recorder
     each wake-up costs a thread switch and the GIL (a 200 Hz robot sends ~270 messages/s).
+    Once ``worker`` could not open its sink (no viewer there), what comes is counted as
+    dropped straight away rather than batched for nobody.
     """
     while True:
         stopping = stop.wait(feed.interval_s)
-        for item in sub.drain():
-            feed.on_message(item)
+        items = sub.drain()
+        if worker is not None and worker.failed:
+            worker.discard(len(items))
+        else:
+            for item in items:
+                feed.on_message(item)
         if stopping or sub.closed:
             break
         feed.tick(clock())
@@ -252,7 +262,10 @@ class LiveRerun:
     def follow(self, sub: Subscription) -> None:
         """Feed from ``sub`` on a thread of its own until :meth:`close`."""
         self._thread = threading.Thread(
-            target=follow, args=(sub, self.rows, self._stop), name="rerun-feed", daemon=True
+            target=follow,
+            args=(sub, self.rows, self._stop, time.monotonic, self.worker),
+            name="rerun-feed",
+            daemon=True,
         )
         self._thread.start()
 

@@ -107,6 +107,19 @@ class RerunWorker:
             self._queue.append((tables, rows))
             self._cond.notify()
 
+    @property
+    def failed(self) -> bool:
+        """The sink could not be opened: nothing will ever be sent."""
+        with self._cond:
+            return self._error is not None and self.sink is None and self._opened.is_set()
+
+    def discard(self, rows: int) -> None:
+        """Count ``rows`` the producer did not batch, as submitted and dropped (the sink
+        has :attr:`failed`)."""
+        with self._cond:
+            self._submitted += rows
+            self._dropped += rows
+
     def stats(self) -> WorkerStats:
         with self._cond:
             busy = self._busy_since
