@@ -201,6 +201,18 @@ def _wait_read(sock: socket.socket, robot: Robot) -> bool:
     return True
 
 
+def _wait_taken(conn: Connection, junk_bytes: int, timeout_s: float = 5.0) -> None:
+    """Until the Connection has counted ``junk_bytes`` of junk from the robot's address
+    (what a second parser counted in the garbage sent so far; the robot's own frames
+    have none), or ``timeout_s``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        stats = conn.stats()
+        if stats and next(iter(stats.values())).junk_bytes >= junk_bytes:
+            return
+        time.sleep(0.001)
+
+
 def robot_udp(count: int, seed: int, *, signed: bool) -> Run:
     """Runs 1 and 2: ``count`` datagrams into `sim serve` over UDP."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -217,8 +229,10 @@ def robot_udp(count: int, seed: int, *, signed: bool) -> Run:
         here = Peer("udp", "fuzz")
         accepts = allow_heartbeats_from_others(1) if signed else None
 
-        def parse(data: bytes) -> list[Any]:
-            return Endpoint(probe, 1, 1, key, accept_unsigned=accepts).feed(here, data)
+        def parse(data: bytes) -> list[Any] | None:
+            receiver = Endpoint(probe, 1, 1, key, accept_unsigned=accepts)
+            msgs = receiver.feed(here, data)
+            return None if receiver.pending(here) else msgs
 
         def refuse(msg: Any) -> bool:
             return isinstance(msg, ROBOT_ACTS)
@@ -263,7 +277,7 @@ def robot_udp(count: int, seed: int, *, signed: bool) -> Run:
         alive,
         changed,
         watch.worst,
-        "" if signed else "valid frames: none the robot acts on",
+        notes="" if signed else "valid frames: none the robot acts on",
     )
 
 
@@ -336,11 +350,15 @@ def ground_station(count: int, seed: int, *, signed: bool) -> Run:
         probe = open_link("udpin:127.0.0.1:0")
         here = Peer("udp", "fuzz")
 
-        def parse(data: bytes) -> list[Any]:
-            return Endpoint(probe, 255, 190, key).feed(here, data)
+        def parse(data: bytes) -> list[Any] | None:
+            receiver = Endpoint(probe, 255, 190, key)
+            msgs = receiver.feed(here, data)
+            return None if receiver.pending(here) else msgs
 
         def refuse(msg: Any) -> bool:
-            return bool(msg.get_srcSystem() == m.ROBOT_SYSID)
+            # Signed, the ground station refuses the garbage's frames itself; each
+            # datagram must still parse on its own, the robot's frames coming between.
+            return not signed and bool(msg.get_srcSystem() == m.ROBOT_SYSID)
 
         replica = Endpoint(probe, 255, 190, key)
         changed: list[str] = []
@@ -349,7 +367,7 @@ def ground_station(count: int, seed: int, *, signed: bool) -> Run:
             with Connection(proxy.url, key=key) as conn:
                 balanced(conn)
                 for k in range(count):
-                    data = garbage.datagram() if signed else garbage.datagram(refuse, parse)
+                    data = garbage.datagram(refuse, parse)
                     replica.feed(here, data)
                     proxy.send_to_clients(data)
                     bytes_sent += len(data)
@@ -361,7 +379,10 @@ def ground_station(count: int, seed: int, *, signed: bool) -> Run:
                             changed.append("a command was refused")
                         done += 1
                     if k % BATCH == BATCH - 1:
-                        time.sleep(0.002)  # the receive thread reads each poll interval
+                        # The receive thread has taken the batch in before the next goes:
+                        # a loaded machine that leaves it unscheduled would otherwise let
+                        # the socket's buffer overflow and drop garbage uncounted.
+                        _wait_taken(conn, replica.stats()[here].junk_bytes)
                 values = conn.param_list()
                 if len(values) < 50:
                     changed.append("the parameter list came back short")

@@ -364,6 +364,11 @@ class Endpoint:
         state = self._peers.get(peer) or self._state(peer)
         return self._feed(state, data, self._clock())
 
+    def pending(self, peer: Peer) -> int:
+        """Bytes from ``peer`` held back for a frame not complete yet."""
+        state = self._peers.get(peer)
+        return 0 if state is None or state.rest is None else len(state.rest)
+
     def _state(self, peer: Peer) -> _PeerState:
         with self._peers_lock:  # poll and send may meet a new peer at the same time
             state = self._peers.get(peer)

@@ -29,8 +29,9 @@ from typing import Any, Final
 
 from protocol.messages import Attitude, MAVLink, Message, message_classes
 
-#: The receiver's parser for one datagram from a fresh start: its decoded messages.
-Parse = Callable[[bytes], Sequence[Message]]
+#: The receiver's parser for one datagram from a fresh start: its decoded messages, or
+#: None when it keeps bytes back for a frame the datagram does not finish.
+Parse = Callable[[bytes], Sequence[Message] | None]
 
 _INT_RANGES: Final = {
     "int8_t": (-(2**7), 2**7 - 1),
@@ -190,15 +191,17 @@ class Garbage:
         parse: Parse | None = None,
     ) -> bytes:
         """One datagram of garbage. With ``refuse`` (and ``parse``, the receiver's own
-        parser from a fresh start), one that ends with a closing frame and from which
-        ``parse`` decodes no message that ``refuse`` refuses."""
+        parser from a fresh start), one that ends with a closing frame, that leaves the
+        parser nothing to wait for (so that it parses alike whatever comes after it) and
+        from which ``parse`` decodes no message that ``refuse`` refuses."""
         if refuse is None:
             return self._mixture()
         if parse is None:
             raise ValueError("refuse needs the receiver's parse")
         for _ in range(_DRAWS):
             data = self._mixture() + self._closing()
-            if not any(refuse(msg) for msg in parse(data)):
+            msgs = parse(data)
+            if msgs is not None and not any(refuse(msg) for msg in msgs):
                 return data
         return self._closing()
 

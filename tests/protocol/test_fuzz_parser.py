@@ -98,8 +98,10 @@ def test_garbage_for_a_signing_receiver_is_never_valid(link: Link) -> None:
 
 
 def test_refused_messages_never_reach_a_receiver_that_does_not_sign(link: Link) -> None:
-    def parse(data: bytes) -> list[m.Message]:
-        return Endpoint(link, 1, 1).feed(PEER, data)
+    def parse(data: bytes) -> list[m.Message] | None:
+        fresh = Endpoint(link, 1, 1)
+        msgs = fresh.feed(PEER, data)
+        return None if fresh.pending(PEER) else msgs
 
     def refuse(msg: m.Message) -> bool:
         return isinstance(msg, m.CommandLong | m.ManualControl | m.ParamSet)
