@@ -35,6 +35,7 @@ def refiltering_of_recording(
 ) -> Shown:
     """Re-filter a recording (tuned Q and R when none are given: `log tune`'s answer),
     writing ``<stem>.refiltered.mcap`` and ``<stem>.refilter.png`` into ``out_dir``."""
+    from analysis.info import counted
     from analysis.load import load_log
     from analysis.plots import refilter_figure
     from analysis.refilter import LOG_MESSAGES, refilter, write_refiltered
@@ -60,7 +61,7 @@ def refiltering_of_recording(
     lines.append(
         f"replay of the logged filter: max pitch difference {s['replay_max_pitch_diff_rad']:.2g} "
         "rad"
-        f" over {s['segments']} segments"
+        f" over {counted(s['segments'], 'segment')}"
     )
     if result.rmse_deg:
         lines.append(
