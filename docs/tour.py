@@ -17,18 +17,18 @@ else the failing command and its stderr on one line.
 
 from __future__ import annotations
 
+import os
 import re
-import select
 import shlex
-import signal
 import subprocess
 import sys
 from pathlib import Path
 
+from groundstation.errors import GroundstationError
+
 ROOT = Path(__file__).resolve().parent.parent
 FIGURES = Path("docs") / "tour"
 OUT = Path("out") / "tour"
-START_S = 120.0
 COMMAND_S = 120.0
 
 
@@ -46,7 +46,7 @@ def run(*args: str, url: str | None = None, keep: str | None = None) -> str:
     shown = "groundstation " + " ".join(shlex.quote(a) for a in args)
     print(f"$ {shown}", flush=True)
     argv = _cli("--connect", url, *args) if url else _cli(*args)
-    proc = subprocess.run(argv, capture_output=True, text=True, timeout=COMMAND_S, cwd=ROOT)
+    proc = subprocess.run(argv, capture_output=True, text=True, timeout=COMMAND_S)
     out = proc.stdout
     print(out, end="", flush=True)
     if proc.returncode != 0:
@@ -54,32 +54,6 @@ def run(*args: str, url: str | None = None, keep: str | None = None) -> str:
     if keep:
         (ROOT / FIGURES / f"{keep}.txt").write_text(f"$ {shown}\n{out}")
     return proc.stdout
-
-
-def start(args: list[str], banner: str) -> tuple[subprocess.Popen[str], str]:
-    """A long-running process, and its first line once it shows ``banner``."""
-    proc = subprocess.Popen(
-        args, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, cwd=ROOT
-    )
-    assert proc.stdout is not None
-    ready, _, _ = select.select([proc.stdout], [], [], START_S)
-    line = proc.stdout.readline() if ready else ""
-    if banner not in line:
-        stop(proc)
-        raise TourError(f"{shlex.join(args[3:])} did not start (said {line.strip()!r})")
-    return proc, line.strip()
-
-
-def stop(proc: subprocess.Popen[str]) -> str:
-    """SIGINT, as Ctrl-C; what it printed after its banner."""
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        out, _ = proc.communicate(timeout=30)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        out, _ = proc.communicate(timeout=5)
-    return out or ""
 
 
 def lockstep() -> None:
@@ -93,28 +67,30 @@ def lockstep() -> None:
 
 
 def session(recording: Path) -> None:
+    from groundstation.demo import Demo
     from protocol.links import reaching_url
 
-    robot, banner = start(_cli("sim", "serve", "--listen", "udpin:127.0.0.1:0"), "serving on")
+    demo = Demo(ROOT / OUT)  # its way of starting and stopping long-running commands
     try:
+        banner = demo.start(
+            "sim-serve", _cli("sim", "serve", "--listen", "udpin:127.0.0.1:0"), "serving on"
+        )
         where = re.search(r"serving on (\S+)", banner)
         assert where is not None
         url = reaching_url(where.group(1))
-        recorder, _ = start(_cli("--connect", url, "record", str(recording)), "recording")
-        try:
-            run("balance", "--wait", url=url, keep="balance")
-            run("forward", "--distance", "0.5", "--wait", url=url)
-            run("turn", "left", "--angle", "90", "--wait", url=url)
-            run("back", "--distance", "0.3", "--wait", url=url)
-            run("turn", "right", "--angle", "45", "--rate", "90", "--wait", url=url)
-            run("goto", "0.8", "--wait", url=url, keep="goto")
-            run("goto", "-0.4", "--speed", "0.6", "--wait", url=url)
-            run("goto", "0", "--wait", url=url)
-            run("status", url=url, keep="status")
-        finally:
-            print(stop(recorder), end="")
+        demo.start("record", _cli("--connect", url, "record", str(recording)), "recording")
+        run("balance", "--wait", url=url, keep="balance")
+        run("forward", "--distance", "0.5", "--wait", url=url)
+        run("turn", "left", "--angle", "90", "--wait", url=url)
+        run("back", "--distance", "0.3", "--wait", url=url)
+        run("turn", "right", "--angle", "45", "--rate", "90", "--wait", url=url)
+        run("goto", "0.8", "--wait", url=url, keep="goto")
+        run("goto", "-0.4", "--speed", "0.6", "--wait", url=url)
+        run("goto", "0", "--wait", url=url)
+        run("status", url=url, keep="status")
+        demo.stop("record")
     finally:
-        stop(robot)
+        demo.stop_all()
 
 
 def analyse(recording: Path) -> None:
@@ -143,6 +119,7 @@ def retune() -> None:
 
 
 def main() -> int:
+    os.chdir(ROOT)  # the paths shown are the repository's
     (ROOT / FIGURES).mkdir(parents=True, exist_ok=True)
     (ROOT / OUT).mkdir(parents=True, exist_ok=True)
     try:
@@ -151,7 +128,7 @@ def main() -> int:
         session(recording)
         analyse(recording)
         retune()
-    except TourError as exc:
+    except (TourError, GroundstationError) as exc:
         print(f"tour: {exc}", file=sys.stderr)
         return 1
     print(f"figures and outputs in {FIGURES}/")

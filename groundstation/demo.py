@@ -81,9 +81,7 @@ class Demo:
         with open(log, "w") as err:
             proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=err, text=True)
         self.processes[name] = proc
-        assert proc.stdout is not None
-        ready, _, _ = select.select([proc.stdout], [], [], START_S)
-        line = proc.stdout.readline() if ready else ""
+        line = self.next_line(name)
         if banner not in line:
             raise GroundstationError(f"demo: {name} did not start: {log.read_text().strip()}")
         return line.strip()

@@ -103,10 +103,6 @@ def start(
     sink = live.wait_open(wait_s)
     if sink is not None:
         stream.where = sink.where
-        if sink.kind is SinkKind.SAVE:  # spawn too, saving for want of a display
-            from groundstation.rerun.feed import FILE_INTERVAL_S
-
-            live.rows.interval_s = FILE_INTERVAL_S
         if sink.note:
             print(f"groundstation: {sink.note}", file=sys.stderr)
         typer.echo(f"rerun: {_describe(sink.kind, sink.where)}")

@@ -203,7 +203,7 @@ class LiveRerun:
     why it could not be opened, and the counts (final once :meth:`close`, which is bounded,
     returns).
     ``interval_s`` defaults to :data:`INTERVAL_S` for a viewer and :data:`FILE_INTERVAL_S`
-    for ``save``.
+    for a file (``save``, or ``spawn`` saving for want of a display).
     """
 
     def __init__(
@@ -218,22 +218,28 @@ class LiveRerun:
         interval_s: float | None = None,
         max_batches: int = MAX_BATCHES,
     ):
+        chosen = interval_s
         if interval_s is None:
             interval_s = FILE_INTERVAL_S if mode.kind is SinkKind.SAVE else INTERVAL_S
         blueprint = default_blueprint(live=True)
 
         def opener() -> Sink:
-            return open_sink(
+            sink = open_sink(
                 mode,
                 blueprint=blueprint,
                 fallback=fallback,
                 recording_name=recording_name,
                 check=check,
             )
+            if chosen is None and sink.kind is SinkKind.SAVE:  # spawn saving, too
+                self.rows.interval_s = FILE_INTERVAL_S
+            return sink
 
         mapper = EntityMapper(geometry or RobotGeometry.from_params(params or {}), params)
+        # The feed first: the worker's thread opens the sink (and may set the feed's
+        # interval) as soon as it starts.
+        self.rows = RerunFeed(lambda tables: self.worker.submit(tables), interval_s=interval_s)
         self.worker = RerunWorker(opener, mapper, max_batches=max_batches)
-        self.rows = RerunFeed(self.worker.submit, interval_s=interval_s)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
 
