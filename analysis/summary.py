@@ -221,7 +221,8 @@ def describe(summary: dict[str, Any]) -> list[str]:
         + (f", scenario {summary['scenario']}" if summary.get("scenario") else "")
     ]
     tq = summary["telemetry"]
-    lines.append(f"  duration {tq['duration_s']:.2f} s ({tq['clock']} clock)")
+    cut = "  (TRUNCATED: the writer did not finish)" if summary.get("truncated") else ""
+    lines.append(f"  duration {tq['duration_s']:.2f} s ({tq['clock']} clock){cut}")
     bs = tq.get("balance_state")
     if bs:
         lines.append(

@@ -165,3 +165,10 @@ def test_log_help_as_a_process() -> None:
         "recover",
     ):
         assert cmd in done.stdout
+
+
+def test_a_truncated_log_is_summarised_and_said_to_be(scenario_log, tmp_path) -> None:
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(scenario_log.read_bytes()[: scenario_log.stat().st_size // 2])
+    assert "TRUNCATED" in _ok(["summary", str(cut)])
+    assert "TRUNCATED" not in _ok(["summary", str(scenario_log)])
