@@ -225,6 +225,54 @@ class PitchWatch(Watch):
         return Progress(self._held(abs(pitch - self.pitch) <= self.band, state), None, text)
 
 
+#: How long (s of robot time) a motion's first states may show the robot outside it
+#: before that is its verdict: states the robot sent before it ran the command can
+#: arrive after the ACK on a jittery link.
+ENGAGE_GRACE_S: Final = 0.5
+#: A state this far (s) behind the newest one is a restarted robot, not a late frame.
+_RESTART_S: Final = 1.0
+
+
+class InOrder:
+    """A watcher fed in the robot's own order, from the command on.
+
+    A jittery link delivers telemetry late and out of order, and the ground station cannot
+    tell from the clock alone which states the robot sent before it ran the command.
+    The robot's time can: states older than the newest one fed are dropped (they would
+    only replay what was seen); and until a state shows the robot in the motion, a state
+    outside it is taken for one sent before the command, and becomes the verdict only if
+    the robot is still outside it ``ENGAGE_GRACE_S`` s of its time later. Once the robot
+    has been seen in the motion, leaving it is the verdict at once.
+    """
+
+    def __init__(self, watch: Watch, grace_s: float = ENGAGE_GRACE_S):
+        self.watch = watch
+        self.grace_s = grace_s
+        self.engaged = False
+        self._newest: int | None = None  # time_usec of the newest state fed
+        self._outside_from: int | None = None  # first state outside, before engagement
+
+    def feed(self, state: m.Message) -> Progress | None:
+        """The watcher's progress on ``state``, or None when the state says nothing new."""
+        t = int(state.time_usec)
+        if self._newest is not None and t <= self._newest:
+            if self._newest - t < _RESTART_S * 1e6:
+                return None
+            self._outside_from = None  # the robot restarted: judged afresh
+        self._newest = t
+        progress = self.watch.feed(state)
+        if progress.failed is None:
+            self.engaged = True
+            return progress
+        if self.engaged:
+            return progress
+        if self._outside_from is None:
+            self._outside_from = t
+        if t - self._outside_from >= self.grace_s * 1e6 - 1:
+            return progress
+        return Progress(False, None, progress.text)
+
+
 @dataclass(frozen=True)
 class Motion:
     """One robot command: its name, what is sent, and what ``--wait`` watches."""
@@ -329,14 +377,16 @@ def run(
         watch.start(before)
         session.command(motion.command, *motion.params)
         # States sent before the robot ran the command may still be on their way: only
-        # those received after its ACK show the command's effect, and of those only the
-        # ones the robot sent after the ACK could have arrived (a jittery link delivers
-        # older states behind the ACK).
+        # those received after its ACK can show the command's effect, and of those the
+        # ones the robot sent well before the ACK are skipped here. The clock offset is
+        # known only to within the link's jitter, so InOrder judges the rest in the
+        # robot's own order.
         acked = time.time()
         limit = watch.expected_s + SETTLE_S if timeout is None else timeout
         deadline = time.monotonic() + limit
         next_report = time.monotonic() + every
         last = Progress(False, None, "waiting for telemetry")
+        ordered = InOrder(watch)
         warning = ""
         while True:
             now = time.monotonic()
@@ -357,7 +407,10 @@ def run(
             offset = min(offset, item.time - msg.time_usec * 1e-6)
             if item.time <= acked or msg.time_usec * 1e-6 <= acked - offset:
                 continue
-            last = watch.feed(msg)
+            fed = ordered.feed(msg)
+            if fed is None:
+                continue
+            last = fed
             if last.failed is not None:
                 said = f" (the robot said: {warning})" if warning else ""
                 raise Refused(f"{motion.name}: {last.failed}{said}: {last.text}")

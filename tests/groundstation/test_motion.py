@@ -85,3 +85,44 @@ def test_balance_waits_out_the_start_up_hold() -> None:
     up = [state(1.5 + 0.005 * k, pitch=math.radians(1)) for k in range(80)]
     done = [p.done for p in run(watch, up)]
     assert done.index(True) == 60  # 0.3 s of balancing within 3 deg
+
+
+def test_states_sent_before_the_command_do_not_fail_it() -> None:
+    """On a jittery link the robot's last IDLE states can arrive after the ACK of
+    ``balance``: taken alone they would read as "motors off"."""
+    watch = motion.balance().watch
+    assert watch is not None
+    fed = motion.InOrder(watch)
+    late = [state(0.005 * k, MODE.IDLE, flags=0) for k in range(10)]
+    assert not any(p and (p.failed or p.done) for p in map(fed.feed, late))
+    assert not fed.engaged
+    hold = [state(0.05 + 0.005 * k, MODE.STARTUP, flags=0) for k in range(10)]
+    assert not any(p and p.failed for p in map(fed.feed, hold))
+    assert fed.engaged
+    # A frame older than the newest fed, delivered behind it, says nothing.
+    assert fed.feed(state(0.045, MODE.IDLE, flags=0)) is None
+    # Once engaged, leaving the motion is the verdict at once.
+    off = fed.feed(state(0.2, MODE.IDLE, flags=0))
+    assert off is not None and off.failed == "motors off (mode IDLE)"
+
+
+def test_a_robot_that_never_enters_the_motion_fails_after_the_grace() -> None:
+    watch = motion.pitch(3.0).watch
+    assert watch is not None
+    fed = motion.InOrder(watch, grace_s=0.5)
+    outside = [fed.feed(state(1.0 + 0.01 * k, MODE.BALANCE)) for k in range(60)]
+    failed = [p is not None and p.failed is not None for p in outside]
+    assert failed.index(True) == 50  # 0.5 s of robot time after the first
+    assert outside[50] is not None and outside[50].failed == "interrupted (mode BALANCE)"
+
+
+def test_a_restarted_robot_is_judged_on_its_new_clock() -> None:
+    watch = motion.goto(1.0).watch
+    assert watch is not None
+    watch.start(state(0.0))
+    fed = motion.InOrder(watch)
+    assert fed.feed(state(30.0, MODE.GOTO)) is not None
+    assert fed.engaged
+    # The robot rebooted: its clock starts again, and it is off.
+    again = fed.feed(state(0.01, MODE.IDLE, flags=0))
+    assert again is not None and again.failed == "motors off (mode IDLE)"
