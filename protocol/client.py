@@ -69,7 +69,8 @@ class Subscription:
     """The decoded messages for one consumer, oldest dropped (and counted) when full.
 
     ``get(timeout)`` raises ``queue.Empty`` on timeout and LinkError once the
-    subscription is closed and drained; iterating yields until it is closed.
+    subscription is closed and drained; iterating yields until it is closed. A closed
+    subscription takes nothing more.
     """
 
     def __init__(self, types: tuple[type[Any], ...], maxsize: int):
@@ -85,6 +86,8 @@ class Subscription:
         if self._types and not isinstance(item.msg, self._types):
             return
         with self._cond:
+            if self._closed:  # a receive pass that began before the close
+                return
             if len(self._items) >= self._maxsize:
                 self._items.popleft()
                 self.dropped += 1

@@ -119,6 +119,10 @@ def test_subscriptions_fan_out_and_filter(robot_factory: Robots) -> None:
         assert tiny.qsize() <= 3 and tiny.dropped > 0
         gcs.unsubscribe(attitudes)
         assert attitudes.closed
+        attitudes.drain()
+        time.sleep(0.1)  # the telemetry goes on; a closed subscription takes none of it
+        with pytest.raises(LinkError):
+            attitudes.get(timeout=1.0)
         everything.drain()
         with pytest.raises(queue.Empty):
             everything.get_nowait()
