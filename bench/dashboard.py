@@ -27,7 +27,6 @@ anything (0 dropped).
 from __future__ import annotations
 
 import fcntl
-import importlib.util
 import os
 import pty
 import re
@@ -49,6 +48,7 @@ _ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT / "bench"]
 sys.path.insert(0, str(_ROOT))
 
+from bench.harness import Serve, gs_command  # noqa: E402
 from groundstation.session import Session  # noqa: E402
 from protocol import messages as m  # noqa: E402
 
@@ -63,23 +63,10 @@ SYNC_START = b"\x1b[?2026h"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 
-def _load_ingest_bench() -> Any:
-    """bench/ingest.py, for its `sim serve` helper."""
-    spec = importlib.util.spec_from_file_location("bench_ingest", _ROOT / "bench" / "ingest.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def cpu_seconds(pid: int) -> float:
     """User + system CPU time of process ``pid`` so far (s)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
-
-
-def gcs(url: str, *args: str) -> list[str]:
-    return [sys.executable, "-m", "groundstation.cli", "--connect", url, *args]
 
 
 class Pty:
@@ -181,7 +168,7 @@ class Monitored:
 
 def monitor(url: str, *args: str) -> Monitored:
     """``monitor ARGS`` on a terminal of SIZE, measured (see :func:`measure`), then q."""
-    term = Pty(gcs(url, "monitor", *args))
+    term = Pty(gs_command(url, "monitor", *args))
     try:
         cpu = measure(term.proc)
         end = time.monotonic()
@@ -220,8 +207,7 @@ def verdict(cpu: float) -> str:
 def main() -> int:
     from groundstation.rerun.sink import free_port
 
-    ingest = _load_ingest_bench()
-    robot = ingest.SimServe()
+    robot = Serve(start_s=120)
     stop = threading.Event()
     mover = threading.Thread(target=shuttle, args=(robot.url, stop), daemon=True)
     try:
@@ -234,7 +220,7 @@ def main() -> int:
             folder = Path(tmp)
             # 1. The recorder alone.
             rec = subprocess.Popen(
-                gcs(robot.url, "record", str(folder / "alone.mcap")),
+                gs_command(robot.url, "record", str(folder / "alone.mcap")),
                 stdout=subprocess.PIPE,
                 stderr=subprocess.STDOUT,
             )

@@ -25,20 +25,14 @@ from __future__ import annotations
 
 import base64
 import contextlib
-import fcntl
 import itertools
 import json
 import os
-import pty
-import re
-import select
 import signal
 import statistics
-import struct
 import subprocess
 import sys
 import tempfile
-import termios
 import threading
 import time
 from collections.abc import Iterator
@@ -52,13 +46,13 @@ sys.path.insert(0, str(_ROOT))
 
 from mcap.reader import make_reader  # noqa: E402
 
+from bench.harness import Command, Serve, Terminal, gs_command  # noqa: E402
 from protocol import messages as m  # noqa: E402
 from protocol.endpoint import Endpoint  # noqa: E402
-from protocol.links import open_link, reaching_url  # noqa: E402
+from protocol.links import open_link  # noqa: E402
 from protocol.mcaplog import RAW_TOPIC, read_log  # noqa: E402
 from protocol.services import StatustextAssembler  # noqa: E402
 
-START_S = 60.0
 #: Small failsafe timeouts keep the runs short (FS_GCS_TIMEOUT's least value is 1.5 s).
 FS_MAN_TIMEOUT_S = 0.3
 FS_GCS_TIMEOUT_S = 1.5
@@ -75,146 +69,6 @@ FAILSAFE_SETS = (
     f"DRV_ACCEL={DRV_ACCEL}",
     f"DRV_SPEED={DRV_SPEED}",
 )
-
-
-def gs_command(url: str | None, *args: str) -> list[str]:
-    cmd = [sys.executable, "-m", "groundstation.cli"]
-    if url is not None:
-        cmd += ["--connect", url]
-    return [*cmd, *args]
-
-
-class Serve:
-    """A `sim serve` process (``listen`` a URL, or ``pty``); ``url`` reaches it."""
-
-    def __init__(self, *args: str, listen: str = "udpin:127.0.0.1:0", pty_: bool = False):
-        where = ["--pty"] if pty_ else ["--listen", listen]
-        cmd = gs_command(None, "sim", "serve", *where, *args)
-        self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
-        )
-        assert self.proc.stdout is not None
-        ready, _, _ = select.select([self.proc.stdout], [], [], START_S)
-        line = self.proc.stdout.readline() if ready else ""
-        found = re.search(r"serving on (\S+)", line)
-        if not found:
-            self.stop()
-            raise RuntimeError(f"sim serve did not start: {line!r}")
-        self.where = found.group(1)
-        self.url = self.where if pty_ else reaching_url(self.where)
-
-    def kill(self) -> float:
-        """SIGKILL; the wall-clock time of the kill."""
-        at = time.time()
-        self.proc.kill()
-        self.proc.wait(10)
-        return at
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.communicate(timeout=5)
-
-
-class Command:
-    """A long-running groundstation command, its output in a file."""
-
-    def __init__(self, url: str, *args: str, out: Path):
-        self.out = out
-        with open(out, "w") as sink:
-            self.proc = subprocess.Popen(
-                gs_command(url, *args), stdout=sink, stderr=subprocess.STDOUT, text=True
-            )
-
-    def text(self) -> str:
-        return self.out.read_text()
-
-    def wait_for(self, needle: str, timeout: float = START_S) -> None:
-        end = time.monotonic() + timeout
-        while needle not in self.text():
-            if self.proc.poll() is not None or time.monotonic() > end:
-                raise RuntimeError(f"{needle!r} never came: {self.text()}")
-            time.sleep(0.02)
-
-    def kill(self) -> float:
-        at = time.time()
-        self.proc.kill()
-        self.proc.wait(10)
-        return at
-
-    def close(self) -> None:
-        """Killed if still running (the end of a scenario that failed midway)."""
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
-
-    def finish(self, sig: int = signal.SIGINT) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            return self.proc.wait(30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(5)
-            raise RuntimeError(f"it did not stop: {self.text()}") from None
-
-
-class Terminal:
-    """A groundstation command on a pseudo-terminal of its own (its controlling tty)."""
-
-    def __init__(self, url: str, *args: str, cols: int = 120, rows: int = 36):
-        self.master, self.slave = pty.openpty()
-        fcntl.ioctl(self.slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
-        self.proc = subprocess.Popen(
-            gs_command(url, *args),
-            stdin=self.slave,
-            stdout=self.slave,
-            stderr=self.slave,
-            start_new_session=True,
-            preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0),
-        )
-        self._out = bytearray()
-        self._lock = threading.Lock()
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        while True:
-            try:
-                data = os.read(self.master, 65536)
-            except OSError:
-                return
-            if not data:
-                return
-            with self._lock:
-                self._out += data
-
-    def output(self) -> str:
-        with self._lock:
-            return self._out.decode(errors="replace")
-
-    def wait_for(self, needle: str, timeout: float = START_S) -> None:
-        end = time.monotonic() + timeout
-        while needle not in self.output():
-            if self.proc.poll() is not None or time.monotonic() > end:
-                raise RuntimeError(f"{needle!r} never showed: {self.output()[-2000:]}")
-            time.sleep(0.05)
-
-    def type(self, keys: bytes) -> None:
-        os.write(self.master, keys)
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
-        for fd in (self.master, self.slave):
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        self._reader.join(5)
 
 
 @dataclass
@@ -366,7 +220,7 @@ def drive_kill(tmp: Path, *, other_gcs: bool, watch_s: float = 4.0) -> DriveKill
             )
             stack.callback(other.finish)
             other.wait_for("mode")
-        term = Terminal(serve.url, "drive")
+        term = Terminal("--connect", serve.url, "drive")
         stack.callback(term.close)
         term.wait_for("HOLDING")
         end = time.monotonic() + 20
@@ -486,7 +340,7 @@ def serial_replug(tmp: Path) -> Replug:
     link = tmp / f"ttyROBOT-{time.monotonic_ns()}"
     path = tmp / f"replug-{time.monotonic_ns()}.mcap"
     with contextlib.ExitStack() as stack:  # each stopped, whatever the others do
-        first = Serve(pty_=True)
+        first = Serve(pty=True)
         stack.callback(first.stop)
         link.symlink_to(first.where)
         rec = Command(f"{link},115200", "record", str(path), out=path.with_suffix(".out"))
@@ -494,7 +348,7 @@ def serial_replug(tmp: Path) -> Replug:
         rec.wait_for("recording")
         # The device that comes back gets another node (as a USB adapter may come back
         # as ttyUSB1): the second robot's pty is opened while the first still holds its.
-        second = Serve(pty_=True)
+        second = Serve(pty=True)
         stack.callback(second.stop)
         time.sleep(1.5)
         first.kill()  # the cable pulled: the device goes away

@@ -21,11 +21,7 @@ in the same run:
 
 from __future__ import annotations
 
-import importlib.util
 import multiprocessing as mp
-import re
-import select
-import signal
 import socket
 import statistics
 import subprocess
@@ -40,22 +36,15 @@ _ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT / "bench"]
 sys.path.insert(0, str(_ROOT))
 
+# bench/protocol.py is named like the package it measures.
+from bench import protocol as bench_protocol  # noqa: E402
+from bench.harness import Serve  # noqa: E402
 from groundstation.recorder import Recorder, open_recording  # noqa: E402
 from groundstation.session import Session  # noqa: E402
 from protocol import messages as m  # noqa: E402
 from protocol.client import Connection, Received  # noqa: E402
 from protocol.endpoint import Endpoint  # noqa: E402
-from protocol.links import Peer, open_link, reaching_url  # noqa: E402
-
-
-def _load_protocol_bench() -> Any:
-    """bench/protocol.py (named like the package it measures), for its frames."""
-    spec = importlib.util.spec_from_file_location("bench_protocol", _ROOT / "bench" / "protocol.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
+from protocol.links import Peer, open_link  # noqa: E402
 
 RATES = (5_000, 10_000, 20_000, 40_000)
 SECONDS = 3.0
@@ -73,7 +62,7 @@ def _send(port: int, rate: int, seconds: float, ready: Any) -> None:
     """The sender process: the robot's frames at ``rate`` a second, paced every 2 ms."""
     import random
 
-    frames = _load_protocol_bench().build_frames(False, random.Random(1))
+    frames = bench_protocol.build_frames(False, random.Random(1))
     frames = frames[: len(frames) // 256 * 256]  # sequence numbers run on across the wrap
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.connect(("127.0.0.1", port))
@@ -159,43 +148,6 @@ def bare_parse_rate(frames: list[bytes]) -> float:
 # -- 2. command round trip ----------------------------------------------------------------
 
 
-class SimServe:
-    """`sim serve` in its own process on a free loopback port."""
-
-    def __init__(self) -> None:
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "groundstation.cli",
-                "sim",
-                "serve",
-                "--listen",
-                "udpin:127.0.0.1:0",
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-        )
-        assert self.proc.stdout is not None
-        ready, _, _ = select.select([self.proc.stdout], [], [], 120)
-        line = self.proc.stdout.readline() if ready else ""
-        found = re.search(r"serving on (\S+)", line)
-        if not found:
-            self.stop()
-            raise RuntimeError(f"sim serve did not start: {line!r}")
-        self.url = reaching_url(found.group(1))
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.wait(20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(5)
-
-
 def percentile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, round(q / 100 * (len(ordered) - 1)))]
@@ -259,7 +211,6 @@ def process_seconds(args: list[str], runs: int) -> list[float]:
 
 
 def main() -> int:
-    bench_protocol = _load_protocol_bench()
     import random
 
     frames = bench_protocol.build_frames(False, random.Random(1))
@@ -290,7 +241,7 @@ def main() -> int:
         )
 
     print("2. command round trip: goto -> COMMAND_ACK, robot streaming at 200 Hz (ms)")
-    robot = SimServe()
+    robot = Serve(start_s=120)
     try:
         rtt = [t * 1e3 for t in command_round_trips(robot.url)]
         cli = process_seconds(

@@ -18,7 +18,6 @@ measured on such a proxy and quoted from the project's notes, are printed beside
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import random
 import statistics
@@ -34,6 +33,7 @@ _ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT / "bench"]
 sys.path.insert(0, str(_ROOT))
 
+from bench.harness import Serve  # noqa: E402
 from protocol import messages as m  # noqa: E402
 from protocol.client import Connection  # noqa: E402
 from protocol.endpoint import Endpoint  # noqa: E402
@@ -60,15 +60,6 @@ MAVPROXY = {
 
 #: How the ground station resent before deadlines: a count of tries.
 OLD = {"list": {"tries": 10, "request_timeout": 0.5}, "once": {"tries": 3, "timeout": 1.0}}
-
-
-def _sim_serve() -> Any:
-    """bench/ingest.py's `sim serve` process."""
-    spec = importlib.util.spec_from_file_location("bench_ingest", _ROOT / "bench" / "ingest.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module.SimServe()
 
 
 class Watcher:
@@ -161,7 +152,7 @@ def wait_until(pred: Callable[[], bool], timeout: float) -> bool:
 
 
 def measure(loss: float, old: bool, seed: int) -> Figures:
-    robot = _sim_serve()
+    robot = Serve(start_s=120)
     watcher = Watcher(robot.url)
     port = int(robot.url.rpartition(":")[2])
     impairments = Impairments(loss=loss, jitter_s=JITTER_S, duplicate=0.05)

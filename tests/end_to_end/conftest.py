@@ -2,17 +2,14 @@
 
 Each robot is a `sim serve` subprocess on a port (or pty) the system chooses, stopped by
 its own handle; each command is a `python -m groundstation.cli` process, as a user runs
-it, with a deadline. Observers in the test process reach the robot with the protocol's
-own Connection, a second implementation of what the commands print.
+it, with a deadline (bench/harness.py's processes, which the benchmarks share). Observers
+in the test process reach the robot with the protocol's own Connection, a second
+implementation of what the commands print.
 """
 
 from __future__ import annotations
 
-import re
-import select
-import signal
 import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -21,53 +18,21 @@ from typing import Any
 
 import pytest
 
+from bench.harness import Command, Serve, gs_command
 from groundstation.session import Session
 from protocol import messages as m
-from protocol.links import reaching_url
 
-START_S = 60.0
 COMMAND_S = 90.0
 
 
-class Robot:
-    """A `sim serve` process; ``url`` is what a ground station opens to reach it."""
-
-    def __init__(self, args: list[str], tmp: Path, *, pty: bool = False):
-        self.errors = tmp / f"serve-{len(list(tmp.glob('serve-*')))}.stderr"
-        cmd = [sys.executable, "-m", "groundstation.cli", "sim", "serve", *args]
-        if pty:
-            cmd.append("--pty")
-        with open(self.errors, "w") as err:
-            self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
-        assert self.proc.stdout is not None
-        ready, _, _ = select.select([self.proc.stdout], [], [], START_S)
-        line = self.proc.stdout.readline() if ready else ""
-        if not line:
-            self.stop()
-            raise AssertionError(f"sim serve did not start: {self.errors.read_text()}")
-        where = re.search(r"serving on (\S+)", line)
-        assert where, line
-        self.where = where.group(1)
-        self.url = self.where if pty else reaching_url(self.where)
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.communicate(timeout=5)
-
-
 @pytest.fixture
-def robot(tmp_path: Path) -> Iterator[Callable[..., Robot]]:
+def robot(tmp_path: Path) -> Iterator[Callable[..., Serve]]:
     """Start `sim serve` robots (``listen=`` a URL, or ``pty=True``); all are stopped."""
-    started: list[Robot] = []
+    started: list[Serve] = []
 
-    def start(*args: str, listen: str = "udpin:127.0.0.1:0", pty: bool = False) -> Robot:
-        extra = [] if pty else ["--listen", listen]
-        r = Robot([*extra, *args], tmp_path, pty=pty)
+    def start(*args: str, listen: str = "udpin:127.0.0.1:0", pty: bool = False) -> Serve:
+        errors = tmp_path / f"serve-{len(started)}.stderr"
+        r = Serve(*args, listen=listen, pty=pty, errors=errors)
         started.append(r)
         return r
 
@@ -99,19 +64,12 @@ class Ran:
         return self.out
 
 
-def _command(url: str | None, key: Path | None, args: tuple[str, ...]) -> list[str]:
-    cmd = [sys.executable, "-m", "groundstation.cli"]
-    if url is not None:
-        cmd += ["--connect", url]
-    if key is not None:
-        cmd += ["--key", str(key)]
-    return [*cmd, *args]
-
-
 def run_gs(url: str | None, *args: str, timeout: float = COMMAND_S, key: Path | None = None) -> Ran:
     """Run ``groundstation [--connect url] [--key key] args...`` to its end."""
     start = time.monotonic()
-    proc = subprocess.run(_command(url, key, args), capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(
+        gs_command(url, *args, key=key), capture_output=True, text=True, timeout=timeout
+    )
     return Ran(proc.returncode, proc.stdout, proc.stderr, time.monotonic() - start)
 
 
@@ -121,54 +79,19 @@ def gs() -> Callable[..., Ran]:
     return run_gs
 
 
-class Started:
-    """A long-running groundstation command (record, status --watch), output to a file."""
-
-    def __init__(self, url: str, args: tuple[str, ...], out: Path, key: Path | None = None):
-        self.out = out
-        with open(out, "w") as sink:
-            self.proc = subprocess.Popen(
-                _command(url, key, args), stdout=sink, stderr=subprocess.STDOUT, text=True
-            )
-
-    def text(self) -> str:
-        return self.out.read_text()
-
-    def wait_for(self, needle: str, timeout: float = START_S) -> None:
-        """Until ``needle`` shows in its output (or it exits)."""
-        end = time.monotonic() + timeout
-        while needle not in self.text():
-            if self.proc.poll() is not None or time.monotonic() > end:
-                raise AssertionError(f"{needle!r} never came: {self.text()}")
-            time.sleep(0.05)
-
-    def finish(self, sig: int = signal.SIGINT, timeout: float = 30.0) -> int:
-        """Stop it with ``sig``; its exit status."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            return self.proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(5)
-            raise AssertionError(f"it did not stop: {self.text()}") from None
-
-
 @pytest.fixture
-def spawn(tmp_path: Path) -> Iterator[Callable[..., Started]]:
+def spawn(tmp_path: Path) -> Iterator[Callable[..., Command]]:
     """``spawn(url, *args)``: start a groundstation command; each is stopped at the end."""
-    started: list[Started] = []
+    started: list[Command] = []
 
-    def start(url: str, *args: str, key: Path | None = None) -> Started:
-        s = Started(url, args, tmp_path / f"cmd-{len(started)}.out", key)
+    def start(url: str, *args: str, key: Path | None = None) -> Command:
+        s = Command(url, *args, out=tmp_path / f"cmd-{len(started)}.out", key=key)
         started.append(s)
         return s
 
     yield start
     for s in started:
-        if s.proc.poll() is None:
-            s.proc.kill()
-            s.proc.wait(10)
+        s.close()
 
 
 class Observer:

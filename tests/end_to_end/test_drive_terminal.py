@@ -9,16 +9,9 @@ on the terminal itself (its modes before and after).
 from __future__ import annotations
 
 import base64
-import fcntl
 import json
-import os
-import pty
 import re
-import struct
-import subprocess
-import sys
 import termios
-import threading
 import time
 from collections.abc import Callable, Iterator
 from itertools import pairwise
@@ -28,83 +21,11 @@ from typing import Any
 import pytest
 from mcap.reader import make_reader
 
+from bench.harness import Terminal
 from protocol import messages as m
 from protocol.mcaplog import RAW_TOPIC, columns, read_log
 
 Fixture = Callable[..., Any]
-START_S = 60.0
-
-
-class Terminal:
-    """A command running on a new pty of ``cols`` x ``rows``; what it drew is kept."""
-
-    def __init__(self, args: list[str], cols: int = 120, rows: int = 36):
-        self.master, self.slave = pty.openpty()
-        fcntl.ioctl(self.slave, termios.TIOCSWINSZ, struct.pack("HHHH", rows, cols, 0, 0))
-        self.modes_before = termios.tcgetattr(self.slave)
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "groundstation.cli", *args],
-            stdin=self.slave,
-            stdout=self.slave,
-            stderr=self.slave,
-            start_new_session=True,
-            # The pty becomes the controlling terminal, as in a terminal window.
-            preexec_fn=lambda: fcntl.ioctl(0, termios.TIOCSCTTY, 0),
-        )
-        self._out = bytearray()
-        self._lock = threading.Lock()
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        while True:
-            try:
-                data = os.read(self.master, 65536)
-            except OSError:
-                return
-            if not data:
-                return
-            with self._lock:
-                self._out += data
-
-    @property
-    def output(self) -> str:
-        with self._lock:
-            return self._out.decode(errors="replace")
-
-    def wait_for(self, needle: str, timeout: float = START_S) -> None:
-        end = time.monotonic() + timeout
-        while needle not in self.output:
-            if self.proc.poll() is not None or time.monotonic() > end:
-                raise AssertionError(f"{needle!r} never showed:\n{self.output[-3000:]}")
-            time.sleep(0.05)
-
-    def type(self, keys: bytes, seconds: float = 0.0, every: float = 1 / 30) -> None:
-        """Type ``keys`` once, or repeated every ``every`` s for ``seconds`` (a held key)."""
-        end = time.monotonic() + seconds
-        while True:
-            os.write(self.master, keys)
-            if time.monotonic() >= end:
-                return
-            time.sleep(every)
-
-    def hang_up(self) -> None:
-        """Close the terminal: the kernel sends SIGHUP to the process."""
-        os.close(self.master)
-        self.master = -1
-
-    def wait(self, timeout: float = 30.0) -> int:
-        return self.proc.wait(timeout)
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.kill()
-            self.proc.wait(10)
-        for fd in (self.master, self.slave):
-            if fd >= 0:
-                os.close(fd)
-        self.master = self.slave = -1
-        self._reader.join(5)
 
 
 @pytest.fixture
@@ -112,7 +33,7 @@ def terminal() -> Iterator[Callable[..., Terminal]]:
     made: list[Terminal] = []
 
     def make(*args: str, cols: int = 120, rows: int = 36) -> Terminal:
-        t = Terminal(list(args), cols, rows)
+        t = Terminal(*args, cols=cols, rows=rows)
         made.append(t)
         return t
 

@@ -12,7 +12,6 @@ real 256 KiB filesystem.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
@@ -29,23 +28,11 @@ import pytest
 from mcap.reader import make_reader
 
 from analysis.load import load_log
+from bench import faults
 from protocol import messages as m
 from protocol.mcaplog import read_log
 
 Fixture = Callable[..., Any]
-
-
-def _bench_faults() -> Any:
-    path = Path(__file__).resolve().parents[2] / "bench" / "faults.py"
-    spec = importlib.util.spec_from_file_location("bench_faults", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["bench_faults"] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-faults = _bench_faults()
 
 
 @pytest.mark.parametrize("listen", ["udpin:127.0.0.1:0", "tcpin:127.0.0.1:0"], ids=["udp", "tcp"])

@@ -11,26 +11,11 @@ every byte. The seed is printed; ``PROTOCOL_SEED`` sets it.
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
 from typing import Any
 
 import pytest
 
-_BENCH = Path(__file__).resolve().parents[2] / "bench" / "fuzz.py"
-
-
-def _load() -> Any:
-    spec = importlib.util.spec_from_file_location("bench_fuzz", _BENCH)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["bench_fuzz"] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-fuzz = _load()
+from bench import fuzz
 
 
 def garbage_was_counted(run: Any) -> None:

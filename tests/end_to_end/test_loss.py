@@ -11,7 +11,6 @@ seed is printed.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import re
@@ -20,11 +19,11 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import Any
 
 import pytest
 
+from bench import loss as bench_loss
 from protocol import messages as m
 from protocol.endpoint import Endpoint
 from protocol.links import open_link
@@ -82,18 +81,8 @@ def netem() -> Iterator[Callable[..., Netem]]:
         n.stop()
 
 
-def _bench_loss() -> Any:
-    """bench/loss.py, for its Watcher: the robot seen on a clean, heartbeat-free link."""
-    path = Path(__file__).resolve().parents[2] / "bench" / "loss.py"
-    spec = importlib.util.spec_from_file_location("bench_loss", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["bench_loss"] = module  # its dataclasses look their module up
-    spec.loader.exec_module(module)
-    return module
-
-
-Watcher = _bench_loss().Watcher
+# bench/loss.py's Watcher: the robot seen on a clean, heartbeat-free link.
+Watcher = bench_loss.Watcher
 
 
 @pytest.fixture
