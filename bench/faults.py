@@ -115,6 +115,21 @@ class Timeline:
         with self._lock:
             return self.states[-1].state if self.states else None
 
+    def wait_robot_s(self, seconds: float, timeout: float = 60.0) -> None:
+        """Until the robot's own clock has run ``seconds`` past the newest state seen
+        now (the first one, if none has come yet): a span of the robot's stream, however
+        fast this machine runs. Bounded by ``timeout``."""
+        end = time.monotonic() + timeout
+        while (start := self.latest()) is None:
+            if time.monotonic() > end:
+                raise RuntimeError("the robot sent no BALANCE_STATE")
+            time.sleep(0.02)
+        due = start.time_usec + round(seconds * 1e6)
+        while (latest := self.latest()) is None or latest.time_usec < due:
+            if time.monotonic() > end:
+                raise RuntimeError(f"the robot's clock did not run {seconds} s")
+            time.sleep(0.02)
+
     def since(self, t: float) -> list[Seen]:
         with self._lock:
             return [s for s in self.states if s.at >= t]
@@ -301,7 +316,7 @@ def robot_restart(tmp: Path, listen: str = "udpin:127.0.0.1:0") -> RobotRestart:
         timeline = Timeline(first.url)
         stack.callback(timeline.stop)
         rec.wait_for("recording")
-        time.sleep(2.0)
+        timeline.wait_robot_s(2.0)
         first.kill()
         time.sleep(0.3)
         timeline.stop()
@@ -309,7 +324,9 @@ def robot_restart(tmp: Path, listen: str = "udpin:127.0.0.1:0") -> RobotRestart:
         second = Serve(listen=first.where)
         stack.callback(second.stop)
         rec.wait_for("new segment", timeout=30)
-        time.sleep(1.5)
+        after = Timeline(second.url)
+        stack.callback(after.stop)
+        after.wait_robot_s(1.5)
         rec.finish()
     contents, records = read_log(path)
     starts = [int(d["log_time_ns"]) for n, d in contents.metadata if n == "segment"]

@@ -129,6 +129,34 @@ class Observer:
         finally:
             self.conn.unsubscribe(sub)
 
+    def wait_robot_s(self, seconds: float, timeout: float | None = None) -> Any:
+        """Wait until the robot's own clock has run ``seconds`` from its state now; the
+        state then. Bounded (``timeout``, by default ten times ``seconds`` plus 10 s)."""
+        t0 = self.state().time_usec
+        due = t0 + round(seconds * 1e6)
+        limit = 10.0 * seconds + 10.0 if timeout is None else timeout
+        state = self.wait_state(lambda s: s.time_usec >= due, limit)
+        assert state is not None, f"the robot's clock did not run {seconds} s in {limit} s"
+        return state
+
+    def wait_still(self, timeout: float, still_s: float = 1.0) -> Any:
+        """The first BALANCE_STATE after the position reference has stayed where it is
+        for ``still_s`` s of the robot's own time (braked to a stand), or None after
+        ``timeout`` s: judged on the robot's clock, however fast this machine runs."""
+        sub = self.conn.subscribe(m.BalanceState)
+        try:
+            end = time.monotonic() + timeout
+            since: Any = None
+            while time.monotonic() < end:
+                state = sub.get(timeout).msg
+                if since is None or state.x_ref != since.x_ref:
+                    since = state
+                elif (state.time_usec - since.time_usec) * 1e-6 >= still_s:
+                    return state
+            return None
+        finally:
+            self.conn.unsubscribe(sub)
+
     def close(self) -> None:
         self.session.close()
 

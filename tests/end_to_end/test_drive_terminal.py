@@ -47,6 +47,23 @@ def _balance(obs: Any) -> None:
     assert obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 30.0) is not None
 
 
+def _arrived(obs: Any, x_m: float) -> Any:
+    """The robot's state once it has driven to ``x_m`` and stands (bounded wait)."""
+    state = obs.wait_state(lambda s: abs(s.x - x_m) < 0.02 and abs(s.velocity) < 0.02, 30.0)
+    assert state is not None, f"the robot never stood at x = {x_m} m"
+    return state
+
+
+def _every_tick(time_usec: Any, seen: Any) -> None:
+    """A recording holds every tick the robot sent from its first to its last, and began
+    before the robot arrived: the counts are the robot's, however fast this machine drew
+    the screen."""
+    t = [int(v) for v in time_usec]
+    assert t, "no BALANCE_STATE recorded"
+    assert {b - a for a, b in pairwise(t)} == {1_000_000 // 200}  # LOOP_RATE 200 Hz
+    assert t[0] < seen.time_usec
+
+
 def test_drive_in_a_terminal_quits_and_hangs_up_safely(
     robot: Fixture, observe: Fixture, terminal: Fixture
 ) -> None:
@@ -77,10 +94,9 @@ def test_drive_in_a_terminal_quits_and_hangs_up_safely(
     code = t.wait()
     assert code == 0  # a clean end: it heard the hang-up and stopped the robot
     assert obs.wait_state(lambda s: s.mode == m.BalanceMode.BALANCE, 5.0) is not None
-    time.sleep(1.5)  # braking to a stand
-    x_ref = obs.state().x_ref
-    time.sleep(1.0)
-    assert obs.state().x_ref == x_ref
+    # Braked to a stand: the reference still for a second of the robot's time.
+    still = obs.wait_still(10.0)
+    assert still is not None and still.mode == m.BalanceMode.BALANCE
 
 
 def test_monitor_records_every_frame_while_it_draws(
@@ -93,7 +109,8 @@ def test_monitor_records_every_frame_while_it_draws(
     t = terminal("--connect", r.url, "monitor", "--record", str(path))
     t.wait_for("link up")
     obs.session.command(m.Cmd.GOTO, 0.3, 0.0)  # the plots move while it records
-    time.sleep(4.0)
+    arrived = _arrived(obs, 0.3)
+    t.wait_for("goto: arrived")  # the screen has drawn the goto to its end
     t.type(b"q")
     assert t.wait() == 0
     assert re.search(r"recorded \d+ messages in [\d.]+ s \(\d+/s\), 0 dropped", t.output)
@@ -101,7 +118,7 @@ def test_monitor_records_every_frame_while_it_draws(
     assert not contents.truncated and contents.params["KF_R"] == pytest.approx(0.15)
     (recorder,) = [d for name, d in contents.metadata if name == "recorder"]
     assert recorder["dropped"] == "0" and int(recorder["messages"]) == len(records)
-    assert len(columns(records, "BALANCE_STATE")["time_usec"]) > 600
+    _every_tick(columns(records, "BALANCE_STATE")["time_usec"], arrived)
     # Every frame the robot sent is in the file, however the display kept up: the
     # robot's frames carry sequence numbers, and none is missing.
     parser = m.MAVLink(None)
@@ -111,7 +128,7 @@ def test_monitor_records_every_frame_while_it_draws(
             msg = parser.decode(bytearray(base64.b64decode(json.loads(message.data)["frame"])))
             if msg.get_srcSystem() == m.ROBOT_SYSID:
                 seqs.append(msg.get_seq())
-    assert contents.raw_frames == len(records) and len(seqs) > 600
+    assert contents.raw_frames == len(records) and seqs
     assert sum((b - a - 1) % 256 for a, b in pairwise(seqs)) == 0
 
 
@@ -144,7 +161,7 @@ def test_monitor_streams_to_rerun_what_it_records(
     t.wait_for("link up")
     assert f"rerun: saving to {rrd}" in t.output
     obs.session.command(m.Cmd.GOTO, 0.3, 0.0)
-    time.sleep(3.0)
+    arrived = _arrived(obs, 0.3)
     obs.close()
     r.stop()  # nothing more comes: the recorder and the feed have seen the same messages
     time.sleep(0.3)
@@ -153,8 +170,9 @@ def test_monitor_streams_to_rerun_what_it_records(
     found = re.search(r"rerun: ([\d,]+) messages sent, 0 dropped", t.output)
     assert found is not None, t.output[-2000:]
     _contents, records = read_log(path)
-    n_state = len(columns(records, "BALANCE_STATE")["time_usec"])
-    assert n_state > 400
+    t_us = columns(records, "BALANCE_STATE")["time_usec"]
+    _every_tick(t_us, arrived)
+    n_state = len(t_us)
     got = summarize(rrd)
     for entity in (e.PITCH.path, e.POSITION.path, e.TORQUE_RIGHT.path, "/world/robot"):
         assert got.rows[entity] == n_state, entity

@@ -42,7 +42,8 @@ def test_a_robot_killed_and_restarted_loses_nothing_the_recorder_received(
     run = faults.robot_restart(tmp_path, listen)
     assert run.segments == 1
     # Inside each segment the robot's sequence numbers run on without a gap (loopback
-    # drops nothing), and each holds seconds of the 200 Hz stream.
+    # drops nothing), and each holds the seconds of the robot's own time the run waited
+    # for (2 s, then 1.5 s) of the 200 Hz stream.
     assert run.gaps == [0, 0], run
     assert min(run.frames) > 300, run
     # The tail: a second receiver of the first robot got nothing the file lacks (the robot

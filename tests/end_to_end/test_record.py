@@ -92,7 +92,13 @@ def test_recording_holds_every_frame_with_schemas_while_another_process_commands
     # The robot's frames carry their sequence numbers: none is missing from the file.
     robot_seqs = seqs[(m.ROBOT_SYSID, m.ROBOT_COMPID)]
     gaps = sum((b - a - 1) % 256 for a, b in itertools.pairwise(robot_seqs))
-    assert gaps == 0 and len(robot_seqs) > 1000
+    assert gaps == 0 and robot_seqs
+    # And every tick's state, from the first recorded to the last (LOOP_RATE 200 Hz),
+    # through the balance and the goto: the counts are the robot's, not this machine's.
+    ticks = sorted(d["time_usec"] for name, d in decoded.values() if name == "BALANCE_STATE")
+    assert {b - a for a, b in itertools.pairwise(ticks)} == {5000}
+    modes = {d["mode"] for name, d in decoded.values() if name == "BALANCE_STATE"}
+    assert {int(m.BalanceMode.BALANCE), int(m.BalanceMode.GOTO)} <= modes
 
     contents, records = read_log(path)
     assert not contents.truncated and contents.info["clock"] == "unix"

@@ -69,14 +69,18 @@ def _robot_gaps(path: Path) -> tuple[int, int]:
     return len(seqs), sum((b - a - 1) % 256 for a, b in pairwise(seqs))
 
 
-def _record(robot: Fixture, spawn: Fixture, tmp_path: Path, mode: str) -> tuple[Path, str]:
-    """``record FILE --rerun MODE`` for RECORD_S with the robot balancing; the robot is
+def _record(
+    robot: Fixture, observe: Fixture, spawn: Fixture, tmp_path: Path, mode: str
+) -> tuple[Path, str]:
+    """``record FILE --rerun MODE`` for RECORD_S of the robot's time; the robot is
     stopped first, then the recording. The file and what the command printed."""
     r = robot()
+    obs = observe(r.url)
     path = tmp_path / "session.mcap"
     rec = spawn(r.url, "record", str(path), "--rerun", mode)
     rec.wait_for("rerun: ")
-    time.sleep(RECORD_S)
+    obs.wait_robot_s(RECORD_S)
+    obs.close()
     r.stop()
     time.sleep(0.3)  # the last frames the robot sent, through both consumers
     assert rec.finish(signal.SIGINT) == 0, rec.text()
@@ -90,15 +94,17 @@ def _sent_dropped(out: str) -> tuple[int, int]:
     return sent, dropped
 
 
-def test_record_saves_the_stream_it_records(robot: Fixture, spawn: Fixture, tmp_path: Path) -> None:
+def test_record_saves_the_stream_it_records(
+    robot: Fixture, observe: Fixture, spawn: Fixture, tmp_path: Path
+) -> None:
     rrd = tmp_path / "session.rrd"
-    path, out = _record(robot, spawn, tmp_path, f"save={rrd}")
+    path, out = _record(robot, observe, spawn, tmp_path, f"save={rrd}")
     assert f"rerun: saving to {rrd}" in out
     contents, records = read_log(path)
     counts = Counter(r.name for r in records)
     mapped = sum(counts[name] for name in MAPPED_TYPES)
     assert _sent_dropped(out) == (mapped, 0)
-    assert counts["BALANCE_STATE"] > 100 * RECORD_S
+    assert counts["BALANCE_STATE"] >= 200 * RECORD_S  # RECORD_S of the robot's time
 
     got = summarize(rrd)
     for entity in STATE_ENTITIES:
@@ -116,17 +122,17 @@ def test_record_saves_the_stream_it_records(robot: Fixture, spawn: Fixture, tmp_
 
 
 def test_record_with_no_viewer_keeps_every_frame_and_counts_the_drops(
-    robot: Fixture, spawn: Fixture, tmp_path: Path
+    robot: Fixture, observe: Fixture, spawn: Fixture, tmp_path: Path
 ) -> None:
     port = free_port()  # nothing listens there
-    path, out = _record(robot, spawn, tmp_path, f"connect={port}")
+    path, out = _record(robot, observe, spawn, tmp_path, f"connect={port}")
     assert "no Rerun viewer answers" in out and "going on without it" in out
     _contents, records = read_log(path)
     counts = Counter(r.name for r in records)
     # Nothing reached Rerun, and every message it would have shown is counted.
     assert _sent_dropped(out) == (0, sum(counts[name] for name in MAPPED_TYPES))
     frames, missing = _robot_gaps(path)
-    assert missing == 0 and frames > 200 * RECORD_S
+    assert missing == 0 and frames >= 200 * RECORD_S  # BALANCE_STATE alone is 200 a second
     assert re.search(r"recorded \d+ messages in [\d.]+ s \(\d+/s\), 0 dropped", out)
 
 
@@ -141,9 +147,9 @@ def silent_viewer() -> Iterator[int]:
 
 
 def test_record_to_a_viewer_that_hangs_keeps_every_frame_and_exits(
-    robot: Fixture, spawn: Fixture, tmp_path: Path, silent_viewer: int
+    robot: Fixture, observe: Fixture, spawn: Fixture, tmp_path: Path, silent_viewer: int
 ) -> None:
-    path, out = _record(robot, spawn, tmp_path, f"connect={silent_viewer}")
+    path, out = _record(robot, observe, spawn, tmp_path, f"connect={silent_viewer}")
     _contents, records = read_log(path)
     counts = Counter(r.name for r in records)
     sent, dropped = _sent_dropped(out)
@@ -157,7 +163,7 @@ def test_record_to_a_viewer_that_hangs_keeps_every_frame_and_exits(
     else:
         assert f"connect={url} did not open" in out and sent == 0
     frames, missing = _robot_gaps(path)
-    assert missing == 0 and frames > 200 * RECORD_S
+    assert missing == 0 and frames >= 200 * RECORD_S  # BALANCE_STATE alone is 200 a second
 
 
 @pytest.mark.parametrize(

@@ -56,7 +56,14 @@ def test_a_live_stream_saved_and_read_back(tmp_path: Path) -> None:
             sink = live.wait_open(10)
             assert sink is not None and sink.where == str(rrd)
             assert gcs.command(m.Cmd.BALANCE).result == m.Result.ACCEPTED
-            time.sleep(2.0)
+            # Two seconds of the robot's own time (400 states at 200 Hz), however fast
+            # this machine runs.
+            watch = gcs.subscribe(m.BalanceState)
+            t0 = watch.get(10).msg.time_usec
+            end = time.monotonic() + 60
+            while watch.get(10).msg.time_usec < t0 + 2_000_000:
+                assert time.monotonic() < end, "the robot's clock did not run 2 s"
+            gcs.unsubscribe(watch)
         finally:
             live.close()
             gcs.unsubscribe(sub)
@@ -65,7 +72,7 @@ def test_a_live_stream_saved_and_read_back(tmp_path: Path) -> None:
     assert stats.dropped == 0 and stats.queued == 0 and stats.in_flight == 0
     assert stats.delivered is True
     assert stats.sent == stats.submitted == sum(fed.values())
-    assert fed["BALANCE_STATE"] > 200  # 2 s at 200 Hz, whatever the link lost
+    assert fed["BALANCE_STATE"] > 200  # 2 s at 200 Hz, whatever the link lost (none here)
     got = summarize(rrd)
     for entity in (e.PITCH.path, e.POSITION.path, e.TORQUE_LEFT.path, "/world/robot"):
         assert got.rows[entity] == fed["BALANCE_STATE"], entity
