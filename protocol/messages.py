@@ -26,7 +26,7 @@ UnknownMessage = _gen.MAVLink_unknown
 
 # The dialect's own messages.
 BalanceState = _gen.MAVLink_balance_state_message
-BalanceTruth = _gen.MAVLink_balance_truth_message
+BalanceTruth = _gen.MAVLink_balance_truth_message  # a simulator extension (protocol.robot)
 BalanceSensors = _gen.MAVLink_balance_sensors_message
 BalanceLoop = _gen.MAVLink_balance_loop_message
 
@@ -93,6 +93,7 @@ class Cmd(enum.IntEnum):
     TURN = _gen.MAV_CMD_BALANCE_TURN
     GOTO = _gen.MAV_CMD_BALANCE_GOTO
     PITCH = _gen.MAV_CMD_BALANCE_PITCH
+    # Simulator extensions, not the contract's (protocol.robot): a real robot has neither.
     PUSH = _gen.MAV_CMD_BALANCE_PUSH
     RESET = _gen.MAV_CMD_BALANCE_RESET
 

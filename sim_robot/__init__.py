@@ -2,7 +2,8 @@
 
 Layout (pure cores, thin shells):
 
-- ``params``: the parameter table (:class:`~sim_robot.params.RobotParams`), declared once.
+- ``params``: the parameter table (:class:`~sim_robot.params.RobotParams`), declared once:
+  the robot's contract (:mod:`protocol.robot.params`) and the simulator's own parameters.
 - ``model``, ``motors``, ``sensors``, ``estimator``, ``controller``, ``modes``: compiled
   pure functions of (state record, parameter record[, noise]), no clock, socket, thread
   or random generator inside; ``tick`` runs one control tick through all of them.

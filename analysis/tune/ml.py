@@ -18,11 +18,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from analysis.replay import FilterLog, negative_log_likelihood
+from protocol.robot.params import CONTRACT_SPECS
 
 _H: Final = 1e-3
 _SCAN: Final = 13
-#: The KF_ parameters' ranges (sim_robot.params): the answer must be settable.
-BOUNDS: Final = np.array([[1e-9, 10.0], [1e-9, 10.0], [1e-9, 100.0]])
+#: The declared ranges of KF_Q_ANGLE, KF_Q_BIAS and KF_R, shape (3, 2): the answer must
+#: be settable.
+BOUNDS: Final = np.array(
+    [
+        [s.minimum, s.maximum]
+        for name in ("KF_Q_ANGLE", "KF_Q_BIAS", "KF_R")
+        for s in CONTRACT_SPECS
+        if s.name == name
+    ]
+)
 
 
 @dataclass(frozen=True)

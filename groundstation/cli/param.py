@@ -29,10 +29,14 @@ NUMBERS = {"ignore_unknown_options": True}
 
 
 def _specs() -> dict[str, ParamSpec]:
-    """The parameter declaration (units, ranges, descriptions) of the robot's firmware."""
-    from sim_robot.params import PARAM_SPECS
+    """The declarations a robot's parameters are shown and checked by (units, ranges,
+    descriptions), in the order a robot lists them: the contract's, which every robot
+    implements, with the simulator's own (SIM_...), which only a simulated robot has, in
+    their places."""
+    from protocol.robot.params import CONTRACT_SPECS
+    from sim_robot.params import SIM_SPECS, listing
 
-    return {s.name: s for s in PARAM_SPECS}
+    return {s.name: s for s in listing(CONTRACT_SPECS, SIM_SPECS)}
 
 
 def _fmt(value: float) -> str:

@@ -11,8 +11,8 @@ from typing import Any
 
 import pytest
 
+from protocol.robot.params import CONTRACT_SPECS
 from protocol.services import float32
-from sim_robot.params import PARAM_SPECS
 
 Fixture = Callable[..., Any]
 
@@ -57,7 +57,7 @@ def test_save_set_diff_load_round_trip_in_both_formats(
 def test_list_shows_the_declaration_and_get_reads_the_robot(robot: Fixture, gs: Fixture) -> None:
     r = robot("--set", "POS_KP=55")
     lines = gs(r.url, "param", "list", "pos_*").ok().splitlines()
-    specs = {s.name: s for s in PARAM_SPECS}
+    specs = {s.name: s for s in CONTRACT_SPECS}
     rows = {ln.split()[0]: ln for ln in lines[1:]}
     assert set(rows) == {n for n in specs if n.startswith("POS_")}
     assert rows["POS_KP"].split()[1] == "55*"  # differs from the default

@@ -25,7 +25,7 @@ def test_params_lists_every_declared_parameter() -> None:
     rows = json.loads(result.stdout)
     assert [r["name"] for r in rows] == [s.name for s in PARAM_SPECS]
     # Every row is the declaration's own (the paper's values are checked there, in
-    # tests/sim_robot/test_params.py).
+    # tests/protocol/robot/test_params.py and tests/sim_robot/test_params.py).
     for row, spec in zip(rows, PARAM_SPECS, strict=True):
         assert (row["default"], row["min"], row["max"], row["unit"], row["type"]) == (
             spec.default,
