@@ -19,7 +19,7 @@ from analysis._jit import njit
 from analysis.errors import MissingDataError
 from analysis.load import Log
 from analysis.replay import A_RESEED, A_RESET, A_SETBIAS, OUT_KEYS, FilterLog
-from sim_robot.estimator import DEG2, estimate
+from sim_robot.estimator import DEG2, estimate, kf_boot
 
 
 @njit
@@ -50,11 +50,7 @@ def _run(
             s.p11 = seed[4, k]
             s.n_prev = 0.0
         elif a & A_RESET:
-            s.kf_th = 0.0
-            s.kf_b = 0.0
-            s.p00 = p0[k]
-            s.p01 = 0.0
-            s.p11 = p0[k]
+            s.kf_th, s.kf_b, s.p00, s.p01, s.p11 = kf_boot(p0[k])
         s.acc_x = sens[0, k]
         s.acc_z = sens[1, k]
         s.gyr_p = sens[2, k]

@@ -158,12 +158,13 @@ def loose_rows(fl: FilterLog) -> NDArray[np.bool_]:
     outside as when it is lifted). The filter's model, an accelerometer angle that is
     the pitch plus white noise, does not hold for a body falling over or lying down; a
     robot held on its stand (IDLE from the start) is not loose."""
-    from analysis.replay import A_RESET, MOTOR_MODES
+    from analysis.replay import A_RESET
     from protocol.messages import BalanceMode
+    from protocol.robot.modes import MOTOR_MODE_VALUES
 
     n = len(fl.mode)
     idx = np.arange(n)
-    motor = np.isin(fl.mode, MOTOR_MODES)
+    motor = np.isin(fl.mode, MOTOR_MODE_VALUES)
     off = (fl.mode == int(BalanceMode.IDLE)) | (fl.mode == int(BalanceMode.FALLEN))
     starts = off & np.concatenate([[False], motor[:-1]])
     held = motor | ((fl.action & A_RESET) != 0)

@@ -38,7 +38,9 @@ from analysis.errors import MissingDataError
 from analysis.load import Log, Table
 from analysis.segments import Segment, find_segments, nominal_period_us, segment_starts
 from protocol.messages import BalanceMode
-from sim_robot.estimator import DEG2, kf_step
+from protocol.robot.filter import FILTER_DEFAULTS, FILTER_PARAMS
+from protocol.robot.modes import MOTOR_MODE_VALUES
+from sim_robot.estimator import DEG2, kf_boot, kf_step
 
 A_STEP: Final = 0
 A_RESEED: Final = 1
@@ -51,18 +53,6 @@ REPLAY_TOLERANCE_RAD: Final = 1e-6
 # the state was set from outside (rad; float32 rounding of the logged values is ~1e-8).
 _PRIOR_JUMP_RAD: Final = 1e-6
 _PRIOR_JUMP_REL_P: Final = 1e-3
-FILTER_PARAMS: Final = ("KF_Q_ANGLE", "KF_Q_BIAS", "KF_R", "KF_P0")
-_DEFAULTS: Final = {"KF_Q_ANGLE": 0.001, "KF_Q_BIAS": 0.004, "KF_R": 0.15, "KF_P0": 1.0}
-MOTOR_MODES: Final = tuple(
-    int(m)
-    for m in (
-        BalanceMode.BALANCE,
-        BalanceMode.DRIVE,
-        BalanceMode.GOTO,
-        BalanceMode.PITCH,
-        BalanceMode.MANUAL,
-    )
-)
 OUT_KEYS: Final = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S")
 
 
@@ -110,7 +100,7 @@ def param_series(
     with its stored parameters, which are what the log began with unless they were
     saved in between."""
     n = len(table)
-    start = {name: log.params.get(name, _DEFAULTS.get(name, math.nan)) for name in names}
+    start = {name: log.params.get(name, FILTER_DEFAULTS.get(name, math.nan)) for name in names}
     out = {name: np.full(n, v) for name, v in start.items()}
     seq = table.sequence
     by_sequence = n > 1 and bool(np.all(seq[1:] > seq[:-1])) and int(seq[0]) > 0
@@ -195,7 +185,7 @@ def filter_log(log: Log) -> FilterLog:
     prev_mode = np.concatenate([[-1], mode[:-1]])
     startup = int(BalanceMode.STARTUP)
     reset = (mode == startup) & (prev_mode != startup) & ~starts
-    release = (prev_mode == startup) & np.isin(mode, MOTOR_MODES) & ~starts
+    release = (prev_mode == startup) & np.isin(mode, MOTOR_MODE_VALUES) & ~starts
     action[reset] |= A_RESET
     action[release] |= A_SETBIAS
 
@@ -257,7 +247,7 @@ def _prior_jumps(
 ) -> None:
     for k in range(1, u.shape[0]):
         if reset[k]:
-            th, b, p00, p01, p11 = 0.0, 0.0, p0[k], 0.0, p0[k]
+            th, b, p00, p01, p11 = kf_boot(p0[k])
         else:
             th, b = seed[0, k - 1], seed[1, k - 1]
             p00, p01, p11 = seed[2, k - 1], seed[3, k - 1], seed[4, k - 1]
@@ -279,7 +269,7 @@ def _start(
     if a & A_RESEED:
         return seed[0, k], seed[1, k], seed[2, k], seed[3, k], seed[4, k]
     if a & A_RESET:
-        return 0.0, 0.0, p0[k], 0.0, p0[k]
+        return kf_boot(p0[k])
     return th, b, p00, p01, p11
 
 

@@ -25,6 +25,7 @@ from typing import Final
 from groundstation.errors import NoAnswer, Refused
 from groundstation.session import Session
 from protocol import messages as m
+from protocol.robot.modes import MOTOR_MODES
 
 #: Position band of goto and drive (m), and the speed below which the robot stands (m/s).
 POSITION_BAND_M: Final = 0.02
@@ -36,16 +37,6 @@ PITCH_BAND_DEG: Final = 0.5
 DWELL_S: Final = 0.5
 #: The robot's reference lands exactly on its target; float32 telemetry rounds it.
 _REF_EPS: Final = 1e-4
-
-_MOTOR_MODES: Final = frozenset(
-    {
-        m.BalanceMode.BALANCE,
-        m.BalanceMode.DRIVE,
-        m.BalanceMode.GOTO,
-        m.BalanceMode.PITCH,
-        m.BalanceMode.MANUAL,
-    }
-)
 
 
 @dataclass(frozen=True)
@@ -90,7 +81,7 @@ class Watch:
         mode = int(state.mode)
         if mode == m.BalanceMode.FALLEN:
             return "the robot fell"
-        if mode not in _MOTOR_MODES:
+        if mode not in MOTOR_MODES:
             return f"motors off (mode {m.BalanceMode(mode).name})"
         if int(state.flags) & m.StateFlags.GCS_LOST:
             return "the robot lost the ground station's heartbeat and holds balance"
@@ -116,7 +107,7 @@ class BalanceWatch(Watch):
             return Progress(False, None, "starting up: held still while the filter converges")
         if mode == m.BalanceMode.IDLE:
             return Progress(False, "motors off (mode IDLE)", "idle")
-        done = self._held(mode in _MOTOR_MODES and abs(pitch) <= self.band_deg, state)
+        done = self._held(mode in MOTOR_MODES and abs(pitch) <= self.band_deg, state)
         return Progress(done, None, f"balancing, pitch {pitch:+.2f} deg, x {state.x:+.3f} m")
 
 
@@ -183,7 +174,7 @@ class TurnWatch(Watch):
         self.angle = math.radians(angle_deg)
         self.band = math.radians(band_deg)
         self.target: float | None = None
-        self.modes = frozenset(_MOTOR_MODES - {m.BalanceMode.MANUAL})
+        self.modes = frozenset(MOTOR_MODES - {m.BalanceMode.MANUAL})
         self.expected_s = abs(angle_deg) / max(rate_deg_s, 1e-3)
 
     def start(self, state: m.Message) -> None:

@@ -22,7 +22,7 @@ from typing import Any, Final
 
 from protocol import messages as m
 from protocol.endpoint import PeerStats
-from protocol.modes import balance_mode_of
+from protocol.robot.modes import balance_mode_of
 from protocol.services import StatustextAssembler
 
 #: A robot is taken to be up while its HEARTBEAT is younger than this (s; QGC's 3.5 s).

@@ -44,8 +44,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from protocol.robot.modes import MOTOR_MODE_VALUES
 from sim_robot._jit import njit
-from sim_robot.layout import DEG, M_BALANCE, M_DRIVE, M_GOTO, M_MANUAL, M_PITCH
+from sim_robot.layout import DEG, M_PITCH
 from sim_robot.model import model_terms, printed_terms
 from sim_robot.motors import torque_window
 
@@ -73,8 +74,8 @@ def backstepping(
 
 @njit
 def is_motor_mode(mode: int) -> bool:
-    """Modes in which the motors are driven."""
-    return mode in (M_BALANCE, M_DRIVE, M_GOTO, M_PITCH, M_MANUAL)
+    """Modes in which the motors are driven (:data:`protocol.robot.modes.MOTOR_MODES`)."""
+    return mode in MOTOR_MODE_VALUES
 
 
 @njit

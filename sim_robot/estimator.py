@@ -26,10 +26,13 @@ from typing import Any, Final, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from protocol.robot.filter import DEG2 as DEG2
+from protocol.robot.filter import P0, Q_ANGLE, Q_BIAS, R, boot_state
 from sim_robot._jit import njit
 
-DEG2: Final = (math.pi / 180.0) ** 2
-"""deg^2 -> rad^2."""
+#: The filter's boot state (:func:`protocol.robot.filter.boot_state`), compiled for the
+#: kernels that restart the filter.
+kf_boot = njit(boot_state)
 
 
 def kf_noise_si(q_angle: float, q_bias: float, r: float) -> tuple[float, float, float]:
@@ -215,18 +218,19 @@ def _refilter_loop(
 REFILTER_KEYS: Final = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S", "K0", "K1")
 
 
-def initial_covariance(p0_deg2: float = 1.0) -> NDArray[np.float64]:
+def initial_covariance(p0_deg2: float = P0) -> NDArray[np.float64]:
     """KF_P0 (deg^2) -> the filter's initial covariance, shape (2, 2), SI (rad^2 ...)."""
-    return np.eye(2) * (p0_deg2 * DEG2)
+    _, _, p00, p01, p11 = boot_state(p0_deg2 * DEG2)
+    return np.array([[p00, p01], [p01, p11]])
 
 
 def refilter(
     gyro_rate_rad_s: ArrayLike,
     accel_pitch_rad: ArrayLike,
     dt: float | ArrayLike,
-    q_angle: float = 0.001,
-    q_bias: float = 0.004,
-    r: float = 0.15,
+    q_angle: float = Q_ANGLE,
+    q_bias: float = Q_BIAS,
+    r: float = R,
     x0: ArrayLike = (0.0, 0.0),
     P0: ArrayLike | None = None,
 ) -> dict[str, NDArray[np.float64]]:
@@ -290,9 +294,9 @@ def kalman_step(
     u: float,
     z: float,
     dt: float,
-    q_angle: float = 0.001,
-    q_bias: float = 0.004,
-    r: float = 0.15,
+    q_angle: float = Q_ANGLE,
+    q_bias: float = Q_BIAS,
+    r: float = R,
 ) -> KalmanStep:
     """:func:`kf_step` for Python callers: ``x`` (2,) rad, rad/s; ``P`` (2, 2) SI;
     ``u`` rad/s; ``z`` rad; ``dt`` s; ``q_angle``, ``q_bias``, ``r`` in the KF_ parameters'

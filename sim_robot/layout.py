@@ -12,8 +12,9 @@ The core (``model``, ``motors``, ``sensors``, ``estimator``, ``controller``, ``m
 
 numba's on-disk cache only notices edits to the file of the function it compiled, not
 to the functions it calls in other files. The parameter record therefore carries a
-field named after a hash of the core's sources: any edit gives the compiled entry points
-a new signature, so stale machine code is never loaded.
+field named after a hash of the core's sources (and of the contract's modules it compiles
+in): any edit gives the compiled entry points a new signature, so stale machine code is
+never loaded.
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+import protocol.robot
 from protocol.messages import BalanceMode, StateFlags
+from protocol.robot.filter import DEG2, boot_state
 from sim_robot.estimator import kf_noise_si
 from sim_robot.params import RobotParams
 from sim_robot.position_design import position_design
@@ -44,15 +47,21 @@ _CORE_MODULES: Final = (
     "lockstep",
 )
 
+#: The contract's modules whose constants and functions the core compiles in.
+_CONTRACT_MODULES: Final = ("modes", "filter")
+
 
 def _source_tag() -> str:
     digest = hashlib.sha1()
     here = Path(__file__).parent
-    for name in _CORE_MODULES:
+    contract = Path(protocol.robot.__file__).parent
+    files = [here / f"{n}.py" for n in _CORE_MODULES]
+    files += [contract / f"{n}.py" for n in _CONTRACT_MODULES]
+    for path in files:
         try:
-            digest.update((here / f"{name}.py").read_bytes())
+            digest.update(path.read_bytes())
         except OSError:
-            digest.update(name.encode())
+            digest.update(path.name.encode())
     return digest.hexdigest()[:12]
 
 
@@ -386,22 +395,31 @@ _STATE_FIELDS: Final[list[tuple[str, Any]]] = [
 STATE_DTYPE: Final = np.dtype(_STATE_FIELDS, align=True)
 
 
+#: The filter's fields of the state record, in :func:`protocol.robot.filter.boot_state`'s order.
+_FILTER_FIELDS: Final = ("kf_th", "kf_b", "p00", "p01", "p11")
+
+
+def boot_filter(st: Any, params: RobotParams) -> None:
+    """Restart the filter of state record(s) ``st`` as at boot: angle 0, bias 0,
+    covariance KF_P0 I (deg^2, stored in rad^2): :func:`protocol.robot.filter.boot_state`."""
+    for name, value in zip(_FILTER_FIELDS, boot_state(params.kf_p0 * DEG2), strict=True):
+        st[name] = value
+
+
 def new_state(
     params: RobotParams, theta0_rad: float, x0_m: float, *, held: bool = True, n: int = 1
 ) -> NDArray[np.void]:
     """``n`` robot states at power-on: pitch ``theta0_rad``, position ``x0_m``, at rest.
 
-    The Kalman filter starts at angle 0, bias 0 and covariance KF_P0 I (deg^2, stored in
-    rad^2); the robot is on its stand (``held``) until balance releases it.
+    The Kalman filter starts from its boot state (:func:`boot_filter`); the robot is on its
+    stand (``held``) until balance releases it.
     """
     st = np.zeros(n, STATE_DTYPE)
     st["th"] = theta0_rad
     st["x"] = x0_m
     st["held"] = 1.0 if held else 0.0
     st["gbias"] = params.sim_gyr_bias0
-    p0 = params.kf_p0 * DEG**2
-    st["p00"] = p0
-    st["p11"] = p0
+    boot_filter(st, params)
     st["mode"] = M_IDLE
     st["release_tick"] = -1
     st["fell_tick"] = -1

@@ -41,6 +41,7 @@ import math
 from typing import Any, Final
 
 from protocol.messages import BalanceMode, Severity
+from protocol.robot.modes import MOTOR_MODES
 from sim_robot._jit import njit
 from sim_robot.controller import is_motor_mode
 from sim_robot.layout import (
@@ -58,6 +59,7 @@ from sim_robot.layout import (
     YAW_ANGLE,
     YAW_HOLD,
     YAW_RATE,
+    boot_filter,
 )
 from sim_robot.params import RobotParams
 
@@ -282,8 +284,6 @@ def update_modes(s: Any, p: Any, ev: Any) -> None:
 # ---------------------------------------------------------------- commands (Python)
 Reply = tuple[bool, str]
 
-_MOTOR_MODES: Final = frozenset({M_BALANCE, M_DRIVE, M_GOTO, M_PITCH, M_MANUAL})
-
 #: Stick deflection (of full scale) below which a MANUAL_CONTROL axis counts as centred.
 MANUAL_DEADBAND: Final = 0.02
 
@@ -299,7 +299,7 @@ def _tilt_deg(s: Any) -> float:
 def _need_motor_mode(s: Any) -> str:
     """'' when the robot is balancing, else why a motion command is refused."""
     mode = int(s["mode"])
-    if mode in _MOTOR_MODES:
+    if mode in MOTOR_MODES:
         return ""
     if mode == M_STARTUP:
         return f"starting up: balancing in {int(s['hold_left'])} ticks"
@@ -338,7 +338,7 @@ def cmd_balance(s: Any, params: RobotParams) -> Reply:
     tilt = _tilt_deg(s)
     if mode == M_STARTUP:
         return True, ""
-    if mode in _MOTOR_MODES:
+    if mode in MOTOR_MODES:
         # Brake to a stop and hold there; a turn stops where the yaw reference is.
         _continue_reference(s)
         s["ref_kind"] = REF_VELOCITY
@@ -364,12 +364,7 @@ def cmd_balance(s: Any, params: RobotParams) -> Reply:
         # filter restarts as at boot (a fall may have left it far off).
         s["mode"] = M_STARTUP
         s["hold_left"] = round(params.kf_hold_s * params.loop_rate_hz)
-        p0 = params.kf_p0 * DEG**2
-        s["kf_th"] = 0.0
-        s["kf_b"] = 0.0
-        s["p00"] = p0
-        s["p01"] = 0.0
-        s["p11"] = p0
+        boot_filter(s, params)
     else:
         # Already free (caught while tipping over): no hold is possible, engage now.
         s["mode"] = M_BALANCE

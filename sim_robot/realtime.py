@@ -16,7 +16,7 @@ Standard clients (MAVSDK, QGroundControl) get what they ask a vehicle for at con
 AUTOPILOT_VERSION, HOME_POSITION and EXTENDED_SYS_STATE on MAV_CMD_REQUEST_MESSAGE,
 AUTOPILOT_VERSION on MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, HOME_POSITION on
 MAV_CMD_GET_HOME_POSITION (MAVProxy), PING replies, and the mode
-in HEARTBEAT in a form they read (:mod:`protocol.modes`; :mod:`sim_robot.vehicle_info`).
+in HEARTBEAT in a form they read (:mod:`protocol.robot.modes`; :mod:`sim_robot.vehicle_info`).
 """
 
 from __future__ import annotations
@@ -34,7 +34,6 @@ from typing import Any, Final
 import numpy as np
 
 from protocol import messages as m
-from protocol import modes
 from protocol.endpoint import Endpoint, allow_heartbeats_from_others
 from protocol.links import (
     ROBOT_DEFAULT_URL,
@@ -47,6 +46,7 @@ from protocol.links import (
 )
 from protocol.mcaplog import LogWriter
 from protocol.params import ParamTable, from_values, to_values
+from protocol.robot import modes
 from protocol.services import (
     CommandServer,
     HeartbeatService,

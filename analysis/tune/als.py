@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from sim_robot.estimator import DEG2
+from protocol.robot.filter import DEG2, P0, boot_state
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ def steady_gain(dt: float, q_angle: float, q_bias: float, r: float) -> NDArray[n
     """The filter's steady-state gain (2,) for KF_-unit noises, by iterating the Riccati
     recursion of kf_step to convergence."""
     qa, qb, rr = q_angle * DEG2, q_bias * DEG2, r * DEG2
-    p00, p01, p11 = DEG2, 0.0, DEG2
+    _, _, p00, p01, p11 = boot_state(P0 * DEG2)  # the limit does not depend on the start
     k0 = k1 = 0.0
     for _ in range(200000):
         p00 = p00 + dt * (dt * p11 - 2.0 * p01 + qa)

@@ -36,10 +36,12 @@ from analysis.replay import FilterLog, filter_log, fold
 from analysis.tune import report
 from analysis.tune.als import AlsResult, als, steady_gain
 from analysis.tune.ml import BOUNDS, hessian, maximise_likelihood, nll_at
+from protocol.robot.filter import Q_ANGLE, Q_BIAS, R
 
 Method = Literal["ml", "als", "grid"]
 METHODS: Final = ("ml", "als", "grid")
-PAPER: Final = (0.001, 0.004, 0.15)
+#: The paper's Q and R: the declared defaults (KF_ units).
+PAPER: Final = (Q_ANGLE, Q_BIAS, R)
 MIN_SAMPLES: Final = 400
 _FLOOR: Final = 1e-7
 

@@ -7,6 +7,9 @@ analysis read it from here.
 - :mod:`protocol.robot.params`: the parameter declaration (names, units, ranges,
   descriptions, defaults, the checks between parameters), and which parameters wait
   for a restart.
+- :mod:`protocol.robot.modes`: the modes that drive the motors, and how BALANCE_MODE
+  travels in HEARTBEAT for standard clients.
+- :mod:`protocol.robot.filter`: the tilt filter's parameters, defaults and boot state.
 
 Simulator extensions, not part of the contract (a real robot answers the commands
 MAV_RESULT_UNSUPPORTED and never sends the message):

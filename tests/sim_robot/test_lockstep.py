@@ -13,6 +13,7 @@ import pytest
 
 from protocol.messages import BalanceMode, BalanceSensors, BalanceState, BalanceTruth, StateFlags
 from protocol.params import from_values, to_values
+from protocol.robot.filter import DEG2, boot_state
 from sim_robot import modes
 from sim_robot.errors import SettingError, SimError
 from sim_robot.layout import TEL_FIELDS, Telemetry, concat_telemetry
@@ -132,6 +133,20 @@ def test_idle_robot_stays_on_its_stand_and_refuses_motion() -> None:
     assert robot.mode == BalanceMode.STARTUP
     ok, why = robot.drive(0.2)
     assert not ok and why.startswith("starting up")
+
+
+def test_the_filter_boots_and_restarts_in_the_contracts_boot_state() -> None:
+    params = from_values(RobotParams, {"KF_P0": 4.0})
+    booted = boot_state(params.kf_p0 * DEG2)
+    filter_fields = ("kf_th", "kf_b", "p00", "p01", "p11")
+    robot = Robot(params, 0, theta0_rad=math.radians(3.0))
+    assert tuple(robot.state()[f] for f in filter_fields) == booted
+    robot.advance(400)  # on the stand, the filter converges towards the 3 deg tilt
+    assert robot.state()["kf_th"] == pytest.approx(math.radians(3.0), abs=math.radians(0.5))
+    # Balance from the stand restarts it as at boot, before the start-up hold.
+    assert robot.balance() == (True, "")
+    assert robot.mode == BalanceMode.STARTUP
+    assert tuple(robot.state()[f] for f in filter_fields) == booted
 
 
 def test_bad_command_values_are_refused_with_the_reason() -> None:

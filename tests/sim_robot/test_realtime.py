@@ -24,7 +24,7 @@ from protocol.endpoint import Endpoint
 from protocol.errors import CommandError, ParamError
 from protocol.links import open_link, reaching_url
 from protocol.mcaplog import columns, read_log
-from protocol.modes import custom_mode
+from protocol.robot.modes import custom_mode
 from protocol.signing import load_key, write_key
 
 SERVE_WAIT_S = 60.0

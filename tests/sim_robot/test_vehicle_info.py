@@ -13,8 +13,8 @@ import pytest
 from pymavlink import mavutil
 
 from protocol import messages as m
-from protocol import modes
 from protocol.client import Connection
+from protocol.robot import modes
 from sim_robot.params import RobotParams
 from sim_robot.realtime import RobotServer, running_robot
 from sim_robot.vehicle_info import encode_version
@@ -165,38 +165,6 @@ def test_ping_requests_are_answered_to_their_sender_and_answers_are_not(
     # ping each other forever.
     gcs.send(m.Ping(5, 8, m.ROBOT_SYSID, m.ROBOT_COMPID))
     assert _none_within(sub, 0.5) == []
-
-
-@pytest.mark.parametrize(
-    ("mode", "px4_name"),
-    [
-        (m.BalanceMode.STARTUP, "TAKEOFF"),
-        (m.BalanceMode.BALANCE, "LOITER"),  # MAVSDK calls it HOLD
-        (m.BalanceMode.DRIVE, "MISSION"),
-        (m.BalanceMode.GOTO, "MISSION"),
-        (m.BalanceMode.PITCH, "STABILIZED"),
-        (m.BalanceMode.MANUAL, "POSCTL"),
-        (m.BalanceMode.FALLEN, "LAND"),
-    ],
-)
-def test_custom_mode_reads_as_px4_and_keeps_the_balance_mode(
-    mode: m.BalanceMode, px4_name: str
-) -> None:
-    # pymavlink's PX4 decoder is the second implementation of what MAVSDK reads.
-    custom = modes.custom_mode(mode)
-    assert mavutil.interpret_px4_mode(0, custom) == px4_name
-    assert modes.balance_mode_of(custom) == mode
-    armed = bool(modes.base_mode(mode) & m.MAV_MODE_FLAG_SAFETY_ARMED)
-    assert armed == (mode != m.BalanceMode.FALLEN)
-
-
-def test_idle_is_px4_auto_ready_and_every_mode_is_told_apart() -> None:
-    # pymavlink has no name for AUTO/READY; MAVSDK shows it as READY.
-    custom = modes.custom_mode(m.BalanceMode.IDLE)
-    assert (custom >> 16 & 0xFF, custom >> 24) == (modes.PX4_AUTO, modes.PX4_AUTO_READY)
-    assert not modes.base_mode(m.BalanceMode.IDLE) & m.MAV_MODE_FLAG_SAFETY_ARMED
-    values = {modes.custom_mode(b) for b in m.BalanceMode}
-    assert len(values) == len(m.BalanceMode)
 
 
 def test_heartbeat_and_do_set_mode_speak_the_px4_form(

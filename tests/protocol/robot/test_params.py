@@ -149,7 +149,8 @@ def test_the_contract_imports_nothing_of_the_simulator_or_the_analysis() -> None
     # A fresh interpreter: what this process imported already would hide an import.
     code = (
         "import sys\n"
-        "import protocol.robot, protocol.robot.params\n"
+        "import protocol.robot, protocol.robot.params, protocol.robot.modes, "
+        "protocol.robot.filter\n"
         "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))\n"
     )
     out = subprocess.run(

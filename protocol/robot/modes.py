@@ -1,4 +1,12 @@
-"""How the robot's BALANCE_MODE travels in HEARTBEAT, for standard clients too.
+"""The robot's modes: which drive the motors, and how BALANCE_MODE travels in HEARTBEAT.
+
+The modes and the state flags themselves are the dialect's (BALANCE_MODE and
+BALANCE_STATE_FLAGS: :class:`protocol.messages.BalanceMode`,
+:class:`protocol.messages.StateFlags`).
+The motors are driven in :data:`MOTOR_MODES` (the balance loop holds the body up); in
+IDLE, STARTUP and FALLEN they are off. The robot's mode machine, the analysis of its
+logs and the ground station's watch of a motion all read this one set
+(:data:`MOTOR_MODE_VALUES` is its form for compiled code and numpy).
 
 The robot is ``MAV_AUTOPILOT_GENERIC``: no ground station knows its modes. MAVSDK (and
 pymavlink for a PX4 autopilot) read a generic autopilot's ``custom_mode`` as PX4 does:
@@ -11,8 +19,9 @@ sends both at once:
 
 ``base_mode`` carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SAFETY_ARMED while the robot
 is armed (every mode but IDLE and FALLEN), and the generic flags a client can read
-without knowing the autopilot: STABILIZE while the balance loop holds the body up,
-GUIDED while it follows a commanded motion, MANUAL_INPUT while the sticks drive it.
+without knowing the autopilot: STABILIZE in the motor modes (the balance loop holds the
+body up), GUIDED while it follows a commanded motion, MANUAL_INPUT while the sticks
+drive it.
 
 MAV_CMD_DO_SET_MODE takes the PX4 form back (param2 main mode, param3 sub mode), as
 MAVSDK sends it: see :func:`mode_request`.
@@ -58,9 +67,8 @@ PX4_MODES: Final[dict[BalanceMode, tuple[int, int]]] = {
     BalanceMode.FALLEN: (PX4_AUTO, PX4_AUTO_LAND),  # LAND: on the floor, motors cut
 }
 
-_UNARMED: Final = frozenset({BalanceMode.IDLE, BalanceMode.FALLEN})
-_GUIDED: Final = frozenset({BalanceMode.DRIVE, BalanceMode.GOTO})
-_BALANCING: Final = frozenset(
+#: The modes in which the motors are driven: the balance loop holds the body up.
+MOTOR_MODES: Final[frozenset[BalanceMode]] = frozenset(
     {
         BalanceMode.BALANCE,
         BalanceMode.DRIVE,
@@ -69,6 +77,11 @@ _BALANCING: Final = frozenset(
         BalanceMode.MANUAL,
     }
 )
+#: :data:`MOTOR_MODES` as BALANCE_MODE values, ascending: for compiled code and numpy.
+MOTOR_MODE_VALUES: Final[tuple[int, ...]] = tuple(sorted(int(mode) for mode in MOTOR_MODES))
+
+_UNARMED: Final = frozenset({BalanceMode.IDLE, BalanceMode.FALLEN})
+_GUIDED: Final = frozenset({BalanceMode.DRIVE, BalanceMode.GOTO})
 
 
 def custom_mode(mode: BalanceMode) -> int:
@@ -82,7 +95,7 @@ def base_mode(mode: BalanceMode) -> int:
     flags = int(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
     if mode not in _UNARMED:
         flags |= MAV_MODE_FLAG_SAFETY_ARMED
-    if mode in _BALANCING:
+    if mode in MOTOR_MODES:
         flags |= MAV_MODE_FLAG_STABILIZE_ENABLED
     if mode in _GUIDED:
         flags |= MAV_MODE_FLAG_GUIDED_ENABLED
