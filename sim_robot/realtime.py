@@ -154,6 +154,13 @@ def message_from_columns(
     return cls(*args)
 
 
+def battery_mv(supply_v: float) -> int:
+    """SYS_STATUS.voltage_battery (mV) of a supply of ``supply_v`` V (MOT_VSUP): the robot
+    runs from its battery. The field is a uint16 whose top value means unknown, so a
+    supply above 65.534 V is reported as that much."""
+    return min(round(supply_v * 1000.0), 0xFFFE)
+
+
 class RobotServer:
     """The MAVLink shell around a :class:`Robot`: services in, telemetry out.
 
@@ -519,8 +526,9 @@ class RobotServer:
         # No fence, so never breached: MAVProxy reads a clear GEOFENCE health bit as a
         # breach (ArduPilot sets it while no fence is breached).
         health = sensors | m.dialect.MAV_SYS_STATUS_GEOFENCE
+        battery = battery_mv(self.robot.active_params.mot_vsup_v)
         return m.SysStatus(
-            sensors, sensors, health, min(load, 1000), 24000, -1, -1, drop, 0, 0, 0, 0, 0
+            sensors, sensors, health, min(load, 1000), battery, -1, -1, drop, 0, 0, 0, 0, 0
         )
 
     def _loop_message(self) -> m.Message:

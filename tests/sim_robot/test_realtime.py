@@ -26,6 +26,7 @@ from protocol.links import open_link, reaching_url
 from protocol.mcaplog import columns, read_log
 from protocol.robot.modes import custom_mode
 from protocol.signing import load_key, write_key
+from sim_robot.realtime import battery_mv
 
 SERVE_WAIT_S = 60.0
 
@@ -184,6 +185,18 @@ def test_two_clients_share_the_robot(serve: Callable[..., Served]) -> None:
         wait_mode(b, m.BalanceMode.BALANCE)
         assert b.command(m.Cmd.STOP).accepted
         wait_mode(a, m.BalanceMode.IDLE)
+
+
+def test_the_battery_reading_follows_the_supply(serve: Callable[..., Served]) -> None:
+    robot = serve("--listen", "udpin:127.0.0.1:0", "--set", "MOT_VSUP=12")
+    with Connection(robot.url) as gcs:
+        gcs.wait_heartbeat(SERVE_WAIT_S)
+        assert latest(gcs, m.SysStatus).voltage_battery == 12000  # mV
+        # MOT_VSUP changes live; a SYS_STATUS sent before the change may still arrive.
+        assert gcs.param_set("MOT_VSUP", 18.5) == 18.5
+        wait_for(lambda: latest(gcs, m.SysStatus).voltage_battery == 18500, 20, "18.5 V")
+    # uint16 mV: the top value means unknown, so a supply beyond it reads just below.
+    assert battery_mv(24.0) == 24000 and battery_mv(100.0) == 0xFFFE
 
 
 def test_signed_robot_ignores_unsigned_commands(
