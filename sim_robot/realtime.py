@@ -8,9 +8,12 @@ and robot state into frames: the behaviour is the tick function's.
 Telemetry, to every connected ground station: HEARTBEAT (1 Hz), BALANCE_STATE (every
 tick unless TEL_STATE_HZ says otherwise, or the link's baud rate cannot carry it),
 BALANCE_TRUTH (TEL_TRUTH_HZ), BALANCE_SENSORS (TEL_SENS_HZ), ATTITUDE,
-LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ), BALANCE_LOOP (1 Hz), STATUSTEXT for
-every event; EXTENDED_SYS_STATE and HOME_POSITION when asked. SET_MESSAGE_INTERVAL
-overrides a rate for the session.
+LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ; the battery is the supply, MOT_VSUP),
+BALANCE_LOOP (1 Hz), STATUSTEXT for every event; EXTENDED_SYS_STATE and HOME_POSITION
+when asked. SET_MESSAGE_INTERVAL overrides a rate for the session.
+
+What a real robot does too is the contract (:mod:`protocol.robot`); BALANCE_TRUTH and
+the commands MAV_CMD_BALANCE_PUSH and MAV_CMD_BALANCE_RESET are the simulator's own.
 
 Standard clients (MAVSDK, QGroundControl) get what they ask a vehicle for at connect:
 AUTOPILOT_VERSION, HOME_POSITION and EXTENDED_SYS_STATE on MAV_CMD_REQUEST_MESSAGE,
@@ -275,6 +278,7 @@ class RobotServer:
         reg(m.Cmd.TURN, lambda c: _result(r.turn(c.param1, c.param2)))
         reg(m.Cmd.GOTO, lambda c: _result(r.goto(c.param1, c.param2)))
         reg(m.Cmd.PITCH, lambda c: _result(r.pitch(c.param1)))
+        # The simulator's extensions of the contract (protocol.robot): a real robot has none.
         reg(m.Cmd.PUSH, lambda c: _result(r.push(c.param1, c.param2)))
         reg(m.Cmd.RESET, self._reset)
         reg(m.Cmd.COMPONENT_ARM_DISARM, self._arm)
