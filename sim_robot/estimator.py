@@ -27,7 +27,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from protocol.robot.filter import DEG2 as DEG2
-from protocol.robot.filter import P0, Q_ANGLE, Q_BIAS, R, boot_state
+from protocol.robot.filter import P0 as P0_DEFAULT
+from protocol.robot.filter import Q_ANGLE, Q_BIAS, R, boot_state
 from sim_robot._jit import njit
 
 #: The filter's boot state (:func:`protocol.robot.filter.boot_state`), compiled for the
@@ -218,7 +219,7 @@ def _refilter_loop(
 REFILTER_KEYS: Final = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S", "K0", "K1")
 
 
-def initial_covariance(p0_deg2: float = P0) -> NDArray[np.float64]:
+def initial_covariance(p0_deg2: float = P0_DEFAULT) -> NDArray[np.float64]:
     """KF_P0 (deg^2) -> the filter's initial covariance, shape (2, 2), SI (rad^2 ...)."""
     _, _, p00, p01, p11 = boot_state(p0_deg2 * DEG2)
     return np.array([[p00, p01], [p01, p11]])
