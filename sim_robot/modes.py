@@ -73,6 +73,9 @@ EV_DRIVE_DONE: Final = 7
 EV_TURN_DONE: Final = 8
 EV_MANUAL_LOST: Final = 9
 
+#: The motor modes that follow a position reference (PITCH has none).
+_POSITION_MODES: Final = (M_BALANCE, M_DRIVE, M_GOTO, M_MANUAL)
+
 
 @njit
 def emit(s: Any, ev: Any, code: int, a: float, b: float) -> None:
@@ -88,7 +91,7 @@ def emit(s: Any, ev: Any, code: int, a: float, b: float) -> None:
 
 @njit
 def _holds_position(mode: int) -> bool:
-    return mode in (M_BALANCE, M_DRIVE, M_GOTO, M_MANUAL)
+    return mode in _POSITION_MODES
 
 
 @njit
@@ -327,7 +330,7 @@ def _may_move(s: Any, params: RobotParams) -> str:
 
 def _continue_reference(s: Any) -> None:
     """Start a shaped motion from the current reference, or from the robot if none."""
-    if int(s["mode"]) not in (M_BALANCE, M_DRIVE, M_GOTO, M_MANUAL):
+    if int(s["mode"]) not in _POSITION_MODES:
         s["x_ref"] = s["x_h"]
         s["v_ref"] = s["v_h"]
 
