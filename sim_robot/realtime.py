@@ -8,15 +8,18 @@ and robot state into frames: the behaviour is the tick function's.
 Telemetry, to every connected ground station: HEARTBEAT (1 Hz), BALANCE_STATE (every
 tick unless TEL_STATE_HZ says otherwise, or the link's baud rate cannot carry it),
 BALANCE_TRUTH (TEL_TRUTH_HZ), BALANCE_SENSORS (TEL_SENS_HZ), ATTITUDE,
-LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ), BALANCE_LOOP (1 Hz), STATUSTEXT for
-every event; EXTENDED_SYS_STATE and HOME_POSITION when asked. SET_MESSAGE_INTERVAL
-overrides a rate for the session.
+LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ; the battery is the supply, MOT_VSUP),
+BALANCE_LOOP (1 Hz), STATUSTEXT for every event; EXTENDED_SYS_STATE and HOME_POSITION
+when asked. SET_MESSAGE_INTERVAL overrides a rate for the session.
+
+What a real robot does too is the contract (:mod:`protocol.robot`); BALANCE_TRUTH and
+the commands MAV_CMD_BALANCE_PUSH and MAV_CMD_BALANCE_RESET are the simulator's own.
 
 Standard clients (MAVSDK, QGroundControl) get what they ask a vehicle for at connect:
 AUTOPILOT_VERSION, HOME_POSITION and EXTENDED_SYS_STATE on MAV_CMD_REQUEST_MESSAGE,
 AUTOPILOT_VERSION on MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, HOME_POSITION on
 MAV_CMD_GET_HOME_POSITION (MAVProxy), PING replies, and the mode
-in HEARTBEAT in a form they read (:mod:`protocol.modes`; :mod:`sim_robot.vehicle_info`).
+in HEARTBEAT in a form they read (:mod:`protocol.robot.modes`; :mod:`sim_robot.vehicle_info`).
 """
 
 from __future__ import annotations
@@ -34,7 +37,6 @@ from typing import Any, Final
 import numpy as np
 
 from protocol import messages as m
-from protocol import modes
 from protocol.endpoint import Endpoint, allow_heartbeats_from_others
 from protocol.links import (
     ROBOT_DEFAULT_URL,
@@ -47,6 +49,7 @@ from protocol.links import (
 )
 from protocol.mcaplog import LogWriter
 from protocol.params import ParamTable, from_values, to_values
+from protocol.robot import modes
 from protocol.services import (
     CommandServer,
     HeartbeatService,
@@ -152,6 +155,13 @@ def message_from_columns(
         value = columns[name][row]
         args.append(int(value) if ftype.startswith(_INT_TYPES) else float(value))
     return cls(*args)
+
+
+def battery_mv(supply_v: float) -> int:
+    """SYS_STATUS.voltage_battery (mV) of a supply of ``supply_v`` V (MOT_VSUP): the robot
+    runs from its battery. The field is a uint16 whose top value means unknown, so a
+    supply above 65.534 V is reported as that much."""
+    return min(round(supply_v * 1000.0), 0xFFFE)
 
 
 class RobotServer:
@@ -268,6 +278,7 @@ class RobotServer:
         reg(m.Cmd.TURN, lambda c: _result(r.turn(c.param1, c.param2)))
         reg(m.Cmd.GOTO, lambda c: _result(r.goto(c.param1, c.param2)))
         reg(m.Cmd.PITCH, lambda c: _result(r.pitch(c.param1)))
+        # The simulator's extensions of the contract (protocol.robot): a real robot has none.
         reg(m.Cmd.PUSH, lambda c: _result(r.push(c.param1, c.param2)))
         reg(m.Cmd.RESET, self._reset)
         reg(m.Cmd.COMPONENT_ARM_DISARM, self._arm)
@@ -519,8 +530,9 @@ class RobotServer:
         # No fence, so never breached: MAVProxy reads a clear GEOFENCE health bit as a
         # breach (ArduPilot sets it while no fence is breached).
         health = sensors | m.dialect.MAV_SYS_STATUS_GEOFENCE
+        battery = battery_mv(self.robot.active_params.mot_vsup_v)
         return m.SysStatus(
-            sensors, sensors, health, min(load, 1000), 24000, -1, -1, drop, 0, 0, 0, 0, 0
+            sensors, sensors, health, min(load, 1000), battery, -1, -1, drop, 0, 0, 0, 0, 0
         )
 
     def _loop_message(self) -> m.Message:
