@@ -35,17 +35,17 @@ import itertools
 import math
 import random
 import selectors
-import signal
 import socket
 import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from types import FrameType, TracebackType
+from types import TracebackType
 from typing import Any, Final, NoReturn
 
 from protocol.errors import ProtocolError
+from protocol.shutdown import stop_on_signals
 
 Clock = Callable[[], float]
 
@@ -496,32 +496,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     impairments = Impairments(
         args.loss, args.delay, args.jitter, args.duplicate, args.reorder, args.corrupt
     )
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
-    try:
-        proxy = NetemProxy(args.to, impairments, listen=args.listen, seed=args.seed)
-    except NetemError as exc:
-        print(f"netem: error: {exc}", file=sys.stderr)
-        return 3
-    to = f"{args.to[0]}:{args.to[1]}"
-    print(
-        f"netem: clients reach {to} at {proxy.url} through {impairments.describe()}"
-        f" (seed {args.seed})",
-        flush=True,
-    )
-    try:
-        while not stop.wait(0.5):
-            pass
-    finally:
-        proxy.stop()
-    stats = proxy.stats()
-    print(f"netem: up (to {to}): {stats['up'].describe()}")
-    print(f"netem: down (to the clients): {stats['down'].describe()}", flush=True)
+    with stop_on_signals() as stop:
+        try:
+            proxy = NetemProxy(args.to, impairments, listen=args.listen, seed=args.seed)
+        except NetemError as exc:
+            print(f"netem: error: {exc}", file=sys.stderr)
+            return 3
+        to = f"{args.to[0]}:{args.to[1]}"
+        print(
+            f"netem: clients reach {to} at {proxy.url} through {impairments.describe()}"
+            f" (seed {args.seed})",
+            flush=True,
+        )
+        try:
+            stop.wait()
+        finally:
+            proxy.stop()
+        stats = proxy.stats()
+        print(f"netem: up (to {to}): {stats['up'].describe()}")
+        print(f"netem: down (to the clients): {stats['down'].describe()}", flush=True)
     return 0
 
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import signal
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -56,6 +55,7 @@ from protocol.services import (
     param_value_message,
     statustext_messages,
 )
+from protocol.shutdown import Stop, stop_on_signals
 from protocol.signing import load_key
 from sim_robot.lockstep import Robot, Start
 from sim_robot.onboard_log import open_onboard_log
@@ -553,7 +553,7 @@ def run_loop(
     server: RobotServer,
     *,
     duration: float | None = None,
-    stop: threading.Event | None = None,
+    stop: threading.Event | Stop | None = None,
     clock: Clock = time.monotonic,
     sleep: Callable[[float], None] = time.sleep,
 ) -> None:
@@ -666,20 +666,12 @@ def serve_forever(config: ServeConfig, announce: Callable[[str], None] = lambda 
                 config.log, params, {"mode": "realtime", "seed": str(config.seed)}
             )
         server = RobotServer(robot, endpoint, log=log, baud=baud)
-        stop = threading.Event()
-        previous = {
-            sig: signal.signal(sig, lambda *_: stop.set())
-            for sig in (signal.SIGINT, signal.SIGTERM)
-        }
-        try:
+        with stop_on_signals() as stop:
             announce(f"robot serving on {where}" + (" (signed)" if key else ""))
             run_loop(server, duration=config.duration, stop=stop)
             # What each peer sent, and what of it was garbage or refused.
             for peer, stats in endpoint.stats().items():
                 announce(f"link {peer}: {stats.describe()}")
-        finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
     finally:
         if log is not None:
             log.close()

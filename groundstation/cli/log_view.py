@@ -5,17 +5,15 @@ The ``log`` command group registers it with :func:`register` (``log_view.registe
 
 from __future__ import annotations
 
-import signal
 import sys
-import threading
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from groundstation.errors import report_errors
 from groundstation.rerun.mode import SPAWN, RerunMode, RerunOption, SinkKind
+from protocol.shutdown import stop_on_signals
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -109,18 +107,8 @@ def _describe(sent: dict[str, int], log: LogView) -> str:
 
 def _wait_for_interrupt() -> None:
     """Block until Ctrl-C or SIGTERM, so the served viewer stays up; then return normally."""
-    stop = threading.Event()
-
-    def on_signal(_signum: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        while not stop.wait(0.2):
-            pass
-    finally:
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    with stop_on_signals() as stop:
+        stop.wait()
 
 
 def register(app: typer.Typer) -> None:

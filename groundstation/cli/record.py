@@ -10,10 +10,11 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from groundstation.cli.context import Options, stop_on_signals
+from groundstation.cli.context import Options
 from groundstation.cli.paths import check_writable
 from groundstation.errors import EXIT_CODES_HELP, NoAnswer, report_errors
 from groundstation.rerun.mode import OptionalRerunOption
+from protocol.shutdown import stop_on_signals
 
 if TYPE_CHECKING:
     from groundstation.session import Session

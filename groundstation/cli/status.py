@@ -8,8 +8,9 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from groundstation.cli.context import Options, stop_on_signals
+from groundstation.cli.context import Options
 from groundstation.errors import EXIT_CODES_HELP, report_errors
+from protocol.shutdown import stop_on_signals
 
 if TYPE_CHECKING:
     from groundstation.telemetry import Snapshot

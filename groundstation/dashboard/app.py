@@ -43,7 +43,11 @@ from groundstation.telemetry import Snapshot, TelemetryModel
 from protocol import messages as m
 from protocol.client import Received, Subscription
 from protocol.endpoint import PeerStats
+from protocol.shutdown import STOP_SIGNALS, on_signals
 
+#: What ends the dashboard as ``q`` does (after stopping the robot): Ctrl-C, SIGTERM, and
+#: SIGHUP, the terminal closed.
+SIGNALS: Final = (signal.SIGHUP, *STOP_SIGNALS)
 #: Frames a second the display aims for (the benchmark measures what it keeps up).
 REFRESH_HZ: Final = 12.0
 #: The smallest terminal (columns, rows) for the full dashboard, and for the values.
@@ -183,7 +187,7 @@ class Dashboard(App[None]):
         #: Frames drawn, and their times (monotonic s) within the last second.
         self.frames = 0
         self._frame_times: deque[float] = deque()
-        self._signals: list[int] = []
+        self._signals = contextlib.ExitStack()
         self._fed_any = False
 
     # -- building -----------------------------------------------------------------------
@@ -224,18 +228,16 @@ class Dashboard(App[None]):
     def on_mount(self) -> None:
         self.set_interval(1.0 / self.refresh_hz, self.tick)
         if self.handle_signals:
+            # The handler hands the signal to the app's loop, which takes no lock.
             loop = asyncio.get_running_loop()
-            for sig in (signal.SIGHUP, signal.SIGTERM, signal.SIGINT):
-                loop.add_signal_handler(sig, self.on_signal, sig)
-                self._signals.append(sig)
+            self._signals.enter_context(
+                on_signals(lambda sig: loop.call_soon_threadsafe(self.on_signal, sig), SIGNALS)
+            )
         self._apply_layout(self.size.width, self.size.height)
         self.tick()
 
     def on_unmount(self) -> None:
-        loop = asyncio.get_running_loop()
-        for sig in self._signals:
-            loop.remove_signal_handler(sig)
-        self._signals.clear()
+        self._signals.close()
 
     def on_signal(self, sig: int) -> None:
         """SIGHUP (the terminal closed), SIGTERM, SIGINT: stop the robot, then leave."""
