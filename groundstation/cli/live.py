@@ -3,18 +3,17 @@ keyboard RF remote, on one session with the robot.
 
 Both are thin shells over :class:`groundstation.dashboard.app.Dashboard`. The dashboard
 reads its own subscription of the session; everything else that consumes the telemetry
-is attached to the same session beside it (:class:`Consumers`): the recorder with
-``--record`` and the Rerun feed with ``--rerun MODE``. Leaving ``drive`` (``q``, Ctrl-C,
-SIGTERM, a closed terminal, a crash) centres the sticks and, if the robot is in its
-MANUAL mode, asks it to hold balance, before the terminal is given back.
+is attached to the same session beside it (:class:`groundstation.consumers.Consumers`):
+the recorder with ``--record`` and the Rerun feed with ``--rerun MODE``. Leaving
+``drive`` (``q``, Ctrl-C, SIGTERM, a closed terminal, a crash) centres the sticks and,
+if the robot is in its MANUAL mode, asks it to hold balance, before the terminal is
+given back.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -34,14 +33,10 @@ from groundstation.errors import (
 from groundstation.rerun.mode import OptionalRerunOption
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
-
-    from groundstation.cli.rerun_stream import RerunStream
     from groundstation.dashboard.app import CommandRunner, Dashboard
     from groundstation.dashboard.transmitter import Transmitter
-    from groundstation.recorder import Recorder
     from groundstation.rerun.mode import RerunMode
-    from groundstation.session import Consumer, Pump, Session
+    from groundstation.session import Session
     from protocol.client import Subscription
 
 app = typer.Typer()
@@ -92,94 +87,6 @@ def _need_terminal(command: str) -> None:
         )
 
 
-class Consumers:
-    """What consumes the session's telemetry beside the dashboard, each from its own
-    queue on its own thread: the recorder (``--record``, :meth:`record`) and the Rerun
-    feed (``--rerun MODE``, :meth:`stream`); any other with :meth:`attach`."""
-
-    def __init__(self, session: Session):
-        self.session = session
-        self.pumps: list[tuple[str, Pump]] = []
-        self.recorder: Recorder | None = None
-        self.record_path: Path | None = None
-        self.rerun: RerunStream | None = None
-
-    def attach(self, consumer: Consumer, name: str, sub: Subscription | None = None) -> Pump:
-        """Run ``consumer`` on its own thread, fed every message (from ``sub`` if given)."""
-        pump = self.session.attach(consumer, name, sub=sub)
-        self.pumps.append((name, pump))
-        return pump
-
-    def record(
-        self, path: Path, sub: Subscription, source: str, params: Mapping[str, float]
-    ) -> None:
-        """Record to ``path`` as ``record`` does, from ``sub`` (taken before the robot
-        was first heard, so the recording misses nothing); ``params``: the robot's, as
-        listed at the start."""
-        from groundstation.recorder import Recorder, open_recording
-
-        session = self.session
-        writer = open_recording(
-            path, source=source, params=dict(params), metadata={"url": session.describe()}
-        )
-
-        def relist(_: int) -> None:
-            # A robot restart: list its parameters into the new segment, off the pump.
-            threading.Thread(target=self._relist, name="relist", daemon=True).start()
-
-        self.recorder = Recorder(writer, robot_system=session.target, on_segment=relist, path=path)
-        self.record_path = path
-        self.attach(self.recorder, "recorder", sub=sub)
-
-    def stream(
-        self,
-        mode: RerunMode,
-        sub: Subscription,
-        *,
-        fallback: Path,
-        name: str,
-        params: Mapping[str, float],
-    ) -> None:
-        """Stream to Rerun as ``record --rerun`` does, from ``sub`` (taken with the
-        recorder's); says where the data goes."""
-        from groundstation.cli import rerun_stream
-
-        self.rerun = rerun_stream.start(
-            self.session, mode, sub, fallback=fallback, recording_name=name, params=params
-        )
-
-    def _relist(self) -> None:
-        # The recording goes on if the robot is gone again.
-        with contextlib.suppress(GroundstationError):
-            self.session.param_list()
-
-    def close(self) -> list[str]:
-        """Stop every consumer: feed what is queued, then close it (the recorder
-        finishes its file); lines for the user. A consumer that failed raises its error
-        once all are stopped."""
-        lines: list[str] = []
-        error: BaseException | None = None
-        for name, pump in self.pumps:
-            pump.stop()
-            if pump.consumer is self.recorder and self.recorder is not None:
-                self.recorder.close(dropped=pump.dropped)
-                if pump.error is None:
-                    summary = self.recorder.summary(pump.dropped)
-                    lines.append(f"recorded {summary} -> {self.record_path}")
-            else:
-                pump.consumer.close()
-                if pump.dropped:
-                    lines.append(f"{name}: {pump.dropped} messages dropped behind it")
-            error = error or pump.error
-        self.pumps.clear()
-        if self.rerun is not None:
-            lines.append(self.rerun.close())
-            self.rerun = None
-        if error is not None:
-            raise error
-        return lines
-
-
 def command_runner(session: Session) -> CommandRunner:
     """The b and x keys: balance and motors off, as the commands of the same names."""
     from protocol import messages as m
@@ -224,7 +131,7 @@ def run_live(
     options: Options, *, record: Path | None, rerun: RerunMode | None = None, drive: bool
 ) -> None:
     """Open the session, attach the consumers, run the dashboard, and stop it all."""
-    from groundstation.cli import rerun_stream
+    from groundstation.consumers import Consumers
     from groundstation.session import open_session
 
     command = "drive" if drive else "monitor"
@@ -233,27 +140,25 @@ def run_live(
         check_writable(record)
     with open_session(options.connect, options.key, command) as session:
         # Taken first: what comes while the robot is found is shown and recorded too.
-        # The feed's first (it imports rerun, which takes a while), then the others at
-        # once: they see the same messages.
-        rerun_sub = rerun_stream.subscribe(session, rerun)
-        view_sub = session.subscribe()
-        record_sub = session.subscribe() if record is not None else None
-        session.wait_robot()
+        # Nothing is said while the dashboard holds the terminal.
         consumers = Consumers(session)
+        consumers.subscribe(record=record is not None, rerun=rerun is not None)
+        view_sub = session.subscribe()
+        session.wait_robot()
         transmitter: Transmitter | None = None
         dash: Dashboard | None = None
         try:
             params = session.param_list() if record is not None or rerun is not None else {}
-            if record is not None and record_sub is not None:
-                consumers.record(record, record_sub, f"groundstation {command}", params)
-            if rerun is not None and rerun_sub is not None:
-                consumers.stream(
+            if record is not None:
+                consumers.record(record, source=f"groundstation {command}", params=params)
+            if rerun is not None:
+                for notice in consumers.stream(
                     rerun,
-                    rerun_sub,
                     fallback=rerun_fallback(command, record),
                     name=f"{command} {session.describe()}",
                     params=params,
-                )
+                ):
+                    typer.echo(notice.line, err=notice.err)
             dash = open_dashboard(session, view_sub, drive=drive)
             transmitter = dash.transmitter
             dash.run()

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import sys
-import threading
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -12,12 +10,12 @@ import typer
 
 from groundstation.cli.context import Options
 from groundstation.cli.paths import check_writable
-from groundstation.errors import EXIT_CODES_HELP, NoAnswer, report_errors
+from groundstation.errors import EXIT_CODES_HELP, report_errors
 from groundstation.rerun.mode import OptionalRerunOption
 from protocol.shutdown import stop_on_signals
 
 if TYPE_CHECKING:
-    from groundstation.session import Session
+    from groundstation.notice import Notice
 
 app = typer.Typer()
 
@@ -42,65 +40,37 @@ def record(
     With --rerun MODE the same messages also stream to Rerun (spawn without a display
     saves FILE.rrd beside the recording); the recording never waits for the viewer.
     """
-    from groundstation.cli import rerun_stream
-    from groundstation.recorder import Recorder, open_recording
+    from groundstation.consumers import Consumers
     from groundstation.session import open_session
 
     check_writable(file)
     options: Options = ctx.obj
     with stop_on_signals() as stop, open_session(options.connect, options.key, "record") as session:
-        # Subscribed first: what arrives while the parameters are listed is kept too.
-        # The feed's first (it imports rerun, which takes a while), then the recorder's
-        # at once: the two see the same messages.
-        rerun_sub = rerun_stream.subscribe(session, rerun)
-        sub = session.subscribe()
+        consumers = Consumers(session, notify=_say)
+        consumers.subscribe(record=True, rerun=rerun is not None)
         session.wait_robot()
         params = session.param_list()
-        writer = open_recording(
-            file, source="groundstation record", params=params, metadata={"url": session.describe()}
-        )
-        segments = threading.Event()
-        recorder = Recorder(
-            writer, robot_system=session.target, on_segment=lambda _: segments.set(), path=file
-        )
-        pump = session.attach(recorder, "recorder", sub=sub)
-        typer.echo(f"recording {session.describe()} to {file} (Ctrl-C to stop)")
-        stream = None
-        if rerun is not None and rerun_sub is not None:
-            stream = rerun_stream.start(
-                session,
-                rerun,
-                rerun_sub,
-                fallback=file.with_suffix(".rrd"),
-                recording_name=f"record {file.name}",
-                params=params,
-            )
-        end = None if duration is None else time.monotonic() + duration
         try:
-            while not stop.is_set() and pump.alive:
+            consumers.record(file, source="groundstation record", params=params)
+            typer.echo(f"recording {session.describe()} to {file} (Ctrl-C to stop)")
+            if rerun is not None:
+                for notice in consumers.stream(
+                    rerun,
+                    fallback=file.with_suffix(".rrd"),
+                    name=f"record {file.name}",
+                    params=params,
+                ):
+                    _say(notice)
+            end = None if duration is None else time.monotonic() + duration
+            while consumers.alive and not stop.is_set():
                 if end is not None and time.monotonic() >= end:
                     break
                 stop.wait(0.1)
-                if segments.is_set():
-                    segments.clear()
-                    _relist(session)
         finally:
-            pump.stop()
-            recorder.close(dropped=pump.dropped)
-            rerun_line = stream.close() if stream is not None else None
-        if pump.error is not None:
-            raise pump.error
-        typer.echo(f"recorded {recorder.summary(pump.dropped)} -> {file}")
-        if rerun_line is not None:
-            typer.echo(rerun_line)
+            lines = consumers.close()
+        for line in lines:
+            typer.echo(line)
 
 
-def _relist(session: Session) -> None:
-    """The robot restarted: its parameters may have changed, and listing them again
-    records them as PARAM_VALUE messages of the new segment. A robot gone again is
-    said, and the recording goes on."""
-    typer.echo("the robot restarted: new segment, listing its parameters")
-    try:
-        session.param_list()
-    except NoAnswer as exc:
-        print(f"groundstation: warning: {exc}", file=sys.stderr)
+def _say(notice: Notice) -> None:
+    typer.echo(notice.line, err=notice.err)

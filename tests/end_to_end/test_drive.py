@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 from textual import events
 
-from groundstation.cli.live import Consumers, open_dashboard, stop_driving
+from groundstation.cli.live import open_dashboard, stop_driving
+from groundstation.consumers import Consumers
 from groundstation.dashboard.app import Dashboard
 from groundstation.dashboard.remote import HOLD_S
 from groundstation.session import Session

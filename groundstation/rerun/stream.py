@@ -1,25 +1,25 @@
-"""``--rerun MODE`` on the live commands (``record``, ``monitor``, ``drive``, ``demo``).
+"""The Rerun feed as one consumer of a live session (``--rerun MODE`` on ``record``,
+``monitor``, ``drive``, and so the demo): started, summarised, never waited on.
 
-The Rerun feed (:class:`~groundstation.rerun.feed.LiveRerun`) is one more consumer of the
-session: its own subscription (of the message types it shows), taken before the robot
-is first heard as the recorder's is, drained on its own thread once per batch
+The feed (:class:`~groundstation.rerun.feed.LiveRerun`) has its own subscription (of the
+message types it shows), taken before the robot is first heard as the recorder's is
+(:func:`subscribe`), drained on its own thread once per batch
 (:meth:`~groundstation.rerun.feed.LiveRerun.follow`). Nothing waits on it: the
 subscription drops its oldest messages if the thread falls behind, the feed's worker
-drops its oldest batches if Rerun does, and both are counted. A viewer
-that cannot be reached is said once on stderr and the command goes on without it (its
-messages are then counted as dropped); the recording and the dashboard are untouched.
+drops its oldest batches if Rerun does, and both are counted. A viewer that cannot be
+reached is said once (a :class:`~groundstation.notice.Notice`) and the command goes on
+without it (its messages are then counted as dropped); the recording and the dashboard
+are untouched.
 """
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Final
 
-import typer
-
+from groundstation.notice import Notice
 from groundstation.rerun.mode import RerunMode, SinkKind
 
 if TYPE_CHECKING:
@@ -38,12 +38,14 @@ CLOSE_TIMEOUT_S: Final = 3.0
 
 @dataclass
 class RerunStream:
-    """A started Rerun feed: the session, the feed and its subscription, where it goes."""
+    """A started Rerun feed: the session, the feed and its subscription, where it goes,
+    and what its opening had to say (``notices``, in order)."""
 
     session: Session
     live: LiveRerun
     sub: Subscription
     where: str = ""
+    notices: list[Notice] = field(default_factory=list)
 
     def close(self) -> str:
         """Stop following, hand over what is batched, close the sink (bounded); the
@@ -65,12 +67,10 @@ class RerunStream:
         return line
 
 
-def subscribe(session: Session, mode: RerunMode | None) -> Subscription | None:
+def subscribe(session: Session) -> Subscription:
     """The feed's own subscription, of the message types it shows, to be taken before
-    ``wait_robot`` and just before the recorder's (None without --rerun): it imports
-    rerun first, which takes most of a second."""
-    if mode is None:
-        return None
+    ``wait_robot`` and just before the recorder's: it imports rerun first, which takes
+    most of a second."""
     from groundstation.rerun.mapping import MAPPED_TYPES
     from protocol.messages import message_classes
 
@@ -87,12 +87,14 @@ def start(
     recording_name: str,
     params: Mapping[str, float] | None = None,
 ) -> RerunStream:
-    """Attach a Rerun feed to ``session`` fed from ``sub``, and say where it goes.
+    """Attach a Rerun feed to ``session`` fed from ``sub``, and wait (bounded) for its
+    sink to open.
 
     ``fallback`` is the .rrd file ``spawn`` writes without a display; ``params`` the
     robot's parameters (its dimensions for the 3D view; changes after them are events).
-    Prints one line on stdout (where the data goes), and on stderr the fallback's note
-    or why the sink could not be opened (the command goes on without it).
+    Its notices: the sink's note (spawn saving for want of a display), then where the
+    data goes on stdout, or why the sink could not be opened (the command goes on
+    without it).
     """
     from groundstation.rerun.feed import LiveRerun
 
@@ -104,22 +106,26 @@ def start(
     if sink is not None:
         stream.where = sink.where
         if sink.note:
-            print(f"groundstation: {sink.note}", file=sys.stderr)
-        typer.echo(f"rerun: {_describe(sink.kind, sink.where)}")
+            stream.notices.append(Notice(sink.note, err=True))
+        stream.notices.append(Notice(f"rerun: {_describe(sink.kind, sink.where)}"))
         return stream
     error = live.stats().error
     if error is None:
-        print(
-            f"groundstation: warning: rerun: {mode} did not open within {wait_s:g} s (a"
-            " viewer that accepts connections but does not answer?); going on, and what it"
-            " cannot take is dropped and counted",
-            file=sys.stderr,
+        stream.notices.append(
+            Notice(
+                f"warning: rerun: {mode} did not open within {wait_s:g} s (a viewer that"
+                " accepts connections but does not answer?); going on, and what it cannot"
+                " take is dropped and counted",
+                err=True,
+            )
         )
     else:
-        print(
-            f"groundstation: warning: rerun: {error}; going on without it"
-            " (its messages are counted as dropped)",
-            file=sys.stderr,
+        stream.notices.append(
+            Notice(
+                f"warning: rerun: {error}; going on without it (its messages are counted"
+                " as dropped)",
+                err=True,
+            )
         )
         return stream  # the summary gives the reason again, not a place
     stream.where = str(mode)
