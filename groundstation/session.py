@@ -6,9 +6,10 @@ heartbeat, command and parameter services) and turns its failures into the groun
 station's errors: a refusal into :class:`Refused` (the robot's reason), silence into
 :class:`NoAnswer` with what to check (the URL, a running robot or ``sim serve``, the
 signing key, from what the endpoint counted). Consumers of the telemetry (the recorder,
-the status model, later the dashboard and the Rerun feed) get decoded messages from it,
-each from its own bounded queue (:meth:`Session.subscribe`, or :meth:`Session.attach`
-to run one on a thread of its own); none of them talks to the link.
+the status model, the dashboard and the Rerun feed) get decoded messages from it, each
+from its own bounded queue (:meth:`Session.subscribe`, or :meth:`Session.attach` to run
+one on a thread of its own); none of them talks to the link. The recorder and the Rerun
+feed are composed once, in :mod:`groundstation.consumers`.
 
 A serial device is held by the first ground-station process that opens it and shared
 with the later ones through its relay (see :mod:`groundstation.serial_share`).
