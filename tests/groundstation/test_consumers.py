@@ -1,0 +1,71 @@
+"""The consumers of a session composed as the commands compose them, against a real-time
+robot on loopback UDP that is stopped and started again on the same port: the recording
+goes on into a new segment that holds the new robot's parameters, the command is told,
+and closing says what was recorded. Checked against the file, read back."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from groundstation.consumers import Consumers
+from groundstation.notice import Notice
+from groundstation.session import Session
+from protocol.mcaplog import read_log
+from protocol.params import from_values
+from sim_robot.params import RobotParams
+from sim_robot.realtime import running_robot
+
+#: Deadline of each condition waited for (s): a loaded machine is slow, never this slow.
+WAIT_S = 60.0
+
+
+def wait_until(condition: Callable[[], bool], what: str) -> None:
+    end = time.monotonic() + WAIT_S
+    while not condition():
+        assert time.monotonic() < end, f"{what}: not within {WAIT_S:g} s"
+        time.sleep(0.02)
+
+
+def test_a_restarted_robot_is_a_new_segment_with_its_parameters_listed_again(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "restart.mcap"
+    notices: list[Notice] = []
+    second = from_values(RobotParams, {"KF_R": 0.3})  # the robot restarted with a change
+    with running_robot() as (_server, url):
+        listen = url.replace("udpout:", "udpin:")
+        session = Session(url, command="test consumers")
+        consumers = Consumers(session, notify=notices.append)
+        consumers.subscribe(record=True, rerun=False)
+        session.wait_robot()
+        first = session.param_list()
+        consumers.record(path, source="test consumers", params=first)
+        recorder = consumers.recorder
+        assert recorder is not None
+        # The new robot's clock starts again from 0: well behind this one's.
+        wait_until(lambda: recorder.messages > 400, "the first robot recorded")
+    try:
+        with running_robot(second, listen=listen):
+            wait_until(lambda: recorder.segments == 1, "the restart noticed")
+            wait_until(lambda: bool(notices), "the restart said")
+            assert consumers.alive
+            lines = consumers.close()  # the listing under way finishes first
+    finally:
+        session.close()
+
+    assert notices == [Notice("the robot restarted: new segment, listing its parameters")]
+    assert len(lines) == 1 and lines[0].startswith("recorded ")
+    assert lines[0].endswith(f", 0 dropped, 2 segments (robot restarted) -> {path}")
+    contents, records = read_log(path)
+    assert not contents.truncated and contents.params == first
+    (segment,) = [d for name, d in contents.metadata if name == "segment"]
+    start = int(segment["log_time_ns"])
+    listed = {
+        r.fields["param_id"]: r.fields["param_value"]
+        for r in records
+        if r.name == "PARAM_VALUE" and r.log_time_ns >= start
+    }
+    assert set(listed) == set(first) and len(first) > 50
+    assert abs(first["KF_R"] - 0.15) < 1e-6 and abs(listed["KF_R"] - 0.3) < 1e-6
