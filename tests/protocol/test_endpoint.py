@@ -1,8 +1,8 @@
 """The endpoint's receive path against corrupt input, and its per-peer counters.
 
-Checked against the frames that went in: every good frame must come out, in order and
-bit for bit, whatever is around it and however the bytes are chunked; every corrupt one
-must be counted; nothing may raise.
+The sans-I/O core is fed bytes on a virtual clock. Checked against the frames that went
+in: every good frame must come out, in order and bit for bit, whatever is around it and
+however the bytes are chunked; every corrupt one must be counted; nothing may raise.
 """
 
 from __future__ import annotations
@@ -15,19 +15,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.endpoint import Endpoint
-from protocol.links import Link, Peer, open_link
+from protocol.endpoint import Endpoint, EndpointCore
+from protocol.links import Peer, open_link
 from protocol.messages import Attitude, BalanceState, Heartbeat, MAVLink, Message, ParamValue
 from protocol.netem import Impairer, Impairments
 
 PEER = Peer("serial", "/dev/test")
-
-
-@pytest.fixture(scope="module")
-def link() -> Iterator[Link]:
-    opened = open_link("udpin:127.0.0.1:0")
-    yield opened
-    opened.close()
 
 
 class Source:
@@ -69,17 +62,17 @@ def chunked(data: bytes, rng: random.Random, largest: int) -> Iterator[bytes]:
         i += step
 
 
-def decode_all(endpoint: Endpoint, data: bytes, rng: random.Random, largest: int) -> list[bytes]:
+def decode_all(
+    endpoint: EndpointCore, data: bytes, rng: random.Random, largest: int
+) -> list[bytes]:
     out: list[bytes] = []
     for piece in chunked(data, rng, largest):
-        out.extend(bytes(m.get_msgbuf()) for m in endpoint.feed(PEER, piece))
+        out.extend(bytes(m.get_msgbuf()) for m in endpoint.receive(PEER, piece, 0.0))
     return out
 
 
 @pytest.mark.parametrize("largest", [1, 7, 300, 100_000])
-def test_every_good_frame_survives_corruption_around_it(
-    link: Link, rng: random.Random, largest: int
-) -> None:
+def test_every_good_frame_survives_corruption_around_it(rng: random.Random, largest: int) -> None:
     source = Source(rng)
     stream = bytearray()
     good: list[bytes] = []
@@ -111,7 +104,7 @@ def test_every_good_frame_survives_corruption_around_it(
     good.append(last)
     stream += last
 
-    endpoint = Endpoint(link, 255, 190)
+    endpoint = EndpointCore(255, 190)
     decoded = decode_all(endpoint, bytes(stream), rng, largest)
     assert decoded == good
     stats = endpoint.stats()[PEER]
@@ -125,14 +118,12 @@ def test_every_good_frame_survives_corruption_around_it(
 
 @given(data=st.binary(max_size=2000), cut=st.integers(min_value=1, max_value=64))
 @settings(max_examples=200, deadline=None)
-def test_random_bytes_never_raise_and_never_hide_a_good_frame(
-    link: Link, data: bytes, cut: int
-) -> None:
+def test_random_bytes_never_raise_and_never_hide_a_good_frame(data: bytes, cut: int) -> None:
     rng = random.Random(cut)
     source = Source(rng)
     frames = [source.frame() for _ in range(3)]
     stream = data[: len(data) // 2] + frames[0] + data[len(data) // 2 :] + frames[1] + frames[2]
-    endpoint = Endpoint(link, 255, 190)
+    endpoint = EndpointCore(255, 190)
     decoded = decode_all(endpoint, stream, rng, cut)
     for frame in frames:
         assert frame in decoded
@@ -142,7 +133,7 @@ def test_random_bytes_never_raise_and_never_hide_a_good_frame(
         assert stats.junk_bytes + stats.bad_crc + stats.unknown_ids > 0
 
 
-def test_pymavlink_parse_buffer_loses_frames_after_a_truncated_one(link: Link) -> None:
+def test_pymavlink_parse_buffer_loses_frames_after_a_truncated_one() -> None:
     """Why the endpoint frames the stream itself (pymavlink 2.4.50 behaviour)."""
     source = Source(random.Random(5))
     a, b, c, d = (source.frame() for _ in range(4))
@@ -151,12 +142,12 @@ def test_pymavlink_parse_buffer_loses_frames_after_a_truncated_one(link: Link) -
     bare.robust_parsing = True
     kept = [m for m in bare.parse_buffer(stream) or [] if m.get_type() != "BAD_DATA"]
     assert len(kept) < 3
-    endpoint = Endpoint(link, 255, 190)
-    assert [bytes(m.get_msgbuf()) for m in endpoint.feed(PEER, stream)] == [a, c, d]
+    endpoint = EndpointCore(255, 190)
+    assert [bytes(m.get_msgbuf()) for m in endpoint.receive(PEER, stream, 0.0)] == [a, c, d]
     assert endpoint.stats()[PEER].bad_crc == 1
 
 
-def test_sequence_gaps_count_lost_frames(link: Link, rng: random.Random) -> None:
+def test_sequence_gaps_count_lost_frames(rng: random.Random) -> None:
     robot_a, robot_b = Source(rng, system_id=1), Source(rng, system_id=2)
     stream = bytearray()
     kept = lost = 0
@@ -168,8 +159,8 @@ def test_sequence_gaps_count_lost_frames(link: Link, rng: random.Random) -> None
                 continue
             stream += frame
             kept += 1
-    endpoint = Endpoint(link, 255, 190)
-    assert len(endpoint.feed(PEER, bytes(stream))) == kept
+    endpoint = EndpointCore(255, 190)
+    assert len(endpoint.receive(PEER, bytes(stream), 0.0)) == kept
     stats = endpoint.stats()[PEER]
     assert stats.seq_lost == lost  # counted per (system, component), across wraps of 256
     assert stats.loss_percent == pytest.approx(100.0 * lost / (kept + lost))
@@ -177,7 +168,7 @@ def test_sequence_gaps_count_lost_frames(link: Link, rng: random.Random) -> None
 
 @pytest.mark.parametrize("loss", [0.2, 0.4])
 def test_loss_is_counted_right_through_jitter_and_duplicates(
-    link: Link, rng: random.Random, loss: float
+    rng: random.Random, loss: float
 ) -> None:
     """A 280 frames/s stream through netem's decisions (loss, 50 ms jitter that reorders,
     5 % duplicates), fed in the order of arrival on a virtual clock: the count of lost
@@ -190,11 +181,11 @@ def test_loss_is_counted_right_through_jitter_and_duplicates(
         arrivals += [(at, k, data) for at, data in impairer.admit(frame, k / 280.0)]
     arrivals.sort()
     now = [0.0]
-    endpoint = Endpoint(link, 255, 190, clock=lambda: now[0])
+    endpoint = EndpointCore(255, 190)
     got: list[bytes] = []
     for at, _, data in arrivals:
         now[0] = at
-        got += [bytes(m.get_msgbuf()) for m in endpoint.feed(PEER, data)]
+        got += [bytes(m.get_msgbuf()) for m in endpoint.receive(PEER, data, now[0])]
     first = arrivals[0][1]
     delivered = {k for _, k, _ in arrivals}
     assert Counter(got) == Counter(frames[k] for k in delivered)  # each frame once
@@ -206,49 +197,49 @@ def test_loss_is_counted_right_through_jitter_and_duplicates(
     assert abs(stats.loss_percent - 100 * loss) < 3
 
 
-def test_a_stream_that_restarts_from_zero_loses_nothing(link: Link, rng: random.Random) -> None:
+def test_a_stream_that_restarts_from_zero_loses_nothing(rng: random.Random) -> None:
     now = [0.0]
-    endpoint = Endpoint(link, 255, 190, clock=lambda: now[0])
+    endpoint = EndpointCore(255, 190)
     first, restarted = Source(rng), Source(rng)
     for _ in range(70):
         first.frame()
     before = [first.frame() for _ in range(30)]
     after = [restarted.frame() for _ in range(300)]
-    got = endpoint.feed(PEER, b"".join(before))
+    got = endpoint.receive(PEER, b"".join(before), now[0])
     now[0] = 2.0  # a restart takes a while
-    got += endpoint.feed(PEER, b"".join(after))
+    got += endpoint.receive(PEER, b"".join(after), now[0])
     assert [bytes(m.get_msgbuf()) for m in got] == before + after
     assert endpoint.stats()[PEER].duplicates == 0
 
 
-def test_a_sender_that_never_counts_is_heard_every_second(link: Link) -> None:
+def test_a_sender_that_never_counts_is_heard_every_second() -> None:
     """A sender that leaves its sequence number at 0 sends the same HEARTBEAT bytes each
     second: they are not taken for duplicates."""
     now = [0.0]
-    endpoint = Endpoint(link, 255, 190, clock=lambda: now[0])
+    endpoint = EndpointCore(255, 190)
     frame = Heartbeat(6, 8, 0, 0, 4, 3).pack(MAVLink(None, 7, 1))
     for k in range(5):
         now[0] = float(k)
-        assert len(endpoint.feed(PEER, frame)) == 1
+        assert len(endpoint.receive(PEER, frame, now[0])) == 1
     now[0] = 4.1  # ... but the same frame again at once is a duplicate
-    assert endpoint.feed(PEER, frame) == []
+    assert endpoint.receive(PEER, frame, now[0]) == []
     assert endpoint.stats()[PEER].duplicates == 1
 
 
-def test_mavlink1_frames_are_decoded(link: Link) -> None:
+def test_mavlink1_frames_are_decoded() -> None:
     mav = MAVLink(None, 1, 1)
     frame = Heartbeat(10, 8, 0, 2, 4, 3).pack(mav, force_mavlink1=True)
     mav.seq += 1
     second = Heartbeat(10, 8, 0, 2, 4, 3).pack(mav, force_mavlink1=True)
     assert frame[0] == second[0] == 0xFE
-    endpoint = Endpoint(link, 255, 190)
-    got = endpoint.feed(PEER, frame + b"\x00\x01" + second)
+    endpoint = EndpointCore(255, 190)
+    got = endpoint.receive(PEER, frame + b"\x00\x01" + second, 0.0)
     assert [type(m) for m in got] == [Heartbeat, Heartbeat]
     assert endpoint.stats()[PEER].junk_bytes == 2
 
 
-def test_outgoing_counters_and_packing_once(link: Link) -> None:
-    endpoint = Endpoint(link, 1, 1)
+def test_outgoing_counters_and_packing_once() -> None:
+    endpoint = EndpointCore(1, 1)
     first = endpoint.pack(Heartbeat(10, 8, 0, 2, 4, 3))
     second = endpoint.pack(Heartbeat(10, 8, 0, 2, 4, 3))
     assert (first[4], second[4]) == (0, 1)  # one sequence for everything this endpoint sends

@@ -11,33 +11,35 @@ not given back whole. Checked against the frames that went in.
 from __future__ import annotations
 
 import random
-from collections.abc import Iterator
+import time
 
-import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol import messages as m
-from protocol.endpoint import Endpoint
+from protocol.endpoint import EndpointCore
 from protocol.fuzz import CLOSING_SYSTEM, Garbage
-from protocol.links import Link, Peer, open_link
+from protocol.links import Peer
 
 PEER = Peer("udp", "127.0.0.1:2")
 KEY = bytes(range(32))
 
 
-@pytest.fixture(scope="module")
-def link() -> Iterator[Link]:
-    opened = open_link("udpin:127.0.0.1:0")
-    yield opened
-    opened.close()
+def good_frame(seq: int, key: bytes | None) -> bytes:
+    """An ATTITUDE from system 1, number ``seq``, signed with ``key`` if given (by
+    pymavlink's own packer, stamped with the wall clock)."""
+    sender = m.MAVLink(None, 1, 1)
+    sender.seq = seq
+    if key is not None:
+        sender.signing.secret_key = key
+        sender.signing.sign_outgoing = True
+        sender.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+    data: bytes = m.Attitude(1000 + seq, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6).pack(sender)
+    return data
 
 
-def good_frame(link: Link, seq: int, key: bytes | None) -> bytes:
-    """An ATTITUDE from system 1, signed with ``key`` if given."""
-    sender = Endpoint(link, 1, 1, key)
-    sender._tx.seq = seq
-    return sender.pack(m.Attitude(1000 + seq, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6))
+def receiver(key: bytes | None = None) -> EndpointCore:
+    return EndpointCore(1, 1, key, wall=time.time())
 
 
 @settings(max_examples=300, deadline=None)
@@ -51,7 +53,6 @@ def good_frame(link: Link, seq: int, key: bytes | None) -> bytes:
     after=st.binary(max_size=64),
 )
 def test_a_damaged_frame_of_any_message_never_raises_nor_hides_the_next(
-    link: Link,
     seed: int,
     signed: bool,
     flips: list[int],
@@ -69,10 +70,10 @@ def test_a_damaged_frame_of_any_message_never_raises_nor_hides_the_next(
         damaged[at % len(damaged)] = value
     if cut is not None:
         damaged = damaged[: max(1, cut % len(damaged))]
-    endpoint = Endpoint(link, 250, 190, KEY if signed else None)
-    good = good_frame(link, seed % 256, KEY if signed else None)  # stamped after its start
+    endpoint = EndpointCore(250, 190, KEY if signed else None, wall=time.time())
+    good = good_frame(seed % 256, KEY if signed else None)  # stamped after its start
     stream = before + bytes(damaged) + after + good
-    out = [bytes(msg.get_msgbuf()) for msg in endpoint.feed(PEER, stream)]
+    out = [bytes(msg.get_msgbuf()) for msg in endpoint.receive(PEER, stream, 0.0)]
     assert out[-1:] == [good] or good in out  # the good frame always comes out whole
     stats = endpoint.stats()[PEER]
     assert stats.bytes_in == len(stream)
@@ -87,31 +88,30 @@ def test_garbage_is_seeded() -> None:
     assert a.stream(5000) == b.stream(5000)
 
 
-def test_garbage_for_a_signing_receiver_is_never_valid(link: Link) -> None:
-    robot_key = bytes(range(1, 33))
+def test_garbage_for_a_signing_receiver_is_never_valid() -> None:
+    robot = receiver(bytes(range(1, 33)))
     garbage = Garbage(random.Random(5), key=KEY)  # another key than the receiver's
-    receiver = Endpoint(link, 1, 1, robot_key)
     data = b"".join(garbage.datagram() for _ in range(3000))
-    assert receiver.feed(PEER, data) == []
-    stats = receiver.stats()[PEER]
+    assert robot.receive(PEER, data, 0.0) == []
+    stats = robot.stats()[PEER]
     assert stats.unsigned_rejects > 0 and stats.bad_signatures > 0
 
 
-def test_refused_messages_never_reach_a_receiver_that_does_not_sign(link: Link) -> None:
+def test_refused_messages_never_reach_a_receiver_that_does_not_sign() -> None:
     def parse(data: bytes) -> list[m.Message] | None:
-        fresh = Endpoint(link, 1, 1)
-        msgs = fresh.feed(PEER, data)
+        fresh = receiver()
+        msgs = fresh.receive(PEER, data, 0.0)
         return None if fresh.pending(PEER) else msgs
 
     def refuse(msg: m.Message) -> bool:
         return isinstance(msg, m.CommandLong | m.ManualControl | m.ParamSet)
 
     garbage = Garbage(random.Random(7))
-    receiver = Endpoint(link, 1, 1)  # one parser for all of them, as the robot has
+    robot = receiver()  # one parser for all of them, as the robot has
     kinds: set[str] = set()
-    for _ in range(3000):
+    for k in range(3000):
         data = garbage.datagram(refuse, parse)
-        got = receiver.feed(PEER, data)
+        got = robot.receive(PEER, data, float(k))
         assert not any(refuse(msg) for msg in got)
         assert got and got[-1].get_srcSystem() == CLOSING_SYSTEM  # the closing frame
         kinds |= {msg.get_type() for msg in got}
