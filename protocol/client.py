@@ -186,7 +186,6 @@ class Connection:
         send = self.endpoint.send
         self.heartbeat = HeartbeatService(
             send,
-            clock,
             mav_type=MAV_TYPE_GCS,
             autopilot=MAV_AUTOPILOT_INVALID,
             system_id=system_id,
@@ -195,14 +194,13 @@ class Connection:
         )
         self._commands = CommandClient(
             send,
-            clock,
             system_id=system_id,
             component_id=component_id,
             target_system=target_system,
             target_component=target_component,
         )
         self._params = ParamClient(
-            send, clock, target_system=target_system, target_component=target_component
+            send, target_system=target_system, target_component=target_component
         )
         self._subscriptions: list[Subscription] = []
         self._stop = threading.Event()
@@ -238,9 +236,9 @@ class Connection:
         with self._lock:
             saw_heartbeat = False
             for peer, msg in received:
-                self.heartbeat.on_message(peer, msg)
-                self._commands.on_message(peer, msg)
-                self._params.on_message(peer, msg)
+                self.heartbeat.on_message(peer, msg, now)
+                self._commands.on_message(peer, msg, now)
+                self._params.on_message(peer, msg, now)
                 if isinstance(msg, Heartbeat) and msg.get_srcSystem() == self.target_system:
                     saw_heartbeat = True
             self.heartbeat.tick(now)
@@ -341,6 +339,7 @@ class Connection:
                 op = self._commands.start(
                     command,
                     params,
+                    now=self._clock(),
                     tries=tries,
                     timeout=timeout,
                     deadline=deadline,
@@ -388,6 +387,7 @@ class Connection:
         """
         op = self._run_param_op(
             lambda cb: self._params.start_list(
+                now=self._clock(),
                 tries=tries,
                 timeout=request_timeout,
                 in_flight=in_flight,
@@ -411,7 +411,12 @@ class Connection:
         reason)."""
         op = self._run_param_op(
             lambda cb: self._params.start_get(
-                name, tries=tries, timeout=timeout, deadline=deadline, on_done=cb
+                name,
+                now=self._clock(),
+                tries=tries,
+                timeout=timeout,
+                deadline=deadline,
+                on_done=cb,
             )
         )
         assert op.value is not None
@@ -433,7 +438,13 @@ class Connection:
         """
         op = self._run_param_op(
             lambda cb: self._params.start_set(
-                name, value, tries=tries, timeout=timeout, deadline=deadline, on_done=cb
+                name,
+                value,
+                now=self._clock(),
+                tries=tries,
+                timeout=timeout,
+                deadline=deadline,
+                on_done=cb,
             )
         )
         assert op.value is not None
@@ -460,7 +471,7 @@ class Connection:
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(_JOIN_TIMEOUT)
         with self._lock:
-            self._commands.cancel_all()
+            self._commands.cancel_all(self._clock())
             self._params.cancel_all()
             subscriptions = list(self._subscriptions)
             self._subscriptions.clear()

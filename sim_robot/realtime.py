@@ -167,8 +167,9 @@ def battery_mv(supply_v: float) -> int:
 class RobotServer:
     """The MAVLink shell around a :class:`Robot`: services in, telemetry out.
 
-    Single-threaded: :meth:`handle` for each received message, :meth:`tick` once per
-    control period. ``baud`` (serial links) sets the byte budget of :meth:`plan`.
+    Single-threaded: :meth:`handle` for each received message, with the time it came,
+    :meth:`tick` once per control period. ``baud`` (serial links) sets the byte budget
+    of :meth:`plan`.
     ``clock`` gives the seconds of the first reports' schedule.
     """
 
@@ -190,7 +191,6 @@ class RobotServer:
         self._text_ids = StatustextIds()
         self.heartbeat = HeartbeatService(
             send,
-            clock,
             mav_type=m.MAV_TYPE_GROUND_ROVER,
             autopilot=m.MAV_AUTOPILOT_GENERIC,
             system_id=own[0],
@@ -198,7 +198,7 @@ class RobotServer:
             status=self._own_status,
         )
         self.commands = CommandServer(
-            send, clock, system_id=own[0], component_id=own[1], text_ids=self._text_ids
+            send, system_id=own[0], component_id=own[1], text_ids=self._text_ids
         )
         self.table = ParamTable(PARAM_SPECS, to_values(robot.params))
         self.params = ParamServer(
@@ -225,17 +225,15 @@ class RobotServer:
         self.stats = LoopStats(1.0 / robot.active_params.loop_rate_hz)
         self._next_stats = clock() + STATS_PERIOD_S
         self._loop_report = self.stats.report()
-        self._requester: Peer | None = None
 
     # -- receiving -------------------------------------------------------------------------
 
     def _send(self, msg: m.Message, peer: Peer | None) -> None:
         self.endpoint.send(msg, peer)
 
-    def handle(self, peer: Peer, msg: m.Message) -> None:
-        self.heartbeat.on_message(peer, msg)
-        # A requested message goes to its requester only, like the ACK that follows it.
-        self._requester = peer
+    def handle(self, peer: Peer, msg: m.Message, now: float) -> None:
+        """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
+        self.heartbeat.on_message(peer, msg, now)
         if isinstance(msg, m.Heartbeat):
             # With signing on, an unsigned heartbeat passes (the spec lets other systems'
             # heartbeats through) but must not keep the link-loss failsafe quiet.
@@ -247,7 +245,7 @@ class RobotServer:
                 # its ground station's traffic too): on a lossy link three heartbeats in
                 # a row may go missing while the commands get through.
                 self.robot.gcs_heartbeat()
-            self.commands.on_message(peer, msg)
+            self.commands.on_message(peer, msg, now)
         elif isinstance(msg, m.ManualControl):
             if msg.target in (0, m.ROBOT_SYSID):
                 self.robot.gcs_heartbeat()
@@ -257,7 +255,7 @@ class RobotServer:
             if reply is not None:
                 self._send(reply, peer)
         else:
-            self.params.on_message(peer, msg)
+            self.params.on_message(peer, msg, now)
 
     def _own_status(self) -> OwnStatus:
         mode = m.BalanceMode(self.robot.mode)
@@ -272,14 +270,14 @@ class RobotServer:
     def _register_commands(self) -> None:
         r = self.robot
         reg = self.commands.register
-        reg(m.Cmd.BALANCE, lambda c: _result(r.balance()))
-        reg(m.Cmd.STOP, lambda c: _result(r.stop()))
-        reg(m.Cmd.DRIVE, lambda c: _result(r.drive(c.param1, c.param2)))
-        reg(m.Cmd.TURN, lambda c: _result(r.turn(c.param1, c.param2)))
-        reg(m.Cmd.GOTO, lambda c: _result(r.goto(c.param1, c.param2)))
-        reg(m.Cmd.PITCH, lambda c: _result(r.pitch(c.param1)))
+        reg(m.Cmd.BALANCE, lambda _p, c: _result(r.balance()))
+        reg(m.Cmd.STOP, lambda _p, c: _result(r.stop()))
+        reg(m.Cmd.DRIVE, lambda _p, c: _result(r.drive(c.param1, c.param2)))
+        reg(m.Cmd.TURN, lambda _p, c: _result(r.turn(c.param1, c.param2)))
+        reg(m.Cmd.GOTO, lambda _p, c: _result(r.goto(c.param1, c.param2)))
+        reg(m.Cmd.PITCH, lambda _p, c: _result(r.pitch(c.param1)))
         # The simulator's extensions of the contract (protocol.robot): a real robot has none.
-        reg(m.Cmd.PUSH, lambda c: _result(r.push(c.param1, c.param2)))
+        reg(m.Cmd.PUSH, lambda _p, c: _result(r.push(c.param1, c.param2)))
         reg(m.Cmd.RESET, self._reset)
         reg(m.Cmd.COMPONENT_ARM_DISARM, self._arm)
         reg(m.Cmd.DO_SET_MODE, self._set_mode)
@@ -289,15 +287,15 @@ class RobotServer:
         # The older form of REQUEST_MESSAGE(HOME_POSITION), which MAVProxy asks every few s.
         reg(m.Cmd.GET_HOME_POSITION, self._get_home)
 
-    def _arm(self, c: m.CommandLong) -> tuple[m.Result, str]:
+    def _arm(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
 
-    def _reset(self, c: m.CommandLong) -> tuple[m.Result, str]:
+    def _reset(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         # Simulator only: a person's hands stand the robot up (an unused param is NaN).
         tilt = c.param1 if math.isfinite(c.param1) else 0.0
         return _result(self.robot.lift(tilt))
 
-    def _set_mode(self, c: m.CommandLong) -> tuple[m.Result, str]:
+    def _set_mode(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         # param2/param3: the PX4 main and sub mode that HEARTBEAT.custom_mode carries.
         if not math.isfinite(c.param2):
             return m.Result.DENIED, f"custom mode {c.param2} is not a number"
@@ -317,7 +315,7 @@ class RobotServer:
             " (motors off), POSCTL 3/0 (sticks); motions have their own commands",
         )
 
-    def _set_interval(self, c: m.CommandLong) -> tuple[m.Result, str]:
+    def _set_interval(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         if not math.isfinite(c.param1):
             return m.Result.DENIED, f"message id {c.param1} is not a number"
         msg_id = int(c.param1)
@@ -336,7 +334,7 @@ class RobotServer:
         self._plan = None
         return m.Result.ACCEPTED, ""
 
-    def _request_message(self, c: m.CommandLong) -> tuple[m.Result, str]:
+    def _request_message(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         msg_id = int(c.param1) if math.isfinite(c.param1) else -1
         makers: dict[int, Callable[[], m.Message]] = {
             m.BalanceLoop.id: self._loop_message,
@@ -347,18 +345,18 @@ class RobotServer:
         make = makers.get(msg_id)
         if make is None:
             return m.Result.UNSUPPORTED, f"message {c.param1:g} cannot be requested"
-        self._send(make(), self._requester)
+        self._send(make(), peer)  # to the requester only, like the ACK that follows
         return m.Result.ACCEPTED, ""
 
-    def _get_home(self, c: m.CommandLong) -> tuple[m.Result, str]:
-        self._send(home_position(self.robot.time_usec), self._requester)
+    def _get_home(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
+        self._send(home_position(self.robot.time_usec), peer)
         return m.Result.ACCEPTED, ""
 
-    def _request_capabilities(self, c: m.CommandLong) -> tuple[m.Result, str]:
+    def _request_capabilities(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         # The older form of REQUEST_MESSAGE(AUTOPILOT_VERSION): param1 1 asks for it.
         if not (math.isfinite(c.param1) and int(c.param1) == 1):
             return m.Result.DENIED, f"param1 {c.param1:g}: 1 asks for AUTOPILOT_VERSION"
-        self._send(autopilot_version(), self._requester)
+        self._send(autopilot_version(), peer)
         return m.Result.ACCEPTED, ""
 
     # -- parameters ------------------------------------------------------------------------
@@ -588,8 +586,10 @@ def run_loop(
             if left > FINE_WAIT_S:
                 # epoll waits in whole milliseconds, rounded up: poll for all but the last
                 # stretch, handling messages as they come ...
-                for peer, msg in server.endpoint.poll(left - FINE_WAIT_S):
-                    server.handle(peer, msg)
+                received = server.endpoint.poll(left - FINE_WAIT_S)
+                at = clock()
+                for peer, msg in received:
+                    server.handle(peer, msg, at)
             elif left > SPIN_S:
                 # ... sleep most of that stretch with the clock's own precision ...
                 sleep(left - SPIN_S)
@@ -597,7 +597,7 @@ def run_loop(
             now = clock()
         tick_start = now
         for peer, msg in server.endpoint.poll(0.0):
-            server.handle(peer, msg)
+            server.handle(peer, msg, tick_start)
         server.tick(tick_start)
         if last is not None:
             server.stats.record(tick_start - last, clock() - tick_start)

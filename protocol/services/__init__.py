@@ -1,9 +1,12 @@
 """Sans-I/O MAVLink services shared by the robot and the ground station.
 
 Every service is a plain object: it is given a ``send(msg, peer)`` callable (peer None
-means every peer) and a clock, is fed decoded messages with ``on_message(peer, msg)``,
-and does its timed work in ``tick(now)``. No sockets, no threads: the robot's loop, the
-ground station's receive thread and the tests drive the same code.
+means every peer), is fed decoded messages with ``on_message(peer, msg, now)``, and does
+its timed work in ``tick(now)``. It is told the time (clock seconds) by whoever drives
+it, and reads no clock itself: a client's operations start at the ``now`` they are given
+too. No sockets, no threads: the robot's loop, the ground station's receive thread and
+the tests drive the same code. A command handler is given the peer the command came
+from, so that what it sends goes to the requester, as the COMMAND_ACK does.
 
 - :class:`HeartbeatService` (``heartbeat.py``): our HEARTBEAT at 1 Hz; remote systems'
   link up/down.
@@ -14,7 +17,7 @@ ground station's receive thread and the tests drive the same code.
   the parameter protocol with paced listing, re-requests of what was missed, and
   verified sets.
 - ``statustext.py``: STATUSTEXT chunking and reassembly; ``fields.py``: names and float32
-  values as MAVLink fields carry them; ``common.py``: the ``send`` and clock types.
+  values as MAVLink fields carry them; ``common.py``: the ``send`` type and addressing.
 
 Conventions of this project, beyond MAVLink's:
 
@@ -54,7 +57,7 @@ from __future__ import annotations
 
 from protocol.services.command_client import CommandClient, CommandOp, CommandOutcome
 from protocol.services.command_server import CommandHandler, CommandServer
-from protocol.services.common import Clock, Send
+from protocol.services.common import Send
 from protocol.services.fields import decode_name, encode_name, float32, same_float32
 from protocol.services.heartbeat import MAVLINK_VERSION, HeartbeatService, OwnStatus, Remote
 from protocol.services.param_client import (
@@ -77,7 +80,6 @@ __all__ = [
     "MAVLINK_VERSION",
     "REASON_WAIT",
     "STATUSTEXT_LEN",
-    "Clock",
     "CommandClient",
     "CommandHandler",
     "CommandOp",

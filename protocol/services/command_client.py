@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import secrets
-import time
 from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -32,7 +31,7 @@ from protocol.messages import (
     Severity,
     Statustext,
 )
-from protocol.services.common import Clock, Send, _command_name
+from protocol.services.common import Send, _command_name
 from protocol.services.statustext import StatustextAssembler
 
 
@@ -134,7 +133,6 @@ class CommandClient:
     def __init__(
         self,
         send: Send,
-        clock: Clock = time.monotonic,
         *,
         system_id: int = GCS_SYSID,
         component_id: int = GCS_COMPID,
@@ -143,7 +141,6 @@ class CommandClient:
         first_instance: int | None = None,
     ):
         self._send = send
-        self._clock = clock
         self.system_id = system_id
         self.component_id = component_id
         self.target_system = target_system
@@ -164,14 +161,15 @@ class CommandClient:
         command: int,
         params: Sequence[float] = (),
         *,
+        now: float,
         tries: int | None = 3,
         timeout: float = 1.0,
         deadline: float | None = None,
         on_done: Callable[[CommandOp], None] | None = None,
     ) -> CommandOp:
-        """Send a command, resent every ``timeout`` s until acknowledged, ``tries`` sends
-        or ``deadline`` s (None: no limit of that kind). Raises ValueError if one with
-        the same command id is in flight."""
+        """Send a command at clock time ``now`` (s), resent every ``timeout`` s until
+        acknowledged, ``tries`` sends or ``deadline`` s (None: no limit of that kind).
+        Raises ValueError if one with the same command id is in flight."""
         op = CommandOp(command, params, tries, timeout, deadline)
         if op.command in self._ops:
             raise ValueError(f"{_command_name(op.command)} is already in flight")
@@ -179,7 +177,6 @@ class CommandClient:
             self._instance = self._instance % (_INSTANCES - 1) + 1  # 1 .. 2**24 - 1
             op.params[6] = float(self._instance)
         op.on_done = on_done
-        now = self._clock()
         op.started = now
         if deadline is not None:
             op.give_up_at = now + deadline
@@ -205,9 +202,8 @@ class CommandClient:
         op.last_sent = now
         self._send(msg, None)
 
-    def _finish(self, op: CommandOp, result: int | None, reason: str) -> None:
+    def _finish(self, op: CommandOp, result: int | None, reason: str, now: float) -> None:
         self._ops.pop(op.command, None)
-        now = self._clock()
         if op.attempts > 1:
             self._resent[op.command] = op.last_sent
         elapsed = now - op.started if op.limit is not None else 0.0
@@ -215,7 +211,8 @@ class CommandClient:
         if op.on_done is not None:
             op.on_done(op)
 
-    def on_message(self, peer: Peer, msg: Message) -> None:
+    def on_message(self, peer: Peer, msg: Message, now: float) -> None:
+        """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
         if msg.get_srcSystem() != self.target_system:
             return
         if isinstance(msg, Statustext):
@@ -243,7 +240,6 @@ class CommandClient:
             or msg.target_component not in (0, self.component_id)
         ):
             return
-        now = self._clock()
         if msg.result == Result.IN_PROGRESS:
             op.deadline = now + op.timeout  # the final ACK follows
             op.give_up_at = max(op.give_up_at, op.deadline)
@@ -259,20 +255,20 @@ class CommandClient:
                 reason = found or ""
             else:
                 reason = op.fallback_reason
-        self._finish(op, int(msg.result), reason)
+        self._finish(op, int(msg.result), reason, now)
 
     def tick(self, now: float) -> None:
         for op in list(self._ops.values()):
             if now >= op.give_up_at:
-                self._finish(op, None, "")
+                self._finish(op, None, "", now)
             elif now < op.deadline:
                 continue
             elif op.may_resend(now):
                 self._transmit(op, now)
             else:
-                self._finish(op, None, "")
+                self._finish(op, None, "", now)
 
-    def cancel_all(self) -> None:
-        """Give up every command in flight (each ends unacknowledged)."""
+    def cancel_all(self, now: float) -> None:
+        """Give up every command in flight at clock time ``now`` (each ends unacknowledged)."""
         for op in list(self._ops.values()):
-            self._finish(op, None, "cancelled")
+            self._finish(op, None, "cancelled", now)

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import logging
 import struct
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final
@@ -21,12 +20,13 @@ from protocol.messages import (
     Result,
     Severity,
 )
-from protocol.services.common import Clock, Send, _mav_cmd_name, _targets_us
+from protocol.services.common import Send, _mav_cmd_name, _targets_us
 from protocol.services.statustext import StatustextIds, statustext_messages
 
 _log = logging.getLogger(__name__)
 
-CommandHandler = Callable[[Message], tuple[Result, str]]
+#: ``handler(peer, msg)``: the peer the COMMAND_LONG came from, and the command.
+CommandHandler = Callable[[Peer, Message], tuple[Result, str]]
 
 #: The results whose reason travels as STATUSTEXT.
 _EXPLAINED: Final = frozenset({Result.DENIED, Result.FAILED, Result.TEMPORARILY_REJECTED})
@@ -51,7 +51,8 @@ def _params_key(msg: Message) -> bytes:
 class CommandServer:
     """Answers every COMMAND_LONG for us (or for everyone) with a COMMAND_ACK.
 
-    ``register(command_id, handler)``; ``handler(msg)`` returns (MAV_RESULT, reason).
+    ``register(command_id, handler)``; ``handler(peer, msg)`` returns (MAV_RESULT,
+    reason); what it sends of its own (a requested message) goes to ``peer``, as the ACK.
     Unknown commands get UNSUPPORTED, without STATUSTEXT. A reason is sent (as STATUSTEXT,
     its id in the ACK) for DENIED, FAILED and TEMPORARILY_REJECTED. A handler that raises
     is answered FAILED with a short reason naming the command, never Python's message
@@ -66,7 +67,6 @@ class CommandServer:
     def __init__(
         self,
         send: Send,
-        clock: Clock = time.monotonic,
         *,
         system_id: int = ROBOT_SYSID,
         component_id: int = ROBOT_COMPID,
@@ -75,7 +75,6 @@ class CommandServer:
         text_ids: StatustextIds | None = None,
     ):
         self._send = send
-        self._clock = clock
         self.system_id = system_id
         self.component_id = component_id
         self.dedupe_window = dedupe_window
@@ -87,12 +86,12 @@ class CommandServer:
     def register(self, command_id: int, handler: CommandHandler) -> None:
         self._handlers[int(command_id)] = handler
 
-    def on_message(self, peer: Peer, msg: Message) -> None:
+    def on_message(self, peer: Peer, msg: Message, now: float) -> None:
+        """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
         if not isinstance(msg, CommandLong):
             return
         if not _targets_us(msg, self.system_id, self.component_id):
             return
-        now = self._clock()
         key = (peer, msg.get_srcSystem(), msg.get_srcComponent(), msg.command)
         params = _params_key(msg)
         done = self._answered.get(key)
@@ -109,7 +108,7 @@ class CommandServer:
         if handler is None:
             result, reason = Result.UNSUPPORTED, ""
         else:
-            result, reason = self._run(handler, msg)
+            result, reason = self._run(handler, peer, msg)
         text_id = 0
         if reason and result in _EXPLAINED:
             text_id = self._text_ids.next()
@@ -118,10 +117,10 @@ class CommandServer:
         self._reply(peer, msg, done)
 
     @staticmethod
-    def _run(handler: CommandHandler, msg: Message) -> tuple[int, str]:
+    def _run(handler: CommandHandler, peer: Peer, msg: Message) -> tuple[int, str]:
         name = _mav_cmd_name(msg.command)
         try:
-            return handler(msg)
+            return handler(peer, msg)
         except (ValueError, TypeError, ArithmeticError):
             # int(nan), a bad enum value: the sender's parameters, not the robot, are wrong.
             _log.info("%s: handler refused its parameters", name, exc_info=True)

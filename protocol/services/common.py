@@ -1,4 +1,4 @@
-"""What every service shares: the ``send`` and clock it is given, and addressing."""
+"""What every service shares: the ``send`` it is given, and addressing."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ from protocol.links import Peer
 from protocol.messages import Cmd, Message, dialect
 
 Send = Callable[[Message, Peer | None], None]
-Clock = Callable[[], float]
 
 
 def _targets_us(msg: Message, system_id: int, component_id: int) -> bool:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final
@@ -19,7 +18,7 @@ from protocol.messages import (
     Heartbeat,
     Message,
 )
-from protocol.services.common import Clock, Send
+from protocol.services.common import Send
 
 MAVLINK_VERSION: Final = 3
 
@@ -59,7 +58,6 @@ class HeartbeatService:
     def __init__(
         self,
         send: Send,
-        clock: Clock = time.monotonic,
         *,
         mav_type: int = MAV_TYPE_GROUND_ROVER,
         autopilot: int = MAV_AUTOPILOT_GENERIC,
@@ -72,7 +70,6 @@ class HeartbeatService:
         forget_after: float = 60.0,
     ):
         self._send = send
-        self._clock = clock
         self.mav_type = mav_type
         self.autopilot = autopilot
         self._own = (system_id, component_id)
@@ -84,13 +81,13 @@ class HeartbeatService:
         self._next = -math.inf
         self._remotes: dict[tuple[Peer, int], Remote] = {}
 
-    def on_message(self, peer: Peer, msg: Message) -> None:
+    def on_message(self, peer: Peer, msg: Message, now: float) -> None:
+        """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
         if not isinstance(msg, Heartbeat):
             return
         system_id, component_id = msg.get_srcSystem(), msg.get_srcComponent()
         if (system_id, component_id) == self._own:
             return
-        now = self._clock()
         remote = self._remotes.get((peer, system_id))
         if remote is None:
             remote = Remote(peer, system_id, component_id, msg, now)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import re
-import time
 from collections.abc import Callable
 from typing import Final
 
@@ -30,7 +29,7 @@ from protocol.messages import (
     Severity,
     Statustext,
 )
-from protocol.services.common import Clock, Send
+from protocol.services.common import Send
 from protocol.services.fields import decode_name, encode_name, float32, same_float32
 from protocol.services.statustext import StatustextAssembler
 
@@ -329,13 +328,11 @@ class ParamClient:
     def __init__(
         self,
         send: Send,
-        clock: Clock = time.monotonic,
         *,
         target_system: int = ROBOT_SYSID,
         target_component: int = ROBOT_COMPID,
     ):
         self._send = send
-        self._clock = clock
         self.target_system = target_system
         self.target_component = target_component
         self.values: dict[str, float] = {}
@@ -366,10 +363,9 @@ class ParamClient:
 
     # -- operations ------------------------------------------------------------------------
 
-    def _begin(self, op: ParamOp, on_done: Callable[[ParamOp], None] | None) -> None:
+    def _begin(self, op: ParamOp, on_done: Callable[[ParamOp], None] | None, now: float) -> None:
         op.on_done = on_done
         self._ops.append(op)
-        now = self._clock()
         if op.limit is not None:
             op.give_up_at = now + op.limit
         op.start(self, now)
@@ -377,6 +373,7 @@ class ParamClient:
     def start_list(
         self,
         *,
+        now: float,
         tries: int | None = 10,
         timeout: float = 0.5,
         in_flight: int = 10,
@@ -384,31 +381,32 @@ class ParamClient:
         deadline: float | None = None,
         on_done: Callable[[ParamOp], None] | None = None,
     ) -> ParamListOp:
-        """Fetch the whole list; each index re-requested up to ``tries`` times,
-        ``timeout`` s apart, and the whole given up after ``deadline`` s (None: no
-        limit of that kind)."""
+        """Fetch the whole list from clock time ``now`` (s); each index re-requested up
+        to ``tries`` times, ``timeout`` s apart, and the whole given up after
+        ``deadline`` s (None: no limit of that kind)."""
         _needs_a_limit(tries, deadline)
         op = ParamListOp(
             tries=tries, timeout=timeout, in_flight=in_flight, quiet=quiet, deadline=deadline
         )
-        self._begin(op, on_done)
+        self._begin(op, on_done, now)
         return op
 
     def start_get(
         self,
         name: str,
         *,
+        now: float,
         tries: int | None = 3,
         timeout: float = 1.0,
         deadline: float | None = None,
         on_done: Callable[[ParamOp], None] | None = None,
     ) -> ParamGetOp:
-        """Read ``name``, requested every ``timeout`` s up to ``tries`` times and within
-        ``deadline`` s."""
+        """Read ``name`` from clock time ``now`` (s), requested every ``timeout`` s up
+        to ``tries`` times and within ``deadline`` s."""
         encode_name(name)
         _needs_a_limit(tries, deadline)
         op = ParamGetOp(name, tries=tries, timeout=timeout, deadline=deadline)
-        self._begin(op, on_done)
+        self._begin(op, on_done, now)
         return op
 
     def start_set(
@@ -416,24 +414,25 @@ class ParamClient:
         name: str,
         value: float,
         *,
+        now: float,
         tries: int | None = 3,
         timeout: float = 1.0,
         deadline: float | None = None,
         on_done: Callable[[ParamOp], None] | None = None,
     ) -> ParamSetOp:
-        """Set ``name`` and verify the echo, sent every ``timeout`` s up to ``tries``
-        times and within ``deadline`` s."""
+        """Set ``name`` from clock time ``now`` (s) and verify the echo, sent every
+        ``timeout`` s up to ``tries`` times and within ``deadline`` s."""
         encode_name(name)
         _needs_a_limit(tries, deadline)
         op = ParamSetOp(name, value, tries=tries, timeout=timeout, deadline=deadline)
-        self._begin(op, on_done)
+        self._begin(op, on_done, now)
         return op
 
-    def on_message(self, peer: Peer, msg: Message) -> None:
+    def on_message(self, peer: Peer, msg: Message, now: float) -> None:
+        """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
         if msg.get_srcSystem() != self.target_system:
             return
         if isinstance(msg, ParamValue):
-            now = self._clock()
             name = decode_name(msg.param_id)
             value = float(msg.param_value)
             self.values[name] = value
@@ -448,7 +447,6 @@ class ParamClient:
             # MAV_SEVERITY counts down: EMERGENCY is 0, DEBUG 7.
             if text is None or int(msg.severity) > Severity.WARNING:
                 return
-            now = self._clock()
             for op in list(self._ops):
                 op.on_text(self, text, now)
             self._prune()

@@ -5,7 +5,6 @@ read and set over MAVLink.
 from __future__ import annotations
 
 import difflib
-import time
 from collections import OrderedDict, deque
 from collections.abc import Callable
 
@@ -23,7 +22,7 @@ from protocol.messages import (
     Severity,
 )
 from protocol.params import ParamTable
-from protocol.services.common import Clock, Send, _targets_us
+from protocol.services.common import Send, _targets_us
 from protocol.services.fields import decode_name, encode_name
 from protocol.services.statustext import StatustextIds, statustext_messages
 
@@ -57,7 +56,6 @@ class ParamServer:
         on_change: Callable[[str, float], None] | None = None,
         validate: Callable[[str, float], None] | None = None,
         *,
-        clock: Clock = time.monotonic,
         system_id: int = ROBOT_SYSID,
         component_id: int = ROBOT_COMPID,
         max_per_tick: int = 8,
@@ -65,7 +63,6 @@ class ParamServer:
         text_ids: StatustextIds | None = None,
     ):
         self.table = table
-        self._clock = clock  # for symmetry with the other services; pacing is per tick
         self._text_ids = text_ids or StatustextIds()
         self._send = send
         self._on_change = on_change
@@ -77,7 +74,8 @@ class ParamServer:
         self._names = [spec.name for spec in table.specs]
         self._streams: OrderedDict[Peer, deque[int]] = OrderedDict()
 
-    def on_message(self, peer: Peer, msg: Message) -> None:
+    def on_message(self, peer: Peer, msg: Message, now: float) -> None:
+        """Take in ``msg`` from ``peer`` (``now``, clock s: pacing is per tick)."""
         if isinstance(msg, ParamRequestList):
             if _targets_us(msg, self.system_id, self.component_id):
                 # A new request restarts that peer's stream from the first index.

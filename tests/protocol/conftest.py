@@ -104,7 +104,7 @@ class RobotStub:
     def register(self, command: int, result: Result, reason: str = "") -> None:
         """A handler that counts its calls and answers ``result`` with ``reason``."""
 
-        def handler(msg: Message) -> tuple[Result, str]:
+        def handler(peer: Peer, msg: Message) -> tuple[Result, str]:
             self.handler_calls[command] = self.handler_calls.get(command, 0) + 1
             return result, reason
 
@@ -125,9 +125,9 @@ class RobotStub:
             with self._lock:
                 for peer, msg in batch:
                     self.received.append((peer, msg))
-                    self.heartbeat.on_message(peer, msg)
-                    self.commands.on_message(peer, msg)
-                    self.params.on_message(peer, msg)
+                    self.heartbeat.on_message(peer, msg, now)
+                    self.commands.on_message(peer, msg, now)
+                    self.params.on_message(peer, msg, now)
                 self.heartbeat.tick(now)
                 self.commands.tick(now)
                 self.params.tick(now)

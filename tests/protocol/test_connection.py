@@ -325,22 +325,22 @@ def test_a_broadcast_notice_fails_no_operation_in_flight(when: str) -> None:
     b_ep = Endpoint(open_link(f"udpout:127.0.0.1:{port}"), 254, 190)
     a, b = ParamClient(a_ep.send), ParamClient(b_ep.send)
     try:
-        get = b.start_get("LOOP_RATE")
-        put = a.start_set("LOOP_RATE", 100)
+        get = b.start_get("LOOP_RATE", now=time.monotonic())
+        put = a.start_set("LOOP_RATE", 100, now=time.monotonic())
         requests: dict[int, tuple[Peer, Message]] = {}
         deadline = time.monotonic() + 10  # a hang guard only
         while len(requests) < 2:
             assert time.monotonic() < deadline, "the robot did not get both requests"
             requests.update({m.get_srcSystem(): (p, m) for p, m in robot.poll(0.02)})
-        server.on_message(*requests[255])  # A's set: NOTICE and echo, broadcast
+        server.on_message(*requests[255], time.monotonic())  # A's set: NOTICE, echo to all
         if when == "after":
             _broadcast_note(robot)
-        server.on_message(*requests[254])  # B's read
+        server.on_message(*requests[254], time.monotonic())  # B's read
         while not (get.done and put.done):
             assert time.monotonic() < deadline, "the operations did not finish"
             for client, endpoint in ((a, a_ep), (b, b_ep)):
                 for peer, msg in endpoint.poll(0.01):
-                    client.on_message(peer, msg)
+                    client.on_message(peer, msg, time.monotonic())
                 client.tick(time.monotonic())
         assert (put.error, put.value) == (None, 100.0)
         assert (get.error, get.value) == (None, 100.0)
@@ -368,11 +368,11 @@ def test_unsupported_commands_come_without_statustext(robot_factory: Robots) -> 
 def test_a_handler_that_raises_gives_a_short_reason(robot_factory: Robots) -> None:
     robot = robot_factory()
 
-    def whole_metres(msg: Message) -> tuple[Result, str]:
+    def whole_metres(peer: Peer, msg: Message) -> tuple[Result, str]:
         int(msg.param1)  # ValueError for NaN, OverflowError for inf
         return Result.ACCEPTED, ""
 
-    def broken(msg: Message) -> tuple[Result, str]:
+    def broken(peer: Peer, msg: Message) -> tuple[Result, str]:
         return {}["missing"]  # type: ignore[no-any-return]
 
     robot.register_handler(Cmd.DRIVE, whole_metres)

@@ -10,15 +10,15 @@ from __future__ import annotations
 import math
 import string
 import struct
-from collections.abc import Iterator
+import time
 from typing import Any
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.endpoint import Endpoint
-from protocol.links import Link, Peer, open_link
+from protocol.endpoint import EndpointCore
+from protocol.links import Peer
 from protocol.messages import Message, message_classes
 
 CLASSES = message_classes()
@@ -76,13 +76,6 @@ def same(ftype: str, drawn: Any, got: Any) -> bool:
     return bool(drawn == got)
 
 
-@pytest.fixture(scope="module")
-def link() -> Iterator[Link]:
-    opened = open_link("udpin:127.0.0.1:0")
-    yield opened
-    opened.close()
-
-
 def test_the_dialect_has_all_its_messages() -> None:
     assert len(CLASSES) == 214
     for name in ("BALANCE_STATE", "BALANCE_TRUTH", "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT"):
@@ -92,7 +85,7 @@ def test_the_dialect_has_all_its_messages() -> None:
 @pytest.mark.parametrize("name", sorted(CLASSES))
 @settings(max_examples=12, deadline=None)
 @given(data=st.data())
-def test_round_trip(link: Link, name: str, data: st.DataObject) -> None:
+def test_round_trip(name: str, data: st.DataObject) -> None:
     cls = CLASSES[name]
     layout = fields_of(cls)
     drawn = {f: data.draw(field_strategy(t, n), label=f) for f, t, n in layout}
@@ -102,10 +95,11 @@ def test_round_trip(link: Link, name: str, data: st.DataObject) -> None:
     msg = cls(*args)
 
     key = KEY if signed else None
-    sender = Endpoint(link, system_id, 17, key)
-    receiver = Endpoint(link, 250, 190, key)
-    frame = sender.pack(msg)
-    (got,) = receiver.feed(PEER, frame)
+    wall = time.time()
+    sender = EndpointCore(system_id, 17, key, wall=wall)
+    receiver = EndpointCore(250, 190, key, wall=wall)
+    frame = sender.pack(msg, wall)
+    (got,) = receiver.receive(PEER, frame, 0.0)
 
     assert type(got) is cls
     assert (got.get_srcSystem(), got.get_srcComponent()) == (system_id, 17)

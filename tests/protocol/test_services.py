@@ -1,9 +1,9 @@
 """The sans-I/O services, joined through real pack/parse on a virtual clock.
 
-Every message goes through ``Endpoint.pack`` and ``Endpoint.feed`` (so headers, sequence
-numbers and float32 rounding are real); only time is virtual, which makes the seeded
-loss runs exact and fast. Checked against the parameter table, handler call counts and
-the MAVLink conventions the services promise.
+Every message goes through the sans-I/O endpoint core's ``pack`` and ``receive`` (so
+headers, sequence numbers and float32 rounding are real, and no socket is opened); only
+time is virtual, which makes the seeded loss runs exact and fast. Checked against the
+parameter table, handler call counts and the MAVLink conventions the services promise.
 """
 
 from __future__ import annotations
@@ -11,14 +11,14 @@ from __future__ import annotations
 import math
 import random
 from collections import deque
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import pytest
 
-from protocol.endpoint import Endpoint
+from protocol.endpoint import EndpointCore
 from protocol.errors import ParamError
-from protocol.links import Link, Peer, open_link
+from protocol.links import Peer
 from protocol.messages import (
     MAV_AUTOPILOT_GENERIC,
     MAV_AUTOPILOT_INVALID,
@@ -53,7 +53,7 @@ ROBOT = Peer("udp", "127.0.0.1:14550")
 
 
 class Service(Protocol):
-    def on_message(self, peer: Peer, msg: Message) -> None: ...
+    def on_message(self, peer: Peer, msg: Message, now: float) -> None: ...
     def tick(self, now: float) -> None: ...
 
 
@@ -66,33 +66,22 @@ def specs(count: int = 30) -> list[ParamSpec]:
     return out
 
 
-@pytest.fixture(scope="module")
-def link() -> Iterator[Link]:
-    opened = open_link("udpin:127.0.0.1:0")
-    yield opened
-    opened.close()
-
-
 class Wire:
     """A robot side and a ground-station side joined by pack/feed, dropping frames at
     random (``loss``, seeded) and delivering the rest one step later."""
 
-    def __init__(self, link: Link, rng: random.Random, loss: float = 0.0, step: float = 0.01):
+    def __init__(self, rng: random.Random, loss: float = 0.0, step: float = 0.01):
         self.now = 0.0
         self.step = step
         self.rng = rng
         self.loss = loss
-        clock = self.clock
-        self.robot_ep = Endpoint(link, 1, 1, clock=clock)
-        self.gcs_ep = Endpoint(link, 255, 190, clock=clock)
+        self.robot_ep = EndpointCore(1, 1)
+        self.gcs_ep = EndpointCore(255, 190)
         self.to_robot: deque[bytes] = deque()
         self.to_gcs: deque[bytes] = deque()
         self.robot: list[Service] = []
         self.gcs: list[Service] = []
         self.sent_by_robot: list[tuple[Message, Peer | None]] = []
-
-    def clock(self) -> float:
-        return self.now
 
     def robot_send(self, msg: Message, peer: Peer | None) -> None:
         self.sent_by_robot.append((msg, peer))
@@ -112,17 +101,22 @@ class Wire:
             assert self.now - start < limit, "not done in virtual time"
             self.pump()
 
+    def deliver(self, msg: Message) -> Message:
+        """``msg`` from the ground station, as the robot decodes it."""
+        (got,) = self.robot_ep.receive(GCS, self.gcs_ep.pack(msg), self.now)
+        return got
+
     def pump(self) -> None:
         to_robot, self.to_robot = self.to_robot, deque()
         to_gcs, self.to_gcs = self.to_gcs, deque()
         for data in to_robot:
-            for msg in self.robot_ep.feed(GCS, data):
+            for msg in self.robot_ep.receive(GCS, data, self.now):
                 for service in self.robot:
-                    service.on_message(GCS, msg)
+                    service.on_message(GCS, msg, self.now)
         for data in to_gcs:
-            for msg in self.gcs_ep.feed(ROBOT, data):
+            for msg in self.gcs_ep.receive(ROBOT, data, self.now):
                 for service in self.gcs:
-                    service.on_message(ROBOT, msg)
+                    service.on_message(ROBOT, msg, self.now)
         self.now += self.step
         for service in (*self.robot, *self.gcs):
             service.tick(self.now)
@@ -135,7 +129,7 @@ def robot_services(
     on_change: Callable[[str, float], None] | None = None,
 ) -> tuple[CommandServer, ParamServer]:
     ids = StatustextIds()
-    commands = CommandServer(wire.robot_send, wire.clock, system_id=1, component_id=1, text_ids=ids)
+    commands = CommandServer(wire.robot_send, system_id=1, component_id=1, text_ids=ids)
     params = ParamServer(
         table or ParamTable(specs()),
         wire.robot_send,
@@ -153,19 +147,19 @@ def robot_services(
 def gcs_services(wire: Wire) -> tuple[CommandClient, ParamClient]:
     commands = CommandClient(
         wire.gcs_send,
-        wire.clock,
         system_id=255,
         component_id=190,
         target_system=1,
         target_component=1,
     )
-    params = ParamClient(wire.gcs_send, wire.clock, target_system=1, target_component=1)
+    params = ParamClient(wire.gcs_send, target_system=1, target_component=1)
     wire.gcs += [commands, params]
     return commands, params
 
 
 def counting(calls: list[Sequence[float]], result: Result, reason: str = "") -> Any:
-    def handler(msg: Message) -> tuple[Result, str]:
+    def handler(peer: Peer, msg: Message) -> tuple[Result, str]:
+        assert peer == GCS  # handlers are told who asked
         calls.append((msg.param1, msg.param2))
         return result, reason
 
@@ -176,14 +170,15 @@ def counting(calls: list[Sequence[float]], result: Result, reason: str = "") -> 
 
 
 @pytest.mark.parametrize("length", [0, 1, 49, 50, 51, 100, 230])
-def test_long_texts_travel_in_chunks_and_come_back_whole(link: Link, length: int) -> None:
+def test_long_texts_travel_in_chunks_and_come_back_whole(length: int) -> None:
     text = "".join(chr(ord("a") + k % 26) for k in range(length))
-    sender = Endpoint(link, 1, 1)
-    receiver = Endpoint(link, 255, 190)
+    sender = EndpointCore(1, 1)
+    receiver = EndpointCore(255, 190)
     parts = statustext_messages(text, text_id=77)
     assert all(len(decode_name(p._text_raw)) <= 50 for p in parts)
     assembler = StatustextAssembler()
-    results = [assembler.feed(m) for m in receiver.feed(ROBOT, b"".join(map(sender.pack, parts)))]
+    data = b"".join(map(sender.pack, parts))
+    results = [assembler.feed(m) for m in receiver.receive(ROBOT, data, 0.0)]
     assert results[:-1] == [None] * (len(parts) - 1)
     assert results[-1] == text
 
@@ -211,8 +206,8 @@ def test_an_explicit_text_id_forces_the_form() -> None:
 # -- heartbeat -----------------------------------------------------------------------------
 
 
-def test_heartbeat_link_up_and_down(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng, step=0.05)
+def test_heartbeat_link_up_and_down(rng: random.Random) -> None:
+    wire = Wire(rng, step=0.05)
     changes: list[tuple[int, bool]] = []
 
     def record(remote: Remote) -> None:
@@ -220,7 +215,6 @@ def test_heartbeat_link_up_and_down(link: Link, rng: random.Random) -> None:
 
     robot = HeartbeatService(
         wire.robot_send,
-        wire.clock,
         mav_type=MAV_TYPE_GROUND_ROVER,
         autopilot=MAV_AUTOPILOT_GENERIC,
         system_id=1,
@@ -228,7 +222,6 @@ def test_heartbeat_link_up_and_down(link: Link, rng: random.Random) -> None:
     )
     gcs = HeartbeatService(
         wire.gcs_send,
-        wire.clock,
         mav_type=MAV_TYPE_GCS,
         autopilot=MAV_AUTOPILOT_INVALID,
         system_id=255,
@@ -255,25 +248,25 @@ def test_heartbeat_link_up_and_down(link: Link, rng: random.Random) -> None:
 # -- commands ------------------------------------------------------------------------------
 
 
-def test_command_accepted_runs_its_handler_once(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng)
+def test_command_accepted_runs_its_handler_once(rng: random.Random) -> None:
+    wire = Wire(rng)
     server, _ = robot_services(wire)
     client, _ = gcs_services(wire)
     calls: list[Sequence[float]] = []
     server.register(44102, counting(calls, Result.ACCEPTED))
-    op = client.start(44102, (0.5, 2.0))
+    op = client.start(44102, (0.5, 2.0), now=wire.now)
     wire.run(lambda: op.done)
     assert op.outcome is not None and op.outcome.accepted and op.outcome.attempts == 1
     assert calls == [(0.5, 2.0)]
 
 
-def test_refusal_comes_with_the_robot_reason(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng)
+def test_refusal_comes_with_the_robot_reason(rng: random.Random) -> None:
+    wire = Wire(rng)
     server, _ = robot_services(wire)
     client, _ = gcs_services(wire)
     reason = "cannot balance: the robot is lying on its side; stand it up within 25 deg first"
     server.register(44100, counting([], Result.DENIED, reason))
-    op = client.start(44100)
+    op = client.start(44100, now=wire.now)
     wire.run(lambda: op.done)
     assert op.outcome is not None
     assert (op.outcome.result, op.outcome.reason) == (Result.DENIED, reason)
@@ -282,11 +275,11 @@ def test_refusal_comes_with_the_robot_reason(link: Link, rng: random.Random) -> 
     assert len(texts) == 2 and all(t.id == acks[0].result_param2 != 0 for t in texts)
 
 
-def test_unknown_command_is_unsupported(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng)
+def test_unknown_command_is_unsupported(rng: random.Random) -> None:
+    wire = Wire(rng)
     robot_services(wire)
     client, _ = gcs_services(wire)
-    op = client.start(31337)
+    op = client.start(31337, now=wire.now)
     wire.run(lambda: op.done)
     assert op.outcome is not None and op.outcome.result == Result.UNSUPPORTED
     assert op.outcome.reason == ""
@@ -294,20 +287,18 @@ def test_unknown_command_is_unsupported(link: Link, rng: random.Random) -> None:
     assert [type(m) for m, _ in wire.sent_by_robot] == [CommandAck]
 
 
-def test_a_resend_is_answered_without_running_the_handler_again(link: Link) -> None:
+def test_a_resend_is_answered_without_running_the_handler_again() -> None:
     sent: list[tuple[Message, Peer | None]] = []
-    server = CommandServer(
-        lambda m, p: sent.append((m, p)), lambda: 100.0, system_id=1, component_id=1
-    )
+    server = CommandServer(lambda m, p: sent.append((m, p)), system_id=1, component_id=1)
     calls: list[Sequence[float]] = []
     server.register(44104, counting(calls, Result.ACCEPTED))
-    gcs = Endpoint(link, 255, 190)
-    robot = Endpoint(link, 1, 1)
+    gcs = EndpointCore(255, 190)
+    robot = EndpointCore(1, 1)
 
     def deliver(confirmation: int, x: float) -> None:
         frame = gcs.pack(CommandLong(1, 1, 44104, confirmation, x, 0, 0, 0, 0, 0, math.nan))
-        (msg,) = robot.feed(GCS, frame)
-        server.on_message(GCS, msg)
+        (msg,) = robot.receive(GCS, frame, 100.0)
+        server.on_message(GCS, msg, 100.0)
 
     deliver(0, 2.0)
     deliver(1, 2.0)  # the ACK was lost: the client resends
@@ -321,17 +312,15 @@ def test_a_resend_is_answered_without_running_the_handler_again(link: Link) -> N
     assert all(p == GCS for _, p in sent)  # replies go to the requester only
 
 
-def test_commands_through_30_percent_loss_take_effect_exactly_once(
-    link: Link, rng: random.Random
-) -> None:
-    wire = Wire(link, rng, loss=0.3)
+def test_commands_through_30_percent_loss_take_effect_exactly_once(rng: random.Random) -> None:
+    wire = Wire(rng, loss=0.3)
     server, _ = robot_services(wire)
     client, _ = gcs_services(wire)
     calls: list[Sequence[float]] = []
     server.register(44104, counting(calls, Result.ACCEPTED))
     attempts = 0
     for k in range(60):
-        op = client.start(44104, (float(k),), tries=30, timeout=0.2)
+        op = client.start(44104, (float(k),), tries=30, timeout=0.2, now=wire.now)
         wire.run(lambda op=op: op.done)
         assert op.outcome is not None and op.outcome.accepted, k
         attempts += op.outcome.attempts
@@ -339,11 +328,11 @@ def test_commands_through_30_percent_loss_take_effect_exactly_once(
     assert attempts > 60  # the loss did force resends
 
 
-def test_no_ack_after_all_tries(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng, loss=1.0)
+def test_no_ack_after_all_tries(rng: random.Random) -> None:
+    wire = Wire(rng, loss=1.0)
     robot_services(wire)
     client, _ = gcs_services(wire)
-    op = client.start(44100, tries=3, timeout=0.5)
+    op = client.start(44100, tries=3, timeout=0.5, now=wire.now)
     wire.run(lambda: op.done)
     assert op.outcome is not None and op.outcome.result is None
     assert op.outcome.attempts == 3
@@ -357,11 +346,11 @@ def values_sent(wire: Wire) -> list[tuple[Message, Peer | None]]:
     return [(m, p) for m, p in wire.sent_by_robot if isinstance(m, ParamValue)]
 
 
-def test_list_is_paced_and_numbered(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng)
+def test_list_is_paced_and_numbered(rng: random.Random) -> None:
+    wire = Wire(rng)
     _, server = robot_services(wire)
     table = server.table
-    server.on_message(GCS, wire.robot_ep.feed(GCS, wire.gcs_ep.pack(_list_request()))[0])
+    server.on_message(GCS, wire.deliver(_list_request()), wire.now)
     server.tick(0.0)
     assert len(values_sent(wire)) == 5  # max_per_tick
     for _ in range(10):
@@ -381,12 +370,11 @@ def _list_request() -> Message:
 
 
 def _set(wire: Wire, server: ParamServer, name: bytes, value: float) -> None:
-    (msg,) = wire.robot_ep.feed(GCS, wire.gcs_ep.pack(ParamSet(1, 1, name, value, 9)))
-    server.on_message(GCS, msg)
+    server.on_message(GCS, wire.deliver(ParamSet(1, 1, name, value, 9)), wire.now)
 
 
-def test_param_set_validation(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng)
+def test_param_set_validation(rng: random.Random) -> None:
+    wire = Wire(rng)
     changes: list[tuple[str, float]] = []
 
     def validate(name: str, value: float) -> None:
@@ -431,7 +419,7 @@ def test_param_set_validation(link: Link, rng: random.Random) -> None:
     assembler = StatustextAssembler()
     texts = [
         assembler.feed(m)
-        for m in wire.gcs_ep.feed(ROBOT, b"".join(wire.robot_ep.pack(m) for m, _ in sent))
+        for m in wire.gcs_ep.receive(ROBOT, b"".join(wire.robot_ep.pack(m) for m, _ in sent), 0.0)
     ]
     assert texts[-1] is not None
     assert texts[-1].startswith("unknown parameter 'TST_P1'; did you mean TST_P")
@@ -441,10 +429,10 @@ def test_param_set_validation(link: Link, rng: random.Random) -> None:
     assert table.get("TST_P03") == 3.5
 
 
-def test_param_read_by_name_and_index(link: Link, rng: random.Random) -> None:
+def test_param_read_by_name_and_index(rng: random.Random) -> None:
     from protocol.messages import ParamRequestRead
 
-    wire = Wire(link, rng)
+    wire = Wire(rng)
     _, server = robot_services(wire)
     for request in (
         ParamRequestRead(1, 1, b"TST_P07", -1),
@@ -453,8 +441,7 @@ def test_param_read_by_name_and_index(link: Link, rng: random.Random) -> None:
         ParamRequestRead(1, 1, b"NOPE", -1),
         ParamRequestRead(2, 1, b"TST_P07", -1),  # for another system: ignored
     ):
-        (msg,) = wire.robot_ep.feed(GCS, wire.gcs_ep.pack(request))
-        server.on_message(GCS, msg)
+        server.on_message(GCS, wire.deliver(request), wire.now)
     (a, _), (b, _), (c, _), (d, _) = wire.sent_by_robot
     assert decode_name(a.param_id) == decode_name(b.param_id) == "TST_P07"
     assert a.param_index == b.param_index == 7 and a.param_value == 7.0
@@ -465,44 +452,44 @@ def test_param_read_by_name_and_index(link: Link, rng: random.Random) -> None:
 # -- parameters: client --------------------------------------------------------------------
 
 
-def test_list_through_30_percent_loss_is_complete(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng, loss=0.3)
+def test_list_through_30_percent_loss_is_complete(rng: random.Random) -> None:
+    wire = Wire(rng, loss=0.3)
     _, server = robot_services(wire, table=ParamTable(specs(120)))
     _, client = gcs_services(wire)
-    op = client.start_list(tries=30, timeout=0.2)
+    op = client.start_list(tries=30, timeout=0.2, now=wire.now)
     wire.run(lambda: op.done)
     assert op.error is None
     assert op.values == pytest.approx(server.table.values())
     assert op.count == 120
 
 
-def test_set_through_30_percent_loss_verifies(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng, loss=0.3)
+def test_set_through_30_percent_loss_verifies(rng: random.Random) -> None:
+    wire = Wire(rng, loss=0.3)
     _, server = robot_services(wire)
     _, client = gcs_services(wire)
     for k in range(40):
         value = rng.uniform(-100, 100)
-        op = client.start_set(f"TST_P{k % 29:02d}", value, tries=30, timeout=0.2)
+        op = client.start_set(f"TST_P{k % 29:02d}", value, tries=30, timeout=0.2, now=wire.now)
         wire.run(lambda op=op: op.done)
         assert op.error is None and op.value == float32(value)
         assert server.table.get(f"TST_P{k % 29:02d}") == float32(value)
 
 
-def test_refused_set_reports_the_reason(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng)
+def test_refused_set_reports_the_reason(rng: random.Random) -> None:
+    wire = Wire(rng)
     robot_services(wire)
     _, client = gcs_services(wire)
-    op = client.start_set("TST_P02", 500.0)
+    op = client.start_set("TST_P02", 500.0, now=wire.now)
     wire.run(lambda: op.done)
     assert op.error == "TST_P02: 500 is outside the range -100 .. 100 m"
     assert op.value is None or op.value == 2.0
-    unknown = client.start_set("QQQ", 1.0)
+    unknown = client.start_set("QQQ", 1.0, now=wire.now)
     wire.run(lambda: unknown.done)
     assert unknown.error == "unknown parameter 'QQQ'"
-    get = client.start_get("QQQ")
+    get = client.start_get("QQQ", now=wire.now)
     wire.run(lambda: get.done)
     assert get.error == "unknown parameter 'QQQ'"
-    good = client.start_get("TST_P04")
+    good = client.start_get("TST_P04", now=wire.now)
     wire.run(lambda: good.done)
     assert good.error is None and good.value == 4.0
 
@@ -514,7 +501,7 @@ class StubbornServer:
         self.send = send
         self.sets = 0
 
-    def on_message(self, peer: Peer, msg: Message) -> None:
+    def on_message(self, peer: Peer, msg: Message, now: float) -> None:
         if isinstance(msg, ParamSet):
             self.sets += 1
             self.send(ParamValue(msg._param_id_raw, 1.0, 9, 1, 0), peer)
@@ -523,24 +510,22 @@ class StubbornServer:
         pass
 
 
-def test_set_without_reason_retries_then_reports_the_value_kept(
-    link: Link, rng: random.Random
-) -> None:
-    wire = Wire(link, rng)
+def test_set_without_reason_retries_then_reports_the_value_kept(rng: random.Random) -> None:
+    wire = Wire(rng)
     stubborn = StubbornServer(wire.robot_send)
     wire.robot.append(stubborn)
     _, client = gcs_services(wire)
-    op = client.start_set("TST_P01", 2.0, tries=3, timeout=1.0)
+    op = client.start_set("TST_P01", 2.0, tries=3, timeout=1.0, now=wire.now)
     wire.run(lambda: op.done)
     assert stubborn.sets == 3
     assert op.error == "TST_P01: the robot holds 1, not 2, after 3 tries"
 
 
-def test_names_longer_than_16_are_refused_before_sending(link: Link, rng: random.Random) -> None:
-    wire = Wire(link, rng)
+def test_names_longer_than_16_are_refused_before_sending(rng: random.Random) -> None:
+    wire = Wire(rng)
     _, client = gcs_services(wire)
     with pytest.raises(ParamError, match="longer than 16"):
-        client.start_set("A_NAME_OF_17_CHAR", 1.0)
+        client.start_set("A_NAME_OF_17_CHAR", 1.0, now=wire.now)
 
 
 class TextingServer:
@@ -553,7 +538,7 @@ class TextingServer:
         self.answer = answer
         self.requests = 0
 
-    def on_message(self, peer: Peer, msg: Message) -> None:
+    def on_message(self, peer: Peer, msg: Message, now: float) -> None:
         from protocol.messages import ParamRequestRead
 
         if not isinstance(msg, ParamSet | ParamRequestRead):
@@ -591,13 +576,13 @@ TEXT = "TST_P01: check the wheel radius"
     ],
 )
 def test_set_outcome_follows_the_echo_and_serious_texts_only(
-    link: Link, rng: random.Random, severity: int, answer: str, error: str | None, requests: int
+    rng: random.Random, severity: int, answer: str, error: str | None, requests: int
 ) -> None:
-    wire = Wire(link, rng)
+    wire = Wire(rng)
     server = TextingServer(wire.robot_send, severity, answer)
     wire.robot.append(server)
     _, client = gcs_services(wire)
-    op = client.start_set("TST_P01", 2.0, tries=3, timeout=1.0)
+    op = client.start_set("TST_P01", 2.0, tries=3, timeout=1.0, now=wire.now)
     wire.run(lambda: op.done)
     assert op.error == error
     assert server.requests == requests
@@ -614,12 +599,12 @@ def test_set_outcome_follows_the_echo_and_serious_texts_only(
     ],
 )
 def test_get_succeeds_when_a_value_arrives_whatever_the_texts(
-    link: Link, rng: random.Random, severity: int, answer: str, error: str | None
+    rng: random.Random, severity: int, answer: str, error: str | None
 ) -> None:
-    wire = Wire(link, rng)
+    wire = Wire(rng)
     wire.robot.append(TextingServer(wire.robot_send, severity, answer))
     _, client = gcs_services(wire)
-    op = client.start_get("TST_P01", tries=3, timeout=1.0)
+    op = client.start_get("TST_P01", tries=3, timeout=1.0, now=wire.now)
     wire.run(lambda: op.done)
     assert op.error == error
     if error is None:
@@ -632,42 +617,27 @@ def test_get_succeeds_when_a_value_arrives_whatever_the_texts(
 def test_remotes_long_silent_are_forgotten() -> None:
     from protocol.messages import Heartbeat
 
-    now = 0.0
-    robot_link = open_link("udpin:127.0.0.1:0")
-    port = robot_link.url.rpartition(":")[2]
-    robot_ep = Endpoint(robot_link, 1, 1)
-    service = HeartbeatService(robot_ep.send, lambda: now, system_id=1, component_id=1)
+    service = HeartbeatService(lambda m, p: None, system_id=1, component_id=1)
     beat = Heartbeat(MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, 0, 0, 4, 3)
+    robot = EndpointCore(1, 1)
 
-    def heard_from(client: Endpoint) -> None:
-        client.send(beat)
-        got: list[tuple[Peer, Message]] = []
-        for _ in range(500):  # a hang guard only: loopback delivers at once
-            got += robot_ep.poll(0.02)
-            if got:
-                break
-        assert got, "the robot heard nothing"
-        for peer, msg in got:
-            service.on_message(peer, msg)
+    def heard_from(peer: Peer, client: EndpointCore, now: float) -> None:
+        (msg,) = robot.receive(peer, client.pack(beat), now)
+        service.on_message(peer, msg, now)
 
-    steady = Endpoint(open_link(f"udpout:127.0.0.1:{port}"), 254, 190)
-    try:
-        heard_from(steady)
-        # A ground station restarted 20 times: each run is a new UDP port, a new peer.
-        for _ in range(20):
-            with open_link(f"udpout:127.0.0.1:{port}") as link:
-                heard_from(Endpoint(link, 255, 190))
-        assert len(service.remotes()) == 21
-        for step in range(1, 71):
-            now = float(step)
-            heard_from(steady)  # this one keeps beating
-            service.tick(now)
-            if step == 10:
-                remotes = service.remotes()
-                assert len(remotes) == 21  # down, but still listed for a while
-                assert [r.system_id for r in remotes if r.up] == [254]
-        (only,) = service.remotes()
-        assert only.system_id == 254 and only.up
-    finally:
-        steady.link.close()
-        robot_link.close()
+    steady = Peer("udp", "127.0.0.1:40000"), EndpointCore(254, 190)
+    heard_from(*steady, 0.0)
+    # A ground station restarted 20 times: each run is a new UDP port, a new peer.
+    for k in range(20):
+        heard_from(Peer("udp", f"127.0.0.1:{40001 + k}"), EndpointCore(255, 190), 0.0)
+    assert len(service.remotes()) == 21
+    for step in range(1, 71):
+        now = float(step)
+        heard_from(*steady, now)  # this one keeps beating
+        service.tick(now)
+        if step == 10:
+            remotes = service.remotes()
+            assert len(remotes) == 21  # down, but still listed for a while
+            assert [r.system_id for r in remotes if r.up] == [254]
+    (only,) = service.remotes()
+    assert only.system_id == 254 and only.up

@@ -94,7 +94,7 @@ def test_serial_line_is_never_asked_for_more_than_it_carries() -> None:
         end = time.monotonic() + 10
         while peer is None and time.monotonic() < end:
             for p, msg in server.endpoint.poll(0.1):
-                server.handle(p, msg)
+                server.handle(p, msg, now[0])
                 peer = p
         assert peer is not None
         seconds = 20.0
@@ -139,7 +139,7 @@ def test_every_tick_is_sent_however_the_ticks_fall_on_the_wall_clock() -> None:
         end = time.monotonic() + 10
         while not link.peers() and time.monotonic() < end:
             for p, msg in server.endpoint.poll(0.1):
-                server.handle(p, msg)
+                server.handle(p, msg, now[0])
         assert link.peers()
         ticks = 400
         late = [0.0, 2.5, 0.1, 0.0, 1.9, 0.2, 0.05, 0.0]  # periods late, then caught up
