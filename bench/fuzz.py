@@ -44,9 +44,9 @@ sys.path.insert(0, str(_ROOT))
 
 from protocol import messages as m  # noqa: E402
 from protocol.client import Connection  # noqa: E402
-from protocol.endpoint import Endpoint, PeerStats, allow_heartbeats_from_others  # noqa: E402
+from protocol.endpoint import EndpointCore, PeerStats, allow_heartbeats_from_others  # noqa: E402
 from protocol.fuzz import Garbage  # noqa: E402
-from protocol.links import Peer, open_link, reaching_url  # noqa: E402
+from protocol.links import Peer, reaching_url  # noqa: E402
 from protocol.netem import Impairments, NetemProxy  # noqa: E402
 from protocol.services import float32  # noqa: E402
 from protocol.signing import load_key, write_key  # noqa: E402
@@ -224,14 +224,15 @@ def robot_udp(count: int, seed: int, *, signed: bool) -> Run:
         )
         rng = random.Random(seed)
         garbage = Garbage(rng, key=ATTACKER_KEY)
-        probe = open_link("udpin:127.0.0.1:0")  # only for the second parser's Endpoint
-        replica = Endpoint(probe, 1, 1, key, accept_unsigned=allow_heartbeats_from_others(1))
+        replica = EndpointCore(
+            1, 1, key, accept_unsigned=allow_heartbeats_from_others(1), wall=time.time()
+        )
         here = Peer("udp", "fuzz")
         accepts = allow_heartbeats_from_others(1) if signed else None
 
         def parse(data: bytes) -> list[Any] | None:
-            receiver = Endpoint(probe, 1, 1, key, accept_unsigned=accepts)
-            msgs = receiver.feed(here, data)
+            receiver = EndpointCore(1, 1, key, accept_unsigned=accepts, wall=time.time())
+            msgs = receiver.receive(here, data, time.monotonic())
             return None if receiver.pending(here) else msgs
 
         def refuse(msg: Any) -> bool:
@@ -249,7 +250,7 @@ def robot_udp(count: int, seed: int, *, signed: bool) -> Run:
                 before = watch.snapshot()
                 for k in range(count):
                     data = garbage.datagram() if signed else garbage.datagram(refuse, parse)
-                    replica.feed(here, data)
+                    replica.receive(here, data, time.monotonic())
                     sock.send(data)
                     bytes_sent += len(data)
                     if k % BATCH == BATCH - 1:
@@ -264,7 +265,6 @@ def robot_udp(count: int, seed: int, *, signed: bool) -> Run:
         finally:
             sock_name = f"udp:127.0.0.1:{sock.getsockname()[1]}"
             sock.close()
-            probe.close()
             alive = alive and robot.alive
             peers = robot.stop()
     return Run(
@@ -347,12 +347,11 @@ def ground_station(count: int, seed: int, *, signed: bool) -> Run:
         proxy = NetemProxy(("127.0.0.1", port), Impairments())
         rng = random.Random(seed)
         garbage = Garbage(rng, key=ATTACKER_KEY)
-        probe = open_link("udpin:127.0.0.1:0")
         here = Peer("udp", "fuzz")
 
         def parse(data: bytes) -> list[Any] | None:
-            receiver = Endpoint(probe, 255, 190, key)
-            msgs = receiver.feed(here, data)
+            receiver = EndpointCore(255, 190, key, wall=time.time())
+            msgs = receiver.receive(here, data, time.monotonic())
             return None if receiver.pending(here) else msgs
 
         def refuse(msg: Any) -> bool:
@@ -360,7 +359,7 @@ def ground_station(count: int, seed: int, *, signed: bool) -> Run:
             # datagram must still parse on its own, the robot's frames coming between.
             return not signed and bool(msg.get_srcSystem() == m.ROBOT_SYSID)
 
-        replica = Endpoint(probe, 255, 190, key)
+        replica = EndpointCore(255, 190, key, wall=time.time())
         changed: list[str] = []
         bytes_sent, done = 0, 0
         try:
@@ -368,7 +367,7 @@ def ground_station(count: int, seed: int, *, signed: bool) -> Run:
                 balanced(conn)
                 for k in range(count):
                     data = garbage.datagram(refuse, parse)
-                    replica.feed(here, data)
+                    replica.receive(here, data, time.monotonic())
                     proxy.send_to_clients(data)
                     bytes_sent += len(data)
                     if k % 1000 == 500:  # the ground station's work goes on meanwhile
@@ -390,7 +389,6 @@ def ground_station(count: int, seed: int, *, signed: bool) -> Run:
                 stats = next(iter(conn.stats().values()))
         finally:
             proxy.stop()
-            probe.close()
             robot.stop()
     return Run(
         f"ground station Connection{', signed' if signed else ''}",

@@ -1,10 +1,11 @@
-"""Receive-path benchmark: the Endpoint against pymavlink's bare ``parse_buffer``.
+"""Receive-path benchmark: the endpoint against pymavlink's bare ``parse_buffer``.
 
 Run ``python bench/protocol.py``. Builds a buffer of realistic telemetry frames (mostly
 BALANCE_STATE, with ATTITUDE, SYS_STATUS and HEARTBEAT), then times, in the same
 process and interleaved, pymavlink's ``MAVLink.parse_buffer`` (robust parsing, as the
-endpoint uses) and ``Endpoint.feed`` (what ``poll`` does with each chunk it reads:
-framing, decoding, signature checks, counters), on the same bytes, cut the same way:
+endpoint uses) and ``EndpointCore.receive`` (what ``Endpoint.poll`` does with each chunk
+it reads: framing, decoding, signature checks, de-duplication, counters), on the same
+bytes, cut the same way:
 
 - stream: 4 KiB chunks, as a TCP or serial read returns them;
 - datagram: one frame per chunk, as UDP delivers them.
@@ -28,8 +29,8 @@ _ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT / "bench"]
 sys.path.insert(0, str(_ROOT))
 
-from protocol.endpoint import Endpoint  # noqa: E402
-from protocol.links import Peer, open_link  # noqa: E402
+from protocol.endpoint import EndpointCore  # noqa: E402
+from protocol.links import Peer  # noqa: E402
 from protocol.messages import (  # noqa: E402
     Attitude,
     BalanceState,
@@ -87,22 +88,18 @@ def bare_run(chunks: list[bytes], signed: bool) -> tuple[float, int]:
 
 
 def endpoint_run(chunks: list[bytes], signed: bool) -> tuple[float, int]:
-    link = open_link("udpin:127.0.0.1:0")  # owned by the endpoint, never read here
-    try:
-        endpoint = Endpoint(link, 255, 190, KEY if signed else None)
-        peer = Peer("udp", "127.0.0.1:14550")
-        feed = endpoint.feed
-        count = 0
-        start = time.perf_counter()
-        for chunk in chunks:
-            count += len(feed(peer, chunk))
-        elapsed = time.perf_counter() - start
-        stats = endpoint.stats()[peer]
-        if stats.frames_ok != count or stats.bad_crc or stats.signing_rejects:
-            raise RuntimeError(f"endpoint refused good frames: {stats}")
-        return elapsed, count
-    finally:
-        link.close()
+    endpoint = EndpointCore(255, 190, KEY if signed else None, wall=time.time())
+    peer = Peer("udp", "127.0.0.1:14550")
+    receive = endpoint.receive
+    count = 0
+    start = time.perf_counter()
+    for chunk in chunks:
+        count += len(receive(peer, chunk, time.monotonic()))  # the time, as poll gives it
+    elapsed = time.perf_counter() - start
+    stats = endpoint.stats()[peer]
+    if stats.frames_ok != count or stats.bad_crc or stats.signing_rejects:
+        raise RuntimeError(f"endpoint refused good frames: {stats}")
+    return elapsed, count
 
 
 def timed(

@@ -67,7 +67,8 @@ class EndpointCore:
 
     Receiving (:meth:`receive`) and sending (:meth:`pack`, :meth:`send`) keep apart
     state, so one thread may receive while another sends; each side is for one thread
-    at a time, and :meth:`prune` and :meth:`forget` are for the sending side's.
+    at a time, and :meth:`prune` and :meth:`forget` must not run beside a send (the
+    shell holds its send lock for them).
     """
 
     def __init__(
