@@ -264,3 +264,18 @@ def test_sending_to_nobody_packs_nothing() -> None:
         beat = Heartbeat(10, 8, 0, 2, 4, 3)
         assert busy.pack(beat) == fresh.pack(beat)
         assert busy.stats() == {}
+
+
+def test_each_peer_gets_its_own_sequence_and_a_broadcast_is_packed_once_per_number() -> None:
+    core = EndpointCore(1, 1)
+    a, b = Peer("udp", "127.0.0.1:1"), Peer("udp", "127.0.0.1:2")
+    beat = Heartbeat(10, 8, 0, 2, 4, 3)
+    (to_a, first), (to_b, same) = core.send(beat, [a, b])
+    assert (to_a, to_b) == (a, b) and first is same and first[4] == 0  # packed once
+    core.send(beat, [a])  # to one peer alone: no gap at the other
+    sent = dict(core.send(beat, [a, b]))
+    assert (sent[a][4], sent[b][4]) == (2, 1)
+    assert core.send(beat, []) == []  # nobody: nothing packed, no number skipped
+    stats = core.stats()
+    assert (stats[a].frames_out, stats[b].frames_out) == (3, 2)
+    assert stats[a].bytes_out == 3 * len(first)
