@@ -8,9 +8,10 @@ KalmanFilter does the same)::
 
 The paper's Q = diag(0.001, 0.004), R = 0.15 and P0 = I are in degrees (KF_ parameters);
 the filter runs in radians with Q, R and P0 scaled by (pi/180)^2, which leaves the gains
-unchanged (Q and R scale together). :func:`kf_step` is the one filter step: the robot's
-tick and :func:`refilter` (offline re-filtering of a log) both call it, so a replay with
-the logged inputs, start state and parameters reproduces the on-board estimate exactly.
+unchanged (Q and R scale together). :func:`kf_step` is the one filter step (its time
+update :func:`kf_predict`, its measurement update :func:`kf_update`): the robot's tick
+and :func:`refilter` (offline re-filtering of a log) both call it, so a replay with the
+logged inputs, start state and parameters reproduces the on-board estimate exactly.
 
 Acceleration compensation (KF_COMP): before the angle is taken, the robot's own
 acceleration is removed from the specific force: the wheel acceleration from the encoders
@@ -42,6 +43,54 @@ def kf_noise_si(q_angle: float, q_bias: float, r: float) -> tuple[float, float, 
 
 
 @njit
+def kf_predict(
+    th: float,
+    b: float,
+    p00: float,
+    p01: float,
+    p11: float,
+    u: float,
+    dt: float,
+    q_angle: float,
+    q_bias: float,
+) -> tuple[float, float, float, float, float]:
+    """The time update, eqs. (1)-(2): posterior -> prior, SI units (as :func:`kf_step`).
+
+    Returns the prior (th-, b-, p00-, p01-, p11-); the bias is carried unchanged."""
+    th = th + dt * (u - b)
+    p00 = p00 + dt * (dt * p11 - 2.0 * p01 + q_angle)
+    p01 = p01 - dt * p11
+    p11 = p11 + q_bias * dt
+    return th, b, p00, p01, p11
+
+
+@njit
+def kf_update(
+    th: float,
+    b: float,
+    p00: float,
+    p01: float,
+    p11: float,
+    z: float,
+    r: float,
+) -> tuple[float, float, float, float, float, float, float, float, float]:
+    """The measurement update, eqs. (3)-(5): prior -> posterior, SI units (as :func:`kf_step`).
+
+    Returns the posterior (th, b, p00, p01, p11) and the diagnostics: innovation
+    y = z - th- (rad), its variance S (rad^2) and the gains K0 (-), K1 (1/s)."""
+    s = p00 + r
+    k0 = p00 / s
+    k1 = p01 / s
+    y = z - th
+    th = th + k0 * y
+    b = b + k1 * y
+    n00 = p00 - k0 * p00
+    n01 = p01 - k0 * p01
+    n11 = p11 - k1 * p01
+    return th, b, n00, n01, n11, y, s, k0, k1
+
+
+@njit
 def kf_step(
     th: float,
     b: float,
@@ -55,7 +104,8 @@ def kf_step(
     q_bias: float,
     r: float,
 ) -> tuple[float, float, float, float, float, float, float, float, float]:
-    """One predict + update of the tilt filter, SI units throughout.
+    """One predict + update of the tilt filter (:func:`kf_predict`, :func:`kf_update`),
+    SI units throughout.
 
     Args: posterior angle ``th`` (rad) and bias ``b`` (rad/s); covariance ``p00`` (rad^2),
     ``p01`` (rad^2/s), ``p11`` (rad^2/s^2); gyro rate ``u`` (rad/s); accelerometer angle
@@ -64,22 +114,8 @@ def kf_step(
     Returns the new (th, b, p00, p01, p11) and the diagnostics: innovation y = z - th-
     (rad), its variance S (rad^2) and the gains K0 (-), K1 (1/s).
     """
-    # Time update, eqs. (1)-(2).
-    th = th + dt * (u - b)
-    p00 = p00 + dt * (dt * p11 - 2.0 * p01 + q_angle)
-    p01 = p01 - dt * p11
-    p11 = p11 + q_bias * dt
-    # Measurement update, eqs. (3)-(5).
-    s = p00 + r
-    k0 = p00 / s
-    k1 = p01 / s
-    y = z - th
-    th = th + k0 * y
-    b = b + k1 * y
-    n00 = p00 - k0 * p00
-    n01 = p01 - k0 * p01
-    n11 = p11 - k1 * p01
-    return th, b, n00, n01, n11, y, s, k0, k1
+    th, b, p00, p01, p11 = kf_predict(th, b, p00, p01, p11, u, dt, q_angle, q_bias)
+    return kf_update(th, b, p00, p01, p11, z, r)
 
 
 @njit
