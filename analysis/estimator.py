@@ -4,7 +4,7 @@ With KF_COMP the measurement itself changes: the robot removes its own accelerat
 (encoders, the gyro's lever arm) from the accelerometer before taking the angle, using
 its running estimate. So a re-filtering with KF_COMP switched runs the robot's own
 :func:`sim_robot.estimator.estimate` over BALANCE_SENSORS (which the on-board log holds
-at the loop rate), with the same restarts as the replay (:mod:`analysis.replay`). At a
+at the loop rate), with the replay's restarts (:mod:`analysis.replay.restarts`). At a
 segment start the estimator's memory of past samples starts afresh, as at boot.
 """
 
@@ -18,8 +18,9 @@ from numpy.typing import NDArray
 from analysis._jit import njit
 from analysis.errors import MissingDataError
 from analysis.load import Log
-from analysis.replay import A_RESEED, A_RESET, A_SETBIAS, OUT_KEYS, FilterLog
-from sim_robot.estimator import DEG2, estimate, kf_boot
+from analysis.replay import OUT_KEYS, FilterLog
+from analysis.replay.restarts import after_step, restart, steps
+from sim_robot.estimator import DEG2, estimate
 
 
 @njit
@@ -42,33 +43,25 @@ def _run(
         p.q_angle = qa[k]
         p.q_bias = qb[k]
         p.r_meas = r[k]
-        if a & A_RESEED:
-            s.kf_th = seed[0, k]
-            s.kf_b = seed[1, k]
-            s.p00 = seed[2, k]
-            s.p01 = seed[3, k]
-            s.p11 = seed[4, k]
+        th, b, q00, q01, q11 = restart(a, k, seed, p0, s.kf_th, s.kf_b, s.p00, s.p01, s.p11)
+        s.kf_th, s.kf_b, s.p00, s.p01, s.p11 = th, b, q00, q01, q11
+        if not steps(a):
+            # A segment starts afresh: the estimator's memory of past samples too.
             s.n_prev = 0.0
-        elif a & A_RESET:
-            s.kf_th, s.kf_b, s.p00, s.p01, s.p11 = kf_boot(p0[k])
         s.acc_x = sens[0, k]
         s.acc_z = sens[1, k]
         s.gyr_p = sens[2, k]
         s.gyr_y = sens[3, k]
         s.enc_l = np.int64(sens[4, k])
         s.enc_r = np.int64(sens[5, k])
-        if a & A_RESEED:
-            # Re-run the step from the posterior before this row is not possible: keep
-            # the logged posterior for this row, but let the estimator see its sensors.
-            th, b, q00, q01, q11 = s.kf_th, s.kf_b, s.p00, s.p01, s.p11
-            estimate(s, p)
+        estimate(s, p)
+        if not steps(a):
+            # The step from the posterior before this row cannot be run: keep the logged
+            # posterior for this row, the estimator having seen its sensors.
             s.kf_th, s.kf_b, s.p00, s.p01, s.p11 = th, b, q00, q01, q11
             s.innov = np.nan
             s.innov_s = np.nan
-        else:
-            estimate(s, p)
-        if a & A_SETBIAS:
-            s.kf_b = seed[1, k]
+        s.kf_b = after_step(a, k, seed, s.kf_b)
         s.enc_l_prev = s.enc_l
         s.enc_r_prev = s.enc_r
         out[0, k] = s.kf_th

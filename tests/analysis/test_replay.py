@@ -10,8 +10,16 @@ import pytest
 from analysis.errors import BadValueError, MissingDataError
 from analysis.load import load_log
 from analysis.refilter import refilter
-from analysis.replay import REPLAY_TOLERANCE_RAD, check_replay, filter_log, fold
+from analysis.replay import (
+    REPLAY_TOLERANCE_RAD,
+    check_replay,
+    filter_inputs,
+    filter_log,
+    fold,
+    negative_log_likelihood,
+)
 from protocol.mcaplog import LogWriter
+from sim_robot.estimator import initial_covariance, kf_noise_si, kf_step
 
 
 def test_replay_reproduces_a_scenario_log(scenario_log) -> None:
@@ -66,6 +74,38 @@ def test_refiltering_equals_filterpy_on_the_same_inputs(scenario_log) -> None:
         kf.update(np.array([[fl.z[k]]]))
         theirs.append(kf.x[0, 0])
     assert np.max(np.abs(np.array(theirs) - ours["pitch"][1:release])) <= 1e-9
+
+
+def test_the_replay_of_bare_inputs_is_the_robots_step_from_boot() -> None:
+    rng = np.random.default_rng(4)
+    n, dt, kf = 500, 0.005, (0.002, 0.001, 0.2)
+    u = 0.01 + 0.05 * rng.standard_normal(n)
+    z = 0.02 * rng.standard_normal(n)
+    ours = fold(filter_inputs(u, z, dt, *kf, p0=2.0))
+    # The step called from Python, sample by sample, from the boot state.
+    p = initial_covariance(2.0)
+    state = (0.0, 0.0, float(p[0, 0]), float(p[0, 1]), float(p[1, 1]))
+    for k in range(n):
+        out = kf_step(*state, float(u[k]), float(z[k]), dt, *kf_noise_si(*kf))
+        state = out[:5]
+        got = [ours[key][k] for key in ("pitch", "bias", "P00", "P01", "P11", "innovation", "S")]
+        assert got == list(out[:7]), k
+
+
+@pytest.mark.parametrize("which", ["scenario_log", "recording"])
+def test_the_likelihood_is_that_of_the_replays_innovations(request, which: str) -> None:
+    fixture = request.getfixturevalue(which)
+    fl = filter_log(load_log(getattr(fixture, "path", fixture)))
+    use = np.ones(len(fl), dtype=np.bool_)
+    use[::7] = False
+    sets = np.array([[0.001, 0.004, 0.15], [0.0005, 0.0002, 0.3], [0.01, 0.02, 0.05]])
+    nll = negative_log_likelihood(fl, use, sets[:, 0], sets[:, 1], sets[:, 2])
+    for (qa, qb, r), got in zip(sets, nll, strict=True):
+        est = fold(fl, qa, qb, r)
+        rows = use & np.isfinite(est["innovation"])
+        y, s = est["innovation"][rows], est["S"][rows]
+        want = 0.5 * float(np.sum(np.log(2 * math.pi * s) + y * y / s))
+        assert got == pytest.approx(want, rel=1e-12, abs=1e-9)
 
 
 def test_refilter_with_new_noise_changes_the_estimate_and_measures_it(scenario_log) -> None:
