@@ -4,7 +4,7 @@ Run: ``.venv/bin/python bench/analysis.py [--quick]``. It writes an on-board log
 hour at 200 Hz (``sim scenario fig15 --duration 3600``: BALANCE_STATE, BALANCE_TRUTH and
 BALANCE_SENSORS every tick, 720k rows each) into a temporary folder, then measures:
 
-- re-filtering 1M samples with the robot's filter step, against filterpy's
+- re-filtering 1M samples with the replay of the robot's filter step, against filterpy's
   KalmanFilter predict/update (goal >= 500x) and against a C loop of the same step,
   compiled here with the machine's gcc -O2 and called through ctypes (goal: within 3x);
   all three agree to 1e-9 rad;
@@ -33,10 +33,12 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+# First, even when PYTHONPATH has it: the script's own folder, which sys.path puts ahead,
+# holds this file, whose name would shadow the analysis package.
+sys.path.insert(0, str(ROOT))
 
-from sim_robot.estimator import kf_noise_si, refilter  # noqa: E402
+from analysis.replay import filter_inputs, fold  # noqa: E402
+from sim_robot.estimator import kf_noise_si  # noqa: E402
 
 C_SOURCE = r"""
 #include <stddef.h>
@@ -71,7 +73,8 @@ def _best(fn, repeats: int = 3) -> float:
 
 
 def refilter_speed(n: int, filterpy_n: int) -> dict[str, float]:
-    """Samples/s of the robot's compiled step, filterpy and a C loop on the same data."""
+    """Samples/s of the replay (the robot's compiled step from boot), filterpy and a C
+    loop on the same data."""
     from filterpy.kalman import KalmanFilter
 
     rng = np.random.default_rng(0)
@@ -79,9 +82,10 @@ def refilter_speed(n: int, filterpy_n: int) -> dict[str, float]:
     z = 0.02 * rng.standard_normal(n)
     dt, qa_p, qb_p, r_p = 0.005, 0.001, 0.004, 0.15
     qa, qb, r = kf_noise_si(qa_p, qb_p, r_p)
-    refilter(u[:1000], z[:1000], dt, qa_p, qb_p, r_p)  # load the compiled loop
-    ours_s = _best(lambda: refilter(u, z, dt, qa_p, qb_p, r_p))
-    ours = refilter(u, z, dt, qa_p, qb_p, r_p)["pitch"]
+    fold(filter_inputs(u[:1000], z[:1000], dt, qa_p, qb_p, r_p, 1.0))  # load the compiled loop
+    inputs = filter_inputs(u, z, dt, qa_p, qb_p, r_p, 1.0)
+    ours_s = _best(lambda: fold(inputs))
+    ours = fold(inputs)["pitch"]
 
     kf = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
     kf.F = np.array([[1.0, -dt], [0.0, 1.0]])

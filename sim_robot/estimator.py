@@ -10,7 +10,7 @@ The paper's Q = diag(0.001, 0.004), R = 0.15 and P0 = I are in degrees (KF_ para
 the filter runs in radians with Q, R and P0 scaled by (pi/180)^2, which leaves the gains
 unchanged (Q and R scale together). :func:`kf_step` is the one filter step (its time
 update :func:`kf_predict`, its measurement update :func:`kf_update`): the robot's tick
-and :func:`refilter` (offline re-filtering of a log) both call it, so a replay with the
+and the replay of a log (:mod:`analysis.replay`) both call it, so a replay with the
 logged inputs, start state and parameters reproduces the on-board estimate exactly.
 
 Acceleration compensation (KF_COMP): before the angle is taken, the robot's own
@@ -22,14 +22,14 @@ and ``h th'^2``.
 from __future__ import annotations
 
 import math
-from typing import Any, Final, NamedTuple
+from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from protocol.robot.filter import DEG2 as DEG2
 from protocol.robot.filter import P0 as P0_DEFAULT
-from protocol.robot.filter import Q_ANGLE, Q_BIAS, R, boot_state
+from protocol.robot.filter import boot_state
 from sim_robot._jit import njit
 
 #: The filter's boot state (:func:`protocol.robot.filter.boot_state`), compiled for the
@@ -222,142 +222,7 @@ def estimate(s: Any, p: Any) -> None:
     s.n_prev = min(s.n_prev + 1.0, 2.0)
 
 
-@njit
-def _refilter_loop(
-    u: Any,
-    z: Any,
-    dt: Any,
-    qa: float,
-    qb: float,
-    r: float,
-    th: float,
-    b: float,
-    p00: float,
-    p01: float,
-    p11: float,
-    out: Any,
-) -> None:
-    for k in range(u.shape[0]):
-        th, b, p00, p01, p11, y, sv, k0, k1 = kf_step(
-            th, b, p00, p01, p11, u[k], z[k], dt[k], qa, qb, r
-        )
-        out[0, k] = th
-        out[1, k] = b
-        out[2, k] = p00
-        out[3, k] = p01
-        out[4, k] = p11
-        out[5, k] = y
-        out[6, k] = sv
-        out[7, k] = k0
-        out[8, k] = k1
-
-
-REFILTER_KEYS: Final = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S", "K0", "K1")
-
-
 def initial_covariance(p0_deg2: float = P0_DEFAULT) -> NDArray[np.float64]:
     """KF_P0 (deg^2) -> the filter's initial covariance, shape (2, 2), SI (rad^2 ...)."""
     _, _, p00, p01, p11 = boot_state(p0_deg2 * DEG2)
     return np.array([[p00, p01], [p01, p11]])
-
-
-def refilter(
-    gyro_rate_rad_s: ArrayLike,
-    accel_pitch_rad: ArrayLike,
-    dt: float | ArrayLike,
-    q_angle: float = Q_ANGLE,
-    q_bias: float = Q_BIAS,
-    r: float = R,
-    x0: ArrayLike = (0.0, 0.0),
-    P0: ArrayLike | None = None,
-) -> dict[str, NDArray[np.float64]]:
-    """Re-run the robot's filter (:func:`kf_step`) over logged inputs.
-
-    Args:
-        gyro_rate_rad_s: filter input per sample, shape (n,) (BALANCE_STATE.gyro_rate).
-        accel_pitch_rad: measurement per sample, shape (n,) (BALANCE_STATE.accel_pitch).
-        dt: step before each sample (s): a float, or shape (n,) for a log with gaps.
-        q_angle, q_bias, r: KF_Q_ANGLE, KF_Q_BIAS, KF_R in the parameters' (the paper's)
-            units: deg^2/s, deg^2/s^3, deg^2.
-        x0: start state (angle rad, bias rad/s): the posterior before the first sample.
-        P0: start covariance, shape (2, 2), SI (rad^2, rad^2/s, rad^2/s^2); None: the
-            paper's P0 = I deg^2.
-
-    Returns arrays of shape (n,), SI: ``pitch`` (rad), ``bias`` (rad/s), ``P00``, ``P01``,
-    ``P11``, ``innovation`` (rad), ``S`` (rad^2), ``K0``, ``K1``. Started from a logged
-    row's estimate and covariance with the logged parameters, it reproduces the on-board
-    estimate of the following rows exactly (the on-board start-up hold resets the bias
-    to its calibrated average once; start after it, or before it and stop there).
-    """
-    u = np.ascontiguousarray(gyro_rate_rad_s, dtype=np.float64)
-    z = np.ascontiguousarray(accel_pitch_rad, dtype=np.float64)
-    if u.ndim != 1 or u.shape != z.shape:
-        raise ValueError(f"gyro and accel arrays must have one shape (n,): {u.shape}, {z.shape}")
-    dts = np.broadcast_to(np.asarray(dt, dtype=np.float64), u.shape).copy()
-    qa, qb, rr = kf_noise_si(q_angle, q_bias, r)
-    x = np.asarray(x0, dtype=np.float64).reshape(2)
-    p = initial_covariance() if P0 is None else np.asarray(P0, dtype=np.float64).reshape(2, 2)
-    out = np.empty((len(REFILTER_KEYS), u.shape[0]))
-    _refilter_loop(
-        u,
-        z,
-        dts,
-        qa,
-        qb,
-        rr,
-        float(x[0]),
-        float(x[1]),
-        float(p[0, 0]),
-        float(p[0, 1]),
-        float(p[1, 1]),
-        out,
-    )
-    return {key: out[i] for i, key in enumerate(REFILTER_KEYS)}
-
-
-class KalmanStep(NamedTuple):
-    """One filter step's result: estimate (2,), covariance (2, 2), innovation, S, gain (2,)."""
-
-    x: NDArray[np.float64]
-    P: NDArray[np.float64]
-    innovation: float
-    S: float
-    K: NDArray[np.float64]
-
-
-def kalman_step(
-    x: ArrayLike,
-    P: ArrayLike,
-    u: float,
-    z: float,
-    dt: float,
-    q_angle: float = Q_ANGLE,
-    q_bias: float = Q_BIAS,
-    r: float = R,
-) -> KalmanStep:
-    """:func:`kf_step` for Python callers: ``x`` (2,) rad, rad/s; ``P`` (2, 2) SI;
-    ``u`` rad/s; ``z`` rad; ``dt`` s; ``q_angle``, ``q_bias``, ``r`` in the KF_ parameters'
-    units (deg^2/s, deg^2/s^3, deg^2). A fold over a log is a loop over this."""
-    xv = np.asarray(x, dtype=np.float64).reshape(2)
-    pm = np.asarray(P, dtype=np.float64).reshape(2, 2)
-    qa, qb, rr = kf_noise_si(q_angle, q_bias, r)
-    th, b, p00, p01, p11, y, s, k0, k1 = kf_step(
-        float(xv[0]),
-        float(xv[1]),
-        float(pm[0, 0]),
-        float(pm[0, 1]),
-        float(pm[1, 1]),
-        float(u),
-        float(z),
-        float(dt),
-        qa,
-        qb,
-        rr,
-    )
-    return KalmanStep(
-        x=np.array([th, b]),
-        P=np.array([[p00, p01], [p01, p11]]),
-        innovation=float(y),
-        S=float(s),
-        K=np.array([k0, k1]),
-    )

@@ -2,7 +2,8 @@
 
 Checked against the steady gains of design notes section 4 (closed form), filterpy's
 KalmanFilter (a second implementation), and the robot's own on-board estimate in a
-seeded lockstep run (re-filtering the logged inputs must reproduce it exactly).
+seeded lockstep run (the step over the logged inputs must reproduce it exactly). The
+replay of a log, which folds this step, is tested in tests/analysis/test_replay.py.
 """
 
 from __future__ import annotations
@@ -14,20 +15,42 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 from protocol.params import from_values
-from sim_robot.estimator import DEG2, initial_covariance, kalman_step, refilter
+from protocol.robot.filter import Q_ANGLE, Q_BIAS, R
+from sim_robot.estimator import DEG2, initial_covariance, kf_noise_si, kf_step
 from sim_robot.layout import M_BALANCE, concat_telemetry
 from sim_robot.lockstep import Robot
 from sim_robot.params import RobotParams
 
+_KEYS = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S", "K0", "K1")
+
+
+def _steps(
+    u: np.ndarray,
+    z: np.ndarray,
+    dt: float,
+    kf: tuple[float, float, float] = (Q_ANGLE, Q_BIAS, R),
+    x0: tuple[float, float] = (0.0, 0.0),
+    p0: np.ndarray | None = None,
+) -> dict[str, np.ndarray]:
+    """kf_step, called once per sample from Python (KF_ units ``kf``): what it returns."""
+    qa, qb, r = kf_noise_si(*kf)
+    p = initial_covariance() if p0 is None else p0
+    state = (x0[0], x0[1], float(p[0, 0]), float(p[0, 1]), float(p[1, 1]))
+    rows = []
+    for uk, zk in zip(u, z, strict=True):
+        out = kf_step(*state, float(uk), float(zk), dt, qa, qb, r)
+        state = out[:5]
+        rows.append(out)
+    cols = np.array(rows, dtype=np.float64).reshape(-1, len(_KEYS)).T
+    return dict(zip(_KEYS, cols, strict=True))
+
 
 @pytest.mark.parametrize(("rate", "gains"), [(100, (0.0196, -0.0162)), (200, (0.0121, -0.0115))])
 def test_steady_state_gains_match_the_design_notes(rate: int, gains: tuple[float, float]) -> None:
-    x, p = np.zeros(2), initial_covariance(1.0)
-    for _ in range(30 * rate):
-        step = kalman_step(x, p, 0.0, 0.0, 1.0 / rate)
-        x, p = step.x, step.P
-    assert step.K[0] == pytest.approx(gains[0], abs=1e-3)
-    assert step.K[1] == pytest.approx(gains[1], abs=1e-3)
+    n = 30 * rate
+    out = _steps(np.zeros(n), np.zeros(n), 1.0 / rate, p0=initial_covariance(1.0))
+    assert out["K0"][-1] == pytest.approx(gains[0], abs=1e-3)
+    assert out["K1"][-1] == pytest.approx(gains[1], abs=1e-3)
 
 
 def _filterpy(dt: float, deg: bool) -> KalmanFilter:
@@ -50,7 +73,7 @@ def test_filter_equals_filterpy_in_radians_and_in_the_papers_degrees(seed: int) 
     truth = 0.2 * np.sin(np.arange(n) * dt * 3.0)
     u = np.gradient(truth, dt) + 0.01 + 0.003 * rng.standard_normal(n)
     z = truth + 0.007 * rng.standard_normal(n)
-    ours = refilter(u, z, dt)
+    ours = _steps(u, z, dt)
     for deg in (False, True):
         kf = _filterpy(dt, deg)
         k = 1.0 / math.radians(1.0) if deg else 1.0
@@ -72,18 +95,6 @@ def test_filter_equals_filterpy_in_radians_and_in_the_papers_degrees(seed: int) 
             assert ours["S"][i] * k * k == pytest.approx(kf.S[0, 0], rel=1e-9)
 
 
-def test_kalman_step_and_refilter_are_the_same_step() -> None:
-    out = refilter([0.1, 0.2], [0.01, 0.02], 0.005, x0=(0.0, 0.0), P0=initial_covariance())
-    a = kalman_step((0.0, 0.0), initial_covariance(), 0.1, 0.01, 0.005)
-    b = kalman_step(a.x, a.P, 0.2, 0.02, 0.005)
-    assert (a.x[0], b.x[0], b.P[0, 1], b.S) == (
-        out["pitch"][0],
-        out["pitch"][1],
-        out["P01"][1],
-        out["S"][1],
-    )
-
-
 @pytest.fixture(scope="module")
 def noisy_run() -> tuple[RobotParams, dict[str, dict[str, np.ndarray]]]:
     params = from_values(RobotParams, {"KF_R": 0.2, "KF_Q_BIAS": 0.003})
@@ -94,36 +105,37 @@ def noisy_run() -> tuple[RobotParams, dict[str, dict[str, np.ndarray]]]:
     return params, concat_telemetry(parts)
 
 
-def test_refilter_reproduces_the_onboard_estimate_exactly(noisy_run: tuple) -> None:
+def test_the_step_reproduces_the_onboard_estimate_exactly(noisy_run: tuple) -> None:
     params, tel = noisy_run
     st = tel["BALANCE_STATE"]
     dt = 1.0 / params.loop_rate_hz
     kf = (params.kf_q_angle, params.kf_q_bias, params.kf_r)
     release = int(np.flatnonzero(st["mode"] == M_BALANCE)[0])
     # From boot up to the start-up hold's end (where the bias is reset to its average).
-    boot = refilter(
+    boot = _steps(
         st["gyro_rate"][:release],
         st["accel_pitch"][:release],
         dt,
-        *kf,
-        x0=(0.0, 0.0),
-        P0=initial_covariance(params.kf_p0),
+        kf,
+        p0=initial_covariance(params.kf_p0),
     )
     assert np.array_equal(boot["pitch"], st["pitch"][:release])
     assert np.array_equal(boot["P00"], st["cov_angle"][:release])
     # From a logged row on, as a replay after a gap would.
     k = release
-    p0 = [
-        [st["cov_angle"][k], st["cov_angle_bias"][k]],
-        [st["cov_angle_bias"][k], st["cov_bias"][k]],
-    ]
-    out = refilter(
+    p0 = np.array(
+        [
+            [st["cov_angle"][k], st["cov_angle_bias"][k]],
+            [st["cov_angle_bias"][k], st["cov_bias"][k]],
+        ]
+    )
+    out = _steps(
         st["gyro_rate"][k + 1 :],
         st["accel_pitch"][k + 1 :],
         dt,
-        *kf,
-        x0=(st["pitch"][k], st["gyro_bias"][k]),
-        P0=p0,
+        kf,
+        x0=(float(st["pitch"][k]), float(st["gyro_bias"][k])),
+        p0=p0,
     )
     for ours, logged in [
         ("pitch", "pitch"),
