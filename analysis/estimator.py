@@ -138,7 +138,7 @@ def refilter_from_sensors(
         series(q_angle, fl.q_angle),
         series(q_bias, fl.q_bias),
         series(r, fl.r),
-        np.ascontiguousarray(fl.p0 * DEG2),
+        fl.p0,
         out,
     )
     res = {k: out[i] for i, k in enumerate(OUT_KEYS)}

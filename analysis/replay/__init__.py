@@ -7,7 +7,7 @@ One replay, built on the robot's own filter step (:func:`sim_robot.estimator.kf_
 - :mod:`analysis.replay.restarts`: how a replay follows the robot's restarts of its
   filter (segment starts, STARTUP, the release of the start-up hold, state set from
   outside), shared by every fold over a log;
-- :mod:`analysis.replay.fold`: the replay itself, :func:`fold`, and the replay
+- :mod:`analysis.replay.folding`: the replay itself, :func:`fold`, and the replay
   identity, :func:`check_replay`;
 - :mod:`analysis.replay.likelihood`: the innovation likelihood that tuning maximises,
   from the step's own innovation and variance.
@@ -20,7 +20,7 @@ from analysis.replay.filterlog import (
     filter_log,
     param_series,
 )
-from analysis.replay.fold import (
+from analysis.replay.folding import (
     OUT_KEYS,
     REPLAY_TOLERANCE_RAD,
     ReplayCheck,

@@ -27,7 +27,6 @@ from analysis.segments import Segment, find_segments, nominal_period_us, segment
 from protocol.messages import BalanceMode
 from protocol.robot.filter import FILTER_DEFAULTS, FILTER_PARAMS
 from protocol.robot.modes import MOTOR_MODE_VALUES
-from sim_robot.estimator import DEG2
 
 
 @dataclass
@@ -168,10 +167,10 @@ def filter_log(log: Log) -> FilterLog:
         y,
         s_var,
         dt,
-        ps["KF_Q_ANGLE"] * DEG2,
-        ps["KF_Q_BIAS"] * DEG2,
-        ps["KF_R"] * DEG2,
-        ps["KF_P0"] * DEG2,
+        ps["KF_Q_ANGLE"],
+        ps["KF_Q_BIAS"],
+        ps["KF_R"],
+        ps["KF_P0"],
     )
     return FilterLog(
         time_us=t,

@@ -3,7 +3,7 @@
 -log L = 1/2 sum (log 2 pi S_k + y_k^2 / S_k) over chosen rows, where y_k and S_k are
 the innovation and its variance that the robot's own step returns
 (:func:`sim_robot.estimator.kf_step`), folded over the log as the replay does
-(:mod:`analysis.replay.fold`, with the same restarts). Tuning evaluates it hundreds of
+(:mod:`analysis.replay.folding`, with the same restarts). Tuning evaluates it hundreds of
 times over a log, so each pass keeps nothing per row.
 """
 
@@ -104,7 +104,7 @@ def negative_log_likelihood(
         fl.dt_s,
         fl.action,
         fl.seed,
-        np.ascontiguousarray(fl.p0 * DEG2),
+        fl.p0,
         np.ascontiguousarray(use, dtype=np.bool_),
         qa,
         qb,

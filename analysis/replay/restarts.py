@@ -18,7 +18,7 @@ each row. One word of flags per row says it:
 
 :func:`find_restarts` reads them from a log; :func:`restart`, :func:`steps` and
 :func:`after_step` apply them, inside every fold of the filter over a log: the replay
-(:mod:`analysis.replay.fold`), its likelihood (:mod:`analysis.replay.likelihood`) and
+(:mod:`analysis.replay.folding`), its likelihood (:mod:`analysis.replay.likelihood`) and
 the robot's whole estimator over raw sensors (:mod:`analysis.estimator`).
 """
 
@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from analysis._jit import njit
-from sim_robot.estimator import kf_boot, kf_predict
+from sim_robot.estimator import DEG2, kf_boot, kf_predict
 
 A_STEP: Final = 0
 A_RESEED: Final = 1
@@ -49,12 +49,13 @@ def restart(
     a: int, k: int, seed: Any, p0: Any, th: float, b: float, p00: float, p01: float, p11: float
 ) -> tuple[float, float, float, float, float]:
     """The filter state before row ``k``'s step, by its flags ``a``: the logged posterior
-    ``seed[:, k]`` (A_RESEED), the boot state with covariance ``p0[k]`` I (A_RESET), or the
-    running state (th, b, p00, p01, p11) it is given. SI units, as kf_step."""
+    ``seed[:, k]`` (A_RESEED), the boot state with covariance KF_P0 I, ``p0[k]`` in deg^2
+    (A_RESET), or the running state (th, b, p00, p01, p11) it is given. SI units, as
+    kf_step, but for ``p0``."""
     if a & A_RESEED:
         return seed[0, k], seed[1, k], seed[2, k], seed[3, k], seed[4, k]
     if a & A_RESET:
-        return kf_boot(p0[k])
+        return kf_boot(p0[k] * DEG2)
     return th, b, p00, p01, p11
 
 
@@ -110,8 +111,8 @@ def find_restarts(
     ``reset`` the entries into STARTUP, ``release`` its ends in a motor mode; ``seed``
     (5, n) the logged posterior, ``u``, ``z`` the filter's inputs, ``innovation`` and
     ``innovation_var`` the logged ones; the step ``dt`` (s) and the parameters per row in
-    SI (rad^2/s, rad^2/s^3, rad^2, rad^2). A row whose logged prior does not follow is an
-    unexplained restart, reseeded from the log."""
+    the KF_ parameters' units (deg^2/s, deg^2/s^3, deg^2, deg^2). A row whose logged prior
+    does not follow is an unexplained restart, reseeded from the log."""
     n = u.shape[0]
     action = np.zeros(n, dtype=np.int64)
     action[starts] = A_RESEED
@@ -120,7 +121,20 @@ def find_restarts(
     # The logged prior of each row against the step of the previous row's posterior
     # (or of the restart state after a reset): one compiled pass, no temporaries.
     jump = np.zeros(n, dtype=np.bool_)
-    _prior_jumps(seed, u, z, innovation, innovation_var, dt, q_angle, q_bias, r, p0, reset, jump)
+    _prior_jumps(
+        seed,
+        u,
+        z,
+        innovation,
+        innovation_var,
+        dt,
+        q_angle * DEG2,
+        q_bias * DEG2,
+        r * DEG2,
+        p0,
+        reset,
+        jump,
+    )
     jump &= ~starts
     unexplained = np.flatnonzero(jump)
     action[unexplained] = A_RESEED

@@ -39,6 +39,7 @@ def _fold(
     p0: Any,
     out: Any,
 ) -> None:
+    # The parameters per row in KF_ units, as the log has them: no SI copies of them.
     th = 0.0
     b = 0.0
     p00 = 0.0
@@ -49,7 +50,7 @@ def _fold(
         th, b, p00, p01, p11 = restart(a, k, seed, p0, th, b, p00, p01, p11)
         if steps(a):
             th, b, p00, p01, p11, y, s, _, _ = kf_step(
-                th, b, p00, p01, p11, u[k], z[k], dt, qa[k], qb[k], r[k]
+                th, b, p00, p01, p11, u[k], z[k], dt, qa[k] * DEG2, qb[k] * DEG2, r[k] * DEG2
             )
         else:
             y = np.nan
@@ -78,8 +79,9 @@ def fold(
     n = len(fl)
 
     def series(v: float | NDArray[np.float64] | None, logged: NDArray[np.float64]) -> Any:
-        arr = logged if v is None else np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))
-        return np.ascontiguousarray(arr * DEG2)
+        if v is None:
+            return logged
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)))
 
     out = np.empty((len(OUT_KEYS), n))
     _fold(
@@ -91,7 +93,7 @@ def fold(
         series(q_angle, fl.q_angle),
         series(q_bias, fl.q_bias),
         series(r, fl.r),
-        np.ascontiguousarray(fl.p0 * DEG2),
+        fl.p0,
         out,
     )
     return {k: out[i] for i, k in enumerate(OUT_KEYS)}
