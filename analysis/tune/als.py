@@ -20,7 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from analysis._jit import njit
 from protocol.robot.filter import DEG2, P0, boot_state
+from sim_robot.estimator import kf_step
 
 
 @dataclass(frozen=True)
@@ -39,19 +41,26 @@ def steady_gain(dt: float, q_angle: float, q_bias: float, r: float) -> NDArray[n
     """The filter's steady-state gain (2,) for KF_-unit noises, by iterating the Riccati
     recursion of kf_step to convergence."""
     qa, qb, rr = q_angle * DEG2, q_bias * DEG2, r * DEG2
-    _, _, p00, p01, p11 = boot_state(P0 * DEG2)  # the limit does not depend on the start
+    # The limit does not depend on the start: the boot state.
+    _, _, p00, p01, p11 = boot_state(P0 * DEG2)
+    k0, k1 = _steady_gain(dt, p00, p01, p11, qa, qb, rr)
+    return np.array([k0, k1])
+
+
+@njit
+def _steady_gain(
+    dt: float, p00: float, p01: float, p11: float, qa: float, qb: float, rr: float
+) -> tuple[float, float]:
+    # The robot's own step on a zero state: its covariance and gains do not see the data.
     k0 = k1 = 0.0
     for _ in range(200000):
-        p00 = p00 + dt * (dt * p11 - 2.0 * p01 + qa)
-        p01 = p01 - dt * p11
-        p11 = p11 + qb * dt
-        s = p00 + rr
-        n0, n1 = p00 / s, p01 / s
-        p00, p01, p11 = p00 - n0 * p00, p01 - n0 * p01, p11 - n1 * p01
+        _, _, p00, p01, p11, _, _, n0, n1 = kf_step(
+            0.0, 0.0, p00, p01, p11, 0.0, 0.0, dt, qa, qb, rr
+        )
         if abs(n0 - k0) < 1e-15 and abs(n1 - k1) < 1e-15:
             break
         k0, k1 = n0, n1
-    return np.array([k0, k1])
+    return k0, k1
 
 
 def _lyapunov(a: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
