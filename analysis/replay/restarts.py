@@ -11,7 +11,8 @@ each row. One word of flags per row says it:
   logged posterior: the state was set from outside (a robot lifted up by hand in the
   simulator, a start-up without a hold), counted as an unexplained restart;
 - ``A_RESET``: the first row in STARTUP mode after another mode: the filter restarted as
-  at boot (angle 0, bias 0, covariance KF_P0 I), then the step;
+  at boot (:func:`protocol.robot.filter.boot_state`: angle 0, bias 0, covariance KF_P0 I),
+  then the step;
 - ``A_SETBIAS``: the row where STARTUP ends in a motor mode (the release): after the
   step, the bias is set to the gyro average of the hold, which that row logs;
 - none (``A_STEP``): the previous posterior, then the step.
