@@ -10,17 +10,16 @@ motors engaged, so runs started at different moments line up. The table is the
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from analysis.errors import BadValueError
 from analysis.load import Log, load_log
-from analysis.metrics import control_metrics
+from analysis.metrics import ControlMetrics, control_metrics
 from analysis.refilter import SCHEMA_NAME
 from protocol.messages import StateFlags
 
@@ -40,7 +39,7 @@ class Run:
     x_ref: NDArray[np.float64]
     t0_s: float
     refiltered: NDArray[np.float64] | None
-    metrics: dict[str, Any]
+    metrics: ControlMetrics
     t1_s: float = float("inf")
     """End of the controlled run on ``time_s``: the last tick with the motors on when
     they were switched off (the robot then falls over loose), else the end."""
@@ -72,7 +71,7 @@ def run_of(log: Log, label: str | None = None) -> Run:
         t = np.asarray(t_us * 1e-6, dtype=np.float64)
     t0 = float(t[on[0]]) if on.size else float(t[0])
     metrics = control_metrics(log.telemetry(), log.params)
-    t1 = float(t[on[-1]]) if on.size and "t1_s" in metrics else float("inf")
+    t1 = float(t[on[-1]]) if on.size and metrics.t1_s is not None else float("inf")
     ref = None
     est = log.tables.get(SCHEMA_NAME)
     if est is not None and len(est) == len(state):
@@ -103,24 +102,24 @@ def compare(paths: Sequence[str | Path]) -> list[Run]:
     return [run_of(load_log(p, MESSAGES)) for p in paths]
 
 
-COLUMNS = (
-    ("pitch_settling_s", "pitch settles [s]"),
-    ("position_settling_s", "position settles [s]"),
-    ("max_abs_pitch_deg", "max |pitch| [deg]"),
-    ("rms_pitch_deg", "RMS pitch [deg]"),
-    ("max_abs_position_error_m", "max pos. error [m]"),
-    ("peak_torque_nm", "peak torque [N m]"),
-    ("fell", "fell"),
+COLUMNS: tuple[tuple[str, Callable[[ControlMetrics], float | bool | None]], ...] = (
+    ("pitch settles [s]", lambda m: m.pitch_settling_s),
+    ("position settles [s]", lambda m: m.position_settling_s),
+    ("max |pitch| [deg]", lambda m: m.max_abs_pitch_deg),
+    ("RMS pitch [deg]", lambda m: m.rms_pitch_deg),
+    ("max pos. error [m]", lambda m: m.max_abs_position_error_m),
+    ("peak torque [N m]", lambda m: m.peak_torque_nm),
+    ("fell", lambda m: m.fell),
 )
 
 
 def table_rows(runs: Sequence[Run]) -> list[list[str]]:
     """The comparison as text cells: a header and one row per run."""
-    rows = [["log", *[label for _k, label in COLUMNS]]]
+    rows = [["log", *[label for label, _of in COLUMNS]]]
     for r in runs:
         cells = [r.label]
-        for key, _label in COLUMNS:
-            v = r.metrics.get(key)
+        for _label, of in COLUMNS:
+            v = of(r.metrics)
             if isinstance(v, bool):
                 cells.append("yes" if v else "no")
             elif isinstance(v, float) and math.isfinite(v):

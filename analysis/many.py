@@ -87,26 +87,24 @@ def summary_row(path: str | Path) -> dict[str, Any]:
     except AnalysisError as exc:
         row["error"] = str(exc)
         return row
-    tq = s["telemetry"]
-    bs = tq.get("balance_state", {})
-    run = s.get("run", {})
+    bs, run, hold = s.telemetry.balance_state, s.run, s.holding
     row.update(
-        source=s.get("source"),
-        scenario=s.get("scenario"),
-        duration_s=tq.get("duration_s"),
-        segments=bs.get("segments"),
-        samples_lost=bs.get("samples_lost"),
-        loss_percent=bs.get("loss_percent"),
-        robot_restarts=bs.get("robot_restarts"),
-        falls=s.get("falls", {}).get("count"),
-        fell=run.get("fell"),
-        pitch_settling_s=run.get("pitch_settling_s"),
-        position_settling_s=run.get("position_settling_s"),
-        max_abs_pitch_deg=run.get("max_abs_pitch_deg"),
-        holding_rms_pitch_error_deg=s.get("holding", {}).get("rms_pitch_error_deg"),
-        holding_rms_position_error_m=s.get("holding", {}).get("rms_position_error_m"),
-        peak_torque_nm=run.get("peak_torque_nm"),
-        saturated_fraction=run.get("saturated_fraction"),
+        source=s.source,
+        scenario=s.scenario,
+        duration_s=s.telemetry.duration_s,
+        segments=bs.segments if bs else None,
+        samples_lost=bs.samples_lost if bs else None,
+        loss_percent=bs.loss_percent if bs else None,
+        robot_restarts=bs.robot_restarts if bs else None,
+        falls=s.falls.count if s.falls else None,
+        fell=run.fell if run else None,
+        pitch_settling_s=run.pitch_settling_s if run else None,
+        position_settling_s=run.position_settling_s if run else None,
+        max_abs_pitch_deg=run.max_abs_pitch_deg if run else None,
+        holding_rms_pitch_error_deg=hold.rms_pitch_error_deg if hold else None,
+        holding_rms_position_error_m=hold.rms_position_error_m if hold else None,
+        peak_torque_nm=run.peak_torque_nm if run else None,
+        saturated_fraction=run.saturated_fraction if run else None,
     )
     return row
 

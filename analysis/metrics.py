@@ -3,8 +3,8 @@
 The small functions take 1-D arrays of equal length (shape (n,)) and return floats, or
 None where a quantity does not exist (a signal that never settles). :func:`control_metrics`
 combines them over a run's telemetry (message -> field -> column, as the simulator returns
-and the log loader gives) into a JSON-serialisable dict; ``sim scenario --json`` and
-``log summary`` print it.
+and the log loader gives) into a :class:`ControlMetrics`; ``sim scenario --json`` and
+``log summary`` print it (:meth:`ControlMetrics.as_dict`).
 
 Times are measured from when the motors engage (the first BALANCE_STATE sample with the
 MOTORS_ON flag, i.e. the end of the start-up hold), because nothing is controlled before.
@@ -17,7 +17,8 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Mapping
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -108,7 +109,73 @@ def _opt(v: float | None) -> float | None:
     return None if v is None or not math.isfinite(v) else round(float(v), 6)
 
 
-def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, Any]:
+NO_SAMPLES: Final = "no BALANCE_STATE samples"
+NEVER_ENGAGED: Final = "the motors never engaged"
+
+
+@dataclass(frozen=True)
+class ControlMetrics:
+    """Settling times, errors, torque use and fall of a run (:func:`control_metrics`).
+
+    Times in seconds; ``t0_s`` and ``t1_s`` on the robot's clock (since boot), the others
+    from ``t0_s``. ``t0_s`` is None when the run has no BALANCE_STATE sample or the motors
+    never engaged (``note`` says which); ``t1_s`` is None after a fall (the run measured
+    goes to the end). The measures from ``fell_after_s`` on are all None when no sample
+    lies inside the run measured; ``fell_after_s``, ``pitch_settling_s`` and
+    ``position_settling_s`` may be None on their own (no fall, never settled, PITCH mode).
+    """
+
+    source: str
+    """"truth" (BALANCE_TRUTH, the plant's) or "estimate" (BALANCE_STATE, the robot's)."""
+    fell: bool
+    t0_s: float | None
+    duration_s: float | None
+    t1_s: float | None = None
+    note: str | None = None
+    fell_after_s: float | None = None
+    pitch_settling_s: float | None = None
+    position_settling_s: float | None = None
+    pitch_band_deg: float | None = None
+    position_band_m: float | None = None
+    max_abs_pitch_deg: float | None = None
+    rms_pitch_deg: float | None = None
+    max_abs_pitch_error_deg: float | None = None
+    max_abs_position_error_m: float | None = None
+    rms_position_error_m: float | None = None
+    final_position_error_m: float | None = None
+    position_overshoot_m: float | None = None
+    peak_torque_nm: float | None = None
+    peak_wheel_torque_nm: float | None = None
+    saturated_fraction: float | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """The metrics as JSON-ready values, keys as ``sim scenario --json`` prints them:
+        only those a run of this kind has, in the order they were found."""
+        out: dict[str, Any] = {"source": self.source}
+        if self.t0_s is None:
+            if self.duration_s is None:  # no samples at all
+                out.update(t0_s=None, fell=self.fell)
+            else:  # the motors never engaged
+                out.update(fell=self.fell, t0_s=None, duration_s=self.duration_s)
+            out["note"] = self.note
+            return out
+        if self.t1_s is not None:
+            out["t1_s"] = self.t1_s
+        out.update(fell=self.fell, t0_s=self.t0_s, duration_s=self.duration_s)
+        if self.max_abs_pitch_deg is not None:
+            out.update((name, getattr(self, name)) for name in _MEASURES)
+        return out
+
+
+# The measures of a run with samples inside it, in the order `as_dict` gives them.
+_MEASURES: Final = tuple(
+    f.name
+    for f in dataclasses.fields(ControlMetrics)
+    if f.name not in ("source", "fell", "t0_s", "duration_s", "t1_s", "note")
+)
+
+
+def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMetrics:
     """Settling times, errors, torque use and fall of a run.
 
     Args:
@@ -117,7 +184,7 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
             (time_usec, theta, x) is used when present.
         params: the RobotParams in force, or a MAVLink name -> value mapping (FS_TILT).
 
-    Returns a dict of floats, bools and None: ``source`` ("truth" or "estimate"),
+    Returns the :class:`ControlMetrics`: ``source`` ("truth" or "estimate"),
     ``t0_s`` (motors on, s since boot), ``duration_s``, ``pitch_settling_s`` (0.5 deg
     band around the final pitch target: the pitch reference in PITCH mode, else 0),
     ``position_settling_s`` (2 cm band around the final x_ref; None in PITCH mode),
@@ -128,17 +195,16 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
     ``fell_after_s``. Times are from ``t0_s``. The run measured ends at ``t1_s``, the last
     sample with the motors on, when a command switched them off (a robot stopped falls
     over loose: no fall of the controller's); after a fall (FALLEN) it runs to the end
-    and ``t1_s`` is absent.
+    and ``t1_s`` is None.
     """
     state = telemetry.get("BALANCE_STATE", {})
     truth = telemetry.get("BALANCE_TRUTH", {})
     fs_tilt = _fs_tilt_deg(params)
     n_state = len(state.get("time_usec", ()))
     use_truth = len(truth.get("time_usec", ())) > 0
-    out: dict[str, Any] = {"source": "truth" if use_truth else "estimate"}
+    source = "truth" if use_truth else "estimate"
     if n_state == 0:
-        out.update(t0_s=None, fell=False, note="no BALANCE_STATE samples")
-        return out
+        return ControlMetrics(source, fell=False, t0_s=None, duration_s=None, note=NO_SAMPLES)
 
     t_state = np.asarray(state["time_usec"], dtype=np.float64) * 1e-6
     flags = np.asarray(state["flags"]).astype(np.int64)
@@ -156,58 +222,67 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> dict[str, 
 
     beyond = np.abs(theta) > math.radians(fs_tilt)
     if motors.size == 0:
-        out["fell"] = fell(theta, mode, fs_tilt)
-        out.update(t0_s=None, duration_s=0.0, note="the motors never engaged")
-        return out
+        return ControlMetrics(
+            source,
+            fell=fell(theta, mode, fs_tilt),
+            t0_s=None,
+            duration_s=0.0,
+            note=NEVER_ENGAGED,
+        )
     t0 = float(t_state[motors[0]])
     # The controlled run ends with the last tick the motors were on, unless the tilt
     # failsafe ended it: after a commanded stop the robot falls over loose, which is no
     # fall of the controller's and no part of its settling.
+    t1_s: float | None = None
     if np.any((mode == int(BalanceMode.FALLEN)) & (t_state >= t0)):
         t1 = math.inf
     else:
         t1 = float(t_state[motors[-1]])
-        out["t1_s"] = _opt(t1)
+        t1_s = _opt(t1)
     sel = (t >= t0) & (t <= t1)
-    out["fell"] = bool(np.any(beyond[sel])) or bool(
+    has_fallen = bool(np.any(beyond[sel])) or bool(
         np.any(mode[(t_state >= t0) & (t_state <= t1)] == int(BalanceMode.FALLEN))
     )
     fallen = np.flatnonzero((beyond | (mode_t == int(BalanceMode.FALLEN))) & sel)
     ts, th, xs, xr, pr, md = t[sel], theta[sel], x[sel], x_ref[sel], pitch_ref[sel], mode_t[sel]
-    out["t0_s"] = _opt(t0)
-    out["duration_s"] = _opt(float(ts[-1] - t0)) if ts.size else 0.0
+    run = ControlMetrics(
+        source,
+        fell=has_fallen,
+        t0_s=_opt(t0),
+        duration_s=_opt(float(ts[-1] - t0)) if ts.size else 0.0,
+        t1_s=t1_s,
+    )
     if ts.size == 0:
-        return out
+        return run
 
     in_pitch_mode = int(md[-1]) == int(BalanceMode.PITCH)
     pitch_target = float(pr[-1]) if in_pitch_mode else 0.0
     x_target = float(xr[-1])
     err_x = xs - xr
-    out["fell_after_s"] = _opt(float(t[fallen[0]] - t0)) if fallen.size else None
-    out["pitch_settling_s"] = _opt(
-        settling_time(ts, th, pitch_target, math.radians(PITCH_BAND_DEG))
-    )
-    out["position_settling_s"] = (
-        None if in_pitch_mode else _opt(settling_time(ts, xs, x_target, POSITION_BAND_M))
-    )
-    out["pitch_band_deg"] = PITCH_BAND_DEG
-    out["position_band_m"] = POSITION_BAND_M
-    out["max_abs_pitch_deg"] = math.degrees(max_abs(th))
-    out["rms_pitch_deg"] = math.degrees(rms(th))
-    out["max_abs_pitch_error_deg"] = math.degrees(max_abs(th - pr))
-    out["max_abs_position_error_m"] = max_abs(err_x)
-    out["rms_position_error_m"] = rms(err_x)
-    out["final_position_error_m"] = float(abs(err_x[-1]))
-    out["position_overshoot_m"] = overshoot(xs, float(xs[0]), x_target, POSITION_BAND_M)
-
     st_sel = (t_state >= t0) & (t_state <= t1)
     tl = _arr(state["torque_left"])[st_sel]
     tr = _arr(state["torque_right"])[st_sel]
-    out["peak_torque_nm"] = peak_torque(tl, tr)
-    out["peak_wheel_torque_nm"] = max(max_abs(tl), max_abs(tr))
     sat = (flags[st_sel] & int(StateFlags.SATURATED)) != 0
-    out["saturated_fraction"] = float(np.mean(sat)) if sat.size else 0.0
-    return out
+    return dataclasses.replace(
+        run,
+        fell_after_s=_opt(float(t[fallen[0]] - t0)) if fallen.size else None,
+        pitch_settling_s=_opt(settling_time(ts, th, pitch_target, math.radians(PITCH_BAND_DEG))),
+        position_settling_s=None
+        if in_pitch_mode
+        else _opt(settling_time(ts, xs, x_target, POSITION_BAND_M)),
+        pitch_band_deg=PITCH_BAND_DEG,
+        position_band_m=POSITION_BAND_M,
+        max_abs_pitch_deg=math.degrees(max_abs(th)),
+        rms_pitch_deg=math.degrees(rms(th)),
+        max_abs_pitch_error_deg=math.degrees(max_abs(th - pr)),
+        max_abs_position_error_m=max_abs(err_x),
+        rms_position_error_m=rms(err_x),
+        final_position_error_m=float(abs(err_x[-1])),
+        position_overshoot_m=overshoot(xs, float(xs[0]), x_target, POSITION_BAND_M),
+        peak_torque_nm=peak_torque(tl, tr),
+        peak_wheel_torque_nm=max(max_abs(tl), max_abs(tr)),
+        saturated_fraction=float(np.mean(sat)) if sat.size else 0.0,
+    )
 
 
 # ---------------------------------------------------------------- steps, holds, modes
@@ -222,16 +297,54 @@ def steady_state_error(
     return float(np.mean(np.abs(yy[sel] - target)))
 
 
+@dataclass(frozen=True)
+class StepResponse:
+    """How a signal answered a step of its reference; ``overshoot`` and
+    ``steady_state_error`` in the signal's unit."""
+
+    settling_s: float | None
+    """From the start of the response; None if it never settled."""
+    overshoot: float
+    steady_state_error: float | None
+
+
 def step_response(
     t: ArrayLike, y: ArrayLike, start: float, target: float, band: float
-) -> dict[str, float | None]:
+) -> StepResponse:
     """Settling time (from t[0]), overshoot beyond ``target`` away from ``start``, and the
     steady-state error (last second) of a response ``y`` to a step ``start -> target``."""
-    return {
-        "settling_s": _opt(settling_time(t, y, target, band)),
-        "overshoot": overshoot(y, start, target, band),
-        "steady_state_error": steady_state_error(t, y, target),
-    }
+    return StepResponse(
+        settling_s=_opt(settling_time(t, y, target, band)),
+        overshoot=overshoot(y, start, target, band),
+        steady_state_error=steady_state_error(t, y, target),
+    )
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step of a reference and the response to it. ``start``, ``target``,
+    ``overshoot`` and ``steady_state_error`` are in the reference's unit (m for a
+    position; rad from :func:`reference_steps`, deg in a summary's pitch steps)."""
+
+    t_s: float | None
+    start: float
+    target: float
+    reference_moves_for_s: float | None
+    settling_s: float | None
+    overshoot: float
+    steady_state_error: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        """As JSON-ready values (``from`` and ``to`` for ``start`` and ``target``)."""
+        return {
+            "t_s": self.t_s,
+            "from": self.start,
+            "to": self.target,
+            "reference_moves_for_s": self.reference_moves_for_s,
+            "settling_s": self.settling_s,
+            "overshoot": self.overshoot,
+            "steady_state_error": self.steady_state_error,
+        }
 
 
 def runs_of(values: ArrayLike) -> list[tuple[int, int]]:
@@ -245,7 +358,20 @@ def runs_of(values: ArrayLike) -> list[tuple[int, int]]:
     return list(zip(starts.tolist(), stops.tolist(), strict=True))
 
 
-def mode_timeline(t: ArrayLike, mode: ArrayLike) -> list[dict[str, Any]]:
+@dataclass(frozen=True)
+class ModeStretch:
+    """A stretch of one mode: its name and when it began and ended (s)."""
+
+    mode: str
+    start_s: float | None
+    end_s: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        """As JSON-ready values."""
+        return dataclasses.asdict(self)
+
+
+def mode_timeline(t: ArrayLike, mode: ArrayLike) -> list[ModeStretch]:
     """The modes in order: name, start and end time (t's unit), one entry per stretch."""
     tt, md = _arr(t), np.asarray(mode).astype(np.int64)
     out = []
@@ -255,7 +381,7 @@ def mode_timeline(t: ArrayLike, mode: ArrayLike) -> list[dict[str, Any]]:
         except ValueError:
             name = str(int(md[a]))
         end = float(tt[b]) if b < tt.size else float(tt[-1])
-        out.append({"mode": name, "start_s": _opt(float(tt[a])), "end_s": _opt(end)})
+        out.append(ModeStretch(name, _opt(float(tt[a])), _opt(end)))
     return out
 
 
@@ -274,7 +400,7 @@ def reference_steps(
     y: ArrayLike,
     band: float,
     tol: float = 1e-6,
-) -> list[dict[str, Any]]:
+) -> list[Step]:
     """The steps of a reference while ``active`` (bool per row): each change of ``ref``
     (a jump or a ramp) to a new constant value farther than ``band`` from where it
     started, with :func:`step_response` of ``y`` from the change until the next one."""
@@ -284,7 +410,7 @@ def reference_steps(
         return []
     moving = np.zeros(tt.size, dtype=bool)
     moving[1:] = (np.abs(np.diff(rr)) > tol) & act[1:] & act[:-1]
-    steps = []
+    steps: list[Step] = []
     k = 1
     n = tt.size
     while k < n:
@@ -301,13 +427,15 @@ def reference_steps(
         if abs(target - start) > band:
             resp = step_response(tt[a:nxt], yy[a:nxt], start, target, band)
             steps.append(
-                {
-                    "t_s": _opt(float(tt[a])),
-                    "from": start,
-                    "to": target,
-                    "reference_moves_for_s": _opt(float(tt[k - 1] - tt[a])),
-                    **resp,
-                }
+                Step(
+                    t_s=_opt(float(tt[a])),
+                    start=start,
+                    target=target,
+                    reference_moves_for_s=_opt(float(tt[k - 1] - tt[a])),
+                    settling_s=resp.settling_s,
+                    overshoot=resp.overshoot,
+                    steady_state_error=resp.steady_state_error,
+                )
             )
         k = max(k, nxt)
     return steps

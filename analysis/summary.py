@@ -1,6 +1,6 @@
 """`log summary`: what a run did, from any log, with the metrics of `sim scenario --json`.
 
-The summary of a log has:
+The summary of a log (:class:`Summary`) has:
 
 - ``run``: :func:`analysis.metrics.control_metrics`, the same definition that `sim
   scenario --json` prints (settling from motors on to the final references);
@@ -18,12 +18,15 @@ The summary of a log has:
 
 Pitch and position come from the plant's truth (BALANCE_TRUTH) where the log has it,
 matched to BALANCE_STATE rows by robot time, else from the robot's estimate.
+:meth:`Summary.as_dict` is what ``log summary --json`` prints.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
@@ -36,6 +39,9 @@ from analysis.metrics import (
     _POSITION_MODES,
     PITCH_BAND_DEG,
     POSITION_BAND_M,
+    ControlMetrics,
+    ModeStretch,
+    Step,
     control_metrics,
     hold_rows,
     max_abs,
@@ -47,8 +53,184 @@ from analysis.segments import find_segments, nominal_period_us
 from protocol.messages import BalanceMode, StateFlags
 
 SUMMARY_MESSAGES: Final = ("BALANCE_STATE", "BALANCE_TRUTH", "BALANCE_LOOP", "HEARTBEAT")
+NO_STATE: Final = "no BALANCE_STATE messages: no control metrics"
 
 
+# ---------------------------------------------------------------- the result
+@dataclass(frozen=True)
+class ChannelRate:
+    """Messages on one channel, and their mean rate over the log (None if it has no
+    duration)."""
+
+    name: str
+    messages: int
+    rate_hz: float | None
+
+
+@dataclass(frozen=True)
+class StateQuality:
+    """The BALANCE_STATE stream: its period, segments, gaps and what was lost."""
+
+    period_ms: float
+    segments: int
+    gaps: int
+    longest_gap_s: float
+    samples_lost: int
+    loss_percent: float
+    robot_restarts: int
+
+
+@dataclass(frozen=True)
+class ReceiveJitter:
+    """Spread of the receive times of a recording's BALANCE_STATE (ms): the standard
+    deviation of the intervals, the 99th percentile and the largest error of an interval
+    against the period."""
+
+    std_ms: float
+    p99_ms: float
+    max_ms: float
+
+
+@dataclass(frozen=True)
+class RobotLoop:
+    """The robot's own loop timing from BALANCE_LOOP (us)."""
+
+    period_err_p99_median_us: float
+    period_err_max_us: float
+    overruns: int
+
+
+@dataclass(frozen=True)
+class TelemetryQuality:
+    """What came, at which rate, and what was lost (:func:`telemetry_quality`)."""
+
+    clock: str
+    duration_s: float
+    channels: tuple[ChannelRate, ...]
+    balance_state: StateQuality | None = None
+    receive_jitter: ReceiveJitter | None = None
+    robot_loop: RobotLoop | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        """As JSON-ready values; the parts a log lacks are left out."""
+        out: dict[str, Any] = {
+            "clock": self.clock,
+            "duration_s": self.duration_s,
+            "channels": {
+                c.name: {"messages": c.messages, "rate_hz": c.rate_hz} for c in self.channels
+            },
+        }
+        if self.balance_state is not None:
+            out["balance_state"] = dataclasses.asdict(self.balance_state)
+        if self.receive_jitter is not None:
+            j = self.receive_jitter
+            out["receive_jitter_ms"] = {"std": j.std_ms, "p99": j.p99_ms, "max": j.max_ms}
+        if self.robot_loop is not None:
+            rl = self.robot_loop
+            out["robot_loop_us"] = {
+                "period_err_p99_median": rl.period_err_p99_median_us,
+                "period_err_max": rl.period_err_max_us,
+                "overruns": rl.overruns,
+            }
+        return out
+
+
+@dataclass(frozen=True)
+class Holding:
+    """Errors while holding a position (BALANCE, constant reference, after settling)."""
+
+    duration_s: float
+    rms_pitch_error_deg: float
+    max_pitch_error_deg: float
+    rms_position_error_m: float
+    max_position_error_m: float
+    stretches_never_settled: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """As JSON-ready values (the time held as ``seconds``)."""
+        out = dataclasses.asdict(self)
+        return {"seconds": out.pop("duration_s"), **out}
+
+
+@dataclass(frozen=True)
+class TorqueUse:
+    """Torque while the motors were on."""
+
+    peak_total_nm: float
+    rms_total_nm: float
+    peak_wheel_nm: float
+    saturated_fraction: float
+    motors_on_s: float
+
+
+@dataclass(frozen=True)
+class Falls:
+    """How often the robot reported FALLEN, and when (s, robot time)."""
+
+    count: int
+    at_s: tuple[float | None, ...]
+
+
+@dataclass(frozen=True)
+class TextLine:
+    """A STATUSTEXT: when (s, log time), its severity and its text."""
+
+    t_s: float
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class Summary:
+    """The summary of a log (see the module docstring). Without BALANCE_STATE the
+    control part (``run`` to ``falls``) is None and ``note`` says why."""
+
+    log: str
+    source: str
+    scenario: str | None
+    truncated: bool
+    problems: tuple[str, ...]
+    telemetry: TelemetryQuality
+    note: str | None = None
+    run: ControlMetrics | None = None
+    signals: str | None = None
+    """"truth" or "estimate": where pitch and position came from."""
+    position_steps: tuple[Step, ...] = ()
+    """In m."""
+    pitch_steps: tuple[Step, ...] = ()
+    """In deg."""
+    holding: Holding | None = None
+    torque: TorqueUse | None = None
+    modes: tuple[ModeStretch, ...] = ()
+    falls: Falls | None = None
+    texts: tuple[TextLine, ...] = ()
+
+    def as_dict(self) -> dict[str, Any]:
+        """What ``log summary --json`` prints."""
+        out: dict[str, Any] = {
+            "log": self.log,
+            "source": self.source,
+            "scenario": self.scenario,
+            "truncated": self.truncated,
+            "problems": list(self.problems),
+            "telemetry": self.telemetry.as_dict(),
+        }
+        if self.run is None or self.holding is None or self.torque is None or self.falls is None:
+            out["note"] = self.note
+            return out
+        out["run"] = self.run.as_dict()
+        out["signals"] = self.signals
+        out["position_steps"] = [s.as_dict() for s in self.position_steps]
+        out["pitch_steps"] = [s.as_dict() for s in self.pitch_steps]
+        out["holding"] = self.holding.as_dict()
+        out["torque"] = dataclasses.asdict(self.torque)
+        out["modes"] = [m.as_dict() for m in self.modes]
+        out["falls"] = {"count": self.falls.count, "at_s": list(self.falls.at_s)}
+        out["texts"] = [dataclasses.asdict(t) for t in self.texts]
+        return out
+
+
+# ---------------------------------------------------------------- the analysis
 def _truth_rows(
     log: Log, t_us: NDArray[np.int64]
 ) -> tuple[NDArray[np.int64], dict[str, NDArray[Any]]] | None:
@@ -62,23 +244,19 @@ def _truth_rows(
     return found, {k: v[match[found]] for k, v in truth.columns.items()}
 
 
-def telemetry_quality(log: Log) -> dict[str, Any]:
+def telemetry_quality(log: Log) -> TelemetryQuality:
     """Counts and rates per channel; for BALANCE_STATE the segments, gaps and loss."""
     duration = 0.0
     lt = [t.log_time_ns for t in log.tables.values() if len(t)]
     if lt:
         duration = (max(int(x.max()) for x in lt) - min(int(x.min()) for x in lt)) * 1e-9
-    out: dict[str, Any] = {
-        "clock": log.clock,
-        "duration_s": round(duration, 6),
-        "channels": {
-            c.name: {
-                "messages": c.count,
-                "rate_hz": round(c.count / duration, 2) if duration > 0 else None,
-            }
-            for c in log.channels
-        },
-    }
+    channels = tuple(
+        ChannelRate(c.name, c.count, round(c.count / duration, 2) if duration > 0 else None)
+        for c in log.channels
+    )
+    balance_state: StateQuality | None = None
+    jitter: ReceiveJitter | None = None
+    robot_loop: RobotLoop | None = None
     state = log.tables.get("BALANCE_STATE")
     if state is not None and len(state):
         t = np.asarray(state.columns["time_usec"], dtype=np.int64)
@@ -86,58 +264,76 @@ def telemetry_quality(log: Log) -> dict[str, Any]:
         segs = find_segments(t, period)
         missing = sum(s.missing for s in segs)
         gaps = [s for s in segs if s.begins_with == "gap"]
-        out["balance_state"] = {
-            "period_ms": round(period * 1e-3, 6),
-            "segments": len(segs),
-            "gaps": len(gaps),
-            "longest_gap_s": round(max((s.missing + 1) * period * 1e-6 for s in gaps), 6)
+        balance_state = StateQuality(
+            period_ms=round(period * 1e-3, 6),
+            segments=len(segs),
+            gaps=len(gaps),
+            longest_gap_s=round(max((s.missing + 1) * period * 1e-6 for s in gaps), 6)
             if gaps
             else 0.0,
-            "samples_lost": missing,
-            "loss_percent": round(100.0 * missing / (missing + len(state)), 3),
-            "robot_restarts": sum(1 for s in segs if s.begins_with == "restart"),
-        }
+            samples_lost=missing,
+            loss_percent=round(100.0 * missing / (missing + len(state)), 3),
+            robot_restarts=sum(1 for s in segs if s.begins_with == "restart"),
+        )
         if log.clock == "unix" and len(state) > 2:
             d = np.diff(state.log_time_ns) * 1e-6
             d = d[(d >= 0) & (d < 1.5 * period * 1e-3)]
             if d.size:
                 err = np.abs(d - period * 1e-3)
-                out["receive_jitter_ms"] = {
-                    "std": round(float(np.std(d)), 4),
-                    "p99": round(float(np.percentile(err, 99)), 4),
-                    "max": round(float(err.max()), 4),
-                }
+                jitter = ReceiveJitter(
+                    std_ms=round(float(np.std(d)), 4),
+                    p99_ms=round(float(np.percentile(err, 99)), 4),
+                    max_ms=round(float(err.max()), 4),
+                )
     loop = log.tables.get("BALANCE_LOOP")
     if loop is not None and len(loop):
         c = loop.columns
-        out["robot_loop_us"] = {
-            "period_err_p99_median": round(float(np.median(c["period_err_p99"])), 2),
-            "period_err_max": round(float(np.max(c["period_err_max"])), 2),
-            "overruns": int(np.max(c["overruns"])),
-        }
-    return out
+        robot_loop = RobotLoop(
+            period_err_p99_median_us=round(float(np.median(c["period_err_p99"])), 2),
+            period_err_max_us=round(float(np.max(c["period_err_max"])), 2),
+            overruns=int(np.max(c["overruns"])),
+        )
+    return TelemetryQuality(
+        clock=log.clock,
+        duration_s=round(duration, 6),
+        channels=channels,
+        balance_state=balance_state,
+        receive_jitter=jitter,
+        robot_loop=robot_loop,
+    )
+
+
+def _in_degrees(step: Step) -> Step:
+    """A pitch step in rad as one in deg."""
+    sse = step.steady_state_error
+    return dataclasses.replace(
+        step,
+        start=math.degrees(step.start),
+        target=math.degrees(step.target),
+        overshoot=math.degrees(step.overshoot),
+        steady_state_error=None if sse is None else math.degrees(sse),
+    )
 
 
 def summarise(
     log: Log | str | Path, *, progress: Callable[[int, int], None] | None = None
-) -> dict[str, Any]:
-    """The summary of a log (see the module docstring), JSON-serialisable."""
+) -> Summary:
+    """The summary of a log (see the module docstring)."""
     if not isinstance(log, Log):
         log = load_log(log, SUMMARY_MESSAGES, progress=progress)
-    out: dict[str, Any] = {
-        "log": log.path,
-        "source": log.source,
-        "scenario": log.info.get("scenario"),
-        "truncated": log.truncated,
-        "problems": list(log.problems),
-    }
-    out["telemetry"] = telemetry_quality(log)
+    about = Summary(
+        log=log.path,
+        source=log.source,
+        scenario=log.info.get("scenario"),
+        truncated=log.truncated,
+        problems=tuple(log.problems),
+        telemetry=telemetry_quality(log),
+    )
     state = log.tables.get("BALANCE_STATE")
     if state is None or len(state) == 0:
-        out["note"] = "no BALANCE_STATE messages: no control metrics"
-        return out
+        return dataclasses.replace(about, note=NO_STATE)
     tel = log.telemetry()
-    out["run"] = control_metrics(tel, log.params)
+    run = control_metrics(tel, log.params)
     c = state.columns
     t_us = np.asarray(c["time_usec"], dtype=np.int64)
     mode = np.asarray(c["mode"], dtype=np.int64)
@@ -150,58 +346,59 @@ def summarise(
         rows, truth = matched
         theta, x = np.asarray(truth["theta"], dtype=float), np.asarray(truth["x"], dtype=float)
         source = "truth"
-    out["signals"] = source
     t = t_us[rows] * 1e-6
     md = mode[rows]
     x_ref = np.asarray(c["x_ref"], dtype=float)[rows]
     p_ref = np.asarray(c["pitch_ref"], dtype=float)[rows]
     pos_active = np.isin(md, _POSITION_MODES)
-    out["position_steps"] = reference_steps(t, x_ref, pos_active, x, POSITION_BAND_M)
+    position_steps = reference_steps(t, x_ref, pos_active, x, POSITION_BAND_M)
     pitch_steps = reference_steps(
         t, p_ref, md == int(BalanceMode.PITCH), theta, math.radians(PITCH_BAND_DEG)
     )
-    for s in pitch_steps:
-        for key in ("from", "to", "overshoot", "steady_state_error"):
-            if s.get(key) is not None:
-                s[key] = math.degrees(s[key])
-    out["pitch_steps"] = pitch_steps
     hold, unsettled = hold_rows(t, x_ref, md, x, POSITION_BAND_M)
     err_x = (x - x_ref)[hold]
     th = (theta - p_ref)[hold]
-    out["holding"] = {
-        "seconds": round(
+    holding = Holding(
+        duration_s=round(
             float(np.count_nonzero(hold)) * (float(np.median(np.diff(t))) if t.size > 1 else 0.0), 3
         ),
-        "rms_pitch_error_deg": math.degrees(rms(th)),
-        "max_pitch_error_deg": math.degrees(max_abs(th)),
-        "rms_position_error_m": rms(err_x),
-        "max_position_error_m": max_abs(err_x),
-        "stretches_never_settled": unsettled,
-    }
+        rms_pitch_error_deg=math.degrees(rms(th)),
+        max_pitch_error_deg=math.degrees(max_abs(th)),
+        rms_position_error_m=rms(err_x),
+        max_position_error_m=max_abs(err_x),
+        stretches_never_settled=unsettled,
+    )
     tl = np.asarray(c["torque_left"], dtype=float)
     tr = np.asarray(c["torque_right"], dtype=float)
     on = (flags & int(StateFlags.MOTORS_ON)) != 0
     total = (tl + tr)[on]
-    out["torque"] = {
-        "peak_total_nm": max_abs(total),
-        "rms_total_nm": rms(total),
-        "peak_wheel_nm": max(max_abs(tl[on]), max_abs(tr[on])),
-        "saturated_fraction": float(np.mean((flags[on] & int(StateFlags.SATURATED)) != 0))
+    torque = TorqueUse(
+        peak_total_nm=max_abs(total),
+        rms_total_nm=rms(total),
+        peak_wheel_nm=max(max_abs(tl[on]), max_abs(tr[on])),
+        saturated_fraction=float(np.mean((flags[on] & int(StateFlags.SATURATED)) != 0))
         if on.any()
         else 0.0,
-        "motors_on_s": round(
+        motors_on_s=round(
             float(np.count_nonzero(on)) * nominal_period_us(t_us, log.params) * 1e-6, 3
         ),
-    }
-    timeline = mode_timeline(t_us * 1e-6, mode)
-    out["modes"] = timeline
-    falls = [m["start_s"] for m in timeline if m["mode"] == BalanceMode.FALLEN.name]
-    out["falls"] = {"count": len(falls), "at_s": falls}
-    out["texts"] = [
-        {"t_s": round(x.log_time_ns * 1e-9, 3), "severity": x.severity, "text": x.text}
-        for x in log.texts
-    ]
-    return out
+    )
+    timeline = tuple(mode_timeline(t_us * 1e-6, mode))
+    falls = tuple(m.start_s for m in timeline if m.mode == BalanceMode.FALLEN.name)
+    return dataclasses.replace(
+        about,
+        run=run,
+        signals=source,
+        position_steps=tuple(position_steps),
+        pitch_steps=tuple(_in_degrees(s) for s in pitch_steps),
+        holding=holding,
+        torque=torque,
+        modes=timeline,
+        falls=Falls(len(falls), falls),
+        texts=tuple(
+            TextLine(round(x.log_time_ns * 1e-9, 3), x.severity, x.text) for x in log.texts
+        ),
+    )
 
 
 def _fmt(v: Any, unit: str = "", digits: int = 3) -> str:
@@ -214,81 +411,77 @@ def _fmt(v: Any, unit: str = "", digits: int = 3) -> str:
     return f"{v} {unit}".rstrip()
 
 
-def describe(summary: dict[str, Any]) -> list[str]:
+def describe(summary: Summary) -> list[str]:
     """The summary as lines for the terminal."""
     lines = [
-        f"{summary['log']}: {summary.get('source')}"
-        + (f", scenario {summary['scenario']}" if summary.get("scenario") else "")
+        f"{summary.log}: {summary.source}"
+        + (f", scenario {summary.scenario}" if summary.scenario else "")
     ]
-    tq = summary["telemetry"]
-    cut = "  (TRUNCATED: the writer did not finish)" if summary.get("truncated") else ""
-    lines.append(f"  duration {tq['duration_s']:.2f} s ({tq['clock']} clock){cut}")
-    bs = tq.get("balance_state")
+    tq = summary.telemetry
+    cut = "  (TRUNCATED: the writer did not finish)" if summary.truncated else ""
+    lines.append(f"  duration {tq.duration_s:.2f} s ({tq.clock} clock){cut}")
+    bs = tq.balance_state
     if bs:
         lines.append(
-            f"  BALANCE_STATE every {bs['period_ms']:g} ms: {counted(bs['segments'], 'segment')}, "
-            f"{counted(bs['gaps'], 'gap')}"
-            f" (longest {bs['longest_gap_s']:g} s), {bs['samples_lost']} samples lost "
-            f"({bs['loss_percent']:g} %),"
-            f" {counted(bs['robot_restarts'], 'robot restart')}"
+            f"  BALANCE_STATE every {bs.period_ms:g} ms: {counted(bs.segments, 'segment')}, "
+            f"{counted(bs.gaps, 'gap')}"
+            f" (longest {bs.longest_gap_s:g} s), {bs.samples_lost} samples lost "
+            f"({bs.loss_percent:g} %),"
+            f" {counted(bs.robot_restarts, 'robot restart')}"
         )
-    if "receive_jitter_ms" in tq:
-        j = tq["receive_jitter_ms"]
-        lines.append(f"  receive jitter: std {j['std']} ms, p99 {j['p99']} ms, max {j['max']} ms")
-    if "robot_loop_us" in tq:
-        rl = tq["robot_loop_us"]
+    if tq.receive_jitter is not None:
+        j = tq.receive_jitter
+        lines.append(f"  receive jitter: std {j.std_ms} ms, p99 {j.p99_ms} ms, max {j.max_ms} ms")
+    if tq.robot_loop is not None:
+        rl = tq.robot_loop
         lines.append(
-            f"  robot loop: period error p99 {rl['period_err_p99_median']} us (median window), "
-            f"max {rl['period_err_max']} us, {rl['overruns']} overruns"
+            f"  robot loop: period error p99 {rl.period_err_p99_median_us} us (median window), "
+            f"max {rl.period_err_max_us} us, {rl.overruns} overruns"
         )
-    if "run" not in summary:
-        lines.append(f"  {summary.get('note', '')}")
+    run, h, tqr, f = summary.run, summary.holding, summary.torque, summary.falls
+    if run is None or h is None or tqr is None or f is None:
+        lines.append(f"  {summary.note or ''}")
         return lines
-    run = summary["run"]
+    lines.append(f"  signals from the {summary.signals}; motors on at {_fmt(run.t0_s, 's')}")
     lines.append(
-        f"  signals from the {summary['signals']}; motors on at {_fmt(run.get('t0_s'), 's')}"
+        f"  whole run: pitch settles in {_fmt(run.pitch_settling_s, 's')}, position in"
+        f" {_fmt(run.position_settling_s, 's')}, max |pitch| "
+        f"{_fmt(run.max_abs_pitch_deg, 'deg')},"
+        f" max position error {_fmt(run.max_abs_position_error_m, 'm')}"
     )
-    lines.append(
-        f"  whole run: pitch settles in {_fmt(run.get('pitch_settling_s'), 's')}, position in"
-        f" {_fmt(run.get('position_settling_s'), 's')}, max |pitch| "
-        f"{_fmt(run.get('max_abs_pitch_deg'), 'deg')},"
-        f" max position error {_fmt(run.get('max_abs_position_error_m'), 'm')}"
-    )
-    for kind, unit in (("position_steps", "m"), ("pitch_steps", "deg")):
-        for s in summary.get(kind, []):
+    for kind, unit, steps in (
+        ("position", "m", summary.position_steps),
+        ("pitch", "deg", summary.pitch_steps),
+    ):
+        for s in steps:
             lines.append(
-                f"  {kind.split('_')[0]} step at {s['t_s']:.2f} s: {s['from']:.3g} -> "
-                f"{s['to']:.3g} {unit},"
-                f" settles in {_fmt(s['settling_s'], 's')}, overshoot {_fmt(s['overshoot'], unit)},"
-                f" steady-state error {_fmt(s['steady_state_error'], unit)}"
+                f"  {kind} step at {s.t_s:.2f} s: {s.start:.3g} -> "
+                f"{s.target:.3g} {unit},"
+                f" settles in {_fmt(s.settling_s, 's')}, overshoot {_fmt(s.overshoot, unit)},"
+                f" steady-state error {_fmt(s.steady_state_error, unit)}"
             )
-    h = summary["holding"]
     lines.append(
-        f"  holding ({h['seconds']:g} s): pitch error RMS "
-        f"{_fmt(h['rms_pitch_error_deg'], 'deg')}, max"
-        f" {_fmt(h['max_pitch_error_deg'], 'deg')}; position error RMS "
-        f"{_fmt(h['rms_position_error_m'], 'm')},"
-        f" max {_fmt(h['max_position_error_m'], 'm')}"
+        f"  holding ({h.duration_s:g} s): pitch error RMS "
+        f"{_fmt(h.rms_pitch_error_deg, 'deg')}, max"
+        f" {_fmt(h.max_pitch_error_deg, 'deg')}; position error RMS "
+        f"{_fmt(h.rms_position_error_m, 'm')},"
+        f" max {_fmt(h.max_position_error_m, 'm')}"
     )
-    tqr = summary["torque"]
     lines.append(
-        f"  torque: peak {_fmt(tqr['peak_total_nm'], 'N m')} total, "
-        f"{_fmt(tqr['peak_wheel_nm'], 'N m')} per wheel,"
-        f" RMS {_fmt(tqr['rms_total_nm'], 'N m')}, saturated "
-        f"{100 * tqr['saturated_fraction']:.2f} % of {tqr['motors_on_s']:g} s"
+        f"  torque: peak {_fmt(tqr.peak_total_nm, 'N m')} total, "
+        f"{_fmt(tqr.peak_wheel_nm, 'N m')} per wheel,"
+        f" RMS {_fmt(tqr.rms_total_nm, 'N m')}, saturated "
+        f"{100 * tqr.saturated_fraction:.2f} % of {tqr.motors_on_s:g} s"
     )
-    f = summary["falls"]
     lines.append(
-        f"  falls: {f['count']}"
-        + (f" at {', '.join(f'{v:g} s' for v in f['at_s'])}" if f["count"] else "")
+        f"  falls: {f.count}" + (f" at {', '.join(f'{v:g} s' for v in f.at_s)}" if f.count else "")
     )
-    modes = summary["modes"]
-    shown = modes[:12]
+    shown = summary.modes[:12]
     lines.append(
         "  modes: "
-        + ", ".join(f"{m['mode']} {m['start_s']:.2f}-{m['end_s']:.2f} s" for m in shown)
-        + (" ..." if len(modes) > len(shown) else "")
+        + ", ".join(f"{m.mode} {m.start_s:.2f}-{m.end_s:.2f} s" for m in shown)
+        + (" ..." if len(summary.modes) > len(shown) else "")
     )
-    for p in summary.get("problems", []):
+    for p in summary.problems:
         lines.append(f"  problem: {p}")
     return lines

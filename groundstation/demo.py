@@ -132,9 +132,9 @@ class Demo:
             self.files[f"{name} figure"] = png
             metrics = control_metrics(run.telemetry, run.params)
             typer.echo(
-                f"   {title}\n      pitch settles in {metrics['pitch_settling_s']} s, position in"
-                f" {metrics['position_settling_s']} s, peak torque"
-                f" {metrics['peak_torque_nm']:.1f} N m"
+                f"   {title}\n      pitch settles in {metrics.pitch_settling_s} s, position in"
+                f" {metrics.position_settling_s} s, peak torque"
+                f" {metrics.peak_torque_nm or 0.0:.1f} N m"
             )
 
     def serve(self) -> None:

@@ -101,7 +101,7 @@ def info(
     with progress_bar(f"reading {file.name}") as bar:
         data = log_info(file, progress=bar)
     if as_json:
-        _echo_json(_clean(data))
+        _echo_json(_clean(data.as_dict()))
     else:
         for line in describe(data):
             typer.echo(line)
@@ -145,11 +145,11 @@ def summary(
     from analysis.summary import describe, summarise
 
     with progress_bar(f"reading {path.name}") as bar:
-        data = summarise(path, progress=bar)
+        found = summarise(path, progress=bar)
     if as_json:
-        _echo_json(_clean(data))
+        _echo_json(_clean(found.as_dict()))
     else:
-        for line in describe(data):
+        for line in describe(found):
             typer.echo(line)
 
 
@@ -444,7 +444,7 @@ def compare(
         _echo_json(
             _clean(
                 [
-                    {"log": str(f), "label": r.label, **r.metrics}
+                    {"log": str(f), "label": r.label, **r.metrics.as_dict()}
                     for f, r in zip(files, runs, strict=True)
                 ]
             )

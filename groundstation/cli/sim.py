@@ -188,10 +188,10 @@ def scenario(
             "settings": settings_dict(run.settings),
             "overrides": overrides_in_force(run.settings, run.params),
         }
-        typer.echo(json.dumps({**what, **metrics}, indent=2))
+        typer.echo(json.dumps({**what, **metrics.as_dict()}, indent=2))
     else:
         typer.echo(f"{name}: {description}")
-        for key, value in metrics.items():
+        for key, value in metrics.as_dict().items():
             typer.echo(f"{key:<28} {value}")
         if out is not None:
             typer.echo(f"log written to {out}")

@@ -68,16 +68,16 @@ def test_the_metrics_end_with_the_last_tick_the_motors_were_on(
     m = control_metrics(tel, log.params)
     state = log.tables["BALANCE_STATE"].columns
     on = np.flatnonzero(state["flags"] & int(StateFlags.MOTORS_ON))
-    assert m["t1_s"] == pytest.approx(state["time_usec"][on[-1]] * 1e-6)
-    assert m["t1_s"] == pytest.approx((stop_tick - 1) / 200.0)
+    assert m.t1_s == pytest.approx(state["time_usec"][on[-1]] * 1e-6)
+    assert m.t1_s == pytest.approx((stop_tick - 1) / 200.0)
     # Falling over after a stop is not a fall of the controller's, and not in its figures.
-    assert m["fell"] is False and m["fell_after_s"] is None
-    assert m["max_abs_pitch_deg"] < 2.0
+    assert m.fell is False and m.fell_after_s is None
+    assert m.max_abs_pitch_deg < 2.0
     # The balancing part alone gives the same figures.
     log_b = load_log(part)
     m_b = control_metrics({n: t.columns for n, t in log_b.tables.items()}, log_b.params)
     for key in ("max_abs_pitch_deg", "rms_pitch_deg", "max_abs_position_error_m"):
-        assert m[key] == pytest.approx(m_b[key], rel=1e-9), key
+        assert getattr(m, key) == pytest.approx(getattr(m_b, key), rel=1e-9), key
 
 
 def test_loose_rows_run_from_the_stop_to_the_lift(logs: tuple[Path, Path, int, int]) -> None:

@@ -75,27 +75,27 @@ def _synthetic(n: int = 400, rate: int = 200) -> dict[str, dict[str, np.ndarray]
 def test_control_metrics_measure_from_motors_on_and_prefer_truth() -> None:
     tel = _synthetic()
     m = control_metrics(tel, RobotParams())
-    assert m["source"] == "truth" and m["t0_s"] == pytest.approx(0.5)
+    assert m.source == "truth" and m.t0_s == pytest.approx(0.5)
     # 2 deg exp(-5 t) enters 0.5 deg at ln(4)/5 s.
-    assert m["pitch_settling_s"] == pytest.approx(math.log(4) / 5, abs=0.006)
+    assert m.pitch_settling_s == pytest.approx(math.log(4) / 5, abs=0.006)
     # 0.1 (1 - exp(-3 t)) is within 2 cm of 0.1 after ln(5)/3 s.
-    assert m["position_settling_s"] == pytest.approx(math.log(5) / 3, abs=0.006)
-    assert m["max_abs_pitch_deg"] == pytest.approx(2.0)
-    assert m["peak_torque_nm"] == 3.0 and m["peak_wheel_torque_nm"] == 2.0
-    assert m["fell"] is False and m["fell_after_s"] is None
-    json.dumps(m)
+    assert m.position_settling_s == pytest.approx(math.log(5) / 3, abs=0.006)
+    assert m.max_abs_pitch_deg == pytest.approx(2.0)
+    assert m.peak_torque_nm == 3.0 and m.peak_wheel_torque_nm == 2.0
+    assert m.fell is False and m.fell_after_s is None
+    json.dumps(m.as_dict())
     est = control_metrics({"BALANCE_STATE": tel["BALANCE_STATE"]}, {"FS_TILT": 45.0})
-    assert est["source"] == "estimate"
-    assert est["max_abs_pitch_deg"] == pytest.approx(2.0 + math.degrees(0.001))
+    assert est.source == "estimate"
+    assert est.max_abs_pitch_deg == pytest.approx(2.0 + math.degrees(0.001))
 
 
 def test_control_metrics_of_a_simulated_run() -> None:
     run = run_scenario("fig11")
     m = control_metrics(run.telemetry, run.params)
-    assert m["source"] == "truth" and m["fell"] is False
-    assert 0.0 < m["pitch_settling_s"] < 5.0 and 0.0 < m["position_settling_s"] < 6.0
-    assert m["max_abs_pitch_deg"] >= 5.0
-    assert m["position_overshoot_m"] == 0.0  # fig11 holds where it is released
+    assert m.source == "truth" and m.fell is False
+    assert 0.0 < m.pitch_settling_s < 5.0 and 0.0 < m.position_settling_s < 6.0
+    assert m.max_abs_pitch_deg >= 5.0
+    assert m.position_overshoot_m == 0.0  # fig11 holds where it is released
 
 
 def test_a_hold_has_no_position_overshoot() -> None:
@@ -116,8 +116,8 @@ def test_a_hold_has_no_position_overshoot() -> None:
     tel["BALANCE_STATE"]["x_ref"] = np.zeros_like(x)
     assert on.any()
     m = control_metrics(tel, RobotParams())
-    assert m["position_overshoot_m"] == 0.0
-    assert m["max_abs_position_error_m"] > 0.025  # the excursion is reported as an error
+    assert m.position_overshoot_m == 0.0
+    assert m.max_abs_position_error_m > 0.025  # the excursion is reported as an error
 
 
 def test_step_analysis_of_a_synthetic_position_move() -> None:
@@ -132,22 +132,22 @@ def test_step_analysis_of_a_synthetic_position_move() -> None:
     steps = reference_steps(t, ref, np.ones_like(t, dtype=bool), y, 0.02)
     assert len(steps) == 1
     s = steps[0]
-    assert s["from"] == 0.0 and s["to"] == 1.0 and s["t_s"] == pytest.approx(2.005, abs=0.006)
-    assert s["reference_moves_for_s"] == pytest.approx(2.0, abs=0.01)
+    assert s.start == 0.0 and s.target == 1.0 and s.t_s == pytest.approx(2.005, abs=0.006)
+    assert s.reference_moves_for_s == pytest.approx(2.0, abs=0.01)
     # |0.1 e^-t cos 3t| <= 0.02 for good after the last crossing before ln(5) s.
-    assert 4.0 + 0.9 < 2.005 + s["settling_s"] < 4.0 + math.log(5) + 0.01
+    assert 4.0 + 0.9 < 2.005 + s.settling_s < 4.0 + math.log(5) + 0.01
     # The overshoot: beyond 1 m, the largest of -0.1 e^-t cos 3t, at t = pi/3 s.
     expected = max(0.0, float(np.max(-0.1 * np.exp(-since) * np.cos(3 * since))))
-    assert s["overshoot"] == pytest.approx(expected, rel=1e-3)
-    assert s["steady_state_error"] == pytest.approx(0.0, abs=1e-6)
+    assert s.overshoot == pytest.approx(expected, rel=1e-3)
+    assert s.steady_state_error == pytest.approx(0.0, abs=1e-6)
     direct = step_response(t[t >= 2.005], y[t >= 2.005], 0.0, 1.0, 0.02)
-    assert direct["settling_s"] == s["settling_s"]
+    assert direct.settling_s == s.settling_s
     hold, unsettled = hold_rows(t, ref, mode, y, 0.02)
     assert unsettled == 0 and hold[-1] and hold[t < 2.0].all()
     assert not hold[(t >= 2.0) & (t < 4.9)].any()  # moving, then settling
     tl = mode_timeline(t, mode)
-    assert [m["mode"] for m in tl] == ["BALANCE", "GOTO", "BALANCE"]
-    assert tl[1]["start_s"] == pytest.approx(2.0) and tl[1]["end_s"] == pytest.approx(4.0)
+    assert [m.mode for m in tl] == ["BALANCE", "GOTO", "BALANCE"]
+    assert tl[1].start_s == pytest.approx(2.0) and tl[1].end_s == pytest.approx(4.0)
 
 
 def test_summary_of_a_scenario_uses_the_scenario_metrics(scenario_log) -> None:
@@ -156,20 +156,22 @@ def test_summary_of_a_scenario_uses_the_scenario_metrics(scenario_log) -> None:
 
     log = load_log(scenario_log)
     s = summarise(log)
-    assert s["run"] == control_metrics(log.telemetry(), log.params)
-    (step,) = s["position_steps"]
-    assert step["to"] == pytest.approx(0.8, abs=1e-6)
-    assert step["settling_s"] == pytest.approx(s["run"]["position_settling_s"], abs=0.05)
-    assert s["telemetry"]["balance_state"]["samples_lost"] == 0
-    assert s["falls"]["count"] == 0 and s["signals"] == "truth"
-    json.dumps(s)
+    assert s.run == control_metrics(log.telemetry(), log.params)
+    (step,) = s.position_steps
+    assert step.target == pytest.approx(0.8, abs=1e-6)
+    assert s.run is not None and step.settling_s is not None
+    assert step.settling_s == pytest.approx(s.run.position_settling_s, abs=0.05)
+    assert s.telemetry.balance_state is not None
+    assert s.telemetry.balance_state.samples_lost == 0
+    assert s.falls is not None and s.falls.count == 0 and s.signals == "truth"
+    json.dumps(s.as_dict())
 
 
 def test_summary_counts_the_loss_of_a_recording(recording) -> None:
     from analysis.summary import summarise
 
     s = summarise(recording.path)
-    bs = s["telemetry"]["balance_state"]
-    assert bs["robot_restarts"] == 1 and bs["samples_lost"] > 0
-    assert 0.5 < bs["loss_percent"] < 10.0
-    assert "receive_jitter_ms" in s["telemetry"]
+    bs = s.telemetry.balance_state
+    assert bs is not None and bs.robot_restarts == 1 and bs.samples_lost > 0
+    assert 0.5 < bs.loss_percent < 10.0
+    assert s.telemetry.receive_jitter is not None

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import math
 import re
-from typing import Any
 
 import numpy as np
 import pytest
 
-from analysis.metrics import control_metrics
+from analysis.metrics import ControlMetrics, control_metrics
 from protocol.messages import BalanceMode, StateFlags
 from protocol.params import from_values
 from sim_robot.layout import Telemetry, concat_telemetry
@@ -23,12 +22,12 @@ from sim_robot.params import RobotParams
 from sim_robot.scenarios import ScenarioRun, run_scenario
 
 
-def _metrics(run: ScenarioRun) -> dict[str, Any]:
+def _metrics(run: ScenarioRun) -> ControlMetrics:
     return control_metrics(run.telemetry, run.params)
 
 
 def _fell(run: ScenarioRun) -> bool:
-    return bool(_metrics(run)["fell"])
+    return bool(_metrics(run).fell)
 
 
 SEEDS = (0, 1, 2)
@@ -57,7 +56,7 @@ def test_fig11_small_tilt_settles() -> None:
     t, th, x = _after(run)
     assert _worst_after(t, th, 5.0) < 0.5
     assert _worst_after(t, x, 6.0) < 0.02
-    assert not _metrics(run)["fell"]
+    assert not _metrics(run).fell
 
 
 def test_fig12_large_tilt_settles_without_falling() -> None:
@@ -65,7 +64,7 @@ def test_fig12_large_tilt_settles_without_falling() -> None:
     t, th, _ = _after(run)
     assert np.max(np.abs(th)) <= 25.0 + 1e-9
     assert _worst_after(t, th, 20.0) < 0.5
-    assert not _metrics(run)["fell"]
+    assert not _metrics(run).fell
 
 
 def test_fig13_tracks_a_pitch_reference_at_once() -> None:
@@ -79,7 +78,7 @@ def test_fig14_reaches_two_metres() -> None:
     run = run_scenario("fig14")
     t, _, x = _after(run)
     assert _worst_after(t, x - 2.0, 30.0) < 0.02
-    assert not _metrics(run)["fell"]
+    assert not _metrics(run).fell
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -99,7 +98,7 @@ def test_fig16_push_is_absorbed(seed: int) -> None:
     pushed = t >= t_push
     assert np.max(np.abs(th[pushed])) > 1.0, f"seed {seed}: the push did not tilt the robot"
     assert _worst_after(t, th, t_push + 1.5) < 1.0, f"seed {seed}"
-    assert not _metrics(run)["fell"], f"seed {seed}"
+    assert not _metrics(run).fell, f"seed {seed}"
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -109,15 +108,15 @@ def test_fig17_fig18_arrive_and_settle(name: str, target: float, seed: int) -> N
     t, _, x = _after(run)
     assert _worst_after(t, x - target, 10.0) < 0.04, f"{name} seed {seed}"
     assert run.telemetry["BALANCE_STATE"]["x_ref"][-1] == target
-    assert not _metrics(run)["fell"], f"{name} seed {seed}"
+    assert not _metrics(run).fell, f"{name} seed {seed}"
 
 
 @pytest.mark.parametrize("seed", SEEDS)
 def test_dc_motors_recover_from_25_degrees(seed: int) -> None:
     run = run_scenario("fig12", actuators="realistic", overrides={"SIM_NOISE": 1}, seed=seed)
     t, th, x = _after(run)
-    assert not _metrics(run)["fell"], f"seed {seed}"
-    assert _metrics(run)["peak_wheel_torque_nm"] <= 9.2 / 2 + 1e-6  # the driver's limit
+    assert not _metrics(run).fell, f"seed {seed}"
+    assert _metrics(run).peak_wheel_torque_nm <= 9.2 / 2 + 1e-6  # the driver's limit
     assert _worst_after(t, th, 10.0) < 0.5, f"seed {seed}"
     assert _worst_after(t, x, 15.0) < 0.02, f"seed {seed}"
 
@@ -144,7 +143,7 @@ def test_dc_motors_drive_half_a_metre_per_second_then_stop(seed: int) -> None:
 def test_dc_motors_go_two_metres_without_falling(seed: int) -> None:
     run = run_scenario("fig17", x_ref=2.0, duration=20.0, seed=seed)
     t, _, x = _after(run)
-    assert not _metrics(run)["fell"], f"seed {seed}"
+    assert not _metrics(run).fell, f"seed {seed}"
     assert _worst_after(t, x - 2.0, 15.0) < 0.04, f"seed {seed}"
 
 
@@ -154,7 +153,7 @@ def test_the_literal_scheme_needs_compensation_and_the_hold(overrides: dict) -> 
     # position loop) falls.
     for name in ("fig11", "fig12"):
         run = run_scenario(name, overrides={"POS_MODE": 0, **overrides})
-        assert control_metrics(run.telemetry, run.params)["fell"], (name, overrides)
+        assert control_metrics(run.telemetry, run.params).fell, (name, overrides)
 
 
 @pytest.mark.parametrize("seed", SEEDS)

@@ -180,12 +180,12 @@ def test_without_noise_a_small_step_overshoots_as_the_linear_loop_does() -> None
     for x in (0.05, 0.1, 0.2):
         run = run_scenario("fig14", x_ref=x, actuators="realistic", duration=8.0)
         m = control_metrics(run.telemetry, run.params)
-        assert m["position_overshoot_m"] / x == pytest.approx(expected, abs=0.01), x
+        assert m.position_overshoot_m / x == pytest.approx(expected, abs=0.01), x
 
 
 def test_fig14_on_ideal_actuators_arrives_within_10_s_without_overshoot() -> None:
     run = run_scenario("fig14")
     m = control_metrics(run.telemetry, run.params)
-    assert not m["fell"]
-    assert m["position_overshoot_m"] <= 0.10 * 2.0
-    assert m["position_settling_s"] <= 10.0
+    assert not m.fell
+    assert m.position_overshoot_m <= 0.10 * 2.0
+    assert m.position_settling_s <= 10.0

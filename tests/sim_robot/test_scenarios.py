@@ -73,9 +73,9 @@ def test_overrides_reach_the_run_and_time_starts_at_the_release() -> None:
     assert run.settings.pitch_ref_deg == 3.0
     rate = run.params.loop_rate_hz
     assert run.release_time_s == pytest.approx(run.params.kf_hold_s - 1 / rate)
-    assert control_metrics(run.telemetry, run.params)["t0_s"] == pytest.approx(run.release_time_s)
+    assert control_metrics(run.telemetry, run.params).t0_s == pytest.approx(run.release_time_s)
     n_rows = len(run.telemetry["BALANCE_STATE"]["time_usec"])
     assert n_rows == round((run.params.kf_hold_s + 1.0) * rate)
     # JSON-serialisable as sim scenario --json prints it
-    json.dumps(control_metrics(run.telemetry, run.params))
+    json.dumps(control_metrics(run.telemetry, run.params).as_dict())
     assert any("balancing" in text for _, _, text in run.events)

@@ -165,15 +165,15 @@ def test_every_cell_is_what_a_single_scenario_run_of_it_gives(
                 **settings,
             )
             runs.append(control_metrics(run.telemetry, run.params))
-        fell = [m["fell"] for m in runs]
+        fell = [m.fell for m in runs]
         assert cell["fell"] == any(fell), cell
         assert cell["fell_seeds"] == [s for s, f in zip(seeds, fell, strict=True) if f]
-        stood = [m for m in runs if not m["fell"]]
+        stood = [m for m in runs if not m.fell]
         for figure in FIGURES:
             if figure == "fell_after_s":
-                times = [m[figure] for m in runs if m[figure] is not None]
+                times = [getattr(m, figure) for m in runs if getattr(m, figure) is not None]
                 assert _same(cell[figure], min(times) if times else None), (cell, figure)
                 continue
-            values = [m[figure] for m in stood]
+            values = [getattr(m, figure) for m in stood]
             worst = None if not values or None in values else max(values)
             assert _same(cell[figure], worst), (cell, figure, values)
