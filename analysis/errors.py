@@ -17,3 +17,8 @@ class MissingDataError(AnalysisError):
 
 class BadValueError(AnalysisError):
     """A value the caller gave that cannot be used (a negative noise, an empty folder)."""
+
+
+class OutputPathError(BadValueError):
+    """An output that cannot be written: its folder is missing or not writable, it is a
+    folder (or, for a folder, a file), or its suffix is not a format that is written."""

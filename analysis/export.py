@@ -21,7 +21,7 @@ import numpy as np
 
 from analysis.errors import BadValueError
 from analysis.load import Table, load_log
-from analysis.outputs import atomic_output
+from analysis.outputs import atomic_output, check_writable_folder
 
 FORMATS: Final = ("csv", "parquet")
 
@@ -57,11 +57,7 @@ def export_log(
     exists). Returns the files written."""
     if fmt not in FORMATS:
         raise BadValueError(f"unknown export format {fmt!r}; formats: {', '.join(FORMATS)}")
-    folder = Path(out)
-    if folder.exists() and not folder.is_dir():
-        raise BadValueError(f"cannot export into {folder}: it is a file, not a folder")
-    if not folder.resolve().parent.is_dir():
-        raise BadValueError(f"cannot write {folder}: no folder {folder.parent}")
+    folder = check_writable_folder(out)
     log = load_log(path, messages)
     wanted = [n for n in log.tables if messages is None or n in messages]
     if messages is not None:

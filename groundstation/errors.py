@@ -24,7 +24,7 @@ from typing import ClassVar, Final, ParamSpec, TypeVar
 
 import typer
 
-from analysis.errors import AnalysisError
+from analysis.errors import AnalysisError, OutputPathError
 from protocol.errors import CommandError, KeyFileError, LinkError, ProtocolError, UrlError
 from sim_robot.errors import SimError
 
@@ -72,11 +72,11 @@ KNOWN_ERRORS: tuple[type[Exception], ...] = (
 
 
 def exit_code_of(exc: BaseException) -> int:
-    """The exit status of a project error: its own; 2 for a malformed URL or key file;
-    3 for the link's; else 1."""
+    """The exit status of a project error: its own; 2 for a malformed URL or key file and
+    for an output that cannot be written; 3 for the link's; else 1."""
     if isinstance(exc, GroundstationError):
         return exc.exit_code
-    if isinstance(exc, UrlError | KeyFileError):
+    if isinstance(exc, UrlError | KeyFileError | OutputPathError):
         return EXIT_USAGE
     if isinstance(exc, LinkError | CommandError):
         return EXIT_NO_ANSWER

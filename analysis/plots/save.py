@@ -3,20 +3,9 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Final
+from typing import Any
 
-from analysis.errors import BadValueError
-from analysis.outputs import atomic_output, check_folder
-
-FORMATS: Final = (".png", ".pdf", ".svg")
-
-
-def check_figure(path: str | Path) -> Path:
-    """Refuse a figure path that is not PNG, PDF or SVG, or whose folder is missing."""
-    p = check_folder(path)
-    if p.suffix.lower() not in FORMATS:
-        raise BadValueError(f"cannot write figure {p}: use one of {', '.join(FORMATS)}")
-    return p
+from analysis.outputs import atomic_output, check_figure
 
 
 def save(fig: Any, out: str | Path, dpi: int = 100) -> Path:

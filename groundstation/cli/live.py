@@ -135,9 +135,8 @@ def run_live(
     from groundstation.session import open_session
 
     command = "drive" if drive else "monitor"
+    check_writable(record)
     _need_terminal(command)
-    if record is not None:
-        check_writable(record)
     with open_session(options.connect, options.key, command) as session:
         # Taken first: what comes while the robot is found is shown and recorded too.
         # Nothing is said while the dashboard holds the terminal.

@@ -17,6 +17,7 @@ from typing import Annotated, Any
 
 import typer
 
+from groundstation.cli.paths import check_figure, check_writable, check_writable_folder
 from groundstation.errors import report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
@@ -190,9 +191,8 @@ def _many(
     extra: dict[str, Any],
 ) -> None:
     from analysis.many import log_files, write_parquet
-    from analysis.outputs import check_folder
 
-    check_folder(out)
+    check_writable(out)
     files = log_files(folder)
     with progress_bar(f"{len(files)} logs on Dask") as bar:
         rows = run(folder, scheduler=scheduler, workers=workers, progress=bar, **extra)
@@ -253,21 +253,17 @@ def refilter(
     First the replay with the logged parameters (it must reproduce the logged estimate),
     then with the new Q, R (and KF_COMP): the error against truth where the log has it."""
     from analysis.load import load_log
-    from analysis.outputs import check_folder
-    from analysis.plots.save import check_figure
     from analysis.refilter import LOG_MESSAGES, SENSOR_MESSAGES, check_noise, write_refiltered
     from analysis.refilter import refilter as run
 
+    check_writable(out)
+    check_figure(plot)
     for name, value in (("--q-angle", q_angle), ("--q-bias", q_bias), ("--r", r)):
         check_noise(name, value)
-    if out is not None:
-        check_folder(out)
-        if out.resolve() == file.resolve():
-            from analysis.errors import BadValueError
+    if out is not None and out.resolve() == file.resolve():
+        from analysis.errors import BadValueError
 
-            raise BadValueError(f"write the re-filtered log to a new file, not over {file}")
-    if plot is not None:
-        check_figure(plot)
+        raise BadValueError(f"write the re-filtered log to a new file, not over {file}")
     with progress_bar(f"reading {file.name}") as bar:
         log = load_log(file, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES, progress=bar)
     result = run(
@@ -373,17 +369,14 @@ def tune(
         )
         return
     from analysis.load import load_log
-    from analysis.outputs import atomic_output, check_folder
-    from analysis.plots.save import check_figure
+    from analysis.outputs import atomic_output
     from analysis.refilter import LOG_MESSAGES
     from analysis.tune import describe
     from analysis.tune import tune as run
     from analysis.tune.report import param_set_lines
 
-    if plot is not None:
-        check_figure(plot)
-    if parm is not None:
-        check_folder(parm)
+    check_figure(plot)
+    check_writable(parm)
     with progress_bar(f"reading {path.name}") as bar:
         log = load_log(path, LOG_MESSAGES, progress=bar)
     result = run(log, method.value, with_surface=plot is not None)
@@ -431,10 +424,8 @@ def compare(
     """
     from analysis.compare import compare as run
     from analysis.compare import table_rows
-    from analysis.plots.save import check_figure
 
-    if plot is not None:
-        check_figure(plot)
+    check_figure(plot)
     runs = run(files)
     if plot is not None:
         from analysis.plots import compare_figure
@@ -486,7 +477,6 @@ def plot(
     """The paper's figure of a log: pitch (deg) above, position (m) below."""
     from analysis.load import load_log
     from analysis.plots.paper import log_figure
-    from analysis.plots.save import check_figure
 
     target = out or file.with_suffix(".png")
     check_figure(target)
@@ -516,6 +506,7 @@ def export(
     """Columnar export: a table per message type (OUT/<MESSAGE>.csv or .parquet)."""
     from analysis.export import export_log
 
+    check_writable_folder(out)
     written = export_log(file, fmt.value, out, messages or None)
     for p in written:
         typer.echo(f"wrote {p}")
@@ -530,6 +521,7 @@ def import_tlog(
     """Convert a MAVProxy tlog into the project's MCAP layout (clock unix, raw frames)."""
     from analysis.tlog import import_tlog as run
 
+    check_writable(out)
     with progress_bar(f"importing {file.name}") as bar:
         done = run(file, out, progress=bar)
     typer.echo(
@@ -547,6 +539,7 @@ def recover(
     """Rewrite a crashed recording whole: every complete chunk, a fresh summary."""
     from analysis.recover import recover as run
 
+    check_writable(out)
     done = run(file, out)
     typer.echo(done.describe())
     for p in done.problems:

@@ -20,6 +20,7 @@ from groundstation.cli import robot as robot_cli
 from groundstation.cli import sim as sim_cli
 from groundstation.cli import status as status_cli
 from groundstation.cli.context import DEFAULT_CONNECT, Options
+from groundstation.cli.paths import check_writable, check_writable_folder
 from groundstation.errors import EXIT_CODES_HELP, report_errors
 from groundstation.rerun.mode import SPAWN, RerunOption
 from protocol import signing
@@ -68,6 +69,7 @@ def keygen(
     file: Annotated[Path, typer.Argument(help="Where to write the new key (mode 0600).")],
 ) -> None:
     """Write a new random 32-byte MAVLink signing key."""
+    check_writable(file)
     signing.write_key(file)
     typer.echo(f"wrote signing key {file}")
 
@@ -87,6 +89,7 @@ def demo(
     """
     from groundstation.demo import run_demo
 
+    check_writable_folder(out)
     run_demo(out, rerun)
 
 

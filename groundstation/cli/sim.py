@@ -10,7 +10,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import DEFAULT_LISTEN
-from groundstation.errors import EXIT_CODES_HELP, GroundstationError, report_errors
+from groundstation.cli.paths import check_figure, check_writable
+from groundstation.errors import EXIT_CODES_HELP, report_errors
 from protocol.params import parse_assignment
 
 if TYPE_CHECKING:
@@ -43,24 +44,6 @@ ActuatorsOption = Annotated[
     Actuators | None,
     typer.Option("--actuators", help="ideal (the paper's simulations) or realistic."),
 ]
-
-
-def check_output(path: Path | None) -> None:
-    """Refuse an output path whose folder does not exist, before any work is done."""
-    if path is not None and not path.resolve().parent.is_dir():
-        raise GroundstationError(f"cannot write {path}: no folder {path.parent}")
-
-
-FIGURE_FORMATS = (".png", ".pdf", ".svg")
-
-
-def check_figure(path: Path | None) -> None:
-    """Refuse a figure path matplotlib cannot write, before any work is done."""
-    check_output(path)
-    if path is not None and path.suffix.lower() not in FIGURE_FORMATS:
-        raise GroundstationError(
-            f"cannot write figure {path}: use one of {', '.join(FIGURE_FORMATS)}"
-        )
 
 
 def _overrides(assignments: list[str] | None) -> dict[str, float]:
@@ -158,7 +141,7 @@ def scenario(
         settings_dict,
     )
 
-    check_output(out)
+    check_writable(out)
     check_figure(plot)
     run = run_scenario(
         name,
@@ -331,7 +314,7 @@ def serve(
     """Run the real-time robot: control loop at LOOP_RATE, MAVLink endpoint, on-board log."""
     from sim_robot.realtime import ServeConfig, serve_forever
 
-    check_output(log)
+    check_writable(log)
 
     config = ServeConfig(
         listen=None if pty else listen,

@@ -141,9 +141,13 @@ def _rrd_path(text: str) -> Path:
     path = Path(text).expanduser()
     if path.suffix.lower() != ".rrd":
         raise RerunUsageError(f"save={text}: a Rerun recording is a .rrd file")
-    if not path.resolve().parent.is_dir():
-        raise RerunUsageError(f"save={text}: no folder {path.parent}")
-    return path
+    from analysis.errors import OutputPathError
+    from analysis.outputs import check_writable
+
+    try:
+        return check_writable(path)
+    except OutputPathError as exc:
+        raise RerunUsageError(str(exc)) from None
 
 
 def _typer_parse(text: str) -> RerunMode:
