@@ -100,20 +100,21 @@ def test_same_seed_same_log(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(
-    ("args", "needle"),
+    ("args", "needle", "code"),
     [
-        (["sim", "scenario", "fig99"], "fig11"),
-        (["sim", "scenario", "fig11", "--set", "NOPE=1"], "NOPE"),
-        (["sim", "scenario", "fig11", "--set", "BAL_K1=-5"], "BAL_K1"),
-        (["sim", "scenario", "fig11", "--set", "BAL_K1=nan"], "BAL_K1"),
-        (["sim", "scenario", "fig11", "--set", "BAL_K1"], "NAME=VALUE"),
-        (["sim", "scenario", "fig11", "--set", "LOOP_RATE=5000"], "100"),
-        (["sim", "scenario", "fig11", "--plot", "fig.notanimage"], ".png"),
+        (["sim", "scenario", "fig99"], "fig11", 1),
+        (["sim", "scenario", "fig11", "--set", "NOPE=1"], "NOPE", 1),
+        (["sim", "scenario", "fig11", "--set", "BAL_K1=-5"], "BAL_K1", 1),
+        (["sim", "scenario", "fig11", "--set", "BAL_K1=nan"], "BAL_K1", 1),
+        (["sim", "scenario", "fig11", "--set", "BAL_K1"], "NAME=VALUE", 1),
+        (["sim", "scenario", "fig11", "--set", "LOOP_RATE=5000"], "100", 1),
+        # An output it cannot write is a usage error, as for every command.
+        (["sim", "scenario", "fig11", "--plot", "fig.notanimage"], ".png", 2),
     ],
 )
-def test_bad_input_is_one_clear_line(args: list[str], needle: str) -> None:
+def test_bad_input_is_one_clear_line(args: list[str], needle: str, code: int) -> None:
     result = runner.invoke(app, args)
-    assert result.exit_code == 1
+    assert result.exit_code == code
     lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, result.stderr
     assert lines[0].startswith("groundstation: error:") and needle in lines[0]
@@ -240,23 +241,24 @@ def test_sweep_offers_every_figure_a_cell_has() -> None:
 
 
 @pytest.mark.parametrize(
-    ("args", "needle"),
+    ("args", "needle", "code"),
     [
-        (["--grid", "NOPE=1:2:3", "--grid", "SIM_L=0.3:0.4:2"], "unknown parameter 'NOPE'"),
-        (["--grid", "POS_KP=0:2000:3", "--grid", "SIM_L=0.3:0.4:2"], "outside POS_KP's range"),
-        (["--grid", "SIM_L=0.3:0.4:0", "--grid", "SIM_MB=5:9:2"], "an empty axis"),
-        (["--grid", "SIM_L=0.3:0.4:2"], "a sweep takes two --grid axes, not 1"),
-        ([], "a sweep takes two --grid axes, not 0"),
+        (["--grid", "NOPE=1:2:3", "--grid", "SIM_L=0.3:0.4:2"], "unknown parameter 'NOPE'", 1),
+        (["--grid", "POS_KP=0:2000:3", "--grid", "SIM_L=0.3:0.4:2"], "outside POS_KP's range", 1),
+        (["--grid", "SIM_L=0.3:0.4:0", "--grid", "SIM_MB=5:9:2"], "an empty axis", 1),
+        (["--grid", "SIM_L=0.3:0.4:2"], "a sweep takes two --grid axes, not 1", 1),
+        ([], "a sweep takes two --grid axes, not 0", 1),
         (
             ["--grid", "SIM_L=0.2:0.4:10000", "--grid", "SIM_MB=4:10:10000"],
             "GiB of memory",
+            1,
         ),
-        (["--grid", "SIM_L=0.3:0.4:2", "--grid", "SIM_MB=5:9:2", "--plot", "m.jpg"], ".png"),
+        (["--grid", "SIM_L=0.3:0.4:2", "--grid", "SIM_MB=5:9:2", "--plot", "m.jpg"], ".png", 2),
     ],
 )
-def test_sweep_bad_input_is_one_clear_line(args: list[str], needle: str) -> None:
+def test_sweep_bad_input_is_one_clear_line(args: list[str], needle: str, code: int) -> None:
     result = runner.invoke(app, ["sim", "sweep", "fig15", *args])
-    assert result.exit_code == 1
+    assert result.exit_code == code
     lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, result.stderr
     assert lines[0].startswith("groundstation: error:") and needle in lines[0]
