@@ -40,6 +40,7 @@ from protocol.endpoint import Endpoint  # noqa: E402
 from protocol.errors import CommandError, ParamError  # noqa: E402
 from protocol.links import open_link  # noqa: E402
 from protocol.netem import Impairments, NetemProxy  # noqa: E402
+from protocol.robot.modes import MOTOR_MODES  # noqa: E402
 from protocol.services import StatustextAssembler, same_float32  # noqa: E402
 
 LOSSES = (0.2, 0.4)
@@ -50,7 +51,6 @@ SETS = 30
 SEED = 20_261_210
 
 DEG = math.pi / 180.0
-MOTOR_MODES = frozenset({m.BalanceMode.BALANCE, m.BalanceMode.DRIVE, m.BalanceMode.GOTO})
 
 #: MAVProxy 1.8.75 on such a proxy (60 parameters; 30 sets), from the project's notes.
 MAVPROXY = {
