@@ -123,8 +123,9 @@ def set_(
     name: Annotated[str, typer.Argument(help="Parameter name (see `param list`).")],
     value: Annotated[float, typer.Argument(help="New value, in the parameter's unit.")],
 ) -> None:
-    """Set one parameter, verified: the robot's echo must carry the value (resent up to
-    three times); a refusal exits 1 with the robot's reason."""
+    """Set one parameter, verified: the robot's echo must carry the value (sent again
+    every 0.25 s until it comes, for up to 6 s); a refusal exits 1 with the robot's
+    reason."""
     from groundstation.session import open_session
 
     name = name.upper()

@@ -1,7 +1,8 @@
 """The robot commands, at the top level: ``balance``, ``stop``, ``forward``, ``back``,
 ``turn``, ``goto``, ``pitch``.
 
-Each sends one command, waits for its COMMAND_ACK (resent up to three times) and, with
+Each sends one command, waits for its COMMAND_ACK (sent again every 0.25 s until it
+comes, for up to 6 s) and, with
 ``--wait``, watches the telemetry until the motion is done (see
 :mod:`groundstation.motion`), printing its progress.
 """

@@ -54,10 +54,27 @@ def _overrides(assignments: list[str] | None) -> dict[str, float]:
 @report_errors
 def scenarios(
     as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
+    markdown: Annotated[
+        bool,
+        typer.Option(
+            "--markdown", help="Run each scenario (seed 0) and print its figures as a table."
+        ),
+    ] = False,
+    beside: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--beside",
+            help="With --markdown: a column of the same runs with this override NAME=VALUE"
+            " (repeatable).",
+        ),
+    ] = None,
 ) -> None:
     """List the scenarios (the paper's figures 11-18)."""
     from sim_robot.scenarios import SCENARIOS
 
+    if markdown:
+        typer.echo(scenarios_markdown_of_runs(_overrides(beside) if beside else None))
+        return
     if as_json:
         typer.echo(json.dumps({n: s.description for n, s in SCENARIOS.items()}, indent=2))
         return
@@ -98,6 +115,17 @@ def params(
     for s in PARAM_SPECS:
         rng = s.describe_range(with_unit=False)
         typer.echo(f"{s.name:<16} {s.default:>10g} {s.unit:<8} {rng:<22} {s.description}")
+
+
+def scenarios_markdown_of_runs(beside: dict[str, float] | None = None) -> str:
+    """The scenario table of the README (and with ``beside``, docs/robot.md's: a column
+    of the same runs with those overrides), from runs made now."""
+    from analysis.scenario_table import scenario_metrics, scenarios_markdown
+
+    if beside is None:
+        return scenarios_markdown(scenario_metrics())
+    title = ", ".join(f"`{k}={v:g}`" for k, v in beside.items())
+    return scenarios_markdown(scenario_metrics(), scenario_metrics(beside), title)
 
 
 def params_markdown() -> str:
