@@ -15,10 +15,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from interop.common import ROOT, TOOLS_PY, Outcome, private_env
+from interop.docs_example_check import check_docs_example
 from interop.mavproxy_check import check_mavproxy
 from interop.mavsdk_check import check_mavsdk
 from interop.mcap_check import check_node, check_rerun, write_files
-from interop.readme_check import check_readme_example
 from interop.tlog_check import check_tlog
 
 
@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
 
     run("mavproxy", mavproxy)
     run("mavsdk", lambda: check_mavsdk(work, env))
-    run("mavsdk", lambda: check_readme_example(work, env))
+    run("mavsdk", lambda: check_docs_example(work, env))
     run("tlog", lambda: check_tlog(work, env, tlog))
 
     def mcap() -> list[Outcome]:
