@@ -48,37 +48,54 @@ def _commands() -> dict[str, list[str]]:
     return found
 
 
-def _command_rows(text: str) -> list[str]:
-    """The rows of the README's command table (its first cell, the command's)."""
-    section = text[text.index("## Command line") :]
+def _table_gaps(doc: Path, heading: str, prefix: str = "") -> list[str]:
+    """What the command table of ``doc`` (the first after ``heading``) leaves out: a
+    command of the CLI with no row, an option of a command that its rows do not name
+    (a row may send the reader to --help instead). ``prefix``: the group a page's table
+    leaves unsaid (``log `` in docs/analysis.md)."""
+    commands = _commands()
+    text = doc.read_text()
+    section = text[text.index(heading) :]
     table = section[section.index("| command | does |") :].split("\n\n")[0]
-    return [line.split(" | ")[0] for line in table.splitlines()[2:]]
+    rows: dict[str, str] = {name: "" for name in commands}
+    for line in table.splitlines()[2:]:
+        cell = line.split(" | ")[0]
+        for segment in re.findall(r"`([^`]*)`", cell):
+            words = (prefix + segment).split()
+            named = [c for c in commands if words[: len(c.split())] == c.split()]
+            if named:
+                rows[max(named, key=len)] += cell
+    gaps = []
+    for name, options in commands.items():
+        row = rows[name]
+        if not row:
+            gaps.append(f"{name}: no row")
+        elif "see --help" not in row:
+            gaps += [
+                f"{name} {option}"
+                for option in options
+                if not re.search(rf"(?<![\w-]){re.escape(option)}(?![\w-])", row)
+            ]
+    return gaps
 
 
 def test_readme_command_table_names_every_command_and_option() -> None:
     """Each command of the CLI has a row that names it, and its rows name each of its
     options (or send the reader to --help): the table is checked against the program,
     not against a copy of it."""
-    commands = _commands()
-    rows: dict[str, str] = {name: "" for name in commands}
-    for row in _command_rows(README.read_text()):
-        for segment in re.findall(r"`([^`]*)`", row):
-            words = segment.split()
-            named = [c for c in commands if words[: len(c.split())] == c.split()]
-            if named:
-                rows[max(named, key=len)] += row
-    missing = []
-    for name, options in commands.items():
-        row = rows[name]
-        if not row:
-            missing.append(f"{name}: no row")
-            continue
-        if "see --help" in row:
-            continue
-        for option in options:
-            if not re.search(rf"(?<![\w-]){re.escape(option)}(?![\w-])", row):
-                missing.append(f"{name} {option}")
-    assert not missing, "README's command table lacks: " + ", ".join(missing)
+    gaps = _table_gaps(README, "## Command line")
+    assert not gaps, "README's command table lacks: " + ", ".join(gaps)
+
+
+@pytest.mark.parametrize(("page", "prefix"), [("groundstation.md", ""), ("analysis.md", "log ")])
+def test_the_docs_command_tables_name_every_option_of_their_commands(
+    page: str, prefix: str
+) -> None:
+    """The pages' own tables cover some of the commands; those they have, they give
+    whole."""
+    gaps = _table_gaps(README.parent / "docs" / page, "# ", prefix)
+    gaps = [gap for gap in gaps if not gap.endswith(": no row")]
+    assert not gaps, f"docs/{page}'s command table lacks: " + ", ".join(gaps)
 
 
 def test_readme_opens_with_the_two_commands() -> None:
