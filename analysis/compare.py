@@ -54,7 +54,7 @@ def run_of(log: Log, label: str | None = None) -> Run:
     truth_p = truth_x = False
     truth = log.tables.get("BALANCE_TRUTH")
     if truth is not None and len(truth):
-        from analysis.segments import match_rows
+        from protocol.log.segments import match_rows
 
         idx = match_rows(t_us, truth.columns["time_usec"])
         if np.any(idx >= 0):

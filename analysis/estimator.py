@@ -85,7 +85,7 @@ def sensors_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.float64]:
             " (BALANCE_SENSORS at the loop rate, as the on-board log has them; a recording"
             " needs TEL_SENS_HZ set)"
         )
-    from analysis.segments import match_rows
+    from protocol.log.segments import match_rows
 
     rows = match_rows(time_us, table.columns["time_usec"])
     found = rows >= 0

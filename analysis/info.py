@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.load import Log, load_log
-from analysis.segments import find_segments, nominal_period_us
+from protocol.log.segments import find_segments, nominal_period_us
 
 #: Segments listed one by one up to this many; beyond, only counted.
 SHOWN_SEGMENTS = 10

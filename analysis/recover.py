@@ -13,7 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from analysis.errors import BadValueError
-from analysis.load.mcapfile import (
+from analysis.outputs import atomic_output
+from protocol.log.records import (
     ChannelRec,
     ChunkRec,
     MessageRec,
@@ -22,8 +23,7 @@ from analysis.load.mcapfile import (
     SchemaRec,
     scan,
 )
-from analysis.mcapwrite import McapRewriter, chunk_channels
-from analysis.outputs import atomic_output
+from protocol.log.rewriter import McapRewriter, chunk_channels
 
 
 @dataclass
@@ -93,8 +93,9 @@ def recover(path: str | Path, out: str | Path) -> Recovery:
 
 def _declare_inner(w: McapRewriter, chunk: ChunkRec) -> None:
     """Declare in the data section the schemas and channels a chunk declares inside."""
-    from analysis.load import jsoncols as jc
-    from analysis.load.mcapfile import parse_channel, parse_schema
+    from protocol.log import jsoncols as jc
+    from protocol.log.layout import OP_CHANNEL, OP_SCHEMA
+    from protocol.log.records import parse_channel, parse_schema
 
     buf = chunk.records
     assert buf is not None
@@ -103,9 +104,9 @@ def _declare_inner(w: McapRewriter, chunk: ChunkRec) -> None:
         return
     ops, starts, lens, _chans = found
     for k in range(ops.shape[0]):
-        if ops[k] in (jc.OP_SCHEMA, jc.OP_CHANNEL):
+        if ops[k] in (OP_SCHEMA, OP_CHANNEL):
             body = bytes(buf[starts[k] : starts[k] + lens[k]])
-            if ops[k] == jc.OP_SCHEMA:
+            if ops[k] == OP_SCHEMA:
                 w.add_schema(parse_schema(body))
             else:
                 w.add_channel(parse_channel(body))

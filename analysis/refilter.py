@@ -136,7 +136,7 @@ def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.float64] | None
     truth = log.tables.get("BALANCE_TRUTH")
     if truth is None or len(truth) == 0:
         return None
-    from analysis.segments import match_rows
+    from protocol.log.segments import match_rows
 
     rows = match_rows(time_us, truth.columns["time_usec"])
     th = np.asarray(truth.columns["theta"], dtype=np.float64)
@@ -298,7 +298,7 @@ def encode_records(
     significant digits (exact), NaN as null. Compiled: an hour's rows take a second."""
     from numba.typed import List
 
-    from analysis.load import jsoncols as jc
+    from protocol.log import jsoncols as jc
 
     e = result.estimate
     cols = [e["pitch"], e["bias"], e["P00"], e["P01"], e["P11"], e["innovation"], e["S"], result.z]
@@ -330,7 +330,8 @@ def write_refiltered(
     """Write the log of ``result`` again at ``out`` with the re-filtered estimate beside
     its channels (a re-filtering already in it is replaced). Written to a temporary file
     first, so nothing half-written is left behind."""
-    from analysis.load.mcapfile import (
+    from analysis.outputs import atomic_output
+    from protocol.log.records import (
         ChannelRec,
         ChunkRec,
         MetadataRec,
@@ -340,8 +341,7 @@ def write_refiltered(
         read_summary,
         scan,
     )
-    from analysis.mcapwrite import McapRewriter
-    from analysis.outputs import atomic_output
+    from protocol.log.rewriter import McapRewriter
 
     source = Path(result.path)
     times = result.log_time_ns
@@ -414,7 +414,7 @@ def write_refiltered(
 
 def _only_channels(chunk: Any, channels: set[int]) -> bool:
     """Whether every message of a chunk is on one of ``channels``."""
-    from analysis.mcapwrite import chunk_channels
+    from protocol.log.rewriter import chunk_channels
 
     present = chunk_channels(chunk.records)
     return bool(present) and present <= channels

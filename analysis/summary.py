@@ -49,7 +49,7 @@ from analysis.metrics import (
     reference_steps,
     rms,
 )
-from analysis.segments import find_segments, nominal_period_us
+from protocol.log.segments import find_segments, nominal_period_us
 from protocol.messages import BalanceMode, StateFlags
 
 SUMMARY_MESSAGES: Final = ("BALANCE_STATE", "BALANCE_TRUTH", "BALANCE_LOOP", "HEARTBEAT")
@@ -237,7 +237,7 @@ def _truth_rows(
     truth = log.tables.get("BALANCE_TRUTH")
     if truth is None or len(truth) == 0:
         return None
-    from analysis.segments import match_rows
+    from protocol.log.segments import match_rows
 
     match = match_rows(t_us, truth.columns["time_usec"])
     found = np.flatnonzero(match >= 0)

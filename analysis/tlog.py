@@ -52,7 +52,7 @@ def import_tlog(
 ) -> Imported:
     """Convert the tlog at ``path`` into an MCAP log at ``out``."""
     from protocol.errors import LogError
-    from protocol.mcaplog import LogWriter
+    from protocol.log import LogWriter
 
     src = Path(path)
     if not src.is_file():

@@ -13,7 +13,11 @@ BALANCE_SENSORS every tick, 720k rows each) into a temporary folder, then measur
   BALANCE_STATE topic;
 - maximum-likelihood tuning of the hour (720k samples; goal <= 10 s);
 - `groundstation log refilter HOUR --q-bias ... --out OUT.mcap` end to end as a process
-  (goal <= 10 s) and its peak memory (goal <= 500 MB), and `log tune HOUR` end to end.
+  (goal <= 10 s);
+- the peak memory of `log refilter`, `log tune` and `log summary` as processes on a
+  one-minute log and on the hour (goal: the hour's peak within 1.2x of the minute's and
+  at most 300 MB, so that memory does not grow with the log), and their wall times per
+  second of log (linear: about 1x).
 
 ``--quick`` uses a 10-minute log and fewer filterpy samples (for a smoke run).
 """
@@ -29,6 +33,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Final
 
 import numpy as np
 
@@ -238,37 +243,44 @@ _PEAK = (
 )
 
 
+def _peak_run(args: list[str]) -> tuple[float, float]:
+    """Wall time (s) and peak resident memory (MB) of one groundstation command."""
+    t0 = time.perf_counter()
+    done = subprocess.run(
+        [sys.executable, "-c", _PEAK, *args], capture_output=True, text=True, cwd=ROOT
+    )
+    wall = time.perf_counter() - t0
+    if done.returncode != 0:
+        raise SystemExit(done.stderr)
+    peak = [ln for ln in done.stderr.splitlines() if ln.startswith("PEAK_KIB")]
+    return wall, int(peak[-1].split()[1]) / 1024 if peak else float("nan")
+
+
+#: The commands whose memory must not grow with the log.
+STREAMED: Final = ("refilter", "tune", "summary")
+
+
+def _command(name: str, path: Path, folder: Path) -> list[str]:
+    if name == "refilter":
+        out = folder / f"ref_{path.stem}.mcap"
+        return ["log", "refilter", str(path), "--q-bias", "0.0003", "--r", "0.2", "--out", str(out)]
+    return ["log", name, str(path)]
+
+
 def end_to_end(path: Path, folder: Path) -> dict[str, float]:
-    """`log refilter` and `log tune` as processes: wall time and peak resident memory."""
+    """`log refilter`, `log tune` and `log summary` as processes: wall time and peak
+    resident memory."""
     out = {}
-    for name, args in (
-        (
-            "refilter",
-            [
-                "log",
-                "refilter",
-                str(path),
-                "--q-bias",
-                "0.0003",
-                "--r",
-                "0.2",
-                "--out",
-                str(folder / "ref.mcap"),
-            ],
-        ),
-        ("tune", ["log", "tune", str(path)]),
-    ):
-        t0 = time.perf_counter()
-        done = subprocess.run(
-            [sys.executable, "-c", _PEAK, *args], capture_output=True, text=True, cwd=ROOT
-        )
-        wall = time.perf_counter() - t0
-        if done.returncode != 0:
-            raise SystemExit(done.stderr)
-        peak = [ln for ln in done.stderr.splitlines() if ln.startswith("PEAK_KIB")]
+    for name in STREAMED:
+        wall, peak = _peak_run(_command(name, path, folder))
         out[f"{name}_seconds"] = wall
-        out[f"{name}_peak_mb"] = int(peak[-1].split()[1]) / 1024 if peak else float("nan")
+        out[f"{name}_peak_mb"] = peak
     return out
+
+
+SHORT_S: Final = 60.0
+GROWTH_GOAL: Final = 1.2
+PEAK_GOAL_MB: Final = 300.0
 
 
 def main() -> None:
@@ -324,15 +336,31 @@ def main() -> None:
             f"{tu['likelihood_passes']} likelihoods  (goal <= 10 s)"
         )
         e2e = end_to_end(path, folder)
+        short = make_log(folder, SHORT_S)
+        e2e_short = end_to_end(short, folder)
         print(
             f"`log refilter` end to end: {e2e['refilter_seconds']:.1f} s (goal <= 10 s), peak "
             f"memory {e2e['refilter_peak_mb']:.0f} MB (goal <= 500 MB)"
         )
         print(
-            f"`log tune` end to end:     {e2e['tune_seconds']:.1f} s, peak memory "
-            f"{e2e['tune_peak_mb']:.0f} MB"
+            f"peak memory, {SHORT_S:.0f} s log against the {seconds:.0f} s one (goal: within"
+            f" {GROWTH_GOAL}x and <= {PEAK_GOAL_MB:.0f} MB; time linear)"
         )
-
+        failed = []
+        for name in STREAMED:
+            small, big = e2e_short[f"{name}_peak_mb"], e2e[f"{name}_peak_mb"]
+            ratio = big / small
+            per_s = (e2e[f"{name}_seconds"] / seconds) / (e2e_short[f"{name}_seconds"] / SHORT_S)
+            ok = ratio <= GROWTH_GOAL and big <= PEAK_GOAL_MB
+            if not ok:
+                failed.append(name)
+            print(
+                f"  log {name:<9} {small:5.0f} MB -> {big:5.0f} MB  ratio {ratio:4.2f}"
+                f"  {'ok' if ok else 'MISSED'};  {e2e_short[f'{name}_seconds']:5.1f} s ->"
+                f" {e2e[f'{name}_seconds']:5.1f} s  (time per log second"
+                f" {per_s:4.2f}x the short log's)"
+            )
+        print("memory goals: " + ("met" if not failed else "missed by " + ", ".join(failed)))
 
 if __name__ == "__main__":
     main()

@@ -50,7 +50,7 @@ from bench.harness import Command, Serve, Terminal, gs_command  # noqa: E402
 from protocol import messages as m  # noqa: E402
 from protocol.endpoint import Endpoint  # noqa: E402
 from protocol.links import open_link  # noqa: E402
-from protocol.mcaplog import RAW_TOPIC, read_log  # noqa: E402
+from protocol.log import RAW_TOPIC, log_records, read_log  # noqa: E402
 from protocol.services import StatustextAssembler  # noqa: E402
 
 #: Small failsafe timeouts keep the runs short (FS_GCS_TIMEOUT's least value is 1.5 s).
@@ -192,7 +192,8 @@ def record_kill(tmp: Path, serve: Serve, hold_s: float) -> RecordKill:
         rec.wait_for("recording")
         time.sleep(hold_s)
         killed_at = rec.kill()
-    _contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     last = max(r.log_time_ns for r in records) * 1e-9
     return RecordKill(killed_at - last, len(records))
 
@@ -281,7 +282,7 @@ def robot_seqs(path: Path) -> list[tuple[int, int]]:
 
 def gaps_by_segment(path: Path) -> tuple[list[int], list[int]]:
     """Frames missing inside each segment (sequence numbers), and frames per segment."""
-    contents, _records = read_log(path)
+    contents = read_log(path)
     starts = sorted(int(d["log_time_ns"]) for n, d in contents.metadata if n == "segment")
     seqs = robot_seqs(path)
     bounds = [0, *starts, 2**63]
@@ -328,7 +329,8 @@ def robot_restart(tmp: Path, listen: str = "udpin:127.0.0.1:0") -> RobotRestart:
         stack.callback(after.stop)
         after.wait_robot_s(1.5)
         rec.finish()
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     starts = [int(d["log_time_ns"]) for n, d in contents.metadata if n == "segment"]
     before = [
         r.fields["time_usec"]
@@ -381,7 +383,8 @@ def serial_replug(tmp: Path) -> Replug:
         )
         time.sleep(0.5)
         rec.finish()
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     starts = [int(d["log_time_ns"]) for n, d in contents.metadata if n == "segment"]
     after = [
         r for r in records if r.name == "BALANCE_STATE" and starts and r.log_time_ns >= starts[0]

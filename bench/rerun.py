@@ -44,11 +44,11 @@ from groundstation.rerun.mapping import EntityMapper  # noqa: E402
 from groundstation.rerun.mode import RerunMode, SinkKind  # noqa: E402
 from groundstation.rerun.readback import summarize  # noqa: E402
 from groundstation.rerun.sink import Sink, open_sink  # noqa: E402
-from groundstation.rerun.timebase import Table  # noqa: E402
 from groundstation.rerun.worker import RerunWorker  # noqa: E402
 from protocol import messages as m  # noqa: E402
 from protocol.client import Received  # noqa: E402
 from protocol.links import Peer  # noqa: E402
+from protocol.log import timed_table  # noqa: E402
 from sim_robot.realtime import message_from_columns  # noqa: E402
 from sim_robot.scenarios import run_scenario  # noqa: E402
 
@@ -113,7 +113,7 @@ def from_log(state: dict[str, np.ndarray], truth: dict[str, np.ndarray], path: P
     start = time.perf_counter()
     truth = {k: v[::4] for k, v in truth.items()}
     for name, cols in (("BALANCE_STATE", state), ("BALANCE_TRUTH", truth)):
-        table = Table(cols, np.asarray(cols["time_usec"], dtype=np.int64) * 1000, None)
+        table = timed_table(cols, np.asarray(cols["time_usec"], dtype=np.int64) * 1000, None)
         sink.send(mapper.map(name, table))
     assert sink.close(60.0)
     return time.perf_counter() - start

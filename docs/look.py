@@ -51,7 +51,7 @@ def record_session(path: Path) -> None:
     """A real run of the real-time robot, recorded from the ground station's side."""
     from protocol import messages as m
     from protocol.client import Connection
-    from protocol.mcaplog import LogWriter
+    from protocol.log import LogWriter
     from sim_robot.realtime import running_robot
 
     with running_robot(seed=1) as (_server, url), Connection(url) as gcs:
@@ -101,7 +101,7 @@ def view_log(log: Path, rrd: Path) -> float:
     assert state.robot_ns is not None
     t = state.robot_ns / 1e9
     after_start = t > t[0] + 4.0  # past the start-up hold and the stand-up
-    lean = np.where(after_start, np.abs(state.fields["pitch"]), -1.0)
+    lean = np.where(after_start, np.abs(state.columns["pitch"]), -1.0)
     return float(t[int(np.argmax(lean))])
 
 

@@ -189,21 +189,21 @@ class Demo:
 
     def finish(self) -> None:
         """Stop the recorder and the simulator; read the recording back; list the files."""
-        from protocol.mcaplog import columns, read_log
+        from protocol.log import read_log
         from protocol.messages import BalanceMode
 
         typer.echo("5. Stopped, and read back")
         self.stop("record")
         self.stop("sim-serve")
         recording = self.files["the ground station's recording"]
-        contents, records = read_log(recording)
-        state = columns(records, "BALANCE_STATE")
+        log = read_log(recording, {"BALANCE_STATE": ("mode", "x", "yaw")})
+        state = log.table("BALANCE_STATE").columns
         modes = state["mode"]
         balancing = [i for i, mode in enumerate(modes.tolist()) if mode == BalanceMode.BALANCE]
         last = balancing[-1] if balancing else len(modes) - 1
         summary = {
-            "messages": len(records),
-            "raw_frames": contents.raw_frames,
+            "messages": sum(log.counts().values()),
+            "raw_frames": log.raw_frames,
             "held_at_x_m": round(float(state["x"][last]), 3),
             "held_at_yaw_deg": round(math.degrees(float(state["yaw"][last])), 1),
         }

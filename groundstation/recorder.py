@@ -3,7 +3,7 @@
 A :class:`Recorder` is a consumer (see :class:`groundstation.session.Consumer`): fed
 every decoded message with its receive time and peer, it writes the decoded message and
 the frame exactly as received (``msg.get_msgbuf()``, signature included) through
-:class:`protocol.mcaplog.LogWriter`, with ``log_time`` the receive time (Unix ns). It
+:class:`protocol.log.LogWriter`, with ``log_time`` the receive time (Unix ns). It
 flushes a chunk at least every ``flush_interval_s`` of receive time, and, when the link
 goes quiet, from :meth:`Recorder.tick`, so that a recording killed at any moment loses at
 most that much.
@@ -34,7 +34,7 @@ from groundstation.telemetry import BootClock, boot_time_s
 from protocol import messages as m
 from protocol.client import Received
 from protocol.errors import LogError
-from protocol.mcaplog import LogWriter
+from protocol.log import LogWriter
 
 FLUSH_INTERVAL_S: Final = 0.5
 

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from interop.common import GROUNDSTATION, NODE_DIR, Outcome, Robot, same_value
-from protocol.mcaplog import RAW_TOPIC, read_log, topic_of
+from protocol.log import RAW_TOPIC, log_records, read_log, topic_of
 
 RERUN = Path(sys.executable).parent / "rerun"
 
@@ -57,7 +57,8 @@ def write_files(work: Path, env: dict[str, str]) -> list[Path]:
 
 def project_view(path: Path) -> tuple[dict[str, int], dict[tuple[str, int], dict[str, Any]]]:
     """Counts per topic, and every record by (topic, sequence), as the project reads them."""
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     counts: dict[str, int] = {}
     by_seq: dict[tuple[str, int], dict[str, Any]] = {}
     for r in records:

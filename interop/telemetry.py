@@ -7,19 +7,18 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from protocol import messages as m
-from protocol.mcaplog import LogRecord, read_log
+from protocol.log import Record, log_records, read_log
 
 
 @dataclass
 class Onboard:
     """The on-board log read back, with the questions the checks ask of it."""
 
-    records: list[LogRecord]
+    records: list[Record]
 
     @classmethod
     def read(cls, path: Path) -> Onboard:
-        _info, records = read_log(path)
-        return cls(records)
+        return cls(log_records(read_log(path)))
 
     def states(self) -> list[dict[str, float]]:
         return [r.fields for r in self.records if r.name == "BALANCE_STATE"]

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from interop.common import GROUNDSTATION, TOOLS_PY, TOOLS_VENV, Outcome, same_value
-from protocol.mcaplog import read_log
+from protocol.log import log_records, read_log
 
 
 def mavlogdump(tlog: Path, env: dict[str, str]) -> list[dict[str, Any]]:
@@ -58,7 +58,8 @@ def check_tlog(work: Path, env: dict[str, str], tlog: Path | None) -> Outcome:
     )
     if not out.check(imported.returncode == 0, f"import-tlog failed: {imported.stderr.strip()}"):
         return out
-    _info, records = read_log(mcap)
+    info = read_log(mcap)
+    records = log_records(info)
     ours: dict[str, list[Any]] = defaultdict(list)
     for r in records:
         ours[r.name].append(r)

@@ -29,3 +29,7 @@ class CommandError(ProtocolError):
 
 class LogError(ProtocolError):
     """A log file is missing, unreadable or not in the project's layout."""
+
+
+class LogDataError(LogError):
+    """A log without the messages asked for (no BALANCE_STATE, say)."""

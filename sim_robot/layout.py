@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 import protocol.robot
+from protocol.log.table import Telemetry
 from protocol.messages import BalanceMode, StateFlags
 from protocol.robot.filter import DEG2, boot_state
 from sim_robot.estimator import kf_noise_si
@@ -485,12 +486,9 @@ def _tel_dtype() -> np.dtype[Any]:
 
 TEL_DTYPE: Final = _tel_dtype()
 
-Telemetry = dict[str, dict[str, NDArray[Any]]]
-"""Message name -> dialect field -> column (one row per control tick)."""
-
-
 def split_telemetry(tel: NDArray[np.void]) -> Telemetry:
-    """Telemetry records (shape (n,), :data:`TEL_DTYPE`) -> per-message column dicts.
+    """Telemetry records (shape (n,), :data:`TEL_DTYPE`) -> per-message columns (one row
+    per control tick; :data:`protocol.log.Telemetry`, the shape a log's tables give too).
 
     Floats stay float64 (the link rounds them to float32; the lockstep run keeps them
     exact, so a re-filter reproduces the estimate bit for bit).

@@ -27,6 +27,7 @@ import numpy as np
 from numba import prange
 from numpy.typing import ArrayLike, NDArray
 
+from protocol.log.table import Telemetry
 from protocol.messages import BalanceMode, Severity
 from protocol.params import to_values
 from sim_robot import modes
@@ -37,7 +38,6 @@ from sim_robot.layout import (
     M_FALLEN,
     STATE_DTYPE,
     TEL_DTYPE,
-    Telemetry,
     new_state,
     pack_params,
     split_telemetry,

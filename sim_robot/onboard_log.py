@@ -7,7 +7,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import IO
 
-from protocol.mcaplog import LogWriter
+from protocol.log import LogWriter
 from protocol.params import to_values
 from protocol.services import StatustextIds, statustext_messages
 from sim_robot.params import RobotParams

@@ -46,7 +46,7 @@ from protocol.links import (
     parse_url,
     reaching_url,
 )
-from protocol.mcaplog import LogWriter
+from protocol.log import LogWriter
 from protocol.params import ParamTable, from_values, to_values
 from protocol.robot import modes
 from protocol.services import (

@@ -21,9 +21,10 @@ from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
 from typing import Any, Literal
 
+from protocol.log.table import Telemetry
 from protocol.params import from_values, to_values
 from sim_robot.errors import SettingError, UnknownScenarioError
-from sim_robot.layout import Telemetry, concat_telemetry
+from sim_robot.layout import concat_telemetry
 from sim_robot.lockstep import Robot
 from sim_robot.params import RobotParams
 

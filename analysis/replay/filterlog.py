@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from analysis.errors import MissingDataError
 from analysis.load import Log, Table
 from analysis.replay.restarts import A_RESET, find_restarts
-from analysis.segments import Segment, find_segments, nominal_period_us, segment_starts
+from protocol.log.segments import Segment, find_segments, nominal_period_us, segment_starts
 from protocol.messages import BalanceMode
 from protocol.robot.filter import FILTER_DEFAULTS, FILTER_PARAMS
 from protocol.robot.modes import MOTOR_MODE_VALUES

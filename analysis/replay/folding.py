@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from analysis._jit import njit
 from analysis.replay.filterlog import FilterLog
 from analysis.replay.restarts import after_step, restart, steps
-from analysis.segments import Segment
+from protocol.log.segments import Segment
 from sim_robot.estimator import DEG2, kf_step
 
 #: The replay identity the tests hold: max |replayed - logged pitch|, rad.

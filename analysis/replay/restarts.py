@@ -5,7 +5,7 @@ row of BALANCE_STATE; what it must decide is what the robot's filter started fro
 each row. One word of flags per row says it:
 
 - ``A_RESEED``: the logged posterior (estimate and covariance) takes the place of the
-  step. At the first row of a segment (see :mod:`analysis.segments`), since the rows
+  step. At the first row of a segment (see :mod:`protocol.log.segments`), since the rows
   before it are missing; and at any other row where the logged prior (measurement less
   innovation, and the innovation variance less R) does not follow from the previous
   logged posterior: the state was set from outside (a robot lifted up by hand in the

@@ -5,10 +5,9 @@ One file per concept:
 - :mod:`~groundstation.rerun.mode`: the ``--rerun MODE`` value (``spawn``,
   ``connect[=URL]``, ``save=FILE.rrd``, ``serve[=PORT]``) and its Typer option.
 - :mod:`~groundstation.rerun.entities`: the entity paths, series names, colours and units.
-- :mod:`~groundstation.rerun.timebase`: rows of one message type as columns (a
-  :class:`~groundstation.rerun.timebase.Table`), on the ``robot_time`` timeline (the
-  robot's ``time_usec``) and the ``receive_time`` timeline (when the ground station
-  received it).
+- :mod:`~groundstation.rerun.timebase`: the ``robot_time`` timeline (the robot's own
+  clock) and the ``receive_time`` timeline (when the ground station received a row)
+  that the rows of a :class:`protocol.log.Table` are shown on.
 - :mod:`~groundstation.rerun.robot3d`: the robot's body and wheels and their poses.
 - :mod:`~groundstation.rerun.mapping`: decoded messages to entities; the live feed and the
   log viewer both go through it, so they cannot show different things.

@@ -26,7 +26,8 @@ from groundstation.rerun import entities as e
 from groundstation.rerun.mapping import EntityMapper
 from groundstation.rerun.offline import REQUIRED, LogView
 from groundstation.rerun.sink import Sink
-from groundstation.rerun.timebase import ROBOT_TIME, Table
+from groundstation.rerun.timebase import ROBOT_TIME
+from protocol.log.table import Table, timed_table
 from protocol.messages import StateFlags
 
 RUNS: Final = "/runs"
@@ -78,7 +79,7 @@ def engaged_ns(log: LogView) -> int:
     else the first BALANCE_STATE."""
     state = log.tables[REQUIRED]
     assert state.robot_ns is not None  # BALANCE_STATE carries its own time_usec
-    flags = np.asarray(state.fields["flags"], dtype=np.int64)
+    flags = np.asarray(state.columns["flags"], dtype=np.int64)
     on = np.flatnonzero(flags & int(StateFlags.MOTORS_ON))
     return int(state.robot_ns[on[0]] if on.size else state.robot_ns[0])
 
@@ -86,7 +87,7 @@ def engaged_ns(log: LogView) -> int:
 def _aligned(table: Table, t0_ns: int) -> Table | None:
     if table.robot_ns is None:
         return None
-    return Table(table.fields, table.robot_ns - t0_ns, None)
+    return timed_table(table.columns, table.robot_ns - t0_ns, None, table.name)
 
 
 def _dim(color: e.Color, share: float) -> e.Color:

@@ -4,7 +4,7 @@
 ``Received(time, peer, msg)`` items (:meth:`~RerunFeed.on_message`), does its timed work
 in :meth:`~RerunFeed.tick` and has no socket or thread of its own. It keeps each message
 type's rows as columns and, every ``interval_s``, hands them as
-:class:`~groundstation.rerun.timebase.Table` s to ``submit`` (a
+:class:`~protocol.log.Table` s to ``submit`` (a
 :class:`~groundstation.rerun.worker.RerunWorker`'s, which never blocks). Each row carries
 its receive time and its robot time (its own ``time_usec``, or for untimed messages the
 latest timed message's robot time plus the receive time since; before any, none).
@@ -17,6 +17,7 @@ drops the oldest when it falls behind, so the link never waits).
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -31,9 +32,10 @@ from groundstation.rerun.mapping import MAPPED_TYPES, EntityMapper
 from groundstation.rerun.mode import RerunMode, SinkKind
 from groundstation.rerun.robot3d import RobotGeometry
 from groundstation.rerun.sink import Sink, open_sink
-from groundstation.rerun.timebase import REFERENCE_TYPES, Table
 from groundstation.rerun.worker import MAX_BATCHES, RerunWorker, Tables, WorkerStats
 from protocol.client import Received, Subscription
+from protocol.log.robot_time import REFERENCE_TYPES
+from protocol.log.table import Table, timed_table
 from protocol.messages import message_classes
 
 #: How often the feed hands a batch over (s): 10 rows of a 200 Hz stream, for a viewer.
@@ -129,16 +131,17 @@ class RerunFeed:
                 n: np.asarray(v, dtype=d)
                 for n, v, d in zip(rows.names, rows.values, rows.dtypes, strict=True)
             }
-            table = Table(
+            table = timed_table(
                 fields,
                 np.asarray(rows.robot_ns, dtype=np.int64),
                 np.asarray(rows.receive_ns, dtype=np.int64),
+                name,
             )
             assert table.robot_ns is not None
             known = table.robot_ns >= 0
             if not known.all():
                 unknown = table.take(~known)
-                tables.append((name, Table(unknown.fields, None, unknown.receive_ns)))
+                tables.append((name, dataclasses.replace(unknown, robot_ns=None)))
                 table = table.take(known)
             if len(table):
                 tables.append((name, table))

@@ -1,7 +1,7 @@
 """Decoded messages to Rerun entities: the one mapping the live feed and the log viewer use.
 
 An :class:`EntityMapper` is given the rows of one message type at a time (a
-:class:`~groundstation.rerun.timebase.Table`: a live batch of 50 ms, or a whole log's
+:class:`~protocol.log.Table`: a live batch of 50 ms, or a whole log's
 column) and returns :class:`Batch` es ready for ``send_columns``. It keeps the little state
 that spans batches (the last mode, the ground path, STATUSTEXT chunks still missing their
 end), so a live stream cut into batches shows exactly what the same rows in one log show.
@@ -32,7 +32,8 @@ import rerun as rr
 from groundstation.rerun import entities as e
 from groundstation.rerun import robot3d
 from groundstation.rerun.robot3d import Odometry, RobotGeometry
-from groundstation.rerun.timebase import RECEIVE_TIME, ROBOT_TIME, Table
+from groundstation.rerun.timebase import RECEIVE_TIME, ROBOT_TIME
+from protocol.log.table import Table
 from protocol.messages import BalanceMode, Cmd, Result, Severity, dialect
 from protocol.services import StatustextAssembler, decode_name, float32, same_float32
 
@@ -183,7 +184,7 @@ class EntityMapper:
     # -- per message ---------------------------------------------------------------------
 
     def _state(self, t: Table, idx: list[Any]) -> list[Batch]:
-        f = t.fields
+        f = t.columns
         n = len(t)
         sigma2 = 2.0 * np.sqrt(np.clip(f["innovation_var"], 0.0, None)) * DEG
         out = [
@@ -258,7 +259,7 @@ class EntityMapper:
         ]
 
     def _truth(self, t: Table, idx: list[Any]) -> list[Batch]:
-        f = t.fields
+        f = t.columns
         return [
             _scalars(e.PITCH_TRUE.path, idx, f["theta"] * DEG),
             _scalars(e.POSITION_TRUE.path, idx, f["x"]),
@@ -267,7 +268,7 @@ class EntityMapper:
         ]
 
     def _loop(self, t: Table, idx: list[Any]) -> list[Batch]:
-        f = t.fields
+        f = t.columns
         return [
             _scalars(e.LOOP_P99.path, idx, f["period_err_p99"]),
             _scalars(e.LOOP_MAX.path, idx, f["period_err_max"]),
@@ -275,7 +276,7 @@ class EntityMapper:
         ]
 
     def _statustext(self, t: Table, idx: list[Any]) -> list[Batch]:
-        f = t.fields
+        f = t.columns
         rows: list[int] = []
         texts: list[str] = []
         levels: list[str] = []
@@ -290,7 +291,7 @@ class EntityMapper:
         return _text_batch(e.EVENTS_STATUSTEXT, t, rows, texts, levels)
 
     def _command_ack(self, t: Table, idx: list[Any]) -> list[Batch]:
-        f = t.fields
+        f = t.columns
         texts, levels = [], []
         for command, result in zip(f["command"], f["result"], strict=True):
             texts.append(f"command {command_name(int(command))}: {result_name(int(result))}")
@@ -300,7 +301,7 @@ class EntityMapper:
 
     def _param_value(self, t: Table, idx: list[Any]) -> list[Batch]:
         """A text event for each parameter that changed (not the listing at connect)."""
-        f = t.fields
+        f = t.columns
         rows, texts = [], []
         for i, (raw, value) in enumerate(zip(f["param_id"], f["param_value"], strict=True)):
             name, new = decode_name(raw), float32(float(value))

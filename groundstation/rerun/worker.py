@@ -25,7 +25,7 @@ import rerun as rr
 
 from groundstation.rerun.mapping import EntityMapper
 from groundstation.rerun.sink import Sink
-from groundstation.rerun.timebase import Table
+from protocol.log.table import Table
 
 Tables = Sequence[tuple[str, Table]]
 Clock = Callable[[], float]

@@ -25,7 +25,7 @@ import pytest
 
 from protocol import messages as m
 from protocol.client import Connection, Subscription
-from protocol.mcaplog import LogWriter
+from protocol.log import LogWriter
 from protocol.params import from_values
 from sim_robot.params import RobotParams
 

@@ -125,7 +125,7 @@ def test_bad_input(scenario_log, tmp_path) -> None:
     )
     assert not out.exists()
     truth_only = tmp_path / "truth.mcap"
-    from protocol.mcaplog import LogWriter
+    from protocol.log import LogWriter
 
     with LogWriter(truth_only, source="test") as w:
         w.write_fields("BALANCE_TRUTH", {"time_usec": 0, "theta": 0.0}, 0)

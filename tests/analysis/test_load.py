@@ -1,38 +1,83 @@
-"""The columnar loader against the protocol's reference reader, on real logs."""
+"""The one reader (through the analysis' view) against mcap's own readers, on real logs."""
 
 from __future__ import annotations
 
+import json
 import shutil
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from analysis.errors import LogFileError
 from analysis.load import load_log
-from analysis.segments import find_segments
-from protocol.mcaplog import columns, read_log
+from protocol.log import RAW_TOPIC
+from protocol.log.segments import find_segments
 
 
-def test_columns_equal_the_reference_reader_as_float32(scenario_log) -> None:
+def _streamed_counts(path: Path) -> dict[str, int]:
+    """Messages per topic as mcap's StreamReader recovers them (it reads a killed file up
+    to its last complete record, as the one reader does)."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    topics: dict[int, str] = {}
+    counts: dict[str, int] = {}
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                if isinstance(record, Channel):
+                    topics[record.id] = record.topic
+                elif isinstance(record, Message):
+                    topic = topics[record.channel_id]
+                    counts[topic] = counts.get(topic, 0) + 1
+        except (McapError, EOFError, ValueError):
+            pass  # the partial record at the end of a killed file
+    return counts
+
+
+def _mcap_columns(path: Path) -> tuple[dict[str, dict[str, list[Any]]], list[str]]:
+    """Each topic's fields as lists, and the STATUSTEXT texts, by mcap's own reader and
+    json.loads: the second implementation the one reader is checked against."""
+    from mcap.reader import make_reader
+
+    cols: dict[str, dict[str, list[Any]]] = {}
+    texts: list[str] = []
+    with open(path, "rb") as f:
+        for _schema, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            name = channel.topic.removeprefix("/mavlink/")
+            fields = json.loads(message.data)
+            if name == "STATUSTEXT":
+                texts.append(fields["text"])
+            table = cols.setdefault(name, {})
+            for key, value in fields.items():
+                table.setdefault(key, []).append(value)
+    return cols, texts
+
+
+def test_columns_equal_mcaps_own_reader_as_float32(scenario_log) -> None:
     log = load_log(scenario_log)
-    info, records = read_log(scenario_log)
-    assert log.info == info.info and log.params == info.params and not log.truncated
+    ref_cols, ref_texts = _mcap_columns(scenario_log)
+    assert log.info["source"] == "sim_robot" and log.params and not log.truncated
     for name in ("BALANCE_STATE", "BALANCE_TRUTH", "BALANCE_SENSORS"):
-        ref = columns(records, name)
+        ref = ref_cols[name]
         ours = log.tables[name].columns
         assert set(ref) == set(ours)
-        for field, col in ref.items():
-            if col.dtype == np.float64:
+        for field, values in ref.items():
+            col = np.asarray([np.nan if v is None else v for v in values])
+            if ours[field].dtype == np.float64:
                 # The JSON holds 9 significant digits of a float32: the loader gives the
-                # float32 itself, the reference the nearest double of the decimal.
-                assert np.array_equal(ours[field], col.astype(np.float32).astype(np.float64)), field
+                # float32 itself, json.loads the nearest double of the decimal.
+                want = col.astype(np.float32).astype(np.float64)
+                assert np.array_equal(ours[field], want, equal_nan=True), field
             else:
                 assert np.array_equal(ours[field], col), field
-    assert [t.text for t in log.texts] == [
-        r.fields["text"] for r in records if r.name == "STATUSTEXT"
-    ]
+    assert [t.text for t in log.texts] == ref_texts
     state = log.tables["BALANCE_STATE"]
     assert np.array_equal(state.robot_time_us * 1000, state.log_time_ns)  # boot clock
+    assert state.robot_ns is not None and np.array_equal(state.robot_ns, state.log_time_ns)
 
 
 def test_only_the_message_types_asked_for_are_decoded(scenario_log) -> None:
@@ -45,8 +90,9 @@ def test_only_the_message_types_asked_for_are_decoded(scenario_log) -> None:
 
 def test_a_recording_has_receive_times_raw_frames_and_parameter_changes(recording) -> None:
     log = load_log(recording.path)
-    info, records = read_log(recording.path)
-    assert log.clock == "unix" and log.raw_frames == info.raw_frames == len(records)
+    counts = _streamed_counts(recording.path)
+    decoded = sum(n for topic, n in counts.items() if topic != RAW_TOPIC)
+    assert log.clock == "unix" and log.raw_frames == counts[RAW_TOPIC] == decoded
     state = log.tables["BALANCE_STATE"]
     assert np.all(np.diff(state.log_time_ns) >= 0)
     assert any(c.name == "KF_R" and c.value == pytest.approx(0.2) for c in log.param_changes)
@@ -64,9 +110,8 @@ def test_a_truncated_file_loads_its_whole_part(scenario_log, tmp_path) -> None:
     assert 0 < n < len(full.tables["BALANCE_STATE"])
     for field, col in part.tables["BALANCE_STATE"].columns.items():
         assert np.array_equal(col, full.tables["BALANCE_STATE"].columns[field][:n]), field
-    # It is exactly what the protocol's streaming reader recovers.
-    info, records = read_log(cut)
-    assert info.truncated and n == sum(1 for r in records if r.name == "BALANCE_STATE")
+    # It is exactly what mcap's own streaming reader recovers.
+    assert n == _streamed_counts(cut)["/mavlink/BALANCE_STATE"]
 
 
 def test_a_damaged_chunk_is_skipped_and_reported(scenario_log, tmp_path) -> None:

@@ -9,7 +9,7 @@ from mcap.reader import make_reader
 
 from analysis.load import load_log
 from analysis.refilter import SCHEMA_NAME, TOPIC, refilter, write_refiltered
-from protocol.mcaplog import read_log
+from protocol.log import read_log
 
 
 def test_refiltered_log_is_read_by_every_reader(recording, tmp_path) -> None:
@@ -30,7 +30,7 @@ def test_refiltered_log_is_read_by_every_reader(recording, tmp_path) -> None:
         assert counts[ch.topic] == ch.count, ch.topic
     assert counts[TOPIC] == len(result.time_us) == len(decoded)
     # The streaming reader of the protocol package, and ours.
-    info, _records = read_log(out)
+    info = read_log(out)
     assert not info.truncated and not info.problems
     back = load_log(out)
     est = back.tables[SCHEMA_NAME].columns

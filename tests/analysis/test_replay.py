@@ -18,7 +18,7 @@ from analysis.replay import (
     fold,
     negative_log_likelihood,
 )
-from protocol.mcaplog import LogWriter
+from protocol.log import LogWriter
 from sim_robot.estimator import initial_covariance, kf_noise_si, kf_step
 
 

@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 from groundstation.cli.main import app
 from protocol import messages as m
-from protocol.mcaplog import columns, read_log
+from protocol.log import log_records, read_log
 
 
 def test_demo_runs_the_scripted_session_and_records_it(tmp_path: Path) -> None:
@@ -18,17 +18,18 @@ def test_demo_runs_the_scripted_session_and_records_it(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["demo", "--out", str(out)])
     assert result.exit_code == 0, result.output
     for name in ("fig11", "fig14", "fig17"):
-        info, _records = read_log(out / f"{name}.mcap")
+        info = read_log(out / f"{name}.mcap")
         assert info.info["scenario"] == name and not info.truncated
         assert (out / f"{name}.png").read_bytes()[:4] == b"\x89PNG"
         assert str(out / f"{name}.mcap") in result.output
 
-    info, records = read_log(out / "recording.mcap")
+    info = read_log(out / "recording.mcap")
+    records = log_records(info)
     assert info.info["clock"] == "unix" and not info.truncated
     # Every message came with its frame, and the parameters listed are the metadata.
     assert info.raw_frames == len(records)
     assert info.params["BAL_K1"] == pytest.approx(110.5)
-    state = columns(records, "BALANCE_STATE")
+    state = info.tables["BALANCE_STATE"].columns
     modes = state["mode"].tolist()
     # The session in order: start-up, balance, drive, goto, and motors off at the end.
     first = {mode: modes.index(mode) for mode in set(modes)}
@@ -52,6 +53,6 @@ def test_demo_runs_the_scripted_session_and_records_it(tmp_path: Path) -> None:
     assert f"rerun: saving to {rrd}" in result.output
     assert abs(summarize(rrd).rows[e.PITCH.path] - len(state["x"])) <= 20
     # The robot's own log of the same session, finished when sim serve was stopped.
-    onboard, onboard_records = read_log(out / "onboard.mcap")
+    onboard = read_log(out / "onboard.mcap")
     assert not onboard.truncated and onboard.info["clock"] == "boot"
-    assert len(columns(onboard_records, "BALANCE_STATE")["x"]) > len(state["x"])
+    assert len(onboard.tables["BALANCE_STATE"].columns["x"]) > len(state["x"])

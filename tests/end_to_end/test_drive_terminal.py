@@ -23,7 +23,7 @@ from mcap.reader import make_reader
 
 from bench.harness import Terminal
 from protocol import messages as m
-from protocol.mcaplog import RAW_TOPIC, columns, read_log
+from protocol.log import RAW_TOPIC, log_records, read_log
 
 Fixture = Callable[..., Any]
 
@@ -114,11 +114,12 @@ def test_monitor_records_every_frame_while_it_draws(
     t.type(b"q")
     assert t.wait() == 0
     assert re.search(r"recorded \d+ messages in [\d.]+ s \(\d+/s\), 0 dropped", t.output)
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     assert not contents.truncated and contents.params["KF_R"] == pytest.approx(0.15)
     (recorder,) = [d for name, d in contents.metadata if name == "recorder"]
     assert recorder["dropped"] == "0" and int(recorder["messages"]) == len(records)
-    _every_tick(columns(records, "BALANCE_STATE")["time_usec"], arrived)
+    _every_tick(contents.tables["BALANCE_STATE"].columns["time_usec"], arrived)
     # Every frame the robot sent is in the file, however the display kept up: the
     # robot's frames carry sequence numbers, and none is missing.
     parser = m.MAVLink(None)
@@ -169,8 +170,8 @@ def test_monitor_streams_to_rerun_what_it_records(
     assert t.wait() == 0
     found = re.search(r"rerun: ([\d,]+) messages sent, 0 dropped", t.output)
     assert found is not None, t.output[-2000:]
-    _contents, records = read_log(path)
-    t_us = columns(records, "BALANCE_STATE")["time_usec"]
+    contents = read_log(path)
+    t_us = contents.tables["BALANCE_STATE"].columns["time_usec"]
     _every_tick(t_us, arrived)
     n_state = len(t_us)
     got = summarize(rrd)

@@ -30,7 +30,7 @@ from mcap.reader import make_reader
 from analysis.load import load_log
 from bench import faults
 from protocol import messages as m
-from protocol.mcaplog import read_log
+from protocol.log import log_records, read_log
 
 Fixture = Callable[..., Any]
 
@@ -90,7 +90,8 @@ def test_log_recover_makes_a_killed_recording_whole_for_every_reader(
     rec.wait_for("recording")
     time.sleep(2.0)
     rec.finish(signal.SIGKILL)
-    contents, records = read_log(killed)
+    contents = read_log(killed)
+    records = log_records(contents)
     assert contents.truncated and records
     # The seeking reader cannot open the killed file: that is why recover exists.
     with open(killed, "rb") as f, pytest.raises(Exception):  # noqa: B017
@@ -100,7 +101,8 @@ def test_log_recover_makes_a_killed_recording_whole_for_every_reader(
     gs(None, "log", "recover", str(killed), "--out", str(fixed)).ok()
     expected = Counter((x.name, x.log_time_ns, x.sequence) for x in records)
 
-    fixed_contents, fixed_records = read_log(fixed)
+    fixed_contents = read_log(fixed)
+    fixed_records = log_records(fixed_contents)
     assert not fixed_contents.truncated and not fixed_contents.corrupt
     assert Counter((x.name, x.log_time_ns, x.sequence) for x in fixed_records) == expected
     assert [x.fields for x in fixed_records] == [x.fields for x in records]
@@ -174,11 +176,13 @@ def test_a_full_disk_on_a_small_filesystem(robot: Fixture, gs: Fixture, tmp_path
     assert f"{disk}/full.mcap" in lines[0]
     assert 100_000 < kept.stat().st_size <= 256 * 1024
 
-    contents, records = read_log(kept)
+    contents = read_log(kept)
+    records = log_records(contents)
     assert contents.truncated and len(records) > 100
     fixed = tmp_path / "fixed.mcap"
     gs(None, "log", "recover", str(kept), "--out", str(fixed)).ok()
-    fixed_contents, fixed_records = read_log(fixed)
+    fixed_contents = read_log(fixed)
+    fixed_records = log_records(fixed_contents)
     assert not fixed_contents.truncated and not fixed_contents.corrupt
     assert [(x.name, x.sequence) for x in fixed_records] == [(x.name, x.sequence) for x in records]
     with open(fixed, "rb") as f:

@@ -27,7 +27,7 @@ import pytest
 from mcap.reader import make_reader
 
 from protocol import messages as m
-from protocol.mcaplog import RAW_TOPIC, TOPIC_PREFIX, columns, read_log
+from protocol.log import RAW_TOPIC, TOPIC_PREFIX, log_records, read_log
 
 Fixture = Callable[..., Any]
 
@@ -100,7 +100,8 @@ def test_recording_holds_every_frame_with_schemas_while_another_process_commands
     modes = {d["mode"] for name, d in decoded.values() if name == "BALANCE_STATE"}
     assert {int(m.BalanceMode.BALANCE), int(m.BalanceMode.GOTO)} <= modes
 
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     assert not contents.truncated and contents.info["clock"] == "unix"
     assert contents.params["KF_R"] == pytest.approx(0.15)
     (recorder,) = [d for name, d in contents.metadata if name == "recorder"]
@@ -110,7 +111,7 @@ def test_recording_holds_every_frame_with_schemas_while_another_process_commands
     # The change after the start is a PARAM_VALUE; the commands show in the telemetry.
     kf_r = [r.fields["param_value"] for r in records if r.name == "PARAM_VALUE"]
     assert kf_r and any(v == pytest.approx(0.2) for v in kf_r)
-    state = columns(records, "BALANCE_STATE")
+    state = contents.tables["BALANCE_STATE"].columns
     modes = set(state["mode"].tolist())
     assert {m.BalanceMode.STARTUP, m.BalanceMode.BALANCE, m.BalanceMode.GOTO} <= modes
     assert state["x"][-1] == pytest.approx(0.3, abs=0.05)
@@ -124,7 +125,8 @@ def test_kill_9_loses_at_most_a_second(robot: Fixture, spawn: Fixture, tmp_path:
     time.sleep(3.0)
     killed_at = time.time()
     rec.finish(signal.SIGKILL)
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     assert contents.truncated and records
     last = max(rec.log_time_ns for rec in records) * 1e-9
     assert killed_at - last <= 1.0, f"{killed_at - last:.2f} s lost"
@@ -145,7 +147,8 @@ def test_a_restarted_robot_starts_a_new_segment(
     rec.wait_for("new segment", timeout=30)
     time.sleep(1.5)
     assert rec.finish() == 0
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     segments = [d for name, d in contents.metadata if name == "segment"]
     assert len(segments) == 1 and segments[0]["index"] == "1"
     start = int(segments[0]["log_time_ns"])
@@ -186,7 +189,8 @@ def test_a_full_disk_is_one_clear_line_and_the_file_stays_readable(
     lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and "Traceback" not in proc.stderr
     assert str(path) in lines[0] and "file too large" in lines[0]
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     assert contents.truncated and len(records) > 100
     # The robot and the link went on: another command still works.
     gs(r.url, "balance").ok()

@@ -40,7 +40,7 @@ from groundstation.rerun.readback import scalar_column, summarize
 from groundstation.rerun.sink import free_port
 from groundstation.rerun.timebase import RECEIVE_TIME, ROBOT_TIME
 from protocol import messages as m
-from protocol.mcaplog import RAW_TOPIC, columns, read_log
+from protocol.log import RAW_TOPIC, log_records, read_log
 
 Fixture = Callable[..., Any]
 RECORD_S = 3.0
@@ -100,7 +100,8 @@ def test_record_saves_the_stream_it_records(
     rrd = tmp_path / "session.rrd"
     path, out = _record(robot, observe, spawn, tmp_path, f"save={rrd}")
     assert f"rerun: saving to {rrd}" in out
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     counts = Counter(r.name for r in records)
     mapped = sum(counts[name] for name in MAPPED_TYPES)
     assert _sent_dropped(out) == (mapped, 0)
@@ -113,7 +114,7 @@ def test_record_saves_the_stream_it_records(
     assert got.rows[e.PITCH_TRUE.path] == counts["BALANCE_TRUTH"]
     assert {name for _cls, name in got.views} == set(bp.ALL_VIEWS)
     # The plotted pitch is the recorded one in degrees, at the robot's own times.
-    state = columns(records, "BALANCE_STATE")
+    state = contents.tables["BALANCE_STATE"].columns
     t, pitch = scalar_column(rrd, e.PITCH.path, ROBOT_TIME)
     order = np.argsort(state["time_usec"], kind="stable")
     np.testing.assert_array_equal(t, state["time_usec"][order] * 1000)
@@ -127,7 +128,8 @@ def test_record_with_no_viewer_keeps_every_frame_and_counts_the_drops(
     port = free_port()  # nothing listens there
     path, out = _record(robot, observe, spawn, tmp_path, f"connect={port}")
     assert "no Rerun viewer answers" in out and "going on without it" in out
-    _contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     counts = Counter(r.name for r in records)
     # Nothing reached Rerun, and every message it would have shown is counted.
     assert _sent_dropped(out) == (0, sum(counts[name] for name in MAPPED_TYPES))
@@ -150,7 +152,8 @@ def test_record_to_a_viewer_that_hangs_keeps_every_frame_and_exits(
     robot: Fixture, observe: Fixture, spawn: Fixture, tmp_path: Path, silent_viewer: int
 ) -> None:
     path, out = _record(robot, observe, spawn, tmp_path, f"connect={silent_viewer}")
-    _contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     counts = Counter(r.name for r in records)
     sent, dropped = _sent_dropped(out)
     # Handed to rerun-sdk's buffer (which never drains), or dropped: none is lost unsaid.

@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from groundstation.cli.main import app
-from protocol.mcaplog import columns, read_log
+from protocol.log import log_records, read_log
 from sim_robot.params import PARAM_SPECS
 from sim_robot.scenarios import SCENARIOS
 
@@ -72,15 +72,15 @@ def test_scenario_writes_log_figure_and_metrics(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     metrics = json.loads(result.stdout)
     assert metrics["scenario"] == "fig13" and metrics["fell"] is False
-    info, records = read_log(out)
+    info = read_log(out)
     assert not info.truncated
     assert info.params["KF_R"] == pytest.approx(0.2)
     assert info.info["scenario"] == "fig13"
     # The log says what was run: the scenario's settings with the overrides.
     assert info.info["setting.pitch_ref_deg"] == "4.0"
     assert info.info["setting.duration_s"] == "2.0"
-    state = columns(records, "BALANCE_STATE")
-    truth = columns(records, "BALANCE_TRUTH")
+    state = info.tables["BALANCE_STATE"].columns
+    truth = info.tables["BALANCE_TRUTH"].columns
     rate = info.params["LOOP_RATE"]
     # The on-board log is at the full loop rate, ticks evenly spaced.
     assert len(state["time_usec"]) == len(truth["time_usec"]) >= int(2 * rate)
@@ -95,7 +95,7 @@ def test_same_seed_same_log(tmp_path: Path) -> None:
             app, ["sim", "scenario", "fig16", "--duration", "1", "--seed", "7", "--out", str(path)]
         )
         assert r.exit_code == 0, r.output
-    ra, rb = read_log(a)[1], read_log(b)[1]
+    ra, rb = log_records(read_log(a)), log_records(read_log(b))
     assert [x.fields for x in ra] == [x.fields for x in rb]
 
 

@@ -12,7 +12,7 @@ from pathlib import Path
 from groundstation.consumers import Consumers
 from groundstation.notice import Notice
 from groundstation.session import Session
-from protocol.mcaplog import read_log
+from protocol.log import log_records, read_log
 from protocol.params import from_values
 from sim_robot.params import RobotParams
 from sim_robot.realtime import running_robot
@@ -58,7 +58,8 @@ def test_a_restarted_robot_is_a_new_segment_with_its_parameters_listed_again(
     assert notices == [Notice("the robot restarted: new segment, listing its parameters")]
     assert len(lines) == 1 and lines[0].startswith("recorded ")
     assert lines[0].endswith(f", 0 dropped, 2 segments (robot restarted) -> {path}")
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     assert not contents.truncated and contents.params == first
     (segment,) = [d for name, d in contents.metadata if name == "segment"]
     start = int(segment["log_time_ns"])

@@ -12,7 +12,7 @@ from protocol import messages as m
 from protocol.client import Received
 from protocol.errors import LogError
 from protocol.links import Peer
-from protocol.mcaplog import read_log
+from protocol.log import log_records, read_log
 
 T0 = 1_800_000_000.0
 PEER = Peer("udp", "127.0.0.1:14550")
@@ -46,18 +46,20 @@ def test_a_quiet_link_is_flushed_from_tick(tmp_path: Path) -> None:
 
     def on_disk() -> int:
         try:
-            return len(read_log(path)[1])
+            return len(log_records(read_log(path)))
         except LogError:  # not even a first chunk yet
             return 0
 
     rec.tick(T0 + 0.1)
     assert on_disk() < 20
     rec.tick(T0 + 0.7)
-    contents, records = read_log(path)  # the file is not finished: read as a killed one
+    contents = read_log(path)  # the file is not finished: read as a killed one
+    records = log_records(contents)
     assert contents.truncated and len(records) == 20
     assert contents.params == {"KF_R": 0.15}
     rec.close()
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     assert not contents.truncated
     (meta,) = [d for name, d in contents.metadata if name == "recorder"]
     assert meta["messages"] == "20" and meta["by_type"] == '{"BALANCE_LOOP": 20}'
@@ -74,7 +76,8 @@ def test_a_restart_is_a_new_segment(tmp_path: Path) -> None:
     rec.feed(frames.loop(T0 + 3, 1.5))
     rec.close()
     assert segments == [1]
-    contents, records = read_log(path)
+    contents = read_log(path)
+    records = log_records(contents)
     (segment,) = [d for name, d in contents.metadata if name == "segment"]
     assert segment == {
         "index": "1",

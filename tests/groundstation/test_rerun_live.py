@@ -32,11 +32,12 @@ from groundstation.rerun.mapping import EntityMapper
 from groundstation.rerun.mode import RerunMode, SinkKind
 from groundstation.rerun.readback import summarize
 from groundstation.rerun.sink import Sink, free_port, open_sink
-from groundstation.rerun.timebase import RECEIVE_TIME, ROBOT_TIME, Table
+from groundstation.rerun.timebase import RECEIVE_TIME, ROBOT_TIME
 from groundstation.rerun.worker import RerunWorker
 from protocol import messages as m
 from protocol.client import Connection, Received
 from protocol.links import Peer
+from protocol.log import timed_table
 from sim_robot.realtime import message_from_columns, running_robot
 from sim_robot.scenarios import run_scenario
 
@@ -107,7 +108,7 @@ def test_a_full_queue_drops_its_oldest_batches_and_counts_them(tmp_path: Path) -
     try:
         for size in sizes:
             rows = {k: v[start : start + size] for k, v in state.items()}
-            table = Table(rows, np.asarray(rows["time_usec"]) * 1000, None)
+            table = timed_table(rows, np.asarray(rows["time_usec"]) * 1000, None)
             worker.submit([("BALANCE_STATE", table)])
             start += size
         held = worker.stats()

@@ -30,7 +30,7 @@ from groundstation.rerun.sink import free_port
 from groundstation.rerun.timebase import RECEIVE_TIME, ROBOT_TIME
 from protocol import messages as m
 from protocol.client import Connection
-from protocol.mcaplog import LogWriter, columns, read_log
+from protocol.log import LogWriter, log_records, read_log
 from protocol.services import statustext_messages
 from sim_robot.onboard_log import write_scenario_log
 from sim_robot.realtime import running_robot
@@ -92,7 +92,8 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _counts(path: Path) -> dict[str, int]:
-    _info, records = read_log(path)
+    info = read_log(path)
+    records = log_records(info)
     counts: dict[str, int] = {}
     for r in records:
         counts[r.name] = counts.get(r.name, 0) + 1
@@ -132,8 +133,8 @@ def test_an_onboard_log_saved_and_read_back(scenario_log: Path, tmp_path: Path) 
     assert {name for _cls, name in got.views} == ALL_VIEWS
 
     # The plotted pitch is the logged one in degrees, at its own robot time.
-    _info, records = read_log(scenario_log)
-    state = columns(records, "BALANCE_STATE")
+    info = read_log(scenario_log)
+    state = info.tables["BALANCE_STATE"].columns
     t, pitch = scalar_column(rrd, e.PITCH.path, ROBOT_TIME)
     np.testing.assert_array_equal(t, state["time_usec"] * 1000)
     np.testing.assert_allclose(pitch, state["pitch"] * 180 / math.pi, rtol=1e-12)
@@ -301,8 +302,8 @@ def test_compare_overlays_each_run_under_its_own_prefix(
         assert got.rows[prefix + e.PITCH_TRUE.path] == counts["BALANCE_TRUTH"]
         assert prefix + e.PITCH.path in got.static  # its own colour and legend name
         # Time from when its motors engaged: the first BALANCE_STATE with MOTORS_ON is 0.
-        _info, records = read_log(log)
-        state = columns(records, "BALANCE_STATE")
+        info = read_log(log)
+        state = info.tables["BALANCE_STATE"].columns
         on = (state["flags"] & int(m.StateFlags.MOTORS_ON)) != 0
         t, pitch = scalar_column(rrd, prefix + e.PITCH.path, ROBOT_TIME)
         engaged = state["time_usec"][on][0] * 1000

@@ -22,10 +22,11 @@ from groundstation.rerun import robot3d
 from groundstation.rerun.feed import RerunFeed
 from groundstation.rerun.mapping import Batch, EntityMapper
 from groundstation.rerun.robot3d import Odometry, RobotGeometry, quaternions
-from groundstation.rerun.timebase import Table, estimate_robot_ns, log_tables
 from protocol import messages as m
 from protocol.client import Received
 from protocol.links import Peer
+from protocol.log import Table, timed_table
+from protocol.log.robot_time import estimate_robot_ns, robot_times
 from protocol.services import statustext_messages
 from sim_robot.realtime import message_from_columns
 from sim_robot.scenarios import run_scenario
@@ -41,7 +42,7 @@ def telemetry() -> dict[str, dict[str, np.ndarray]]:
 
 
 def _table(cols: dict[str, np.ndarray]) -> Table:
-    return Table(dict(cols), np.asarray(cols["time_usec"], dtype=np.int64) * 1000, None)
+    return timed_table(dict(cols), np.asarray(cols["time_usec"], dtype=np.int64) * 1000, None)
 
 
 def _flatten(batches: list[Batch]) -> dict[str, list[Any]]:
@@ -181,14 +182,13 @@ def test_a_recording_times_its_statustext_from_balance_state() -> None:
             "log_time_ns": np.array([1_700_000_000_007_000_000]),
         },
     }
-    timed = log_tables(tables, "unix")
-    assert timed["STATUSTEXT"].robot_ns is not None
-    assert timed["STATUSTEXT"].robot_ns.tolist() == [5_007_000_000]
-    assert timed["STATUSTEXT"].receive_ns is not None
-    on_board = log_tables(tables, "boot")
-    assert on_board["STATUSTEXT"].robot_ns is not None
-    assert on_board["STATUSTEXT"].robot_ns.tolist() == [1_700_000_000_007_000_000]
-    assert on_board["STATUSTEXT"].receive_ns is None
+    given = {name: (cols, cols["log_time_ns"]) for name, cols in tables.items()}
+    timed = robot_times(given, "unix")
+    assert timed["STATUSTEXT"] is not None
+    assert timed["STATUSTEXT"].tolist() == [5_007_000_000]
+    on_board = robot_times(given, "boot")
+    assert on_board["STATUSTEXT"] is not None
+    assert on_board["STATUSTEXT"].tolist() == [1_700_000_000_007_000_000]
 
 
 def _texts(batches: list[Batch]) -> list[tuple[str, str]]:
@@ -210,7 +210,7 @@ def test_chunked_statustext_joins_across_batches() -> None:
             "id": np.array([x.id for x in msgs]),
             "chunk_seq": np.array([x.chunk_seq for x in msgs]),
         }
-        return Table(fields, np.arange(len(msgs), dtype=np.int64) + t0, None)
+        return timed_table(fields, np.arange(len(msgs), dtype=np.int64) + t0, None)
 
     first = mapper.map("STATUSTEXT", table([chunks[0]], 100))
     assert _texts(first) == []
@@ -224,7 +224,9 @@ def test_only_parameter_changes_are_events() -> None:
     mapper = EntityMapper(params={"KF_R": 0.15, "BAL_K1": 110.5})
     names = np.array(["KF_R", "BAL_K1", "KF_R", "POS_KP"], dtype=object)
     values = np.array([0.15, 110.5, 0.2, 60.0])
-    table = Table({"param_id": names, "param_value": values}, np.arange(4, dtype=np.int64), None)
+    table = timed_table(
+        {"param_id": names, "param_value": values}, np.arange(4, dtype=np.int64), None
+    )
     rows = _flatten(mapper.map("PARAM_VALUE", table))[e.EVENTS_PARAMS]
     # The listing repeats known values; POS_KP is new, not a change; KF_R changed.
     assert [(r[0], r[1][0]) for r in rows] == [(2, "parameter KF_R: 0.15 -> 0.2")]
@@ -235,7 +237,7 @@ def test_command_acks_name_the_command_and_the_result() -> None:
         "command": np.array([m.Cmd.GOTO, m.Cmd.PITCH, 44999]),  # the last one unknown
         "result": np.array([m.Result.ACCEPTED, m.Result.DENIED, m.Result.UNSUPPORTED]),
     }
-    rows = _flatten(EntityMapper().map("COMMAND_ACK", Table(fields, np.arange(3), None)))
+    rows = _flatten(EntityMapper().map("COMMAND_ACK", timed_table(fields, np.arange(3), None)))
     assert [(r[1][0], r[2][0]) for r in rows[e.EVENTS_COMMANDS]] == [
         ("command GOTO: ACCEPTED", "INFO"),
         ("command PITCH: DENIED", "WARN"),

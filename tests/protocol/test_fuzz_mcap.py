@@ -33,7 +33,7 @@ import pytest
 
 from protocol import messages as m
 from protocol.errors import LogError
-from protocol.mcaplog import LogWriter, read_log
+from protocol.log import LogWriter, read_log
 
 Rows = tuple[list[Hashable], list[Hashable], bool]
 """What a reader gives back: its messages and its metadata as comparable rows, and
@@ -48,19 +48,6 @@ class Reader:
     name: str
     read: Callable[[Path], Rows]
     errors: tuple[type[BaseException], ...]
-
-
-def mcaplog_rows(path: Path) -> Rows:
-    contents, records = read_log(path)
-    rows: list[Hashable] = [
-        (r.name, r.log_time_ns, r.sequence, json.dumps(r.fields, sort_keys=True)) for r in records
-    ]
-    meta: list[Hashable] = [
-        ("log", json.dumps(contents.info, sort_keys=True)),
-        ("params", json.dumps(contents.params, sort_keys=True)),
-    ]
-    meta += [(name, json.dumps(data, sort_keys=True)) for name, data in contents.metadata]
-    return rows, meta, contents.truncated or contents.corrupt
 
 
 def _cell(v: Any) -> Any:
@@ -78,12 +65,10 @@ def _cell(v: Any) -> Any:
     return v
 
 
-def analysis_rows(path: Path) -> Rows:
-    """The analyser's loader (every ``log`` command goes through it): a row per message
-    of each table, its columns read across."""
-    from analysis.load import load_log
-
-    log = load_log(path)
+def log_rows(path: Path) -> Rows:
+    """The one reader (every consumer of a log goes through it): a row per message of
+    each table, its columns read across."""
+    log = read_log(path)
     rows: list[Hashable] = []
     for name, table in sorted(log.tables.items()):
         cols = sorted(table.columns)
@@ -102,19 +87,11 @@ def analysis_rows(path: Path) -> Rows:
         ("params", json.dumps(log.params, sort_keys=True)),
         ("raw_frames", log.raw_frames),
     ]
-    return rows, meta, log.truncated or bool(log.problems)
+    meta += [(name, json.dumps(data, sort_keys=True)) for name, data in log.metadata]
+    return rows, meta, log.truncated or log.corrupt
 
 
-def _analysis_errors() -> tuple[type[BaseException], ...]:
-    from analysis.errors import AnalysisError
-
-    return (AnalysisError,)
-
-
-READERS = [
-    Reader("protocol.mcaplog.read_log", mcaplog_rows, (LogError,)),
-    Reader("analysis.load.load_log", analysis_rows, _analysis_errors()),
-]
+READERS = [Reader("protocol.log.read_log", log_rows, (LogError,))]
 
 PER_KIND = int(os.environ.get("FUZZ_MCAP", "40"))
 KINDS = ("truncate", "flip", "zero")

@@ -15,7 +15,7 @@ from mcap.reader import make_reader
 
 from protocol import messages as m
 from protocol.errors import LogError
-from protocol.mcaplog import RAW_TOPIC, LogWriter, columns, json_schema, read_log, topic_of
+from protocol.log import RAW_TOPIC, LogWriter, json_schema, log_records, read_log, topic_of
 
 
 def _state(t_us: int, pitch: float) -> m.Message:
@@ -55,7 +55,8 @@ def test_round_trip_with_raw_frames_and_metadata(tmp_path: Path) -> None:
             decoded = m.MAVLink(None).parse_buffer(frame)[0]
             sent.append((frame, decoded))
             log.write(decoded, 1_000_000_000 + i * 5_000_000, raw=frame, peer="udp:127.0.0.1:5")
-    info, records = read_log(path)
+    info = read_log(path)
+    records = log_records(info)
     assert info.info["source"] == "test" and info.info["clock"] == "unix"
     assert info.params == {"BAL_K1": 110.5}
     assert not info.truncated
@@ -134,8 +135,8 @@ def test_non_finite_values_become_null(tmp_path: Path) -> None:
     path = tmp_path / "n.mcap"
     with LogWriter(path, source="t") as log:
         log.write_columns({"BALANCE_TRUTH": cols})
-    _info, records = read_log(path)
-    theta = columns(records, "BALANCE_TRUTH")["theta"]
+    info = read_log(path)
+    theta = info.tables["BALANCE_TRUTH"].columns["theta"]
     assert theta[0] == 0.0 and math.isnan(theta[1]) and math.isnan(theta[2])
 
 
@@ -148,7 +149,8 @@ def test_killed_writer_loses_at_most_one_second(tmp_path: Path) -> None:
     data = buf.getvalue()  # what reached the disk; no close()
     path = tmp_path / "killed.mcap"
     path.write_bytes(data + b"\x05\x00garbage-partial-record")
-    info, records = read_log(path)
+    info = read_log(path)
+    records = log_records(info)
     assert info.truncated and not info.corrupt
     last = records[-1].log_time_ns
     assert last >= (2000 - 1) * 5_000_000 - 1_000_000_000
@@ -194,7 +196,8 @@ def _flip(data: bytes, offset: int, count: int = 8) -> bytes:
 def test_a_corrupt_chunk_is_skipped_and_reported(tmp_path: Path) -> None:
     path = tmp_path / "rec.mcap"
     path.write_bytes(_flip(_ten_seconds(path), 2000))  # inside the first chunk
-    info, records = read_log(path)
+    info = read_log(path)
+    records = log_records(info)
     assert info.corrupt and not info.truncated
     assert len(info.problems) == 1
     assert "chunk of log time 0.000 to 1.000 s lost" in info.problems[0]
@@ -240,7 +243,8 @@ def test_a_chunk_that_decompresses_but_fails_its_crc(tmp_path: Path) -> None:
     else:
         pytest.fail("no flip that decompresses")
     path.write_bytes(data[: start + k] + bytes([data[start + k] ^ 0x01]) + data[start + k + 1 :])
-    info, records = read_log(path)
+    info = read_log(path)
+    records = log_records(info)
     assert info.corrupt and not info.truncated
     (problem,) = info.problems
     assert problem.startswith(f"chunk of log time 3.005 to 4.000 s lost: {_crc_text(chunk)}")
@@ -295,7 +299,8 @@ def test_garbage_message_data_is_counted_and_skipped(tmp_path: Path) -> None:
         for k, data in enumerate(payloads):
             writer.add_message(channel, k, data, k, k)
         writer.finish()
-    info, records = read_log(path)
+    info = read_log(path)
+    records = log_records(info)
     assert [r.fields["custom_mode"] for r in records] == [0, 4]
     assert info.bad_messages == 3 and info.corrupt and not info.truncated
     assert info.problems == ["3 messages with unreadable JSON skipped"]
@@ -304,6 +309,7 @@ def test_garbage_message_data_is_counted_and_skipped(tmp_path: Path) -> None:
 def test_a_finished_log_is_neither_truncated_nor_corrupt(tmp_path: Path) -> None:
     path = tmp_path / "rec.mcap"
     _ten_seconds(path)
-    info, records = read_log(path)
+    info = read_log(path)
+    records = log_records(info)
     assert not info.truncated and not info.corrupt and info.problems == []
     assert info.bad_messages == 0 and len(records) == 2000

@@ -14,9 +14,10 @@ import numpy as np
 import pytest
 
 from analysis.metrics import ControlMetrics, control_metrics
+from protocol.log.table import Telemetry
 from protocol.messages import BalanceMode, StateFlags
 from protocol.params import from_values
-from sim_robot.layout import Telemetry, concat_telemetry
+from sim_robot.layout import concat_telemetry
 from sim_robot.lockstep import Robot
 from sim_robot.params import RobotParams
 from sim_robot.scenarios import ScenarioRun, run_scenario

@@ -11,12 +11,13 @@ import math
 import numpy as np
 import pytest
 
+from protocol.log.table import Telemetry
 from protocol.messages import BalanceMode, BalanceSensors, BalanceState, BalanceTruth, StateFlags
 from protocol.params import from_values, to_values
 from protocol.robot.filter import DEG2, boot_state
 from sim_robot import modes
 from sim_robot.errors import SettingError, SimError
-from sim_robot.layout import TEL_FIELDS, Telemetry, concat_telemetry
+from sim_robot.layout import TEL_FIELDS, concat_telemetry
 from sim_robot.lockstep import Batch, Robot, run_batch
 from sim_robot.params import RobotParams
 

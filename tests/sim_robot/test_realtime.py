@@ -23,7 +23,7 @@ from protocol.client import Connection
 from protocol.endpoint import Endpoint
 from protocol.errors import CommandError, ParamError
 from protocol.links import open_link, reaching_url
-from protocol.mcaplog import columns, read_log
+from protocol.log import log_records, read_log
 from protocol.robot.modes import custom_mode
 from protocol.signing import load_key, write_key
 from sim_robot.realtime import battery_mv
@@ -162,10 +162,11 @@ def test_udp_robot_speaks_standard_mavlink_and_runs_commands(serve: Callable[...
         loop = latest(gcs, m.BalanceLoop, 5)
         assert loop.rate == 200 and loop.ticks > 0
     robot.stop()
-    info, records = read_log(robot.log)
+    info = read_log(robot.log)
+    records = log_records(info)
     assert not info.truncated
     assert info.info["source"] == "sim_robot"
-    state = columns(records, "BALANCE_STATE")
+    state = info.tables["BALANCE_STATE"].columns
     # The on-board log is at the full loop rate, every tick.
     assert set(np.diff(state["time_usec"]).tolist()) == {5000}
     changes = [r.fields for r in records if r.name == "PARAM_VALUE"]
@@ -262,8 +263,9 @@ def test_losing_the_ground_station_while_driving_stops_the_robot(
     finally:
         observer.link.close()
     robot.stop()
-    _info, records = read_log(robot.log)
-    state = columns(records, "BALANCE_STATE")
+    info = read_log(robot.log)
+    records = log_records(info)
+    state = info.tables["BALANCE_STATE"].columns
     modes = state["mode"]
     drove = np.flatnonzero(modes == m.BalanceMode.DRIVE)
     assert drove.size, "never drove"

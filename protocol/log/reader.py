@@ -1,10 +1,11 @@
-"""The one log reader of the analysis: an MCAP log as columns per message type.
+"""The one log reader: an MCAP log of the project's layout as columns per message type.
 
-:func:`load_log` streams a log (the robot's on-board log, a ground-station recording,
-an imported tlog, a re-filtered log) into a :class:`Log`: per message type a
-:class:`Table` of numpy columns named as the dialect's fields, with each message's
-``log_time_ns`` (receive time in a recording, robot time in an on-board log) and, where
-the message has one, its robot time (``time_usec`` or ``time_boot_ms``). Only the
+Every consumer of a log goes through it: the ``log`` commands, ``log view`` and ``log
+compare --rerun``, the demo, the tests. :func:`read_log` streams a log (the robot's
+on-board log, a ground-station recording, an imported tlog, a re-filtered log) into a
+:class:`Log`: per message type a :class:`Table` of numpy columns named as the dialect's
+fields, with each message's ``log_time_ns`` (receive time in a recording, robot time in
+an on-board log) and its robot time (:mod:`protocol.log.robot_time`). Only the
 message types asked for are decoded; the chunks are decompressed one at a time and
 parsed by compiled code straight into columns allocated once (from the file's own
 message counts when it is finished), so the log is never held twice.
@@ -20,24 +21,28 @@ import math
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, ClassVar, Final, TypeVar, overload
 
 import numpy as np
 from numpy.typing import NDArray
 
-from analysis.errors import LogFileError, MissingDataError
-from analysis.load import jsoncols as jc
-from analysis.load.mcapfile import (
+from protocol.errors import LogDataError, LogError
+from protocol.log.layout import OP_CHANNEL, OP_MESSAGE, OP_SCHEMA, RAW_TOPIC, TOPIC_PREFIX, Clock
+from protocol.log.records import (
     ChannelRec,
     ChunkRec,
     MessageRec,
     MetadataRec,
     ScanState,
     SchemaRec,
+    file_size,
+    parse_channel,
+    parse_schema,
     read_summary,
     scan,
 )
-from protocol.mcaplog import RAW_TOPIC, TOPIC_PREFIX
+from protocol.log.robot_time import robot_times
+from protocol.log.table import Table, Telemetry
 from protocol.messages import message_classes
 
 Progress = Callable[[int, int], None]
@@ -48,49 +53,6 @@ Wanted = Collection[str] | Mapping[str, Collection[str] | None] | None
 
 #: Tables whose rows carry strings; decoded the slow way (they are rare).
 _TEXT_TABLES: Final = ("STATUSTEXT", "PARAM_VALUE")
-
-
-@dataclass
-class Table:
-    """The messages of one type: ``columns[field]`` shape (n,) (float64 for float fields,
-    holding the float32 values the wire carried; int64 for integers; object arrays for
-    strings and arrays), ``log_time_ns`` and ``sequence`` shape (n,), in file order."""
-
-    name: str
-    topic: str
-    columns: dict[str, NDArray[Any]]
-    log_time_ns: NDArray[np.int64]
-    sequence: NDArray[np.int64]
-
-    def __len__(self) -> int:
-        return int(self.log_time_ns.shape[0])
-
-    @property
-    def robot_time_us(self) -> NDArray[np.int64] | None:
-        """Robot time of each message (us since boot), from ``time_usec`` or
-        ``time_boot_ms``; None for a message type that carries neither."""
-        if "time_usec" in self.columns:
-            return np.asarray(self.columns["time_usec"], dtype=np.int64)
-        if "time_boot_ms" in self.columns:
-            return np.asarray(self.columns["time_boot_ms"], dtype=np.int64) * 1000
-        return None
-
-    def time_s(self) -> NDArray[np.float64]:
-        """Robot time in seconds where the message has it, else log time in seconds."""
-        t = self.robot_time_us
-        if t is not None:
-            return np.asarray(t * 1e-6, dtype=np.float64)
-        return np.asarray(self.log_time_ns * 1e-9, dtype=np.float64)
-
-    def take(self, rows: NDArray[Any] | slice) -> Table:
-        """The table restricted to ``rows`` (an index array, a mask or a slice)."""
-        return Table(
-            self.name,
-            self.topic,
-            {k: v[rows] for k, v in self.columns.items()},
-            self.log_time_ns[rows],
-            self.sequence[rows],
-        )
 
 
 @dataclass(frozen=True)
@@ -124,7 +86,17 @@ class ChannelInfo:
 class Log:
     """A loaded log. ``info`` is the ``log`` metadata (source, clock, scenario ...),
     ``params`` the parameters in force at the start, ``tables`` the decoded message
-    types by name."""
+    types by name, ``metadata`` the other metadata records, (name, data) in file order
+    (a recording's ``segment`` and ``recorder`` records).
+
+    Damage: ``truncated`` says the file was not finished (its writer was killed), so it
+    ends after its last complete chunk; each line of ``problems`` says what damaged data
+    was found and skipped (``corrupt``); ``bad_messages`` counts the messages skipped
+    because their JSON could not be read.
+    """
+
+    #: What :meth:`table` raises for a message type the log does not have.
+    missing_error: ClassVar[type[Exception]] = LogDataError
 
     path: str
     info: dict[str, str]
@@ -140,25 +112,40 @@ class Log:
     size_bytes: int = 0
     max_channel_id: int = 0
     max_schema_id: int = 0
+    metadata: list[tuple[str, dict[str, str]]] = field(default_factory=list)
 
     @property
-    def clock(self) -> str:
+    def corrupt(self) -> bool:
+        """Whether damaged data was found (and skipped): see ``problems``."""
+        return bool(self.problems)
+
+    @property
+    def clock(self) -> Clock:
         """``boot`` (log time is robot time) or ``unix`` (receive time)."""
-        return self.info.get("clock", "boot")
+        return "unix" if self.info.get("clock") == "unix" else "boot"
 
     @property
     def source(self) -> str:
         return self.info.get("source", "unknown")
 
     def table(self, name: str) -> Table:
-        """The table of message ``name``, or MissingDataError naming what the log has."""
+        """The table of message ``name``; raises :attr:`missing_error` naming what the log
+        has when it has none."""
         t = self.tables.get(name)
         if t is None or len(t) == 0:
             have = ", ".join(sorted(n for n, v in self.tables.items() if len(v))) or "nothing"
-            raise MissingDataError(f"{self.path}: no {name} messages in the log (it has {have})")
+            raise self.missing_error(f"{self.path}: no {name} messages in the log (it has {have})")
         return t
 
-    def telemetry(self) -> dict[str, dict[str, NDArray[Any]]]:
+    def counts(self) -> dict[str, int]:
+        """Messages per type in the whole log, decoded or not."""
+        out: dict[str, int] = {}
+        for ch in self.channels:
+            if ch.topic.startswith(TOPIC_PREFIX) and ch.count:
+                out[ch.name] = out.get(ch.name, 0) + ch.count
+        return out
+
+    def telemetry(self) -> Telemetry:
         """Message name -> field -> column: the shape the simulator's runs have, so the
         metrics and figures take a log and a run alike."""
         return {name: t.columns for name, t in self.tables.items() if len(t)}
@@ -182,6 +169,7 @@ class _Fields:
 
 
 def _dialect_fields(name: str) -> _Fields | None:
+    from protocol.log import jsoncols as jc  # numba: imported when first decoding
     cls = message_classes().get(name)
     if cls is None:
         return None
@@ -204,6 +192,7 @@ def _dialect_fields(name: str) -> _Fields | None:
 
 def _schema_fields(schema: SchemaRec | None) -> _Fields | None:
     """Fields of a JSON-schema channel that is not a MAVLink message (a re-filtering)."""
+    from protocol.log import jsoncols as jc  # numba: imported when first decoding
     if schema is None or schema.encoding != "jsonschema":
         return None
     try:
@@ -231,6 +220,7 @@ class _FastSink:
     """Columns of one message type, grown by doubling (or allocated once, exactly)."""
 
     def __init__(self, name: str, topic: str, f: _Fields, capacity: int) -> None:
+        from protocol.log import jsoncols as jc  # numba: imported when first decoding
         self.name, self.topic, self.f = name, topic, f
         enc = [n.encode() for n in f.names]
         self.keys = np.frombuffer(b"".join(enc) or b"\0", dtype=np.uint8).copy()
@@ -246,6 +236,7 @@ class _FastSink:
         self.sequence: NDArray[np.int64] = np.empty(0, dtype=np.int64)
         self.cap = 0
         self._alloc(max(16, capacity))
+        self.seen = np.zeros(len(f.names), dtype=np.int64)
         self.slow_rows: list[tuple[int, bytes]] = []
 
     def _alloc(self, cap: int) -> None:
@@ -266,6 +257,7 @@ class _FastSink:
     def add(
         self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lens: NDArray[np.int64]
     ) -> None:
+        from protocol.log import jsoncols as jc  # numba: imported when first decoding
         m = starts.shape[0]
         if self.n + m > self.cap:
             self._alloc(max(2 * self.cap, self.n + m))
@@ -283,6 +275,7 @@ class _FastSink:
             self.log_time,
             self.sequence,
             bad,
+            self.seen,
             self.n,
         )
         if nbad:
@@ -293,6 +286,7 @@ class _FastSink:
 
     def table(self) -> tuple[Table, int]:
         """The finished table and the number of messages that could not be read."""
+        from protocol.log import jsoncols as jc  # numba: imported when first decoding
         n = self.n
         keep = np.ones(n, dtype=np.bool_)
         lost = 0
@@ -303,6 +297,8 @@ class _FastSink:
                 lost += 1
                 continue
             for j, fname in enumerate(self.f.names):
+                if fname in fields:
+                    self.seen[j] += 1
                 v = fields.get(fname)
                 if self.f.kinds[j] == jc.K_INT:
                     self.icols[self.slot[j], row] = int(v) if isinstance(v, int | float) else 0
@@ -313,9 +309,11 @@ class _FastSink:
                     self.fcols[self.slot[j], row] = fv
         cols: dict[str, NDArray[Any]] = {}
         for j, fname in enumerate(self.f.names):
+            if n and not self.seen[j]:
+                continue  # in no message: not a column (another dialect version's log)
             src = self.icols if self.f.kinds[j] == jc.K_INT else self.fcols
             cols[fname] = src[self.slot[j], :n]
-        table = Table(self.name, self.topic, cols, self.log_time[:n], self.sequence[:n])
+        table = Table(self.name, cols, self.log_time[:n], self.sequence[:n], topic=self.topic)
         if lost:
             table = table.take(keep)
         return table, lost
@@ -347,10 +345,13 @@ class _SlowSink:
             self.add_body(buf[s : s + ln].tobytes())
 
     def table(self) -> tuple[Table, int]:
+        from protocol.log import jsoncols as jc  # numba: imported when first decoding
         names = self.f.names if self.f is not None else list(self.rows[0] if self.rows else {})
         kinds = dict(zip(names, self.f.kinds.tolist(), strict=True)) if self.f else {}
         cols: dict[str, NDArray[Any]] = {}
         for fname in names:
+            if self.rows and not any(fname in r for r in self.rows):
+                continue  # in no message: not a column
             values = [r.get(fname) for r in self.rows]
             kind = kinds.get(fname)
             if all(isinstance(v, int | float) or v is None for v in values) and kind is not None:
@@ -365,7 +366,7 @@ class _SlowSink:
                 cols[fname] = obj
         lt = np.asarray(self.log_time, dtype=np.int64)
         sq = np.asarray(self.sequence, dtype=np.int64)
-        return Table(self.name, self.topic, cols, lt, sq), self.lost
+        return Table(self.name, cols, lt, sq, topic=self.topic), self.lost
 
 
 def _json_fields(data: bytes) -> dict[str, Any] | None:
@@ -400,6 +401,7 @@ class _Loader:
         self.info: dict[str, str] = {}
         self.params: dict[str, float] = {}
         self.problems: list[str] = []
+        self.metadata: list[tuple[str, dict[str, str]]] = []
         self.orphans = 0
         self._ops = np.empty(0, dtype=np.uint8)
         self._starts = np.empty(0, dtype=np.int64)
@@ -450,6 +452,7 @@ class _Loader:
         return sink
 
     def take_chunk(self, chunk: ChunkRec) -> None:
+        from protocol.log import jsoncols as jc  # numba: imported when first decoding
         buf = chunk.records
         if buf is None:
             return
@@ -472,17 +475,13 @@ class _Loader:
             self._lens[:n],
             self._chans[:n],
         )
-        for k in np.flatnonzero(ops != jc.OP_MESSAGE).tolist():
+        for k in np.flatnonzero(ops != OP_MESSAGE).tolist():
             body = bytes(buf[starts[k] : starts[k] + lens[k]])
             try:
-                if ops[k] == jc.OP_SCHEMA:
-                    from analysis.load.mcapfile import parse_schema
-
+                if ops[k] == OP_SCHEMA:
                     s = parse_schema(body)
                     self.schemas[s.id] = s
-                elif ops[k] == jc.OP_CHANNEL:
-                    from analysis.load.mcapfile import parse_channel
-
+                elif ops[k] == OP_CHANNEL:
                     self.add_channel(parse_channel(body))
             except (ValueError, UnicodeDecodeError):
                 self.problems.append("a damaged channel or schema record skipped")
@@ -533,34 +532,57 @@ class _Loader:
                     self.params[key] = float(text)
                 except ValueError:
                     self.problems.append(f"parameter {key!r} has an unreadable value {text!r}")
+        else:
+            self.metadata.append((md.name, dict(md.data)))
 
 
-def load_log(
+L = TypeVar("L", bound=Log)
+
+
+@overload
+def read_log(
+    path: str | Path, messages: Wanted = None, *, progress: Progress | None = None
+) -> Log: ...
+
+
+@overload
+def read_log(
+    path: str | Path, messages: Wanted = None, *, progress: Progress | None = None, cls: type[L]
+) -> L: ...
+
+
+def read_log(
     path: str | Path,
     messages: Wanted = None,
     *,
     progress: Progress | None = None,
+    cls: type[Log] = Log,
 ) -> Log:
-    """Load the log at ``path``: the message types named in ``messages`` (None: all;
-    a mapping keeps only the fields it lists for each), plus PARAM_VALUE and STATUSTEXT.
+    """Read the log at ``path``: the message types named in ``messages`` (None: all;
+    a mapping keeps only the fields it lists for each), plus PARAM_VALUE and STATUSTEXT,
+    as a ``cls`` (a :class:`Log`, or a subclass with its own error for a missing table).
 
-    Raises LogFileError for a missing file, a file that is not MCAP or one with no
-    readable message. Damage is reported in the returned log's ``problems``.
+    One pass over the records in file order, so a file whose writer was killed before
+    closing reads the same way as a finished one, up to its last complete chunk, and is
+    reported ``truncated``. Damage is skipped and reported (``problems``): a chunk that
+    does not decompress or fails its CRC is lost alone and reading resumes at the next
+    one; a message whose JSON cannot be read is counted and skipped; in a finished file
+    with a data-section CRC, damage outside the chunks (metadata, channel declarations)
+    is reported too. Raises LogError for a missing file, a file that is not MCAP or one
+    with no readable message.
     """
     where = str(path)
     try:
         stream = open(path, "rb")  # noqa: SIM115 - closed below
     except FileNotFoundError:
-        raise LogFileError(f"{where}: no such file") from None
+        raise LogError(f"{where}: no such file") from None
     except IsADirectoryError:
-        raise LogFileError(f"{where}: is a folder, not a log file") from None
+        raise LogError(f"{where}: is a folder, not a log file") from None
     except OSError as exc:
-        raise LogFileError(f"cannot read {where}: {exc.strerror}") from None
+        raise LogError(f"cannot read {where}: {exc.strerror}") from None
     loader = _Loader(where, messages)
     state = ScanState()
     with stream:
-        from analysis.load.mcapfile import file_size
-
         size = file_size(stream)
         summary = read_summary(stream, size)
         stream.seek(0)
@@ -601,9 +623,9 @@ def load_log(
     if bad:
         problems.append(f"{bad} messages with unreadable JSON skipped")
     total = sum(loader.channel_counts.values())
-    if total == 0 and not loader.info:
+    if total == 0 and (problems or not loader.info):
         why = f" ({problems[0]})" if problems else ""
-        raise LogFileError(f"{where}: no message could be read{why}")
+        raise LogError(f"{where}: no message could be read{why}")
     channels = []
     for cid, ch in sorted(loader.channels.items()):
         schema = loader.schemas.get(ch.schema_id)
@@ -615,7 +637,12 @@ def load_log(
         channels.append(
             ChannelInfo(ch.topic, name, ch.message_encoding, loader.channel_counts.get(cid, 0))
         )
-    log = Log(
+    clock: Clock = "unix" if loader.info.get("clock") == "unix" else "boot"
+    robot = robot_times({n: (t.columns, t.log_time_ns) for n, t in tables.items()}, clock)
+    for name, table in tables.items():
+        table.clock = clock
+        table.robot_ns = robot[name]
+    log = cls(
         path=where,
         info=loader.info,
         params=loader.params,
@@ -628,10 +655,38 @@ def load_log(
         size_bytes=size,
         max_channel_id=max(loader.channels, default=0),
         max_schema_id=max(loader.schemas, default=0),
+        metadata=loader.metadata,
     )
     log.param_changes = _param_changes(tables.get("PARAM_VALUE"))
     log.texts = _texts(tables.get("STATUSTEXT"))
     return log
+
+
+@dataclass(frozen=True)
+class Record:
+    """One decoded message as a row: its MAVLink name, log time (ns), MCAP sequence
+    (shared with its raw frame on RAW_TOPIC, when the log has it) and fields (numpy
+    scalars as Python ones; a float written as null is NaN)."""
+
+    name: str
+    log_time_ns: int
+    sequence: int
+    fields: dict[str, Any]
+
+
+def log_records(log: Log) -> list[Record]:
+    """Every decoded message of ``log`` one at a time, in log-time order: a row view of
+    its tables, for short logs and checks (a long log is read by column)."""
+    out: list[Record] = []
+    for name, table in log.tables.items():
+        names = list(table.columns)
+        values = [table.columns[n].tolist() for n in names]
+        for k, (t, q) in enumerate(
+            zip(table.log_time_ns.tolist(), table.sequence.tolist(), strict=True)
+        ):
+            out.append(Record(name, t, q, {n: v[k] for n, v in zip(names, values, strict=True)}))
+    out.sort(key=lambda r: (r.log_time_ns, r.sequence))
+    return out
 
 
 def _param_changes(table: Table | None) -> list[ParamChange]:
@@ -656,11 +711,14 @@ def _texts(table: Table | None) -> list[Text]:
         return []
     out: list[Text] = []
     pending: dict[int, list[Any]] = {}
-    cols = table.columns
+    zeros = np.zeros(len(table), dtype=np.int64)
+    texts = table.columns.get("text", np.full(len(table), "", dtype=object))
+    ids = table.columns.get("id", zeros)
+    severities = table.columns.get("severity", zeros)
     for k in range(len(table)):
-        text = str(cols["text"][k] or "").rstrip("\0")
-        tid = int(cols.get("id", np.zeros(len(table), dtype=np.int64))[k] or 0)
-        sev = int(cols["severity"][k] or 0)
+        text = str(texts[k] or "").rstrip("\0")
+        tid = int(ids[k] or 0)
+        sev = int(severities[k] or 0)
         t = int(table.log_time_ns[k])
         if tid == 0:
             out.append(Text(t, sev, text))

@@ -1,5 +1,9 @@
 """Compiled decoding of one MCAP chunk's records and of flat JSON messages into columns.
 
+The fast path under the one reader (:mod:`protocol.log.reader`) and the bulk encoder of
+the chunk-copying writer. It is the only module of the log stack that needs numba, and
+is imported when a chunk is first decoded, not with the package.
+
 The project's logs store every MAVLink message as a flat JSON object of numbers (the
 dialect's scalar fields; NaN written as ``null``). Decoding them one ``json.loads`` at a
 time gives about 56k BALANCE_STATE messages a second; these kernels walk the records
@@ -20,15 +24,22 @@ pass over the bytes, so decoding costs less than reading.
 
 from __future__ import annotations
 
-from typing import Any, Final
+from collections.abc import Callable
+from typing import Any, Final, TypeVar, cast
 
+import numba
 import numpy as np
 
-from analysis._jit import njit
+from protocol.log.layout import OP_MESSAGE
 
-OP_SCHEMA: Final = 0x03
-OP_CHANNEL: Final = 0x04
-OP_MESSAGE: Final = 0x05
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def njit(fn: F) -> F:
+    """Compile ``fn`` in nopython mode, GIL released (the kernels run on worker threads
+    while others read files), cached on disk; the cast keeps the signature for mypy."""
+    return cast(F, numba.njit(cache=True, nogil=True)(fn))
+
 # Field kinds.
 K_FLOAT32: Final = 0
 K_INT: Final = 1
@@ -117,6 +128,7 @@ def decode_flat(
     log_time: Any,
     sequence: Any,
     bad: Any,
+    seen: Any,
     row0: int,
 ) -> int:
     """Decode the message records at ``starts``/``lens`` (record bodies in ``buf``) into
@@ -124,7 +136,8 @@ def decode_flat(
     for integer fields, ``log_time`` (ns) and ``sequence`` from the record header.
     ``keys``/``koff`` hold the field names (UTF-8, concatenated; offsets, shape (nf+1,)),
     ``kinds`` their K_ kind. A field absent from a message is NaN (float) or 0 (int).
-    Sets ``bad[m]`` for a message this parser cannot read. Returns the count of bad."""
+    Sets ``bad[m]`` for a message this parser cannot read and counts in ``seen[f]`` the
+    messages that have field ``f``. Returns the count of bad."""
     nf = kinds.shape[0]
     nbad = 0
     for m in range(starts.shape[0]):
@@ -255,6 +268,7 @@ def decode_flat(
                 ok = False  # a string, array or object: not a flat numeric message
                 break
             if f >= 0:
+                seen[f] += 1
                 k = kinds[f]
                 if k == K_INT:
                     if is_int:
@@ -388,7 +402,7 @@ def encode_messages(
     n = log_time.shape[0]
     for k in range(n):
         start = at
-        out[at] = 0x05
+        out[at] = OP_MESSAGE
         at += 9
         out[at] = channel & 0xFF
         out[at + 1] = (channel >> 8) & 0xFF

@@ -15,7 +15,7 @@ import struct
 import zlib
 from collections import defaultdict
 from collections.abc import Mapping
-from typing import IO, Any, Final
+from typing import IO, Any
 
 import numpy as np
 import zstandard
@@ -35,10 +35,9 @@ from mcap.records import (
 )
 from numpy.typing import NDArray
 
-from analysis.load import jsoncols as jc
-from analysis.load.mcapfile import MAGIC, ChannelRec, ChunkRec, SchemaRec
-
-LIBRARY: Final = "balancebot-analysis 1"
+from protocol.log import jsoncols as jc
+from protocol.log.layout import LIBRARY, MAGIC
+from protocol.log.records import ChannelRec, ChunkRec, SchemaRec
 
 
 class McapRewriter:

@@ -1,5 +1,8 @@
 """MCAP files at the level of records: a streaming walk that survives damage.
 
+This is the one record layer of the log reader (:mod:`protocol.log.reader` builds on it)
+and of the chunk-copying writer (:mod:`protocol.log.rewriter`).
+
 :func:`scan` reads an MCAP file front to back, one top-level record at a time, and
 yields what the analysis needs: schemas, channels, metadata, chunks (the record exactly
 as stored, for verbatim copying, and its decompressed records), and messages stored
@@ -20,25 +23,25 @@ import struct
 import zlib
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import IO, Final
+from typing import IO
 
 import numpy as np
 from numpy.typing import NDArray
 
-from analysis.errors import LogFileError
-
-MAGIC: Final = b"\x89MCAP0\r\n"
-OP_HEADER: Final = 0x01
-OP_FOOTER: Final = 0x02
-OP_SCHEMA: Final = 0x03
-OP_CHANNEL: Final = 0x04
-OP_MESSAGE: Final = 0x05
-OP_CHUNK: Final = 0x06
-OP_MESSAGE_INDEX: Final = 0x07
-OP_STATISTICS: Final = 0x0B
-OP_METADATA: Final = 0x0C
-OP_DATA_END: Final = 0x0F
-_FOOTER_LEN: Final = 1 + 8 + 8 + 8 + 4
+from protocol.errors import LogError
+from protocol.log.layout import (
+    FOOTER_LEN,
+    MAGIC,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_DATA_END,
+    OP_FOOTER,
+    OP_MESSAGE,
+    OP_MESSAGE_INDEX,
+    OP_METADATA,
+    OP_SCHEMA,
+    OP_STATISTICS,
+)
 
 
 @dataclass(frozen=True)
@@ -204,8 +207,11 @@ def open_chunk(raw: bytes) -> ChunkRec:
         records = _decompress(compression, data, size)
         if len(records) != size:
             raise ValueError(f"{len(records)} bytes where {size} were declared")
-        if crc != 0 and zlib.crc32(records) != crc:
-            raise ValueError("CRC mismatch")
+        calculated = zlib.crc32(records) if crc != 0 else 0
+        if calculated != crc:
+            raise ValueError(
+                f"crc validation failed in Chunk, expected: {crc}, calculated: {calculated}"
+            )
     except Exception as exc:  # zstd's own errors have no common root worth naming
         why = str(exc) or type(exc).__name__
         return ChunkRec(start, end, raw, None, why)
@@ -214,11 +220,11 @@ def open_chunk(raw: bytes) -> ChunkRec:
 
 def read_summary(stream: IO[bytes], size: int) -> Summary | None:
     """The summary section of a finished file (None when the file has no valid footer)."""
-    footer_at = size - len(MAGIC) - _FOOTER_LEN
+    footer_at = size - len(MAGIC) - FOOTER_LEN
     if footer_at < len(MAGIC):
         return None
     stream.seek(footer_at)
-    footer = stream.read(_FOOTER_LEN + len(MAGIC))
+    footer = stream.read(FOOTER_LEN + len(MAGIC))
     if footer[-len(MAGIC) :] != MAGIC or footer[0] != OP_FOOTER:
         return None
     summary_start = int.from_bytes(footer[9:17], "little")
@@ -250,12 +256,12 @@ def read_summary(stream: IO[bytes], size: int) -> Summary | None:
 def _data_end_at(stream: IO[bytes], size: int) -> int | None:
     """Where a finished file's DataEnd record starts, from its footer (None when the
     footer is unreadable)."""
-    footer_at = size - len(MAGIC) - _FOOTER_LEN
+    footer_at = size - len(MAGIC) - FOOTER_LEN
     if footer_at < len(MAGIC):
         return None
     stream.seek(footer_at)
-    footer = stream.read(_FOOTER_LEN)
-    if len(footer) != _FOOTER_LEN or footer[0] != OP_FOOTER:
+    footer = stream.read(FOOTER_LEN)
+    if len(footer) != FOOTER_LEN or footer[0] != OP_FOOTER:
         return None
     summary_start = int.from_bytes(footer[9:17], "little")
     end = (summary_start if summary_start else footer_at) - 13  # DataEnd: 9 + 4 bytes
@@ -279,11 +285,11 @@ def scan(
 
     Yields schemas, channels, metadata, chunks and unchunked messages in file order;
     fills ``state``. ``progress(bytes_read)`` is called after each record. Raises
-    LogFileError when the file is not MCAP.
+    LogError when the file is not MCAP.
     """
     state.size = file_size(stream)
     if stream.read(len(MAGIC)) != MAGIC:
-        raise LogFileError(f"{where}: not an MCAP file")
+        raise LogError(f"{where}: not an MCAP file")
     pos = len(MAGIC)
     # The data section's CRC (in DataEnd) covers what no chunk CRC does: the records
     # outside the chunks and the chunks' own headers (a zeroed header reads as an empty
@@ -296,7 +302,7 @@ def scan(
         finished_file = stream.read(len(MAGIC)) == MAGIC
         data_end_at = _data_end_at(stream, state.size) if finished_file else None
         stream.seek(pos)
-    footer_at = state.size - len(MAGIC) - _FOOTER_LEN
+    footer_at = state.size - len(MAGIC) - FOOTER_LEN
     while True:
         head = stream.read(9)
         if len(head) == 0:
@@ -312,13 +318,15 @@ def scan(
         if op in (OP_DATA_END, OP_FOOTER):
             # Where the data section can end: a chunk's opcode with one bit flipped
             # (0x06 -> 0x02) reads as a footer, and must not end the walk in silence.
-            if op == OP_FOOTER and ln == _FOOTER_LEN - 9 and pos == footer_at:
+            if op == OP_FOOTER and ln == FOOTER_LEN - 9 and pos == footer_at:
                 state.finished = True
                 return
             if op == OP_DATA_END and ln == 4 and data_end_at in (None, pos):
                 state.finished = True
                 expected = int.from_bytes(stream.read(4), "little")
-                if expected not in (0, crc):
+                # A lost chunk breaks this CRC too: it only tells something more when
+                # every chunk read well.
+                if expected not in (0, crc) and not state.problems:
                     state.problems.append(
                         "the data section fails its CRC: damage outside the chunks"
                         " (metadata or channel declarations may be wrong)"
