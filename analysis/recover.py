@@ -14,6 +14,7 @@ from pathlib import Path
 
 from analysis.errors import BadValueError
 from analysis.outputs import atomic_output
+from protocol.log.chunks import ChunkWriter, chunk_channels
 from protocol.log.records import (
     ChannelRec,
     ChunkRec,
@@ -23,7 +24,6 @@ from protocol.log.records import (
     SchemaRec,
     scan,
 )
-from protocol.log.rewriter import McapRewriter, chunk_channels
 
 
 @dataclass
@@ -57,7 +57,7 @@ def recover(path: str | Path, out: str | Path) -> Recovery:
     result = Recovery(str(src), str(dst))
     state = ScanState()
     with stream, atomic_output(dst) as tmp, open(tmp, "wb") as f:
-        w = McapRewriter(f)
+        w = ChunkWriter(f)
         metadata: list[MetadataRec] = []
         loose: list[MessageRec] = []
         for rec in scan(stream, state, where=str(src)):
@@ -91,7 +91,7 @@ def recover(path: str | Path, out: str | Path) -> Recovery:
     return result
 
 
-def _declare_inner(w: McapRewriter, chunk: ChunkRec) -> None:
+def _declare_inner(w: ChunkWriter, chunk: ChunkRec) -> None:
     """Declare in the data section the schemas and channels a chunk declares inside."""
     from protocol.log import jsoncols as jc
     from protocol.log.layout import OP_CHANNEL, OP_SCHEMA

@@ -331,6 +331,7 @@ def write_refiltered(
     its channels (a re-filtering already in it is replaced). Written to a temporary file
     first, so nothing half-written is left behind."""
     from analysis.outputs import atomic_output
+    from protocol.log.chunks import ChunkWriter
     from protocol.log.records import (
         ChannelRec,
         ChunkRec,
@@ -341,7 +342,6 @@ def write_refiltered(
         read_summary,
         scan,
     )
-    from protocol.log.rewriter import McapRewriter
 
     source = Path(result.path)
     times = result.log_time_ns
@@ -356,7 +356,7 @@ def write_refiltered(
         size = file_size(src)
         summary = read_summary(src, size)
         src.seek(0)
-        w = McapRewriter(dst)
+        w = ChunkWriter(dst)
         old: set[int] = set()
 
         def declare(rec: SchemaRec | ChannelRec) -> None:
@@ -414,7 +414,7 @@ def write_refiltered(
 
 def _only_channels(chunk: Any, channels: set[int]) -> bool:
     """Whether every message of a chunk is on one of ``channels``."""
-    from protocol.log.rewriter import chunk_channels
+    from protocol.log.chunks import chunk_channels
 
     present = chunk_channels(chunk.records)
     return bool(present) and present <= channels

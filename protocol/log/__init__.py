@@ -3,7 +3,7 @@
 - :mod:`~protocol.log.layout`: how MAVLink telemetry is stored in MCAP (topics, schemas,
   metadata, clocks) and MCAP's own constants;
 - :mod:`~protocol.log.writer`: :class:`LogWriter`, the recorder's, the on-board log's
-  and the simulator's writer; :mod:`~protocol.log.rewriter`: whole chunks copied as
+  and the simulator's writer; :mod:`~protocol.log.chunks`: whole chunks copied as
   stored, for re-filtered and recovered files;
 - :mod:`~protocol.log.records`: the record-level walk that survives damage, under
   :mod:`~protocol.log.reader` (:func:`read_log`, a :class:`Log` of :class:`Table` s) and

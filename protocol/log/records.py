@@ -1,7 +1,7 @@
 """MCAP files at the level of records: a streaming walk that survives damage.
 
 This is the one record layer of the log reader (:mod:`protocol.log.reader` builds on it)
-and of the chunk-copying writer (:mod:`protocol.log.rewriter`).
+and of the chunk-copying writer (:mod:`protocol.log.chunks`).
 
 :func:`scan` reads an MCAP file front to back, one top-level record at a time, and
 yields what the analysis needs: schemas, channels, metadata, chunks (the record exactly

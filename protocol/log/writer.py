@@ -1,29 +1,75 @@
 """The one writer of the log layout (:mod:`protocol.log.layout`): decoded MAVLink
-messages, their raw frames, metadata and whole columns into an MCAP file."""
+messages, their raw frames, metadata and whole columns into an MCAP file.
+
+Messages are gathered as MCAP message records into the chunk in progress, which is
+written (zstd, with its message index) by :class:`~protocol.log.chunks.ChunkWriter` when
+it holds a second of log time or a megabyte, or when flushed."""
 
 from __future__ import annotations
 
 import base64
 import contextlib
 import json
+import struct
 from collections.abc import Mapping
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Final
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 
 from protocol.errors import LogError
+from protocol.log.chunks import ChunkWriter
 from protocol.log.layout import (
     FLUSH_INTERVAL_NS,
-    LIBRARY,
+    MESSAGE_HEAD,
+    OP_MESSAGE,
     RAW_SCHEMA,
     RAW_TOPIC,
     encode_fields,
     json_schema,
     topic_of,
 )
+from protocol.log.records import ChannelRec, SchemaRec
 from protocol.messages import DIALECT_NAME, Message, message_classes
+
+#: A chunk is written once its records reach this size (mcap's own writer's default).
+CHUNK_SIZE: Final = 1024 * 1024
+_HEAD: Final = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, times
+
+
+class _Chunk:
+    """The message records of the chunk in progress and their index."""
+
+    def __init__(self) -> None:
+        self.records = bytearray()
+        self.times: dict[int, list[int]] = {}
+        self.offsets: dict[int, list[int]] = {}
+
+    def clear(self) -> None:
+        self.records = bytearray()
+        self.times.clear()
+        self.offsets.clear()
+
+    def add(self, channel: int, log_time_ns: int, data: bytes, sequence: int) -> None:
+        self.times.setdefault(channel, []).append(log_time_ns)
+        self.offsets.setdefault(channel, []).append(len(self.records))
+        self.records += _HEAD.pack(
+            OP_MESSAGE, MESSAGE_HEAD + len(data), channel, sequence, log_time_ns, log_time_ns
+        )
+        self.records += data
+
+    def write_to(self, out: ChunkWriter) -> None:
+        if not self.records:
+            return
+        index = {
+            channel: (
+                np.asarray(times, dtype=np.int64),
+                np.asarray(self.offsets[channel], dtype=np.int64),
+            )
+            for channel, times in self.times.items()
+        }
+        out.add_records(self.records, index)
+        self.clear()
 
 
 class LogWriter:
@@ -54,8 +100,8 @@ class LogWriter:
             stream = out
         # The data section's CRC lets a reader tell damage outside the chunks (metadata,
         # channel declarations), which have no CRC of their own.
-        self._writer = Writer(stream, compression=CompressionType.ZSTD, enable_data_crcs=True)
-        self._writer.start(profile="", library=LIBRARY)
+        self._writer = ChunkWriter(stream)
+        self._chunk = _Chunk()
         info = {"source": source, "dialect": DIALECT_NAME, "clock": clock}
         info.update(metadata or {})
         self._writer.add_metadata("log", info)
@@ -77,31 +123,40 @@ class LogWriter:
             cls = self._classes.get(name)
             if cls is None:
                 raise LogError(f"no MAVLink message named {name!r} in the {DIALECT_NAME} dialect")
-            schema = self._writer.register_schema(
-                name=name, encoding="jsonschema", data=json.dumps(json_schema(cls)).encode()
-            )
-            channel = self._writer.register_channel(
-                topic=topic_of(name),
-                message_encoding="json",
-                schema_id=schema,
-                metadata={"msgid": str(cls.id), "dialect": DIALECT_NAME},
+            schema = self._declare(name, json_schema(cls))
+            channel = len(self._writer.channel_ids) + 1
+            self._writer.add_channel(
+                ChannelRec(
+                    channel,
+                    schema,
+                    topic_of(name),
+                    "json",
+                    {"msgid": str(cls.id), "dialect": DIALECT_NAME},
+                )
             )
             self._channels[name] = channel
         return channel
 
     def _raw(self) -> int:
         if self._raw_channel is None:
-            schema = self._writer.register_schema(
-                name="RawFrame", encoding="jsonschema", data=json.dumps(RAW_SCHEMA).encode()
-            )
-            self._raw_channel = self._writer.register_channel(
-                topic=RAW_TOPIC, message_encoding="json", schema_id=schema
-            )
+            schema = self._declare("RawFrame", RAW_SCHEMA)
+            self._raw_channel = len(self._writer.channel_ids) + 1
+            self._writer.add_channel(ChannelRec(self._raw_channel, schema, RAW_TOPIC, "json", {}))
         return self._raw_channel
+
+    def _declare(self, name: str, schema: Mapping[str, Any]) -> int:
+        sid = len(self._writer.schema_ids) + 1
+        self._writer.add_schema(SchemaRec(sid, name, "jsonschema", json.dumps(schema).encode()))
+        return sid
+
+    def _add(self, channel: int, log_time_ns: int, data: bytes) -> None:
+        self._chunk.add(channel, log_time_ns, data, self._sequence & 0xFFFFFFFF)
 
     def _after(self, log_time_ns: int) -> None:
         self.messages_written += 1
         self._unflushed = True
+        if len(self._chunk.records) > CHUNK_SIZE:
+            self._chunk.write_to(self._writer)
         if self._last_flush is None:
             self._last_flush = log_time_ns
         elif log_time_ns - self._last_flush >= self._flush_interval:
@@ -148,13 +203,9 @@ class LogWriter:
         self._sequence += 1
         if raw is not None:
             frame = {"peer": peer, "frame": base64.b64encode(raw).decode("ascii")}
-            self._writer.add_message(
-                self._raw(), log_time_ns, encode_fields(frame), log_time_ns, self._sequence
-            )
+            self._add(self._raw(), log_time_ns, encode_fields(frame))
         data = {k: v for k, v in fields.items() if k != "mavpackettype"}
-        self._writer.add_message(
-            channel, log_time_ns, encode_fields(data), log_time_ns, self._sequence
-        )
+        self._add(channel, log_time_ns, encode_fields(data))
         self._after(log_time_ns)
 
     def write_columns(self, tables: Mapping[str, Mapping[str, np.ndarray]]) -> None:
@@ -206,15 +257,15 @@ class LogWriter:
         order = sorted(
             (t, k, i) for k, (times, _c, _d) in enumerate(prepared) for i, t in enumerate(times)
         )
-        add = self._writer.add_message
         for t, k, i in order:
             _times, channel, datas = prepared[k]
             self._sequence += 1
-            add(channel, t, datas[i], t, self._sequence)
+            self._add(channel, t, datas[i])
             self._after(t)
 
     def flush(self) -> None:
         """Finish the chunk in progress and flush it to the stream."""
+        self._chunk.write_to(self._writer)
         self._writer.flush()
         self._unflushed = False
 
@@ -222,6 +273,7 @@ class LogWriter:
         if self._closed:
             return
         self._closed = True
+        self._chunk.write_to(self._writer)
         self._writer.finish()
         if self._file is not None:
             self._file.close()

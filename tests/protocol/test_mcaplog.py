@@ -195,16 +195,18 @@ def _flip(data: bytes, offset: int, count: int = 8) -> bytes:
 
 def test_a_corrupt_chunk_is_skipped_and_reported(tmp_path: Path) -> None:
     path = tmp_path / "rec.mcap"
-    path.write_bytes(_flip(_ten_seconds(path), 2000))  # inside the first chunk
+    data = _ten_seconds(path)
+    start, chunk = _chunks(data)[0]
+    path.write_bytes(_flip(data, start + len(chunk.data) // 2))  # inside the first chunk
     info = read_log(path)
     records = log_records(info)
     assert info.corrupt and not info.truncated
     assert len(info.problems) == 1
     assert "chunk of log time 0.000 to 1.000 s lost" in info.problems[0]
-    assert "Data corruption detected" in info.problems[0]
+    # zstd notices the damage, or the chunk's CRC does: either way the reason is named.
+    assert any(w in info.problems[0] for w in ("Data corruption", "crc validation failed"))
     assert info.info["source"] == "test" and info.params == {"BAL_K1": 110.5}
-    # The first chunk also declared the channel: the summary declares it again, so every
-    # later chunk is read back in full.
+    # The channel is declared outside the chunks: every later chunk is read back in full.
     times = [r.log_time_ns for r in records]
     assert times == [i * 5_000_000 for i in range(2000) if i * 5_000_000 > 1_000_000_000]
     assert {r.name for r in records} == {"BALANCE_STATE"}

@@ -1,12 +1,18 @@
-"""Writing MCAP files whole from parts: chunks copied as stored, chunks of new messages.
+"""MCAP files written chunk by chunk: the record level of the one log writer.
 
-A re-filtering keeps every channel of the log it came from and adds its own; a
-recovered file is the readable part of a crashed one. Decoding and encoding every
-message again would cost seconds per hour of log, so :class:`McapRewriter` copies the
-original chunks byte for byte and writes what a finished file needs around them: the
-schemas and channels before the first chunk, a message index after each chunk, and
-the summary (schemas, channels, statistics, chunk and metadata indexes, summary
-offsets) and footer at the end. Any MCAP reader, seeking or streaming, reads the result.
+:class:`ChunkWriter` writes the header, the schemas and channels (in the data section,
+before the first chunk that uses them), metadata, chunks and a message index after each,
+and at the end the data section's CRC, the summary (schemas, channels, statistics, chunk
+and metadata indexes, summary offsets) and the footer. Any MCAP reader, seeking or
+streaming, reads the result, and a streaming one reads a file whose writer was killed up
+to its last complete chunk.
+
+Chunks come from message records (:meth:`ChunkWriter.add_records`: the
+:class:`~protocol.log.writer.LogWriter`'s messages, a re-filtering's estimate) or are
+copied byte for byte as stored (:meth:`ChunkWriter.copy_chunk`): a re-filtering keeps
+every channel of the log it came from, a recovered file is the readable part of a
+crashed one, and decoding and encoding every message again would cost seconds per hour
+of log.
 """
 
 from __future__ import annotations
@@ -20,7 +26,6 @@ from typing import IO, Any
 import numpy as np
 import zstandard
 from mcap.data_stream import RecordBuilder
-from mcap.opcode import Opcode
 from mcap.records import (
     Channel,
     ChunkIndex,
@@ -35,18 +40,33 @@ from mcap.records import (
 )
 from numpy.typing import NDArray
 
-from protocol.log import jsoncols as jc
-from protocol.log.layout import LIBRARY, MAGIC
+from protocol.log.layout import (
+    LIBRARY,
+    MAGIC,
+    OP_CHANNEL,
+    OP_CHUNK,
+    OP_CHUNK_INDEX,
+    OP_FOOTER,
+    OP_MESSAGE_INDEX,
+    OP_METADATA_INDEX,
+    OP_SCHEMA,
+    OP_STATISTICS,
+)
 from protocol.log.records import ChannelRec, ChunkRec, SchemaRec
 
+MessageIndex = dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]]
+"""Per channel id: the log times and record offsets (in the chunk's records) of its
+messages."""
 
-class McapRewriter:
+
+class ChunkWriter:
     """Write an MCAP file to ``stream`` from schemas, channels, metadata, copied chunks
-    and new messages; :meth:`finish` writes the summary and footer."""
+    and message records; :meth:`finish` writes the summary and footer."""
 
     def __init__(self, stream: IO[bytes], *, profile: str = "") -> None:
         self._out = stream
         self._pos = 0
+        self._crc = 0
         self._schemas: dict[int, SchemaRec] = {}
         self._channels: dict[int, ChannelRec] = {}
         self._chunk_indexes: list[ChunkIndex] = []
@@ -63,6 +83,7 @@ class McapRewriter:
     def _write(self, data: bytes | bytearray | memoryview) -> None:
         self._out.write(data)
         self._pos += len(data)
+        self._crc = zlib.crc32(data, self._crc)
 
     def _record(self, rec: Any) -> int:
         b = RecordBuilder()
@@ -107,14 +128,16 @@ class McapRewriter:
             return
         self._chunk(chunk.raw, chunk.records.shape[0], index, _compression(chunk.raw))
 
-    def add_records(self, records: bytes | NDArray[np.uint8]) -> None:
+    def add_records(
+        self, records: bytes | bytearray | NDArray[np.uint8], index: MessageIndex | None = None
+    ) -> None:
         """Write message records (opcode, length, body each; channels declared) as one
-        zstd chunk with its message index."""
-        data = records.tobytes() if isinstance(records, np.ndarray) else records
+        zstd chunk with its message index (found in the records when not given)."""
+        data = records.tobytes() if isinstance(records, np.ndarray) else bytes(records)
         if not data:
             return
-        buf = np.frombuffer(data, dtype=np.uint8)
-        index = _index(buf)
+        if index is None:
+            index = _index(np.frombuffer(data, dtype=np.uint8))
         if index is None:
             raise ValueError("message records that do not parse")
         times = np.concatenate([t for t, _o in index.values()])
@@ -125,14 +148,14 @@ class McapRewriter:
         )
         body += struct.pack("<I", 4) + b"zstd"
         body += struct.pack("<Q", len(compressed)) + compressed
-        raw = struct.pack("<BQ", Opcode.CHUNK, len(body)) + bytes(body)
+        raw = struct.pack("<BQ", OP_CHUNK, len(body)) + bytes(body)
         self._chunk(raw, len(data), index, "zstd")
 
     def _chunk(
         self,
         raw: bytes,
         uncompressed: int,
-        index: dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]],
+        index: MessageIndex,
         compression: str,
     ) -> None:
         start = self._pos
@@ -146,7 +169,7 @@ class McapRewriter:
             pairs[:, 0] = times
             pairs[:, 1] = offs
             body = struct.pack("<HI", cid, pairs.nbytes) + pairs.tobytes()
-            self._write(struct.pack("<BQ", Opcode.MESSAGE_INDEX, len(body)) + body)
+            self._write(struct.pack("<BQ", OP_MESSAGE_INDEX, len(body)) + body)
             self._counts[cid] += int(times.shape[0])
             lo, hi = int(times.min()), int(times.max())
             t0 = lo if t0 is None else min(t0, lo)
@@ -172,9 +195,13 @@ class McapRewriter:
         )
 
     # -- the end -------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Flush what was written to the stream (chunks are written whole when added)."""
+        self._out.flush()
+
     def finish(self) -> None:
-        """Write the data end, the summary and the footer."""
-        self._record(DataEnd(data_section_crc=0))
+        """Write the data end (with the data section's CRC), the summary and the footer."""
+        self._record(DataEnd(data_section_crc=self._crc))
         summary_start = self._pos
         b = RecordBuilder()
         groups: list[tuple[int, int, int]] = []
@@ -186,15 +213,15 @@ class McapRewriter:
             groups.append((opcode, summary_start + at, b.count - at))
 
         group(
-            Opcode.SCHEMA,
+            OP_SCHEMA,
             [
                 Schema(id=s.id, data=s.data, encoding=s.encoding, name=s.name)
                 for s in self._schemas.values()
             ],
         )
-        group(Opcode.CHANNEL, [_channel(c) for c in self._channels.values()])
+        group(OP_CHANNEL, [_channel(c) for c in self._channels.values()])
         group(
-            Opcode.STATISTICS,
+            OP_STATISTICS,
             [
                 Statistics(
                     attachment_count=0,
@@ -209,14 +236,14 @@ class McapRewriter:
                 )
             ],
         )
-        group(Opcode.CHUNK_INDEX, list(self._chunk_indexes))
-        group(Opcode.METADATA_INDEX, list(self._metadata_indexes))
+        group(OP_CHUNK_INDEX, list(self._chunk_indexes))
+        group(OP_METADATA_INDEX, list(self._metadata_indexes))
         offsets_start = summary_start + b.count
         for opcode, start, length in groups:
             SummaryOffset(group_opcode=opcode, group_start=start, group_length=length).write(b)
         summary = b.end()
         crc = zlib.crc32(summary)
-        crc = zlib.crc32(struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, offsets_start), crc)
+        crc = zlib.crc32(struct.pack("<BQQQ", OP_FOOTER, 20, summary_start, offsets_start), crc)
         self._write(summary)
         self._record(
             Footer(summary_start=summary_start, summary_offset_start=offsets_start, summary_crc=crc)
@@ -234,8 +261,10 @@ def _channel(c: ChannelRec) -> Channel:
     )
 
 
-def _index(buf: NDArray[np.uint8]) -> dict[int, tuple[NDArray[np.int64], NDArray[np.int64]]] | None:
+def _index(buf: NDArray[np.uint8]) -> MessageIndex | None:
     """Per channel: log times and record offsets of the messages in a chunk's records."""
+    from protocol.log import jsoncols as jc  # numba: only for records not indexed yet
+
     found = jc.record_index(buf)
     if found is None:
         return None
