@@ -6,7 +6,8 @@
   and the simulator's writer; :mod:`~protocol.log.chunks`: whole chunks copied as
   stored, for re-filtered and recovered files;
 - :mod:`~protocol.log.records`: the record-level walk that survives damage, under
-  :mod:`~protocol.log.reader` (:func:`read_log`, a :class:`Log` of :class:`Table` s) and
+  :mod:`~protocol.log.reader` (:func:`read_log`, a :class:`Log` of :class:`Table` s;
+  :func:`stream_log`, the same chunk by chunk, in the memory of one chunk) and
   its compiled fast path :mod:`~protocol.log.jsoncols` (numba, imported on first use);
 - :mod:`~protocol.log.table`: :class:`Table`, the columns of one message type;
   :mod:`~protocol.log.robot_time` and :mod:`~protocol.log.segments`: what robot time
@@ -14,7 +15,17 @@
 """
 
 from protocol.log.layout import RAW_TOPIC, TOPIC_PREFIX, Clock, json_schema, topic_of
-from protocol.log.reader import ChannelInfo, Log, ParamChange, Record, Text, log_records, read_log
+from protocol.log.reader import (
+    ChannelInfo,
+    Log,
+    LogStream,
+    ParamChange,
+    Record,
+    Text,
+    log_records,
+    read_log,
+    stream_log,
+)
 from protocol.log.table import Columns, Table, Telemetry, timed_table
 from protocol.log.writer import LogWriter
 
@@ -25,6 +36,7 @@ __all__ = [
     "Clock",
     "Columns",
     "Log",
+    "LogStream",
     "LogWriter",
     "ParamChange",
     "Record",
@@ -34,6 +46,7 @@ __all__ = [
     "json_schema",
     "log_records",
     "read_log",
+    "stream_log",
     "timed_table",
     "topic_of",
 ]

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Callable, Collection, Generator, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar, Final, TypeVar, overload
@@ -402,11 +402,26 @@ class _Loader:
         self.params: dict[str, float] = {}
         self.problems: list[str] = []
         self.metadata: list[tuple[str, dict[str, str]]] = []
+        self.state = ScanState()
+        self.size = 0
         self.orphans = 0
         self._ops = np.empty(0, dtype=np.uint8)
         self._starts = np.empty(0, dtype=np.int64)
         self._lens = np.empty(0, dtype=np.int64)
         self._chans = np.empty(0, dtype=np.int64)
+
+    def drain(self) -> tuple[dict[str, Table], int]:
+        """The tables decoded so far and the count of messages that could not be read;
+        what follows is decoded into new tables."""
+        tables: dict[str, Table] = {}
+        bad = 0
+        for name, sink in self.sinks.items():
+            table, lost = sink.table()
+            bad += lost
+            tables[name] = table
+        self.sinks = {}
+        self.by_channel = {}
+        return tables, bad
 
     def add_channel(self, ch: ChannelRec) -> None:
         self.channels[ch.id] = ch
@@ -571,21 +586,99 @@ def read_log(
     is reported too. Raises LogError for a missing file, a file that is not MCAP or one
     with no readable message.
     """
-    where = str(path)
+    loader = _Loader(str(path), messages)
+    for _ in _walk(path, loader, progress, stream=False):
+        pass
+    tables, bad = loader.drain()
+    return _finish(loader, tables, bad, cls)
+
+
+def stream_log(
+    path: str | Path, messages: Wanted = None, *, progress: Progress | None = None
+) -> Generator[dict[str, Table], None, Log]:
+    """Read the log at ``path`` chunk by chunk: yields, for each chunk read, the tables
+    (message name -> :class:`Table`) of the message types named in ``messages`` (as for
+    :func:`read_log`; PARAM_VALUE and STATUSTEXT always) that the chunk holds, in file
+    order. Memory holds one chunk and its tables, whatever the length of the log.
+
+    The generator returns (``StopIteration.value``; see :class:`LogStream` for a
+    friendlier handle) the :class:`Log` of what the whole log says: metadata, parameters
+    and their changes, texts, channels and their counts, damage; its tables empty. Robot
+    time of untimed messages in a recording is estimated within each chunk. Raises as
+    :func:`read_log` does.
+    """
+    loader = _Loader(str(path), messages)
+    bad = 0
+    changes: list[Table] = []
+    texts: list[Table] = []
+    for _ in _walk(path, loader, progress, stream=True):
+        tables, lost = loader.drain()
+        bad += lost
+        tables = {n: t for n, t in tables.items() if len(t)}
+        _timed(tables, loader.info)
+        if "PARAM_VALUE" in tables:
+            changes.append(tables["PARAM_VALUE"])
+        if "STATUSTEXT" in tables:
+            texts.append(tables["STATUSTEXT"])
+        if tables:
+            yield tables
+    log = _finish(loader, {}, bad, Log)
+    log.param_changes = sorted(
+        (c for t in changes for c in _param_changes(t)), key=lambda c: (c.log_time_ns, c.sequence)
+    )
+    log.texts = _texts(_concat(texts)) if texts else []
+    return log
+
+
+class LogStream:
+    """:func:`stream_log` as an iterable whose :attr:`log` is filled once iterated."""
+
+    def __init__(
+        self, path: str | Path, messages: Wanted = None, *, progress: Progress | None = None
+    ) -> None:
+        self._chunks = stream_log(path, messages, progress=progress)
+        self.log: Log | None = None
+
+    def __iter__(self) -> Iterator[dict[str, Table]]:
+        self.log = yield from self._chunks
+
+
+def _concat(tables: list[Table]) -> Table:
+    """Tables of one message type, one after the other (the columns of the first)."""
+    first = tables[0]
+    cols = {
+        k: np.concatenate([t.columns[k] for t in tables if k in t.columns]) for k in first.columns
+    }
+    return Table(
+        first.name,
+        cols,
+        np.concatenate([t.log_time_ns for t in tables]),
+        np.concatenate([t.sequence for t in tables]),
+        first.clock,
+        None,
+        first.topic,
+    )
+
+
+def _walk(
+    path: str | Path, loader: _Loader, progress: Progress | None, *, stream: bool
+) -> Iterator[None]:
+    """Feed the records of the file at ``path`` to ``loader``; yields after each chunk
+    (and once at the end). ``stream``: size the columns per chunk, not from the summary's
+    counts for the whole file."""
+    where = loader.where
     try:
-        stream = open(path, "rb")  # noqa: SIM115 - closed below
+        f = open(path, "rb")  # noqa: SIM115 - closed below
     except FileNotFoundError:
         raise LogError(f"{where}: no such file") from None
     except IsADirectoryError:
         raise LogError(f"{where}: is a folder, not a log file") from None
     except OSError as exc:
         raise LogError(f"cannot read {where}: {exc.strerror}") from None
-    loader = _Loader(where, messages)
-    state = ScanState()
-    with stream:
-        size = file_size(stream)
-        summary = read_summary(stream, size)
-        stream.seek(0)
+    with f:
+        size = loader.size = file_size(f)
+        summary = read_summary(f, size)
+        f.seek(0)
         if summary is not None:
             loader.schemas.update(summary.schemas)
             for ch in summary.channels.values():
@@ -594,13 +687,15 @@ def read_log(
             # ask for petabytes: no more messages than the file has bytes (a message
             # takes at least one byte of a chunk, however well it compresses), so an
             # impossible count only costs the columns their doubling.
-            loader.counts = {
-                cid: min(count, size) for cid, count in summary.message_counts.items()
-            }
+            if not stream:
+                loader.counts = {
+                    cid: min(count, size) for cid, count in summary.message_counts.items()
+                }
         tick = (lambda done: progress(done, size)) if progress is not None else None
-        for rec in scan(stream, state, where=where, progress=tick):
+        for rec in scan(f, loader.state, where=where, progress=tick):
             if isinstance(rec, ChunkRec):
                 loader.take_chunk(rec)
+                yield
             elif isinstance(rec, SchemaRec):
                 loader.schemas[rec.id] = rec
             elif isinstance(rec, ChannelRec):
@@ -609,14 +704,24 @@ def read_log(
                 loader.take_metadata(rec)
             elif isinstance(rec, MessageRec):
                 loader.take_message(rec)
+        yield
         if progress is not None:
             progress(size, size)
-    tables: dict[str, Table] = {}
-    bad = 0
-    for name, sink in loader.sinks.items():
-        table, lost = sink.table()
-        tables[name] = table
-        bad += lost
+
+
+def _timed(tables: dict[str, Table], info: Mapping[str, str]) -> Clock:
+    clock: Clock = "unix" if info.get("clock") == "unix" else "boot"
+    robot = robot_times({n: (t.columns, t.log_time_ns) for n, t in tables.items()}, clock)
+    for name, table in tables.items():
+        table.clock = clock
+        table.robot_ns = robot[name]
+    return clock
+
+
+def _finish(loader: _Loader, tables: dict[str, Table], bad: int, cls: type[L]) -> L:
+    """The log the loader read (``tables`` its decoded tables, ``bad`` the messages with
+    unreadable JSON); raises LogError for one where no message could be read."""
+    where, state = loader.where, loader.state
     problems = state.problems + loader.problems
     if loader.orphans:
         problems.append(f"{loader.orphans} messages on channels that were never declared skipped")
@@ -637,11 +742,7 @@ def read_log(
         channels.append(
             ChannelInfo(ch.topic, name, ch.message_encoding, loader.channel_counts.get(cid, 0))
         )
-    clock: Clock = "unix" if loader.info.get("clock") == "unix" else "boot"
-    robot = robot_times({n: (t.columns, t.log_time_ns) for n, t in tables.items()}, clock)
-    for name, table in tables.items():
-        table.clock = clock
-        table.robot_ns = robot[name]
+    _timed(tables, loader.info)
     log = cls(
         path=where,
         info=loader.info,
@@ -652,7 +753,7 @@ def read_log(
         truncated=state.truncated,
         problems=problems,
         bad_messages=bad,
-        size_bytes=size,
+        size_bytes=loader.size,
         max_channel_id=max(loader.channels, default=0),
         max_schema_id=max(loader.schemas, default=0),
         metadata=loader.metadata,

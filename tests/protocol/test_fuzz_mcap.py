@@ -33,7 +33,7 @@ import pytest
 
 from protocol import messages as m
 from protocol.errors import LogError
-from protocol.log import LogWriter, read_log
+from protocol.log import Log, LogStream, LogWriter, Table, read_log
 
 Rows = tuple[list[Hashable], list[Hashable], bool]
 """What a reader gives back: its messages and its metadata as comparable rows, and
@@ -69,8 +69,23 @@ def log_rows(path: Path) -> Rows:
     """The one reader (every consumer of a log goes through it): a row per message of
     each table, its columns read across."""
     log = read_log(path)
+    rows = _table_rows(log.tables)
+    return rows, _meta(log), log.truncated or log.corrupt
+
+
+def streamed_rows(path: Path) -> Rows:
+    """The one reader chunk by chunk, as the long-log commands read."""
+    stream = LogStream(path)
     rows: list[Hashable] = []
-    for name, table in sorted(log.tables.items()):
+    for tables in stream:
+        rows += _table_rows(tables)
+    assert stream.log is not None
+    return rows, _meta(stream.log), stream.log.truncated or stream.log.corrupt
+
+
+def _table_rows(tables: dict[str, Table]) -> list[Hashable]:
+    rows: list[Hashable] = []
+    for name, table in sorted(tables.items()):
         cols = sorted(table.columns)
         for k in range(len(table)):
             fields = {c: _cell(table.columns[c][k]) for c in cols}
@@ -82,16 +97,23 @@ def log_rows(path: Path) -> Rows:
                     json.dumps(fields, sort_keys=True),
                 )
             )
+    return rows
+
+
+def _meta(log: Log) -> list[Hashable]:
     meta: list[Hashable] = [
         ("log", json.dumps(log.info, sort_keys=True)),
         ("params", json.dumps(log.params, sort_keys=True)),
         ("raw_frames", log.raw_frames),
     ]
     meta += [(name, json.dumps(data, sort_keys=True)) for name, data in log.metadata]
-    return rows, meta, log.truncated or log.corrupt
+    return meta
 
 
-READERS = [Reader("protocol.log.read_log", log_rows, (LogError,))]
+READERS = [
+    Reader("protocol.log.read_log", log_rows, (LogError,)),
+    Reader("protocol.log.stream_log", streamed_rows, (LogError,)),
+]
 
 PER_KIND = int(os.environ.get("FUZZ_MCAP", "40"))
 KINDS = ("truncate", "flip", "zero")

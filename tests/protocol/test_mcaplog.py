@@ -15,7 +15,15 @@ from mcap.reader import make_reader
 
 from protocol import messages as m
 from protocol.errors import LogError
-from protocol.log import RAW_TOPIC, LogWriter, json_schema, log_records, read_log, topic_of
+from protocol.log import (
+    RAW_TOPIC,
+    LogStream,
+    LogWriter,
+    json_schema,
+    log_records,
+    read_log,
+    topic_of,
+)
 
 
 def _state(t_us: int, pitch: float) -> m.Message:
@@ -315,3 +323,21 @@ def test_a_finished_log_is_neither_truncated_nor_corrupt(tmp_path: Path) -> None
     records = log_records(info)
     assert not info.truncated and not info.corrupt and info.problems == []
     assert info.bad_messages == 0 and len(records) == 2000
+
+
+def test_a_log_streamed_chunk_by_chunk_is_the_log_read_whole(tmp_path: Path) -> None:
+    path = tmp_path / "rec.mcap"
+    _ten_seconds(path)
+    whole = read_log(path)
+    stream = LogStream(path, {"BALANCE_STATE": ("time_usec", "pitch", "mode")})
+    parts = [tables["BALANCE_STATE"] for tables in stream]
+    assert len(parts) == 10  # one a chunk: a second of log each
+    state = whole.tables["BALANCE_STATE"]
+    for field in ("time_usec", "pitch", "mode"):
+        joined = np.concatenate([p.columns[field] for p in parts])
+        assert np.array_equal(joined, state.columns[field]), field
+    assert set(parts[0].columns) == {"time_usec", "pitch", "mode"}  # only what was asked
+    assert np.array_equal(np.concatenate([p.robot_ns for p in parts]), state.robot_ns)
+    assert stream.log is not None and stream.log.tables == {}
+    assert stream.log.params == whole.params and stream.log.counts() == whole.counts()
+    assert not stream.log.truncated and not stream.log.corrupt
