@@ -52,7 +52,23 @@ from analysis.metrics import (
 from protocol.log.segments import find_segments, nominal_period_us
 from protocol.messages import BalanceMode, StateFlags
 
-SUMMARY_MESSAGES: Final = ("BALANCE_STATE", "BALANCE_TRUTH", "BALANCE_LOOP", "HEARTBEAT")
+#: What the summary reads: only these fields are decoded, so an hour's log costs less.
+SUMMARY_MESSAGES: Final = {
+    "BALANCE_STATE": (
+        "time_usec",
+        "pitch",
+        "pitch_ref",
+        "x",
+        "x_ref",
+        "torque_left",
+        "torque_right",
+        "mode",
+        "flags",
+    ),
+    "BALANCE_TRUTH": ("time_usec", "theta", "x"),
+    "BALANCE_LOOP": ("time_usec", "period_err_p99", "period_err_max", "overruns"),
+    "HEARTBEAT": None,
+}
 NO_STATE: Final = "no BALANCE_STATE messages: no control metrics"
 
 
