@@ -350,15 +350,17 @@ def main() -> None:
         for name in STREAMED:
             small, big = e2e_short[f"{name}_peak_mb"], e2e[f"{name}_peak_mb"]
             ratio = big / small
-            per_s = (e2e[f"{name}_seconds"] / seconds) / (e2e_short[f"{name}_seconds"] / SHORT_S)
+            # Linear or better: the hour takes no more than its length's share of the
+            # minute's time (which is mostly the start-up a process pays once).
+            growth = e2e[f"{name}_seconds"] / e2e_short[f"{name}_seconds"]
             ok = ratio <= GROWTH_GOAL and big <= PEAK_GOAL_MB
             if not ok:
                 failed.append(name)
             print(
                 f"  log {name:<9} {small:5.0f} MB -> {big:5.0f} MB  ratio {ratio:4.2f}"
                 f"  {'ok' if ok else 'MISSED'};  {e2e_short[f'{name}_seconds']:5.1f} s ->"
-                f" {e2e[f'{name}_seconds']:5.1f} s  (time per log second"
-                f" {per_s:4.2f}x the short log's)"
+                f" {e2e[f'{name}_seconds']:5.1f} s  (x{growth:.1f}; linear:"
+                f" <= x{seconds / SHORT_S:.0f})"
             )
         print("memory goals: " + ("met" if not failed else "missed by " + ", ".join(failed)))
 
