@@ -7,7 +7,9 @@ type's rows as columns and, every ``interval_s``, hands them as
 :class:`~protocol.log.Table` s to ``submit`` (a
 :class:`~groundstation.rerun.worker.RerunWorker`'s, which never blocks). Each row carries
 its receive time and its robot time (its own ``time_usec``, or for untimed messages the
-latest timed message's robot time plus the receive time since; before any, none).
+latest timed message's robot time plus the receive time since, by
+:func:`protocol.log.robot_time.estimate_robot_ns`, as a log's tables are; before any
+timed message, none).
 
 :class:`LiveRerun` is the shell around one: the worker, and the consumer's shape
 (``feed``, ``tick``, ``close``) that a ground-station session pumps messages into; or a
@@ -34,7 +36,7 @@ from groundstation.rerun.robot3d import RobotGeometry
 from groundstation.rerun.sink import Sink, open_sink
 from groundstation.rerun.worker import MAX_BATCHES, RerunWorker, Tables, WorkerStats
 from protocol.client import Received, Subscription
-from protocol.log.robot_time import REFERENCE_TYPES
+from protocol.log.robot_time import REFERENCE_TYPES, estimate_robot_ns
 from protocol.log.table import Table, timed_table
 from protocol.messages import message_classes
 
@@ -76,7 +78,9 @@ class RerunFeed:
         classes = message_classes()
         self._types = {name: classes[name] for name in types}
         self._rows: dict[str, _Rows] = {}
-        self._offset_ns: int | None = None
+        # The timed messages to time the others by: the latest of earlier batches, then
+        # this batch's, as (receive, robot) ns.
+        self._refs: list[tuple[int, int]] = []
         self._last_flush: float | None = None
         self.fed: dict[str, int] = {}
 
@@ -102,14 +106,11 @@ class RerunFeed:
         receive_ns = round(item.time * 1e9)
         rows.receive_ns.append(receive_ns)
         own = getattr(msg, "time_usec", None)
+        robot_ns = -1  # untimed: estimated from the references at the flush
         if own is not None:
             robot_ns = int(own) * 1000
             if name in REFERENCE_TYPES:
-                self._offset_ns = robot_ns - receive_ns
-        elif self._offset_ns is not None:
-            robot_ns = receive_ns + self._offset_ns
-        else:
-            robot_ns = -1  # no timed message yet: receive time only
+                self._refs.append((receive_ns, robot_ns))
         rows.robot_ns.append(robot_ns)
         self.fed[name] = self.fed.get(name, 0) + 1
 
@@ -124,6 +125,8 @@ class RerunFeed:
     def flush(self) -> None:
         """Hand over every row kept so far, now."""
         tables: list[tuple[str, Table]] = []
+        refs = np.asarray(sorted(self._refs), dtype=np.int64).reshape(-1, 2)
+        self._refs = [(int(refs[-1, 0]), int(refs[-1, 1]))] if len(refs) else []
         for name, rows in self._rows.items():
             if not rows.receive_ns:
                 continue
@@ -138,6 +141,14 @@ class RerunFeed:
                 name,
             )
             assert table.robot_ns is not None
+            untimed = table.robot_ns < 0
+            assert table.receive_ns is not None
+            if untimed.any() and len(refs):
+                # Timed from the references received at or before them; none before the first.
+                after = untimed & (table.receive_ns >= refs[0, 0])
+                table.robot_ns[after] = estimate_robot_ns(
+                    table.receive_ns[after], refs[:, 0], refs[:, 1]
+                )
             known = table.robot_ns >= 0
             if not known.all():
                 unknown = table.take(~known)
