@@ -140,19 +140,17 @@ class RerunFeed:
                 np.asarray(rows.receive_ns, dtype=np.int64),
                 name,
             )
-            assert table.robot_ns is not None
-            untimed = table.robot_ns < 0
-            assert table.receive_ns is not None
+            robot = table.given_robot_ns
+            assert robot is not None and table.receive_ns is not None
+            untimed = robot < 0
             if untimed.any() and len(refs):
                 # Timed from the references received at or before them; none before the first.
                 after = untimed & (table.receive_ns >= refs[0, 0])
-                table.robot_ns[after] = estimate_robot_ns(
-                    table.receive_ns[after], refs[:, 0], refs[:, 1]
-                )
-            known = table.robot_ns >= 0
+                robot[after] = estimate_robot_ns(table.receive_ns[after], refs[:, 0], refs[:, 1])
+            known = robot >= 0
             if not known.all():
                 unknown = table.take(~known)
-                tables.append((name, dataclasses.replace(unknown, robot_ns=None)))
+                tables.append((name, dataclasses.replace(unknown, given_robot_ns=None)))
                 table = table.take(known)
             if len(table):
                 tables.append((name, table))

@@ -714,8 +714,13 @@ def _timed(tables: dict[str, Table], info: Mapping[str, str]) -> Clock:
     robot = robot_times({n: (t.columns, t.log_time_ns) for n, t in tables.items()}, clock)
     for name, table in tables.items():
         table.clock = clock
-        table.robot_ns = robot[name]
+        if not _has_own_time(table.columns):
+            table.given_robot_ns = robot[name]
     return clock
+
+
+def _has_own_time(columns: Mapping[str, Any]) -> bool:
+    return "time_usec" in columns or "time_boot_ms" in columns
 
 
 def _finish(loader: _Loader, tables: dict[str, Table], bad: int, cls: type[L]) -> L:

@@ -34,9 +34,9 @@ class Table:
     the wire carried), int64 for integers, object arrays for strings and arrays.
     ``log_time_ns`` and ``sequence`` shape (n,): the MCAP log time (on ``clock``: robot
     time since boot, or receive time since the Unix epoch) and sequence of each message.
-    ``robot_ns``: robot time of each row (int64 ns since boot), the one definition of
-    :mod:`protocol.log.robot_time` (its own ``time_usec``/``time_boot_ms``, else estimated
-    from the messages that have one), or None where it cannot be known.
+    :attr:`robot_ns`: robot time of each row (int64 ns since boot), the one definition
+    of :mod:`protocol.log.robot_time`; ``given_robot_ns`` holds it where it is not the
+    rows' own (estimated from the messages that have one, or given with a live batch).
     """
 
     name: str
@@ -44,11 +44,24 @@ class Table:
     log_time_ns: NDArray[np.int64]
     sequence: NDArray[np.int64]
     clock: Clock = "boot"
-    robot_ns: NDArray[np.int64] | None = None
+    given_robot_ns: NDArray[np.int64] | None = None
     topic: str = ""
 
     def __len__(self) -> int:
         return int(self.log_time_ns.shape[0])
+
+    @property
+    def robot_ns(self) -> NDArray[np.int64] | None:
+        """Robot time of each row (int64 ns since boot): as given, else the rows' own
+        (``time_usec``, ``time_boot_ms``), else, in an on-board log, the log time; None
+        where it cannot be known (untimed rows of a recording with nothing to go by).
+        Computed when asked, so a long log does not hold a copy of its clock."""
+        if self.given_robot_ns is not None:
+            return self.given_robot_ns
+        own = own_robot_ns(self.columns)
+        if own is not None:
+            return own
+        return self.log_time_ns if self.clock == "boot" else None
 
     @property
     def receive_ns(self) -> NDArray[np.int64] | None:
@@ -70,7 +83,7 @@ class Table:
             columns={k: v[rows] for k, v in self.columns.items()},
             log_time_ns=self.log_time_ns[rows],
             sequence=self.sequence[rows],
-            robot_ns=None if self.robot_ns is None else self.robot_ns[rows],
+            given_robot_ns=None if self.given_robot_ns is None else self.given_robot_ns[rows],
         )
 
 
