@@ -16,8 +16,8 @@ BALANCE_SENSORS every tick, 720k rows each) into a temporary folder, then measur
   (goal <= 10 s);
 - the peak memory of `log refilter`, `log tune` and `log summary` as processes on a
   one-minute log and on the hour (goal: the hour's peak within 1.2x of the minute's and
-  at most 300 MB, so that memory does not grow with the log), and their wall times per
-  second of log (linear: about 1x).
+  at most 300 MB, so that memory does not grow with the log), and their wall times
+  (linear: the hour takes at most 60 times the minute, which is mostly start-up).
 
 ``--quick`` uses a 10-minute log and fewer filterpy samples (for a smoke run).
 """
