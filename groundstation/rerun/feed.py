@@ -4,10 +4,12 @@
 ``Received(time, peer, msg)`` items (:meth:`~RerunFeed.on_message`), does its timed work
 in :meth:`~RerunFeed.tick` and has no socket or thread of its own. It keeps each message
 type's rows as columns and, every ``interval_s``, hands them as
-:class:`~groundstation.rerun.timebase.Table` s to ``submit`` (a
+:class:`~protocol.log.Table` s to ``submit`` (a
 :class:`~groundstation.rerun.worker.RerunWorker`'s, which never blocks). Each row carries
 its receive time and its robot time (its own ``time_usec``, or for untimed messages the
-latest timed message's robot time plus the receive time since; before any, none).
+latest timed message's robot time plus the receive time since, by
+:func:`protocol.log.robot_time.estimate_robot_ns`, as a log's tables are; before any
+timed message, none).
 
 :class:`LiveRerun` is the shell around one: the worker, and the consumer's shape
 (``feed``, ``tick``, ``close``) that a ground-station session pumps messages into; or a
@@ -17,6 +19,7 @@ drops the oldest when it falls behind, so the link never waits).
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 import time
 from collections.abc import Callable, Iterable, Mapping
@@ -31,9 +34,10 @@ from groundstation.rerun.mapping import MAPPED_TYPES, EntityMapper
 from groundstation.rerun.mode import RerunMode, SinkKind
 from groundstation.rerun.robot3d import RobotGeometry
 from groundstation.rerun.sink import Sink, open_sink
-from groundstation.rerun.timebase import REFERENCE_TYPES, Table
 from groundstation.rerun.worker import MAX_BATCHES, RerunWorker, Tables, WorkerStats
 from protocol.client import Received, Subscription
+from protocol.log.robot_time import REFERENCE_TYPES, estimate_robot_ns
+from protocol.log.table import Table, timed_table
 from protocol.messages import message_classes
 
 #: How often the feed hands a batch over (s): 10 rows of a 200 Hz stream, for a viewer.
@@ -74,7 +78,9 @@ class RerunFeed:
         classes = message_classes()
         self._types = {name: classes[name] for name in types}
         self._rows: dict[str, _Rows] = {}
-        self._offset_ns: int | None = None
+        # The timed messages to time the others by: the latest of earlier batches, then
+        # this batch's, as (receive, robot) ns.
+        self._refs: list[tuple[int, int]] = []
         self._last_flush: float | None = None
         self.fed: dict[str, int] = {}
 
@@ -100,14 +106,11 @@ class RerunFeed:
         receive_ns = round(item.time * 1e9)
         rows.receive_ns.append(receive_ns)
         own = getattr(msg, "time_usec", None)
+        robot_ns = -1  # untimed: estimated from the references at the flush
         if own is not None:
             robot_ns = int(own) * 1000
             if name in REFERENCE_TYPES:
-                self._offset_ns = robot_ns - receive_ns
-        elif self._offset_ns is not None:
-            robot_ns = receive_ns + self._offset_ns
-        else:
-            robot_ns = -1  # no timed message yet: receive time only
+                self._refs.append((receive_ns, robot_ns))
         rows.robot_ns.append(robot_ns)
         self.fed[name] = self.fed.get(name, 0) + 1
 
@@ -122,6 +125,8 @@ class RerunFeed:
     def flush(self) -> None:
         """Hand over every row kept so far, now."""
         tables: list[tuple[str, Table]] = []
+        refs = np.asarray(sorted(self._refs), dtype=np.int64).reshape(-1, 2)
+        self._refs = [(int(refs[-1, 0]), int(refs[-1, 1]))] if len(refs) else []
         for name, rows in self._rows.items():
             if not rows.receive_ns:
                 continue
@@ -129,16 +134,23 @@ class RerunFeed:
                 n: np.asarray(v, dtype=d)
                 for n, v, d in zip(rows.names, rows.values, rows.dtypes, strict=True)
             }
-            table = Table(
+            table = timed_table(
                 fields,
                 np.asarray(rows.robot_ns, dtype=np.int64),
                 np.asarray(rows.receive_ns, dtype=np.int64),
+                name,
             )
-            assert table.robot_ns is not None
-            known = table.robot_ns >= 0
+            robot = table.given_robot_ns
+            assert robot is not None and table.receive_ns is not None
+            untimed = robot < 0
+            if untimed.any() and len(refs):
+                # Timed from the references received at or before them; none before the first.
+                after = untimed & (table.receive_ns >= refs[0, 0])
+                robot[after] = estimate_robot_ns(table.receive_ns[after], refs[:, 0], refs[:, 1])
+            known = robot >= 0
             if not known.all():
                 unknown = table.take(~known)
-                tables.append((name, Table(unknown.fields, None, unknown.receive_ns)))
+                tables.append((name, dataclasses.replace(unknown, given_robot_ns=None)))
                 table = table.take(known)
             if len(table):
                 tables.append((name, table))

@@ -33,7 +33,7 @@ import pytest
 
 from protocol import messages as m
 from protocol.errors import LogError
-from protocol.mcaplog import LogWriter, read_log
+from protocol.log import Log, LogStream, LogWriter, Table, read_log
 
 Rows = tuple[list[Hashable], list[Hashable], bool]
 """What a reader gives back: its messages and its metadata as comparable rows, and
@@ -48,19 +48,6 @@ class Reader:
     name: str
     read: Callable[[Path], Rows]
     errors: tuple[type[BaseException], ...]
-
-
-def mcaplog_rows(path: Path) -> Rows:
-    contents, records = read_log(path)
-    rows: list[Hashable] = [
-        (r.name, r.log_time_ns, r.sequence, json.dumps(r.fields, sort_keys=True)) for r in records
-    ]
-    meta: list[Hashable] = [
-        ("log", json.dumps(contents.info, sort_keys=True)),
-        ("params", json.dumps(contents.params, sort_keys=True)),
-    ]
-    meta += [(name, json.dumps(data, sort_keys=True)) for name, data in contents.metadata]
-    return rows, meta, contents.truncated or contents.corrupt
 
 
 def _cell(v: Any) -> Any:
@@ -78,14 +65,27 @@ def _cell(v: Any) -> Any:
     return v
 
 
-def analysis_rows(path: Path) -> Rows:
-    """The analyser's loader (every ``log`` command goes through it): a row per message
-    of each table, its columns read across."""
-    from analysis.load import load_log
+def log_rows(path: Path) -> Rows:
+    """The one reader (every consumer of a log goes through it): a row per message of
+    each table, its columns read across."""
+    log = read_log(path)
+    rows = _table_rows(log.tables)
+    return rows, _meta(log), log.truncated or log.corrupt
 
-    log = load_log(path)
+
+def streamed_rows(path: Path) -> Rows:
+    """The one reader chunk by chunk, as the long-log commands read."""
+    stream = LogStream(path)
     rows: list[Hashable] = []
-    for name, table in sorted(log.tables.items()):
+    for tables in stream:
+        rows += _table_rows(tables)
+    assert stream.log is not None
+    return rows, _meta(stream.log), stream.log.truncated or stream.log.corrupt
+
+
+def _table_rows(tables: dict[str, Table]) -> list[Hashable]:
+    rows: list[Hashable] = []
+    for name, table in sorted(tables.items()):
         cols = sorted(table.columns)
         for k in range(len(table)):
             fields = {c: _cell(table.columns[c][k]) for c in cols}
@@ -97,23 +97,22 @@ def analysis_rows(path: Path) -> Rows:
                     json.dumps(fields, sort_keys=True),
                 )
             )
+    return rows
+
+
+def _meta(log: Log) -> list[Hashable]:
     meta: list[Hashable] = [
         ("log", json.dumps(log.info, sort_keys=True)),
         ("params", json.dumps(log.params, sort_keys=True)),
         ("raw_frames", log.raw_frames),
     ]
-    return rows, meta, log.truncated or bool(log.problems)
-
-
-def _analysis_errors() -> tuple[type[BaseException], ...]:
-    from analysis.errors import AnalysisError
-
-    return (AnalysisError,)
+    meta += [(name, json.dumps(data, sort_keys=True)) for name, data in log.metadata]
+    return meta
 
 
 READERS = [
-    Reader("protocol.mcaplog.read_log", mcaplog_rows, (LogError,)),
-    Reader("analysis.load.load_log", analysis_rows, _analysis_errors()),
+    Reader("protocol.log.read_log", log_rows, (LogError,)),
+    Reader("protocol.log.stream_log", streamed_rows, (LogError,)),
 ]
 
 PER_KIND = int(os.environ.get("FUZZ_MCAP", "40"))
