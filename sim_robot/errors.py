@@ -17,3 +17,7 @@ class UnknownScenarioError(SimError, KeyError):
 
 class SettingError(SimError, ValueError):
     """A robot or scenario setting (start mode, duration, initial tilt ...) that cannot be used."""
+
+
+class SweepTooLargeError(SettingError):
+    """A sweep whose robots would not fit in the memory this machine has available."""

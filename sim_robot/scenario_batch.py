@@ -42,8 +42,11 @@ POSITION_BAND_M: Final = 0.02
 TRACE_BYTES_PER_TICK: Final = 3 * 8
 #: Trace memory of one block of robots.
 BLOCK_TRACE_BYTES: Final = 256 * 2**20
-#: Memory per robot besides its trace: state and parameter records, the parameter
-#: table, its figures, its noise generator.
+#: Most robots in one block: enough to keep every core busy, few enough that a block of
+#: short runs stays small and a long sweep reports its progress often.
+BLOCK_ROBOTS_MAX: Final = 4096
+#: Memory per robot of a block besides its trace: state and parameter records, the
+#: parameter table, its figures, its noise generator.
 ROBOT_BYTES: Final = 16 * 2**10
 
 
@@ -98,7 +101,8 @@ def trace_width(cell: Cell) -> int:
 
 def block_size(width: int) -> int:
     """Robots per block for runs of ``width`` ticks (the trace of a block is bounded)."""
-    return max(1, BLOCK_TRACE_BYTES // max(1, width * TRACE_BYTES_PER_TICK))
+    by_trace = BLOCK_TRACE_BYTES // max(1, width * TRACE_BYTES_PER_TICK)
+    return max(1, min(BLOCK_ROBOTS_MAX, by_trace))
 
 
 def run_cells(cells: Sequence[Cell]) -> CellFigures:

@@ -16,9 +16,11 @@ in the memory available is refused with the figures.
 
 from __future__ import annotations
 
+import json
 import math
 import os
-from collections.abc import Mapping, Sequence
+from collections import deque
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Final
 
@@ -26,7 +28,7 @@ import numpy as np
 
 from protocol.errors import ParamError
 from protocol.params import unknown_message
-from sim_robot.errors import SettingError
+from sim_robot.errors import SettingError, SweepTooLargeError
 from sim_robot.params import PARAM_SPECS, RobotParams
 from sim_robot.scenario_batch import (
     FIGURES,
@@ -137,7 +139,11 @@ def parse_axis(text: str) -> Axis:
 
 @dataclass(frozen=True)
 class SweepPlan:
-    """A validated sweep: the scenario, its base settings, the axes and every cell."""
+    """A validated sweep: the scenario, its base settings, the axes; its cells on demand.
+
+    The robots are numbered axis 0 outermost, then axis 1, then the seeds; a block of
+    them is built when it runs (:meth:`cells`), so a large grid is never held whole.
+    """
 
     scenario: Scenario
     settings: ScenarioSettings
@@ -147,13 +153,41 @@ class SweepPlan:
     overrides: Mapping[str, float]
     axes: tuple[Axis, Axis]
     seeds: tuple[int, ...]
-    cells: tuple[Cell, ...]
-    """Every robot: axis 0 outermost, then axis 1, then the seeds."""
+    width: int
+    """Ticks of the longest run (the start-up hold and the duration)."""
+    kept: tuple[Cell, ...] | None = None
+    """Every robot's cell, kept from the check when they make one block (else None)."""
 
     @property
     def shape(self) -> tuple[int, int]:
         """Values on axis 0 and on axis 1."""
         return len(self.axes[0].values), len(self.axes[1].values)
+
+    @property
+    def n_robots(self) -> int:
+        """Cells x seeds."""
+        n0, n1 = self.shape
+        return n0 * n1 * len(self.seeds)
+
+    def cells(self, start: int, stop: int) -> list[Cell]:
+        """The robots ``start`` .. ``stop - 1`` in their order (validated by the plan)."""
+        if self.kept is not None:
+            return list(self.kept[start:stop])
+        return list(_build_cells(self, start, stop))
+
+
+def _build_cells(plan: SweepPlan, start: int, stop: int) -> Iterator[Cell]:
+    k = len(plan.seeds)
+    n1 = len(plan.axes[1].values)
+    a0, a1 = plan.axes
+    given = dict(plan.overrides)
+    for c in range(start // k, -(-stop // k)):
+        i, j = divmod(c, n1)
+        settings, table = _cell(
+            plan.scenario, plan.settings, given, ((a0, a0.values[i]), (a1, a1.values[j]))
+        )
+        for s in range(max(start - c * k, 0), min(stop - c * k, k)):
+            yield Cell(table, settings, plan.seeds[s])
 
 
 def available_memory() -> int:
@@ -168,10 +202,25 @@ def available_memory() -> int:
     return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
 
 
-def memory_needed(n_robots: int, width: int) -> int:
-    """Bytes a sweep of ``n_robots`` runs of ``width`` ticks needs (one block's trace)."""
-    return n_robots * ROBOT_BYTES + min(n_robots, block_size(width)) * width * (
-        TRACE_BYTES_PER_TICK
+#: Bytes a sweep keeps per robot: its figures (two flags, seven floats) and their
+#: reduction over the seeds.
+KEPT_BYTES_PER_ROBOT: Final = 128
+#: Bytes a sweep keeps per cell: the worst figures, the seeds that fell, the map as a
+#: table line, a figure's image or a JSON row.
+KEPT_BYTES_PER_CELL: Final = 512
+#: Bytes of one robot's cell while its block runs (its parameter table and settings).
+CELL_BYTES: Final = 2 * 2**10
+
+
+def memory_needed(n_robots: int, width: int, n_cells: int | None = None) -> int:
+    """Bytes a sweep of ``n_robots`` runs of ``width`` ticks over ``n_cells`` cells (default:
+    one robot a cell) needs: what it keeps of every robot and cell, and one block running."""
+    cells = n_robots if n_cells is None else n_cells
+    block = min(n_robots, block_size(width))
+    return (
+        n_robots * KEPT_BYTES_PER_ROBOT
+        + cells * KEPT_BYTES_PER_CELL
+        + block * (ROBOT_BYTES + CELL_BYTES + width * TRACE_BYTES_PER_TICK)
     )
 
 
@@ -188,13 +237,16 @@ def plan_sweep(
     seed: int = 0,
     seeds: int = 1,
     memory_bytes: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> SweepPlan:
-    """Validate a sweep of scenario ``name`` over two ``axes`` and build its cells.
+    """Validate a sweep of scenario ``name`` over two ``axes``, every cell of it.
 
     The keyword arguments are those of :func:`sim_robot.scenarios.run_scenario`; ``seeds``
     runs each cell with seeds ``seed`` .. ``seed + seeds - 1``. ``memory_bytes``: the
-    memory the sweep may use (default: what the machine has available). Raises
-    UnknownScenarioError, SettingError, ParamError.
+    memory the sweep may use (default: what the machine has available); a grid that needs
+    more is refused before any cell is built (SweepTooLargeError). ``progress(done,
+    total)`` is told of the cells checked. Raises UnknownScenarioError, SettingError,
+    ParamError.
     """
     scenario = get_scenario(name)
     if len(axes) != 2:
@@ -216,8 +268,8 @@ def plan_sweep(
         scenario.settings, theta0_deg, x_ref, pitch_ref_deg, duration, actuators
     )
     params = scenario_params(base, given)
-    n_cells = len(axes[0].values) * len(axes[1].values)
-    n_robots = n_cells * seeds
+    n0, n1 = len(axes[0].values), len(axes[1].values)
+    n_robots = n0 * n1 * seeds
     # The longest run is at a corner (loop rate and hold enter linearly).
     corners = [
         _cell(scenario, base, given, ((axes[0], v0), (axes[1], v1)))
@@ -225,28 +277,38 @@ def plan_sweep(
         for v1 in (axes[1].values[0], axes[1].values[-1])
     ]
     width = max(trace_width(Cell(table, settings, seed)) for settings, table in corners)
-    need = memory_needed(n_robots, width)
+    need = memory_needed(n_robots, width, n0 * n1)
     have = available_memory() if memory_bytes is None else memory_bytes
     if need > have:
-        raise SettingError(
-            f"a grid of {n_cells:,} cells x {seeds} seed(s) needs about"
-            f" {need / 2**30:.1f} GiB of memory; {have / 2**30:.1f} GiB are available:"
-            " use fewer values per axis or fewer seeds"
+        raise SweepTooLargeError(
+            f"a {n0:,} x {n1:,} grid ({n0 * n1:,} cells x {seeds} seed(s)) needs about"
+            f" {need / 2**30:.1f} GiB of memory; this machine has {have / 2**30:.1f} GiB"
+            " available: use a smaller grid or fewer seeds"
         )
-    cells: list[Cell] = []
-    for v0 in axes[0].values:
-        for v1 in axes[1].values:
-            settings, table = _cell(scenario, base, given, ((axes[0], v0), (axes[1], v1)))
-            cells.extend(Cell(table, settings, seed + k) for k in range(seeds))
-    return SweepPlan(
+    plan = SweepPlan(
         scenario=scenario,
         settings=base,
         params=params,
         overrides=given,
         axes=(axes[0], axes[1]),
         seeds=tuple(range(seed, seed + seeds)),
-        cells=tuple(cells),
+        width=width,
     )
+    # Every cell is built once before anything runs, so that a contradiction anywhere in
+    # the grid is found first; the cells are kept when they make one block.
+    keep = n_robots <= block_size(width)
+    kept: list[Cell] = []
+    step = max(seeds, block_size(width) // seeds * seeds)
+    for start in range(0, n_robots, step):
+        stop = min(start + step, n_robots)
+        block = _build_cells(plan, start, stop)
+        if keep:
+            kept.extend(block)
+        else:
+            deque(block, maxlen=0)
+        if progress is not None:
+            progress(stop // seeds, n0 * n1)
+    return replace(plan, kept=tuple(kept)) if keep else plan
 
 
 def _cell(
@@ -286,9 +348,33 @@ class SweepResult:
     robot_steps: int
 
 
-def run_sweep(plan: SweepPlan) -> SweepResult:
-    """Run every cell of ``plan`` on the batch runner."""
-    raw = run_cells(plan.cells)
+def run_sweep(
+    plan: SweepPlan, progress: Callable[[int, int], None] | None = None
+) -> SweepResult:
+    """Run every cell of ``plan`` on the batch runner, a block of robots at a time.
+
+    Of each block only its robots' figures are kept (its traces go with it), so memory
+    stays bounded by one block however large the grid. ``progress(done, total)`` is told
+    of the robots run after each block.
+    """
+    n = plan.n_robots
+    flags = {name: np.zeros(n, dtype=np.bool_) for name in ("engaged", "fell")}
+    values = {name: np.full(n, math.nan) for name in FIGURES}
+    steps = 0
+    size = block_size(plan.width)
+    if progress is not None:
+        progress(0, n)
+    for start in range(0, n, size):
+        stop = min(start + size, n)
+        part = run_cells(plan.cells(start, stop))
+        for name, column in (flags | values).items():
+            column[start:stop] = getattr(part, name)
+        steps += part.robot_steps
+        if progress is not None:
+            progress(stop, n)
+    raw = CellFigures(
+        engaged=flags["engaged"], fell=flags["fell"], robot_steps=steps, **values
+    )
     return aggregate(plan, raw)
 
 
@@ -360,19 +446,8 @@ def _json_value(v: float) -> float | None:
     return None if math.isnan(v) else float(v)
 
 
-def sweep_json(result: SweepResult) -> dict[str, Any]:
-    """The sweep as JSON values: what was run, the axes, and a row per cell."""
+def _json_head(result: SweepResult) -> dict[str, Any]:
     plan = result.plan
-    a0, a1 = plan.axes
-    cells = []
-    for i, v0 in enumerate(a0.values):
-        for j, v1 in enumerate(a1.values):
-            row: dict[str, Any] = {a0.name: v0, a1.name: v1}
-            row["fell"] = bool(result.fell[i, j])
-            row["fell_seeds"] = result.fell_seeds[i][j]
-            for name in FIGURES:
-                row[name] = _json_value(float(result.figures[name][i, j]))
-            cells.append(row)
     return {
         "scenario": plan.scenario.name,
         "description": describe_plan(plan),
@@ -384,5 +459,39 @@ def sweep_json(result: SweepResult) -> dict[str, Any]:
         "position_band_m": POSITION_BAND_M,
         "cells_fell": int(result.fell.sum()),
         "robot_steps": result.robot_steps,
-        "cells": cells,
     }
+
+
+def _json_rows(result: SweepResult) -> Iterator[dict[str, Any]]:
+    a0, a1 = result.plan.axes
+    for i, v0 in enumerate(a0.values):
+        for j, v1 in enumerate(a1.values):
+            row: dict[str, Any] = {a0.name: v0, a1.name: v1}
+            row["fell"] = bool(result.fell[i, j])
+            row["fell_seeds"] = result.fell_seeds[i][j]
+            for name in FIGURES:
+                row[name] = _json_value(float(result.figures[name][i, j]))
+            yield row
+
+
+def sweep_json(result: SweepResult) -> dict[str, Any]:
+    """The sweep as JSON values: what was run, the axes, and a row per cell."""
+    return {**_json_head(result), "cells": list(_json_rows(result))}
+
+
+def sweep_json_text(result: SweepResult, rows_per_chunk: int = 1024) -> Iterator[str]:
+    """``json.dumps(sweep_json(result), indent=2)`` in pieces, a few rows at a time, so
+    that a large grid's JSON is never held whole."""
+    head = json.dumps({**_json_head(result), "cells": []}, indent=2)
+    empty = "[]\n}"
+    if not head.endswith(empty):  # pragma: no cover - json's own layout
+        raise AssertionError("unexpected JSON layout")
+    piece = [head[: -len(empty)] + "["]
+    for n, row in enumerate(_json_rows(result)):
+        text = json.dumps(row, indent=2).replace("\n", "\n    ")
+        piece.append(("\n    " if n == 0 else ",\n    ") + text)
+        if len(piece) >= rows_per_chunk:
+            yield "".join(piece)
+            piece = []
+    piece.append("\n  ]\n}")
+    yield "".join(piece)

@@ -7,10 +7,9 @@ on stderr (a terminal only), so ``--json`` output on stdout stays clean. ``log v
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -18,45 +17,13 @@ from typing import Annotated, Any
 import typer
 
 from groundstation.cli.paths import check_figure, check_writable, check_writable_folder
+from groundstation.cli.progress import progress_bar
 from groundstation.errors import report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
 app = typer.Typer(
     help="Analyse logs: info, summary, re-filtering, tuning, figures, export.", no_args_is_help=True
 )
-
-Progress = Callable[[int, int], None]
-
-
-@contextlib.contextmanager
-def progress_bar(description: str) -> Iterator[Progress]:
-    """A rich progress bar on stderr while the block runs; update(done, total)."""
-    from rich.console import Console
-    from rich.progress import (
-        BarColumn,
-        Progress,
-        TaskProgressColumn,
-        TextColumn,
-        TimeRemainingColumn,
-    )
-
-    console = Console(stderr=True)
-    with Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TaskProgressColumn(),
-        TimeRemainingColumn(),
-        console=console,
-        transient=True,
-        disable=not console.is_terminal,
-    ) as bar:
-        task = bar.add_task(description, total=None)
-
-        def update(done: int, total: int) -> None:
-            bar.update(task, completed=done, total=total)
-
-        yield update
-
 
 def _echo_json(data: Any) -> None:
     typer.echo(json.dumps(data, indent=2, default=_json_default, allow_nan=False))

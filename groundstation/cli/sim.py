@@ -254,32 +254,50 @@ def sweep(
     """Map a scenario over a grid of two parameters: many robots at once, seeded."""
     import time
 
-    from sim_robot.sweep import default_figure, parse_axis, plan_sweep, run_sweep, sweep_json
+    from groundstation.cli.progress import progress_bar
+    from groundstation.errors import UsageError
+    from sim_robot.errors import SweepTooLargeError
+    from sim_robot.sweep import (
+        default_figure,
+        parse_axis,
+        plan_sweep,
+        run_sweep,
+        sweep_json_text,
+    )
 
     check_figure(plot)
     axes = [parse_axis(text) for text in grid or []]
-    plan = plan_sweep(
-        name,
-        axes,
-        overrides=_overrides(set_),
-        theta0_deg=theta0,
-        x_ref=x_ref,
-        pitch_ref_deg=pitch_ref,
-        duration=duration,
-        actuators=actuators.value if actuators else None,
-        seed=seed,
-        seeds=seeds,
-    )
+    try:
+        with progress_bar("checking the grid") as bar:
+            plan = plan_sweep(
+                name,
+                axes,
+                overrides=_overrides(set_),
+                theta0_deg=theta0,
+                x_ref=x_ref,
+                pitch_ref_deg=pitch_ref,
+                duration=duration,
+                actuators=actuators.value if actuators else None,
+                seed=seed,
+                seeds=seeds,
+                progress=bar,
+            )
+    except SweepTooLargeError as exc:
+        # Nothing was run: the grid as asked cannot be, here (a usage error).
+        raise UsageError(str(exc)) from None
     shown = figure.value if figure else default_figure(plan)
     started = time.perf_counter()
-    result = run_sweep(plan)
+    with progress_bar(f"{plan.n_robots:,} robots") as bar:
+        result = run_sweep(plan, progress=bar)
     wall = time.perf_counter() - started
     if plot is not None:
         from sim_robot.sweep_figure import sweep_figure
 
         sweep_figure(result, plot, figure=shown)
     if as_json:
-        typer.echo(json.dumps(sweep_json(result), indent=2))
+        for piece in sweep_json_text(result):
+            typer.echo(piece, nl=False)
+        typer.echo()
         return
     for line in sweep_table(result, shown):
         typer.echo(line)

@@ -249,9 +249,10 @@ def test_sweep_offers_every_figure_a_cell_has() -> None:
         (["--grid", "SIM_L=0.3:0.4:2"], "a sweep takes two --grid axes, not 1", 1),
         ([], "a sweep takes two --grid axes, not 0", 1),
         (
-            ["--grid", "SIM_L=0.2:0.4:10000", "--grid", "SIM_MB=4:10:10000"],
+            # Terabytes of figures alone: beyond any machine, refused before anything runs.
+            ["--grid", "SIM_L=0.2:0.4:10000", "--grid", "SIM_MB=4:10:10000", "--seeds", "1000"],
             "GiB of memory",
-            1,
+            2,
         ),
         (["--grid", "SIM_L=0.3:0.4:2", "--grid", "SIM_MB=5:9:2", "--plot", "m.jpg"], ".png", 2),
     ],

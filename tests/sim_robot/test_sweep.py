@@ -14,7 +14,7 @@ import pytest
 
 from analysis.metrics import control_metrics
 from protocol.errors import ParamError
-from sim_robot.errors import SettingError
+from sim_robot.errors import SettingError, SweepTooLargeError
 from sim_robot.scenario_batch import CellFigures
 from sim_robot.scenarios import run_scenario
 from sim_robot.sweep import (
@@ -79,14 +79,14 @@ def test_a_plan_is_refused_before_anything_runs() -> None:
 
 def test_a_grid_too_large_for_the_memory_is_refused_with_the_figures() -> None:
     axes = [parse_axis("SIM_L=0.2:0.4:100"), parse_axis("SIM_MB=4:10:100")]
-    with pytest.raises(SettingError) as exc:
+    with pytest.raises(SweepTooLargeError) as exc:
         plan_sweep("fig15", axes, memory_bytes=2**20)
     text = str(exc.value)
-    assert text.startswith("a grid of 10,000 cells x 1 seed(s) needs about")
-    assert "0.0 GiB are available" in text
+    assert text.startswith("a 100 x 100 grid (10,000 cells x 1 seed(s)) needs about")
+    assert "this machine has 0.0 GiB available: use a smaller grid" in text
     huge = [parse_axis("SIM_L=0.2:0.4:10000"), parse_axis("SIM_MB=4:10:10000")]
-    with pytest.raises(SettingError, match="100,000,000 cells"):
-        plan_sweep("fig15", huge)
+    with pytest.raises(SweepTooLargeError, match="100,000,000 cells x 1000 seed"):
+        plan_sweep("fig15", huge, seeds=1000)
 
 
 def test_the_worst_over_seeds_is_taken_and_a_fall_marks_the_cell() -> None:
