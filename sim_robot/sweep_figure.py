@@ -14,6 +14,9 @@ from sim_robot.sweep import SweepResult, describe_plan, figure_unit
 _ANNOTATE_MAX: Final = 225
 #: Axes with a tick on every value up to this many.
 _TICKS_MAX: Final = 16
+#: Cells drawn one by one (a cross on each that fell) up to this many; a larger map is
+#: two images, the figure and the cells that fell, a few bytes a cell.
+_CELLS_DRAWN_MAX: Final = 10_000
 _FELL_COLOUR: Final = "#d62728"
 _NONE_COLOUR: Final = "#bdbdbd"
 
@@ -28,8 +31,9 @@ def _edges(values: tuple[float, ...]) -> NDArray[np.float64]:
 def sweep_figure(result: SweepResult, out: str | Path, *, figure: str) -> Path:
     """Write the map of ``figure`` (a name of :data:`sim_robot.sweep.FIGURES`) to ``out``.
 
-    Axis 0 runs across, axis 1 up; a cell where a seed fell is red with a cross, one
-    whose figure does not exist (a signal that never settles) grey. Returns the path.
+    Axis 0 runs across, axis 1 up; a cell where a seed fell is red (with a cross while
+    the cells are few enough to draw one by one), one whose figure does not exist (a
+    signal that never settles) grey. Returns the path.
     """
     # A Figure of its own, drawn by the Agg canvas: no pyplot, no global backend switch.
     from matplotlib.colors import Normalize
@@ -47,18 +51,34 @@ def sweep_figure(result: SweepResult, out: str | Path, *, figure: str) -> Path:
     finite = shown[np.isfinite(shown)]
     lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
     norm = Normalize(vmin=lo, vmax=hi if hi > lo else lo + 1e-9)
-    mesh = ax.pcolormesh(
-        x_edges, y_edges, np.ma.masked_invalid(shown), cmap="viridis", norm=norm
-    )
-    ax.set_facecolor(_NONE_COLOUR)
     unit = figure_unit(figure)
-    fig.colorbar(mesh, ax=ax, label=f"{figure} [{unit}]")
-    dx, dy = np.diff(x_edges)[0], np.diff(y_edges)[0]
-    for j, i in zip(*np.nonzero(fell), strict=True):
-        x0, y0 = x_edges[i], y_edges[j]
-        ax.add_patch(Rectangle((x0, y0), dx, dy, facecolor=_FELL_COLOUR, edgecolor="white"))
-        ax.plot([x0, x0 + dx], [y0, y0 + dy], color="white", lw=1.2)
-        ax.plot([x0, x0 + dx], [y0 + dy, y0], color="white", lw=1.2)
+    if data.size > _CELLS_DRAWN_MAX:
+        # Evenly spaced cells are an image's pixels: the map, then the fallen in red.
+        from matplotlib.colors import ListedColormap
+
+        extent = (x_edges[0], x_edges[-1], y_edges[0], y_edges[-1])
+        image = ax.imshow(
+            np.ma.masked_invalid(shown), cmap="viridis", norm=norm, origin="lower",
+            extent=extent, aspect="auto", interpolation="nearest",
+        )
+        ax.imshow(
+            np.ma.masked_equal(fell.astype(np.uint8), 0), cmap=ListedColormap([_FELL_COLOUR]),
+            origin="lower", extent=extent, aspect="auto", interpolation="nearest",
+        )
+        ax.set_facecolor(_NONE_COLOUR)
+        fig.colorbar(image, ax=ax, label=f"{figure} [{unit}]")
+    else:
+        mesh = ax.pcolormesh(
+            x_edges, y_edges, np.ma.masked_invalid(shown), cmap="viridis", norm=norm
+        )
+        ax.set_facecolor(_NONE_COLOUR)
+        fig.colorbar(mesh, ax=ax, label=f"{figure} [{unit}]")
+        dx, dy = np.diff(x_edges)[0], np.diff(y_edges)[0]
+        for j, i in zip(*np.nonzero(fell), strict=True):
+            x0, y0 = x_edges[i], y_edges[j]
+            ax.add_patch(Rectangle((x0, y0), dx, dy, facecolor=_FELL_COLOUR, edgecolor="white"))
+            ax.plot([x0, x0 + dx], [y0, y0 + dy], color="white", lw=1.2)
+            ax.plot([x0, x0 + dx], [y0 + dy, y0], color="white", lw=1.2)
     if data.size <= _ANNOTATE_MAX:
         for j, v1 in enumerate(a1.values):
             for i, v0 in enumerate(a0.values):
