@@ -156,7 +156,7 @@ class SweepPlan:
     width: int
     """Ticks of the longest run (the start-up hold and the duration)."""
     kept: tuple[Cell, ...] | None = None
-    """Every robot's cell, kept from the check when they make one block (else None)."""
+    """Every robot's cell, kept from the check while they are few (else None)."""
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -210,6 +210,8 @@ KEPT_BYTES_PER_ROBOT: Final = 128
 KEPT_BYTES_PER_CELL: Final = 512
 #: Bytes of one robot's cell while its block runs (its parameter table and settings).
 CELL_BYTES: Final = 2 * 2**10
+#: Robots whose cells the check keeps for the run (beyond, each block builds its own).
+KEEP_ROBOTS_MAX: Final = 16_384
 
 
 def memory_needed(n_robots: int, width: int, n_cells: int | None = None) -> int:
@@ -220,6 +222,7 @@ def memory_needed(n_robots: int, width: int, n_cells: int | None = None) -> int:
     return (
         n_robots * KEPT_BYTES_PER_ROBOT
         + cells * KEPT_BYTES_PER_CELL
+        + min(n_robots, KEEP_ROBOTS_MAX) * CELL_BYTES
         + block * (ROBOT_BYTES + CELL_BYTES + width * TRACE_BYTES_PER_TICK)
     )
 
@@ -295,8 +298,8 @@ def plan_sweep(
         width=width,
     )
     # Every cell is built once before anything runs, so that a contradiction anywhere in
-    # the grid is found first; the cells are kept when they make one block.
-    keep = n_robots <= block_size(width)
+    # the grid is found first; they are kept for the run while they are few.
+    keep = n_robots <= KEEP_ROBOTS_MAX
     kept: list[Cell] = []
     step = max(seeds, block_size(width) // seeds * seeds)
     for start in range(0, n_robots, step):
