@@ -12,10 +12,19 @@ import os
 import pty
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from sim_robot.scenario_batch import BLOCK_ROBOTS_MAX, block_size
-from sim_robot.sweep import parse_axis, plan_sweep, run_sweep, sweep_json, sweep_json_text
+from sim_robot.sweep import (
+    SweepPlan,
+    parse_axis,
+    plan_sweep,
+    run_sweep,
+    sweep_json,
+    sweep_json_text,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -56,7 +65,7 @@ def test_memory_stays_bounded_as_the_grid_grows() -> None:
     assert large / small < 1.25, (small, large)
 
 
-def _plan(n0: int, n1: int, **kw: object):  # type: ignore[no-untyped-def]
+def _plan(n0: int, n1: int, **kw: Any) -> SweepPlan:
     axes = [parse_axis(f"SIM_L=0.24:0.36:{n0}"), parse_axis(f"SIM_MB=4.9:9.1:{n1}")]
     return plan_sweep("fig15", axes, duration=0.1, overrides={"KF_HOLD": 0.0}, **kw)
 
@@ -73,7 +82,7 @@ def test_a_sweep_runs_a_block_at_a_time_and_says_how_far_it_is() -> None:
     blocks = -(-n // size)
     assert ran == [(0, n)] + [(min((b + 1) * size, n), n) for b in range(blocks)]
     # The same cells rebuilt block by block (as a grid too large to keep builds them).
-    rebuilt = run_sweep(type(plan)(**{**plan.__dict__, "kept": None}))
+    rebuilt = run_sweep(replace(plan, kept=None))
     assert json.dumps(sweep_json(rebuilt)) == json.dumps(sweep_json(result))
     assert result.robot_steps == n * plan.width
 
