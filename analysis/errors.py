@@ -22,3 +22,8 @@ class BadValueError(AnalysisError):
 class OutputPathError(BadValueError):
     """An output that cannot be written: its folder is missing or not writable, it is a
     folder (or, for a folder, a file), or its suffix is not a format that is written."""
+
+
+class InputPathError(LogFileError):
+    """An input that cannot be read as the command needs it: a FIFO, a socket or a
+    device where a file is needed, or a stream that never comes or does not end."""

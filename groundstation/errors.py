@@ -6,7 +6,9 @@ Exit statuses, the same for every command (:data:`EXIT_CODES_HELP` says it in ``
 - 1: refused (by the robot, with its reason; or by the ground station's own checks, a
   parameter file with a value out of range) or failed part way (a full disk);
 - 2: usage error (an unknown option, a value that is not a number, a malformed URL, a
-  file that cannot be read or written, a bad line in a parameter file);
+  file that cannot be read or written: an output that is one of the command's inputs,
+  a FIFO, or a file another command is writing, an input that is a FIFO where a file is
+  needed; a bad line in a parameter file);
 - 3: no answer or link error (nobody answers, a port in use, a missing device, a
   motion not finished within its timeout).
 
@@ -24,7 +26,7 @@ from typing import ClassVar, Final, ParamSpec, TypeVar
 
 import typer
 
-from analysis.errors import AnalysisError, OutputPathError
+from analysis.errors import AnalysisError, InputPathError, OutputPathError
 from protocol.errors import CommandError, KeyFileError, LinkError, ProtocolError, UrlError
 from sim_robot.errors import SimError
 
@@ -72,11 +74,12 @@ KNOWN_ERRORS: tuple[type[Exception], ...] = (
 
 
 def exit_code_of(exc: BaseException) -> int:
-    """The exit status of a project error: its own; 2 for a malformed URL or key file and
-    for an output that cannot be written; 3 for the link's; else 1."""
+    """The exit status of a project error: its own; 2 for a malformed URL or key file,
+    for an output that cannot be written (another command writing it too) and for an
+    input that cannot be read as a file; 3 for the link's; else 1."""
     if isinstance(exc, GroundstationError):
         return exc.exit_code
-    if isinstance(exc, UrlError | KeyFileError | OutputPathError):
+    if isinstance(exc, UrlError | KeyFileError | OutputPathError | InputPathError):
         return EXIT_USAGE
     if isinstance(exc, LinkError | CommandError):
         return EXIT_NO_ANSWER

@@ -23,9 +23,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
+from analysis.inputs import read_whole
+from analysis.outputs import atomic_output
 from groundstation.errors import UsageError
 
 MAX_NAME_LEN: Final = 16
+#: The largest parameter file read (a robot's whole table is a few kB).
+MAX_FILE_BYTES: Final = 1 << 20
 _NAME: Final = re.compile(r"[A-Za-z0-9_]+")
 _F32: Final = struct.Struct("<f")
 MAV_PARAM_TYPE_REAL32: Final = 9
@@ -67,7 +71,8 @@ def read_param_file(path: Path) -> list[ParamLine]:
     finite number, a name that is not a parameter name, a name given twice.
     """
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
+        # Once, whole: /dev/stdin, a shell's <(...) or a FIFO is read as a file is.
+        text = read_whole(path, limit_bytes=MAX_FILE_BYTES).decode("utf-8", errors="replace")
     except FileNotFoundError:
         raise UsageError(f"{path}: no such file") from None
     except IsADirectoryError:
@@ -135,10 +140,8 @@ def render_param_file(
 
 
 def write_param_file(path: Path, values: Mapping[str, float], *, source: str = "") -> None:
-    """Write ``values`` to ``path`` (see :func:`render_param_file`). UsageError if the
-    file cannot be written."""
+    """Write ``values`` to ``path`` (see :func:`render_param_file`), whole or not at all:
+    an OSError naming ``path`` if it cannot be written (a full disk)."""
     text = render_param_file(path, values, source=source)
-    try:
-        path.write_text(text)
-    except OSError as exc:
-        raise UsageError(f"cannot write {path}: {exc.strerror}") from None
+    with atomic_output(path) as tmp:  # whole or not at all; a device is written through
+        tmp.write_text(text)

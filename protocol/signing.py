@@ -8,10 +8,13 @@ private key: a secret others can read is no longer one.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import os
 import secrets
 import stat
 import string
+import tempfile
 from typing import Final
 
 from protocol.errors import KeyFileError
@@ -26,8 +29,15 @@ def load_key(path: str | os.PathLike[str]) -> bytes:
     """Read a 32-byte signing key from ``path``; raise KeyFileError saying what is wrong."""
     where = os.fspath(path)
     try:
-        with open(where, "rb") as f:
+        # Opened without waiting: a FIFO with no writer must not hang the command.
+        fd = os.open(where, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        with open(fd, "rb") as f:
             mode = os.fstat(f.fileno()).st_mode  # of the file read, not of a later one
+            if stat.S_ISDIR(mode):
+                raise IsADirectoryError
+            if not stat.S_ISREG(mode):
+                raise KeyFileError(f"signing key file {where}: not a regular file")
+            os.set_blocking(fd, True)
             data = f.read()
     except FileNotFoundError:
         raise KeyFileError(f"signing key file {where}: no such file") from None
@@ -61,16 +71,45 @@ def _size_error(where: str, data: bytes, text: bytes) -> KeyFileError:
 
 
 def write_key(path: str | os.PathLike[str]) -> None:
-    """Write a new random key to ``path`` (hex, mode 0600); never overwrite a file."""
+    """Write a new random key to ``path`` (hex, mode 0600); never overwrite a file.
+
+    Whole or not at all: the key is written beside ``path`` under a hidden name, then
+    linked to ``path`` (which refuses an existing file atomically), so that a failed
+    write (a full disk) leaves no empty key behind to make a retry say "already exists".
+    """
     where = os.fspath(path)
+    if os.path.lexists(where):
+        raise KeyFileError(f"signing key file {where}: already exists, not overwritten")
     key = secrets.token_bytes(KEY_BYTES)
+    folder = os.path.dirname(os.path.abspath(where))
     try:
-        # O_EXCL: refuse an existing file atomically; the mode applies at creation.
-        fd = os.open(where, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(where)}.", dir=folder)
+    except OSError as exc:
+        raise KeyFileError(f"signing key file {where}: cannot create it ({exc.strerror})") from None
+    try:
+        os.fchmod(fd, 0o600)  # exactly 0600, whatever the umask
+        with os.fdopen(fd, "w") as out:
+            out.write(key.hex() + "\n")
+            out.flush()
+            os.fsync(out.fileno())
+        _link_new(tmp, where)
     except FileExistsError:
         raise KeyFileError(f"signing key file {where}: already exists, not overwritten") from None
     except OSError as exc:
-        raise KeyFileError(f"signing key file {where}: cannot create it ({exc.strerror})") from None
-    os.fchmod(fd, 0o600)  # exactly 0600, whatever the umask
-    with os.fdopen(fd, "w") as out:
-        out.write(key.hex() + "\n")
+        raise KeyFileError(f"signing key file {where}: cannot write it ({exc.strerror})") from None
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+
+
+def _link_new(tmp: str, where: str) -> None:
+    """``tmp`` under the new name ``where``; FileExistsError if ``where`` exists."""
+    try:
+        os.link(tmp, where)
+    except OSError as exc:
+        if exc.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EMLINK):
+            raise
+        # A file system without hard links: a rename, refusing what exists just before.
+        if os.path.lexists(where):
+            raise FileExistsError(errno.EEXIST, "File exists", where) from None
+        os.rename(tmp, where)

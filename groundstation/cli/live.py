@@ -12,6 +12,7 @@ given back.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import time
@@ -21,7 +22,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import Options
-from groundstation.cli.paths import check_writable
+from groundstation.cli.paths import check_writable, writing
 from groundstation.errors import (
     EXIT_CODES_HELP,
     GroundstationError,
@@ -135,9 +136,14 @@ def run_live(
     from groundstation.session import open_session
 
     command = "drive" if drive else "monitor"
-    check_writable(record)
+    check_writable(record, inputs=[options.key])
+    if rerun is not None:
+        check_writable(rerun.path, inputs=[options.key, record])
     _need_terminal(command)
-    with open_session(options.connect, options.key, command) as session:
+    with (
+        writing(record) if record is not None else contextlib.nullcontext(),
+        open_session(options.connect, options.key, command) as session,
+    ):
         # Taken first: what comes while the robot is found is shown and recorded too.
         # Nothing is said while the dashboard holds the terminal.
         consumers = Consumers(session)

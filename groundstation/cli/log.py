@@ -17,7 +17,13 @@ from typing import Annotated, Any
 
 import typer
 
-from groundstation.cli.paths import check_figure, check_writable, check_writable_folder
+from groundstation.cli.paths import (
+    InputFolder,
+    check_figure,
+    check_readable,
+    check_writable,
+    check_writable_folder,
+)
 from groundstation.errors import report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
@@ -99,6 +105,7 @@ def info(
     """Channels, counts, rates, duration, gaps, segments, parameters and source of a log."""
     from analysis.info import describe, log_info
 
+    check_readable(file)
     with progress_bar(f"reading {file.name}") as bar:
         data = log_info(file, progress=bar)
     if as_json:
@@ -129,6 +136,7 @@ def summary(
 
     With a folder: one row per log, on Dask (local worker processes unless --scheduler),
     printed as a table and written as Parquet (--out, default DIR/summary.parquet)."""
+    check_readable(path, folder=True)
     if path.is_dir():
         from analysis.many import SUMMARY_COLUMNS, summarise_many
 
@@ -192,7 +200,7 @@ def _many(
 ) -> None:
     from analysis.many import log_files, write_parquet
 
-    check_writable(out)
+    check_writable(out, inputs=[InputFolder(folder, ".mcap")])
     files = log_files(folder)
     with progress_bar(f"{len(files)} logs on Dask") as bar:
         rows = run(folder, scheduler=scheduler, workers=workers, progress=bar, **extra)
@@ -256,14 +264,11 @@ def refilter(
     from analysis.refilter import LOG_MESSAGES, SENSOR_MESSAGES, check_noise, write_refiltered
     from analysis.refilter import refilter as run
 
-    check_writable(out)
-    check_figure(plot)
+    check_readable(file)
+    check_writable(out, inputs=[file])
+    check_figure(plot, inputs=[file])
     for name, value in (("--q-angle", q_angle), ("--q-bias", q_bias), ("--r", r)):
         check_noise(name, value)
-    if out is not None and out.resolve() == file.resolve():
-        from analysis.errors import BadValueError
-
-        raise BadValueError(f"write the re-filtered log to a new file, not over {file}")
     with progress_bar(f"reading {file.name}") as bar:
         log = load_log(file, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES, progress=bar)
     result = run(
@@ -354,6 +359,7 @@ def tune(
 
     Prints the report card and the `param set` lines; --parm writes a .parm file for
     `param load` or MAVProxy. With a folder: one row per log on Dask, as for summary."""
+    check_readable(path, folder=True)
     if path.is_dir():
         from analysis.many import TUNE_COLUMNS, tune_many
 
@@ -375,8 +381,8 @@ def tune(
     from analysis.tune import tune as run
     from analysis.tune.report import param_set_lines
 
-    check_figure(plot)
-    check_writable(parm)
+    check_figure(plot, inputs=[path])
+    check_writable(parm, inputs=[path])
     with progress_bar(f"reading {path.name}") as bar:
         log = load_log(path, LOG_MESSAGES, progress=bar)
     result = run(log, method.value, with_surface=plot is not None)
@@ -425,7 +431,10 @@ def compare(
     from analysis.compare import compare as run
     from analysis.compare import table_rows
 
-    check_figure(plot)
+    check_readable(*files)
+    check_figure(plot, inputs=files)
+    if rerun is not None:
+        check_writable(rerun.path, inputs=files)
     runs = run(files)
     if plot is not None:
         from analysis.plots import compare_figure
@@ -479,7 +488,8 @@ def plot(
     from analysis.plots.paper import log_figure
 
     target = out or file.with_suffix(".png")
-    check_figure(target)
+    check_readable(file)
+    check_figure(target, inputs=[file])
     with progress_bar(f"reading {file.name}") as bar:
         log = load_log(file, ("BALANCE_STATE", "BALANCE_TRUTH"), progress=bar)
     log.table("BALANCE_STATE")
@@ -506,7 +516,8 @@ def export(
     """Columnar export: a table per message type (OUT/<MESSAGE>.csv or .parquet)."""
     from analysis.export import export_log
 
-    check_writable_folder(out)
+    check_readable(file)
+    check_writable_folder(out, inputs=[file], suffix=f".{fmt.value}")
     written = export_log(file, fmt.value, out, messages or None)
     for p in written:
         typer.echo(f"wrote {p}")
@@ -521,7 +532,8 @@ def import_tlog(
     """Convert a MAVProxy tlog into the project's MCAP layout (clock unix, raw frames)."""
     from analysis.tlog import import_tlog as run
 
-    check_writable(out)
+    check_readable(file)
+    check_writable(out, inputs=[file])
     with progress_bar(f"importing {file.name}") as bar:
         done = run(file, out, progress=bar)
     typer.echo(
@@ -539,7 +551,8 @@ def recover(
     """Rewrite a crashed recording whole: every complete chunk, a fresh summary."""
     from analysis.recover import recover as run
 
-    check_writable(out)
+    check_readable(file)
+    check_writable(out, inputs=[file])
     done = run(file, out)
     typer.echo(done.describe())
     for p in done.problems:

@@ -42,6 +42,10 @@ def view(
 ) -> None:
     """Show a log in Rerun: pitch, position, yaw, torques, filter, events, the 3D robot."""
     # report_errors gives each error its own status: 2 a file it cannot use, 3 no viewer.
+    from groundstation.cli.paths import check_readable, check_writable
+
+    check_readable(file)
+    check_writable(rerun.path, inputs=[file])
     _view(file, rerun)
 
 

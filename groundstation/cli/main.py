@@ -69,7 +69,7 @@ def keygen(
     file: Annotated[Path, typer.Argument(help="Where to write the new key (mode 0600).")],
 ) -> None:
     """Write a new random 32-byte MAVLink signing key."""
-    check_writable(file)
+    check_writable(file)  # an existing file is refused by write_key, never overwritten
     signing.write_key(file)
     typer.echo(f"wrote signing key {file}")
 

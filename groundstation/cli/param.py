@@ -19,6 +19,7 @@ from groundstation.cli.paths import check_writable
 from groundstation.errors import EXIT_CODES_HELP, Refused, report_errors
 
 if TYPE_CHECKING:
+    from groundstation.parmfile import ParamLine
     from protocol.params import ParamSpec
 
 app = typer.Typer(
@@ -148,8 +149,8 @@ def save(
     from groundstation.parmfile import write_param_file
     from groundstation.session import open_session
 
-    check_writable(file)
     options = _options(ctx)
+    check_writable(file, inputs=[options.key])
     with open_session(options.connect, options.key, "param save") as session:
         values = session.param_list()
         source = session.describe()
@@ -157,13 +158,13 @@ def save(
     typer.echo(f"saved {len(values)} parameters to {file}")
 
 
-def _checked(file: Path, robot: dict[str, float]) -> list[tuple[str, float, int]]:
+def _checked(
+    file: Path, lines: list[ParamLine], robot: dict[str, float]
+) -> list[tuple[str, float, int]]:
     """The file's (name, value, line), refused whole if any name is unknown to the robot
     or any value outside the declared range, before anything is sent."""
-    from groundstation.parmfile import read_param_file
     from protocol.errors import ParamError
 
-    lines = read_param_file(file)
     specs = _specs()
     problems: list[str] = []
     for p in lines:
@@ -199,11 +200,13 @@ def load(
     from groundstation.session import open_session
     from protocol.services import same_float32
 
-    read_param_file(file)  # a bad line is refused before the robot is asked anything
+    # Read once (a stream, /dev/stdin, has nothing the second time); a bad line is
+    # refused before the robot is asked anything.
+    lines = read_param_file(file)
     options = _options(ctx)
     with open_session(options.connect, options.key, "param load") as session:
         robot = session.param_list()
-        wanted = _checked(file, robot)
+        wanted = _checked(file, lines, robot)
         changes = [(n, v) for n, v, _ in wanted if not same_float32(robot[n], v)]
         for name, value in changes:
             verb = "would set" if dry_run else "set"

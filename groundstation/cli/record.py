@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import Options
-from groundstation.cli.paths import check_writable
+from groundstation.cli.paths import check_writable, writing
 from groundstation.errors import EXIT_CODES_HELP, report_errors
 from groundstation.rerun.mode import OptionalRerunOption
 from protocol.shutdown import stop_on_signals
@@ -43,9 +43,15 @@ def record(
     from groundstation.consumers import Consumers
     from groundstation.session import open_session
 
-    check_writable(file)
     options: Options = ctx.obj
-    with stop_on_signals() as stop, open_session(options.connect, options.key, "record") as session:
+    check_writable(file, inputs=[options.key])
+    if rerun is not None:
+        check_writable(rerun.path, inputs=[options.key, file])
+    with (
+        writing(file),
+        stop_on_signals() as stop,
+        open_session(options.connect, options.key, "record") as session,
+    ):
         consumers = Consumers(session, notify=_say)
         consumers.subscribe(record=True, rerun=rerun is not None)
         session.wait_robot()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 from enum import StrEnum
 from pathlib import Path
@@ -10,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import DEFAULT_LISTEN
-from groundstation.cli.paths import check_figure, check_writable
+from groundstation.cli.paths import check_figure, check_writable, writing
 from groundstation.errors import EXIT_CODES_HELP, report_errors
 from protocol.params import parse_assignment
 
@@ -185,7 +186,10 @@ def scenario(
     # What was run, the caller's changes included: the figure and the JSON say it.
     description = describe_settings(run.settings, run.params, run.seed)
     if out is not None:
-        write_scenario_log(out, run)
+        from analysis.outputs import atomic_output
+
+        with atomic_output(out) as tmp:  # a log written at once: whole or not at all
+            write_scenario_log(tmp, run)
     if plot is not None:
         from analysis.plots import pitch_position_figure
 
@@ -275,9 +279,11 @@ def sweep(
     result = run_sweep(plan)
     wall = time.perf_counter() - started
     if plot is not None:
+        from analysis.outputs import atomic_output
         from sim_robot.sweep_figure import sweep_figure
 
-        sweep_figure(result, plot, figure=shown)
+        with atomic_output(plot) as tmp:  # the temporary file keeps the suffix: the format
+            sweep_figure(result, tmp, figure=shown)
     if as_json:
         typer.echo(json.dumps(sweep_json(result), indent=2))
         return
@@ -342,7 +348,7 @@ def serve(
     """Run the real-time robot: control loop at LOOP_RATE, MAVLink endpoint, on-board log."""
     from sim_robot.realtime import ServeConfig, serve_forever
 
-    check_writable(log)
+    check_writable(log, inputs=[key])
 
     config = ServeConfig(
         listen=None if pty else listen,
@@ -352,7 +358,8 @@ def serve(
         duration=duration,
         seed=seed,
     )
-    serve_forever(config, announce=typer.echo)
+    with writing(log) if log is not None else contextlib.nullcontext():
+        serve_forever(config, announce=typer.echo)
 
 
 @app.command("reset", epilog=EXIT_CODES_HELP)
