@@ -74,7 +74,10 @@ def export_log(
             if fmt == "parquet":
                 import pyarrow.parquet as pq
 
-                pq.write_table(_arrow_table(table, meta), tmp, compression="zstd")
+                # A stream, not the path: pyarrow removes a path it failed to write,
+                # and the path may be a device (or a symlink to one).
+                with open(tmp, "wb") as f:
+                    pq.write_table(_arrow_table(table, meta), f, compression="zstd")
             else:
                 _write_csv(table, tmp)
         written.append(target)

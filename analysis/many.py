@@ -201,8 +201,10 @@ def write_parquet(rows: Sequence[dict[str, Any]], columns: Sequence[str], out: s
     import pyarrow.parquet as pq
 
     data = {c: [_plain(r.get(c)) for r in rows] for c in columns}
-    with atomic_output(out) as tmp:
-        pq.write_table(pa.table(data), tmp)
+    # A stream, not the path: pyarrow removes a path it failed to write, and the path
+    # may be a device (or a symlink to one).
+    with atomic_output(out) as tmp, open(tmp, "wb") as f:
+        pq.write_table(pa.table(data), f)
     return Path(out)
 
 

@@ -95,8 +95,8 @@ def write_key(path: str | os.PathLike[str]) -> None:
         _link_new(tmp, where)
     except FileExistsError:
         raise KeyFileError(f"signing key file {where}: already exists, not overwritten") from None
-    except OSError as exc:
-        raise KeyFileError(f"signing key file {where}: cannot write it ({exc.strerror})") from None
+    except OSError as exc:  # a full disk: the key's name, not the hidden file's
+        raise OSError(exc.errno, exc.strerror, where) from None
     finally:
         with contextlib.suppress(OSError):
             os.unlink(tmp)

@@ -6,6 +6,7 @@ a command that went on to its work would end otherwise (no answer, exit 3)."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -121,3 +122,194 @@ def test_every_output_option_is_in_the_list() -> None:
         for path in found
     }
     assert tried == found
+
+
+# ---------------------------------------------------------------- an output that is an input
+# Run in-process (typer's CliRunner): each refusal comes before any work. LOG is a log,
+# DIR a folder holding it, KEY a signing key; HARD.x and SOFT.x are a hard link and a
+# symlink to LOG (or to KEY, for the commands whose input is the key) with suffix x.
+AN_INPUT: list[tuple[str, ...]] = [
+    ("log", "tune", "LOG", "--parm", "HARD.parm"),
+    ("log", "tune", "LOG", "--plot", "SOFT.png"),
+    ("log", "tune", "DIR", "--out", "DIR/new.mcap"),
+    ("log", "tune", "DIR", "--out", "HARD.parquet"),
+    ("log", "summary", "DIR", "--out", "DIR/sub/new.mcap"),
+    ("log", "summary", "DIR", "--out", "SOFT.parquet"),
+    ("log", "refilter", "LOG", "--out", "LOG"),
+    ("log", "refilter", "LOG", "--out", "HARD.mcap"),
+    ("log", "refilter", "LOG", "--plot", "HARD.png"),
+    ("log", "plot", "LOG", "--out", "SOFT.png"),
+    ("log", "compare", "LOG", "--plot", "HARD.svg"),
+    ("log", "compare", "LOG", "--rerun", "save=HARD.rrd"),
+    ("log", "view", "LOG", "--rerun", "save=SOFT.rrd"),
+    ("log", "import-tlog", "LOG", "--out", "LOG"),
+    ("log", "recover", "LOG", "--out", "SOFT.mcap"),
+    ("log", "export", "LOG", "--format", "csv", "--out", "DIR"),  # DIR/BALANCE_STATE.csv
+    ("--key", "KEY", "record", "KEY"),
+    ("--key", "KEY", "record", "rec.mcap", "--rerun", "save=HARD.rrd"),
+    ("--key", "KEY", "monitor", "--record", "SOFT.mcap"),
+    ("--key", "KEY", "drive", "--record", "HARD.mcap"),
+    ("--key", "KEY", "param", "save", "KEY"),
+    ("sim", "serve", "--key", "KEY", "--log", "HARD.mcap", "--duration", "0.1"),
+]
+
+
+def _invoke(args: list[str]) -> tuple[int, str, str]:
+    from typer.testing import CliRunner
+
+    from groundstation.cli.main import app
+
+    result = CliRunner().invoke(app, ["--connect", NOBODY, *args])
+    return result.exit_code, result.stdout, result.stderr
+
+
+def _one_error(code: int, out: str, err: str, expected: int) -> str:
+    assert code == expected, (code, out, err)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("groundstation: error: "), lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize("command", AN_INPUT, ids=" ".join)
+def test_an_output_that_is_an_input_is_refused_by_identity(
+    command: tuple[str, ...], logs: Path, tmp_path: Path
+) -> None:
+    import shutil
+
+    from protocol.signing import write_key
+
+    folder = tmp_path / "dir"
+    (folder / "sub").mkdir(parents=True)
+    log = folder / "fig11.mcap"
+    shutil.copy(logs / "fig11.mcap", log)
+    key = tmp_path / "robot.key"
+    write_key(key)
+    (folder / "BALANCE_STATE.csv").hardlink_to(log)
+    linked = key if "KEY" in command else log
+    args = []
+    for a in command:
+        if "HARD." in a or "SOFT." in a:
+            prefix, _, name = a.rpartition("=")
+            link = tmp_path / name.replace("HARD", "hard").replace("SOFT", "soft")
+            link.hardlink_to(linked) if "HARD" in a else link.symlink_to(linked)
+            a = f"{prefix}={link}" if prefix else str(link)
+        a = a.replace("LOG", str(log)).replace("DIR", str(folder)).replace("KEY", str(key))
+        args.append(a)
+    before = _files(tmp_path)
+    sums = {p: p.read_bytes() for p in (log, key)}
+
+    line = _one_error(*_invoke(args), expected=2)
+
+    assert "cannot write" in line and "input" in line, line
+    assert _files(tmp_path) == before
+    assert {p: p.read_bytes() for p in (log, key)} == sums
+
+
+# ---------------------------------------------------------------- special files
+# Outputs that are devices, reached through a symlink with the output's suffix: written
+# through (never replaced), a full disk one line naming the output, exit 1.
+DEVICE_OUTPUTS: list[tuple[str, ...]] = [
+    ("log", "tune", "LOG", "--parm", "DEV.parm"),
+    ("log", "tune", "DIR", "--out", "DEV.parquet"),
+    ("log", "summary", "DIR", "--out", "DEV.parquet"),
+    ("log", "plot", "LOG", "--out", "DEV.png"),
+    ("log", "refilter", "LOG", "--out", "DEV.mcap"),
+    ("log", "recover", "LOG", "--out", "DEV.mcap"),
+    ("sim", "scenario", "fig11", "--duration", "0.5", "--plot", "DEV.png"),
+    ("sim", "scenario", "fig11", "--duration", "0.5", "--out", "DEV.mcap"),
+    (
+        "sim",
+        "sweep",
+        "fig11",
+        "--grid",
+        "SIM_L=0.3:0.4:2",
+        "--grid",
+        "theta0=1:2:2",
+        "--plot",
+        "DEV.svg",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("command", "device"),
+    [(c, "/dev/full") for c in DEVICE_OUTPUTS]
+    + [(c, "/dev/null") for c in DEVICE_OUTPUTS if c[1] in ("plot", "recover", "scenario")],
+    ids=lambda v: " ".join(v) if isinstance(v, tuple) else v,
+)
+def test_a_device_is_written_through_never_replaced(
+    command: tuple[str, ...], device: str, logs: Path, tmp_path: Path
+) -> None:
+    args, link = [], None
+    for a in command:
+        if "DEV." in a:
+            link = tmp_path / a.replace("DEV", "device")
+            link.symlink_to(device)
+            a = str(link)
+        args.append(a.replace("LOG", str(logs / "fig11.mcap")).replace("DIR", str(logs)))
+    before, logs_before = _files(tmp_path), _files(logs)
+
+    code, out, err = _invoke(args)
+
+    assert link is not None and link.is_symlink() and os.readlink(link) == device
+    assert _files(tmp_path) == before and _files(logs) == logs_before  # nothing beside it
+    if device == "/dev/null":
+        assert code == 0, (code, out, err)
+    else:
+        line = _one_error(code, out, err, expected=1)
+        assert str(link) in line and "No space left on device" in line, line
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ("log", "plot", "LOG", "--out", "FIFO.png"),
+        ("log", "tune", "LOG", "--parm", "FIFO.parm"),
+        ("sim", "scenario", "fig11", "--out", "FIFO.mcap"),
+        ("sim", "serve", "--log", "FIFO.mcap", "--duration", "0.1"),
+        ("record", "FIFO.mcap"),
+    ],
+    ids=" ".join,
+)
+def test_an_output_that_is_a_fifo_is_refused(
+    command: tuple[str, ...], logs: Path, tmp_path: Path
+) -> None:
+    args = []
+    for a in command:
+        if "FIFO." in a:
+            os.mkfifo(tmp_path / a)
+            a = str(tmp_path / a)
+        args.append(a.replace("LOG", str(logs / "fig11.mcap")))
+    line = _one_error(*_invoke(args), expected=2)
+    assert "it is a FIFO" in line, line
+
+
+# Every command that reads a log, and the key: a FIFO (with no writer: opening it to read
+# would wait for ever) is refused at once.
+READS: list[tuple[str, ...]] = [
+    ("log", "info", "FIFO"),
+    ("log", "summary", "FIFO"),
+    ("log", "refilter", "FIFO"),
+    ("log", "tune", "FIFO"),
+    ("log", "compare", "FIFO"),
+    ("log", "plot", "FIFO"),
+    ("log", "export", "FIFO", "--format", "csv", "--out", "OUT"),
+    ("log", "import-tlog", "FIFO", "--out", "OUT.mcap"),
+    ("log", "recover", "FIFO", "--out", "OUT.mcap"),
+    ("log", "view", "FIFO", "--rerun", "save=OUT.rrd"),
+    ("--key", "FIFO", "param", "list"),
+    ("sim", "serve", "--key", "FIFO", "--duration", "0.1"),
+]
+
+
+@pytest.mark.parametrize("command", READS, ids=" ".join)
+def test_an_input_that_is_a_fifo_is_refused_not_waited_on(
+    command: tuple[str, ...], tmp_path: Path
+) -> None:
+    fifo = tmp_path / "fifo"
+    os.mkfifo(fifo)
+    args = [a.replace("FIFO", str(fifo)).replace("OUT", str(tmp_path / "out")) for a in command]
+    line = _one_error(*_invoke(args), expected=2)
+    assert "not a file" in line or "not a regular file" in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo"]
