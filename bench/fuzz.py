@@ -13,6 +13,10 @@ Run ``python bench/fuzz.py``. Each run uses :class:`protocol.fuzz.Garbage`, seed
    a ground station uses it.
 4. The ground station's Connection, signed and not: 100,000 datagrams from the robot's
    address (through :class:`protocol.netem.NetemProxy`) while it lists, sets and commands.
+5. The MCAP readers' fuzz test (damaged files of every kind).
+6. Bad paths into every command that writes or reads a file (:mod:`bench.fuzz_files`):
+   an output that is an input, a second writer, special files (FIFOs, /dev/full,
+   /dev/null, /dev/zero, sockets), streams read whole.
 
 For each: datagrams or bytes sent; what the receiver counted (its endpoint's counters:
 junk bytes, corrupt regions, unknown message ids, frames refused by signing, frames
@@ -435,6 +439,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--datagrams", type=int, default=100_000)
     parser.add_argument("--serial-bytes", type=int, default=2_000_000)
     parser.add_argument("--mcap-files", type=int, default=1000, help="per original and kind")
+    parser.add_argument("--file-cases", type=int, default=200, help="run 6's cases")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args(argv)
     print(f"fuzzing (protocol.fuzz.Garbage, seed {args.seed})")
@@ -455,6 +460,14 @@ def main(argv: list[str] | None = None) -> int:
     for line in mcap(args.mcap_files, args.seed):
         print("  mcap " + line.strip())
         ok &= "failed" not in line
+    from bench.fuzz_files import files, scenario_log
+
+    with tempfile.TemporaryDirectory() as tmp:
+        outcome = files(args.file_cases, args.seed, scenario_log(Path(tmp)))
+    print(outcome.line())
+    for failure in outcome.failures:
+        print(f"    {failure}")
+    ok &= not outcome.failures
     print(
         f"goal (no crash, no hang, nothing changed, |pitch| < 2 deg): {'met' if ok else 'NOT met'}"
     )

@@ -61,7 +61,7 @@ def _holder(st: os.stat_result) -> str:
         return f"pid {pid}"
     if argv:
         argv[0] = os.path.basename(argv[0])
-    command = " ".join(argv)
+    command = " ".join(" ".join(argv).split())  # one line, whatever the arguments hold
     if len(command) > _SHOWN_CHARS:
         command = command[: _SHOWN_CHARS - 3] + "..."
     return f"pid {pid} ({command})"

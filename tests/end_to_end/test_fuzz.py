@@ -11,6 +11,7 @@ every byte. The seed is printed; ``PROTOCOL_SEED`` sets it.
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -60,3 +61,12 @@ def test_the_ground_station_takes_garbage_from_the_robot_and_works_on(
         # Each datagram closes its own frames: the garbage is counted as alone.
         for name in ("junk_bytes", "bad_crc", "unknown_ids"):
             assert run.counted[name] == run.expected[name], name
+
+
+def test_bad_paths_into_the_commands_that_write_and_read_files(seed: int, tmp_path: Path) -> None:
+    from bench.fuzz_files import files, scenario_log
+
+    outcome = files(20, seed, scenario_log(tmp_path))
+    print(outcome.line())
+    assert not outcome.failures, outcome.failures
+    assert sum(outcome.cases.values()) == 20
