@@ -6,7 +6,9 @@ The runs are bench/fuzz.py's, at a tenth of its volume or less (its full runs se
 the robot's address while it lists, sets and commands. Each must survive (still
 running, nothing changed, the plant within 2 deg of upright) and count what it got: over
 UDP exactly what a second parser, fed the same datagrams, counts; on the serial line
-every byte. The seed is printed; ``PROTOCOL_SEED`` sets it.
+every byte. The last run is bench/fuzz.py's run 6, smaller: bad paths into the commands
+that write and read files, each refused or written through as documented. The seed is
+printed; ``PROTOCOL_SEED`` sets it.
 """
 
 from __future__ import annotations
