@@ -15,6 +15,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from bench.harness import gs_command
 from protocol.mcaplog import read_log
 
@@ -135,3 +137,34 @@ def test_param_save_to_a_full_disk_keeps_the_old_file_or_the_device(
     line = gs(r.url, "param", "save", str(full)).one_error()
     assert str(full) in line and "No space left on device" in line
     assert full.is_symlink() and os.readlink(full) == "/dev/full"
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ("sim", "scenario", "fig11", "--duration", "1", "--plot", "OLD.png"),
+        ("sim", "scenario", "fig11", "--duration", "1", "--out", "OLD.mcap"),
+    ],
+    ids=" ".join,
+)
+def test_a_whole_file_on_a_full_disk_leaves_the_old_one(
+    command: tuple[str, ...], tmp_path: Path
+) -> None:
+    name = next(a for a in command if a.startswith("OLD"))
+    old = tmp_path / name
+    old.write_bytes(b"the file before")
+    args = [str(old) if a == name else a for a in command]
+    ran = subprocess.run(
+        gs_command(None, *args),
+        capture_output=True,
+        text=True,
+        timeout=120,
+        preexec_fn=_limit_file_size(4096),  # the figure and the log are tens of kB
+    )
+    assert ran.returncode == 1, ran.stderr
+    # (matplotlib may say too that its font cache could not be saved: the disk is full)
+    lines = [ln for ln in ran.stderr.splitlines() if ln.startswith("groundstation:")]
+    assert len(lines) == 1 and str(old) in lines[0] and "File too large" in lines[0], lines
+    assert "Traceback" not in ran.stderr
+    assert old.read_bytes() == b"the file before"
+    assert sorted(tmp_path.iterdir()) == [old]  # no part of the new one beside it
