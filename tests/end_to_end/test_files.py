@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from protocol.mcaplog import read_log
 
 from bench.harness import gs_command
-from protocol.mcaplog import read_log
 
 Fixture = Callable[..., Any]
 
