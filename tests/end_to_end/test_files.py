@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from protocol.mcaplog import read_log
 
 from bench.harness import gs_command
+from protocol.log import log_records, read_log
 
 Fixture = Callable[..., Any]
 
@@ -57,11 +57,11 @@ def test_a_second_writer_is_refused_naming_the_first_and_nothing_is_lost(
     time.sleep(1.0)
     assert first.finish() == 0
     assert "recorded " in first.text(), first.text()
-    contents, records = read_log(rec)
-    assert not contents.truncated and len(records) > 50  # the first's, whole
+    contents = read_log(rec)
+    assert not contents.truncated and len(log_records(contents)) > 50  # the first's, whole
     r.stop()
-    contents, records = read_log(onboard)
-    assert not contents.truncated and len(records) > 100  # the first robot's, whole
+    contents = read_log(onboard)
+    assert not contents.truncated and len(log_records(contents)) > 100  # the first robot's
     assert not any(p.name.startswith(".") for p in tmp_path.iterdir())
 
 
