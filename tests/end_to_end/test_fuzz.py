@@ -6,11 +6,14 @@ The runs are bench/fuzz.py's, at a tenth of its volume or less (its full runs se
 the robot's address while it lists, sets and commands. Each must survive (still
 running, nothing changed, the plant within 2 deg of upright) and count what it got: over
 UDP exactly what a second parser, fed the same datagrams, counts; on the serial line
-every byte. The seed is printed; ``PROTOCOL_SEED`` sets it.
+every byte. The last run is bench/fuzz.py's run 6, smaller: bad paths into the commands
+that write and read files, each refused or written through as documented. The seed is
+printed; ``PROTOCOL_SEED`` sets it.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -60,3 +63,12 @@ def test_the_ground_station_takes_garbage_from_the_robot_and_works_on(
         # Each datagram closes its own frames: the garbage is counted as alone.
         for name in ("junk_bytes", "bad_crc", "unknown_ids"):
             assert run.counted[name] == run.expected[name], name
+
+
+def test_bad_paths_into_the_commands_that_write_and_read_files(seed: int, tmp_path: Path) -> None:
+    from bench.fuzz_files import files, scenario_log
+
+    outcome = files(20, seed, scenario_log(tmp_path))
+    print(outcome.line())
+    assert not outcome.failures, outcome.failures
+    assert sum(outcome.cases.values()) == 20
