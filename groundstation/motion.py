@@ -6,11 +6,14 @@ command went out and then fed every BALANCE_STATE after it, which says each time
 far the motion is (:class:`Progress`). It is done when the robot's own reference has
 reached the target (the robot sets it exactly there) and the robot has stayed within
 the band around it for ``dwell`` s of robot time; it has failed when the robot left the
-motion without finishing it (fell, motors off, the ground station lost). Times are the
-robot's (BALANCE_STATE.time_usec), so a loaded ground station does not change the verdict.
+motion without finishing it (fell, motors off, the ground station lost), or when a later
+command (from this or another ground station) replaced it: the mode changed, or, in the
+same mode, the robot's reference shows another target (it speeds away from ours, passes
+it, or comes to rest short of it). Times are the robot's (BALANCE_STATE.time_usec), so a
+loaded ground station does not change the verdict.
 
 :func:`run` is the shell: it sends the command through a Session and feeds the watcher
-from a subscription until done, failed or out of time.
+from a subscription until done, failed, out of time, or the link goes silent.
 """
 
 from __future__ import annotations
@@ -24,7 +27,9 @@ from typing import Final
 
 from groundstation.errors import NoAnswer, Refused
 from groundstation.session import Session
+from groundstation.telemetry import LINK_LOST_S
 from protocol import messages as m
+from protocol.errors import LinkError
 from protocol.robot.modes import MOTOR_MODES
 
 #: Position band of goto and drive (m), and the speed below which the robot stands (m/s).
@@ -37,6 +42,16 @@ PITCH_BAND_DEG: Final = 0.5
 DWELL_S: Final = 0.5
 #: The robot's reference lands exactly on its target; float32 telemetry rounds it.
 _REF_EPS: Final = 1e-4
+#: The position reference's speed is judged over spans of at least this much robot time
+#: (s), and a speed that grows by less than this (m/s, beyond float32's rounding) is
+#: taken for unchanged.
+SPEED_SPAN_S: Final = 0.05
+SPEED_TOL_M_S: Final = 1e-3
+#: The yaw reference moving this far (rad) from its target is moving away.
+_YAW_EPS: Final = 1e-3
+#: The pitch reference (rad) of PITCH mode is the commanded one, rounded to float32.
+_PITCH_EPS: Final = 1e-5
+_REPLACED: Final = "replaced by another command"
 
 
 @dataclass(frozen=True)
@@ -143,6 +158,9 @@ class PositionWatch(Watch):
         self.speed = speed
         self.band = band
         self.modes = modes
+        self._last: tuple[float, float] | None = None  # (robot s, x_ref) of the last state
+        self._span: tuple[float, float] | None = None  # where the current speed span began
+        self._away: float | None = None  # the lowest speed away from the target, m/s
 
     def start(self, state: m.Message) -> None:
         if self.distance is not None:
@@ -156,7 +174,7 @@ class PositionWatch(Watch):
         assert target is not None, "start() gives a drive its target"
         x, v = float(state.x), float(state.velocity)
         text = f"x {x:+.3f} m, target {target:+.3f} m ({target - x:+.3f} to go), {v:+.2f} m/s"
-        broken = self._broken(state, self.modes)
+        broken = self._broken(state, self.modes) or self._replaced(state, target)
         if broken is not None:
             return Progress(False, broken, text)
         arrived = int(state.mode) == m.BalanceMode.BALANCE and abs(
@@ -164,6 +182,44 @@ class PositionWatch(Watch):
         ) <= _REF_EPS * max(1.0, abs(target))
         settled = arrived and abs(x - target) <= self.band and abs(v) <= STILL_M_S
         return Progress(self._held(settled, state), None, text)
+
+    def _replaced(self, state: m.Message, target: float) -> str | None:
+        """Why the robot's position reference shows another target than ``target``, or
+        None. The robot's shaped reference never passes its target (it lands on it, then
+        BALANCE), and while it moves away from it (braking from a motion before) it only
+        slows down; it comes to rest nowhere else. States come in the robot's order."""
+        t, ref = float(state.time_usec) * 1e-6, float(state.x_ref)
+        eps = _REF_EPS * max(1.0, abs(target))
+        d = target - ref
+        last, self._last = self._last, (t, ref)
+        if last is not None and t <= last[0]:  # a restarted robot: judged afresh
+            last = self._span = self._away = None
+        if abs(d) <= eps:
+            self._away = None
+            return None
+        if int(state.mode) == m.BalanceMode.BALANCE:
+            return f"{_REPLACED}: the robot holds at x_ref {ref:+.3f} m, short of the target"
+        if last is not None and d * (target - last[1]) < 0 and abs(target - last[1]) > eps:
+            return f"{_REPLACED}: the reference passed the target (x_ref {ref:+.3f} m)"
+        if self._span is None:
+            self._span = (t, ref)
+            return None
+        t0, ref0 = self._span
+        if t - t0 < SPEED_SPAN_S - 1e-6:
+            return None
+        self._span = (t, ref)
+        speed = (ref - ref0) / (t - t0)
+        # Each end of the span rounded to float32 (a relative 2^-24, twice for safety).
+        tol = SPEED_TOL_M_S + 4.0 * 2.0**-24 * (abs(ref) + abs(ref0)) / (t - t0)
+        if speed * d >= 0 or abs(speed) <= tol:  # towards the target, or at rest
+            self._away = None
+            return None
+        away = self._away
+        if away is not None and abs(speed) > away + tol:
+            self._away = abs(speed)
+            return f"{_REPLACED}: the reference speeds away from the target ({speed:+.2f} m/s)"
+        self._away = abs(speed) if away is None else min(away, abs(speed))
+        return None
 
 
 class TurnWatch(Watch):
@@ -176,6 +232,7 @@ class TurnWatch(Watch):
         self.target: float | None = None
         self.modes = frozenset(MOTOR_MODES - {m.BalanceMode.MANUAL})
         self.expected_s = abs(angle_deg) / max(rate_deg_s, 1e-3)
+        self._closest: float | None = None  # the yaw reference's nearest to the target (rad)
 
     def start(self, state: m.Message) -> None:
         self.target = float(state.yaw_ref) + self.angle
@@ -188,13 +245,27 @@ class TurnWatch(Watch):
             f"yaw {math.degrees(yaw):+.1f} deg, target {math.degrees(target):+.1f} deg"
             f" ({math.degrees(target - yaw):+.1f} to go)"
         )
-        broken = self._broken(state, self.modes)
+        turning = bool(int(state.flags) & m.StateFlags.TURNING)
+        broken = self._broken(state, self.modes) or self._replaced(state, target, turning)
         if broken is not None:
             return Progress(False, broken, text)
-        turning = bool(int(state.flags) & m.StateFlags.TURNING)
-        arrived = not turning and abs(float(state.yaw_ref) - target) <= 1e-3
+        arrived = not turning and abs(float(state.yaw_ref) - target) <= _YAW_EPS
         settled = arrived and abs(yaw - target) <= self.band
         return Progress(self._held(settled, state), None, text)
+
+    def _replaced(self, state: m.Message, target: float, turning: bool) -> str | None:
+        """Why the yaw reference shows another turn than ours, or None. The robot's yaw
+        reference moves straight at its target at a steady rate and stops on it."""
+        ref = float(state.yaw_ref)
+        d = abs(target - ref)
+        if not turning and d > _YAW_EPS:
+            return f"{_REPLACED}: the turn stopped at {math.degrees(ref):+.1f} deg, short of it"
+        closest = self._closest
+        if closest is not None and d > closest + _YAW_EPS:
+            self._closest = d  # judged from here on: a state before the command is forgotten
+            return f"{_REPLACED}: the yaw reference turns away from the target"
+        self._closest = d if closest is None else min(d, closest)
+        return None
 
 
 class PitchWatch(Watch):
@@ -211,6 +282,9 @@ class PitchWatch(Watch):
         pitch = math.degrees(float(state.pitch))
         text = f"pitch {pitch:+.2f} deg, reference {self.pitch:+.2f} deg, {state.velocity:+.2f} m/s"
         broken = self._broken(state, frozenset({m.BalanceMode.PITCH}))
+        ref = math.degrees(float(state.pitch_ref))
+        if broken is None and abs(math.radians(self.pitch - ref)) > _PITCH_EPS:
+            broken = f"{_REPLACED}: the pitch reference is {ref:+.2f} deg"
         if broken is not None:
             return Progress(False, broken, text)
         return Progress(self._held(abs(pitch - self.pitch) <= self.band, state), None, text)
@@ -347,14 +421,15 @@ def run(
     progress line (empty without ``wait``).
 
     Raises Refused (the robot's reason, or why the motion ended unfinished, with the
-    robot's last warning), NoAnswer (no ACK; or not done within ``timeout`` s, by default
-    the motion's own duration and SETTLE_S). ``progress`` gets a line every ``every`` s.
+    robot's last warning), NoAnswer (no ACK; nothing from the robot for LINK_LOST_S s,
+    the link lost; or not done within ``timeout`` s, by default the motion's own duration
+    and SETTLE_S). ``progress`` gets a line every ``every`` s.
     """
     watch = motion.watch if wait else None
     if watch is None:
         session.command(motion.command, *motion.params)
         return ""
-    sub = session.subscribe(m.BalanceState, m.Statustext, maxsize=4096)
+    sub = session.subscribe(m.BalanceState, m.Statustext, m.Heartbeat, maxsize=4096)
     try:
         first = session.wait_robot(10.0, m.BalanceState)
         before = first.msg
@@ -372,7 +447,7 @@ def run(
         # ones the robot sent well before the ACK are skipped here. The clock offset is
         # known only to within the link's jitter, so InOrder judges the rest in the
         # robot's own order.
-        acked = time.time()
+        acked = heard = time.time()  # the ACK came from the robot
         limit = watch.expected_s + SETTLE_S if timeout is None else timeout
         deadline = time.monotonic() + limit
         next_report = time.monotonic() + every
@@ -386,14 +461,21 @@ def run(
             try:
                 item = sub.get(min(0.2, deadline - now))
             except queue.Empty:
+                # Only with the queue empty is ``heard`` the newest the link has.
+                if time.time() - heard >= LINK_LOST_S:
+                    raise NoAnswer(_link_lost(session, motion, last)) from None
                 continue
+            except LinkError as exc:
+                raise NoAnswer(f"{motion.name}: the link is lost ({exc}): {last.text}") from None
             msg = item.msg
+            if msg.get_srcSystem() != session.target:
+                continue
+            heard = item.time
             if isinstance(msg, m.Statustext):
-                if (
-                    int(msg.severity) <= m.Severity.WARNING
-                    and msg.get_srcSystem() == session.target
-                ):
+                if int(msg.severity) <= m.Severity.WARNING:
                     warning = str(msg.text).rstrip("\x00")
+                continue
+            if not isinstance(msg, m.BalanceState):
                 continue
             offset = min(offset, item.time - msg.time_usec * 1e-6)
             if item.time <= acked or msg.time_usec * 1e-6 <= acked - offset:
@@ -412,3 +494,11 @@ def run(
                 next_report = now + every
     finally:
         session.unsubscribe(sub)
+
+
+def _link_lost(session: Session, motion: Motion, last: Progress) -> str:
+    """The line of a motion whose robot went silent while it was watched."""
+    return (
+        f"{motion.name}: the link is lost: nothing from the robot on {session.describe()}"
+        f" for {LINK_LOST_S:g} s; last heard: {last.text}"
+    )

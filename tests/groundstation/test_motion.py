@@ -4,9 +4,15 @@ target and the robot stayed in the band for the dwell, failed when it leaves the
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+
+import numpy as np
+import pytest
 
 from groundstation import motion
 from protocol import messages as m
+from sim_robot.lockstep import Robot
+from sim_robot.params import RobotParams
 
 MODE = m.BalanceMode
 
@@ -126,3 +132,178 @@ def test_a_restarted_robot_is_judged_on_its_new_clock() -> None:
     # The robot rebooted: its clock starts again, and it is off.
     again = fed.feed(state(0.01, MODE.IDLE, flags=0))
     assert again is not None and again.failed == "motors off (mode IDLE)"
+
+
+# -- a motion replaced by a later command, on the robot's own telemetry ----------------------
+#
+# The lockstep robot (the firmware's own mode machine and reference shaping) runs the
+# commands; its BALANCE_STATE, rounded to float32 as the link carries it and with a seeded
+# share of the frames lost, is fed to the watcher in the robot's order, as `--wait` is.
+
+
+def _robot() -> Robot:
+    robot = Robot(RobotParams(), seed=3, start="balance")
+    robot.advance(round(3.0 * robot.params.loop_rate_hz))  # the start-up hold, then balancing
+    assert robot.mode == MODE.BALANCE
+    return robot
+
+
+def _states(robot: Robot, seconds: float, rng: np.random.Generator) -> list[m.Message]:
+    """``seconds`` of the robot's BALANCE_STATE as received: float32, 30 % lost."""
+    columns = robot.run(round(seconds * robot.params.loop_rate_hz))["BALANCE_STATE"]
+    names = m.BalanceState.fieldnames
+    out = []
+    for k in range(len(columns["time_usec"])):
+        if rng.random() < 0.3:
+            continue
+        values = [
+            int(columns[n][k])
+            if n in ("time_usec", "mode", "flags")
+            else float(np.float32(columns[n][k]))
+            for n in names
+        ]
+        out.append(m.BalanceState(*values))
+    return out
+
+
+class Watched:
+    """A watcher started on the robot's state now, fed in the robot's order."""
+
+    def __init__(self, robot: Robot, made: motion.Motion, rng: np.random.Generator):
+        assert made.watch is not None
+        self.robot, self.rng = robot, rng
+        self.watch = made.watch
+        self.watch.start(_states(robot, 0.05, rng)[-1])
+        self.fed = motion.InOrder(self.watch)
+
+    def run(self, seconds: float) -> list[tuple[float, motion.Progress]]:
+        """The verdicts over ``seconds`` of the robot's time, (robot s, progress), up to
+        the first that is done or failed (where `--wait` ends)."""
+        out = []
+        for s in _states(self.robot, seconds, self.rng):
+            p = self.fed.feed(s)
+            if p is not None:
+                out.append((s.time_usec * 1e-6, p))
+                if p.done or p.failed:
+                    break
+        return out
+
+
+def _first_failure(verdicts: list[tuple[float, motion.Progress]]) -> tuple[float, str] | None:
+    return next(((t, p.failed) for t, p in verdicts if p.failed is not None), None)
+
+
+def _done(verdicts: list[tuple[float, motion.Progress]]) -> bool:
+    return any(p.done for _, p in verdicts)
+
+
+@pytest.mark.parametrize(
+    "made, first, run_s, replace, why, within_s",
+    [
+        (motion.goto(1.0), lambda r: r.goto(1.0), 1.5, lambda r: r.goto(-0.2), "speeds away", 1.0),
+        (
+            motion.goto(1.0),
+            lambda r: r.goto(1.0),
+            1.5,
+            lambda r: r.balance(),
+            "holds at x_ref",
+            1.0,
+        ),
+        # Beyond the target: the same reference until it passes the target.
+        (motion.goto(1.0), lambda r: r.goto(1.0), 1.5, lambda r: r.goto(2.0), "passed", 3.0),
+        (
+            motion.drive(0.3, 0.5),
+            lambda r: r.drive(0.3, 0.5),
+            1.0,
+            lambda r: r.drive(0.3),
+            "passed",
+            1.0,
+        ),
+        (
+            motion.drive(0.3, 0.5),
+            lambda r: r.drive(0.3, 0.5),
+            1.0,
+            lambda r: r.drive(-0.3, 0.2),
+            "speeds away",
+            1.0,
+        ),
+        (
+            motion.turn(90.0),
+            lambda r: r.turn(90.0),
+            1.0,
+            lambda r: r.turn(-90.0),
+            "turns away",
+            0.1,
+        ),
+        (
+            motion.turn(90.0),
+            lambda r: r.turn(90.0),
+            1.0,
+            lambda r: r.balance(),
+            "the turn stopped",
+            0.1,
+        ),
+        (
+            motion.pitch(3.0),
+            lambda r: r.pitch(3.0),
+            0.1,
+            lambda r: r.pitch(-2.0),
+            "is -2.00 deg",
+            0.1,
+        ),
+    ],
+)
+def test_a_motion_replaced_in_the_same_mode_fails_as_the_robot_shows_it(
+    made: motion.Motion,
+    first: Callable[[Robot], tuple[bool, str]],
+    run_s: float,
+    replace: Callable[[Robot], tuple[bool, str]],
+    why: str,
+    within_s: float,
+) -> None:
+    """goto 1 replaced by goto -0.2 (or balance, or a goto beyond), a drive by a drive on
+    or back, turn left by turn right (or balance), pitch by another pitch: the mode stays
+    what the motion allows, and the robot's reference shows the other target."""
+    rng = np.random.default_rng(7)
+    robot = _robot()
+    watched = Watched(robot, made, rng)
+    assert first(robot) == (True, "")
+    before = watched.run(run_s)
+    assert _first_failure(before) is None and not _done(before)
+    replaced_at = robot.time_usec * 1e-6
+    assert replace(robot) == (True, "")
+    after = watched.run(4.0)
+    failure = _first_failure(after)
+    assert failure is not None and not _done(after), "the replacement went unnoticed"
+    t, failed = failure
+    assert failed.startswith("replaced by another command") and why in failed, failed
+    # As soon as the reference shows it, in the robot's time.
+    assert t - replaced_at < within_s
+
+
+@pytest.mark.parametrize(
+    "moving, made, command",
+    [
+        # Braking while moving away from the target, then there.
+        (lambda r: r.drive(-0.3), motion.goto(1.0), lambda r: r.goto(1.0)),
+        (lambda r: r.goto(2.0), motion.goto(0.5), lambda r: r.goto(0.5)),
+        (lambda r: r.turn(-90.0), motion.turn(45.0), lambda r: r.turn(45.0)),
+        (lambda r: r.pitch(2.0), motion.pitch(-1.0), lambda r: r.pitch(-1.0)),
+    ],
+)
+def test_a_motion_started_from_another_one_is_not_taken_for_replaced(
+    moving: Callable[[Robot], tuple[bool, str]],
+    made: motion.Motion,
+    command: Callable[[Robot], tuple[bool, str]],
+) -> None:
+    """The robot's own profile from a moving reference (a goto issued while driving
+    away from it, a turn while turning the other way) ends done, never failed."""
+    rng = np.random.default_rng(11)
+    robot = _robot()
+    assert moving(robot) == (True, "")
+    robot.advance(round(1.0 * robot.params.loop_rate_hz))
+    watched = Watched(robot, made, rng)
+    assert command(robot) == (True, "")
+    verdicts = watched.run(12.0)
+    assert _first_failure(verdicts) is None
+    assert _done(verdicts)
