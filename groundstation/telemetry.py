@@ -27,6 +27,9 @@ from protocol.services import StatustextAssembler
 
 #: A robot is taken to be up while its HEARTBEAT is younger than this (s; QGC's 3.5 s).
 HEARTBEAT_TIMEOUT_S: Final = 3.5
+#: The link is lost once nothing at all has come from the robot for this long (s): a
+#: heartbeat or two lost on a lossy link beside a 200 Hz stream is not a lost link.
+LINK_LOST_S: Final = HEARTBEAT_TIMEOUT_S
 #: Message rates are counted over this window (s).
 RATE_WINDOW_S: Final = 2.0
 #: A boot clock that goes back by more than this (s) is a robot restart (less is frames
@@ -187,6 +190,7 @@ class TelemetryModel:
         self._times: dict[str, deque[float]] = {}
         self.messages = 0
         self.first_time: float | None = None
+        self.heard_time: float | None = None  # receive time of the robot's latest message
 
     def feed(self, t: float, msg: m.Message) -> None:
         """Take one message from the link, received at ``t`` (Unix s)."""
@@ -195,6 +199,7 @@ class TelemetryModel:
         self.messages += 1
         if self.first_time is None:
             self.first_time = t
+        self.heard_time = t
         name = msg.get_type()
         times = self._times.get(name)
         if times is None:
@@ -219,6 +224,14 @@ class TelemetryModel:
             text = self._assembler.feed(msg)
             if text is not None:
                 self.texts.append(Text(t, _severity_name(int(msg.severity)), text))
+
+    def link_lost(self, now: float) -> float | None:
+        """How long (s) nothing has come from the robot at ``now`` (Unix s), if that is
+        LINK_LOST_S or more (the link is lost); else None."""
+        if self.heard_time is None:
+            return None
+        silent = now - self.heard_time
+        return silent if silent >= LINK_LOST_S else None
 
     def rates(self, now: float) -> dict[str, float]:
         """Messages per second by name over the last RATE_WINDOW_S before ``now``."""

@@ -2,9 +2,10 @@
 ``turn``, ``goto``, ``pitch``.
 
 Each sends one command, waits for its COMMAND_ACK (sent again every 0.25 s until it
-comes, for up to 6 s) and, with
-``--wait``, watches the telemetry until the motion is done (see
-:mod:`groundstation.motion`), printing its progress.
+comes, for up to 6 s) and, with ``--wait``, watches the telemetry until the motion is
+done (see :mod:`groundstation.motion`), printing its progress: it fails at once (exit 1) when the
+robot leaves the motion or a later command replaces it, and within LINK_LOST_S s
+(exit 3) when the robot falls silent.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import Options
-from groundstation.errors import EXIT_CODES_HELP, report_errors
+from groundstation.errors import EXIT_CODES_HELP, UsageError, report_errors
 
 if TYPE_CHECKING:
     from groundstation.motion import Motion
@@ -110,19 +111,42 @@ DistanceOption = Annotated[
 ]
 
 
+DriveWaitOption = Annotated[
+    bool,
+    typer.Option(
+        "--wait",
+        help="With --distance: also wait until the robot holds there, printing progress."
+        " Without a distance the drive has no end, and --wait is refused (exit 2).",
+    ),
+]
+
+
+def run_drive(
+    ctx: typer.Context, speed: float, distance: float, wait: bool, timeout: float | None
+) -> None:
+    """``forward`` and ``back``: a drive by ``distance`` (0: on until the next command)."""
+    from groundstation import motion
+
+    drive = motion.drive(speed, distance)
+    if wait and drive.watch is None:
+        raise UsageError(
+            f"{drive.name}: --wait needs --distance: without one the robot drives on until"
+            " the next command (balance, or stop)"
+        )
+    run_motion(ctx, drive, wait, timeout)
+
+
 @app.command(epilog=EXIT_CODES_HELP)
 @report_errors
 def forward(
     ctx: typer.Context,
     speed: SpeedOption = 0.3,
     distance: DistanceOption = 0.0,
-    wait: WaitOption = False,
+    wait: DriveWaitOption = False,
     timeout: TimeoutOption = None,
 ) -> None:
     """Drive forward along a speed- and acceleration-limited position reference."""
-    from groundstation import motion
-
-    run_motion(ctx, motion.drive(speed, distance), wait, timeout)
+    run_drive(ctx, speed, distance, wait, timeout)
 
 
 @app.command(epilog=EXIT_CODES_HELP)
@@ -131,13 +155,11 @@ def back(
     ctx: typer.Context,
     speed: SpeedOption = 0.3,
     distance: DistanceOption = 0.0,
-    wait: WaitOption = False,
+    wait: DriveWaitOption = False,
     timeout: TimeoutOption = None,
 ) -> None:
     """Drive backwards (as forward, the other way)."""
-    from groundstation import motion
-
-    run_motion(ctx, motion.drive(-speed, distance), wait, timeout)
+    run_drive(ctx, -speed, distance, wait, timeout)
 
 
 class Side(StrEnum):

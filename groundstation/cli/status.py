@@ -9,7 +9,8 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import Options
-from groundstation.errors import EXIT_CODES_HELP, report_errors
+from groundstation.errors import EXIT_CODES_HELP, NoAnswer, report_errors
+from groundstation.notice import Notice
 from protocol.shutdown import stop_on_signals
 
 if TYPE_CHECKING:
@@ -29,7 +30,14 @@ def status(
     as_json: Annotated[
         bool, typer.Option("--json", help="One JSON object (one per line with --watch).")
     ] = False,
-    watch: Annotated[bool, typer.Option("--watch", help="Keep printing until Ctrl-C.")] = False,
+    watch: Annotated[
+        bool,
+        typer.Option(
+            "--watch",
+            help="Keep printing until Ctrl-C; a link lost (and back) is said on stderr at"
+            " once, and a watch that ends with the link lost exits 3.",
+        ),
+    ] = False,
     interval: Annotated[
         float, typer.Option("--interval", min=0.05, help="Seconds between updates with --watch.")
     ] = 1.0,
@@ -50,16 +58,33 @@ def status(
     with stop_on_signals() as stop, open_session(options.connect, options.key, "status") as session:
         model = TelemetryModel(session.target)
         sub = session.subscribe()
+        lost = False
 
         def update(wait: float) -> None:
+            nonlocal lost
             end = time.monotonic() + wait
             while not stop.is_set():
                 for item in sub.drain():
                     model.feed(item.time, item.msg)
+                # Said at once, between the updates, on stderr (stdout may be JSON).
+                silent = model.link_lost(time.time())
+                if (silent is not None) != lost:
+                    lost = silent is not None
+                    typer.echo(
+                        Notice(link_news(silent, session.describe()), err=True).line, err=True
+                    )
                 left = end - time.monotonic()
                 if left <= 0:
                     return
                 stop.wait(min(left, 0.05))
+
+        def finish() -> None:
+            silent = model.link_lost(time.time())
+            if silent is not None:
+                raise NoAnswer(
+                    f"the link is lost: nothing from the robot on {session.describe()}"
+                    f" for {silent:.1f} s"
+                )
 
         session.wait_robot()  # the subscription has that message too
         update(LISTEN_S)
@@ -72,12 +97,25 @@ def status(
                 typer.echo(render(snap, session.describe()))
             shown += 1
             if not watch or stop.is_set() or (count is not None and shown >= count):
+                finish()
                 return
             if not as_json:
                 typer.echo("")
             update(interval)
             if stop.is_set():
+                finish()
                 return
+
+
+def link_news(silent: float | None, url: str) -> str:
+    """The line ``status --watch`` says when the link is lost (``silent`` s without a
+    word from the robot) or back (None)."""
+    if silent is None:
+        return f"link back: the robot is heard again on {url}"
+    return (
+        f"link lost: nothing from the robot on {url} for {silent:.1f} s;"
+        " watching for it to come back"
+    )
 
 
 def _num(value: float | None, fmt: str, unit: str = "") -> str:
