@@ -16,6 +16,7 @@ from typing import Any
 
 import pytest
 
+from groundstation.session import Session
 from protocol import messages as m
 from protocol.signing import write_key
 
@@ -23,6 +24,8 @@ from protocol.signing import write_key
 # command to its end, spawn(url, *args) starts one, observe(url) is the test's own
 # ground station.
 Fixture = Callable[..., Any]
+#: The bound on a command left running (s): far beyond what it takes, however loaded.
+COMMAND_S = 90.0
 
 
 def test_every_command_over_udp_moves_the_robot(
@@ -112,6 +115,47 @@ def test_status_watch_prints_one_json_object_a_line_while_others_command(
     assert all(row["link"]["up"] for row in rows)
 
 
+def test_a_wait_fails_at_once_when_another_command_replaces_its_motion(
+    robot: Fixture, gs: Fixture, spawn: Fixture
+) -> None:
+    """goto 1 --wait, and from another terminal goto -0.2: the mode stays GOTO, and the
+    first goto fails (exit 1) as the robot's reference turns, not at its timeout."""
+    r = robot()
+    gs(r.url, "balance", "--wait").ok()
+    first = spawn(r.url, "goto", "1", "--wait")
+    first.wait_for("to go")
+    gs(r.url, "goto", "-0.2").ok()
+    assert first.proc.wait(COMMAND_S) == 1, first.text()
+    assert "goto: replaced by another command" in first.text()
+    assert "not done within" not in first.text()
+
+
+def test_a_lost_link_ends_a_wait_and_a_watch_with_exit_3(
+    robot: Fixture, gs: Fixture, spawn: Fixture
+) -> None:
+    """The ground station holding a shared serial line exits: a waiting goto and a
+    status --watch reached through its relay both say that the link is lost; the goto
+    ends (exit 3) and the watch goes on, exiting 3 when it ends without the link."""
+    r = robot(pty=True)
+    holder = Session(r.url, command="test holder")  # the commands go through its relay
+    try:
+        holder.connection.wait_heartbeat(30)
+        gs(r.url, "balance", "--wait").ok()
+        watch = spawn(r.url, "status", "--watch", "--interval", "0.5")
+        watch.wait_for("robot ")
+        goto = spawn(r.url, "goto", "5", "--wait")  # about 17 s of driving
+        goto.wait_for("to go")
+    finally:
+        holder.close()
+    assert goto.proc.wait(COMMAND_S) == 3, goto.text()
+    assert "goto: the link is lost: nothing from the robot" in goto.text()
+    assert "not done within" not in goto.text()
+    watch.wait_for("groundstation: link lost: nothing from the robot")
+    assert watch.proc.poll() is None  # still watching for it to come back
+    assert watch.finish() == 3
+    assert "groundstation: error: the link is lost" in watch.text()
+
+
 def test_nobody_answering_exits_3_saying_what_to_check(
     robot: Fixture, gs: Fixture, tmp_path: Path
 ) -> None:
@@ -147,6 +191,9 @@ def test_bad_input_is_one_line_and_its_exit_status(gs: Fixture, tmp_path: Path) 
         (["--connect", "/dev/does-not-exist,57600"], ["balance"], 3, "/dev/does-not-exist"),
         ([], ["goto", "abc"], 2, "valid number"),
         ([], ["turn", "up"], 2, "up"),
+        # A drive without a distance has no end to wait for; nothing is sent.
+        ([], ["forward", "--wait"], 2, "--wait needs --distance"),
+        ([], ["back", "--speed", "0.2", "--wait"], 2, "--wait needs --distance"),
         ([], ["record", "/nonexistent-folder/x.mcap"], 2, "/nonexistent-folder"),
         ([], ["param", "save", str(tmp_path)], 2, "is a folder"),
         ([], ["--key", str(tmp_path / "missing.key"), "balance"], 2, "missing.key"),
