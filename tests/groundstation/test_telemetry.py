@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from groundstation.telemetry import RATE_WINDOW_S, BootClock, TelemetryModel
+from groundstation.telemetry import LINK_LOST_S, RATE_WINDOW_S, BootClock, TelemetryModel
 from protocol import messages as m
 from protocol.endpoint import PeerStats
 from protocol.services import float32, statustext_messages
@@ -52,6 +52,23 @@ def test_rates_and_values_from_a_200_hz_stream() -> None:
     assert snap.boot_s == pytest.approx((n - 1) * 5000e-6)
     # Heartbeat older than 3.5 s: the link is down.
     assert not model.snapshot(now + 5.0).link.up
+
+
+def test_the_link_is_lost_after_the_robot_falls_silent_not_after_missed_heartbeats() -> None:
+    """Three heartbeats in a row lost on a lossy link beside the 200 Hz stream leave the
+    link up; nothing at all from the robot for LINK_LOST_S s is a lost link."""
+    model = TelemetryModel()
+    assert model.link_lost(T0 + 100.0) is None  # nothing heard yet: nothing to lose
+    model.feed(T0, from_robot(m.Heartbeat(m.MAV_TYPE_GROUND_ROVER, 8, 0, 2, 4, 3)))
+    for k in range(1, 1000):  # 5 s of states, no heartbeat after the first
+        model.feed(T0 + k / 200.0, state(k * 5000))
+    last = T0 + 999 / 200.0
+    assert not model.snapshot(last).link.up  # the heartbeat's age says DOWN ...
+    assert model.link_lost(last) is None  # ... but the robot is heard
+    # Another system's frames are not the robot's.
+    model.feed(last + 3.0, from_robot(m.Heartbeat(6, 8, 0, 0, 4, 3), system=255))
+    assert model.link_lost(last + LINK_LOST_S - 0.01) is None
+    assert model.link_lost(last + LINK_LOST_S) == pytest.approx(LINK_LOST_S)
 
 
 def test_other_systems_are_not_the_robot() -> None:
