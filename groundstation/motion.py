@@ -137,6 +137,41 @@ class StopWatch(Watch):
         return Progress(off, None, f"mode {mode}, motors {'off' if off else 'on'}")
 
 
+class Goal:
+    """Where a motion's reference is to end (m or rad): a point, or for a motion relative
+    to the reference in force (a drive by a distance, a turn by an angle) a span, since
+    the robot took that reference when it ran the command: somewhere between the last
+    state before it and the first one after, give or take what the new motion can have
+    moved since (its speed over the time between the two), plus the offset. A reference
+    within ``eps`` of the span is there; once it rests there, that is the goal.
+    """
+
+    def __init__(self, at: float, eps: float):
+        self.lo = self.hi = at
+        self.eps = eps
+
+    def widen(self, at: float, slack: float) -> None:
+        """The first state after the command: the goal from its reference is ``at``,
+        give or take ``slack``."""
+        self.lo, self.hi = min(self.lo, at - slack), max(self.hi, at + slack)
+
+    def offset(self, ref: float) -> float:
+        """How far (signed) the goal is from ``ref``: 0 within ``eps`` of the span."""
+        if ref < self.lo - self.eps:
+            return self.lo - ref
+        if ref > self.hi + self.eps:
+            return self.hi - ref
+        return 0.0
+
+    def fix(self, ref: float) -> None:
+        """The reference rests at ``ref``, inside the span: the goal is that point."""
+        self.lo = self.hi = ref
+
+    @property
+    def point(self) -> float:
+        return 0.5 * (self.lo + self.hi)
+
+
 class PositionWatch(Watch):
     """``goto X`` (``target`` given) or a drive by ``distance`` (signed, m) from the
     position reference in force when the command was sent."""
@@ -158,7 +193,10 @@ class PositionWatch(Watch):
         self.speed = speed
         self.band = band
         self.modes = modes
-        self._last: tuple[float, float] | None = None  # (robot s, x_ref) of the last state
+        self._goal: Goal | None = None
+        self._before: tuple[float, float] | None = None  # robot s, speed bound (m/s)
+        self._last: float | None = None  # robot s of the last state
+        self._side = 0.0  # the sign of the target's offset when last off it
         self._span: tuple[float, float] | None = None  # where the current speed span began
         self._away: float | None = None  # the lowest speed away from the target, m/s
 
@@ -166,40 +204,52 @@ class PositionWatch(Watch):
         if self.distance is not None:
             self.target = float(state.x_ref) + self.distance
         assert self.target is not None
+        self._goal = Goal(self.target, _REF_EPS * max(1.0, abs(self.target)))
+        if self.distance is not None:
+            top = max(abs(self.speed), abs(float(state.velocity)))
+            self._before = (float(state.time_usec) * 1e-6, top)
         span = self.target - float(state.x_ref)
         self.expected_s = _shaped_time(span, self.speed, DEFAULT_ACCEL)
 
     def feed(self, state: m.Message) -> Progress:
-        target = self.target
-        assert target is not None, "start() gives a drive its target"
+        goal = self._goal
+        assert goal is not None, "start() gives a drive its target"
+        ref = float(state.x_ref)
+        if self._before is not None and self.distance is not None:
+            t0, top = self._before
+            goal.widen(ref + self.distance, top * max(0.0, float(state.time_usec) * 1e-6 - t0))
+            self._before = None
+        target = self.target = goal.point
         x, v = float(state.x), float(state.velocity)
         text = f"x {x:+.3f} m, target {target:+.3f} m ({target - x:+.3f} to go), {v:+.2f} m/s"
-        broken = self._broken(state, self.modes) or self._replaced(state, target)
+        broken = self._broken(state, self.modes) or self._replaced(state, goal)
         if broken is not None:
             return Progress(False, broken, text)
-        arrived = int(state.mode) == m.BalanceMode.BALANCE and abs(
-            float(state.x_ref) - target
-        ) <= _REF_EPS * max(1.0, abs(target))
+        arrived = int(state.mode) == m.BalanceMode.BALANCE and goal.offset(ref) == 0.0
+        if arrived:
+            goal.fix(ref)
+            target = self.target = ref
         settled = arrived and abs(x - target) <= self.band and abs(v) <= STILL_M_S
         return Progress(self._held(settled, state), None, text)
 
-    def _replaced(self, state: m.Message, target: float) -> str | None:
-        """Why the robot's position reference shows another target than ``target``, or
+    def _replaced(self, state: m.Message, goal: Goal) -> str | None:
+        """Why the robot's position reference shows another target than ``goal``, or
         None. The robot's shaped reference never passes its target (it lands on it, then
         BALANCE), and while it moves away from it (braking from a motion before) it only
         slows down; it comes to rest nowhere else. States come in the robot's order."""
         t, ref = float(state.time_usec) * 1e-6, float(state.x_ref)
-        eps = _REF_EPS * max(1.0, abs(target))
-        d = target - ref
-        last, self._last = self._last, (t, ref)
-        if last is not None and t <= last[0]:  # a restarted robot: judged afresh
-            last = self._span = self._away = None
-        if abs(d) <= eps:
+        d = goal.offset(ref)
+        last, self._last = self._last, t
+        if last is not None and t <= last:  # a restarted robot: judged afresh
+            self._span = self._away = None
+            self._side = 0.0
+        if d == 0.0:
             self._away = None
             return None
+        side, self._side = self._side, math.copysign(1.0, d)
         if int(state.mode) == m.BalanceMode.BALANCE:
             return f"{_REPLACED}: the robot holds at x_ref {ref:+.3f} m, short of the target"
-        if last is not None and d * (target - last[1]) < 0 and abs(target - last[1]) > eps:
+        if side * d < 0:
             return f"{_REPLACED}: the reference passed the target (x_ref {ref:+.3f} m)"
         if self._span is None:
             self._span = (t, ref)
@@ -232,33 +282,47 @@ class TurnWatch(Watch):
         self.target: float | None = None
         self.modes = frozenset(MOTOR_MODES - {m.BalanceMode.MANUAL})
         self.expected_s = abs(angle_deg) / max(rate_deg_s, 1e-3)
+        self.rate = math.radians(rate_deg_s)
+        self._goal: Goal | None = None
+        self._before: float | None = None  # robot s of the last state before the command
         self._closest: float | None = None  # the yaw reference's nearest to the target (rad)
 
     def start(self, state: m.Message) -> None:
         self.target = float(state.yaw_ref) + self.angle
+        self._goal = Goal(self.target, _YAW_EPS)
+        self._before = float(state.time_usec) * 1e-6
 
     def feed(self, state: m.Message) -> Progress:
-        target = self.target
-        assert target is not None, "start() gives a turn its target"
+        goal = self._goal
+        assert goal is not None, "start() gives a turn its target"
+        ref = float(state.yaw_ref)
+        if self._before is not None:
+            since = max(0.0, float(state.time_usec) * 1e-6 - self._before)
+            goal.widen(ref + self.angle, self.rate * since)
+            self._before = None
+        target = self.target = goal.point
         yaw = float(state.yaw)
         text = (
             f"yaw {math.degrees(yaw):+.1f} deg, target {math.degrees(target):+.1f} deg"
             f" ({math.degrees(target - yaw):+.1f} to go)"
         )
         turning = bool(int(state.flags) & m.StateFlags.TURNING)
-        broken = self._broken(state, self.modes) or self._replaced(state, target, turning)
+        broken = self._broken(state, self.modes) or self._replaced(state, goal, turning)
         if broken is not None:
             return Progress(False, broken, text)
-        arrived = not turning and abs(float(state.yaw_ref) - target) <= _YAW_EPS
+        arrived = not turning and goal.offset(ref) == 0.0
+        if arrived:
+            goal.fix(ref)
+            target = self.target = ref
         settled = arrived and abs(yaw - target) <= self.band
         return Progress(self._held(settled, state), None, text)
 
-    def _replaced(self, state: m.Message, target: float, turning: bool) -> str | None:
+    def _replaced(self, state: m.Message, goal: Goal, turning: bool) -> str | None:
         """Why the yaw reference shows another turn than ours, or None. The robot's yaw
         reference moves straight at its target at a steady rate and stops on it."""
         ref = float(state.yaw_ref)
-        d = abs(target - ref)
-        if not turning and d > _YAW_EPS:
+        d = abs(goal.offset(ref))
+        if not turning and d > 0.0:
             return f"{_REPLACED}: the turn stopped at {math.degrees(ref):+.1f} deg, short of it"
         closest = self._closest
         if closest is not None and d > closest + _YAW_EPS:

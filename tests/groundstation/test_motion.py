@@ -169,11 +169,16 @@ def _states(robot: Robot, seconds: float, rng: np.random.Generator) -> list[m.Me
 class Watched:
     """A watcher started on the robot's state now, fed in the robot's order."""
 
-    def __init__(self, robot: Robot, made: motion.Motion, rng: np.random.Generator):
+    def __init__(
+        self, robot: Robot, made: motion.Motion, rng: np.random.Generator, latency_s: float = 0.0
+    ):
         assert made.watch is not None
         self.robot, self.rng = robot, rng
         self.watch = made.watch
         self.watch.start(_states(robot, 0.05, rng)[-1])
+        # The command on its way: the robot runs on, and what it sends meanwhile comes
+        # before the ACK (not fed).
+        robot.advance(round(latency_s * robot.params.loop_rate_hz))
         self.fed = motion.InOrder(self.watch)
 
     def run(self, seconds: float) -> list[tuple[float, motion.Progress]]:
@@ -289,6 +294,9 @@ def test_a_motion_replaced_in_the_same_mode_fails_as_the_robot_shows_it(
         (lambda r: r.goto(2.0), motion.goto(0.5), lambda r: r.goto(0.5)),
         (lambda r: r.turn(-90.0), motion.turn(45.0), lambda r: r.turn(45.0)),
         (lambda r: r.pitch(2.0), motion.pitch(-1.0), lambda r: r.pitch(-1.0)),
+        # Relative to a moving reference: the robot takes it when the command runs.
+        (lambda r: r.drive(0.3), motion.drive(0.3, 0.5), lambda r: r.drive(0.3, 0.5)),
+        (lambda r: r.turn(3600.0), motion.turn(90.0), lambda r: r.turn(90.0)),
     ],
 )
 def test_a_motion_started_from_another_one_is_not_taken_for_replaced(
@@ -297,12 +305,13 @@ def test_a_motion_started_from_another_one_is_not_taken_for_replaced(
     command: Callable[[Robot], tuple[bool, str]],
 ) -> None:
     """The robot's own profile from a moving reference (a goto issued while driving
-    away from it, a turn while turning the other way) ends done, never failed."""
+    away from it, a turn while turning the other way, a drive by a distance while driving
+    on, 30 ms after the last state seen) ends done, never failed."""
     rng = np.random.default_rng(11)
     robot = _robot()
     assert moving(robot) == (True, "")
     robot.advance(round(1.0 * robot.params.loop_rate_hz))
-    watched = Watched(robot, made, rng)
+    watched = Watched(robot, made, rng, latency_s=0.03)
     assert command(robot) == (True, "")
     verdicts = watched.run(12.0)
     assert _first_failure(verdicts) is None
