@@ -9,8 +9,9 @@ the band around it for ``dwell`` s of robot time; it has failed when the robot l
 motion without finishing it (fell, motors off, the ground station lost), or when a later
 command (from this or another ground station) replaced it: the mode changed, or, in the
 same mode, the robot's reference shows another target (it speeds away from ours, passes
-it, or comes to rest short of it). Times are the robot's (BALANCE_STATE.time_usec), so a
-loaded ground station does not change the verdict.
+it, or comes to rest short of it). A drive by a distance or a turn by an angle counts
+from the reference the robot had when it ran the command (:class:`Goal`). Times are the
+robot's (BALANCE_STATE.time_usec), so a loaded ground station does not change the verdict.
 
 :func:`run` is the shell: it sends the command through a Session and feeds the watcher
 from a subscription until done, failed, out of time, or the link goes silent.
@@ -47,7 +48,8 @@ _REF_EPS: Final = 1e-4
 #: taken for unchanged.
 SPEED_SPAN_S: Final = 0.05
 SPEED_TOL_M_S: Final = 1e-3
-#: The yaw reference moving this far (rad) from its target is moving away.
+#: The yaw reference within this (rad) of its target is there; moving this much
+#: further from it is moving away.
 _YAW_EPS: Final = 1e-3
 #: The pitch reference (rad) of PITCH mode is the commanded one, rounded to float32.
 _PITCH_EPS: Final = 1e-5
