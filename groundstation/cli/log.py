@@ -24,12 +24,14 @@ from groundstation.cli.paths import (
     check_writable_folder,
 )
 from groundstation.cli.progress import progress_bar
+from groundstation.cli.values import finite
 from groundstation.errors import report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
 app = typer.Typer(
     help="Analyse logs: info, summary, re-filtering, tuning, figures, export.", no_args_is_help=True
 )
+
 
 def _echo_json(data: Any) -> None:
     typer.echo(json.dumps(data, indent=2, default=_json_default, allow_nan=False))
@@ -202,13 +204,19 @@ class KfComp(StrEnum):
 def refilter(
     file: Annotated[Path, typer.Argument(help="An MCAP log with BALANCE_STATE.")],
     q_angle: Annotated[
-        float | None, typer.Option("--q-angle", help="KF_Q_ANGLE, deg^2/s (default: as logged).")
+        float | None,
+        typer.Option(
+            "--q-angle", callback=finite, help="KF_Q_ANGLE, deg^2/s (default: as logged)."
+        ),
     ] = None,
     q_bias: Annotated[
-        float | None, typer.Option("--q-bias", help="KF_Q_BIAS, deg^2/s^3 (default: as logged).")
+        float | None,
+        typer.Option(
+            "--q-bias", callback=finite, help="KF_Q_BIAS, deg^2/s^3 (default: as logged)."
+        ),
     ] = None,
     r: Annotated[
-        float | None, typer.Option("--r", help="KF_R, deg^2 (default: as logged).")
+        float | None, typer.Option("--r", callback=finite, help="KF_R, deg^2 (default: as logged).")
     ] = None,
     kf_comp: Annotated[
         KfComp | None,

@@ -16,6 +16,7 @@ import typer
 
 from groundstation.cli.context import Options
 from groundstation.cli.paths import check_writable
+from groundstation.cli.values import float32
 from groundstation.errors import EXIT_CODES_HELP, Refused, report_errors
 
 if TYPE_CHECKING:
@@ -122,7 +123,9 @@ def get(
 def set_(
     ctx: typer.Context,
     name: Annotated[str, typer.Argument(help="Parameter name (see `param list`).")],
-    value: Annotated[float, typer.Argument(help="New value, in the parameter's unit.")],
+    value: Annotated[
+        float, typer.Argument(callback=float32, help="New value, in the parameter's unit.")
+    ],
 ) -> None:
     """Set one parameter, verified: the robot's echo must carry the value (sent again
     every 0.25 s until it comes, for up to 6 s); a refusal exits 1 with the robot's

@@ -10,6 +10,7 @@ import typer
 
 from groundstation.cli.context import Options
 from groundstation.cli.paths import check_writable, writing
+from groundstation.cli.values import finite
 from groundstation.errors import EXIT_CODES_HELP, report_errors
 from groundstation.rerun.mode import OptionalRerunOption
 from protocol.shutdown import stop_on_signals
@@ -26,7 +27,8 @@ def record(
     ctx: typer.Context,
     file: Annotated[Path, typer.Argument(help="The MCAP file to write.")],
     duration: Annotated[
-        float | None, typer.Option("--duration", min=0.0, help="Stop after this many seconds.")
+        float | None,
+        typer.Option("--duration", min=0.0, callback=finite, help="Stop after this many seconds."),
     ] = None,
     rerun: OptionalRerunOption = None,
 ) -> None:

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import Options
+from groundstation.cli.values import finite, float32
 from groundstation.errors import EXIT_CODES_HELP, UsageError, report_errors
 
 if TYPE_CHECKING:
@@ -35,6 +36,7 @@ TimeoutOption = Annotated[
     typer.Option(
         "--timeout",
         min=0.1,
+        callback=finite,
         help="With --wait: give up after this many seconds (default: the motion's own"
         " duration and 15 s to settle).",
     ),
@@ -101,12 +103,21 @@ def stop(ctx: typer.Context, wait: WaitOption = False) -> None:
 
 
 SpeedOption = Annotated[
-    float, typer.Option("--speed", min=0.01, help="Speed, m/s (at most the robot's DRV_SPEED_MAX).")
+    float,
+    typer.Option(
+        "--speed",
+        min=0.01,
+        callback=float32,
+        help="Speed, m/s (at most the robot's DRV_SPEED_MAX).",
+    ),
 ]
 DistanceOption = Annotated[
     float,
     typer.Option(
-        "--distance", min=0.0, help="Distance, m, then hold there; 0 drives until the next command."
+        "--distance",
+        min=0.0,
+        callback=float32,
+        help="Distance, m, then hold there; 0 drives until the next command.",
     ),
 ]
 
@@ -173,12 +184,16 @@ def turn(
     ctx: typer.Context,
     side: Annotated[Side, typer.Argument(help="left (counter-clockwise from above) or right.")],
     angle: Annotated[
-        float, typer.Option("--angle", min=0.0, max=3600.0, help="Angle, deg.")
+        float, typer.Option("--angle", min=0.0, max=3600.0, callback=float32, help="Angle, deg.")
     ] = 90.0,
     rate: Annotated[
         float,
         typer.Option(
-            "--rate", min=0.0, max=720.0, help="Turn rate, deg/s (0: the robot's TRN_RATE)."
+            "--rate",
+            min=0.0,
+            max=720.0,
+            callback=float32,
+            help="Turn rate, deg/s (0: the robot's TRN_RATE).",
         ),
     ] = 0.0,
     wait: WaitOption = False,
@@ -195,9 +210,17 @@ def turn(
 @report_errors
 def goto(
     ctx: typer.Context,
-    x: Annotated[float, typer.Argument(help="Target position along the track, m.")],
+    x: Annotated[
+        float, typer.Argument(callback=float32, help="Target position along the track, m.")
+    ],
     speed: Annotated[
-        float, typer.Option("--speed", min=0.0, help="Speed limit, m/s (0: the robot's DRV_SPEED).")
+        float,
+        typer.Option(
+            "--speed",
+            min=0.0,
+            callback=float32,
+            help="Speed limit, m/s (0: the robot's DRV_SPEED).",
+        ),
     ] = 0.0,
     wait: WaitOption = False,
     timeout: TimeoutOption = None,
@@ -212,7 +235,10 @@ def goto(
 @report_errors
 def pitch(
     ctx: typer.Context,
-    deg: Annotated[float, typer.Argument(help="Pitch reference, deg, positive leaning forward.")],
+    deg: Annotated[
+        float,
+        typer.Argument(callback=float32, help="Pitch reference, deg, positive leaning forward."),
+    ],
     wait: WaitOption = False,
     timeout: TimeoutOption = None,
 ) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -12,11 +13,14 @@ import typer
 
 from groundstation.cli.context import DEFAULT_LISTEN
 from groundstation.cli.paths import check_figure, check_writable, writing
-from groundstation.errors import EXIT_CODES_HELP, report_errors
+from groundstation.cli.values import finite, float32
+from groundstation.errors import EXIT_CODES_HELP, UsageError, report_errors
+from protocol.errors import ParamError
 from protocol.params import parse_assignment
+from sim_robot.errors import SettingError
 
 if TYPE_CHECKING:
-    from sim_robot.sweep import SweepResult
+    from sim_robot.sweep import Axis, SweepResult
 
 app = typer.Typer(help="The simulated robot.", no_args_is_help=True)
 
@@ -33,13 +37,19 @@ SetOption = Annotated[
 
 
 # The scenario's own settings, changed alike by `sim scenario` and `sim sweep`.
-Theta0Option = Annotated[float | None, typer.Option("--theta0", help="Initial pitch, deg.")]
-XRefOption = Annotated[float | None, typer.Option("--x-ref", help="Position reference, m.")]
+Theta0Option = Annotated[
+    float | None, typer.Option("--theta0", callback=finite, help="Initial pitch, deg.")
+]
+XRefOption = Annotated[
+    float | None, typer.Option("--x-ref", callback=finite, help="Position reference, m.")
+]
 PitchRefOption = Annotated[
-    float | None, typer.Option("--pitch-ref", help="Pitch reference, deg (position loop off).")
+    float | None,
+    typer.Option("--pitch-ref", callback=finite, help="Pitch reference, deg (position loop off)."),
 ]
 DurationOption = Annotated[
-    float | None, typer.Option("--duration", min=0.1, max=3600.0, help="Simulated time, s.")
+    float | None,
+    typer.Option("--duration", min=0.1, max=3600.0, callback=finite, help="Simulated time, s."),
 ]
 ActuatorsOption = Annotated[
     Actuators | None,
@@ -48,7 +58,27 @@ ActuatorsOption = Annotated[
 
 
 def _overrides(assignments: list[str] | None) -> dict[str, float]:
-    return dict(parse_assignment(a) for a in assignments or [])
+    """The ``--set NAME=VALUE`` overrides; one that is not of that form, or whose value is
+    not a finite number, is a usage error (a name or a range is the table's to refuse)."""
+    try:
+        pairs = [parse_assignment(a) for a in assignments or []]
+    except ParamError as exc:
+        raise UsageError(f"--set: {exc}") from None
+    for name, value in pairs:
+        if not math.isfinite(value):
+            raise UsageError(f"--set: {name}: {value} is not a finite number")
+    return dict(pairs)
+
+
+def _axes(grid: list[str] | None) -> list[Axis]:
+    """The ``--grid`` axes; a malformed one (not NAME=LO:HI:N with numbers) is a usage
+    error, as a malformed ``--set`` is."""
+    from sim_robot.sweep import parse_axis
+
+    try:
+        return [parse_axis(text) for text in grid or []]
+    except SettingError as exc:
+        raise UsageError(str(exc)) from None
 
 
 @app.command("scenarios")
@@ -259,18 +289,11 @@ def sweep(
     import time
 
     from groundstation.cli.progress import progress_bar
-    from groundstation.errors import UsageError
     from sim_robot.errors import SweepTooLargeError
-    from sim_robot.sweep import (
-        default_figure,
-        parse_axis,
-        plan_sweep,
-        run_sweep,
-        sweep_json_text,
-    )
+    from sim_robot.sweep import default_figure, plan_sweep, run_sweep, sweep_json_text
 
     check_figure(plot)
-    axes = [parse_axis(text) for text in grid or []]
+    axes = _axes(grid)
     try:
         with progress_bar("checking the grid") as bar:
             plan = plan_sweep(
@@ -359,7 +382,8 @@ def serve(
         Path | None, typer.Option("--key", help="Signing key: accept only signed frames.")
     ] = None,
     duration: Annotated[
-        float | None, typer.Option("--duration", min=0.0, help="Stop after this many seconds.")
+        float | None,
+        typer.Option("--duration", min=0.0, callback=finite, help="Stop after this many seconds."),
     ] = None,
     seed: Annotated[int, typer.Option("--seed", min=0, help="Noise seed.")] = 0,
 ) -> None:
@@ -385,7 +409,10 @@ def serve(
 def reset(
     ctx: typer.Context,
     tilt: Annotated[
-        float, typer.Option("--tilt", min=-89.0, max=89.0, help="Tilt to hold it at, deg.")
+        float,
+        typer.Option(
+            "--tilt", min=-89.0, max=89.0, callback=float32, help="Tilt to hold it at, deg."
+        ),
     ] = 0.0,
     balance: Annotated[
         bool, typer.Option("--balance", help="Then balance, and wait until it does.")

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import Options
+from groundstation.cli.values import finite
 from groundstation.errors import EXIT_CODES_HELP, NoAnswer, report_errors
 from groundstation.notice import Notice
 from protocol.shutdown import stop_on_signals
@@ -39,7 +40,10 @@ def status(
         ),
     ] = False,
     interval: Annotated[
-        float, typer.Option("--interval", min=0.05, help="Seconds between updates with --watch.")
+        float,
+        typer.Option(
+            "--interval", min=0.05, callback=finite, help="Seconds between updates with --watch."
+        ),
     ] = 1.0,
     count: Annotated[
         int | None, typer.Option("--count", min=1, help="With --watch: stop after N updates.")
