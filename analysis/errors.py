@@ -19,6 +19,14 @@ class BadValueError(AnalysisError):
     """A value the caller gave that cannot be used (a negative noise, an empty folder)."""
 
 
+class SchedulerUrlError(BadValueError):
+    """A Dask scheduler address that is not ``tcp://HOST:PORT`` (or ``tls://``)."""
+
+
+class SchedulerError(AnalysisError):
+    """A Dask scheduler that does not answer at its address."""
+
+
 class OutputPathError(BadValueError):
     """An output that cannot be written: its folder is missing or not writable, it is a
     folder (or, for a folder, a file), or its suffix is not a format that is written."""

@@ -13,12 +13,19 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from collections.abc import Callable, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any, Final
 
-from analysis.errors import AnalysisError, BadValueError
+from analysis.errors import (
+    AnalysisError,
+    BadValueError,
+    LogFileError,
+    SchedulerError,
+    SchedulerUrlError,
+)
 from analysis.outputs import atomic_output
 
 SUMMARY_COLUMNS: Final = (
@@ -61,13 +68,13 @@ TUNE_COLUMNS: Final = (
 
 
 def log_files(folder: str | Path) -> list[Path]:
-    """The MCAP logs under ``folder`` (recursively), sorted; BadValueError when none."""
+    """The MCAP logs under ``folder`` (recursively), sorted; LogFileError when none."""
     root = Path(folder)
     if not root.is_dir():
-        raise BadValueError(f"{root}: no such folder")
+        raise LogFileError(f"{root}: no such folder")
     files = sorted(p for p in root.rglob("*.mcap") if p.is_file() and not p.name.startswith("."))
     if not files:
-        raise BadValueError(f"{root}: no .mcap logs in this folder")
+        raise LogFileError(f"{root}: no .mcap logs in this folder")
     return files
 
 
@@ -134,18 +141,35 @@ def tune_row(path: str | Path, method: str = "ml") -> dict[str, Any]:
     return row
 
 
+_SCHEDULER_URL: Final = re.compile(r"(?:tcp|tls)://(\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+):([0-9]{1,5})")
+
+
+def check_scheduler(scheduler: str) -> None:
+    """Refuse (SchedulerUrlError) a scheduler address that is not ``tcp://HOST:PORT`` or
+    ``tls://HOST:PORT`` (an IPv6 host in brackets) with a port from 1 to 65535, or
+    ``inproc://...``."""
+    if scheduler.startswith("inproc://"):
+        return
+    match = _SCHEDULER_URL.fullmatch(scheduler)
+    if match is None or not 1 <= int(match.group(2)) <= 65535:
+        raise SchedulerUrlError(
+            f"scheduler {scheduler!r}: give it as tcp://HOST:PORT (a port from 1 to 65535)"
+        )
+
+
 def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     """A Dask client and the local cluster it owns (None with ``scheduler``)."""
     import dask
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
-        if not scheduler.startswith(("tcp://", "tls://", "inproc://")):
-            raise BadValueError(f"scheduler {scheduler!r}: give it as tcp://HOST:PORT")
+        check_scheduler(scheduler)
         try:
             return Client(scheduler, timeout="5s"), None
+        except ValueError as exc:  # an address distributed cannot parse after all
+            raise SchedulerUrlError(f"scheduler {scheduler!r}: {exc}") from None
         except (OSError, TimeoutError) as exc:
-            raise BadValueError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+            raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     n = workers or os.cpu_count() or 1
     with dask.config.set({"distributed.worker.daemon": False, "logging.distributed": "error"}):
         cluster = LocalCluster(

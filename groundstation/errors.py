@@ -26,7 +26,14 @@ from typing import ClassVar, Final, ParamSpec, TypeVar
 
 import typer
 
-from analysis.errors import AnalysisError, InputPathError, OutputPathError
+from analysis.errors import (
+    AnalysisError,
+    InputPathError,
+    LogFileError,
+    OutputPathError,
+    SchedulerError,
+    SchedulerUrlError,
+)
 from protocol.errors import CommandError, KeyFileError, LinkError, ProtocolError, UrlError
 from sim_robot.errors import SimError
 
@@ -74,14 +81,23 @@ KNOWN_ERRORS: tuple[type[Exception], ...] = (
 
 
 def exit_code_of(exc: BaseException) -> int:
-    """The exit status of a project error: its own; 2 for a malformed URL or key file,
-    for an output that cannot be written (another command writing it too) and for an
-    input that cannot be read as a file; 3 for the link's; else 1."""
+    """The exit status of a project error: its own; 2 for a malformed URL (a link's, a
+    scheduler's) or key file, for an output that cannot be written (another command
+    writing it too) and for an input that is missing, cannot be read as a file or is not
+    a log; 3 for the link's and a scheduler that does not answer; else 1."""
     if isinstance(exc, GroundstationError):
         return exc.exit_code
-    if isinstance(exc, UrlError | KeyFileError | OutputPathError | InputPathError):
+    if isinstance(
+        exc,
+        UrlError
+        | KeyFileError
+        | OutputPathError
+        | InputPathError
+        | LogFileError
+        | SchedulerUrlError,
+    ):
         return EXIT_USAGE
-    if isinstance(exc, LinkError | CommandError):
+    if isinstance(exc, LinkError | CommandError | SchedulerError):
         return EXIT_NO_ANSWER
     return EXIT_REFUSED
 

@@ -167,9 +167,11 @@ def _many(
     workers: int | None,
     extra: dict[str, Any],
 ) -> None:
-    from analysis.many import log_files, write_parquet
+    from analysis.many import check_scheduler, log_files, write_parquet
 
     check_writable(out, inputs=[InputFolder(folder, ".mcap")])
+    if scheduler is not None:
+        check_scheduler(scheduler)  # a malformed address before any log is read
     files = log_files(folder)
     with progress_bar(f"{len(files)} logs on Dask") as bar:
         rows = run(folder, scheduler=scheduler, workers=workers, progress=bar, **extra)

@@ -16,6 +16,7 @@ from groundstation.rerun.errors import RerunUsageError
 from groundstation.rerun.mapping import FIELDS, MAPPED_TYPES, EntityMapper
 from groundstation.rerun.robot3d import RobotGeometry
 from groundstation.rerun.sink import Sink
+from protocol.errors import LogError
 from protocol.log import Log, Table, read_log
 
 #: The channel every view but the events needs.
@@ -38,10 +39,13 @@ class LogView:
 
 
 def load_log(path: Path) -> LogView:
-    """Read a log for viewing. Raises LogError for a file that is not a readable log and
-    RerunUsageError for one without a usable BALANCE_STATE (naming what it does have); other
+    """Read a log for viewing. Raises RerunUsageError (a usage error) for a file that is
+    not a readable log, and for one without a usable BALANCE_STATE (naming what it does have); other
     message types without the fields the views read are left out, with a note."""
-    contents = read_log(path, MAPPED_TYPES)
+    try:
+        contents = read_log(path, MAPPED_TYPES)
+    except LogError as exc:  # missing, unreadable or not MCAP: a file it cannot use
+        raise RerunUsageError(str(exc)) from None
     counts = contents.counts()
     if REQUIRED not in counts:
         has = ", ".join(sorted(counts)) or "no messages"

@@ -15,6 +15,9 @@ from protocol.errors import LinkError, UrlError
 from protocol.links.link import _join_host
 
 DEFAULT_BAUD: Final = 57600
+#: The highest baud rate a serial port takes: pyserial hands the rate to the kernel as a
+#: C int, so one beyond it fails there (OverflowError), not as a malformed URL.
+MAX_BAUD: Final = 2**31 - 1
 #: The simulated robot's default endpoint, and the ground station's way to reach it.
 ROBOT_DEFAULT_URL: Final = "udpin:127.0.0.1:14550"
 GCS_DEFAULT_URL: Final = "udpout:127.0.0.1:14550"
@@ -102,6 +105,10 @@ def parse_url(url: str) -> LinkSpec:
             if not _DIGITS.fullmatch(baud_text.strip()) or int(baud_text) <= 0:
                 raise _bad(url, f"baud rate {baud_text!r} is not a positive whole number")
             baud = int(baud_text)
+            if baud > MAX_BAUD:
+                raise _bad(
+                    url, f"baud rate {baud} is beyond what a serial port takes (at most {MAX_BAUD})"
+                )
         if not device.strip():
             raise _bad(url, "missing device path")
         return LinkSpec("serial", device=os.path.expanduser(device.strip()), baud=baud)

@@ -24,9 +24,10 @@ def _ok(args: list[str]) -> str:
     return result.stdout
 
 
-def _refused(args: list[str], match: str) -> None:
+def _refused(args: list[str], match: str, code: int | None = None) -> None:
     result = runner.invoke(app, ["log", *args])
     assert result.exit_code != 0, result.output
+    assert code is None or result.exit_code == code, (result.exit_code, result.output)
     lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and match in lines[0], result.stderr
     assert "Traceback" not in result.output
@@ -112,17 +113,16 @@ def test_folder_summary_and_tune_default_to_local_workers(scenario_log, tmp_path
 def test_bad_input(scenario_log, tmp_path) -> None:
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"garbage" * 100)
-    _refused(["info", str(junk)], "not an MCAP file")
-    _refused(["refilter", str(tmp_path / "none.mcap")], "no such file")
+    _refused(["info", str(junk)], "not an MCAP file", 2)
+    _refused(["refilter", str(tmp_path / "none.mcap")], "no such file", 2)
     out = tmp_path / "out.mcap"
     _refused(
         ["refilter", str(scenario_log), "--r", "-1", "--out", str(out)],
         "must be a finite number > 0",
     )
-    _refused(
-        ["refilter", str(scenario_log), "--q-angle", "nan", "--out", str(out)],
-        "must be a finite number > 0",
-    )
+    # Not a number at all: refused as it is parsed, a usage error.
+    nan = runner.invoke(app, ["log", "refilter", str(scenario_log), "--q-angle", "nan"])
+    assert nan.exit_code == 2 and "not a finite number" in nan.stderr, nan.output
     assert not out.exists()
     truth_only = tmp_path / "truth.mcap"
     from protocol.log import LogWriter
@@ -132,11 +132,13 @@ def test_bad_input(scenario_log, tmp_path) -> None:
     _refused(["tune", str(truth_only)], "no BALANCE_STATE messages")
     empty = tmp_path / "empty"
     empty.mkdir()
-    _refused(["summary", str(empty)], "no .mcap logs")
+    _refused(["summary", str(empty)], "no .mcap logs", 2)
     _refused(
         ["summary", str(tmp_path), "--scheduler", "tcp://127.0.0.1:1"],
         "cannot reach the Dask scheduler",
+        3,
     )
+    _refused(["summary", str(tmp_path), "--scheduler", "tcp://[::1"], "tcp://HOST:PORT", 2)
     _refused(["plot", str(scenario_log), "--out", str(tmp_path / "x.jpg")], "use one of")
     _refused(
         ["refilter", str(scenario_log), "--out", str(tmp_path / "no" / "dir.mcap")], "no folder"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.errors import BadValueError
+from analysis.errors import LogFileError, SchedulerError, SchedulerUrlError
 from analysis.many import (
     SUMMARY_COLUMNS,
     log_files,
@@ -61,9 +61,9 @@ def test_tune_of_a_folder_on_a_cluster_equals_each_file(cluster, fleet) -> None:
 
 
 def test_bad_folders_and_schedulers(tmp_path, fleet) -> None:
-    with pytest.raises(BadValueError, match=r"no \.mcap logs"):
+    with pytest.raises(LogFileError, match=r"no \.mcap logs"):
         summarise_many(tmp_path)
-    with pytest.raises(BadValueError, match="no such folder"):
+    with pytest.raises(LogFileError, match="no such folder"):
         summarise_many(tmp_path / "nope")
     import socket
 
@@ -71,7 +71,8 @@ def test_bad_folders_and_schedulers(tmp_path, fleet) -> None:
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()  # nothing listens there now
-    with pytest.raises(BadValueError, match="cannot reach the Dask scheduler"):
+    with pytest.raises(SchedulerError, match="cannot reach the Dask scheduler"):
         summarise_many(fleet, scheduler=f"tcp://127.0.0.1:{port}")
-    with pytest.raises(BadValueError, match="tcp://HOST:PORT"):
-        summarise_many(fleet, scheduler="127.0.0.1:8786")
+    for malformed in ("127.0.0.1:8786", "tcp://[::1", "tcp://127.0.0.1:99999", "tcp://host"):
+        with pytest.raises(SchedulerUrlError, match="tcp://HOST:PORT"):
+            summarise_many(fleet, scheduler=malformed)

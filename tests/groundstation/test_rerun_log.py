@@ -224,7 +224,7 @@ def test_a_missing_or_foreign_file(tmp_path: Path, content: bytes | None, says: 
     if content is not None:
         log.write_bytes(content)
     result = run_cli("log", "view", str(log), "--rerun", f"save={tmp_path / 'x.rrd'}")
-    assert result.returncode == 1
+    assert result.returncode == 2  # a file it cannot use, as for every log command
     assert says in one_error_line(result)
 
 

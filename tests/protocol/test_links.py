@@ -12,8 +12,9 @@ from pathlib import Path
 import pytest
 
 from protocol.endpoint import Endpoint
-from protocol.errors import LinkError
+from protocol.errors import LinkError, UrlError
 from protocol.links import Link, LinkSpec, Peer, open_link, open_pty_pair, parse_url
+from protocol.links.url import MAX_BAUD
 from protocol.messages import Attitude, Heartbeat, Message, message_classes
 
 
@@ -105,6 +106,20 @@ def test_malformed_urls_raise_one_clear_line(url: str, what: str) -> None:
     assert "\n" not in message
     assert repr(url) in message and what in message
     assert "udpin:HOST:PORT" in message and "/dev/ttyUSB0,57600" in message
+
+
+def test_a_baud_rate_beyond_what_a_serial_port_takes_is_a_malformed_url() -> None:
+    # On a real pty pair: the largest rate the serial layer takes opens; one beyond it
+    # is refused by the parser (a UrlError, one line), not by pyserial's OverflowError.
+    master, path = open_pty_pair()
+    try:
+        link = open_link(f"{path},{MAX_BAUD}")
+        link.close()
+        for baud in (MAX_BAUD + 1, 4_000_000_000, 99999999999999999999):
+            with pytest.raises(UrlError, match=rf"baud rate {baud} is beyond what a serial port"):
+                open_link(f"{path},{baud}")
+    finally:
+        master.close()
 
 
 # -- errors when opening -------------------------------------------------------------------

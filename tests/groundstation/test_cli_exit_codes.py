@@ -1,0 +1,114 @@
+"""Exit statuses of bad input beyond the output paths: a value that is not a number or is
+malformed, an input that is missing or not a log, and a scheduler, each by its class
+(groundstation/errors.py): 2 usage error, 3 no answer."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from groundstation.cli.main import app
+
+runner = CliRunner()
+
+# Every log command that reads a file, with what else it needs to get that far.
+READERS = [
+    ["log", "info"],
+    ["log", "summary"],
+    ["log", "refilter"],
+    ["log", "tune"],
+    ["log", "plot"],
+    ["log", "compare"],
+    ["log", "view", "--rerun", "save={tmp}/x.rrd"],
+    ["log", "export", "--format", "csv", "--out", "{tmp}/exported"],
+    ["log", "recover", "--out", "{tmp}/recovered.mcap"],
+]
+
+
+def _gs(*argv: str) -> subprocess.CompletedProcess[str]:
+    """The command as a user runs it (the console script's own usage-error line)."""
+    return subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def _one_line(proc: subprocess.CompletedProcess[str]) -> str:
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "Traceback" not in proc.stderr, proc.stderr
+    assert lines[0].startswith("groundstation: error:"), lines[0]
+    return lines[0]
+
+
+@pytest.mark.parametrize("command", READERS, ids=lambda c: " ".join(c[:2]))
+@pytest.mark.parametrize("kind", ["missing", "not MCAP"])
+def test_an_input_missing_or_not_a_log_is_a_usage_error(
+    tmp_path: Path, command: list[str], kind: str
+) -> None:
+    log = tmp_path / "in.mcap"
+    if kind == "not MCAP":
+        log.write_bytes(b"not a log at all\n" * 10)
+    argv = [a.format(tmp=tmp_path) for a in command]
+    result = runner.invoke(app, [*argv[:2], str(log), *argv[2:]])
+    assert result.exit_code == 2, (kind, result.output)
+    assert ("no such file" if kind == "missing" else "MCAP") in result.stderr, result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ([] if kind == "missing" else ["in.mcap"])
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["sim", "scenario", "fig11", "--set", "SIM_L=abc"], "'abc' is not a number"),
+        (["sim", "scenario", "fig11", "--set", "LOOP_RATE"], "expected NAME=VALUE"),
+        (["sim", "scenario", "fig11", "--set", "SIM_L=nan"], "not a finite number"),
+        (["sim", "serve", "--set", "SIM_L=abc"], "'abc' is not a number"),
+        (["sim", "sweep", "fig11", "--grid", "SIM_L=a:b:c", "--grid", "theta0=1:2:2"], "numbers"),
+        (["sim", "sweep", "fig11", "--grid", "SIM_L=1:2", "--grid", "theta0=1:2:2"], "LO:HI:N"),
+        (["sim", "scenario", "fig11", "--theta0", "nan"], "not a finite number"),
+        (["sim", "sweep", "fig11", "--grid", "theta0=1:2:2", "--x-ref", "inf"], "finite"),
+        (["log", "refilter", "x.mcap", "--q-angle", "nan"], "not a finite number"),
+        (["log", "summary", ".", "--scheduler", "tcp://[::1"], "tcp://HOST:PORT"),
+        (["log", "tune", ".", "--scheduler", "localhost"], "tcp://HOST:PORT"),
+    ],
+    ids=lambda v: " ".join(v) if isinstance(v, list) else "",
+)
+def test_a_malformed_value_is_a_usage_error(argv: list[str], says: str) -> None:
+    proc = _gs(*argv)
+    assert proc.returncode == 2, proc.stderr
+    assert says in _one_line(proc)
+
+
+def test_a_scheduler_that_does_not_answer_is_no_answer(tmp_path: Path) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]  # nothing listens there once closed
+    (tmp_path / "a.mcap").write_bytes(b"")
+    proc = _gs("log", "summary", str(tmp_path), "--scheduler", f"tcp://127.0.0.1:{port}")
+    assert proc.returncode == 3, proc.stderr
+    assert "cannot reach the Dask scheduler" in _one_line(proc)
+
+
+def test_a_baud_rate_beyond_the_serial_layer_is_a_usage_error() -> None:
+    # A real pty pair: the device exists, only its rate is impossible.
+    master, slave = os.openpty()
+    try:
+        device = os.ttyname(slave)
+        for argv in (
+            ["--connect", f"{device},4000000000", "status"],
+            ["sim", "serve", "--listen", f"{device},99999999999999999999"],
+        ):
+            proc = _gs(*argv)
+            assert proc.returncode == 2, proc.stderr
+            assert "is beyond what a serial port takes" in _one_line(proc)
+    finally:
+        os.close(master)
+        os.close(slave)
