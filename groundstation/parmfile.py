@@ -33,6 +33,22 @@ MAX_FILE_BYTES: Final = 1 << 20
 _NAME: Final = re.compile(r"[A-Za-z0-9_]+")
 _F32: Final = struct.Struct("<f")
 MAV_PARAM_TYPE_REAL32: Final = 9
+#: A value as a parameter file writes it (digits, a point, an exponent). float() alone
+#: also takes Python's ``1_0`` (ten), which no ground station writes.
+_NUMBER: Final = re.compile(
+    r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|[+-]?(?:nan|inf)", re.I
+)
+#: QGroundControl's type column, MAV_PARAM_TYPE: the whole numbers each integer type holds
+#: (UINT8 .. INT64), None for REAL32 and REAL64.
+_PARAM_TYPES: Final[dict[str, tuple[int, int] | None]] = {
+    "1": (0, 2**8 - 1), "2": (-(2**7), 2**7 - 1),
+    "3": (0, 2**16 - 1), "4": (-(2**15), 2**15 - 1),
+    "5": (0, 2**32 - 1), "6": (-(2**31), 2**31 - 1),
+    "7": (0, 2**64 - 1), "8": (-(2**63), 2**63 - 1),
+    "9": None, "10": None,
+}  # fmt: skip
+#: How much of a bad line an error shows.
+ECHOED_CHARS: Final = 80
 
 
 @dataclass(frozen=True)
@@ -42,10 +58,14 @@ class ParamLine:
     name: str
     value: float
     line: int
+    vehicle: int | None = None
+    """The vehicle (MAVLink system) id of a QGroundControl line; None in a .parm."""
 
 
 def format_value(value: float) -> str:
-    """The shortest decimal text that reads back as the same float32 as ``value``."""
+    """The shortest decimal text that reads back as the same float32 as ``value``, with
+    its digits written out as Python writes a float (300, not 3e+02; 1e-05 and 1e+20
+    stay short)."""
     if not math.isfinite(value):
         return repr(value)
     target = _F32.pack(value)
@@ -53,22 +73,33 @@ def format_value(value: float) -> str:
         text = f"{value:.{digits}g}"
         try:
             if _F32.pack(float(text)) == target:
-                return text
+                break
         except OverflowError:  # rounded up past the largest float32
             continue
-    return f"{value:.9g}"
+    else:
+        text = f"{value:.9g}"
+    # repr gives the same digits (it is the shortest text of that float64), in positional
+    # notation wherever Python uses it.
+    shown = repr(float(text))
+    return shown[:-2] if shown.endswith(".0") else shown
 
 
 def _problem(path: Path, line: int, raw: str, why: str) -> UsageError:
-    return UsageError(f"{path}:{line}: {raw.strip()!r}: {why}")
+    text = raw.strip()
+    if len(text) > ECHOED_CHARS:  # a line of megabytes is named, not echoed whole
+        text = text[:ECHOED_CHARS] + "..."
+    return UsageError(f"{path}:{line}: {text!r}: {why}")
 
 
 def read_param_file(path: Path) -> list[ParamLine]:
     """The parameters of a .parm or .params file, in file order.
 
-    Raises UsageError naming the file, the line number and what is wrong with it: a line
-    that is not NAME VALUE (or QGroundControl's five fields), a value that is not a
-    finite number, a name that is not a parameter name, a name given twice.
+    Raises UsageError naming the file, the line number and what is wrong with it (the
+    line shown cut to :data:`ECHOED_CHARS`): a line that is not NAME VALUE (or
+    QGroundControl's five fields), a value that is not a finite number as files write
+    them, a name that is not a parameter name, a name given twice; in QGroundControl's
+    lines, ids other than the first line's, a type that is not a MAV_PARAM_TYPE or a
+    value its integer type cannot hold.
     """
     try:
         # Once, whole: /dev/stdin, a shell's <(...) or a FIFO is read as a file is.
@@ -81,13 +112,35 @@ def read_param_file(path: Path) -> list[ParamLine]:
         raise UsageError(f"cannot read {path}: {exc.strerror}") from None
     out: list[ParamLine] = []
     seen: dict[str, int] = {}
+    vehicle: tuple[str, str] | None = None  # QGroundControl's ids, from the first line
     for number, raw in enumerate(text.splitlines(), start=1):
         body = raw.split("#", 1)[0].strip()
         if not body:
             continue
         fields = body.split("\t")
+        type_text, line_vehicle = "", None  # QGroundControl's columns; a .parm has none
         if len(fields) == 5:  # QGroundControl: vehicle, component, name, value, type
+            vehicle_text, component_text = fields[0].strip(), fields[1].strip()
             name, value_text = fields[2].strip(), fields[3].strip()
+            ids = (vehicle_text, component_text)
+            if not (vehicle_text.isascii() and vehicle_text.isdigit()):
+                raise _problem(path, number, raw, f"vehicle id {vehicle_text!r} is not a number")
+            if vehicle is None:
+                vehicle = ids
+            elif ids != vehicle:
+                raise _problem(
+                    path,
+                    number,
+                    raw,
+                    f"vehicle {vehicle_text}, component {component_text}: the file's first"
+                    f" parameter is for vehicle {vehicle[0]}, component {vehicle[1]}",
+                )
+            line_vehicle = int(vehicle_text)
+            type_text = fields[4].strip()
+            if type_text not in _PARAM_TYPES:
+                raise _problem(
+                    path, number, raw, f"type {type_text!r} is not a MAV_PARAM_TYPE (1 to 10)"
+                )
         else:
             fields = body.replace(",", " ").split()
             if len(fields) != 2:
@@ -97,16 +150,25 @@ def read_param_file(path: Path) -> list[ParamLine]:
             name, value_text = fields
         if not _NAME.fullmatch(name) or len(name) > MAX_NAME_LEN:
             raise _problem(path, number, raw, f"{name!r} is not a parameter name")
-        try:
-            value = float(value_text)
-        except ValueError:
-            raise _problem(path, number, raw, f"{value_text!r} is not a number") from None
+        if not _NUMBER.fullmatch(value_text):
+            shown = value_text if len(value_text) <= ECHOED_CHARS else value_text[:20] + "..."
+            raise _problem(path, number, raw, f"{shown!r} is not a number")
+        value = float(value_text)
         if not math.isfinite(value):
             raise _problem(path, number, raw, f"{value_text} is not a finite number")
+        bounds = _PARAM_TYPES.get(type_text)
+        if bounds is not None and not (value.is_integer() and bounds[0] <= value <= bounds[1]):
+            raise _problem(
+                path,
+                number,
+                raw,
+                f"{value_text} is not what its type {type_text} holds (whole numbers"
+                f" {bounds[0]} to {bounds[1]})",
+            )
         if name in seen:
             raise _problem(path, number, raw, f"{name} is given twice (line {seen[name]} too)")
         seen[name] = number
-        out.append(ParamLine(name, value, number))
+        out.append(ParamLine(name, value, number, line_vehicle))
     return out
 
 

@@ -17,7 +17,7 @@ import typer
 from groundstation.cli.context import Options
 from groundstation.cli.paths import check_writable
 from groundstation.cli.values import float32
-from groundstation.errors import EXIT_CODES_HELP, Refused, report_errors
+from groundstation.errors import EXIT_CODES_HELP, Refused, UsageError, report_errors
 
 if TYPE_CHECKING:
     from groundstation.parmfile import ParamLine
@@ -162,15 +162,21 @@ def save(
 
 
 def _checked(
-    file: Path, lines: list[ParamLine], robot: dict[str, float]
+    file: Path, lines: list[ParamLine], robot: dict[str, float], system: int
 ) -> list[tuple[str, float, int]]:
-    """The file's (name, value, line), refused whole if any name is unknown to the robot
-    or any value outside the declared range, before anything is sent."""
+    """The file's (name, value, line), refused whole if any name is unknown to the robot,
+    any value outside the declared range, or the file (QGroundControl's) is for another
+    vehicle than ``system``, before anything is sent."""
     from protocol.errors import ParamError
 
     specs = _specs()
     problems: list[str] = []
     for p in lines:
+        if p.vehicle is not None and p.vehicle != system:
+            raise UsageError(
+                f"{file}:{p.line}: the file's parameters are for vehicle {p.vehicle}, the"
+                f" robot is vehicle {system}; nothing was sent"
+            )
         if p.name not in robot:
             problems.append(f"{file}:{p.line}: the robot has no parameter {p.name}")
             continue
@@ -209,7 +215,7 @@ def load(
     options = _options(ctx)
     with open_session(options.connect, options.key, "param load") as session:
         robot = session.param_list()
-        wanted = _checked(file, lines, robot)
+        wanted = _checked(file, lines, robot, session.target)
         changes = [(n, v) for n, v, _ in wanted if not same_float32(robot[n], v)]
         for name, value in changes:
             verb = "would set" if dry_run else "set"

@@ -41,7 +41,8 @@ def test_any_float32_survives_save_and_load(
 def test_format_value_is_the_shortest_exact_text(value: float) -> None:
     text = format_value(value)
     assert f32(float(text)) == f32(value)
-    digits = len(text.lstrip("-").split("e")[0].replace(".", "").lstrip("0")) or 1
+    # Significant digits: 300 has one (written out, not 3e+02), 0.015 two.
+    digits = len(text.lstrip("-").split("e")[0].replace(".", "").strip("0")) or 1
     if digits > 1:  # one digit fewer would not give the float32 back
         shorter = float(f"{value:.{digits - 1}g}")
         assert abs(shorter) > 3.4028234663852886e38 or f32(shorter) != f32(value)
@@ -77,6 +78,17 @@ def test_the_other_tools_layouts_are_read(tmp_path: Path) -> None:
         ("A_NAME_LONGER_THAN_16 1\n", 1, "not a parameter name"),
         ("BAL_K1 1\nBAL_K1 2\n", 2, "given twice (line 1 too)"),
         ("1\t1\tKF-R\t1\t9\n", 1, "not a parameter name"),
+        # Python's float() reads 1_0 as ten; no parameter file writes it.
+        ("BAL_K1 1\nKF_R 1_0\n", 2, "'1_0' is not a number"),
+        ("KF_R 0x10\n", 1, "'0x10' is not a number"),
+        # QGroundControl's lines: one vehicle a file, a type that holds the value.
+        ("1\t1\tPOS_KP\t60\t9\n2\t1\tKF_R\t0.1\t9\n", 2, "vehicle 2, component 1"),
+        ("1\t1\tPOS_KP\t60\t9\n1\t190\tKF_R\t0.1\t9\n", 2, "first parameter is for"),
+        ("x\t1\tKF_R\t0.1\t9\n", 1, "vehicle id 'x' is not a number"),
+        ("1\t1\tKF_R\t0.1\t42\n", 1, "type '42' is not a MAV_PARAM_TYPE"),
+        ("1\t1\tKF_R\t0.1\tREAL32\n", 1, "is not a MAV_PARAM_TYPE"),
+        ("1\t1\tKF_R\t0.1\t6\n", 1, "0.1 is not what its type 6 holds"),
+        ("1\t1\tPOS_MODE\t300\t1\n", 1, "whole numbers 0 to 255"),
     ],
 )
 def test_a_bad_line_is_named_by_its_number(
@@ -87,3 +99,20 @@ def test_a_bad_line_is_named_by_its_number(
     with pytest.raises(UsageError) as err:
         read_param_file(path)
     assert str(err.value).startswith(f"{path}:{line}: ") and needle in str(err.value)
+
+
+def test_format_value_writes_the_digits_out() -> None:
+    # `param set LOOP_RATE 300` once printed "LOOP_RATE 3e+02 (was 2e+02)".
+    assert [format_value(v) for v in (300.0, 200.0, 110.5, 0.0, -2.5, 1e-5, 1e20)] == [
+        "300", "200", "110.5", "0", "-2.5", "1e-05", "1e+20"
+    ]  # fmt: skip
+
+
+def test_a_huge_bad_line_is_named_not_echoed_whole(tmp_path: Path) -> None:
+    path = tmp_path / "huge.parm"
+    path.write_text("BAL_K1 1\nKF_R " + "9" * 10_000_000 + "x\n")
+    with pytest.raises(UsageError) as err:
+        read_param_file(path)
+    message = str(err.value)
+    assert message.startswith(f"{path}:2: ") and "is not a number" in message
+    assert len(message) < len(str(path)) + 200, len(message)
