@@ -93,4 +93,9 @@ def import_tlog(
             written += 1
             if progress is not None and written % 2000 == 0:
                 progress(min(size, written * 60), size)
+        if written == 0:  # frames by chance in noise, or of another dialect: nothing kept
+            raise LogFileError(
+                f"{src}: no MAVLink message of this robot's dialect found ({skipped} frames"
+                " skipped): not a tlog of it; nothing written"
+            )
     return Imported(str(src), str(out), written, skipped, len(params))

@@ -16,7 +16,8 @@ Besides the layout's ``log`` and ``params`` metadata, a recording has:
   PARAM_VALUE messages when the recording command lists them again;
 - a ``recorder`` metadata record when it is closed: ``messages`` written, ``dropped``
   (messages the recorder's queue could not keep, 0 unless the disk stalled for minutes),
-  ``segments``, and ``by_type`` (JSON: messages written per MAVLink message name).
+  ``segments`` (the first included, as ``log info`` counts them), and ``by_type``
+  (JSON: messages written per MAVLink message name).
 """
 
 from __future__ import annotations
@@ -97,9 +98,14 @@ class Recorder:
         self._closed = False
 
     @property
-    def segments(self) -> int:
+    def restarts(self) -> int:
         """Robot restarts seen (segments after the first)."""
         return self.clock.restarts
+
+    @property
+    def segments(self) -> int:
+        """Segments recorded, the first included (as ``log info`` counts them)."""
+        return self.clock.restarts + 1
 
     def feed(self, item: Received) -> None:
         if self.failed is not None:
@@ -187,7 +193,7 @@ class Recorder:
 
     def summary(self, dropped: int = 0) -> str:
         rate = self.messages / self.duration_s() if self.duration_s() > 0 else math.nan
-        segs = f", {self.segments + 1} segments (robot restarted)" if self.segments else ""
+        segs = f", {self.segments} segments (robot restarted)" if self.restarts else ""
         return (
             f"{self.messages} messages in {self.duration_s():.1f} s ({rate:.0f}/s),"
             f" {dropped} dropped{segs}"

@@ -112,3 +112,16 @@ def test_a_baud_rate_beyond_the_serial_layer_is_a_usage_error() -> None:
     finally:
         os.close(master)
         os.close(slave)
+
+
+def test_random_bytes_given_to_import_tlog_write_nothing(tmp_path: Path) -> None:
+    import random
+
+    # Seeded noise: by chance it holds frames pymavlink decodes (of other dialects).
+    tlog = tmp_path / "noise.tlog"
+    tlog.write_bytes(random.Random(1).randbytes(600_000))
+    out = tmp_path / "noise.mcap"
+    result = runner.invoke(app, ["log", "import-tlog", str(tlog), "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    assert "no MAVLink message of this robot's dialect" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["noise.tlog"]

@@ -9,6 +9,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from analysis.info import log_info
 from groundstation.consumers import Consumers
 from groundstation.notice import Notice
 from groundstation.session import Session
@@ -48,7 +49,7 @@ def test_a_restarted_robot_is_a_new_segment_with_its_parameters_listed_again(
         wait_until(lambda: recorder.messages > 400, "the first robot recorded")
     try:
         with running_robot(second, listen=listen):
-            wait_until(lambda: recorder.segments == 1, "the restart noticed")
+            wait_until(lambda: recorder.restarts == 1, "the restart noticed")
             wait_until(lambda: bool(notices), "the restart said")
             assert consumers.alive
             lines = consumers.close()  # the listing under way finishes first
@@ -62,6 +63,9 @@ def test_a_restarted_robot_is_a_new_segment_with_its_parameters_listed_again(
     records = log_records(contents)
     assert not contents.truncated and contents.params == first
     (segment,) = [d for name, d in contents.metadata if name == "segment"]
+    # The recorder's own count is the command's and log info's: two segments.
+    (closing,) = [d for name, d in contents.metadata if name == "recorder"]
+    assert closing["segments"] == "2" == str(len(_state_segments(path)))
     start = int(segment["log_time_ns"])
     listed = {
         r.fields["param_id"]: r.fields["param_value"]
@@ -70,3 +74,9 @@ def test_a_restarted_robot_is_a_new_segment_with_its_parameters_listed_again(
     }
     assert set(listed) == set(first) and len(first) > 50
     assert abs(first["KF_R"] - 0.15) < 1e-6 and abs(listed["KF_R"] - 0.3) < 1e-6
+
+
+def _state_segments(path: Path) -> tuple[object, ...]:
+    state = log_info(path).balance_state
+    assert state is not None
+    return state.segments
