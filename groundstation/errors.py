@@ -12,16 +12,22 @@ Exit statuses, the same for every command (:data:`EXIT_CODES_HELP` says it in ``
 - 3: no answer or link error (nobody answers, a port in use, a missing device, a
   motion not finished within its timeout).
 
+Ctrl-C (SIGINT) stops a command that does a job with status 130, saying on stderr what
+it kept (:class:`Interrupted`); a command that runs until Ctrl-C (``record``, ``monitor``,
+``drive``, ``status --watch``, ``sim serve``) stops that way normally, with status 0.
+
 Output cut short by its reader (``groundstation param list | head``) ends the command
 quietly with status 0, as the reader has what it asked for.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
 from typing import ClassVar, Final, ParamSpec, TypeVar
 
 import typer
@@ -40,6 +46,8 @@ from sim_robot.errors import SimError
 EXIT_REFUSED: Final = 1
 EXIT_USAGE: Final = 2
 EXIT_NO_ANSWER: Final = 3
+#: Stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED: Final = 130
 
 EXIT_CODES_HELP: Final = (
     "Exit status: 0 done (accepted, and finished with --wait); 1 refused (the robot's"
@@ -69,6 +77,30 @@ class NoAnswer(GroundstationError):
     """Nobody answered in time, or the link failed."""
 
     exit_code = EXIT_NO_ANSWER
+
+
+class Interrupted(GroundstationError):
+    """Ctrl-C stopped a job part way; the message says what was kept."""
+
+    exit_code = EXIT_INTERRUPTED
+
+    def __init__(self, kept: str) -> None:
+        super().__init__(f"interrupted; {kept}")
+
+
+def kept_files(paths: Iterable[Path | None]) -> str:
+    """What an interrupted command kept of its outputs: the files that exist."""
+    there = [str(p) for p in paths if p is not None and p.exists()]
+    return f"kept {', '.join(there)}" if there else "nothing was written"
+
+
+@contextlib.contextmanager
+def on_interrupt(kept: Callable[[], str]) -> Iterator[None]:
+    """Ctrl-C in the block becomes :class:`Interrupted`, saying ``kept()``."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise Interrupted(kept()) from None
 
 
 # The exception roots of the project's packages: their errors are the user's to read.
@@ -114,6 +146,9 @@ def report_errors(fn: Callable[P, R]) -> Callable[P, R]:
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return fn(*args, **kwargs)
+        except Interrupted as exc:
+            print(f"groundstation: {exc}", file=sys.stderr)
+            raise typer.Exit(exc.exit_code) from None
         except KNOWN_ERRORS as exc:
             print(f"groundstation: error: {exc}", file=sys.stderr)
             raise typer.Exit(exit_code_of(exc)) from None
@@ -129,6 +164,7 @@ def report_errors(fn: Callable[P, R]) -> Callable[P, R]:
             print(f"groundstation: error: {where}{exc.strerror or exc}", file=sys.stderr)
             raise typer.Exit(EXIT_REFUSED) from None
         except KeyboardInterrupt:
-            raise typer.Exit(130) from None
+            print("groundstation: interrupted", file=sys.stderr)
+            raise typer.Exit(EXIT_INTERRUPTED) from None
 
     return wrapper

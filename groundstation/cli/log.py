@@ -25,7 +25,7 @@ from groundstation.cli.paths import (
 )
 from groundstation.cli.progress import progress_bar
 from groundstation.cli.values import finite
-from groundstation.errors import report_errors
+from groundstation.errors import on_interrupt, report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
 app = typer.Typer(
@@ -87,6 +87,7 @@ def info(
 # ---------------------------------------------------------------- summary
 @app.command("summary")
 @report_errors
+@on_interrupt(lambda: "nothing was written")
 def summary(
     path: Annotated[Path, typer.Argument(help="An MCAP log, or a folder of them.")],
     as_json: JsonOption = False,
@@ -173,7 +174,10 @@ def _many(
     if scheduler is not None:
         check_scheduler(scheduler)  # a malformed address before any log is read
     files = log_files(folder)
-    with progress_bar(f"{len(files)} logs on Dask") as bar:
+    with (
+        on_interrupt(lambda: f"nothing was written ({out} is written when every log is done)"),
+        progress_bar(f"{len(files)} logs on Dask") as bar,
+    ):
         rows = run(folder, scheduler=scheduler, workers=workers, progress=bar, **extra)
     write_parquet(rows, columns, out)
     if as_json:
@@ -309,6 +313,7 @@ class Method(StrEnum):
 
 @app.command("tune")
 @report_errors
+@on_interrupt(lambda: "nothing was written (the figure and the .parm come after the fit)")
 def tune(
     path: Annotated[Path, typer.Argument(help="An MCAP log, or a folder of them.")],
     method: Annotated[

@@ -21,7 +21,13 @@ from groundstation.cli import sim as sim_cli
 from groundstation.cli import status as status_cli
 from groundstation.cli.context import DEFAULT_CONNECT, Options
 from groundstation.cli.paths import check_writable, check_writable_folder
-from groundstation.errors import EXIT_CODES_HELP, report_errors
+from groundstation.errors import (
+    EXIT_CODES_HELP,
+    EXIT_INTERRUPTED,
+    kept_files,
+    on_interrupt,
+    report_errors,
+)
 from groundstation.rerun.mode import SPAWN, RerunOption
 from protocol import signing
 
@@ -90,16 +96,17 @@ def demo(
     from groundstation.demo import run_demo
 
     check_writable_folder(out)
-    run_demo(out, rerun)
+    with on_interrupt(lambda: kept_files(sorted(out.iterdir())) if out.is_dir() else "nothing"):
+        run_demo(out, rerun)
 
 
 def main() -> None:
     """The console script: usage errors too become one line on stderr."""
     try:
         code = app(standalone_mode=False)
-    except typer.Abort:
-        print("groundstation: aborted", file=sys.stderr)
-        sys.exit(1)
+    except (KeyboardInterrupt, typer.Abort):  # Ctrl-C before a command began (click's Abort)
+        print("groundstation: interrupted; nothing was done", file=sys.stderr)
+        sys.exit(EXIT_INTERRUPTED)
     except typer.TyperException as exc:
         format_message = getattr(exc, "format_message", None)
         message = format_message() if format_message else str(exc)

@@ -17,7 +17,13 @@ import typer
 from groundstation.cli.context import Options
 from groundstation.cli.paths import check_writable
 from groundstation.cli.values import float32
-from groundstation.errors import EXIT_CODES_HELP, Refused, UsageError, report_errors
+from groundstation.errors import (
+    EXIT_CODES_HELP,
+    Refused,
+    UsageError,
+    on_interrupt,
+    report_errors,
+)
 
 if TYPE_CHECKING:
     from groundstation.parmfile import ParamLine
@@ -217,16 +223,30 @@ def load(
         robot = session.param_list()
         wanted = _checked(file, lines, robot, session.target)
         changes = [(n, v) for n, v, _ in wanted if not same_float32(robot[n], v)]
-        for name, value in changes:
-            verb = "would set" if dry_run else "set"
-            typer.echo(f"{verb} {name} {_fmt(robot[name])} -> {_fmt(value)}")
-            if not dry_run:
-                session.param_set(name, value)
+        done: list[str] = []
+        with on_interrupt(lambda: _kept_of_load(done, len(changes), dry_run)):
+            for name, value in changes:
+                verb = "would set" if dry_run else "set"
+                typer.echo(f"{verb} {name} {_fmt(robot[name])} -> {_fmt(value)}")
+                if not dry_run:
+                    session.param_set(name, value)
+                    done.append(name)
     same = len(wanted) - len(changes)
     if dry_run:
         typer.echo(f"{len(changes)} would change, {same} already equal (dry run: nothing sent)")
     else:
         typer.echo(f"{len(changes)} changed, {same} already equal, from {file}")
+
+
+def _kept_of_load(done: list[str], changes: int, dry_run: bool) -> str:
+    if dry_run:
+        return "nothing was sent (dry run)"
+    if not done:
+        return f"none of the {changes} changes was set"
+    return (
+        f"{len(done)} of the {changes} changes set and kept by the robot"
+        f" ({', '.join(done)}); the rest not sent"
+    )
 
 
 @app.command("diff", epilog=EXIT_CODES_HELP)

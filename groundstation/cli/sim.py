@@ -14,7 +14,7 @@ import typer
 from groundstation.cli.context import DEFAULT_LISTEN
 from groundstation.cli.paths import check_figure, check_writable, writing
 from groundstation.cli.values import finite, float32
-from groundstation.errors import EXIT_CODES_HELP, UsageError, report_errors
+from groundstation.errors import EXIT_CODES_HELP, UsageError, on_interrupt, report_errors
 from protocol.errors import ParamError
 from protocol.params import parse_assignment
 from sim_robot.errors import SettingError
@@ -173,6 +173,7 @@ def params_markdown() -> str:
 
 @app.command("scenario")
 @report_errors
+@on_interrupt(lambda: "nothing was written (the log and the figure come after the run)")
 def scenario(
     name: Annotated[str, typer.Argument(help="Scenario name; see `sim scenarios`.")],
     out: Annotated[
@@ -256,6 +257,7 @@ class SweepFigure(StrEnum):
 
 @app.command("sweep")
 @report_errors
+@on_interrupt(lambda: "nothing was written (the map comes after the run)")
 def sweep(
     name: Annotated[str, typer.Argument(help="Scenario name; see `sim scenarios`.")],
     grid: Annotated[

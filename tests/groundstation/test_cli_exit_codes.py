@@ -125,3 +125,68 @@ def test_random_bytes_given_to_import_tlog_write_nothing(tmp_path: Path) -> None
     assert result.exit_code == 2, result.output
     assert "no MAVLink message of this robot's dialect" in result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["noise.tlog"]
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_ctrl_c_in_a_job_says_what_was_kept_and_exits_130(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    plot = tmp_path / "map.png"
+    argv = ["sim", "sweep", "fig11", "--grid", "theta0=1:20:10", "--grid", "SIM_L=0.2:0.4:10"]
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "groundstation.cli",
+            *argv,
+            "--duration",
+            "600",
+            "--plot",
+            str(plot),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    # Past its start (loading takes a few CPU seconds) and well inside the sweep, which
+    # needs minutes: the interrupt lands in the job, whatever the machine's load.
+    while proc.poll() is None and _cpu_s(proc.pid) < 10:
+        time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.splitlines() == [
+        "groundstation: interrupted; nothing was written (the map comes after the run)"
+    ], err
+    assert not plot.exists()
+
+
+def test_a_command_that_runs_until_ctrl_c_ends_normally() -> None:
+    import signal
+
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "groundstation.cli",
+            "sim",
+            "serve",
+            "--listen",
+            "udpin:127.0.0.1:0",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    first = proc.stdout.readline()  # it says where it serves once it does
+    assert first, proc.stderr.read() if proc.stderr else ""
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err and "interrupted" not in err, err
