@@ -190,3 +190,12 @@ def test_a_command_that_runs_until_ctrl_c_ends_normally() -> None:
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     assert "Traceback" not in err and "interrupted" not in err, err
+
+
+def test_demo_onto_an_existing_file_is_a_usage_error(tmp_path: Path) -> None:
+    target = tmp_path / "demo-out"
+    target.write_text("a file, not a folder\n")
+    result = runner.invoke(app, ["demo", "--out", str(target), "--rerun", "save=x.rrd"])
+    assert result.exit_code == 2, result.output
+    assert "it is a file, not a folder" in result.stderr
+    assert target.read_text() == "a file, not a folder\n"

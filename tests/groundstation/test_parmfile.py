@@ -11,7 +11,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from groundstation.errors import UsageError
-from groundstation.parmfile import format_value, read_param_file, render_param_file
+from groundstation.parmfile import (
+    format_value,
+    read_param_file,
+    render_param_file,
+    write_param_file,
+)
 
 
 def f32(v: float) -> float:
@@ -110,9 +115,19 @@ def test_format_value_writes_the_digits_out() -> None:
 
 def test_a_huge_bad_line_is_named_not_echoed_whole(tmp_path: Path) -> None:
     path = tmp_path / "huge.parm"
-    path.write_text("BAL_K1 1\nKF_R " + "9" * 10_000_000 + "x\n")
+    # Under the file's size limit (a 10 MB file is refused whole), a line of 900 KB.
+    path.write_text("BAL_K1 1\nKF_R " + "9" * 900_000 + "x\n")
     with pytest.raises(UsageError) as err:
         read_param_file(path)
     message = str(err.value)
     assert message.startswith(f"{path}:2: ") and "is not a number" in message
     assert len(message) < len(str(path)) + 200, len(message)
+
+
+def test_a_full_disk_fails_the_save_with_status_1_naming_the_file() -> None:
+    # `param save` on a full disk: its OSError, which report_errors makes one line naming
+    # the file and status 1 (a failure part way, not a usage error).
+    with pytest.raises(OSError) as err:
+        write_param_file(Path("/dev/full"), {"KF_R": 0.15})
+    assert str(err.value.filename) == "/dev/full"
+    assert not isinstance(err.value, FileNotFoundError | PermissionError | IsADirectoryError)
