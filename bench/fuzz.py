@@ -17,6 +17,8 @@ Run ``python bench/fuzz.py``. Each run uses :class:`protocol.fuzz.Garbage`, seed
 6. Bad paths into every command that writes or reads a file (:mod:`bench.fuzz_files`):
    an output that is an input, a second writer, special files (FIFOs, /dev/full,
    /dev/null, /dev/zero, sockets), streams read whole.
+7. Numbers beyond float32 on the command line, for every value that travels in MAVLink:
+   each a usage error, nothing sent.
 
 For each: datagrams or bytes sent; what the receiver counted (its endpoint's counters:
 junk bytes, corrupt regions, unknown message ids, frames refused by signing, frames
@@ -434,12 +436,63 @@ def mcap(per_kind: int, seed: int) -> list[str]:
     return lines
 
 
+def float32_values(per_value: int, seed: int) -> tuple[int, list[str]]:
+    """Run 7: numbers beyond float32 (and NaN, infinities) given on the command line to
+    every value that travels in MAVLink (those checked by ``groundstation.cli.values``'s
+    ``float32``), ``per_value`` each; every one must be refused as a usage error (exit
+    status 2) before anything is sent, never a traceback. (tries, failures)"""
+    import typer.main
+    from typer.testing import CliRunner
+
+    from groundstation.cli.main import app
+
+    rng = random.Random(seed)
+    runner = CliRunner()
+    placeholders = {"side": "left", "name": "KF_R", "x": "0", "deg": "0", "value": "1"}
+    targets: list[tuple[list[str], Any, Any]] = []
+
+    def walk(command: Any, path: list[str]) -> None:
+        if hasattr(command, "commands"):
+            for name, sub in command.commands.items():
+                walk(sub, [*path, name])
+            return
+        for p in command.params:
+            if getattr(p.callback, "__name__", "") == "float32":
+                targets.append((path, command, p))
+
+    walk(typer.main.get_command(app), [])
+    tries, failures = 0, []
+    for path, command, target in targets:
+        for _ in range(per_value):
+            text = rng.choice(
+                [
+                    f"{rng.choice('+-')}{10 ** rng.uniform(38.54, 308):.6g}",
+                    f"{rng.choice(['', '-'])}3.40282{rng.randint(36, 99)}e38",
+                    f"1e{rng.randint(39, 400)}",
+                    rng.choice(["nan", "inf", "-inf", "NaN", "Infinity"]),
+                ]
+            )
+            argv = ["--connect", "udpout:127.0.0.1:9", *path]
+            for p in command.params:
+                is_option = bool(p.opts and p.opts[0].startswith("-"))
+                if p is target:
+                    argv += [p.opts[0], text] if is_option else [text]
+                elif p.required and not is_option:
+                    argv.append(placeholders[p.name])
+            result = runner.invoke(app, argv)
+            tries += 1
+            if result.exit_code != 2 or not isinstance(result.exception, SystemExit | None):
+                failures.append(f"{' '.join(argv)}: exit {result.exit_code} {result.exception!r}")
+    return tries, failures
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--datagrams", type=int, default=100_000)
     parser.add_argument("--serial-bytes", type=int, default=2_000_000)
     parser.add_argument("--mcap-files", type=int, default=1000, help="per original and kind")
     parser.add_argument("--file-cases", type=int, default=200, help="run 6's cases")
+    parser.add_argument("--float32-values", type=int, default=50, help="run 7's, per value")
     parser.add_argument("--seed", type=int, default=1)
     args = parser.parse_args(argv)
     print(f"fuzzing (protocol.fuzz.Garbage, seed {args.seed})")
@@ -468,6 +521,12 @@ def main(argv: list[str] | None = None) -> int:
     for failure in outcome.failures:
         print(f"    {failure}")
     ok &= not outcome.failures
+    tries, failures = float32_values(args.float32_values, args.seed)
+    print(f"  float32: {tries} values beyond float32 on the command line, {len(failures)} not"
+          " refused as a usage error")  # fmt: skip
+    for line in failures[:5]:
+        print(f"    {line}")
+    ok &= not failures
     print(
         f"goal (no crash, no hang, nothing changed, |pitch| < 2 deg): {'met' if ok else 'NOT met'}"
     )

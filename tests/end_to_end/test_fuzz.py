@@ -72,3 +72,9 @@ def test_bad_paths_into_the_commands_that_write_and_read_files(seed: int, tmp_pa
     print(outcome.line())
     assert not outcome.failures, outcome.failures
     assert sum(outcome.cases.values()) == 20
+
+
+def test_numbers_beyond_float32_on_the_command_line_are_usage_errors() -> None:
+    # bench/fuzz.py's run 7, smaller: every value that travels in MAVLink, refused (2).
+    tries, failures = fuzz.float32_values(5, 1)
+    assert tries >= 50 and failures == [], failures[:5]
