@@ -5,12 +5,14 @@ Exit statuses, the same for every command (:data:`EXIT_CODES_HELP` says it in ``
 - 0: done (a robot command accepted, and finished with ``--wait``);
 - 1: refused (by the robot, with its reason; or by the ground station's own checks, a
   parameter file with a value out of range) or failed part way (a full disk);
-- 2: usage error (an unknown option, a value that is not a number, a malformed URL, a
-  file that cannot be read or written: an output that is one of the command's inputs,
-  a FIFO, or a file another command is writing, an input that is a FIFO where a file is
-  needed; a bad line in a parameter file);
+- 2: usage error (an unknown option, a value that is not a finite number or beyond the
+  float32 MAVLink carries, a malformed URL or scheduler address, an input missing or
+  not a log, a file that cannot be read or written: an output that is one of the
+  command's inputs, a FIFO, or a file another command is writing, an input that is a
+  FIFO where a file is needed; a bad line in a parameter file);
 - 3: no answer or link error (nobody answers, a port in use, a missing device, a
-  motion not finished within its timeout).
+  motion not finished within its timeout, a Dask scheduler that does not answer);
+- 130: interrupted by Ctrl-C part way through a job (see below).
 
 Ctrl-C (SIGINT) stops a command that does a job with status 130, saying on stderr what
 it kept (:class:`Interrupted`); a command that runs until Ctrl-C (``record``, ``monitor``,
