@@ -532,10 +532,15 @@ def recover(
 ) -> None:
     """Rewrite a crashed recording whole: every complete chunk, a fresh summary."""
     from analysis.recover import recover as run
+    from groundstation.errors import UsageError
+    from protocol.errors import LogError
 
     check_readable(file)
     check_writable(out, inputs=[file])
-    done = run(file, out)
+    try:
+        done = run(file, out)
+    except LogError as exc:  # the reader's: not MCAP at all, a file it cannot use
+        raise UsageError(str(exc)) from None
     typer.echo(done.describe())
     for p in done.problems:
         typer.echo(f"  {p}")

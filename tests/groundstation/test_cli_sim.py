@@ -105,8 +105,16 @@ def test_same_seed_same_log(tmp_path: Path) -> None:
         (["sim", "scenario", "fig99"], "fig11", 1),
         (["sim", "scenario", "fig11", "--set", "NOPE=1"], "NOPE", 1),
         (["sim", "scenario", "fig11", "--set", "BAL_K1=-5"], "BAL_K1", 1),
-        (["sim", "scenario", "fig11", "--set", "BAL_K1=nan"], "BAL_K1", 1),
-        (["sim", "scenario", "fig11", "--set", "BAL_K1"], "NAME=VALUE", 1),
+        (
+            ["sim", "scenario", "fig11", "--set", "BAL_K1=nan"],
+            "BAL_K1",
+            2,
+        ),  # not a number: a usage error
+        (
+            ["sim", "scenario", "fig11", "--set", "BAL_K1"],
+            "NAME=VALUE",
+            2,
+        ),  # malformed: a usage error
         (["sim", "scenario", "fig11", "--set", "LOOP_RATE=5000"], "100", 1),
         # An output it cannot write is a usage error, as for every command.
         (["sim", "scenario", "fig11", "--plot", "fig.notanimage"], ".png", 2),
@@ -295,7 +303,11 @@ def test_sweep_offers_every_figure_a_cell_has() -> None:
     [
         (["--grid", "NOPE=1:2:3", "--grid", "SIM_L=0.3:0.4:2"], "unknown parameter 'NOPE'", 1),
         (["--grid", "POS_KP=0:2000:3", "--grid", "SIM_L=0.3:0.4:2"], "outside POS_KP's range", 1),
-        (["--grid", "SIM_L=0.3:0.4:0", "--grid", "SIM_MB=5:9:2"], "an empty axis", 1),
+        (
+            ["--grid", "SIM_L=0.3:0.4:0", "--grid", "SIM_MB=5:9:2"],
+            "an empty axis",
+            2,
+        ),  # no axis: malformed
         (["--grid", "SIM_L=0.3:0.4:2"], "a sweep takes two --grid axes, not 1", 1),
         ([], "a sweep takes two --grid axes, not 0", 1),
         (
