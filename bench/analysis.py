@@ -364,6 +364,5 @@ def main() -> None:
             )
         print("memory goals: " + ("met" if not failed else "missed by " + ", ".join(failed)))
 
-
 if __name__ == "__main__":
     main()

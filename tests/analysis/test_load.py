@@ -157,7 +157,9 @@ def test_a_zeroed_chunk_header_fails_the_data_section_crc(scenario_log, tmp_path
     assert not full.problems
 
 
-def test_an_impossible_message_count_in_the_summary_is_only_a_hint(scenario_log, tmp_path) -> None:
+def test_an_impossible_message_count_in_the_summary_is_only_a_hint(
+    scenario_log, tmp_path
+) -> None:
     # The Statistics record's per-channel counts size the columns up front: a count of
     # 2^46 (a flipped bit) must not ask for petabytes.
     data = bytearray(scenario_log.read_bytes())

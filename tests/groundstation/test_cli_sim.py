@@ -105,16 +105,8 @@ def test_same_seed_same_log(tmp_path: Path) -> None:
         (["sim", "scenario", "fig99"], "fig11", 1),
         (["sim", "scenario", "fig11", "--set", "NOPE=1"], "NOPE", 1),
         (["sim", "scenario", "fig11", "--set", "BAL_K1=-5"], "BAL_K1", 1),
-        (
-            ["sim", "scenario", "fig11", "--set", "BAL_K1=nan"],
-            "BAL_K1",
-            2,
-        ),  # not a number: a usage error
-        (
-            ["sim", "scenario", "fig11", "--set", "BAL_K1"],
-            "NAME=VALUE",
-            2,
-        ),  # malformed: a usage error
+        (["sim", "scenario", "fig11", "--set", "BAL_K1=nan"], "BAL_K1", 2),  # not a number
+        (["sim", "scenario", "fig11", "--set", "BAL_K1"], "NAME=VALUE", 2),  # malformed
         (["sim", "scenario", "fig11", "--set", "LOOP_RATE=5000"], "100", 1),
         # An output it cannot write is a usage error, as for every command.
         (["sim", "scenario", "fig11", "--plot", "fig.notanimage"], ".png", 2),
@@ -159,21 +151,8 @@ def test_scenario_json_says_what_was_run_overrides_included() -> None:
     result = runner.invoke(
         app,
         [
-            "sim",
-            "scenario",
-            "fig12",
-            "--actuators",
-            "realistic",
-            "--theta0",
-            "30",
-            "--set",
-            "SIM_L=0.33",
-            "--set",
-            "SIM_NOISE=1",
-            "--seed",
-            "2",
-            "--duration",
-            "2",
+            "sim", "scenario", "fig12", "--actuators", "realistic", "--theta0", "30",
+            "--set", "SIM_L=0.33", "--set", "SIM_NOISE=1", "--seed", "2", "--duration", "2",
             "--json",
         ],
     )
@@ -203,20 +182,8 @@ def test_sweep_cells_are_the_scenario_runs_of_the_same_cells() -> None:
     result = runner.invoke(
         app,
         [
-            "sim",
-            "sweep",
-            "fig15",
-            "--grid",
-            "SIM_L=0.24:0.36:2",
-            "--grid",
-            "MOT_VSUP=12:24:2",
-            "--set",
-            "KF_R=0.2",
-            "--duration",
-            "4",
-            "--seed",
-            "1",
-            "--json",
+            "sim", "sweep", "fig15", "--grid", "SIM_L=0.24:0.36:2", "--grid",
+            "MOT_VSUP=12:24:2", "--set", "KF_R=0.2", "--duration", "4", "--seed", "1", "--json",
         ],
     )
     assert result.exit_code == 0, result.output
@@ -227,26 +194,12 @@ def test_sweep_cells_are_the_scenario_runs_of_the_same_cells() -> None:
     assert len(doc["cells"]) == 4
     for cell in doc["cells"]:
         single = _scenario_json(
-            "fig15",
-            "--duration",
-            "4",
-            "--seed",
-            "1",
-            "--set",
-            "KF_R=0.2",
-            "--set",
-            f"SIM_L={cell['SIM_L']!r}",
-            "--set",
-            f"MOT_VSUP={cell['MOT_VSUP']!r}",
+            "fig15", "--duration", "4", "--seed", "1", "--set", "KF_R=0.2",
+            "--set", f"SIM_L={cell['SIM_L']!r}", "--set", f"MOT_VSUP={cell['MOT_VSUP']!r}",
         )
         for key in (
-            "fell",
-            "pitch_settling_s",
-            "position_settling_s",
-            "max_abs_pitch_deg",
-            "max_abs_position_error_m",
-            "final_position_error_m",
-            "position_overshoot_m",
+            "fell", "pitch_settling_s", "position_settling_s", "max_abs_pitch_deg",
+            "max_abs_position_error_m", "final_position_error_m", "position_overshoot_m",
         ):
             if isinstance(single[key], float):
                 assert cell[key] == pytest.approx(single[key], rel=1e-12), (cell, key)
@@ -259,19 +212,8 @@ def test_sweep_prints_its_map_and_draws_it(tmp_path: Path) -> None:
     result = runner.invoke(
         app,
         [
-            "sim",
-            "sweep",
-            "fig12",
-            "--grid",
-            "theta0=10:40:3",
-            "--grid",
-            "POS_MODE=1:2:2",
-            "--actuators",
-            "realistic",
-            "--duration",
-            "6",
-            "--plot",
-            str(png),
+            "sim", "sweep", "fig12", "--grid", "theta0=10:40:3", "--grid", "POS_MODE=1:2:2",
+            "--actuators", "realistic", "--duration", "6", "--plot", str(png),
         ],
     )
     assert result.exit_code == 0, result.output
@@ -303,11 +245,7 @@ def test_sweep_offers_every_figure_a_cell_has() -> None:
     [
         (["--grid", "NOPE=1:2:3", "--grid", "SIM_L=0.3:0.4:2"], "unknown parameter 'NOPE'", 1),
         (["--grid", "POS_KP=0:2000:3", "--grid", "SIM_L=0.3:0.4:2"], "outside POS_KP's range", 1),
-        (
-            ["--grid", "SIM_L=0.3:0.4:0", "--grid", "SIM_MB=5:9:2"],
-            "an empty axis",
-            2,
-        ),  # no axis: malformed
+        (["--grid", "SIM_L=0.3:0.4:0", "--grid", "SIM_MB=5:9:2"], "an empty axis", 2),  # malformed
         (["--grid", "SIM_L=0.3:0.4:2"], "a sweep takes two --grid axes, not 1", 1),
         ([], "a sweep takes two --grid axes, not 0", 1),
         (

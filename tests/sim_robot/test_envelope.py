@@ -62,7 +62,9 @@ def test_the_robot_holds_on_every_plant_of_the_mismatch_grid() -> None:
     pitch = np.array([np.max(np.abs(batch.trace[i, 0, a:])) for i, a in enumerate(after)])
     x = np.array([np.max(np.abs(batch.trace[i, 1, a:])) for i, a in enumerate(after)])
     bad = np.flatnonzero((np.degrees(pitch) > 1.5) | (x > 0.08))
-    cases = [(dict(zip(MISMATCH, combos[i // 5], strict=True)), f"seed {i % 5}") for i in bad[:5]]
+    cases = [
+        (dict(zip(MISMATCH, combos[i // 5], strict=True)), f"seed {i % 5}") for i in bad[:5]
+    ]
     assert not bad.size, f"{bad.size} robots left the bounds, e.g. {cases}"
     # The margin is wide: the worst of 1215 robots stays within a tenth of the bounds.
     assert np.degrees(pitch.max()) < 0.3 and x.max() < 0.02

@@ -45,7 +45,7 @@ def test_derived_defaults_come_from_the_motors_the_model_and_the_lean_limit() ->
     assert d.top_speed_m_s == pytest.approx(top) and top == pytest.approx(1.32, abs=0.005)
     assert d.speed_limit_m_s == pytest.approx(0.65 * top)
     # 70 % of the peak current still available at the speed limit.
-    emf_current = p.mot_vsup_v - p.mot_kt * p.mot_gear * d.speed_limit_m_s / p.mdl_r_m
+    emf_current = (p.mot_vsup_v - p.mot_kt * p.mot_gear * d.speed_limit_m_s / p.mdl_r_m)
     assert emf_current / p.mot_ra_ohm / p.mot_imax_a == pytest.approx(0.70, abs=0.01)
     th_max = math.radians(p.pos_max_pitch_deg)
     assert d.speed_kp_rad_s_m == pytest.approx(th_max / d.speed_limit_m_s)

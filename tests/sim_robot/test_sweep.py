@@ -90,7 +90,9 @@ def test_a_grid_too_large_for_the_memory_is_refused_with_the_figures() -> None:
 
 
 def test_the_worst_over_seeds_is_taken_and_a_fall_marks_the_cell() -> None:
-    plan = plan_sweep("fig17", [parse_axis("SIM_L=0.3:0.3:1"), parse_axis("SIM_MB=7:8:2")], seeds=2)
+    plan = plan_sweep(
+        "fig17", [parse_axis("SIM_L=0.3:0.3:1"), parse_axis("SIM_MB=7:8:2")], seeds=2
+    )
     nan = math.nan
     # Robots in order: (MB 7, seed 0), (MB 7, seed 1), (MB 8, seed 0), (MB 8, seed 1).
     raw = CellFigures(

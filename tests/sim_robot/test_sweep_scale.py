@@ -99,18 +99,8 @@ def test_a_grid_beyond_the_machine_is_refused_with_its_figure_before_anything_ru
     # the machine has, exit 2; nothing was checked or run (no progress, no output).
     proc = subprocess.run(
         [
-            sys.executable,
-            "-m",
-            "groundstation.cli",
-            "sim",
-            "sweep",
-            "fig15",
-            "--grid",
-            "SIM_L=0.2:0.4:10000",
-            "--grid",
-            "SIM_MB=4:10:10000",
-            "--seeds",
-            "1000",
+            sys.executable, "-m", "groundstation.cli", "sim", "sweep", "fig15",
+            "--grid", "SIM_L=0.2:0.4:10000", "--grid", "SIM_MB=4:10:10000", "--seeds", "1000",
         ],
         capture_output=True,
         text=True,
@@ -134,19 +124,9 @@ def test_progress_is_shown_on_a_terminal_and_stdout_stays_clean() -> None:
     try:
         proc = subprocess.Popen(
             [
-                sys.executable,
-                "-m",
-                "groundstation.cli",
-                "sim",
-                "sweep",
-                "fig15",
-                "--grid",
-                "SIM_L=0.24:0.36:3",
-                "--grid",
-                "SIM_MB=4.9:9.1:2",
-                "--duration",
-                "0.1",
-                "--json",
+                sys.executable, "-m", "groundstation.cli", "sim", "sweep", "fig15",
+                "--grid", "SIM_L=0.24:0.36:3", "--grid", "SIM_MB=4.9:9.1:2",
+                "--duration", "0.1", "--json",
             ],
             stdout=subprocess.PIPE,
             stderr=slave,
