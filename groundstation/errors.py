@@ -5,12 +5,18 @@ Exit statuses, the same for every command (:data:`EXIT_CODES_HELP` says it in ``
 - 0: done (a robot command accepted, and finished with ``--wait``);
 - 1: refused (by the robot, with its reason; or by the ground station's own checks, a
   parameter file with a value out of range) or failed part way (a full disk);
-- 2: usage error (an unknown option, a value that is not a number, a malformed URL, a
-  file that cannot be read or written: an output that is one of the command's inputs,
-  a FIFO, or a file another command is writing, an input that is a FIFO where a file is
-  needed; a bad line in a parameter file);
+- 2: usage error (an unknown option, a value that is not a finite number or beyond the
+  float32 MAVLink carries, a malformed URL or scheduler address, an input missing or
+  not a log, a file that cannot be read or written: an output that is one of the
+  command's inputs, a FIFO, or a file another command is writing, an input that is a
+  FIFO where a file is needed; a bad line in a parameter file);
 - 3: no answer or link error (nobody answers, a port in use, a missing device, a
-  motion not finished within its timeout).
+  motion not finished within its timeout, a Dask scheduler that does not answer);
+- 130: interrupted by Ctrl-C part way through a job (see below).
+
+Ctrl-C (SIGINT) stops a command that does a job with status 130, saying on stderr what
+it kept (:class:`Interrupted`); a command that runs until Ctrl-C (``record``, ``monitor``,
+``drive``, ``status --watch``, ``sim serve``) stops that way normally, with status 0.
 
 Output cut short by its reader (``groundstation param list | head``) ends the command
 quietly with status 0, as the reader has what it asked for.
@@ -18,21 +24,32 @@ quietly with status 0, as the reader has what it asked for.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
+from pathlib import Path
 from typing import ClassVar, Final, ParamSpec, TypeVar
 
 import typer
 
-from analysis.errors import AnalysisError, InputPathError, OutputPathError
+from analysis.errors import (
+    AnalysisError,
+    InputPathError,
+    LogFileError,
+    OutputPathError,
+    SchedulerError,
+    SchedulerUrlError,
+)
 from protocol.errors import CommandError, KeyFileError, LinkError, ProtocolError, UrlError
 from sim_robot.errors import SimError
 
 EXIT_REFUSED: Final = 1
 EXIT_USAGE: Final = 2
 EXIT_NO_ANSWER: Final = 3
+#: Stopped by Ctrl-C (128 + SIGINT, as a shell reports it).
+EXIT_INTERRUPTED: Final = 130
 
 EXIT_CODES_HELP: Final = (
     "Exit status: 0 done (accepted, and finished with --wait); 1 refused (the robot's"
@@ -64,6 +81,30 @@ class NoAnswer(GroundstationError):
     exit_code = EXIT_NO_ANSWER
 
 
+class Interrupted(GroundstationError):
+    """Ctrl-C stopped a job part way; the message says what was kept."""
+
+    exit_code = EXIT_INTERRUPTED
+
+    def __init__(self, kept: str) -> None:
+        super().__init__(f"interrupted; {kept}")
+
+
+def kept_files(paths: Iterable[Path | None]) -> str:
+    """What an interrupted command kept of its outputs: the files that exist."""
+    there = [str(p) for p in paths if p is not None and p.exists()]
+    return f"kept {', '.join(there)}" if there else "nothing was written"
+
+
+@contextlib.contextmanager
+def on_interrupt(kept: Callable[[], str]) -> Iterator[None]:
+    """Ctrl-C in the block becomes :class:`Interrupted`, saying ``kept()``."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise Interrupted(kept()) from None
+
+
 # The exception roots of the project's packages: their errors are the user's to read.
 KNOWN_ERRORS: tuple[type[Exception], ...] = (
     GroundstationError,
@@ -74,14 +115,23 @@ KNOWN_ERRORS: tuple[type[Exception], ...] = (
 
 
 def exit_code_of(exc: BaseException) -> int:
-    """The exit status of a project error: its own; 2 for a malformed URL or key file,
-    for an output that cannot be written (another command writing it too) and for an
-    input that cannot be read as a file; 3 for the link's; else 1."""
+    """The exit status of a project error: its own; 2 for a malformed URL (a link's, a
+    scheduler's) or key file, for an output that cannot be written (another command
+    writing it too) and for an input that is missing, cannot be read as a file or is not
+    a log; 3 for the link's and a scheduler that does not answer; else 1."""
     if isinstance(exc, GroundstationError):
         return exc.exit_code
-    if isinstance(exc, UrlError | KeyFileError | OutputPathError | InputPathError):
+    if isinstance(
+        exc,
+        UrlError
+        | KeyFileError
+        | OutputPathError
+        | InputPathError
+        | LogFileError
+        | SchedulerUrlError,
+    ):
         return EXIT_USAGE
-    if isinstance(exc, LinkError | CommandError):
+    if isinstance(exc, LinkError | CommandError | SchedulerError):
         return EXIT_NO_ANSWER
     return EXIT_REFUSED
 
@@ -98,6 +148,9 @@ def report_errors(fn: Callable[P, R]) -> Callable[P, R]:
     def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
         try:
             return fn(*args, **kwargs)
+        except Interrupted as exc:
+            print(f"groundstation: {exc}", file=sys.stderr)
+            raise typer.Exit(exc.exit_code) from None
         except KNOWN_ERRORS as exc:
             print(f"groundstation: error: {exc}", file=sys.stderr)
             raise typer.Exit(exit_code_of(exc)) from None
@@ -113,6 +166,7 @@ def report_errors(fn: Callable[P, R]) -> Callable[P, R]:
             print(f"groundstation: error: {where}{exc.strerror or exc}", file=sys.stderr)
             raise typer.Exit(EXIT_REFUSED) from None
         except KeyboardInterrupt:
-            raise typer.Exit(130) from None
+            print("groundstation: interrupted", file=sys.stderr)
+            raise typer.Exit(EXIT_INTERRUPTED) from None
 
     return wrapper

@@ -24,12 +24,14 @@ from groundstation.cli.paths import (
     check_writable_folder,
 )
 from groundstation.cli.progress import progress_bar
-from groundstation.errors import report_errors
+from groundstation.cli.values import finite
+from groundstation.errors import on_interrupt, report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
 app = typer.Typer(
     help="Analyse logs: info, summary, re-filtering, tuning, figures, export.", no_args_is_help=True
 )
+
 
 def _echo_json(data: Any) -> None:
     typer.echo(json.dumps(data, indent=2, default=_json_default, allow_nan=False))
@@ -85,6 +87,7 @@ def info(
 # ---------------------------------------------------------------- summary
 @app.command("summary")
 @report_errors
+@on_interrupt(lambda: "nothing was written")
 def summary(
     path: Annotated[Path, typer.Argument(help="An MCAP log, or a folder of them.")],
     as_json: JsonOption = False,
@@ -165,11 +168,16 @@ def _many(
     workers: int | None,
     extra: dict[str, Any],
 ) -> None:
-    from analysis.many import log_files, write_parquet
+    from analysis.many import check_scheduler, log_files, write_parquet
 
     check_writable(out, inputs=[InputFolder(folder, ".mcap")])
+    if scheduler is not None:
+        check_scheduler(scheduler)  # a malformed address before any log is read
     files = log_files(folder)
-    with progress_bar(f"{len(files)} logs on Dask") as bar:
+    with (
+        on_interrupt(lambda: f"nothing was written ({out} is written when every log is done)"),
+        progress_bar(f"{len(files)} logs on Dask") as bar,
+    ):
         rows = run(folder, scheduler=scheduler, workers=workers, progress=bar, **extra)
     write_parquet(rows, columns, out)
     if as_json:
@@ -202,13 +210,19 @@ class KfComp(StrEnum):
 def refilter(
     file: Annotated[Path, typer.Argument(help="An MCAP log with BALANCE_STATE.")],
     q_angle: Annotated[
-        float | None, typer.Option("--q-angle", help="KF_Q_ANGLE, deg^2/s (default: as logged).")
+        float | None,
+        typer.Option(
+            "--q-angle", callback=finite, help="KF_Q_ANGLE, deg^2/s (default: as logged)."
+        ),
     ] = None,
     q_bias: Annotated[
-        float | None, typer.Option("--q-bias", help="KF_Q_BIAS, deg^2/s^3 (default: as logged).")
+        float | None,
+        typer.Option(
+            "--q-bias", callback=finite, help="KF_Q_BIAS, deg^2/s^3 (default: as logged)."
+        ),
     ] = None,
     r: Annotated[
-        float | None, typer.Option("--r", help="KF_R, deg^2 (default: as logged).")
+        float | None, typer.Option("--r", callback=finite, help="KF_R, deg^2 (default: as logged).")
     ] = None,
     kf_comp: Annotated[
         KfComp | None,
@@ -299,6 +313,7 @@ class Method(StrEnum):
 
 @app.command("tune")
 @report_errors
+@on_interrupt(lambda: "nothing was written (the figure and the .parm come after the fit)")
 def tune(
     path: Annotated[Path, typer.Argument(help="An MCAP log, or a folder of them.")],
     method: Annotated[
@@ -517,10 +532,15 @@ def recover(
 ) -> None:
     """Rewrite a crashed recording whole: every complete chunk, a fresh summary."""
     from analysis.recover import recover as run
+    from groundstation.errors import UsageError
+    from protocol.errors import LogError
 
     check_readable(file)
     check_writable(out, inputs=[file])
-    done = run(file, out)
+    try:
+        done = run(file, out)
+    except LogError as exc:  # the reader's: not MCAP at all, a file it cannot use
+        raise UsageError(str(exc)) from None
     typer.echo(done.describe())
     for p in done.problems:
         typer.echo(f"  {p}")

@@ -16,7 +16,14 @@ import typer
 
 from groundstation.cli.context import Options
 from groundstation.cli.paths import check_writable
-from groundstation.errors import EXIT_CODES_HELP, Refused, report_errors
+from groundstation.cli.values import float32
+from groundstation.errors import (
+    EXIT_CODES_HELP,
+    Refused,
+    UsageError,
+    on_interrupt,
+    report_errors,
+)
 
 if TYPE_CHECKING:
     from groundstation.parmfile import ParamLine
@@ -122,7 +129,9 @@ def get(
 def set_(
     ctx: typer.Context,
     name: Annotated[str, typer.Argument(help="Parameter name (see `param list`).")],
-    value: Annotated[float, typer.Argument(help="New value, in the parameter's unit.")],
+    value: Annotated[
+        float, typer.Argument(callback=float32, help="New value, in the parameter's unit.")
+    ],
 ) -> None:
     """Set one parameter, verified: the robot's echo must carry the value (sent again
     every 0.25 s until it comes, for up to 6 s); a refusal exits 1 with the robot's
@@ -159,15 +168,21 @@ def save(
 
 
 def _checked(
-    file: Path, lines: list[ParamLine], robot: dict[str, float]
+    file: Path, lines: list[ParamLine], robot: dict[str, float], system: int
 ) -> list[tuple[str, float, int]]:
-    """The file's (name, value, line), refused whole if any name is unknown to the robot
-    or any value outside the declared range, before anything is sent."""
+    """The file's (name, value, line), refused whole if any name is unknown to the robot,
+    any value outside the declared range, or the file (QGroundControl's) is for another
+    vehicle than ``system``, before anything is sent."""
     from protocol.errors import ParamError
 
     specs = _specs()
     problems: list[str] = []
     for p in lines:
+        if p.vehicle is not None and p.vehicle != system:
+            raise UsageError(
+                f"{file}:{p.line}: the file's parameters are for vehicle {p.vehicle}, the"
+                f" robot is vehicle {system}; nothing was sent"
+            )
         if p.name not in robot:
             problems.append(f"{file}:{p.line}: the robot has no parameter {p.name}")
             continue
@@ -206,18 +221,32 @@ def load(
     options = _options(ctx)
     with open_session(options.connect, options.key, "param load") as session:
         robot = session.param_list()
-        wanted = _checked(file, lines, robot)
+        wanted = _checked(file, lines, robot, session.target)
         changes = [(n, v) for n, v, _ in wanted if not same_float32(robot[n], v)]
-        for name, value in changes:
-            verb = "would set" if dry_run else "set"
-            typer.echo(f"{verb} {name} {_fmt(robot[name])} -> {_fmt(value)}")
-            if not dry_run:
-                session.param_set(name, value)
+        done: list[str] = []
+        with on_interrupt(lambda: _kept_of_load(done, len(changes), dry_run)):
+            for name, value in changes:
+                verb = "would set" if dry_run else "set"
+                typer.echo(f"{verb} {name} {_fmt(robot[name])} -> {_fmt(value)}")
+                if not dry_run:
+                    session.param_set(name, value)
+                    done.append(name)
     same = len(wanted) - len(changes)
     if dry_run:
         typer.echo(f"{len(changes)} would change, {same} already equal (dry run: nothing sent)")
     else:
         typer.echo(f"{len(changes)} changed, {same} already equal, from {file}")
+
+
+def _kept_of_load(done: list[str], changes: int, dry_run: bool) -> str:
+    if dry_run:
+        return "nothing was sent (dry run)"
+    if not done:
+        return f"none of the {changes} changes was set"
+    return (
+        f"{len(done)} of the {changes} changes set and kept by the robot"
+        f" ({', '.join(done)}); the rest not sent"
+    )
 
 
 @app.command("diff", epilog=EXIT_CODES_HELP)
