@@ -10,13 +10,21 @@ IVENV := .venv-interop
 ISTAMP := $(IVENV)/.installed
 NODE_STAMP := interop/node/node_modules/.installed
 
-.PHONY: demo test lint typecheck pytest bench look interop screenshots figures clean
+.PHONY: bytecode demo test lint typecheck pytest bench look interop screenshots figures clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
+	$(MAKE) bytecode
 	touch $(STAMP)
+
+# PYTHONDONTWRITEBYTECODE (set here and in CI) keeps Python from caching what it
+# compiles, so every command would compile the generated dialect again (1.8 MB of
+# source, 70 MB and a second of its start-up). compileall writes the cache all the same;
+# an import then reads it, and recompiles in memory only what changed since.
+bytecode:
+	$(PY) -m compileall -q protocol sim_robot analysis groundstation bench
 
 demo: $(STAMP)
 	$(VENV)/bin/groundstation demo
@@ -35,7 +43,7 @@ pytest: $(STAMP)
 	# Two workers, a test file each at a time (module fixtures are built once).
 	$(VENV)/bin/pytest -q -n 2 --dist loadfile
 
-bench: $(STAMP)
+bench: $(STAMP) bytecode
 	$(PY) bench/protocol.py
 	$(PY) bench/sim.py
 	$(PY) bench/ingest.py
