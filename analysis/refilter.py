@@ -25,7 +25,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from analysis.errors import BadValueError
-from analysis.load import Log, load_log
+from analysis.load import Log
+from analysis.load.streamed import load_streamed
 from analysis.replay import FILTER_FIELDS, FilterLog, ReplayCheck, check_replay, filter_log, fold
 
 TOPIC: Final = "/refilter/estimate"
@@ -208,6 +209,7 @@ def refilter(
     q_bias: float | None = None,
     r: float | None = None,
     kf_comp: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Refiltering:
     """Re-run the robot's filter over a log with new Q, R (KF_ units; None keeps the
     logged value) and KF_COMP (None keeps it).
@@ -220,10 +222,13 @@ def refilter(
     if kf_comp is not None and kf_comp not in (0, 1):
         raise BadValueError(f"kf_comp must be 0 or 1, not {kf_comp!r}")
     if not isinstance(log, Log):
-        log = load_log(log, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES)
+        log = load_streamed(
+            log, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES, progress=progress
+        )
     fl = filter_log(log)
-    replay = check_replay(fl)
     state = log.table("BALANCE_STATE")
+    log_time_ns, sequence = state.log_time_ns, state.sequence
+    truth = truth_at(log, fl.time_us)
     logged_comp = int(log.params.get("KF_COMP", 1.0))
     logged = FilterParams(float(fl.q_angle[0]), float(fl.q_bias[0]), float(fl.r[0]), logged_comp)
     new = FilterParams(
@@ -233,6 +238,7 @@ def refilter(
         logged_comp if kf_comp is None else int(kf_comp),
     )
     comp_rows = (fl.flags & 4) != 0
+    est: dict[str, NDArray[np.float64]] | None = None
     if kf_comp is not None and bool(np.any(comp_rows != bool(kf_comp))):
         from analysis.estimator import refilter_from_sensors
 
@@ -240,26 +246,35 @@ def refilter(
             log, fl, kf_comp=int(kf_comp), q_angle=q_angle, q_bias=q_bias, r=r
         )
         z = est.pop("z")
-    else:
+    path, max_channel_id, max_schema_id, clock = (
+        log.path,
+        log.max_channel_id,
+        log.max_schema_id,
+        log.clock,
+    )
+    # The replays need the filter's rows alone: a log given by its path is let go.
+    del log, state
+    replay = check_replay(fl)
+    if est is None:
         est = fold(fl, q_angle=q_angle, q_bias=q_bias, r=r)
         z = fl.z
     out = Refiltering(
-        path=log.path,
+        path=path,
         logged=logged,
         new=new,
         time_us=fl.time_us,
-        log_time_ns=state.log_time_ns,
-        sequence=state.sequence,
+        log_time_ns=log_time_ns,
+        sequence=sequence,
         z=z,
         estimate=est,
-        logged_pitch=fl.seed[0],
+        # A copy: the rest of the logged state is not kept (an hour's is 23 MB).
+        logged_pitch=fl.seed[0].copy(),
         replay=replay,
-        max_channel_id=log.max_channel_id,
-        max_schema_id=log.max_schema_id,
-        clock=log.clock,
+        max_channel_id=max_channel_id,
+        max_schema_id=max_schema_id,
+        clock=clock,
         segment_starts=np.asarray([s.start for s in fl.segments[1:]], dtype=np.int64),
     )
-    truth = truth_at(log, fl.time_us)
     if truth is not None:
         use = error_rows(fl)
         out.true_pitch = truth

@@ -34,7 +34,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from analysis.info import counted
-from analysis.load import Log, load_log
+from analysis.load import Log
+from analysis.load.streamed import load_streamed
 from analysis.metrics import (
     _POSITION_MODES,
     PITCH_BAND_DEG,
@@ -336,7 +337,7 @@ def summarise(
 ) -> Summary:
     """The summary of a log (see the module docstring)."""
     if not isinstance(log, Log):
-        log = load_log(log, SUMMARY_MESSAGES, progress=progress)
+        log = load_streamed(log, SUMMARY_MESSAGES, progress=progress)
     about = Summary(
         log=log.path,
         source=log.source,

@@ -15,6 +15,7 @@ state; the innovations of that row are not counted.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final, Literal
@@ -23,7 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from analysis.errors import BadValueError, MissingDataError
-from analysis.load import Log, load_log
+from analysis.load import Log
+from analysis.load.streamed import load_streamed
 from analysis.refilter import (
     LOG_MESSAGES,
     error_rows,
@@ -192,6 +194,7 @@ def tune(
     method: str = "ml",
     *,
     with_surface: bool = True,
+    progress: Callable[[int, int], None] | None = None,
 ) -> TuneResult:
     """Estimate (q_angle, q_bias, R) of a log's filter by ``method`` (ml, als, grid).
 
@@ -200,12 +203,17 @@ def tune(
     if method not in METHODS:
         raise BadValueError(f"unknown tuning method {method!r}; methods: {', '.join(METHODS)}")
     if not isinstance(log, Log):
-        log = load_log(log, LOG_MESSAGES)
+        log = load_streamed(log, LOG_MESSAGES, progress=progress)
     fl = filter_log(log)
+    truth = truth_at(log, fl.time_us)
+    # What follows needs the filter's rows alone: a log given by its path is let go
+    # (an hour's columns), so the fits' passes hold no more than the filter's inputs.
+    path = log.path
+    del log
     use = tuning_rows(fl)
     if int(np.count_nonzero(use)) < MIN_SAMPLES:
         raise MissingDataError(
-            f"{log.path}: only {int(np.count_nonzero(use))} usable filter samples"
+            f"{path}: only {int(np.count_nonzero(use))} usable filter samples"
             f" (at least {MIN_SAMPLES} needed: 2 s at 200 Hz)"
         )
     run = runs(fl)
@@ -215,7 +223,6 @@ def tune(
     start = als(base["innovation"], use & np.isfinite(base["innovation"]), run, fl.dt_s, gain)
     nis_l = report.nis(base["innovation"], base["S"], use)
     white_l = report.whiteness(base["innovation"], base["S"], use, run)
-    truth = truth_at(log, fl.time_us)
     rows = error_rows(fl)
     rmse: dict[str, float] = {}
     if truth is not None:
@@ -240,7 +247,7 @@ def tune(
         rmse["tuned"] = rmse_deg(est["pitch"], truth, rows)
     del est
     result = TuneResult(
-        path=log.path,
+        path=path,
         method=method,
         params=params,
         logged=logged,

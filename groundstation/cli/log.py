@@ -227,8 +227,7 @@ def refilter(
 
     First the replay with the logged parameters (it must reproduce the logged estimate),
     then with the new Q, R (and KF_COMP): the error against truth where the log has it."""
-    from analysis.load import load_log
-    from analysis.refilter import LOG_MESSAGES, SENSOR_MESSAGES, check_noise, write_refiltered
+    from analysis.refilter import check_noise, write_refiltered
     from analysis.refilter import refilter as run
 
     check_readable(file)
@@ -237,14 +236,14 @@ def refilter(
     for name, value in (("--q-angle", q_angle), ("--q-bias", q_bias), ("--r", r)):
         check_noise(name, value)
     with progress_bar(f"reading {file.name}") as bar:
-        log = load_log(file, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES, progress=bar)
-    result = run(
-        log,
-        q_angle=q_angle,
-        q_bias=q_bias,
-        r=r,
-        kf_comp=None if kf_comp is None else int(kf_comp.value),
-    )
+        result = run(
+            file,
+            q_angle=q_angle,
+            q_bias=q_bias,
+            r=r,
+            kf_comp=None if kf_comp is None else int(kf_comp.value),
+            progress=bar,
+        )
     written = []
     if out is not None:
         with progress_bar(f"writing {out.name}") as bar:
@@ -341,9 +340,7 @@ def tune(
             {"method": method.value},
         )
         return
-    from analysis.load import load_log
     from analysis.outputs import atomic_output
-    from analysis.refilter import LOG_MESSAGES
     from analysis.tune import describe
     from analysis.tune import tune as run
     from analysis.tune.report import param_set_lines
@@ -351,8 +348,7 @@ def tune(
     check_figure(plot, inputs=[path])
     check_writable(parm, inputs=[path])
     with progress_bar(f"reading {path.name}") as bar:
-        log = load_log(path, LOG_MESSAGES, progress=bar)
-    result = run(log, method.value, with_surface=plot is not None)
+        result = run(path, method.value, with_surface=plot is not None, progress=bar)
     written = []
     if plot is not None:
         from analysis.plots import tuning_figure

@@ -1,0 +1,182 @@
+"""A log read chunk by chunk into compact columns: what a long log's analysis holds.
+
+:func:`load_streamed` is :func:`analysis.load.load_log` in less memory: it walks the log
+with :func:`protocol.log.stream_log`, one chunk decoded at a time, and keeps of each
+chunk only the fields asked for, a float column as float32 where every value of it is
+one (the wire's float32 fields, which the reader holds as float64), so an hour's columns
+take about half of what the whole-log reader's do, and none of its doubling buffers.
+Each consumer converts what it computes with to float64 (``np.asarray(c, dtype=float)``)
+as it does for the reader's columns: the values are the same, so are the results.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from analysis.errors import LogFileError
+from protocol.errors import LogError
+from protocol.log import reader
+from protocol.log.reader import Progress, Wanted
+from protocol.log.table import Table
+
+
+def compact(column: NDArray[Any]) -> NDArray[Any]:
+    """``column`` as float32 when it is a float64 column of float32 values (NaN kept),
+    else as it is."""
+    if column.dtype != np.float64:
+        return column
+    narrow = column.astype(np.float32)
+    same = np.array_equal(narrow, column, equal_nan=True)
+    return narrow if same else column
+
+
+def _empty(n: int, dtype: np.dtype[Any]) -> NDArray[Any]:
+    return np.full(n, np.nan, dtype=dtype) if dtype.kind == "f" else np.zeros(n, dtype=dtype)
+
+
+class _Columns:
+    """The rows of one message type, written chunk by chunk into columns allocated once
+    for the count the file's summary gives (grown by doubling past it, or without one):
+    a column is one block of memory, not a chunk's worth of small ones that the
+    allocator could not give back."""
+
+    def __init__(self, first: Table, capacity: int) -> None:
+        self.name, self.topic, self.clock = first.name, first.topic, first.clock
+        self.n = 0
+        self.cap = max(capacity, len(first), 16)
+        self.cols: dict[str, NDArray[Any]] = {}
+        self.log_time = np.empty(self.cap, dtype=np.int64)
+        self.sequence = np.empty(self.cap, dtype=np.int64)
+        self.robot: NDArray[np.int64] | None = (
+            np.empty(self.cap, dtype=np.int64) if first.given_robot_ns is not None else None
+        )
+
+    def _grow(self, need: int) -> None:
+        cap = max(2 * self.cap, need)
+
+        def grown(a: NDArray[Any]) -> NDArray[Any]:
+            out = np.empty(cap, dtype=a.dtype)
+            out[: self.n] = a[: self.n]
+            return out
+
+        self.cols = {k: grown(v) for k, v in self.cols.items()}
+        self.log_time, self.sequence = grown(self.log_time), grown(self.sequence)
+        if self.robot is not None:
+            self.robot = grown(self.robot)
+        self.cap = cap
+
+    def add(self, t: Table) -> None:
+        m = len(t)
+        if self.n + m > self.cap:
+            self._grow(self.n + m)
+        lo, hi = self.n, self.n + m
+        for k, v in t.columns.items():
+            part = compact(v)
+            col = self.cols.get(k)
+            if col is None:
+                # A field first seen here: the rows before had none.
+                col = self.cols[k] = _empty(self.cap, part.dtype)
+            elif col.dtype != part.dtype and col.dtype == np.float32:
+                # A value float32 cannot hold: the column is float64 from now on.
+                col = self.cols[k] = col.astype(part.dtype)
+            col[lo:hi] = part
+        for k, col in self.cols.items():
+            if k not in t.columns:
+                col[lo:hi] = _empty(m, col.dtype)
+        self.log_time[lo:hi] = t.log_time_ns
+        self.sequence[lo:hi] = t.sequence
+        if self.robot is not None:
+            if t.given_robot_ns is None:
+                self.robot = None
+            else:
+                self.robot[lo:hi] = t.given_robot_ns
+        self.n = hi
+
+    def table(self) -> Table:
+        n = self.n
+
+        def done(a: NDArray[Any]) -> NDArray[Any]:
+            return a if a.shape[0] == n else a[:n].copy()
+
+        cols = {k: done(self.cols.pop(k)) for k in list(self.cols)}
+        return Table(
+            self.name,
+            cols,
+            done(self.log_time),
+            done(self.sequence),
+            self.clock,
+            None if self.robot is None else done(self.robot),
+            self.topic,
+        )
+
+
+def _counts(path: str | Path) -> dict[str, int]:
+    """Messages per topic in the file's summary (none without one), at most one a byte:
+    a damaged count must not ask for more memory than the file could hold."""
+    from protocol.log.records import file_size, read_summary
+
+    try:
+        with open(path, "rb") as f:
+            size = file_size(f)
+            summary = read_summary(f, size)
+    except OSError:
+        return {}
+    if summary is None:
+        return {}
+    out: dict[str, int] = {}
+    for cid, count in summary.message_counts.items():
+        ch = summary.channels.get(cid)
+        if ch is not None:
+            out[ch.topic] = out.get(ch.topic, 0) + min(count, size)
+    return out
+
+
+def load_streamed(
+    path: str | Path, messages: Wanted = None, *, progress: Progress | None = None
+) -> Any:
+    """The :class:`~analysis.load.Log` of :func:`~analysis.load.load_log`, read chunk by
+    chunk into compact columns (see the module docstring). Raises as load_log does."""
+    from analysis.load import Log
+
+    joined: dict[str, _Columns] = {}
+    counts = _counts(path)
+    chunks = reader.stream_log(path, messages, progress=progress)
+    try:
+        while True:
+            try:
+                tables = next(chunks)
+            except StopIteration as done:
+                whole: reader.Log = done.value
+                break
+            for name, t in tables.items():
+                if name not in joined:
+                    joined[name] = _Columns(t, counts.get(t.topic, 0))
+                joined[name].add(t)
+    except LogError as exc:
+        raise LogFileError(str(exc)) from None
+    log = Log(**{f: getattr(whole, f) for f in _LOG_FIELDS})
+    log.tables = {name: joined.pop(name).table() for name in list(joined)}
+    log.param_changes = whole.param_changes
+    log.texts = whole.texts
+    return log
+
+
+_LOG_FIELDS = (
+    "path",
+    "info",
+    "params",
+    "tables",
+    "channels",
+    "raw_frames",
+    "truncated",
+    "problems",
+    "bad_messages",
+    "size_bytes",
+    "max_channel_id",
+    "max_schema_id",
+    "metadata",
+)

@@ -1,0 +1,99 @@
+"""The commands read chunk by chunk into compact columns: the same results as from the
+whole log read at once, on logs of many chunks (an on-board log and a recording)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from analysis.load import load_log
+from analysis.load.streamed import compact, load_streamed
+from analysis.refilter import LOG_MESSAGES, SENSOR_MESSAGES, refilter
+from analysis.summary import SUMMARY_MESSAGES, summarise
+from analysis.tune import tune
+from protocol.log import stream_log
+
+
+@pytest.fixture(params=["scenario", "recording"])
+def log_path(request: pytest.FixtureRequest) -> Path:
+    if request.param == "scenario":
+        path: Path = request.getfixturevalue("scenario_log")
+    else:
+        path = request.getfixturevalue("recording").path
+    chunks = sum(1 for _ in stream_log(path, {"BALANCE_STATE": ("time_usec",)}))
+    assert chunks > 3, f"{path} has {chunks} chunks: too few to test the joins"
+    return path
+
+
+def _same(a: object, b: object) -> bool:
+    # As printed (NaN included, which is not equal to itself).
+    def dump(x: object) -> str:
+        return json.dumps(x, sort_keys=True, default=repr)
+
+    return dump(a) == dump(b)
+
+
+def test_streamed_columns_hold_the_values_the_whole_log_reader_reads(log_path) -> None:
+    whole = load_log(log_path, SENSOR_MESSAGES)
+    streamed = load_streamed(log_path, SENSOR_MESSAGES)
+    assert streamed.tables.keys() == whole.tables.keys()
+    assert streamed.params == whole.params
+    assert streamed.param_changes == whole.param_changes
+    assert streamed.channels == whole.channels
+    for name, t in whole.tables.items():
+        s = streamed.tables[name]
+        assert s.columns.keys() == t.columns.keys(), name
+        for k, v in t.columns.items():
+            if v.dtype == object:
+                assert list(s.columns[k]) == list(v), (name, k)
+            else:
+                assert np.array_equal(s.columns[k].astype(v.dtype), v, equal_nan=True), (name, k)
+        assert np.array_equal(s.log_time_ns, t.log_time_ns)
+        assert np.array_equal(s.sequence, t.sequence)
+    state = streamed.tables["BALANCE_STATE"].columns
+    assert state["pitch"].dtype == np.float32  # the wire's float32: half the memory
+
+
+def test_summary_streamed_equals_the_whole_logs(log_path) -> None:
+    assert _same(
+        summarise(log_path).as_dict(), summarise(load_log(log_path, SUMMARY_MESSAGES)).as_dict()
+    )
+
+
+def test_refilter_streamed_equals_the_whole_logs(log_path) -> None:
+    kw = {"q_bias": 0.0003, "r": 0.2}
+    a = refilter(log_path, **kw)
+    b = refilter(load_log(log_path, LOG_MESSAGES), **kw)
+    assert _same(a.summary(), b.summary())
+    for k, v in b.estimate.items():
+        assert np.array_equal(a.estimate[k], v, equal_nan=True), k
+    assert np.array_equal(a.log_time_ns, b.log_time_ns)
+    assert np.array_equal(a.sequence, b.sequence)
+
+
+@pytest.mark.parametrize("method", ["als", "ml"])
+def test_tune_streamed_equals_the_whole_logs(scenario_log, method) -> None:
+    a = tune(scenario_log, method, with_surface=False)
+    b = tune(load_log(scenario_log, LOG_MESSAGES), method, with_surface=False)
+    assert _same(a.as_dict(), b.as_dict())
+
+
+def test_a_truncated_log_streams_as_it_reads_whole(scenario_log, tmp_path) -> None:
+    # No summary to size the columns by: they grow as the chunks come.
+    cut = tmp_path / "cut.mcap"
+    shutil.copy(scenario_log, cut)
+    with open(cut, "r+b") as f:
+        f.truncate(cut.stat().st_size * 2 // 3)
+    assert _same(summarise(cut).as_dict(), summarise(load_log(cut, SUMMARY_MESSAGES)).as_dict())
+
+
+def test_a_column_is_narrowed_only_when_float32_holds_it() -> None:
+    exact = np.array([0.5, np.nan, float(np.float32(0.1))])
+    assert compact(exact).dtype == np.float32
+    assert compact(np.array([0.1, 0.2])).dtype == np.float64
+    ints = np.arange(3)
+    assert compact(ints) is ints
