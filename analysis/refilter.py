@@ -144,6 +144,19 @@ def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.float64] | None
     return np.where(rows >= 0, th[np.maximum(rows, 0)], np.nan)
 
 
+def take_truth(log: Log, owned: bool) -> NDArray[np.float64] | None:
+    """The plant's pitch at each BALANCE_STATE row (:func:`truth_at`), taken before the
+    replay is prepared; a log read here (``owned``) then lets its BALANCE_TRUTH go, so an
+    hour's truth is not held beside the filter's rows."""
+    state = log.table("BALANCE_STATE")
+    if "time_usec" not in state.columns:
+        return None  # filter_log says what is missing
+    truth = truth_at(log, np.asarray(state.columns["time_usec"], dtype=np.int64))
+    if owned:
+        log.tables.pop("BALANCE_TRUTH", None)
+    return truth
+
+
 def rmse_deg(
     estimate: NDArray[np.float64], truth: NDArray[np.float64], use: NDArray[np.bool_]
 ) -> float:
@@ -221,14 +234,15 @@ def refilter(
         check_noise(name, value)
     if kf_comp is not None and kf_comp not in (0, 1):
         raise BadValueError(f"kf_comp must be 0 or 1, not {kf_comp!r}")
+    owned = not isinstance(log, Log)
     if not isinstance(log, Log):
         log = load_streamed(
             log, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES, progress=progress
         )
+    truth = take_truth(log, owned)
     fl = filter_log(log)
     state = log.table("BALANCE_STATE")
     log_time_ns, sequence = state.log_time_ns, state.sequence
-    truth = truth_at(log, fl.time_us)
     logged_comp = int(log.params.get("KF_COMP", 1.0))
     logged = FilterParams(float(fl.q_angle[0]), float(fl.q_bias[0]), float(fl.r[0]), logged_comp)
     new = FilterParams(

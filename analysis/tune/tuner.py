@@ -32,7 +32,7 @@ from analysis.refilter import (
     loose_rows,
     rmse_deg,
     settling_starts,
-    truth_at,
+    take_truth,
 )
 from analysis.replay import FilterLog, filter_log, fold
 from analysis.tune import report
@@ -202,10 +202,11 @@ def tune(
     filter's inputs or with too few usable samples."""
     if method not in METHODS:
         raise BadValueError(f"unknown tuning method {method!r}; methods: {', '.join(METHODS)}")
+    owned = not isinstance(log, Log)
     if not isinstance(log, Log):
         log = load_streamed(log, LOG_MESSAGES, progress=progress)
+    truth = take_truth(log, owned)
     fl = filter_log(log)
-    truth = truth_at(log, fl.time_us)
     # What follows needs the filter's rows alone: a log given by its path is let go
     # (an hour's columns), so the fits' passes hold no more than the filter's inputs.
     path = log.path
