@@ -228,8 +228,9 @@ def tune(
     rmse: dict[str, float] = {}
     if truth is not None:
         rmse["logged"] = rmse_deg(base["pitch"], truth, rows)
-        rmse["paper_defaults"] = rmse_deg(fold(fl, *PAPER)["pitch"], truth, rows)
     del base  # an hour's fold is 40 MB: keep one at a time
+    if truth is not None:
+        rmse["paper_defaults"] = rmse_deg(fold(fl, *PAPER)["pitch"], truth, rows)
     # ALS may put a parameter at zero (it cannot see it): start that one where it was.
     x0 = tuple(v if v > _FLOOR else p for v, p in zip(start.params, logged, strict=True))
     evaluations = 1
