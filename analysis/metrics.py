@@ -245,6 +245,7 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
     )
     fallen = np.flatnonzero((beyond | (mode_t == int(BalanceMode.FALLEN))) & sel)
     ts, th, xs, xr, pr, md = t[sel], theta[sel], x[sel], x_ref[sel], pitch_ref[sel], mode_t[sel]
+    del theta, x, x_ref, pitch_ref, mode_t, beyond  # the run's rows alone from here
     run = ControlMetrics(
         source,
         fell=has_fallen,
