@@ -37,6 +37,10 @@ from protocol.messages import DIALECT_NAME, Message
 RAW_TOPIC: Final = "/raw/mavlink"
 TOPIC_PREFIX: Final = "/mavlink/"
 FLUSH_INTERVAL_NS: Final = 1_000_000_000
+MAX_CHUNK_BYTES: Final = 64 * 1024 * 1024
+"""The most a chunk may hold decompressed (64 MiB): the writers of the project close a
+chunk at about 1 MiB, so a chunk that declares more, or decompresses to more, is damage
+(or a decompression bomb), reported and skipped without allocating beyond this."""
 LIBRARY: Final = "balancebot-log 1"
 
 Clock = Literal["boot", "unix"]

@@ -479,6 +479,7 @@ class _Loader:
             self._chans = np.empty(cap, dtype=np.int64)
         n = jc.index_records(buf, self._ops, self._starts, self._lens, self._chans)
         if n < 0:
+            self.state.chunk_damage = True
             self.problems.append(
                 f"chunk of log time {chunk.start_ns / 1e9:.3f} s damaged at byte {-n - 1}:"
                 " the messages after it are lost"
@@ -499,6 +500,7 @@ class _Loader:
                 elif ops[k] == OP_CHANNEL:
                     self.add_channel(parse_channel(body))
             except (ValueError, UnicodeDecodeError):
+                self.state.chunk_damage = True
                 self.problems.append("a damaged channel or schema record skipped")
         is_msg = chans >= 0
         if not is_msg.any():

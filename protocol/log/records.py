@@ -11,9 +11,10 @@ summary of a finished file first (its channels and message counts, so columns ca
 allocated once).
 
 A file whose writer was killed ends inside a record: the walk stops there and reports
-``truncated``. A chunk that does not decompress or fails its CRC is reported and
-skipped; reading goes on at the next record. Damaged record lengths lose the rest of
-the file (reported).
+``truncated``. A chunk that does not decompress, fails its CRC, or holds more than
+MAX_CHUNK_BYTES (64 MiB) decompressed is reported and skipped (decompression stops at
+the limit, whatever the chunk declares); reading goes on at the next record. Damaged
+record lengths lose the rest of the file (reported).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from protocol.errors import LogError
 from protocol.log.layout import (
     FOOTER_LEN,
     MAGIC,
+    MAX_CHUNK_BYTES,
     OP_CHANNEL,
     OP_CHUNK,
     OP_DATA_END,
@@ -99,12 +101,16 @@ class Summary:
 @dataclass
 class ScanState:
     """How the walk ended: ``finished`` (DataEnd or Footer reached), ``truncated`` (the
-    file ends inside a record), ``problems`` (damage found and skipped)."""
+    file ends inside a record), ``problems`` (damage found and skipped).
+    ``chunk_damage`` is set by whoever finds damage inside a chunk that decompressed
+    (its records), so that the data section's CRC, which that damage breaks too, is not
+    reported as damage outside the chunks."""
 
     size: int = 0
     finished: bool = False
     truncated: bool = False
     problems: list[str] = field(default_factory=list)
+    chunk_damage: bool = False
 
 
 Record = SchemaRec | ChannelRec | ChunkRec | MetadataRec | MessageRec
@@ -181,19 +187,34 @@ def _statistics_counts(body: bytes) -> dict[int, int]:
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    """The chunk's records, never more than ``size + 1`` bytes of them (``size`` is at
+    most MAX_CHUNK_BYTES): a frame that claims more, or lies, cannot allocate beyond."""
     if compression == "":
         return data
     if compression == "zstd":
         import zstandard
 
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        with zstandard.ZstdDecompressor().stream_reader(
+            io.BytesIO(data), read_across_frames=True
+        ) as reader:
+            return _read_bounded(reader, size + 1)
     if compression == "lz4":
         try:
             import lz4.frame  # type: ignore[import-untyped, import-not-found, unused-ignore]
         except ImportError:
             raise ValueError("lz4 compression needs the lz4 package") from None
-        return bytes(lz4.frame.decompress(data))
+        return bytes(lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1))
     raise ValueError(f"unknown compression {compression!r}")
+
+
+def _read_bounded(reader: IO[bytes], limit: int) -> bytes:
+    out = bytearray()
+    while len(out) < limit:
+        block = reader.read(min(limit - len(out), 1 << 20))
+        if not block:
+            break
+        out += block
+    return bytes(out)
 
 
 def open_chunk(raw: bytes) -> ChunkRec:
@@ -204,7 +225,17 @@ def open_chunk(raw: bytes) -> ChunkRec:
     compression = b.string()
     data = b.take(b.u64())
     try:
+        if size > MAX_CHUNK_BYTES:
+            raise ValueError(
+                f"it declares {size} bytes decompressed, beyond the limit of"
+                f" {MAX_CHUNK_BYTES // (1 << 20)} MiB a chunk"
+            )
         records = _decompress(compression, data, size)
+        if len(records) > size:
+            raise ValueError(
+                f"it decompresses beyond the {size} bytes it declares"
+                f" (the limit is {MAX_CHUNK_BYTES // (1 << 20)} MiB a chunk)"
+            )
         if len(records) != size:
             raise ValueError(f"{len(records)} bytes where {size} were declared")
         calculated = zlib.crc32(records) if crc != 0 else 0
@@ -326,7 +357,7 @@ def scan(
                 expected = int.from_bytes(stream.read(4), "little")
                 # A lost chunk breaks this CRC too: it only tells something more when
                 # every chunk read well.
-                if expected not in (0, crc) and not state.problems:
+                if expected not in (0, crc) and not state.problems and not state.chunk_damage:
                     state.problems.append(
                         "the data section fails its CRC: damage outside the chunks"
                         " (metadata or channel declarations may be wrong)"

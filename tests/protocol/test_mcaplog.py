@@ -341,3 +341,133 @@ def test_a_log_streamed_chunk_by_chunk_is_the_log_read_whole(tmp_path: Path) -> 
     assert stream.log is not None and stream.log.tables == {}
     assert stream.log.params == whole.params and stream.log.counts() == whole.counts()
     assert not stream.log.truncated and not stream.log.corrupt
+
+
+def _zstd_zeros(n: int) -> bytes:
+    """zstd of ``n`` zero bytes, compressed a MiB at a time (never ``n`` in memory)."""
+    import zstandard
+
+    out = io.BytesIO()
+    with zstandard.ZstdCompressor(level=3).stream_writer(out, size=n, closefd=False) as w:
+        block = bytes(1 << 20)
+        for _ in range(n >> 20):
+            w.write(block)
+    return out.getvalue()
+
+
+def _with_chunk(
+    data: bytes, k: int, declared: int, compressed: bytes, compression: bytes = b"zstd"
+) -> bytes:
+    """The finished file ``data`` with its chunk ``k`` replaced by one that declares
+    ``declared`` bytes decompressed and holds ``compressed``, its CRC 0 (none);
+    the footer's offsets and the data section's CRC follow, as its writer would have
+    written them."""
+    import struct
+    import zlib
+
+    data_at, chunk = _chunks(data)[k]
+    head = 9 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression) + 8
+    start, end = data_at - head, data_at + len(chunk.data)
+    body = struct.pack("<QQQI", chunk.message_start_time, chunk.message_end_time, declared, 0)
+    body += struct.pack("<I", len(compression)) + compression
+    body += struct.pack("<Q", len(compressed)) + compressed
+    out = bytearray(data[:start] + struct.pack("<BQ", 0x06, len(body)) + body + data[end:])
+    shift = len(out) - len(data)
+    footer = len(out) - 8 - 29
+    summary, offsets = struct.unpack_from("<QQ", out, footer + 9)
+    struct.pack_into("<QQI", out, footer + 9, summary + shift, offsets + shift, 0)
+    data_end = summary + shift - 13
+    assert out[data_end] == 0x0F
+    struct.pack_into("<I", out, data_end + 9, zlib.crc32(out[:data_end]))
+    return bytes(out)
+
+
+@pytest.fixture(scope="module")
+def gib_of_zeros() -> bytes:
+    return _zstd_zeros(1 << 30)  # about 32 KB
+
+
+@pytest.mark.parametrize(
+    ("declared", "reason"),
+    [
+        (1 << 30, f"it declares {1 << 30} bytes decompressed, beyond the limit of 64 MiB a chunk"),
+        (4096, "it decompresses beyond the 4096 bytes it declares (the limit is 64 MiB a chunk)"),
+    ],
+)
+def test_a_decompression_bomb_is_a_damaged_chunk(
+    tmp_path: Path, gib_of_zeros: bytes, declared: int, reason: str
+) -> None:
+    path = tmp_path / "rec.mcap"
+    path.write_bytes(_with_chunk(_ten_seconds(path), 3, declared, gib_of_zeros))
+    assert path.stat().st_size < 100_000
+    expected = [i * 5_000_000 for i in range(2000) if not 600 < i <= 800]
+    info = read_log(path)
+    assert info.corrupt and not info.truncated
+    assert info.problems == [f"chunk of log time 3.005 to 4.000 s lost: {reason}"]
+    assert [r.log_time_ns for r in log_records(info)] == expected
+    stream = LogStream(path, {"BALANCE_STATE": ("pitch",)})
+    assert sum(t["BALANCE_STATE"].robot_ns.shape[0] for t in stream) == len(expected)
+    assert stream.log is not None and stream.log.problems == info.problems
+
+
+def test_log_info_on_a_bomb_stays_in_bounded_memory(tmp_path: Path, gib_of_zeros: bytes) -> None:
+    import resource
+    import subprocess
+    import sys
+
+    def limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (3 << 29, 3 << 29))  # 1.5 GiB
+
+    path = tmp_path / "rec.mcap"
+    damaged = tmp_path / "damaged.mcap"
+    data = _ten_seconds(path)
+    path.write_bytes(_with_chunk(data, 3, 1 << 30, gib_of_zeros))
+    damaged.write_bytes(_flip(data, _chunks(data)[3][0] + 100))  # a chunk zstd refuses
+    runs = [
+        subprocess.run(
+            [sys.executable, "-m", "groundstation.cli", "log", "info", str(p)],
+            capture_output=True,
+            text=True,
+            preexec_fn=limit,
+            check=False,
+        )
+        for p in (path, damaged)
+    ]
+    bomb, other = runs
+    assert "Traceback" not in bomb.stderr and "Traceback" not in bomb.stdout
+    assert bomb.returncode == other.returncode
+    assert "beyond the limit of 64 MiB a chunk" in bomb.stdout + bomb.stderr
+
+
+def test_damage_inside_a_chunk_is_not_damage_outside(tmp_path: Path) -> None:
+    """An uncompressed chunk with no CRC (MCAP allows both) whose records are damaged on
+    disk: the chunk is named, and the data section's CRC, which that damage breaks too,
+    does not say "outside the chunks"."""
+    import zstandard
+
+    path = tmp_path / "rec.mcap"
+    data = _ten_seconds(path)
+    _, chunk = _chunks(data)[3]
+    records = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    written = _with_chunk(data, 3, len(records), records, b"")
+    at = written.index(records)
+    path.write_bytes(_flip(written, at + 1))  # the first record's length
+    info = read_log(path)
+    assert info.problems == [
+        "chunk of log time 3.005 s damaged at byte 0: the messages after it are lost"
+    ]
+    times = [r.log_time_ns for r in log_records(info)]
+    assert times == [i * 5_000_000 for i in range(2000) if not 600 < i <= 800]
+
+
+def test_damage_outside_the_chunks_is_still_reported(tmp_path: Path) -> None:
+    path = tmp_path / "rec.mcap"
+    data = _ten_seconds(path)
+    at = data.index(b"BAL_K1")  # the params metadata, stored outside the chunks
+    path.write_bytes(data[:at] + b"BAL_K2" + data[at + 6 :])
+    info = read_log(path)
+    assert info.corrupt
+    assert info.problems == [
+        "the data section fails its CRC: damage outside the chunks"
+        " (metadata or channel declarations may be wrong)"
+    ]
