@@ -13,7 +13,8 @@ Run ``python bench/fuzz.py``. Each run uses :class:`protocol.fuzz.Garbage`, seed
    a ground station uses it.
 4. The ground station's Connection, signed and not: 100,000 datagrams from the robot's
    address (through :class:`protocol.netem.NetemProxy`) while it lists, sets and commands.
-5. The MCAP readers' fuzz test (damaged files of every kind).
+5. The MCAP readers' fuzz test (damaged files of every kind, decompression bombs
+   among them).
 6. Bad paths into every command that writes or reads a file (:mod:`bench.fuzz_files`):
    an output that is an input, a second writer, special files (FIFOs, /dev/full,
    /dev/null, /dev/zero, sockets), streams read whole.

@@ -1,4 +1,5 @@
-"""Log readers against damaged MCAP files: truncated, bit-flipped, zero-filled.
+"""Log readers against damaged MCAP files: truncated, bit-flipped, zero-filled, and
+a chunk made a decompression bomb (1 GiB of zeros in 32 KB, declared as such or not).
 
 Every reader in :data:`READERS` gets each damaged file and must, within a time bound,
 either raise its own clear error or return messages of which none is altered: all of the
@@ -10,8 +11,8 @@ recording (raw frames, segments, unix clock), an on-board log (the bulk column p
 and a recording whose writer was killed.
 
 Another reader is fuzzed by adding one line to :data:`READERS`. ``FUZZ_MCAP`` sets the
-number of damaged files per original and kind (``make test``: a few hundred in all;
-``bench/fuzz.py`` runs thousands).
+number of damaged files per original and kind, a tenth of it bombs (``make test``: a few
+hundred in all; ``bench/fuzz.py`` runs thousands).
 """
 
 from __future__ import annotations
@@ -21,9 +22,11 @@ import json
 import os
 import random
 import signal
+import struct
 from collections import Counter
 from collections.abc import Callable, Hashable, Iterator
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -34,6 +37,7 @@ import pytest
 from protocol import messages as m
 from protocol.errors import LogError
 from protocol.log import Log, LogStream, LogWriter, Table, read_log
+from protocol.log.layout import MAX_CHUNK_BYTES
 
 Rows = tuple[list[Hashable], list[Hashable], bool]
 """What a reader gives back: its messages and its metadata as comparable rows, and
@@ -116,7 +120,8 @@ READERS = [
 ]
 
 PER_KIND = int(os.environ.get("FUZZ_MCAP", "40"))
-KINDS = ("truncate", "flip", "zero")
+KINDS = ("truncate", "flip", "zero", "bomb")
+BOMBS = max(1, PER_KIND // 10)
 TIME_LIMIT_S = 20  # a read of these files takes milliseconds: this is a hang
 
 
@@ -171,9 +176,43 @@ def killed(path: Path) -> None:
 ORIGINALS = {"recording": recording, "onboard": onboard, "killed": killed}
 
 
+@cache
+def gib_of_zeros() -> bytes:
+    """zstd of 1 GiB of zeros (about 32 KB), compressed a MiB at a time."""
+    import zstandard
+
+    out = io.BytesIO()
+    with zstandard.ZstdCompressor(level=3).stream_writer(out, size=1 << 30, closefd=False) as w:
+        block = bytes(1 << 20)
+        for _ in range(1 << 10):
+            w.write(block)
+    return out.getvalue()
+
+
+def chunk_spans(data: bytes) -> list[tuple[int, int]]:
+    """(start, end) of every whole chunk record of an MCAP file, walking its records."""
+    spans, at = [], 8
+    while at + 9 <= len(data) and data[at] not in (0x02, 0x0F):  # footer, data end
+        (ln,) = struct.unpack_from("<Q", data, at + 1)
+        if at + 9 + ln > len(data):
+            break
+        if data[at] == 0x06:
+            spans.append((at, at + 9 + ln))
+        at += 9 + ln
+    return spans
+
+
 def damage(data: bytes, kind: str, rng: random.Random) -> tuple[bytes, str]:
     """``data`` damaged one way, and how (for the failure message)."""
     buf = bytearray(data)
+    if kind == "bomb":
+        start, end = rng.choice(chunk_spans(data))
+        declared = rng.choice((1 << 30, MAX_CHUNK_BYTES, rng.randrange(1 << 20)))
+        bomb = gib_of_zeros()
+        body = data[start + 9 : start + 25] + struct.pack("<QI", declared, 0)
+        body += struct.pack("<I", 4) + b"zstd" + struct.pack("<Q", len(bomb)) + bomb
+        chunk = struct.pack("<BQ", 0x06, len(body)) + body
+        return data[:start] + chunk + data[end:], f"chunk at {start} a bomb declaring {declared}"
     if kind == "truncate":
         at = rng.randrange(len(buf))
         return bytes(buf[:at]), f"cut at {at}"
@@ -227,7 +266,7 @@ def test_damaged_logs_give_a_clear_error_or_unaltered_records(
     outcomes: Counter[str] = Counter()
     target = tmp_path / "damaged.mcap"
     for kind in KINDS:
-        for _ in range(PER_KIND):
+        for _ in range(BOMBS if kind == "bomb" else PER_KIND):
             damaged, how = damage(data, kind, rng)
             target.write_bytes(damaged)
             what = f"{reader.name} on {original} with {how}"
@@ -254,4 +293,4 @@ def test_damaged_logs_give_a_clear_error_or_unaltered_records(
                 assert meta == whole_meta, f"{what}: metadata changed without a word"
                 outcomes[f"{kind}: whole"] += 1
     print(f"{reader.name}, {original}: {dict(sorted(outcomes.items()))}")
-    assert sum(outcomes.values()) == PER_KIND * len(KINDS)
+    assert sum(outcomes.values()) == PER_KIND * (len(KINDS) - 1) + BOMBS
