@@ -471,3 +471,20 @@ def test_damage_outside_the_chunks_is_still_reported(tmp_path: Path) -> None:
         "the data section fails its CRC: damage outside the chunks"
         " (metadata or channel declarations may be wrong)"
     ]
+
+
+def test_an_lz4_bomb_is_a_damaged_chunk_too(tmp_path: Path) -> None:
+    lz4_frame = pytest.importorskip("lz4.frame")
+    writer = lz4_frame.LZ4FrameCompressor()
+    parts = [writer.begin(source_size=128 << 20)]
+    block = bytes(1 << 20)
+    parts += [writer.compress(block) for _ in range(128)]  # 128 MiB of zeros, 0.5 MB
+    bomb = b"".join([*parts, writer.flush()])
+    path = tmp_path / "rec.mcap"
+    path.write_bytes(_with_chunk(_ten_seconds(path), 3, 4096, bomb, b"lz4"))
+    info = read_log(path)
+    assert info.problems == [
+        "chunk of log time 3.005 to 4.000 s lost: it decompresses beyond the 4096 bytes it"
+        " declares (the limit is 64 MiB a chunk)"
+    ]
+    assert len(log_records(info)) == 1800
