@@ -127,43 +127,41 @@ def test_random_bytes_given_to_import_tlog_write_nothing(tmp_path: Path) -> None
     assert sorted(p.name for p in tmp_path.iterdir()) == ["noise.tlog"]
 
 
-def _cpu_s(pid: int) -> float:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
 def test_ctrl_c_in_a_job_says_what_was_kept_and_exits_130(tmp_path: Path) -> None:
     import signal
-    import time
+
+    from bench.harness import Terminal
 
     plot = tmp_path / "map.png"
-    argv = ["sim", "sweep", "fig11", "--grid", "theta0=1:20:10", "--grid", "SIM_L=0.2:0.4:10"]
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "groundstation.cli",
-            *argv,
-            "--duration",
-            "600",
-            "--plot",
-            str(plot),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+    # A small sweep first, to its end: the robots' compiled code is then in numba's
+    # cache, and the long one below starts its robots at once (an interrupt inside the
+    # compiler is numba's to report, not the sweep's).
+    small = ["--grid", "theta0=1:2:2", "--grid", "SIM_L=0.2:0.3:2", "--duration", "1"]
+    warm = subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", "sim", "sweep", "fig11", *small],
+        capture_output=True,
+        timeout=600,
     )
-    # Past its start (loading takes a few CPU seconds) and well inside the sweep, which
-    # needs minutes: the interrupt lands in the job, whatever the machine's load.
-    while proc.poll() is None and _cpu_s(proc.pid) < 10:
-        time.sleep(0.1)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
-    assert err.splitlines() == [
-        "groundstation: interrupted; nothing was written (the map comes after the run)"
-    ], err
-    assert not plot.exists()
+    assert warm.returncode == 0, warm.stderr
+    # 1,600 robots for 600 s each: minutes of work on any machine. On a terminal the
+    # sweep shows its progress; once its robots are running the interrupt lands in the
+    # job, however long loading took before.
+    t = Terminal(
+        "sim", "sweep", "fig11", "--grid", "theta0=1:20:40", "--grid", "SIM_L=0.2:0.4:40",
+        "--duration", "600", "--plot", str(plot),
+    )  # fmt: skip
+    try:
+        t.wait_for("robots", timeout=300)
+        t.proc.send_signal(signal.SIGINT)
+        assert t.wait(120) == 130, t.output
+        assert (
+            "groundstation: interrupted; nothing was written (the map comes after the run)"
+            in t.output
+        ), t.output
+        assert "Traceback" not in t.output
+        assert not plot.exists()
+    finally:
+        t.close()
 
 
 def test_a_command_that_runs_until_ctrl_c_ends_normally() -> None:
