@@ -47,13 +47,18 @@ async def hold(dash: Dashboard, key: str, seconds: float) -> None:
         await asyncio.sleep(REPEAT_S)
 
 
-async def shown(dash: Dashboard, text: str, timeout: float = 10.0, *, gone: bool = False) -> None:
-    """Wait until ``text`` is on the dashboard's screen (or, ``gone``, no longer is);
-    bounded: fails after ``timeout`` s."""
+async def shown(
+    dash: Dashboard, *texts: str, timeout: float = 10.0, gone: bool = False
+) -> None:
+    """Wait until every one of ``texts`` is on the dashboard's screen at once (or, with
+    ``gone``, none is); bounded: fails after ``timeout`` s."""
     end = time.monotonic() + timeout
-    while (text in screen_text(dash)) == gone:
+    while True:
+        screen = screen_text(dash)
+        if all((text in screen) != gone for text in texts):
+            return
         where = "still on" if gone else "not on"
-        assert time.monotonic() < end, f"{text!r} {where} the screen:\n{screen_text(dash)}"
+        assert time.monotonic() < end, f"{texts!r} {where} the screen:\n{screen}"
         await asyncio.sleep(0.05)
 
 
@@ -162,13 +167,13 @@ def test_monitor_shows_what_the_robot_sends(robot: Fixture, observe: Fixture) ->
 
                 # Too small for the plots: it says so and shows the values.
                 await pilot.resize_terminal(60, 18)
-                await shown(dash, "terminal 60x18")
+                await shown(dash, "terminal 60x18 is too small for the plots", "ref +0.300 m")
                 text = screen_text(dash)
                 assert "terminal 60x18 is too small for the plots (need 80x24)" in text
                 assert "pitch deg" not in text and "ref +0.300 m" in text
                 # Too small for the panels: a summary of what matters most.
                 await pilot.resize_terminal(34, 8)
-                await shown(dash, "terminal 34x8")
+                await shown(dash, "terminal 34x8 too small", "BALANCE")
                 text = screen_text(dash)
                 assert "terminal 34x8 too small" in text and "BALANCE" in text
                 text, state = await frame(dash, watch)
