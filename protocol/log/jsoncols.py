@@ -80,17 +80,10 @@ def index_records(buf: Any, ops: Any, starts: Any, lens: Any, chans: Any) -> int
 
 
 @njit
-def _u64(buf: Any, at: int) -> int:
+def _uint(buf: Any, at: int, size: int) -> int:
+    """The little-endian unsigned integer of ``size`` bytes at ``at``."""
     v = 0
-    for b in range(8):
-        v |= int(buf[at + b]) << (8 * b)
-    return v
-
-
-@njit
-def _u32(buf: Any, at: int) -> int:
-    v = 0
-    for b in range(4):
+    for b in range(size):
         v |= int(buf[at + b]) << (8 * b)
     return v
 
@@ -144,8 +137,8 @@ def decode_flat(
         row = row0 + m
         body = starts[m]
         end = body + lens[m]
-        sequence[row] = _u32(buf, body + 2)
-        log_time[row] = _u64(buf, body + 6)
+        sequence[row] = _uint(buf, body + 2, 4)
+        log_time[row] = _uint(buf, body + 6, 8)
         for f in range(nf):
             if kinds[f] == K_INT:
                 icols[slot[f], row] = 0
@@ -298,8 +291,8 @@ def message_headers(buf: Any, starts: Any, log_time: Any, sequence: Any) -> None
     """Log time (ns) and sequence of the message records whose bodies start at ``starts``."""
     for m in range(starts.shape[0]):
         s = starts[m]
-        sequence[m] = _u32(buf, s + 2)
-        log_time[m] = _u64(buf, s + 6)
+        sequence[m] = _uint(buf, s + 2, 4)
+        log_time[m] = _uint(buf, s + 6, 8)
 
 
 def record_index(buf: Any) -> tuple[Any, Any, Any, Any] | None:
