@@ -89,6 +89,9 @@
       <field type="float" name="torque_right" units="N.m">Right wheel torque applied.</field>
       <field type="uint8_t" name="mode" enum="BALANCE_MODE">Operating mode.</field>
       <field type="uint8_t" name="flags" enum="BALANCE_STATE_FLAGS" display="bitmask">Status bits.</field>
+      <extensions/>
+      <field type="float" name="torque_demand_left" units="N.m">Left wheel torque the controller asked for, before the motors' limits (torque_left is what they delivered).</field>
+      <field type="float" name="torque_demand_right" units="N.m">Right wheel torque the controller asked for, before the motors' limits.</field>
     </message>
     <message id="44001" name="BALANCE_TRUTH">
       <description>Simulator only: the plant's true state.</description>

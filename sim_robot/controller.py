@@ -5,7 +5,8 @@
 
       C = ((1 + c1 - k1^2) e1 + (k1 + k2) e2 - k1 c1 z1 + theta_ref'' - f1 - f2) / g1
 
-  on the controller's model (MDL_, or the paper's printed f1, f2, g1 with MDL_PRINTED).
+  on the controller's model (MDL_, with the body's inertia MDL_JB; or the paper's printed
+  f1, f2, g1 with MDL_PRINTED).
   The reference's derivatives are taken as zero: the reference is piecewise constant
   from the controller's point of view, and differencing it would feed noise through 1/dt^2.
 - Position (POS_MODE):
@@ -34,6 +35,11 @@
   the balance (+ additive position) torque and C_rot = C_R - C_L. Limits come from the
   motor model at the wheels' measured speeds; balance has priority over rotation.
   Integrators stop while their output is clipped (conditional-integration anti-windup).
+- What the model knows of the drivetrain is added to each wheel's demand before the
+  limits: its friction at the measured wheel speed (MDL_FRIC_V, MDL_FRIC_C) and, to a
+  non-zero demand, the motor's deadband (MDL_MOT_DB). The demand before the limits is
+  kept (``dem_l``, ``dem_r``: BALANCE_STATE's torque_demand_*), beside the torque
+  applied, so a log shows where the motors clipped it.
 
 The controller reads only the estimator's fields of the state record (``kf_th``,
 ``rate_h``, ``x_h``, ``v_h``, ``yaw_h``, ``yawd_h``, encoder counts), never the plant's.
@@ -47,7 +53,7 @@ from typing import Any
 from protocol.robot.modes import MOTOR_MODE_VALUES
 from sim_robot._jit import njit
 from sim_robot.layout import DEG, M_PITCH
-from sim_robot.model import model_terms, printed_terms
+from sim_robot.model import drivetrain_friction, inertia_terms, printed_terms
 from sim_robot.motors import torque_window
 
 
@@ -81,6 +87,16 @@ def is_motor_mode(mode: int) -> bool:
 @njit
 def _clip(v: float, lo: float, hi: float) -> float:
     return min(max(v, lo), hi)
+
+
+@njit
+def _undo_deadband(demand: float, db: float) -> float:
+    """The demand (N m) that a deadband of ``db`` turns into ``demand``."""
+    if demand > 0.0:
+        return demand + db
+    if demand < 0.0:
+        return demand - db
+    return 0.0
 
 
 @njit
@@ -180,6 +196,8 @@ def control(s: Any, p: Any) -> None:
         s.rot_i = 0.0
         s.sat = 0.0
         s.th_ref = 0.0
+        s.dem_l = 0.0
+        s.dem_r = 0.0
         return
     th = s.kf_th
     thd = s.rate_h
@@ -201,7 +219,9 @@ def control(s: Any, p: Any) -> None:
     if p.printed > 0.5:
         f1, f2, g1, _, _, _ = printed_terms(th, thd, p.m_mw, p.m_mb, p.m_r, p.m_l, p.m_g)
     else:
-        f1, f2, g1, _, _, _ = model_terms(th, thd, p.m_mw, p.m_mb, p.m_r, p.m_l, p.m_g)
+        f1, f2, g1, _, _, _ = inertia_terms(
+            th, thd, p.m_mw, p.m_mb, p.m_r, p.m_l, p.m_g, p.m_jb
+        )
     c_bal, e1, _ = backstepping(th, thd, th_ref, s.z1, p.k1, p.k2, p.c1, f1, f2, g1)
     c_sum = c_bal + c_pos
     ey = s.yaw_ref - s.yaw_h
@@ -209,8 +229,17 @@ def control(s: Any, p: Any) -> None:
 
     # What each motor can deliver at its measured speed (relative to the body).
     w_per_count = 2.0 * math.pi / (p.enc_cpr * dt)
-    lo_l, hi_l = torque_window(p, (s.enc_l - s.enc_l_prev) * w_per_count)
-    lo_r, hi_r = torque_window(p, (s.enc_r - s.enc_r_prev) * w_per_count)
+    w_l = (s.enc_l - s.enc_l_prev) * w_per_count
+    w_r = (s.enc_r - s.enc_r_prev) * w_per_count
+    lo_l, hi_l = torque_window(p, w_l)
+    lo_r, hi_r = torque_window(p, w_r)
+    if p.m_fric_v > 0.0 or p.m_fric_c > 0.0:
+        fr_l = drivetrain_friction(w_l, p.m_fric_v, p.m_fric_c)
+        fr_r = drivetrain_friction(w_r, p.m_fric_v, p.m_fric_c)
+        c_sum += fr_l + fr_r
+        c_rot += fr_r - fr_l
+    s.dem_l = 0.5 * (c_sum - c_rot)
+    s.dem_r = 0.5 * (c_sum + c_rot)
     c_sum_lim = _clip(c_sum, lo_l + lo_r, hi_l + hi_r)
     rot_lo = max(c_sum_lim - 2.0 * hi_l, 2.0 * lo_r - c_sum_lim)
     rot_hi = min(c_sum_lim - 2.0 * lo_l, 2.0 * hi_r - c_sum_lim)
@@ -219,6 +248,9 @@ def control(s: Any, p: Any) -> None:
     sat_rot = c_rot_lim != c_rot
     s.cmd_l = _clip(0.5 * (c_sum_lim - c_rot_lim), lo_l, hi_l)
     s.cmd_r = _clip(0.5 * (c_sum_lim + c_rot_lim), lo_r, hi_r)
+    if p.m_mot_db > 0.0:
+        s.cmd_l = _undo_deadband(s.cmd_l, p.m_mot_db)
+        s.cmd_r = _undo_deadband(s.cmd_r, p.m_mot_db)
     s.sat = 1.0 if (sat_sum or sat_rot) else 0.0
     if not sat_sum:
         s.z1 += e1 * dt

@@ -31,6 +31,7 @@ from protocol.robot.filter import DEG2 as DEG2
 from protocol.robot.filter import P0 as P0_DEFAULT
 from protocol.robot.filter import boot_state
 from sim_robot._jit import njit
+from sim_robot.sensors import to_imu_axes
 
 #: The filter's boot state (:func:`protocol.robot.filter.boot_state`), compiled for the
 #: kernels that restart the filter.
@@ -172,13 +173,18 @@ def estimate(s: Any, p: Any) -> None:
     # add the body's own rotation back (gyro, trapezoidal mean over the period).
     rate_mid = 0.5 * (rate + (s.u_prev - s.kf_b)) if s.n_prev > 0.5 else rate
     v = p.m_r * (0.5 * (dphi_l + dphi_r) / dt + rate_mid)
+    acc_x = s.acc_x
+    acc_z = s.acc_z
+    if p.m_imu_pitch != 0.0:
+        # The IMU's mounting (MDL_IMU_PITCH) rotated out: the force in body axes.
+        acc_x, acc_z = to_imu_axes(acc_x, acc_z, -p.m_imu_pitch)
     if p.comp > 0.5 and s.n_prev > 1.5:
         a_wheel = (v - s.v_prev) / dt
         alpha = (u - s.u_prev2) / (2.0 * dt)
         omega = s.u_prev - s.kf_b
         fx, fz = compensated_force(
-            0.5 * (s.acc_x + s.acc_x_prev),
-            0.5 * (s.acc_z + s.acc_z_prev),
+            0.5 * (acc_x + s.acc_x_prev),
+            0.5 * (acc_z + s.acc_z_prev),
             a_wheel,
             alpha,
             omega,
@@ -193,9 +199,9 @@ def estimate(s: Any, p: Any) -> None:
         z = accel_angle(s.fx_f, s.fz_f)
     else:
         a_wheel = 0.0
-        s.fx_f = s.acc_x
-        s.fz_f = s.acc_z
-        z = accel_angle(s.acc_x, s.acc_z)
+        s.fx_f = acc_x
+        s.fz_f = acc_z
+        z = accel_angle(acc_x, acc_z)
     th, b, p00, p01, p11, y, sv, _, _ = kf_step(
         s.kf_th, s.kf_b, s.p00, s.p01, s.p11, u, z, dt, p.q_angle, p.q_bias, p.r_meas
     )
@@ -214,8 +220,8 @@ def estimate(s: Any, p: Any) -> None:
     s.a_h = a_wheel
     s.u_prev2 = s.u_prev if s.n_prev > 0.5 else u
     s.u_prev = u
-    s.acc_x_prev = s.acc_x
-    s.acc_z_prev = s.acc_z
+    s.acc_x_prev = acc_x
+    s.acc_z_prev = acc_z
     s.x_h = p.m_r * (0.5 * (phi_l + phi_r) + th)
     s.yaw_h = p.m_r * (phi_r - phi_l) / p.m_d
     s.yawd_h = p.m_r * (dphi_r - dphi_l) / (p.m_d * dt)

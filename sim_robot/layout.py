@@ -135,6 +135,11 @@ _PARAM_FIELDS: Final = (
     "m_d",
     "m_g",
     "m_h",
+    "m_jb",
+    "m_imu_pitch",
+    "m_fric_v",
+    "m_fric_c",
+    "m_mot_db",
     "printed",
     # plant
     "mw",
@@ -147,6 +152,10 @@ _PARAM_FIELDS: Final = (
     "floor",
     "imu_h",
     "push_h",
+    "fric_v",
+    "fric_c",
+    "mot_db",
+    "imu_pitch",
     # sensors
     "noise",
     "acc_noise",
@@ -186,6 +195,15 @@ PARAM_DTYPE: Final = np.dtype(
     [(name, np.float64) for name in _PARAM_FIELDS] + [(f"src_{SOURCE_TAG}", np.float64)],
     align=True,
 )
+
+
+def pitch_inertia(mb_kg: float, l_m: float, jb_kgm2: float) -> float:
+    """The body's pitch inertia about the axle, J_B + M_b L^2 (kg m^2); ``jb_kgm2`` 0 is the
+    uniform rod's J_B = M_b L^2 / 3 (written as before, so the default is bit for bit
+    today's plant)."""
+    if jb_kgm2 <= 0.0:
+        return 4.0 / 3.0 * mb_kg * l_m**2
+    return jb_kgm2 + mb_kg * l_m**2
 
 
 def substeps(params: RobotParams) -> int:
@@ -238,6 +256,11 @@ def pack_params(params: RobotParams) -> NDArray[np.void]:
         "m_d": p.mdl_d_m,
         "m_g": p.mdl_g_m_s2,
         "m_h": p.mdl_imu_h_m,
+        "m_jb": p.mdl_jb_kgm2,
+        "m_imu_pitch": p.mdl_imu_pitch_deg * DEG,
+        "m_fric_v": p.mdl_fric_v,
+        "m_fric_c": p.mdl_fric_c_nm,
+        "m_mot_db": p.mdl_mot_db_nm,
         "printed": p.mdl_printed,
         "mw": p.sim_mw_kg,
         "mb": p.sim_mb_kg,
@@ -249,6 +272,10 @@ def pack_params(params: RobotParams) -> NDArray[np.void]:
         "floor": p.sim_floor_deg * DEG,
         "imu_h": p.sim_imu_h_m,
         "push_h": p.sim_push_h_m,
+        "fric_v": p.sim_fric_v,
+        "fric_c": p.sim_fric_c_nm,
+        "mot_db": p.sim_mot_db_nm,
+        "imu_pitch": p.sim_imu_pitch_deg * DEG,
         "noise": p.sim_noise,
         "acc_noise": p.sim_acc_noise,
         "gyr_noise": p.sim_gyr_noise,
@@ -269,8 +296,8 @@ def pack_params(params: RobotParams) -> NDArray[np.void]:
         "fs_gcs_timeout": p.fs_gcs_timeout_s,
         "fs_man_timeout": p.fs_man_timeout_s,
         "fs_upright": p.fs_upright_deg * DEG,
-        # Mass matrix of the planar model (design notes section 1).
-        "m11": 4.0 / 3.0 * p.sim_mb_kg * p.sim_l_m**2,
+        # Mass matrix of the planar model (design notes section 1): J_B + M_b L^2.
+        "m11": pitch_inertia(p.sim_mb_kg, p.sim_l_m, p.sim_jb_kgm2),
         "m22": p.sim_mb_kg + 3.0 * p.sim_mw_kg,
         "mbl": p.sim_mb_kg * p.sim_l_m,
         "mbgl": p.sim_mb_kg * p.sim_g_m_s2 * p.sim_l_m,
@@ -308,6 +335,9 @@ _STATE_FIELDS: Final[list[tuple[str, Any]]] = [
     ("tq_l", np.float64),
     ("tq_r", np.float64),
     ("mot_en", np.float64),
+    # the controller's demand per wheel before the motors' limits
+    ("dem_l", np.float64),
+    ("dem_r", np.float64),
     # raw sensors at this tick
     ("acc_x", np.float64),
     ("acc_z", np.float64),
@@ -452,6 +482,8 @@ TEL_FIELDS: Final[dict[str, list[tuple[str, str, Any]]]] = {
         ("torque_right", "s_torque_right", np.float64),
         ("mode", "s_mode", np.uint8),
         ("flags", "s_flags", np.uint8),
+        ("torque_demand_left", "s_torque_demand_left", np.float64),
+        ("torque_demand_right", "s_torque_demand_right", np.float64),
     ],
     "BALANCE_TRUTH": [
         ("time_usec", "time_usec", np.uint64),

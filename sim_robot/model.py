@@ -6,14 +6,22 @@ drives the wheels forward and the body feels -C.
 
 Planar model (Newton's eqs. (6)-(17) without the F_C term of (14), which counts the motor
 torque twice; a Lagrangian derivation agrees), wheels J_w = M_w R^2 / 2 each, body
-J_B = M_b L^2 / 3 about its centre of mass, an external horizontal push F on the body at
-height h_p above the axle (SIM_PUSH_H; by default L, the centre of mass)::
+inertia J_B about its centre of mass (SIM_JB; 0, the default, is a uniform rod's
+M_b L^2 / 3), an external horizontal push F on the body at height h_p above the axle
+(SIM_PUSH_H; by default L, the centre of mass)::
 
-    (4/3) M_b L^2 th'' + M_b L cos(th) x''  = M_b g L sin(th) - C + F h_p cos(th)
-    M_b L cos(th) th'' + (M_b + 3 M_w) x''  = C / R + M_b L sin(th) th'^2 + F
+    (J_B + M_b L^2) th'' + M_b L cos(th) x''  = M_b g L sin(th) - C + F h_p cos(th)
+    M_b L cos(th) th'' + (M_b + 3 M_w) x''    = C / R + M_b L sin(th) th'^2 + F
 
-so that, with D(th) = M_b + 12 M_w + 3 M_b sin^2(th) and F = 0,
-th'' = f1 + f2 + g1 C and x'' = f3 + f4 + g2 C (:func:`model_terms`).
+so that, with J_B = M_b L^2 / 3, D(th) = M_b + 12 M_w + 3 M_b sin^2(th) and F = 0,
+th'' = f1 + f2 + g1 C and x'' = f3 + f4 + g2 C (:func:`model_terms`; any J_B:
+:func:`inertia_terms`).
+
+C is the torque the drivetrain passes between body and wheels: the motors' torque less
+the drivetrain's friction, per wheel on its speed relative to the body w
+(:func:`drivetrain_friction`: viscous SIM_FRIC_V w plus Coulomb SIM_FRIC_C sign(w),
+linear within :data:`FRICTION_W0` of standstill so the integrator sees no jump). The
+friction is the plant's: the torque the log reports as applied is the motors'.
 
 Yaw (no wheel slip, x_R - x_L = D delta): delta'' = 2 D (C_R - C_L) / (R (4 J + 3 D^2 M_w)).
 Yaw and pitch are treated as decoupled (no centrifugal terms).
@@ -25,13 +33,24 @@ study model mismatch (MDL_PRINTED); the plant always uses the correct model.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
 
 from sim_robot._jit import njit
 from sim_robot.motors import wheel_torque
+
+#: Wheel speed relative to the body (rad/s) below which Coulomb friction grows linearly
+#: from zero instead of jumping (a regularised sign: no stiction, no chatter at rest).
+FRICTION_W0: Final = 0.01
+
+
+@njit
+def drivetrain_friction(w_rel: float, viscous: float, coulomb: float) -> float:
+    """Friction torque (N m) of one wheel's drivetrain at ``w_rel`` (rad/s), opposing it
+    as a positive number along w: ``viscous w + coulomb clip(w / FRICTION_W0, -1, 1)``."""
+    return viscous * w_rel + coulomb * min(max(w_rel / FRICTION_W0, -1.0), 1.0)
 
 
 @njit
@@ -52,6 +71,35 @@ def model_terms(
     f3 = -3.0 * mb * g * s * c / den
     f4 = 4.0 * mb * lc * s * thd * thd / den
     g2 = (4.0 * lc + 3.0 * r * c) / (lc * r * den)
+    return f1, f2, g1, f3, f4, g2
+
+
+@njit
+def inertia_terms(
+    th: float, thd: float, mw: float, mb: float, r: float, lc: float, g: float, jb: float
+) -> tuple[float, float, float, float, float, float]:
+    """f1, f2, g1, f3, f4, g2 of (19) for a body of inertia ``jb`` (kg m^2) about its centre
+    of mass; ``jb`` 0 is :func:`model_terms` itself (a uniform rod, bit for bit).
+
+    From the mass matrix [[J_B + M_b L^2, M_b L c], [M_b L c, M_b + 3 M_w]] with
+    determinant det: f1 = m22 M_b g L s / det, g1 = -(m22 + M_b L c / R) / det, and so on.
+    """
+    if jb <= 0.0:
+        return model_terms(th, thd, mw, mb, r, lc, g)
+    s = math.sin(th)
+    c = math.cos(th)
+    m11 = jb + mb * lc * lc
+    m22 = mb + 3.0 * mw
+    m12 = mb * lc * c
+    det = m11 * m22 - m12 * m12
+    grav = mb * g * lc * s
+    cent = mb * lc * s * thd * thd
+    f1 = m22 * grav / det
+    f2 = -m12 * cent / det
+    g1 = -(m22 + m12 / r) / det
+    f3 = -m12 * grav / det
+    f4 = m11 * cent / det
+    g2 = (m11 / r + m12) / det
     return f1, f2, g1, f3, f4, g2
 
 
@@ -110,12 +158,21 @@ def derivative(
     f_push: float,
 ) -> tuple[float, float, float, float, float]:
     """(th'', x'', yaw'', C_L, C_R): accelerations and the wheel torques the motors deliver
-    for the torque demands ``cmd_l``, ``cmd_r`` (N m) at this state."""
+    for the torque demands ``cmd_l``, ``cmd_r`` (N m) at this state (the drivetrain's
+    friction acts on top of them)."""
     half = 0.5 * p.d / p.r
     w_base = xd / p.r - thd
-    tq_l = wheel_torque(p, cmd_l, w_base - half * yawd, enabled)
-    tq_r = wheel_torque(p, cmd_r, w_base + half * yawd, enabled)
-    thdd, xdd, yawdd = plant_accel(p, th, thd, tq_l + tq_r, tq_r - tq_l, f_push)
+    w_l = w_base - half * yawd
+    w_r = w_base + half * yawd
+    tq_l = wheel_torque(p, cmd_l, w_l, enabled)
+    tq_r = wheel_torque(p, cmd_r, w_r, enabled)
+    if p.fric_v > 0.0 or p.fric_c > 0.0:
+        c_l = tq_l - drivetrain_friction(w_l, p.fric_v, p.fric_c)
+        c_r = tq_r - drivetrain_friction(w_r, p.fric_v, p.fric_c)
+    else:
+        c_l = tq_l
+        c_r = tq_r
+    thdd, xdd, yawdd = plant_accel(p, th, thd, c_l + c_r, c_r - c_l, f_push)
     return thdd, xdd, yawdd, tq_l, tq_r
 
 

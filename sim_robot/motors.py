@@ -8,6 +8,9 @@ relative to the body (the motor sits in the body). Wheel torque is ``eff G k_t i
 (the same efficiency both ways; no inductance, no thermal limit). With the defaults this
 gives 9.2 N m peak total wheel torque, full torque up to 0.66 m/s and 1.32 m/s top speed.
 
+A motor deadband (SIM_MOT_DB, both models): a demand within it gives no torque, a larger
+one loses it, ``sign(d) max(|d| - db, 0)`` (the driver's and the brushes' static loss).
+
 All functions are compiled; ``p`` is a parameter record (:data:`sim_robot.layout.PARAM_DTYPE`).
 """
 
@@ -40,11 +43,23 @@ def torque_window(p: Any, w_rel: float) -> tuple[float, float]:
 
 
 @njit
+def deadband(demand: float, db: float) -> float:
+    """``demand`` (N m) through a deadband of ``db`` (N m): 0 within it, else less ``db``."""
+    if demand > db:
+        return demand - db
+    if demand < -db:
+        return demand + db
+    return 0.0
+
+
+@njit
 def wheel_torque(p: Any, demand: float, w_rel: float, enabled: float) -> float:
     """Torque (N m) one wheel receives for a ``demand`` (N m) at speed ``w_rel`` (rad/s):
     the driver's current command, clipped to what the current limit and the supply allow."""
     if enabled < 0.5:
         return 0.0
+    if p.mot_db > 0.0:
+        demand = deadband(demand, p.mot_db)
     if p.mot_model < 0.5:
         return demand
     lo, hi = _dc_torque_window(p, w_rel)

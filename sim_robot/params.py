@@ -62,6 +62,14 @@ class RobotParams(ContractParams):
     sim_jyaw_kgm2: float = param(
         "SIM_JYAW", 0.0846, "kg.m^2", 0.001, 100.0, "Plant: body yaw inertia (0.35 x 0.15 m box)"
     )
+    sim_jb_kgm2: float = param(
+        "SIM_JB",
+        0.0,
+        "kg.m^2",
+        0.0,
+        100.0,
+        "Plant: body pitch inertia about its centre of mass; 0: SIM_MB SIM_L^2 / 3 (a rod)",
+    )
     sim_floor_deg: float = param(
         "SIM_FLOOR_TILT",
         75.0,
@@ -78,6 +86,30 @@ class RobotParams(ContractParams):
         2.0,
         "Plant: height above the axle at which a push acts (0.3: the body's centre of mass)",
     )
+    sim_fric_v: float = param(
+        "SIM_FRIC_V",
+        0.0,
+        "N.m.s/rad",
+        0.0,
+        10.0,
+        "Plant: viscous drivetrain friction per wheel, on the wheel's speed to the body",
+    )
+    sim_fric_c_nm: float = param(
+        "SIM_FRIC_C",
+        0.0,
+        "N.m",
+        0.0,
+        10.0,
+        "Plant: Coulomb drivetrain friction per wheel (linear below 0.01 rad/s)",
+    )
+    sim_mot_db_nm: float = param(
+        "SIM_MOT_DB",
+        0.0,
+        "N.m",
+        0.0,
+        10.0,
+        "Plant: motor deadband per wheel: the torque demand less this, none below it",
+    )
     sim_phys_hz: int = param(
         "SIM_PHYS_HZ", 1000, "Hz", 1000, 20000, "Physics rate (RK4 substeps)", kind="int"
     )
@@ -85,6 +117,14 @@ class RobotParams(ContractParams):
     # --- Simulated sensors ---
     sim_imu_h_m: float = param(
         "SIM_IMU_H", 0.15, "m", -1.0, 1.0, "Plant: IMU height above the axle"
+    )
+    sim_imu_pitch_deg: float = param(
+        "SIM_IMU_PITCH",
+        0.0,
+        "deg",
+        -30.0,
+        30.0,
+        "Plant: IMU mounting pitch on the body (forward +): the accelerometer reads it",
     )
     sim_noise: int = param(
         "SIM_NOISE", 1, "bool", 0, 1, "Sensor noise on (1) or off (0)", kind="int"

@@ -4,7 +4,8 @@
   axes (forward, up), so the robot's own acceleration corrupts the angle it gives:
   ``f_fwd = x'' cos(th) + h th'' - g sin(th)``, ``f_up = x'' sin(th) - h th'^2 + g cos(th)``.
   The acceleration is the one at the sampling instant, under the torque of the period
-  that just ended.
+  that just ended. An IMU mounted pitched forward by SIM_IMU_PITCH reads that force in
+  its own axes (:func:`to_imu_axes`), so its angle is the body's plus the offset.
 - Gyro: pitch rate plus a bias (SIM_GYR_BIAS0 at power-on, random walk SIM_GYR_RW) plus
   white noise; yaw rate plus white noise.
 - Encoders: the wheel's angle relative to the body (the encoder sits in the motor),
@@ -45,6 +46,15 @@ def specific_force(
 
 
 @njit
+def to_imu_axes(f_fwd: float, f_up: float, alpha: float) -> tuple[float, float]:
+    """Body-axis specific force (forward, up) in the axes of an IMU pitched forward by
+    ``alpha`` (rad); :func:`to_imu_axes` with ``-alpha`` turns it back."""
+    ca = math.cos(alpha)
+    sa = math.sin(alpha)
+    return f_fwd * ca - f_up * sa, f_fwd * sa + f_up * ca
+
+
+@njit
 def encoder_counts(p: Any, th: float, x: float, yaw: float) -> tuple[int, int]:
     """Left and right encoder counts for pitch ``th`` (rad), position ``x`` (m), ``yaw`` (rad)."""
     phi_l = (x - 0.5 * p.d * yaw) / p.r - th
@@ -67,6 +77,8 @@ def sample_sensors(s: Any, p: Any, nz: Any) -> None:
             p, s.th, s.thd, s.xd, s.yawd, s.cmd_l, s.cmd_r, s.mot_en, f_now
         )
     fx, fz = specific_force(s.th, s.thd, thdd, xdd, p.imu_h, p.g)
+    if p.imu_pitch != 0.0:
+        fx, fz = to_imu_axes(fx, fz, p.imu_pitch)
     k = 1.0 if p.noise > 0.5 else 0.0
     s.acc_x = fx + k * p.acc_noise * nz[NZ_ACC_X]
     s.acc_z = fz + k * p.acc_noise * nz[NZ_ACC_Z]

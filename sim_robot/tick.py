@@ -72,6 +72,8 @@ def write_row(r: Any, s: Any, p: Any) -> None:
     r.s_yaw_ref = s.yaw_ref
     r.s_mode = s.mode
     r.s_flags = s.status
+    r.s_torque_demand_left = s.dem_l
+    r.s_torque_demand_right = s.dem_r
     r.t_theta = s.th
     r.t_theta_dot = s.thd
     r.t_x = s.x

@@ -6662,22 +6662,22 @@ class MAVLink_balance_state_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_BALANCE_STATE
     msgname = "BALANCE_STATE"
-    fieldnames = ["time_usec", "accel_pitch", "gyro_rate", "pitch", "pitch_rate", "gyro_bias", "cov_angle", "cov_angle_bias", "cov_bias", "innovation", "innovation_var", "pitch_ref", "x", "x_ref", "velocity", "yaw", "yaw_ref", "torque_left", "torque_right", "mode", "flags"]
-    ordered_fieldnames = ["time_usec", "accel_pitch", "gyro_rate", "pitch", "pitch_rate", "gyro_bias", "cov_angle", "cov_angle_bias", "cov_bias", "innovation", "innovation_var", "pitch_ref", "x", "x_ref", "velocity", "yaw", "yaw_ref", "torque_left", "torque_right", "mode", "flags"]
-    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint8_t", "uint8_t"]
+    fieldnames = ["time_usec", "accel_pitch", "gyro_rate", "pitch", "pitch_rate", "gyro_bias", "cov_angle", "cov_angle_bias", "cov_bias", "innovation", "innovation_var", "pitch_ref", "x", "x_ref", "velocity", "yaw", "yaw_ref", "torque_left", "torque_right", "mode", "flags", "torque_demand_left", "torque_demand_right"]
+    ordered_fieldnames = ["time_usec", "accel_pitch", "gyro_rate", "pitch", "pitch_rate", "gyro_bias", "cov_angle", "cov_angle_bias", "cov_bias", "innovation", "innovation_var", "pitch_ref", "x", "x_ref", "velocity", "yaw", "yaw_ref", "torque_left", "torque_right", "mode", "flags", "torque_demand_left", "torque_demand_right"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint8_t", "uint8_t", "float", "float"]
     fielddisplays_by_name: Dict[str, str] = {"flags": "bitmask"}
     fieldenums_by_name: Dict[str, str] = {"mode": "BALANCE_MODE", "flags": "BALANCE_STATE_FLAGS"}
-    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "accel_pitch": "rad", "gyro_rate": "rad/s", "pitch": "rad", "pitch_rate": "rad/s", "gyro_bias": "rad/s", "cov_angle": "rad^2", "cov_angle_bias": "rad^2/s", "cov_bias": "rad^2/s^2", "innovation": "rad", "innovation_var": "rad^2", "pitch_ref": "rad", "x": "m", "x_ref": "m", "velocity": "m/s", "yaw": "rad", "yaw_ref": "rad", "torque_left": "N.m", "torque_right": "N.m"}
-    native_format = bytearray(b"<QffffffffffffffffffBB")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "accel_pitch": "rad", "gyro_rate": "rad/s", "pitch": "rad", "pitch_rate": "rad/s", "gyro_bias": "rad/s", "cov_angle": "rad^2", "cov_angle_bias": "rad^2/s", "cov_bias": "rad^2/s^2", "innovation": "rad", "innovation_var": "rad^2", "pitch_ref": "rad", "x": "m", "x_ref": "m", "velocity": "m/s", "yaw": "rad", "yaw_ref": "rad", "torque_left": "N.m", "torque_right": "N.m", "torque_demand_left": "N.m", "torque_demand_right": "N.m"}
+    native_format = bytearray(b"<QffffffffffffffffffBBff")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 47
-    unpacker = struct.Struct("<QffffffffffffffffffBB")
+    unpacker = struct.Struct("<QffffffffffffffffffBBff")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int):
+    def __init__(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, torque_demand_left: float = 0, torque_demand_right: float = 0):
         MAVLink_message.__init__(self, MAVLink_balance_state_message.id, MAVLink_balance_state_message.msgname)
         self._fieldnames = MAVLink_balance_state_message.fieldnames
         self._instance_field = MAVLink_balance_state_message.instance_field
@@ -6703,9 +6703,11 @@ class MAVLink_balance_state_message(MAVLink_message):
         self.torque_right = torque_right
         self.mode = mode
         self.flags = flags
+        self.torque_demand_left = torque_demand_left
+        self.torque_demand_right = torque_demand_right
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.accel_pitch, self.gyro_rate, self.pitch, self.pitch_rate, self.gyro_bias, self.cov_angle, self.cov_angle_bias, self.cov_bias, self.innovation, self.innovation_var, self.pitch_ref, self.x, self.x_ref, self.velocity, self.yaw, self.yaw_ref, self.torque_left, self.torque_right, self.mode, self.flags), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.accel_pitch, self.gyro_rate, self.pitch, self.pitch_rate, self.gyro_bias, self.cov_angle, self.cov_angle_bias, self.cov_bias, self.innovation, self.innovation_var, self.pitch_ref, self.x, self.x_ref, self.velocity, self.yaw, self.yaw_ref, self.torque_left, self.torque_right, self.mode, self.flags, self.torque_demand_left, self.torque_demand_right), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -17531,7 +17533,7 @@ class MAVLink(object):
         m._header = MAVLink_header(msgId, incompat_flags, compat_flags, mlen, seq, srcSystem, srcComponent)
         return m
 
-    def balance_state_encode(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int) -> MAVLink_balance_state_message:
+    def balance_state_encode(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, torque_demand_left: float = 0, torque_demand_right: float = 0) -> MAVLink_balance_state_message:
         """
         Estimator and controller state at the control loop rate: the Kalman
         filter's input, measurement, estimate and covariance,
@@ -17558,11 +17560,13 @@ class MAVLink(object):
         torque_right              : Right wheel torque applied. [N.m] (type:float)
         mode                      : Operating mode. (type:uint8_t, values:BALANCE_MODE)
         flags                     : Status bits. (type:uint8_t, values:BALANCE_STATE_FLAGS)
+        torque_demand_left        : Left wheel torque the controller asked for, before the motors' limits (torque_left is what they delivered). [N.m] (type:float)
+        torque_demand_right        : Right wheel torque the controller asked for, before the motors' limits. [N.m] (type:float)
 
         """
-        return MAVLink_balance_state_message(time_usec, accel_pitch, gyro_rate, pitch, pitch_rate, gyro_bias, cov_angle, cov_angle_bias, cov_bias, innovation, innovation_var, pitch_ref, x, x_ref, velocity, yaw, yaw_ref, torque_left, torque_right, mode, flags)
+        return MAVLink_balance_state_message(time_usec, accel_pitch, gyro_rate, pitch, pitch_rate, gyro_bias, cov_angle, cov_angle_bias, cov_bias, innovation, innovation_var, pitch_ref, x, x_ref, velocity, yaw, yaw_ref, torque_left, torque_right, mode, flags, torque_demand_left, torque_demand_right)
 
-    def balance_state_send(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, force_mavlink1: bool = False) -> None:
+    def balance_state_send(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, torque_demand_left: float = 0, torque_demand_right: float = 0, force_mavlink1: bool = False) -> None:
         """
         Estimator and controller state at the control loop rate: the Kalman
         filter's input, measurement, estimate and covariance,
@@ -17589,9 +17593,11 @@ class MAVLink(object):
         torque_right              : Right wheel torque applied. [N.m] (type:float)
         mode                      : Operating mode. (type:uint8_t, values:BALANCE_MODE)
         flags                     : Status bits. (type:uint8_t, values:BALANCE_STATE_FLAGS)
+        torque_demand_left        : Left wheel torque the controller asked for, before the motors' limits (torque_left is what they delivered). [N.m] (type:float)
+        torque_demand_right        : Right wheel torque the controller asked for, before the motors' limits. [N.m] (type:float)
 
         """
-        self.send(self.balance_state_encode(time_usec, accel_pitch, gyro_rate, pitch, pitch_rate, gyro_bias, cov_angle, cov_angle_bias, cov_bias, innovation, innovation_var, pitch_ref, x, x_ref, velocity, yaw, yaw_ref, torque_left, torque_right, mode, flags), force_mavlink1=force_mavlink1)
+        self.send(self.balance_state_encode(time_usec, accel_pitch, gyro_rate, pitch, pitch_rate, gyro_bias, cov_angle, cov_angle_bias, cov_bias, innovation, innovation_var, pitch_ref, x, x_ref, velocity, yaw, yaw_ref, torque_left, torque_right, mode, flags, torque_demand_left, torque_demand_right), force_mavlink1=force_mavlink1)
 
     def balance_truth_encode(self, time_usec: int, theta: float, theta_dot: float, x: float, x_dot: float, yaw: float, yaw_rate: float, gyro_bias: float, push_force: float) -> MAVLink_balance_truth_message:
         """

@@ -230,6 +230,46 @@ class ContractParams:
     mdl_imu_h_m: float = param(
         "MDL_IMU_H", 0.15, "m", -1.0, 1.0, "Model: IMU height above the axle"
     )
+    mdl_jb_kgm2: float = param(
+        "MDL_JB",
+        0.0,
+        "kg.m^2",
+        0.0,
+        100.0,
+        "Model: body pitch inertia about its centre of mass; 0: MDL_MB MDL_L^2 / 3",
+    )
+    mdl_imu_pitch_deg: float = param(
+        "MDL_IMU_PITCH",
+        0.0,
+        "deg",
+        -30.0,
+        30.0,
+        "Model: IMU mounting pitch (forward +), rotated out of the accelerometer",
+    )
+    mdl_fric_v: float = param(
+        "MDL_FRIC_V",
+        0.0,
+        "N.m.s/rad",
+        0.0,
+        10.0,
+        "Model: viscous drivetrain friction per wheel, added to the torque demand",
+    )
+    mdl_fric_c_nm: float = param(
+        "MDL_FRIC_C",
+        0.0,
+        "N.m",
+        0.0,
+        10.0,
+        "Model: Coulomb drivetrain friction per wheel, added to the torque demand",
+    )
+    mdl_mot_db_nm: float = param(
+        "MDL_MOT_DB",
+        0.0,
+        "N.m",
+        0.0,
+        10.0,
+        "Model: motor deadband per wheel, added to a non-zero torque demand",
+    )
     mdl_printed: int = param(
         "MDL_PRINTED",
         0,
