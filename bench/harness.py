@@ -45,7 +45,8 @@ def gs_command(url: str | None, *args: str, key: Path | None = None) -> list[str
 
 
 class Serve:
-    """A `sim serve` process (on ``listen``, or on a new pty); ``url`` reaches it.
+    """A `sim serve` process (on ``listen``, or on a new pty, carrying what a line of
+    ``baud`` would when that is given); ``url`` reaches it.
 
     Its stderr goes to ``errors`` if given (and is then shown when it does not start).
     """
@@ -55,10 +56,14 @@ class Serve:
         *args: str,
         listen: str = "udpin:127.0.0.1:0",
         pty: bool = False,
+        baud: int | None = None,
         errors: Path | None = None,
         start_s: float = START_S,
     ):
+        pty = pty or baud is not None
         where = ["--pty"] if pty else ["--listen", listen]
+        if baud is not None:
+            where += ["--baud", str(baud)]
         self.errors = errors
         with contextlib.ExitStack() as stack:
             err = stack.enter_context(open(errors, "w")) if errors else subprocess.DEVNULL
@@ -78,6 +83,8 @@ class Serve:
             raise Failed(f"sim serve did not start: {line!r} {self.error_text()}")
         self.where = found.group(1)
         self.url = self.where if pty else reaching_url(self.where)
+        if baud is not None:
+            self.url = f"{self.where},{baud}"
 
     def error_text(self) -> str:
         """What it wrote on stderr so far ("" when that was not kept)."""

@@ -94,9 +94,11 @@ _INT_TYPES: Final = ("uint", "int")
 
 @dataclass(frozen=True)
 class ServeConfig:
-    """What ``sim serve`` was asked for. ``listen`` None means a new pty."""
+    """What ``sim serve`` was asked for. ``listen`` None means a new pty, carrying what a
+    serial line of ``baud`` would when that is given."""
 
     listen: str | None = ROBOT_DEFAULT_URL
+    baud: int | None = None
     overrides: Mapping[str, float] = field(default_factory=dict)
     log: Path | None = None
     key: Path | None = None
@@ -647,7 +649,10 @@ def _open_endpoint(config: ServeConfig, key: bytes | None) -> tuple[Endpoint, st
     link: Link
     baud: int | None = None
     if config.listen is None:
-        link, where = open_pty_pair()
+        link, where = open_pty_pair(baud=config.baud)
+        baud = config.baud
+        if baud is not None:
+            where = f"{where} at {baud} baud"
     else:
         spec = parse_url(config.listen)
         link = open_link(spec)

@@ -13,7 +13,7 @@ import typer
 
 from groundstation.cli.context import DEFAULT_LISTEN
 from groundstation.cli.paths import check_figure, check_writable, writing
-from groundstation.cli.values import finite, float32
+from groundstation.cli.values import finite, float32, serial_baud
 from groundstation.errors import EXIT_CODES_HELP, UsageError, on_interrupt, report_errors
 from protocol.errors import ParamError
 from protocol.params import parse_assignment
@@ -376,6 +376,14 @@ def serve(
     pty: Annotated[
         bool, typer.Option("--pty", help="Serve on a new virtual serial port; prints its path.")
     ] = False,
+    baud: Annotated[
+        int | None,
+        typer.Option(
+            "--baud",
+            callback=serial_baud,
+            help="With --pty: carry at most BAUD/10 bytes/s each way, as that serial line.",
+        ),
+    ] = None,
     set_: SetOption = None,
     log: Annotated[
         Path | None, typer.Option("--log", help="Write the on-board MCAP log here.")
@@ -393,9 +401,15 @@ def serve(
     from sim_robot.realtime import ServeConfig, serve_forever
 
     check_writable(log, inputs=[key])
+    if baud is not None and not pty:
+        raise UsageError(
+            "--baud is the rate of --pty's line (a serial device's baud is in its URL:"
+            " --listen /dev/ttyUSB0,57600)"
+        )
 
     config = ServeConfig(
         listen=None if pty else listen,
+        baud=baud,
         overrides=_overrides(set_),
         log=log,
         key=key,

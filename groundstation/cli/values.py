@@ -5,6 +5,7 @@
   ``goto 1e308`` is a usage error before anything is sent, not a packing failure.
 - :func:`finite`: any other number (a time, a noise, a scenario's setting), which must
   be finite.
+- :func:`serial_baud`: a serial line's baud, one of the rates the serial layer takes.
 
 Each is an option's or argument's ``callback=`` (``min``/``max`` keep working beside
 it); a refusal is a usage error: one line, exit status 2.
@@ -17,6 +18,9 @@ import struct
 from typing import Final, TypeVar
 
 import typer
+
+from protocol.errors import LinkError
+from protocol.links.line import check_baud
 
 _F32: Final = struct.Struct("<f")
 #: The largest finite float32, what MAVLink's float fields carry at most.
@@ -51,3 +55,13 @@ def float32(value: F) -> F:
             f" {FLOAT32_MAX:.8g} in size)"
         )
     return value
+
+
+def serial_baud(value: int | None) -> int | None:
+    """``value`` (None for an option not given), refused unless the serial layer takes it."""
+    if value is None:
+        return None
+    try:
+        return check_baud(value)
+    except LinkError as exc:
+        raise typer.BadParameter(str(exc)) from None

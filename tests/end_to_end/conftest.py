@@ -27,12 +27,15 @@ COMMAND_S = 90.0
 
 @pytest.fixture
 def robot(tmp_path: Path) -> Iterator[Callable[..., Serve]]:
-    """Start `sim serve` robots (``listen=`` a URL, or ``pty=True``); all are stopped."""
+    """Start `sim serve` robots (``listen=`` a URL, or ``pty=True``, with ``baud=`` a pty
+    that carries what a serial line of that baud would); all are stopped."""
     started: list[Serve] = []
 
-    def start(*args: str, listen: str = "udpin:127.0.0.1:0", pty: bool = False) -> Serve:
+    def start(
+        *args: str, listen: str = "udpin:127.0.0.1:0", pty: bool = False, baud: int | None = None
+    ) -> Serve:
         errors = tmp_path / f"serve-{len(started)}.stderr"
-        r = Serve(*args, listen=listen, pty=pty, errors=errors)
+        r = Serve(*args, listen=listen, pty=pty, baud=baud, errors=errors)
         started.append(r)
         return r
 

@@ -114,6 +114,23 @@ def test_a_baud_rate_beyond_the_serial_layer_is_a_usage_error() -> None:
         os.close(slave)
 
 
+def test_a_baud_the_serial_layer_does_not_take_is_a_usage_error() -> None:
+    # Refused before the robot starts: one line naming the nearest rates, exit 2.
+    proc = _gs("sim", "serve", "--pty", "--baud", "57601")
+    assert proc.returncode == 2, proc.stderr
+    assert "baud 57601 is not a rate the serial layer takes (nearest: 57600 or 115200" in (
+        _one_line(proc)
+    )
+    for argv, says in (
+        (["--pty", "--baud", "0"], "baud 0 is not a rate the serial layer takes"),
+        (["--baud", "57600"], "--baud is the rate of --pty's line"),
+    ):
+        result = runner.invoke(app, ["sim", "serve", *argv])
+        assert result.exit_code == 2, result.output
+        text = " ".join(result.stderr.replace("│", " ").split())
+        assert says in text, result.stderr
+
+
 def test_random_bytes_given_to_import_tlog_write_nothing(tmp_path: Path) -> None:
     import random
 
