@@ -48,11 +48,17 @@ Ping = _gen.MAVLink_ping_message
 AutopilotVersion = _gen.MAVLink_autopilot_version_message
 HomePosition = _gen.MAVLink_home_position_message
 ExtendedSysState = _gen.MAVLink_extended_sys_state_message
+# What a line carries: a telemetry radio's report, and a stream's granted rate.
+RadioStatus = _gen.MAVLink_radio_status_message
+MessageInterval = _gen.MAVLink_message_interval_message
 
 ROBOT_SYSID: Final = 1
 ROBOT_COMPID: Final = _gen.MAV_COMP_ID_AUTOPILOT1
 GCS_SYSID: Final = 255
 GCS_COMPID: Final = _gen.MAV_COMP_ID_MISSIONPLANNER
+#: A SiK telemetry radio's own system and component ids, in the RADIO_STATUS it inserts.
+RADIO_SYSID: Final = 51
+RADIO_COMPID: Final = _gen.MAV_COMP_ID_TELEMETRY_RADIO
 
 
 class BalanceMode(enum.IntEnum):

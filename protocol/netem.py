@@ -15,11 +15,21 @@ impairments, independently, from its own seeded random stream:
   ahead of those waiting (netem's ``reorder``, which needs a delay to act);
 - ``corrupt``: one random bit of the datagram is flipped.
 
+With a line rate (``rate``, bytes/s) each direction is also a radio's air link: a datagram
+first waits in the radio's buffer (``queue`` bytes; one that does not fit is dropped, as a
+radio's full buffer overflows), leaves when the line has carried it and all before it,
+and then meets the impairments above. With ``radio_status`` the proxy is also the pair of
+radios a SiK link is: once a second each side's radio inserts RADIO_STATUS (sysid 51,
+unsigned) towards its own host, its ``txbuf`` the free share of the buffer of what that
+host sends, ``rxerrors`` the datagrams lost on their way to it, ``rssi``/``remrssi``/
+``noise``/``remnoise`` fixed, ``fixed`` 0 (no error correction).
+
 On the project's UDP links one datagram carries one MAVLink frame, so all of this acts on
 frames. From a shell, between a ground station and ``sim serve`` (or a real robot's
 UDP endpoint)::
 
     python -m protocol.netem --to 127.0.0.1:14550 --loss 20 --jitter 50
+    python -m protocol.netem --to 127.0.0.1:14550 --rate 5760 --radio-status   # a 57,600 radio
     groundstation --connect udpout:127.0.0.1:PORT status     # PORT: printed by netem
 
 :class:`Impairer` is the pure core (datagram in, what to send when out); :class:`NetemProxy`
@@ -44,7 +54,9 @@ from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Final, NoReturn
 
-from protocol.errors import ProtocolError
+from protocol import messages as m
+from protocol.errors import LinkError, ProtocolError
+from protocol.links.line import Line, uart_buffer
 from protocol.shutdown import stop_on_signals
 
 Clock = Callable[[], float]
@@ -57,6 +69,10 @@ CLIENT_IDLE_S: Final = 60.0
 MAX_CLIENTS: Final = 64
 _READ_SIZE: Final = 65536
 _BURST: Final = 256  # datagrams read per socket per wake-up, so one cannot starve another
+#: How often each radio inserts RADIO_STATUS (s), and the fixed levels it reports.
+RADIO_STATUS_PERIOD_S: Final = 1.0
+RADIO_RSSI: Final = 180
+RADIO_NOISE: Final = 40
 
 
 class NetemError(ProtocolError):
@@ -93,6 +109,45 @@ class Impairments:
         )
 
 
+@dataclass(frozen=True)
+class LineRate:
+    """A radio's air link: ``rate`` bytes/s each way behind a buffer of ``queue`` bytes
+    (default half a second of the rate, at least 1 KiB)."""
+
+    rate: float
+    queue: int | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise NetemError(f"rate {self.rate:g} bytes/s: a line carries more than nothing")
+        if self.queue is not None and self.queue < 1:
+            raise NetemError(f"queue {self.queue} bytes: want at least 1")
+
+    @property
+    def queue_bytes(self) -> int:
+        return self.queue if self.queue is not None else uart_buffer(self.rate)
+
+    def line(self) -> Line:
+        try:
+            return Line(self.rate, self.queue_bytes)
+        except LinkError as exc:
+            raise NetemError(str(exc)) from None
+
+    def describe(self) -> str:
+        return f"{self.rate:g} bytes/s each way behind {self.queue_bytes} bytes of buffer"
+
+
+def radio_status_frame(mav: Any, txbuf: int, rxerrors: int) -> bytes:
+    """One RADIO_STATUS as a SiK radio inserts it (unsigned, sysid 51): ``txbuf`` the free
+    share of its buffer (%), ``rxerrors`` the packets it lost (wraps at 65536)."""
+    msg = m.RadioStatus(
+        RADIO_RSSI, RADIO_RSSI, txbuf, RADIO_NOISE, RADIO_NOISE, rxerrors & 0xFFFF, 0
+    )
+    frame: bytes = msg.pack(mav)
+    mav.seq = (mav.seq + 1) % 256
+    return frame
+
+
 @dataclass
 class DirectionStats:
     """Counts of one direction, in datagrams."""
@@ -106,6 +161,10 @@ class DirectionStats:
     """Datagrams sent at once, ahead of those waiting out the delay."""
     sent: int = 0
     """Datagrams handed to the socket (copies included)."""
+    overflowed: int = 0
+    """Datagrams dropped because the line's buffer was full (with a line rate)."""
+    line_bytes: int = 0
+    """Bytes the line carried (with a line rate)."""
 
     @property
     def loss_percent(self) -> float:
@@ -113,10 +172,11 @@ class DirectionStats:
         return 100.0 * self.dropped / self.received if self.received else 0.0
 
     def describe(self) -> str:
+        line = f", {self.overflowed} overflowed the line's buffer" if self.line_bytes else ""
         return (
             f"{self.received} received, {self.dropped} dropped ({self.loss_percent:.1f} %),"
             f" {self.duplicated} duplicated, {self.corrupted} corrupted,"
-            f" {self.reordered} reordered, {self.sent} sent"
+            f" {self.reordered} reordered, {self.sent} sent{line}"
         )
 
 
@@ -186,7 +246,9 @@ class NetemProxy:
     is at ``upstream`` (host, port).
 
     ``up`` impairs what clients send, ``down`` (the same as ``up`` if None) what the
-    service sends back. ``listen`` is the address to bind (loopback, and a port the system
+    service sends back; ``line`` gives both directions a line rate and buffer, and
+    ``radio_status`` makes the proxy insert RADIO_STATUS both ways as a pair of SiK radios
+    do (module docstring). ``listen`` is the address to bind (loopback, and a port the system
     chooses, unless told otherwise). ``seed`` seeds both directions' generators. Runs a
     thread from construction until :meth:`stop` (or the end of a ``with`` block).
     Raises NetemError if an address cannot be resolved or bound.
@@ -201,8 +263,20 @@ class NetemProxy:
         listen: tuple[str, int] = ("127.0.0.1", 0),
         seed: int | str = 0,
         clock: Clock = time.monotonic,
+        line: LineRate | None = None,
+        radio_status: bool = False,
     ):
         self._clock = clock
+        self.line = line
+        self._up_line = line.line() if line is not None else None
+        self._down_line = line.line() if line is not None else None
+        self._radio_status = radio_status
+        # Each radio's own MAVLink sequence: the robot's side and the clients' side.
+        self._radio_mav = (
+            m.MAVLink(None, m.RADIO_SYSID, m.RADIO_COMPID),
+            m.MAVLink(None, m.RADIO_SYSID, m.RADIO_COMPID),
+        )
+        self._status_due = clock()
         self.upstream: Any
         try:
             family, _, _, _, self.upstream = socket.getaddrinfo(
@@ -274,6 +348,8 @@ class NetemProxy:
             while not self._stop.is_set():
                 with self._lock:
                     wait = 0.05
+                    if self._radio_status:
+                        wait = min(wait, max(self._status_due - self._clock(), 0.0))
                     if self._due:
                         wait = min(wait, max(self._due[0][0] - self._clock(), 0.0))
                 events = self._sel.select(wait)
@@ -288,6 +364,9 @@ class NetemProxy:
                                 self._from_service(client, now)
                     self._send_due(self._clock())
                     self._forget_idle(now)
+                    if self._radio_status and now >= self._status_due:
+                        self._status_due = now + RADIO_STATUS_PERIOD_S
+                        self._send_radio_status(now)
         finally:
             self._sel.close()
 
@@ -303,7 +382,10 @@ class NetemProxy:
             if client is None:
                 continue
             client.last_seen = now
-            for at, payload in self.up.admit(data, now):
+            leaves = self._through_line(self._up_line, self.up.stats, data, now)
+            if leaves is None:
+                continue
+            for at, payload in self.up.admit(data, leaves):
                 heapq.heappush(self._due, (at, next(self._order), client.sock, None, payload))
 
     def _new_client(self, addr: Any, now: float) -> _Client | None:
@@ -329,8 +411,54 @@ class NetemProxy:
                 return
             except OSError:
                 continue  # the service's port is closed (it restarts, say)
-            for at, payload in self.down.admit(data, now):
+            leaves = self._through_line(self._down_line, self.down.stats, data, now)
+            if leaves is None:
+                continue
+            for at, payload in self.down.admit(data, leaves):
                 heapq.heappush(self._due, (at, next(self._order), self.front, client.addr, payload))
+
+    @staticmethod
+    def _through_line(
+        line: Line | None, stats: DirectionStats, data: bytes, now: float
+    ) -> float | None:
+        """When ``data`` has crossed the line (``now`` without one), or None if the
+        line's buffer is full and it is dropped."""
+        if line is None:
+            return now
+        leaves = line.admit(len(data), now)
+        if leaves is None:
+            stats.overflowed += 1
+        else:
+            stats.line_bytes += len(data)
+        return leaves
+
+    def line_fill(self) -> dict[str, int]:
+        """Bytes in each direction's line buffer now (0 without a line rate)."""
+        with self._lock:
+            now = self._clock()
+            return {
+                "up": self._up_line.fill(now) if self._up_line is not None else 0,
+                "down": self._down_line.fill(now) if self._down_line is not None else 0,
+            }
+
+    def _send_radio_status(self, now: float) -> None:
+        # The robot's radio reports the buffer of what the robot sends (down) and what it
+        # lost of what came to it (up); the clients' radio the other way round.
+        def txbuf(line: Line | None) -> int:
+            return line.free_percent(now) if line is not None else 100
+
+        to_service = radio_status_frame(
+            self._radio_mav[0], txbuf(self._down_line), self.up.stats.dropped
+        )
+        to_clients = radio_status_frame(
+            self._radio_mav[1], txbuf(self._up_line), self.down.stats.dropped
+        )
+        for client in self._clients.values():
+            try:
+                client.sock.send(to_service)
+                self.front.sendto(to_clients, client.addr)
+            except OSError:
+                pass  # a full buffer or a vanished peer: the next report comes in a second
 
     def _send_due(self, now: float) -> None:
         due = self._due
@@ -425,6 +553,24 @@ def _millis(text: str) -> float:
     return value / 1000.0
 
 
+def _rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(
+            f"{text} bytes/s: a line carries more than nothing (a 57,600-baud radio: 5760)"
+        )
+    return value
+
+
+def _queue(text: str) -> int:
+    if not text.strip().isascii() or not text.strip().isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of bytes, at least 1")
+    return int(text)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = _Parser(
         prog="python -m protocol.netem",
@@ -483,6 +629,25 @@ def _parser() -> argparse.ArgumentParser:
         metavar="PCT",
         help="flip one random bit in this share of datagrams",
     )
+    p.add_argument(
+        "--rate",
+        type=_rate,
+        default=None,
+        metavar="BYTES/S",
+        help="carry at most this many bytes a second each way, as a radio (baud / 10)",
+    )
+    p.add_argument(
+        "--queue",
+        type=_queue,
+        default=None,
+        metavar="BYTES",
+        help="the radio's buffer before the line (needs --rate; default half a second of it)",
+    )
+    p.add_argument(
+        "--radio-status",
+        action="store_true",
+        help="insert RADIO_STATUS once a second each way, as a SiK radio (sysid 51)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the random decisions")
     return p
 
@@ -493,19 +658,34 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.reorder and not args.delay:
         print("netem: error: --reorder needs a --delay for datagrams to overtake", file=sys.stderr)
         return 2
+    if args.queue is not None and args.rate is None:
+        print("netem: error: --queue is the buffer of a --rate line: give --rate", file=sys.stderr)
+        return 2
     impairments = Impairments(
         args.loss, args.delay, args.jitter, args.duplicate, args.reorder, args.corrupt
     )
+    line = LineRate(args.rate, args.queue) if args.rate is not None else None
     with stop_on_signals() as stop:
         try:
-            proxy = NetemProxy(args.to, impairments, listen=args.listen, seed=args.seed)
+            proxy = NetemProxy(
+                args.to,
+                impairments,
+                listen=args.listen,
+                seed=args.seed,
+                line=line,
+                radio_status=args.radio_status,
+            )
         except NetemError as exc:
             print(f"netem: error: {exc}", file=sys.stderr)
             return 3
         to = f"{args.to[0]}:{args.to[1]}"
+        through = impairments.describe()
+        if line is not None:
+            through += f", {line.describe()}"
+        if args.radio_status:
+            through += ", RADIO_STATUS each second"
         print(
-            f"netem: clients reach {to} at {proxy.url} through {impairments.describe()}"
-            f" (seed {args.seed})",
+            f"netem: clients reach {to} at {proxy.url} through {through} (seed {args.seed})",
             flush=True,
         )
         try:

@@ -21,7 +21,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from protocol.netem import Impairer, Impairments, NetemError, NetemProxy
+from protocol.netem import Impairer, Impairments, LineRate, NetemError, NetemProxy
 
 N = 20_000
 
@@ -220,3 +220,85 @@ def test_bad_input_is_one_line_and_exit_2(args: list[str], says: str) -> None:
     assert proc.returncode == 2
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("netem: error:") and says in lines[0], err
+
+
+# -- a line rate and a radio's RADIO_STATUS ------------------------------------------------
+
+
+def test_a_line_rate_carries_no_more_than_its_bytes_and_overflows_its_buffer(echo: Echo) -> None:
+    line = LineRate(2000.0, queue=1000)
+    with NetemProxy(("127.0.0.1", echo.port), Impairments(), line=line) as proxy:
+        with client_socket() as c:
+            start = time.monotonic()
+            for k in range(30):  # 3000 bytes at once: the buffer holds 1000
+                c.sendto(b"%04d" % k + bytes(96), ("127.0.0.1", proxy.port))
+            got: list[tuple[float, bytes]] = []
+            while len(got) < 10:
+                data = c.recv(65536)
+                got.append((time.monotonic() - start, data))
+        stats = proxy.stats()
+    assert [d[:4] for _, d in got] == [b"%04d" % k for k in range(10)]  # the first, in order
+    assert stats["up"].overflowed == 20 and stats["up"].line_bytes == 1000
+    # The k-th datagram has crossed the line up (and back down) no earlier than the line
+    # allows: k * 100 bytes at 2000 bytes/s. A slow machine only makes it later.
+    for k, (at, _) in enumerate(got):
+        assert at >= (k + 1) * 100 / 2000.0 + 100 / 2000.0 - 1e-3
+
+
+def test_radio_status_reports_the_buffer_and_the_losses_as_a_sik_radio(echo: Echo) -> None:
+    from protocol.endpoint import Endpoint
+    from protocol.links import open_link
+
+    line = LineRate(4000.0, queue=2000)
+    settings = Impairments(loss=0.5)
+    with NetemProxy(
+        ("127.0.0.1", echo.port), settings, line=line, radio_status=True, seed=3
+    ) as proxy:
+        link = open_link(proxy.url)
+        client = Endpoint(link, 255, 190)
+        try:
+            status = []
+            deadline = time.monotonic() + 10  # a hang guard only
+            while not status:
+                assert time.monotonic() < deadline, "no RADIO_STATUS came"
+                # 100 bytes each 10 ms, more than the line carries: its buffer fills.
+                link.send(bytes(100))
+                status = [
+                    (p, msg) for p, msg in client.poll(0.01) if msg.get_type() == "RADIO_STATUS"
+                ]
+        finally:
+            link.close()
+        stats = proxy.stats()
+    _, msg = status[0]
+    assert (msg.get_srcSystem(), msg.get_srcComponent()) == (51, 68)
+    assert not msg._signed  # a radio does not sign
+    assert 0 <= msg.txbuf < 100  # what the client sent waits in its radio's buffer
+    assert msg.rxerrors <= stats["down"].dropped and msg.fixed == 0
+    assert msg.rssi == msg.remrssi == 180
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--to", "127.0.0.1:9", "--rate", "0"], "--rate"),
+        (["--to", "127.0.0.1:9", "--rate", "-5"], "more than nothing"),
+        (["--to", "127.0.0.1:9", "--rate", "nan"], "more than nothing"),
+        (["--to", "127.0.0.1:9", "--queue", "100"], "--rate"),
+        (["--to", "127.0.0.1:9", "--rate", "5760", "--queue", "0"], "whole number"),
+    ],
+)
+def test_a_line_rate_of_nothing_is_one_line_and_exit_2(args: list[str], says: str) -> None:
+    test_bad_input_is_one_line_and_exit_2(args, says)
+
+
+def test_the_command_line_says_its_line_rate(echo: Echo) -> None:
+    proc = run_netem("--to", f"127.0.0.1:{echo.port}", "--rate", "5760", "--radio-status")
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        assert "5760 bytes/s each way behind 2880 bytes of buffer" in line, line
+        assert "RADIO_STATUS each second" in line, line
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=10)
+    assert proc.returncode == 0
