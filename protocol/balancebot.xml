@@ -17,6 +17,7 @@
       <entry value="5" name="BALANCE_MODE_PITCH"><description>Track a pitch reference with the position loop off (the paper's theta_ref mode).</description></entry>
       <entry value="6" name="BALANCE_MODE_MANUAL"><description>Driven by MANUAL_CONTROL (the RF remote).</description></entry>
       <entry value="7" name="BALANCE_MODE_FALLEN"><description>Tilt limit exceeded: motors cut until a balance command once upright.</description></entry>
+      <entry value="8" name="BALANCE_MODE_SYSID"><description>Balancing with a chirp added to one reference, for system identification (MAV_CMD_BALANCE_SYSID); back to BALANCE when done or aborted.</description></entry>
     </enum>
     <enum name="BALANCE_STATE_FLAGS" bitmask="true">
       <description>Status bits of BALANCE_STATE.</description>
@@ -25,6 +26,12 @@
       <entry value="4" name="BALANCE_STATE_FLAGS_ACCEL_COMPENSATED"><description>The accelerometer angle has the robot's own acceleration removed.</description></entry>
       <entry value="8" name="BALANCE_STATE_FLAGS_TURNING"><description>The yaw reference is moving.</description></entry>
       <entry value="16" name="BALANCE_STATE_FLAGS_GCS_LOST"><description>No ground-station heartbeat within FS_GCS_TIMEOUT.</description></entry>
+    </enum>
+    <enum name="BALANCE_SYSID_AXIS">
+      <description>The reference a SYSID chirp is added to.</description>
+      <entry value="1" name="BALANCE_SYSID_AXIS_PITCH"><description>The pitch reference (magnitude in deg).</description></entry>
+      <entry value="2" name="BALANCE_SYSID_AXIS_POSITION"><description>The position reference (magnitude in m).</description></entry>
+      <entry value="3" name="BALANCE_SYSID_AXIS_YAW"><description>The yaw reference (magnitude in deg).</description></entry>
     </enum>
     <enum name="MAV_CMD">
       <entry value="44100" name="MAV_CMD_BALANCE_BALANCE" hasLocation="false" isDestination="false">
@@ -62,6 +69,16 @@
       <entry value="44107" name="MAV_CMD_BALANCE_RESET" hasLocation="false" isDestination="false">
         <description>Simulator only: stand the robot upright again and hold it still, motors off, as a person's hands do with a real robot; balance follows with MAV_CMD_BALANCE_BALANCE. Refused while the motors are on.</description>
         <param index="1" label="Tilt" units="deg">Tilt to hold it at, positive leaning forward (0: upright; NaN: 0).</param>
+      </entry>
+      <entry value="44110" name="MAV_CMD_BALANCE_SYSID" hasLocation="false" isDestination="false">
+        <description>While balancing and holding: add a logarithmic chirp with a fade-in and a fade-out to one reference (SYSID mode), as ArduPilot's SystemId mode does; BALANCE_SYSID reports what was injected. Any other command, MANUAL_CONTROL off centre, or a tilt beyond SID_TILT_MAX aborts it. A NaN parameter takes its SID_ parameter.</description>
+        <param index="1" label="Axis" enum="BALANCE_SYSID_AXIS">Reference to excite (SID_AXIS).</param>
+        <param index="2" label="Magnitude">Chirp amplitude: deg for pitch and yaw, m for position (SID_MAGNITUDE).</param>
+        <param index="3" label="Start" units="Hz">Frequency at the start of the sweep (SID_F_START_HZ).</param>
+        <param index="4" label="Stop" units="Hz">Frequency at the end of the sweep (SID_F_STOP_HZ).</param>
+        <param index="5" label="Sweep" units="s">Duration of the sweep at full amplitude (SID_T_REC).</param>
+        <param index="6" label="Fade in" units="s">Time to full amplitude before the sweep (SID_T_FADE_IN).</param>
+        <param index="7" label="Fade out" units="s">Time back to zero after the sweep (SID_T_FADE_OUT).</param>
       </entry>
     </enum>
   </enums>
@@ -125,6 +142,15 @@
       <field type="float" name="load" units="%">Share of the period spent working.</field>
       <field type="uint32_t" name="ticks">Loop ticks since boot.</field>
       <field type="uint32_t" name="overruns">Ticks that started after their deadline since boot.</field>
+    </message>
+    <message id="44020" name="BALANCE_SYSID">
+      <description>What the SYSID mode injects, at the control loop rate while it runs (at the tick of the BALANCE_STATE with the same time_usec).</description>
+      <field type="uint64_t" name="time_usec" units="us">Time since robot boot.</field>
+      <field type="float" name="elapsed" units="s">Time since the chirp started (fade-in included).</field>
+      <field type="float" name="frequency" units="Hz">The chirp's frequency now.</field>
+      <field type="float" name="envelope">The chirp's amplitude envelope, 0 .. 1.</field>
+      <field type="float" name="injected">What is added to the reference: rad for pitch and yaw, m for position.</field>
+      <field type="uint8_t" name="axis" enum="BALANCE_SYSID_AXIS">The reference excited.</field>
     </message>
   </messages>
 </mavlink>

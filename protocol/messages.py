@@ -29,6 +29,7 @@ BalanceState = _gen.MAVLink_balance_state_message
 BalanceTruth = _gen.MAVLink_balance_truth_message  # a simulator extension (protocol.robot)
 BalanceSensors = _gen.MAVLink_balance_sensors_message
 BalanceLoop = _gen.MAVLink_balance_loop_message
+BalanceSysid = _gen.MAVLink_balance_sysid_message
 
 # The common messages both sides use.
 Heartbeat = _gen.MAVLink_heartbeat_message
@@ -66,6 +67,15 @@ class BalanceMode(enum.IntEnum):
     PITCH = _gen.BALANCE_MODE_PITCH
     MANUAL = _gen.BALANCE_MODE_MANUAL
     FALLEN = _gen.BALANCE_MODE_FALLEN
+    SYSID = _gen.BALANCE_MODE_SYSID
+
+
+class SysidAxis(enum.IntEnum):
+    """BALANCE_SYSID_AXIS of the dialect: the reference a SYSID chirp is added to."""
+
+    PITCH = _gen.BALANCE_SYSID_AXIS_PITCH
+    POSITION = _gen.BALANCE_SYSID_AXIS_POSITION
+    YAW = _gen.BALANCE_SYSID_AXIS_YAW
 
 
 class StateFlags(enum.IntFlag):
@@ -93,6 +103,7 @@ class Cmd(enum.IntEnum):
     TURN = _gen.MAV_CMD_BALANCE_TURN
     GOTO = _gen.MAV_CMD_BALANCE_GOTO
     PITCH = _gen.MAV_CMD_BALANCE_PITCH
+    SYSID = _gen.MAV_CMD_BALANCE_SYSID
     # Simulator extensions, not the contract's (protocol.robot): a real robot has neither.
     PUSH = _gen.MAV_CMD_BALANCE_PUSH
     RESET = _gen.MAV_CMD_BALANCE_RESET

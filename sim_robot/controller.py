@@ -52,7 +52,7 @@ from typing import Any
 
 from protocol.robot.modes import MOTOR_MODE_VALUES
 from sim_robot._jit import njit
-from sim_robot.layout import DEG, M_PITCH
+from sim_robot.layout import DEG, M_PITCH, M_SYSID, SID_PITCH
 from sim_robot.model import drivetrain_friction, inertia_terms, printed_terms
 from sim_robot.motors import torque_window
 
@@ -214,6 +214,8 @@ def control(s: Any, p: Any) -> None:
     else:
         th_ref = 0.0
         c_pos = p.pos_kp * (s.x_h - s.x_ref) + p.pos_kd * (s.v_h - s.v_ref)
+    if s.mode == M_SYSID and s.sid_axis == SID_PITCH:
+        th_ref += s.sid_val  # the SYSID chirp on the pitch reference
     s.th_ref = th_ref
     s.mot_en = 1.0
     if p.printed > 0.5:

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 import protocol.robot
 from protocol.log.table import Telemetry
-from protocol.messages import BalanceMode, StateFlags
+from protocol.messages import BalanceMode, StateFlags, SysidAxis
 from protocol.robot.filter import DEG2, boot_state
 from sim_robot.estimator import kf_noise_si
 from sim_robot.params import RobotParams
@@ -46,6 +46,7 @@ _CORE_MODULES: Final = (
     "modes",
     "tick",
     "lockstep",
+    "chirp",
 )
 
 #: The contract's modules whose constants and functions the core compiles in.
@@ -77,6 +78,12 @@ M_GOTO: Final = int(BalanceMode.GOTO)
 M_PITCH: Final = int(BalanceMode.PITCH)
 M_MANUAL: Final = int(BalanceMode.MANUAL)
 M_FALLEN: Final = int(BalanceMode.FALLEN)
+M_SYSID: Final = int(BalanceMode.SYSID)
+
+# The reference a SYSID chirp goes to (BALANCE_SYSID_AXIS).
+SID_PITCH: Final = int(SysidAxis.PITCH)
+SID_POSITION: Final = int(SysidAxis.POSITION)
+SID_YAW: Final = int(SysidAxis.YAW)
 
 F_MOTORS_ON: Final = int(StateFlags.MOTORS_ON)
 F_SATURATED: Final = int(StateFlags.SATURATED)
@@ -388,6 +395,22 @@ _STATE_FIELDS: Final[list[tuple[str, Any]]] = [
     ("rf_a", np.float64),
     ("rf_src_x", np.float64),
     ("rf_src_v", np.float64),
+    # SYSID: the chirp's settings (SI), the hold it excites around, where it is now
+    ("sid_axis", np.int64),
+    ("sid_a", np.float64),
+    ("sid_f0", np.float64),
+    ("sid_f1", np.float64),
+    ("sid_tin", np.float64),
+    ("sid_trec", np.float64),
+    ("sid_tout", np.float64),
+    ("sid_tilt", np.float64),
+    ("sid_x0", np.float64),
+    ("sid_yaw0", np.float64),
+    ("sid_t", np.float64),
+    ("sid_el", np.float64),
+    ("sid_freq", np.float64),
+    ("sid_env", np.float64),
+    ("sid_val", np.float64),
     # mode machine
     ("mode", np.int64),
     ("hold_left", np.int64),
@@ -505,7 +528,18 @@ TEL_FIELDS: Final[dict[str, list[tuple[str, str, Any]]]] = {
         ("enc_left", "n_enc_left", np.int32),
         ("enc_right", "n_enc_right", np.int32),
     ],
+    "BALANCE_SYSID": [
+        ("time_usec", "time_usec", np.uint64),
+        ("elapsed", "x_elapsed", np.float64),
+        ("frequency", "x_frequency", np.float64),
+        ("envelope", "x_envelope", np.float64),
+        ("injected", "x_injected", np.float64),
+        ("axis", "x_axis", np.uint8),
+    ],
 }
+
+#: Messages of :data:`TEL_FIELDS` that only the ticks in a mode carry (message -> mode).
+TEL_ONLY_IN_MODE: Final[dict[str, int]] = {"BALANCE_SYSID": M_SYSID}
 
 
 def _tel_dtype() -> np.dtype[Any]:
@@ -520,15 +554,20 @@ TEL_DTYPE: Final = _tel_dtype()
 
 def split_telemetry(tel: NDArray[np.void]) -> Telemetry:
     """Telemetry records (shape (n,), :data:`TEL_DTYPE`) -> per-message columns (one row
-    per control tick; :data:`protocol.log.Telemetry`, the shape a log's tables give too).
+    per control tick, or per tick in its mode for :data:`TEL_ONLY_IN_MODE`'s;
+    :data:`protocol.log.Telemetry`, the shape a log's tables give too).
 
     Floats stay float64 (the link rounds them to float32; the lockstep run keeps them
     exact, so a re-filter reproduces the estimate bit for bit).
     """
     out: Telemetry = {}
     for message, fields in TEL_FIELDS.items():
+        rows = tel
+        if message in TEL_ONLY_IN_MODE:
+            rows = tel[tel["s_mode"] == TEL_ONLY_IN_MODE[message]]
         out[message] = {
-            field: np.ascontiguousarray(tel[column], dtype=dtype) for field, column, dtype in fields
+            field: np.ascontiguousarray(rows[column], dtype=dtype)
+            for field, column, dtype in fields
         }
     return out
 

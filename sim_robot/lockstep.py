@@ -173,35 +173,81 @@ class Robot:
         s["n_ev"] = 0
 
     # ------------------------------------------------------------ commands
+    def abort_sysid(self, by: str) -> None:
+        """End a running SYSID chirp at once, because of ``by`` (a command's name): every
+        command but a push does so before it runs."""
+        ran = modes.leave_sysid(self._st[0])
+        if ran >= 0.0:
+            text = f"sysid: aborted by {by} after {ran:.1f} s, holding balance"
+            self._events.append((self.time_usec, int(Severity.WARNING), text))
+
     def balance(self) -> tuple[bool, str]:
         """Stand up and balance (start-up hold first when on the stand), or brake and hold."""
+        self.abort_sysid("balance")
         return modes.cmd_balance(self._st[0], self._active)
 
     def stop(self) -> tuple[bool, str]:
         """Motors off (the robot falls over unless it is on its stand)."""
+        self.abort_sysid("stop")
         return modes.cmd_stop(self._st[0])
+
+    def sysid(
+        self,
+        axis: float | None = None,
+        magnitude: float | None = None,
+        f_start_hz: float | None = None,
+        f_stop_hz: float | None = None,
+        rec_s: float | None = None,
+        fade_in_s: float | None = None,
+        fade_out_s: float | None = None,
+    ) -> tuple[bool, str]:
+        """Add the SYSID chirp to a reference while holding (None: the SID_ parameter):
+        ``axis`` 1 pitch, 2 position, 3 yaw; ``magnitude`` deg (pitch, yaw) or m
+        (position); frequencies Hz; the sweep and the fades s. A chirp already running
+        is aborted first, like any command's."""
+        given = {
+            "axis": axis,
+            "magnitude": magnitude,
+            "f_start_hz": f_start_hz,
+            "f_stop_hz": f_stop_hz,
+            "rec_s": rec_s,
+            "fade_in_s": fade_in_s,
+            "fade_out_s": fade_out_s,
+        }
+        self.abort_sysid("sysid")
+        ok, why = modes.cmd_sysid(self._st[0], self._active, given)
+        if ok:
+            text = modes.describe_sysid(modes.sysid_settings(self._active, given))
+            self._events.append((self.time_usec, int(Severity.INFO), text))
+        return ok, why
 
     def drive(self, speed_m_s: float, distance_m: float = 0.0) -> tuple[bool, str]:
         """Drive at ``speed_m_s`` (signed, |speed| <= DRV_SPEED_MAX); stop after
         ``distance_m`` if > 0, else drive until the next command."""
+        self.abort_sysid("drive")
         return modes.cmd_drive(self._st[0], self._active, float(speed_m_s), float(distance_m))
 
     def turn(self, angle_deg: float, rate_deg_s: float = 0.0) -> tuple[bool, str]:
         """Turn by ``angle_deg`` (positive left) at ``rate_deg_s`` (0: TRN_RATE)."""
+        self.abort_sysid("turn")
         return modes.cmd_turn(self._st[0], self._active, float(angle_deg), float(rate_deg_s))
 
     def goto(self, x_m: float, speed_m_s: float = 0.0, *, step: bool = False) -> tuple[bool, str]:
         """Go to position ``x_m`` along a speed- and acceleration-limited reference
         (``speed_m_s`` 0: DRV_SPEED); ``step`` jumps the reference (the paper's Figure 14)."""
+        self.abort_sysid("goto")
         return modes.cmd_goto(self._st[0], self._active, float(x_m), float(speed_m_s), step)
 
     def pitch(self, deg: float) -> tuple[bool, str]:
         """Track a pitch reference of ``deg`` with the position loop off."""
+        self.abort_sysid("pitch")
         return modes.cmd_pitch(self._st[0], self._active, float(deg))
 
     def manual(self, x: float, r: float) -> tuple[bool, str]:
         """RF remote sticks, each -1 .. 1: ``x`` forward speed, ``r`` yaw rate (left +).
         Centred sticks (within MANUAL_DEADBAND) leave any other mode alone."""
+        if max(abs(x), abs(r)) >= modes.MANUAL_DEADBAND:
+            self.abort_sysid("the sticks")
         return modes.cmd_manual(self._st[0], self._active, float(x), float(r))
 
     def push(self, force_n: float, duration_s: float) -> tuple[bool, str]:

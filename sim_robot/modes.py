@@ -23,6 +23,11 @@ Modes (:class:`protocol.messages.BalanceMode`):
   in MANUAL they mean stand still. The sticks are a stream: with no MANUAL_CONTROL for
   FS_MAN_TIMEOUT the robot brakes to a stop and holds balance (the remote is gone).
 - FALLEN: tilt beyond FS_TILT; motors cut at once. Balance needs |pitch| < FS_UPRIGHT.
+- SYSID: balancing where it holds, with a logarithmic chirp (:mod:`sim_robot.chirp`)
+  added to the pitch, position or yaw reference; entered from a hold (BALANCE at rest)
+  only. It ends in BALANCE at the hold it started from when the chirp is over, or
+  aborted: by any other command or off-centre sticks (:func:`leave_sysid`, from the
+  command), by the estimate's tilt beyond SID_TILT_MAX, or by losing the ground station.
 
 Turning (a yaw reference moving at TRN_RATE or the commanded rate) combines with every
 motor mode. Losing the ground station (armed by a first heartbeat, then silence longer
@@ -40,9 +45,12 @@ from __future__ import annotations
 import math
 from typing import Any, Final
 
-from protocol.messages import BalanceMode, Severity
+from protocol.errors import ParamError
+from protocol.messages import BalanceMode, Severity, SysidAxis
+from protocol.params import from_values
 from protocol.robot.modes import MOTOR_MODES
 from sim_robot._jit import njit
+from sim_robot.chirp import chirp
 from sim_robot.controller import is_motor_mode
 from sim_robot.layout import (
     DEG,
@@ -54,8 +62,11 @@ from sim_robot.layout import (
     M_MANUAL,
     M_PITCH,
     M_STARTUP,
+    M_SYSID,
     REF_POSITION,
     REF_VELOCITY,
+    SID_POSITION,
+    SID_YAW,
     YAW_ANGLE,
     YAW_HOLD,
     YAW_RATE,
@@ -72,9 +83,12 @@ EV_SPEED_GUARD: Final = 6
 EV_DRIVE_DONE: Final = 7
 EV_TURN_DONE: Final = 8
 EV_MANUAL_LOST: Final = 9
+EV_SYSID_DONE: Final = 10
+EV_SYSID_TILT: Final = 11
+EV_SYSID_GCS: Final = 12
 
 #: The motor modes that follow a position reference (PITCH has none).
-_POSITION_MODES: Final = (M_BALANCE, M_DRIVE, M_GOTO, M_MANUAL)
+_POSITION_MODES: Final = (M_BALANCE, M_DRIVE, M_GOTO, M_MANUAL, M_SYSID)
 
 
 @njit
@@ -173,6 +187,46 @@ def shape_position(s: Any, p: Any) -> bool:
 
 
 @njit
+def end_sysid(s: Any) -> None:
+    """Leave SYSID for BALANCE at the hold it excited around (the chirp removed)."""
+    if s.sid_axis == SID_POSITION:
+        s.x_ref = s.sid_x0
+    elif s.sid_axis == SID_YAW:
+        s.yaw_ref = s.sid_yaw0
+    s.sid_val = 0.0
+    s.v_ref = 0.0
+    s.ref_kind = REF_VELOCITY
+    s.ref_v_tgt = 0.0
+    s.yaw_kind = YAW_HOLD
+    s.mode = M_BALANCE
+
+
+@njit
+def sysid_step(s: Any, p: Any, ev: Any) -> None:
+    """One tick of SYSID: the tilt margin, the chirp's value at this tick on its
+    reference, the end when it is over."""
+    if abs(s.kf_th) > s.sid_tilt:
+        emit(s, ev, EV_SYSID_TILT, abs(s.kf_th) / DEG, s.sid_tilt / DEG)
+        end_sysid(s)
+        return
+    t = s.sid_t
+    value, freq, env = chirp(t, s.sid_f0, s.sid_f1, s.sid_tin, s.sid_trec, s.sid_tout)
+    s.sid_el = t
+    s.sid_freq = freq
+    s.sid_env = env
+    s.sid_val = s.sid_a * value
+    if s.sid_axis == SID_POSITION:
+        s.x_ref = s.sid_x0 + s.sid_val
+        s.v_ref = 0.0
+    elif s.sid_axis == SID_YAW:
+        s.yaw_ref = s.sid_yaw0 + s.sid_val
+    s.sid_t = t + p.dt
+    if t >= s.sid_tin + s.sid_trec + s.sid_tout - 1e-9:
+        emit(s, ev, EV_SYSID_DONE, t, 0.0)
+        end_sysid(s)
+
+
+@njit
 def shape_yaw(s: Any, p: Any) -> bool:
     """Advance the yaw reference by one tick; True when a turn by an angle completes."""
     dt = p.dt
@@ -214,6 +268,9 @@ def update_modes(s: Any, p: Any, ev: Any) -> None:
     if lost:
         # Every tick while lost, not only the tick the loss is noticed: nothing may set
         # the robot moving again until the ground station is back.
+        if s.mode == M_SYSID:
+            emit(s, ev, EV_SYSID_GCS, s.gcs_age, 0.0)
+            end_sysid(s)
         if s.mode == M_DRIVE or s.mode == M_GOTO or s.mode == M_MANUAL or s.mode == M_PITCH:
             brake_to_hold(s)
         s.yaw_kind = YAW_HOLD
@@ -248,7 +305,9 @@ def update_modes(s: Any, p: Any, ev: Any) -> None:
         return
 
     mode = s.mode
-    if _holds_position(mode):
+    if mode == M_SYSID:
+        sysid_step(s, p, ev)
+    elif _holds_position(mode):
         if mode == M_MANUAL:
             s.ref_kind = REF_VELOCITY
             s.ref_v_tgt = s.man_x * p.drv_speed
@@ -495,6 +554,101 @@ def cmd_manual(s: Any, params: RobotParams, x: float, r: float) -> Reply:
     return True, ""
 
 
+#: SYSID command argument -> its parameter (the default when the argument is None).
+SYSID_PARAMS: Final = {
+    "axis": "SID_AXIS",
+    "magnitude": "SID_MAGNITUDE",
+    "f_start_hz": "SID_F_START_HZ",
+    "f_stop_hz": "SID_F_STOP_HZ",
+    "rec_s": "SID_T_REC",
+    "fade_in_s": "SID_T_FADE_IN",
+    "fade_out_s": "SID_T_FADE_OUT",
+}
+
+
+def sysid_settings(params: RobotParams, given: dict[str, float | None]) -> RobotParams:
+    """``params`` with the SYSID command's arguments ``given`` (keys of
+    :data:`SYSID_PARAMS`; None keeps the parameter) as their SID_ values: each checked
+    against the parameter's range (ParamError)."""
+    values = {SYSID_PARAMS[k]: float(v) for k, v in given.items() if v is not None}
+    return from_values(RobotParams, values, base=params)
+
+
+def describe_sysid(p: RobotParams) -> str:
+    """One line for the chirp of the SID_ values of ``p``."""
+    axis = SysidAxis(p.sid_axis)
+    unit = "m" if axis == SysidAxis.POSITION else "deg"
+    return (
+        f"sysid: {axis.name.lower()} chirp {p.sid_magnitude:g} {unit}, {p.sid_f_start_hz:g}"
+        f" .. {p.sid_f_stop_hz:g} Hz over {p.sid_t_rec_s:g} s (fade in {p.sid_t_fade_in_s:g} s,"
+        f" out {p.sid_t_fade_out_s:g} s)"
+    )
+
+
+def cmd_sysid(s: Any, params: RobotParams, given: dict[str, float | None]) -> Reply:
+    """Start the SYSID chirp from a hold: ``given`` as for :func:`sysid_settings`.
+
+    Refused, with the reason, unless the robot balances at rest in BALANCE with the
+    ground station there, and for settings out of range or beyond what the loop can
+    carry (a stop frequency above a quarter of the loop rate) or the tilt margin."""
+    why = _may_move(s, params)
+    mode = int(s["mode"])
+    if not why and mode != M_BALANCE:
+        why = f"busy ({_mode_name(mode)}): sysid starts from a hold; send balance first"
+    if not why and (float(s["v_ref"]) != 0.0 or int(s["ref_kind"]) != REF_VELOCITY):
+        why = "still coming to a stop: sysid starts from a hold"
+    if why:
+        return False, why
+    try:
+        p = sysid_settings(params, given)
+    except ParamError as exc:
+        return False, str(exc)
+    top = params.loop_rate_hz / 4.0
+    if max(p.sid_f_start_hz, p.sid_f_stop_hz) > top:
+        return False, f"frequency above {top:g} Hz (a quarter of LOOP_RATE)"
+    if p.sid_magnitude <= 0.0:
+        return False, "magnitude must be > 0"
+    axis = SysidAxis(p.sid_axis)
+    if axis == SysidAxis.PITCH and p.sid_magnitude >= p.sid_tilt_max_deg:
+        return False, (
+            f"magnitude {p.sid_magnitude:g} deg reaches SID_TILT_MAX {p.sid_tilt_max_deg:g} deg"
+        )
+    s["sid_axis"] = int(axis)
+    s["sid_a"] = p.sid_magnitude * (1.0 if axis == SysidAxis.POSITION else DEG)
+    s["sid_f0"] = p.sid_f_start_hz
+    s["sid_f1"] = p.sid_f_stop_hz
+    s["sid_tin"] = p.sid_t_fade_in_s
+    s["sid_trec"] = p.sid_t_rec_s
+    s["sid_tout"] = p.sid_t_fade_out_s
+    s["sid_tilt"] = p.sid_tilt_max_deg * DEG
+    s["sid_x0"] = s["x_ref"]
+    s["sid_yaw0"] = s["yaw_ref"]
+    s["sid_t"] = 0.0
+    s["sid_val"] = 0.0
+    s["yaw_kind"] = YAW_HOLD
+    s["mode"] = M_SYSID
+    return True, ""
+
+
+def leave_sysid(s: Any) -> float:
+    """End a running SYSID at once (a command aborts it), as :func:`end_sysid` does in
+    the loop; returns how long it ran (s), or -1 if it was not running."""
+    if int(s["mode"]) != M_SYSID:
+        return -1.0
+    axis = int(s["sid_axis"])
+    if axis == SID_POSITION:
+        s["x_ref"] = s["sid_x0"]
+    elif axis == SID_YAW:
+        s["yaw_ref"] = s["sid_yaw0"]
+    s["sid_val"] = 0.0
+    s["v_ref"] = 0.0
+    s["ref_kind"] = REF_VELOCITY
+    s["ref_v_tgt"] = 0.0
+    s["yaw_kind"] = YAW_HOLD
+    s["mode"] = M_BALANCE
+    return float(s["sid_t"])
+
+
 def cmd_push(s: Any, force_n: float, duration_s: float) -> Reply:
     """Simulator only: push the body's centre of mass with ``force_n`` for ``duration_s``."""
     if not (math.isfinite(force_n) and abs(force_n) <= 10_000.0):
@@ -537,5 +691,15 @@ def event_text(code: int, a: float, b: float) -> tuple[int, str]:
     if code == EV_MANUAL_LOST:
         return int(Severity.WARNING), (
             f"manual: no MANUAL_CONTROL for {a:.1f} s (FS_MAN_TIMEOUT {b:g} s), holding balance"
+        )
+    if code == EV_SYSID_DONE:
+        return int(Severity.INFO), f"sysid: done after {a:.1f} s, holding balance"
+    if code == EV_SYSID_TILT:
+        return int(Severity.WARNING), (
+            f"sysid: aborted: tilt {_deg_text(a)} deg > SID_TILT_MAX {b:g}, holding balance"
+        )
+    if code == EV_SYSID_GCS:
+        return int(Severity.WARNING), (
+            f"sysid: aborted: no ground station heartbeat for {a:.1f} s, holding balance"
         )
     return int(Severity.DEBUG), f"event {code} ({a:g}, {b:g})"

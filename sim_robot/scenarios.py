@@ -2,7 +2,9 @@
 
 ``fig11``..``fig14`` are the paper's simulations: ideal actuators, no sensor noise,
 Table IV gains. ``fig15``..``fig18`` are its experiments, on the DC motors of design
-notes section 3 with sensor noise.
+notes section 3 with sensor noise. ``sysid`` is beyond the paper: balancing on the DC
+motors with sensor noise while the SYSID mode's chirp (the ``SID_`` parameters) excites
+one reference, for identification; it lasts the chirp and :data:`SYSID_TAIL_S` after.
 
 Time line of every scenario: the robot boots on its stand at ``theta0`` with the balance
 command given (``start="balance"``), is held for KF_HOLD s (the start-up hold: the filter
@@ -26,9 +28,13 @@ from protocol.params import from_values, to_values
 from sim_robot.errors import SettingError, UnknownScenarioError
 from sim_robot.layout import concat_telemetry
 from sim_robot.lockstep import Robot
+from sim_robot.modes import describe_sysid
 from sim_robot.params import RobotParams
 
 Actuators = Literal["ideal", "realistic"]
+
+#: How long a ``sysid`` run goes on after its chirp (s), unless a duration is given.
+SYSID_TAIL_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -51,6 +57,8 @@ class ScenarioSettings:
     push_at_s: float = 0.0
     overrides: Mapping[str, float] = field(default_factory=lambda: MappingProxyType({}))
     """Parameter overrides of the scenario itself (MAVLink names)."""
+    sysid: bool = False
+    """Start the SYSID chirp (the SID_ parameters) at release; the duration follows it."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +126,12 @@ SCENARIOS: Mapping[str, Scenario] = MappingProxyType(
                 "move back to x_ref = -0.4 m, shaped reference (DC motors, sensor noise)",
                 ScenarioSettings("realistic", True, 15.0, x_ref=-0.4, shaped=True),
             ),
+            Scenario(
+                "sysid",
+                "balancing with the SYSID chirp on a reference (SID_ parameters: 2 deg of"
+                " pitch, 0.2 .. 8 Hz over 40 s; DC motors, sensor noise)",
+                ScenarioSettings("realistic", True, 45.0, sysid=True),
+            ),
         )
     }
 )
@@ -159,7 +173,9 @@ def describe_settings(
     Settings named in ``swept`` (``theta0``, ``x_ref``) are said to vary instead."""
     what: list[str] = []
     kind = "shaped" if settings.shaped else "a step"
-    if "x_ref" in swept:
+    if settings.sysid:
+        what.append(describe_sysid(params).removeprefix("sysid: "))
+    elif "x_ref" in swept:
         what.append(f"x_ref swept ({kind})")
     elif settings.pitch_ref_deg is not None:
         what.append(f"theta_ref = {settings.pitch_ref_deg:g} deg, position loop off")
@@ -286,6 +302,9 @@ def run_scenario(
         scenario.settings, theta0_deg, x_ref, pitch_ref_deg, duration, actuators
     )
     params = scenario_params(settings, overrides or {})
+    if settings.sysid and duration is None:
+        chirp_s = params.sid_t_fade_in_s + params.sid_t_rec_s + params.sid_t_fade_out_s
+        settings = replace(settings, duration_s=chirp_s + SYSID_TAIL_S)
     robot = Robot(params, seed, theta0_rad=math.radians(settings.theta0_deg), start="balance")
 
     parts: list[Telemetry] = []
@@ -294,7 +313,9 @@ def run_scenario(
     release = robot.release_time_s
     if release is None:
         raise SettingError(f"{name}: the robot did not engage after the start-up hold")
-    if settings.pitch_ref_deg is not None:
+    if settings.sysid:
+        _expect(robot.sysid(), name)
+    elif settings.pitch_ref_deg is not None:
         _expect(robot.pitch(settings.pitch_ref_deg), name)
     elif settings.x_ref is not None:
         _expect(robot.goto(settings.x_ref, step=not settings.shaped), name)

@@ -88,6 +88,11 @@ def write_row(r: Any, s: Any, p: Any) -> None:
     r.n_gyro_yaw = s.gyr_y
     r.n_enc_left = s.enc_l
     r.n_enc_right = s.enc_r
+    r.x_elapsed = s.sid_el
+    r.x_frequency = s.sid_freq
+    r.x_envelope = s.sid_env
+    r.x_injected = s.sid_val
+    r.x_axis = s.sid_axis
 
 
 @njit

@@ -378,8 +378,10 @@ BALANCE_MODE_MANUAL = 6
 enums["BALANCE_MODE"][6] = EnumEntry("BALANCE_MODE_MANUAL", """Driven by MANUAL_CONTROL (the RF remote).""")
 BALANCE_MODE_FALLEN = 7
 enums["BALANCE_MODE"][7] = EnumEntry("BALANCE_MODE_FALLEN", """Tilt limit exceeded: motors cut until a balance command once upright.""")
-BALANCE_MODE_ENUM_END = 8
-enums["BALANCE_MODE"][8] = EnumEntry("BALANCE_MODE_ENUM_END", """""")
+BALANCE_MODE_SYSID = 8
+enums["BALANCE_MODE"][8] = EnumEntry("BALANCE_MODE_SYSID", """Balancing with a chirp added to one reference, for system identification (MAV_CMD_BALANCE_SYSID); back to BALANCE when done or aborted.""")
+BALANCE_MODE_ENUM_END = 9
+enums["BALANCE_MODE"][9] = EnumEntry("BALANCE_MODE_ENUM_END", """""")
 
 # BALANCE_STATE_FLAGS
 enums["BALANCE_STATE_FLAGS"] = Enum()
@@ -396,6 +398,18 @@ BALANCE_STATE_FLAGS_GCS_LOST = 16
 enums["BALANCE_STATE_FLAGS"][16] = EnumEntry("BALANCE_STATE_FLAGS_GCS_LOST", """No ground-station heartbeat within FS_GCS_TIMEOUT.""")
 BALANCE_STATE_FLAGS_ENUM_END = 17
 enums["BALANCE_STATE_FLAGS"][17] = EnumEntry("BALANCE_STATE_FLAGS_ENUM_END", """""")
+
+# BALANCE_SYSID_AXIS
+enums["BALANCE_SYSID_AXIS"] = Enum()
+enums["BALANCE_SYSID_AXIS"].bitmask = False
+BALANCE_SYSID_AXIS_PITCH = 1
+enums["BALANCE_SYSID_AXIS"][1] = EnumEntry("BALANCE_SYSID_AXIS_PITCH", """The pitch reference (magnitude in deg).""")
+BALANCE_SYSID_AXIS_POSITION = 2
+enums["BALANCE_SYSID_AXIS"][2] = EnumEntry("BALANCE_SYSID_AXIS_POSITION", """The position reference (magnitude in m).""")
+BALANCE_SYSID_AXIS_YAW = 3
+enums["BALANCE_SYSID_AXIS"][3] = EnumEntry("BALANCE_SYSID_AXIS_YAW", """The yaw reference (magnitude in deg).""")
+BALANCE_SYSID_AXIS_ENUM_END = 4
+enums["BALANCE_SYSID_AXIS"][4] = EnumEntry("BALANCE_SYSID_AXIS_ENUM_END", """""")
 
 # MAV_CMD
 enums["MAV_CMD"] = Enum()
@@ -2749,8 +2763,24 @@ enums["MAV_CMD"][44107].param[4] = """Reserved (default:0)"""
 enums["MAV_CMD"][44107].param[5] = """Reserved (default:0)"""
 enums["MAV_CMD"][44107].param[6] = """Reserved (default:0)"""
 enums["MAV_CMD"][44107].param[7] = """Reserved (default:0)"""
-MAV_CMD_ENUM_END = 44108
-enums["MAV_CMD"][44108] = EnumEntry("MAV_CMD_ENUM_END", """""")
+MAV_CMD_BALANCE_SYSID = 44110
+enums["MAV_CMD"][44110] = EnumEntry("MAV_CMD_BALANCE_SYSID", """While balancing and holding: add a logarithmic chirp with a fade-in and a fade-out to one reference (SYSID mode), as ArduPilot's SystemId mode does; BALANCE_SYSID reports what was injected. Any other command, MANUAL_CONTROL off centre, or a tilt beyond SID_TILT_MAX aborts it. A NaN parameter takes its SID_ parameter.""")
+enums["MAV_CMD"][44110].param[1] = """Reference to excite (SID_AXIS)."""
+enums["MAV_CMD"][44110].label[1] = """Axis"""
+enums["MAV_CMD"][44110].param[2] = """Chirp amplitude: deg for pitch and yaw, m for position (SID_MAGNITUDE)."""
+enums["MAV_CMD"][44110].label[2] = """Magnitude"""
+enums["MAV_CMD"][44110].param[3] = """Frequency at the start of the sweep (SID_F_START_HZ)."""
+enums["MAV_CMD"][44110].label[3] = """Start"""
+enums["MAV_CMD"][44110].param[4] = """Frequency at the end of the sweep (SID_F_STOP_HZ)."""
+enums["MAV_CMD"][44110].label[4] = """Stop"""
+enums["MAV_CMD"][44110].param[5] = """Duration of the sweep at full amplitude (SID_T_REC)."""
+enums["MAV_CMD"][44110].label[5] = """Sweep"""
+enums["MAV_CMD"][44110].param[6] = """Time to full amplitude before the sweep (SID_T_FADE_IN)."""
+enums["MAV_CMD"][44110].label[6] = """Fade in"""
+enums["MAV_CMD"][44110].param[7] = """Time back to zero after the sweep (SID_T_FADE_OUT)."""
+enums["MAV_CMD"][44110].label[7] = """Fade out"""
+MAV_CMD_ENUM_END = 44111
+enums["MAV_CMD"][44111] = EnumEntry("MAV_CMD_ENUM_END", """""")
 
 # HL_FAILURE_FLAG
 enums["HL_FAILURE_FLAG"] = Enum()
@@ -6441,6 +6471,7 @@ MAVLINK_MSG_ID_BALANCE_STATE = 44000
 MAVLINK_MSG_ID_BALANCE_TRUTH = 44001
 MAVLINK_MSG_ID_BALANCE_SENSORS = 44002
 MAVLINK_MSG_ID_BALANCE_LOOP = 44003
+MAVLINK_MSG_ID_BALANCE_SYSID = 44020
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6848,6 +6879,50 @@ class MAVLink_balance_loop_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_balance_loop_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_balance_sysid_message(MAVLink_message):
+    """
+    What the SYSID mode injects, at the control loop rate while it
+    runs (at the tick of the BALANCE_STATE with the same time_usec).
+    """
+
+    id = MAVLINK_MSG_ID_BALANCE_SYSID
+    msgname = "BALANCE_SYSID"
+    fieldnames = ["time_usec", "elapsed", "frequency", "envelope", "injected", "axis"]
+    ordered_fieldnames = ["time_usec", "elapsed", "frequency", "envelope", "injected", "axis"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"axis": "BALANCE_SYSID_AXIS"}
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "elapsed": "s", "frequency": "Hz"}
+    native_format = bytearray(b"<QffffB")
+    orders = [0, 1, 2, 3, 4, 5]
+    lengths = [1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0]
+    crc_extra = 45
+    unpacker = struct.Struct("<QffffB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_usec: int, elapsed: float, frequency: float, envelope: float, injected: float, axis: int):
+        MAVLink_message.__init__(self, MAVLink_balance_sysid_message.id, MAVLink_balance_sysid_message.msgname)
+        self._fieldnames = MAVLink_balance_sysid_message.fieldnames
+        self._instance_field = MAVLink_balance_sysid_message.instance_field
+        self._instance_offset = MAVLink_balance_sysid_message.instance_offset
+        self.time_usec = time_usec
+        self.elapsed = elapsed
+        self.frequency = frequency
+        self.envelope = envelope
+        self.injected = injected
+        self.axis = axis
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.elapsed, self.frequency, self.envelope, self.injected, self.axis), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_balance_sysid_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -16927,6 +17002,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_BALANCE_TRUTH: MAVLink_balance_truth_message,
     MAVLINK_MSG_ID_BALANCE_SENSORS: MAVLink_balance_sensors_message,
     MAVLINK_MSG_ID_BALANCE_LOOP: MAVLink_balance_loop_message,
+    MAVLINK_MSG_ID_BALANCE_SYSID: MAVLink_balance_sysid_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17694,6 +17770,36 @@ class MAVLink(object):
 
         """
         self.send(self.balance_loop_encode(time_usec, rate, period_mean, period_err_p99, period_err_max, load, ticks, overruns), force_mavlink1=force_mavlink1)
+
+    def balance_sysid_encode(self, time_usec: int, elapsed: float, frequency: float, envelope: float, injected: float, axis: int) -> MAVLink_balance_sysid_message:
+        """
+        What the SYSID mode injects, at the control loop rate while it runs
+        (at the tick of the BALANCE_STATE with the same time_usec).
+
+        time_usec                 : Time since robot boot. [us] (type:uint64_t)
+        elapsed                   : Time since the chirp started (fade-in included). [s] (type:float)
+        frequency                 : The chirp's frequency now. [Hz] (type:float)
+        envelope                  : The chirp's amplitude envelope, 0 .. 1. (type:float)
+        injected                  : What is added to the reference: rad for pitch and yaw, m for position. (type:float)
+        axis                      : The reference excited. (type:uint8_t, values:BALANCE_SYSID_AXIS)
+
+        """
+        return MAVLink_balance_sysid_message(time_usec, elapsed, frequency, envelope, injected, axis)
+
+    def balance_sysid_send(self, time_usec: int, elapsed: float, frequency: float, envelope: float, injected: float, axis: int, force_mavlink1: bool = False) -> None:
+        """
+        What the SYSID mode injects, at the control loop rate while it runs
+        (at the tick of the BALANCE_STATE with the same time_usec).
+
+        time_usec                 : Time since robot boot. [us] (type:uint64_t)
+        elapsed                   : Time since the chirp started (fade-in included). [s] (type:float)
+        frequency                 : The chirp's frequency now. [Hz] (type:float)
+        envelope                  : The chirp's amplitude envelope, 0 .. 1. (type:float)
+        injected                  : What is added to the reference: rad for pitch and yaw, m for position. (type:float)
+        axis                      : The reference excited. (type:uint8_t, values:BALANCE_SYSID_AXIS)
+
+        """
+        self.send(self.balance_sysid_encode(time_usec, elapsed, frequency, envelope, injected, axis), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

@@ -65,6 +65,7 @@ PX4_MODES: Final[dict[BalanceMode, tuple[int, int]]] = {
     BalanceMode.PITCH: (PX4_STABILIZED, 0),  # STABILIZED: attitude only, no position hold
     BalanceMode.MANUAL: (PX4_POSCTL, 0),  # POSCTL: sticks give speed, centred holds
     BalanceMode.FALLEN: (PX4_AUTO, PX4_AUTO_LAND),  # LAND: on the floor, motors cut
+    BalanceMode.SYSID: (PX4_AUTO, PX4_AUTO_MISSION),  # MISSION: a commanded excitation
 }
 
 #: The modes in which the motors are driven: the balance loop holds the body up.
@@ -75,13 +76,14 @@ MOTOR_MODES: Final[frozenset[BalanceMode]] = frozenset(
         BalanceMode.GOTO,
         BalanceMode.PITCH,
         BalanceMode.MANUAL,
+        BalanceMode.SYSID,
     }
 )
 #: :data:`MOTOR_MODES` as BALANCE_MODE values, ascending: for compiled code and numpy.
 MOTOR_MODE_VALUES: Final[tuple[int, ...]] = tuple(sorted(int(mode) for mode in MOTOR_MODES))
 
 _UNARMED: Final = frozenset({BalanceMode.IDLE, BalanceMode.FALLEN})
-_GUIDED: Final = frozenset({BalanceMode.DRIVE, BalanceMode.GOTO})
+_GUIDED: Final = frozenset({BalanceMode.DRIVE, BalanceMode.GOTO, BalanceMode.SYSID})
 
 
 def custom_mode(mode: BalanceMode) -> int:

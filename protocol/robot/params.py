@@ -23,6 +23,8 @@ Groups:
 - ``MDL_`` the model the controller believes; ``MOT_`` the motors, the driver and the
   supply.
 - ``DRV_``/``TRN_`` reference shaping, ``FS_`` failsafes, ``LOOP_RATE``, ``TEL_`` rates.
+- ``SID_`` the SYSID mode's chirp (ArduPilot's SystemId names): the defaults of
+  MAV_CMD_BALANCE_SYSID's parameters, and its abort margin.
 
 Parameters that only take effect when the robot restarts (:data:`CONTRACT_RESTART_PARAMS`):
 ``LOOP_RATE``, which sizes the loop, ``KF_P0``, the filter's start, and the scales that
@@ -343,6 +345,53 @@ class ContractParams:
         1.0,
         45.0,
         "How upright a fallen robot must be before balance is accepted",
+    )
+
+    # --- System identification (SYSID mode; ArduPilot's SystemId names) ---
+    sid_axis: int = param(
+        "SID_AXIS",
+        1,
+        "enum",
+        1,
+        3,
+        "SYSID: reference the chirp is added to: 1 pitch, 2 position, 3 yaw",
+        kind="int",
+    )
+    sid_magnitude: float = param(
+        "SID_MAGNITUDE",
+        2.0,
+        "deg or m",
+        0.0,
+        45.0,
+        "SYSID: chirp amplitude, deg of pitch or yaw, m of position",
+    )
+    sid_f_start_hz: float = param(
+        "SID_F_START_HZ", 0.2, "Hz", 0.01, 50.0, "SYSID: frequency at the sweep's start"
+    )
+    sid_f_stop_hz: float = param(
+        "SID_F_STOP_HZ", 8.0, "Hz", 0.01, 50.0, "SYSID: frequency at the sweep's end"
+    )
+    sid_t_fade_in_s: float = param(
+        "SID_T_FADE_IN",
+        2.0,
+        "s",
+        0.0,
+        60.0,
+        "SYSID: time to full amplitude, at the start frequency",
+    )
+    sid_t_rec_s: float = param(
+        "SID_T_REC", 40.0, "s", 0.1, 600.0, "SYSID: duration of the logarithmic sweep"
+    )
+    sid_t_fade_out_s: float = param(
+        "SID_T_FADE_OUT", 2.0, "s", 0.0, 60.0, "SYSID: time back to zero, at the stop frequency"
+    )
+    sid_tilt_max_deg: float = param(
+        "SID_TILT_MAX",
+        15.0,
+        "deg",
+        1.0,
+        89.0,
+        "SYSID: tilt of the estimate beyond which the chirp is aborted and balance holds",
     )
 
     # --- Loop and telemetry ---

@@ -48,7 +48,7 @@ def test_the_defaults_keep_every_scenarios_metrics(name: str) -> None:
 
 
 def test_inertia_terms_of_a_rod_are_the_papers_and_solve_the_mass_matrix() -> None:
-    mw, mb, r, lc, g = TABLE_III
+    _, mb, _, lc, _ = TABLE_III
     for th, thd in ((0.1, 0.5), (-0.4, -1.5)):
         rod = inertia_terms(th, thd, *TABLE_III, mb * lc * lc / 3.0)
         np.testing.assert_allclose(rod, model_terms(th, thd, *TABLE_III), rtol=1e-12)

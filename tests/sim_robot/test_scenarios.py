@@ -14,7 +14,7 @@ from sim_robot.scenarios import SCENARIOS, run_scenario
 
 
 def test_the_papers_figures_are_all_there() -> None:
-    assert list(SCENARIOS) == [f"fig{n}" for n in range(11, 19)]
+    assert list(SCENARIOS) == [f"fig{n}" for n in range(11, 19)] + ["sysid"]
     for name, scenario in SCENARIOS.items():
         assert scenario.name == name and scenario.description
         with pytest.raises(dataclasses.FrozenInstanceError):
@@ -33,7 +33,7 @@ def test_unknown_scenario_lists_the_valid_names() -> None:
     assert isinstance(err.value, SimError)
     assert str(err.value) == (
         "unknown scenario 'fig99'; valid names:"
-        " fig11, fig12, fig13, fig14, fig15, fig16, fig17, fig18"
+        " fig11, fig12, fig13, fig14, fig15, fig16, fig17, fig18, sysid"
     )
 
 

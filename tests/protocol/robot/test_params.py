@@ -33,7 +33,9 @@ def test_every_parameter_is_declared_once_with_unit_range_and_description() -> N
 def test_the_contract_is_what_a_real_robot_has_and_nothing_of_the_simulator() -> None:
     names = {s.name for s in CONTRACT_SPECS}
     groups = {n.split("_")[0] for n in names}
-    assert groups == {"BAL", "POS", "ROT", "KF", "MDL", "MOT", "DRV", "TRN", "FS", "LOOP", "TEL"}
+    assert groups == {
+        "BAL", "POS", "ROT", "KF", "MDL", "MOT", "DRV", "TRN", "FS", "SID", "LOOP", "TEL"
+    }
     # The simulator's own: its plant and sensors, the ideal actuators, the truth's rate.
     assert not names & {"MOT_MODEL", "TEL_TRUTH_HZ"}
     assert {"MOT_KT", "MOT_RA", "MOT_IMAX", "MOT_GEAR", "MOT_EFF", "MOT_VSUP"} <= names
