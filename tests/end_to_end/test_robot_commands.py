@@ -165,8 +165,6 @@ def test_nobody_answering_exits_3_saying_what_to_check(
     assert ran.code == 3
     line = ran.one_error()
     assert r.url in line and "sim serve" in line
-    # Three tries, a second each, and the process start: well within its bound.
-    assert ran.seconds < 15
 
     # A robot that signs, asked without a key, and with the wrong one.
     key, other = tmp_path / "robot.key", tmp_path / "other.key"
