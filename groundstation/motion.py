@@ -356,6 +356,48 @@ class PitchWatch(Watch):
         return Progress(self._held(abs(pitch - self.pitch) <= self.band, state), None, text)
 
 
+class SysidWatch(Watch):
+    """``sysid``: the chirp runs for ``total_s`` s (fades included) of robot time, then the
+    robot holds balance again; leaving SYSID sooner is an abort (a command, the tilt
+    margin, the ground station lost: the robot's warning says which)."""
+
+    dwell_s = 0.0
+    #: The robot leaves SYSID on the tick its chirp ends: within a few ticks of the total.
+    END_TOLERANCE_S = 0.05
+    #: How long after the chirp's last state (s of robot time) the verdict waits, for the
+    #: robot's STATUSTEXT saying how it ended, sent after the state of that tick.
+    VERDICT_AFTER_S = 0.05
+
+    def __init__(self, total_s: float):
+        super().__init__()
+        self.total_s = total_s
+        self.expected_s = total_s
+        self._t0: float | None = None  # robot s of the first state in SYSID
+        self._last: float | None = None  # robot s of the latest state in SYSID
+
+    def feed(self, state: m.Message) -> Progress:
+        t = float(state.time_usec) * 1e-6
+        mode = int(state.mode)
+        where = f"pitch {math.degrees(float(state.pitch)):+.2f} deg, x {float(state.x):+.3f} m"
+        if mode == m.BalanceMode.SYSID:
+            if self._t0 is None or t < self._t0:
+                self._t0 = t
+            self._last = t
+            return Progress(False, None, f"chirp {t - self._t0:.1f} of {self.total_s:g} s, {where}")
+        if self._t0 is None or self._last is None:
+            broken = self._broken(state, frozenset({m.BalanceMode.SYSID}))
+            return Progress(False, broken or "not in SYSID", where)
+        ran = self._last - self._t0
+        if t < self._last + self.VERDICT_AFTER_S:
+            # The robot's word on why (its STATUSTEXT) follows the state that shows it.
+            return Progress(False, None, f"chirp over after {ran:.1f} s, {where}")
+        if mode == m.BalanceMode.BALANCE and ran >= self.total_s - self.END_TOLERANCE_S:
+            return Progress(True, None, f"chirp done after {ran:.1f} s, holding balance")
+        broken = self._broken(state, frozenset({m.BalanceMode.BALANCE}))
+        why = f"aborted after {ran:.1f} s" + (f": {broken}" if broken else "")
+        return Progress(False, why, where)
+
+
 #: How long (s of robot time) a motion's first states may show the robot outside it
 #: before that is its verdict: states the robot sent before it ran the command can
 #: arrive after the ACK on a jittery link.
@@ -467,6 +509,22 @@ def goto(x: float, speed: float = 0.0) -> Motion:
 
 def pitch(deg: float) -> Motion:
     return Motion("pitch", m.Cmd.PITCH, (deg,), PitchWatch(deg))
+
+
+def sysid(
+    axis: int,
+    magnitude: float,
+    f_start_hz: float,
+    f_stop_hz: float,
+    rec_s: float,
+    fade_in_s: float,
+    fade_out_s: float,
+) -> Motion:
+    """The SYSID chirp on ``axis`` (1 pitch, 2 position, 3 yaw): ``magnitude`` deg (pitch,
+    yaw) or m (position), swept from ``f_start_hz`` to ``f_stop_hz`` over ``rec_s`` s
+    between fades of ``fade_in_s`` and ``fade_out_s`` s."""
+    params = (float(axis), magnitude, f_start_hz, f_stop_hz, rec_s, fade_in_s, fade_out_s)
+    return Motion("sysid", m.Cmd.SYSID, params, SysidWatch(fade_in_s + rec_s + fade_out_s))
 
 
 def reset(tilt_deg: float = 0.0) -> Motion:

@@ -178,7 +178,8 @@ class Robot:
         command but a push does so before it runs."""
         ran = modes.leave_sysid(self._st[0])
         if ran >= 0.0:
-            text = f"sysid: aborted by {by} after {ran:.1f} s, holding balance"
+            # Within one STATUSTEXT (50 characters), as a ground station's --wait reads it.
+            text = f"sysid: aborted by {by} after {ran:.1f} s"
             self._events.append((self.time_usec, int(Severity.WARNING), text))
 
     def balance(self) -> tuple[bool, str]:

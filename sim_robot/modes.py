@@ -696,10 +696,10 @@ def event_text(code: int, a: float, b: float) -> tuple[int, str]:
         return int(Severity.INFO), f"sysid: done after {a:.1f} s, holding balance"
     if code == EV_SYSID_TILT:
         return int(Severity.WARNING), (
-            f"sysid: aborted: tilt {_deg_text(a)} deg > SID_TILT_MAX {b:g}, holding balance"
+            f"sysid: aborted: tilt {_deg_text(a)} deg > SID_TILT_MAX {b:g}"
         )
     if code == EV_SYSID_GCS:
         return int(Severity.WARNING), (
-            f"sysid: aborted: no ground station heartbeat for {a:.1f} s, holding balance"
+            f"sysid: aborted: no GCS heartbeat for {a:.1f} s"
         )
     return int(Severity.DEBUG), f"event {code} ({a:g}, {b:g})"

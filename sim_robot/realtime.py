@@ -9,8 +9,9 @@ Telemetry, to every connected ground station: HEARTBEAT (1 Hz), BALANCE_STATE (e
 tick unless TEL_STATE_HZ says otherwise, or the link's baud rate cannot carry it),
 BALANCE_TRUTH (TEL_TRUTH_HZ), BALANCE_SENSORS (TEL_SENS_HZ), ATTITUDE,
 LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ; the battery is the supply, MOT_VSUP),
-BALANCE_LOOP (1 Hz), STATUSTEXT for every event; EXTENDED_SYS_STATE and HOME_POSITION
-when asked. SET_MESSAGE_INTERVAL overrides a rate for the session.
+BALANCE_SYSID with each BALANCE_STATE while the SYSID mode runs, BALANCE_LOOP (1 Hz),
+STATUSTEXT for every event; EXTENDED_SYS_STATE and HOME_POSITION when asked.
+SET_MESSAGE_INTERVAL overrides a rate for the session.
 
 What a real robot does too is the contract (:mod:`protocol.robot`); BALANCE_TRUTH and
 the commands MAV_CMD_BALANCE_PUSH and MAV_CMD_BALANCE_RESET are the simulator's own.
@@ -278,6 +279,7 @@ class RobotServer:
         reg(m.Cmd.TURN, lambda _p, c: _result(r.turn(c.param1, c.param2)))
         reg(m.Cmd.GOTO, lambda _p, c: _result(r.goto(c.param1, c.param2)))
         reg(m.Cmd.PITCH, lambda _p, c: _result(r.pitch(c.param1)))
+        reg(m.Cmd.SYSID, self._sysid)
         # The simulator's extensions of the contract (protocol.robot): a real robot has none.
         reg(m.Cmd.PUSH, lambda _p, c: _result(r.push(c.param1, c.param2)))
         reg(m.Cmd.RESET, self._reset)
@@ -288,6 +290,14 @@ class RobotServer:
         reg(m.Cmd.REQUEST_AUTOPILOT_CAPABILITIES, self._request_capabilities)
         # The older form of REQUEST_MESSAGE(HOME_POSITION), which MAVProxy asks every few s.
         reg(m.Cmd.GET_HOME_POSITION, self._get_home)
+
+    def _sysid(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
+        # A NaN parameter takes its SID_ parameter (MAVLink's "unused").
+        args = [
+            v if math.isfinite(v) else None
+            for v in (c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7)
+        ]
+        return _result(self.robot.sysid(*args))
 
     def _arm(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
@@ -310,6 +320,7 @@ class RobotServer:
             # MANUAL_CONTROL drives a balancing robot whenever its sticks leave centre.
             if self.robot.mode in (m.BalanceMode.IDLE, m.BalanceMode.STARTUP, m.BalanceMode.FALLEN):
                 return m.Result.DENIED, "POSCTL: balance first (arm), then drive with the sticks"
+            self.robot.abort_sysid("a mode change")
             return m.Result.ACCEPTED, ""
         return (
             m.Result.DENIED,
@@ -454,6 +465,9 @@ class RobotServer:
         sends: list[m.Message] = []
         if self._is_due(m.BalanceState.id, plan[m.BalanceState.id], t):
             sends.append(message_from_columns(m.BalanceState, state, 0))
+            if len(tel["BALANCE_SYSID"]["time_usec"]):
+                # While SYSID runs, what it injects goes with the state of its tick.
+                sends.append(message_from_columns(m.BalanceSysid, tel["BALANCE_SYSID"], 0))
         if self._is_due(m.BalanceTruth.id, plan[m.BalanceTruth.id], t):
             sends.append(message_from_columns(m.BalanceTruth, tel["BALANCE_TRUTH"], 0))
         if self._is_due(m.BalanceSensors.id, plan[m.BalanceSensors.id], t):

@@ -1,5 +1,5 @@
 """The robot commands, at the top level: ``balance``, ``stop``, ``forward``, ``back``,
-``turn``, ``goto``, ``pitch``.
+``turn``, ``goto``, ``pitch``, ``sysid``.
 
 Each sends one command, waits for its COMMAND_ACK (sent again every 0.25 s until it
 comes, for up to 6 s) and, with ``--wait``, watches the telemetry until the motion is
@@ -11,6 +11,8 @@ robot leaves the motion or a later command replaces it, and within LINK_LOST_S s
 from __future__ import annotations
 
 import sys
+import threading
+from collections.abc import Callable
 from enum import StrEnum
 from typing import TYPE_CHECKING, Annotated
 
@@ -246,3 +248,152 @@ def pitch(
     from groundstation import motion
 
     run_motion(ctx, motion.pitch(deg), wait, timeout)
+
+
+class SysidAxisName(StrEnum):
+    pitch = "pitch"
+    position = "position"
+    yaw = "yaw"
+
+
+def _contract_default(field: str) -> float:
+    from protocol.robot.params import ContractParams
+
+    return float(getattr(ContractParams(), field))
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def sysid(
+    ctx: typer.Context,
+    axis: Annotated[
+        SysidAxisName, typer.Option("--axis", help="The reference the chirp is added to.")
+    ],
+    magnitude: Annotated[
+        float,
+        typer.Option(
+            "--magnitude",
+            min=0.0,
+            max=45.0,
+            callback=float32,
+            help="Amplitude: deg for pitch and yaw, m for position.",
+        ),
+    ],
+    f_start: Annotated[
+        float,
+        typer.Option("--from", min=0.01, max=50.0, callback=float32, help="Start frequency, Hz."),
+    ],
+    f_stop: Annotated[
+        float,
+        typer.Option("--to", min=0.01, max=50.0, callback=float32, help="Stop frequency, Hz."),
+    ],
+    duration: Annotated[
+        float,
+        typer.Option(
+            "--duration",
+            min=0.1,
+            max=600.0,
+            callback=float32,
+            help="The sweep, s (SID_T_REC), between the fades.",
+        ),
+    ],
+    fade_in: Annotated[
+        float,
+        typer.Option(
+            "--fade-in", min=0.0, max=60.0, callback=float32, help="Time to full amplitude, s."
+        ),
+    ] = _contract_default("sid_t_fade_in_s"),
+    fade_out: Annotated[
+        float,
+        typer.Option(
+            "--fade-out", min=0.0, max=60.0, callback=float32, help="Time back to zero, s."
+        ),
+    ] = _contract_default("sid_t_fade_out_s"),
+    wait: Annotated[
+        bool,
+        typer.Option(
+            "--wait",
+            help="Also wait until the chirp is over, printing progress; a key (on a terminal)"
+            " or Ctrl-C aborts it.",
+        ),
+    ] = False,
+) -> None:
+    """A logarithmic chirp on the chosen reference while balancing, for `log identify`.
+
+    The robot must hold balance at rest; any other command, off-centre sticks, or a tilt
+    beyond SID_TILT_MAX aborts the chirp, and it holds balance there. The on-board log
+    and a recording carry what it injected (BALANCE_SYSID)."""
+    from groundstation import motion
+    from protocol.messages import SysidAxis
+
+    chirp = motion.sysid(
+        int(SysidAxis[axis.name.upper()]), magnitude, f_start, f_stop, duration, fade_in, fade_out
+    )
+    if not wait:
+        run_motion(ctx, chirp, wait=False)
+        return
+    run_chirp(ctx, chirp)
+
+
+def run_chirp(ctx: typer.Context, chirp: Motion) -> None:
+    """``sysid --wait``: the chirp watched to its end; a key on a terminal, or Ctrl-C,
+    sends balance, which aborts it."""
+    from groundstation import motion as motions
+    from groundstation.errors import Refused
+    from groundstation.session import open_session
+
+    options: Options = ctx.obj
+    with open_session(options.connect, options.key, chirp.name) as session:
+        stop_keys = threading.Event()
+        aborted = threading.Event()
+
+        def abort() -> None:
+            if not aborted.is_set():
+                aborted.set()
+                session.command(motions.balance().command)
+
+        if sys.stdin.isatty():
+            threading.Thread(
+                target=_abort_on_key, args=(stop_keys, abort), daemon=True, name="sysid-key"
+            ).start()
+        typer.echo(f"{chirp.name}: sent, waiting until done (a key or Ctrl-C aborts)")
+        progress = ProgressPrinter()
+        try:
+            done = motions.run(session, chirp, wait=True, progress=progress)
+        except KeyboardInterrupt:
+            abort()
+            progress.finish()
+            why = f"{chirp.name}: aborted (Ctrl-C): balance sent, the robot holds"
+            raise Refused(why) from None
+        except Refused as exc:
+            progress.finish()
+            if aborted.is_set():
+                raise Refused(f"{chirp.name}: aborted (a key): {exc}") from None
+            raise
+        finally:
+            stop_keys.set()
+        progress.finish()
+        typer.echo(f"{chirp.name}: done: {done}")
+
+
+def _abort_on_key(stop: threading.Event, abort: Callable[[], None]) -> None:
+    """Wait for a key on the terminal (cbreak mode, restored after); then ``abort()``."""
+    import select
+    import termios
+    import tty
+
+    fd = sys.stdin.fileno()
+    try:
+        saved = termios.tcgetattr(fd)
+    except termios.error:
+        return
+    try:
+        tty.setcbreak(fd)
+        while not stop.is_set():
+            ready, _, _ = select.select([fd], [], [], 0.1)
+            if ready:
+                sys.stdin.read(1)
+                abort()
+                return
+    finally:
+        termios.tcsetattr(fd, termios.TCSADRAIN, saved)

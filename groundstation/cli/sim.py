@@ -70,6 +70,42 @@ def _overrides(assignments: list[str] | None) -> dict[str, float]:
     return dict(pairs)
 
 
+ParamsOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--params",
+        help="A .parm of the robot to simulate (SIM_ plant and MDL_ model values, as `log"
+        " identify --parm` writes them); --set wins over it.",
+    ),
+]
+
+
+def _plant_values(path: Path | None, assignments: list[str] | None) -> dict[str, float]:
+    """The overrides of ``--params FILE`` and then ``--set`` (which win). A name in the
+    file that the simulated robot lacks, or a value outside its range, is a usage error
+    naming the file and the line."""
+    overrides = _overrides(assignments)
+    if path is None:
+        return overrides
+    from groundstation.parmfile import read_param_file
+    from sim_robot.params import PARAM_SPECS
+
+    specs = {spec.name: spec for spec in PARAM_SPECS}
+    values: dict[str, float] = {}
+    for line in read_param_file(path):
+        spec = specs.get(line.name)
+        if spec is None:
+            raise UsageError(
+                f"{path}:{line.line}: {line.name}: the simulated robot has no such parameter"
+                " (`sim params` lists them)"
+            )
+        try:
+            values[line.name] = spec.check(line.value)
+        except ParamError as exc:
+            raise UsageError(f"{path}:{line.line}: {exc}") from None
+    return {**values, **overrides}
+
+
 def _axes(grid: list[str] | None) -> list[Axis]:
     """The ``--grid`` axes; a malformed one (not NAME=LO:HI:N with numbers) is a usage
     error, as a malformed ``--set`` is."""
@@ -183,6 +219,7 @@ def scenario(
         Path | None, typer.Option("--plot", help="Write the paper-style figure (PNG).")
     ] = None,
     set_: SetOption = None,
+    params: ParamsOption = None,
     theta0: Theta0Option = None,
     x_ref: XRefOption = None,
     pitch_ref: PitchRefOption = None,
@@ -201,11 +238,11 @@ def scenario(
         settings_dict,
     )
 
-    check_writable(out)
+    check_writable(out, inputs=[params])
     check_figure(plot)
     run = run_scenario(
         name,
-        overrides=_overrides(set_),
+        overrides=_plant_values(params, set_),
         theta0_deg=theta0,
         x_ref=x_ref,
         pitch_ref_deg=pitch_ref,
@@ -385,6 +422,7 @@ def serve(
         ),
     ] = None,
     set_: SetOption = None,
+    params: ParamsOption = None,
     log: Annotated[
         Path | None, typer.Option("--log", help="Write the on-board MCAP log here.")
     ] = None,
@@ -400,7 +438,7 @@ def serve(
     """Run the real-time robot: control loop at LOOP_RATE, MAVLink endpoint, on-board log."""
     from sim_robot.realtime import ServeConfig, serve_forever
 
-    check_writable(log, inputs=[key])
+    check_writable(log, inputs=[key, params])
     if baud is not None and not pty:
         raise UsageError(
             "--baud is the rate of --pty's line (a serial device's baud is in its URL:"
@@ -410,7 +448,7 @@ def serve(
     config = ServeConfig(
         listen=None if pty else listen,
         baud=baud,
-        overrides=_overrides(set_),
+        overrides=_plant_values(params, set_),
         log=log,
         key=key,
         duration=duration,

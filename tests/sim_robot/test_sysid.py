@@ -117,7 +117,7 @@ def test_any_command_aborts_the_chirp_and_runs() -> None:
     ok, _ = robot.goto(0.3)
     assert ok and robot.mode == BalanceMode.GOTO
     texts = [text for _, text in robot.pop_events()]
-    assert "sysid: aborted by goto after 2.0 s, holding balance" in texts
+    assert "sysid: aborted by goto after 2.0 s" in texts
     # Back on the hold it excited around, the chirp gone: the goto starts from there.
     assert robot.state()["x_ref"] == x0
     # Centred sticks (a joystick streams them) do not abort; off-centre ones do.
