@@ -155,7 +155,9 @@ def _run_block(cells: Sequence[Cell], width: int) -> CellFigures:
 def _command(batch: Batch, i: int, cell: Cell) -> None:
     """The scenario's command at the release, as :func:`run_scenario` gives it."""
     s = cell.settings
-    if s.pitch_ref_deg is not None:
+    if s.sysid:
+        _expect(modes.cmd_sysid(batch.state(i), cell.params, {}))
+    elif s.pitch_ref_deg is not None:
         _expect(modes.cmd_pitch(batch.state(i), cell.params, s.pitch_ref_deg))
     elif s.x_ref is not None:
         _expect(modes.cmd_goto(batch.state(i), cell.params, s.x_ref, 0.0, not s.shaped))

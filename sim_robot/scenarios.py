@@ -265,6 +265,15 @@ def scenario_params(settings: ScenarioSettings, overrides: Mapping[str, float]) 
     return from_values(RobotParams, values)
 
 
+def chirp_duration(settings: ScenarioSettings, params: RobotParams) -> ScenarioSettings:
+    """A ``sysid`` run's settings with the duration its chirp (``params``' SID_ values)
+    takes and :data:`SYSID_TAIL_S` after; other settings as they are."""
+    if not settings.sysid:
+        return settings
+    chirp_s = params.sid_t_fade_in_s + params.sid_t_rec_s + params.sid_t_fade_out_s
+    return replace(settings, duration_s=chirp_s + SYSID_TAIL_S)
+
+
 def run_plan(settings: ScenarioSettings, params: RobotParams) -> tuple[int, int, int]:
     """A run's tick counts: (hold, total, push). ``hold`` ticks from boot cover the
     start-up hold (the release happens in its last tick; the scenario's command follows
@@ -302,9 +311,8 @@ def run_scenario(
         scenario.settings, theta0_deg, x_ref, pitch_ref_deg, duration, actuators
     )
     params = scenario_params(settings, overrides or {})
-    if settings.sysid and duration is None:
-        chirp_s = params.sid_t_fade_in_s + params.sid_t_rec_s + params.sid_t_fade_out_s
-        settings = replace(settings, duration_s=chirp_s + SYSID_TAIL_S)
+    if duration is None:
+        settings = chirp_duration(settings, params)
     robot = Robot(params, seed, theta0_rad=math.radians(settings.theta0_deg), start="balance")
 
     parts: list[Telemetry] = []

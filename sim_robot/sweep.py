@@ -45,6 +45,7 @@ from sim_robot.scenario_batch import (
 from sim_robot.scenarios import (
     Scenario,
     ScenarioSettings,
+    chirp_duration,
     describe_settings,
     get_scenario,
     override_settings,
@@ -271,6 +272,8 @@ def plan_sweep(
         scenario.settings, theta0_deg, x_ref, pitch_ref_deg, duration, actuators
     )
     params = scenario_params(base, given)
+    if duration is None:
+        base = chirp_duration(base, params)  # the chirp of the SID_ values set, not swept
     n0, n1 = len(axes[0].values), len(axes[1].values)
     n_robots = n0 * n1 * seeds
     # The longest run is at a corner (loop rate and hold enter linearly).

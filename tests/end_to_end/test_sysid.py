@@ -1,5 +1,5 @@
 """`groundstation sysid` against `sim serve`: refused when not balancing, run to its end
-and logged, aborted by a command and by the tilt margin.
+and logged, aborted by a command, by the tilt margin and by a key on its terminal.
 
 Checked against the robot itself (the test's own ground station reads its state) and
 its on-board log, read back with the log reader: what it injected is the chirp's closed
@@ -9,12 +9,14 @@ form (sim_robot.chirp) at the times it logged.
 from __future__ import annotations
 
 import math
+import termios
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from bench.harness import Terminal
 from protocol import messages as m
 from protocol.log import read_log
 from sim_robot.chirp import chirp
@@ -78,4 +80,23 @@ def test_the_tilt_margin_aborts_sysid(robot: Fixture, observe: Fixture, gs: Fixt
     assert failed.code == 1
     line = failed.one_error()
     assert "aborted after" in line and "SID_TILT_MAX 3" in line
+    assert obs.state().mode == m.BalanceMode.BALANCE
+
+
+def test_a_key_aborts_sysid_wait_and_gives_the_terminal_back(
+    robot: Fixture, observe: Fixture, gs: Fixture
+) -> None:
+    r = robot()
+    obs = observe(r.url)
+    gs(r.url, "balance", "--wait").ok()
+    t = Terminal("--connect", r.url, "sysid", *SHORT, "--duration", "30", "--wait")
+    try:
+        t.wait_for("chirp ", timeout=60.0)
+        t.type(b"x")
+        assert t.wait(60.0) == 1
+        assert "sysid: aborted (a key)" in t.output
+        assert "sysid: aborted by balance after" in t.output  # the robot's own word
+        assert termios.tcgetattr(t.slave) == t.modes_before
+    finally:
+        t.close()
     assert obs.state().mode == m.BalanceMode.BALANCE

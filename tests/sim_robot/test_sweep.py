@@ -133,6 +133,8 @@ def _same(a: float | None, b: float | None) -> bool:
         ("fig16", ("LOOP_RATE=200:300:2", "SIM_PUSH_H=0.3:0.6:2"), {"seeds": 2}),
         # A shaped goto swept in its target and the plant's height.
         ("fig17", ("x_ref=-0.5:1:2", "SIM_L=0.24:0.36:2"), {"seed": 3}),
+        # The SYSID chirp, its magnitude swept with the plant's inertia.
+        ("sysid", ("SID_MAGNITUDE=1:3:2", "SIM_JB=0:0.4:2"), {}),
     ],
 )
 def test_every_cell_is_what_a_single_scenario_run_of_it_gives(
