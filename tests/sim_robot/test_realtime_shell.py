@@ -164,3 +164,25 @@ def test_every_tick_is_sent_however_the_ticks_fall_on_the_wall_clock() -> None:
     finally:
         client.link.close()
         link.close()
+
+
+def test_sysid_takes_its_sid_parameters_for_nan_and_sends_what_it_injects(
+    robot_and_gcs: tuple[RobotServer, Connection],
+) -> None:
+    server, gcs = robot_and_gcs
+    nan = float("nan")
+    refused = gcs.command(m.Cmd.SYSID, 2.0, 0.05)
+    assert not refused.accepted and "not balancing" in refused.reason
+    assert gcs.command(m.Cmd.BALANCE).accepted
+    _until(gcs, lambda s: s.mode == m.BalanceMode.BALANCE)
+    # Position axis, 5 cm; frequencies and timings NaN: SID_F_START_HZ .. SID_F_STOP_HZ,
+    # SID_T_REC, the fades.
+    assert gcs.command(m.Cmd.SYSID, 2.0, 0.05, nan, nan, nan, nan, nan).accepted
+    sid = _next(gcs, m.BalanceSysid)
+    assert sid.axis == m.SysidAxis.POSITION and sid.frequency == pytest.approx(0.2)
+    state = server.robot.state()
+    assert state["sid_a"] == pytest.approx(0.05)  # a float32 on the wire
+    assert (state["sid_f1"], state["sid_trec"]) == (8.0, 40.0)
+    assert (state["sid_tin"], state["sid_tout"]) == (2.0, 2.0)
+    assert gcs.command(m.Cmd.BALANCE).accepted  # aborts it
+    _until(gcs, lambda s: s.mode == m.BalanceMode.BALANCE)
