@@ -88,11 +88,12 @@ class Refiltering:
     time_us: NDArray[np.int64]
     log_time_ns: NDArray[np.int64]
     sequence: NDArray[np.int64]
-    z: NDArray[np.float64]
-    estimate: dict[str, NDArray[np.float64]]
-    logged_pitch: NDArray[np.float64]
+    z: NDArray[np.floating[Any]]
+    estimate: dict[str, NDArray[np.floating[Any]]]
+    """OUT_KEYS: ``pitch`` as float64, the rest as float32 (what the output log holds)."""
+    logged_pitch: NDArray[np.floating[Any]]
     replay: ReplayCheck
-    true_pitch: NDArray[np.float64] | None = None
+    true_pitch: NDArray[np.floating[Any]] | None = None
     """The plant's pitch at each row (NaN where BALANCE_TRUTH has no sample)."""
     rmse_deg: dict[str, float] = field(default_factory=dict)
     """Pitch error against truth: ``logged`` and ``refiltered`` (deg), where known."""
@@ -131,7 +132,7 @@ class Refiltering:
         }
 
 
-def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.float64] | None:
+def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.floating[Any]] | None:
     """The plant's pitch (rad) at each robot time in ``time_us`` (NaN where BALANCE_TRUTH
     has no sample at that time); None when the log has no truth."""
     truth = log.tables.get("BALANCE_TRUTH")
@@ -140,11 +141,15 @@ def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.float64] | None
     from protocol.log.segments import match_rows
 
     rows = match_rows(time_us, truth.columns["time_usec"])
-    th = np.asarray(truth.columns["theta"], dtype=np.float64)
-    return np.where(rows >= 0, th[np.maximum(rows, 0)], np.nan)
+    th = np.asarray(truth.columns["theta"])
+    # In the column's own precision (float32 from a log read in compact columns).
+    out = np.full(rows.shape[0], np.nan, dtype=th.dtype if th.dtype.kind == "f" else np.float64)
+    found = rows >= 0
+    out[found] = th[rows[found]]
+    return out
 
 
-def take_truth(log: Log, owned: bool) -> NDArray[np.float64] | None:
+def take_truth(log: Log, owned: bool) -> NDArray[np.floating[Any]] | None:
     """The plant's pitch at each BALANCE_STATE row (:func:`truth_at`), taken before the
     replay is prepared; a log read here (``owned``) then lets its BALANCE_TRUTH go, so an
     hour's truth is not held beside the filter's rows."""
@@ -158,10 +163,11 @@ def take_truth(log: Log, owned: bool) -> NDArray[np.float64] | None:
 
 
 def rmse_deg(
-    estimate: NDArray[np.float64], truth: NDArray[np.float64], use: NDArray[np.bool_]
+    estimate: NDArray[np.floating[Any]], truth: NDArray[np.floating[Any]], use: NDArray[np.bool_]
 ) -> float:
     """RMS of estimate - truth (rad in, deg out) over the rows ``use`` where both exist."""
-    d = (estimate - truth)[use]
+    # In float64 whatever the columns' precision; only the rows counted are copied.
+    d = np.asarray(estimate[use], dtype=np.float64) - np.asarray(truth[use], dtype=np.float64)
     d = d[np.isfinite(d)]
     return float(np.degrees(np.sqrt(np.mean(d * d)))) if d.size else math.nan
 
@@ -215,6 +221,11 @@ def settling_starts(fl: FilterLog) -> NDArray[np.int64]:
     return rows.astype(np.int64)
 
 
+#: The re-filtered estimate as the output log holds it: float32 but for the pitch, which
+#: the error against truth and the change from the logged pitch are computed from.
+_FLOAT32_KEYS: Final = ("bias", "P00", "P01", "P11", "innovation", "S")
+
+
 def refilter(
     log: Log | str | Path,
     *,
@@ -240,8 +251,8 @@ def refilter(
             log, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES, progress=progress
         )
     truth = take_truth(log, owned)
-    fl = filter_log(log)
     state = log.table("BALANCE_STATE")
+    fl = filter_log(log, consume=owned)
     log_time_ns, sequence = state.log_time_ns, state.sequence
     logged_comp = int(log.params.get("KF_COMP", 1.0))
     logged = FilterParams(float(fl.q_angle[0]), float(fl.q_bias[0]), float(fl.r[0]), logged_comp)
@@ -252,14 +263,17 @@ def refilter(
         logged_comp if kf_comp is None else int(kf_comp),
     )
     comp_rows = (fl.flags & 4) != 0
-    est: dict[str, NDArray[np.float64]] | None = None
+    est: dict[str, NDArray[np.floating[Any]]] | None = None
+    z: NDArray[np.floating[Any]]
     if kf_comp is not None and bool(np.any(comp_rows != bool(kf_comp))):
         from analysis.estimator import refilter_from_sensors
 
-        est = refilter_from_sensors(
+        full = refilter_from_sensors(
             log, fl, kf_comp=int(kf_comp), q_angle=q_angle, q_bias=q_bias, r=r
         )
-        z = est.pop("z")
+        z = full.pop("z")
+        est = {k: v.astype(np.float32) if k in _FLOAT32_KEYS else v for k, v in full.items()}
+        del full
     path, max_channel_id, max_schema_id, clock = (
         log.path,
         log.max_channel_id,
@@ -270,7 +284,7 @@ def refilter(
     del log, state
     replay = check_replay(fl)
     if est is None:
-        est = fold(fl, q_angle=q_angle, q_bias=q_bias, r=r)
+        est = fold(fl, q_angle=q_angle, q_bias=q_bias, r=r, float32=_FLOAT32_KEYS)
         z = fl.z
     out = Refiltering(
         path=path,

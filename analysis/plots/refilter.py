@@ -31,7 +31,12 @@ def refilter_figure(result: Refiltering, out: str | Path) -> Path:
     counted = result.error_rows if result.error_rows is not None else np.ones(t0.shape, bool)
     t, (logged, new_p, true_p, counted_f) = broken(
         t0,
-        [result.logged_pitch, result.estimate["pitch"], truth, counted.astype(np.float64)],
+        [
+            np.asarray(result.logged_pitch, dtype=np.float64),
+            np.asarray(result.estimate["pitch"], dtype=np.float64),
+            np.asarray(truth, dtype=np.float64),
+            counted.astype(np.float64),
+        ],
         result.segment_starts,
     )
     if t.shape[0] > 200_000:  # an hour at 200 Hz: every 4th sample is still 4 a second

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,27 +31,33 @@ from protocol.robot.modes import MOTOR_MODE_VALUES
 
 @dataclass
 class FilterLog:
-    """The filter's side of a log's BALANCE_STATE rows, shape (n,) each, SI units.
+    """The filter's side of a log's BALANCE_STATE rows, shape (n,) each, SI units: the
+    filter's inputs ``u`` (gyro rate) and ``z`` (accelerometer angle), and what a replay
+    needs of the rest (the logged innovations only say where the filter restarted).
 
     ``seed`` (5, n): the logged posterior (pitch rad, bias rad/s, P00, P01, P11).
     ``q_angle``, ``q_bias``, ``r``, ``p0``: the parameters in force per row, in the
     KF_ parameters' units (deg^2/s, deg^2/s^3, deg^2, deg^2). ``action``: A_* flags.
+
+    What the log holds, it holds in the log's own precision: the logged state as float32
+    where the log's columns are (:func:`analysis.load.streamed.load_streamed`), a
+    parameter that never changes as one value seen at every row (a read-only view), the
+    mode and flags in the smallest integer that holds them; every computation reads them
+    as float64 (int64), so the results are those of float64 columns.
     """
 
     time_us: NDArray[np.int64]
-    u: NDArray[np.float64]
-    z: NDArray[np.float64]
+    u: NDArray[np.floating[Any]]
+    z: NDArray[np.floating[Any]]
     dt_s: float
-    seed: NDArray[np.float64]
-    innovation: NDArray[np.float64]
-    innovation_var: NDArray[np.float64]
-    mode: NDArray[np.int64]
-    flags: NDArray[np.int64]
+    seed: NDArray[np.floating[Any]]
+    mode: NDArray[np.integer[Any]]
+    flags: NDArray[np.integer[Any]]
     q_angle: NDArray[np.float64]
     q_bias: NDArray[np.float64]
     r: NDArray[np.float64]
     p0: NDArray[np.float64]
-    action: NDArray[np.int64]
+    action: NDArray[np.int8]
     segments: list[Segment]
     unexplained: NDArray[np.int64]
     """Rows where the filter state was set from outside (reseeded from the log)."""
@@ -71,15 +77,15 @@ def param_series(
     or by log time when the writer left no sequence). At a robot restart (rows
     ``restarts``) the values go back to those at the start of the log: a robot boots
     with its stored parameters, which are what the log began with unless they were
-    saved in between."""
+    saved in between. A parameter that keeps one value is that value seen at every row (a
+    read-only view, no memory per row)."""
     n = len(table)
     start = {name: log.params.get(name, FILTER_DEFAULTS.get(name, math.nan)) for name in names}
-    out = {name: np.full(n, v) for name, v in start.items()}
     seq = table.sequence
     by_sequence = n > 1 and bool(np.all(seq[1:] > seq[:-1])) and int(seq[0]) > 0
     events: list[tuple[int, int, int, str, float]] = []
     for c in log.param_changes:
-        if c.name not in out:
+        if c.name not in start:
             continue
         if by_sequence:
             at = int(np.searchsorted(seq, c.sequence, side="right"))
@@ -88,9 +94,15 @@ def param_series(
         events.append((at, 1, len(events), c.name, c.value))
     for at in restarts:
         events.extend((at, 0, 0, name, v) for name, v in start.items())
+    changed = {name for _at, _p, _o, name, value in events if value != start[name]}
+    out = {
+        name: np.full(n, v) if name in changed else np.broadcast_to(np.float64(v), (n,))
+        for name, v in start.items()
+    }
     # At one row a restart comes first, then the changes logged after it, in file order.
     for at, _prio, _order, name, value in sorted(events):
-        out[name][at:] = value
+        if name in changed:
+            out[name][at:] = value
     return out
 
 
@@ -111,8 +123,30 @@ FILTER_FIELDS: Final = (
 )
 
 
-def filter_log(log: Log) -> FilterLog:
+def _float(a: NDArray[Any]) -> NDArray[np.floating[Any]]:
+    """A float column as it is stored (float32 or float64), contiguous."""
+    return np.ascontiguousarray(a, dtype=a.dtype if a.dtype.kind == "f" else np.float64)
+
+
+def _small_int(a: NDArray[Any]) -> NDArray[np.integer[Any]]:
+    """An integer column in the smallest signed type that holds its values."""
+    a = np.asarray(a, dtype=np.int64)
+    if a.size == 0:
+        return a
+    lo, hi = int(a.min()), int(a.max())
+    for t in (np.int8, np.int16, np.int32):
+        info = np.iinfo(t)
+        if info.min <= lo and hi <= info.max:
+            return a.astype(t)
+    return a
+
+
+def filter_log(log: Log, *, consume: bool = False) -> FilterLog:
     """Prepare the replay of ``log``'s BALANCE_STATE rows.
+
+    With ``consume`` the columns the replay takes are taken out of the log's table as
+    they are converted, so the log and its replay are not held side by side (for a log
+    read for this replay alone).
 
     Raises MissingDataError for a log without BALANCE_STATE or without the filter's
     inputs (the accelerometer angle and the gyro rate) and state."""
@@ -128,28 +162,28 @@ def filter_log(log: Log) -> FilterLog:
             f"{log.path}: BALANCE_STATE lacks the filter's inputs and state"
             f" ({', '.join(missing)}): nothing to replay"
         )
-    t = np.asarray(cols["time_usec"], dtype=np.int64)
+
+    def take(name: str) -> NDArray[Any]:
+        return cols.pop(name) if consume else cols[name]
+
+    t = np.asarray(take("time_usec"), dtype=np.int64)
     period_us = nominal_period_us(t, log.params)
     rate = float(log.params.get("LOOP_RATE", 0.0) or 0.0)
     dt = 1.0 / rate if rate > 0 else period_us * 1e-6
     segs = find_segments(t, period_us)
     restarts = tuple(sg.start for sg in segs if sg.begins_with == "restart")
     n = len(table)
-    seed = np.vstack(
-        [
-            cols["pitch"],
-            cols["gyro_bias"],
-            cols["cov_angle"],
-            cols["cov_angle_bias"],
-            cols["cov_bias"],
-        ]
-    ).astype(np.float64)
-    u = np.ascontiguousarray(cols["gyro_rate"], dtype=np.float64)
-    z = np.ascontiguousarray(cols["accel_pitch"], dtype=np.float64)
-    y = np.asarray(cols["innovation"], dtype=np.float64)
-    s_var = np.asarray(cols["innovation_var"], dtype=np.float64)
-    mode = np.asarray(cols["mode"], dtype=np.int64)
-    flags = np.asarray(cols.get("flags", np.zeros(n, dtype=np.int64)), dtype=np.int64)
+    seed_fields = ("pitch", "gyro_bias", "cov_angle", "cov_angle_bias", "cov_bias")
+    # The logged state in the log's precision: float32 where every column of it is.
+    narrow = all(cols[f].dtype == np.float32 for f in seed_fields)
+    seed = np.empty((5, n), dtype=np.float32 if narrow else np.float64)
+    for i, f in enumerate(seed_fields):
+        seed[i] = take(f)
+    u, z, y, s_var = (
+        _float(take(f)) for f in ("gyro_rate", "accel_pitch", "innovation", "innovation_var")
+    )
+    mode = _small_int(take("mode"))
+    flags = _small_int(take("flags") if "flags" in cols else np.zeros(n, dtype=np.int64))
     ps = param_series(log, table, FILTER_PARAMS, restarts)
 
     starts = segment_starts(segs, n)
@@ -157,6 +191,7 @@ def filter_log(log: Log) -> FilterLog:
     startup = int(BalanceMode.STARTUP)
     reset = (mode == startup) & (prev_mode != startup) & ~starts
     release = (prev_mode == startup) & np.isin(mode, MOTOR_MODE_VALUES) & ~starts
+    del prev_mode
     found = find_restarts(
         starts,
         reset,
@@ -177,9 +212,7 @@ def filter_log(log: Log) -> FilterLog:
         u=u,
         z=z,
         dt_s=dt,
-        seed=np.ascontiguousarray(seed),
-        innovation=y,
-        innovation_var=s_var,
+        seed=seed,
         mode=mode,
         flags=flags,
         q_angle=ps["KF_Q_ANGLE"],
@@ -212,17 +245,14 @@ def filter_inputs(
     if u.ndim != 1 or u.shape != z.shape:
         raise ValueError(f"gyro and accel arrays must have one shape (n,): {u.shape}, {z.shape}")
     n = u.shape[0]
-    action = np.zeros(n, dtype=np.int64)
+    action = np.zeros(n, dtype=np.int8)
     action[:1] = A_RESET
-    nan = np.full(n, np.nan)
     return FilterLog(
         time_us=np.round(np.arange(n) * dt_s * 1e6).astype(np.int64),
         u=u,
         z=z,
         dt_s=dt_s,
         seed=np.full((5, n), np.nan),
-        innovation=nan,
-        innovation_var=nan,
         mode=np.zeros(n, dtype=np.int64),
         flags=np.zeros(n, dtype=np.int64),
         q_angle=np.full(n, float(q_angle)),

@@ -54,7 +54,7 @@ def _nll_one(
         th, b, p00, p01, p11 = restart(a, k, seed, p0, th, b, p00, p01, p11)
         if steps(a):
             th, b, n00, n01, n11, y, s, _, _ = kf_step(
-                th, b, p00, p01, p11, u[k], z[k], dt, qa, qb, r
+                th, b, p00, p01, p11, float(u[k]), float(z[k]), dt, qa, qb, r
             )
             if not steady:
                 steady = n00 == p00 and n01 == p01 and n11 == p11

@@ -54,7 +54,14 @@ def restart(
     (A_RESET), or the running state (th, b, p00, p01, p11) it is given. SI units, as
     kf_step, but for ``p0``."""
     if a & A_RESEED:
-        return seed[0, k], seed[1, k], seed[2, k], seed[3, k], seed[4, k]
+        # float(): a float32 seed (the log's own values) is read as float64.
+        return (
+            float(seed[0, k]),
+            float(seed[1, k]),
+            float(seed[2, k]),
+            float(seed[3, k]),
+            float(seed[4, k]),
+        )
     if a & A_RESET:
         return kf_boot(p0[k] * DEG2)
     return th, b, p00, p01, p11
@@ -87,7 +94,7 @@ class Restarts:
     the rows where the state was set from outside; the counts of start-up resets and
     releases the log's priors confirm."""
 
-    action: NDArray[np.int64]
+    action: NDArray[np.int8]
     unexplained: NDArray[np.int64]
     startup_resets: int
     releases: int
@@ -97,11 +104,11 @@ def find_restarts(
     starts: NDArray[np.bool_],
     reset: NDArray[np.bool_],
     release: NDArray[np.bool_],
-    seed: NDArray[np.float64],
-    u: NDArray[np.float64],
-    z: NDArray[np.float64],
-    innovation: NDArray[np.float64],
-    innovation_var: NDArray[np.float64],
+    seed: NDArray[np.floating[Any]],
+    u: NDArray[np.floating[Any]],
+    z: NDArray[np.floating[Any]],
+    innovation: NDArray[np.floating[Any]],
+    innovation_var: NDArray[np.floating[Any]],
     dt: float,
     q_angle: NDArray[np.float64],
     q_bias: NDArray[np.float64],
@@ -115,7 +122,7 @@ def find_restarts(
     the KF_ parameters' units (deg^2/s, deg^2/s^3, deg^2, deg^2). A row whose logged prior
     does not follow is an unexplained restart, reseeded from the log."""
     n = u.shape[0]
-    action = np.zeros(n, dtype=np.int64)
+    action = np.zeros(n, dtype=np.int8)
     action[starts] = A_RESEED
     action[reset] |= A_RESET
     action[release] |= A_SETBIAS
@@ -129,9 +136,9 @@ def find_restarts(
         innovation,
         innovation_var,
         dt,
-        q_angle * DEG2,
-        q_bias * DEG2,
-        r * DEG2,
+        q_angle,
+        q_bias,
+        r,
         p0,
         reset,
         jump,
@@ -162,6 +169,8 @@ def _prior_jumps(
     reset: Any,
     out: Any,
 ) -> None:
+    # The parameters per row in KF_ units (no SI copies of them); the log's columns as
+    # they are stored (float32 or float64), read as float64.
     for k in range(1, u.shape[0]):
         a = A_RESET if reset[k] else A_STEP
         th, b, p00, p01, p11 = restart(
@@ -169,15 +178,17 @@ def _prior_jumps(
             k,
             seed,
             p0,
-            seed[0, k - 1],
-            seed[1, k - 1],
-            seed[2, k - 1],
-            seed[3, k - 1],
-            seed[4, k - 1],
+            float(seed[0, k - 1]),
+            float(seed[1, k - 1]),
+            float(seed[2, k - 1]),
+            float(seed[3, k - 1]),
+            float(seed[4, k - 1]),
         )
-        prior_th, _, prior_p00, _, _ = kf_predict(th, b, p00, p01, p11, u[k], dt, qa[k], qb[k])
-        logged_p00 = s_var[k] - r[k]
-        d_th = abs(prior_th - (z[k] - y[k]))
+        prior_th, _, prior_p00, _, _ = kf_predict(
+            th, b, p00, p01, p11, float(u[k]), dt, qa[k] * DEG2, qb[k] * DEG2
+        )
+        logged_p00 = float(s_var[k]) - r[k] * DEG2
+        d_th = abs(prior_th - (float(z[k]) - float(y[k])))
         d_p = abs(prior_p00 - logged_p00)
         # NaN compares false: a row without a logged prior is not a jump.
         out[k] = d_th > _PRIOR_JUMP_RAD or d_p > _PRIOR_JUMP_REL_P * abs(logged_p00) + 1e-15

@@ -46,6 +46,8 @@ METHODS: Final = ("ml", "als", "grid")
 PAPER: Final = (Q_ANGLE, Q_BIAS, R)
 MIN_SAMPLES: Final = 400
 _FLOOR: Final = 1e-7
+#: What the tuner reads of a fold: the pitch against truth, the innovations.
+_USED: Final = ("pitch", "innovation", "S")
 
 
 @dataclass
@@ -184,7 +186,7 @@ def _diagnostics(
     run: NDArray[np.int64],
     params: tuple[float, float, float],
 ) -> tuple[report.Nis, report.Whiteness, dict[str, NDArray[np.float64]]]:
-    est = fold(fl, *params)
+    est = fold(fl, *params, keys=_USED)
     y, s = est["innovation"], est["S"]
     return report.nis(y, s, use), report.whiteness(y, s, use, run), est
 
@@ -206,7 +208,7 @@ def tune(
     if not isinstance(log, Log):
         log = load_streamed(log, LOG_MESSAGES, progress=progress)
     truth = take_truth(log, owned)
-    fl = filter_log(log)
+    fl = filter_log(log, consume=owned)
     # What follows needs the filter's rows alone: a log given by its path is let go
     # (an hour's columns), so the fits' passes hold no more than the filter's inputs.
     path = log.path
@@ -219,7 +221,7 @@ def tune(
         )
     run = runs(fl)
     logged = (float(np.median(fl.q_angle)), float(np.median(fl.q_bias)), float(np.median(fl.r)))
-    base = fold(fl)
+    base = fold(fl, keys=_USED)
     gain = steady_gain(fl.dt_s, *logged)
     start = als(base["innovation"], use & np.isfinite(base["innovation"]), run, fl.dt_s, gain)
     nis_l = report.nis(base["innovation"], base["S"], use)
@@ -228,9 +230,9 @@ def tune(
     rmse: dict[str, float] = {}
     if truth is not None:
         rmse["logged"] = rmse_deg(base["pitch"], truth, rows)
-    del base  # an hour's fold is 40 MB: keep one at a time
+    del base  # an hour's fold is 17 MB: keep one at a time
     if truth is not None:
-        rmse["paper_defaults"] = rmse_deg(fold(fl, *PAPER)["pitch"], truth, rows)
+        rmse["paper_defaults"] = rmse_deg(fold(fl, *PAPER, keys=("pitch",))["pitch"], truth, rows)
     # ALS may put a parameter at zero (it cannot see it): start that one where it was.
     x0 = tuple(v if v > _FLOOR else p for v, p in zip(start.params, logged, strict=True))
     evaluations = 1

@@ -106,6 +106,15 @@ def epochs(time_us: ArrayLike) -> NDArray[np.int64]:
     return out
 
 
+def _never_back(t: NDArray[np.int64]) -> bool:
+    """Whether the times ``t`` never go back (one boot), a block at a time."""
+    for lo in range(0, t.shape[0], 1 << 16):
+        hi = min(t.shape[0], lo + (1 << 16) + 1)
+        if bool(np.any(t[lo + 1 : hi] < t[lo : hi - 1])):
+            return False
+    return True
+
+
 def match_rows(time_a: ArrayLike, time_b: ArrayLike) -> NDArray[np.int64]:
     """For each row of table A, the row of table B with the same robot time in the same
     boot (see :func:`epochs`), or -1. Both tables in file order, shape (n_a,) out."""
@@ -113,6 +122,14 @@ def match_rows(time_a: ArrayLike, time_b: ArrayLike) -> NDArray[np.int64]:
     tb = np.asarray(time_b, dtype=np.int64)
     out = np.full(ta.shape[0], -1, dtype=np.int64)
     if ta.size == 0 or tb.size == 0:
+        return out
+    if _never_back(ta) and _never_back(tb):
+        # One boot on both sides (the common case): the times are the keys, already in
+        # order; a search without the keys' copies.
+        at = np.searchsorted(tb, ta)
+        np.minimum(at, tb.shape[0] - 1, out=at)
+        hit = tb[at] == ta
+        out[hit] = at[hit]
         return out
     ea, eb = epochs(ta), epochs(tb)
     # One key per (boot, time): boots far apart on one axis, then a sorted search.
