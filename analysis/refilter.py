@@ -183,7 +183,8 @@ def loose_rows(fl: FilterLog) -> NDArray[np.bool_]:
     from protocol.robot.modes import MOTOR_MODE_VALUES
 
     n = len(fl.mode)
-    idx = np.arange(n)
+    # Row numbers in 32 bits where they fit: an hour's temporaries here are its largest.
+    idx = np.arange(n, dtype=np.int32 if n < 2**31 else np.int64)
     motor = np.isin(fl.mode, MOTOR_MODE_VALUES)
     off = (fl.mode == int(BalanceMode.IDLE)) | (fl.mode == int(BalanceMode.FALLEN))
     starts = off & np.concatenate([[False], motor[:-1]])

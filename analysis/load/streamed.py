@@ -3,8 +3,10 @@
 :func:`load_streamed` is :func:`analysis.load.load_log` in less memory: it walks the log
 with :func:`protocol.log.stream_log`, one chunk decoded at a time, and keeps of each
 chunk only the fields asked for, a float column as float32 where every value of it is
-one (the wire's float32 fields, which the reader holds as float64), so an hour's columns
-take about half of what the whole-log reader's do, and none of its doubling buffers.
+one (the wire's float32 fields, which the reader holds as float64), an integer column
+but for a time in the smallest integer that holds its values (:func:`narrow_int`), so an
+hour's columns take about half of what the whole-log reader's do, and none of its
+doubling buffers.
 Each consumer converts what it computes with to float64 (``np.asarray(c, dtype=float)``)
 as it does for the reader's columns: the values are the same, so are the results.
 """
@@ -32,6 +34,20 @@ def compact(column: NDArray[Any]) -> NDArray[Any]:
     narrow = column.astype(np.float32)
     same = np.array_equal(narrow, column, equal_nan=True)
     return narrow if same else column
+
+
+def narrow_int(name: str, column: NDArray[Any]) -> NDArray[Any]:
+    """An int64 column in the smallest signed integer that holds its values (a mode, a
+    set of flags: one byte, not eight), but for a time (``time_usec``, ``time_boot_ms``),
+    which a consumer scales; any other column as it is."""
+    if column.dtype != np.int64 or column.size == 0 or "time" in name:
+        return column
+    lo, hi = int(column.min()), int(column.max())
+    for t in (np.int8, np.int16, np.int32):
+        info = np.iinfo(t)
+        if info.min <= lo and hi <= info.max:
+            return column.astype(t)
+    return column
 
 
 def _empty(n: int, dtype: np.dtype[Any]) -> NDArray[Any]:
@@ -75,14 +91,17 @@ class _Columns:
             self._grow(self.n + m)
         lo, hi = self.n, self.n + m
         for k, v in t.columns.items():
-            part = compact(v)
+            part = narrow_int(k, compact(v))
             col = self.cols.get(k)
             if col is None:
                 # A field first seen here: the rows before had none.
                 col = self.cols[k] = _empty(self.cap, part.dtype)
-            elif col.dtype != part.dtype and col.dtype == np.float32:
-                # A value float32 cannot hold: the column is float64 from now on.
-                col = self.cols[k] = col.astype(part.dtype)
+            elif col.dtype != part.dtype:
+                # A value the column's type cannot hold (float32, a narrow integer): the
+                # column is of the wider type from now on.
+                wide = np.promote_types(col.dtype, part.dtype)
+                if wide != col.dtype:
+                    col = self.cols[k] = col.astype(wide)
             col[lo:hi] = part
         for k, col in self.cols.items():
             if k not in t.columns:

@@ -106,15 +106,22 @@ def whiteness(
     h: int = LJUNG_BOX_LAGS,
 ) -> Whiteness:
     """Autocorrelation of the normalised innovations e = y / sqrt(S) within runs."""
-    ok = use & np.isfinite(y) & np.isfinite(s) & (s > 0)
-    e = np.where(ok, y / np.sqrt(np.where(ok, s, 1.0)), 0.0)
+    ok = use & np.isfinite(y) & np.isfinite(s)
+    ok &= s > 0
+    # e = y / sqrt(S) where counted, else 0, computed in place: an hour's temporaries
+    # would be several times the innovations themselves.
+    e = np.where(ok, s, 1.0)
+    np.sqrt(e, out=e)
+    np.divide(y, e, out=e)
+    e[~ok] = 0.0
     n = int(np.count_nonzero(ok))
     if n < 2:
         return Whiteness(
             tuple(lags), tuple(math.nan for _ in lags), math.nan, math.nan, h, math.nan
         )
     mean = float(e[ok].mean())
-    e = np.where(ok, e - mean, 0.0)
+    e -= mean
+    e[~ok] = 0.0
     var = float(np.sum(e * e)) / n
 
     def rho(j: int) -> float:

@@ -131,7 +131,7 @@ def tuning_rows(fl: FilterLog) -> NDArray[np.bool_]:
 
 def runs(fl: FilterLog) -> NDArray[np.int64]:
     """A number per row, changing wherever the filter restarted."""
-    return np.cumsum((fl.action & 3) != 0).astype(np.int64)
+    return np.cumsum((fl.action & 3) != 0, dtype=np.int64)
 
 
 def surface(
