@@ -31,6 +31,12 @@ POSITION_BAND_M = 0.02
 Columns = Mapping[str, NDArray[Any]]
 
 
+def _int(a: ArrayLike) -> NDArray[np.integer[Any]]:
+    """An integer column as it is stored (any integer type), else as int64."""
+    out = np.asarray(a)
+    return out if out.dtype.kind in "iu" else out.astype(np.int64)
+
+
 def _arr(a: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(a, dtype=np.float64)
 
@@ -207,8 +213,9 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
         return ControlMetrics(source, fell=False, t0_s=None, duration_s=None, note=NO_SAMPLES)
 
     t_state = np.asarray(state["time_usec"], dtype=np.float64) * 1e-6
-    flags = np.asarray(state["flags"]).astype(np.int64)
-    mode = np.asarray(state["mode"]).astype(np.int64)
+    # Compared and masked only: the columns as stored (a compact log's are one byte).
+    flags = _int(state["flags"])
+    mode = _int(state["mode"])
     motors = np.flatnonzero(flags & int(StateFlags.MOTORS_ON))
     if use_truth:
         t = np.asarray(truth["time_usec"], dtype=np.float64) * 1e-6
@@ -244,7 +251,18 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
         np.any(mode[(t_state >= t0) & (t_state <= t1)] == int(BalanceMode.FALLEN))
     )
     fallen = np.flatnonzero((beyond | (mode_t == int(BalanceMode.FALLEN))) & sel)
-    ts, th, xs, xr, pr, md = t[sel], theta[sel], x[sel], x_ref[sel], pitch_ref[sel], mode_t[sel]
+    if bool(sel.all()):
+        # The whole log is the run: its rows as they are, not a copy of each.
+        ts, th, xs, xr, pr, md = t, theta, x, x_ref, pitch_ref, mode_t
+    else:
+        ts, th, xs, xr, pr, md = (
+            t[sel],
+            theta[sel],
+            x[sel],
+            x_ref[sel],
+            pitch_ref[sel],
+            mode_t[sel],
+        )
     del theta, x, x_ref, pitch_ref, mode_t, beyond  # the run's rows alone from here
     run = ControlMetrics(
         source,

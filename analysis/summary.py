@@ -258,7 +258,10 @@ def _truth_rows(
 
     match = match_rows(t_us, truth.columns["time_usec"])
     found = np.flatnonzero(match >= 0)
-    return found, {k: v[match[found]] for k, v in truth.columns.items()}
+    at = match[found]
+    del match
+    # The pitch and position alone: what the summary reads of the truth.
+    return found, {k: v[at] for k, v in truth.columns.items() if k in ("theta", "x")}
 
 
 def telemetry_quality(log: Log) -> TelemetryQuality:
@@ -353,16 +356,23 @@ def summarise(
     run = control_metrics(tel, log.params)
     c = state.columns
     t_us = np.asarray(c["time_usec"], dtype=np.int64)
-    mode = np.asarray(c["mode"], dtype=np.int64)
-    flags = np.asarray(c["flags"], dtype=np.int64)
-    rows = np.arange(t_us.size)
-    theta, x = np.asarray(c["pitch"], dtype=float), np.asarray(c["x"], dtype=float)
+    # Compared and masked only: as stored (one byte a row in a compact log).
+    mode = np.asarray(c["mode"])
+    flags = np.asarray(c["flags"])
+    if mode.dtype.kind not in "iu":
+        mode = mode.astype(np.int64)
+    if flags.dtype.kind not in "iu":
+        flags = flags.astype(np.int64)
+    rows: NDArray[np.int64] | slice = slice(None)
     source = "estimate"
     matched = _truth_rows(log, t_us)
     if matched is not None and matched[0].size:
         rows, truth = matched
         theta, x = np.asarray(truth["theta"], dtype=float), np.asarray(truth["x"], dtype=float)
+        del truth, matched
         source = "truth"
+    else:
+        theta, x = np.asarray(c["pitch"], dtype=float), np.asarray(c["x"], dtype=float)
     t = t_us[rows] * 1e-6
     md = mode[rows]
     x_ref = np.asarray(c["x_ref"], dtype=float)[rows]
@@ -385,6 +395,8 @@ def summarise(
         max_position_error_m=max_abs(err_x),
         stretches_never_settled=unsettled,
     )
+    # The signals' rows are done with: an hour's are let go before the torque's are made.
+    del t, md, x_ref, p_ref, theta, x, pos_active, hold, err_x, th
     tl = np.asarray(c["torque_left"], dtype=float)
     tr = np.asarray(c["torque_right"], dtype=float)
     on = (flags & int(StateFlags.MOTORS_ON)) != 0
