@@ -102,12 +102,13 @@ def _fs_tilt_deg(params: Any) -> float:
     return 45.0
 
 
-def _hold(
-    t_src: NDArray[np.float64], values: NDArray[Any], t_dst: NDArray[np.float64]
-) -> NDArray[Any]:
-    """Zero-order hold of ``values`` sampled at ``t_src`` onto ``t_dst``."""
-    idx = np.clip(np.searchsorted(t_src, t_dst, side="right") - 1, 0, max(0, t_src.size - 1))
-    return values[idx]
+def _hold_rows(t_src: NDArray[np.float64], t_dst: NDArray[np.float64]) -> NDArray[np.intp]:
+    """The row of ``t_src`` whose value a zero-order hold of values sampled at ``t_src``
+    gives at each of ``t_dst``."""
+    idx = np.searchsorted(t_src, t_dst, side="right")
+    idx -= 1
+    np.clip(idx, 0, max(0, t_src.size - 1), out=idx)
+    return idx
 
 
 def _opt(v: float | None) -> float | None:
@@ -223,9 +224,12 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
         x = _arr(truth["x"])
     else:
         t, theta, x = t_state, _arr(state["pitch"]), _arr(state["x"])
-    x_ref = _hold(t_state, _arr(state["x_ref"]), t)
-    pitch_ref = _hold(t_state, _arr(state["pitch_ref"]), t)
-    mode_t = _hold(t_state, mode, t)
+    # One search for the three columns held onto the signals' times.
+    at = _hold_rows(t_state, t)
+    x_ref = _arr(state["x_ref"])[at]
+    pitch_ref = _arr(state["pitch_ref"])[at]
+    mode_t = mode[at]
+    del at
 
     beyond = np.abs(theta) > math.radians(fs_tilt)
     if motors.size == 0:

@@ -7,7 +7,8 @@ One replay, built on the robot's own filter step (:func:`sim_robot.estimator.kf_
 - :mod:`analysis.replay.restarts`: how a replay follows the robot's restarts of its
   filter (segment starts, STARTUP, the release of the start-up hold, state set from
   outside), shared by every fold over a log;
-- :mod:`analysis.replay.folding`: the replay itself, :func:`fold`, and the replay
+- :mod:`analysis.replay.folding`: the replay itself, :func:`fold` (a block of rows at
+  a time, its state carried across blocks: :func:`fold_blocks`), and the replay
   identity, :func:`check_replay`;
 - :mod:`analysis.replay.likelihood`: the innovation likelihood that tuning maximises,
   from the step's own innovation and variance.
@@ -27,6 +28,7 @@ from analysis.replay.folding import (
     SegmentCheck,
     check_replay,
     fold,
+    fold_blocks,
 )
 from analysis.replay.likelihood import negative_log_likelihood
 from analysis.replay.restarts import A_RESEED, A_RESET, A_SETBIAS, A_STEP
@@ -46,6 +48,7 @@ __all__ = [
     "filter_inputs",
     "filter_log",
     "fold",
+    "fold_blocks",
     "negative_log_likelihood",
     "param_series",
 ]

@@ -170,8 +170,8 @@ class ReplayCheck:
         return self.max_pitch_diff_rad <= REPLAY_TOLERANCE_RAD
 
 
-def check_replay(fl: FilterLog) -> ReplayCheck:
-    """Replay with the logged parameters and compare with the logged estimate, a block of
+def check_replay(fl: FilterLog, block: int = BLOCK_ROWS) -> ReplayCheck:
+    """Replay with the logged parameters and compare with the logged estimate, ``block``
     rows at a time (no whole-log copy of the fold)."""
     segs = fl.segments
     seg_starts = np.asarray([s.start for s in segs], dtype=np.int64)
@@ -179,7 +179,7 @@ def check_replay(fl: FilterLog) -> ReplayCheck:
     pitch_max = [nan] * len(segs)
     bias_max = [nan] * len(segs)
     overall = nan
-    for lo, hi, out in fold_blocks(fl):
+    for lo, hi, out in fold_blocks(fl, block=block):
         dp = np.abs(out[0] - fl.seed[0, lo:hi])
         db = np.abs(out[1] - fl.seed[1, lo:hi])
         # np.fmax ignores NaN as np.nanmax does, without a warning for a piece all NaN.

@@ -97,3 +97,44 @@ def test_a_column_is_narrowed_only_when_float32_holds_it() -> None:
     assert compact(np.array([0.1, 0.2])).dtype == np.float64
     ints = np.arange(3)
     assert compact(ints) is ints
+
+
+def test_an_integer_column_is_narrowed_and_widened_as_its_values_need() -> None:
+    from analysis.load.streamed import _Columns, narrow_int
+    from protocol.log.table import Table
+
+    assert narrow_int("mode", np.array([0, 3, 9])).dtype == np.int8
+    assert narrow_int("flags", np.array([0, 300])).dtype == np.int16
+    assert narrow_int("time_usec", np.array([0, 3])).dtype == np.int64  # a time is scaled
+
+    def chunk(values: list[int]) -> Table:
+        n = len(values)
+        col = np.array(values, dtype=np.int64)
+        return Table("X", {"count": col}, np.arange(n), np.arange(n))
+
+    joined = _Columns(chunk([1, 2]), 0)
+    for part in ([1, 2], [3, 70_000], [-5]):
+        joined.add(chunk(part))
+    out = joined.table().columns["count"]
+    assert out.dtype == np.int32 and out.tolist() == [1, 2, 3, 70_000, -5]
+
+
+@pytest.mark.parametrize("restart", [False, True])
+def test_truth_rows_are_matched_alike_with_and_without_a_restart(restart: bool) -> None:
+    from protocol.log.segments import match_rows
+
+    rng = np.random.default_rng(3)
+    a = np.sort(rng.choice(5000, 800, replace=False)).astype(np.int64)
+    b = np.sort(np.concatenate([rng.choice(a, 600, replace=False), rng.choice(5000, 50)]))
+    if restart:  # the robot's clock goes back to zero in both tables
+        a, b = np.concatenate([a, a[:100]]), np.concatenate([b, b[:80]])
+    got = match_rows(a, b)
+    # Each row of A: the first row of B with its time in the same boot, or -1.
+    boot_a = np.concatenate([[0], np.cumsum(np.diff(a) < 0)])
+    boot_b = np.concatenate([[0], np.cumsum(np.diff(b) < 0)])
+    want = [
+        next((j for j in range(b.size) if b[j] == t and boot_b[j] == e), -1)
+        for t, e in zip(a.tolist(), boot_a.tolist(), strict=True)
+    ]
+    assert got.tolist() == want
+    assert (got >= 0).sum() > 500
