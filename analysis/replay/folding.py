@@ -99,10 +99,12 @@ def fold_blocks(
     r: float | NDArray[np.float64] | None = None,
     z: NDArray[np.float64] | None = None,
     block: int = BLOCK_ROWS,
+    out: NDArray[np.float64] | None = None,
 ) -> Iterator[tuple[int, int, NDArray[np.float64]]]:
     """The fold of :func:`fold`, ``block`` rows at a time, its state carried from one
     block to the next: yields (lo, hi, out), out of shape (len(OUT_KEYS), hi - lo) the
-    outputs of rows lo..hi, valid until the next block is asked for."""
+    outputs of rows lo..hi, valid until the next block is asked for (into ``out``, shape
+    (len(OUT_KEYS), block), when given)."""
     n = len(fl)
 
     def series(v: float | NDArray[np.float64] | None, logged: NDArray[np.float64]) -> Any:
@@ -114,7 +116,7 @@ def fold_blocks(
     qa, qb, rr = series(q_angle, fl.q_angle), series(q_bias, fl.q_bias), series(r, fl.r)
     zz = fl.z if z is None else np.ascontiguousarray(z, dtype=np.float64)
     state = np.zeros(5)
-    buf = np.empty((len(OUT_KEYS), max(1, min(block, n))))
+    buf = np.empty((len(OUT_KEYS), max(1, min(block, n)))) if out is None else out
     for lo in range(0, n, block):
         hi = min(n, lo + block)
         _fold(fl.u, zz, fl.dt_s, fl.action, fl.seed, qa, qb, rr, fl.p0, lo, hi, state, buf)
@@ -138,6 +140,12 @@ def fold(
     named in ``float32`` are kept as float32 (what a log holds), the others as float64;
     only what is asked for is kept."""
     n = len(fl)
+    if tuple(keys) == OUT_KEYS and not float32:
+        # Everything in float64: the fold writes its outputs in place, in one pass.
+        whole = np.empty((len(OUT_KEYS), n))
+        for _block in fold_blocks(fl, q_angle, q_bias, r, z, block=max(n, 1), out=whole):
+            pass
+        return {k: whole[i] for i, k in enumerate(OUT_KEYS)}
     want = [(OUT_KEYS.index(k), k) for k in keys]
     res: dict[str, NDArray[Any]] = {
         k: np.empty(n, dtype=np.float32 if k in float32 else np.float64) for _i, k in want
