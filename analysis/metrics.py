@@ -471,11 +471,16 @@ def hold_rows(
     from the time ``y`` has settled within ``band`` of it to the end of that stretch.
     Returns the mask and the number of stretches that never settled."""
     tt, rr, yy = _arr(t), _arr(ref), _arr(y)
-    md = np.asarray(mode).astype(np.int64)
+    md = _int(mode)
     mask = np.zeros(tt.size, dtype=bool)
     unsettled = 0
-    key = np.where(md == int(BalanceMode.BALANCE), np.round(rr / max(tol, 1e-12)), np.nan)
-    for a, b in runs_of(np.nan_to_num(key, nan=-1e300)):
+    # The reference in steps of ``tol`` where in BALANCE, else one value apart: made in
+    # place (an hour's temporaries would be several times its columns).
+    key = rr / max(tol, 1e-12)
+    np.round(key, out=key)
+    key[md != int(BalanceMode.BALANCE)] = np.nan
+    np.nan_to_num(key, copy=False, nan=-1e300)
+    for a, b in runs_of(key):
         if md[a] != int(BalanceMode.BALANCE) or b - a < 2:
             continue
         st = settling_time(tt[a:b], yy[a:b], float(rr[a]), band)
