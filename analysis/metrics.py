@@ -31,6 +31,12 @@ POSITION_BAND_M = 0.02
 Columns = Mapping[str, NDArray[Any]]
 
 
+def _int(a: ArrayLike) -> NDArray[np.integer[Any]]:
+    """An integer column as it is stored (any integer type), else as int64."""
+    out = np.asarray(a)
+    return out if out.dtype.kind in "iu" else out.astype(np.int64)
+
+
 def _arr(a: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(a, dtype=np.float64)
 
@@ -96,12 +102,13 @@ def _fs_tilt_deg(params: Any) -> float:
     return 45.0
 
 
-def _hold(
-    t_src: NDArray[np.float64], values: NDArray[Any], t_dst: NDArray[np.float64]
-) -> NDArray[Any]:
-    """Zero-order hold of ``values`` sampled at ``t_src`` onto ``t_dst``."""
-    idx = np.clip(np.searchsorted(t_src, t_dst, side="right") - 1, 0, max(0, t_src.size - 1))
-    return values[idx]
+def _hold_rows(t_src: NDArray[np.float64], t_dst: NDArray[np.float64]) -> NDArray[np.intp]:
+    """The row of ``t_src`` whose value a zero-order hold of values sampled at ``t_src``
+    gives at each of ``t_dst``."""
+    idx = np.searchsorted(t_src, t_dst, side="right")
+    idx -= 1
+    np.clip(idx, 0, max(0, t_src.size - 1), out=idx)
+    return idx
 
 
 def _opt(v: float | None) -> float | None:
@@ -207,8 +214,9 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
         return ControlMetrics(source, fell=False, t0_s=None, duration_s=None, note=NO_SAMPLES)
 
     t_state = np.asarray(state["time_usec"], dtype=np.float64) * 1e-6
-    flags = np.asarray(state["flags"]).astype(np.int64)
-    mode = np.asarray(state["mode"]).astype(np.int64)
+    # Compared and masked only: the columns as stored (a compact log's are one byte).
+    flags = _int(state["flags"])
+    mode = _int(state["mode"])
     motors = np.flatnonzero(flags & int(StateFlags.MOTORS_ON))
     if use_truth:
         t = np.asarray(truth["time_usec"], dtype=np.float64) * 1e-6
@@ -216,9 +224,12 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
         x = _arr(truth["x"])
     else:
         t, theta, x = t_state, _arr(state["pitch"]), _arr(state["x"])
-    x_ref = _hold(t_state, _arr(state["x_ref"]), t)
-    pitch_ref = _hold(t_state, _arr(state["pitch_ref"]), t)
-    mode_t = _hold(t_state, mode, t)
+    # One search for the three columns held onto the signals' times.
+    at = _hold_rows(t_state, t)
+    x_ref = _arr(state["x_ref"])[at]
+    pitch_ref = _arr(state["pitch_ref"])[at]
+    mode_t = mode[at]
+    del at
 
     beyond = np.abs(theta) > math.radians(fs_tilt)
     if motors.size == 0:
@@ -244,7 +255,18 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
         np.any(mode[(t_state >= t0) & (t_state <= t1)] == int(BalanceMode.FALLEN))
     )
     fallen = np.flatnonzero((beyond | (mode_t == int(BalanceMode.FALLEN))) & sel)
-    ts, th, xs, xr, pr, md = t[sel], theta[sel], x[sel], x_ref[sel], pitch_ref[sel], mode_t[sel]
+    if bool(sel.all()):
+        # The whole log is the run: its rows as they are, not a copy of each.
+        ts, th, xs, xr, pr, md = t, theta, x, x_ref, pitch_ref, mode_t
+    else:
+        ts, th, xs, xr, pr, md = (
+            t[sel],
+            theta[sel],
+            x[sel],
+            x_ref[sel],
+            pitch_ref[sel],
+            mode_t[sel],
+        )
     del theta, x, x_ref, pitch_ref, mode_t, beyond  # the run's rows alone from here
     run = ControlMetrics(
         source,
@@ -449,11 +471,16 @@ def hold_rows(
     from the time ``y`` has settled within ``band`` of it to the end of that stretch.
     Returns the mask and the number of stretches that never settled."""
     tt, rr, yy = _arr(t), _arr(ref), _arr(y)
-    md = np.asarray(mode).astype(np.int64)
+    md = _int(mode)
     mask = np.zeros(tt.size, dtype=bool)
     unsettled = 0
-    key = np.where(md == int(BalanceMode.BALANCE), np.round(rr / max(tol, 1e-12)), np.nan)
-    for a, b in runs_of(np.nan_to_num(key, nan=-1e300)):
+    # The reference in steps of ``tol`` where in BALANCE, else one value apart: made in
+    # place (an hour's temporaries would be several times its columns).
+    key = rr / max(tol, 1e-12)
+    np.round(key, out=key)
+    key[md != int(BalanceMode.BALANCE)] = np.nan
+    np.nan_to_num(key, copy=False, nan=-1e300)
+    for a, b in runs_of(key):
         if md[a] != int(BalanceMode.BALANCE) or b - a < 2:
             continue
         st = settling_time(tt[a:b], yy[a:b], float(rr[a]), band)
