@@ -76,8 +76,32 @@ def same(ftype: str, drawn: Any, got: Any) -> bool:
     return bool(drawn == got)
 
 
+def _declared_messages() -> set[str]:
+    """Every message name the dialect's XML declares, with what it includes, read from
+    the definitions themselves (a second reading beside the generated module's)."""
+    import xml.etree.ElementTree as ET
+    from pathlib import Path
+
+    import pymavlink
+
+    from protocol.generate import XML
+
+    shipped = Path(pymavlink.__file__).resolve().parent / "dialects" / "v20"
+    names: set[str] = set()
+    todo, seen = [XML], set()
+    while todo:
+        path = todo.pop()
+        if path in seen:
+            continue
+        seen.add(path)
+        root = ET.parse(path).getroot()
+        names |= {m.get("name", "") for m in root.iter("message")}
+        todo += [shipped / inc.text.strip() for inc in root.iter("include") if inc.text]
+    return names
+
+
 def test_the_dialect_has_all_its_messages() -> None:
-    assert len(CLASSES) == 214
+    assert set(CLASSES) == _declared_messages()
     for name in ("BALANCE_STATE", "BALANCE_TRUTH", "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT"):
         assert name in CLASSES
 
