@@ -33,3 +33,7 @@ class LogError(ProtocolError):
 
 class LogDataError(LogError):
     """A log without the messages asked for (no BALANCE_STATE, say)."""
+
+
+class MissionError(ProtocolError):
+    """A mission or fence transfer was refused by the peer or never completed."""

@@ -52,6 +52,19 @@ ExtendedSysState = _gen.MAVLink_extended_sys_state_message
 # What a line carries: a telemetry radio's report, and a stream's granted rate.
 RadioStatus = _gen.MAVLink_radio_status_message
 MessageInterval = _gen.MAVLink_message_interval_message
+GpsGlobalOrigin = _gen.MAVLink_gps_global_origin_message
+# The mission protocol (missions and fences; protocol.services.mission_*).
+MissionCount = _gen.MAVLink_mission_count_message
+MissionRequestList = _gen.MAVLink_mission_request_list_message
+MissionRequestInt = _gen.MAVLink_mission_request_int_message
+MissionRequest = _gen.MAVLink_mission_request_message  # deprecated: answered with MISSION_ITEM
+MissionItemInt = _gen.MAVLink_mission_item_int_message
+MissionItemFloat = _gen.MAVLink_mission_item_message  # MISSION_ITEM, the deprecated float form
+MissionAck = _gen.MAVLink_mission_ack_message
+MissionClearAll = _gen.MAVLink_mission_clear_all_message
+MissionSetCurrent = _gen.MAVLink_mission_set_current_message
+MissionCurrent = _gen.MAVLink_mission_current_message
+MissionItemReached = _gen.MAVLink_mission_item_reached_message
 
 ROBOT_SYSID: Final = 1
 ROBOT_COMPID: Final = _gen.MAV_COMP_ID_AUTOPILOT1

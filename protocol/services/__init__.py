@@ -16,6 +16,10 @@ from, so that what it sends goes to the requester, as the COMMAND_ACK does.
 - :class:`ParamServer` / :class:`ParamClient` (``param_server.py``, ``param_client.py``):
   the parameter protocol with paced listing, re-requests of what was missed, and
   verified sets.
+- :class:`MissionServer` / :class:`MissionClient` (``mission_server.py``,
+  ``mission_client.py``): the mission protocol (missions and fences uploaded, read back,
+  cleared; the current item), with the receiver's re-requests; ``mission_items.py``:
+  :class:`MissionItem`, an item as MISSION_ITEM_INT carries it.
 - ``statustext.py``: STATUSTEXT chunking and reassembly; ``fields.py``: names and float32
   values as MAVLink fields carry them; ``common.py``: the ``send`` type and addressing.
 
@@ -60,6 +64,16 @@ from protocol.services.command_server import CommandHandler, CommandServer
 from protocol.services.common import Send
 from protocol.services.fields import decode_name, encode_name, float32, same_float32
 from protocol.services.heartbeat import MAVLINK_VERSION, HeartbeatService, OwnStatus, Remote
+from protocol.services.mission_client import (
+    MissionClearOp,
+    MissionClient,
+    MissionDownloadOp,
+    MissionOp,
+    MissionSetCurrentOp,
+    MissionUploadOp,
+)
+from protocol.services.mission_items import MissionItem
+from protocol.services.mission_server import MissionRefused, MissionServer
 from protocol.services.param_client import (
     REASON_WAIT,
     ParamClient,
@@ -86,6 +100,15 @@ __all__ = [
     "CommandOutcome",
     "CommandServer",
     "HeartbeatService",
+    "MissionClearOp",
+    "MissionClient",
+    "MissionDownloadOp",
+    "MissionItem",
+    "MissionOp",
+    "MissionRefused",
+    "MissionServer",
+    "MissionSetCurrentOp",
+    "MissionUploadOp",
     "OwnStatus",
     "ParamClient",
     "ParamGetOp",
