@@ -1,8 +1,8 @@
 """The ground station's connection to a robot: blocking calls over the sans-I/O services.
 
 A :class:`Connection` opens a link, runs one daemon receive thread that polls an
-:class:`~protocol.endpoint.Endpoint`, feeds the heartbeat, command and parameter
-services, ticks them (that is where retries happen), and fans every decoded message out
+:class:`~protocol.endpoint.Endpoint`, feeds the heartbeat, command, parameter and
+mission services, ticks them (that is where retries happen), and fans every decoded message out
 to the subscribers. The caller's thread starts operations and waits for them; the
 services are guarded by one lock, and sending goes through the endpoint's own lock, so
 frames from both threads never interleave.
@@ -19,7 +19,7 @@ from types import TracebackType
 from typing import Any, Final, NamedTuple, TypeVar
 
 from protocol.endpoint import AcceptUnsigned, Endpoint, PeerStats
-from protocol.errors import CommandError, LinkError, ParamError
+from protocol.errors import CommandError, LinkError, MissionError, ParamError
 from protocol.links import Link, Peer, open_link
 from protocol.messages import (
     GCS_COMPID,
@@ -37,6 +37,10 @@ from protocol.services import (
     CommandOp,
     CommandOutcome,
     HeartbeatService,
+    MissionClient,
+    MissionDownloadOp,
+    MissionItem,
+    MissionOp,
     OwnStatus,
     ParamClient,
     ParamOp,
@@ -55,6 +59,8 @@ RESEND_S: Final = 0.25
 ANSWER_DEADLINE_S: Final = 6.0
 #: The whole parameter list.
 LIST_DEADLINE_S: Final = 30.0
+#: A whole mission's upload or download (a hundred items through a lossy radio).
+MISSION_DEADLINE_S: Final = 60.0
 
 
 class Received(NamedTuple):
@@ -202,6 +208,9 @@ class Connection:
         self._params = ParamClient(
             send, target_system=target_system, target_component=target_component
         )
+        self._missions = MissionClient(
+            send, target_system=target_system, target_component=target_component
+        )
         self._subscriptions: list[Subscription] = []
         self._stop = threading.Event()
         self._failure: BaseException | None = None
@@ -239,11 +248,13 @@ class Connection:
                 self.heartbeat.on_message(peer, msg, now)
                 self._commands.on_message(peer, msg, now)
                 self._params.on_message(peer, msg, now)
+                self._missions.on_message(peer, msg, now)
                 if isinstance(msg, Heartbeat) and msg.get_srcSystem() == self.target_system:
                     saw_heartbeat = True
             self.heartbeat.tick(now)
             self._commands.tick(now)
             self._params.tick(now)
+            self._missions.tick(now)
             if saw_heartbeat:
                 self._heartbeat_seen.notify_all()
             subscriptions = list(self._subscriptions)
@@ -450,6 +461,93 @@ class Connection:
         assert op.value is not None
         return op.value
 
+    def _run_mission_op(
+        self, start: Callable[[Callable[[MissionOp], None]], MissionOp]
+    ) -> MissionOp:
+        done = threading.Event()
+
+        def finished(_: MissionOp) -> None:
+            done.set()
+
+        self._check_alive()
+        with self._lock:
+            op = start(finished)
+        self._wait(done)
+        if op.error is not None:
+            raise MissionError(op.error, op.result)
+        return op
+
+    def mission_upload(
+        self,
+        items: list[MissionItem],
+        mission_type: int = 0,
+        *,
+        timeout: float = RESEND_S,
+        deadline: float = MISSION_DEADLINE_S,
+    ) -> None:
+        """Upload ``items`` as the robot's list of ``mission_type`` (0 mission, 1 fence).
+
+        Raises MissionError: with the robot's MAV_MISSION_RESULT and reason when it
+        refused (its previous list stays), without one when it did not answer in time.
+        """
+        self._run_mission_op(
+            lambda cb: self._missions.start_upload(
+                items,
+                mission_type,
+                now=self._clock(),
+                timeout=timeout,
+                deadline=deadline,
+                on_done=cb,
+            )
+        )
+
+    def mission_download(
+        self,
+        mission_type: int = 0,
+        *,
+        timeout: float = RESEND_S,
+        deadline: float = MISSION_DEADLINE_S,
+    ) -> tuple[list[MissionItem], int | None]:
+        """The robot's list of ``mission_type``, and the item it marks current (None if
+        none). Raises MissionError."""
+        op = self._run_mission_op(
+            lambda cb: self._missions.start_download(
+                mission_type, now=self._clock(), timeout=timeout, deadline=deadline, on_done=cb
+            )
+        )
+        assert isinstance(op, MissionDownloadOp)
+        return list(op.items), op.current
+
+    def mission_clear(
+        self,
+        mission_type: int = 0,
+        *,
+        timeout: float = RESEND_S,
+        deadline: float = ANSWER_DEADLINE_S,
+    ) -> None:
+        """Empty the robot's list of ``mission_type`` (255: all). Raises MissionError."""
+        self._run_mission_op(
+            lambda cb: self._missions.start_clear(
+                mission_type, now=self._clock(), timeout=timeout, deadline=deadline, on_done=cb
+            )
+        )
+
+    def mission_set_current(
+        self, seq: int, *, timeout: float = RESEND_S, deadline: float = ANSWER_DEADLINE_S
+    ) -> None:
+        """Make item ``seq`` the robot's current one. Raises MissionError."""
+        self._run_mission_op(
+            lambda cb: self._missions.start_set_current(
+                seq, now=self._clock(), timeout=timeout, deadline=deadline, on_done=cb
+            )
+        )
+
+    @property
+    def mission_current(self) -> Message | None:
+        """The robot's latest MISSION_CURRENT, if one came."""
+        with self._lock:
+            return self._missions.current
+
     @property
     def param_cache(self) -> dict[str, float]:
         """Every PARAM_VALUE seen from the robot so far, by name."""
@@ -473,6 +571,7 @@ class Connection:
         with self._lock:
             self._commands.cancel_all(self._clock())
             self._params.cancel_all()
+            self._missions.cancel_all()
             subscriptions = list(self._subscriptions)
             self._subscriptions.clear()
             self._heartbeat_seen.notify_all()

@@ -36,4 +36,11 @@ class LogDataError(LogError):
 
 
 class MissionError(ProtocolError):
-    """A mission or fence transfer was refused by the peer or never completed."""
+    """A mission or fence transfer was refused by the peer or never completed.
+
+    ``result`` is the peer's MAV_MISSION_RESULT when it refused, None when it did not
+    answer (or its answer said nothing of the kind, a text alone)."""
+
+    def __init__(self, message: str, result: int | None = None):
+        super().__init__(message)
+        self.result = result

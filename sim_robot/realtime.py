@@ -13,6 +13,10 @@ BALANCE_SYSID with each BALANCE_STATE while the SYSID mode runs, BALANCE_LOOP (1
 STATUSTEXT for every event; EXTENDED_SYS_STATE and HOME_POSITION when asked.
 SET_MESSAGE_INTERVAL overrides a rate for the session.
 
+The mission protocol stores a mission and a fence (:mod:`sim_robot.missions`; MISSION_CURRENT
+at 1 Hz); HOME_POSITION and GPS_GLOBAL_ORIGIN carry the start point's latitude and
+longitude (MIS_ORIGIN_LAT/LON), sent when asked and to everyone when they change.
+
 What a real robot does too is the contract (:mod:`protocol.robot`); BALANCE_TRUTH and
 the commands MAV_CMD_BALANCE_PUSH and MAV_CMD_BALANCE_RESET are the simulator's own.
 
@@ -62,9 +66,16 @@ from protocol.services import (
 from protocol.shutdown import Stop, stop_on_signals
 from protocol.signing import load_key
 from sim_robot.lockstep import Robot, Start
+from sim_robot.missions import RobotMissions
 from sim_robot.onboard_log import open_onboard_log
 from sim_robot.params import PARAM_SPECS, RobotParams
-from sim_robot.vehicle_info import autopilot_version, extended_sys_state, home_position, ping_reply
+from sim_robot.vehicle_info import (
+    autopilot_version,
+    extended_sys_state,
+    gps_global_origin,
+    home_position,
+    ping_reply,
+)
 
 Clock = Callable[[], float]
 
@@ -80,6 +91,20 @@ STREAMS: Final = (
     m.ExtendedSysState.id,
     m.HomePosition.id,
 )
+# The mission protocol's messages a ground station sends (sim_robot.missions serves them).
+MISSION_MESSAGES: Final = (
+    m.MissionCount,
+    m.MissionItemInt,
+    m.MissionItemFloat,
+    m.MissionRequestList,
+    m.MissionRequestInt,
+    m.MissionRequest,
+    m.MissionClearAll,
+    m.MissionSetCurrent,
+    m.MissionAck,
+)
+# Parameters that move the start point on the earth: HOME_POSITION goes out again.
+ORIGIN_PARAMS: Final = frozenset({"MIS_ORIGIN_LAT", "MIS_ORIGIN_LON", "MIS_ORIGIN_ALT"})
 # Streams that are off unless a client asks for them with SET_MESSAGE_INTERVAL.
 ON_REQUEST: Final = (m.ExtendedSysState.id, m.HomePosition.id)
 SPIN_S: Final = 0.0001
@@ -215,6 +240,9 @@ class RobotServer:
             # A serial line gets one PARAM_VALUE at a time, paced in tick().
             max_per_tick=1 if baud else 8,
         )
+        self.missions = RobotMissions(
+            send, lambda: self.robot.params, self.position, text_ids=self._text_ids
+        )
         self._register_commands()
         # Message id -> s (0 = off), from SET_MESSAGE_INTERVAL.
         self._intervals: dict[int, float] = {}
@@ -257,6 +285,8 @@ class RobotServer:
             reply = ping_reply(msg)
             if reply is not None:
                 self._send(reply, peer)
+        elif isinstance(msg, MISSION_MESSAGES):
+            self.missions.server.on_message(peer, msg, now)
         else:
             self.params.on_message(peer, msg, now)
 
@@ -352,7 +382,10 @@ class RobotServer:
         makers: dict[int, Callable[[], m.Message]] = {
             m.BalanceLoop.id: self._loop_message,
             m.AutopilotVersion.id: autopilot_version,
-            m.HomePosition.id: lambda: home_position(self.robot.time_usec),
+            m.HomePosition.id: lambda: home_position(self.robot.time_usec, self.missions.origin),
+            m.GpsGlobalOrigin.id: lambda: gps_global_origin(
+                self.robot.time_usec, self.missions.origin
+            ),
             m.ExtendedSysState.id: extended_sys_state,
         }
         make = makers.get(msg_id)
@@ -362,7 +395,7 @@ class RobotServer:
         return m.Result.ACCEPTED, ""
 
     def _get_home(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
-        self._send(home_position(self.robot.time_usec), peer)
+        self._send(home_position(self.robot.time_usec, self.missions.origin), peer)
         return m.Result.ACCEPTED, ""
 
     def _request_capabilities(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
@@ -391,6 +424,14 @@ class RobotServer:
         if note:
             # Sent from tick(), after the PARAM_VALUE echo that confirms the set.
             self._notes.append(note)
+        if name in ORIGIN_PARAMS:
+            # Missions planned in latitude and longitude are placed about the new origin.
+            self.missions.reload()
+            for msg in (
+                home_position(self.robot.time_usec, self.missions.origin),
+                gps_global_origin(self.robot.time_usec, self.missions.origin),
+            ):
+                self._send(msg, None)
         if self.log is not None:
             self.log.write(param_value_message(self.table, name), self.robot.time_usec * 1000)
 
@@ -481,7 +522,7 @@ class RobotServer:
         if self._is_due(m.ExtendedSysState.id, plan[m.ExtendedSysState.id], now):
             sends.append(extended_sys_state())
         if self._is_due(m.HomePosition.id, plan[m.HomePosition.id], now):
-            sends.append(home_position(int(state["time_usec"][0])))
+            sends.append(home_position(int(state["time_usec"][0]), self.missions.origin))
         for msg in sends:
             self._send(msg, None)
         for time_usec, severity, text in self.robot.pop_timed_events():
@@ -491,6 +532,7 @@ class RobotServer:
         self._notes.clear()
         self.heartbeat.tick(now)
         self.commands.tick(now)
+        self.missions.server.tick(now)
         if now >= self._param_due:
             self.params.tick(now)
             if self._baud:
@@ -522,6 +564,10 @@ class RobotServer:
             -float(state["pitch_rate"][0]),
             -float(sensors["gyro_yaw"][0]),
         )
+
+    def position(self) -> tuple[float, float]:
+        """Where the robot is: (north, east) m of its start, as LOCAL_POSITION_NED has it."""
+        return self._north, self._east
 
     def _position(self, time_usec: int, v: float, yaw: float) -> m.Message:
         return m.LocalPositionNed(

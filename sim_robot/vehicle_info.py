@@ -6,9 +6,11 @@ MAV_CMD_REQUEST_MESSAGE 148 or MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES), HOME_POS
 PING replies. These are the answers, as plain functions of the robot's state; the
 real-time shell sends them.
 
-Conventions: the robot has no GPS, so global coordinates are 0 (unknown) and home is
-the local origin of LOCAL_POSITION_NED: where the robot started, facing north (its
-initial heading). It is a ground vehicle: always ON_GROUND, no VTOL state.
+Conventions: the robot has no GPS. Home is the local origin of LOCAL_POSITION_NED:
+where the robot started, facing north (its initial heading); its latitude, longitude
+and altitude are the start point's parameters (MIS_ORIGIN_LAT/LON/ALT, 0 unless set),
+about which missions planned in a global frame are placed, and GPS_GLOBAL_ORIGIN says
+the same. It is a ground vehicle: always ON_GROUND, no VTOL state.
 """
 
 from __future__ import annotations
@@ -18,11 +20,18 @@ import re
 from typing import Final
 
 from protocol import messages as m
+from protocol.robot.mission import Origin
 
-#: What the robot really implements: MAVLink 2 framing and the float parameter
-#: protocol (every value travels as REAL32). No COMMAND_INT, missions, FTP or offboard
-#: setpoints: a client must not try them.
-CAPABILITIES: Final = m.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+#: What the robot really implements: MAVLink 2 framing, the float parameter protocol
+#: (every value travels as REAL32), the mission protocol with MISSION_ITEM_INT, and
+#: fences carried by it. No COMMAND_INT, rally points, FTP or offboard setpoints: a
+#: client must not try them.
+CAPABILITIES: Final = (
+    m.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | m.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | m.dialect.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | m.dialect.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+)
 PACKAGE: Final = "balancebot"
 _VERSION: Final = re.compile(r"(\d+)\.(\d+)\.(\d+)(.*)")
 #: The identity quaternion (w, x, y, z): facing north, level.
@@ -70,9 +79,29 @@ def autopilot_version(version: str | None = None) -> m.Message:
     )
 
 
-def home_position(time_usec: int) -> m.Message:
-    """HOME_POSITION: the start point, the origin of LOCAL_POSITION_NED (m), facing north."""
-    return m.HomePosition(0, 0, 0, 0.0, 0.0, 0.0, list(_NORTH), 0.0, 0.0, 0.0, time_usec)
+def home_position(time_usec: int, origin: Origin | None = None) -> m.Message:
+    """HOME_POSITION: the start point, the origin of LOCAL_POSITION_NED (m), facing north,
+    at ``origin``'s latitude, longitude (1e-7 deg) and altitude (mm)."""
+    o = origin or Origin()
+    return m.HomePosition(
+        o.lat_e7,
+        o.lon_e7,
+        round(o.alt_m * 1000),
+        0.0,
+        0.0,
+        0.0,
+        list(_NORTH),
+        0.0,
+        0.0,
+        0.0,
+        time_usec,
+    )
+
+
+def gps_global_origin(time_usec: int, origin: Origin | None = None) -> m.Message:
+    """GPS_GLOBAL_ORIGIN: where LOCAL_POSITION_NED's origin is on the earth."""
+    o = origin or Origin()
+    return m.GpsGlobalOrigin(o.lat_e7, o.lon_e7, round(o.alt_m * 1000), time_usec)
 
 
 def extended_sys_state() -> m.Message:

@@ -25,6 +25,9 @@ Groups:
 - ``DRV_``/``TRN_`` reference shaping, ``FS_`` failsafes, ``LOOP_RATE``, ``TEL_`` rates.
 - ``SID_`` the SYSID mode's chirp (ArduPilot's SystemId names): the defaults of
   MAV_CMD_BALANCE_SYSID's parameters, and its abort margin.
+- ``MIS_`` missions: the start point's latitude, longitude and altitude (the origin of
+  items planned in a global frame, :mod:`protocol.robot.mission`) and the default
+  acceptance radius.
 
 Parameters that only take effect when the robot restarts (:data:`CONTRACT_RESTART_PARAMS`):
 ``LOOP_RATE``, which sizes the loop, ``KF_P0``, the filter's start, and the scales that
@@ -417,6 +420,36 @@ class ContractParams:
         0.0,
         100.0,
         "ATTITUDE, LOCAL_POSITION_NED and SYS_STATUS rate (0: off)",
+    )
+
+    # --- Missions ---
+    mis_origin_lat_deg: float = param(
+        "MIS_ORIGIN_LAT",
+        0.0,
+        "deg",
+        -90.0,
+        90.0,
+        "Latitude of the start point, about which missions in latitude and longitude are"
+        " placed (flat earth)",
+    )
+    mis_origin_lon_deg: float = param(
+        "MIS_ORIGIN_LON",
+        0.0,
+        "deg",
+        -180.0,
+        180.0,
+        "Longitude of the start point (HOME_POSITION, GPS_GLOBAL_ORIGIN)",
+    )
+    mis_origin_alt_m: float = param(
+        "MIS_ORIGIN_ALT", 0.0, "m", -1000.0, 10000.0, "Altitude of the start point (AMSL)"
+    )
+    mis_accept_m: float = param(
+        "MIS_ACCEPT",
+        0.05,
+        "m",
+        0.01,
+        5.0,
+        "Acceptance radius of a waypoint whose item gives none (NAV_WAYPOINT param2 0)",
     )
 
     def __post_init__(self) -> None:

@@ -84,7 +84,7 @@ class MissionRefused(MissionError):
     """A list refused by the vehicle: ``result`` (MAV_MISSION_RESULT) and why."""
 
     def __init__(self, result: int, reason: str):
-        super().__init__(reason)
+        super().__init__(reason, int(result))
         self.result = int(result)
         self.reason = reason
 

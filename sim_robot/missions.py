@@ -1,0 +1,87 @@
+"""The robot's mission and fence: served over the mission protocol, checked as the
+contract says (:mod:`protocol.robot.mission`), and kept.
+
+An upload is checked against the parameters in force (the origin, ``DRV_SPEED_MAX``),
+the fence stored and where the robot is: a mission with a point outside the fence, or a
+fence the robot stands outside of, is refused with the item or the robot's position,
+and the lists stored before stay. The waypoints in the plane (:attr:`RobotMissions.plan`)
+and the fence's zones (:attr:`RobotMissions.fence`) are what the robot's modes read.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable
+
+from protocol import messages as m
+from protocol.robot.mission import (
+    Fence,
+    Origin,
+    Waypoint,
+    check_fence_at,
+    fence_of,
+    origin_of,
+    plan_of,
+)
+from protocol.services import MissionItem, MissionRefused, MissionServer, Send, StatustextIds
+from protocol.services.mission_items import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION
+from sim_robot.params import RobotParams
+
+
+def origin_from(params: RobotParams) -> Origin:
+    """The start point the robot reports, from MIS_ORIGIN_LAT/LON/ALT."""
+    return origin_of(params.mis_origin_lat_deg, params.mis_origin_lon_deg, params.mis_origin_alt_m)
+
+
+class RobotMissions:
+    """The mission service of a robot whose parameters are ``params()`` and which
+    stands at ``position()`` (north, east m of its start)."""
+
+    def __init__(
+        self,
+        send: Send,
+        params: Callable[[], RobotParams],
+        position: Callable[[], tuple[float, float]],
+        *,
+        text_ids: StatustextIds | None = None,
+        on_change: Callable[[int], None] | None = None,
+    ):
+        self._params = params
+        self._position = position
+        self._notify = on_change
+        self.server = MissionServer(
+            send,
+            validate=self._validate,
+            on_change=self._changed,
+            system_id=m.ROBOT_SYSID,
+            component_id=m.ROBOT_COMPID,
+            text_ids=text_ids,
+        )
+        self.plan: list[Waypoint] = []
+        self.fence = Fence()
+
+    @property
+    def origin(self) -> Origin:
+        return origin_from(self._params())
+
+    def _validate(self, mission_type: int, items: list[MissionItem]) -> None:
+        params = self._params()
+        if mission_type == MAV_MISSION_TYPE_MISSION:
+            plan_of(items, self.origin, speed_max_m_s=params.drv_speed_max_m_s, fence=self.fence)
+        elif mission_type == MAV_MISSION_TYPE_FENCE:
+            fence = fence_of(items, self.origin)
+            check_fence_at(fence, *self._position())
+
+    def _changed(self, mission_type: int) -> None:
+        self.reload()
+        if self._notify is not None:
+            self._notify(mission_type)
+
+    def reload(self) -> None:
+        """Place the stored lists again (after an upload, or a change of the origin)."""
+        origin = self.origin
+        # Both were taken when uploaded; a new origin places them again, still whole.
+        with contextlib.suppress(MissionRefused):
+            self.fence = fence_of(self.server.fence, origin)
+        with contextlib.suppress(MissionRefused):
+            self.plan = plan_of(self.server.mission, origin)

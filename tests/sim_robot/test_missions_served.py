@@ -1,0 +1,160 @@
+"""The real-time robot's mission and fence, reached over loopback UDP by the ground
+station's Connection: what it stores, what it refuses (with which item, and the
+MISSION_ACK's kind), and the origin it reports. Checked against the lists sent, the
+contract's flat earth (:mod:`protocol.robot.mission`) and the robot's own plan."""
+
+from __future__ import annotations
+
+import math
+import queue
+from collections.abc import Iterator
+
+import pytest
+
+from protocol import messages as m
+from protocol.client import Connection
+from protocol.errors import MissionError
+from protocol.robot.mission import Origin
+from protocol.services import MissionItem
+from protocol.services.mission_items import (
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_LOCAL_NED,
+    MAV_FRAME_MISSION,
+)
+from sim_robot.realtime import RobotServer, running_robot
+
+WP = m.dialect.MAV_CMD_NAV_WAYPOINT
+SPEED = m.dialect.MAV_CMD_DO_CHANGE_SPEED
+RTL = m.dialect.MAV_CMD_NAV_RETURN_TO_LAUNCH
+CIRCLE = m.dialect.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+
+
+@pytest.fixture(scope="module")
+def robot() -> Iterator[tuple[RobotServer, Connection]]:
+    with running_robot() as (server, url), Connection(url) as conn:
+        conn.wait_heartbeat()
+        yield server, conn
+
+
+def local(north: float, east: float) -> MissionItem:
+    return MissionItem(WP, MAV_FRAME_LOCAL_NED, x=round(north * 1e4), y=round(east * 1e4))
+
+
+def square() -> list[MissionItem]:
+    return [
+        MissionItem(SPEED, MAV_FRAME_MISSION, param1=1, param2=0.4),
+        local(1, 0),
+        local(1, 1),
+        local(0, 1),
+        MissionItem(RTL, MAV_FRAME_MISSION),
+    ]
+
+
+def requested(conn: Connection, cls: type[m.Message], msg_id: int) -> m.Message:
+    sub = conn.subscribe(cls)
+    try:
+        assert conn.command(m.Cmd.REQUEST_MESSAGE, msg_id).accepted
+        while True:
+            got = sub.get(5.0).msg
+            if got.get_srcSystem() == m.ROBOT_SYSID:
+                return got
+    except queue.Empty:
+        raise AssertionError(f"no {cls.msgname}") from None
+    finally:
+        conn.unsubscribe(sub)
+
+
+def test_a_mission_is_stored_read_back_and_planned(robot: tuple[RobotServer, Connection]) -> None:
+    server, conn = robot
+    conn.mission_clear(255)
+    conn.mission_upload(square())
+    items, current = conn.mission_download()
+    assert items == square() and current == 0
+    plan = server.missions.plan
+    assert [(w.seq, w.north_m, w.east_m, w.speed_m_s) for w in plan] == [
+        (1, 1.0, 0.0, pytest.approx(0.4)),
+        (2, 1.0, 1.0, pytest.approx(0.4)),
+        (3, 0.0, 1.0, pytest.approx(0.4)),
+        (4, 0.0, 0.0, pytest.approx(0.4)),
+    ]
+    assert plan[-1].home
+
+
+def test_unsupported_items_are_refused_with_which(robot: tuple[RobotServer, Connection]) -> None:
+    _server, conn = robot
+    conn.mission_clear(255)
+    conn.mission_upload(square())
+    loiter = MissionItem(m.dialect.MAV_CMD_NAV_LOITER_UNLIM, MAV_FRAME_LOCAL_NED)
+    with pytest.raises(MissionError) as refused:
+        conn.mission_upload([local(1, 0), loiter])
+    assert refused.value.result == m.dialect.MAV_MISSION_UNSUPPORTED
+    assert "item 1: NAV_LOITER_UNLIM (17) is not supported in a mission" in str(refused.value)
+    body = MissionItem(WP, m.dialect.MAV_FRAME_BODY_FRD)
+    with pytest.raises(MissionError) as frame:
+        conn.mission_upload([body])
+    assert frame.value.result == m.dialect.MAV_MISSION_UNSUPPORTED_FRAME
+    assert "item 0: NAV_WAYPOINT in MAV_FRAME_BODY_FRD" in str(frame.value)
+    too_fast = MissionItem(SPEED, MAV_FRAME_MISSION, param1=1, param2=50)
+    with pytest.raises(MissionError, match="item 0: speed 50 m/s") as fast:
+        conn.mission_upload([too_fast, local(1, 0)])
+    assert fast.value.result == m.dialect.MAV_MISSION_INVALID_PARAM2
+    # The mission stored before each refusal is still there.
+    assert conn.mission_download()[0] == square()
+
+
+def test_the_fence_bounds_what_is_uploaded(robot: tuple[RobotServer, Connection]) -> None:
+    server, conn = robot
+    conn.mission_clear(255)
+    conn.mission_upload([MissionItem(CIRCLE, MAV_FRAME_LOCAL_NED, param1=3.0)], 1)
+    assert server.missions.fence.describe() == "circle of 3 m about N 0 E 0"
+    with pytest.raises(MissionError) as outside:
+        conn.mission_upload([local(1, 0), local(2, 2.5)])
+    assert outside.value.result == m.dialect.MAV_MISSION_DENIED
+    assert "item 1: N 2.00 E 2.50 m is outside the fence (circle of 3 m" in str(outside.value)
+    # A fence the robot stands outside of is refused, with where it is.
+    far = MissionItem(CIRCLE, MAV_FRAME_LOCAL_NED, x=100000, param1=2.0)
+    with pytest.raises(MissionError, match=r"the robot is at N 0\.00 E 0\.00 m, outside"):
+        conn.mission_upload([far], 1)
+    assert conn.mission_download(1)[0] == [MissionItem(CIRCLE, MAV_FRAME_LOCAL_NED, param1=3.0)]
+    conn.mission_clear(1)
+    assert server.missions.fence.describe() == "no fence"
+
+
+def test_latitude_and_longitude_are_placed_about_the_origin_it_reports(
+    robot: tuple[RobotServer, Connection],
+) -> None:
+    server, conn = robot
+    conn.mission_clear(255)
+    try:
+        conn.param_set("MIS_ORIGIN_LAT", 47.3977418)
+        conn.param_set("MIS_ORIGIN_LON", 8.5455939)
+        home = requested(conn, m.HomePosition, m.HomePosition.id)
+        origin = requested(conn, m.GpsGlobalOrigin, m.GpsGlobalOrigin.id)
+        # The parameter holds float32; the origin reported is that value in 1e-7 deg.
+        assert abs(home.latitude - 473977418) < 30 and abs(home.longitude - 85455939) < 30
+        assert (origin.latitude, origin.longitude) == (home.latitude, home.longitude)
+        # 10 m north, 5 m east, placed as a planner places it about that origin.
+        o = Origin(home.latitude, home.longitude)
+        lat, lon = o.to_global(10.0, 5.0)
+        item = MissionItem(WP, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, x=lat, y=lon, param4=math.nan)
+        conn.mission_upload([item])
+        (wp,) = server.missions.plan
+        assert wp.north_m == pytest.approx(10.0, abs=0.01)
+        assert wp.east_m == pytest.approx(5.0, abs=0.01)
+        assert conn.mission_download()[0] == [item]
+    finally:
+        conn.param_set("MIS_ORIGIN_LAT", 0.0)
+        conn.param_set("MIS_ORIGIN_LON", 0.0)
+
+
+def test_the_flat_earth_is_a_metre_per_metre() -> None:
+    """Against the closed form: a degree of latitude is R pi / 180 m; of longitude, that
+    times cos(latitude)."""
+    o = Origin.from_degrees(60.0, 10.0)
+    per_deg = 6378137.0 * math.pi / 180
+    assert o.to_local(o.lat_e7 + 10_000_000, o.lon_e7) == pytest.approx((per_deg, 0.0))
+    assert o.to_local(o.lat_e7, o.lon_e7 + 10_000_000) == pytest.approx((0.0, per_deg / 2))
+    assert o.to_local(*o.to_global(123.4, -56.7)) == pytest.approx((123.4, -56.7), abs=0.01)
+    # Across the antimeridian.
+    east = Origin.from_degrees(0.0, 179.99999)
+    assert east.to_local(*east.to_global(0.0, 5.0)) == pytest.approx((0.0, 5.0), abs=0.01)
