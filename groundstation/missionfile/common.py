@@ -63,9 +63,12 @@ def number(text: str) -> float:
     """A number as mission files write it (``nan`` for an unused parameter); ValueError
     if it is not one."""
     t = text.strip()
-    if not t or "_" in t:
-        raise ValueError(t)
-    value = float(t)
+    try:
+        if "_" in t:  # Python's 1_0 (ten), which no file writes
+            raise ValueError(t)
+        value = float(t)
+    except ValueError:
+        raise ValueError(t) from None
     if math.isinf(value):
         raise ValueError(t)
     return value

@@ -65,7 +65,7 @@ def read_wpl(path: Path, text: str | None = None) -> MissionFile:
         try:
             p1, p2, p3, p4, x, y, z = (number(f) for f in fields[4:11])
         except ValueError as exc:
-            raise problem(path, line, raw, f"{exc} is not a number") from None
+            raise problem(path, line, raw, f"{str(exc)!r} is not a number") from None
         if index == 0:
             out.home = (x, y, z)  # home, by the format's convention: the robot's own start
             continue
