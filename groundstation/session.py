@@ -31,9 +31,10 @@ from groundstation.errors import GroundstationError, NoAnswer, Refused, UsageErr
 from protocol import messages as m
 from protocol.client import ANSWER_DEADLINE_S, RESEND_S, Connection, Received, Subscription
 from protocol.endpoint import PeerStats
-from protocol.errors import CommandError, LinkError, ParamError, UrlError
+from protocol.errors import CommandError, LinkError, MissionError, ParamError, UrlError
 from protocol.links import Link, LinkSpec, parse_url
-from protocol.services import CommandOutcome
+from protocol.robot.mission import Origin
+from protocol.services import CommandOutcome, MissionItem
 
 #: How often a command is resent until its COMMAND_ACK comes (s), and for how long.
 ACK_TIMEOUT_S: Final = RESEND_S
@@ -370,6 +371,65 @@ class Session:
         if "no PARAM_VALUE" in text:
             return NoAnswer(self.why_silent(text))
         return Refused(text)
+
+    # -- missions and fences -------------------------------------------------------------------
+
+    def mission_upload(self, items: list[MissionItem], mission_type: int = 0) -> None:
+        """Upload ``items`` as the robot's mission (0) or fence (1). Raises Refused with
+        the robot's reason (its previous list kept), NoAnswer if it did not answer."""
+        self._mission(lambda: self.connection.mission_upload(items, mission_type))
+
+    def mission_download(self, mission_type: int = 0) -> tuple[list[MissionItem], int | None]:
+        """The robot's mission (0) or fence (1), and the item it marks current."""
+        out: list[tuple[list[MissionItem], int | None]] = []
+        self._mission(lambda: out.append(self.connection.mission_download(mission_type)))
+        return out[0]
+
+    def mission_clear(self, mission_type: int = 0) -> None:
+        """Empty the robot's mission (0) or fence (1)."""
+        self._mission(lambda: self.connection.mission_clear(mission_type))
+
+    def mission_set_current(self, seq: int) -> None:
+        self._mission(lambda: self.connection.mission_set_current(seq))
+
+    def _mission(self, run: Any) -> None:
+        try:
+            run()
+        except MissionError as exc:
+            if exc.result is not None:
+                raise Refused(str(exc)) from None
+            raise NoAnswer(self.why_silent(str(exc))) from None
+        except LinkError as exc:
+            raise NoAnswer(f"{self.requested_url}: {exc}") from None
+
+    def mission_current(self, timeout: float = 3.0) -> m.Message:
+        """The robot's MISSION_CURRENT (it sends one a second). NoAnswer if none comes."""
+        got = self.connection.mission_current
+        if got is not None:
+            return got
+        return self.wait_robot(timeout, m.MissionCurrent).msg
+
+    def home(self, timeout: float = ANSWER_TIMEOUT_S) -> Origin:
+        """The robot's start point on the earth, from its HOME_POSITION (asked for)."""
+        sub = self.connection.subscribe(m.HomePosition, maxsize=16)
+        try:
+            self.command(m.Cmd.REQUEST_MESSAGE, m.HomePosition.id)
+            deadline = time.monotonic() + timeout
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise NoAnswer(self.why_silent(f"no HOME_POSITION within {timeout:g} s"))
+                try:
+                    item = sub.get(min(left, 0.1))
+                except queue.Empty:
+                    continue
+                except LinkError as exc:
+                    raise NoAnswer(f"{self.requested_url}: {exc}") from None
+                msg = item.msg
+                if msg.get_srcSystem() == self.target:
+                    return Origin(int(msg.latitude), int(msg.longitude), msg.altitude / 1000.0)
+        finally:
+            self.connection.unsubscribe(sub)
 
     # -- lifetime ----------------------------------------------------------------------------
 

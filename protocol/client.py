@@ -209,7 +209,10 @@ class Connection:
             send, target_system=target_system, target_component=target_component
         )
         self._missions = MissionClient(
-            send, target_system=target_system, target_component=target_component
+            send,
+            target_system=target_system,
+            target_component=target_component,
+            answer_within=ANSWER_DEADLINE_S,
         )
         self._subscriptions: list[Subscription] = []
         self._stop = threading.Event()

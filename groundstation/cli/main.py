@@ -12,8 +12,10 @@ from typing import Annotated
 
 import typer
 
+from groundstation.cli import fence as fence_cli
 from groundstation.cli import live as live_cli
 from groundstation.cli import log as log_cli
+from groundstation.cli import mission as mission_cli
 from groundstation.cli import param as param_cli
 from groundstation.cli import record as record_cli
 from groundstation.cli import robot as robot_cli
@@ -44,6 +46,8 @@ app.add_typer(status_cli.app)
 app.add_typer(record_cli.app)
 app.add_typer(live_cli.app)
 app.add_typer(param_cli.app, name="param")
+app.add_typer(mission_cli.app, name="mission")
+app.add_typer(fence_cli.app, name="fence")
 app.add_typer(sim_cli.app, name="sim")
 app.add_typer(log_cli.app, name="log")
 

@@ -7,7 +7,9 @@ MISSION_REQUEST_INT comes), then answers each request; it sends its last item ag
 every ``timeout`` s until the MISSION_ACK comes, in case that was lost. A download asks
 with MISSION_REQUEST_LIST (again until MISSION_COUNT comes), then asks for each item
 with MISSION_REQUEST_INT, again every ``timeout`` s until it comes, and ends with
-MISSION_ACK. Every operation also ends at its ``deadline`` (s from its start).
+MISSION_ACK. Every operation also ends at its ``deadline`` (s from its start), and
+sooner, after ``answer_within`` s, if the vehicle has not answered its first message:
+nobody there is told in seconds, not after a deadline sized for a long list.
 
 A refusal's reason is the last STATUSTEXT of severity WARNING or more serious from the
 vehicle since the operation began, as the vehicle sends it just before its MISSION_ACK.
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Final
 
 from protocol.links import Peer
 from protocol.messages import (
@@ -35,6 +38,7 @@ from protocol.messages import (
     MissionSetCurrent,
     Severity,
     Statustext,
+    dialect,
 )
 from protocol.services.common import Send
 from protocol.services.mission_items import (
@@ -49,12 +53,17 @@ from protocol.services.mission_items import (
 )
 from protocol.services.statustext import StatustextAssembler
 
+MAV_MISSION_INVALID_SEQUENCE: Final = dialect.MAV_MISSION_INVALID_SEQUENCE
+
 
 class MissionOp:
     """A mission operation in flight; ``error`` says why it failed, ``result`` the
     vehicle's MAV_MISSION_RESULT if it answered one."""
 
     def __init__(self, mission_type: int, timeout: float, deadline: float | None) -> None:
+        #: Whether the vehicle has answered (its first request, its count, its ACK).
+        self.answered = False
+        self.answer_by = math.inf
         self.mission_type = int(mission_type)
         self.timeout = timeout
         self.limit = deadline
@@ -85,6 +94,9 @@ class MissionOp:
 
     def expired(self) -> str:
         return f"{self.what}: not done within {self.limit:g} s"
+
+    def unanswered(self, within: float) -> str:
+        return f"{self.what}: no answer within {within:g} s"
 
     def start(self, client: MissionClient, now: float) -> None:
         pass
@@ -149,11 +161,12 @@ class MissionUploadOp(MissionOp):
                 return
             seq = int(msg.seq)
             if 0 <= seq < len(self.items):
-                self._requested = True
+                self._requested = self.answered = True
                 self._item(client, seq, type(msg), now)
         elif isinstance(msg, MissionAck) and int(msg.mission_type) == self.mission_type:
             if not self._requested and self.items and int(msg.type) == MAV_MISSION_ACCEPTED:
                 return  # not ours: the end of an earlier transfer
+            self.answered = True
             if int(msg.type) == MAV_MISSION_ACCEPTED:
                 self.result = MAV_MISSION_ACCEPTED
                 self._finish()
@@ -171,12 +184,15 @@ class MissionUploadOp(MissionOp):
         else:
             self._resend_at = now + self.timeout
 
+    def unanswered(self, within: float) -> str:
+        return (
+            f"{self.what} upload: no MISSION_REQUEST for the {len(self.items)} items"
+            f" within {within:g} s"
+        )
+
     def expired(self) -> str:
         if not self._requested:
-            return (
-                f"{self.what} upload: no MISSION_REQUEST for the {len(self.items)} items"
-                f" within {self.limit:g} s"
-            )
+            return self.unanswered(self.limit or 0.0)
         return f"{self.what} upload: no MISSION_ACK within {self.limit:g} s"
 
 
@@ -225,6 +241,7 @@ class MissionDownloadOp(MissionOp):
         if int(getattr(msg, "mission_type", -1)) != self.mission_type:
             return
         if isinstance(msg, MissionCount):
+            self.answered = True
             if self.count is None:
                 self.count = int(msg.count)
                 if self.count == 0:
@@ -255,9 +272,12 @@ class MissionDownloadOp(MissionOp):
         else:
             self._ask(client, now)
 
+    def unanswered(self, within: float) -> str:
+        return f"{self.what} download: no MISSION_COUNT within {within:g} s"
+
     def expired(self) -> str:
         if self.count is None:
-            return f"{self.what} download: no MISSION_COUNT within {self.limit:g} s"
+            return self.unanswered(self.limit or 0.0)
         return (
             f"{self.what} download: {len(self.items)} of {self.count} items within {self.limit:g} s"
         )
@@ -271,6 +291,7 @@ class MissionClearOp(MissionOp):
 
     def on_message(self, client: MissionClient, msg: Message, now: float) -> None:
         if isinstance(msg, MissionAck) and int(msg.mission_type) == self.mission_type:
+            self.answered = True
             if int(msg.type) == MAV_MISSION_ACCEPTED:
                 self.result = MAV_MISSION_ACCEPTED
                 self._finish()
@@ -306,11 +327,14 @@ class MissionSetCurrentOp(MissionOp):
         self.tick(client, now)
 
     def on_message(self, client: MissionClient, msg: Message, now: float) -> None:
-        if isinstance(msg, MissionCurrent) and int(msg.seq) == self.seq:
-            self._finish()
+        if isinstance(msg, MissionCurrent):
+            self.answered = True
+            if int(msg.seq) == self.seq:
+                self._finish()
 
     def on_text(self, text: str) -> None:
         if "MISSION_SET_CURRENT" in text:
+            self.result = MAV_MISSION_INVALID_SEQUENCE
             self._finish(text)
 
     def tick(self, client: MissionClient, now: float) -> None:
@@ -338,8 +362,12 @@ class MissionClient:
         *,
         target_system: int = ROBOT_SYSID,
         target_component: int = ROBOT_COMPID,
+        answer_within: float | None = None,
     ):
         self._send = send
+        #: How long (s) an operation waits for the vehicle's first answer (None: its
+        #: whole deadline).
+        self.answer_within = answer_within
         self.target_system = target_system
         self.target_component = target_component
         self.current: Message | None = None
@@ -358,6 +386,8 @@ class MissionClient:
         op.on_done = on_done
         if op.limit is not None:
             op.give_up_at = now + op.limit
+        if self.answer_within is not None:
+            op.answer_by = now + self.answer_within
         self._ops.append(op)
         op.start(self, now)
 
@@ -441,6 +471,8 @@ class MissionClient:
         for op in list(self._ops):
             if now >= op.give_up_at:
                 op._finish(op.expired())
+            elif not op.answered and now >= op.answer_by:
+                op._finish(op.unanswered(self.answer_within or 0.0))
             else:
                 op.tick(self, now)
         self._prune()

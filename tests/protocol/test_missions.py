@@ -379,3 +379,11 @@ def test_nobody_there_ends_at_the_deadline(rng: random.Random, limit: float) -> 
     ch.run(op)
     assert done == [op]
     assert op.error == "mission upload: no MISSION_REQUEST for the 3 items within 0.5 s"
+
+
+def test_a_vehicle_that_never_answers_is_told_before_the_deadline(rng: random.Random) -> None:
+    ch = LossyChannel(rng, loss=1.0)
+    ch.client.answer_within = 2.0
+    op = ch.run(ch.client.start_download(0, now=ch.now, deadline=60.0))
+    assert op.error == "mission download: no MISSION_COUNT within 2 s"
+    assert ch.now < 2.1

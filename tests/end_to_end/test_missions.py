@@ -1,0 +1,110 @@
+"""`groundstation mission ...` and `groundstation fence ...` against `sim serve` over UDP
+loopback: the robot's own lists (read by the test's observer through the protocol
+client, a second implementation) are the check; files round-trip through the robot;
+refusals are one line with the right exit status and leave the robot's lists as they
+were."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from groundstation.missionfile import read_mission_file
+from protocol.services.mission_items import MAV_MISSION_TYPE_FENCE
+
+Fixture = Callable[..., Any]
+
+
+def test_upload_download_fence_and_refusals_from_the_cli(
+    robot: Fixture, gs: Fixture, observe: Fixture, tmp_path: Path
+) -> None:
+    r = robot()
+    obs = observe(r.url)
+    square = tmp_path / "square.csv"
+    square.write_text("north,east,speed\n2,0,0.5\n2,2\n0,2\n0,0\n")
+    assert gs(r.url, "mission", "upload", str(square)).ok() == (
+        f"mission: uploaded 5 items from {square}\n"
+    )
+    stored, _current = obs.conn.mission_download()
+    assert stored == read_mission_file(square).mission
+
+    # Read back as QGC WPL 110 (home as item 0) and as a .plan; the .plan uploaded again
+    # gives the same mission (the formats' other round trips: test_missionfile).
+    wpl = tmp_path / "back.waypoints"
+    assert "mission: 5 items" in gs(r.url, "mission", "download", str(wpl)).ok()
+    assert read_mission_file(wpl).mission == stored
+    lines = wpl.read_text().splitlines()
+    assert lines[0] == "QGC WPL 110" and lines[1].startswith("0\t1\t0\t16\t")
+
+    status = gs(r.url, "mission", "status").ok().splitlines()
+    assert status == ["mission: 5 items, current 0, not started", "fence: none"]
+
+    # A fence of 1 m: the square's corners are outside it, refused with the item and line.
+    assert gs(r.url, "fence", "set", "--radius", "1").ok() == (
+        "fence: set, a circle of 1 m about the start\n"
+    )
+    assert obs.conn.mission_download(MAV_MISSION_TYPE_FENCE)[0][0].param1 == 1.0
+    refused = gs(r.url, "mission", "upload", str(square))
+    assert refused.code == 1
+    assert refused.one_error() == (
+        "groundstation: error: mission upload refused (MAV_MISSION_DENIED): item 1:"
+        " N 2.00 E 0.00 m is outside the fence (circle of 1 m about N 0 E 0)"
+        f" ({square} line 2)"
+    )
+    assert obs.conn.mission_download()[0] == stored  # the previous mission stays
+    polygon = tmp_path / "poly.csv"
+    polygon.write_text("-1,-1\n3,-1\n3,3\n-1,3\n")
+    gs(r.url, "fence", "set", "--radius", "3", "--polygon", str(polygon)).ok()
+    status = gs(r.url, "mission", "status").ok().splitlines()
+    assert status[1] == (
+        "fence: circle of 3 m about N 0 E 0 and polygon of 4 vertices (items 1..4)"
+    )
+    gs(r.url, "mission", "upload", str(square)).ok()
+
+    # A .plan carries its geoFence down and up with it.
+    plan = tmp_path / "with-fence.plan"
+    gs(r.url, "mission", "download", str(plan)).ok()
+    gs(r.url, "fence", "clear").ok()
+    assert "and a fence of 5 items" in gs(r.url, "mission", "upload", str(plan)).ok()
+    assert len(obs.conn.mission_download(MAV_MISSION_TYPE_FENCE)[0]) == 5
+    assert obs.conn.mission_download()[0] == stored
+
+    # Items the robot does not take: refused with which, exit 1, the mission intact.
+    loiter = tmp_path / "loiter.waypoints"
+    loiter.write_text(
+        "QGC WPL 110\n"
+        "0\t1\t0\t16\t0\t0\t0\t0\t0\t0\t0\t1\n"
+        "1\t0\t1\t16\t0\t0\t0\t0\t1\t0\t0\t1\n"
+        "2\t0\t1\t19\t5\t0\t0\t0\t1\t1\t0\t1\n"
+    )
+    unsupported = gs(r.url, "mission", "upload", str(loiter))
+    assert unsupported.code == 1
+    assert "(MAV_MISSION_UNSUPPORTED): item 1: NAV_LOITER_TIME (19) is not supported" in (
+        unsupported.one_error()
+    )
+    assert f"({loiter} line 4)" in unsupported.one_error()
+    assert obs.conn.mission_download()[0] == stored
+
+    # A bad line: exit 2, its number, nothing sent.
+    bad = tmp_path / "bad.csv"
+    bad.write_text("1,0\n1,1\n2,two\n")
+    wrong = gs(r.url, "mission", "upload", str(bad))
+    assert wrong.code == 2
+    assert wrong.one_error() == f"groundstation: error: {bad}:3: '2,two': 'two' is not a number"
+
+    gs(r.url, "mission", "clear").ok()
+    assert obs.conn.mission_download()[0] == []
+
+
+def test_no_robot_is_exit_3_and_no_fence_given_is_exit_2(gs: Fixture, tmp_path: Path) -> None:
+    square = tmp_path / "square.csv"
+    square.write_text("1,0\n")
+    silent = gs("udpout:127.0.0.1:9", "mission", "upload", str(square))
+    assert silent.code == 3
+    assert "mission upload: no MISSION_REQUEST for the 1 items within 6 s" in silent.one_error()
+    nothing = gs("udpout:127.0.0.1:9", "fence", "set")
+    assert nothing.code == 2
+    assert nothing.one_error() == (
+        "groundstation: error: fence set: give --radius R, --polygon FILE, or both"
+    )
