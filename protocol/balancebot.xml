@@ -18,6 +18,8 @@
       <entry value="6" name="BALANCE_MODE_MANUAL"><description>Driven by MANUAL_CONTROL (the RF remote).</description></entry>
       <entry value="7" name="BALANCE_MODE_FALLEN"><description>Tilt limit exceeded: motors cut until a balance command once upright.</description></entry>
       <entry value="8" name="BALANCE_MODE_SYSID"><description>Balancing with a chirp added to one reference, for system identification (MAV_CMD_BALANCE_SYSID); back to BALANCE when done or aborted.</description></entry>
+      <entry value="9" name="BALANCE_MODE_MISSION"><description>Following the stored mission: turn towards each waypoint, drive to it (HEARTBEAT only: BALANCE_STATE.mode carries the motion it is made of).</description></entry>
+      <entry value="10" name="BALANCE_MODE_RTL"><description>Returning to the start point (HEARTBEAT only, as MISSION).</description></entry>
     </enum>
     <enum name="BALANCE_STATE_FLAGS" bitmask="true">
       <description>Status bits of BALANCE_STATE.</description>

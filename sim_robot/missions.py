@@ -45,6 +45,8 @@ class RobotMissions:
         *,
         text_ids: StatustextIds | None = None,
         on_change: Callable[[int], None] | None = None,
+        on_current: Callable[[int], None] | None = None,
+        status: Callable[[], tuple[int, int]] | None = None,
     ):
         self._params = params
         self._position = position
@@ -53,6 +55,8 @@ class RobotMissions:
             send,
             validate=self._validate,
             on_change=self._changed,
+            on_current=on_current,
+            status=status,
             system_id=m.ROBOT_SYSID,
             component_id=m.ROBOT_COMPID,
             text_ids=text_ids,

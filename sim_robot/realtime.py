@@ -66,6 +66,7 @@ from protocol.services import (
 from protocol.shutdown import Stop, stop_on_signals
 from protocol.signing import load_key
 from sim_robot.lockstep import Robot, Start
+from sim_robot.mission_runner import MissionRunner, Pose
 from sim_robot.missions import RobotMissions
 from sim_robot.onboard_log import open_onboard_log
 from sim_robot.params import PARAM_SPECS, RobotParams
@@ -241,8 +242,15 @@ class RobotServer:
             max_per_tick=1 if baud else 8,
         )
         self.missions = RobotMissions(
-            send, lambda: self.robot.params, self.position, text_ids=self._text_ids
+            send,
+            lambda: self.robot.params,
+            self.position,
+            text_ids=self._text_ids,
+            on_change=self._mission_changed,
+            on_current=lambda seq: self.runner.set_current(seq),
+            status=lambda: self.runner.status(),
         )
+        self.runner = MissionRunner(robot, self.missions, say=self._statustext)
         self._register_commands()
         # Message id -> s (0 = off), from SET_MESSAGE_INTERVAL.
         self._intervals: dict[int, float] = {}
@@ -291,7 +299,7 @@ class RobotServer:
             self.params.on_message(peer, msg, now)
 
     def _own_status(self) -> OwnStatus:
-        mode = m.BalanceMode(self.robot.mode)
+        mode = self.runner.reported_mode() or m.BalanceMode(self.robot.mode)
         return OwnStatus(
             base_mode=modes.base_mode(mode),
             custom_mode=modes.custom_mode(mode),
@@ -303,13 +311,18 @@ class RobotServer:
     def _register_commands(self) -> None:
         r = self.robot
         reg = self.commands.register
-        reg(m.Cmd.BALANCE, lambda _p, c: _result(r.balance()))
-        reg(m.Cmd.STOP, lambda _p, c: _result(r.stop()))
-        reg(m.Cmd.DRIVE, lambda _p, c: _result(r.drive(c.param1, c.param2)))
-        reg(m.Cmd.TURN, lambda _p, c: _result(r.turn(c.param1, c.param2)))
-        reg(m.Cmd.GOTO, lambda _p, c: _result(r.goto(c.param1, c.param2)))
-        reg(m.Cmd.PITCH, lambda _p, c: _result(r.pitch(c.param1)))
+        taking = self._taking_over
+        reg(m.Cmd.BALANCE, lambda _p, c: taking(r.balance()))
+        reg(m.Cmd.STOP, lambda _p, c: taking(r.stop()))
+        reg(m.Cmd.DRIVE, lambda _p, c: taking(r.drive(c.param1, c.param2)))
+        reg(m.Cmd.TURN, lambda _p, c: taking(r.turn(c.param1, c.param2)))
+        reg(m.Cmd.GOTO, lambda _p, c: taking(r.goto(c.param1, c.param2)))
+        reg(m.Cmd.PITCH, lambda _p, c: taking(r.pitch(c.param1)))
         reg(m.Cmd.SYSID, self._sysid)
+        # The mission, as standard ground stations start, pause and end it.
+        reg(m.Cmd.MISSION_START, self._mission_start)
+        reg(m.Cmd.DO_PAUSE_CONTINUE, self._pause_continue)
+        reg(m.Cmd.NAV_RETURN_TO_LAUNCH, lambda _p, c: _result(self.runner.rtl()))
         # The simulator's extensions of the contract (protocol.robot): a real robot has none.
         reg(m.Cmd.PUSH, lambda _p, c: _result(r.push(c.param1, c.param2)))
         reg(m.Cmd.RESET, self._reset)
@@ -327,7 +340,28 @@ class RobotServer:
             v if math.isfinite(v) else None
             for v in (c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7)
         ]
-        return _result(self.robot.sysid(*args))
+        return self._taking_over(self.robot.sysid(*args))
+
+    def _taking_over(self, reply: tuple[bool, str]) -> tuple[m.Result, str]:
+        """A motion command accepted from a ground station ends a mission's run."""
+        if reply[0]:
+            self.runner.taken_over()
+        return _result(reply)
+
+    def _mission_start(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
+        # param1 first item: 0 resumes at the current item, as ArduPilot takes it.
+        first = int(c.param1) if math.isfinite(c.param1) and c.param1 >= 1 else None
+        return _result(self.runner.start(first))
+
+    def _pause_continue(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
+        # param1: 0 pause, 1 continue (MAV_CMD_DO_PAUSE_CONTINUE).
+        if math.isfinite(c.param1) and int(c.param1) == 1:
+            return _result(self.runner.start(None))
+        return _result(self.runner.pause())
+
+    def _mission_changed(self, mission_type: int) -> None:
+        if mission_type == 0:
+            self.runner.forget()
 
     def _arm(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
@@ -343,9 +377,16 @@ class RobotServer:
             return m.Result.DENIED, f"custom mode {c.param2} is not a number"
         mode = modes.mode_request(c.param2, c.param3)
         if mode == m.BalanceMode.IDLE:
-            return _result(self.robot.stop())
+            return self._taking_over(self.robot.stop())
         if mode == m.BalanceMode.BALANCE:
+            # HOLD: a running mission pauses where it is (a start resumes it).
+            if self.runner.running:
+                return _result(self.runner.pause())
             return _result(self.robot.balance())
+        if mode == m.BalanceMode.MISSION:
+            return _result(self.runner.start(None))
+        if mode == m.BalanceMode.RTL:
+            return _result(self.runner.rtl())
         if mode == m.BalanceMode.MANUAL:
             # MANUAL_CONTROL drives a balancing robot whenever its sticks leave centre.
             if self.robot.mode in (m.BalanceMode.IDLE, m.BalanceMode.STARTUP, m.BalanceMode.FALLEN):
@@ -355,7 +396,8 @@ class RobotServer:
         return (
             m.Result.DENIED,
             f"mode {c.param2:g}/{c.param3:g}: settable are HOLD 4/3 (balance), READY 4/1"
-            " (motors off), POSCTL 3/0 (sticks); motions have their own commands",
+            " (motors off), POSCTL 3/0 (sticks), MISSION 4/4, RTL 4/5; motions have their"
+            " own commands",
         )
 
     def _set_interval(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
@@ -498,6 +540,7 @@ class RobotServer:
         # Plane position from track speed and heading (yaw left-positive; NED east = right).
         self._north += v * math.cos(yaw) * dt
         self._east -= v * math.sin(yaw) * dt
+        self.runner.tick(Pose(self._north, self._east, yaw, v), int(state["time_usec"][0]) * 1e-6)
         plan = self.plan()
         # Streams are scheduled on the robot's own clock, which advances exactly one
         # period a tick: a loop-rate stream then carries every tick, however late or

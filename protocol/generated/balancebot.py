@@ -380,8 +380,12 @@ BALANCE_MODE_FALLEN = 7
 enums["BALANCE_MODE"][7] = EnumEntry("BALANCE_MODE_FALLEN", """Tilt limit exceeded: motors cut until a balance command once upright.""")
 BALANCE_MODE_SYSID = 8
 enums["BALANCE_MODE"][8] = EnumEntry("BALANCE_MODE_SYSID", """Balancing with a chirp added to one reference, for system identification (MAV_CMD_BALANCE_SYSID); back to BALANCE when done or aborted.""")
-BALANCE_MODE_ENUM_END = 9
-enums["BALANCE_MODE"][9] = EnumEntry("BALANCE_MODE_ENUM_END", """""")
+BALANCE_MODE_MISSION = 9
+enums["BALANCE_MODE"][9] = EnumEntry("BALANCE_MODE_MISSION", """Following the stored mission: turn towards each waypoint, drive to it (HEARTBEAT only: BALANCE_STATE.mode carries the motion it is made of).""")
+BALANCE_MODE_RTL = 10
+enums["BALANCE_MODE"][10] = EnumEntry("BALANCE_MODE_RTL", """Returning to the start point (HEARTBEAT only, as MISSION).""")
+BALANCE_MODE_ENUM_END = 11
+enums["BALANCE_MODE"][11] = EnumEntry("BALANCE_MODE_ENUM_END", """""")
 
 # BALANCE_STATE_FLAGS
 enums["BALANCE_STATE_FLAGS"] = Enum()

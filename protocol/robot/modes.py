@@ -15,7 +15,9 @@ sends both at once:
 
 - bits 0-7: the BALANCE_MODE itself (what this project's ground station reads);
 - bits 16-31: the PX4 mode that says the same to a stranger (MAVSDK shows it as
-  ``FlightMode``), from :data:`PX4_MODES`.
+  ``FlightMode``), from :data:`PX4_MODES`. A motion commanded from outside (DRIVE,
+  GOTO) is OFFBOARD; AUTO.MISSION is the mission (MISSION) and AUTO.RTL the return to
+  the start (RTL), the real-time robot's modes made of those motions.
 
 ``base_mode`` carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SAFETY_ARMED while the robot
 is armed (every mode but IDLE and FALLEN), and the generic flags a client can read
@@ -48,11 +50,13 @@ from protocol.messages import (
 PX4_MANUAL: Final = 1
 PX4_POSCTL: Final = 3
 PX4_AUTO: Final = 4
+PX4_OFFBOARD: Final = 6
 PX4_STABILIZED: Final = 7
 PX4_AUTO_READY: Final = 1
 PX4_AUTO_TAKEOFF: Final = 2
 PX4_AUTO_LOITER: Final = 3
 PX4_AUTO_MISSION: Final = 4
+PX4_AUTO_RTL: Final = 5
 PX4_AUTO_LAND: Final = 6
 
 #: BALANCE_MODE -> (PX4 main mode, sub mode); MAVSDK's name in the comment.
@@ -60,12 +64,14 @@ PX4_MODES: Final[dict[BalanceMode, tuple[int, int]]] = {
     BalanceMode.IDLE: (PX4_AUTO, PX4_AUTO_READY),  # READY: motors off, ready to stand up
     BalanceMode.STARTUP: (PX4_AUTO, PX4_AUTO_TAKEOFF),  # TAKEOFF: getting up
     BalanceMode.BALANCE: (PX4_AUTO, PX4_AUTO_LOITER),  # HOLD: holding its position
-    BalanceMode.DRIVE: (PX4_AUTO, PX4_AUTO_MISSION),  # MISSION: a commanded motion
-    BalanceMode.GOTO: (PX4_AUTO, PX4_AUTO_MISSION),  # MISSION
+    BalanceMode.DRIVE: (PX4_OFFBOARD, 0),  # OFFBOARD: a motion commanded from outside
+    BalanceMode.GOTO: (PX4_OFFBOARD, 0),  # OFFBOARD
     BalanceMode.PITCH: (PX4_STABILIZED, 0),  # STABILIZED: attitude only, no position hold
     BalanceMode.MANUAL: (PX4_POSCTL, 0),  # POSCTL: sticks give speed, centred holds
     BalanceMode.FALLEN: (PX4_AUTO, PX4_AUTO_LAND),  # LAND: on the floor, motors cut
-    BalanceMode.SYSID: (PX4_AUTO, PX4_AUTO_MISSION),  # MISSION: a commanded excitation
+    BalanceMode.SYSID: (PX4_OFFBOARD, 0),  # OFFBOARD: an excitation commanded from outside
+    BalanceMode.MISSION: (PX4_AUTO, PX4_AUTO_MISSION),  # MISSION: following the mission
+    BalanceMode.RTL: (PX4_AUTO, PX4_AUTO_RTL),  # RETURN_TO_LAUNCH: back to the start
 }
 
 #: The modes in which the motors are driven: the balance loop holds the body up.
@@ -77,13 +83,20 @@ MOTOR_MODES: Final[frozenset[BalanceMode]] = frozenset(
         BalanceMode.PITCH,
         BalanceMode.MANUAL,
         BalanceMode.SYSID,
+        BalanceMode.MISSION,
+        BalanceMode.RTL,
     }
 )
 #: :data:`MOTOR_MODES` as BALANCE_MODE values, ascending: for compiled code and numpy.
 MOTOR_MODE_VALUES: Final[tuple[int, ...]] = tuple(sorted(int(mode) for mode in MOTOR_MODES))
 
 _UNARMED: Final = frozenset({BalanceMode.IDLE, BalanceMode.FALLEN})
-_GUIDED: Final = frozenset({BalanceMode.DRIVE, BalanceMode.GOTO, BalanceMode.SYSID})
+_GUIDED: Final = frozenset(
+    {BalanceMode.DRIVE, BalanceMode.GOTO, BalanceMode.SYSID, BalanceMode.MISSION, BalanceMode.RTL}
+)
+#: The real-time robot's modes made of the motions above: HEARTBEAT carries them while
+#: BALANCE_STATE.mode carries the motion under way.
+SEQUENCED_MODES: Final = frozenset({BalanceMode.MISSION, BalanceMode.RTL})
 
 
 def custom_mode(mode: BalanceMode) -> int:
@@ -124,7 +137,8 @@ def mode_request(main: float, sub: float) -> BalanceMode | None:
     """The mode a DO_SET_MODE asks for in the PX4 form (param2, param3), or None.
 
     Only the modes a mode change can enter by itself are answered: HOLD (balance where
-    it stands), READY (motors off) and POSCTL (the sticks drive it). The motions need
+    it stands), READY (motors off), POSCTL (the sticks drive it), MISSION (follow the
+    stored mission, what MAVSDK's ``start_mission`` asks) and RETURN_TO_LAUNCH. The motions need
     their parameters, so they have their own commands. NaN (an unused parameter) is 0.
     """
     key = tuple(int(v) if math.isfinite(v) else 0 for v in (main, sub))
@@ -132,4 +146,6 @@ def mode_request(main: float, sub: float) -> BalanceMode | None:
         (PX4_AUTO, PX4_AUTO_LOITER): BalanceMode.BALANCE,
         (PX4_AUTO, PX4_AUTO_READY): BalanceMode.IDLE,
         (PX4_POSCTL, 0): BalanceMode.MANUAL,
+        (PX4_AUTO, PX4_AUTO_MISSION): BalanceMode.MISSION,
+        (PX4_AUTO, PX4_AUTO_RTL): BalanceMode.RTL,
     }.get((key[0], key[1]))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import queue
+import time
 from collections.abc import Iterator
 
 import pytest
@@ -158,3 +159,61 @@ def test_the_flat_earth_is_a_metre_per_metre() -> None:
     # Across the antimeridian.
     east = Origin.from_degrees(0.0, 179.99999)
     assert east.to_local(*east.to_global(0.0, 5.0)) == pytest.approx((0.0, 5.0), abs=0.01)
+
+
+def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
+    """A seeded closed-loop run with asserted bounds: each waypoint reached within its
+    acceptance radius (MISSION_ITEM_REACHED in order), MISSION in HEARTBEAT while it
+    runs, a pause that holds and a start that resumes at the current item, the start
+    point at the end (the robot's own LOCAL_POSITION_NED)."""
+    with running_robot(start="balance") as (server, url), Connection(url) as conn:
+        conn.wait_heartbeat()
+        # Not balancing yet (the start-up hold): refused, with why.
+        early = conn.command(m.Cmd.MISSION_START, 0)
+        assert not early.accepted and "balance first" in early.reason
+        deadline = time.monotonic() + 30
+        while server.robot.mode != m.BalanceMode.BALANCE:
+            assert time.monotonic() < deadline, "never balanced"
+            time.sleep(0.1)
+        refused = conn.command(m.Cmd.MISSION_START, 0)
+        assert not refused.accepted and "no mission stored" in refused.reason
+        accept = MissionItem(WP, MAV_FRAME_LOCAL_NED, x=6000, param2=0.08)
+        mission = [
+            MissionItem(SPEED, MAV_FRAME_MISSION, param1=1, param2=0.4),
+            accept,
+            local(0.6, 0.6),
+            MissionItem(RTL, MAV_FRAME_MISSION),
+        ]
+        conn.mission_upload(mission)
+        reached = conn.subscribe(m.MissionItemReached, m.Heartbeat, m.LocalPositionNed)
+        assert conn.command(m.Cmd.MISSION_START, 0).accepted
+        seen: list[int] = []
+        modes_seen: set[int] = set()
+        paused = False
+        position = None
+        while len(seen) < 3:
+            got = reached.get(60.0).msg
+            if isinstance(got, m.Heartbeat):
+                modes_seen.add(got.custom_mode & 0xFF)
+            elif isinstance(got, m.LocalPositionNed):
+                position = (got.x, got.y)
+            else:
+                seen.append(int(got.seq))
+                if int(got.seq) == 1 and not paused:
+                    # Paused after the first point: it holds, then resumes at item 2.
+                    assert conn.command(m.Cmd.DO_PAUSE_CONTINUE, 0).accepted
+                    paused = True
+                    assert server.runner.phase.value == "paused"
+                    assert conn.mission_current is not None
+                    assert conn.command(m.Cmd.DO_PAUSE_CONTINUE, 1).accepted
+        assert seen == [1, 2, 3]
+        assert int(m.BalanceMode.MISSION) in modes_seen
+        assert position is not None
+        # The last item returns to the start: within the default acceptance radius.
+        north, east = server.position()
+        assert math.hypot(north, east) <= server.robot.params.mis_accept_m + 0.01
+        deadline = time.monotonic() + 5
+        while server.runner.phase.value != "complete":
+            assert time.monotonic() < deadline, server.runner.phase
+            time.sleep(0.05)
+        assert server.runner.status()[0] == m.dialect.MISSION_STATE_COMPLETE

@@ -25,8 +25,10 @@ def test_the_motors_are_driven_in_every_mode_but_idle_startup_and_fallen() -> No
     [
         (m.BalanceMode.STARTUP, "TAKEOFF"),
         (m.BalanceMode.BALANCE, "LOITER"),  # MAVSDK calls it HOLD
-        (m.BalanceMode.DRIVE, "MISSION"),
-        (m.BalanceMode.GOTO, "MISSION"),
+        (m.BalanceMode.DRIVE, "OFFBOARD"),
+        (m.BalanceMode.GOTO, "OFFBOARD"),
+        (m.BalanceMode.MISSION, "MISSION"),
+        (m.BalanceMode.RTL, "RTL"),
         (m.BalanceMode.PITCH, "STABILIZED"),
         (m.BalanceMode.MANUAL, "POSCTL"),
         (m.BalanceMode.FALLEN, "LAND"),
