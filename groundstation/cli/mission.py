@@ -16,7 +16,8 @@ from groundstation.cli.paths import check_readable, check_writable
 from groundstation.errors import EXIT_CODES_HELP, report_errors
 
 app = typer.Typer(
-    help="The robot's mission: upload, download, clear, status.", no_args_is_help=True
+    help="The robot's mission: upload, download, start, pause, clear, status.",
+    no_args_is_help=True,
 )
 
 
@@ -70,6 +71,40 @@ def download(
         done = missions.download(session, file)
     fence = f" and a fence of {done.fence} items" if done.fence else ""
     typer.echo(f"mission: {done.mission} items{fence} written to {file}")
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def start(
+    ctx: typer.Context,
+    item: Annotated[
+        int | None,
+        typer.Option("--item", min=1, help="Start at this item (default: the current one)."),
+    ] = None,
+) -> None:
+    """Run the mission (MAV_CMD_MISSION_START) from the current item: where a pause left
+    it, or the first after it was complete. The robot must be balancing."""
+    from groundstation.session import open_session
+    from protocol import messages as m
+
+    options = _options(ctx)
+    with open_session(options.connect, options.key, "mission start") as session:
+        session.command(m.Cmd.MISSION_START, float(item or 0))
+    typer.echo("mission: started" + (f" at item {item}" if item else ""))
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def pause(ctx: typer.Context) -> None:
+    """Stop the mission where the robot is and hold balance (MAV_CMD_DO_PAUSE_CONTINUE);
+    `mission start` resumes it at the current item."""
+    from groundstation.session import open_session
+    from protocol import messages as m
+
+    options = _options(ctx)
+    with open_session(options.connect, options.key, "mission pause") as session:
+        session.command(m.Cmd.DO_PAUSE_CONTINUE, 0.0)
+    typer.echo("mission: paused")
 
 
 @app.command(epilog=EXIT_CODES_HELP)

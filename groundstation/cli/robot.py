@@ -1,5 +1,5 @@
 """The robot commands, at the top level: ``balance``, ``stop``, ``forward``, ``back``,
-``turn``, ``goto``, ``pitch``, ``sysid``.
+``turn``, ``goto``, ``pitch``, ``sysid``, ``rtl``.
 
 Each sends one command, waits for its COMMAND_ACK (sent again every 0.25 s until it
 comes, for up to 6 s) and, with ``--wait``, watches the telemetry until the motion is
@@ -397,3 +397,17 @@ def _abort_on_key(stop: threading.Event, abort: Callable[[], None]) -> None:
                 return
     finally:
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
+
+
+@app.command(epilog=EXIT_CODES_HELP)
+@report_errors
+def rtl(ctx: typer.Context) -> None:
+    """Return to the start point (MAV_CMD_NAV_RETURN_TO_LAUNCH): turn towards it, drive
+    there, hold balance. A mission under way pauses at its current item."""
+    from groundstation.session import open_session
+    from protocol import messages as m
+
+    options: Options = ctx.obj
+    with open_session(options.connect, options.key, "rtl") as session:
+        session.command(m.Cmd.NAV_RETURN_TO_LAUNCH)
+    typer.echo("rtl: accepted")

@@ -93,6 +93,14 @@ def test_upload_download_fence_and_refusals_from_the_cli(
     assert wrong.code == 2
     assert wrong.one_error() == f"groundstation: error: {bad}:3: '2,two': 'two' is not a number"
 
+    # A mission started while the robot does not balance: refused, with why.
+    idle = gs(r.url, "mission", "start")
+    assert idle.code == 1
+    assert idle.one_error() == (
+        "groundstation: error: MISSION_START denied: mission start: the robot is in IDLE:"
+        " balance first"
+    )
+
     gs(r.url, "mission", "clear").ok()
     assert obs.conn.mission_download()[0] == []
 
