@@ -227,6 +227,9 @@ class MissionRunner:
         assert leg is not None
         self._tries += 1
         pose = self._pose
+        if math.hypot(leg.north_m - pose.north_m, leg.east_m - pose.east_m) <= self._accept():
+            self._arrived()  # there already (a drive by 0 m would drive on without end)
+            return
         delta = math.remainder(heading_to(pose, leg.north_m, leg.east_m) - pose.yaw_rad, math.tau)
         if abs(delta) < TURN_MIN_RAD:
             self._drive()
@@ -246,6 +249,9 @@ class MissionRunner:
         distance = math.hypot(leg.north_m - pose.north_m, leg.east_m - pose.east_m)
         speed = leg.speed_m_s or self.robot.params.drv_speed_m_s
         speed = min(speed, self.robot.params.drv_speed_max_m_s)
+        if distance <= 0.0:
+            self._arrived()
+            return
         ok, why = self.robot.drive(speed, distance)
         if not ok:
             self._refused(why)
@@ -292,7 +298,7 @@ class MissionRunner:
         assert leg is not None
         pose = self._pose
         miss = math.hypot(leg.north_m - pose.north_m, leg.east_m - pose.east_m)
-        if miss > self._accept() and self._tries < AIM_TRIES:
+        if miss > self._accept() and 0 < self._tries < AIM_TRIES:
             self._aim()
             return
         if self.mode == m.BalanceMode.RTL:

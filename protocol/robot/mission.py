@@ -26,7 +26,8 @@ vertices consecutive), in the same frames. The robot keeps inside every zone at 
 takes their union). A waypoint outside the fence is refused at upload with its item
 number, and so is a fence that the robot stands outside of, with where it is.
 
-Anything else is refused with which item, and the MISSION_ACK's type says of what kind
+A point more than 10 km from the start is refused (:data:`MAX_RANGE_M`). Anything else
+is refused with which item, and the MISSION_ACK's type says of what kind
 (MAV_MISSION_UNSUPPORTED: the command; MAV_MISSION_UNSUPPORTED_FRAME; MAV_MISSION_
 INVALID_PARAM1/2 or PARAM5_X: a value; MAV_MISSION_DENIED: outside the fence).
 """
@@ -63,6 +64,10 @@ FENCE_COMMANDS: Final = (FENCE_CIRCLE, FENCE_VERTEX)
 POSITION_FRAMES: Final = LOCAL_FRAMES | GLOBAL_FRAMES
 #: WGS-84's equatorial radius (m): the flat earth's scale about the origin.
 EARTH_RADIUS_M: Final = 6378137.0
+#: The farthest a point may be from the start (m): the flat earth holds to a millimetre
+#: within a few hundred metres, and a point farther is a planning slip (an item at
+#: latitude and longitude 0 while the start is elsewhere).
+MAX_RANGE_M: Final = 10_000.0
 #: DO_CHANGE_SPEED param2: -1 keeps the speed, -2 goes back to the default.
 SPEED_UNCHANGED: Final = -1.0
 SPEED_DEFAULT: Final = -2.0
@@ -206,14 +211,21 @@ def _where(seq: int, item: MissionItem, origin: Origin) -> tuple[float, float]:
             f" {frame_name(item.frame)}: the robot takes MAV_FRAME_LOCAL_NED or a global frame",
         )
     local = item.position_m()
-    if local is not None:
-        return local
-    if not -900_000_000 <= item.x <= 900_000_000:
+    if local is None:
+        if not -900_000_000 <= item.x <= 900_000_000:
+            raise _refuse(
+                _gen.MAV_MISSION_INVALID_PARAM5_X,
+                f"item {seq}: latitude {item.x / GLOBAL_SCALE:g} deg is beyond +-90",
+            )
+        local = origin.to_local(item.x, item.y)
+    far = math.hypot(*local)
+    if far > MAX_RANGE_M:
         raise _refuse(
             _gen.MAV_MISSION_INVALID_PARAM5_X,
-            f"item {seq}: latitude {item.x / GLOBAL_SCALE:g} deg is beyond +-90",
+            f"item {seq}: {far / 1000:.1f} km from the start point, beyond"
+            f" {MAX_RANGE_M / 1000:g} km (is MIS_ORIGIN_LAT/LON where the robot stands?)",
         )
-    return origin.to_local(item.x, item.y)
+    return local
 
 
 def _unsupported(seq: int, item: MissionItem, allowed: Sequence[int], what: str) -> MissionRefused:

@@ -217,3 +217,15 @@ def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
             assert time.monotonic() < deadline, server.runner.phase
             time.sleep(0.05)
         assert server.runner.status()[0] == m.dialect.MISSION_STATE_COMPLETE
+
+
+def test_a_point_far_from_the_start_is_a_planning_slip() -> None:
+    """An item at latitude and longitude 0 (a home line written by a tool that knew no
+    home) while the start is elsewhere: refused, with the distance and the parameters."""
+    from protocol.robot.mission import plan_of
+    from protocol.services import MissionRefused
+
+    far = MissionItem(WP, m.dialect.MAV_FRAME_GLOBAL, x=0, y=0)
+    with pytest.raises(MissionRefused, match=r"item 0: 5\d{3}\.\d km from the start point"):
+        plan_of([far], Origin.from_degrees(47.3977418, 8.5455939))
+    assert plan_of([far], Origin())[0].north_m == 0.0
