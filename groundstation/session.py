@@ -22,7 +22,7 @@ import dataclasses
 import queue
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Final, Protocol
@@ -392,7 +392,7 @@ class Session:
     def mission_set_current(self, seq: int) -> None:
         self._mission(lambda: self.connection.mission_set_current(seq))
 
-    def _mission(self, run: Any) -> None:
+    def _mission(self, run: Callable[[], object]) -> None:
         try:
             run()
         except MissionError as exc:
