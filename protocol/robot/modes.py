@@ -16,8 +16,9 @@ sends both at once:
 - bits 0-7: the BALANCE_MODE itself (what this project's ground station reads);
 - bits 16-31: the PX4 mode that says the same to a stranger (MAVSDK shows it as
   ``FlightMode``), from :data:`PX4_MODES`. A motion commanded from outside (DRIVE,
-  GOTO) is OFFBOARD; AUTO.MISSION is the mission (MISSION) and AUTO.RTL the return to
-  the start (RTL), the real-time robot's modes made of those motions.
+  GOTO, SYSID) is OFFBOARD; AUTO.MISSION is the mission (MISSION) and AUTO.RTL the
+  return to the start (RTL), the real-time robot's modes made of those motions, which
+  HEARTBEAT carries while BALANCE_STATE.mode carries the motion under way.
 
 ``base_mode`` carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SAFETY_ARMED while the robot
 is armed (every mode but IDLE and FALLEN), and the generic flags a client can read
@@ -94,9 +95,6 @@ _UNARMED: Final = frozenset({BalanceMode.IDLE, BalanceMode.FALLEN})
 _GUIDED: Final = frozenset(
     {BalanceMode.DRIVE, BalanceMode.GOTO, BalanceMode.SYSID, BalanceMode.MISSION, BalanceMode.RTL}
 )
-#: The real-time robot's modes made of the motions above: HEARTBEAT carries them while
-#: BALANCE_STATE.mode carries the motion under way.
-SEQUENCED_MODES: Final = frozenset({BalanceMode.MISSION, BalanceMode.RTL})
 
 
 def custom_mode(mode: BalanceMode) -> int:
