@@ -6,11 +6,14 @@ were."""
 
 from __future__ import annotations
 
+import math
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from groundstation.missionfile import read_mission_file
+from protocol import messages as m
 from protocol.services.mission_items import MAV_MISSION_TYPE_FENCE
 
 Fixture = Callable[..., Any]
@@ -116,3 +119,47 @@ def test_no_robot_is_exit_3_and_no_fence_given_is_exit_2(gs: Fixture, tmp_path: 
     assert nothing.one_error() == (
         "groundstation: error: fence set: give --radius R, --polygon FILE, or both"
     )
+
+
+def test_run_pause_resume_and_return_from_the_cli(
+    robot: Fixture, gs: Fixture, observe: Fixture, tmp_path: Path
+) -> None:
+    """A mission run from the terminal, judged by the robot's own MISSION_CURRENT and
+    LOCAL_POSITION_NED (the observer's Connection): paused, it holds at its current item;
+    started again, it completes; `rtl` brings it back within MIS_ACCEPT of the start."""
+    r = robot()
+    obs = observe(r.url)
+    legs = tmp_path / "legs.csv"
+    # Three legs at 0.3 m/s: some 12 s, so that the pause, a process start later, finds
+    # it running however loaded the machine.
+    legs.write_text("0.6,0,0.3\n0.6,0.6\n0,0.6\n")
+
+    def current() -> tuple[int, int]:
+        msg = obs.latest(m.MissionCurrent)
+        return int(msg.seq), int(msg.mission_state)
+
+    gs(r.url, "balance", "--wait").ok()
+    gs(r.url, "mission", "upload", str(legs)).ok()
+    assert gs(r.url, "mission", "start").ok() == "mission: started\n"
+    assert gs(r.url, "mission", "pause").ok() == "mission: paused\n"
+    status = gs(r.url, "mission", "status").ok().splitlines()
+    # Item 0 sets the speed; where the pause caught it, 1, 2 or 3, it stays.
+    held = current()
+    assert held[1] == m.dialect.MISSION_STATE_PAUSED and held[0] in (1, 2, 3)
+    assert status[0] == f"mission: 4 items, current {held[0]}, paused"
+    gs(r.url, "mission", "start").ok()
+
+    deadline = time.monotonic() + 60
+    while current()[1] != m.dialect.MISSION_STATE_COMPLETE:
+        assert time.monotonic() < deadline, f"mission not complete: {current()}"
+    at = obs.latest(m.LocalPositionNed)
+    assert math.hypot(at.x - 0.0, at.y - 0.6) < 0.08
+    assert gs(r.url, "rtl").ok() == "rtl: accepted\n"
+    deadline = time.monotonic() + 60
+    while True:
+        beat = obs.latest(m.Heartbeat)
+        if beat.custom_mode & 0xFF == m.BalanceMode.BALANCE:
+            break
+        assert time.monotonic() < deadline, "never back from RTL"
+    at = obs.latest(m.LocalPositionNed)
+    assert math.hypot(at.x, at.y) < 0.08
