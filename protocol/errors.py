@@ -33,3 +33,14 @@ class LogError(ProtocolError):
 
 class LogDataError(LogError):
     """A log without the messages asked for (no BALANCE_STATE, say)."""
+
+
+class MissionError(ProtocolError):
+    """A mission or fence transfer was refused by the peer or never completed.
+
+    ``result`` is the peer's MAV_MISSION_RESULT when it refused, None when it did not
+    answer (or its answer said nothing of the kind, a text alone)."""
+
+    def __init__(self, message: str, result: int | None = None):
+        super().__init__(message)
+        self.result = result

@@ -13,6 +13,10 @@ BALANCE_SYSID with each BALANCE_STATE while the SYSID mode runs, BALANCE_LOOP (1
 STATUSTEXT for every event; EXTENDED_SYS_STATE and HOME_POSITION when asked.
 SET_MESSAGE_INTERVAL overrides a rate for the session.
 
+The mission protocol stores a mission and a fence (:mod:`sim_robot.missions`; MISSION_CURRENT
+at 1 Hz); HOME_POSITION and GPS_GLOBAL_ORIGIN carry the start point's latitude and
+longitude (MIS_ORIGIN_LAT/LON), sent when asked and to everyone when they change.
+
 What a real robot does too is the contract (:mod:`protocol.robot`); BALANCE_TRUTH and
 the commands MAV_CMD_BALANCE_PUSH and MAV_CMD_BALANCE_RESET are the simulator's own.
 
@@ -62,9 +66,17 @@ from protocol.services import (
 from protocol.shutdown import Stop, stop_on_signals
 from protocol.signing import load_key
 from sim_robot.lockstep import Robot, Start
+from sim_robot.mission_runner import MissionRunner, Pose
+from sim_robot.missions import RobotMissions
 from sim_robot.onboard_log import open_onboard_log
 from sim_robot.params import PARAM_SPECS, RobotParams
-from sim_robot.vehicle_info import autopilot_version, extended_sys_state, home_position, ping_reply
+from sim_robot.vehicle_info import (
+    autopilot_version,
+    extended_sys_state,
+    gps_global_origin,
+    home_position,
+    ping_reply,
+)
 
 Clock = Callable[[], float]
 
@@ -80,6 +92,20 @@ STREAMS: Final = (
     m.ExtendedSysState.id,
     m.HomePosition.id,
 )
+# The mission protocol's messages a ground station sends (sim_robot.missions serves them).
+MISSION_MESSAGES: Final = (
+    m.MissionCount,
+    m.MissionItemInt,
+    m.MissionItemFloat,
+    m.MissionRequestList,
+    m.MissionRequestInt,
+    m.MissionRequest,
+    m.MissionClearAll,
+    m.MissionSetCurrent,
+    m.MissionAck,
+)
+# Parameters that move the start point on the earth: HOME_POSITION goes out again.
+ORIGIN_PARAMS: Final = frozenset({"MIS_ORIGIN_LAT", "MIS_ORIGIN_LON", "MIS_ORIGIN_ALT"})
 # Streams that are off unless a client asks for them with SET_MESSAGE_INTERVAL.
 ON_REQUEST: Final = (m.ExtendedSysState.id, m.HomePosition.id)
 SPIN_S: Final = 0.0001
@@ -215,6 +241,16 @@ class RobotServer:
             # A serial line gets one PARAM_VALUE at a time, paced in tick().
             max_per_tick=1 if baud else 8,
         )
+        self.missions = RobotMissions(
+            send,
+            lambda: self.robot.params,
+            self.position,
+            text_ids=self._text_ids,
+            on_change=self._mission_changed,
+            on_current=lambda seq: self.runner.set_current(seq),
+            status=lambda: self.runner.status(),
+        )
+        self.runner = MissionRunner(robot, self.missions, say=self._statustext)
         self._register_commands()
         # Message id -> s (0 = off), from SET_MESSAGE_INTERVAL.
         self._intervals: dict[int, float] = {}
@@ -257,11 +293,13 @@ class RobotServer:
             reply = ping_reply(msg)
             if reply is not None:
                 self._send(reply, peer)
+        elif isinstance(msg, MISSION_MESSAGES):
+            self.missions.server.on_message(peer, msg, now)
         else:
             self.params.on_message(peer, msg, now)
 
     def _own_status(self) -> OwnStatus:
-        mode = m.BalanceMode(self.robot.mode)
+        mode = self.runner.reported_mode() or m.BalanceMode(self.robot.mode)
         return OwnStatus(
             base_mode=modes.base_mode(mode),
             custom_mode=modes.custom_mode(mode),
@@ -273,13 +311,18 @@ class RobotServer:
     def _register_commands(self) -> None:
         r = self.robot
         reg = self.commands.register
-        reg(m.Cmd.BALANCE, lambda _p, c: _result(r.balance()))
-        reg(m.Cmd.STOP, lambda _p, c: _result(r.stop()))
-        reg(m.Cmd.DRIVE, lambda _p, c: _result(r.drive(c.param1, c.param2)))
-        reg(m.Cmd.TURN, lambda _p, c: _result(r.turn(c.param1, c.param2)))
-        reg(m.Cmd.GOTO, lambda _p, c: _result(r.goto(c.param1, c.param2)))
-        reg(m.Cmd.PITCH, lambda _p, c: _result(r.pitch(c.param1)))
+        taking = self._taking_over
+        reg(m.Cmd.BALANCE, lambda _p, c: taking(r.balance()))
+        reg(m.Cmd.STOP, lambda _p, c: taking(r.stop()))
+        reg(m.Cmd.DRIVE, lambda _p, c: taking(r.drive(c.param1, c.param2)))
+        reg(m.Cmd.TURN, lambda _p, c: taking(r.turn(c.param1, c.param2)))
+        reg(m.Cmd.GOTO, lambda _p, c: taking(r.goto(c.param1, c.param2)))
+        reg(m.Cmd.PITCH, lambda _p, c: taking(r.pitch(c.param1)))
         reg(m.Cmd.SYSID, self._sysid)
+        # The mission, as standard ground stations start, pause and end it.
+        reg(m.Cmd.MISSION_START, self._mission_start)
+        reg(m.Cmd.DO_PAUSE_CONTINUE, self._pause_continue)
+        reg(m.Cmd.NAV_RETURN_TO_LAUNCH, lambda _p, c: _result(self.runner.rtl()))
         # The simulator's extensions of the contract (protocol.robot): a real robot has none.
         reg(m.Cmd.PUSH, lambda _p, c: _result(r.push(c.param1, c.param2)))
         reg(m.Cmd.RESET, self._reset)
@@ -297,7 +340,28 @@ class RobotServer:
             v if math.isfinite(v) else None
             for v in (c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7)
         ]
-        return _result(self.robot.sysid(*args))
+        return self._taking_over(self.robot.sysid(*args))
+
+    def _taking_over(self, reply: tuple[bool, str]) -> tuple[m.Result, str]:
+        """A motion command accepted from a ground station ends a mission's run."""
+        if reply[0]:
+            self.runner.taken_over()
+        return _result(reply)
+
+    def _mission_start(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
+        # param1 first item: 0 resumes at the current item, as ArduPilot takes it.
+        first = int(c.param1) if math.isfinite(c.param1) and c.param1 >= 1 else None
+        return _result(self.runner.start(first))
+
+    def _pause_continue(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
+        # param1: 0 pause, 1 continue (MAV_CMD_DO_PAUSE_CONTINUE).
+        if math.isfinite(c.param1) and int(c.param1) == 1:
+            return _result(self.runner.start(None))
+        return _result(self.runner.pause())
+
+    def _mission_changed(self, mission_type: int) -> None:
+        if mission_type == 0:
+            self.runner.forget()
 
     def _arm(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())
@@ -313,9 +377,16 @@ class RobotServer:
             return m.Result.DENIED, f"custom mode {c.param2} is not a number"
         mode = modes.mode_request(c.param2, c.param3)
         if mode == m.BalanceMode.IDLE:
-            return _result(self.robot.stop())
+            return self._taking_over(self.robot.stop())
         if mode == m.BalanceMode.BALANCE:
+            # HOLD: a running mission pauses where it is (a start resumes it).
+            if self.runner.running:
+                return _result(self.runner.pause())
             return _result(self.robot.balance())
+        if mode == m.BalanceMode.MISSION:
+            return _result(self.runner.start(None))
+        if mode == m.BalanceMode.RTL:
+            return _result(self.runner.rtl())
         if mode == m.BalanceMode.MANUAL:
             # MANUAL_CONTROL drives a balancing robot whenever its sticks leave centre.
             if self.robot.mode in (m.BalanceMode.IDLE, m.BalanceMode.STARTUP, m.BalanceMode.FALLEN):
@@ -325,7 +396,8 @@ class RobotServer:
         return (
             m.Result.DENIED,
             f"mode {c.param2:g}/{c.param3:g}: settable are HOLD 4/3 (balance), READY 4/1"
-            " (motors off), POSCTL 3/0 (sticks); motions have their own commands",
+            " (motors off), POSCTL 3/0 (sticks), MISSION 4/4, RTL 4/5; motions have their"
+            " own commands",
         )
 
     def _set_interval(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
@@ -352,7 +424,10 @@ class RobotServer:
         makers: dict[int, Callable[[], m.Message]] = {
             m.BalanceLoop.id: self._loop_message,
             m.AutopilotVersion.id: autopilot_version,
-            m.HomePosition.id: lambda: home_position(self.robot.time_usec),
+            m.HomePosition.id: lambda: home_position(self.robot.time_usec, self.missions.origin),
+            m.GpsGlobalOrigin.id: lambda: gps_global_origin(
+                self.robot.time_usec, self.missions.origin
+            ),
             m.ExtendedSysState.id: extended_sys_state,
         }
         make = makers.get(msg_id)
@@ -362,7 +437,7 @@ class RobotServer:
         return m.Result.ACCEPTED, ""
 
     def _get_home(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
-        self._send(home_position(self.robot.time_usec), peer)
+        self._send(home_position(self.robot.time_usec, self.missions.origin), peer)
         return m.Result.ACCEPTED, ""
 
     def _request_capabilities(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
@@ -391,6 +466,14 @@ class RobotServer:
         if note:
             # Sent from tick(), after the PARAM_VALUE echo that confirms the set.
             self._notes.append(note)
+        if name in ORIGIN_PARAMS:
+            # Missions planned in latitude and longitude are placed about the new origin.
+            self.missions.reload()
+            for msg in (
+                home_position(self.robot.time_usec, self.missions.origin),
+                gps_global_origin(self.robot.time_usec, self.missions.origin),
+            ):
+                self._send(msg, None)
         if self.log is not None:
             self.log.write(param_value_message(self.table, name), self.robot.time_usec * 1000)
 
@@ -457,6 +540,7 @@ class RobotServer:
         # Plane position from track speed and heading (yaw left-positive; NED east = right).
         self._north += v * math.cos(yaw) * dt
         self._east -= v * math.sin(yaw) * dt
+        self.runner.tick(Pose(self._north, self._east, yaw, v), int(state["time_usec"][0]) * 1e-6)
         plan = self.plan()
         # Streams are scheduled on the robot's own clock, which advances exactly one
         # period a tick: a loop-rate stream then carries every tick, however late or
@@ -481,7 +565,7 @@ class RobotServer:
         if self._is_due(m.ExtendedSysState.id, plan[m.ExtendedSysState.id], now):
             sends.append(extended_sys_state())
         if self._is_due(m.HomePosition.id, plan[m.HomePosition.id], now):
-            sends.append(home_position(int(state["time_usec"][0])))
+            sends.append(home_position(int(state["time_usec"][0]), self.missions.origin))
         for msg in sends:
             self._send(msg, None)
         for time_usec, severity, text in self.robot.pop_timed_events():
@@ -491,6 +575,7 @@ class RobotServer:
         self._notes.clear()
         self.heartbeat.tick(now)
         self.commands.tick(now)
+        self.missions.server.tick(now)
         if now >= self._param_due:
             self.params.tick(now)
             if self._baud:
@@ -522,6 +607,10 @@ class RobotServer:
             -float(state["pitch_rate"][0]),
             -float(sensors["gyro_yaw"][0]),
         )
+
+    def position(self) -> tuple[float, float]:
+        """Where the robot is: (north, east) m of its start, as LOCAL_POSITION_NED has it."""
+        return self._north, self._east
 
     def _position(self, time_usec: int, v: float, yaw: float) -> m.Message:
         return m.LocalPositionNed(
