@@ -170,6 +170,7 @@ class _Fields:
 
 def _dialect_fields(name: str) -> _Fields | None:
     from protocol.log import jsoncols as jc  # numba: imported when first decoding
+
     cls = message_classes().get(name)
     if cls is None:
         return None
@@ -193,6 +194,7 @@ def _dialect_fields(name: str) -> _Fields | None:
 def _schema_fields(schema: SchemaRec | None) -> _Fields | None:
     """Fields of a JSON-schema channel that is not a MAVLink message (a re-filtering)."""
     from protocol.log import jsoncols as jc  # numba: imported when first decoding
+
     if schema is None or schema.encoding != "jsonschema":
         return None
     try:
@@ -221,6 +223,7 @@ class _FastSink:
 
     def __init__(self, name: str, topic: str, f: _Fields, capacity: int) -> None:
         from protocol.log import jsoncols as jc  # numba: imported when first decoding
+
         self.name, self.topic, self.f = name, topic, f
         enc = [n.encode() for n in f.names]
         self.keys = np.frombuffer(b"".join(enc) or b"\0", dtype=np.uint8).copy()
@@ -258,6 +261,7 @@ class _FastSink:
         self, buf: NDArray[np.uint8], starts: NDArray[np.int64], lens: NDArray[np.int64]
     ) -> None:
         from protocol.log import jsoncols as jc  # numba: imported when first decoding
+
         m = starts.shape[0]
         if self.n + m > self.cap:
             self._alloc(max(2 * self.cap, self.n + m))
@@ -287,6 +291,7 @@ class _FastSink:
     def table(self) -> tuple[Table, int]:
         """The finished table and the number of messages that could not be read."""
         from protocol.log import jsoncols as jc  # numba: imported when first decoding
+
         n = self.n
         keep = np.ones(n, dtype=np.bool_)
         lost = 0
@@ -346,6 +351,7 @@ class _SlowSink:
 
     def table(self) -> tuple[Table, int]:
         from protocol.log import jsoncols as jc  # numba: imported when first decoding
+
         names = self.f.names if self.f is not None else list(self.rows[0] if self.rows else {})
         kinds = dict(zip(names, self.f.kinds.tolist(), strict=True)) if self.f else {}
         cols: dict[str, NDArray[Any]] = {}
@@ -468,6 +474,7 @@ class _Loader:
 
     def take_chunk(self, chunk: ChunkRec) -> None:
         from protocol.log import jsoncols as jc  # numba: imported when first decoding
+
         buf = chunk.records
         if buf is None:
             return
@@ -508,6 +515,7 @@ class _Loader:
         mchans = chans[is_msg]
         mstarts = starts[is_msg]
         mlens = lens[is_msg]
+        self._check_times(chunk, buf, mstarts)
         present = np.unique(mchans)
         for cid in present.tolist():
             self.channel_counts[cid] = self.channel_counts.get(cid, 0)
@@ -526,6 +534,24 @@ class _Loader:
                 sink.add(buf, mstarts, mlens)
             else:
                 sink.add(buf, mstarts[sel], mlens[sel])
+
+    def _check_times(
+        self, chunk: ChunkRec, buf: NDArray[np.uint8], mstarts: NDArray[np.int64]
+    ) -> None:
+        """Name a chunk whose header's times are not its messages' (the header's times
+        are outside the chunk's CRC, inside the data section's): its records read well,
+        so the damage is the header's, not outside the chunks."""
+        # A message body: channel u16, sequence u32, log time u64 at byte 6.
+        at = mstarts[:, None] + (6 + np.arange(8))
+        times = np.ascontiguousarray(buf[at]).view("<u8")
+        first, last = int(times.min()), int(times.max())
+        if (first, last) != (chunk.start_ns, chunk.end_ns):
+            self.state.chunk_damage = True
+            self.problems.append(
+                f"chunk of log time {first / 1e9:.3f} to {last / 1e9:.3f} s has a damaged"
+                f" header (it says {chunk.start_ns / 1e9:.3f} to {chunk.end_ns / 1e9:.3f} s);"
+                " its messages are read"
+            )
 
     def take_message(self, msg: MessageRec) -> None:
         self.channel_counts[msg.channel_id] = self.channel_counts.get(msg.channel_id, 0) + 1

@@ -460,6 +460,26 @@ def test_damage_inside_a_chunk_is_not_damage_outside(tmp_path: Path) -> None:
     assert times == [i * 5_000_000 for i in range(2000) if not 600 < i <= 800]
 
 
+def test_damage_to_a_chunks_header_times_is_named_as_such(tmp_path: Path) -> None:
+    """A chunk's start and end times are outside its CRC (which covers its records) and
+    inside the data section's: damaged, the chunk's records still read in full, and the
+    damage is named as the header's, not as damage outside the chunks."""
+    path = tmp_path / "rec.mcap"
+    data = _ten_seconds(path)
+    data_at, chunk = _chunks(data)[3]
+    head = 9 + 8 + 8 + 8 + 4 + 4 + len(chunk.compression) + 8
+    at = data_at - head + 9  # the chunk's start time, then its end time
+    path.write_bytes(data[:at] + bytes(16) + data[at + 16 :])  # zeroed
+    info = read_log(path)
+    assert info.corrupt
+    assert info.problems == [
+        "chunk of log time 3.005 to 4.000 s has a damaged header (it says 0.000 to 0.000 s);"
+        " its messages are read"
+    ]
+    times = [r.log_time_ns for r in log_records(info)]
+    assert times == [i * 5_000_000 for i in range(2000)]
+
+
 def test_damage_outside_the_chunks_is_still_reported(tmp_path: Path) -> None:
     path = tmp_path / "rec.mcap"
     data = _ten_seconds(path)
