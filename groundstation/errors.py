@@ -8,8 +8,9 @@ Exit statuses, the same for every command (:data:`EXIT_CODES_HELP` says it in ``
 - 2: usage error (an unknown option, a value that is not a finite number or beyond the
   float32 MAVLink carries, a malformed URL or scheduler address, an input missing or
   not a log, a file that cannot be read or written: an output that is one of the
-  command's inputs, a FIFO, or a file another command is writing, an input that is a
-  FIFO where a file is needed; a bad line in a parameter file);
+  command's inputs or another of its outputs, a FIFO, or a file another command is
+  writing, an input that is a FIFO where a file is needed; a bad line in a parameter
+  file);
 - 3: no answer or link error (nobody answers, a port in use, a missing device, a
   motion not finished within its timeout, a Dask scheduler that does not answer);
 - 130: interrupted by Ctrl-C part way through a job (see below).

@@ -10,7 +10,9 @@ An output is refused (:class:`~analysis.errors.OutputPathError`, a usage error) 
   DIR/new.mcap``);
 - it is a FIFO or a socket (a device is written through, see
   :func:`analysis.outputs.atomic_output`);
-- another command is writing it (it holds :func:`analysis.outputs.writing`'s lock).
+- another command is writing it (it holds :func:`analysis.outputs.writing`'s lock);
+- it is another output of the same command (:func:`check_distinct`): by file identity
+  for a file that exists, by path (symlinks followed) for one that does not yet.
 """
 
 from __future__ import annotations
@@ -137,3 +139,25 @@ def check_writable_folder(
         raise OutputPathError(f"cannot write into {p}: it is a file, not a folder")
     check_writable(p)
     return p
+
+
+def check_distinct(outputs: Iterable[tuple[str, str | Path | None]]) -> None:
+    """Refuse (OutputPathError) two of a command's outputs that are the same file.
+
+    ``outputs``: (the option that names it, the path; None: not given). Files that exist
+    are compared by identity (a hard link or a symlink to the other is the same file);
+    those that do not yet by path, symlinks in it followed."""
+    seen: list[tuple[str, Path, object]] = []
+    for option, given in outputs:
+        if given is None:
+            continue
+        p = Path(given)
+        key: object = _identity(p) or os.path.realpath(p)
+        for other_option, other, other_key in seen:
+            if key == other_key:
+                named = os.path.abspath(other) == os.path.abspath(p)
+                also = "" if named else f" {other}"
+                raise OutputPathError(
+                    f"cannot write {p} as {option}: it is also the {other_option} output{also}"
+                )
+        seen.append((option, p, key))

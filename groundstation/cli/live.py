@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import Options
-from groundstation.cli.paths import check_writable, writing
+from groundstation.cli.paths import check_distinct, check_writable, writing
 from groundstation.errors import (
     EXIT_CODES_HELP,
     GroundstationError,
@@ -136,9 +136,11 @@ def run_live(
     from groundstation.session import open_session
 
     command = "drive" if drive else "monitor"
+    fallback = rerun_fallback(command, record)  # where spawn saves without a display
+    rrd = None if rerun is None else rerun.file(fallback)
+    check_distinct(("--record", record), ("--rerun", rrd))
     check_writable(record, inputs=[options.key])
-    if rerun is not None:
-        check_writable(rerun.path, inputs=[options.key, record])
+    check_writable(rrd, inputs=[options.key])
     _need_terminal(command)
     with (
         writing(record) if record is not None else contextlib.nullcontext(),
@@ -159,7 +161,7 @@ def run_live(
             if rerun is not None:
                 for notice in consumers.stream(
                     rerun,
-                    fallback=rerun_fallback(command, record),
+                    fallback=fallback,
                     name=f"{command} {session.describe()}",
                     params=params,
                 ):

@@ -18,6 +18,7 @@ import typer
 
 from groundstation.cli.paths import (
     InputFolder,
+    check_distinct,
     check_figure,
     check_readable,
     check_writable,
@@ -245,6 +246,7 @@ def refilter(
     from analysis.refilter import refilter as run
 
     check_readable(file)
+    check_distinct(("--out", out), ("--plot", plot))
     check_writable(out, inputs=[file])
     check_figure(plot, inputs=[file])
     for name, value in (("--q-angle", q_angle), ("--q-bias", q_bias), ("--r", r)):
@@ -341,6 +343,7 @@ def tune(
     Prints the report card and the `param set` lines; --parm writes a .parm file for
     `param load` or MAVProxy. With a folder: one row per log on Dask, as for summary."""
     check_readable(path, folder=True)
+    check_distinct(("--plot", plot), ("--parm", parm), ("--out", out))
     if path.is_dir():
         from analysis.many import TUNE_COLUMNS, tune_many
 
@@ -410,9 +413,11 @@ def compare(
     from analysis.compare import table_rows
 
     check_readable(*files)
+    fallback = files[0].with_name(f"{files[0].stem}-compare.rrd")
+    rrd = None if rerun is None else rerun.file(fallback)
+    check_distinct(("--plot", plot), ("--rerun", rrd))
     check_figure(plot, inputs=files)
-    if rerun is not None:
-        check_writable(rerun.path, inputs=files)
+    check_writable(rrd, inputs=files)
     runs = run(files)
     if plot is not None:
         from analysis.plots import compare_figure
@@ -433,10 +438,10 @@ def compare(
         if plot is not None:
             typer.echo(f"wrote {plot}")
     if rerun is not None:
-        _compare_in_rerun(files, rerun, err=as_json)  # stdout stays one JSON document
+        _compare_in_rerun(files, rerun, fallback, err=as_json)  # stdout: one JSON document
 
 
-def _compare_in_rerun(files: list[Path], rerun: RerunMode, *, err: bool) -> None:
+def _compare_in_rerun(files: list[Path], rerun: RerunMode, fallback: Path, *, err: bool) -> None:
     from groundstation.cli.log_view import show
     from groundstation.rerun.compare import compare_blueprint, runs_of, send_runs
     from groundstation.rerun.offline import load_log
@@ -448,7 +453,6 @@ def _compare_in_rerun(files: list[Path], rerun: RerunMode, *, err: bool) -> None
         sent = send_runs(sink, logs)
         return f"rerun: {len(sent)} runs overlaid ({', '.join(sent)})"
 
-    fallback = files[0].with_name(f"{files[0].stem}-compare.rrd")
     blueprint = compare_blueprint(runs_of(logs))
     show(rerun, blueprint, fallback, f"compare {len(files)} runs", send, err=err)
 

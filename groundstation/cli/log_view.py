@@ -45,7 +45,8 @@ def view(
     from groundstation.cli.paths import check_readable, check_writable
 
     check_readable(file)
-    check_writable(rerun.path, inputs=[file])
+    # Without a display, spawn saves FILE.rrd beside the log: an output like any other.
+    check_writable(rerun.file(file.with_suffix(".rrd")), inputs=[file])
     _view(file, rerun)
 
 

@@ -20,7 +20,7 @@ from groundstation.cli import robot as robot_cli
 from groundstation.cli import sim as sim_cli
 from groundstation.cli import status as status_cli
 from groundstation.cli.context import DEFAULT_CONNECT, Options
-from groundstation.cli.paths import check_writable, check_writable_folder
+from groundstation.cli.paths import check_distinct, check_writable, check_writable_folder
 from groundstation.errors import (
     EXIT_CODES_HELP,
     EXIT_INTERRUPTED,
@@ -95,6 +95,7 @@ def demo(
     """
     from groundstation.demo import run_demo
 
+    check_distinct(("--out", out), ("--rerun", rerun.file(out / "recording.rrd")))
     check_writable_folder(out)
     with on_interrupt(lambda: kept_files(sorted(out.iterdir())) if out.is_dir() else "nothing"):
         run_demo(out, rerun)

@@ -7,6 +7,9 @@ Every command that writes a file calls :func:`check_writable` (a file),
 inputs; the one check is :func:`analysis.outputs.check_writable`. An output that fails
 it is a usage error: one line, ``cannot write PATH: no folder DIR`` (or why else: it is
 an input, a FIFO, another command is writing it), exit status 2, and nothing written. A
+command with two or more outputs calls :func:`check_distinct` on them all: two that are
+the same file are refused the same way. The .rrd file of a ``--rerun`` mode (save's, or
+spawn's without a display: :meth:`RerunMode.file`) is one of the command's outputs. A
 command that streams to a file while it runs holds :func:`writing` on it.
 
 Every command that reads a log calls :func:`check_readable` on it first: a FIFO, a
@@ -25,6 +28,7 @@ from analysis.outputs.check import Input
 
 __all__ = [
     "InputFolder",
+    "check_distinct",
     "check_figure",
     "check_readable",
     "check_writable",
@@ -41,6 +45,13 @@ def check_writable(*paths: Path | None, inputs: Iterable[Input | None] = ()) -> 
     for path in paths:
         if path is not None:
             outputs.check_writable(path, inputs=given)
+
+
+def check_distinct(*named: tuple[str, Path | None]) -> None:
+    """Refuse (OutputPathError, exit status 2) two of the outputs ``named`` ((option,
+    path); None: not given) that are the same file, by identity or, for files not there
+    yet, by path."""
+    outputs.check_distinct(named)
 
 
 def check_figure(*paths: Path | None, inputs: Iterable[Input | None] = ()) -> None:

@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import Options
-from groundstation.cli.paths import check_writable, writing
+from groundstation.cli.paths import check_distinct, check_writable, writing
 from groundstation.cli.values import finite
 from groundstation.errors import EXIT_CODES_HELP, report_errors
 from groundstation.rerun.mode import OptionalRerunOption
@@ -46,9 +46,11 @@ def record(
     from groundstation.session import open_session
 
     options: Options = ctx.obj
+    fallback = file.with_suffix(".rrd")  # where spawn saves without a display
+    rrd = None if rerun is None else rerun.file(fallback)
+    check_distinct(("FILE", file), ("--rerun", rrd))
     check_writable(file, inputs=[options.key])
-    if rerun is not None:
-        check_writable(rerun.path, inputs=[options.key, file])
+    check_writable(rrd, inputs=[options.key])
     with (
         writing(file),
         stop_on_signals() as stop,
@@ -64,7 +66,7 @@ def record(
             if rerun is not None:
                 for notice in consumers.stream(
                     rerun,
-                    fallback=file.with_suffix(".rrd"),
+                    fallback=fallback,
                     name=f"record {file.name}",
                     params=params,
                 ):

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import DEFAULT_LISTEN
-from groundstation.cli.paths import check_figure, check_writable, writing
+from groundstation.cli.paths import check_distinct, check_figure, check_writable, writing
 from groundstation.cli.values import finite, float32, serial_baud
 from groundstation.errors import EXIT_CODES_HELP, UsageError, on_interrupt, report_errors
 from protocol.errors import ParamError
@@ -238,6 +238,7 @@ def scenario(
         settings_dict,
     )
 
+    check_distinct(("--out", out), ("--plot", plot))
     check_writable(out, inputs=[params])
     check_figure(plot)
     run = run_scenario(

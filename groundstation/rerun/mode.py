@@ -13,6 +13,9 @@ option every command that streams to Rerun declares.
 
 from __future__ import annotations
 
+import os
+import sys
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -60,6 +63,24 @@ class RerunMode:
         if self.kind is SinkKind.SERVE:
             return f"serve={self.web_port}"
         return self.kind.value
+
+    def file(self, fallback: Path, env: Mapping[str, str] | None = None) -> Path | None:
+        """The .rrd file this mode writes: save's, or ``fallback`` for spawn without a
+        display; None when it writes no file. A command checks it as any output of its
+        own, before any work."""
+        if self.kind is SinkKind.SAVE:
+            return self.path
+        if self.kind is SinkKind.SPAWN and not has_display(env):
+            return fallback
+        return None
+
+
+def has_display(env: Mapping[str, str] | None = None) -> bool:
+    """Whether a native viewer window can open (always on macOS and Windows)."""
+    env = os.environ if env is None else env
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
 
 
 SPAWN: Final = RerunMode(SinkKind.SPAWN)

@@ -25,7 +25,6 @@ import shutil
 import signal
 import socket
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -40,7 +39,13 @@ import rerun.blueprint as rrb
 
 from groundstation.rerun.errors import RerunError, RerunUsageError, ViewerNotAnswering
 from groundstation.rerun.mapping import Batch
-from groundstation.rerun.mode import DEFAULT_VIEWER_PORT, RerunMode, SinkKind, viewer_address
+from groundstation.rerun.mode import (
+    DEFAULT_VIEWER_PORT,
+    RerunMode,
+    SinkKind,
+    has_display,
+    viewer_address,
+)
 
 APPLICATION_ID: Final = "balancebot"
 SERVER_MEMORY_LIMIT: Final = "1GiB"
@@ -48,14 +53,6 @@ SERVER_MEMORY_LIMIT: Final = "1GiB"
 CONNECT_TIMEOUT_S: Final = 1.0
 SERVER_START_S: Final = 15.0
 _STOP_WAIT_S: Final = 3.0
-
-
-def has_display(env: Mapping[str, str] | None = None) -> bool:
-    """Whether a native viewer window can open (always on macOS and Windows)."""
-    env = os.environ if env is None else env
-    if not sys.platform.startswith("linux"):
-        return True
-    return bool(env.get("DISPLAY") or env.get("WAYLAND_DISPLAY"))
 
 
 def viewer_executable() -> str | None:

@@ -57,7 +57,7 @@ def logs(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _files(root: Path) -> dict[str, int]:
-    return {str(p.relative_to(root)): p.stat().st_size for p in sorted(root.rglob("*"))}
+    return {str(p.relative_to(root)): p.lstat().st_size for p in sorted(root.rglob("*"))}
 
 
 @pytest.mark.parametrize("command", COMMANDS, ids=" ".join)
@@ -122,6 +122,98 @@ def test_every_output_option_is_in_the_list() -> None:
         for path in found
     }
     assert tried == found
+
+
+def _outputs_of(app: object) -> dict[tuple[str, ...], set[str]]:
+    """Every command's outputs: its output options, --rerun (a save= file, or spawn's
+    without a display) and the outputs given as arguments (:data:`OUTPUT_ARGUMENTS`)."""
+    import typer.main
+
+    outputs = {"--out", "--plot", "--parm", "--log", "--record", "--rerun"}
+    found: dict[tuple[str, ...], set[str]] = {}
+
+    def walk(group: object, path: tuple[str, ...]) -> None:
+        for name, cmd in getattr(group, "commands", {}).items():
+            walk(cmd, (*path, name))
+            opts = {o for p in getattr(cmd, "params", []) for o in p.opts if o in outputs}
+            if (*path, name) in OUTPUT_ARGUMENTS:
+                opts.add("FILE")
+            if opts:
+                found[(*path, name)] = opts
+
+    walk(typer.main.get_command(app), ())  # type: ignore[arg-type]
+    return found
+
+
+# ---------------------------------------------------------------- two outputs, one file
+# The commands' outputs given as arguments (the rest are options).
+OUTPUT_ARGUMENTS = {("record",), ("keygen",), ("param", "save")}
+# Each pair of outputs of a command, A and B: B is given as A's path itself, as a symlink
+# to it (A not written yet) and as a hard link to it (A an existing file).
+TWO_OUTPUTS: list[tuple[tuple[str, ...], str, str]] = [
+    (("demo", "--out", "A.rrd", "--rerun", "save=B.rrd"), "--out", "--rerun"),
+    (("record", "A.rrd", "--rerun", "save=B.rrd"), "FILE", "--rerun"),
+    (("monitor", "--record", "A.rrd", "--rerun", "save=B.rrd"), "--record", "--rerun"),
+    (("drive", "--record", "A.rrd", "--rerun", "save=B.rrd"), "--record", "--rerun"),
+    (("sim", "scenario", "fig11", "--out", "A.png", "--plot", "B.png"), "--out", "--plot"),
+    (("log", "refilter", "LOG", "--out", "A.png", "--plot", "B.png"), "--out", "--plot"),
+    (("log", "tune", "LOG", "--plot", "A.png", "--parm", "B.png"), "--plot", "--parm"),
+    (("log", "tune", "LOG", "--parm", "A.parm", "--out", "B.parm"), "--parm", "--out"),
+    (("log", "tune", "DIR", "--plot", "A.png", "--out", "B.png"), "--plot", "--out"),
+    (("log", "compare", "LOG", "--plot", "A.png", "--rerun", "save=B.rrd"), "--plot", "--rerun"),
+]
+
+
+def test_every_pair_of_outputs_is_tried() -> None:
+    # A command with two or more outputs has each pair given the same file below.
+    from groundstation.cli.main import app
+
+    pairs = {
+        (path, frozenset((a, b)))
+        for path, opts in _outputs_of(app).items()
+        for a in opts
+        for b in opts
+        if a < b
+    }
+    tried = {
+        (path, frozenset((a, b)))
+        for command, a, b in TWO_OUTPUTS
+        for path, _ in pairs
+        if command[: len(path)] == path
+    }
+    assert tried >= pairs, sorted(pairs - tried)
+
+
+@pytest.mark.parametrize("how", ["the same path", "a symlink", "a hard link"])
+@pytest.mark.parametrize(
+    ("command", "first", "second"), TWO_OUTPUTS, ids=[" ".join(c[0]) for c in TWO_OUTPUTS]
+)
+def test_two_outputs_that_are_one_file_are_refused(
+    command: tuple[str, ...], first: str, second: str, how: str, logs: Path, tmp_path: Path
+) -> None:
+    a = next(x.rpartition("=")[2] for x in command if x.startswith(("A.", "save=A.")))
+    b = next(x.rpartition("=")[2] for x in command if "B." in x)
+    path_a, path_b = tmp_path / a, tmp_path / b
+    if how == "the same path":
+        if path_a.suffix != path_b.suffix:
+            pytest.skip("each output has its own suffix")
+        path_b = path_a
+    elif how == "a symlink":
+        path_b.symlink_to(path_a)  # dangling: A is not there yet
+    else:
+        path_a.write_bytes(b"kept as it is\n")
+        path_b.hardlink_to(path_a)
+    subs = {a: str(path_a), b: str(path_b), "LOG": str(logs / "fig11.mcap"), "DIR": str(logs)}
+    args = []
+    for x in command:
+        prefix, eq, name = x.rpartition("=")
+        args.append(f"{prefix}{eq}{subs.get(name, name)}")
+    before, logs_before = _files(tmp_path), _files(logs)
+
+    line = _one_error(*_invoke(args), expected=2)
+
+    assert f"cannot write {path_b} as {second}: it is also the {first} output" in line, line
+    assert _files(tmp_path) == before and _files(logs) == logs_before
 
 
 # ---------------------------------------------------------------- an output that is an input
@@ -313,3 +405,53 @@ def test_an_input_that_is_a_fifo_is_refused_not_waited_on(
     line = _one_error(*_invoke(args), expected=2)
     assert "not a file" in line or "not a regular file" in line, line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["fifo"]
+
+
+# ---------------------------------------------------------------- spawn's fallback file
+# Without a display, spawn saves an .rrd (beside the log or the recording): an output like
+# any other. LOG is a log in the test's folder; what stands at the fallback's path, and
+# what the refusal says.
+FALLBACKS: list[tuple[tuple[str, ...], str, str, str]] = [
+    (("log", "view", "LOG", "--rerun", "spawn"), "fig11.rrd", "symlink", "an input"),
+    (("log", "compare", "LOG", "--rerun", "spawn"), "fig11-compare.rrd", "hard link", "an input"),
+    (("record", "rec.mcap", "--rerun", "spawn"), "rec.rrd", "FIFO", "it is a FIFO"),
+    (("monitor", "--record", "rec.mcap", "--rerun", "spawn"), "rec.rrd", "FIFO", "it is a FIFO"),
+    (("drive", "--rerun", "spawn", "--record", "rec.mcap"), "rec.rrd", "folder", "is a folder"),
+    (("record", "rec.rrd", "--rerun", "spawn"), "rec.rrd", "nothing", "also the FILE output"),
+]
+
+
+@pytest.mark.parametrize(
+    ("command", "fallback", "there", "says"), FALLBACKS, ids=[" ".join(c[0]) for c in FALLBACKS]
+)
+def test_spawns_fallback_file_is_checked_as_an_output(
+    command: tuple[str, ...], fallback: str, there: str, says: str, logs: Path, tmp_path: Path
+) -> None:
+    import shutil
+
+    from typer.testing import CliRunner
+
+    from groundstation.cli.main import app
+
+    log = tmp_path / "fig11.mcap"
+    shutil.copy(logs / "fig11.mcap", log)
+    target = tmp_path / fallback
+    if there == "symlink":
+        target.symlink_to(log)
+    elif there == "hard link":
+        target.hardlink_to(log)
+    elif there == "FIFO":
+        os.mkfifo(target)
+    elif there == "folder":
+        target.mkdir()
+    args = [str(tmp_path / a) if a.startswith("rec.") else a for a in command]
+    args = [str(log) if a == "LOG" else a for a in args]
+    before, data = _files(tmp_path), log.read_bytes()
+
+    result = CliRunner().invoke(
+        app, ["--connect", NOBODY, *args], env={"DISPLAY": "", "WAYLAND_DISPLAY": ""}
+    )
+
+    line = _one_error(result.exit_code, result.stdout, result.stderr, expected=2)
+    assert f"cannot write {target}" in line and says in line, line
+    assert _files(tmp_path) == before and log.read_bytes() == data
