@@ -17,7 +17,8 @@ Run ``python bench/fuzz.py``. Each run uses :class:`protocol.fuzz.Garbage`, seed
    among them).
 6. Bad paths into every command that writes or reads a file (:mod:`bench.fuzz_files`):
    an output that is an input, a second writer, special files (FIFOs, /dev/full,
-   /dev/null, /dev/zero, sockets), streams read whole.
+   /dev/null, /dev/zero, sockets), two outputs of one command that are one file (and
+   the .rrd ``--rerun spawn`` saves without a display), streams read whole.
 7. Numbers beyond float32 on the command line, for every value that travels in MAVLink:
    each a usage error, nothing sent.
 

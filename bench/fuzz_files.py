@@ -1,6 +1,6 @@
 """Run 6 of bench/fuzz.py: bad paths into every command that writes or reads a file.
 
-Seeded cases drawn from four classes, each run in-process (typer's CliRunner; each is
+Seeded cases drawn from five classes, each run in-process (typer's CliRunner; each is
 refused before any work, or writes a small file), and what must hold of each:
 
 - output = input: an output that is the command's input itself, a hard link or a
@@ -12,6 +12,10 @@ refused before any work, or writes a small file), and what must hold of each:
 - special files: an output that is a FIFO (exit 2), /dev/full (exit 1, one line naming
   it) or /dev/null (exit 0) through a symlink, which stays a symlink to the device; an
   input that is a FIFO with no writer, /dev/zero or a socket: exit 2 at once;
+- two outputs, one file: two outputs of one command given one file (the same path, a
+  symlink to a file not written yet, a hard link to one that exists), or the .rrd that
+  ``--rerun spawn`` saves without a display standing where it must not (a symlink to the
+  input, a FIFO): exit 2, one line, nothing written;
 - streams: :func:`analysis.inputs.read_whole` on a pipe written in random pieces with
   random pauses (read whole, byte for byte), a FIFO with no writer (given up after its
   bounded wait), /dev/zero (refused past its size bound).
@@ -59,6 +63,26 @@ READERS: list[tuple[str, ...]] = [
     ("log", "recover", "IN", "--out", "OUT.mcap"),
     ("--key", "IN", "param", "list"),
 ]
+#: Commands with two outputs: A the first, B the second (each with its suffix).
+TWO_OUTPUTS: list[tuple[str, ...]] = [
+    ("sim", "scenario", "fig11", "--out", "A.mcap", "--plot", "B.png"),
+    ("log", "refilter", "LOG", "--out", "A.mcap", "--plot", "B.svg"),
+    ("log", "tune", "LOG", "--plot", "A.png", "--parm", "B.parm"),
+    ("log", "tune", "DIR", "--out", "A.parquet", "--parm", "B.parquet"),
+    ("log", "compare", "LOG", "--plot", "A.pdf", "--rerun", "save=B.rrd"),
+    ("record", "A.rrd", "--rerun", "save=B.rrd"),
+    ("monitor", "--record", "A.mcap", "--rerun", "save=B.rrd"),
+    ("demo", "--out", "A.rrd", "--rerun", "save=B.rrd"),
+]
+#: Commands whose ``--rerun spawn`` saves an .rrd without a display, and what may stand
+#: there (``record`` has no input to link to).
+FALLBACKS: list[tuple[tuple[str, ...], tuple[str, ...]]] = [
+    (("log", "view", "LOG", "--rerun", "spawn"), ("symlink to the input", "FIFO")),  # run.rrd
+    (("log", "compare", "LOG", "--rerun", "spawn"), ("symlink to the input", "FIFO")),
+    (("record", "OUT.mcap", "--rerun", "spawn"), ("FIFO",)),  # out.rrd
+]
+TWO_KINDS = ("same path", "symlink", "hard link")
+FALLBACK_KINDS = ("symlink to the input", "FIFO")
 OUTPUT_KINDS = ("input", "hard link", "symlink", "in the folder", "held", "FIFO", "full", "null")
 INPUT_KINDS = ("FIFO", "zero", "socket")
 STREAM_KINDS = ("pipe", "silent FIFO", "zero")
@@ -79,7 +103,9 @@ class Outcome:
 def _invoke(args: list[str]) -> tuple[int, str]:
     from groundstation.cli.main import app
 
-    result = CliRunner().invoke(app, ["--connect", NOBODY, *args])
+    # No display: spawn saves its .rrd instead of opening a viewer.
+    env = {"DISPLAY": "", "WAYLAND_DISPLAY": ""}
+    result = CliRunner().invoke(app, ["--connect", NOBODY, *args], env=env)
     if result.exception is not None and not isinstance(result.exception, SystemExit):
         return -1, f"raised {type(result.exception).__name__}: {result.exception}"
     return result.exit_code, result.stderr
@@ -143,6 +169,58 @@ def _output_case(log: Path, command: tuple[str, ...], kind: str) -> str | None:
             return f"{what}: not one line: {err[:200]}"
         if kind == "held" and "is writing it" not in err:
             return f"{what}: the holder is not named: {err.strip()}"
+        if src.read_bytes() != data:
+            return f"{what}: the input changed"
+        after = _listing(root)
+        if after != before:
+            return f"{what}: files changed: {sorted(set(after.items()) ^ set(before.items()))}"
+    return None
+
+
+def _two_outputs_case(log: Path, command: tuple[str, ...], kind: str) -> str | None:
+    """One command given two outputs that are one file, or spawn's fallback standing
+    where it must not; what went wrong, or None."""
+    with _workspace(log) as root:
+        src = root / "logs" / "run.mcap"
+        subs = {"LOG": str(src), "DIR": str(root / "logs")}
+        says = "it is also the"
+        if kind in FALLBACK_KINDS:
+            if "record" in command:
+                fallback, subs["OUT.mcap"] = root / "out.rrd", str(root / "out.mcap")
+            else:
+                fallback = root / "logs" / ("run.rrd" if "view" in command else "run-compare.rrd")
+            if kind == "FIFO":
+                os.mkfifo(fallback)
+                says = "it is a FIFO"
+            else:
+                fallback.symlink_to(src)
+                says = "it is an input"
+        else:
+            a = next(x.rpartition("=")[2] for x in command if x.rpartition("=")[2][:2] == "A.")
+            b = next(x.rpartition("=")[2] for x in command if x.rpartition("=")[2][:2] == "B.")
+            first, second = root / f"first{Path(a).suffix}", root / f"second{Path(b).suffix}"
+            if kind == "same path" and first.suffix == second.suffix:
+                second = first
+            elif kind == "same path":
+                return None  # each output has its own suffix: the links below
+            elif kind == "symlink":
+                second.symlink_to(first)
+            else:
+                first.write_bytes(b"kept as it is")
+                second.hardlink_to(first)
+            subs |= {a: str(first), b: str(second)}
+        before, data = _listing(root), src.read_bytes()
+        args = []
+        for x in command:
+            prefix, eq, name = x.rpartition("=")
+            args.append(f"{prefix}{eq}{subs.get(name, name)}")
+        code, err = _invoke(args)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        what = f"{' '.join(command)} [{kind}]"
+        if code != 2 or len(lines) != 1 or "Traceback" in err:
+            return f"{what}: exit {code}, not 2: {err.strip()[:200]}"
+        if says not in err:
+            return f"{what}: not refused as {says!r}: {err.strip()[:200]}"
         if src.read_bytes() != data:
             return f"{what}: the input changed"
         after = _listing(root)
@@ -218,11 +296,12 @@ def _stream_case(rng: random.Random, kind: str) -> str | None:
 
 
 def files(cases: int, seed: int, log: Path) -> Outcome:
-    """``cases`` seeded cases of the four classes against copies of ``log``."""
+    """``cases`` seeded cases of the five classes against copies of ``log``."""
     rng = random.Random(seed)
     outcome = Outcome()
+    classes = ("output = input", "two writers", "special files", "two outputs", "streams")
     for _ in range(cases):
-        which = rng.choice(("output = input", "two writers", "special files", "streams"))
+        which = rng.choice(classes)
         if which == "output = input":
             kind = rng.choice(OUTPUT_KINDS[:4])
             failure = _output_case(log, rng.choice(WRITERS), kind)
@@ -233,6 +312,12 @@ def files(cases: int, seed: int, log: Path) -> Outcome:
                 failure = _output_case(log, rng.choice(WRITERS), rng.choice(OUTPUT_KINDS[5:]))
             else:
                 failure = _input_case(rng.choice(READERS), rng.choice(INPUT_KINDS))
+        elif which == "two outputs":
+            if rng.random() < 0.75:
+                failure = _two_outputs_case(log, rng.choice(TWO_OUTPUTS), rng.choice(TWO_KINDS))
+            else:
+                command, kinds = rng.choice(FALLBACKS)
+                failure = _two_outputs_case(log, command, rng.choice(kinds))
         else:
             failure = _stream_case(rng, rng.choice(STREAM_KINDS))
         outcome.cases[which] = outcome.cases.get(which, 0) + 1
