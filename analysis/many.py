@@ -11,10 +11,13 @@ whose workers must have this package installed and see the same paths.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
-from collections.abc import Callable, Sequence
+import signal
+import threading
+from collections.abc import Callable, Iterator, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any, Final
@@ -171,11 +174,29 @@ def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
         except (OSError, TimeoutError) as exc:
             raise SchedulerError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
     n = workers or os.cpu_count() or 1
-    with dask.config.set({"distributed.worker.daemon": False, "logging.distributed": "error"}):
+    with (
+        dask.config.set({"distributed.worker.daemon": False, "logging.distributed": "error"}),
+        _ctrl_c_ignored(),
+    ):
         cluster = LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
         )
     return Client(cluster), cluster
+
+
+@contextlib.contextmanager
+def _ctrl_c_ignored() -> Iterator[None]:
+    """SIGINT ignored while the local workers start, so that they keep ignoring it: Ctrl-C
+    on a terminal reaches its whole process group, and the workers are this process's to
+    stop (as it closes the cluster), not each to die of with a traceback."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
 
 
 def run_many(

@@ -18,7 +18,7 @@ from boot (the hold is in the log).
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
 from typing import Any, Literal
@@ -286,6 +286,10 @@ def run_plan(settings: ScenarioSettings, params: RobotParams) -> tuple[int, int,
     return hold, total, push
 
 
+#: How much simulated time a run goes between its progress reports (s).
+PROGRESS_BLOCK_S = 20.0
+
+
 def run_scenario(
     name: str,
     *,
@@ -296,13 +300,16 @@ def run_scenario(
     duration: float | None = None,
     actuators: str | None = None,
     seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
 ) -> ScenarioRun:
     """Run scenario ``name`` in lockstep, as fast as the machine allows.
 
     Keyword arguments override the scenario's settings: ``overrides`` (MAVLink parameter
     name -> value, validated: ParamError with the range), ``theta0_deg``, ``x_ref`` (m),
     ``pitch_ref_deg`` (position loop off), ``duration`` (s after the release),
-    ``actuators`` ("ideal" or "realistic"), ``seed`` (noise).
+    ``actuators`` ("ideal" or "realistic"), ``seed`` (noise). ``progress(done, total)``
+    is told the ticks run after each block of :data:`PROGRESS_BLOCK_S` simulated seconds
+    (the run is the same, bit for bit, in blocks or not).
 
     Raises UnknownScenarioError (listing the valid names), SettingError, ParamError.
     """
@@ -327,12 +334,22 @@ def run_scenario(
         _expect(robot.pitch(settings.pitch_ref_deg), name)
     elif settings.x_ref is not None:
         _expect(robot.goto(settings.x_ref, step=not settings.shaped), name)
+    block = total if progress is None else max(1, round(PROGRESS_BLOCK_S * params.loop_rate_hz))
     done = 0
+
+    def run_to(tick: int) -> None:
+        nonlocal done
+        while done < tick:
+            n = min(block, tick - done)
+            parts.append(robot.run(n))
+            done += n
+            if progress is not None:
+                progress(done, total)
+
     if 0 <= push_tick < total:
-        parts.append(robot.run(push_tick))
+        run_to(push_tick)
         _expect(robot.push(settings.push_force_n, settings.push_duration_s), name)
-        done = push_tick
-    parts.append(robot.run(total - done))
+    run_to(total)
     telemetry = concat_telemetry(parts)
     return ScenarioRun(
         scenario=scenario,

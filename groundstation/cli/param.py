@@ -224,13 +224,16 @@ def load(
         wanted = _checked(file, lines, robot, session.target)
         changes = [(n, v) for n, v, _ in wanted if not same_float32(robot[n], v)]
         done: list[str] = []
-        with on_interrupt(lambda: _kept_of_load(done, len(changes), dry_run)):
+        sent: list[str] = []  # the one sent and not yet confirmed, if any
+        with on_interrupt(lambda: _kept_of_load(done, sent, len(changes), dry_run)):
             for name, value in changes:
                 verb = "would set" if dry_run else "set"
                 typer.echo(f"{verb} {name} {_fmt(robot[name])} -> {_fmt(value)}")
                 if not dry_run:
+                    sent[:] = [name]
                     session.param_set(name, value)
                     done.append(name)
+                    sent.clear()
     same = len(wanted) - len(changes)
     if dry_run:
         typer.echo(f"{len(changes)} would change, {same} already equal (dry run: nothing sent)")
@@ -238,15 +241,20 @@ def load(
         typer.echo(f"{len(changes)} changed, {same} already equal, from {file}")
 
 
-def _kept_of_load(done: list[str], changes: int, dry_run: bool) -> str:
+def _kept_of_load(done: list[str], sent: list[str], changes: int, dry_run: bool) -> str:
+    """What an interrupted load left on the robot: the changes it confirmed, the one
+    sent and not yet confirmed (the robot may have taken it), and the rest, not sent."""
     if dry_run:
         return "nothing was sent (dry run)"
-    if not done:
-        return f"none of the {changes} changes was set"
-    return (
-        f"{len(done)} of the {changes} changes set and kept by the robot"
-        f" ({', '.join(done)}); the rest not sent"
+    kept = (
+        f"{len(done)} of the {changes} changes set and kept by the robot ({', '.join(done)})"
+        if done
+        else f"none of the {changes} changes confirmed by the robot"
     )
+    if sent:
+        kept += f"; {sent[0]} sent, not confirmed (check it with `param get {sent[0]}`)"
+    rest = changes - len(done) - len(sent)
+    return kept + (f"; the other {rest} not sent" if rest else "")
 
 
 @app.command("diff", epilog=EXIT_CODES_HELP)

@@ -241,16 +241,20 @@ def scenario(
     check_distinct(("--out", out), ("--plot", plot))
     check_writable(out, inputs=[params])
     check_figure(plot)
-    run = run_scenario(
-        name,
-        overrides=_plant_values(params, set_),
-        theta0_deg=theta0,
-        x_ref=x_ref,
-        pitch_ref_deg=pitch_ref,
-        duration=duration,
-        actuators=actuators.value if actuators else None,
-        seed=seed,
-    )
+    from groundstation.cli.progress import progress_bar
+
+    with progress_bar(name) as bar:
+        run = run_scenario(
+            name,
+            overrides=_plant_values(params, set_),
+            theta0_deg=theta0,
+            x_ref=x_ref,
+            pitch_ref_deg=pitch_ref,
+            duration=duration,
+            actuators=actuators.value if actuators else None,
+            seed=seed,
+            progress=bar,
+        )
     metrics = control_metrics(run.telemetry, run.params)
     # What was run, the caller's changes included: the figure and the JSON say it.
     description = describe_settings(run.settings, run.params, run.seed)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import numpy as np
 import pytest
 
 from analysis.metrics import control_metrics
@@ -79,3 +80,22 @@ def test_overrides_reach_the_run_and_time_starts_at_the_release() -> None:
     # JSON-serialisable as sim scenario --json prints it
     json.dumps(control_metrics(run.telemetry, run.params).as_dict())
     assert any("balancing" in text for _, _, text in run.events)
+
+
+def test_a_run_in_blocks_with_progress_is_the_run_at_once() -> None:
+    # fig15 (noise, DC motors, a push): its progress comes after each block, and the
+    # blocks draw the same noise, bit for bit, as one call.
+    from sim_robot.scenarios import PROGRESS_BLOCK_S
+
+    told: list[tuple[int, int]] = []
+    whole = run_scenario("fig15", duration=3 * PROGRESS_BLOCK_S, seed=3)
+    blocks = run_scenario(
+        "fig15", duration=3 * PROGRESS_BLOCK_S, seed=3, progress=lambda d, t: told.append((d, t))
+    )
+    total = told[-1][1]
+    assert told[-1] == (total, total) and len(told) >= 3
+    assert [d for d, _ in told] == sorted({d for d, _ in told})
+    for name, table in whole.telemetry.items():
+        for field_name, column in table.items():
+            np.testing.assert_array_equal(blocks.telemetry[name][field_name], column)
+    assert blocks.events == whole.events
