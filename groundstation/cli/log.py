@@ -26,7 +26,7 @@ from groundstation.cli.paths import (
 )
 from groundstation.cli.progress import progress_bar
 from groundstation.cli.values import finite
-from groundstation.errors import on_interrupt, report_errors
+from groundstation.errors import kept_files, on_interrupt, report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
 app = typer.Typer(
@@ -367,15 +367,16 @@ def tune(
     check_writable(parm, inputs=[path])
     with progress_bar(f"reading {path.name}") as bar:
         result = run(path, method.value, with_surface=plot is not None, progress=bar)
-    written = []
-    if plot is not None:
-        from analysis.plots import tuning_figure
+    written: list[Path] = []
+    with on_interrupt(lambda: kept_files(written)):  # each file whole or not at all
+        if plot is not None:
+            from analysis.plots import tuning_figure
 
-        written.append(tuning_figure(result, plot))
-    if parm is not None:
-        with atomic_output(parm) as tmp:
-            tmp.write_text(result.parm())
-        written.append(parm)
+            written.append(tuning_figure(result, plot))
+        if parm is not None:
+            with atomic_output(parm) as tmp:
+                tmp.write_text(result.parm())
+            written.append(parm)
     if as_json:
         data = result.as_dict()
         data["parm"] = result.parm()

@@ -14,7 +14,13 @@ import typer
 from groundstation.cli.context import DEFAULT_LISTEN
 from groundstation.cli.paths import check_distinct, check_figure, check_writable, writing
 from groundstation.cli.values import finite, float32, serial_baud
-from groundstation.errors import EXIT_CODES_HELP, UsageError, on_interrupt, report_errors
+from groundstation.errors import (
+    EXIT_CODES_HELP,
+    UsageError,
+    kept_files,
+    on_interrupt,
+    report_errors,
+)
 from protocol.errors import ParamError
 from protocol.params import parse_assignment
 from sim_robot.errors import SettingError
@@ -258,16 +264,20 @@ def scenario(
     metrics = control_metrics(run.telemetry, run.params)
     # What was run, the caller's changes included: the figure and the JSON say it.
     description = describe_settings(run.settings, run.params, run.seed)
-    if out is not None:
-        from analysis.outputs import atomic_output
+    written: list[Path] = []
+    with on_interrupt(lambda: kept_files(written)):  # each file whole or not at all
+        if out is not None:
+            from analysis.outputs import atomic_output
 
-        with atomic_output(out) as tmp:  # a log written at once: whole or not at all
-            write_scenario_log(tmp, run)
-    if plot is not None:
-        from analysis.plots import pitch_position_figure
+            with atomic_output(out) as tmp:  # a log written at once: whole or not at all
+                write_scenario_log(tmp, run)
+            written.append(out)
+        if plot is not None:
+            from analysis.plots import pitch_position_figure
 
-        title = f"{name}: " + description.replace("; ", "\n")
-        pitch_position_figure(run.telemetry, plot, title=title)
+            title = f"{name}: " + description.replace("; ", "\n")
+            pitch_position_figure(run.telemetry, plot, title=title)
+            written.append(plot)
     if as_json:
         what = {
             "scenario": name,
