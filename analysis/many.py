@@ -179,7 +179,12 @@ def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
         _ctrl_c_ignored(),
     ):
         cluster = LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            # Its HTTP server on loopback, on a port of its own: never a warning that
+            # 8787 is taken (another cluster, or anything else), never on every interface.
+            dashboard_address="127.0.0.1:0",
         )
     return Client(cluster), cluster
 

@@ -24,7 +24,7 @@ def cluster():
     from distributed import LocalCluster
 
     with LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
     ) as c:
         yield c
 
@@ -52,6 +52,26 @@ def test_summary_of_a_folder_on_a_cluster_equals_each_file(cluster, fleet, tmp_p
     out = write_parquet(rows, SUMMARY_COLUMNS, tmp_path / "t.parquet")
     table = pq.read_table(out)
     assert table.num_rows == 3 and table.column("log").to_pylist() == [str(p) for p in files]
+
+
+def test_the_local_cluster_says_nothing_when_the_dashboard_port_is_taken(fleet) -> None:
+    # Another cluster (or anything) on Dask's default 8787: the command's own local
+    # cluster takes a port of its own on loopback, with no warning on stderr.
+    import socket
+    import warnings
+
+    with socket.socket() as held:
+        held.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            held.bind(("0.0.0.0", 8787))
+            held.listen()
+        except OSError:
+            pass  # taken already: the case itself
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rows = summarise_many(fleet, workers=1)
+    assert len(rows) == 3
+    assert not [w for w in caught if "already in use" in str(w.message)], caught
 
 
 def test_tune_of_a_folder_on_a_cluster_equals_each_file(cluster, fleet) -> None:
