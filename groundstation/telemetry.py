@@ -112,6 +112,40 @@ class LinkQuality:
 
 
 @dataclass(frozen=True)
+class StreamUse:
+    """One telemetry stream on the robot's line: the rate asked for (TEL_ parameters,
+    SET_MESSAGE_INTERVAL), the rate the robot grants on this line, and what arrives."""
+
+    name: str
+    asked_hz: float
+    granted_hz: float
+    received_hz: float
+
+
+@dataclass(frozen=True)
+class LineUse:
+    """The robot's line as the robot reports it (BALANCE_LINK)."""
+
+    rate_bps: float | None
+    """Bytes a second the line carries each way (None: not known to the robot)."""
+    source: str
+    """Where the robot knows the rate from: BAUD, PARAM (TEL_LINE_RATE) or NONE."""
+    budget_bps: float | None
+    """What the telemetry streams are planned to (None: no budget kept)."""
+    used_bps: float
+    """What the robot sent over its last second, all messages."""
+    telemetry_bps: float
+    use_percent: float | None
+    """used_bps as a share of the line."""
+    slowdown_ms: int
+    """Added to every stream's interval after RADIO_STATUS (ArduPilot's back-off)."""
+    radio_txbuf: int | None
+    """The radio's free buffer in its last RADIO_STATUS, % (None: no radio heard)."""
+    held_back: int
+    streams: list[StreamUse]
+
+
+@dataclass(frozen=True)
 class Snapshot:
     """Everything the ground station knows about the robot at ``time`` (Unix s)."""
 
@@ -142,6 +176,7 @@ class Snapshot:
     battery_v: float | None
     restarts: int
     texts: list[Text] = field(default_factory=list)
+    line: LineUse | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The snapshot as JSON-ready data (NaN becomes None)."""
@@ -184,6 +219,7 @@ class TelemetryModel:
         self.truth: m.Message | None = None
         self.loop: m.Message | None = None
         self.sys_status: m.Message | None = None
+        self.line: m.Message | None = None
         self.clock = BootClock()
         self.texts: deque[Text] = deque(maxlen=texts_kept)
         self._assembler = StatustextAssembler()
@@ -220,6 +256,8 @@ class TelemetryModel:
             self.clock.observe(float(msg.time_usec) * 1e-6)
         elif isinstance(msg, m.SysStatus):
             self.sys_status = msg
+        elif isinstance(msg, m.BalanceLink):
+            self.line = msg
         elif isinstance(msg, m.Statustext):
             text = self._assembler.feed(msg)
             if text is not None:
@@ -322,7 +360,36 @@ class TelemetryModel:
             battery_v=battery,
             restarts=self.clock.restarts,
             texts=list(self.texts),
+            line=line_use(self.line, link.rates_hz) if self.line is not None else None,
         )
+
+
+def line_use(msg: m.Message, received_hz: dict[str, float]) -> LineUse:
+    """A BALANCE_LINK as a :class:`LineUse`, with what arrives of each stream."""
+    streams = []
+    for msg_id, asked, granted in zip(msg.stream_id, msg.asked, msg.granted, strict=True):
+        cls = m.dialect.mavlink_map.get(int(msg_id)) if msg_id else None
+        if cls is None or (asked <= 0 and granted <= 0):
+            continue
+        name = cls.msgname
+        streams.append(StreamUse(name, float(asked), float(granted), received_hz.get(name, 0.0)))
+    rate = float(msg.line_rate) if msg.line_rate > 0 else None
+    try:
+        source = m.LineSource(int(msg.source)).name
+    except ValueError:
+        source = str(int(msg.source))
+    return LineUse(
+        rate_bps=rate,
+        source=source,
+        budget_bps=float(msg.budget) if msg.budget > 0 else None,
+        used_bps=float(msg.used),
+        telemetry_bps=float(msg.telemetry),
+        use_percent=100.0 * float(msg.used) / rate if rate else None,
+        slowdown_ms=int(msg.slowdown),
+        radio_txbuf=None if int(msg.txbuf) == 255 else int(msg.txbuf),
+        held_back=int(msg.held_back),
+        streams=streams,
+    )
 
 
 def _mode_name(value: int) -> str:

@@ -33,6 +33,12 @@
       <entry value="2" name="BALANCE_SYSID_AXIS_POSITION"><description>The position reference (magnitude in m).</description></entry>
       <entry value="3" name="BALANCE_SYSID_AXIS_YAW"><description>The yaw reference (magnitude in deg).</description></entry>
     </enum>
+    <enum name="BALANCE_LINE_SOURCE">
+      <description>Where the robot's knowledge of its line's byte rate comes from (BALANCE_LINK.source).</description>
+      <entry value="0" name="BALANCE_LINE_SOURCE_NONE"><description>Not known: no budget is kept (a network link), unless RADIO_STATUS slows the streams.</description></entry>
+      <entry value="1" name="BALANCE_LINE_SOURCE_BAUD"><description>The serial line's baud rate: baud / 10 bytes a second each way.</description></entry>
+      <entry value="2" name="BALANCE_LINE_SOURCE_PARAM"><description>The TEL_LINE_RATE parameter (a radio bridge the robot cannot see).</description></entry>
+    </enum>
     <enum name="MAV_CMD">
       <entry value="44100" name="MAV_CMD_BALANCE_BALANCE" hasLocation="false" isDestination="false">
         <description>Stand up and hold balance at the current position (the paper's "upright and balance").</description>
@@ -151,6 +157,21 @@
       <field type="float" name="envelope">The chirp's amplitude envelope, 0 .. 1.</field>
       <field type="float" name="injected">What is added to the reference: rad for pitch and yaw, m for position.</field>
       <field type="uint8_t" name="axis" enum="BALANCE_SYSID_AXIS">The reference excited.</field>
+    </message>
+    <message id="44040" name="BALANCE_LINK">
+      <description>The robot's line, once a second: the byte rate it keeps to, what it sent over the last second of its own clock, and what each telemetry stream was asked for and is granted. Streams are slowed alike to fit their share of the line, and by ArduPilot's RADIO_STATUS back-off.</description>
+      <field type="uint64_t" name="time_usec" units="us">Time since robot boot.</field>
+      <field type="float" name="line_rate" units="B/s">Bytes a second the line carries each way (0: not known).</field>
+      <field type="float" name="budget" units="B/s">Of which the telemetry streams may use (0: no budget kept).</field>
+      <field type="float" name="used" units="B/s">Bytes the robot sent over the last second, all messages.</field>
+      <field type="float" name="telemetry" units="B/s">Of which the telemetry streams.</field>
+      <field type="uint32_t[10]" name="stream_id">Message id of each stream (0: no stream in this slot).</field>
+      <field type="float[10]" name="asked" units="Hz">Rate each stream was asked for (TEL_ parameters, SET_MESSAGE_INTERVAL; 0: off).</field>
+      <field type="float[10]" name="granted" units="Hz">Rate each stream is granted on this line (0: off).</field>
+      <field type="uint32_t" name="held_back">Stream messages not sent since boot because the line was full.</field>
+      <field type="uint16_t" name="slowdown" units="ms">Added to every stream's interval after RADIO_STATUS reports a filling radio buffer.</field>
+      <field type="uint8_t" name="source" enum="BALANCE_LINE_SOURCE">Where line_rate comes from.</field>
+      <field type="uint8_t" name="txbuf" units="%">The radio's free buffer in its last RADIO_STATUS (255: none received).</field>
     </message>
   </messages>
 </mavlink>

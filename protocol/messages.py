@@ -30,6 +30,7 @@ BalanceTruth = _gen.MAVLink_balance_truth_message  # a simulator extension (prot
 BalanceSensors = _gen.MAVLink_balance_sensors_message
 BalanceLoop = _gen.MAVLink_balance_loop_message
 BalanceSysid = _gen.MAVLink_balance_sysid_message
+BalanceLink = _gen.MAVLink_balance_link_message
 
 # The common messages both sides use.
 Heartbeat = _gen.MAVLink_heartbeat_message
@@ -94,6 +95,14 @@ class StateFlags(enum.IntFlag):
     GCS_LOST = _gen.BALANCE_STATE_FLAGS_GCS_LOST
 
 
+class LineSource(enum.IntEnum):
+    """BALANCE_LINE_SOURCE of the dialect: where the robot knows its line's rate from."""
+
+    NONE = _gen.BALANCE_LINE_SOURCE_NONE
+    BAUD = _gen.BALANCE_LINE_SOURCE_BAUD
+    PARAM = _gen.BALANCE_LINE_SOURCE_PARAM
+
+
 class Cmd(enum.IntEnum):
     """The MAV_CMD values the robot accepts."""
 
@@ -103,6 +112,7 @@ class Cmd(enum.IntEnum):
     REQUEST_MESSAGE = _gen.MAV_CMD_REQUEST_MESSAGE
     REQUEST_AUTOPILOT_CAPABILITIES = _gen.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
     GET_HOME_POSITION = _gen.MAV_CMD_GET_HOME_POSITION
+    GET_MESSAGE_INTERVAL = _gen.MAV_CMD_GET_MESSAGE_INTERVAL
     BALANCE = _gen.MAV_CMD_BALANCE_BALANCE
     STOP = _gen.MAV_CMD_BALANCE_STOP
     DRIVE = _gen.MAV_CMD_BALANCE_DRIVE

@@ -6,12 +6,13 @@ so commands are answered within a tick. This module only turns frames into robot
 and robot state into frames: the behaviour is the tick function's.
 
 Telemetry, to every connected ground station: HEARTBEAT (1 Hz), BALANCE_STATE (every
-tick unless TEL_STATE_HZ says otherwise, or the link's baud rate cannot carry it),
-BALANCE_TRUTH (TEL_TRUTH_HZ), BALANCE_SENSORS (TEL_SENS_HZ), ATTITUDE,
-LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ; the battery is the supply, MOT_VSUP),
-BALANCE_SYSID with each BALANCE_STATE while the SYSID mode runs, BALANCE_LOOP (1 Hz),
-STATUSTEXT for every event; EXTENDED_SYS_STATE and HOME_POSITION when asked.
-SET_MESSAGE_INTERVAL overrides a rate for the session.
+tick unless TEL_STATE_HZ says otherwise), BALANCE_TRUTH (TEL_TRUTH_HZ), BALANCE_SENSORS
+(TEL_SENS_HZ), ATTITUDE, LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ; the battery is the
+supply, MOT_VSUP), BALANCE_SYSID with each BALANCE_STATE while the SYSID mode runs,
+BALANCE_LOOP and BALANCE_LINK (1 Hz), STATUSTEXT for every event; EXTENDED_SYS_STATE and
+HOME_POSITION when asked. SET_MESSAGE_INTERVAL overrides a rate for the session.
+Everything fits the line where its rate is known (a serial baud, TEL_LINE_RATE) and backs
+off on RADIO_STATUS: :mod:`protocol.services.line_share`.
 
 What a real robot does too is the contract (:mod:`protocol.robot`); BALANCE_TRUTH and
 the commands MAV_CMD_BALANCE_PUSH and MAV_CMD_BALANCE_RESET are the simulator's own.
@@ -37,7 +38,7 @@ from typing import Any, Final
 import numpy as np
 
 from protocol import messages as m
-from protocol.endpoint import Endpoint, allow_heartbeats_from_others
+from protocol.endpoint import Endpoint, allow_heartbeats_and_radios
 from protocol.links import (
     ROBOT_DEFAULT_URL,
     Link,
@@ -59,6 +60,7 @@ from protocol.services import (
     param_value_message,
     statustext_messages,
 )
+from protocol.services.line_share import StreamGrant, TelemetryLine, frame_bytes
 from protocol.shutdown import Stop, stop_on_signals
 from protocol.signing import load_key
 from sim_robot.lockstep import Robot, Start
@@ -84,12 +86,6 @@ STREAMS: Final = (
 ON_REQUEST: Final = (m.ExtendedSysState.id, m.HomePosition.id)
 SPIN_S: Final = 0.0001
 STATS_PERIOD_S: Final = 1.0
-# Shares of a serial line's bytes (baud / 10 a second): the telemetry streams together,
-# and parameter listing; the rest is for heartbeats, replies and texts.
-SERIAL_TELEMETRY_SHARE: Final = 0.7
-SERIAL_PARAM_SHARE: Final = 0.15
-FRAME_OVERHEAD: Final = 12  # MAVLink 2 header and checksum
-SIGNATURE_LEN: Final = 13
 _INT_TYPES: Final = ("uint", "int")
 
 
@@ -171,8 +167,8 @@ class RobotServer:
     """The MAVLink shell around a :class:`Robot`: services in, telemetry out.
 
     Single-threaded: :meth:`handle` for each received message, with the time it came,
-    :meth:`tick` once per control period. ``baud`` (serial links) sets the byte budget
-    of :meth:`plan`.
+    :meth:`tick` once per control period. ``baud`` (serial links) gives the line's rate
+    (:class:`~protocol.services.line_share.TelemetryLine`), as TEL_LINE_RATE does.
     ``clock`` gives the seconds of the first reports' schedule.
     """
 
@@ -188,7 +184,9 @@ class RobotServer:
         self.robot = robot
         self.endpoint = endpoint
         self.log = log
-        self._baud = baud
+        #: The line: its rate, the streams' grants, the budget on the robot's clock.
+        self.line = TelemetryLine(baud=baud, signed=endpoint.signed, now=robot.time_usec * 1e-6)
+        self.line.set_param_rate(robot.active_params.tel_line_rate_bps)
         send = self._send
         own = (m.ROBOT_SYSID, m.ROBOT_COMPID)
         self._text_ids = StatustextIds()
@@ -212,13 +210,16 @@ class RobotServer:
             system_id=own[0],
             component_id=own[1],
             text_ids=self._text_ids,
-            # A serial line gets one PARAM_VALUE at a time, paced in tick().
-            max_per_tick=1 if baud else 8,
+            # A line with a rate gets one PARAM_VALUE at a time, paced in tick().
+            max_per_tick=self._params_per_tick(),
         )
         self._register_commands()
         # Message id -> s (0 = off), from SET_MESSAGE_INTERVAL.
         self._intervals: dict[int, float] = {}
         self._plan: dict[int, float] | None = None
+        self._asked: dict[int, float] = {}
+        # MESSAGE_INTERVAL replies, sent after the COMMAND_ACK they follow.
+        self._after_ack: list[tuple[m.Message, Peer]] = []
         self._due: dict[int, float] = {}
         self._notes: list[str] = []
         self._checked: tuple[str, float, RobotParams] | None = None
@@ -231,8 +232,18 @@ class RobotServer:
 
     # -- receiving -------------------------------------------------------------------------
 
+    def _params_per_tick(self) -> int:
+        return 1 if self.line.rate is not None else 8
+
     def _send(self, msg: m.Message, peer: Peer | None) -> None:
+        """Send what goes first (module docstring of protocol.services.line_share)."""
+        self.line.spend(frame_bytes(msg.id, self.line.signed), self.robot.time_usec * 1e-6)
         self.endpoint.send(msg, peer)
+
+    def _send_stream(self, msg: m.Message, t: float) -> None:
+        """Send a telemetry stream's message if the line has room for it at ``t`` (s)."""
+        if self.line.may_send_stream(frame_bytes(msg.id, self.line.signed), t):
+            self.endpoint.send(msg, None)
 
     def handle(self, peer: Peer, msg: m.Message, now: float) -> None:
         """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
@@ -253,6 +264,12 @@ class RobotServer:
             if msg.target in (0, m.ROBOT_SYSID):
                 self.robot.gcs_heartbeat()
                 self.robot.manual(_stick(msg.x), _stick(msg.r))
+        elif isinstance(msg, m.RadioStatus):
+            # A radio's report of its buffer: streams back off as ArduPilot's do.
+            before = self.line.slowdown_ms
+            self.line.on_message(msg)
+            if self.line.slowdown_ms != before:
+                self._plan = None
         elif isinstance(msg, m.Ping):
             reply = ping_reply(msg)
             if reply is not None:
@@ -286,6 +303,7 @@ class RobotServer:
         reg(m.Cmd.COMPONENT_ARM_DISARM, self._arm)
         reg(m.Cmd.DO_SET_MODE, self._set_mode)
         reg(m.Cmd.SET_MESSAGE_INTERVAL, self._set_interval)
+        reg(m.Cmd.GET_MESSAGE_INTERVAL, self._get_interval)
         reg(m.Cmd.REQUEST_MESSAGE, self._request_message)
         reg(m.Cmd.REQUEST_AUTOPILOT_CAPABILITIES, self._request_capabilities)
         # The older form of REQUEST_MESSAGE(HOME_POSITION), which MAVProxy asks every few s.
@@ -345,7 +363,22 @@ class RobotServer:
         else:
             return m.Result.DENIED, f"interval {us:g} us: want -1, 0 or > 0"
         self._plan = None
+        # The line's budget wins: the rate granted is reported after the ACK.
+        self._after_ack.append((self._interval_message(msg_id), peer))
         return m.Result.ACCEPTED, ""
+
+    def _get_interval(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
+        msg_id = int(c.param1) if math.isfinite(c.param1) else -1
+        if msg_id not in STREAMS:
+            return m.Result.DENIED, f"message {c.param1:g} is not a stream"
+        self._after_ack.append((self._interval_message(msg_id), peer))
+        return m.Result.ACCEPTED, ""
+
+    def _interval_message(self, msg_id: int) -> m.Message:
+        """MESSAGE_INTERVAL of a stream as granted on this line (-1 us: off)."""
+        interval = self.plan()[msg_id]
+        us = round(interval * 1e6) if interval > 0 else -1
+        return m.MessageInterval(msg_id, min(us, 2**31 - 1))
 
     def _request_message(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         msg_id = int(c.param1) if math.isfinite(c.param1) else -1
@@ -388,6 +421,8 @@ class RobotServer:
             params = from_values(RobotParams, {name: value}, base=self.robot.params)
         _ok, note = self.robot.set_params(params)
         self._plan = None
+        self.line.set_param_rate(self.robot.active_params.tel_line_rate_bps)
+        self.params.max_per_tick = self._params_per_tick()
         if note:
             # Sent from tick(), after the PARAM_VALUE echo that confirms the set.
             self._notes.append(note)
@@ -405,7 +440,8 @@ class RobotServer:
 
     def plan(self) -> dict[int, float]:
         """Each telemetry stream's interval (s; 0 = off): the TEL_ parameters, then
-        SET_MESSAGE_INTERVAL, then, on a serial line, all slowed alike to fit its share."""
+        SET_MESSAGE_INTERVAL, then fitted to the line (all slowed alike to fit its share,
+        and RADIO_STATUS's back-off)."""
         if self._plan is not None:
             return self._plan
         p = self.robot.active_params
@@ -423,18 +459,14 @@ class RobotServer:
         }
         plan.update(dict.fromkeys(ON_REQUEST, 0.0))
         plan.update(self._intervals)
-        if self._baud:
-            budget = SERIAL_TELEMETRY_SHARE * self._baud / 10.0
-            load = sum(self._frame_bytes(k) / dt for k, dt in plan.items() if dt > 0)
-            if load > budget:
-                plan = {k: dt * load / budget for k, dt in plan.items()}
-        self._plan = plan
-        return plan
+        self._asked = plan
+        self._plan = self.line.plan(plan)
+        return self._plan
 
-    def _frame_bytes(self, msg_id: int) -> int:
-        cls = m.dialect.mavlink_map[msg_id]
-        extra = SIGNATURE_LEN if self.endpoint.signed else 0
-        return FRAME_OVERHEAD + int(cls.unpacker.size) + extra
+    def grants(self) -> list[StreamGrant]:
+        """Each stream: the interval asked and the interval granted on this line."""
+        plan = self.plan()
+        return self.line.grants(self._asked, plan)
 
     def _is_due(self, msg_id: int, interval: float, t: float) -> bool:
         """Whether stream ``msg_id`` sends at robot time ``t`` (s), every ``interval`` s."""
@@ -483,7 +515,7 @@ class RobotServer:
         if self._is_due(m.HomePosition.id, plan[m.HomePosition.id], now):
             sends.append(home_position(int(state["time_usec"][0])))
         for msg in sends:
-            self._send(msg, None)
+            self._send_stream(msg, t)
         for time_usec, severity, text in self.robot.pop_timed_events():
             self._statustext(severity, text, time_usec)
         for note in self._notes:
@@ -491,18 +523,18 @@ class RobotServer:
         self._notes.clear()
         self.heartbeat.tick(now)
         self.commands.tick(now)
+        for msg, peer in self._after_ack:
+            self._send(msg, peer)
+        self._after_ack.clear()
         if now >= self._param_due:
             self.params.tick(now)
-            if self._baud:
-                # One PARAM_VALUE per call on a serial line, paced to its share.
-                share = SERIAL_PARAM_SHARE * self._baud / 10.0
-                self._param_due = now + self._frame_bytes(m.ParamValue.id) / share
-            else:
-                self._param_due = now
+            # On a line with a rate, one PARAM_VALUE per call, paced to its share.
+            self._param_due = now + self.line.param_interval()
         if now >= self._next_stats:
             self._next_stats = now + STATS_PERIOD_S
             self._loop_report = self.stats.report()
             self._send(self._loop_message(), None)
+            self._send(self.line.report(self.robot.time_usec, self.grants()), None)
         if self.log is not None:
             # Every tick, a little at a time: the writer closes a chunk each second of
             # log time, so a batch never stalls the loop.
@@ -673,7 +705,7 @@ def _open_endpoint(config: ServeConfig, key: bytes | None) -> tuple[Endpoint, st
         where = link.url  # with the port the system chose for port 0
         if spec.kind == "serial":
             baud = spec.baud
-    accept = allow_heartbeats_from_others(m.ROBOT_SYSID) if key is not None else None
+    accept = allow_heartbeats_and_radios(m.ROBOT_SYSID) if key is not None else None
     endpoint = Endpoint(link, m.ROBOT_SYSID, m.ROBOT_COMPID, key, accept_unsigned=accept)
     return endpoint, where, baud
 

@@ -111,6 +111,41 @@ def status(
                 return
 
 
+_SOURCES = {"BAUD": "the serial baud", "PARAM": "TEL_LINE_RATE", "NONE": "not known"}
+
+
+def line_lines(s: Snapshot) -> list[str]:
+    """The robot's line and what each stream gets on it (from BALANCE_LINK)."""
+    line = s.line
+    if line is None:
+        return ["line      - (no BALANCE_LINK yet)"]
+    if line.rate_bps is None:
+        head = f"line      rate not known to the robot; it sends {line.used_bps:.0f} B/s"
+    else:
+        source = _SOURCES.get(line.source, line.source)
+        head = (
+            f"line      {line.rate_bps:.0f} B/s each way ({source});"
+            f" the robot sends {line.used_bps:.0f} B/s ({line.use_percent:.0f} % of it),"
+            f" telemetry {line.telemetry_bps:.0f} of {line.budget_bps or 0:.0f} B/s"
+        )
+    extra = []
+    if line.radio_txbuf is not None:
+        extra.append(f"radio buffer {line.radio_txbuf} % free")
+    if line.slowdown_ms:
+        extra.append(f"streams slowed {line.slowdown_ms} ms (RADIO_STATUS)")
+    if line.held_back:
+        extra.append(f"{line.held_back} held back")
+    out = [head + ("; " + ", ".join(extra) if extra else "")]
+    shown = [
+        f"{st.name} {st.granted_hz:.3g} of {st.asked_hz:.3g} Hz (gets {st.received_hz:.3g})"
+        if st.granted_hz < st.asked_hz - 1e-6
+        else f"{st.name} {st.granted_hz:.3g} Hz (gets {st.received_hz:.3g})"
+        for st in line.streams
+    ]
+    out.append(f"streams   {', '.join(shown) or '-'} (granted of asked)")
+    return out
+
+
 def link_news(silent: float | None, url: str) -> str:
     """The line ``status --watch`` says when the link is lost (``silent`` s without a
     word from the robot) or back (None)."""
@@ -175,6 +210,7 @@ def render(s: Snapshot, url: str) -> str:
     )
     rates = ", ".join(f"{name} {hz:.3g}" for name, hz in link.rates_hz.items())
     lines.append(f"rates     {rates or '-'} (messages/s)")
+    lines += line_lines(s)
     if s.restarts:
         lines.append(f"restarts  {s.restarts} (the robot's clock went back)")
     for text in s.texts[-5:]:

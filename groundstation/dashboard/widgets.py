@@ -449,6 +449,22 @@ def robot_lines(s: Snapshot) -> list[Line]:
             (f"{state_hz:.0f} Hz", _TEXT),
         )
     )
+    if s.line is not None and s.line.rate_bps is not None:
+        use = s.line.use_percent or 0.0
+        slowed = [st for st in s.line.streams if st.granted_hz < st.asked_hz - 1e-6]
+        lines.append(
+            _row(
+                "line",
+                (f"{s.line.rate_bps:.0f} B/s", _TEXT),
+                ("  used ", _LABEL),
+                (f"{use:.0f} %", style(WARN) if use > 95 else _TEXT),
+                (f", {len(slowed)} streams slowed" if slowed else "", style(WARN)),
+            )
+        )
+        for st in slowed[:2]:
+            lines.append(
+                _row("", (f"{st.name} {st.granted_hz:.3g} of {st.asked_hz:.3g} Hz", _LABEL))
+            )
     if link.signing_rejects or link.bad_crc:
         rejects = f"{link.signing_rejects} refused by signing, {link.bad_crc} bad"
         lines.append(_row("", (rejects, style(WARN))))

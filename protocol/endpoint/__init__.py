@@ -20,7 +20,11 @@ from __future__ import annotations
 from protocol.endpoint.core import EndpointCore
 from protocol.endpoint.duplicates import DUPLICATE_WINDOW
 from protocol.endpoint.shell import Clock, Endpoint
-from protocol.endpoint.signatures import AcceptUnsigned, allow_heartbeats_from_others
+from protocol.endpoint.signatures import (
+    AcceptUnsigned,
+    allow_heartbeats_and_radios,
+    allow_heartbeats_from_others,
+)
 from protocol.endpoint.stats import PeerStats
 
 __all__ = [
@@ -30,5 +34,6 @@ __all__ = [
     "Endpoint",
     "EndpointCore",
     "PeerStats",
+    "allow_heartbeats_and_radios",
     "allow_heartbeats_from_others",
 ]

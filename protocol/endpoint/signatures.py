@@ -56,6 +56,20 @@ def allow_heartbeats_from_others(own_system_id: int) -> AcceptUnsigned:
     return allow
 
 
+def allow_heartbeats_and_radios(own_system_id: int) -> AcceptUnsigned:
+    """An ``accept_unsigned`` callback passing HEARTBEATs of other systems and RADIO_STATUS:
+    a telemetry radio inserts its report unsigned, having no key, and MAVLink's signing
+    rules let a system accept it so (what it can do is slow the streams down)."""
+    from protocol.messages import RadioStatus
+
+    heartbeats = allow_heartbeats_from_others(own_system_id)
+
+    def allow(msg: Message) -> bool:
+        return isinstance(msg, RadioStatus) or heartbeats(msg)
+
+    return allow
+
+
 class Signing:
     """The signing state shared by all peers of an endpoint: the key, the newest time
     known, and the signatures accepted within the last minute.

@@ -411,6 +411,18 @@ enums["BALANCE_SYSID_AXIS"][3] = EnumEntry("BALANCE_SYSID_AXIS_YAW", """The yaw 
 BALANCE_SYSID_AXIS_ENUM_END = 4
 enums["BALANCE_SYSID_AXIS"][4] = EnumEntry("BALANCE_SYSID_AXIS_ENUM_END", """""")
 
+# BALANCE_LINE_SOURCE
+enums["BALANCE_LINE_SOURCE"] = Enum()
+enums["BALANCE_LINE_SOURCE"].bitmask = False
+BALANCE_LINE_SOURCE_NONE = 0
+enums["BALANCE_LINE_SOURCE"][0] = EnumEntry("BALANCE_LINE_SOURCE_NONE", """Not known: no budget is kept (a network link), unless RADIO_STATUS slows the streams.""")
+BALANCE_LINE_SOURCE_BAUD = 1
+enums["BALANCE_LINE_SOURCE"][1] = EnumEntry("BALANCE_LINE_SOURCE_BAUD", """The serial line's baud rate: baud / 10 bytes a second each way.""")
+BALANCE_LINE_SOURCE_PARAM = 2
+enums["BALANCE_LINE_SOURCE"][2] = EnumEntry("BALANCE_LINE_SOURCE_PARAM", """The TEL_LINE_RATE parameter (a radio bridge the robot cannot see).""")
+BALANCE_LINE_SOURCE_ENUM_END = 3
+enums["BALANCE_LINE_SOURCE"][3] = EnumEntry("BALANCE_LINE_SOURCE_ENUM_END", """""")
+
 # MAV_CMD
 enums["MAV_CMD"] = Enum()
 enums["MAV_CMD"].bitmask = False
@@ -6472,6 +6484,7 @@ MAVLINK_MSG_ID_BALANCE_TRUTH = 44001
 MAVLINK_MSG_ID_BALANCE_SENSORS = 44002
 MAVLINK_MSG_ID_BALANCE_LOOP = 44003
 MAVLINK_MSG_ID_BALANCE_SYSID = 44020
+MAVLINK_MSG_ID_BALANCE_LINK = 44040
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6923,6 +6936,59 @@ class MAVLink_balance_sysid_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_balance_sysid_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_balance_link_message(MAVLink_message):
+    """
+    The robot's line, once a second: the byte rate it keeps to, what
+    it sent over the last second of its own clock, and what each
+    telemetry stream was asked for and is granted. Streams are slowed
+    alike to fit their share of the line, and by ArduPilot's
+    RADIO_STATUS back-off.
+    """
+
+    id = MAVLINK_MSG_ID_BALANCE_LINK
+    msgname = "BALANCE_LINK"
+    fieldnames = ["time_usec", "line_rate", "budget", "used", "telemetry", "stream_id", "asked", "granted", "held_back", "slowdown", "source", "txbuf"]
+    ordered_fieldnames = ["time_usec", "line_rate", "budget", "used", "telemetry", "stream_id", "asked", "granted", "held_back", "slowdown", "source", "txbuf"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "uint32_t", "float", "float", "uint32_t", "uint16_t", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"source": "BALANCE_LINE_SOURCE"}
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "line_rate": "B/s", "budget": "B/s", "used": "B/s", "telemetry": "B/s", "asked": "Hz", "granted": "Hz", "slowdown": "ms", "txbuf": "%"}
+    native_format = bytearray(b"<QffffIffIHBB")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
+    lengths = [1, 1, 1, 1, 1, 10, 10, 10, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 10, 10, 10, 0, 0, 0, 0]
+    crc_extra = 243
+    unpacker = struct.Struct("<Qffff10I10f10fIHBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int):
+        MAVLink_message.__init__(self, MAVLink_balance_link_message.id, MAVLink_balance_link_message.msgname)
+        self._fieldnames = MAVLink_balance_link_message.fieldnames
+        self._instance_field = MAVLink_balance_link_message.instance_field
+        self._instance_offset = MAVLink_balance_link_message.instance_offset
+        self.time_usec = time_usec
+        self.line_rate = line_rate
+        self.budget = budget
+        self.used = used
+        self.telemetry = telemetry
+        self.stream_id = stream_id
+        self.asked = asked
+        self.granted = granted
+        self.held_back = held_back
+        self.slowdown = slowdown
+        self.source = source
+        self.txbuf = txbuf
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.line_rate, self.budget, self.used, self.telemetry, self.stream_id[0], self.stream_id[1], self.stream_id[2], self.stream_id[3], self.stream_id[4], self.stream_id[5], self.stream_id[6], self.stream_id[7], self.stream_id[8], self.stream_id[9], self.asked[0], self.asked[1], self.asked[2], self.asked[3], self.asked[4], self.asked[5], self.asked[6], self.asked[7], self.asked[8], self.asked[9], self.granted[0], self.granted[1], self.granted[2], self.granted[3], self.granted[4], self.granted[5], self.granted[6], self.granted[7], self.granted[8], self.granted[9], self.held_back, self.slowdown, self.source, self.txbuf), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_balance_link_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -17003,6 +17069,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_BALANCE_SENSORS: MAVLink_balance_sensors_message,
     MAVLINK_MSG_ID_BALANCE_LOOP: MAVLink_balance_loop_message,
     MAVLINK_MSG_ID_BALANCE_SYSID: MAVLink_balance_sysid_message,
+    MAVLINK_MSG_ID_BALANCE_LINK: MAVLink_balance_link_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17800,6 +17867,54 @@ class MAVLink(object):
 
         """
         self.send(self.balance_sysid_encode(time_usec, elapsed, frequency, envelope, injected, axis), force_mavlink1=force_mavlink1)
+
+    def balance_link_encode(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int) -> MAVLink_balance_link_message:
+        """
+        The robot's line, once a second: the byte rate it keeps to, what it
+        sent over the last second of its own clock, and what each
+        telemetry stream was asked for and is granted. Streams are
+        slowed alike to fit their share of the line, and by
+        ArduPilot's RADIO_STATUS back-off.
+
+        time_usec                 : Time since robot boot. [us] (type:uint64_t)
+        line_rate                 : Bytes a second the line carries each way (0: not known). [B/s] (type:float)
+        budget                    : Of which the telemetry streams may use (0: no budget kept). [B/s] (type:float)
+        used                      : Bytes the robot sent over the last second, all messages. [B/s] (type:float)
+        telemetry                 : Of which the telemetry streams. [B/s] (type:float)
+        stream_id                 : Message id of each stream (0: no stream in this slot). (type:uint32_t)
+        asked                     : Rate each stream was asked for (TEL_ parameters, SET_MESSAGE_INTERVAL; 0: off). [Hz] (type:float)
+        granted                   : Rate each stream is granted on this line (0: off). [Hz] (type:float)
+        held_back                 : Stream messages not sent since boot because the line was full. (type:uint32_t)
+        slowdown                  : Added to every stream's interval after RADIO_STATUS reports a filling radio buffer. [ms] (type:uint16_t)
+        source                    : Where line_rate comes from. (type:uint8_t, values:BALANCE_LINE_SOURCE)
+        txbuf                     : The radio's free buffer in its last RADIO_STATUS (255: none received). [%] (type:uint8_t)
+
+        """
+        return MAVLink_balance_link_message(time_usec, line_rate, budget, used, telemetry, stream_id, asked, granted, held_back, slowdown, source, txbuf)
+
+    def balance_link_send(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int, force_mavlink1: bool = False) -> None:
+        """
+        The robot's line, once a second: the byte rate it keeps to, what it
+        sent over the last second of its own clock, and what each
+        telemetry stream was asked for and is granted. Streams are
+        slowed alike to fit their share of the line, and by
+        ArduPilot's RADIO_STATUS back-off.
+
+        time_usec                 : Time since robot boot. [us] (type:uint64_t)
+        line_rate                 : Bytes a second the line carries each way (0: not known). [B/s] (type:float)
+        budget                    : Of which the telemetry streams may use (0: no budget kept). [B/s] (type:float)
+        used                      : Bytes the robot sent over the last second, all messages. [B/s] (type:float)
+        telemetry                 : Of which the telemetry streams. [B/s] (type:float)
+        stream_id                 : Message id of each stream (0: no stream in this slot). (type:uint32_t)
+        asked                     : Rate each stream was asked for (TEL_ parameters, SET_MESSAGE_INTERVAL; 0: off). [Hz] (type:float)
+        granted                   : Rate each stream is granted on this line (0: off). [Hz] (type:float)
+        held_back                 : Stream messages not sent since boot because the line was full. (type:uint32_t)
+        slowdown                  : Added to every stream's interval after RADIO_STATUS reports a filling radio buffer. [ms] (type:uint16_t)
+        source                    : Where line_rate comes from. (type:uint8_t, values:BALANCE_LINE_SOURCE)
+        txbuf                     : The radio's free buffer in its last RADIO_STATUS (255: none received). [%] (type:uint8_t)
+
+        """
+        self.send(self.balance_link_encode(time_usec, line_rate, budget, used, telemetry, stream_id, asked, granted, held_back, slowdown, source, txbuf), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

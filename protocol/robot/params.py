@@ -418,6 +418,16 @@ class ContractParams:
         100.0,
         "ATTITUDE, LOCAL_POSITION_NED and SYS_STATUS rate (0: off)",
     )
+    tel_line_rate_bps: float = param(
+        "TEL_LINE_RATE",
+        0.0,
+        "B/s",
+        0.0,
+        1e7,
+        "The line's bytes/s each way where the robot cannot know it (a radio bridge on"
+        " UDP); streams are slowed to fit. 0: none. A serial baud/10 also gives it; the"
+        " lower wins",
+    )
 
     def __post_init__(self) -> None:
         # Each field against its declaration, whoever built the table, an extension's

@@ -186,3 +186,117 @@ def test_sysid_takes_its_sid_parameters_for_nan_and_sends_what_it_injects(
     assert (state["sid_tin"], state["sid_tout"]) == (2.0, 2.0)
     assert gcs.command(m.Cmd.BALANCE).accepted  # aborts it
     _until(gcs, lambda s: s.mode == m.BalanceMode.BALANCE)
+class _Shell:
+    """A RobotServer on a virtual clock over loopback UDP, and a client endpoint."""
+
+    def __init__(self, params: RobotParams, baud: int | None = None):
+        self.now = 0.0
+        self.link = open_link("udpin:127.0.0.1:0")
+        self.client = Endpoint(open_link(reaching_url(self.link.url)), 255, 190)
+        self.server = RobotServer(
+            Robot(params, 0, start="balance"),
+            Endpoint(self.link, 1, 1, clock=lambda: self.now),
+            clock=lambda: self.now,
+            baud=baud,
+        )
+        self.got: list[Any] = []
+        self.client.send(m.Heartbeat(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        self.pump(lambda: bool(self.link.peers()))
+
+    def pump(self, done: Any, ticks: int = 0) -> None:
+        end = time.monotonic() + 10  # a hang guard only
+        while not done():
+            assert time.monotonic() < end, "nothing came"
+            for p, msg in self.server.endpoint.poll(0.02):
+                self.server.handle(p, msg, self.now)
+            self.run(1)
+
+    def run(self, ticks: int) -> None:
+        for _ in range(ticks):
+            self.server.tick(self.now)
+            self.now += 1.0 / self.server.robot.active_params.loop_rate_hz
+            self.got.extend(msg for _p, msg in self.client.poll(0.0))
+
+    def command(self, cmd: int, *params: float) -> list[Any]:
+        """Send a COMMAND_LONG; the messages that came until its ACK and a tick more."""
+        self.got.clear()
+        args = [*params, *[0.0] * (7 - len(params))]
+        self.client.send(m.CommandLong(1, 1, cmd, 0, *args))
+        self.pump(lambda: any(isinstance(g, m.CommandAck) for g in self.got))
+        self.run(2)
+        self.got.extend(msg for _p, msg in self.client.poll(0.05))
+        return list(self.got)
+
+    def close(self) -> None:
+        self.client.link.close()
+        self.link.close()
+
+
+def test_a_line_rate_parameter_fits_the_streams_as_a_serial_baud_does() -> None:
+    # One budget, whoever tells it: a UDP radio bridge's TEL_LINE_RATE of 5760 B/s gives
+    # the plan a 57,600-baud serial line gives.
+    serial = _Shell(RobotParams(), baud=57600)
+    bridge = _Shell(RobotParams(tel_line_rate_bps=5760.0))
+    try:
+        assert serial.server.plan() == bridge.server.plan()
+        assert serial.server.line.source == m.LineSource.BAUD
+        assert bridge.server.line.source == m.LineSource.PARAM
+        assert bridge.server.plan()[m.BalanceState.id] > 1 / 200  # slowed to fit
+    finally:
+        serial.close()
+        bridge.close()
+
+
+def test_a_message_interval_is_granted_at_the_nearest_rate_that_fits() -> None:
+    shell = _Shell(RobotParams(), baud=57600)
+    try:
+        got = shell.command(m.Cmd.SET_MESSAGE_INTERVAL, m.BalanceState.id, 5000.0)
+        ack = next(g for g in got if isinstance(g, m.CommandAck))
+        assert ack.result == m.Result.ACCEPTED
+        # After the ACK: the interval granted. By hand, 94 B x 200 + 52 B x 50 + (40 + 40
+        # + 55) B x 10 = 22,750 B/s asked of a 4,032 B/s share: 35.4 Hz.
+        after = got[got.index(ack) :]
+        reply = next(g for g in after if isinstance(g, m.MessageInterval))
+        assert reply.message_id == m.BalanceState.id
+        assert 1e6 / reply.interval_us == pytest.approx(200 * 4032 / 22750, rel=1e-3)
+        # A stream whose ask fits is granted as asked; one switched off reads -1.
+        got = shell.command(m.Cmd.SET_MESSAGE_INTERVAL, m.BalanceTruth.id, -1.0)
+        reply = next(g for g in got if isinstance(g, m.MessageInterval))
+        assert reply.interval_us == -1
+        got = shell.command(m.Cmd.GET_MESSAGE_INTERVAL, m.Attitude.id)
+        reply = next(g for g in got if isinstance(g, m.MessageInterval))
+        # Without BALANCE_TRUTH: 22,750 - 2,600 B/s asked, ATTITUDE at 10 Hz slowed alike.
+        assert 1e6 / reply.interval_us == pytest.approx(10 * 4032 / 20150, rel=1e-3)
+        # And the robot reports its line once a second: what it asked and granted.
+        shell.got.clear()
+        shell.run(220)
+        link = [g for g in shell.got if isinstance(g, m.BalanceLink)][-1]
+        assert link.line_rate == 5760 and link.source == m.LineSource.BAUD
+        slots = dict(zip(link.stream_id, zip(link.asked, link.granted, strict=True), strict=True))
+        assert slots[m.BalanceState.id][0] == pytest.approx(200.0)
+        assert slots[m.BalanceState.id][1] == pytest.approx(200 * 4032 / 20150, rel=1e-3)
+        assert 0 < link.used <= 5760
+    finally:
+        shell.close()
+
+
+def test_radio_status_slows_the_streams_and_is_reported() -> None:
+    shell = _Shell(RobotParams())
+    try:
+        asked = shell.server.plan()[m.BalanceState.id]
+        for k in range(1, 6):  # a radio whose buffer is nearly full, once a second
+            shell.client.send(m.RadioStatus(200, 190, 10, 40, 40, 3, 0))
+            shell.pump(lambda k=k: shell.server.line.slowdown_ms == 60 * k)
+            shell.run(200)
+        assert shell.server.line.slowdown_ms == 300
+        assert shell.server.plan()[m.BalanceState.id] == pytest.approx(asked + 0.3)
+        link = [g for g in shell.got if isinstance(g, m.BalanceLink)][-1]
+        assert (link.slowdown, link.txbuf, link.source) == (300, 10, m.LineSource.NONE)
+        for k in range(1, 9):  # the buffer empties: the streams come back, 40 ms a time
+            shell.client.send(m.RadioStatus(200, 190, 100, 40, 40, 3, 0))
+            left = max(300 - 40 * k, 0)
+            shell.pump(lambda left=left: shell.server.line.slowdown_ms == left)
+        assert shell.server.line.slowdown_ms == 0
+        assert shell.server.plan()[m.BalanceState.id] == pytest.approx(asked)
+    finally:
+        shell.close()

@@ -1,0 +1,221 @@
+"""Telemetry that fits: `sim serve` over a pty with a line rate (57,600 and 115,200
+baud) and behind netem's radio line (5,760 bytes/s, with and without loss), watched by
+the ground station's Connection.
+
+The bytes are counted against the line on the robot's own clock (the time stamps of
+what it sends), never as a wall-clock rate this machine must reach: in every stretch of
+robot time the frames stamped in it hold no more than the line carries in that time and
+the robot's burst. Commands are answered meanwhile, and SET_MESSAGE_INTERVAL is granted
+at the nearest rate that fits.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from bench.harness import Serve
+from protocol import messages as m
+from protocol.client import Connection
+from protocol.netem import Impairments, LineRate, NetemProxy
+from protocol.services.line_share import BURST_S, MIN_BURST, TELEMETRY_SHARE
+from protocol.signing import load_key, write_key
+
+#: Robot seconds watched per check.
+WATCH_S = 4.0
+
+
+@dataclass
+class Watched:
+    """What came in a stretch of the robot's time: (robot s, frame bytes, message)."""
+
+    frames: list[tuple[float, int, m.Message]]
+
+    def span_s(self) -> float:
+        return self.frames[-1][0] - self.frames[0][0]
+
+    def count(self, cls: type[m.Message]) -> int:
+        return sum(1 for _, _, msg in self.frames if isinstance(msg, cls))
+
+    def worst_excess(self, rate: float) -> float:
+        """The most bytes beyond ``rate`` x time over any stretch of robot time."""
+        stamps = sorted({t for t, _, _ in self.frames})
+        per: dict[float, int] = dict.fromkeys(stamps, 0)
+        for t, n, _ in self.frames:
+            per[t] += n
+        cum = [0]
+        for t in stamps:
+            cum.append(cum[-1] + per[t])
+        worst = 0.0
+        for i in range(len(stamps)):
+            for j in range(i, len(stamps)):
+                worst = max(worst, cum[j + 1] - cum[i] - rate * (stamps[j] - stamps[i]))
+        return worst
+
+
+def _robot_s(msg: m.Message) -> float | None:
+    if isinstance(msg, m.BalanceState | m.BalanceTruth | m.BalanceLoop | m.BalanceLink):
+        return float(msg.time_usec) * 1e-6
+    if isinstance(msg, m.Attitude | m.LocalPositionNed):
+        return float(msg.time_boot_ms) * 1e-3
+    return None
+
+
+def watch(conn: Connection, seconds: float, during: list[tuple[float, object]]) -> Watched:
+    """Collect ``seconds`` of robot time; each (robot s from the start, action) of
+    ``during`` runs when its time comes (a command answered while telemetry flows).
+    Frames with no stamp of their own (HEARTBEAT, COMMAND_ACK, PARAM_VALUE) count at the
+    stamp of the frame before them: the robot sends them between two ticks."""
+    sub = conn.subscribe()
+    frames: list[tuple[float, int, m.Message]] = []
+    todo = sorted(during, key=lambda d: d[0])
+    try:
+        start: float | None = None
+        last: float | None = None
+        deadline = time.monotonic() + 20 * seconds + 30  # a hang guard only
+        while start is None or last is None or last - start < seconds:
+            assert time.monotonic() < deadline, "the robot's clock did not run"
+            msg = sub.get(5.0).msg
+            if msg.get_srcSystem() != m.ROBOT_SYSID:
+                continue
+            stamp = _robot_s(msg)
+            if stamp is not None:
+                last = stamp
+                start = stamp if start is None else start
+            if last is None:
+                continue
+            frames.append((last, len(msg.get_msgbuf()), msg))
+            while todo and last - start >= todo[0][0]:
+                _, action = todo.pop(0)
+                assert callable(action)
+                conn.unsubscribe(sub)  # the action waits; the watch resumes after it
+                action()
+                sub = conn.subscribe()
+    finally:
+        conn.unsubscribe(sub)
+    return Watched(frames)
+
+
+@dataclass
+class Answers:
+    granted_hz: float | None = None
+    param: float | None = None
+    ack: m.Result | None = None
+
+
+def _commands(conn: Connection, answers: Answers) -> list[tuple[float, object]]:
+    def set_interval() -> None:
+        sub = conn.subscribe(m.MessageInterval)
+        try:
+            outcome = conn.command(m.Cmd.SET_MESSAGE_INTERVAL, m.BalanceState.id, 5000.0)
+            answers.ack = m.Result(outcome.result)
+            reply = sub.get(10.0).msg
+            answers.granted_hz = 1e6 / reply.interval_us
+        finally:
+            conn.unsubscribe(sub)
+
+    def get_param() -> None:
+        answers.param = conn.param_get("FS_TILT")
+
+    return [(1.0, set_interval), (2.0, get_param)]
+
+
+def _asked_bytes(signed: bool = False) -> float:
+    # By hand: BALANCE_STATE 94 B at 200 Hz, BALANCE_TRUTH 52 B at 50 Hz, ATTITUDE and
+    # LOCAL_POSITION_NED 40 B and SYS_STATUS 55 B at 10 Hz (the defaults).
+    extra = 13 if signed else 0
+    return (94 + extra) * 200 + (52 + extra) * 50 + (40 + 40 + 55 + 3 * extra) * 10
+
+
+def _check(seen: Watched, answers: Answers, rate: float, *, lossy: bool = False) -> None:
+    burst = max(MIN_BURST, rate * BURST_S)
+    # The line is never oversubscribed, what went first (ACKs, replies) included.
+    assert seen.worst_excess(rate) <= burst + 200, seen.worst_excess(rate)
+    # Commands answered while telemetry is scaled; the ask granted at what fits.
+    assert answers.ack == m.Result.ACCEPTED and answers.param == pytest.approx(45.0)
+    fits = 200 * TELEMETRY_SHARE * rate / _asked_bytes()
+    assert answers.granted_hz == pytest.approx(fits, rel=1e-3)
+    # And the streams get what they are granted, counted on the robot's clock.
+    states = seen.count(m.BalanceState) / seen.span_s()
+    assert states <= fits * 1.05
+    assert states >= fits * (0.6 if lossy else 0.85)
+
+
+@pytest.fixture(scope="module", params=[57600, 115200], ids=lambda b: f"{b}-baud")
+def pty_robot(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[Serve]:
+    robot = Serve(baud=request.param, errors=tmp_path_factory.mktemp("pty") / "serve.stderr")
+    yield robot
+    robot.stop()
+
+
+def test_a_pty_line_is_never_oversubscribed_and_commands_are_answered(pty_robot: Serve) -> None:
+    baud = int(pty_robot.url.rsplit(",", 1)[1])
+    with Connection(pty_robot.url) as conn:
+        conn.wait_heartbeat(30)
+        answers = Answers()
+        seen = watch(conn, WATCH_S, _commands(conn, answers))
+    _check(seen, answers, baud / 10)
+    link = [msg for _, _, msg in seen.frames if isinstance(msg, m.BalanceLink)][-1]
+    assert link.line_rate == baud / 10 and link.source == m.LineSource.BAUD
+
+
+@pytest.fixture(scope="module")
+def bridged_robot(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Serve]:
+    # A UDP radio bridge the robot cannot see: TEL_LINE_RATE tells it the line.
+    errors = tmp_path_factory.mktemp("bridge") / "serve.stderr"
+    robot = Serve("--set", "TEL_LINE_RATE=5760", errors=errors)
+    yield robot
+    robot.stop()
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.2], ids=["no-loss", "20-percent-loss"])
+def test_a_radio_bridge_line_is_never_oversubscribed(bridged_robot: Serve, loss: float) -> None:
+    host, port = bridged_robot.url.split(":")[1:]
+    line = LineRate(5760.0)
+    with NetemProxy((host, int(port)), Impairments(loss=loss), line=line, seed=16) as proxy:
+        with Connection(proxy.url) as conn:
+            conn.wait_heartbeat(30)
+            answers = Answers()
+            seen = watch(conn, WATCH_S, _commands(conn, answers))
+        stats = proxy.stats()
+    _check(seen, answers, 5760.0, lossy=loss > 0)
+    # What the robot sent fitted the radio's buffer: nothing overflowed it.
+    assert stats["down"].overflowed == 0, stats["down"]
+
+
+def test_a_signing_robot_backs_off_on_its_radios_unsigned_status(tmp_path: Path) -> None:
+    # No rate known to the robot (UDP, no TEL_LINE_RATE), signing required: the radio's
+    # unsigned RADIO_STATUS is taken, and its filling buffer slows every stream, as
+    # ArduPilot's streams slow; signed commands are answered meanwhile.
+    key_file = tmp_path / "robot.key"
+    write_key(key_file)
+    robot = Serve("--key", str(key_file), errors=tmp_path / "serve.stderr")
+    try:
+        host, port = robot.url.split(":")[1:]
+        line = LineRate(5760.0)
+        with NetemProxy(
+            (host, int(port)), Impairments(), line=line, radio_status=True, seed=16
+        ) as proxy, Connection(proxy.url, key=load_key(key_file)) as conn:
+            conn.wait_heartbeat(30)
+            sub = conn.subscribe(m.BalanceLink)
+            try:
+                report = None
+                deadline = time.monotonic() + 60  # a hang guard only
+                while report is None or report.slowdown < 20:
+                    assert time.monotonic() < deadline, "the robot never backed off"
+                    report = sub.get(10.0).msg
+            finally:
+                conn.unsubscribe(sub)
+            assert report.source == m.LineSource.NONE and report.txbuf != 255
+            slots = dict(zip(report.stream_id, report.granted, strict=True))
+            # ArduPilot's back-off adds to the interval: 5 ms + the slowdown.
+            assert slots[m.BalanceState.id] == pytest.approx(1000 / (5 + report.slowdown))
+            assert conn.command(m.Cmd.REQUEST_MESSAGE, m.AutopilotVersion.id).accepted
+    finally:
+        robot.stop()
