@@ -237,12 +237,12 @@ class RobotServer:
 
     def _send(self, msg: m.Message, peer: Peer | None) -> None:
         """Send what goes first (module docstring of protocol.services.line_share)."""
-        self.line.spend(frame_bytes(msg.id, self.line.signed), self.robot.time_usec * 1e-6)
+        self.line.spend(frame_bytes(msg.get_msgId(), self.line.signed), self.robot.time_usec * 1e-6)
         self.endpoint.send(msg, peer)
 
     def _send_stream(self, msg: m.Message, t: float) -> None:
         """Send a telemetry stream's message if the line has room for it at ``t`` (s)."""
-        if self.line.may_send_stream(frame_bytes(msg.id, self.line.signed), t):
+        if self.line.may_send_stream(frame_bytes(msg.get_msgId(), self.line.signed), t):
             self.endpoint.send(msg, None)
 
     def handle(self, peer: Peer, msg: m.Message, now: float) -> None:

@@ -300,3 +300,16 @@ def test_radio_status_slows_the_streams_and_is_reported() -> None:
         assert shell.server.plan()[m.BalanceState.id] == pytest.approx(asked)
     finally:
         shell.close()
+
+
+def test_a_refusal_and_its_reason_go_first_on_a_budgeted_line() -> None:
+    # A refused command's STATUSTEXT (a message with a field named ``id``) and its ACK
+    # are counted against the line like everything else, and sent.
+    shell = _Shell(RobotParams(), baud=57600)
+    try:
+        got = shell.command(m.Cmd.GOTO, math.nan)
+        ack = next(g for g in got if isinstance(g, m.CommandAck))
+        assert ack.result == m.Result.DENIED
+        assert any(isinstance(g, m.Statustext) for g in got)
+    finally:
+        shell.close()
