@@ -10,7 +10,7 @@ IVENV := .venv-interop
 ISTAMP := $(IVENV)/.installed
 NODE_STAMP := interop/node/node_modules/.installed
 
-.PHONY: bytecode demo test lint typecheck pytest bench look interop screenshots figures clean
+.PHONY: bytecode demo test lint typecheck pytest bench look interop screenshots figures c-headers clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -89,9 +89,24 @@ interop: $(STAMP) $(ISTAMP) $(NODE_STAMP)
 screenshots: $(STAMP)
 	$(PY) docs/screenshots.py
 
+# The dialect's C headers for a robot's own firmware (docs/firmware.md), generated with
+# the pinned mavgen (pymavlink, pyproject.toml) into build/mavlink/. With a C compiler
+# here, a small program packs the robot's messages with them and parses them back.
+C_HEADERS := build/mavlink
+c-headers: $(STAMP)
+	$(PY) -m protocol.generate --c $(C_HEADERS)
+	@if command -v cc >/dev/null 2>&1; then \
+	  cc -std=c99 -Wall -Wextra -Werror -Wno-address-of-packed-member -I$(C_HEADERS) \
+	    protocol/c/check_headers.c -o $(C_HEADERS)/check_headers && \
+	  $(C_HEADERS)/check_headers >/dev/null && \
+	  echo "the headers compile; frames packed with them parse back"; \
+	else \
+	  echo "no C compiler here: the headers are generated, not compiled"; \
+	fi
+
 # The README's tour, run as a user runs it: its figures and outputs into docs/tour/.
 figures: $(STAMP)
 	$(PY) docs/tour.py
 
 clean:
-	rm -rf $(VENV) $(IVENV) interop/node/node_modules
+	rm -rf $(VENV) $(IVENV) interop/node/node_modules build

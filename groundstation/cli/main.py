@@ -12,6 +12,7 @@ from typing import Annotated
 
 import typer
 
+from groundstation.cli import check as check_cli
 from groundstation.cli import live as live_cli
 from groundstation.cli import log as log_cli
 from groundstation.cli import param as param_cli
@@ -41,6 +42,7 @@ app = typer.Typer(
 # The robot commands, status and record are top-level commands; the groups have names.
 app.add_typer(robot_cli.app)
 app.add_typer(status_cli.app)
+app.add_typer(check_cli.app)
 app.add_typer(record_cli.app)
 app.add_typer(live_cli.app)
 app.add_typer(param_cli.app, name="param")
