@@ -146,6 +146,8 @@ class _Heard:
 
     times: dict[str, list[float]] = field(default_factory=dict)
     latest: dict[str, m.Message] = field(default_factory=dict)
+    stamps: dict[str, list[int]] = field(default_factory=dict)
+    """The robot's time_usec of each message that has one."""
     signed: int = 0
     frames: int = 0
 
@@ -157,8 +159,18 @@ class _Heard:
             name = msg.get_type()
             self.times.setdefault(name, []).append(item.time)
             self.latest[name] = msg
+            if name == "BALANCE_STATE":
+                self.stamps.setdefault(name, []).append(int(msg.time_usec))
             self.frames += 1
             self.signed += _signed(msg)
+
+    def robot_rate(self, name: str) -> float:
+        """Messages ``name`` received per second of the robot's clock (their
+        ``time_usec``), lost ones missing; 0 with fewer than two."""
+        stamps = self.stamps.get(name, [])
+        if len(stamps) < 2 or stamps[-1] <= stamps[0]:
+            return 0.0
+        return (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-6)
 
     def rates(self, since: float, until: float) -> dict[str, float]:
         span = max(until - since, 1e-3)
@@ -577,7 +589,9 @@ def _streams(report: CheckReport, heard: _Heard) -> None:
             report.add("stream", name, "ok", f"{hz:.3g} Hz")
     loop = heard.latest.get("BALANCE_LOOP")
     loop_hz = float(loop.rate) if loop is not None else None
-    state_hz = rates.get("BALANCE_STATE", 0.0)
+    # On the robot's own clock (BALANCE_STATE.time_usec), so that a robot or a ground
+    # station running late on a loaded machine does not read as a decimated stream.
+    state_hz = heard.robot_rate("BALANCE_STATE")
     feature = "exact replay and tuning (log refilter, log tune)"
     if loop_hz is None:
         report.add(

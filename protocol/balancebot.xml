@@ -168,7 +168,7 @@
       <field type="uint32_t[10]" name="stream_id">Message id of each stream (0: no stream in this slot).</field>
       <field type="float[10]" name="asked" units="Hz">Rate each stream was asked for (TEL_ parameters, SET_MESSAGE_INTERVAL; 0: off).</field>
       <field type="float[10]" name="granted" units="Hz">Rate each stream is granted on this line (0: off).</field>
-      <field type="uint32_t" name="held_back">Stream messages not sent since boot because the line was full.</field>
+      <field type="uint32_t" name="held_back">Times since boot a due stream message waited a tick because the line was full.</field>
       <field type="uint16_t" name="slowdown" units="ms">Added to every stream's interval after RADIO_STATUS reports a filling radio buffer.</field>
       <field type="uint8_t" name="source" enum="BALANCE_LINE_SOURCE">Where line_rate comes from.</field>
       <field type="uint8_t" name="txbuf" units="%">The radio's free buffer in its last RADIO_STATUS (255: none received).</field>

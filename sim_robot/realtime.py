@@ -240,11 +240,6 @@ class RobotServer:
         self.line.spend(frame_bytes(msg.get_msgId(), self.line.signed), self.robot.time_usec * 1e-6)
         self.endpoint.send(msg, peer)
 
-    def _send_stream(self, msg: m.Message, t: float) -> None:
-        """Send a telemetry stream's message if the line has room for it at ``t`` (s)."""
-        if self.line.may_send_stream(frame_bytes(msg.get_msgId(), self.line.signed), t):
-            self.endpoint.send(msg, None)
-
     def handle(self, peer: Peer, msg: m.Message, now: float) -> None:
         """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
         self.heartbeat.on_message(peer, msg, now)
@@ -469,15 +464,14 @@ class RobotServer:
         return self.line.grants(self._asked, plan)
 
     def _is_due(self, msg_id: int, interval: float, t: float) -> bool:
-        """Whether stream ``msg_id`` sends at robot time ``t`` (s), every ``interval`` s."""
-        if interval <= 0:
-            return False
+        """Whether stream ``msg_id`` is due at robot time ``t`` (s), every ``interval`` s."""
+        return interval > 0 and t + 1e-9 >= self._due.get(msg_id, t)
+
+    def _sent(self, msg_id: int, interval: float, t: float) -> None:
+        # Keep the phase; after a change of rate, or a message that waited for room on
+        # the line, do not send a burst.
         due = self._due.get(msg_id, t)
-        if t + 1e-9 < due:
-            return False
-        # Keep the phase; after a change of rate, do not send a burst.
         self._due[msg_id] = max(due + interval, t + 0.5 * interval)
-        return True
 
     def tick(self, now: float) -> None:
         """One control period: run the robot, send what is due, log, report."""
@@ -494,28 +488,53 @@ class RobotServer:
         # period a tick: a loop-rate stream then carries every tick, however late or
         # bunched the ticks run against the wall clock on a loaded machine.
         t = int(state["time_usec"][0]) * 1e-6
-        sends: list[m.Message] = []
-        if self._is_due(m.BalanceState.id, plan[m.BalanceState.id], t):
-            sends.append(message_from_columns(m.BalanceState, state, 0))
-            if len(tel["BALANCE_SYSID"]["time_usec"]):
-                # While SYSID runs, what it injects goes with the state of its tick.
-                sends.append(message_from_columns(m.BalanceSysid, tel["BALANCE_SYSID"], 0))
-        if self._is_due(m.BalanceTruth.id, plan[m.BalanceTruth.id], t):
-            sends.append(message_from_columns(m.BalanceTruth, tel["BALANCE_TRUTH"], 0))
-        if self._is_due(m.BalanceSensors.id, plan[m.BalanceSensors.id], t):
-            sends.append(message_from_columns(m.BalanceSensors, tel["BALANCE_SENSORS"], 0))
-        if self._is_due(m.Attitude.id, plan[m.Attitude.id], t):
-            sends.append(self._attitude(state, tel["BALANCE_SENSORS"]))
-        if self._is_due(m.LocalPositionNed.id, plan[m.LocalPositionNed.id], t):
-            sends.append(self._position(int(state["time_usec"][0]), v, yaw))
-        if self._is_due(m.SysStatus.id, plan[m.SysStatus.id], t):
-            sends.append(self._sys_status())
-        if self._is_due(m.ExtendedSysState.id, plan[m.ExtendedSysState.id], now):
-            sends.append(extended_sys_state())
-        if self._is_due(m.HomePosition.id, plan[m.HomePosition.id], now):
-            sends.append(home_position(int(state["time_usec"][0])))
-        for msg in sends:
-            self._send_stream(msg, t)
+        time_usec = int(state["time_usec"][0])
+        sysid = tel["BALANCE_SYSID"]
+        # While SYSID runs, what it injects goes with the state of its tick.
+        with_state = [m.BalanceSysid.id] if len(sysid["time_usec"]) else []
+
+        def state_messages() -> list[m.Message]:
+            out = [message_from_columns(m.BalanceState, state, 0)]
+            if with_state:
+                out.append(message_from_columns(m.BalanceSysid, sysid, 0))
+            return out
+
+        def one(make: Callable[[], m.Message]) -> Callable[[], list[m.Message]]:
+            return lambda: [make()]
+
+        streams: list[tuple[int, float, Callable[[], list[m.Message]], list[int]]] = [
+            (m.BalanceState.id, t, state_messages, with_state),
+            (
+                m.BalanceTruth.id,
+                t,
+                one(lambda: message_from_columns(m.BalanceTruth, tel["BALANCE_TRUTH"], 0)),
+                [],
+            ),
+            (
+                m.BalanceSensors.id,
+                t,
+                one(lambda: message_from_columns(m.BalanceSensors, tel["BALANCE_SENSORS"], 0)),
+                [],
+            ),
+            (m.Attitude.id, t, one(lambda: self._attitude(state, tel["BALANCE_SENSORS"])), []),
+            (m.LocalPositionNed.id, t, one(lambda: self._position(time_usec, v, yaw)), []),
+            (m.SysStatus.id, t, one(self._sys_status), []),
+            (m.ExtendedSysState.id, now, one(extended_sys_state), []),
+            (m.HomePosition.id, now, one(lambda: home_position(time_usec)), []),
+        ]
+        signed = self.line.signed
+        for msg_id, at, make, extra in streams:
+            interval = plan[msg_id]
+            if not self._is_due(msg_id, interval, at):
+                continue
+            # A message the line has no room for now waits for the next tick (it is made
+            # then, from that tick's state), so that no stream is starved by those
+            # before it in this order.
+            size = sum(frame_bytes(k, signed) for k in (msg_id, *extra))
+            if self.line.may_send_stream(size, t):
+                self._sent(msg_id, interval, at)
+                for msg in make():
+                    self.endpoint.send(msg, None)
         for time_usec, severity, text in self.robot.pop_timed_events():
             self._statustext(severity, text, time_usec)
         for note in self._notes:

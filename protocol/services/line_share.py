@@ -15,7 +15,8 @@ What the robot sends shares the line so:
 - the telemetry streams are planned within :data:`TELEMETRY_SHARE` of the line: when the
   rates asked for (the ``TEL_`` parameters, then SET_MESSAGE_INTERVAL) need more, every
   stream is slowed alike (:meth:`TelemetryLine.plan`); a stream message due when the
-  budget has no room for it is not sent (counted in :attr:`TelemetryLine.held_back`);
+  budget has no room for it waits for a later tick (each wait counted in
+  :attr:`TelemetryLine.held_back`);
 - parameter listing is paced to :data:`PARAM_SHARE` of the line;
 - RADIO_STATUS, which a SiK radio inserts (sysid 51, unsigned: it is accepted so even
   when the robot requires signing, as MAVLink's signing rules allow), slows every stream
@@ -101,7 +102,7 @@ class TelemetryLine:
         self._now = now
         self.slowdown_ms = 0
         self.txbuf = NO_TXBUF
-        #: Stream messages not sent because the budget had no room, since boot.
+        #: Times a due stream message waited a tick for room in the budget, since boot.
         self.held_back = 0
         # Bytes sent in the current second of robot time: all, and the streams'.
         self._window_start = now
@@ -210,7 +211,7 @@ class TelemetryLine:
 
     def may_send_stream(self, n: int, now: float) -> bool:
         """Whether a stream message of ``n`` bytes fits the budget at ``now``; if it does,
-        its bytes are taken. If not, it is counted as held back."""
+        its bytes are taken. If not, it is counted as held back (and waits)."""
         self._now = now
         if self._budget is not None:
             if self._budget.available(now) < n:

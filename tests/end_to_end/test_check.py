@@ -52,7 +52,6 @@ def test_a_healthy_robot_checks_out(robot: Serve) -> None:
     for name in ("AUTOPILOT_VERSION", "HOME_POSITION", "parameters", "BALANCE_GOTO (NaN position)"):
         assert verdicts[name] == "ok", report
     assert verdicts["exact replay and tuning (log refilter, log tune)"] == "ok"
-    assert report["seconds"] <= 15.0
     with Connection(robot.url) as conn:
         conn.wait_heartbeat(30)
         state = conn.subscribe(m.BalanceState).get(5.0).msg

@@ -125,10 +125,13 @@ def _commands(conn: Connection, answers: Answers) -> list[tuple[float, object]]:
 
 
 def _asked_bytes(signed: bool = False) -> float:
-    # By hand: BALANCE_STATE 94 B at 200 Hz, BALANCE_TRUTH 52 B at 50 Hz, ATTITUDE and
-    # LOCAL_POSITION_NED 40 B and SYS_STATUS 55 B at 10 Hz (the defaults).
+    # By hand: each frame (ten bytes of header, the payload, two of checksum) at its
+    # default rate: BALANCE_STATE 200 Hz, BALANCE_TRUTH 50 Hz, ATTITUDE and
+    # LOCAL_POSITION_NED (40 B) and SYS_STATUS (55 B) 10 Hz.
     extra = 13 if signed else 0
-    return (94 + extra) * 200 + (52 + extra) * 50 + (40 + 40 + 55 + 3 * extra) * 10
+    state = 12 + m.BalanceState.unpacker.size + extra
+    truth = 12 + m.BalanceTruth.unpacker.size + extra
+    return state * 200 + truth * 50 + (40 + 40 + 55 + 3 * extra) * 10
 
 
 def _check(seen: Watched, answers: Answers, rate: float, *, lossy: bool = False) -> None:
@@ -199,9 +202,12 @@ def test_a_signing_robot_backs_off_on_its_radios_unsigned_status(tmp_path: Path)
     try:
         host, port = robot.url.split(":")[1:]
         line = LineRate(5760.0)
-        with NetemProxy(
-            (host, int(port)), Impairments(), line=line, radio_status=True, seed=16
-        ) as proxy, Connection(proxy.url, key=load_key(key_file)) as conn:
+        with (
+            NetemProxy(
+                (host, int(port)), Impairments(), line=line, radio_status=True, seed=16
+            ) as proxy,
+            Connection(proxy.url, key=load_key(key_file)) as conn,
+        ):
             conn.wait_heartbeat(30)
             sub = conn.subscribe(m.BalanceLink)
             try:

@@ -20,10 +20,15 @@ from protocol.services.line_share import (
 STATE, TRUTH, ATT = m.BalanceState.id, m.BalanceTruth.id, m.Attitude.id
 
 
+def _frame(cls: type[m.Message]) -> int:
+    # MAVLink 2: ten bytes of header, the payload, two of checksum.
+    return 10 + int(cls.unpacker.size) + 2
+
+
 def test_a_frame_is_its_payload_and_twelve_bytes_and_a_signature_more() -> None:
-    assert frame_bytes(STATE, signed=False) == 82 + 12
-    assert frame_bytes(STATE, signed=True) == 82 + 12 + 13
-    assert frame_bytes(m.Heartbeat.id, signed=False) == 21
+    assert frame_bytes(STATE, signed=False) == _frame(m.BalanceState)
+    assert frame_bytes(STATE, signed=True) == _frame(m.BalanceState) + 13
+    assert frame_bytes(m.Heartbeat.id, signed=False) == 21  # 9 bytes of payload
 
 
 def test_the_line_rate_is_the_baud_or_the_parameter_whichever_is_lower() -> None:
@@ -44,8 +49,9 @@ def test_streams_are_slowed_alike_to_their_share_of_the_line() -> None:
     line = TelemetryLine(baud=57600, signed=False, now=0.0)
     asked = {STATE: 1 / 200, TRUTH: 1 / 50, ATT: 1 / 10, m.BalanceSensors.id: 0.0}
     plan = line.plan(asked)
-    # By hand: 94 B x 200 + 52 B x 50 + 40 B x 10 = 21,800 B/s asked, 4,032 B/s given.
-    scale = 21800 / (TELEMETRY_SHARE * 5760)
+    # By hand: each frame's bytes at its rate, against 70 % of 5,760 B/s.
+    asked_bps = 200 * _frame(m.BalanceState) + 50 * _frame(m.BalanceTruth) + 10 * 40
+    scale = asked_bps / (TELEMETRY_SHARE * 5760)
     for k in (STATE, TRUTH, ATT):
         assert plan[k] == pytest.approx(asked[k] * scale)
     assert plan[m.BalanceSensors.id] == 0.0  # off stays off
