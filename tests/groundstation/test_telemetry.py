@@ -109,3 +109,33 @@ def test_boot_clock_ignores_small_steps_back() -> None:
     assert not clock.observe(10.0)
     assert not clock.observe(9.8)  # frames out of order, not a restart
     assert clock.observe(0.2) and clock.restarts == 1 and clock.latest == 0.2
+
+
+def test_the_robots_line_report_with_what_each_stream_gets() -> None:
+    from groundstation.cli.status import line_lines
+
+    model = TelemetryModel()
+    ids = [m.BalanceState.id, m.Attitude.id] + [0] * 8
+    asked = [200.0, 10.0] + [0.0] * 8
+    granted = [33.0, 1.5] + [0.0] * 8
+    link = m.BalanceLink(
+        5_000_000, 5760.0, 4032.0, 4320.0, 4000.0, ids, asked, granted, 7, 40, 1, 60
+    )
+    model.feed(T0, from_robot(link))
+    for k in range(100):  # 33 Hz of BALANCE_STATE arriving over 3 s
+        model.feed(T0 + k / 33.0, state(k * 30303))
+    snap = model.snapshot(T0 + 99 / 33.0)
+    line = snap.line
+    assert line is not None
+    assert (line.rate_bps, line.source, line.budget_bps) == (5760.0, "BAUD", 4032.0)
+    assert line.use_percent == pytest.approx(75.0)  # 4320 of 5760 B/s
+    assert (line.slowdown_ms, line.radio_txbuf, line.held_back) == (40, 60, 7)
+    names = [s.name for s in line.streams]
+    assert names == ["BALANCE_STATE", "ATTITUDE"]
+    assert line.streams[0].received_hz == pytest.approx(33.0, abs=0.5)
+    assert line.streams[1].received_hz == 0.0  # granted, but none came
+    text = line_lines(snap)
+    assert text[0].startswith("line      5760 B/s each way (the serial baud)")
+    assert "radio buffer 60 % free, streams slowed 40 ms (RADIO_STATUS)" in text[0]
+    assert "BALANCE_STATE 33 of 200 Hz (gets 33" in text[1]
+    assert json.loads(json.dumps(snap.to_json()))["line"]["streams"][1]["asked_hz"] == 10.0
