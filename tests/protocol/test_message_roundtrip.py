@@ -77,7 +77,7 @@ def same(ftype: str, drawn: Any, got: Any) -> bool:
 
 
 def test_the_dialect_has_all_its_messages() -> None:
-    assert len(CLASSES) == 214
+    assert len(CLASSES) == 215
     for name in ("BALANCE_STATE", "BALANCE_TRUTH", "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT"):
         assert name in CLASSES
 
