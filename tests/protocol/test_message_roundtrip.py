@@ -11,6 +11,7 @@ import math
 import string
 import struct
 import time
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -76,8 +77,29 @@ def same(ftype: str, drawn: Any, got: Any) -> bool:
     return bool(drawn == got)
 
 
+def _declared(xml: Path, seen: set[Path]) -> set[str]:
+    """The message names an XML declares, with those of what it includes (beside it, or
+    among pymavlink's definitions)."""
+    import xml.etree.ElementTree as ET
+
+    import pymavlink
+
+    if xml in seen:
+        return set()
+    seen.add(xml)
+    tree = ET.parse(xml)
+    names = {e.get("name", "") for e in tree.iter("message")}
+    shipped = Path(pymavlink.__file__).resolve().parent / "dialects" / "v20"
+    for inc in tree.iter("include"):
+        name = (inc.text or "").strip()
+        path = xml.parent / name if (xml.parent / name).exists() else shipped / name
+        names |= _declared(path, seen)
+    return names
+
+
 def test_the_dialect_has_all_its_messages() -> None:
-    assert len(CLASSES) == 215
+    dialect = Path(__file__).resolve().parents[2] / "protocol" / "balancebot.xml"
+    assert set(CLASSES) == _declared(dialect, set())
     for name in ("BALANCE_STATE", "BALANCE_TRUTH", "HEARTBEAT", "PARAM_VALUE", "STATUSTEXT"):
         assert name in CLASSES
 
