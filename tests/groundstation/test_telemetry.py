@@ -139,3 +139,26 @@ def test_the_robots_line_report_with_what_each_stream_gets() -> None:
     assert "radio buffer 60 % free, streams slowed 40 ms (RADIO_STATUS)" in text[0]
     assert "BALANCE_STATE 33 of 200 Hz (gets 33" in text[1]
     assert json.loads(json.dumps(snap.to_json()))["line"]["streams"][1]["asked_hz"] == 10.0
+
+
+def test_the_dashboard_shows_the_line_and_the_streams_it_slows() -> None:
+    from groundstation.dashboard.widgets import robot_lines
+
+    model = TelemetryModel()
+    ids = [m.BalanceState.id, m.Attitude.id, m.SysStatus.id] + [0] * 7
+    asked = [200.0, 10.0, 10.0] + [0.0] * 7
+    granted = [33.0, 1.5, 10.0] + [0.0] * 7
+    link = m.BalanceLink(
+        1_000_000, 5760.0, 4032.0, 4320.0, 4000.0, ids, asked, granted, 0, 0, 1, 255
+    )
+    model.feed(T0, from_robot(link))
+    model.feed(T0, state(1_000_000))
+    shown = [line.plain for line in robot_lines(model.snapshot(T0))]
+    row = next(text for text in shown if "5760 B/s" in text)
+    assert "used 75 %" in row and "2 streams slowed" in row
+    assert any("BALANCE_STATE 33 of 200 Hz" in text for text in shown)
+    assert any("ATTITUDE 1.5 of 10 Hz" in text for text in shown)
+    # A network link with no rate known shows no line row.
+    plain = TelemetryModel()
+    plain.feed(T0, state(1_000_000))
+    assert not any("B/s" in line.plain for line in robot_lines(plain.snapshot(T0)))
