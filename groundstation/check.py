@@ -52,6 +52,8 @@ PROBE_S: Final = 1.5
 RESEND_S: Final = 0.25
 #: How long a requested message may take after its ACK before the request is resent (s).
 REPLY_S: Final = 0.4
+#: Probes unanswered in a row, none answered before, after which the rest are not sent.
+IGNORED_AFTER: Final = 2
 #: Loss above this is heavy (%): commands need resends, plots have holes.
 HEAVY_LOSS_PERCENT: Final = 5.0
 SOME_LOSS_PERCENT: Final = 0.5
@@ -347,17 +349,23 @@ def _probe_requests(
 ) -> int:
     """Run the probes; the number of commands answered at all."""
     conn = session.connection
-    answered = 0
+    answered = unanswered = 0
     mode = _robot_mode(heard)
     for probe in _probes(mode):
         left = deadline - time.monotonic() - LISTEN_S * 0.3
         if left <= 0.2:
             report.add("request", probe.name, "note", "not probed: the check's time ran out")
             continue
+        if unanswered >= IGNORED_AFTER and not answered:
+            # A robot that ignores us (a key it requires, another system id) would only
+            # spend the check's time on each probe: the first ones say it.
+            report.add("request", probe.name, "note", "not probed: the robot ignores our commands")
+            continue
         replies = conn.subscribe(probe.reply) if probe.reply is not None else None
         try:
             outcome, got = _ask(conn, probe, replies, left)
         except CommandError:
+            unanswered += 1
             report.add("request", probe.name, "wrong", "no COMMAND_ACK", _no_ack_fix(heard))
             continue
         except LinkError as exc:
@@ -395,7 +403,10 @@ def _probe_requests(
         else:
             sent = ", and sent" if probe.reply is not None else ""
             report.add("request", probe.name, "ok", f"{verdict_name}{reason}{sent}")
-    _param_probe(session, report, deadline)
+    if answered or unanswered < IGNORED_AFTER:
+        _param_probe(session, report, deadline)
+    else:
+        report.add("request", "parameters", "note", "not probed: the robot ignores our commands")
     return answered
 
 

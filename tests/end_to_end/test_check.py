@@ -1,6 +1,6 @@
 """`groundstation check` against `sim serve`: a healthy robot (exit 0), a robot with a
-stream switched off, the wrong signing key and a lossy link (exit 1, each named), and
-nothing answering (exit 3).
+stream switched off, the wrong signing key (or none for a robot that requires one) and a
+lossy link (exit 1, each named), and nothing answering (exit 3).
 
 One robot serves the module; the wrong key needs a signing robot of its own. The exit
 statuses as a user sees them come from the command as a process; the findings from
@@ -90,11 +90,16 @@ def test_the_wrong_key_is_named(tmp_path: Path) -> None:
     signed = Serve("--key", str(robot_key), errors=tmp_path / "serve.stderr")
     try:
         report = _check(signed.url, other_key)
+        keyless = _check(signed.url)
     finally:
         signed.stop()
     assert report.exit_code == 1
     wrong = _wrong(report)
     assert wrong and wrong[0].startswith("link signing: ") and "another key" in wrong[0], wrong
+    # Without a key the robot is heard but ignores every command: it requires signing.
+    assert keyless.exit_code == 1
+    wrong = _wrong(keyless)
+    assert any(w.startswith("link signing: ") and "requires signing" in w for w in wrong), wrong
 
 
 def test_nothing_answering_is_exit_3() -> None:
