@@ -210,7 +210,10 @@ def run_check(session: Session, *, clock: Callable[[], float] = time.monotonic) 
         heard.take(sub.drain(), session.target)
         report.rates_hz = heard.rates(listen_from, time.time())
         _link(session, report, heard, latencies, commands_answered)
-        _streams(report, heard)
+        loss = session.robot_stats().loss_percent / 100.0
+        _streams(report, heard, loss)
+        if loss * 100.0 > HEAVY_LOSS_PERCENT:
+            _blame_the_loss(report, loss)
     finally:
         session.unsubscribe(sub)
     report.seconds = clock() - start
@@ -588,12 +591,32 @@ def _signing(session: Session, report: CheckReport, heard: _Heard, bad: int, ans
         )
 
 
-def _streams(report: CheckReport, heard: _Heard) -> None:
+def _blame_the_loss(report: CheckReport, loss: float) -> None:
+    """On a link with heavy loss (itself wrong), a reply that never came is the loss's:
+    those findings become notes."""
+    lost = f" (the link loses {100 * loss:.0f} %)"
+    for k, f in enumerate(report.findings):
+        unanswered = "never sent" in f.detail or "no COMMAND_ACK" in f.detail
+        if f.area == "request" and f.verdict == "wrong" and unanswered:
+            report.findings[k] = Finding(f.area, f.name, "note", f.detail + lost, f.fix)
+
+
+def _streams(report: CheckReport, heard: _Heard, loss: float = 0.0) -> None:
     rates = report.rates_hz
     for need in NEEDS:
         hz = rates.get(need.message, 0.0)
         name = f"{need.message} for {need.feature}"
-        if hz + 1e-9 < need.hz:
+        heavy = loss * 100.0 > HEAVY_LOSS_PERCENT
+        if hz + 1e-9 < need.hz and (heavy or hz / max(1.0 - loss, 0.05) >= need.hz):
+            # What the loss leaves is the loss's finding (a wrong one when heavy).
+            report.add(
+                "stream",
+                name,
+                "note",
+                f"{hz:.3g} Hz arrive, the link losing {100 * loss:.0f} %",
+                "check again on a better link" if heavy else "",
+            )
+        elif hz + 1e-9 < need.hz:
             seen = "not sent" if hz == 0 else f"{hz:.3g} Hz"
             report.add("stream", name, "wrong", f"{seen}; at least {need.hz:g} Hz needed", need.fix)
         else:

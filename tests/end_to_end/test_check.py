@@ -78,9 +78,8 @@ def test_a_lossy_link_is_named(robot: Serve) -> None:
         report = _check(proxy.url)
     assert report.exit_code == 1
     wrong = _wrong(report)
-    assert any(w.startswith("link loss: heavy loss") for w in wrong), wrong
-    # The probes still got through, resent.
-    assert not any(w.startswith("request") for w in wrong), wrong
+    # The loss is what is wrong: replies it took are notes, and nothing else is wrong.
+    assert len(wrong) == 1 and wrong[0].startswith("link loss: heavy loss"), wrong
 
 
 def test_the_wrong_key_is_named(tmp_path: Path) -> None:
