@@ -1,0 +1,206 @@
+"""A logged session replayed through a simulated plant: the robot's own tick, the
+log's commands and references.
+
+The replay is the whole simulated robot (:func:`sim_robot.tick.tick`: sensors, filter,
+modes, controller, plant) given what a real log holds of the session's inputs:
+
+- its commands, from the logged mode: the balance command where the log enters the
+  start-up hold, a stop where it leaves the motor modes for IDLE;
+- its references, tick by tick: in the modes that follow a position reference the
+  logged position reference (moving at its own speed, or jumping where the log jumps),
+  in PITCH the logged pitch reference, and always the logged yaw reference.
+
+A push the simulator logs only in its truth is no input a real log holds, so it is not
+replayed. The robot starts where the log starts (boot), held at the tilt its filter had
+converged to at the end of the start-up hold, with the gyro bias it calibrated then.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from analysis._jit import njit
+from analysis.errors import MissingDataError
+from protocol.log.table import Telemetry
+from protocol.messages import BalanceMode
+from sim_robot import modes
+from sim_robot.layout import (
+    M_BALANCE,
+    M_DRIVE,
+    M_GOTO,
+    M_MANUAL,
+    M_PITCH,
+    REF_VELOCITY,
+    TEL_DTYPE,
+    YAW_HOLD,
+    new_state,
+    pack_params,
+    split_telemetry,
+)
+from sim_robot.params import RobotParams
+from sim_robot.sensors import N_NOISE
+from sim_robot.tick import tick
+
+#: What a tick's reference is: none (the robot's own machine), a position, a pitch.
+REF_NONE: Final = 0
+REF_POS: Final = 1
+REF_PITCH: Final = 2
+_POSITION_MODES: Final = tuple(
+    int(m) for m in (BalanceMode.BALANCE, BalanceMode.DRIVE, BalanceMode.GOTO, BalanceMode.MANUAL)
+)
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """A session's inputs, one row per control tick from boot (arrays of shape (n,))."""
+
+    kind: NDArray[np.int64]
+    x_ref_m: NDArray[np.float64]
+    v_ref_m_s: NDArray[np.float64]
+    pitch_ref_rad: NDArray[np.float64]
+    yaw_ref_rad: NDArray[np.float64]
+    balance_at: tuple[int, ...]
+    """Ticks at which the balance command is given (the log enters the start-up hold)."""
+    stop_at: tuple[int, ...]
+    """Ticks at which the motors are stopped (the log leaves the motor modes for IDLE)."""
+    theta0_rad: float
+    gyro_bias_rad_s: float | None
+    """The bias the robot calibrated in its first start-up hold (None: no hold logged)."""
+
+
+def session_inputs(telemetry: Telemetry, params: RobotParams) -> Inputs:
+    """The inputs of a logged session (BALANCE_STATE at every tick from boot)."""
+    state = telemetry.get("BALANCE_STATE")
+    if not state or len(state["time_usec"]) == 0:
+        raise MissingDataError("no BALANCE_STATE in the log: nothing to replay")
+    t = np.asarray(state["time_usec"], dtype=np.int64)
+    tick_us = 1e6 / params.loop_rate_hz
+    ticks = np.rint(t / tick_us).astype(np.int64)
+    if ticks[0] > 1 or np.any(np.diff(ticks) != 1):
+        gaps = int(np.count_nonzero(np.diff(ticks) != 1))
+        raise MissingDataError(
+            "a replay needs every control tick from boot (the robot's on-board log);"
+            f" this log starts at tick {int(ticks[0])} with {gaps} gaps"
+        )
+    mode = np.asarray(state["mode"], dtype=np.int64)
+    x_ref = np.asarray(state["x_ref"], dtype=np.float64)
+    dt = 1.0 / params.loop_rate_hz
+    v = np.diff(x_ref, prepend=x_ref[0]) / dt
+    # A shaped reference changes its speed by at most DRV_ACCEL a second; a larger change
+    # is a jump (a step command), replayed as one.
+    dv = np.abs(np.diff(v, prepend=0.0))
+    jump = dv > 2.0 * params.drv_accel_m_s2 * dt + 1e-6
+    v = np.where(jump, 0.0, v)
+    kind = np.full(mode.shape, REF_NONE, dtype=np.int64)
+    kind[np.isin(mode, _POSITION_MODES)] = REF_POS
+    kind[mode == int(BalanceMode.PITCH)] = REF_PITCH
+    startup = mode == int(BalanceMode.STARTUP)
+    enter = startup & ~np.concatenate([[False], startup[:-1]])
+    idle = mode == int(BalanceMode.IDLE)
+    motor = np.isin(mode, (*_POSITION_MODES, int(BalanceMode.PITCH)))
+    stop = idle & np.concatenate([[False], motor[:-1]])
+    pitch = np.asarray(state["pitch"], dtype=np.float64)
+    released = np.flatnonzero(startup[:-1] & ~startup[1:])
+    theta0 = float(pitch[released[0]]) if released.size else float(pitch[0])
+    bias = None
+    if released.size and "gyro_bias" in state:
+        bias = float(np.asarray(state["gyro_bias"], dtype=np.float64)[released[0] + 1])
+    return Inputs(
+        kind=kind,
+        x_ref_m=x_ref,
+        v_ref_m_s=v,
+        pitch_ref_rad=np.asarray(state["pitch_ref"], dtype=np.float64),
+        yaw_ref_rad=np.asarray(state["yaw_ref"], dtype=np.float64),
+        balance_at=tuple(int(k) for k in np.flatnonzero(enter)),
+        stop_at=tuple(int(k) for k in np.flatnonzero(stop)),
+        theta0_rad=theta0 if math.isfinite(theta0) else 0.0,
+        gyro_bias_rad_s=bias if bias is not None and math.isfinite(bias) else None,
+    )
+
+
+@njit
+def _inject(s: Any, p: Any, kind: int, x_ref: float, v_ref: float, pitch: float, yaw: float) -> None:
+    m = s.mode
+    if not (m == M_BALANCE or m == M_DRIVE or m == M_GOTO or m == M_MANUAL or m == M_PITCH):
+        return
+    if kind == REF_POS:
+        # The shaper adds v_ref dt this tick: start it that far back.
+        s.mode = M_BALANCE
+        s.ref_kind = REF_VELOCITY
+        s.ref_v_tgt = v_ref
+        s.v_ref = v_ref
+        s.x_ref = x_ref - v_ref * p.dt
+    elif kind == REF_PITCH:
+        s.mode = M_PITCH
+        s.pitch_cmd = pitch
+    s.yaw_kind = YAW_HOLD
+    s.yaw_ref = yaw
+
+
+@njit
+def _replay_ticks(
+    st: Any, prm: Any, noise: Any, ev: Any, tel: Any, k0: int, k1: int,
+    kind: Any, x_ref: Any, v_ref: Any, pitch: Any, yaw: Any,
+) -> None:  # fmt: skip
+    s = st[0]
+    p = prm[0]
+    zero = np.zeros(N_NOISE)
+    use_noise = noise.shape[0] >= k1
+    for k in range(k0, k1):
+        _inject(s, p, kind[k], x_ref[k], v_ref[k], pitch[k], yaw[k])
+        if use_noise:
+            tick(s, p, noise[k], ev, tel, k)
+        else:
+            tick(s, p, zero, ev, tel, k)
+        tel[k].s_torque_left = s.tq_l
+        tel[k].s_torque_right = s.tq_r
+
+
+def replay(inputs: Inputs, params: RobotParams, seed: int = 0) -> Telemetry:
+    """The session of ``inputs`` run by the robot of ``params`` (seeded sensor noise);
+    its telemetry, one row per logged tick."""
+    if inputs.gyro_bias_rad_s is not None:
+        params = replace(params, sim_gyr_bias0=inputs.gyro_bias_rad_s)
+    n = int(inputs.kind.shape[0])
+    st = new_state(params, inputs.theta0_rad, 0.0, held=True)
+    prm = pack_params(params)
+    rng = np.random.default_rng(seed)
+    noise = rng.standard_normal((n, N_NOISE)) if params.sim_noise else np.zeros((0, N_NOISE))
+    tel = np.zeros(n, TEL_DTYPE)
+    ev = np.zeros((256, 4))
+    cuts: dict[int, str] = {k: "balance" for k in inputs.balance_at}
+    cuts.update({k: "stop" for k in inputs.stop_at})
+    at = sorted(cuts)
+    bounds = [0, *at, n]
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        what = cuts.get(a)
+        if what == "balance":
+            modes.cmd_balance(st[0], params)
+        elif what == "stop":
+            modes.cmd_stop(st[0])
+        st[0]["n_ev"] = 0
+        if b > a:
+            _replay_ticks(
+                st, prm, noise, ev, tel, a, b, inputs.kind, inputs.x_ref_m, inputs.v_ref_m_s,
+                inputs.pitch_ref_rad, inputs.yaw_ref_rad,
+            )  # fmt: skip
+    return split_telemetry(tel)
+
+
+def params_with(base: Mapping[str, float], *changes: Mapping[str, float]) -> RobotParams:
+    """The robot of the log's parameters ``base`` (those this robot has) with ``changes``
+    applied in order (each validated: ParamError)."""
+    from protocol.params import from_values
+    from sim_robot.params import PARAM_SPECS
+
+    known = {s.name for s in PARAM_SPECS}
+    values = {k: v for k, v in base.items() if k in known}
+    for c in changes:
+        values.update(c)
+    return from_values(RobotParams, values)
