@@ -46,6 +46,8 @@ class IdentData:
     """One log's rows for identification; every array has shape (n,), SI units."""
 
     path: str
+    source: str
+    """Who wrote the log (``sim_robot``: the simulator, whose SIM_ parameters are the truth)."""
     params: dict[str, float]
     """The parameters in force at the start of the log (MAVLink names)."""
     dt_s: float
@@ -124,6 +126,7 @@ def ident_data(log: Log) -> IdentData:
             truth = {k: col(tt.columns, k, ti) for k in ("theta", "theta_dot", "x", "x_dot")}
     return IdentData(
         path=str(log.path),
+        source=log.source,
         params=params,
         dt_s=dt,
         time_s=t_us * 1e-6,

@@ -548,9 +548,10 @@ def recover(
 
 
 def _register_view() -> None:
-    from groundstation.cli import log_view
+    from groundstation.cli import log_identify, log_view
 
     log_view.register(app)
+    log_identify.register(app)
 
 
 _register_view()

@@ -1,0 +1,340 @@
+"""`log identify`: the plant's physical parameters from logs, with a report card.
+
+The fit (:mod:`analysis.identify.fit`) runs the simulator's own plant over short windows
+of each log under the logged torques (:mod:`analysis.identify.shooting`) and adjusts the
+parameters asked for (``fit``; the others as logged, or as given in ``fixed``) until the
+predicted sensors match the logged ones. The report card
+(:mod:`analysis.identify.report`) gives the estimates with 95 % intervals, the
+correlations, what the log cannot pin down and why, and a validation: the held-out end
+of the first log (its last quarter of balancing, never seen by the fit) replayed in
+closed loop through the identified plant (:mod:`analysis.whatif.replay`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+from numpy.typing import NDArray
+
+from analysis.errors import BadValueError, MissingDataError
+from analysis.identify import report
+from analysis.identify.data import IdentData, read_ident_data
+from analysis.identify.fit import CHANNELS, HOLDOUT, Fit, build, holdout_start_s, solve
+from analysis.identify.report import Combination, Estimate, Validation
+from protocol.log.reader import Progress
+from protocol.params import to_values
+from sim_robot.params import PARAM_SPECS, RobotParams
+
+#: Parameters a fit may adjust: the plant's (those this plant declares).
+FITTABLE: Final = tuple(
+    n
+    for n in (
+        "SIM_MB", "SIM_L", "SIM_MW", "SIM_R", "SIM_JB", "SIM_BV", "SIM_BC", "SIM_IMU_H",
+    )
+    if n in {s.name for s in PARAM_SPECS}
+)  # fmt: skip
+#: What is fitted unless asked otherwise.
+DEFAULT_FIT: Final = tuple(n for n in FITTABLE if n not in ("SIM_IMU_H",))
+_SPECS: Final = {s.name: s for s in PARAM_SPECS}
+
+__all__ = ["DEFAULT_FIT", "FITTABLE", "Identification", "describe", "identify"]
+
+
+@dataclass(frozen=True)
+class Identification:
+    """The answer of :func:`identify`."""
+
+    paths: tuple[str, ...]
+    estimates: list[Estimate]
+    fixed: dict[str, float]
+    correlation: NDArray[np.float64]
+    determined: list[Combination]
+    undetermined: list[Combination]
+    reasons: list[str]
+    excitation: dict[str, float]
+    validation: Validation | None
+    fit: Fit
+    seconds: float
+    """Wall time of the identification (reading aside)."""
+
+    @property
+    def names(self) -> list[str]:
+        return [e.name for e in self.estimates]
+
+    @property
+    def flagged(self) -> list[Estimate]:
+        return [e for e in self.estimates if not e.pinned]
+
+    def values(self) -> dict[str, float]:
+        """The .parm's values: each pinned estimate and fixed value as SIM_ and as its
+        MDL_ counterpart (a parameter the log could not pin down is left out)."""
+        out: dict[str, float] = {}
+        pinned = {e.name: e.value for e in self.estimates if e.pinned}
+        for name, v in {**pinned, **self.fixed}.items():
+            out[name] = v
+            m = model_name(name)
+            if m is not None:
+                out[m] = v
+        return out
+
+    def parm(self) -> str:
+        """The .parm file: the values, then the 95 % box as comments (`sim tune-controller`
+        reads them back)."""
+        lines = [f"# log identify {' '.join(Path(p).name for p in self.paths)}"]
+        for e in self.flagged:
+            lines.append(f"# {e.name} not pinned down by the log: left out (give it with --fix)")
+        for name, value in self.values().items():
+            lines.append(f"{name:<16} {value:.6g}")
+        lines += report.box_lines(self.estimates)
+        for name, v in self.fixed.items():
+            lines.append(f"# box {name} {v:.6g} {v:.6g}")
+        return "\n".join(lines) + "\n"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "logs": list(self.paths),
+            "estimates": {e.name: e.as_dict() for e in self.estimates},
+            "fixed": self.fixed,
+            "correlation": {
+                a: {b: float(self.correlation[i, j]) for j, b in enumerate(self.names)}
+                for i, a in enumerate(self.names)
+            },
+            "determined": [c.as_dict() for c in self.determined],
+            "undetermined": [c.as_dict() for c in self.undetermined],
+            "not_pinned_down": [e.name for e in self.flagged],
+            "reasons": self.reasons,
+            "excitation": self.excitation,
+            "noise": dict(zip(CHANNELS, self.fit.sigma.tolist(), strict=True)),
+            "samples": self.fit.samples,
+            "windows": self.fit.problem.n_windows,
+            "seconds": self.seconds,
+            "validation": None if self.validation is None else self.validation.as_dict(),
+            "values": self.values(),
+        }
+
+
+def model_name(name: str) -> str | None:
+    """The controller's model counterpart (``MDL_*``) of plant parameter ``name``."""
+    m = "MDL_" + name.removeprefix("SIM_")
+    return m if m in _SPECS else None
+
+
+def parse_fit(text: Sequence[str] | None) -> tuple[str, ...]:
+    """The ``--fit`` names (comma-separated, repeatable), each one of :data:`FITTABLE`."""
+    if not text:
+        return DEFAULT_FIT
+    names: list[str] = []
+    for part in text:
+        for raw in part.split(","):
+            name = raw.strip().upper()
+            if not name:
+                continue
+            if name not in FITTABLE:
+                raise BadValueError(
+                    f"--fit {name}: not a plant parameter this fit adjusts; choose from"
+                    f" {', '.join(FITTABLE)}"
+                )
+            if name not in names:
+                names.append(name)
+    if not names:
+        raise BadValueError("--fit: no parameter named")
+    return tuple(names)
+
+
+def identify(
+    paths: Sequence[str | Path],
+    *,
+    fit: Sequence[str] = DEFAULT_FIT,
+    fixed: Mapping[str, float] | None = None,
+    validate: bool = True,
+    progress: Progress | None = None,
+) -> Identification:
+    """Identify the plant from the logs at ``paths`` (see the module docstring).
+
+    ``fit``: the parameters adjusted (:data:`FITTABLE`); ``fixed``: MAVLink name ->
+    value, held (a fixed parameter is not fitted). Raises MissingDataError for a log
+    without what identification needs, BadValueError for a bad name or value.
+    """
+    if not paths:
+        raise BadValueError("give at least one log")
+    fixed = {k.upper(): float(v) for k, v in (fixed or {}).items()}
+    for name, v in fixed.items():
+        spec = _SPECS.get(name)
+        if spec is None:
+            raise BadValueError(f"--fix {name}: no such parameter; see `sim params`")
+        if not (math.isfinite(v) and spec.minimum <= v <= spec.maximum):
+            raise BadValueError(f"--fix {name}={v:g}: outside {spec.describe_range()}")
+    names = tuple(n for n in fit if n not in fixed)
+    if not names:
+        raise BadValueError("nothing to fit: every parameter asked for is fixed")
+    data = [read_ident_data(p, progress=progress) for p in paths]
+    started = time.perf_counter()
+    problem = build(data, names, fixed)
+    result = solve(problem)
+    first = data[0]
+    ranges = {n: (_SPECS[n].minimum, _SPECS[n].maximum) for n in names}
+    model: dict[str, tuple[str, float] | None] = {}
+    for n in names:
+        m = model_name(n)
+        model[n] = None if m is None else (m, float(first.params.get(m, _SPECS[m].default)))
+    truth: dict[str, float | None] = {
+        n: (first.params.get(n) if first.source == "sim_robot" else None) for n in names
+    }
+    rows = report.estimates(names, result.values, result.cov_log, ranges, model, truth)
+    flagged = [e for e in rows if not e.pinned]
+    good, bad = report.combinations(list(names), result.info_log, [e.name for e in flagged])
+    exc = excitation(data)
+    why = report.reasons(flagged, len(flagged) == len(rows), exc)
+    validation = validate_holdout(first, result.plant, fixed) if validate else None
+    return Identification(
+        paths=tuple(str(p) for p in paths),
+        estimates=rows,
+        fixed=fixed,
+        correlation=report.correlations(result.cov_log),
+        determined=good,
+        undetermined=bad,
+        reasons=why,
+        excitation=exc,
+        validation=validation,
+        fit=result,
+        seconds=time.perf_counter() - started,
+    )
+
+
+def excitation(data: Sequence[IdentData]) -> dict[str, float]:
+    """How much the logs move the plant: pitch rate and torque RMS where it is free."""
+    rate = np.concatenate([d.gyro_rad_s[d.free] - d.bias_rad_s[d.free] for d in data])
+    tq = np.concatenate([(d.tq_l_nm + d.tq_r_nm)[d.free] for d in data])
+    secs = sum(float(np.count_nonzero(d.free)) * d.dt_s for d in data)
+    return {
+        "pitch_rate_rms_deg_s": float(np.degrees(np.sqrt(np.mean(rate**2)))) if rate.size else 0.0,
+        "torque_rms_nm": float(np.sqrt(np.mean(tq**2))) if tq.size else 0.0,
+        "seconds": secs,
+    }
+
+
+def validate_holdout(
+    data: IdentData, plant: RobotParams, fixed: Mapping[str, float]
+) -> Validation | None:
+    """The held-out end of ``data`` replayed through the identified ``plant`` and through
+    the controller's model of it; None when the log cannot be replayed (not from boot)."""
+    from analysis.load import load_log
+    from analysis.whatif.replay import params_with, replay, session_inputs
+
+    log = load_log(data.path, ("BALANCE_STATE",))
+    tel = log.telemetry()
+    logged = params_with(data.params)
+    try:
+        inputs = session_inputs(tel, logged)
+    except MissingDataError:
+        return None
+    plant_values = {k: v for k, v in to_values(plant).items() if k.startswith("SIM_")}
+    plant_values.pop("SIM_NOISE", None)
+    mdl = {}
+    for spec in PARAM_SPECS:
+        if spec.name.startswith("SIM_") and model_name(spec.name) is not None:
+            mdl[spec.name] = to_values(logged)[model_name(spec.name) or ""]
+    seed = int(log.info.get("seed", "0")) if log.info.get("seed", "0").isdigit() else 0
+    runs = {
+        "identified": replay(inputs, params_with(data.params, plant_values), seed),
+        "model": replay(inputs, params_with(data.params, mdl, fixed), seed),
+    }
+    state = tel["BALANCE_STATE"]
+    t = np.asarray(state["time_usec"], dtype=np.float64) * 1e-6
+    start = holdout_start_s(data, HOLDOUT)
+    on = np.zeros(t.shape, dtype=bool)
+    on[np.searchsorted(t, data.time_s[data.free])] = True
+    use = on & (t >= start)
+    if not use.any():
+        return None
+    lp = np.asarray(state["pitch"], dtype=np.float64)
+    lx = np.asarray(state["x"], dtype=np.float64)
+    rms_p, rms_x, pred = {}, {}, {}
+    for name, run in runs.items():
+        rp = run["BALANCE_STATE"]["pitch"]
+        rx = run["BALANCE_STATE"]["x"]
+        rms_p[name] = float(np.degrees(np.sqrt(np.mean((rp - lp)[use] ** 2))))
+        rms_x[name] = float(np.sqrt(np.mean((rx - lx)[use] ** 2)))
+        pred[name] = {"pitch": rp[use], "x": rx[use]}
+    return Validation(
+        start_s=float(t[use][0]),
+        end_s=float(t[use][-1]),
+        rms_pitch_deg=rms_p,
+        rms_position_m=rms_x,
+        time_s=t[use],
+        logged={"pitch": lp[use], "x": lx[use]},
+        predicted=pred,
+    )
+
+
+def describe(result: Identification) -> list[str]:
+    """The report card as text lines."""
+    lines = [
+        f"{', '.join(result.paths)}: {result.fit.samples} samples in"
+        f" {result.fit.problem.n_windows} windows of"
+        f" {result.fit.problem.length * result.fit.problem.data[0].dt_s:g} s,"
+        f" fitted in {result.seconds:.1f} s"
+    ]
+    have_truth = any(e.logged is not None for e in result.estimates)
+    head = ["parameter", "model", "estimate", "95 % interval", "+-", "pinned"]
+    if have_truth:
+        head.append("plant (log)")
+    cells = [head]
+    for e in result.estimates:
+        row = [
+            e.name,
+            "-" if e.model_value is None else f"{e.model_name} {e.model_value:.4g}",
+            f"{e.value:.4g}",
+            f"{e.lo:.4g} .. {e.hi:.4g}",
+            f"{e.half_width_rel:.1%}" if math.isfinite(e.half_width_rel) else "inf",
+            "yes" if e.pinned else "NO",
+        ]
+        if have_truth:
+            row.append("-" if e.logged is None else f"{e.logged:.4g}")
+        cells.append(row)
+    lines += _table(cells)
+    for name, v in result.fixed.items():
+        lines.append(f"{name} fixed at {v:g}")
+    if len(result.names) > 1:
+        lines.append("correlations:")
+        lines += _table(
+            [["", *result.names]]
+            + [
+                [a, *(f"{result.correlation[i, j]:+.2f}" for j in range(len(result.names)))]
+                for i, a in enumerate(result.names)
+            ]
+        )
+    if result.flagged:
+        lines.append("not pinned down: " + ", ".join(e.name for e in result.flagged))
+        for why in result.reasons:
+            lines.append(f"  {why}")
+        for c in result.determined:
+            lines.append(f"  the log determines {c.text()} within +-{report.Z95 * c.rel_sd:.1%}")
+    noise = ", ".join(
+        f"{c} {s:.3g}" for c, s in zip(CHANNELS, result.fit.sigma.tolist(), strict=True)
+    )
+    lines.append(f"sensor noise seen: {noise}")
+    v = result.validation
+    if v is None:
+        lines.append("validation: the log cannot be replayed (it does not start at boot)")
+    else:
+        lines.append(
+            f"validation on the held-out {v.start_s:.1f} .. {v.end_s:.1f} s, replayed in"
+            " closed loop: pitch RMS"
+            f" {v.rms_pitch_deg['identified']:.3f} deg (controller's model as plant:"
+            f" {v.rms_pitch_deg['model']:.3f}), position RMS"
+            f" {v.rms_position_m['identified'] * 100:.2f} cm"
+            f" ({v.rms_position_m['model'] * 100:.2f})"
+        )
+    return lines
+
+
+def _table(rows: list[list[str]]) -> list[str]:
+    widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
+    return ["  " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]

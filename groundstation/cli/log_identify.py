@@ -1,0 +1,110 @@
+"""``groundstation log identify`` and ``log whatif``: the plant from a log, and the log
+replayed through it with other gains.
+
+The ``log`` command group registers them with :func:`register`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from groundstation.cli.paths import check_figure, check_readable, check_writable
+from groundstation.cli.progress import progress_bar
+from groundstation.errors import UsageError, on_interrupt, report_errors
+from protocol.errors import ParamError
+from protocol.params import parse_assignment
+
+
+def _assignments(option: str, texts: list[str] | None) -> dict[str, float]:
+    """``NAME=VALUE`` options as a dict; a malformed one is a usage error."""
+    out: dict[str, float] = {}
+    for text in texts or []:
+        try:
+            name, value = parse_assignment(text)
+        except ParamError as exc:
+            raise UsageError(f"{option}: {exc}") from None
+        if not math.isfinite(value):
+            raise UsageError(f"{option}: {name}: {value} is not a finite number")
+        out[name.upper()] = value
+    return out
+
+
+def _echo_json(data: Any) -> None:
+    from groundstation.cli.log import _clean, _json_default
+
+    typer.echo(json.dumps(_clean(data), indent=2, default=_json_default, allow_nan=False))
+
+
+@report_errors
+@on_interrupt(lambda: "nothing was written (the .parm and the figure come after the fit)")
+def identify(
+    files: Annotated[
+        list[Path],
+        typer.Argument(help="On-board logs (BALANCE_STATE and BALANCE_SENSORS at the loop rate)."),
+    ],
+    fit: Annotated[
+        list[str] | None,
+        typer.Option("--fit", help="Parameters to fit, NAME,NAME... (default: the plant's)."),
+    ] = None,
+    fix: Annotated[
+        list[str] | None,
+        typer.Option("--fix", help="A parameter known, NAME=VALUE (repeatable): held, not fitted."),
+    ] = None,
+    parm: Annotated[
+        Path | None, typer.Option("--parm", help="Write the SIM_* and MDL_* values (.parm).")
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="The held-out validation figure (PNG).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
+) -> None:
+    """The plant's physical parameters from logs: the simulator's plant fitted to the
+    logged sensors and torques, with a report card (estimates, 95 % intervals,
+    correlations, what the log cannot pin down) and a validation on the held-out end."""
+    from analysis.errors import BadValueError
+    from analysis.identify import describe, parse_fit
+    from analysis.identify import identify as run
+    from analysis.outputs import atomic_output
+
+    check_readable(*files)
+    check_writable(parm, inputs=files)
+    check_figure(plot, inputs=files)
+    fixed = _assignments("--fix", fix)
+    try:
+        names = parse_fit(fit)
+    except BadValueError as exc:
+        raise UsageError(str(exc)) from None
+    try:
+        with progress_bar("identifying") as bar:
+            result = run(files, fit=names, fixed=fixed, progress=bar)
+    except BadValueError as exc:
+        raise UsageError(str(exc)) from None
+    written = []
+    if plot is not None:
+        from analysis.plots.identify import identify_figure
+
+        written.append(identify_figure(result, plot))
+    if parm is not None:
+        with atomic_output(parm) as tmp:
+            tmp.write_text(result.parm())
+        written.append(parm)
+    if as_json:
+        data = result.as_dict()
+        data["parm"] = result.parm()
+        data["written"] = [str(p) for p in written]
+        _echo_json(data)
+        return
+    for line in describe(result):
+        typer.echo(line)
+    for p in written:
+        typer.echo(f"wrote {p}")
+
+
+def register(app: typer.Typer) -> None:
+    """Add ``identify`` and ``whatif`` to the ``log`` command group ``app``."""
+    app.command("identify")(identify)
