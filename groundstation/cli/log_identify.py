@@ -16,6 +16,7 @@ import typer
 from groundstation.cli.paths import check_figure, check_readable, check_writable
 from groundstation.cli.progress import progress_bar
 from groundstation.errors import UsageError, on_interrupt, report_errors
+from groundstation.rerun.mode import OptionalRerunOption
 from protocol.errors import ParamError
 from protocol.params import parse_assignment
 
@@ -105,6 +106,81 @@ def identify(
         typer.echo(f"wrote {p}")
 
 
+def read_parm_values(path: Path) -> dict[str, float]:
+    """The values of a .parm (MAVProxy's or QGroundControl's), read by the one reader."""
+    from groundstation.parmfile import read_param_file
+
+    return {line.name: line.value for line in read_param_file(path)}
+
+
+@report_errors
+def whatif(
+    file: Annotated[Path, typer.Argument(help="An on-board log of the session (from boot).")],
+    params: Annotated[
+        Path, typer.Option("--params", help="The identified plant: a .parm of `log identify`.")
+    ],
+    set_: Annotated[
+        list[str] | None,
+        typer.Option("--set", help="A new value NAME=VALUE (repeatable): the gains to try."),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option("--out", help="Folder for the two replays' logs (default: beside FILE)."),
+    ] = None,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Overlay of the log and both replays (PNG).")
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
+    rerun: OptionalRerunOption = None,
+) -> None:
+    """The logged session replayed through the identified plant, first with the logged
+    gains (it must reproduce the log), then with the new ones (--set), side by side as
+    `log compare` shows runs."""
+    from analysis.compare import table_rows
+    from analysis.errors import BadValueError
+    from analysis.whatif import GOAL_PITCH_DEG, GOAL_POSITION_M, outputs_of
+    from analysis.whatif import whatif as run
+    from groundstation.cli.log import _compare_in_rerun, _table
+
+    check_readable(file, params)
+    changes = _assignments("--set", set_)
+    outs = outputs_of(file, out)
+    check_writable(*outs, inputs=[file, params])
+    check_figure(plot, inputs=[file, params])
+    if rerun is not None:
+        check_writable(rerun.path, inputs=[file, params])
+    identified = read_parm_values(params)
+    try:
+        with progress_bar(f"replaying {file.name}"):
+            result = run(file, identified, changes, out_dir=out)
+    except BadValueError as exc:
+        raise UsageError(str(exc)) from None
+    if plot is not None:
+        from analysis.plots import compare_figure
+
+        compare_figure(result.runs, plot, title=f"what if: {file.name}")
+    if as_json:
+        data = result.as_dict()
+        data["written"] += [str(plot)] if plot is not None else []
+        _echo_json(data)
+    else:
+        for line in _table(table_rows(result.runs)):
+            typer.echo(line)
+        verdict = "reproduces the log" if result.reproduces else "does NOT reproduce the log"
+        typer.echo(
+            f"the replay with the logged gains {verdict}: pitch RMS"
+            f" {result.rms_pitch_deg:.3f} deg (goal {GOAL_PITCH_DEG:g}), position RMS"
+            f" {result.rms_position_m * 100:.2f} cm (goal {GOAL_POSITION_M * 100:g})"
+        )
+        changed = ", ".join(f"{k}={v:g}" for k, v in result.changes.items()) or "nothing"
+        typer.echo(f"new gains: {changed}")
+        for p in (*result.written, *([plot] if plot is not None else [])):
+            typer.echo(f"wrote {p}")
+    if rerun is not None:
+        _compare_in_rerun([file, *result.written], rerun, err=as_json)
+
+
 def register(app: typer.Typer) -> None:
     """Add ``identify`` and ``whatif`` to the ``log`` command group ``app``."""
     app.command("identify")(identify)
+    app.command("whatif")(whatif)
