@@ -1,4 +1,5 @@
-"""Many logs at once on Dask: `log summary DIR` and `log tune DIR`.
+"""Many tasks at once on Dask: `log summary DIR`, `log tune DIR`, and the simulations of
+`sim sweep` and `sim tune-controller` (:func:`map_tasks`).
 
 One task per log file, each a plain function of its path that returns one flat row
 (:func:`summary_row`, :func:`tune_row`), so a log that cannot be read becomes a row with
@@ -20,7 +21,7 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from functools import partial
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 from analysis.errors import (
     AnalysisError,
@@ -30,6 +31,9 @@ from analysis.errors import (
     SchedulerUrlError,
 )
 from analysis.outputs import atomic_output
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 SUMMARY_COLUMNS: Final = (
     "log",
@@ -160,7 +164,7 @@ def check_scheduler(scheduler: str) -> None:
         )
 
 
-def _client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
+def dask_client(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
     """A Dask client and the local cluster it owns (None with ``scheduler``)."""
     import dask
     from distributed import Client, LocalCluster
@@ -204,6 +208,34 @@ def _ctrl_c_ignored() -> Iterator[None]:
         signal.signal(signal.SIGINT, before)
 
 
+def map_tasks(
+    fn: Callable[[T], R],
+    items: Sequence[T],
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[R]:
+    """``fn`` of every item on Dask (one task each); the answers in the order of
+    ``items``. A local cluster of ``workers`` processes unless ``scheduler``."""
+    from distributed import as_completed
+
+    client, cluster = dask_client(scheduler, workers)
+    try:
+        futures = client.map(fn, list(items), pure=False)
+        index = {f.key: i for i, f in enumerate(futures)}
+        out: list[R | None] = [None] * len(futures)
+        for done, fut in enumerate(as_completed(futures), start=1):
+            out[index[fut.key]] = fut.result()
+            if progress is not None:
+                progress(done, len(futures))
+        return [r for r in out if r is not None]
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def run_many(
     fn: Callable[[Path], dict[str, Any]],
     paths: Sequence[Path],
@@ -213,22 +245,7 @@ def run_many(
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
     """``fn`` of every path on Dask; rows in the order of ``paths``."""
-    from distributed import as_completed
-
-    client, cluster = _client(scheduler, workers)
-    try:
-        futures = client.map(fn, list(paths), pure=False)
-        index = {f.key: i for i, f in enumerate(futures)}
-        rows: list[dict[str, Any] | None] = [None] * len(futures)
-        for done, fut in enumerate(as_completed(futures), start=1):
-            rows[index[fut.key]] = fut.result()
-            if progress is not None:
-                progress(done, len(futures))
-        return [r for r in rows if r is not None]
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    return map_tasks(fn, paths, scheduler=scheduler, workers=workers, progress=progress)
 
 
 def summarise_many(folder: str | Path, **kw: Any) -> list[dict[str, Any]]:

@@ -355,13 +355,16 @@ class SweepResult:
 
 
 def run_sweep(
-    plan: SweepPlan, progress: Callable[[int, int], None] | None = None
+    plan: SweepPlan,
+    progress: Callable[[int, int], None] | None = None,
+    run_block: Callable[[list[Cell]], CellFigures] = run_cells,
 ) -> SweepResult:
     """Run every cell of ``plan`` on the batch runner, a block of robots at a time.
 
     Of each block only its robots' figures are kept (its traces go with it), so memory
     stays bounded by one block however large the grid. ``progress(done, total)`` is told
-    of the robots run after each block.
+    of the robots run after each block. ``run_block`` runs a block (the batch runner on
+    every core here, or a Dask cluster's workers: the same figures).
     """
     n = plan.n_robots
     flags = {name: np.zeros(n, dtype=np.bool_) for name in ("engaged", "fell")}
@@ -372,7 +375,7 @@ def run_sweep(
         progress(0, n)
     for start in range(0, n, size):
         stop = min(start + size, n)
-        part = run_cells(plan.cells(start, stop))
+        part = run_block(plan.cells(start, stop))
         for name, column in (flags | values).items():
             column[start:stop] = getattr(part, name)
         steps += part.robot_steps

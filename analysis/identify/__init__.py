@@ -299,8 +299,8 @@ def describe(result: Identification) -> list[str]:
             row.append("-" if e.logged is None else f"{e.logged:.4g}")
         cells.append(row)
     lines += _table(cells)
-    for name, v in result.fixed.items():
-        lines.append(f"{name} fixed at {v:g}")
+    for name, value in result.fixed.items():
+        lines.append(f"{name} fixed at {value:g}")
     if len(result.names) > 1:
         lines.append("correlations:")
         lines += _table(
@@ -337,4 +337,6 @@ def describe(result: Identification) -> list[str]:
 
 def _table(rows: list[list[str]]) -> list[str]:
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return ["  " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
+    return [
+        "  " + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows
+    ]

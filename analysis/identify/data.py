@@ -129,7 +129,7 @@ def ident_data(log: Log) -> IdentData:
         source=log.source,
         params=params,
         dt_s=dt,
-        time_s=t_us * 1e-6,
+        time_s=np.asarray(t_us * 1e-6, dtype=np.float64),
         tq_l_nm=col(state, "torque_left", rows),
         tq_r_nm=col(state, "torque_right", rows),
         acc_x_m_s2=col(sens, "accel_x", s_rows),

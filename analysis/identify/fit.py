@@ -197,7 +197,9 @@ class Windows:
         prm[0]["h"] = prm[0]["dt"]
         return prm
 
-    def weighted(self, prm: NDArray[np.void], i: int, x0: NDArray[np.float64]) -> NDArray[np.float64]:
+    def weighted(
+        self, prm: NDArray[np.void], i: int, x0: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
         """Weighted residuals (logged - predicted) / sigma of log ``i``'s windows from
         ``x0``: (n_windows, length * N_CHANNELS)."""
         d = self.p.data[i]
@@ -216,7 +218,10 @@ class Windows:
                 r, jn = self._window_jacobian(prm, i, x0)
                 a = np.einsum("wrk,wrl->wkl", jn, jn)
                 g = np.einsum("wrk,wr->wk", jn, r)
-                a += np.eye(N_WINDOW_STATE)[None] * (1e-12 + 1e-9 * np.trace(a, axis1=1, axis2=2))[:, None, None]
+                a += (
+                    np.eye(N_WINDOW_STATE)[None]
+                    * (1e-12 + 1e-9 * np.trace(a, axis1=1, axis2=2))[:, None, None]
+                )
                 # r = measured - predicted: predicted grows with jn, so the step is +.
                 x0 = x0 + np.linalg.solve(a, g[..., None])[..., 0]
             self.x0[i] = x0
@@ -299,6 +304,7 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
     u = np.zeros(len(problem.fit))
     evaluations = 0
     win = Windows(problem, sigma)
+    x0_kept = win.x0
     for _round in range(2):
         win = Windows(problem, sigma)
         if _round:
@@ -310,7 +316,8 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
             return w.project(v)
 
         def jac(v: NDArray[np.float64], w: Windows = win, keep: dict[str, Any] = last) -> Any:
-            if not np.array_equal(keep.get("u"), v):
+            seen = keep.get("u")
+            if seen is None or not np.array_equal(seen, v):
                 w.project(v)
                 keep["u"] = v.copy()
             return w.projected_jacobian(v)
@@ -324,7 +331,10 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
         win.project(u)
         x0_kept = win.x0
         raw = np.concatenate(
-            [(r.reshape(r.shape[0], -1, N_CHANNELS) * sigma).reshape(-1, N_CHANNELS) for r in win.res]
+            [
+                (r.reshape(r.shape[0], -1, N_CHANNELS) * sigma).reshape(-1, N_CHANNELS)
+                for r in win.res
+            ]
         )
         rms = np.sqrt(np.mean(raw**2, axis=0))
         sigma = np.maximum(rms, 1e-9)

@@ -23,8 +23,8 @@ from analysis.errors import BadValueError
 from analysis.load import load_log
 from analysis.outputs import atomic_output
 from analysis.whatif.replay import params_with, replay, session_inputs
-from protocol.messages import StateFlags
 from protocol.errors import ParamError
+from protocol.messages import StateFlags
 from protocol.params import to_values
 from sim_robot.params import PARAM_SPECS, RobotParams
 

@@ -17,6 +17,7 @@ converged to at the end of the start-up hold, with the gyro bias it calibrated t
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -125,9 +126,12 @@ def session_inputs(telemetry: Telemetry, params: RobotParams) -> Inputs:
 
 
 @njit
-def _inject(s: Any, p: Any, kind: int, x_ref: float, v_ref: float, pitch: float, yaw: float) -> None:
+def _inject(
+    s: Any, p: Any, kind: int, x_ref: float, v_ref: float, pitch: float, yaw: float
+) -> None:
     m = s.mode
-    if not (m == M_BALANCE or m == M_DRIVE or m == M_GOTO or m == M_MANUAL or m == M_PITCH):
+    # Equalities, not `in` a tuple: the compiled form numba reads plainly.
+    if not (m == M_BALANCE or m == M_DRIVE or m == M_GOTO or m == M_MANUAL or m == M_PITCH):  # noqa: SIM109
         return
     if kind == REF_POS:
         # The shaper adds v_ref dt this tick: start it that far back.
@@ -178,7 +182,7 @@ def replay(inputs: Inputs, params: RobotParams, seed: int = 0) -> Telemetry:
     cuts.update({k: "stop" for k in inputs.stop_at})
     at = sorted(cuts)
     bounds = [0, *at, n]
-    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+    for a, b in itertools.pairwise(bounds):
         what = cuts.get(a)
         if what == "balance":
             modes.cmd_balance(st[0], params)

@@ -338,8 +338,15 @@ def sweep(
         Path | None, typer.Option("--plot", help="Write the map as a heatmap (PNG).")
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print every cell as JSON.")] = False,
+    scheduler: Annotated[
+        str | None,
+        typer.Option("--scheduler", help="Run the robots on a Dask scheduler, tcp://HOST:PORT."),
+    ] = None,
 ) -> None:
-    """Map a scenario over a grid of two parameters: many robots at once, seeded."""
+    """Map a scenario over a grid of two parameters: many robots at once, seeded.
+
+    With --scheduler the robots run as tasks on a Dask cluster's workers (which must have
+    this package installed), for grids one machine cannot hold; the figures are the same."""
     import time
 
     from groundstation.cli.progress import progress_bar
@@ -347,6 +354,10 @@ def sweep(
     from sim_robot.sweep import default_figure, plan_sweep, run_sweep, sweep_json_text
 
     check_figure(plot)
+    if scheduler is not None:
+        from analysis.many import check_scheduler
+
+        check_scheduler(scheduler)
     axes = _axes(grid)
     try:
         with progress_bar("checking the grid") as bar:
@@ -368,8 +379,18 @@ def sweep(
         raise UsageError(str(exc)) from None
     shown = figure.value if figure else default_figure(plan)
     started = time.perf_counter()
-    with progress_bar(f"{plan.n_robots:,} robots") as bar:
-        result = run_sweep(plan, progress=bar)
+    with contextlib.ExitStack() as stack:
+        run_block = None
+        if scheduler is not None:
+            from analysis.simulations import CellRunner
+
+            runner = stack.enter_context(CellRunner(scheduler=scheduler))
+            run_block = runner.run
+        bar = stack.enter_context(progress_bar(f"{plan.n_robots:,} robots"))
+        if run_block is None:
+            result = run_sweep(plan, progress=bar)
+        else:
+            result = run_sweep(plan, progress=bar, run_block=run_block)
     wall = time.perf_counter() - started
     if plot is not None:
         from analysis.outputs import atomic_output
@@ -500,3 +521,12 @@ def reset(
         if balance:
             done = motion.run(session, motion.balance(), wait=True)
             typer.echo(f"balance: done: {done}")
+
+
+def _register_tune() -> None:
+    from groundstation.cli import sim_tune
+
+    sim_tune.register(app)
+
+
+_register_tune()
