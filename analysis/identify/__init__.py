@@ -115,6 +115,7 @@ class Identification:
             "windows": self.fit.problem.n_windows,
             "seconds": self.seconds,
             "validation": None if self.validation is None else self.validation.as_dict(),
+            "fell_s": {d.path: d.fell_s for d in self.fit.problem.data if d.fell_s is not None},
             "values": self.values(),
         }
 
@@ -281,6 +282,12 @@ def describe(result: Identification) -> list[str]:
         f" {result.fit.problem.length * result.fit.problem.data[0].dt_s:g} s,"
         f" fitted in {result.seconds:.1f} s"
     ]
+    for d in result.fit.problem.data:
+        if d.fell_s is not None:
+            lines.append(
+                f"{Path(d.path).name}: the robot fell at {d.fell_s:.2f} s; only the rows"
+                " where it balanced under the motors are used"
+            )
     have_truth = any(e.logged is not None for e in result.estimates)
     head = ["parameter", "model", "estimate", "95 % interval", "+-", "pinned"]
     if have_truth:

@@ -29,7 +29,7 @@ from analysis.errors import MissingDataError
 from analysis.load import Log, load_log
 from protocol.log.reader import Progress
 from protocol.log.segments import match_rows
-from protocol.messages import StateFlags
+from protocol.messages import BalanceMode, StateFlags
 
 MESSAGES: Final = ("BALANCE_STATE", "BALANCE_SENSORS", "BALANCE_TRUTH")
 #: What a log needs, and how to get it, said when it lacks it.
@@ -66,6 +66,9 @@ class IdentData:
     """The plant moved under the motors over the period that starts at this row."""
     contiguous: NDArray[np.bool_]
     """This row follows the previous one by exactly one tick."""
+    fell_s: float | None
+    """When the robot fell (the first FALLEN row, robot time s), if it did: the rows from
+    then until it balances again are not the plant under the motors."""
     truth: dict[str, NDArray[np.float64]] | None
     """BALANCE_TRUTH's theta, theta_dot, x, x_dot at these rows (a simulator's log)."""
 
@@ -118,6 +121,9 @@ def ident_data(log: Log) -> IdentData:
     tilt_max = math.radians(float(params.get("FS_TILT", 45.0)))
     pitch = col(state, "pitch", rows)
     free = motors & (np.abs(pitch) < tilt_max)
+    mode = np.asarray(state["mode"], dtype=np.int64)[rows]
+    down = np.flatnonzero(mode == int(BalanceMode.FALLEN))
+    fell_s = float(t_us[down[0]] * 1e-6) if down.size else None
     truth = None
     tt = log.tables.get("BALANCE_TRUTH")
     if tt is not None and len(tt):
@@ -141,5 +147,6 @@ def ident_data(log: Log) -> IdentData:
         velocity_m_s=col(state, "velocity", rows),
         free=free,
         contiguous=contiguous,
+        fell_s=fell_s,
         truth=truth,
     )

@@ -91,11 +91,13 @@ def whatif(
     changes: Mapping[str, float],
     *,
     out_dir: str | Path | None = None,
+    seed: int | None = None,
 ) -> WhatIf:
     """Replay the log at ``path`` (see the module docstring). ``identified``: a .parm's
     values; ``changes``: the new gains (MAVLink names). Raises BadValueError for a name
     the robot lacks or a value out of range, MissingDataError for a log that cannot be
-    replayed."""
+    replayed. ``seed``: the replays' sensor noise (default: the log's own seed, for a
+    simulator's log that has one, else 0)."""
     check_names(identified, "--params")
     check_names(changes, "--set")
     log = load_log(path)
@@ -108,8 +110,9 @@ def whatif(
         raise BadValueError(str(exc)) from None
     tel = log.telemetry()
     inputs = session_inputs(tel, logged)
-    seed_text = log.info.get("seed", "0")
-    seed = int(seed_text) if seed_text.isdigit() else 0
+    if seed is None:
+        seed_text = log.info.get("seed", "0")
+        seed = int(seed_text) if seed_text.isdigit() else 0
     runs_tel = [replay(inputs, logged, seed), replay(inputs, new, seed)]
     outs = outputs_of(path, out_dir)
     for out, run_tel, params, label in zip(

@@ -130,6 +130,10 @@ def whatif(
     plot: Annotated[
         Path | None, typer.Option("--plot", help="Overlay of the log and both replays (PNG).")
     ] = None,
+    seed: Annotated[
+        int | None,
+        typer.Option("--seed", min=0, help="Sensor noise of the replays (default: the log's)."),
+    ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print as JSON.")] = False,
     rerun: OptionalRerunOption = None,
 ) -> None:
@@ -152,7 +156,7 @@ def whatif(
     identified = read_parm_values(params)
     try:
         with progress_bar(f"replaying {file.name}"):
-            result = run(file, identified, changes, out_dir=out)
+            result = run(file, identified, changes, out_dir=out, seed=seed)
     except BadValueError as exc:
         raise UsageError(str(exc)) from None
     if plot is not None:

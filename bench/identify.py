@@ -1,0 +1,192 @@
+"""Identification and retuning: time and accuracy against the truth, simulations per
+second of `sim tune-controller`.
+
+Run: ``.venv/bin/python bench/identify.py [--quick]``. It measures, on plants the tests
+do not know (seeded, with sensor noise):
+
+- `log identify` of 60 s at 200 Hz (a session of position steps on the DC motors, or
+  ``sim scenario sysid`` where the simulator has it): the wall time (goal <= 10 s), each
+  estimate's error against the plant it was run on, with the masses given (goal: the
+  centre-of-mass height within 5 %) and with nothing given (goal: every parameter
+  pinned down within 5 % of the truth, each one flagged with an interval that holds it);
+- `log whatif` with the logged gains against the log (goal: 0.3 deg RMS pitch, 2 cm RMS
+  position);
+- `sim tune-controller` on a plant with mass and centre-of-mass height 25 % above the
+  paper's, the controller's model left at the paper's (goal: the retuned gains settle
+  fig17 faster than the paper's on the same plant, no fall at any corner), and its
+  simulations per second here (the batch runner on every core) and on a Dask
+  LocalCluster of two worker processes (a ratio to the local figure).
+
+``--quick`` uses 20 s logs and a smaller search (a smoke run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from analysis.identify import identify  # noqa: E402
+from analysis.identify.report import Box  # noqa: E402
+from analysis.retune import tune_controller  # noqa: E402
+from analysis.whatif import whatif  # noqa: E402
+from protocol.params import from_values  # noqa: E402
+from sim_robot.lockstep import Robot  # noqa: E402
+from sim_robot.onboard_log import open_onboard_log, write_events  # noqa: E402
+from sim_robot.params import RobotParams  # noqa: E402
+
+TIME_GOAL_S: Final = 10.0
+ACCURACY_GOAL: Final = 0.05
+PITCH_GOAL_DEG: Final = 0.3
+POSITION_GOAL_M: Final = 0.02
+#: The plant the identification is measured on (the tests use others).
+TRUTH: Final = {"SIM_MB": 8.1, "SIM_L": 0.34, "SIM_MW": 0.55}
+
+
+def steps_session(out: Path, plant: dict[str, float], seconds: float, seed: int) -> Path:
+    """A lockstep session that excites the plant: balance, then position steps of
+    +-0.5 m every 4 s along the shaped reference (DC motors, sensor noise), written as
+    the on-board log at ``out``."""
+    from sim_robot.layout import concat_telemetry
+
+    params = from_values(RobotParams, {**plant, "MOT_MODEL": 1.0, "SIM_NOISE": 1.0})
+    robot = Robot(params, seed, start="balance")
+    rate = params.loop_rate_hz
+    parts = [robot.run(round(params.kf_hold_s * rate))]
+    t, target = 0.0, 0.5
+    while t < seconds:
+        robot.goto(target)
+        parts.append(robot.run(round(4.0 * rate)))
+        t += 4.0
+        target = -target
+    meta = {"scenario": "steps", "seed": str(seed), "mode": "lockstep"}
+    with open_onboard_log(out, params, meta) as log:
+        log.write_columns(concat_telemetry(parts))
+        write_events(log, robot.pop_timed_events())
+    return out
+
+
+def identification(folder: Path, seconds: float) -> dict[str, object]:
+    log = steps_session(folder / "steps.mcap", TRUTH, seconds, seed=11)
+    identify([log], validate=False)  # compile and warm the caches once
+    out: dict[str, object] = {}
+    for label, fixed in (
+        ("masses given", {"SIM_MB": TRUTH["SIM_MB"], "SIM_MW": TRUTH["SIM_MW"]}),
+        ("nothing given", {}),
+    ):
+        started = time.perf_counter()
+        r = identify([log], fixed=fixed, validate=False)
+        wall = time.perf_counter() - started
+        rows = {}
+        for e in r.estimates:
+            truth = TRUTH.get(e.name, float(e.logged or math.nan))
+            rows[e.name] = {
+                "estimate": e.value,
+                "truth": truth,
+                "error": e.value / truth - 1.0,
+                "pinned": e.pinned,
+                "holds_truth": e.lo <= truth <= e.hi,
+            }
+        out[label] = {"seconds": wall, "rows": rows}
+    return {"log": log, **out}
+
+
+def reproduction(folder: Path, log: Path) -> dict[str, float]:
+    r = identify([log], fixed={"SIM_MB": TRUTH["SIM_MB"]}, validate=False)
+    w = whatif(log, r.values(), {"BAL_K1": 80.0}, out_dir=folder)
+    # A real log's noise is not the replay's: the same session with another noise seed.
+    o = whatif(log, r.values(), {"BAL_K1": 80.0}, out_dir=folder, seed=12345)
+    return {
+        "rms_pitch_deg": w.rms_pitch_deg,
+        "rms_position_m": w.rms_position_m,
+        "other_seed_rms_pitch_deg": o.rms_pitch_deg,
+        "other_seed_rms_position_m": o.rms_position_m,
+    }
+
+
+def retuning(quick: bool) -> dict[str, object]:
+    heavy = {"SIM_MB": 7.0 * 1.25, "SIM_L": 0.3 * 1.25}
+    box = Box({k: (0.98 * v, 1.02 * v) for k, v in heavy.items()}, {})
+    gens, pop = (2, 8) if quick else (6, 24)
+    t = tune_controller(heavy, box, generations=gens, population=pop)
+    local_rate = t.simulations / t.seconds
+    started = time.perf_counter()
+    d = tune_controller(heavy, box, generations=1, population=pop, local=False, workers=2)
+    dask_rate = d.simulations / (time.perf_counter() - started)
+    return {
+        "current_settling_s": t.current.settling_s,
+        "tuned_settling_s": t.tuned.settling_s,
+        "tuned_fell_corners": t.tuned.fell_corners,
+        "corners": len(t.corners),
+        "local_sims_per_s": local_rate,
+        "dask_sims_per_s": dask_rate,
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args()
+    seconds = 20.0 if args.quick else 60.0
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        ident = identification(folder, seconds)
+        print(f"log identify of {seconds:g} s at 200 Hz (position steps, DC motors, noise):")
+        for label in ("masses given", "nothing given"):
+            part = ident[label]
+            assert isinstance(part, dict)
+            ok = part["seconds"] <= TIME_GOAL_S
+            print(f"  {label}: {part['seconds']:.1f} s (goal <= {TIME_GOAL_S:g} s) {'ok' if ok else 'MISSED'}")
+            for name, row in part["rows"].items():
+                good = abs(row["error"]) <= ACCURACY_GOAL
+                verdict = "ok" if (good if row["pinned"] else row["holds_truth"]) else "MISSED"
+                print(
+                    f"    {name:<10} {row['estimate']:.4g} (truth {row['truth']:.4g},"
+                    f" {row['error']:+.1%}) {'pinned' if row['pinned'] else 'flagged'},"
+                    f" interval {'holds' if row['holds_truth'] else 'MISSES'} the truth  {verdict}"
+                )
+        log = ident["log"]
+        assert isinstance(log, Path)
+        rep = reproduction(folder, log)
+        ok = rep["rms_pitch_deg"] <= PITCH_GOAL_DEG and rep["rms_position_m"] <= POSITION_GOAL_M
+        print(
+            f"log whatif, logged gains against the log: pitch {rep['rms_pitch_deg']:.3f} deg RMS,"
+            f" position {rep['rms_position_m'] * 100:.2f} cm RMS"
+            f" (goal {PITCH_GOAL_DEG:g} deg, {POSITION_GOAL_M * 100:g} cm) {'ok' if ok else 'MISSED'}"
+        )
+        ok = (
+            rep["other_seed_rms_pitch_deg"] <= PITCH_GOAL_DEG
+            and rep["other_seed_rms_position_m"] <= POSITION_GOAL_M
+        )
+        print(
+            f"  with noise other than the log's: pitch {rep['other_seed_rms_pitch_deg']:.3f} deg"
+            f" RMS, position {rep['other_seed_rms_position_m'] * 100:.2f} cm RMS"
+            f" {'ok' if ok else 'MISSED'}"
+        )
+    tune = retuning(args.quick)
+    better = tune["tuned_settling_s"] < tune["current_settling_s"] and tune["tuned_fell_corners"] == 0
+    print(
+        f"sim tune-controller, plant 25 % heavier and taller, MDL_* the paper's: fig17 settles in"
+        f" {tune['tuned_settling_s']:.2f} s at the worst of {tune['corners']} corners and the"
+        f" centre (the paper's gains {tune['current_settling_s']:.2f} s), "
+        f"{tune['tuned_fell_corners']} fell {'ok' if better else 'MISSED'}"
+    )
+    ratio = float(tune["dask_sims_per_s"]) / float(tune["local_sims_per_s"])
+    print(
+        f"  simulations/s: {tune['local_sims_per_s']:.0f} here (batch runner),"
+        f" {tune['dask_sims_per_s']:.0f} on a Dask LocalCluster of 2 workers ({ratio:.2f}x)"
+    )
+    _ = np  # numpy is what the figures are made of
+
+
+if __name__ == "__main__":
+    main()

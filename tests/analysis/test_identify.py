@@ -1,0 +1,187 @@
+"""`log identify` on seeded plants of known truth (sensor noise on): the estimates and
+their intervals against the plant the log was run on, what a quiet log cannot pin
+down, and the bad input each way in must refuse with one line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from analysis.errors import MissingDataError
+from analysis.identify import identify
+from analysis.identify.report import read_box
+from groundstation.cli.main import app
+from protocol.log import LogWriter
+from protocol.messages import BalanceMode
+from sim_robot.onboard_log import write_scenario_log
+from sim_robot.scenarios import run_scenario
+
+runner = CliRunner()
+#: A plant of its own (none of the scenarios' defaults): the truth of the round trip.
+TRUTH = {"SIM_MB": 8.0, "SIM_L": 0.33, "SIM_MW": 0.55}
+
+
+@pytest.fixture(scope="module")
+def moving_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A shaped 0.8 m move on the DC motors with sensor noise, 12 s, seeded."""
+    path = tmp_path_factory.mktemp("ident") / "move.mcap"
+    write_scenario_log(path, run_scenario("fig17", overrides=TRUTH, duration=12.0, seed=5))
+    return path
+
+
+@pytest.fixture(scope="module")
+def quiet_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A quiet hold (fig15), 12 s: balancing, nothing commanded."""
+    path = tmp_path_factory.mktemp("ident") / "quiet.mcap"
+    write_scenario_log(path, run_scenario("fig15", overrides=TRUTH, duration=12.0, seed=6))
+    return path
+
+
+def _refused(args: list[str], match: str, code: int) -> None:
+    result = runner.invoke(app, args)
+    assert result.exit_code == code, (result.exit_code, result.output)
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and match in lines[0], result.stderr
+    assert "Traceback" not in result.output
+
+
+def test_round_trip_recovers_the_plant_within_its_intervals(moving_log: Path) -> None:
+    r = identify([moving_log])
+    truth = {**TRUTH, "SIM_R": 0.07}
+    for e in r.estimates:
+        # The interval is the fit's own claim: it holds the truth, and a parameter it
+        # calls pinned down is within 5 % of it.
+        assert e.lo <= truth[e.name] <= e.hi, e
+        assert e.logged == pytest.approx(truth[e.name])
+        if e.pinned:
+            assert abs(e.value / truth[e.name] - 1.0) <= 0.05, e
+    assert {"SIM_L", "SIM_R"} <= {e.name for e in r.estimates if e.pinned}
+    # The channels' noise seen in the residuals is the simulator's own (SIM_GYR_NOISE,
+    # SIM_ACC_NOISE): the model explains everything else.
+    assert r.fit.sigma[0] == pytest.approx(0.003, rel=0.1)
+    assert r.fit.sigma[2] == pytest.approx(0.066, rel=0.1)
+    assert r.validation is not None
+    assert r.validation.rms_pitch_deg["identified"] < 0.3
+    assert r.validation.rms_position_m["identified"] < 0.02
+    assert r.validation.start_s > 0.7 * r.fit.problem.data[0].time_s[-1]
+
+
+def test_the_mass_given_pins_the_height_closer(moving_log: Path) -> None:
+    free = identify([moving_log], fit=("SIM_MB", "SIM_L"), validate=False)
+    given = identify([moving_log], fit=("SIM_L",), fixed={"SIM_MB": 8.0}, validate=False)
+    (l_given,) = given.estimates
+    l_free = next(e for e in free.estimates if e.name == "SIM_L")
+    assert l_given.rel_sd < l_free.rel_sd
+    assert abs(l_given.value / TRUTH["SIM_L"] - 1.0) < 0.02
+    assert "SIM_MB" in given.values() and given.values()["SIM_MB"] == 8.0
+    assert given.values()["MDL_L"] == given.values()["SIM_L"]
+
+
+def test_a_quiet_hold_says_what_it_cannot_pin_down(quiet_log: Path, tmp_path: Path) -> None:
+    r = identify([quiet_log], validate=False)
+    flagged = r.flagged
+    assert flagged, "a quiet hold pins every parameter down?"
+    for e in flagged:
+        assert e.lo <= TRUTH.get(e.name, 0.07) <= e.hi
+        assert e.name not in r.values()  # not invented
+    assert r.reasons and all(e.name in " ".join(r.reasons) for e in flagged)
+    parm = tmp_path / "quiet.parm"
+    result = runner.invoke(app, ["log", "identify", str(quiet_log), "--parm", str(parm)])
+    assert result.exit_code == 0, result.output
+    assert "not pinned down" in result.stdout
+    box = read_box(parm.read_text())
+    assert set(box.unpinned) == {e.name for e in flagged}
+    values = [ln.split()[0] for ln in parm.read_text().splitlines() if not ln.startswith("#")]
+    assert not set(values) & set(box.unpinned)
+
+
+def test_cli_report_card_json_figure_and_parm(moving_log: Path, tmp_path: Path) -> None:
+    png, parm = tmp_path / "v.png", tmp_path / "p.parm"
+    args = ["log", "identify", str(moving_log), "--fix", "SIM_MB=8", "--fit", "SIM_L,SIM_MW"]
+    result = runner.invoke(app, [*args, "--plot", str(png), "--parm", str(parm), "--json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    assert set(data["estimates"]) == {"SIM_L", "SIM_MW"} and data["fixed"] == {"SIM_MB": 8.0}
+    assert data["estimates"]["SIM_L"]["model_name"] == "MDL_L"
+    assert data["correlation"]["SIM_L"]["SIM_L"] == 1.0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    text = parm.read_text()
+    assert "SIM_MB           8" in text and "# box SIM_MB 8 8" in text
+    assert read_box(text).ranges["SIM_L"][0] < data["values"]["SIM_L"]
+
+
+def test_a_robot_on_its_stand_is_refused(tmp_path: Path) -> None:
+    from sim_robot.lockstep import Robot
+    from sim_robot.onboard_log import open_onboard_log
+    from sim_robot.params import RobotParams
+
+    params = RobotParams()
+    robot = Robot(params, 0)  # idle on its stand: the motors never engage
+    path = tmp_path / "stand.mcap"
+    with open_onboard_log(path, params, {}) as log:
+        log.write_columns(robot.run(1200))
+    with pytest.raises(MissingDataError, match="robot balancing"):
+        identify([path])
+    _refused(["log", "identify", str(path)], "robot balancing", 1)
+
+
+def test_a_log_without_the_sensors_says_which_and_how(moving_log: Path, tmp_path: Path) -> None:
+    from analysis.load import load_log
+
+    log = load_log(moving_log)
+    path = tmp_path / "state-only.mcap"
+    with LogWriter(path, source="sim_robot", clock="boot", params=log.params) as w:
+        w.write_columns({"BALANCE_STATE": log.table("BALANCE_STATE").columns})
+    _refused(["log", "identify", str(path)], "no BALANCE_SENSORS", 1)
+    result = runner.invoke(app, ["log", "identify", str(path)])
+    assert "log download" in result.stderr and "loop rate" in result.stderr
+
+
+def test_a_robot_that_falls_mid_run_is_used_up_to_its_fall(tmp_path: Path) -> None:
+    from sim_robot.layout import concat_telemetry
+    from sim_robot.lockstep import Robot
+    from sim_robot.onboard_log import open_onboard_log
+    from sim_robot.scenarios import SCENARIOS, scenario_params
+
+    params = scenario_params(SCENARIOS["fig17"].settings, TRUTH)
+    robot = Robot(params, 4, start="balance")
+    parts = [robot.run(round(params.kf_hold_s * params.loop_rate_hz))]
+    robot.goto(0.8)
+    parts.append(robot.run(6 * 200))
+    robot.push(600.0, 0.05)  # too strong to catch: it falls
+    parts.append(robot.run(3 * 200))
+    tel = concat_telemetry(parts)
+    assert np.any(tel["BALANCE_STATE"]["mode"] == int(BalanceMode.FALLEN))
+    path = tmp_path / "fell.mcap"
+    with open_onboard_log(path, params, {}) as log:
+        log.write_columns(tel)
+    r = identify([path], fit=("SIM_L",), fixed={"SIM_MB": 8.0}, validate=False)
+    (e,) = r.estimates
+    assert abs(e.value / TRUTH["SIM_L"] - 1.0) < 0.03
+    result = runner.invoke(app, ["log", "identify", str(path), "--fit", "SIM_L"])
+    assert result.exit_code == 0 and "the robot fell at" in result.stdout
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        (["--fit", "SIM_XX"], "--fit SIM_XX: not a plant parameter"),
+        (["--fix", "SIM_MB"], "--fix"),
+        (["--fix", "NOPE=1"], "--fix NOPE: no such parameter"),
+        (["--fix", "SIM_MB=-3"], "--fix SIM_MB=-3: outside"),
+        (["--fit", "SIM_MB", "--fix", "SIM_MB=7"], "nothing to fit"),
+    ],
+)
+def test_bad_options_are_usage_errors(moving_log: Path, args: list[str], match: str) -> None:
+    _refused(["log", "identify", str(moving_log), *args], match, 2)
+
+
+def test_missing_and_foreign_files_are_usage_errors(tmp_path: Path) -> None:
+    _refused(["log", "identify", str(tmp_path / "none.mcap")], "none.mcap", 2)
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not a log")
+    _refused(["log", "identify", str(junk)], "junk.mcap", 2)
