@@ -76,6 +76,8 @@ class Tuning:
     plant: dict[str, float]
     """The plant at the box's centre (MAVLink names)."""
     corners: list[dict[str, float]]
+    model: dict[str, float]
+    """The controller's model the gains were tuned with (MDL_*; empty: the robot's own)."""
     current: Scored
     tuned: Scored
     simulations: int
@@ -90,12 +92,14 @@ class Tuning:
             f" {self.tuned.overshoot_m * 100:.2g} cm",
         ]
         lines += [f"{k:<16} {v:.6g}" for k, v in self.tuned.gains.items()]
+        lines += [f"{k:<16} {v:.6g}" for k, v in self.model.items()]
         return "\n".join(lines) + "\n"
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "plant": self.plant,
             "corners": self.corners,
+            "model": self.model,
             "current": self.current.as_dict(),
             "tuned": self.tuned.as_dict(),
             "simulations": self.simulations,
@@ -219,6 +223,7 @@ def tune_controller(
     return Tuning(
         plant=centre,
         corners=corners,
+        model={k: float(v) for k, v in (base or {}).items() if k.startswith("MDL_")},
         current=current,
         tuned=best,
         simulations=sims,
@@ -228,7 +233,8 @@ def tune_controller(
 
 
 def _with_gains(params: RobotParams, gains: Mapping[str, float]) -> RobotParams:
-    return from_values(RobotParams, {k: round(v, 6) for k, v in gains.items()}, base=params)
+    # As the .parm writes them: the gains a robot is given are these.
+    return from_values(RobotParams, {k: float(f"{v:.6g}") for k, v in gains.items()}, base=params)
 
 
 def _scored(gains: dict[str, float], figs: CellFigures, i0: int, n: int) -> Scored:

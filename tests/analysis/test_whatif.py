@@ -1,0 +1,96 @@
+"""`log whatif` replays a logged session through the identified plant: with the logged
+gains it reproduces the log (against the log itself), with new ones it runs differently,
+and a bad .parm is one line."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from analysis.load import load_log
+from analysis.whatif import GOAL_PITCH_DEG, GOAL_POSITION_M, whatif
+from analysis.whatif.replay import params_with, replay, session_inputs
+from groundstation.cli.main import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def ident_parm(scenario_log: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    parm = tmp_path_factory.mktemp("whatif") / "ident.parm"
+    args = ["log", "identify", str(scenario_log), "--fix", "SIM_MB=7", "--parm", str(parm)]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    return parm
+
+
+def test_the_replay_on_the_logged_plant_follows_the_log(scenario_log: Path) -> None:
+    log = load_log(scenario_log)
+    params = params_with(log.params)
+    tel = replay(session_inputs(log.telemetry(), params), params, seed=99)
+    a, b = log.telemetry()["BALANCE_STATE"], tel["BALANCE_STATE"]
+    assert len(b["pitch"]) == len(a["pitch"])
+    on = (np.asarray(a["flags"]) & 1) != 0
+    # Other noise than the log's: still within the reproduction goals.
+    assert np.degrees(np.sqrt(np.mean((a["pitch"] - b["pitch"])[on] ** 2))) < GOAL_PITCH_DEG
+    assert np.sqrt(np.mean((a["x"] - b["x"])[on] ** 2)) < GOAL_POSITION_M
+    # The reference is the log's: the move ends where the logged one did.
+    assert b["x_ref"][-1] == pytest.approx(a["x_ref"][-1], abs=1e-6)
+    assert np.array_equal(b["mode"][~on], a["mode"][~on])
+
+
+def test_whatif_reproduces_then_changes(scenario_log: Path, ident_parm: Path, tmp_path: Path):
+    png = tmp_path / "w.png"
+    args = ["log", "whatif", str(scenario_log), "--params", str(ident_parm)]
+    args += ["--set", "BAL_K1=60", "--out", str(tmp_path), "--plot", str(png), "--json"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.stdout)
+    rep = data["reproduction"]
+    assert rep["reproduces"] and rep["rms_pitch_deg"] < 0.3 and rep["rms_position_m"] < 0.02
+    assert data["changes"]["BAL_K1"] == 60.0
+    log_row, same, new = data["runs"]
+    assert same["position_settling_s"] == pytest.approx(log_row["position_settling_s"], abs=0.1)
+    assert new["max_abs_pitch_deg"] != pytest.approx(same["max_abs_pitch_deg"], rel=1e-3)
+    for p in data["written"]:
+        assert Path(p).stat().st_size > 0
+    text = runner.invoke(app, args[:-1]).stdout  # the table, as `log compare` prints it
+    assert "replay, logged gains" in text and "reproduces the log" in text
+
+
+def test_whatif_with_other_noise_still_reproduces(scenario_log: Path, ident_parm: Path, tmp_path):
+    from groundstation.cli.log_identify import read_parm_values
+
+    w = whatif(scenario_log, read_parm_values(ident_parm), {}, out_dir=tmp_path, seed=4321)
+    assert w.reproduces, (w.rms_pitch_deg, w.rms_position_m)
+
+
+def test_a_parm_with_names_the_plant_lacks_is_one_line(scenario_log: Path, tmp_path: Path):
+    bad = tmp_path / "bad.parm"
+    bad.write_text("SIM_MB 7\nSIM_WHEELS 3\n")
+    result = runner.invoke(app, ["log", "whatif", str(scenario_log), "--params", str(bad)])
+    assert result.exit_code == 2, result.output
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "SIM_WHEELS" in lines[0]
+    result = runner.invoke(
+        app, ["log", "whatif", str(scenario_log), "--params", str(bad), "--set", "BAL_K1=x"]
+    )
+    assert result.exit_code == 2 and "--set" in result.stderr
+
+
+def test_a_log_that_is_not_every_tick_from_boot_is_refused(scenario_log: Path, tmp_path: Path):
+    from protocol.log import LogWriter
+
+    log = load_log(scenario_log)
+    cols = {k: v[400:] for k, v in log.table("BALANCE_STATE").columns.items()}
+    path = tmp_path / "late.mcap"
+    with LogWriter(path, source="sim_robot", clock="boot", params=log.params) as w:
+        w.write_columns({"BALANCE_STATE": cols})
+    parm = tmp_path / "p.parm"
+    parm.write_text("SIM_MB 7\n")
+    result = runner.invoke(app, ["log", "whatif", str(path), "--params", str(parm)])
+    assert result.exit_code == 1 and "every control tick from boot" in result.stderr
