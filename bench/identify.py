@@ -145,7 +145,9 @@ def main() -> None:
             part = ident[label]
             assert isinstance(part, dict)
             ok = part["seconds"] <= TIME_GOAL_S
-            print(f"  {label}: {part['seconds']:.1f} s (goal <= {TIME_GOAL_S:g} s) {'ok' if ok else 'MISSED'}")
+            print(
+                f"  {label}: {part['seconds']:.1f} s (goal <= {TIME_GOAL_S:g} s) {'ok' if ok else 'MISSED'}"
+            )
             for name, row in part["rows"].items():
                 good = abs(row["error"]) <= ACCURACY_GOAL
                 verdict = "ok" if (good if row["pinned"] else row["holds_truth"]) else "MISSED"
@@ -173,7 +175,9 @@ def main() -> None:
             f" {'ok' if ok else 'MISSED'}"
         )
     tune = retuning(args.quick)
-    better = tune["tuned_settling_s"] < tune["current_settling_s"] and tune["tuned_fell_corners"] == 0
+    better = (
+        tune["tuned_settling_s"] < tune["current_settling_s"] and tune["tuned_fell_corners"] == 0
+    )
     print(
         f"sim tune-controller, plant 25 % heavier and taller, MDL_* the paper's: fig17 settles in"
         f" {tune['tuned_settling_s']:.2f} s at the worst of {tune['corners']} corners and the"

@@ -13,7 +13,12 @@ from typing import Annotated, Any
 
 import typer
 
-from groundstation.cli.paths import check_figure, check_readable, check_writable
+from groundstation.cli.paths import (
+    check_figure,
+    check_readable,
+    check_writable,
+    check_writable_folder,
+)
 from groundstation.cli.progress import progress_bar
 from groundstation.errors import UsageError, on_interrupt, report_errors
 from groundstation.rerun.mode import OptionalRerunOption
@@ -148,12 +153,17 @@ def whatif(
 
     check_readable(file, params)
     changes = _assignments("--set", set_)
+    if out is not None:
+        check_writable_folder(out, inputs=[file, params], suffix=".mcap")
     outs = outputs_of(file, out)
-    check_writable(*outs, inputs=[file, params])
+    if out is None or out.is_dir():
+        check_writable(*outs, inputs=[file, params])
     check_figure(plot, inputs=[file, params])
     if rerun is not None:
         check_writable(rerun.path, inputs=[file, params])
     identified = read_parm_values(params)
+    if out is not None:
+        out.mkdir(exist_ok=True)
     try:
         with progress_bar(f"replaying {file.name}"):
             result = run(file, identified, changes, out_dir=out, seed=seed)

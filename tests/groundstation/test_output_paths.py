@@ -43,6 +43,11 @@ COMMANDS: list[tuple[str, ...]] = [
     ("log", "import-tlog", "LOG", "--out", "OUT.mcap"),
     ("log", "recover", "LOG", "--out", "OUT.mcap"),
     ("log", "view", "LOG", "--rerun", "save=OUT.rrd"),
+    ("log", "identify", "LOG", "--parm", "OUT.parm"),
+    ("log", "identify", "LOG", "--plot", "OUT.png"),
+    ("log", "whatif", "LOG", "--params", "LOG", "--out", "OUT"),
+    ("log", "whatif", "LOG", "--params", "LOG", "--plot", "OUT.png"),
+    ("sim", "tune-controller", "--params", "LOG", "--parm", "OUT.parm"),
 ]
 
 
@@ -243,6 +248,10 @@ AN_INPUT: list[tuple[str, ...]] = [
     ("--key", "KEY", "drive", "--record", "HARD.mcap"),
     ("--key", "KEY", "param", "save", "KEY"),
     ("sim", "serve", "--key", "KEY", "--log", "HARD.mcap", "--duration", "0.1"),
+    ("log", "identify", "LOG", "--parm", "HARD.parm"),
+    ("log", "identify", "LOG", "--plot", "SOFT.png"),
+    ("log", "whatif", "LOG", "--params", "LOG", "--plot", "HARD.png"),
+    ("sim", "tune-controller", "--params", "LOG", "--parm", "SOFT.parm"),
 ]
 
 
