@@ -146,7 +146,8 @@ def main() -> None:
             assert isinstance(part, dict)
             ok = part["seconds"] <= TIME_GOAL_S
             print(
-                f"  {label}: {part['seconds']:.1f} s (goal <= {TIME_GOAL_S:g} s) {'ok' if ok else 'MISSED'}"
+                f"  {label}: {part['seconds']:.1f} s (goal <= {TIME_GOAL_S:g} s)"
+                f" {'ok' if ok else 'MISSED'}"
             )
             for name, row in part["rows"].items():
                 good = abs(row["error"]) <= ACCURACY_GOAL
@@ -163,7 +164,8 @@ def main() -> None:
         print(
             f"log whatif, logged gains against the log: pitch {rep['rms_pitch_deg']:.3f} deg RMS,"
             f" position {rep['rms_position_m'] * 100:.2f} cm RMS"
-            f" (goal {PITCH_GOAL_DEG:g} deg, {POSITION_GOAL_M * 100:g} cm) {'ok' if ok else 'MISSED'}"
+            f" (goal {PITCH_GOAL_DEG:g} deg, {POSITION_GOAL_M * 100:g} cm)"
+            f" {'ok' if ok else 'MISSED'}"
         )
         ok = (
             rep["other_seed_rms_pitch_deg"] <= PITCH_GOAL_DEG

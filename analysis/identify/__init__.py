@@ -25,7 +25,15 @@ from numpy.typing import NDArray
 from analysis.errors import BadValueError, MissingDataError
 from analysis.identify import report
 from analysis.identify.data import IdentData, read_ident_data
-from analysis.identify.fit import CHANNELS, HOLDOUT, Fit, build, holdout_start_s, solve
+from analysis.identify.fit import (
+    CHANNELS,
+    HOLDOUT,
+    LINEAR,
+    Fit,
+    build,
+    holdout_start_s,
+    solve,
+)
 from analysis.identify.report import Combination, Estimate, Validation
 from protocol.log.reader import Progress
 from protocol.params import to_values
@@ -35,7 +43,8 @@ from sim_robot.params import PARAM_SPECS, RobotParams
 FITTABLE: Final = tuple(
     n
     for n in (
-        "SIM_MB", "SIM_L", "SIM_MW", "SIM_R", "SIM_JB", "SIM_BV", "SIM_BC", "SIM_IMU_H",
+        "SIM_MB", "SIM_L", "SIM_MW", "SIM_R", "SIM_JB", "SIM_FRIC_V", "SIM_FRIC_C",
+        "SIM_IMU_PITCH", "SIM_IMU_H",
     )
     if n in {s.name for s in PARAM_SPECS}
 )  # fmt: skip
@@ -56,9 +65,13 @@ class Identification:
     correlation: NDArray[np.float64]
     determined: list[Combination]
     undetermined: list[Combination]
+    physical: list[report.Derived]
+    """The combinations a balancing body determines (M_b L, J_B + M_b L^2, M_b + 3 M_w)."""
     reasons: list[str]
     excitation: dict[str, float]
     validation: Validation | None
+    validated: bool
+    """Validation was asked for (``validation`` None then: the log cannot be replayed)."""
     fit: Fit
     seconds: float
     """Wall time of the identification (reading aside)."""
@@ -106,6 +119,7 @@ class Identification:
                 for i, a in enumerate(self.names)
             },
             "determined": [c.as_dict() for c in self.determined],
+            "physical": {d.name: d.as_dict() for d in self.physical},
             "undetermined": [c.as_dict() for c in self.undetermined],
             "not_pinned_down": [e.name for e in self.flagged],
             "reasons": self.reasons,
@@ -184,12 +198,17 @@ def identify(
     for n in names:
         m = model_name(n)
         model[n] = None if m is None else (m, float(first.params.get(m, _SPECS[m].default)))
-    truth: dict[str, float | None] = {
-        n: (first.params.get(n) if first.source == "sim_robot" else None) for n in names
-    }
-    rows = report.estimates(names, result.values, result.cov_log, ranges, model, truth)
+    plant_logged = _truth_values(first) if first.source == "sim_robot" else {}
+    truth: dict[str, float | None] = {n: plant_logged.get(n) for n in names}
+    scales = {n: LINEAR.get(n) for n in names}
+    rows = report.estimates(names, result.values, result.cov_u, scales, ranges, model, truth)
     flagged = [e for e in rows if not e.pinned]
-    good, bad = report.combinations(list(names), result.info_log, [e.name for e in flagged])
+    good, bad = report.combinations(
+        list(names),
+        result.info_u,
+        [e.name for e in flagged],
+        [n for n in names if n not in LINEAR],
+    )
     exc = excitation(data)
     why = report.reasons(flagged, len(flagged) == len(rows), exc)
     validation = validate_holdout(first, result.plant, fixed) if validate else None
@@ -197,15 +216,32 @@ def identify(
         paths=tuple(str(p) for p in paths),
         estimates=rows,
         fixed=fixed,
-        correlation=report.correlations(result.cov_log),
+        correlation=report.correlations(result.cov_u),
         determined=good,
         undetermined=bad,
+        physical=report.derived(
+            list(names),
+            result.values,
+            result.info_u,
+            [n for n in names if n not in LINEAR],
+            _truth_values(first) if first.source == "sim_robot" else None,
+        ),
         reasons=why,
         excitation=exc,
         validation=validation,
+        validated=validate,
         fit=result,
         seconds=time.perf_counter() - started,
     )
+
+
+def _truth_values(data: IdentData) -> dict[str, float]:
+    """A simulator's log's plant (its SIM_ values), the body's inertia as the plant has it
+    (0: the rod's)."""
+    v = {k: float(x) for k, x in data.params.items() if k.startswith("SIM_")}
+    if v.get("SIM_JB", 0.0) <= 0.0 and "SIM_MB" in v and "SIM_L" in v:
+        v["SIM_JB"] = v["SIM_MB"] * v["SIM_L"] ** 2 / 3.0
+    return v
 
 
 def excitation(data: Sequence[IdentData]) -> dict[str, float]:
@@ -299,7 +335,7 @@ def describe(result: Identification) -> list[str]:
             "-" if e.model_value is None else f"{e.model_name} {e.model_value:.4g}",
             f"{e.value:.4g}",
             f"{e.lo:.4g} .. {e.hi:.4g}",
-            f"{e.half_width_rel:.1%}" if math.isfinite(e.half_width_rel) else "inf",
+            _plus_minus(e),
             "yes" if e.pinned else "NO",
         ]
         if have_truth:
@@ -321,15 +357,27 @@ def describe(result: Identification) -> list[str]:
         lines.append("not pinned down: " + ", ".join(e.name for e in result.flagged))
         for why in result.reasons:
             lines.append(f"  {why}")
-        for c in result.determined:
-            lines.append(f"  the log determines {c.text()} within +-{report.Z95 * c.rel_sd:.1%}")
+        shown = [c for c in result.physical if math.isfinite(c.half_width_rel)]
+        for c in shown:
+            truth = "" if c.logged is None else f" (plant {c.logged:.4g})"
+            lines.append(
+                f"  the log determines {c.name} = {c.value:.4g} within"
+                f" +-{c.half_width_rel:.1%}{truth}"
+            )
+        if not shown:
+            for comb in result.determined:
+                lines.append(
+                    f"  the log determines {comb.text()} within +-{report.Z95 * comb.rel_sd:.1%}"
+                )
     noise = ", ".join(
         f"{c} {s:.3g}" for c, s in zip(CHANNELS, result.fit.sigma.tolist(), strict=True)
     )
     lines.append(f"sensor noise seen: {noise}")
     v = result.validation
-    if v is None:
+    if v is None and result.validated:
         lines.append("validation: the log cannot be replayed (it does not start at boot)")
+    elif v is None:
+        lines.append("validation: not run")
     else:
         lines.append(
             f"validation on the held-out {v.start_s:.1f} .. {v.end_s:.1f} s, replayed in"
@@ -340,6 +388,14 @@ def describe(result: Identification) -> list[str]:
             f" ({v.rms_position_m['model'] * 100:.2f})"
         )
     return lines
+
+
+def _plus_minus(e: Estimate) -> str:
+    if not math.isfinite(e.half_width):
+        return "inf"
+    if e.log_space:
+        return f"{e.half_width_rel:.1%}"
+    return f"{e.half_width:.2g}"
 
 
 def _table(rows: list[list[str]]) -> list[str]:

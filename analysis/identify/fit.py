@@ -1,7 +1,8 @@
 """The gray-box fit: the plant's parameters and every window's state by least squares.
 
 The unknowns are the fitted parameters, in log space (``value = start * exp(u)``, so
-they stay positive and their intervals are relative), and each window's free values
+they stay positive and their intervals are relative; those whose natural value may be 0,
+:data:`LINEAR`, as ``start + scale * u``), and each window's free values
 (:data:`analysis.identify.shooting.N_WINDOW_STATE`). The residuals are the differences
 between the logged and the predicted sensors, each channel divided by its noise level;
 the levels are estimated from the residuals of a first fit and the fit is repeated with
@@ -29,7 +30,7 @@ from numpy.typing import NDArray
 from analysis.errors import BadValueError, MissingDataError
 from analysis.identify.data import IdentData
 from analysis.identify.shooting import N_CHANNELS, N_WINDOW_STATE, predict
-from protocol.params import from_values
+from protocol.params import from_values, to_values
 from sim_robot.layout import STATE_DTYPE, pack_params
 from sim_robot.params import PARAM_SPECS, RobotParams
 
@@ -40,6 +41,9 @@ HOLDOUT: Final = 0.25
 #: Channel names, in the order of :data:`~analysis.identify.shooting.N_CHANNELS`.
 CHANNELS: Final = ("gyro", "wheel angle", "accel forward", "accel up")
 _SPECS: Final = {s.name: s for s in PARAM_SPECS}
+#: Parameters fitted on a linear scale (their natural value may be 0), with the step of
+#: one unit of the fit's coordinate; every other one is fitted in log space.
+LINEAR: Final = {"SIM_FRIC_V": 0.01, "SIM_FRIC_C": 0.01, "SIM_IMU_PITCH": 1.0}
 
 
 @dataclass(frozen=True)
@@ -144,29 +148,45 @@ def build(
     return problem
 
 
+def start_value(name: str, params: RobotParams) -> float:
+    """Where the fit of ``name`` starts: its value in ``params``; a body inertia of 0 (a
+    uniform rod, SIM_JB's default) as the rod's own M_b L^2 / 3."""
+    v = float(to_values(params)[name])
+    if name == "SIM_JB" and v <= 0.0:
+        return params.sim_mb_kg * params.sim_l_m**2 / 3.0
+    return v
+
+
+def value_at(name: str, start: float, u: float) -> float:
+    """The value of ``name`` at fit coordinate ``u`` from ``start``."""
+    scale = LINEAR.get(name)
+    return start + scale * u if scale is not None else start * math.exp(u)
+
+
 def plant_of(problem: Problem, u: NDArray[np.float64]) -> RobotParams:
-    """The plant at log-space offsets ``u`` of the fitted parameters."""
-    values = {
-        name: _spec_value(name, problem.base) * math.exp(float(v))
-        for name, v in zip(problem.fit, u, strict=True)
-    }
+    """The plant at fit coordinates ``u`` of the fitted parameters (each within its
+    declared range)."""
+    values = {}
+    for name, v in zip(problem.fit, u, strict=True):
+        spec = _SPECS[name]
+        x = value_at(name, start_value(name, problem.base), float(v))
+        values[name] = min(max(x, spec.minimum), spec.maximum)
     return from_values(RobotParams, values, base=problem.base)
 
 
-def _spec_value(name: str, params: RobotParams) -> float:
-    from protocol.params import to_values
-
-    return float(to_values(params)[name])
-
-
 def bounds_of(problem: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Log-space bounds of the fitted parameters: their declared ranges."""
+    """Bounds of the fit coordinates: the parameters' declared ranges."""
     lo, hi = [], []
     for name in problem.fit:
         spec = _SPECS[name]
-        v = _spec_value(name, problem.base)
-        lo.append(math.log(max(spec.minimum, 1e-9) / v) + 1e-9)
-        hi.append(math.log(spec.maximum / v) - 1e-9)
+        v = start_value(name, problem.base)
+        scale = LINEAR.get(name)
+        if scale is not None:
+            lo.append((spec.minimum - v) / scale)
+            hi.append((spec.maximum - v) / scale)
+        else:
+            lo.append(math.log(max(spec.minimum, 1e-6 * v, 1e-12) / v) + 1e-9)
+            hi.append(math.log(spec.maximum / v) - 1e-9)
     return np.asarray(lo), np.asarray(hi)
 
 
@@ -180,21 +200,35 @@ class Windows:
     the windows' values eliminated.
     """
 
-    def __init__(self, problem: Problem, sigma: NDArray[np.float64]) -> None:
+    def __init__(
+        self,
+        problem: Problem,
+        sigma: NDArray[np.float64],
+        substeps: int | None = None,
+        *,
+        trim: bool = False,
+    ) -> None:
         self.p = problem
         self.sigma = sigma
-        self.st = np.zeros(1, STATE_DTYPE)
+        self.substeps = substeps if substeps is not None else substeps_for(problem)
+        self.trim = trim
+        self.st = np.zeros(max(len(st) for st in problem.starts), STATE_DTYPE)
         self.x0 = [x.copy() for x in problem.x0]
         self.jn: list[NDArray[np.float64]] = []
         self.res: list[NDArray[np.float64]] = []
+        self.keep: list[NDArray[np.bool_]] = []
+        self.sims = 0
 
     def record(self, u: NDArray[np.float64]) -> NDArray[np.void]:
         """The plant's parameter record at log-space offsets ``u``: ideal actuators, and
         one RK4 step per control period (the windows are smooth; the integrator's
         substeps only buy accuracy the fit does not need)."""
         prm = pack_params(plant_of(self.p, u))
-        prm[0]["n_sub"] = 1.0
-        prm[0]["h"] = prm[0]["dt"]
+        if self.substeps is not None:
+            prm[0]["n_sub"] = float(self.substeps)
+            prm[0]["h"] = prm[0]["dt"] / self.substeps
+        # The logged torques are the motors' after their deadband: none again here.
+        prm[0]["mot_db"] = 0.0
         return prm
 
     def weighted(
@@ -203,39 +237,76 @@ class Windows:
         """Weighted residuals (logged - predicted) / sigma of log ``i``'s windows from
         ``x0``: (n_windows, length * N_CHANNELS)."""
         d = self.p.data[i]
+        self.sims += 1
         out = np.empty_like(self.p.measured[i])
         predict(prm, self.st, self.p.starts[i], self.p.length, x0, d.tq_l_nm, d.tq_r_nm, out)
         r = (self.p.measured[i] - out) / self.sigma
         return r.reshape(r.shape[0], -1)
 
-    def project(self, u: NDArray[np.float64], iterations: int = 3) -> NDArray[np.float64]:
-        """Fit every window's values at the plant ``u``; the weighted residuals, flat."""
+    def project(self, u: NDArray[np.float64], iterations: int | None = None) -> NDArray[np.float64]:
+        """Fit every window's values at the plant ``u``; the weighted residuals, flat.
+
+        Gauss-Newton, all windows at once, from the last plant's answer (at first the
+        log's starting values), until no window's residual falls by a part in 1e4 (at
+        most ``iterations`` steps). A step is kept only where it lowers its window's
+        residual (else a quarter of it, else none): a window whose start the
+        linearisation misjudges cannot throw its values far off. With ``trim``, windows
+        the plant cannot follow at all (residuals beyond :data:`OUTLIER` times the median
+        window's) weigh nothing: an event the plant does not model (a knock, a wheel off
+        the ground) is not fitted.
+        """
         prm = self.record(u)
+        n_it = iterations if iterations is not None else 6
         self.jn, self.res = [], []
         for i in range(len(self.p.data)):
             x0 = self.x0[i]
-            for _ in range(iterations):
-                r, jn = self._window_jacobian(prm, i, x0)
-                a = np.einsum("wrk,wrl->wkl", jn, jn)
+            r = self.weighted(prm, i, x0)
+            # One Jacobian of the windows per call: the steps after the first reuse it (a
+            # window's prediction is close to linear in its values).
+            r, jn = self._window_jacobian(prm, i, x0, r)
+            a = np.einsum("wrk,wrl->wkl", jn, jn)
+            damp = 1e-12 + 1e-9 * np.trace(a, axis1=1, axis2=2)
+            a += np.eye(N_WINDOW_STATE)[None] * damp[:, None, None]
+            for _ in range(n_it):
                 g = np.einsum("wrk,wr->wk", jn, r)
-                a += (
-                    np.eye(N_WINDOW_STATE)[None]
-                    * (1e-12 + 1e-9 * np.trace(a, axis1=1, axis2=2))[:, None, None]
-                )
-                # r = measured - predicted: predicted grows with jn, so the step is +.
-                x0 = x0 + np.linalg.solve(a, g[..., None])[..., 0]
+                # r = measured - predicted and jn = d(predicted): the step is +.
+                step = np.linalg.solve(a, g[..., None])[..., 0]
+                cost0 = np.sum(r * r, axis=1)
+                cost = cost0
+                for frac in (1.0, 0.25):
+                    trial = x0 + frac * step
+                    rt = self.weighted(prm, i, trial)
+                    better = np.sum(rt * rt, axis=1) < cost
+                    x0 = np.where(better[:, None], trial, x0)
+                    r = np.where(better[:, None], rt, r)
+                    cost = np.sum(r * r, axis=1)
+                    if better.all():
+                        break
+                    step = np.where(better[:, None], 0.0, step)
+                # Converged where no window's residual still falls by a part in 1e4.
+                if np.all(cost0 - cost <= 1e-4 * cost0 + 1e-12):
+                    break
             self.x0[i] = x0
-            r, jn = self._window_jacobian(prm, i, x0)
-            self.res.append(r)
+            self.res.append(r * self.weights(i, r)[:, None])
             self.jn.append(jn)
         return np.concatenate([r.ravel() for r in self.res])
 
+    def weights(self, i: int, r: NDArray[np.float64]) -> NDArray[np.float64]:
+        """1 for each window of log ``i`` the plant follows, 0 for an outlier (with
+        ``trim``; else every window counts); the outliers are chosen once, at the first
+        plant seen, and kept."""
+        if not self.trim:
+            return np.ones(r.shape[0])
+        if i >= len(self.keep):
+            cost = np.sqrt(np.mean(r * r, axis=1))
+            self.keep.append(cost <= OUTLIER * max(float(np.median(cost)), 1e-12))
+        return self.keep[i].astype(np.float64)
+
     def _window_jacobian(
-        self, prm: NDArray[np.void], i: int, x0: NDArray[np.float64]
+        self, prm: NDArray[np.void], i: int, x0: NDArray[np.float64], r: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Residuals and d(predicted)/d(x0) of every window, by forward differences (one
-        simulation per free value, every window perturbed at once)."""
-        r = self.weighted(prm, i, x0)
+        """Residuals ``r`` at ``x0`` and d(predicted)/d(x0) of every window, by forward
+        differences (one simulation per free value, every window perturbed at once)."""
         jn = np.empty((r.shape[0], r.shape[1], N_WINDOW_STATE))
         for k, step in enumerate(_STATE_STEPS):
             x1 = x0.copy()
@@ -254,8 +325,9 @@ class Windows:
             prm = self.record(u1)
             col = []
             for i in range(len(self.p.data)):
-                dr = (self.weighted(prm, i, self.x0[i]) - self.res[i]) / step
-                jn = self.jn[i]
+                wts = self.weights(i, self.res[i])[:, None]
+                dr = (self.weighted(prm, i, self.x0[i]) * wts - self.res[i]) / step
+                jn = self.jn[i] * wts[:, :, None]
                 a = np.einsum("wrk,wrl->wkl", jn, jn)
                 b = np.einsum("wrk,wr->wk", jn, dr)
                 coef = np.linalg.solve(a + 1e-12 * np.eye(N_WINDOW_STATE)[None], b[..., None])
@@ -264,7 +336,24 @@ class Windows:
         return np.stack(cols, axis=1)
 
 
+def substeps_for(problem: Problem) -> int:
+    """RK4 steps per control period in the fit: one, or two where the drivetrain's
+    friction is in play (its Coulomb part, linear only near standstill, is stiff there)."""
+    base = problem.base
+    fric = base.sim_fric_v > 0.0 or base.sim_fric_c_nm > 0.0
+    fric = fric or any(n in ("SIM_FRIC_V", "SIM_FRIC_C") for n in problem.fit)
+    return 2 if fric else 1
+
+
 _STATE_STEPS: Final = (1e-6, 1e-5, 1e-6, 1e-5, 1e-6)
+#: Weight of a faint pull of every fit coordinate towards its start (one unit of ``u``
+#: costs as much as one sample's residual at its noise level): a direction the log does
+#: not determine stays where it started instead of wandering, and the solver's steps stay
+#: well posed; every direction the log determines is not moved by it.
+PRIOR: Final = 1.0
+#: A window whose RMS residual is beyond this many times the median window's is an
+#: outlier.
+OUTLIER: Final = 10.0
 
 
 @dataclass(frozen=True)
@@ -276,11 +365,12 @@ class Fit:
     """Log-space offsets of the fitted parameters from their starting values."""
     values: dict[str, float]
     """The fitted parameters' estimates (MAVLink names, declared units)."""
-    cov_log: NDArray[np.float64]
-    """Covariance of ``log(value)``, (n_fit, n_fit); inf on the diagonal where the log
-    does not determine a direction at all."""
-    info_log: NDArray[np.float64]
-    """Information matrix in log space (the inverse of ``cov_log`` where it exists)."""
+    cov_u: NDArray[np.float64]
+    """Covariance of the fit coordinates ``u`` (log(value), or value / scale for
+    :data:`LINEAR`), (n_fit, n_fit); inf on the diagonal where the log does not determine
+    a direction at all."""
+    info_u: NDArray[np.float64]
+    """Information matrix of ``u`` (the inverse of ``cov_u`` where it exists)."""
     sigma: NDArray[np.float64]
     """Noise level of each channel, estimated from the residuals."""
     rms: NDArray[np.float64]
@@ -288,8 +378,12 @@ class Fit:
     samples: int
     evaluations: int
     plant: RobotParams
+    dropped: int
+    """Windows left out: the plant could not follow them (outliers)."""
     window_states: list[NDArray[np.float64]]
     """Per log, each window's fitted values, (n_windows, N_WINDOW_STATE)."""
+    status: list[tuple[int, int]]
+    """Per round, the solver's status (scipy's: 0 out of evaluations) and evaluations."""
 
 
 def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
@@ -305,63 +399,84 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
     evaluations = 0
     win = Windows(problem, sigma)
     x0_kept = win.x0
+    kept: list[NDArray[np.bool_]] = []
+    status: list[tuple[int, int]] = []
     for _round in range(2):
-        win = Windows(problem, sigma)
+        # The second round weighs each channel by its noise and leaves out the windows
+        # the first round's plant cannot follow.
+        win = Windows(problem, sigma, trim=_round > 0)
         if _round:
             win.x0 = x0_kept
         last: dict[str, Any] = {}
 
         def fun(v: NDArray[np.float64], w: Windows = win, keep: dict[str, Any] = last) -> Any:
             keep["u"] = v.copy()
-            return w.project(v)
+            return np.concatenate([w.project(v), PRIOR * v])
 
         def jac(v: NDArray[np.float64], w: Windows = win, keep: dict[str, Any] = last) -> Any:
             seen = keep.get("u")
             if seen is None or not np.array_equal(seen, v):
                 w.project(v)
                 keep["u"] = v.copy()
-            return w.projected_jacobian(v)
+            return np.vstack([w.projected_jacobian(v), PRIOR * np.eye(v.size)])
 
+        # The first round only finds the noise levels and the outliers: coarsely.
+        tol = 1e-8 if _round else 1e-4
+        # Levenberg-Marquardt: its damping walks the narrow valleys of correlated
+        # parameters (mass against centre-of-mass height) where a trust region's
+        # dogleg crawls; the ranges are kept by the plant (plant_of clips into them).
         res = least_squares(
-            fun, u, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
-            xtol=1e-8, ftol=1e-10, gtol=1e-10, max_nfev=60,
+            fun, np.clip(u, lo, hi), jac=jac, method="lm", x_scale="jac",
+            xtol=tol, ftol=tol * 1e-2, gtol=tol * 1e-2, max_nfev=100 if _round else 30,
         )  # fmt: skip
-        evaluations += int(res.nfev) + int(res.njev or 0)
-        u = res.x
+        evaluations += win.sims
+        status.append((int(res.status), int(res.nfev)))
+        u = np.clip(res.x, lo, hi)
         win.project(u)
         x0_kept = win.x0
+        kept = win.keep
         raw = np.concatenate(
             [
-                (r.reshape(r.shape[0], -1, N_CHANNELS) * sigma).reshape(-1, N_CHANNELS)
-                for r in win.res
+                (r.reshape(r.shape[0], -1, N_CHANNELS) * sigma)[_kept(win, i)].reshape(
+                    -1, N_CHANNELS
+                )
+                for i, r in enumerate(win.res)
             ]
         )
         rms = np.sqrt(np.mean(raw**2, axis=0))
         sigma = np.maximum(rms, 1e-9)
     # The answer's Jacobian and residuals under the final weights.
-    win = Windows(problem, sigma)
+    win = Windows(problem, sigma, trim=True)
     win.x0 = x0_kept
+    win.keep = kept
     r = win.project(u)
     jp = win.projected_jacobian(u)
-    n_free = len(u) + problem.n_windows * N_WINDOW_STATE
-    s2 = float(r @ r) / max(1, r.size - n_free)
+    n_used = sum(int(k.sum()) for k in win.keep)
+    n_free = len(u) + n_used * N_WINDOW_STATE
+    s2 = float(r @ r) / max(1, n_used * problem.length * N_CHANNELS - n_free)
     info = jp.T @ jp / s2
     cov = _covariance(info)
     plant = plant_of(problem, u)
-    values = {name: _spec_value(name, plant) for name in problem.fit}
+    values = {name: float(to_values(plant)[name]) for name in problem.fit}
     return Fit(
         problem=problem,
         u=u,
         values=values,
-        cov_log=cov,
-        info_log=info,
+        cov_u=cov,
+        info_u=info,
         sigma=sigma,
         rms=rms,
-        samples=int(r.size // N_CHANNELS),
+        samples=n_used * problem.length,
+        dropped=problem.n_windows - n_used,
         evaluations=evaluations,
         plant=plant,
         window_states=x0_kept,
+        status=status,
     )
+
+
+def _kept(win: Windows, i: int) -> NDArray[np.bool_]:
+    return win.keep[i] if win.trim and i < len(win.keep) else np.ones(len(win.x0[i]), dtype=bool)
 
 
 def _default_sigma(problem: Problem) -> NDArray[np.float64]:

@@ -16,7 +16,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
@@ -30,6 +30,12 @@ Z95: Final = 1.96
 #: Why a pair of parameters cannot be told apart, when both are flagged (design notes
 #: section 9).
 PAIR_REASONS: Final = {
+    frozenset(("SIM_MB", "SIM_L", "SIM_JB")): (
+        "the pitch equation divided by M_b L leaves an effective length"
+        " (J_B + M_b L^2) / (M_b L) and the torque's gain 1 / (M_b L): mass, centre-of-mass"
+        " height and inertia separate only when one of them is given (weigh the body:"
+        " --fix SIM_MB=KG) or the wheels are driven hard"
+    ),
     frozenset(("SIM_MB", "SIM_L")): (
         "the torque moves the body through M_b L and its inertia about the axle, not"
         " through M_b and L apart: mass and centre-of-mass height separate only when one"
@@ -42,6 +48,16 @@ PAIR_REASONS: Final = {
 }
 
 
+#: Absolute resolution below which a parameter whose value may be 0 counts as pinned
+#: down whatever its relative interval (in its declared unit).
+TOLERANCE: Final = {
+    "SIM_FRIC_V": 0.002,
+    "SIM_FRIC_C": 0.005,
+    "SIM_IMU_PITCH": 0.1,
+    "SIM_IMU_H": 0.005,
+}
+
+
 @dataclass(frozen=True)
 class Estimate:
     """One fitted parameter (MAVLink name, declared units)."""
@@ -50,8 +66,10 @@ class Estimate:
     value: float
     lo: float
     hi: float
-    rel_sd: float
-    """Standard deviation of log(value): the relative uncertainty (inf: not determined)."""
+    sd: float
+    """Standard deviation of the fit coordinate: relative (log space) or in the
+    parameter's unit (a linear one); inf: not determined."""
+    log_space: bool
     model_name: str | None
     model_value: float | None
     """The controller's model of it in the log (``MDL_*``), where there is one."""
@@ -59,17 +77,25 @@ class Estimate:
     """The plant the log was run on, for a simulator's log (its truth), else None."""
 
     @property
-    def pinned(self) -> bool:
-        return math.isfinite(self.rel_sd) and Z95 * self.rel_sd <= PIN_REL
+    def half_width(self) -> float:
+        """Half the 95 % interval, in the parameter's unit."""
+        return 0.5 * (self.hi - self.lo) if math.isfinite(self.sd) else math.inf
 
     @property
     def half_width_rel(self) -> float:
-        return Z95 * self.rel_sd
+        return self.half_width / abs(self.value) if self.value != 0.0 else math.inf
+
+    @property
+    def pinned(self) -> bool:
+        if not math.isfinite(self.sd):
+            return False
+        return self.half_width_rel <= PIN_REL or self.half_width <= TOLERANCE.get(self.name, 0.0)
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "value": self.value,
             "ci_95": [self.lo, self.hi],
+            "half_width": self.half_width,
             "half_width_relative": self.half_width_rel,
             "pinned": self.pinned,
             "model_name": self.model_name,
@@ -121,29 +147,36 @@ class Validation:
 def estimates(
     names: Sequence[str],
     values: dict[str, float],
-    cov_log: NDArray[np.float64],
+    cov_u: NDArray[np.float64],
+    scales: dict[str, float | None],
     ranges: dict[str, tuple[float, float]],
     model: dict[str, tuple[str, float] | None],
     logged: dict[str, float | None],
 ) -> list[Estimate]:
-    """The report card's rows from the fit's values and log-space covariance."""
+    """The report card's rows from the fit's values and the covariance of its
+    coordinates; ``scales``: None for a parameter fitted in log space, else its step."""
     out = []
     for i, name in enumerate(names):
         v = values[name]
-        var = float(cov_log[i, i])
+        var = float(cov_u[i, i])
         sd = math.sqrt(var) if math.isfinite(var) and var >= 0 else math.inf
         lo_r, hi_r = ranges[name]
-        half = min(Z95 * sd, 50.0)
-        lo = max(lo_r, v * math.exp(-half))
-        hi = min(hi_r, v * math.exp(half))
+        scale = scales.get(name)
+        if scale is None:
+            half = min(Z95 * sd, 50.0)
+            lo, hi = v * math.exp(-half), v * math.exp(half)
+        else:
+            sd = sd * scale
+            lo, hi = v - Z95 * sd, v + Z95 * sd
         m = model.get(name)
         out.append(
             Estimate(
                 name=name,
                 value=v,
-                lo=lo,
-                hi=hi,
-                rel_sd=sd,
+                lo=max(lo_r, lo),
+                hi=min(hi_r, hi),
+                sd=sd,
+                log_space=scale is None,
                 model_name=m[0] if m else None,
                 model_value=m[1] if m else None,
                 logged=logged.get(name),
@@ -152,24 +185,37 @@ def estimates(
     return out
 
 
-def correlations(cov_log: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The correlation matrix of the log-space estimates (NaN where undetermined)."""
-    d = np.sqrt(np.where(np.isfinite(np.diag(cov_log)), np.diag(cov_log), np.nan))
+def correlations(cov_u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The correlation matrix of the estimates (NaN where undetermined)."""
+    d = np.sqrt(np.where(np.isfinite(np.diag(cov_u)), np.diag(cov_u), np.nan))
     with np.errstate(invalid="ignore", divide="ignore"):
-        c = cov_log / np.outer(d, d)
+        c = cov_u / np.outer(d, d)
     np.fill_diagonal(c, 1.0)
     return np.asarray(np.clip(c, -1.0, 1.0))
 
 
 def combinations(
-    names: Sequence[str], info_log: NDArray[np.float64], flagged: Sequence[str]
+    names: Sequence[str],
+    info_u: NDArray[np.float64],
+    flagged: Sequence[str],
+    log_space: Sequence[str],
 ) -> tuple[list[Combination], list[Combination]]:
-    """The combinations the log determines that involve a flagged parameter, and those it
-    does not determine: eigenvectors of the information, as products of powers
+    """The combinations of the parameters fitted in log space (``log_space``) that the
+    log determines and that involve a flagged one, and those it does not determine:
+    eigenvectors of their information (the others eliminated), as products of powers
     normalised so that the largest power is 1."""
-    if not flagged:
+    keep = [i for i, n in enumerate(names) if n in log_space]
+    flagged = [f for f in flagged if f in log_space]
+    if not flagged or not keep:
         return [], []
-    lam, vec = np.linalg.eigh(info_log)
+    other = [i for i in range(len(names)) if i not in keep]
+    a = info_u[np.ix_(keep, keep)]
+    if other:
+        b = info_u[np.ix_(keep, other)]
+        c = info_u[np.ix_(other, other)]
+        a = a - b @ np.linalg.pinv(c) @ b.T
+    names = [names[i] for i in keep]
+    lam, vec = np.linalg.eigh(0.5 * (a + a.T))
     good: list[Combination] = []
     bad: list[Combination] = []
     idx = [names.index(f) for f in flagged]
@@ -182,6 +228,73 @@ def combinations(
         sd = 1.0 / math.sqrt(lam[j]) / abs(big) if lam[j] > 0 else math.inf
         (good if Z95 * sd <= PIN_REL else bad).append(Combination(powers, sd))
     return good, bad
+
+
+#: The combinations a balancing body's motion determines (design notes section 9), by
+#: name: their parameters and the function of them (values by MAVLink name).
+Combine = Callable[[Mapping[str, float]], float]
+PHYSICAL: Final[dict[str, tuple[tuple[str, ...], Combine]]] = {
+    "M_b L [kg m]": (("SIM_MB", "SIM_L"), lambda v: v["SIM_MB"] * v["SIM_L"]),
+    "J_B + M_b L^2 [kg m^2]": (
+        ("SIM_MB", "SIM_L", "SIM_JB"),
+        lambda v: v["SIM_JB"] + v["SIM_MB"] * v["SIM_L"] ** 2,
+    ),
+    "M_b + 3 M_w [kg]": (("SIM_MB", "SIM_MW"), lambda v: v["SIM_MB"] + 3.0 * v["SIM_MW"]),
+}
+
+
+@dataclass(frozen=True)
+class Derived:
+    """A physical combination of the estimates, with its 95 % half-width (relative)."""
+
+    name: str
+    value: float
+    half_width_rel: float
+    logged: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "value": self.value,
+            "half_width_relative": self.half_width_rel,
+            "logged_plant": self.logged,
+        }
+
+
+def derived(
+    names: Sequence[str],
+    values: dict[str, float],
+    info_u: NDArray[np.float64],
+    log_space: Sequence[str],
+    logged: dict[str, float] | None,
+) -> list[Derived]:
+    """The :data:`PHYSICAL` combinations whose parameters are all fitted in log space,
+    their uncertainty by the delta method on the information's pseudo-inverse (infinite
+    when the combination has a part along a direction the log does not determine)."""
+    out = []
+    lam, vec = np.linalg.eigh(info_u)
+    top = max(float(lam.max()), 1e-300)
+    good = lam > top * 1e-12
+    null = vec[:, ~good]
+    cov = (vec[:, good] / lam[good]) @ vec[:, good].T
+    for label, (needs, fn) in PHYSICAL.items():
+        if not all(n in names and n in log_space for n in needs):
+            continue
+        v0 = fn(values)
+        grad = np.zeros(len(names))
+        for n in needs:
+            step = 1e-6
+            bumped = dict(values)
+            bumped[n] = values[n] * math.exp(step)
+            grad[names.index(n)] = (math.log(fn(bumped)) - math.log(v0)) / step
+        if null.size and np.max(np.abs(grad @ null)) > 1e-3 * np.linalg.norm(grad):
+            half = math.inf
+        else:
+            half = Z95 * math.sqrt(max(float(grad @ cov @ grad), 0.0))
+        truth = None
+        if logged is not None and all(n in logged for n in needs):
+            truth = fn(logged)
+        out.append(Derived(label, v0, half, truth))
+    return out
 
 
 def reasons(
@@ -202,17 +315,16 @@ def reasons(
     names = {e.name for e in flagged}
     used: set[str] = set()
     for pair, why in PAIR_REASONS.items():
-        if pair <= names:
-            a, b = sorted(pair)
-            out.append(f"{a} and {b}: {why}")
+        if pair <= names and not pair <= used:
+            out.append(f"{' and '.join(sorted(pair))}: {why}")
             used |= pair
     for e in flagged:
         if e.name in used:
             continue
         out.append(
-            f"{e.name}: +-{e.half_width_rel:.0%} at 95 %: the log moves the plant too little"
+            f"{e.name}: +-{e.half_width:.3g} at 95 %: the log moves the plant too little"
             f" along it; give it with --fix {e.name}=VALUE (measured) or log more excitation"
-            if math.isfinite(e.half_width_rel)
+            if math.isfinite(e.half_width)
             else f"{e.name}: the log does not determine it at all; give it with"
             f" --fix {e.name}=VALUE"
         )

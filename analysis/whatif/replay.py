@@ -5,7 +5,9 @@ The replay is the whole simulated robot (:func:`sim_robot.tick.tick`: sensors, f
 modes, controller, plant) given what a real log holds of the session's inputs:
 
 - its commands, from the logged mode: the balance command where the log enters the
-  start-up hold, a stop where it leaves the motor modes for IDLE;
+  start-up hold, the SYSID chirp where it enters SYSID (with the logged SID_ settings,
+  so the robot injects the logged chirp itself), a stop where it leaves the motor modes
+  for IDLE;
 - its references, tick by tick: in the modes that follow a position reference the
   logged position reference (moving at its own speed, or jumping where the log jumps),
   in PITCH the logged pitch reference, and always the logged yaw reference.
@@ -70,6 +72,8 @@ class Inputs:
     """Ticks at which the balance command is given (the log enters the start-up hold)."""
     stop_at: tuple[int, ...]
     """Ticks at which the motors are stopped (the log leaves the motor modes for IDLE)."""
+    sysid_at: tuple[int, ...]
+    """Ticks at which the SYSID chirp starts (the log enters SYSID)."""
     theta0_rad: float
     gyro_bias_rad_s: float | None
     """The bias the robot calibrated in its first start-up hold (None: no hold logged)."""
@@ -104,8 +108,10 @@ def session_inputs(telemetry: Telemetry, params: RobotParams) -> Inputs:
     startup = mode == int(BalanceMode.STARTUP)
     enter = startup & ~np.concatenate([[False], startup[:-1]])
     idle = mode == int(BalanceMode.IDLE)
-    motor = np.isin(mode, (*_POSITION_MODES, int(BalanceMode.PITCH)))
+    sysid = mode == int(BalanceMode.SYSID)
+    motor = np.isin(mode, (*_POSITION_MODES, int(BalanceMode.PITCH), int(BalanceMode.SYSID)))
     stop = idle & np.concatenate([[False], motor[:-1]])
+    chirp = sysid & ~np.concatenate([[False], sysid[:-1]])
     pitch = np.asarray(state["pitch"], dtype=np.float64)
     released = np.flatnonzero(startup[:-1] & ~startup[1:])
     theta0 = float(pitch[released[0]]) if released.size else float(pitch[0])
@@ -120,6 +126,7 @@ def session_inputs(telemetry: Telemetry, params: RobotParams) -> Inputs:
         yaw_ref_rad=np.asarray(state["yaw_ref"], dtype=np.float64),
         balance_at=tuple(int(k) for k in np.flatnonzero(enter)),
         stop_at=tuple(int(k) for k in np.flatnonzero(stop)),
+        sysid_at=tuple(int(k) for k in np.flatnonzero(chirp)),
         theta0_rad=theta0 if math.isfinite(theta0) else 0.0,
         gyro_bias_rad_s=bias if bias is not None and math.isfinite(bias) else None,
     )
@@ -180,6 +187,7 @@ def replay(inputs: Inputs, params: RobotParams, seed: int = 0) -> Telemetry:
     ev = np.zeros((256, 4))
     cuts: dict[int, str] = {k: "balance" for k in inputs.balance_at}
     cuts.update({k: "stop" for k in inputs.stop_at})
+    cuts.update({k: "sysid" for k in inputs.sysid_at})
     at = sorted(cuts)
     bounds = [0, *at, n]
     for a, b in itertools.pairwise(bounds):
@@ -188,6 +196,10 @@ def replay(inputs: Inputs, params: RobotParams, seed: int = 0) -> Telemetry:
             modes.cmd_balance(st[0], params)
         elif what == "stop":
             modes.cmd_stop(st[0])
+        elif what == "sysid":
+            # The chirp as the log ran it; refused (a replay already off its hold), the
+            # replay goes on holding balance, as the robot would have.
+            modes.cmd_sysid(st[0], params, {})
         st[0]["n_ev"] = 0
         if b > a:
             _replay_ticks(

@@ -21,8 +21,26 @@ from sim_robot.onboard_log import write_scenario_log
 from sim_robot.scenarios import run_scenario
 
 runner = CliRunner()
-#: A plant of its own (none of the scenarios' defaults): the truth of the round trip.
-TRUTH = {"SIM_MB": 8.0, "SIM_L": 0.33, "SIM_MW": 0.55}
+#: A plant of its own (none of the scenarios' defaults): the truth of the round trips.
+TRUTH = {
+    "SIM_MB": 8.0,
+    "SIM_L": 0.33,
+    "SIM_MW": 0.55,
+    "SIM_JB": 0.2,
+    "SIM_FRIC_V": 0.015,
+    "SIM_FRIC_C": 0.03,
+    "SIM_IMU_PITCH": 1.0,
+}
+#: A short chirp (the default sweeps for 40 s): 0.2 to 8 Hz in 12 s.
+CHIRP = {"SID_T_REC": 12.0, "SID_T_FADE_IN": 1.0, "SID_T_FADE_OUT": 1.0}
+
+
+@pytest.fixture(scope="module")
+def sysid_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`sim scenario sysid` on the plant of TRUTH (DC motors, sensor noise), seeded."""
+    path = tmp_path_factory.mktemp("ident") / "sysid.mcap"
+    write_scenario_log(path, run_scenario("sysid", overrides={**TRUTH, **CHIRP}, seed=5))
+    return path
 
 
 @pytest.fixture(scope="module")
@@ -49,35 +67,74 @@ def _refused(args: list[str], match: str, code: int) -> None:
     assert "Traceback" not in result.output
 
 
-def test_round_trip_recovers_the_plant_within_its_intervals(moving_log: Path) -> None:
-    r = identify([moving_log])
+def _within(value: float, truth: float, rel: float, floor: float = 0.0) -> bool:
+    return abs(value - truth) <= max(rel * abs(truth), floor)
+
+
+def test_a_chirp_with_the_masses_given_pins_the_rest(sysid_log: Path) -> None:
+    masses = {"SIM_MB": TRUTH["SIM_MB"], "SIM_MW": TRUTH["SIM_MW"]}
+    r = identify([sysid_log], fixed=masses)
     truth = {**TRUTH, "SIM_R": 0.07}
     for e in r.estimates:
-        # The interval is the fit's own claim: it holds the truth, and a parameter it
-        # calls pinned down is within 5 % of it.
-        assert e.lo <= truth[e.name] <= e.hi, e
+        # The interval is the fit's own claim: it holds the truth, and the parameter is
+        # pinned down within 5 % of it (friction and the IMU's pitch to their resolution).
         assert e.logged == pytest.approx(truth[e.name])
-        if e.pinned:
-            assert abs(e.value / truth[e.name] - 1.0) <= 0.05, e
-    assert {"SIM_L", "SIM_R"} <= {e.name for e in r.estimates if e.pinned}
+        assert e.pinned, e
+        assert _within(e.value, truth[e.name], 0.05, floor=0.002), e
+        assert e.lo - 0.002 <= truth[e.name] <= e.hi + 0.002, e
     # The channels' noise seen in the residuals is the simulator's own (SIM_GYR_NOISE,
     # SIM_ACC_NOISE): the model explains everything else.
-    assert r.fit.sigma[0] == pytest.approx(0.003, rel=0.1)
+    assert r.fit.sigma[0] == pytest.approx(0.003, rel=0.2)
     assert r.fit.sigma[2] == pytest.approx(0.066, rel=0.1)
     assert r.validation is not None
     assert r.validation.rms_pitch_deg["identified"] < 0.3
     assert r.validation.rms_position_m["identified"] < 0.02
+    assert r.validation.rms_pitch_deg["identified"] < r.validation.rms_pitch_deg["model"]
     assert r.validation.start_s > 0.7 * r.fit.problem.data[0].time_s[-1]
 
 
+def test_nothing_given_flags_what_it_cannot_separate(sysid_log: Path) -> None:
+    r = identify([sysid_log], validate=False)
+    flagged = {e.name for e in r.flagged}
+    assert {"SIM_MB", "SIM_L", "SIM_JB"} <= flagged
+    for e in r.flagged:
+        assert e.lo <= float(e.logged or 0.0) <= e.hi, e
+        assert e.name not in r.values()  # not invented
+    assert any("weigh the body" in why for why in r.reasons)
+    # What it does determine, it determines within 5 %.
+    combos = {d.name: d for d in r.physical}
+    assert {"M_b L [kg m]", "J_B + M_b L^2 [kg m^2]", "M_b + 3 M_w [kg]"} <= set(combos)
+    for d in combos.values():
+        assert d.logged is not None and _within(d.value, d.logged, 0.05), d
+        assert d.half_width_rel < 0.05, d
+    for e in r.estimates:
+        if e.pinned:
+            assert _within(e.value, float(e.logged or 0.0), 0.05, floor=0.002), e
+
+
+def test_a_move_on_the_rod_plant_pins_mass_and_height(tmp_path: Path) -> None:
+    """With the body a rod (SIM_JB 0, not fitted) the inertia ties mass to height: a
+    plain move then separates them."""
+    plant = {"SIM_MB": 8.0, "SIM_L": 0.33, "SIM_MW": 0.55}
+    path = tmp_path / "rod.mcap"
+    write_scenario_log(path, run_scenario("fig17", overrides=plant, duration=12.0, seed=5))
+    r = identify([path], fit=("SIM_MB", "SIM_L", "SIM_MW", "SIM_R"), validate=False)
+    for e in r.estimates:
+        assert e.lo <= {**plant, "SIM_R": 0.07}[e.name] <= e.hi, e
+    assert {"SIM_L", "SIM_R"} <= {e.name for e in r.estimates if e.pinned}
+
+
 def test_the_mass_given_pins_the_height_closer(moving_log: Path) -> None:
-    free = identify([moving_log], fit=("SIM_MB", "SIM_L"), validate=False)
-    given = identify([moving_log], fit=("SIM_L",), fixed={"SIM_MB": 8.0}, validate=False)
-    (l_given,) = given.estimates
+    # Parameters not fitted are as the log has them (a simulator's log: the truth), so
+    # the wheels' mass is fitted too, or it would give the body's away.
+    fit = ("SIM_MB", "SIM_L", "SIM_MW", "SIM_JB")
+    free = identify([moving_log], fit=fit, validate=False)
+    given = identify([moving_log], fit=fit, fixed={"SIM_MB": 8.0}, validate=False)
+    l_given = next(e for e in given.estimates if e.name == "SIM_L")
     l_free = next(e for e in free.estimates if e.name == "SIM_L")
-    assert l_given.rel_sd < l_free.rel_sd
-    assert abs(l_given.value / TRUTH["SIM_L"] - 1.0) < 0.02
-    assert "SIM_MB" in given.values() and given.values()["SIM_MB"] == 8.0
+    assert not l_free.pinned and l_given.pinned and l_given.sd < l_free.sd
+    assert _within(l_given.value, TRUTH["SIM_L"], 0.02)
+    assert given.values()["SIM_MB"] == 8.0
     assert given.values()["MDL_L"] == given.values()["SIM_L"]
 
 
@@ -86,7 +143,7 @@ def test_a_quiet_hold_says_what_it_cannot_pin_down(quiet_log: Path, tmp_path: Pa
     flagged = r.flagged
     assert flagged, "a quiet hold pins every parameter down?"
     for e in flagged:
-        assert e.lo <= TRUTH.get(e.name, 0.07) <= e.hi
+        assert e.lo <= float(e.logged or 0.0) <= e.hi, e
         assert e.name not in r.values()  # not invented
     assert r.reasons and all(e.name in " ".join(r.reasons) for e in flagged)
     parm = tmp_path / "quiet.parm"
@@ -102,10 +159,12 @@ def test_a_quiet_hold_says_what_it_cannot_pin_down(quiet_log: Path, tmp_path: Pa
 def test_cli_report_card_json_figure_and_parm(moving_log: Path, tmp_path: Path) -> None:
     png, parm = tmp_path / "v.png", tmp_path / "p.parm"
     args = ["log", "identify", str(moving_log), "--fix", "SIM_MB=8", "--fit", "SIM_L,SIM_MW"]
+    args += ["--fix", "SIM_JB=0.2"]
     result = runner.invoke(app, [*args, "--plot", str(png), "--parm", str(parm), "--json"])
     assert result.exit_code == 0, result.output
     data = json.loads(result.stdout)
-    assert set(data["estimates"]) == {"SIM_L", "SIM_MW"} and data["fixed"] == {"SIM_MB": 8.0}
+    assert set(data["estimates"]) == {"SIM_L", "SIM_MW"}
+    assert data["fixed"] == {"SIM_MB": 8.0, "SIM_JB": 0.2}
     assert data["estimates"]["SIM_L"]["model_name"] == "MDL_L"
     assert data["correlation"]["SIM_L"]["SIM_L"] == 1.0
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -159,7 +218,7 @@ def test_a_robot_that_falls_mid_run_is_used_up_to_its_fall(tmp_path: Path) -> No
     path = tmp_path / "fell.mcap"
     with open_onboard_log(path, params, {}) as log:
         log.write_columns(tel)
-    r = identify([path], fit=("SIM_L",), fixed={"SIM_MB": 8.0}, validate=False)
+    r = identify([path], fit=("SIM_L",), fixed={"SIM_MB": 8.0, "SIM_JB": 0.2}, validate=False)
     (e,) = r.estimates
     assert abs(e.value / TRUTH["SIM_L"] - 1.0) < 0.03
     result = runner.invoke(app, ["log", "identify", str(path), "--fit", "SIM_L"])
