@@ -4,11 +4,13 @@ second of `sim tune-controller`.
 Run: ``.venv/bin/python bench/identify.py [--quick]``. It measures, on plants the tests
 do not know (seeded, with sensor noise):
 
-- `log identify` of 60 s at 200 Hz (a session of position steps on the DC motors, or
-  ``sim scenario sysid`` where the simulator has it): the wall time (goal <= 10 s), each
-  estimate's error against the plant it was run on, with the masses given (goal: the
-  centre-of-mass height within 5 %) and with nothing given (goal: every parameter
-  pinned down within 5 % of the truth, each one flagged with an interval that holds it);
+- `log identify` of 60 s at 200 Hz of ``sim scenario sysid`` (the pitch chirp, DC
+  motors, sensor noise) on a plant with its own inertia, drivetrain friction and IMU
+  pitch: the wall time (goal <= 10 s), each estimate's error against the plant it was
+  run on, with the masses given (goal: centre-of-mass height, body inertia and friction
+  within 5 %) and with nothing given (goal: every parameter pinned down within 5 % of
+  the truth, each one flagged with an interval that holds it, and the combinations the
+  log determines within 5 %);
 - `log whatif` with the logged gains against the log (goal: 0.3 deg RMS pitch, 2 cm RMS
   position);
 - `sim tune-controller` on a plant with mass and centre-of-mass height 25 % above the
@@ -49,7 +51,17 @@ ACCURACY_GOAL: Final = 0.05
 PITCH_GOAL_DEG: Final = 0.3
 POSITION_GOAL_M: Final = 0.02
 #: The plant the identification is measured on (the tests use others).
-TRUTH: Final = {"SIM_MB": 8.1, "SIM_L": 0.34, "SIM_MW": 0.55}
+TRUTH: Final = {
+    "SIM_MB": 8.1,
+    "SIM_L": 0.34,
+    "SIM_MW": 0.55,
+    "SIM_JB": 0.25,
+    "SIM_FRIC_V": 0.02,
+    "SIM_FRIC_C": 0.05,
+    "SIM_IMU_PITCH": 1.5,
+}
+#: A 60 s session: the chirp sweeps 0.2 .. 8 Hz in 56 s.
+CHIRP: Final = {"SID_T_REC": 56.0, "SID_T_FADE_IN": 1.0, "SID_T_FADE_OUT": 1.0}
 
 
 def steps_session(out: Path, plant: dict[str, float], seconds: float, seed: int) -> Path:
@@ -75,8 +87,19 @@ def steps_session(out: Path, plant: dict[str, float], seconds: float, seed: int)
     return out
 
 
+def sysid_session(out: Path, seconds: float, seed: int) -> Path:
+    """`sim scenario sysid` of ``seconds`` on the plant of :data:`TRUTH`."""
+    from sim_robot.onboard_log import write_scenario_log
+    from sim_robot.scenarios import run_scenario
+
+    chirp = {**CHIRP, "SID_T_REC": max(1.0, seconds - 4.0)}
+    run = run_scenario("sysid", overrides={**TRUTH, **chirp}, duration=seconds, seed=seed)
+    write_scenario_log(out, run)
+    return out
+
+
 def identification(folder: Path, seconds: float) -> dict[str, object]:
-    log = steps_session(folder / "steps.mcap", TRUTH, seconds, seed=11)
+    log = sysid_session(folder / "sysid.mcap", seconds, seed=11)
     identify([log], validate=False)  # compile and warm the caches once
     out: dict[str, object] = {}
     for label, fixed in (
@@ -88,7 +111,7 @@ def identification(folder: Path, seconds: float) -> dict[str, object]:
         wall = time.perf_counter() - started
         rows = {}
         for e in r.estimates:
-            truth = TRUTH.get(e.name, float(e.logged or math.nan))
+            truth = float(e.logged) if e.logged is not None else math.nan
             rows[e.name] = {
                 "estimate": e.value,
                 "truth": truth,
@@ -96,12 +119,18 @@ def identification(folder: Path, seconds: float) -> dict[str, object]:
                 "pinned": e.pinned,
                 "holds_truth": e.lo <= truth <= e.hi,
             }
-        out[label] = {"seconds": wall, "rows": rows}
+        combos = {
+            d.name: {"value": d.value, "truth": d.logged, "half_width": d.half_width_rel}
+            for d in r.physical
+        }
+        out[label] = {"seconds": wall, "rows": rows, "combos": combos}
     return {"log": log, **out}
 
 
 def reproduction(folder: Path, log: Path) -> dict[str, float]:
-    r = identify([log], fixed={"SIM_MB": TRUTH["SIM_MB"]}, validate=False)
+    r = identify(
+        [log], fixed={"SIM_MB": TRUTH["SIM_MB"], "SIM_MW": TRUTH["SIM_MW"]}, validate=False
+    )
     w = whatif(log, r.values(), {"BAL_K1": 80.0}, out_dir=folder)
     # A real log's noise is not the replay's: the same session with another noise seed.
     o = whatif(log, r.values(), {"BAL_K1": 80.0}, out_dir=folder, seed=12345)
@@ -140,7 +169,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         ident = identification(folder, seconds)
-        print(f"log identify of {seconds:g} s at 200 Hz (position steps, DC motors, noise):")
+        print(f"log identify of {seconds:g} s at 200 Hz (sim scenario sysid, DC motors, noise):")
         for label in ("masses given", "nothing given"):
             part = ident[label]
             assert isinstance(part, dict)
@@ -153,9 +182,15 @@ def main() -> None:
                 good = abs(row["error"]) <= ACCURACY_GOAL
                 verdict = "ok" if (good if row["pinned"] else row["holds_truth"]) else "MISSED"
                 print(
-                    f"    {name:<10} {row['estimate']:.4g} (truth {row['truth']:.4g},"
+                    f"    {name:<13} {row['estimate']:.4g} (truth {row['truth']:.4g},"
                     f" {row['error']:+.1%}) {'pinned' if row['pinned'] else 'flagged'},"
                     f" interval {'holds' if row['holds_truth'] else 'MISSES'} the truth  {verdict}"
+                )
+            for name, c in part["combos"].items():
+                err = c["value"] / c["truth"] - 1.0 if c["truth"] else math.nan
+                print(
+                    f"    {name}: {c['value']:.4g} (truth {c['truth']:.4g}, {err:+.1%},"
+                    f" +-{c['half_width']:.1%}) {'ok' if abs(err) <= ACCURACY_GOAL else 'MISSED'}"
                 )
         log = ident["log"]
         assert isinstance(log, Path)

@@ -6,14 +6,15 @@ they stay positive and their intervals are relative; those whose natural value m
 (:data:`analysis.identify.shooting.N_WINDOW_STATE`). The residuals are the differences
 between the logged and the predicted sensors, each channel divided by its noise level;
 the levels are estimated from the residuals of a first fit and the fit is repeated with
-them (the noise of a real robot's sensors is not in its log). scipy's trust-region
-least squares (``trf``) solves it with the Jacobian's sparsity given: a window's rows
-depend on its own values and on the parameters only, so a Jacobian costs a handful of
-simulations of the whole log.
+them (the noise of a real robot's sensors is not in its log). The windows' values are
+fitted inside, for each plant tried (:class:`Windows`, a variable projection: a window's
+rows depend on its own values and on the parameters only), and the parameters outside by
+scipy's least squares.
 
 The parameters' covariance is the inverse of the Gauss-Newton information with the
-windows' values eliminated (a Schur complement, window by window), scaled by the
-residuals' variance. Its eigenvectors are the combinations of parameters the log
+windows' values eliminated (the variable projection's Jacobian), scaled by the
+residuals' variance and by their correlation time (:func:`correlation_time`).
+Its eigenvectors are the combinations of parameters the log
 determines (a small variance) and those it does not.
 """
 
@@ -454,7 +455,11 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
     n_used = sum(int(k.sum()) for k in win.keep)
     n_free = len(u) + n_used * N_WINDOW_STATE
     s2 = float(r @ r) / max(1, n_used * problem.length * N_CHANNELS - n_free)
-    info = jp.T @ jp / s2
+    # Residuals that are not white (a model a little off, the encoders' quantisation)
+    # carry fewer independent samples than they number: the information shrinks by
+    # their correlation time (Bartlett's factor, 1 + 2 sum of the autocorrelations).
+    inflation = correlation_time(win)
+    info = jp.T @ jp / (s2 * inflation)
     cov = _covariance(info)
     plant = plant_of(problem, u)
     values = {name: float(to_values(plant)[name]) for name in problem.fit}
@@ -473,6 +478,25 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
         window_states=x0_kept,
         status=status,
     )
+
+
+def correlation_time(win: Windows, lags: int = 10) -> float:
+    """Bartlett's factor ``1 + 2 sum_k rho_k`` (k = 1 .. ``lags``) of the weighted
+    residuals within the kept windows, the largest over the channels (at least 1)."""
+    worst = 1.0
+    for c in range(N_CHANNELS):
+        num = np.zeros(lags + 1)
+        for i, r in enumerate(win.res):
+            e = r.reshape(r.shape[0], -1, N_CHANNELS)[_kept(win, i), :, c]
+            if e.size == 0:
+                continue
+            for k in range(lags + 1):
+                num[k] += float(np.sum(e[:, k:] * e[:, : e.shape[1] - k]))
+        if num[0] <= 0.0:
+            continue
+        rho = num[1:] / num[0]
+        worst = max(worst, 1.0 + 2.0 * float(np.sum(np.clip(rho, 0.0, None))))
+    return worst
 
 
 def _kept(win: Windows, i: int) -> NDArray[np.bool_]:
