@@ -44,12 +44,14 @@ FITTABLE: Final = tuple(
     n
     for n in (
         "SIM_MB", "SIM_L", "SIM_MW", "SIM_R", "SIM_JB", "SIM_FRIC_V", "SIM_FRIC_C",
-        "SIM_IMU_PITCH", "SIM_IMU_H",
+        "SIM_IMU_PITCH", "SIM_IMU_H", "MOT_KT", "MOT_RA", "MOT_IMAX",
     )
     if n in {s.name for s in PARAM_SPECS}
 )  # fmt: skip
 #: What is fitted unless asked otherwise.
 DEFAULT_FIT: Final = tuple(n for n in FITTABLE if n not in ("SIM_IMU_H",))
+#: The motors' constants of the fit (fitted apart: :mod:`analysis.identify.motors`).
+MOTOR_FIT: Final = tuple(n for n in FITTABLE if n.startswith("MOT_"))
 _SPECS: Final = {s.name: s for s in PARAM_SPECS}
 
 __all__ = ["DEFAULT_FIT", "FITTABLE", "Identification", "describe", "identify"]
@@ -185,13 +187,34 @@ def identify(
             raise BadValueError(f"--fix {name}: no such parameter; see `sim params`")
         if not (math.isfinite(v) and spec.minimum <= v <= spec.maximum):
             raise BadValueError(f"--fix {name}={v:g}: outside {spec.describe_range()}")
-    names = tuple(n for n in fit if n not in fixed)
-    if not names:
+    names = tuple(n for n in fit if n not in fixed and n not in MOTOR_FIT)
+    motor_names = tuple(n for n in fit if n not in fixed and n in MOTOR_FIT)
+    if not names and not motor_names:
         raise BadValueError("nothing to fit: every parameter asked for is fixed")
+    if not names:
+        raise BadValueError("fit at least one plant parameter besides the motors' constants")
     data = [read_ident_data(p, progress=progress) for p in paths]
     started = time.perf_counter()
     problem = build(data, names, fixed)
     result = solve(problem)
+    notes: list[str] = []
+    motors = None
+    if motor_names:
+        from analysis.identify.motors import MIN_CLIPPED, clipped_rows, fit_motors, has_demand
+
+        if not has_demand(data):
+            notes.append(
+                "the motors' constants: the log has no torque demand (BALANCE_STATE"
+                " torque_demand_left/right), so where the motors clipped it cannot be seen"
+            )
+        else:
+            motors = fit_motors(data, motor_names, {**data[0].params, **fixed})
+            if motors is None:
+                notes.append(
+                    f"the motors' constants: the demand was clipped on {clipped_rows(data)}"
+                    f" ticks (fewer than {MIN_CLIPPED}): the log never drove the motors into"
+                    " their limits (a larger chirp, a faster move); they are left as logged"
+                )
     first = data[0]
     ranges = {n: (_SPECS[n].minimum, _SPECS[n].maximum) for n in names}
     model: dict[str, tuple[str, float] | None] = {}
@@ -202,6 +225,20 @@ def identify(
     truth: dict[str, float | None] = {n: plant_logged.get(n) for n in names}
     scales = {n: LINEAR.get(n) for n in names}
     rows = report.estimates(names, result.values, result.cov_u, scales, ranges, model, truth)
+    if motors is not None:
+        m_ranges = {n: (_SPECS[n].minimum, _SPECS[n].maximum) for n in motors.names}
+        m_truth: dict[str, float | None] = {}
+        if first.source == "sim_robot":
+            m_truth = {n: first.params.get(n) for n in motors.names}
+        rows += report.estimates(
+            list(motors.names),
+            motors.values,
+            motors.cov_u,
+            {n: None for n in motors.names},
+            m_ranges,
+            {n: None for n in motors.names},
+            m_truth,
+        )
     flagged = [e for e in rows if not e.pinned]
     good, bad = report.combinations(
         list(names),
@@ -210,13 +247,13 @@ def identify(
         [n for n in names if n not in LINEAR],
     )
     exc = excitation(data)
-    why = report.reasons(flagged, len(flagged) == len(rows), exc)
+    why = report.reasons(flagged, len(flagged) == len(rows), exc) + notes
     validation = validate_holdout(first, result.plant, fixed) if validate else None
     return Identification(
         paths=tuple(str(p) for p in paths),
         estimates=rows,
         fixed=fixed,
-        correlation=report.correlations(result.cov_u),
+        correlation=report.correlations(_joined(result.cov_u, motors)),
         determined=good,
         undetermined=bad,
         physical=report.derived(
@@ -235,6 +272,18 @@ def identify(
     )
 
 
+def _joined(cov: NDArray[np.float64], motors: Any) -> NDArray[np.float64]:
+    """The plant's and the motors' covariances side by side (fitted apart: no
+    correlation between them)."""
+    if motors is None:
+        return cov
+    n, m = cov.shape[0], motors.cov_u.shape[0]
+    out = np.zeros((n + m, n + m))
+    out[:n, :n] = cov
+    out[n:, n:] = motors.cov_u
+    return out
+
+
 def _truth_values(data: IdentData) -> dict[str, float]:
     """A simulator's log's plant (its SIM_ values), the body's inertia as the plant has it
     (0: the rod's)."""
@@ -244,12 +293,19 @@ def _truth_values(data: IdentData) -> dict[str, float]:
     return v
 
 
+def _clipped(data: Sequence[IdentData]) -> int:
+    from analysis.identify.motors import clipped_rows
+
+    return clipped_rows(data)
+
+
 def excitation(data: Sequence[IdentData]) -> dict[str, float]:
     """How much the logs move the plant: pitch rate and torque RMS where it is free."""
     rate = np.concatenate([d.gyro_rad_s[d.free] - d.bias_rad_s[d.free] for d in data])
     tq = np.concatenate([(d.tq_l_nm + d.tq_r_nm)[d.free] for d in data])
     secs = sum(float(np.count_nonzero(d.free)) * d.dt_s for d in data)
     return {
+        "motor_clipped_ticks": float(_clipped(data)),
         "pitch_rate_rms_deg_s": float(np.degrees(np.sqrt(np.mean(rate**2)))) if rate.size else 0.0,
         "torque_rms_nm": float(np.sqrt(np.mean(tq**2))) if tq.size else 0.0,
         "seconds": secs,

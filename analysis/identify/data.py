@@ -54,6 +54,9 @@ class IdentData:
     time_s: NDArray[np.float64]
     tq_l_nm: NDArray[np.float64]
     tq_r_nm: NDArray[np.float64]
+    demand_l_nm: NDArray[np.float64]
+    demand_r_nm: NDArray[np.float64]
+    """The controller's demand before the motors' limits (NaN: not in the log)."""
     acc_x_m_s2: NDArray[np.float64]
     acc_z_m_s2: NDArray[np.float64]
     gyro_rad_s: NDArray[np.float64]
@@ -74,6 +77,13 @@ class IdentData:
 
     def __len__(self) -> int:
         return int(self.time_s.shape[0])
+
+
+def _optional(table: Mapping[str, Any], name: str, at: NDArray[np.int64]) -> NDArray[np.float64]:
+    """A column the log may lack (a MAVLink 2 extension field), NaN where it does."""
+    if name not in table:
+        return np.full(at.shape[0], np.nan)
+    return np.asarray(table[name], dtype=np.float64)[at]
 
 
 def read_ident_data(path: str | Path, *, progress: Progress | None = None) -> IdentData:
@@ -138,6 +148,8 @@ def ident_data(log: Log) -> IdentData:
         time_s=np.asarray(t_us * 1e-6, dtype=np.float64),
         tq_l_nm=col(state, "torque_left", rows),
         tq_r_nm=col(state, "torque_right", rows),
+        demand_l_nm=_optional(state, "torque_demand_left", rows),
+        demand_r_nm=_optional(state, "torque_demand_right", rows),
         acc_x_m_s2=col(sens, "accel_x", s_rows),
         acc_z_m_s2=col(sens, "accel_z", s_rows),
         gyro_rad_s=col(sens, "gyro_pitch", s_rows),

@@ -112,6 +112,14 @@ def build(
     """The fitting problem of ``data``: ``fit`` free, ``fixed`` held at their values."""
     first = data[0]
     values = known_values(first.params)
+    for name in fit:
+        # A fitted parameter starts from the controller's model of it (the user's best
+        # guess), else its declared default: never from the plant a simulator's log
+        # carries, which is the answer.
+        model = "MDL_" + name.removeprefix("SIM_")
+        values[name] = (
+            values.get(model, _SPECS[name].default) if model in _SPECS else (_SPECS[name].default)
+        )
     values.update(fixed)
     values["MOT_MODEL"] = 0.0  # the logged torques are the applied ones
     values["SIM_NOISE"] = 0.0
@@ -428,7 +436,7 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
         # dogleg crawls; the ranges are kept by the plant (plant_of clips into them).
         res = least_squares(
             fun, np.clip(u, lo, hi), jac=jac, method="lm", x_scale="jac",
-            xtol=tol, ftol=tol * 1e-2, gtol=tol * 1e-2, max_nfev=100 if _round else 30,
+            xtol=tol, ftol=tol * 1e-2, gtol=tol * 1e-2, max_nfev=100,
         )  # fmt: skip
         evaluations += win.sims
         status.append((int(res.status), int(res.nfev)))

@@ -93,23 +93,45 @@ def test_a_chirp_with_the_masses_given_pins_the_rest(sysid_log: Path) -> None:
     assert r.validation.start_s > 0.7 * r.fit.problem.data[0].time_s[-1]
 
 
-def test_nothing_given_flags_what_it_cannot_separate(sysid_log: Path) -> None:
+def test_nothing_given_determines_the_combinations(sysid_log: Path) -> None:
     r = identify([sysid_log], validate=False)
-    flagged = {e.name for e in r.flagged}
-    assert {"SIM_MB", "SIM_L", "SIM_JB"} <= flagged
-    for e in r.flagged:
-        assert e.lo <= float(e.logged or 0.0) <= e.hi, e
-        assert e.name not in r.values()  # not invented
-    assert any("weigh the body" in why for why in r.reasons)
-    # What it does determine, it determines within 5 %.
+    for e in r.estimates:
+        # Pinned down: within 5 % (friction and the IMU's pitch to their resolution);
+        # flagged: an interval that holds the truth, and no value invented for it.
+        if e.pinned:
+            assert _within(e.value, float(e.logged or 0.0), 0.05, floor=0.002), e
+        else:
+            assert e.lo <= float(e.logged or 0.0) <= e.hi, e
+            assert e.name not in r.values()
+    # What a balancing body's motion determines, it determines within 5 %.
     combos = {d.name: d for d in r.physical}
     assert {"M_b L [kg m]", "J_B + M_b L^2 [kg m^2]", "M_b + 3 M_w [kg]"} <= set(combos)
     for d in combos.values():
         assert d.logged is not None and _within(d.value, d.logged, 0.05), d
         assert d.half_width_rel < 0.05, d
-    for e in r.estimates:
-        if e.pinned:
-            assert _within(e.value, float(e.logged or 0.0), 0.05, floor=0.002), e
+
+
+def test_the_motors_constants_where_the_demand_was_clipped(tmp_path: Path) -> None:
+    motor = {"MOT_KT": 0.07, "MOT_RA": 2.4, "MOT_IMAX": 4.0}
+    path = tmp_path / "hard.mcap"
+    big = {**TRUTH, **motor, **CHIRP, "SID_MAGNITUDE": 12.0}
+    write_scenario_log(path, run_scenario("sysid", overrides=big, seed=2))
+    masses = {"SIM_MB": TRUTH["SIM_MB"], "SIM_MW": TRUTH["SIM_MW"]}
+    r = identify([path], fixed=masses, validate=False)
+    got = {e.name: e for e in r.estimates}
+    assert r.excitation["motor_clipped_ticks"] >= 20
+    for name, truth in motor.items():
+        assert got[name].logged == truth and _within(got[name].value, truth, 0.05), got[name]
+    # A log whose demand never reached a limit says so and leaves them out.
+    quiet = identify([sysid_log_path(tmp_path)], fixed=masses, validate=False)
+    assert not any(e.name.startswith("MOT_") for e in quiet.estimates)
+    assert any("never drove the motors" in why for why in quiet.reasons)
+
+
+def sysid_log_path(folder: Path) -> Path:
+    path = folder / "gentle.mcap"
+    write_scenario_log(path, run_scenario("sysid", overrides={**TRUTH, **CHIRP}, seed=7))
+    return path
 
 
 def test_a_move_on_the_rod_plant_pins_mass_and_height(tmp_path: Path) -> None:
@@ -141,6 +163,7 @@ def test_the_mass_given_pins_the_height_closer(moving_log: Path) -> None:
 def test_a_quiet_hold_says_what_it_cannot_pin_down(quiet_log: Path, tmp_path: Path) -> None:
     r = identify([quiet_log], validate=False)
     flagged = r.flagged
+    assert any("motors' constants" in why for why in r.reasons)
     assert flagged, "a quiet hold pins every parameter down?"
     for e in flagged:
         assert e.lo <= float(e.logged or 0.0) <= e.hi, e
