@@ -106,9 +106,10 @@ def identification(folder: Path, seconds: float) -> dict[str, object]:
         ("masses given", {"SIM_MB": TRUTH["SIM_MB"], "SIM_MW": TRUTH["SIM_MW"]}),
         ("nothing given", {}),
     ):
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         r = identify([log], fixed=fixed, validate=False)
         wall = time.perf_counter() - started
+        cpu = time.process_time() - cpu
         rows = {}
         for e in r.estimates:
             truth = float(e.logged) if e.logged is not None else math.nan
@@ -123,7 +124,7 @@ def identification(folder: Path, seconds: float) -> dict[str, object]:
             d.name: {"value": d.value, "truth": d.logged, "half_width": d.half_width_rel}
             for d in r.physical
         }
-        out[label] = {"seconds": wall, "rows": rows, "combos": combos}
+        out[label] = {"seconds": wall, "cpu_seconds": cpu, "rows": rows, "combos": combos}
     return {"log": log, **out}
 
 
@@ -148,15 +149,31 @@ def retuning(quick: bool) -> dict[str, object]:
     gens, pop = (2, 8) if quick else (6, 24)
     t = tune_controller(heavy, box, generations=gens, population=pop)
     local_rate = t.simulations / t.seconds
+    # The same cells on a Dask LocalCluster of two worker processes, timed once the
+    # cluster is up and its workers have compiled the tick (a first batch).
+    from analysis.simulations import CellRunner
+    from sim_robot.scenario_batch import Cell
+    from sim_robot.scenarios import get_scenario, scenario_params
+
+    settings = get_scenario("fig17").settings
+    cells = [Cell(scenario_params(settings, heavy), settings, seed) for seed in range(4 * pop)]
+    with CellRunner(workers=2) as runner:
+        runner.run(cells[:8])
+        started = time.perf_counter()
+        runner.run(cells)
+        dask_rate = len(cells) / (time.perf_counter() - started)
+    from sim_robot.scenario_batch import run_cells
+
     started = time.perf_counter()
-    d = tune_controller(heavy, box, generations=1, population=pop, local=False, workers=2)
-    dask_rate = d.simulations / (time.perf_counter() - started)
+    run_cells(cells)
+    here_rate = len(cells) / (time.perf_counter() - started)
     return {
         "current_settling_s": t.current.settling_s,
         "tuned_settling_s": t.tuned.settling_s,
         "tuned_fell_corners": t.tuned.fell_corners,
         "corners": len(t.corners),
-        "local_sims_per_s": local_rate,
+        "search_sims_per_s": local_rate,
+        "local_sims_per_s": here_rate,
         "dask_sims_per_s": dask_rate,
     }
 
@@ -175,7 +192,8 @@ def main() -> None:
             assert isinstance(part, dict)
             ok = part["seconds"] <= TIME_GOAL_S
             print(
-                f"  {label}: {part['seconds']:.1f} s (goal <= {TIME_GOAL_S:g} s)"
+                f"  {label}: {part['seconds']:.1f} s wall, {part['cpu_seconds']:.1f} s CPU"
+                f" (goal <= {TIME_GOAL_S:g} s)"
                 f" {'ok' if ok else 'MISSED'}"
             )
             for name, row in part["rows"].items():
@@ -223,7 +241,8 @@ def main() -> None:
     )
     ratio = float(tune["dask_sims_per_s"]) / float(tune["local_sims_per_s"])
     print(
-        f"  simulations/s: {tune['local_sims_per_s']:.0f} here (batch runner),"
+        f"  simulations/s (fig17, 15 s each): {tune['search_sims_per_s']:.0f} in the search,"
+        f" {tune['local_sims_per_s']:.0f} for one batch here (batch runner on every core),"
         f" {tune['dask_sims_per_s']:.0f} on a Dask LocalCluster of 2 workers ({ratio:.2f}x)"
     )
     _ = np  # numpy is what the figures are made of
