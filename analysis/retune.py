@@ -120,8 +120,9 @@ def plant_box(
             f"{n} (95 %: {box.unpinned[n][0]:.4g} .. {box.unpinned[n][1]:.4g})" for n in missing
         )
         raise MissingDataError(
-            f"the log could not pin down {which}: give it with --fix NAME=VALUE (measured)"
-            " to tune over a box that holds the robot"
+            f"the log could not pin down {which}: give it with --fix NAME=VALUE (measured),"
+            " or identify again with what a scale or a ruler measures given (`log identify"
+            " --fix SIM_MB=KG ...`), to tune over a box that holds the robot"
         )
     unknown = sorted(n for n in [*values, *fixed] if n not in _SPECS)
     if unknown:
