@@ -95,3 +95,30 @@ def test_a_log_that_is_not_every_tick_from_boot_is_refused(scenario_log: Path, t
     parm.write_text("SIM_MB 7\n")
     result = runner.invoke(app, ["log", "whatif", str(path), "--params", str(parm)])
     assert result.exit_code == 1 and "every control tick from boot" in result.stderr
+
+
+def test_a_chirp_session_is_replayed_with_its_chirp(tmp_path: Path) -> None:
+    from sim_robot.onboard_log import write_scenario_log
+    from sim_robot.scenarios import run_scenario
+
+    chirp = {"SID_T_REC": 6.0, "SID_T_FADE_IN": 1.0, "SID_T_FADE_OUT": 1.0}
+    path = tmp_path / "sysid.mcap"
+    write_scenario_log(path, run_scenario("sysid", overrides=chirp, seed=3))
+    log = load_log(path)
+    params = params_with(log.params)
+    inputs = session_inputs(log.telemetry(), params)
+    assert len(inputs.sysid_at) == 1
+    w = whatif(path, {}, {}, out_dir=tmp_path, seed=8)
+    assert w.reproduces, (w.rms_pitch_deg, w.rms_position_m)
+    replayed = load_log(w.written[0]).telemetry()["BALANCE_STATE"]
+    modes = log.telemetry()["BALANCE_STATE"]["mode"]
+    # The replay ran the chirp itself, over the same ticks as the log.
+    assert np.array_equal(np.asarray(replayed["mode"]) == 8, np.asarray(modes) == 8)
+
+
+def test_whatif_in_rerun_saves_the_overlay(scenario_log: Path, ident_parm: Path, tmp_path):
+    rrd = tmp_path / "w.rrd"
+    args = ["log", "whatif", str(scenario_log), "--params", str(ident_parm), "--out", str(tmp_path)]
+    result = runner.invoke(app, [*args, "--rerun", f"save={rrd}"])
+    assert result.exit_code == 0, result.output
+    assert rrd.stat().st_size > 0
