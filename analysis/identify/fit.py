@@ -273,11 +273,12 @@ class Windows:
             # One Jacobian of the windows per call: the steps after the first reuse it (a
             # window's prediction is close to linear in its values).
             r, jn = self._window_jacobian(prm, i, x0, r)
-            a = np.einsum("wrk,wrl->wkl", jn, jn)
+            jt = jn.transpose(0, 2, 1)
+            a = jt @ jn
             damp = 1e-12 + 1e-9 * np.trace(a, axis1=1, axis2=2)
             a += np.eye(N_WINDOW_STATE)[None] * damp[:, None, None]
             for _ in range(n_it):
-                g = np.einsum("wrk,wr->wk", jn, r)
+                g = (jt @ r[..., None])[..., 0]
                 # r = measured - predicted and jn = d(predicted): the step is +.
                 step = np.linalg.solve(a, g[..., None])[..., 0]
                 cost0 = np.sum(r * r, axis=1)
@@ -337,10 +338,11 @@ class Windows:
                 wts = self.weights(i, self.res[i])[:, None]
                 dr = (self.weighted(prm, i, self.x0[i]) * wts - self.res[i]) / step
                 jn = self.jn[i] * wts[:, :, None]
-                a = np.einsum("wrk,wrl->wkl", jn, jn)
-                b = np.einsum("wrk,wr->wk", jn, dr)
+                jt = jn.transpose(0, 2, 1)
+                a = jt @ jn
+                b = (jt @ dr[..., None])[..., 0]
                 coef = np.linalg.solve(a + 1e-12 * np.eye(N_WINDOW_STATE)[None], b[..., None])
-                col.append((dr - np.einsum("wrk,wk->wr", jn, coef[..., 0])).ravel())
+                col.append((dr - (jn @ coef)[..., 0]).ravel())
             cols.append(np.concatenate(col))
         return np.stack(cols, axis=1)
 
@@ -453,7 +455,14 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
             ]
         )
         rms = np.sqrt(np.mean(raw**2, axis=0))
-        sigma = np.maximum(rms, 1e-9)
+        new_sigma = np.maximum(rms, 1e-9)
+        same = bool(np.all(np.abs(np.log(new_sigma / sigma)) < 0.2))
+        sigma = new_sigma
+        if _round == 0 and same and not _any_outlier(win, sigma):
+            # The first round's weights were the noise already, and every window is
+            # one the plant follows: a second round would find the same answer.
+            kept = [np.ones(len(s), dtype=bool) for s in problem.starts]
+            break
     # The answer's Jacobian and residuals under the final weights.
     win = Windows(problem, sigma, trim=True)
     win.x0 = x0_kept
@@ -486,6 +495,17 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
         window_states=x0_kept,
         status=status,
     )
+
+
+def _any_outlier(win: Windows, sigma: NDArray[np.float64]) -> bool:
+    """Whether a window's residuals (at the noise ``sigma``) are beyond :data:`OUTLIER`
+    times the median window's."""
+    for r in win.res:
+        raw = r.reshape(r.shape[0], -1, N_CHANNELS) * win.sigma / sigma
+        cost = np.sqrt(np.mean(raw.reshape(r.shape[0], -1) ** 2, axis=1))
+        if np.any(cost > OUTLIER * max(float(np.median(cost)), 1e-12)):
+            return True
+    return False
 
 
 def correlation_time(win: Windows, lags: int = 10) -> float:
