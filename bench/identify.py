@@ -158,7 +158,7 @@ def retuning(quick: bool) -> dict[str, object]:
     settings = get_scenario("fig17").settings
     cells = [Cell(scenario_params(settings, heavy), settings, seed) for seed in range(4 * pop)]
     with CellRunner(workers=2) as runner:
-        runner.run(cells[:8])
+        runner.run(cells[:32])  # two tasks: each worker loads the compiled tick
         started = time.perf_counter()
         runner.run(cells)
         dask_rate = len(cells) / (time.perf_counter() - started)
