@@ -8,9 +8,10 @@ modes, controller, plant) given what a real log holds of the session's inputs:
   start-up hold, the SYSID chirp where it enters SYSID (with the logged SID_ settings,
   so the robot injects the logged chirp itself), a stop where it leaves the motor modes
   for IDLE;
-- its references, tick by tick: in the modes that follow a position reference the
-  logged position reference (moving at its own speed, or jumping where the log jumps),
-  in PITCH the logged pitch reference, and always the logged yaw reference.
+- its references, tick by tick: in the modes that follow a position reference (a
+  mission's and a return's too) the logged position reference (moving at its own speed,
+  or jumping where the log jumps), in PITCH the logged pitch reference, and always the
+  logged yaw reference.
 
 A push the simulator logs only in its truth is no input a real log holds, so it is not
 replayed. The robot starts where the log starts (boot), held at the tilt its filter had
@@ -32,6 +33,7 @@ from analysis._jit import njit
 from analysis.errors import MissingDataError
 from protocol.log.table import Telemetry
 from protocol.messages import BalanceMode
+from protocol.robot.modes import MOTOR_MODE_VALUES
 from sim_robot import modes
 from sim_robot.layout import (
     M_BALANCE,
@@ -54,8 +56,11 @@ from sim_robot.tick import tick
 REF_NONE: Final = 0
 REF_POS: Final = 1
 REF_PITCH: Final = 2
+#: The logged modes whose references are replayed as a position (and yaw) reference: the
+#: motor modes but PITCH (a pitch reference) and SYSID (the robot runs the chirp itself).
+#: A mission's path comes back as the references its follower gave, tick by tick.
 _POSITION_MODES: Final = tuple(
-    int(m) for m in (BalanceMode.BALANCE, BalanceMode.DRIVE, BalanceMode.GOTO, BalanceMode.MANUAL)
+    v for v in MOTOR_MODE_VALUES if v not in (int(BalanceMode.PITCH), int(BalanceMode.SYSID))
 )
 
 
@@ -109,7 +114,7 @@ def session_inputs(telemetry: Telemetry, params: RobotParams) -> Inputs:
     enter = startup & ~np.concatenate([[False], startup[:-1]])
     idle = mode == int(BalanceMode.IDLE)
     sysid = mode == int(BalanceMode.SYSID)
-    motor = np.isin(mode, (*_POSITION_MODES, int(BalanceMode.PITCH), int(BalanceMode.SYSID)))
+    motor = np.isin(mode, MOTOR_MODE_VALUES)
     stop = idle & np.concatenate([[False], motor[:-1]])
     chirp = sysid & ~np.concatenate([[False], sysid[:-1]])
     pitch = np.asarray(state["pitch"], dtype=np.float64)
