@@ -14,6 +14,7 @@ from typing import Annotated, Any
 import typer
 
 from groundstation.cli.paths import (
+    check_distinct,
     check_figure,
     check_readable,
     check_writable,
@@ -78,6 +79,7 @@ def identify(
     from analysis.outputs import atomic_output
 
     check_readable(*files)
+    check_distinct(("--parm", parm), ("--plot", plot))
     check_writable(parm, inputs=files)
     check_figure(plot, inputs=files)
     fixed = _assignments("--fix", fix)
@@ -153,14 +155,19 @@ def whatif(
 
     check_readable(file, params)
     changes = _assignments("--set", set_)
+    outs = outputs_of(file, out)
+    fallback = file.with_name(f"{file.stem}-whatif.rrd")
+    rrd = None if rerun is None else rerun.file(fallback)
+    # The folder (or, beside FILE, the two logs), the figure and the recording: no two
+    # of them one file.
+    logs = [("--out", out)] if out is not None else [("--out", o) for o in outs]
+    check_distinct(*logs, ("--plot", plot), ("--rerun", rrd))
     if out is not None:
         check_writable_folder(out, inputs=[file, params], suffix=".mcap")
-    outs = outputs_of(file, out)
     if out is None or out.is_dir():
         check_writable(*outs, inputs=[file, params])
     check_figure(plot, inputs=[file, params])
-    if rerun is not None:
-        check_writable(rerun.path, inputs=[file, params])
+    check_writable(rrd, inputs=[file, params])
     identified = read_parm_values(params)
     if out is not None:
         out.mkdir(exist_ok=True)
@@ -191,7 +198,7 @@ def whatif(
         for p in (*result.written, *([plot] if plot is not None else [])):
             typer.echo(f"wrote {p}")
     if rerun is not None:
-        _compare_in_rerun([file, *result.written], rerun, err=as_json)
+        _compare_in_rerun([file, *result.written], rerun, fallback, err=as_json)
 
 
 def register(app: typer.Typer) -> None:

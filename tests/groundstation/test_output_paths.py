@@ -166,6 +166,22 @@ TWO_OUTPUTS: list[tuple[tuple[str, ...], str, str]] = [
     (("log", "tune", "LOG", "--parm", "A.parm", "--out", "B.parm"), "--parm", "--out"),
     (("log", "tune", "DIR", "--plot", "A.png", "--out", "B.png"), "--plot", "--out"),
     (("log", "compare", "LOG", "--plot", "A.png", "--rerun", "save=B.rrd"), "--plot", "--rerun"),
+    (("log", "identify", "LOG", "--parm", "A.parm", "--plot", "B.png"), "--parm", "--plot"),
+    (
+        ("log", "whatif", "LOG", "--params", "LOG", "--plot", "A.png", "--rerun", "save=B.rrd"),
+        "--plot",
+        "--rerun",
+    ),
+    (
+        ("log", "whatif", "LOG", "--params", "LOG", "--out", "A.rrd", "--rerun", "save=B.rrd"),
+        "--out",
+        "--rerun",
+    ),
+    (
+        ("log", "whatif", "LOG", "--params", "LOG", "--out", "A.png", "--plot", "B.png"),
+        "--out",
+        "--plot",
+    ),
 ]
 
 
