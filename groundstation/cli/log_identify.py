@@ -121,6 +121,7 @@ def read_parm_values(path: Path) -> dict[str, float]:
 
 
 @report_errors
+@on_interrupt(lambda: "each replay's log is written whole or not at all; the figure comes last")
 def whatif(
     file: Annotated[Path, typer.Argument(help="An on-board log of the session (from boot).")],
     params: Annotated[
