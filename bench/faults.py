@@ -28,6 +28,7 @@ import contextlib
 import itertools
 import json
 import os
+import re
 import signal
 import statistics
 import subprocess
@@ -208,6 +209,9 @@ class DriveKill:
     """From the kill to the robot standing still (its own telemetry)."""
     to_gcs_lost_s: float | None
     """From the kill to the robot's "GCS lost" text (None: none came)."""
+    gcs_silence_s: float | None
+    """The silence the robot had counted on its own clock when it said the ground station
+    was lost (from its text; None: none came)."""
     manual_lost: bool
     """The robot said its remote was gone (FS_MAN_TIMEOUT)."""
     fell: bool
@@ -217,6 +221,13 @@ class DriveKill:
     def still_bound_s(self) -> float:
         """FS_MAN_TIMEOUT, the braking from the speed it had, and a margin."""
         return self.man_timeout_s + self.speed_m_s / DRV_ACCEL + MARGIN_S
+
+
+def _silence(text: str) -> float:
+    """The seconds of silence a "GCS lost: no ground station heartbeat for X s" names."""
+    found = re.search(r"for ([0-9.]+) s", text)
+    assert found, text
+    return float(found.group(1))
 
 
 def drive_kill(tmp: Path, *, other_gcs: bool, watch_s: float = 4.0) -> DriveKill:
@@ -255,12 +266,14 @@ def drive_kill(tmp: Path, *, other_gcs: bool, watch_s: float = 4.0) -> DriveKill
         texts = timeline.texts_since(t_kill)
     still = still_from(after)
     lost = [at for at, text in texts if text.startswith("GCS lost")]
+    lost_texts = [text for _, text in texts if text.startswith("GCS lost")]
     return DriveKill(
         FS_MAN_TIMEOUT_S,
         FS_GCS_TIMEOUT_S,
         speed,
         None if still is None else still - t_kill,
         lost[0] - t_kill if lost else None,
+        _silence(lost_texts[0]) if lost_texts else None,
         any(text.startswith("manual: no MANUAL_CONTROL") for _, text in texts),
         any(s.state.mode == m.BalanceMode.FALLEN for s in after),
         after,

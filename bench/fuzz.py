@@ -52,7 +52,11 @@ sys.path.insert(0, str(_ROOT))
 
 from protocol import messages as m  # noqa: E402
 from protocol.client import Connection  # noqa: E402
-from protocol.endpoint import EndpointCore, PeerStats, allow_heartbeats_from_others  # noqa: E402
+from protocol.endpoint import (  # noqa: E402
+    EndpointCore,
+    PeerStats,
+    allow_heartbeats_and_radios,
+)
 from protocol.fuzz import Garbage  # noqa: E402
 from protocol.links import Peer, reaching_url  # noqa: E402
 from protocol.netem import Impairments, NetemProxy  # noqa: E402
@@ -232,11 +236,12 @@ def robot_udp(count: int, seed: int, *, signed: bool) -> Run:
         )
         rng = random.Random(seed)
         garbage = Garbage(rng, key=ATTACKER_KEY)
+        # The robot's own rule: HEARTBEATs of others and a radio's RADIO_STATUS unsigned.
         replica = EndpointCore(
-            1, 1, key, accept_unsigned=allow_heartbeats_from_others(1), wall=time.time()
+            1, 1, key, accept_unsigned=allow_heartbeats_and_radios(1), wall=time.time()
         )
         here = Peer("udp", "fuzz")
-        accepts = allow_heartbeats_from_others(1) if signed else None
+        accepts = allow_heartbeats_and_radios(1) if signed else None
 
         def parse(data: bytes) -> list[Any] | None:
             receiver = EndpointCore(1, 1, key, accept_unsigned=accepts, wall=time.time())

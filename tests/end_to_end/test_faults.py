@@ -66,10 +66,10 @@ def test_a_drive_killed_mid_drive_stops_the_robot(tmp_path: Path, other_gcs: boo
         # `status --watch` is a ground station too: its heartbeats keep the link up.
         assert run.to_gcs_lost_s is None
     else:
-        # No ground station left: the link-loss failsafe, within FS_GCS_TIMEOUT of the
-        # last sign of life (the drive's 20 Hz sticks: the kill itself).
-        assert run.to_gcs_lost_s is not None
-        assert run.gcs_timeout_s - 0.1 <= run.to_gcs_lost_s <= run.gcs_timeout_s + 0.5
+        # No ground station left: the link-loss failsafe, at FS_GCS_TIMEOUT of silence on
+        # the robot's own clock (to the tick, with the text's one decimal).
+        assert run.to_gcs_lost_s is not None and run.gcs_silence_s is not None
+        assert run.gcs_timeout_s - 0.05 <= run.gcs_silence_s <= run.gcs_timeout_s + 0.06
 
 
 def test_a_serial_device_unplugged_and_back_is_recorded_again(tmp_path: Path) -> None:
@@ -105,7 +105,8 @@ def test_log_recover_makes_a_killed_recording_whole_for_every_reader(
     fixed_records = log_records(fixed_contents)
     assert not fixed_contents.truncated and not fixed_contents.corrupt
     assert Counter((x.name, x.log_time_ns, x.sequence) for x in fixed_records) == expected
-    assert [x.fields for x in fixed_records] == [x.fields for x in records]
+    # As text, so that a NaN field (BALANCE_LINK's rate not asked) equals itself.
+    assert [repr(x.fields) for x in fixed_records] == [repr(x.fields) for x in records]
 
     log = load_log(fixed)
     assert not log.truncated and not log.problems
