@@ -23,6 +23,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from analysis.blockwise import BLOCK, LastRow, Maximum, Squares, blocks, first_true, last_true
 from protocol.messages import BalanceMode, StateFlags
 
 PITCH_BAND_DEG = 0.5
@@ -182,7 +183,9 @@ _MEASURES: Final = tuple(
 )
 
 
-def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMetrics:
+def control_metrics(
+    telemetry: Mapping[str, Columns], params: Any, *, block: int = BLOCK
+) -> ControlMetrics:
     """Settling times, errors, torque use and fall of a run.
 
     Args:
@@ -217,30 +220,31 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
     # Compared and masked only: the columns as stored (a compact log's are one byte).
     flags = _int(state["flags"])
     mode = _int(state["mode"])
-    motors = np.flatnonzero(flags & int(StateFlags.MOTORS_ON))
-    if use_truth:
-        t = np.asarray(truth["time_usec"], dtype=np.float64) * 1e-6
-        theta = _arr(truth["theta"])
-        x = _arr(truth["x"])
-    else:
-        t, theta, x = t_state, _arr(state["pitch"]), _arr(state["x"])
-    # One search for the three columns held onto the signals' times.
-    at = _hold_rows(t_state, t)
-    x_ref = _arr(state["x_ref"])[at]
-    pitch_ref = _arr(state["pitch_ref"])[at]
-    mode_t = mode[at]
-    del at
+    on = (flags & int(StateFlags.MOTORS_ON)) != 0
+    first_on, last_on = first_true(on), last_true(on)
+    del on
+    t_col = (truth if use_truth else state)["time_usec"]
+    theta_col, x_col = (truth["theta"], truth["x"]) if use_truth else (state["pitch"], state["x"])
+    n_sig = len(t_col)
+    tilt = math.radians(fs_tilt)
 
-    beyond = np.abs(theta) > math.radians(fs_tilt)
-    if motors.size == 0:
+    def signal(rows: slice) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The signals' times and pitch of a block, as whole-column code makes them."""
+        t = np.asarray(t_col[rows], dtype=np.float64) * 1e-6
+        return t, _arr(theta_col[rows])
+
+    if first_on is None or last_on is None:
+        largest = Maximum()
+        for rows in blocks(n_sig, block):
+            largest.add(np.abs(signal(rows)[1]))
         return ControlMetrics(
             source,
-            fell=fell(theta, mode, fs_tilt),
+            fell=(largest.value or 0.0) > tilt or bool(np.any(mode == int(BalanceMode.FALLEN))),
             t0_s=None,
             duration_s=0.0,
             note=NEVER_ENGAGED,
         )
-    t0 = float(t_state[motors[0]])
+    t0 = float(t_state[first_on])
     # The controlled run ends with the last tick the motors were on, unless the tilt
     # failsafe ended it: after a commanded stop the robot falls over loose, which is no
     # fall of the controller's and no part of its settling.
@@ -248,63 +252,138 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
     if np.any((mode == int(BalanceMode.FALLEN)) & (t_state >= t0)):
         t1 = math.inf
     else:
-        t1 = float(t_state[motors[-1]])
+        t1 = float(t_state[last_on])
         t1_s = _opt(t1)
-    sel = (t >= t0) & (t <= t1)
-    has_fallen = bool(np.any(beyond[sel])) or bool(
-        np.any(mode[(t_state >= t0) & (t_state <= t1)] == int(BalanceMode.FALLEN))
-    )
-    fallen = np.flatnonzero((beyond | (mode_t == int(BalanceMode.FALLEN))) & sel)
-    if bool(sel.all()):
-        # The whole log is the run: its rows as they are, not a copy of each.
-        ts, th, xs, xr, pr, md = t, theta, x, x_ref, pitch_ref, mode_t
-    else:
-        ts, th, xs, xr, pr, md = (
-            t[sel],
-            theta[sel],
-            x[sel],
-            x_ref[sel],
-            pitch_ref[sel],
-            mode_t[sel],
-        )
-    del theta, x, x_ref, pitch_ref, mode_t, beyond  # the run's rows alone from here
+    st_sel = (t_state >= t0) & (t_state <= t1)
+    fallen_in_run = bool(np.any(mode[st_sel] == int(BalanceMode.FALLEN)))
+
+    # The run's rows of the signals, and where it first fell.
+    sel = np.empty(n_sig, dtype=bool)
+    beyond_in_run = False
+    fallen_row: int | None = None
+    for rows in blocks(n_sig, block):
+        t, theta = signal(rows)
+        s = sel[rows]
+        np.greater_equal(t, t0, out=s)
+        s &= t <= t1
+        beyond = np.abs(theta) > tilt
+        beyond_in_run = beyond_in_run or bool(np.any(beyond[s]))
+        if fallen_row is None:
+            at = _hold_rows(t_state, t)
+            k = first_true((beyond | (mode[at] == int(BalanceMode.FALLEN))) & s)
+            fallen_row = None if k is None else rows.start + k
+    first, last = first_true(sel), last_true(sel)
     run = ControlMetrics(
         source,
-        fell=has_fallen,
+        fell=beyond_in_run or fallen_in_run,
         t0_s=_opt(t0),
-        duration_s=_opt(float(ts[-1] - t0)) if ts.size else 0.0,
+        duration_s=_opt(float(signal(slice(last, last + 1))[0][0] - t0))
+        if last is not None
+        else 0.0,
         t1_s=t1_s,
     )
-    if ts.size == 0:
+    if first is None or last is None:
         return run
 
-    in_pitch_mode = int(md[-1]) == int(BalanceMode.PITCH)
-    pitch_target = float(pr[-1]) if in_pitch_mode else 0.0
-    x_target = float(xr[-1])
-    err_x = xs - xr
-    st_sel = (t_state >= t0) & (t_state <= t1)
-    tl = _arr(state["torque_left"])[st_sel]
-    tr = _arr(state["torque_right"])[st_sel]
-    sat = (flags[st_sel] & int(StateFlags.SATURATED)) != 0
+    def at_row(k: int) -> tuple[float, float, float, float, int]:
+        """Time, position, x_ref, pitch_ref and mode held at signal row ``k``."""
+        t = signal(slice(k, k + 1))[0]
+        a = int(_hold_rows(t_state, t)[0])
+        return (
+            float(t[0]),
+            float(_arr(x_col[k : k + 1])[0]),
+            float(_arr(state["x_ref"][a : a + 1])[0]),
+            float(_arr(state["pitch_ref"][a : a + 1])[0]),
+            int(mode[a]),
+        )
+
+    t_first, x_first = at_row(first)[:2]
+    _, x_last, xr_last, pr_last, md_last = at_row(last)
+    in_pitch_mode = md_last == int(BalanceMode.PITCH)
+    pitch_target = pr_last if in_pitch_mode else 0.0
+    x_target = xr_last
+    pitch_band, n_run = math.radians(PITCH_BAND_DEG), int(np.count_nonzero(sel))
+    direction = 1.0 if x_target > x_first else -1.0
+    has_overshoot = abs(x_target - x_first) > POSITION_BAND_M
+    max_th, max_th_err, max_err_x, over = Maximum(), Maximum(), Maximum(), Maximum()
+    pitch_out, x_out = LastRow(), LastRow()
+    squares = Squares(n_run)
+
+    def run_block(rows: slice) -> tuple[NDArray[np.intp], Any, Any, Any, Any]:
+        """A block's run rows: their numbers, pitch, position, x_ref and pitch_ref."""
+        t, theta = signal(rows)
+        s = sel[rows]
+        at = _hold_rows(t_state, t)[s]
+        return (
+            np.flatnonzero(s) + rows.start,
+            theta[s],
+            _arr(x_col[rows])[s],
+            _arr(state["x_ref"][at]),
+            _arr(state["pitch_ref"][at]),
+        )
+
+    for rows in blocks(n_sig, block):
+        if not sel[rows].any():
+            continue
+        numbers, th, xs, xr, pr = run_block(rows)
+        max_th.add(np.abs(th))
+        max_th_err.add(np.abs(th - pr))
+        pitch_out.add(numbers, np.abs(th - pitch_target) > pitch_band)
+        x_out.add(numbers, np.abs(xs - x_target) > POSITION_BAND_M)
+        max_err_x.add(np.abs(xs - xr))
+        if has_overshoot:
+            over.add(direction * (xs - x_target))
+        squares.add(th)
+    rms_th = float(np.sqrt(squares.mean()))
+    squares.k = 0
+    for rows in blocks(n_sig, block):
+        if sel[rows].any():
+            _, _, xs, xr, _ = run_block(rows)
+            squares.add(xs - xr)
+    rms_x = float(np.sqrt(squares.mean()))
+    del squares
+
+    def settled(out: LastRow) -> float | None:
+        """settling_time over the run's rows: from its first row to the row after the last
+        one outside the band."""
+        if out.row is None:
+            return 0.0
+        if out.row == last:
+            return None
+        k = first_true(sel[out.row + 1 :])
+        assert k is not None
+        return float(signal(slice(out.row + 1 + k, out.row + 2 + k))[0][0] - t_first)
+
+    peak_total, peak_left, peak_right = Maximum(), Maximum(), Maximum()
+    tl_col, tr_col = state["torque_left"], state["torque_right"]
+    saturated = 0
+    for rows in blocks(t_state.size, block):
+        s = st_sel[rows]
+        tl, tr = _arr(tl_col[rows])[s], _arr(tr_col[rows])[s]
+        peak_total.add(np.abs(tl + tr))
+        peak_left.add(np.abs(tl))
+        peak_right.add(np.abs(tr))
+        saturated += int(np.count_nonzero(flags[rows][s] & int(StateFlags.SATURATED)))
+    n_st = int(np.count_nonzero(st_sel))
     return dataclasses.replace(
         run,
-        fell_after_s=_opt(float(t[fallen[0]] - t0)) if fallen.size else None,
-        pitch_settling_s=_opt(settling_time(ts, th, pitch_target, math.radians(PITCH_BAND_DEG))),
-        position_settling_s=None
-        if in_pitch_mode
-        else _opt(settling_time(ts, xs, x_target, POSITION_BAND_M)),
+        fell_after_s=_opt(float(signal(slice(fallen_row, fallen_row + 1))[0][0] - t0))
+        if fallen_row is not None
+        else None,
+        pitch_settling_s=_opt(settled(pitch_out)),
+        position_settling_s=None if in_pitch_mode else _opt(settled(x_out)),
         pitch_band_deg=PITCH_BAND_DEG,
         position_band_m=POSITION_BAND_M,
-        max_abs_pitch_deg=math.degrees(max_abs(th)),
-        rms_pitch_deg=math.degrees(rms(th)),
-        max_abs_pitch_error_deg=math.degrees(max_abs(th - pr)),
-        max_abs_position_error_m=max_abs(err_x),
-        rms_position_error_m=rms(err_x),
-        final_position_error_m=float(abs(err_x[-1])),
-        position_overshoot_m=overshoot(xs, float(xs[0]), x_target, POSITION_BAND_M),
-        peak_torque_nm=peak_torque(tl, tr),
-        peak_wheel_torque_nm=max(max_abs(tl), max_abs(tr)),
-        saturated_fraction=float(np.mean(sat)) if sat.size else 0.0,
+        max_abs_pitch_deg=math.degrees(max_th.value or 0.0),
+        rms_pitch_deg=math.degrees(rms_th),
+        max_abs_pitch_error_deg=math.degrees(max_th_err.value or 0.0),
+        max_abs_position_error_m=max_err_x.value or 0.0,
+        rms_position_error_m=rms_x,
+        final_position_error_m=float(abs(x_last - xr_last)),
+        position_overshoot_m=max(0.0, over.value) if over.value is not None else 0.0,
+        peak_torque_nm=peak_total.value or 0.0,
+        peak_wheel_torque_nm=max(peak_left.value or 0.0, peak_right.value or 0.0),
+        saturated_fraction=saturated / n_st if n_st else 0.0,
     )
 
 

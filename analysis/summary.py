@@ -340,7 +340,7 @@ def summarise(
 ) -> Summary:
     """The summary of a log (see the module docstring)."""
     if not isinstance(log, Log):
-        log = load_streamed(log, SUMMARY_MESSAGES, progress=progress)
+        log = load_streamed(log, SUMMARY_MESSAGES, progress=progress, sequences=False)
     about = Summary(
         log=log.path,
         source=log.source,

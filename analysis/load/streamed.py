@@ -60,13 +60,15 @@ class _Columns:
     a column is one block of memory, not a chunk's worth of small ones that the
     allocator could not give back."""
 
-    def __init__(self, first: Table, capacity: int) -> None:
+    def __init__(self, first: Table, capacity: int, sequences: bool = True) -> None:
         self.name, self.topic, self.clock = first.name, first.topic, first.clock
         self.n = 0
         self.cap = max(capacity, len(first), 16)
         self.cols: dict[str, NDArray[Any]] = {}
         self.log_time = np.empty(self.cap, dtype=np.int64)
-        self.sequence = np.empty(self.cap, dtype=np.int64)
+        self.sequences = sequences
+        # Without sequences, zeros that are never written: pages the process never touches.
+        self.sequence = (np.empty if sequences else np.zeros)(self.cap, dtype=np.int64)
         self.robot: NDArray[np.int64] | None = (
             np.empty(self.cap, dtype=np.int64) if first.given_robot_ns is not None else None
         )
@@ -80,7 +82,8 @@ class _Columns:
             return out
 
         self.cols = {k: grown(v) for k, v in self.cols.items()}
-        self.log_time, self.sequence = grown(self.log_time), grown(self.sequence)
+        self.log_time = grown(self.log_time)
+        self.sequence = grown(self.sequence) if self.sequences else np.zeros(cap, np.int64)
         if self.robot is not None:
             self.robot = grown(self.robot)
         self.cap = cap
@@ -107,7 +110,8 @@ class _Columns:
             if k not in t.columns:
                 col[lo:hi] = _empty(m, col.dtype)
         self.log_time[lo:hi] = t.log_time_ns
-        self.sequence[lo:hi] = t.sequence
+        if self.sequences:
+            self.sequence[lo:hi] = t.sequence
         if self.robot is not None:
             if t.given_robot_ns is None:
                 self.robot = None
@@ -126,7 +130,7 @@ class _Columns:
             self.name,
             cols,
             done(self.log_time),
-            done(self.sequence),
+            done(self.sequence) if self.sequences else np.zeros(n, dtype=np.int64),
             self.clock,
             None if self.robot is None else done(self.robot),
             self.topic,
@@ -155,10 +159,17 @@ def _counts(path: str | Path) -> dict[str, int]:
 
 
 def load_streamed(
-    path: str | Path, messages: Wanted = None, *, progress: Progress | None = None
+    path: str | Path,
+    messages: Wanted = None,
+    *,
+    progress: Progress | None = None,
+    sequences: bool = True,
 ) -> Any:
     """The :class:`~analysis.load.Log` of :func:`~analysis.load.load_log`, read chunk by
-    chunk into compact columns (see the module docstring). Raises as load_log does."""
+    chunk into compact columns (see the module docstring). Raises as load_log does.
+
+    ``sequences=False`` for a consumer that never looks at the rows' MCAP sequence: the
+    tables' ``sequence`` is zeros (as a table of timed rows has), which take no memory."""
     from analysis.load import Log
 
     joined: dict[str, _Columns] = {}
@@ -173,7 +184,7 @@ def load_streamed(
                 break
             for name, t in tables.items():
                 if name not in joined:
-                    joined[name] = _Columns(t, counts.get(t.topic, 0))
+                    joined[name] = _Columns(t, counts.get(t.topic, 0), sequences)
                 joined[name].add(t)
     except LogError as exc:
         raise LogFileError(str(exc)) from None
