@@ -42,6 +42,13 @@ def _arr(a: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(a, dtype=np.float64)
 
 
+def float_column(a: ArrayLike) -> NDArray[np.floating[Any]]:
+    """A float column as it is stored (float32 in a compact log), else as float64: for
+    the code that converts only the rows it computes with."""
+    out = np.asarray(a)
+    return out if out.dtype.kind == "f" else out.astype(np.float64)
+
+
 def settling_time(t: ArrayLike, y: ArrayLike, target: float, band: float) -> float | None:
     """Time (same unit as ``t``, from ``t[0]``) after which ``|y - target| <= band`` holds
     to the end; 0.0 if it always holds, None if the last sample is outside the band."""
@@ -79,6 +86,66 @@ def max_abs(y: ArrayLike) -> float:
     """Largest |y| (0.0 when empty)."""
     yy = _arr(y)
     return float(np.max(np.abs(yy))) if yy.size else 0.0
+
+
+def rms_max_of_difference(
+    a: ArrayLike, b: ArrayLike, rows: NDArray[np.bool_], block: int = BLOCK
+) -> tuple[float, float]:
+    """:func:`rms` and :func:`max_abs` of ``(a - b)[rows]`` in float64, a block of rows
+    at a time (:mod:`analysis.blockwise`): the same values, without whole-length
+    float64 temporaries of ``a``, ``b`` and their difference."""
+    aa, bb = np.asarray(a), np.asarray(b)
+    largest, squares = Maximum(), Squares(int(np.count_nonzero(rows)))
+    for part in blocks(aa.size, block):
+        s = rows[part]
+        d = np.subtract(aa[part][s], bb[part][s], dtype=np.float64)
+        squares.add(d)
+        largest.add(np.abs(d))
+    if squares.k == 0:
+        return 0.0, 0.0
+    return float(np.sqrt(squares.mean())), largest.value or 0.0
+
+
+@dataclass(frozen=True)
+class Torques:
+    """:func:`torque_use`: total and per-wheel torque over the rows asked for (N m)."""
+
+    peak_total: float
+    rms_total: float
+    peak_wheel: float
+    saturated_fraction: float
+
+
+def torque_use(
+    torque_left: ArrayLike,
+    torque_right: ArrayLike,
+    rows: NDArray[np.bool_],
+    flags: ArrayLike,
+    block: int = BLOCK,
+) -> Torques:
+    """Peak and RMS of the total torque, the peak wheel torque and the share of rows
+    with the SATURATED flag, over ``rows`` (a mask), a block of rows at a time."""
+    tl_col, tr_col, fl = np.asarray(torque_left), np.asarray(torque_right), _int(flags)
+    total, left, right = Maximum(), Maximum(), Maximum()
+    squares = Squares(int(np.count_nonzero(rows)))
+    saturated = 0
+    for part in blocks(tl_col.size, block):
+        s = rows[part]
+        tl, tr = _arr(tl_col[part])[s], _arr(tr_col[part])[s]
+        both = tl + tr
+        squares.add(both)
+        total.add(np.abs(both))
+        left.add(np.abs(tl))
+        right.add(np.abs(tr))
+        saturated += int(np.count_nonzero(fl[part][s] & int(StateFlags.SATURATED)))
+    if squares.k == 0:
+        return Torques(0.0, 0.0, 0.0, 0.0)
+    return Torques(
+        peak_total=total.value or 0.0,
+        rms_total=float(np.sqrt(squares.mean())),
+        peak_wheel=max(left.value or 0.0, right.value or 0.0),
+        saturated_fraction=saturated / squares.k,
+    )
 
 
 def peak_torque(torque_left: ArrayLike, torque_right: ArrayLike) -> float:
@@ -475,7 +542,7 @@ class ModeStretch:
 
 def mode_timeline(t: ArrayLike, mode: ArrayLike) -> list[ModeStretch]:
     """The modes in order: name, start and end time (t's unit), one entry per stretch."""
-    tt, md = _arr(t), np.asarray(mode).astype(np.int64)
+    tt, md = _arr(t), _int(mode)
     out = []
     for a, b in runs_of(md):
         try:
@@ -506,12 +573,17 @@ def reference_steps(
     """The steps of a reference while ``active`` (bool per row): each change of ``ref``
     (a jump or a ramp) to a new constant value farther than ``band`` from where it
     started, with :func:`step_response` of ``y`` from the change until the next one."""
-    tt, rr, yy = _arr(t), _arr(ref), _arr(y)
+    tt, rr, yy = _arr(t), float_column(ref), float_column(y)
     act = np.asarray(active, dtype=bool)
     if tt.size < 2:
         return []
     moving = np.zeros(tt.size, dtype=bool)
-    moving[1:] = (np.abs(np.diff(rr)) > tol) & act[1:] & act[:-1]
+    step = np.subtract(rr[1:], rr[:-1], dtype=np.float64)
+    np.abs(step, out=step)
+    moving[1:] = step > tol
+    del step
+    moving[1:] &= act[1:]
+    moving[1:] &= act[:-1]
     steps: list[Step] = []
     k = 1
     n = tt.size
@@ -549,13 +621,13 @@ def hold_rows(
     """Rows where the robot holds a position: BALANCE mode with a constant reference,
     from the time ``y`` has settled within ``band`` of it to the end of that stretch.
     Returns the mask and the number of stretches that never settled."""
-    tt, rr, yy = _arr(t), _arr(ref), _arr(y)
+    tt, rr, yy = _arr(t), float_column(ref), float_column(y)
     md = _int(mode)
     mask = np.zeros(tt.size, dtype=bool)
     unsettled = 0
     # The reference in steps of ``tol`` where in BALANCE, else one value apart: made in
     # place (an hour's temporaries would be several times its columns).
-    key = rr / max(tol, 1e-12)
+    key = np.divide(rr, max(tol, 1e-12), dtype=np.float64)
     np.round(key, out=key)
     key[md != int(BalanceMode.BALANCE)] = np.nan
     np.nan_to_num(key, copy=False, nan=-1e300)

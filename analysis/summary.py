@@ -44,11 +44,12 @@ from analysis.metrics import (
     ModeStretch,
     Step,
     control_metrics,
+    float_column,
     hold_rows,
-    max_abs,
     mode_timeline,
     reference_steps,
-    rms,
+    rms_max_of_difference,
+    torque_use,
 )
 from protocol.log.segments import find_segments, nominal_period_us
 from protocol.messages import BalanceMode, StateFlags
@@ -365,53 +366,60 @@ def summarise(
         flags = flags.astype(np.int64)
     rows: NDArray[np.int64] | slice = slice(None)
     source = "estimate"
+    # The float columns as stored (float32 in a compact log): each measure converts the
+    # rows it computes with, so an hour's summary holds no float64 copy of each.
     matched = _truth_rows(log, t_us)
     if matched is not None and matched[0].size:
         rows, truth = matched
-        theta, x = np.asarray(truth["theta"], dtype=float), np.asarray(truth["x"], dtype=float)
+        if rows.size == t_us.size:  # every row has its truth: the rows as they are
+            rows = slice(None)
+        theta, x = float_column(truth["theta"]), float_column(truth["x"])
         del truth, matched
         source = "truth"
     else:
-        theta, x = np.asarray(c["pitch"], dtype=float), np.asarray(c["x"], dtype=float)
+        theta, x = float_column(c["pitch"]), float_column(c["x"])
     t = t_us[rows] * 1e-6
     md = mode[rows]
-    x_ref = np.asarray(c["x_ref"], dtype=float)[rows]
-    p_ref = np.asarray(c["pitch_ref"], dtype=float)[rows]
+    x_ref = float_column(c["x_ref"])[rows]
+    p_ref = float_column(c["pitch_ref"])[rows]
     pos_active = np.isin(md, _POSITION_MODES)
     position_steps = reference_steps(t, x_ref, pos_active, x, POSITION_BAND_M)
+    del pos_active
     pitch_steps = reference_steps(
         t, p_ref, md == int(BalanceMode.PITCH), theta, math.radians(PITCH_BAND_DEG)
     )
     hold, unsettled = hold_rows(t, x_ref, md, x, POSITION_BAND_M)
-    err_x = (x - x_ref)[hold]
-    th = (theta - p_ref)[hold]
+    rms_x, max_x = rms_max_of_difference(x, x_ref, hold)
+    rms_th, max_th = rms_max_of_difference(theta, p_ref, hold)
+    held = float(np.count_nonzero(hold))
+    del md, x_ref, p_ref, theta, x, hold
+    if t.size > 1:
+        period = np.diff(t)
+        del t
+        median_period = float(np.median(period, overwrite_input=True))
+        del period
+    else:
+        median_period = 0.0
     holding = Holding(
-        duration_s=round(
-            float(np.count_nonzero(hold)) * (float(np.median(np.diff(t))) if t.size > 1 else 0.0), 3
-        ),
-        rms_pitch_error_deg=math.degrees(rms(th)),
-        max_pitch_error_deg=math.degrees(max_abs(th)),
-        rms_position_error_m=rms(err_x),
-        max_position_error_m=max_abs(err_x),
+        duration_s=round(held * median_period, 3),
+        rms_pitch_error_deg=math.degrees(rms_th),
+        max_pitch_error_deg=math.degrees(max_th),
+        rms_position_error_m=rms_x,
+        max_position_error_m=max_x,
         stretches_never_settled=unsettled,
     )
-    # The signals' rows are done with: an hour's are let go before the torque's are made.
-    del t, md, x_ref, p_ref, theta, x, pos_active, hold, err_x, th
-    tl = np.asarray(c["torque_left"], dtype=float)
-    tr = np.asarray(c["torque_right"], dtype=float)
     on = (flags & int(StateFlags.MOTORS_ON)) != 0
-    total = (tl + tr)[on]
+    use = torque_use(c["torque_left"], c["torque_right"], on, flags)
     torque = TorqueUse(
-        peak_total_nm=max_abs(total),
-        rms_total_nm=rms(total),
-        peak_wheel_nm=max(max_abs(tl[on]), max_abs(tr[on])),
-        saturated_fraction=float(np.mean((flags[on] & int(StateFlags.SATURATED)) != 0))
-        if on.any()
-        else 0.0,
+        peak_total_nm=use.peak_total,
+        rms_total_nm=use.rms_total,
+        peak_wheel_nm=use.peak_wheel,
+        saturated_fraction=use.saturated_fraction,
         motors_on_s=round(
             float(np.count_nonzero(on)) * nominal_period_us(t_us, log.params) * 1e-6, 3
         ),
     )
+    del on
     timeline = tuple(mode_timeline(t_us * 1e-6, mode))
     falls = tuple(m.start_s for m in timeline if m.mode == BalanceMode.FALLEN.name)
     return dataclasses.replace(
