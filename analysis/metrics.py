@@ -52,13 +52,18 @@ def float_column(a: ArrayLike) -> NDArray[np.floating[Any]]:
 def settling_time(t: ArrayLike, y: ArrayLike, target: float, band: float) -> float | None:
     """Time (same unit as ``t``, from ``t[0]``) after which ``|y - target| <= band`` holds
     to the end; 0.0 if it always holds, None if the last sample is outside the band."""
-    tt, yy = _arr(t), _arr(y)
+    tt, yy = _arr(t), float_column(y)
     if tt.size == 0:
         return None
-    outside = np.flatnonzero(np.abs(yy - target) > band)
-    if outside.size == 0:
+    # The last row outside, from the end a block at a time: no whole-length temporaries.
+    last: int | None = None
+    for part in reversed(list(blocks(yy.size))):
+        k = last_true(np.abs(_arr(yy[part]) - target) > band)
+        if k is not None:
+            last = part.start + k
+            break
+    if last is None:
         return 0.0
-    last = int(outside[-1])
     if last == tt.size - 1:
         return None
     return float(tt[last + 1] - tt[0])
@@ -631,7 +636,9 @@ def hold_rows(
     np.round(key, out=key)
     key[md != int(BalanceMode.BALANCE)] = np.nan
     np.nan_to_num(key, copy=False, nan=-1e300)
-    for a, b in runs_of(key):
+    runs = runs_of(key)
+    del key
+    for a, b in runs:
         if md[a] != int(BalanceMode.BALANCE) or b - a < 2:
             continue
         st = settling_time(tt[a:b], yy[a:b], float(rr[a]), band)

@@ -382,7 +382,9 @@ def summarise(
     md = mode[rows]
     x_ref = float_column(c["x_ref"])[rows]
     p_ref = float_column(c["pitch_ref"])[rows]
-    pos_active = np.isin(md, _POSITION_MODES)
+    pos_active = np.zeros(md.size, dtype=bool)
+    for m in _POSITION_MODES:  # np.isin would make int64 temporaries of an hour's modes
+        pos_active |= md == m
     position_steps = reference_steps(t, x_ref, pos_active, x, POSITION_BAND_M)
     del pos_active
     pitch_steps = reference_steps(
