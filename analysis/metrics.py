@@ -175,7 +175,7 @@ def _fs_tilt_deg(params: Any) -> float:
     return 45.0
 
 
-def _hold_rows(t_src: NDArray[np.float64], t_dst: NDArray[np.float64]) -> NDArray[np.intp]:
+def _hold_rows(t_src: NDArray[Any], t_dst: NDArray[Any]) -> NDArray[np.intp]:
     """The row of ``t_src`` whose value a zero-order hold of values sampled at ``t_src``
     gives at each of ``t_dst``."""
     idx = np.searchsorted(t_src, t_dst, side="right")
@@ -288,7 +288,22 @@ def control_metrics(
     if n_state == 0:
         return ControlMetrics(source, fell=False, t0_s=None, duration_s=None, note=NO_SAMPLES)
 
-    t_state = np.asarray(state["time_usec"], dtype=np.float64) * 1e-6
+    # The state's clock as integers: the times of its rows (in s) are made where needed,
+    # a block at a time; a search finds the same rows in either.
+    us_state = np.asarray(state["time_usec"], dtype=np.int64)
+
+    def state_times(rows: slice) -> NDArray[np.float64]:
+        return np.asarray(us_state[rows], dtype=np.float64) * 1e-6
+
+    def state_run(t0: float, t1: float) -> NDArray[np.bool_]:
+        """The state's rows with t0 <= t <= t1."""
+        out = np.empty(us_state.size, dtype=bool)
+        for rows in blocks(us_state.size, block):
+            t = state_times(rows)
+            np.greater_equal(t, t0, out=out[rows])
+            out[rows] &= t <= t1
+        return out
+
     # Compared and masked only: the columns as stored (a compact log's are one byte).
     flags = _int(state["flags"])
     mode = _int(state["mode"])
@@ -316,19 +331,24 @@ def control_metrics(
             duration_s=0.0,
             note=NEVER_ENGAGED,
         )
-    t0 = float(t_state[first_on])
+    t0 = float(state_times(slice(first_on, first_on + 1))[0])
     # The controlled run ends with the last tick the motors were on, unless the tilt
     # failsafe ended it: after a commanded stop the robot falls over loose, which is no
     # fall of the controller's and no part of its settling.
     t1_s: float | None = None
-    if np.any((mode == int(BalanceMode.FALLEN)) & (t_state >= t0)):
+    if np.any((mode == int(BalanceMode.FALLEN)) & state_run(t0, math.inf)):
         t1 = math.inf
     else:
-        t1 = float(t_state[last_on])
+        t1 = float(state_times(slice(last_on, last_on + 1))[0])
         t1_s = _opt(t1)
-    st_sel = (t_state >= t0) & (t_state <= t1)
+    st_sel = state_run(t0, t1)
     fallen_in_run = bool(np.any(mode[st_sel] == int(BalanceMode.FALLEN)))
 
+    # The state's row held at each signal row, searched for all at once: the search of an
+    # unsorted clock (a restart) depends on the keys searched together.
+    held = _hold_rows(us_state, np.asarray(t_col, dtype=np.int64))
+    if us_state.size < 2**31:  # half the memory held through the run's folds
+        held = held.astype(np.int32)
     # The run's rows of the signals, and where it first fell.
     sel = np.empty(n_sig, dtype=bool)
     beyond_in_run = False
@@ -341,8 +361,7 @@ def control_metrics(
         beyond = np.abs(theta) > tilt
         beyond_in_run = beyond_in_run or bool(np.any(beyond[s]))
         if fallen_row is None:
-            at = _hold_rows(t_state, t)
-            k = first_true((beyond | (mode[at] == int(BalanceMode.FALLEN))) & s)
+            k = first_true((beyond | (mode[held[rows]] == int(BalanceMode.FALLEN))) & s)
             fallen_row = None if k is None else rows.start + k
     first, last = first_true(sel), last_true(sel)
     run = ControlMetrics(
@@ -360,7 +379,7 @@ def control_metrics(
     def at_row(k: int) -> tuple[float, float, float, float, int]:
         """Time, position, x_ref, pitch_ref and mode held at signal row ``k``."""
         t = signal(slice(k, k + 1))[0]
-        a = int(_hold_rows(t_state, t)[0])
+        a = int(held[k])
         return (
             float(t[0]),
             float(_arr(x_col[k : k + 1])[0]),
@@ -383,9 +402,9 @@ def control_metrics(
 
     def run_block(rows: slice) -> tuple[NDArray[np.intp], Any, Any, Any, Any]:
         """A block's run rows: their numbers, pitch, position, x_ref and pitch_ref."""
-        t, theta = signal(rows)
         s = sel[rows]
-        at = _hold_rows(t_state, t)[s]
+        theta = _arr(theta_col[rows])
+        at = held[rows][s]
         return (
             np.flatnonzero(s) + rows.start,
             theta[s],
@@ -429,7 +448,7 @@ def control_metrics(
     peak_total, peak_left, peak_right = Maximum(), Maximum(), Maximum()
     tl_col, tr_col = state["torque_left"], state["torque_right"]
     saturated = 0
-    for rows in blocks(t_state.size, block):
+    for rows in blocks(us_state.size, block):
         s = st_sel[rows]
         tl, tr = _arr(tl_col[rows])[s], _arr(tr_col[rows])[s]
         peak_total.add(np.abs(tl + tr))

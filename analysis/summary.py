@@ -261,8 +261,12 @@ def _truth_rows(
     found = np.flatnonzero(match >= 0)
     at = match[found]
     del match
-    # The pitch and position alone: what the summary reads of the truth.
-    return found, {k: v[at] for k, v in truth.columns.items() if k in ("theta", "x")}
+    # The pitch and position alone: what the summary reads of the truth; as they are
+    # when each row's truth is the row of the same number (an on-board log's).
+    same = at.size == len(truth) and bool(np.all(at == np.arange(at.size)))
+    return found, {
+        k: v if same else v[at] for k, v in truth.columns.items() if k in ("theta", "x")
+    }
 
 
 def telemetry_quality(log: Log) -> TelemetryQuality:
