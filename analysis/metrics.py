@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from analysis.blockwise import BLOCK, LastRow, Maximum, Squares, blocks, first_true, last_true
+from protocol.log.segments import never_back
 from protocol.messages import BalanceMode, StateFlags
 
 PITCH_BAND_DEG = 0.5
@@ -346,9 +347,18 @@ def control_metrics(
 
     # The state's row held at each signal row, searched for all at once: the search of an
     # unsorted clock (a restart) depends on the keys searched together.
-    held = _hold_rows(us_state, np.asarray(t_col, dtype=np.int64))
-    if us_state.size < 2**31:  # half the memory held through the run's folds
-        held = held.astype(np.int32)
+    us_sig = np.asarray(t_col, dtype=np.int64)
+    whole: NDArray[np.integer[Any]] | None = None
+    if not never_back(us_state):
+        whole = _hold_rows(us_state, us_sig)
+        if us_state.size < 2**31:  # half the memory held through the run's folds
+            whole = whole.astype(np.int32)
+
+    def held(rows: slice) -> NDArray[np.integer[Any]]:
+        """The state's rows held at the signal rows ``rows``: searched a block at a time
+        on a clock that never goes back, where the keys searched together do not matter."""
+        return _hold_rows(us_state, us_sig[rows]) if whole is None else whole[rows]
+
     # The run's rows of the signals, and where it first fell.
     sel = np.empty(n_sig, dtype=bool)
     beyond_in_run = False
@@ -361,7 +371,7 @@ def control_metrics(
         beyond = np.abs(theta) > tilt
         beyond_in_run = beyond_in_run or bool(np.any(beyond[s]))
         if fallen_row is None:
-            k = first_true((beyond | (mode[held[rows]] == int(BalanceMode.FALLEN))) & s)
+            k = first_true((beyond | (mode[held(rows)] == int(BalanceMode.FALLEN))) & s)
             fallen_row = None if k is None else rows.start + k
     first, last = first_true(sel), last_true(sel)
     run = ControlMetrics(
@@ -379,7 +389,7 @@ def control_metrics(
     def at_row(k: int) -> tuple[float, float, float, float, int]:
         """Time, position, x_ref, pitch_ref and mode held at signal row ``k``."""
         t = signal(slice(k, k + 1))[0]
-        a = int(held[k])
+        a = int(held(slice(k, k + 1))[0])
         return (
             float(t[0]),
             float(_arr(x_col[k : k + 1])[0]),
@@ -404,7 +414,7 @@ def control_metrics(
         """A block's run rows: their numbers, pitch, position, x_ref and pitch_ref."""
         s = sel[rows]
         theta = _arr(theta_col[rows])
-        at = held[rows][s]
+        at = held(rows)[s]
         return (
             np.flatnonzero(s) + rows.start,
             theta[s],

@@ -249,24 +249,39 @@ class Summary:
 
 
 # ---------------------------------------------------------------- the analysis
+def _rising(t: NDArray[Any]) -> bool:
+    """Whether the times ``t`` only go up, a block at a time."""
+    for lo in range(0, t.shape[0], 1 << 16):
+        hi = min(t.shape[0], lo + (1 << 16) + 1)
+        if bool(np.any(t[lo + 1 : hi] <= t[lo : hi - 1])):
+            return False
+    return True
+
+
 def _truth_rows(
     log: Log, t_us: NDArray[np.int64]
-) -> tuple[NDArray[np.int64], dict[str, NDArray[Any]]] | None:
+) -> tuple[NDArray[np.intp] | slice, dict[str, NDArray[Any]]] | None:
+    """The BALANCE_STATE rows that have their truth (all of them: a slice), and the
+    truth's pitch and position at those rows; None without BALANCE_TRUTH rows."""
     truth = log.tables.get("BALANCE_TRUTH")
     if truth is None or len(truth) == 0:
         return None
+    wanted = {k: v for k, v in truth.columns.items() if k in ("theta", "x")}
+    tt = truth.columns["time_usec"]
+    if len(truth) == t_us.size and np.array_equal(tt, t_us) and _rising(t_us):
+        # Each row's truth is the row of the same number (an on-board log's), as
+        # match_rows would find without the searches' whole-length arrays.
+        return slice(None), wanted
     from protocol.log.segments import match_rows
 
-    match = match_rows(t_us, truth.columns["time_usec"])
+    match = match_rows(t_us, tt)
     found = np.flatnonzero(match >= 0)
     at = match[found]
     del match
-    # The pitch and position alone: what the summary reads of the truth; as they are
-    # when each row's truth is the row of the same number (an on-board log's).
-    same = at.size == len(truth) and bool(np.all(at == np.arange(at.size)))
-    return found, {
-        k: v if same else v[at] for k, v in truth.columns.items() if k in ("theta", "x")
-    }
+    if found.size == 0:
+        return None
+    # The pitch and position alone: what the summary reads of the truth.
+    return found, {k: v[at] for k, v in wanted.items()}
 
 
 def telemetry_quality(log: Log) -> TelemetryQuality:
@@ -368,15 +383,13 @@ def summarise(
         mode = mode.astype(np.int64)
     if flags.dtype.kind not in "iu":
         flags = flags.astype(np.int64)
-    rows: NDArray[np.int64] | slice = slice(None)
+    rows: NDArray[np.intp] | slice = slice(None)
     source = "estimate"
     # The float columns as stored (float32 in a compact log): each measure converts the
     # rows it computes with, so an hour's summary holds no float64 copy of each.
     matched = _truth_rows(log, t_us)
-    if matched is not None and matched[0].size:
+    if matched is not None:
         rows, truth = matched
-        if rows.size == t_us.size:  # every row has its truth: the rows as they are
-            rows = slice(None)
         theta, x = float_column(truth["theta"]), float_column(truth["x"])
         del truth, matched
         source = "truth"

@@ -106,7 +106,7 @@ def epochs(time_us: ArrayLike) -> NDArray[np.int64]:
     return out
 
 
-def _never_back(t: NDArray[np.int64]) -> bool:
+def never_back(t: NDArray[np.int64]) -> bool:
     """Whether the times ``t`` never go back (one boot), a block at a time."""
     for lo in range(0, t.shape[0], 1 << 16):
         hi = min(t.shape[0], lo + (1 << 16) + 1)
@@ -123,7 +123,7 @@ def match_rows(time_a: ArrayLike, time_b: ArrayLike) -> NDArray[np.int64]:
     out = np.full(ta.shape[0], -1, dtype=np.int64)
     if ta.size == 0 or tb.size == 0:
         return out
-    if _never_back(ta) and _never_back(tb):
+    if never_back(ta) and never_back(tb):
         # One boot on both sides (the common case): the times are the keys, already in
         # order; a search without the keys' copies.
         at = np.searchsorted(tb, ta)

@@ -144,15 +144,18 @@ def _whole_columns(telemetry: Mapping[str, Columns], params: Any) -> ControlMetr
     )
 
 
-def _log(fall: bool = False, seed: int = 0) -> dict[str, dict[str, np.ndarray]]:
+def _log(
+    fall: bool = False, restart: bool = True, seed: int = 0
+) -> dict[str, dict[str, np.ndarray]]:
     """1000 rows at 200 Hz: motors off for 0.5 s, a settling, a change to PITCH mode with
     a pitch step at row 600, a gap of 40 rows at 700, a restart (the clock from 0) at
-    850; with ``fall`` the robot falls at row 800. Compact columns, as a log stores."""
+    850 (with ``restart``); with ``fall`` the robot falls at row 800. Compact columns, as a log stores."""
     rng = np.random.default_rng(seed)
     n = 1000
     t_us = np.arange(n, dtype=np.int64) * 5000
     t_us[700:] += 40 * 5000
-    t_us[850:] = np.arange(n - 850, dtype=np.int64) * 5000
+    if restart:
+        t_us[850:] = np.arange(n - 850, dtype=np.int64) * 5000
     k = np.arange(n)
     on = k >= 100
     since = np.clip(k - 100, 0, None) * 0.005
@@ -183,13 +186,14 @@ def _log(fall: bool = False, seed: int = 0) -> dict[str, dict[str, np.ndarray]]:
     return {"BALANCE_STATE": state, "BALANCE_TRUTH": truth}
 
 
+@pytest.mark.parametrize("restart", [True, False])
 @pytest.mark.parametrize("fall", [False, True])
 @pytest.mark.parametrize("truth", [True, False])
 @pytest.mark.parametrize("block", [1, 7, 64, 333, 1 << 20])
 def test_blockwise_run_measures_equal_the_whole_columns(
-    fall: bool, truth: bool, block: int
+    restart: bool, fall: bool, truth: bool, block: int
 ) -> None:
-    tel = _log(fall)
+    tel = _log(fall, restart)
     if not truth:
         del tel["BALANCE_TRUTH"]
     params = {"FS_TILT": 45.0}
