@@ -24,6 +24,7 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import NDArray
 
+from analysis.blockwise import Squares, blocks
 from analysis.errors import BadValueError
 from analysis.load import Log
 from analysis.load.streamed import load_streamed
@@ -138,12 +139,15 @@ def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.floating[Any]] 
     truth = log.tables.get("BALANCE_TRUTH")
     if truth is None or len(truth) == 0:
         return None
-    from protocol.log.segments import match_rows
+    from protocol.log.segments import match_rows, same_rows
 
-    rows = match_rows(time_us, truth.columns["time_usec"])
     th = np.asarray(truth.columns["theta"])
     # In the column's own precision (float32 from a log read in compact columns).
-    out = np.full(rows.shape[0], np.nan, dtype=th.dtype if th.dtype.kind == "f" else np.float64)
+    kind = th.dtype if th.dtype.kind == "f" else np.float64
+    if same_rows(time_us, truth.columns["time_usec"]):
+        return np.asarray(th, dtype=kind)  # each row's truth is its own row: the column
+    rows = match_rows(time_us, truth.columns["time_usec"])
+    out = np.full(rows.shape[0], np.nan, dtype=kind)
     found = rows >= 0
     out[found] = th[rows[found]]
     return out
@@ -166,10 +170,15 @@ def rmse_deg(
     estimate: NDArray[np.floating[Any]], truth: NDArray[np.floating[Any]], use: NDArray[np.bool_]
 ) -> float:
     """RMS of estimate - truth (rad in, deg out) over the rows ``use`` where both exist."""
-    # In float64 whatever the columns' precision; only the rows counted are copied.
-    d = np.asarray(estimate[use], dtype=np.float64) - np.asarray(truth[use], dtype=np.float64)
-    d = d[np.isfinite(d)]
-    return float(np.degrees(np.sqrt(np.mean(d * d)))) if d.size else math.nan
+    # In float64 whatever the columns' precision, a block of rows at a time: the squares
+    # of the finite differences in one array, averaged once, as of the whole columns.
+    squares = Squares(int(np.count_nonzero(use)))
+    for part in blocks(use.shape[0]):
+        u = use[part]
+        d = np.asarray(estimate[part][u], dtype=np.float64)
+        d -= np.asarray(truth[part][u], dtype=np.float64)
+        squares.add(d[np.isfinite(d)])
+    return float(np.degrees(np.sqrt(squares.mean()))) if squares.k else math.nan
 
 
 def loose_rows(fl: FilterLog) -> NDArray[np.bool_]:
@@ -185,13 +194,19 @@ def loose_rows(fl: FilterLog) -> NDArray[np.bool_]:
     n = len(fl.mode)
     # Row numbers in 32 bits where they fit: an hour's temporaries here are its largest.
     idx = np.arange(n, dtype=np.int32 if n < 2**31 else np.int64)
-    motor = np.isin(fl.mode, MOTOR_MODE_VALUES)
+    motor = np.zeros(n, dtype=bool)
+    for m in MOTOR_MODE_VALUES:  # np.isin would make int64 temporaries of the modes
+        motor |= fl.mode == m
     off = (fl.mode == int(BalanceMode.IDLE)) | (fl.mode == int(BalanceMode.FALLEN))
     starts = off & np.concatenate([[False], motor[:-1]])
     held = motor | ((fl.action & A_RESET) != 0)
     held[fl.unexplained] = True
-    last_start = np.maximum.accumulate(np.where(starts, idx, -1))
-    last_held = np.maximum.accumulate(np.where(held & ~starts, idx, -1))
+    last_start = np.where(starts, idx, -1)
+    np.maximum.accumulate(last_start, out=last_start)
+    held &= ~starts
+    last_held = np.where(held, idx, -1)
+    del idx, held
+    np.maximum.accumulate(last_held, out=last_held)
     loose: NDArray[np.bool_] = (last_start > last_held) & ~motor
     loose |= fl.mode == int(BalanceMode.FALLEN)
     return loose
@@ -249,7 +264,10 @@ def refilter(
     owned = not isinstance(log, Log)
     if not isinstance(log, Log):
         log = load_streamed(
-            log, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES, progress=progress
+            log,
+            LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES,
+            progress=progress,
+            sequences=("BALANCE_STATE",),  # where the parameter changes apply
         )
     truth = take_truth(log, owned)
     state = log.table("BALANCE_STATE")

@@ -51,7 +51,7 @@ from analysis.metrics import (
     rms_max_of_difference,
     torque_use,
 )
-from protocol.log.segments import find_segments, nominal_period_us
+from protocol.log.segments import find_segments, match_rows, nominal_period_us, same_rows
 from protocol.messages import BalanceMode, StateFlags
 
 #: What the summary reads: only these fields are decoded, so an hour's log costs less.
@@ -249,15 +249,6 @@ class Summary:
 
 
 # ---------------------------------------------------------------- the analysis
-def _rising(t: NDArray[Any]) -> bool:
-    """Whether the times ``t`` only go up, a block at a time."""
-    for lo in range(0, t.shape[0], 1 << 16):
-        hi = min(t.shape[0], lo + (1 << 16) + 1)
-        if bool(np.any(t[lo + 1 : hi] <= t[lo : hi - 1])):
-            return False
-    return True
-
-
 def _truth_rows(
     log: Log, t_us: NDArray[np.int64]
 ) -> tuple[NDArray[np.intp] | slice, dict[str, NDArray[Any]]] | None:
@@ -268,12 +259,10 @@ def _truth_rows(
         return None
     wanted = {k: v for k, v in truth.columns.items() if k in ("theta", "x")}
     tt = truth.columns["time_usec"]
-    if len(truth) == t_us.size and np.array_equal(tt, t_us) and _rising(t_us):
+    if same_rows(t_us, tt):
         # Each row's truth is the row of the same number (an on-board log's), as
         # match_rows would find without the searches' whole-length arrays.
         return slice(None), wanted
-    from protocol.log.segments import match_rows
-
     match = match_rows(t_us, tt)
     found = np.flatnonzero(match >= 0)
     at = match[found]

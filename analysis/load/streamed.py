@@ -13,6 +13,7 @@ as it does for the reader's columns: the values are the same, so are the results
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
@@ -163,12 +164,13 @@ def load_streamed(
     messages: Wanted = None,
     *,
     progress: Progress | None = None,
-    sequences: bool = True,
+    sequences: bool | Collection[str] = True,
 ) -> Any:
     """The :class:`~analysis.load.Log` of :func:`~analysis.load.load_log`, read chunk by
     chunk into compact columns (see the module docstring). Raises as load_log does.
 
-    ``sequences=False`` for a consumer that never looks at the rows' MCAP sequence: the
+    ``sequences`` False (or the names of the only message types whose sequences are
+    wanted) for a consumer that never looks at the rows' MCAP sequence: the other
     tables' ``sequence`` is zeros (as a table of timed rows has), which take no memory."""
     from analysis.load import Log
 
@@ -184,7 +186,8 @@ def load_streamed(
                 break
             for name, t in tables.items():
                 if name not in joined:
-                    joined[name] = _Columns(t, counts.get(t.topic, 0), sequences)
+                    keep = sequences if isinstance(sequences, bool) else name in sequences
+                    joined[name] = _Columns(t, counts.get(t.topic, 0), keep)
                 joined[name].add(t)
     except LogError as exc:
         raise LogFileError(str(exc)) from None

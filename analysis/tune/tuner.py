@@ -206,7 +206,7 @@ def tune(
         raise BadValueError(f"unknown tuning method {method!r}; methods: {', '.join(METHODS)}")
     owned = not isinstance(log, Log)
     if not isinstance(log, Log):
-        log = load_streamed(log, LOG_MESSAGES, progress=progress)
+        log = load_streamed(log, LOG_MESSAGES, progress=progress, sequences=("BALANCE_STATE",))
     truth = take_truth(log, owned)
     fl = filter_log(log, consume=owned)
     # What follows needs the filter's rows alone: a log given by its path is let go

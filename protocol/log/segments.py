@@ -115,6 +115,20 @@ def never_back(t: NDArray[np.int64]) -> bool:
     return True
 
 
+def same_rows(time_a: ArrayLike, time_b: ArrayLike) -> bool:
+    """Whether :func:`match_rows` matches each row of A with B's row of the same number:
+    the same times on both sides, always rising (an on-board log's tables, written a
+    row of each a tick). Checked a block at a time, without the searches' arrays."""
+    ta, tb = np.asarray(time_a), np.asarray(time_b)
+    if ta.shape != tb.shape or not np.array_equal(ta, tb):
+        return False
+    for lo in range(0, ta.shape[0], 1 << 16):
+        hi = min(ta.shape[0], lo + (1 << 16) + 1)
+        if bool(np.any(ta[lo + 1 : hi] <= ta[lo : hi - 1])):
+            return False
+    return True
+
+
 def match_rows(time_a: ArrayLike, time_b: ArrayLike) -> NDArray[np.int64]:
     """For each row of table A, the row of table B with the same robot time in the same
     boot (see :func:`epochs`), or -1. Both tables in file order, shape (n_a,) out."""
@@ -122,6 +136,9 @@ def match_rows(time_a: ArrayLike, time_b: ArrayLike) -> NDArray[np.int64]:
     tb = np.asarray(time_b, dtype=np.int64)
     out = np.full(ta.shape[0], -1, dtype=np.int64)
     if ta.size == 0 or tb.size == 0:
+        return out
+    if same_rows(ta, tb):
+        out[:] = np.arange(ta.shape[0])
         return out
     if never_back(ta) and never_back(tb):
         # One boot on both sides (the common case): the times are the keys, already in
