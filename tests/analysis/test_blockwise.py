@@ -149,7 +149,8 @@ def _log(
 ) -> dict[str, dict[str, np.ndarray]]:
     """1000 rows at 200 Hz: motors off for 0.5 s, a settling, a change to PITCH mode with
     a pitch step at row 600, a gap of 40 rows at 700, a restart (the clock from 0) at
-    850 (with ``restart``); with ``fall`` the robot falls at row 800. Compact columns, as a log stores."""
+    850 (with ``restart``); with ``fall`` the robot falls at row 800. Compact columns,
+    as a log stores them."""
     rng = np.random.default_rng(seed)
     n = 1000
     t_us = np.arange(n, dtype=np.int64) * 5000

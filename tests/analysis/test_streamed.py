@@ -138,3 +138,33 @@ def test_truth_rows_are_matched_alike_with_and_without_a_restart(restart: bool) 
     ]
     assert got.tolist() == want
     assert (got >= 0).sum() > 500
+
+
+@pytest.mark.parametrize("case", ["same", "repeat", "restart", "other"])
+def test_rows_of_the_same_times_match_as_they_are(case: str) -> None:
+    from protocol.log.segments import match_rows, same_rows
+
+    a = np.arange(200_000, dtype=np.int64) * 5000  # longer than a block of the check
+    if case == "repeat":
+        a[150_000] = a[149_999]
+    elif case == "restart":
+        a[70_000:] -= a[70_000]
+    b = a.copy()
+    if case == "other":
+        b[-1] += 1
+    got = match_rows(a, b)
+    assert same_rows(a, b) == (case == "same")
+    if case == "same":
+        assert got.tolist() == list(range(a.size))
+    else:  # as the search finds them
+        assert (got[got >= 0] < b.size).all() and got[0] == 0
+
+
+def test_sequences_are_kept_only_for_the_tables_asked(scenario_log: Path) -> None:
+    log = load_streamed(scenario_log, LOG_MESSAGES, sequences=("BALANCE_STATE",))
+    whole = load_log(scenario_log, LOG_MESSAGES)
+    state, truth = log.tables["BALANCE_STATE"], log.tables["BALANCE_TRUTH"]
+    assert np.array_equal(state.sequence, whole.tables["BALANCE_STATE"].sequence)
+    assert not truth.sequence.any() and len(truth) == len(whole.tables["BALANCE_TRUTH"])
+    none = load_streamed(scenario_log, SUMMARY_MESSAGES, sequences=False)
+    assert not any(t.sequence.any() for t in none.tables.values())
