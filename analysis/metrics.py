@@ -23,6 +23,8 @@ from typing import Any, Final
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from analysis.blockwise import BLOCK, LastRow, Maximum, Squares, blocks, first_true, last_true
+from protocol.log.segments import never_back
 from protocol.messages import BalanceMode, StateFlags
 
 PITCH_BAND_DEG = 0.5
@@ -41,16 +43,28 @@ def _arr(a: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(a, dtype=np.float64)
 
 
+def float_column(a: ArrayLike) -> NDArray[np.floating[Any]]:
+    """A float column as it is stored (float32 in a compact log), else as float64: for
+    the code that converts only the rows it computes with."""
+    out = np.asarray(a)
+    return out if out.dtype.kind == "f" else out.astype(np.float64)
+
+
 def settling_time(t: ArrayLike, y: ArrayLike, target: float, band: float) -> float | None:
     """Time (same unit as ``t``, from ``t[0]``) after which ``|y - target| <= band`` holds
     to the end; 0.0 if it always holds, None if the last sample is outside the band."""
-    tt, yy = _arr(t), _arr(y)
+    tt, yy = _arr(t), float_column(y)
     if tt.size == 0:
         return None
-    outside = np.flatnonzero(np.abs(yy - target) > band)
-    if outside.size == 0:
+    # The last row outside, from the end a block at a time: no whole-length temporaries.
+    last: int | None = None
+    for part in reversed(list(blocks(yy.size))):
+        k = last_true(np.abs(_arr(yy[part]) - target) > band)
+        if k is not None:
+            last = part.start + k
+            break
+    if last is None:
         return 0.0
-    last = int(outside[-1])
     if last == tt.size - 1:
         return None
     return float(tt[last + 1] - tt[0])
@@ -80,6 +94,66 @@ def max_abs(y: ArrayLike) -> float:
     return float(np.max(np.abs(yy))) if yy.size else 0.0
 
 
+def rms_max_of_difference(
+    a: ArrayLike, b: ArrayLike, rows: NDArray[np.bool_], block: int = BLOCK
+) -> tuple[float, float]:
+    """:func:`rms` and :func:`max_abs` of ``(a - b)[rows]`` in float64, a block of rows
+    at a time (:mod:`analysis.blockwise`): the same values, without whole-length
+    float64 temporaries of ``a``, ``b`` and their difference."""
+    aa, bb = np.asarray(a), np.asarray(b)
+    largest, squares = Maximum(), Squares(int(np.count_nonzero(rows)))
+    for part in blocks(aa.size, block):
+        s = rows[part]
+        d = np.subtract(aa[part][s], bb[part][s], dtype=np.float64)
+        squares.add(d)
+        largest.add(np.abs(d))
+    if squares.k == 0:
+        return 0.0, 0.0
+    return float(np.sqrt(squares.mean())), largest.value or 0.0
+
+
+@dataclass(frozen=True)
+class Torques:
+    """:func:`torque_use`: total and per-wheel torque over the rows asked for (N m)."""
+
+    peak_total: float
+    rms_total: float
+    peak_wheel: float
+    saturated_fraction: float
+
+
+def torque_use(
+    torque_left: ArrayLike,
+    torque_right: ArrayLike,
+    rows: NDArray[np.bool_],
+    flags: ArrayLike,
+    block: int = BLOCK,
+) -> Torques:
+    """Peak and RMS of the total torque, the peak wheel torque and the share of rows
+    with the SATURATED flag, over ``rows`` (a mask), a block of rows at a time."""
+    tl_col, tr_col, fl = np.asarray(torque_left), np.asarray(torque_right), _int(flags)
+    total, left, right = Maximum(), Maximum(), Maximum()
+    squares = Squares(int(np.count_nonzero(rows)))
+    saturated = 0
+    for part in blocks(tl_col.size, block):
+        s = rows[part]
+        tl, tr = _arr(tl_col[part])[s], _arr(tr_col[part])[s]
+        both = tl + tr
+        squares.add(both)
+        total.add(np.abs(both))
+        left.add(np.abs(tl))
+        right.add(np.abs(tr))
+        saturated += int(np.count_nonzero(fl[part][s] & int(StateFlags.SATURATED)))
+    if squares.k == 0:
+        return Torques(0.0, 0.0, 0.0, 0.0)
+    return Torques(
+        peak_total=total.value or 0.0,
+        rms_total=float(np.sqrt(squares.mean())),
+        peak_wheel=max(left.value or 0.0, right.value or 0.0),
+        saturated_fraction=saturated / squares.k,
+    )
+
+
 def peak_torque(torque_left: ArrayLike, torque_right: ArrayLike) -> float:
     """Largest |C_L + C_R| (N m), the total the balance law asks of both wheels."""
     return max_abs(_arr(torque_left) + _arr(torque_right))
@@ -102,7 +176,7 @@ def _fs_tilt_deg(params: Any) -> float:
     return 45.0
 
 
-def _hold_rows(t_src: NDArray[np.float64], t_dst: NDArray[np.float64]) -> NDArray[np.intp]:
+def _hold_rows(t_src: NDArray[Any], t_dst: NDArray[Any]) -> NDArray[np.intp]:
     """The row of ``t_src`` whose value a zero-order hold of values sampled at ``t_src``
     gives at each of ``t_dst``."""
     idx = np.searchsorted(t_src, t_dst, side="right")
@@ -182,7 +256,9 @@ _MEASURES: Final = tuple(
 )
 
 
-def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMetrics:
+def control_metrics(
+    telemetry: Mapping[str, Columns], params: Any, *, block: int = BLOCK
+) -> ControlMetrics:
     """Settling times, errors, torque use and fall of a run.
 
     Args:
@@ -213,98 +289,202 @@ def control_metrics(telemetry: Mapping[str, Columns], params: Any) -> ControlMet
     if n_state == 0:
         return ControlMetrics(source, fell=False, t0_s=None, duration_s=None, note=NO_SAMPLES)
 
-    t_state = np.asarray(state["time_usec"], dtype=np.float64) * 1e-6
+    # The state's clock as integers: the times of its rows (in s) are made where needed,
+    # a block at a time; a search finds the same rows in either.
+    us_state = np.asarray(state["time_usec"], dtype=np.int64)
+
+    def state_times(rows: slice) -> NDArray[np.float64]:
+        return np.asarray(us_state[rows], dtype=np.float64) * 1e-6
+
+    def state_run(t0: float, t1: float) -> NDArray[np.bool_]:
+        """The state's rows with t0 <= t <= t1."""
+        out = np.empty(us_state.size, dtype=bool)
+        for rows in blocks(us_state.size, block):
+            t = state_times(rows)
+            np.greater_equal(t, t0, out=out[rows])
+            out[rows] &= t <= t1
+        return out
+
     # Compared and masked only: the columns as stored (a compact log's are one byte).
     flags = _int(state["flags"])
     mode = _int(state["mode"])
-    motors = np.flatnonzero(flags & int(StateFlags.MOTORS_ON))
-    if use_truth:
-        t = np.asarray(truth["time_usec"], dtype=np.float64) * 1e-6
-        theta = _arr(truth["theta"])
-        x = _arr(truth["x"])
-    else:
-        t, theta, x = t_state, _arr(state["pitch"]), _arr(state["x"])
-    # One search for the three columns held onto the signals' times.
-    at = _hold_rows(t_state, t)
-    x_ref = _arr(state["x_ref"])[at]
-    pitch_ref = _arr(state["pitch_ref"])[at]
-    mode_t = mode[at]
-    del at
+    on = (flags & int(StateFlags.MOTORS_ON)) != 0
+    first_on, last_on = first_true(on), last_true(on)
+    del on
+    t_col = (truth if use_truth else state)["time_usec"]
+    theta_col, x_col = (truth["theta"], truth["x"]) if use_truth else (state["pitch"], state["x"])
+    n_sig = len(t_col)
+    tilt = math.radians(fs_tilt)
 
-    beyond = np.abs(theta) > math.radians(fs_tilt)
-    if motors.size == 0:
+    def signal(rows: slice) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The signals' times and pitch of a block, as whole-column code makes them."""
+        t = np.asarray(t_col[rows], dtype=np.float64) * 1e-6
+        return t, _arr(theta_col[rows])
+
+    if first_on is None or last_on is None:
+        largest = Maximum()
+        for rows in blocks(n_sig, block):
+            largest.add(np.abs(signal(rows)[1]))
         return ControlMetrics(
             source,
-            fell=fell(theta, mode, fs_tilt),
+            fell=(largest.value or 0.0) > tilt or bool(np.any(mode == int(BalanceMode.FALLEN))),
             t0_s=None,
             duration_s=0.0,
             note=NEVER_ENGAGED,
         )
-    t0 = float(t_state[motors[0]])
+    t0 = float(state_times(slice(first_on, first_on + 1))[0])
     # The controlled run ends with the last tick the motors were on, unless the tilt
     # failsafe ended it: after a commanded stop the robot falls over loose, which is no
     # fall of the controller's and no part of its settling.
     t1_s: float | None = None
-    if np.any((mode == int(BalanceMode.FALLEN)) & (t_state >= t0)):
+    if np.any((mode == int(BalanceMode.FALLEN)) & state_run(t0, math.inf)):
         t1 = math.inf
     else:
-        t1 = float(t_state[motors[-1]])
+        t1 = float(state_times(slice(last_on, last_on + 1))[0])
         t1_s = _opt(t1)
-    sel = (t >= t0) & (t <= t1)
-    has_fallen = bool(np.any(beyond[sel])) or bool(
-        np.any(mode[(t_state >= t0) & (t_state <= t1)] == int(BalanceMode.FALLEN))
-    )
-    fallen = np.flatnonzero((beyond | (mode_t == int(BalanceMode.FALLEN))) & sel)
-    if bool(sel.all()):
-        # The whole log is the run: its rows as they are, not a copy of each.
-        ts, th, xs, xr, pr, md = t, theta, x, x_ref, pitch_ref, mode_t
-    else:
-        ts, th, xs, xr, pr, md = (
-            t[sel],
-            theta[sel],
-            x[sel],
-            x_ref[sel],
-            pitch_ref[sel],
-            mode_t[sel],
-        )
-    del theta, x, x_ref, pitch_ref, mode_t, beyond  # the run's rows alone from here
+    st_sel = state_run(t0, t1)
+    fallen_in_run = bool(np.any(mode[st_sel] == int(BalanceMode.FALLEN)))
+
+    # The state's row held at each signal row, searched for all at once: the search of an
+    # unsorted clock (a restart) depends on the keys searched together.
+    us_sig = np.asarray(t_col, dtype=np.int64)
+    whole: NDArray[np.integer[Any]] | None = None
+    if not never_back(us_state):
+        whole = _hold_rows(us_state, us_sig)
+        if us_state.size < 2**31:  # half the memory held through the run's folds
+            whole = whole.astype(np.int32)
+
+    def held(rows: slice) -> NDArray[np.integer[Any]]:
+        """The state's rows held at the signal rows ``rows``: searched a block at a time
+        on a clock that never goes back, where the keys searched together do not matter."""
+        return _hold_rows(us_state, us_sig[rows]) if whole is None else whole[rows]
+
+    # The run's rows of the signals, and where it first fell.
+    sel = np.empty(n_sig, dtype=bool)
+    beyond_in_run = False
+    fallen_row: int | None = None
+    for rows in blocks(n_sig, block):
+        t, theta = signal(rows)
+        s = sel[rows]
+        np.greater_equal(t, t0, out=s)
+        s &= t <= t1
+        beyond = np.abs(theta) > tilt
+        beyond_in_run = beyond_in_run or bool(np.any(beyond[s]))
+        if fallen_row is None:
+            k = first_true((beyond | (mode[held(rows)] == int(BalanceMode.FALLEN))) & s)
+            fallen_row = None if k is None else rows.start + k
+    first, last = first_true(sel), last_true(sel)
     run = ControlMetrics(
         source,
-        fell=has_fallen,
+        fell=beyond_in_run or fallen_in_run,
         t0_s=_opt(t0),
-        duration_s=_opt(float(ts[-1] - t0)) if ts.size else 0.0,
+        duration_s=_opt(float(signal(slice(last, last + 1))[0][0] - t0))
+        if last is not None
+        else 0.0,
         t1_s=t1_s,
     )
-    if ts.size == 0:
+    if first is None or last is None:
         return run
 
-    in_pitch_mode = int(md[-1]) == int(BalanceMode.PITCH)
-    pitch_target = float(pr[-1]) if in_pitch_mode else 0.0
-    x_target = float(xr[-1])
-    err_x = xs - xr
-    st_sel = (t_state >= t0) & (t_state <= t1)
-    tl = _arr(state["torque_left"])[st_sel]
-    tr = _arr(state["torque_right"])[st_sel]
-    sat = (flags[st_sel] & int(StateFlags.SATURATED)) != 0
+    def at_row(k: int) -> tuple[float, float, float, float, int]:
+        """Time, position, x_ref, pitch_ref and mode held at signal row ``k``."""
+        t = signal(slice(k, k + 1))[0]
+        a = int(held(slice(k, k + 1))[0])
+        return (
+            float(t[0]),
+            float(_arr(x_col[k : k + 1])[0]),
+            float(_arr(state["x_ref"][a : a + 1])[0]),
+            float(_arr(state["pitch_ref"][a : a + 1])[0]),
+            int(mode[a]),
+        )
+
+    t_first, x_first = at_row(first)[:2]
+    _, x_last, xr_last, pr_last, md_last = at_row(last)
+    in_pitch_mode = md_last == int(BalanceMode.PITCH)
+    pitch_target = pr_last if in_pitch_mode else 0.0
+    x_target = xr_last
+    pitch_band, n_run = math.radians(PITCH_BAND_DEG), int(np.count_nonzero(sel))
+    direction = 1.0 if x_target > x_first else -1.0
+    has_overshoot = abs(x_target - x_first) > POSITION_BAND_M
+    max_th, max_th_err, max_err_x, over = Maximum(), Maximum(), Maximum(), Maximum()
+    pitch_out, x_out = LastRow(), LastRow()
+    squares = Squares(n_run)
+
+    def run_block(rows: slice) -> tuple[NDArray[np.intp], Any, Any, Any, Any]:
+        """A block's run rows: their numbers, pitch, position, x_ref and pitch_ref."""
+        s = sel[rows]
+        theta = _arr(theta_col[rows])
+        at = held(rows)[s]
+        return (
+            np.flatnonzero(s) + rows.start,
+            theta[s],
+            _arr(x_col[rows])[s],
+            _arr(state["x_ref"][at]),
+            _arr(state["pitch_ref"][at]),
+        )
+
+    for rows in blocks(n_sig, block):
+        if not sel[rows].any():
+            continue
+        numbers, th, xs, xr, pr = run_block(rows)
+        max_th.add(np.abs(th))
+        max_th_err.add(np.abs(th - pr))
+        pitch_out.add(numbers, np.abs(th - pitch_target) > pitch_band)
+        x_out.add(numbers, np.abs(xs - x_target) > POSITION_BAND_M)
+        max_err_x.add(np.abs(xs - xr))
+        if has_overshoot:
+            over.add(direction * (xs - x_target))
+        squares.add(th)
+    rms_th = float(np.sqrt(squares.mean()))
+    squares.k = 0
+    for rows in blocks(n_sig, block):
+        if sel[rows].any():
+            _, _, xs, xr, _ = run_block(rows)
+            squares.add(xs - xr)
+    rms_x = float(np.sqrt(squares.mean()))
+    del squares
+
+    def settled(out: LastRow) -> float | None:
+        """settling_time over the run's rows: from its first row to the row after the last
+        one outside the band."""
+        if out.row is None:
+            return 0.0
+        if out.row == last:
+            return None
+        k = first_true(sel[out.row + 1 :])
+        assert k is not None
+        return float(signal(slice(out.row + 1 + k, out.row + 2 + k))[0][0] - t_first)
+
+    peak_total, peak_left, peak_right = Maximum(), Maximum(), Maximum()
+    tl_col, tr_col = state["torque_left"], state["torque_right"]
+    saturated = 0
+    for rows in blocks(us_state.size, block):
+        s = st_sel[rows]
+        tl, tr = _arr(tl_col[rows])[s], _arr(tr_col[rows])[s]
+        peak_total.add(np.abs(tl + tr))
+        peak_left.add(np.abs(tl))
+        peak_right.add(np.abs(tr))
+        saturated += int(np.count_nonzero(flags[rows][s] & int(StateFlags.SATURATED)))
+    n_st = int(np.count_nonzero(st_sel))
     return dataclasses.replace(
         run,
-        fell_after_s=_opt(float(t[fallen[0]] - t0)) if fallen.size else None,
-        pitch_settling_s=_opt(settling_time(ts, th, pitch_target, math.radians(PITCH_BAND_DEG))),
-        position_settling_s=None
-        if in_pitch_mode
-        else _opt(settling_time(ts, xs, x_target, POSITION_BAND_M)),
+        fell_after_s=_opt(float(signal(slice(fallen_row, fallen_row + 1))[0][0] - t0))
+        if fallen_row is not None
+        else None,
+        pitch_settling_s=_opt(settled(pitch_out)),
+        position_settling_s=None if in_pitch_mode else _opt(settled(x_out)),
         pitch_band_deg=PITCH_BAND_DEG,
         position_band_m=POSITION_BAND_M,
-        max_abs_pitch_deg=math.degrees(max_abs(th)),
-        rms_pitch_deg=math.degrees(rms(th)),
-        max_abs_pitch_error_deg=math.degrees(max_abs(th - pr)),
-        max_abs_position_error_m=max_abs(err_x),
-        rms_position_error_m=rms(err_x),
-        final_position_error_m=float(abs(err_x[-1])),
-        position_overshoot_m=overshoot(xs, float(xs[0]), x_target, POSITION_BAND_M),
-        peak_torque_nm=peak_torque(tl, tr),
-        peak_wheel_torque_nm=max(max_abs(tl), max_abs(tr)),
-        saturated_fraction=float(np.mean(sat)) if sat.size else 0.0,
+        max_abs_pitch_deg=math.degrees(max_th.value or 0.0),
+        rms_pitch_deg=math.degrees(rms_th),
+        max_abs_pitch_error_deg=math.degrees(max_th_err.value or 0.0),
+        max_abs_position_error_m=max_err_x.value or 0.0,
+        rms_position_error_m=rms_x,
+        final_position_error_m=float(abs(x_last - xr_last)),
+        position_overshoot_m=max(0.0, over.value) if over.value is not None else 0.0,
+        peak_torque_nm=peak_total.value or 0.0,
+        peak_wheel_torque_nm=max(peak_left.value or 0.0, peak_right.value or 0.0),
+        saturated_fraction=saturated / n_st if n_st else 0.0,
     )
 
 
@@ -396,7 +576,7 @@ class ModeStretch:
 
 def mode_timeline(t: ArrayLike, mode: ArrayLike) -> list[ModeStretch]:
     """The modes in order: name, start and end time (t's unit), one entry per stretch."""
-    tt, md = _arr(t), np.asarray(mode).astype(np.int64)
+    tt, md = _arr(t), _int(mode)
     out = []
     for a, b in runs_of(md):
         try:
@@ -427,12 +607,17 @@ def reference_steps(
     """The steps of a reference while ``active`` (bool per row): each change of ``ref``
     (a jump or a ramp) to a new constant value farther than ``band`` from where it
     started, with :func:`step_response` of ``y`` from the change until the next one."""
-    tt, rr, yy = _arr(t), _arr(ref), _arr(y)
+    tt, rr, yy = _arr(t), float_column(ref), float_column(y)
     act = np.asarray(active, dtype=bool)
     if tt.size < 2:
         return []
     moving = np.zeros(tt.size, dtype=bool)
-    moving[1:] = (np.abs(np.diff(rr)) > tol) & act[1:] & act[:-1]
+    step = np.subtract(rr[1:], rr[:-1], dtype=np.float64)
+    np.abs(step, out=step)
+    moving[1:] = step > tol
+    del step
+    moving[1:] &= act[1:]
+    moving[1:] &= act[:-1]
     steps: list[Step] = []
     k = 1
     n = tt.size
@@ -470,17 +655,19 @@ def hold_rows(
     """Rows where the robot holds a position: BALANCE mode with a constant reference,
     from the time ``y`` has settled within ``band`` of it to the end of that stretch.
     Returns the mask and the number of stretches that never settled."""
-    tt, rr, yy = _arr(t), _arr(ref), _arr(y)
+    tt, rr, yy = _arr(t), float_column(ref), float_column(y)
     md = _int(mode)
     mask = np.zeros(tt.size, dtype=bool)
     unsettled = 0
     # The reference in steps of ``tol`` where in BALANCE, else one value apart: made in
     # place (an hour's temporaries would be several times its columns).
-    key = rr / max(tol, 1e-12)
+    key = np.divide(rr, max(tol, 1e-12), dtype=np.float64)
     np.round(key, out=key)
     key[md != int(BalanceMode.BALANCE)] = np.nan
     np.nan_to_num(key, copy=False, nan=-1e300)
-    for a, b in runs_of(key):
+    runs = runs_of(key)
+    del key
+    for a, b in runs:
         if md[a] != int(BalanceMode.BALANCE) or b - a < 2:
             continue
         st = settling_time(tt[a:b], yy[a:b], float(rr[a]), band)

@@ -106,11 +106,25 @@ def epochs(time_us: ArrayLike) -> NDArray[np.int64]:
     return out
 
 
-def _never_back(t: NDArray[np.int64]) -> bool:
+def never_back(t: NDArray[np.int64]) -> bool:
     """Whether the times ``t`` never go back (one boot), a block at a time."""
     for lo in range(0, t.shape[0], 1 << 16):
         hi = min(t.shape[0], lo + (1 << 16) + 1)
         if bool(np.any(t[lo + 1 : hi] < t[lo : hi - 1])):
+            return False
+    return True
+
+
+def same_rows(time_a: ArrayLike, time_b: ArrayLike) -> bool:
+    """Whether :func:`match_rows` matches each row of A with B's row of the same number:
+    the same times on both sides, always rising (an on-board log's tables, written a
+    row of each a tick). Checked a block at a time, without the searches' arrays."""
+    ta, tb = np.asarray(time_a), np.asarray(time_b)
+    if ta.shape != tb.shape or not np.array_equal(ta, tb):
+        return False
+    for lo in range(0, ta.shape[0], 1 << 16):
+        hi = min(ta.shape[0], lo + (1 << 16) + 1)
+        if bool(np.any(ta[lo + 1 : hi] <= ta[lo : hi - 1])):
             return False
     return True
 
@@ -123,7 +137,10 @@ def match_rows(time_a: ArrayLike, time_b: ArrayLike) -> NDArray[np.int64]:
     out = np.full(ta.shape[0], -1, dtype=np.int64)
     if ta.size == 0 or tb.size == 0:
         return out
-    if _never_back(ta) and _never_back(tb):
+    if same_rows(ta, tb):
+        out[:] = np.arange(ta.shape[0])
+        return out
+    if never_back(ta) and never_back(tb):
         # One boot on both sides (the common case): the times are the keys, already in
         # order; a search without the keys' copies.
         at = np.searchsorted(tb, ta)
