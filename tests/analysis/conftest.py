@@ -92,10 +92,14 @@ class DroppingRelay:
         self.back.close()
 
 
-def _record(sub: Subscription, log: LogWriter, seconds: float) -> int:
-    end = time.monotonic() + seconds
+def _record(sub: Subscription, log: LogWriter, seconds: float, robot_clock: bool = True) -> int:
+    """Write what arrives until the robot's own clock has run ``seconds`` from the first
+    BALANCE_STATE seen here (``robot_clock`` False: wall seconds, while no robot runs),
+    within a bounded deadline: the log holds the same robot time on a slow machine."""
+    deadline = time.monotonic() + (10.0 * seconds + 10.0 if robot_clock else seconds)
+    first: int | None = None
     n = 0
-    while time.monotonic() < end:
+    while time.monotonic() < deadline:
         for item in sub.drain():
             log.write(
                 item.msg,
@@ -104,7 +108,13 @@ def _record(sub: Subscription, log: LogWriter, seconds: float) -> int:
                 peer=str(item.peer),
             )
             n += 1
+            if robot_clock and isinstance(item.msg, m.BalanceState):
+                now = int(item.msg.time_usec)
+                first = now if first is None or now < first else first
+                if now - first >= seconds * 1e6:
+                    return n
         time.sleep(0.02)
+    assert not robot_clock, f"the robot's clock did not run {seconds} s"
     return n
 
 
@@ -138,7 +148,7 @@ def recording(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Recording]:
                 _record(sub, log, 1.5)
                 # The robot restarts: a new one on the same port, its clock from zero.
                 first.close()
-                _record(sub, log, 0.3)
+                _record(sub, log, 0.3, robot_clock=False)
                 with running_robot(params, seed=2, listen=f"udpin:127.0.0.1:{port}"):
                     _record(sub, log, 1.5)
                     assert gcs.command(m.Cmd.BALANCE).accepted
