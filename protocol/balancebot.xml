@@ -117,6 +117,8 @@
       <extensions/>
       <field type="float" name="torque_demand_left" units="N.m">Left wheel torque the controller asked for, before the motors' limits (torque_left is what they delivered).</field>
       <field type="float" name="torque_demand_right" units="N.m">Right wheel torque the controller asked for, before the motors' limits.</field>
+      <field type="float" name="north" units="m">Estimated position north of the start, dead reckoned from the encoders' speed and yaw (LOCAL_POSITION_NED.x).</field>
+      <field type="float" name="east" units="m">Estimated position east of the start (LOCAL_POSITION_NED.y).</field>
     </message>
     <message id="44001" name="BALANCE_TRUTH">
       <description>Simulator only: the plant's true state.</description>
@@ -129,6 +131,9 @@
       <field type="float" name="yaw_rate" units="rad/s">True yaw rate.</field>
       <field type="float" name="gyro_bias" units="rad/s">True gyro bias.</field>
       <field type="float" name="push_force" units="N">External push acting on the body.</field>
+      <extensions/>
+      <field type="float" name="north" units="m">True axle position north of the start (yaw 0 faces north).</field>
+      <field type="float" name="east" units="m">True axle position east of the start.</field>
     </message>
     <message id="44002" name="BALANCE_SENSORS">
       <description>Raw sensor readings at the control loop rate.</description>

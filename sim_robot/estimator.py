@@ -225,6 +225,10 @@ def estimate(s: Any, p: Any) -> None:
     s.x_h = p.m_r * (0.5 * (phi_l + phi_r) + th)
     s.yaw_h = p.m_r * (phi_r - phi_l) / p.m_d
     s.yawd_h = p.m_r * (dphi_r - dphi_l) / (p.m_d * dt)
+    # The plane position, dead reckoned on this tick's speed and yaw (yaw left
+    # positive, 0 facing north, so east is to the right): LOCAL_POSITION_NED's x, y.
+    s.pn_h += v * math.cos(s.yaw_h) * dt
+    s.pe_h -= v * math.sin(s.yaw_h) * dt
     s.n_prev = min(s.n_prev + 1.0, 2.0)
 
 

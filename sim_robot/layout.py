@@ -192,6 +192,9 @@ _PARAM_FIELDS: Final = (
     "mbl",
     "mbgl",
     "yaw_gain",
+    "yaw_tq",
+    "jyaw0",
+    "kturn",
     "tq_per_amp",
     "tq_per_volt",
     "tq_max",
@@ -312,6 +315,11 @@ def pack_params(params: RobotParams) -> NDArray[np.void]:
         "yaw_gain": 2.0
         * p.sim_d_m
         / (p.sim_r_m * (4.0 * p.sim_jyaw_kgm2 + 3.0 * p.sim_d_m**2 * p.sim_mw_kg)),
+        # The turn (model's docstring): yaw'' = (yaw_tq (C_R - C_L) - ...) / (jyaw0 +
+        # kturn sin^2 th), kturn = M_b L^2 + I1 - I3 with I1 the pitch inertia J_B.
+        "yaw_tq": 0.5 * p.sim_d_m / p.sim_r_m,
+        "jyaw0": p.sim_jyaw_kgm2 + 0.75 * p.sim_d_m**2 * p.sim_mw_kg,
+        "kturn": pitch_inertia(p.sim_mb_kg, p.sim_l_m, p.sim_jb_kgm2) - p.sim_jyaw_kgm2,
         "tq_per_amp": p.mot_eff * p.mot_gear * p.mot_kt,
         "tq_per_volt": p.mot_eff * p.mot_gear * p.mot_kt / p.mot_ra_ohm,
         "tq_max": p.mot_eff * p.mot_gear * p.mot_kt * p.mot_imax_a,
@@ -331,6 +339,9 @@ _STATE_FIELDS: Final[list[tuple[str, Any]]] = [
     ("xd", np.float64),
     ("yaw", np.float64),
     ("yawd", np.float64),
+    # the axle's true position in the plane: north, east of the start (yaw 0 faces north)
+    ("pn", np.float64),
+    ("pe", np.float64),
     ("held", np.float64),
     ("gbias", np.float64),
     ("push_f", np.float64),
@@ -370,6 +381,9 @@ _STATE_FIELDS: Final[list[tuple[str, Any]]] = [
     ("a_h", np.float64),
     ("yaw_h", np.float64),
     ("yawd_h", np.float64),
+    # the plane position dead reckoned from the encoders' speed and yaw (north, east)
+    ("pn_h", np.float64),
+    ("pe_h", np.float64),
     # estimator memory: previous samples for the differences, and how many there are
     ("v_prev", np.float64),
     ("u_prev", np.float64),
@@ -465,12 +479,16 @@ def new_state(
 ) -> NDArray[np.void]:
     """``n`` robot states at power-on: pitch ``theta0_rad``, position ``x0_m``, at rest.
 
+    The robot faces north (yaw 0), so its plane position starts at ``x0_m`` north; the
+    dead-reckoned one starts at 0, as the encoders do.
+
     The Kalman filter starts from its boot state (:func:`boot_filter`); the robot is on its
     stand (``held``) until balance releases it.
     """
     st = np.zeros(n, STATE_DTYPE)
     st["th"] = theta0_rad
     st["x"] = x0_m
+    st["pn"] = x0_m
     st["held"] = 1.0 if held else 0.0
     st["gbias"] = params.sim_gyr_bias0
     boot_filter(st, params)
@@ -507,6 +525,8 @@ TEL_FIELDS: Final[dict[str, list[tuple[str, str, Any]]]] = {
         ("flags", "s_flags", np.uint8),
         ("torque_demand_left", "s_torque_demand_left", np.float64),
         ("torque_demand_right", "s_torque_demand_right", np.float64),
+        ("north", "s_north", np.float64),
+        ("east", "s_east", np.float64),
     ],
     "BALANCE_TRUTH": [
         ("time_usec", "time_usec", np.uint64),
@@ -518,6 +538,8 @@ TEL_FIELDS: Final[dict[str, list[tuple[str, str, Any]]]] = {
         ("yaw_rate", "t_yaw_rate", np.float64),
         ("gyro_bias", "t_gyro_bias", np.float64),
         ("push_force", "t_push_force", np.float64),
+        ("north", "t_north", np.float64),
+        ("east", "t_east", np.float64),
     ],
     "BALANCE_SENSORS": [
         ("time_usec", "time_usec", np.uint64),

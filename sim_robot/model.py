@@ -23,8 +23,25 @@ the drivetrain's friction, per wheel on its speed relative to the body w
 linear within :data:`FRICTION_W0` of standstill so the integrator sees no jump). The
 friction is the plant's: the torque the log reports as applied is the motors'.
 
-Yaw (no wheel slip, x_R - x_L = D delta): delta'' = 2 D (C_R - C_L) / (R (4 J + 3 D^2 M_w)).
-Yaw and pitch are treated as decoupled (no centrifugal terms).
+Yaw (no wheel slip, x_R - x_L = D delta): delta'' = 2 D (C_R - C_L) / (R (4 J + 3 D^2 M_w))
+at upright, J = SIM_JYAW the body's yaw inertia (I3, about its long axis).
+
+A body turning while it leans (Newton-Euler about the axle's midpoint P, which moves;
+the body's roll inertia I1 taken equal to its pitch inertia J_B, about the centre of
+mass; K = M_b L^2 + I1 - I3)::
+
+    pitch, right side:  + K sin(th) cos(th) yaw'^2
+    track, right side:  + M_b L sin(th) yaw'^2
+    yaw:  (J + 3/4 D^2 M_w + K sin^2(th)) yaw''
+              = D / (2 R) (C_R - C_L) - 2 K sin(th) cos(th) th' yaw' - M_b L sin(th) x' yaw'
+
+The centre of mass, L sin(th) ahead of the axle's vertical, swings round it: the
+centrifugal force leans the body further (and the track's equation feels it pull the
+wheels back). The yaw equation is dH/dt + v_P x M_b v_G: the inertia about the vertical
+grows with the lean. With no yaw rate and no torque difference every term is zero, so a
+straight run is the planar model bit for bit; without torques the energy
+T + M_b g L cos(th) is conserved (the test that checks the signs). The lateral force of
+a turn (M v yaw') would roll the body over a wheel; the model has no roll.
 
 :func:`printed_terms` gives the paper's printed (19), which the controller may use to
 study model mismatch (MDL_PRINTED); the plant always uses the correct model.
@@ -129,19 +146,38 @@ def printed_terms(
 
 @njit
 def plant_accel(
-    p: Any, th: float, thd: float, c_sum: float, c_diff: float, f_push: float
+    p: Any,
+    th: float,
+    thd: float,
+    c_sum: float,
+    c_diff: float,
+    f_push: float,
+    xd: float = 0.0,
+    yawd: float = 0.0,
 ) -> tuple[float, float, float]:
     """Plant accelerations (th'', x'', yaw'') for wheel torques C_L + C_R = ``c_sum``,
-    C_R - C_L = ``c_diff`` (N m) and a push ``f_push`` (N) at SIM_PUSH_H above the axle."""
+    C_R - C_L = ``c_diff`` (N m) and a push ``f_push`` (N) at SIM_PUSH_H above the axle,
+    at track speed ``xd`` (m/s) and yaw rate ``yawd`` (rad/s): the turn's terms (module
+    docstring) vanish without a yaw rate, leaving the planar model bit for bit."""
     s = math.sin(th)
     c = math.cos(th)
     m12 = p.mbl * c
     inv_det = 1.0 / (p.m11 * p.m22 - m12 * m12)
     r1 = p.mbgl * s - c_sum + f_push * p.push_h * c
     r2 = c_sum / p.r + p.mbl * s * thd * thd + f_push
+    turn = 0.0
+    if yawd != 0.0:
+        w2 = yawd * yawd
+        # Centrifugal: the centre of mass, L sin(th) ahead of the axle's vertical, swings
+        # round it (and the body's own inertia, I1 - I3, spins it further out).
+        r1 += p.kturn * s * c * w2
+        r2 += p.mbl * s * w2
+        # Yaw: the inertia grows with the lean (dH/dt), and the axle's speed crosses the
+        # centre of mass's momentum (v_P x M v_G).
+        turn = yawd * (2.0 * p.kturn * s * c * thd + p.mbl * s * xd)
     thdd = (p.m22 * r1 - m12 * r2) * inv_det
     xdd = (p.m11 * r2 - m12 * r1) * inv_det
-    yawdd = p.yaw_gain * c_diff
+    yawdd = (p.yaw_tq * c_diff - turn) / (p.jyaw0 + p.kturn * s * s)
     return thdd, xdd, yawdd
 
 
@@ -172,7 +208,7 @@ def derivative(
     else:
         c_l = tq_l
         c_r = tq_r
-    thdd, xdd, yawdd = plant_accel(p, th, thd, c_l + c_r, c_r - c_l, f_push)
+    thdd, xdd, yawdd = plant_accel(p, th, thd, c_l + c_r, c_r - c_l, f_push, xd, yawd)
     return thdd, xdd, yawdd, tq_l, tq_r
 
 
@@ -196,6 +232,8 @@ def advance_plant(s: Any, p: Any) -> None:
     xd = s.xd
     yaw = s.yaw
     yawd = s.yawd
+    pn = s.pn
+    pe = s.pe
     cl = s.cmd_l
     cr = s.cmd_r
     en = s.mot_en
@@ -222,6 +260,23 @@ def advance_plant(s: Any, p: Any) -> None:
         yawd4 = yawd + h * c3
         a4, b4, c4, _, _ = derivative(p, th4, thd4, xd4, yawd4, cl, cr, en, f)
         k6 = h / 6.0
+        # The plane position rides along: north' = x' cos(yaw), east' = -x' sin(yaw),
+        # at each stage's speed and heading.
+        yaw2 = yaw + 0.5 * h * yawd
+        yaw3 = yaw + 0.5 * h * yawd2
+        yaw4 = yaw + h * yawd3
+        pn += k6 * (
+            xd * math.cos(yaw)
+            + 2.0 * xd2 * math.cos(yaw2)
+            + 2.0 * xd3 * math.cos(yaw3)
+            + xd4 * math.cos(yaw4)
+        )
+        pe -= k6 * (
+            xd * math.sin(yaw)
+            + 2.0 * xd2 * math.sin(yaw2)
+            + 2.0 * xd3 * math.sin(yaw3)
+            + xd4 * math.sin(yaw4)
+        )
         th += k6 * (thd + 2.0 * thd2 + 2.0 * thd3 + thd4)
         x += k6 * (xd + 2.0 * xd2 + 2.0 * xd3 + xd4)
         yaw += k6 * (yawd + 2.0 * yawd2 + 2.0 * yawd3 + yawd4)
@@ -242,6 +297,8 @@ def advance_plant(s: Any, p: Any) -> None:
     s.xd = xd
     s.yaw = yaw
     s.yawd = yawd
+    s.pn = pn
+    s.pe = pe
     s.tq_l = sum_l / n
     s.tq_r = sum_r / n
 

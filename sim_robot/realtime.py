@@ -560,12 +560,9 @@ class RobotServer:
         """One control period: run the robot, send what is due, log, report."""
         tel = self.robot.run(1)
         state = tel["BALANCE_STATE"]
-        p = self.robot.active_params
-        dt = 1.0 / p.loop_rate_hz
         v, yaw = float(state["velocity"][0]), float(state["yaw"][0])
-        # Plane position from track speed and heading (yaw left-positive; NED east = right).
-        self._north += v * math.cos(yaw) * dt
-        self._east -= v * math.sin(yaw) * dt
+        # The plane position the estimator dead reckons (yaw left-positive; NED east right).
+        self._north, self._east = float(state["north"][0]), float(state["east"][0])
         self.runner.tick(Pose(self._north, self._east, yaw, v), int(state["time_usec"][0]) * 1e-6)
         plan = self.plan()
         # Streams are scheduled on the robot's own clock, which advances exactly one

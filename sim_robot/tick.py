@@ -70,6 +70,8 @@ def write_row(r: Any, s: Any, p: Any) -> None:
     r.s_velocity = s.v_h
     r.s_yaw = s.yaw_h
     r.s_yaw_ref = s.yaw_ref
+    r.s_north = s.pn_h
+    r.s_east = s.pe_h
     r.s_mode = s.mode
     r.s_flags = s.status
     r.s_torque_demand_left = s.dem_l
@@ -82,6 +84,8 @@ def write_row(r: Any, s: Any, p: Any) -> None:
     r.t_yaw_rate = s.yawd
     r.t_gyro_bias = s.gbias
     r.t_push_force = s.push_now
+    r.t_north = s.pn
+    r.t_east = s.pe
     r.n_accel_x = s.acc_x
     r.n_accel_z = s.acc_z
     r.n_gyro_pitch = s.gyr_p

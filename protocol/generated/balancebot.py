@@ -6710,22 +6710,22 @@ class MAVLink_balance_state_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_BALANCE_STATE
     msgname = "BALANCE_STATE"
-    fieldnames = ["time_usec", "accel_pitch", "gyro_rate", "pitch", "pitch_rate", "gyro_bias", "cov_angle", "cov_angle_bias", "cov_bias", "innovation", "innovation_var", "pitch_ref", "x", "x_ref", "velocity", "yaw", "yaw_ref", "torque_left", "torque_right", "mode", "flags", "torque_demand_left", "torque_demand_right"]
-    ordered_fieldnames = ["time_usec", "accel_pitch", "gyro_rate", "pitch", "pitch_rate", "gyro_bias", "cov_angle", "cov_angle_bias", "cov_bias", "innovation", "innovation_var", "pitch_ref", "x", "x_ref", "velocity", "yaw", "yaw_ref", "torque_left", "torque_right", "mode", "flags", "torque_demand_left", "torque_demand_right"]
-    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint8_t", "uint8_t", "float", "float"]
+    fieldnames = ["time_usec", "accel_pitch", "gyro_rate", "pitch", "pitch_rate", "gyro_bias", "cov_angle", "cov_angle_bias", "cov_bias", "innovation", "innovation_var", "pitch_ref", "x", "x_ref", "velocity", "yaw", "yaw_ref", "torque_left", "torque_right", "mode", "flags", "torque_demand_left", "torque_demand_right", "north", "east"]
+    ordered_fieldnames = ["time_usec", "accel_pitch", "gyro_rate", "pitch", "pitch_rate", "gyro_bias", "cov_angle", "cov_angle_bias", "cov_bias", "innovation", "innovation_var", "pitch_ref", "x", "x_ref", "velocity", "yaw", "yaw_ref", "torque_left", "torque_right", "mode", "flags", "torque_demand_left", "torque_demand_right", "north", "east"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint8_t", "uint8_t", "float", "float", "float", "float"]
     fielddisplays_by_name: Dict[str, str] = {"flags": "bitmask"}
     fieldenums_by_name: Dict[str, str] = {"mode": "BALANCE_MODE", "flags": "BALANCE_STATE_FLAGS"}
-    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "accel_pitch": "rad", "gyro_rate": "rad/s", "pitch": "rad", "pitch_rate": "rad/s", "gyro_bias": "rad/s", "cov_angle": "rad^2", "cov_angle_bias": "rad^2/s", "cov_bias": "rad^2/s^2", "innovation": "rad", "innovation_var": "rad^2", "pitch_ref": "rad", "x": "m", "x_ref": "m", "velocity": "m/s", "yaw": "rad", "yaw_ref": "rad", "torque_left": "N.m", "torque_right": "N.m", "torque_demand_left": "N.m", "torque_demand_right": "N.m"}
-    native_format = bytearray(b"<QffffffffffffffffffBBff")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "accel_pitch": "rad", "gyro_rate": "rad/s", "pitch": "rad", "pitch_rate": "rad/s", "gyro_bias": "rad/s", "cov_angle": "rad^2", "cov_angle_bias": "rad^2/s", "cov_bias": "rad^2/s^2", "innovation": "rad", "innovation_var": "rad^2", "pitch_ref": "rad", "x": "m", "x_ref": "m", "velocity": "m/s", "yaw": "rad", "yaw_ref": "rad", "torque_left": "N.m", "torque_right": "N.m", "torque_demand_left": "N.m", "torque_demand_right": "N.m", "north": "m", "east": "m"}
+    native_format = bytearray(b"<QffffffffffffffffffBBffff")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 47
-    unpacker = struct.Struct("<QffffffffffffffffffBBff")
+    unpacker = struct.Struct("<QffffffffffffffffffBBffff")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, torque_demand_left: float = 0, torque_demand_right: float = 0):
+    def __init__(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, torque_demand_left: float = 0, torque_demand_right: float = 0, north: float = 0, east: float = 0):
         MAVLink_message.__init__(self, MAVLink_balance_state_message.id, MAVLink_balance_state_message.msgname)
         self._fieldnames = MAVLink_balance_state_message.fieldnames
         self._instance_field = MAVLink_balance_state_message.instance_field
@@ -6753,9 +6753,11 @@ class MAVLink_balance_state_message(MAVLink_message):
         self.flags = flags
         self.torque_demand_left = torque_demand_left
         self.torque_demand_right = torque_demand_right
+        self.north = north
+        self.east = east
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.accel_pitch, self.gyro_rate, self.pitch, self.pitch_rate, self.gyro_bias, self.cov_angle, self.cov_angle_bias, self.cov_bias, self.innovation, self.innovation_var, self.pitch_ref, self.x, self.x_ref, self.velocity, self.yaw, self.yaw_ref, self.torque_left, self.torque_right, self.mode, self.flags, self.torque_demand_left, self.torque_demand_right), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.accel_pitch, self.gyro_rate, self.pitch, self.pitch_rate, self.gyro_bias, self.cov_angle, self.cov_angle_bias, self.cov_bias, self.innovation, self.innovation_var, self.pitch_ref, self.x, self.x_ref, self.velocity, self.yaw, self.yaw_ref, self.torque_left, self.torque_right, self.mode, self.flags, self.torque_demand_left, self.torque_demand_right, self.north, self.east), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -6770,22 +6772,22 @@ class MAVLink_balance_truth_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_BALANCE_TRUTH
     msgname = "BALANCE_TRUTH"
-    fieldnames = ["time_usec", "theta", "theta_dot", "x", "x_dot", "yaw", "yaw_rate", "gyro_bias", "push_force"]
-    ordered_fieldnames = ["time_usec", "theta", "theta_dot", "x", "x_dot", "yaw", "yaw_rate", "gyro_bias", "push_force"]
-    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float"]
+    fieldnames = ["time_usec", "theta", "theta_dot", "x", "x_dot", "yaw", "yaw_rate", "gyro_bias", "push_force", "north", "east"]
+    ordered_fieldnames = ["time_usec", "theta", "theta_dot", "x", "x_dot", "yaw", "yaw_rate", "gyro_bias", "push_force", "north", "east"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "float"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {}
-    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "theta": "rad", "theta_dot": "rad/s", "x": "m", "x_dot": "m/s", "yaw": "rad", "yaw_rate": "rad/s", "gyro_bias": "rad/s", "push_force": "N"}
-    native_format = bytearray(b"<Qffffffff")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8]
-    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0]
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "theta": "rad", "theta_dot": "rad/s", "x": "m", "x_dot": "m/s", "yaw": "rad", "yaw_rate": "rad/s", "gyro_bias": "rad/s", "push_force": "N", "north": "m", "east": "m"}
+    native_format = bytearray(b"<Qffffffffff")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10]
+    lengths = [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]
     crc_extra = 239
-    unpacker = struct.Struct("<Qffffffff")
+    unpacker = struct.Struct("<Qffffffffff")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_usec: int, theta: float, theta_dot: float, x: float, x_dot: float, yaw: float, yaw_rate: float, gyro_bias: float, push_force: float):
+    def __init__(self, time_usec: int, theta: float, theta_dot: float, x: float, x_dot: float, yaw: float, yaw_rate: float, gyro_bias: float, push_force: float, north: float = 0, east: float = 0):
         MAVLink_message.__init__(self, MAVLink_balance_truth_message.id, MAVLink_balance_truth_message.msgname)
         self._fieldnames = MAVLink_balance_truth_message.fieldnames
         self._instance_field = MAVLink_balance_truth_message.instance_field
@@ -6799,9 +6801,11 @@ class MAVLink_balance_truth_message(MAVLink_message):
         self.yaw_rate = yaw_rate
         self.gyro_bias = gyro_bias
         self.push_force = push_force
+        self.north = north
+        self.east = east
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.theta, self.theta_dot, self.x, self.x_dot, self.yaw, self.yaw_rate, self.gyro_bias, self.push_force), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.theta, self.theta_dot, self.x, self.x_dot, self.yaw, self.yaw_rate, self.gyro_bias, self.push_force, self.north, self.east), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -17680,7 +17684,7 @@ class MAVLink(object):
         m._header = MAVLink_header(msgId, incompat_flags, compat_flags, mlen, seq, srcSystem, srcComponent)
         return m
 
-    def balance_state_encode(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, torque_demand_left: float = 0, torque_demand_right: float = 0) -> MAVLink_balance_state_message:
+    def balance_state_encode(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, torque_demand_left: float = 0, torque_demand_right: float = 0, north: float = 0, east: float = 0) -> MAVLink_balance_state_message:
         """
         Estimator and controller state at the control loop rate: the Kalman
         filter's input, measurement, estimate and covariance,
@@ -17709,11 +17713,13 @@ class MAVLink(object):
         flags                     : Status bits. (type:uint8_t, values:BALANCE_STATE_FLAGS)
         torque_demand_left        : Left wheel torque the controller asked for, before the motors' limits (torque_left is what they delivered). [N.m] (type:float)
         torque_demand_right        : Right wheel torque the controller asked for, before the motors' limits. [N.m] (type:float)
+        north                     : Estimated position north of the start, dead reckoned from the encoders' speed and yaw (LOCAL_POSITION_NED.x). [m] (type:float)
+        east                      : Estimated position east of the start (LOCAL_POSITION_NED.y). [m] (type:float)
 
         """
-        return MAVLink_balance_state_message(time_usec, accel_pitch, gyro_rate, pitch, pitch_rate, gyro_bias, cov_angle, cov_angle_bias, cov_bias, innovation, innovation_var, pitch_ref, x, x_ref, velocity, yaw, yaw_ref, torque_left, torque_right, mode, flags, torque_demand_left, torque_demand_right)
+        return MAVLink_balance_state_message(time_usec, accel_pitch, gyro_rate, pitch, pitch_rate, gyro_bias, cov_angle, cov_angle_bias, cov_bias, innovation, innovation_var, pitch_ref, x, x_ref, velocity, yaw, yaw_ref, torque_left, torque_right, mode, flags, torque_demand_left, torque_demand_right, north, east)
 
-    def balance_state_send(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, torque_demand_left: float = 0, torque_demand_right: float = 0, force_mavlink1: bool = False) -> None:
+    def balance_state_send(self, time_usec: int, accel_pitch: float, gyro_rate: float, pitch: float, pitch_rate: float, gyro_bias: float, cov_angle: float, cov_angle_bias: float, cov_bias: float, innovation: float, innovation_var: float, pitch_ref: float, x: float, x_ref: float, velocity: float, yaw: float, yaw_ref: float, torque_left: float, torque_right: float, mode: int, flags: int, torque_demand_left: float = 0, torque_demand_right: float = 0, north: float = 0, east: float = 0, force_mavlink1: bool = False) -> None:
         """
         Estimator and controller state at the control loop rate: the Kalman
         filter's input, measurement, estimate and covariance,
@@ -17742,28 +17748,13 @@ class MAVLink(object):
         flags                     : Status bits. (type:uint8_t, values:BALANCE_STATE_FLAGS)
         torque_demand_left        : Left wheel torque the controller asked for, before the motors' limits (torque_left is what they delivered). [N.m] (type:float)
         torque_demand_right        : Right wheel torque the controller asked for, before the motors' limits. [N.m] (type:float)
+        north                     : Estimated position north of the start, dead reckoned from the encoders' speed and yaw (LOCAL_POSITION_NED.x). [m] (type:float)
+        east                      : Estimated position east of the start (LOCAL_POSITION_NED.y). [m] (type:float)
 
         """
-        self.send(self.balance_state_encode(time_usec, accel_pitch, gyro_rate, pitch, pitch_rate, gyro_bias, cov_angle, cov_angle_bias, cov_bias, innovation, innovation_var, pitch_ref, x, x_ref, velocity, yaw, yaw_ref, torque_left, torque_right, mode, flags, torque_demand_left, torque_demand_right), force_mavlink1=force_mavlink1)
+        self.send(self.balance_state_encode(time_usec, accel_pitch, gyro_rate, pitch, pitch_rate, gyro_bias, cov_angle, cov_angle_bias, cov_bias, innovation, innovation_var, pitch_ref, x, x_ref, velocity, yaw, yaw_ref, torque_left, torque_right, mode, flags, torque_demand_left, torque_demand_right, north, east), force_mavlink1=force_mavlink1)
 
-    def balance_truth_encode(self, time_usec: int, theta: float, theta_dot: float, x: float, x_dot: float, yaw: float, yaw_rate: float, gyro_bias: float, push_force: float) -> MAVLink_balance_truth_message:
-        """
-        Simulator only: the plant's true state.
-
-        time_usec                 : Time since robot boot. [us] (type:uint64_t)
-        theta                     : True pitch, positive leaning forward. [rad] (type:float)
-        theta_dot                 : True pitch rate. [rad/s] (type:float)
-        x                         : True position. [m] (type:float)
-        x_dot                     : True velocity. [m/s] (type:float)
-        yaw                       : True yaw, positive left. [rad] (type:float)
-        yaw_rate                  : True yaw rate. [rad/s] (type:float)
-        gyro_bias                 : True gyro bias. [rad/s] (type:float)
-        push_force                : External push acting on the body. [N] (type:float)
-
-        """
-        return MAVLink_balance_truth_message(time_usec, theta, theta_dot, x, x_dot, yaw, yaw_rate, gyro_bias, push_force)
-
-    def balance_truth_send(self, time_usec: int, theta: float, theta_dot: float, x: float, x_dot: float, yaw: float, yaw_rate: float, gyro_bias: float, push_force: float, force_mavlink1: bool = False) -> None:
+    def balance_truth_encode(self, time_usec: int, theta: float, theta_dot: float, x: float, x_dot: float, yaw: float, yaw_rate: float, gyro_bias: float, push_force: float, north: float = 0, east: float = 0) -> MAVLink_balance_truth_message:
         """
         Simulator only: the plant's true state.
 
@@ -17776,9 +17767,30 @@ class MAVLink(object):
         yaw_rate                  : True yaw rate. [rad/s] (type:float)
         gyro_bias                 : True gyro bias. [rad/s] (type:float)
         push_force                : External push acting on the body. [N] (type:float)
+        north                     : True axle position north of the start (yaw 0 faces north). [m] (type:float)
+        east                      : True axle position east of the start. [m] (type:float)
 
         """
-        self.send(self.balance_truth_encode(time_usec, theta, theta_dot, x, x_dot, yaw, yaw_rate, gyro_bias, push_force), force_mavlink1=force_mavlink1)
+        return MAVLink_balance_truth_message(time_usec, theta, theta_dot, x, x_dot, yaw, yaw_rate, gyro_bias, push_force, north, east)
+
+    def balance_truth_send(self, time_usec: int, theta: float, theta_dot: float, x: float, x_dot: float, yaw: float, yaw_rate: float, gyro_bias: float, push_force: float, north: float = 0, east: float = 0, force_mavlink1: bool = False) -> None:
+        """
+        Simulator only: the plant's true state.
+
+        time_usec                 : Time since robot boot. [us] (type:uint64_t)
+        theta                     : True pitch, positive leaning forward. [rad] (type:float)
+        theta_dot                 : True pitch rate. [rad/s] (type:float)
+        x                         : True position. [m] (type:float)
+        x_dot                     : True velocity. [m/s] (type:float)
+        yaw                       : True yaw, positive left. [rad] (type:float)
+        yaw_rate                  : True yaw rate. [rad/s] (type:float)
+        gyro_bias                 : True gyro bias. [rad/s] (type:float)
+        push_force                : External push acting on the body. [N] (type:float)
+        north                     : True axle position north of the start (yaw 0 faces north). [m] (type:float)
+        east                      : True axle position east of the start. [m] (type:float)
+
+        """
+        self.send(self.balance_truth_encode(time_usec, theta, theta_dot, x, x_dot, yaw, yaw_rate, gyro_bias, push_force, north, east), force_mavlink1=force_mavlink1)
 
     def balance_sensors_encode(self, time_usec: int, accel_x: float, accel_z: float, gyro_pitch: float, gyro_yaw: float, enc_left: int, enc_right: int) -> MAVLink_balance_sensors_message:
         """
