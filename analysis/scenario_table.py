@@ -11,20 +11,34 @@ significant digits.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 from analysis.metrics import ControlMetrics, control_metrics
+from sim_robot.path_figures import PathMetrics, path_metrics
 from sim_robot.scenarios import SCENARIOS, Scenario, run_scenario
+
+
+@dataclass(frozen=True)
+class ScenarioFigures:
+    """A scenario run's figures: its control metrics, and its path's if it has one."""
+
+    control: ControlMetrics
+    path: PathMetrics | None = None
 
 
 def scenario_metrics(
     overrides: Mapping[str, float] | None = None, seed: int = 0
-) -> dict[str, ControlMetrics]:
+) -> dict[str, ScenarioFigures]:
     """Every scenario run in lockstep with ``overrides`` (MAVLink name -> value) and
     ``seed``, measured on the plant's truth, by name."""
     metrics = {}
     for name in SCENARIOS:
         run = run_scenario(name, overrides=overrides, seed=seed)
-        metrics[name] = control_metrics(run.telemetry, run.params)
+        path = None
+        if run.settings.path:
+            truth = run.telemetry["BALANCE_TRUTH"]
+            path = path_metrics(truth["north"], truth["east"], run.settings.path)
+        metrics[name] = ScenarioFigures(control_metrics(run.telemetry, run.params), path)
     return metrics
 
 
@@ -32,12 +46,22 @@ def _g(value: float | None, scale: float = 1.0) -> str:
     return "never" if value is None else f"{value * scale:.3g}"
 
 
-def result_text(scenario: Scenario, m: ControlMetrics, *, short: bool = False) -> str:
-    """What ``scenario``'s run ``m`` shows, in words (``short``: the figures alone, for a
+def result_text(scenario: Scenario, f: ScenarioFigures, *, short: bool = False) -> str:
+    """What ``scenario``'s run ``f`` shows, in words (``short``: the figures alone, for a
     column beside the full text)."""
     s = scenario.settings
+    m = f.control
     if m.fell:
         return f"fell after {_g(m.fell_after_s)} s"
+    if f.path is not None:
+        miss, rms = _g(f.path.max_waypoint_miss_m, 100), _g(f.path.cross_track_rms_m, 100)
+        worst = _g(f.path.cross_track_max_m, 100)
+        if short:
+            return f"{miss} cm, {rms} cm"
+        return (
+            f"every point within {miss} cm, cross-track RMS {rms} cm (max {worst} cm),"
+            f" max pitch {_g(m.max_abs_pitch_deg)} deg"
+        )
     deg, cm = _g(m.pitch_band_deg), _g(m.position_band_m, 100)
     if s.push_force_n:
         after = None if m.pitch_settling_s is None else m.pitch_settling_s - s.push_at_s
@@ -66,8 +90,8 @@ def result_text(scenario: Scenario, m: ControlMetrics, *, short: bool = False) -
 
 
 def scenarios_markdown(
-    metrics: Mapping[str, ControlMetrics],
-    beside: Mapping[str, ControlMetrics] | None = None,
+    metrics: Mapping[str, ScenarioFigures],
+    beside: Mapping[str, ScenarioFigures] | None = None,
     beside_title: str = "",
 ) -> str:
     """The table of :func:`scenario_metrics`' runs; with ``beside``, a column of other runs

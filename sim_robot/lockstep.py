@@ -38,6 +38,7 @@ from sim_robot.layout import (
     M_FALLEN,
     STATE_DTYPE,
     TEL_DTYPE,
+    YAW_RATE,
     new_state,
     pack_params,
     split_telemetry,
@@ -233,6 +234,11 @@ class Robot:
         self.abort_sysid("turn")
         return modes.cmd_turn(self._st[0], self._active, float(angle_deg), float(rate_deg_s))
 
+    def steer(self, rate_rad_s: float) -> tuple[bool, str]:
+        """Move the yaw reference at ``rate_rad_s`` (left positive, 0 holds it) while a
+        drive runs: the mission follower's line tracker."""
+        return modes.cmd_steer(self._st[0], self._active, float(rate_rad_s))
+
     def goto(self, x_m: float, speed_m_s: float = 0.0, *, step: bool = False) -> tuple[bool, str]:
         """Go to position ``x_m`` along a speed- and acceleration-limited reference
         (``speed_m_s`` 0: DRV_SPEED); ``step`` jumps the reference (the paper's Figure 14)."""
@@ -357,6 +363,15 @@ class Robot:
         """When the motors engaged after the start-up hold (s since boot), if they have."""
         tick_ = int(self._st[0]["release_tick"])
         return None if tick_ < 0 else tick_ / self._active.loop_rate_hz
+
+    def yaw_reference(self) -> float:
+        """The yaw reference now (rad, left positive, whole turns counted)."""
+        return float(self._st[0]["yaw_ref"])
+
+    def yaw_rate_reference(self) -> float:
+        """The rate the yaw reference moves at now (rad/s; 0 while it holds)."""
+        s = self._st[0]
+        return float(s["yaw_rmax"]) if int(s["yaw_kind"]) == YAW_RATE else 0.0
 
     def state(self) -> dict[str, float]:
         """A snapshot of the whole state record (plant truth, estimate, references ...)."""

@@ -1,16 +1,23 @@
 """The real-time robot's MISSION and RTL modes, made of the motions it already has.
 
+One follower for the real-time robot and the lockstep scenarios (``square``,
+``figure8``): both call :meth:`MissionRunner.tick` after every control tick.
+
 A leg is the robot's own ``turn`` towards the next waypoint, then its own ``drive`` by
 the distance to it (with the leg's speed, DRV_SPEED by default, and the speed-aware
 cascade of every drive), measured on the plane position the robot reports
 (LOCAL_POSITION_NED: north, east from the start, dead reckoned from the encoders and
-yaw). The waypoint is reached once the drive has ended within its acceptance radius
+yaw). While it drives, the straight-line tracker (:mod:`sim_robot.path_tracker`) steers
+the yaw reference every tick so that the robot holds the line from the leg's start (the
+waypoint before, or where the robot stood) to its end, not only the direction to the
+point. The waypoint is reached once the drive has ended within its acceptance radius
 (NAV_WAYPOINT param2, or MIS_ACCEPT); short of it, the robot turns and drives again (up
 to :data:`AIM_TRIES` times). Then MISSION_ITEM_REACHED, the hold the item asks for, and
 the next item becomes current. RTL is one leg back to the start point.
 
 No equation of the plant or of the controller is touched: the runner sits in the shell
-and gives the robot the commands a ground station could give. So BALANCE_STATE.mode
+and gives the robot the commands a ground station could give (and ``steer``, the drive's
+yaw rate). So BALANCE_STATE.mode
 carries the motion under way (BALANCE while turning on the spot, DRIVE while driving),
 and HEARTBEAT carries MISSION or RTL.
 
@@ -24,15 +31,16 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 from protocol import messages as m
 from protocol.robot.mission import Waypoint
 from sim_robot.layout import YAW_HOLD
 from sim_robot.lockstep import Robot
 from sim_robot.missions import RobotMissions
+from sim_robot.path_tracker import line_errors, steer_rate
 
 #: How often a leg is aimed again when its drive ends outside the acceptance radius.
 AIM_TRIES: Final = 3
@@ -75,6 +83,17 @@ class Pose:
     speed_m_s: float
 
 
+def pose_of(state: Mapping[str, Any], i: int = -1) -> Pose:
+    """The pose in BALANCE_STATE's columns ``state`` at row ``i``: the dead-reckoned
+    north and east, the encoders' yaw and speed."""
+    return Pose(
+        float(state["north"][i]),
+        float(state["east"][i]),
+        float(state["yaw"][i]),
+        float(state["velocity"][i]),
+    )
+
+
 def heading_to(pose: Pose, north_m: float, east_m: float) -> float:
     """The yaw (left positive, 0 north) that faces (north, east) from ``pose``."""
     return math.atan2(-(east_m - pose.east_m), north_m - pose.north_m)
@@ -98,6 +117,9 @@ class MissionRunner:
         #: MISSION or RTL while one runs (or is paused), else None.
         self.mode: m.BalanceMode | None = None
         self._leg: Waypoint | None = None
+        #: Where the current leg's line starts (north, east m), and the last point reached.
+        self._from = (0.0, 0.0)
+        self._last: tuple[float, float] | None = None
         self._tries = 0
         self._until = 0.0
         self._now = 0.0
@@ -150,6 +172,8 @@ class MissionRunner:
             server.set_current(first)
         elif self.phase == Phase.COMPLETE or self.mode == m.BalanceMode.RTL:
             server.set_current(0)
+        if first is not None or server.current == 0:
+            self._last = None  # the first leg's line starts where the robot stands
         self.mode = m.BalanceMode.MISSION
         self._next_leg()
         return True, ""
@@ -160,6 +184,7 @@ class MissionRunner:
         if why:
             return False, why
         self.mode = m.BalanceMode.RTL
+        self._last = None
         self._begin(Waypoint(-1, 0.0, 0.0, home=True))
         return True, ""
 
@@ -211,6 +236,8 @@ class MissionRunner:
 
     def _begin(self, leg: Waypoint) -> None:
         self._leg = leg
+        pose = self._pose
+        self._from = self._last if self._last is not None else (pose.north_m, pose.east_m)
         self._tries = 0
         self._aim()
 
@@ -288,10 +315,23 @@ class MissionRunner:
             ):
                 self._drive()
         elif self.phase == Phase.DRIVE:
+            if mode == m.BalanceMode.DRIVE:
+                self._steer()
+            elif self.robot.yaw_rate_reference() != 0.0:
+                self.robot.steer(0.0)  # the drive ended: hold the heading it has
             if mode == m.BalanceMode.BALANCE and abs(pose.speed_m_s) < STILL_M_S:
                 self._arrived()
         elif self.phase == Phase.HOLD and now_s >= self._until:
             self._next_leg()
+
+    def _steer(self) -> None:
+        """The line tracker's tick: the yaw rate back onto the leg's line."""
+        leg = self._leg
+        assert leg is not None
+        pose = self._pose
+        errors = line_errors(self._from, (leg.north_m, leg.east_m), pose.north_m, pose.east_m)
+        limit = math.radians(self.robot.params.trn_rate_deg_s)
+        self.robot.steer(steer_rate(errors, self.robot.yaw_reference(), limit))
 
     def _arrived(self) -> None:
         leg = self._leg
@@ -311,6 +351,7 @@ class MissionRunner:
                 m.Severity.WARNING,
                 f"item {leg.seq}: ended {miss:.2f} m from it, beyond {self._accept():g} m",
             )
+        self._last = (leg.north_m, leg.east_m)
         server = self.missions.server
         server.reached(leg.seq)
         server.set_current(leg.seq + 1)

@@ -81,6 +81,15 @@ class RobotMissions:
         if self._notify is not None:
             self._notify(mission_type)
 
+    def store(self, mission_type: int, items: list[MissionItem]) -> None:
+        """Keep ``items`` as the robot's own list of ``mission_type``, checked as an upload
+        is (MissionRefused): how a lockstep run gives its robot a mission."""
+        self._validate(mission_type, items)
+        self.server.lists[mission_type] = list(items)
+        if mission_type == MAV_MISSION_TYPE_MISSION:
+            self.server.set_current(0)
+        self._changed(mission_type)
+
     def reload(self) -> None:
         """Place the stored lists again (after an upload, or a change of the origin)."""
         origin = self.origin

@@ -517,6 +517,29 @@ def cmd_turn(s: Any, params: RobotParams, angle_deg: float, rate_deg_s: float) -
     return True, ""
 
 
+def cmd_steer(s: Any, params: RobotParams, rate_rad_s: float) -> Reply:
+    """Steer a drive under way: the yaw reference moves at ``rate_rad_s`` (left positive,
+    within TRN_RATE), 0 holds it. The mission follower's line tracker calls it every
+    tick; outside DRIVE and GOTO it is refused (holding, in BALANCE, is not)."""
+    why = _may_move(s, params)
+    mode = int(s["mode"])
+    if not why and mode not in (M_DRIVE, M_GOTO) and not (mode == M_BALANCE and rate_rad_s == 0):
+        why = f"steering is for a drive under way, not {_mode_name(mode)}"
+    if not why and not math.isfinite(rate_rad_s):
+        why = "rate must be a finite number"
+    if why:
+        return False, why
+    limit = params.trn_rate_deg_s * DEG
+    rate = min(max(rate_rad_s, -limit), limit)
+    if rate == 0.0:
+        s["yaw_kind"] = YAW_HOLD
+        s["yaw_v"] = 0.0
+    else:
+        s["yaw_kind"] = YAW_RATE
+        s["yaw_rmax"] = rate
+    return True, ""
+
+
 def cmd_pitch(s: Any, params: RobotParams, pitch_deg: float) -> Reply:
     """Track ``pitch_deg`` with the position loop off (the paper's theta_ref mode)."""
     why = _may_move(s, params)

@@ -68,7 +68,7 @@ from protocol.services.line_share import StreamGrant, TelemetryLine, frame_bytes
 from protocol.shutdown import Stop, stop_on_signals
 from protocol.signing import load_key
 from sim_robot.lockstep import Robot, Start
-from sim_robot.mission_runner import MissionRunner, Pose
+from sim_robot.mission_runner import MissionRunner, pose_of
 from sim_robot.missions import RobotMissions
 from sim_robot.onboard_log import open_onboard_log
 from sim_robot.params import PARAM_SPECS, RobotParams
@@ -560,10 +560,11 @@ class RobotServer:
         """One control period: run the robot, send what is due, log, report."""
         tel = self.robot.run(1)
         state = tel["BALANCE_STATE"]
-        v, yaw = float(state["velocity"][0]), float(state["yaw"][0])
+        pose = pose_of(state, 0)
+        v, yaw = pose.speed_m_s, pose.yaw_rad
         # The plane position the estimator dead reckons (yaw left-positive; NED east right).
-        self._north, self._east = float(state["north"][0]), float(state["east"][0])
-        self.runner.tick(Pose(self._north, self._east, yaw, v), int(state["time_usec"][0]) * 1e-6)
+        self._north, self._east = pose.north_m, pose.east_m
+        self.runner.tick(pose, int(state["time_usec"][0]) * 1e-6)
         plan = self.plan()
         # Streams are scheduled on the robot's own clock, which advances exactly one
         # period a tick: a loop-rate stream then carries every tick, however late or

@@ -28,9 +28,10 @@ from numpy.typing import NDArray
 
 from sim_robot import modes
 from sim_robot.errors import SettingError
-from sim_robot.layout import M_PITCH
+from sim_robot.layout import M_FALLEN, M_PITCH
 from sim_robot.lockstep import Batch
 from sim_robot.params import RobotParams
+from sim_robot.path_figures import path_metrics
 from sim_robot.scenarios import ScenarioSettings, run_plan
 
 PITCH_BAND_DEG: Final = 0.5
@@ -59,7 +60,11 @@ FIGURES: Final = (
     "max_abs_position_error_m",
     "final_position_error_m",
     "position_overshoot_m",
+    "max_waypoint_miss_m",
+    "cross_track_rms_m",
 )
+#: The figures only a scenario with a path has (NaN elsewhere).
+PATH_FIGURES: Final = ("max_waypoint_miss_m", "cross_track_rms_m")
 
 
 @dataclass(frozen=True)
@@ -89,6 +94,9 @@ class CellFigures:
     max_abs_position_error_m: NDArray[np.float64]
     final_position_error_m: NDArray[np.float64]
     position_overshoot_m: NDArray[np.float64]
+    max_waypoint_miss_m: NDArray[np.float64]
+    """A path's worst waypoint (:mod:`sim_robot.path_figures`, on the truth; NaN: no path)."""
+    cross_track_rms_m: NDArray[np.float64]
     robot_steps: int
     """Robots x control ticks simulated."""
 
@@ -111,7 +119,11 @@ def run_cells(cells: Sequence[Cell]) -> CellFigures:
         raise SettingError("no cells to run")
     width = max(trace_width(c) for c in cells)
     size = block_size(width)
-    parts = [_run_block(cells[i : i + size], width) for i in range(0, len(cells), size)]
+    if any(c.settings.path for c in cells):
+        # A path needs the mission follower between ticks: one lockstep robot at a time.
+        parts = [_run_paths(cells)]
+    else:
+        parts = [_run_block(cells[i : i + size], width) for i in range(0, len(cells), size)]
     return CellFigures(
         **{
             name: np.concatenate([getattr(p, name) for p in parts])
@@ -152,6 +164,44 @@ def _run_block(cells: Sequence[Cell], width: int) -> CellFigures:
     return cell_figures(batch, np.where(engaged, hold + total, hold))
 
 
+def _run_paths(cells: Sequence[Cell]) -> CellFigures:
+    """Cells with a path, each run by :func:`sim_robot.scenarios.run_settings` (the
+    follower the scenario runs) and measured with the same figures."""
+    from sim_robot.scenarios import Scenario, run_settings
+
+    n = len(cells)
+    out = {name: np.full(n, math.nan) for name in FIGURES}
+    engaged = np.zeros(n, dtype=np.bool_)
+    fell = np.zeros(n, dtype=np.bool_)
+    steps = 0
+    for i, cell in enumerate(cells):
+        scenario = Scenario("path", "", cell.settings)
+        run = run_settings(scenario, cell.settings, cell.params, cell.seed)
+        truth, state = run.telemetry["BALANCE_TRUTH"], run.telemetry["BALANCE_STATE"]
+        m = truth["theta"].size
+        steps += m
+        release = round(run.release_time_s * cell.params.loop_rate_hz)
+        fell_at = np.flatnonzero(state["mode"] == M_FALLEN)
+        figures, engaged[i], fell[i] = robot_figures(
+            cell.params,
+            truth["theta"],
+            truth["x"],
+            state["x_ref"],
+            release,
+            int(fell_at[0]) if fell_at.size else -1,
+            False,
+            0.0,
+        )
+        for name, value in figures.items():
+            out[name][i] = value
+        if engaged[i]:
+            k = release
+            path = path_metrics(truth["north"][k:], truth["east"][k:], cell.settings.path)
+            out["max_waypoint_miss_m"][i] = path.max_waypoint_miss_m
+            out["cross_track_rms_m"][i] = path.cross_track_rms_m
+    return CellFigures(engaged=engaged, fell=fell, robot_steps=steps, **out)
+
+
 def _command(batch: Batch, i: int, cell: Cell) -> None:
     """The scenario's command at the release, as :func:`run_scenario` gives it."""
     s = cell.settings
@@ -184,6 +234,59 @@ def _settling(
     return float(t[last + 1] - t[0])
 
 
+def robot_figures(
+    params: RobotParams,
+    th: NDArray[np.float64],
+    x: NDArray[np.float64],
+    x_ref: NDArray[np.float64],
+    k0: int,
+    fell_tick: int,
+    in_pitch_mode: bool,
+    th_ref: float,
+) -> tuple[dict[str, float], bool, bool]:
+    """One robot's figures from its true pitch ``th`` (rad), position ``x`` and position
+    reference ``x_ref`` (m), one a tick from boot, shape (m,); released at tick ``k0``
+    (-1: never), fallen at ``fell_tick`` (-1: not), ending in PITCH mode with pitch
+    reference ``th_ref`` or not. Returns (figures, engaged, fell)."""
+    out: dict[str, float] = {}
+    m = th.size
+    rate = params.loop_rate_hz
+    # The telemetry clock: whole microseconds since boot.
+    t = (np.arange(m, dtype=np.int64) * 1_000_000 // rate).astype(np.float64) * 1e-6
+    fs_tilt = math.radians(params.fs_tilt_deg)
+    beyond = np.abs(th) > fs_tilt
+    fell = bool(np.any(beyond)) or fell_tick >= 0
+    if k0 < 0 or k0 >= m:
+        return out, False, fell
+    ts, ths, xs, xrs = t[k0:], th[k0:], x[k0:], x_ref[k0:]
+    down = np.flatnonzero(beyond[k0:])
+    first_down = int(down[0]) + k0 if down.size else m
+    if fell_tick >= 0:
+        first_down = min(first_down, max(fell_tick, k0))
+    if first_down < m:
+        out["fell_after_s"] = t[first_down] - t[k0]
+    pitch_target = th_ref if in_pitch_mode else 0.0
+    x_target = float(xrs[-1])
+    out["pitch_settling_s"] = _settling(ts, ths, pitch_target, math.radians(PITCH_BAND_DEG))
+    if not in_pitch_mode:
+        out["position_settling_s"] = _settling(ts, xs, x_target, POSITION_BAND_M)
+    err = xs - xrs
+    out["max_abs_pitch_deg"] = math.degrees(float(np.max(np.abs(ths))))
+    out["max_abs_position_error_m"] = float(np.max(np.abs(err)))
+    out["final_position_error_m"] = float(abs(err[-1]))
+    start = float(xs[0])
+    if abs(x_target - start) <= POSITION_BAND_M:
+        out["position_overshoot_m"] = 0.0
+    else:
+        direction = 1.0 if x_target > start else -1.0
+        out["position_overshoot_m"] = max(0.0, float(np.max(direction * (xs - x_target))))
+    for name in ("fell_after_s", "pitch_settling_s", "position_settling_s"):
+        # Times to the microsecond of the telemetry clock, rounded as the metrics round.
+        if name in out and not math.isnan(out[name]):
+            out[name] = round(float(out[name]), 6)
+    return out, True, fell
+
+
 def cell_figures(batch: Batch, n_ticks: NDArray[np.int64]) -> CellFigures:
     """The figures of every robot of ``batch`` from its trace of ``n_ticks[i]`` ticks."""
     n = len(batch)
@@ -192,44 +295,18 @@ def cell_figures(batch: Batch, n_ticks: NDArray[np.int64]) -> CellFigures:
     fell = np.zeros(n, dtype=np.bool_)
     st = batch.st
     for i in range(n):
-        params = batch.params[i]
-        rate = params.loop_rate_hz
         m = int(n_ticks[i])
         th, x, x_ref = batch.trace[i, 0, :m], batch.trace[i, 1, :m], batch.trace[i, 2, :m]
-        # The telemetry clock: whole microseconds since boot.
-        t = (np.arange(m, dtype=np.int64) * 1_000_000 // rate).astype(np.float64) * 1e-6
-        fs_tilt = math.radians(params.fs_tilt_deg)
-        fell_tick = int(st["fell_tick"][i])
-        beyond = np.abs(th) > fs_tilt
-        fell[i] = bool(np.any(beyond)) or fell_tick >= 0
-        k0 = int(st["release_tick"][i])
-        if k0 < 0 or k0 >= m:
-            continue
-        engaged[i] = True
-        ts, ths, xs, xrs = t[k0:], th[k0:], x[k0:], x_ref[k0:]
-        down = np.flatnonzero(beyond[k0:])
-        first_down = int(down[0]) + k0 if down.size else m
-        if fell_tick >= 0:
-            first_down = min(first_down, max(fell_tick, k0))
-        if first_down < m:
-            out["fell_after_s"][i] = t[first_down] - t[k0]
-        in_pitch_mode = int(st["mode"][i]) == M_PITCH
-        pitch_target = float(st["th_ref"][i]) if in_pitch_mode else 0.0
-        x_target = float(xrs[-1])
-        out["pitch_settling_s"][i] = _settling(ts, ths, pitch_target, math.radians(PITCH_BAND_DEG))
-        if not in_pitch_mode:
-            out["position_settling_s"][i] = _settling(ts, xs, x_target, POSITION_BAND_M)
-        err = xs - xrs
-        out["max_abs_pitch_deg"][i] = math.degrees(float(np.max(np.abs(ths))))
-        out["max_abs_position_error_m"][i] = float(np.max(np.abs(err)))
-        out["final_position_error_m"][i] = float(abs(err[-1]))
-        start = float(xs[0])
-        if abs(x_target - start) <= POSITION_BAND_M:
-            out["position_overshoot_m"][i] = 0.0
-        else:
-            direction = 1.0 if x_target > start else -1.0
-            out["position_overshoot_m"][i] = max(0.0, float(np.max(direction * (xs - x_target))))
-    for name in ("fell_after_s", "pitch_settling_s", "position_settling_s"):
-        # Times to the microsecond of the telemetry clock, rounded as the metrics round.
-        out[name] = np.array([v if math.isnan(v) else round(float(v), 6) for v in out[name]])
+        figures, engaged[i], fell[i] = robot_figures(
+            batch.params[i],
+            th,
+            x,
+            x_ref,
+            int(st["release_tick"][i]),
+            int(st["fell_tick"][i]),
+            int(st["mode"][i]) == M_PITCH,
+            float(st["th_ref"][i]),
+        )
+        for name, value in figures.items():
+            out[name][i] = value
     return CellFigures(engaged=engaged, fell=fell, robot_steps=int(np.sum(n_ticks)), **out)

@@ -5,6 +5,10 @@ Table IV gains. ``fig15``..``fig18`` are its experiments, on the DC motors of de
 notes section 3 with sensor noise. ``sysid`` is beyond the paper: balancing on the DC
 motors with sensor noise while the SYSID mode's chirp (the ``SID_`` parameters) excites
 one reference, for identification; it lasts the chirp and :data:`SYSID_TAIL_S` after.
+``square`` and ``figure8`` are paths in the plane: the mission follower
+(:mod:`sim_robot.mission_runner`, the real-time robot's MISSION mode) drives a 2 m square
+and a figure of eight of two 1 m circles (:data:`FIGURE8_POINTS` points each) at
+0.5 m/s on the DC motors with sensor noise.
 
 Time line of every scenario: the robot boots on its stand at ``theta0`` with the balance
 command given (``start="balance"``), is held for KF_HOLD s (the start-up hold: the filter
@@ -25,9 +29,18 @@ from typing import Any, Literal
 
 from protocol.log.table import Telemetry
 from protocol.params import from_values, to_values
+from protocol.robot.mission import NAV_WAYPOINT
+from protocol.services import MissionItem
+from protocol.services.mission_items import (
+    LOCAL_SCALE,
+    MAV_FRAME_LOCAL_NED,
+    MAV_MISSION_TYPE_MISSION,
+)
 from sim_robot.errors import SettingError, UnknownScenarioError
 from sim_robot.layout import concat_telemetry
 from sim_robot.lockstep import Robot
+from sim_robot.mission_runner import MissionRunner, pose_of
+from sim_robot.missions import RobotMissions
 from sim_robot.modes import describe_sysid
 from sim_robot.params import RobotParams
 
@@ -35,6 +48,30 @@ Actuators = Literal["ideal", "realistic"]
 
 #: How long a ``sysid`` run goes on after its chirp (s), unless a duration is given.
 SYSID_TAIL_S = 1.0
+#: Waypoints on each circle of ``figure8``.
+FIGURE8_POINTS = 12
+
+
+def square_path(side_m: float) -> tuple[tuple[float, float], ...]:
+    """A square of ``side_m`` ahead and to the right, back to the start (north, east)."""
+    return ((side_m, 0.0), (side_m, side_m), (0.0, side_m), (0.0, 0.0))
+
+
+def figure8_path(
+    radius_m: float, points: int = FIGURE8_POINTS
+) -> tuple[tuple[float, float], ...]:
+    """Two circles of ``radius_m`` that touch at the start, where the robot faces north
+    along both: the first round to the right (east), the second to the left, each of
+    ``points`` waypoints (north, east), ending at the start."""
+    out: list[tuple[float, float]] = []
+    for side in (1.0, -1.0):
+        for k in range(1, points + 1):
+            phi = 2.0 * math.pi * k / points
+            out.append((radius_m * math.sin(phi), side * radius_m * (1.0 - math.cos(phi))))
+    out[points - 1] = (0.0, 0.0)
+    out[-1] = (0.0, 0.0)
+    return tuple(out)
+
 
 
 @dataclass(frozen=True)
@@ -59,6 +96,9 @@ class ScenarioSettings:
     """Parameter overrides of the scenario itself (MAVLink names)."""
     sysid: bool = False
     """Start the SYSID chirp (the SID_ parameters) at release; the duration follows it."""
+    path: tuple[tuple[float, float], ...] = ()
+    """Waypoints (north, east m from the start, facing north) the mission follower
+    drives through in order from the release, at DRV_SPEED (or the scenario's own)."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +172,30 @@ SCENARIOS: Mapping[str, Scenario] = MappingProxyType(
                 " pitch, 0.2 .. 8 Hz over 40 s; DC motors, sensor noise)",
                 ScenarioSettings("realistic", True, 45.0, sysid=True),
             ),
+            Scenario(
+                "square",
+                "a 2 m square through the mission follower at 0.5 m/s (DC motors, sensor"
+                " noise)",
+                ScenarioSettings(
+                    "realistic",
+                    True,
+                    45.0,
+                    path=square_path(2.0),
+                    overrides=MappingProxyType({"DRV_SPEED": 0.5}),
+                ),
+            ),
+            Scenario(
+                "figure8",
+                "a figure of eight of two 1 m circles through the mission follower at"
+                " 0.5 m/s (DC motors, sensor noise)",
+                ScenarioSettings(
+                    "realistic",
+                    True,
+                    90.0,
+                    path=figure8_path(1.0),
+                    overrides=MappingProxyType({"DRV_SPEED": 0.5}),
+                ),
+            ),
         )
     }
 )
@@ -175,6 +239,8 @@ def describe_settings(
     kind = "shaped" if settings.shaped else "a step"
     if settings.sysid:
         what.append(describe_sysid(params).removeprefix("sysid: "))
+    elif settings.path:
+        what.append(f"a path of {len(settings.path)} waypoints at {params.drv_speed_m_s:g} m/s")
     elif "x_ref" in swept:
         what.append(f"x_ref swept ({kind})")
     elif settings.pitch_ref_deg is not None:
@@ -206,6 +272,7 @@ def settings_dict(settings: ScenarioSettings) -> dict[str, Any]:
     """The settings as JSON values (the scenario's own parameter overrides as a dict)."""
     out = {f.name: getattr(settings, f.name) for f in fields(settings)}
     out["overrides"] = dict(settings.overrides)
+    out["path"] = [list(p) for p in settings.path]
     return out
 
 
@@ -320,6 +387,19 @@ def run_scenario(
     params = scenario_params(settings, overrides or {})
     if duration is None:
         settings = chirp_duration(settings, params)
+    return run_settings(scenario, settings, params, seed, progress)
+
+
+def run_settings(
+    scenario: Scenario,
+    settings: ScenarioSettings,
+    params: RobotParams,
+    seed: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> ScenarioRun:
+    """Run ``scenario`` with ``settings`` and ``params`` as they are (:func:`run_scenario`
+    after its checks; a sweep's cell). Raises SettingError."""
+    name = scenario.name
     robot = Robot(params, seed, theta0_rad=math.radians(settings.theta0_deg), start="balance")
 
     parts: list[Telemetry] = []
@@ -335,6 +415,13 @@ def run_scenario(
     elif settings.x_ref is not None:
         _expect(robot.goto(settings.x_ref, step=not settings.shaped), name)
     block = total if progress is None else max(1, round(PROGRESS_BLOCK_S * params.loop_rate_hz))
+    said: list[tuple[int, int, str]] = []
+    if settings.path:
+        followed, said = _follow(robot, params, settings.path, total, name)
+        parts.append(followed)
+        if progress is not None:
+            progress(total, total)
+        total = 0
     done = 0
 
     def run_to(tick: int) -> None:
@@ -356,10 +443,48 @@ def run_scenario(
         settings=settings,
         params=params,
         telemetry=telemetry,
-        events=robot.pop_timed_events(),
+        events=sorted(robot.pop_timed_events() + said, key=lambda ev: ev[0]),
         seed=seed,
         release_time_s=release,
     )
+
+
+def _follow(
+    robot: Robot,
+    params: RobotParams,
+    path: tuple[tuple[float, float], ...],
+    ticks: int,
+    name: str,
+) -> tuple[Telemetry, list[tuple[int, int, str]]]:
+    """``ticks`` ticks of ``robot`` running ``path`` as its mission, with the follower the
+    real-time robot's MISSION mode runs, ticked after every control tick; with what the
+    follower said (time_usec, MAV_SEVERITY, text), as STATUSTEXT would carry it."""
+    pose = [0.0, 0.0]
+    missions = RobotMissions(lambda msg, peer: None, lambda: params, lambda: (pose[0], pose[1]))
+    items = [
+        MissionItem(
+            NAV_WAYPOINT,
+            MAV_FRAME_LOCAL_NED,
+            x=round(n * LOCAL_SCALE),
+            y=round(e * LOCAL_SCALE),
+        )
+        for n, e in path
+    ]
+    missions.store(MAV_MISSION_TYPE_MISSION, items)
+    said: list[tuple[int, int, str]] = []
+    runner = MissionRunner(
+        robot, missions, say=lambda severity, text: said.append((robot.time_usec, severity, text))
+    )
+    _expect(runner.start(), name)
+    parts: list[Telemetry] = []
+    for _ in range(ticks):
+        tel = robot.run(1)
+        state = tel["BALANCE_STATE"]
+        now = pose_of(state, 0)
+        pose[0], pose[1] = now.north_m, now.east_m
+        runner.tick(now, int(state["time_usec"][0]) * 1e-6)
+        parts.append(tel)
+    return concat_telemetry(parts), said
 
 
 def _expect(reply: tuple[bool, str], name: str) -> None:

@@ -47,14 +47,15 @@ from sim_robot.scenarios import (
     ScenarioSettings,
     chirp_duration,
     describe_settings,
+    figure8_path,
     get_scenario,
     override_settings,
     scenario_params,
     settings_dict,
 )
 
-#: Scenario settings an axis may sweep, with their units.
-SETTING_AXES: Final = {"theta0": "deg", "x_ref": "m"}
+#: Scenario settings an axis may sweep, with their units (``radius``: figure8's circles).
+SETTING_AXES: Final = {"theta0": "deg", "x_ref": "m", "radius": "m"}
 
 _UNITS: Final = {
     "fell_after_s": "s",
@@ -64,6 +65,8 @@ _UNITS: Final = {
     "max_abs_position_error_m": "m",
     "final_position_error_m": "m",
     "position_overshoot_m": "m",
+    "max_waypoint_miss_m": "m",
+    "cross_track_rms_m": "m",
 }
 #: Most values one axis may take.
 MAX_AXIS_VALUES: Final = 10_000
@@ -260,7 +263,7 @@ def plan_sweep(
     if seeds < 1 or seed < 0:
         raise SettingError(f"seeds {seeds} from {seed}: need at least one seed, from 0")
     given = {k.upper(): float(v) for k, v in (overrides or {}).items()}
-    fixed = {"theta0": theta0_deg, "x_ref": x_ref}
+    fixed = {"theta0": theta0_deg, "x_ref": x_ref, "radius": None}
     for axis in axes:
         if axis.name in given:
             raise SettingError(f"{axis.name} is both set (--set) and swept (--grid)")
@@ -332,6 +335,12 @@ def _cell(
             settings = replace(settings, theta0_deg=value)
         elif axis.name == "x_ref":
             settings = replace(settings, x_ref=value, pitch_ref_deg=None)
+        elif axis.name == "radius":
+            if scenario.name != "figure8":
+                raise SettingError(f"radius sweeps figure8's circles, not {scenario.name}")
+            if not 0.2 <= value <= 20.0:
+                raise SettingError(f"radius {value:g} m must be within 0.2 .. 20")
+            settings = replace(settings, path=figure8_path(value))
         else:
             changes[axis.name] = value
     try:
@@ -420,11 +429,13 @@ def aggregate(plan: SweepPlan, raw: CellFigures) -> SweepResult:
 
 
 def default_figure(plan: SweepPlan) -> str:
-    """The figure a map shows unless told: position settling when the scenario moves to a
-    position, pitch settling when it tracks a pitch or recovers a tilt, else the worst
-    pitch (an equilibrium)."""
+    """The figure a map shows unless told: the worst waypoint on a path, position
+    settling when the scenario moves to a position, pitch settling when it tracks a
+    pitch or recovers a tilt, else the worst pitch (an equilibrium)."""
     swept = {a.name for a in plan.axes}
     s = plan.settings
+    if s.path:
+        return "max_waypoint_miss_m"
     if s.x_ref is not None or "x_ref" in swept:
         return "position_settling_s"
     if s.pitch_ref_deg is not None or s.theta0_deg != 0.0 or "theta0" in swept:

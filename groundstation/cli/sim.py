@@ -262,6 +262,12 @@ def scenario(
             progress=bar,
         )
     metrics = control_metrics(run.telemetry, run.params)
+    figures = metrics.as_dict()
+    if run.settings.path:
+        from sim_robot.path_figures import path_metrics
+
+        truth = run.telemetry["BALANCE_TRUTH"]
+        figures["path"] = path_metrics(truth["north"], truth["east"], run.settings.path).as_dict()
     # What was run, the caller's changes included: the figure and the JSON say it.
     description = describe_settings(run.settings, run.params, run.seed)
     written: list[Path] = []
@@ -286,11 +292,15 @@ def scenario(
             "settings": settings_dict(run.settings),
             "overrides": overrides_in_force(run.settings, run.params),
         }
-        typer.echo(json.dumps({**what, **metrics.as_dict()}, indent=2))
+        typer.echo(json.dumps({**what, **figures}, indent=2))
     else:
         typer.echo(f"{name}: {description}")
-        for key, value in metrics.as_dict().items():
-            typer.echo(f"{key:<28} {value}")
+        for key, value in figures.items():
+            if isinstance(value, dict):
+                for sub, v in value.items():
+                    typer.echo(f"{key + '.' + sub:<28} {v}")
+            else:
+                typer.echo(f"{key:<28} {value}")
         if out is not None:
             typer.echo(f"log written to {out}")
         if plot is not None:
@@ -305,6 +315,8 @@ class SweepFigure(StrEnum):
     final_position_error_m = "final_position_error_m"
     position_overshoot_m = "position_overshoot_m"
     fell_after_s = "fell_after_s"
+    max_waypoint_miss_m = "max_waypoint_miss_m"
+    cross_track_rms_m = "cross_track_rms_m"
 
 
 @app.command("sweep")

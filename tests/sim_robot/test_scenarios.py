@@ -15,7 +15,8 @@ from sim_robot.scenarios import SCENARIOS, run_scenario
 
 
 def test_the_papers_figures_are_all_there() -> None:
-    assert list(SCENARIOS) == [f"fig{n}" for n in range(11, 19)] + ["sysid"]
+    paper = [f"fig{n}" for n in range(11, 19)]
+    assert list(SCENARIOS) == [*paper, "sysid", "square", "figure8"]
     for name, scenario in SCENARIOS.items():
         assert scenario.name == name and scenario.description
         with pytest.raises(dataclasses.FrozenInstanceError):
@@ -23,7 +24,7 @@ def test_the_papers_figures_are_all_there() -> None:
     for name in ("fig11", "fig12", "fig13", "fig14"):
         s = SCENARIOS[name].settings
         assert s.actuators == "ideal" and not s.noise
-    for name in ("fig15", "fig16", "fig17", "fig18"):
+    for name in ("fig15", "fig16", "fig17", "fig18", "square", "figure8"):
         s = SCENARIOS[name].settings
         assert s.actuators == "realistic" and s.noise
 
@@ -34,7 +35,7 @@ def test_unknown_scenario_lists_the_valid_names() -> None:
     assert isinstance(err.value, SimError)
     assert str(err.value) == (
         "unknown scenario 'fig99'; valid names:"
-        " fig11, fig12, fig13, fig14, fig15, fig16, fig17, fig18, sysid"
+        " fig11, fig12, fig13, fig14, fig15, fig16, fig17, fig18, sysid, square, figure8"
     )
 
 

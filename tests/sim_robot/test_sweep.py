@@ -15,7 +15,7 @@ import pytest
 from analysis.metrics import control_metrics
 from protocol.errors import ParamError
 from sim_robot.errors import SettingError, SweepTooLargeError
-from sim_robot.scenario_batch import CellFigures
+from sim_robot.scenario_batch import PATH_FIGURES, CellFigures
 from sim_robot.scenarios import run_scenario
 from sim_robot.sweep import (
     FIGURES,
@@ -105,6 +105,8 @@ def test_the_worst_over_seeds_is_taken_and_a_fall_marks_the_cell() -> None:
         max_abs_position_error_m=np.array([0.1, 0.2, 0.3, 0.4]),
         final_position_error_m=np.array([0.01, 0.02, 0.03, 0.04]),
         position_overshoot_m=np.array([0.0, 0.01, 0.02, 0.03]),
+        max_waypoint_miss_m=np.full(4, nan),
+        cross_track_rms_m=np.full(4, nan),
         robot_steps=4,
     )
     res = aggregate(plan, raw)
@@ -172,6 +174,9 @@ def test_every_cell_is_what_a_single_scenario_run_of_it_gives(
         assert cell["fell_seeds"] == [s for s, f in zip(seeds, fell, strict=True) if f]
         stood = [m for m in runs if not m.fell]
         for figure in FIGURES:
+            if figure in PATH_FIGURES:
+                assert cell[figure] is None, (cell, figure)  # no path, no path figures
+                continue
             if figure == "fell_after_s":
                 times = [getattr(m, figure) for m in runs if getattr(m, figure) is not None]
                 assert _same(cell[figure], min(times) if times else None), (cell, figure)
