@@ -39,7 +39,7 @@ TABLE_III = (0.5, 7.0, 0.07, 0.3, 9.8)  # M_w, M_b, R, L, g
 
 
 # The paper's figures (the scenarios beyond them came after the golden file).
-@pytest.mark.parametrize("name", [n for n in SCENARIOS if n.startswith("fig")])
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n in json.loads(GOLDEN.read_text())])
 def test_the_defaults_keep_every_scenarios_metrics(name: str) -> None:
     # Written by the plant before SIM_JB, SIM_FRIC_*, SIM_MOT_DB and SIM_IMU_PITCH existed.
     golden = json.loads(GOLDEN.read_text())[name]
