@@ -11,6 +11,7 @@ at the nearest rate that fits.
 
 from __future__ import annotations
 
+import queue
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -34,9 +35,12 @@ class Watched:
     """What came in a stretch of the robot's time: (robot s, frame bytes, message)."""
 
     frames: list[tuple[float, int, m.Message]]
+    paused_s: float = 0.0
+    """Robot seconds in the stretch while an action ran and nothing was counted."""
 
     def span_s(self) -> float:
-        return self.frames[-1][0] - self.frames[0][0]
+        """The robot seconds in which frames were counted."""
+        return self.frames[-1][0] - self.frames[0][0] - self.paused_s
 
     def count(self, cls: type[m.Message]) -> int:
         return sum(1 for _, _, msg in self.frames if isinstance(msg, cls))
@@ -73,6 +77,8 @@ def watch(conn: Connection, seconds: float, during: list[tuple[float, object]]) 
     sub = conn.subscribe()
     frames: list[tuple[float, int, m.Message]] = []
     todo = sorted(during, key=lambda d: d[0])
+    paused = 0.0
+    paused_at: float | None = None  # the robot time an action began, until frames resume
     try:
         start: float | None = None
         last: float | None = None
@@ -83,6 +89,8 @@ def watch(conn: Connection, seconds: float, during: list[tuple[float, object]]) 
             if msg.get_srcSystem() != m.ROBOT_SYSID:
                 continue
             stamp = _robot_s(msg)
+            if stamp is not None and paused_at is not None:
+                paused, paused_at = paused + max(0.0, stamp - paused_at), None
             if stamp is not None:
                 last = stamp
                 start = stamp if start is None else start
@@ -93,11 +101,12 @@ def watch(conn: Connection, seconds: float, during: list[tuple[float, object]]) 
                 _, action = todo.pop(0)
                 assert callable(action)
                 conn.unsubscribe(sub)  # the action waits; the watch resumes after it
+                paused_at = last
                 action()
                 sub = conn.subscribe()
     finally:
         conn.unsubscribe(sub)
-    return Watched(frames)
+    return Watched(frames, paused)
 
 
 @dataclass
@@ -113,7 +122,16 @@ def _commands(conn: Connection, answers: Answers) -> list[tuple[float, object]]:
         try:
             outcome = conn.command(m.Cmd.SET_MESSAGE_INTERVAL, m.BalanceState.id, 5000.0)
             answers.ack = m.Result(outcome.result)
-            reply = sub.get(10.0).msg
+            # The grant's MESSAGE_INTERVAL is one frame that a lossy line may drop: asked
+            # again, as a ground station does, a bounded number of times.
+            for _ in range(10):
+                try:
+                    reply = sub.get(3.0).msg
+                    break
+                except queue.Empty:
+                    conn.command(m.Cmd.GET_MESSAGE_INTERVAL, m.BalanceState.id)
+            else:
+                raise AssertionError("no MESSAGE_INTERVAL after ten asks")
             answers.granted_hz = 1e6 / reply.interval_us
         finally:
             conn.unsubscribe(sub)
