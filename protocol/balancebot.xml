@@ -165,6 +165,14 @@
       <field type="float" name="injected">What is added to the reference: rad for pitch and yaw, m for position.</field>
       <field type="uint8_t" name="axis" enum="BALANCE_SYSID_AXIS">The reference excited.</field>
     </message>
+    <message id="44010" name="BALANCE_FILTER_INPUTS">
+      <description>Exactly what the robot's Kalman filter consumed on up to ten consecutive control ticks: the gyro rate (its input) and the accelerometer angle (its measurement) of each. Sent when BALANCE_STATE is slower than the loop, so that a ground station can replay the filter tick by tick from the nearest BALANCE_STATE (its state and covariance). A batch holds ticks of one mode and one set of KF_ parameters: it ends early at a mode change or a parameter change, and the robot sends BALANCE_STATE on every tick whose mode differs from the previous tick's.</description>
+      <field type="uint64_t" name="time_usec" units="us">Time since robot boot of the batch's first tick; tick k is at time_usec + k / LOOP_RATE.</field>
+      <field type="float[10]" name="gyro_rate" units="rad/s">Gyro pitch rate of each tick: the filter's input (as BALANCE_STATE.gyro_rate).</field>
+      <field type="float[10]" name="accel_pitch" units="rad">Accelerometer angle of each tick: the filter's measurement (as BALANCE_STATE.accel_pitch).</field>
+      <field type="uint8_t" name="count">Ticks in this batch (1 to 10); the arrays' later entries are 0.</field>
+      <field type="uint8_t" name="mode" enum="BALANCE_MODE">Operating mode of the batch's ticks.</field>
+    </message>
     <message id="44040" name="BALANCE_LINK">
       <description>The robot's line, once a second: the byte rate it keeps to, what it sent over the last second of its own clock, and what each telemetry stream was asked for and is granted. Streams are slowed alike to fit their share of the line, and by ArduPilot's RADIO_STATUS back-off.</description>
       <field type="uint64_t" name="time_usec" units="us">Time since robot boot.</field>

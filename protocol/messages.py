@@ -31,6 +31,10 @@ BalanceSensors = _gen.MAVLink_balance_sensors_message
 BalanceLoop = _gen.MAVLink_balance_loop_message
 BalanceSysid = _gen.MAVLink_balance_sysid_message
 BalanceLink = _gen.MAVLink_balance_link_message
+# What the filter consumed, tick by tick, in batches (for replay when BALANCE_STATE is slower).
+BalanceFilterInputs = _gen.MAVLink_balance_filter_inputs_message
+#: Ticks per BALANCE_FILTER_INPUTS (the length of its arrays).
+FILTER_BATCH: Final = 10
 
 # The common messages both sides use.
 Heartbeat = _gen.MAVLink_heartbeat_message
@@ -66,6 +70,15 @@ MissionClearAll = _gen.MAVLink_mission_clear_all_message
 MissionSetCurrent = _gen.MAVLink_mission_set_current_message
 MissionCurrent = _gen.MAVLink_mission_current_message
 MissionItemReached = _gen.MAVLink_mission_item_reached_message
+# MAVLink's log protocol (the on-board logs, downloaded).
+LogRequestList = _gen.MAVLink_log_request_list_message
+LogEntry = _gen.MAVLink_log_entry_message
+LogRequestData = _gen.MAVLink_log_request_data_message
+LogData = _gen.MAVLink_log_data_message
+LogRequestEnd = _gen.MAVLink_log_request_end_message
+LogErase = _gen.MAVLink_log_erase_message
+#: Bytes of log in one LOG_DATA.
+LOG_BLOCK: Final = 90
 
 ROBOT_SYSID: Final = 1
 ROBOT_COMPID: Final = _gen.MAV_COMP_ID_AUTOPILOT1

@@ -10,13 +10,18 @@ tick unless TEL_STATE_HZ says otherwise), BALANCE_TRUTH (TEL_TRUTH_HZ), BALANCE_
 (TEL_SENS_HZ), ATTITUDE, LOCAL_POSITION_NED and SYS_STATUS (TEL_ATT_HZ; the battery is the
 supply, MOT_VSUP), BALANCE_SYSID with each BALANCE_STATE while the SYSID mode runs,
 BALANCE_LOOP and BALANCE_LINK (1 Hz), STATUSTEXT for every event; EXTENDED_SYS_STATE and
-HOME_POSITION when asked. SET_MESSAGE_INTERVAL overrides a rate for the session.
+HOME_POSITION when asked, BALANCE_FILTER_INPUTS while BALANCE_STATE is slower than the
+loop (:mod:`sim_robot.filter_batch`). SET_MESSAGE_INTERVAL overrides a rate for the session.
 Everything fits the line where its rate is known (a serial baud, TEL_LINE_RATE) and backs
 off on RADIO_STATUS: :mod:`protocol.services.line_share`.
 
 The mission protocol stores a mission and a fence (:mod:`sim_robot.missions`; MISSION_CURRENT
 at 1 Hz); HOME_POSITION and GPS_GLOBAL_ORIGIN carry the start point's latitude and
 longitude (MIS_ORIGIN_LAT/LON), sent when asked and to everyone when they change.
+
+The on-board logs of a log folder (``--log-dir``, :mod:`sim_robot.log_folder`: one per
+arming) are served with MAVLink's log protocol (:mod:`protocol.services.log_server`),
+LOG_DATA paced to the line within the tick's work budget, the streams reduced meanwhile.
 
 What a real robot does too is the contract (:mod:`protocol.robot`); BALANCE_TRUTH and
 the commands MAV_CMD_BALANCE_PUSH and MAV_CMD_BALANCE_RESET are the simulator's own.
@@ -58,6 +63,8 @@ from protocol.robot import modes
 from protocol.services import (
     CommandServer,
     HeartbeatService,
+    LogServer,
+    NoLogs,
     OwnStatus,
     ParamServer,
     StatustextIds,
@@ -67,7 +74,9 @@ from protocol.services import (
 from protocol.services.line_share import StreamGrant, TelemetryLine, frame_bytes
 from protocol.shutdown import Stop, stop_on_signals
 from protocol.signing import load_key
+from sim_robot.filter_batch import FilterBatcher
 from sim_robot.lockstep import Robot, Start
+from sim_robot.log_folder import DEFAULT_MAX_BYTES, LogFolder
 from sim_robot.mission_runner import MissionRunner, pose_of
 from sim_robot.missions import RobotMissions
 from sim_robot.onboard_log import open_onboard_log
@@ -86,6 +95,7 @@ FINE_WAIT_S: Final = 0.0015
 # The telemetry streams the robot schedules (what SET_MESSAGE_INTERVAL can change).
 STREAMS: Final = (
     m.BalanceState.id,
+    m.BalanceFilterInputs.id,
     m.BalanceTruth.id,
     m.BalanceSensors.id,
     m.Attitude.id,
@@ -112,6 +122,20 @@ ORIGIN_PARAMS: Final = frozenset({"MIS_ORIGIN_LAT", "MIS_ORIGIN_LON", "MIS_ORIGI
 ON_REQUEST: Final = (m.ExtendedSysState.id, m.HomePosition.id)
 SPIN_S: Final = 0.0001
 STATS_PERIOD_S: Final = 1.0
+# A log download on a link with no line rate (UDP, a plain pty): this many bytes a second
+# at most, sent in bunches while the tick has worked less than LOG_WORK_S of its period;
+# a late tick sends what its lateness allows, up to LOG_BURST_S of it.
+LOG_UDP_BYTES_S: Final = 2_000_000
+LOG_WORK_S: Final = 0.002
+LOG_BURST_S: Final = 0.02
+LOG_BUNCH: Final = 8
+# The share of a line's bytes (a serial baud, TEL_LINE_RATE) a log download gets; the
+# streams are reduced to DOWNLOAD_TELEMETRY_SHARE meanwhile (what goes first still goes).
+SERIAL_LOG_SHARE: Final = 0.92
+DOWNLOAD_TELEMETRY_SHARE: Final = 0.05
+# BALANCE_FILTER_INPUTS goes before the other streams on a line while it takes at most
+# this share of the streams' budget (at 200 Hz: 51 % of a 57,600 line's, 25 % of 115,200's).
+BATCH_SHARE: Final = 0.6
 _INT_TYPES: Final = ("uint", "int")
 
 
@@ -124,6 +148,8 @@ class ServeConfig:
     baud: int | None = None
     overrides: Mapping[str, float] = field(default_factory=dict)
     log: Path | None = None
+    log_dir: Path | None = None
+    log_dir_max_bytes: int = DEFAULT_MAX_BYTES
     key: Path | None = None
     duration: float | None = None
     seed: int = 0
@@ -206,6 +232,8 @@ class RobotServer:
         log: LogWriter | None = None,
         clock: Clock = time.monotonic,
         baud: int | None = None,
+        log_folder: LogFolder | None = None,
+        utc: Clock = time.time,
     ):
         self.robot = robot
         self.endpoint = endpoint
@@ -213,6 +241,8 @@ class RobotServer:
         #: The line: its rate, the streams' grants, the budget on the robot's clock.
         self.line = TelemetryLine(baud=baud, signed=endpoint.signed, now=robot.time_usec * 1e-6)
         self.line.set_param_rate(robot.active_params.tel_line_rate_bps)
+        self.log_folder = log_folder
+        self._utc = utc
         send = self._send
         own = (m.ROBOT_SYSID, m.ROBOT_COMPID)
         self._text_ids = StatustextIds()
@@ -249,6 +279,18 @@ class RobotServer:
             status=lambda: self.runner.status(),
         )
         self.runner = MissionRunner(robot, self.missions, say=self._statustext)
+        self.logs = LogServer(
+            log_folder if log_folder is not None else NoLogs(),
+            send,
+            system_id=own[0],
+            component_id=own[1],
+        )
+        self._log_credit = 0.0
+        self._log_at: float | None = None
+        self._clock = clock
+        self._downloading = False
+        self._batcher = FilterBatcher()
+        self._prev_mode = -1
         self._register_commands()
         # Message id -> s (0 = off), from SET_MESSAGE_INTERVAL.
         self._intervals: dict[int, float] = {}
@@ -307,6 +349,8 @@ class RobotServer:
                 self._send(reply, peer)
         elif isinstance(msg, MISSION_MESSAGES):
             self.missions.server.on_message(peer, msg, now)
+        elif isinstance(msg, m.LogRequestList | m.LogRequestData | m.LogRequestEnd | m.LogErase):
+            self.logs.on_message(peer, msg, now)
         else:
             self.params.on_message(peer, msg, now)
 
@@ -404,7 +448,6 @@ class RobotServer:
             # MANUAL_CONTROL drives a balancing robot whenever its sticks leave centre.
             if self.robot.mode in (m.BalanceMode.IDLE, m.BalanceMode.STARTUP, m.BalanceMode.FALLEN):
                 return m.Result.DENIED, "POSCTL: balance first (arm), then drive with the sticks"
-            self.robot.abort_sysid("a mode change")
             return m.Result.ACCEPTED, ""
         return (
             m.Result.DENIED,
@@ -489,6 +532,10 @@ class RobotServer:
             params = checked[2]
         else:
             params = from_values(RobotParams, {name: value}, base=self.robot.params)
+        # The ticks gathered so far ran with the old value: their batch goes before the
+        # PARAM_VALUE echo that the server sends next.
+        for batch in self._batcher.flush():
+            self._send(batch, None)
         _ok, note = self.robot.set_params(params)
         self._plan = None
         self.line.set_param_rate(self.robot.active_params.tel_line_rate_bps)
@@ -504,8 +551,8 @@ class RobotServer:
                 gps_global_origin(self.robot.time_usec, self.missions.origin),
             ):
                 self._send(msg, None)
-        if self.log is not None:
-            self.log.write(param_value_message(self.table, name), self.robot.time_usec * 1000)
+        for log in self._writers():
+            log.write(param_value_message(self.table, name), self.robot.time_usec * 1000)
 
     # -- ticking ---------------------------------------------------------------------------
 
@@ -513,8 +560,49 @@ class RobotServer:
         stamp = (self.robot.time_usec if time_usec is None else time_usec) * 1000
         for msg in statustext_messages(text, severity, ids=self._text_ids):
             self._send(msg, None)
-            if self.log is not None:
-                self.log.write(msg, stamp)
+            for log in self._writers():
+                log.write(msg, stamp)
+
+    def _writers(self) -> list[LogWriter]:
+        """The logs written now: ``--log``'s, and the folder's while armed."""
+        folder = self.log_folder.writing if self.log_folder is not None else None
+        return [w for w in (self.log, folder) if w is not None]
+
+    def _arming(self, mode: int) -> None:
+        """One log per arming in the log folder: started when the robot arms, finished
+        when it disarms (IDLE, FALLEN)."""
+        if self.log_folder is None:
+            return
+        armed = modes.armed(m.BalanceMode(mode))
+        if armed and self.log_folder.writing is None:
+            meta = {"mode": "realtime", "armed_utc": str(int(self._utc()))}
+            self.log_folder.start(self.robot.params, meta)
+        elif not armed and self.log_folder.writing is not None:
+            self.log_folder.finish()
+
+    def _serve_logs(self, now: float) -> None:
+        """LOG_DATA for a download: the line's share of the bytes since the last tick
+        (wall clock: a late tick sends what the line carried meanwhile, up to
+        :data:`LOG_BURST_S` of it), in bunches while the tick has spent less than
+        :data:`LOG_WORK_S` of its period, so the loop keeps its rate."""
+        if not self.logs.transferring(now):
+            self.logs.tick(now, 0)
+            self._log_at = now
+            self._log_credit = 0.0
+            return
+        frame = frame_bytes(m.LogData.id, self.line.signed)
+        line = self.line.rate
+        rate = SERIAL_LOG_SHARE * line if line is not None else LOG_UDP_BYTES_S
+        last = self._log_at if self._log_at is not None else now
+        since = min(max(now - last, 0.0), LOG_BURST_S)
+        self._log_at = now
+        self._log_credit = min(self._log_credit + rate * since, rate * LOG_BURST_S + frame)
+        while self._log_credit >= frame and self._clock() - now < LOG_WORK_S:
+            bunch = min(LOG_BUNCH, int(self._log_credit // frame))
+            sent = self.logs.tick(now, bunch)
+            self._log_credit -= sent * frame
+            if sent < bunch:
+                break
 
     def plan(self) -> dict[int, float]:
         """Each telemetry stream's interval (s; 0 = off): the TEL_ parameters, then
@@ -527,8 +615,13 @@ class RobotServer:
         def every(hz: float) -> float:
             return 1.0 / hz if hz > 0 else 0.0
 
+        state_dt = every(p.tel_state_hz) or 1.0 / p.loop_rate_hz
         plan = {
-            m.BalanceState.id: every(p.tel_state_hz) or 1.0 / p.loop_rate_hz,
+            m.BalanceState.id: state_dt,
+            # The filter's inputs tick by tick, when BALANCE_STATE does not carry them all.
+            m.BalanceFilterInputs.id: (
+                m.FILTER_BATCH / p.loop_rate_hz if state_dt > 1.01 / p.loop_rate_hz else 0.0
+            ),
             m.BalanceTruth.id: every(p.tel_truth_hz),
             m.BalanceSensors.id: every(p.tel_sens_hz),
             m.Attitude.id: every(p.tel_att_hz),
@@ -538,6 +631,13 @@ class RobotServer:
         plan.update(dict.fromkeys(ON_REQUEST, 0.0))
         plan.update(self._intervals)
         self._asked = plan
+        budget = self.line.stream_budget
+        rate = self.line.rate
+        if budget is not None and rate is not None:
+            if self._downloading:
+                budget = DOWNLOAD_TELEMETRY_SHARE * rate
+            plan = self._fit(plan, budget, 1.0 / p.loop_rate_hz)
+        # Fitted already; the line adds RADIO_STATUS's back-off.
         self._plan = self.line.plan(plan)
         return self._plan
 
@@ -545,6 +645,31 @@ class RobotServer:
         """Each stream: the interval asked and the interval granted on this line."""
         plan = self.plan()
         return self.line.grants(self._asked, plan)
+
+    def _fit(self, plan: dict[int, float], budget: float, dt: float) -> dict[int, float]:
+        """The streams within ``budget`` (bytes/s). When BALANCE_STATE must be slowed,
+        BALANCE_FILTER_INPUTS comes on (unless a client switched it off) and goes first
+        while it takes at most :data:`BATCH_SHARE` of the budget, so the analyser can
+        still replay every tick; the other streams are slowed alike into the rest."""
+        signed = self.line.signed
+
+        def load(items: dict[int, float]) -> float:
+            return sum(frame_bytes(k, signed) / v for k, v in items.items() if v > 0)
+
+        if load(plan) <= budget:
+            return plan
+        batch = m.BalanceFilterInputs.id
+        if plan.get(batch, 0.0) == 0.0 and batch not in self._intervals:
+            plan = {**plan, batch: m.FILTER_BATCH * dt}
+        fixed: dict[int, float] = {}
+        if plan[batch] > 0 and frame_bytes(batch, signed) / plan[batch] <= BATCH_SHARE * budget:
+            fixed = {batch: plan[batch]}
+        rest = {k: v for k, v in plan.items() if k not in fixed}
+        room = budget - load(fixed)
+        need = load(rest)
+        if need > room:
+            rest = {k: v * need / room for k, v in rest.items()}
+        return {**rest, **fixed}
 
     def _is_due(self, msg_id: int, interval: float, t: float) -> bool:
         """Whether stream ``msg_id`` is due at robot time ``t`` (s), every ``interval`` s."""
@@ -571,6 +696,28 @@ class RobotServer:
         # bunched the ticks run against the wall clock on a loaded machine.
         t = int(state["time_usec"][0]) * 1e-6
         time_usec = int(state["time_usec"][0])
+        mode = int(state["mode"][0])
+        self._arming(mode)
+        signed = self.line.signed
+        batch_dt = plan[m.BalanceFilterInputs.id]
+        batches = batch_dt > 0
+        if batches:
+            # Gathered every tick; sent first, as the line has room: a batch the line
+            # cannot carry is a gap in the replay, as a lost one.
+            every_batch = batch_dt <= 1.01 * m.FILTER_BATCH * dt
+            size = frame_bytes(m.BalanceFilterInputs.id, signed)
+            for batch in self._batcher.add(
+                time_usec, float(state["gyro_rate"][0]), float(state["accel_pitch"][0]), mode
+            ):
+                due = every_batch or self._is_due(m.BalanceFilterInputs.id, batch_dt, t)
+                if due and self.line.may_send_stream(size, t):
+                    if not every_batch:
+                        self._sent(m.BalanceFilterInputs.id, batch_dt, t)
+                    self.endpoint.send(batch, None)
+        # With the batches, every change of mode has its BALANCE_STATE, whatever the
+        # line: the replay restarts there (STARTUP) and takes the start-up hold's bias.
+        forced = batches and mode != self._prev_mode
+        self._prev_mode = mode
         sysid = tel["BALANCE_SYSID"]
         # While SYSID runs, what it injects goes with the state of its tick.
         with_state = [m.BalanceSysid.id] if len(sysid["time_usec"]) else []
@@ -609,9 +756,12 @@ class RobotServer:
                 [],
             ),
         ]
-        signed = self.line.signed
         for msg_id, at, make, extra in streams:
             interval = plan[msg_id]
+            if forced and msg_id == m.BalanceState.id:
+                for msg in make():
+                    self._send(msg, None)
+                continue
             if not self._is_due(msg_id, interval, at):
                 continue
             # A message the line has no room for now waits for the next tick (it is made
@@ -637,15 +787,29 @@ class RobotServer:
             self.params.tick(now)
             # On a line with a rate, one PARAM_VALUE per call, paced to its share.
             self._param_due = now + self.line.param_interval()
+        downloading = self.logs.transferring(now)
+        if downloading != self._downloading:
+            self._downloading = downloading
+            self._plan = None
+            if self.line.rate is not None:
+                self._notes.append(
+                    f"log download: telemetry reduced to {DOWNLOAD_TELEMETRY_SHARE:.0%} of the"
+                    " line"
+                    if downloading
+                    else "log download over: telemetry back to its rates"
+                )
+        self._serve_logs(now)
         if now >= self._next_stats:
             self._next_stats = now + STATS_PERIOD_S
             self._loop_report = self.stats.report()
             self._send(self._loop_message(), None)
             self._send(self.line.report(self.robot.time_usec, self.grants()), None)
-        if self.log is not None:
+            if self.log_folder is not None:
+                self.log_folder.enforce_cap()
+        for log in self._writers():
             # Every tick, a little at a time: the writer closes a chunk each second of
             # log time, so a batch never stalls the loop.
-            self.log.write_columns(tel)
+            log.write_columns(tel)
 
     def _attitude(
         self, state: Mapping[str, np.ndarray], sensors: Mapping[str, np.ndarray]
@@ -834,12 +998,15 @@ def serve_forever(config: ServeConfig, announce: Callable[[str], None] = lambda 
     robot = Robot(params, config.seed)
     endpoint, where, baud = _open_endpoint(config, key)
     log = None
+    folder: LogFolder | None = None
     try:
         if config.log is not None:
             log = open_onboard_log(
                 config.log, params, {"mode": "realtime", "seed": str(config.seed)}
             )
-        server = RobotServer(robot, endpoint, log=log, baud=baud)
+        if config.log_dir is not None:
+            folder = LogFolder(config.log_dir, config.log_dir_max_bytes)
+        server = RobotServer(robot, endpoint, log=log, baud=baud, log_folder=folder)
         with stop_on_signals() as stop:
             announce(f"robot serving on {where}" + (" (signed)" if key else ""))
             run_loop(server, duration=config.duration, stop=stop)
@@ -849,4 +1016,6 @@ def serve_forever(config: ServeConfig, announce: Callable[[str], None] = lambda 
     finally:
         if log is not None:
             log.close()
+        if folder is not None:
+            folder.close()
         endpoint.link.close()

@@ -30,7 +30,9 @@ from groundstation.errors import kept_files, on_interrupt, report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
 app = typer.Typer(
-    help="Analyse logs: info, summary, re-filtering, tuning, figures, export.", no_args_is_help=True
+    help="Analyse logs: info, summary, re-filtering, tuning, figures, export; the robot's"
+    " on-board logs.",
+    no_args_is_help=True,
 )
 
 
@@ -548,10 +550,11 @@ def recover(
 
 
 def _register_view() -> None:
-    from groundstation.cli import log_identify, log_view
+    from groundstation.cli import log_identify, log_robot, log_view
 
     log_view.register(app)
     log_identify.register(app)
+    log_robot.register(app)
 
 
 _register_view()

@@ -12,7 +12,13 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from groundstation.cli.context import DEFAULT_LISTEN
-from groundstation.cli.paths import check_distinct, check_figure, check_writable, writing
+from groundstation.cli.paths import (
+    check_distinct,
+    check_figure,
+    check_writable,
+    check_writable_folder,
+    writing,
+)
 from groundstation.cli.values import finite, float32, serial_baud
 from groundstation.errors import (
     EXIT_CODES_HELP,
@@ -474,6 +480,22 @@ def serve(
     log: Annotated[
         Path | None, typer.Option("--log", help="Write the on-board MCAP log here.")
     ] = None,
+    log_dir: Annotated[
+        Path | None,
+        typer.Option(
+            "--log-dir",
+            help="Keep on-board logs in this folder, one per arming, for `log download`.",
+        ),
+    ] = None,
+    log_dir_mb: Annotated[
+        float,
+        typer.Option(
+            "--log-dir-mb",
+            min=0.001,
+            callback=finite,
+            help="Cap of the log folder (MB); the oldest logs are removed first.",
+        ),
+    ] = 256.0,
     key: Annotated[
         Path | None, typer.Option("--key", help="Signing key: accept only signed frames.")
     ] = None,
@@ -492,12 +514,16 @@ def serve(
             "--baud is the rate of --pty's line (a serial device's baud is in its URL:"
             " --listen /dev/ttyUSB0,57600)"
         )
+    if log_dir is not None:
+        check_writable_folder(log_dir)
 
     config = ServeConfig(
         listen=None if pty else listen,
         baud=baud,
         overrides=_plant_values(params, set_),
         log=log,
+        log_dir=log_dir,
+        log_dir_max_bytes=int(log_dir_mb * 1024 * 1024),
         key=key,
         duration=duration,
         seed=seed,

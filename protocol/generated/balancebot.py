@@ -6488,6 +6488,7 @@ MAVLINK_MSG_ID_BALANCE_TRUTH = 44001
 MAVLINK_MSG_ID_BALANCE_SENSORS = 44002
 MAVLINK_MSG_ID_BALANCE_LOOP = 44003
 MAVLINK_MSG_ID_BALANCE_SYSID = 44020
+MAVLINK_MSG_ID_BALANCE_FILTER_INPUTS = 44010
 MAVLINK_MSG_ID_BALANCE_LINK = 44040
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
@@ -6944,6 +6945,56 @@ class MAVLink_balance_sysid_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_balance_sysid_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_balance_filter_inputs_message(MAVLink_message):
+    """
+    Exactly what the robot's Kalman filter consumed on up to ten
+    consecutive control ticks: the gyro rate (its input) and the
+    accelerometer angle (its measurement) of each. Sent when
+    BALANCE_STATE is slower than the loop, so that a ground station
+    can replay the filter tick by tick from the nearest BALANCE_STATE
+    (its state and covariance). A batch holds ticks of one mode and
+    one set of KF_ parameters: it ends early at a mode change or a
+    parameter change, and the robot sends BALANCE_STATE on every tick
+    whose mode differs from the previous tick's.
+    """
+
+    id = MAVLINK_MSG_ID_BALANCE_FILTER_INPUTS
+    msgname = "BALANCE_FILTER_INPUTS"
+    fieldnames = ["time_usec", "gyro_rate", "accel_pitch", "count", "mode"]
+    ordered_fieldnames = ["time_usec", "gyro_rate", "accel_pitch", "count", "mode"]
+    fieldtypes = ["uint64_t", "float", "float", "uint8_t", "uint8_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {"mode": "BALANCE_MODE"}
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "gyro_rate": "rad/s", "accel_pitch": "rad"}
+    native_format = bytearray(b"<QffBB")
+    orders = [0, 1, 2, 3, 4]
+    lengths = [1, 10, 10, 1, 1]
+    array_lengths = [0, 10, 10, 0, 0]
+    crc_extra = 46
+    unpacker = struct.Struct("<Q10f10fBB")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_usec: int, gyro_rate: Sequence[float], accel_pitch: Sequence[float], count: int, mode: int):
+        MAVLink_message.__init__(self, MAVLink_balance_filter_inputs_message.id, MAVLink_balance_filter_inputs_message.msgname)
+        self._fieldnames = MAVLink_balance_filter_inputs_message.fieldnames
+        self._instance_field = MAVLink_balance_filter_inputs_message.instance_field
+        self._instance_offset = MAVLink_balance_filter_inputs_message.instance_offset
+        self.time_usec = time_usec
+        self.gyro_rate = gyro_rate
+        self.accel_pitch = accel_pitch
+        self.count = count
+        self.mode = mode
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.gyro_rate[0], self.gyro_rate[1], self.gyro_rate[2], self.gyro_rate[3], self.gyro_rate[4], self.gyro_rate[5], self.gyro_rate[6], self.gyro_rate[7], self.gyro_rate[8], self.gyro_rate[9], self.accel_pitch[0], self.accel_pitch[1], self.accel_pitch[2], self.accel_pitch[3], self.accel_pitch[4], self.accel_pitch[5], self.accel_pitch[6], self.accel_pitch[7], self.accel_pitch[8], self.accel_pitch[9], self.count, self.mode), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_balance_filter_inputs_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_balance_link_message(MAVLink_message):
@@ -17077,6 +17128,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_BALANCE_SENSORS: MAVLink_balance_sensors_message,
     MAVLINK_MSG_ID_BALANCE_LOOP: MAVLink_balance_loop_message,
     MAVLINK_MSG_ID_BALANCE_SYSID: MAVLink_balance_sysid_message,
+    MAVLINK_MSG_ID_BALANCE_FILTER_INPUTS: MAVLink_balance_filter_inputs_message,
     MAVLINK_MSG_ID_BALANCE_LINK: MAVLink_balance_link_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
@@ -17883,6 +17935,50 @@ class MAVLink(object):
 
         """
         self.send(self.balance_sysid_encode(time_usec, elapsed, frequency, envelope, injected, axis), force_mavlink1=force_mavlink1)
+
+    def balance_filter_inputs_encode(self, time_usec: int, gyro_rate: Sequence[float], accel_pitch: Sequence[float], count: int, mode: int) -> MAVLink_balance_filter_inputs_message:
+        """
+        Exactly what the robot's Kalman filter consumed on up to ten
+        consecutive control ticks: the gyro rate (its input) and the
+        accelerometer angle (its measurement) of each. Sent when
+        BALANCE_STATE is slower than the loop, so that a ground
+        station can replay the filter tick by tick from the nearest
+        BALANCE_STATE (its state and covariance). A batch holds ticks
+        of one mode and one set of KF_ parameters: it ends early at a
+        mode change or a parameter change, and the robot sends
+        BALANCE_STATE on every tick whose mode differs from the
+        previous tick's.
+
+        time_usec                 : Time since robot boot of the batch's first tick; tick k is at time_usec + k / LOOP_RATE. [us] (type:uint64_t)
+        gyro_rate                 : Gyro pitch rate of each tick: the filter's input (as BALANCE_STATE.gyro_rate). [rad/s] (type:float)
+        accel_pitch               : Accelerometer angle of each tick: the filter's measurement (as BALANCE_STATE.accel_pitch). [rad] (type:float)
+        count                     : Ticks in this batch (1 to 10); the arrays' later entries are 0. (type:uint8_t)
+        mode                      : Operating mode of the batch's ticks. (type:uint8_t, values:BALANCE_MODE)
+
+        """
+        return MAVLink_balance_filter_inputs_message(time_usec, gyro_rate, accel_pitch, count, mode)
+
+    def balance_filter_inputs_send(self, time_usec: int, gyro_rate: Sequence[float], accel_pitch: Sequence[float], count: int, mode: int, force_mavlink1: bool = False) -> None:
+        """
+        Exactly what the robot's Kalman filter consumed on up to ten
+        consecutive control ticks: the gyro rate (its input) and the
+        accelerometer angle (its measurement) of each. Sent when
+        BALANCE_STATE is slower than the loop, so that a ground
+        station can replay the filter tick by tick from the nearest
+        BALANCE_STATE (its state and covariance). A batch holds ticks
+        of one mode and one set of KF_ parameters: it ends early at a
+        mode change or a parameter change, and the robot sends
+        BALANCE_STATE on every tick whose mode differs from the
+        previous tick's.
+
+        time_usec                 : Time since robot boot of the batch's first tick; tick k is at time_usec + k / LOOP_RATE. [us] (type:uint64_t)
+        gyro_rate                 : Gyro pitch rate of each tick: the filter's input (as BALANCE_STATE.gyro_rate). [rad/s] (type:float)
+        accel_pitch               : Accelerometer angle of each tick: the filter's measurement (as BALANCE_STATE.accel_pitch). [rad] (type:float)
+        count                     : Ticks in this batch (1 to 10); the arrays' later entries are 0. (type:uint8_t)
+        mode                      : Operating mode of the batch's ticks. (type:uint8_t, values:BALANCE_MODE)
+
+        """
+        self.send(self.balance_filter_inputs_encode(time_usec, gyro_rate, accel_pitch, count, mode), force_mavlink1=force_mavlink1)
 
     def balance_link_encode(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int) -> MAVLink_balance_link_message:
         """

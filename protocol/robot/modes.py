@@ -103,10 +103,16 @@ def custom_mode(mode: BalanceMode) -> int:
     return int(mode) | main << 16 | sub << 24
 
 
+def armed(mode: BalanceMode) -> bool:
+    """Whether the robot is armed in ``mode`` (every mode but IDLE and FALLEN): HEARTBEAT's
+    SAFETY_ARMED, and the span of one on-board log in a log folder."""
+    return mode not in _UNARMED
+
+
 def base_mode(mode: BalanceMode) -> int:
     """HEARTBEAT.base_mode flags for ``mode``."""
     flags = int(MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-    if mode not in _UNARMED:
+    if armed(mode):
         flags |= MAV_MODE_FLAG_SAFETY_ARMED
     if mode in MOTOR_MODES:
         flags |= MAV_MODE_FLAG_STABILIZE_ENABLED

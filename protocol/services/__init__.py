@@ -20,6 +20,9 @@ from, so that what it sends goes to the requester, as the COMMAND_ACK does.
   ``mission_client.py``): the mission protocol (missions and fences uploaded, read back,
   cleared; the current item), with the receiver's re-requests; ``mission_items.py``:
   :class:`MissionItem`, an item as MISSION_ITEM_INT carries it.
+- :class:`LogServer` / :class:`LogListOp`, :class:`LogDownloadOp` (``log_server.py``,
+  ``log_client.py``): MAVLink's log protocol as ArduPilot serves it, and its client's
+  list and resumable download with gaps asked for again.
 - ``statustext.py``: STATUSTEXT chunking and reassembly; ``fields.py``: names and float32
   values as MAVLink fields carry them; ``common.py``: the ``send`` type and addressing.
 
@@ -64,6 +67,8 @@ from protocol.services.command_server import CommandHandler, CommandServer
 from protocol.services.common import Send
 from protocol.services.fields import decode_name, encode_name, float32, same_float32
 from protocol.services.heartbeat import MAVLINK_VERSION, HeartbeatService, OwnStatus, Remote
+from protocol.services.log_client import LogDownloadOp, LogListOp, LogTransferError
+from protocol.services.log_server import LogInfo, LogServer, LogStore, NoLogs
 from protocol.services.mission_client import (
     MissionClearOp,
     MissionClient,
@@ -100,6 +105,12 @@ __all__ = [
     "CommandOutcome",
     "CommandServer",
     "HeartbeatService",
+    "LogDownloadOp",
+    "LogInfo",
+    "LogListOp",
+    "LogServer",
+    "LogStore",
+    "LogTransferError",
     "MissionClearOp",
     "MissionClient",
     "MissionDownloadOp",
@@ -109,6 +120,7 @@ __all__ = [
     "MissionServer",
     "MissionSetCurrentOp",
     "MissionUploadOp",
+    "NoLogs",
     "OwnStatus",
     "ParamClient",
     "ParamGetOp",
