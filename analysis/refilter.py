@@ -29,6 +29,7 @@ from analysis.errors import BadValueError
 from analysis.load import Log
 from analysis.load.streamed import load_streamed
 from analysis.replay import FILTER_FIELDS, FilterLog, ReplayCheck, check_replay, filter_log, fold
+from analysis.replay.missing import replay_basis, what_is_missing
 
 TOPIC: Final = "/refilter/estimate"
 SCHEMA_NAME: Final = "REFILTER_ESTIMATE"
@@ -46,8 +47,12 @@ _KEYS: Final = ("pitch", "bias", "P00", "P01", "P11", "innovation", "S")
 #: What a replay reads of a log: the filter's fields of BALANCE_STATE and the true pitch.
 LOG_MESSAGES: Final = {
     "BALANCE_STATE": FILTER_FIELDS,
+    "BALANCE_FILTER_INPUTS": None,
     "BALANCE_TRUTH": ("time_usec", "theta"),
 }
+#: The tables whose MCAP sequence numbers a replay reads: a parameter change applies to
+#: the rows after it in file order (BALANCE_STATE's, and the batches' ticks).
+SEQUENCED: Final = ("BALANCE_STATE", "BALANCE_FILTER_INPUTS")
 #: With KF_COMP switched the robot's estimator needs the raw sensors too.
 SENSOR_MESSAGES: Final = {**LOG_MESSAGES, "BALANCE_SENSORS": None}
 
@@ -104,6 +109,10 @@ class Refiltering:
     segment_starts: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     error_rows: NDArray[np.bool_] | None = None
     """The rows the error against truth counts (:func:`error_rows`), where truth is known."""
+    missing: str = ""
+    """What the log lacks for a tick-by-tick replay, and how to get it ("" if nothing)."""
+    basis: str = ""
+    """What the replay ran on when not BALANCE_STATE alone (the batched inputs)."""
 
     def plot_time(self) -> tuple[NDArray[np.float64], str]:
         """A time axis that never goes back, and its label: robot time for an on-board
@@ -122,7 +131,9 @@ class Refiltering:
             "logged": self.logged.as_dict(),
             "refiltered": self.new.as_dict(),
             "replay_max_pitch_diff_rad": self.replay.max_pitch_diff_rad,
-            "replay_exact": self.replay.exact,
+            "replay_exact": self.replay.exact and not self.missing,
+            "replay_missing": self.missing or None,
+            "replay_basis": self.basis or None,
             "unexplained_restarts": self.replay.unexplained_restarts,
             "pitch_rmse_deg": self.rmse_deg or None,
             "max_pitch_change_deg": float(
@@ -153,14 +164,19 @@ def truth_at(log: Log, time_us: NDArray[np.int64]) -> NDArray[np.floating[Any]] 
     return out
 
 
-def take_truth(log: Log, owned: bool) -> NDArray[np.floating[Any]] | None:
-    """The plant's pitch at each BALANCE_STATE row (:func:`truth_at`), taken before the
-    replay is prepared; a log read here (``owned``) then lets its BALANCE_TRUTH go, so an
-    hour's truth is not held beside the filter's rows."""
-    state = log.table("BALANCE_STATE")
-    if "time_usec" not in state.columns:
-        return None  # filter_log says what is missing
-    truth = truth_at(log, np.asarray(state.columns["time_usec"], dtype=np.int64))
+def take_truth(
+    log: Log, owned: bool, time_us: NDArray[np.int64] | None = None
+) -> NDArray[np.floating[Any]] | None:
+    """The plant's pitch at each of the replay's rows (robot times ``time_us``; the
+    BALANCE_STATE rows if not given) (:func:`truth_at`); a log read here (``owned``)
+    then lets its BALANCE_TRUTH go, so an hour's truth is not held beside the filter's
+    rows."""
+    if time_us is None:
+        state = log.table("BALANCE_STATE")
+        if "time_usec" not in state.columns:
+            return None  # filter_log says what is missing
+        time_us = np.asarray(state.columns["time_usec"], dtype=np.int64)
+    truth = truth_at(log, time_us)
     if owned:
         log.tables.pop("BALANCE_TRUTH", None)
     return truth
@@ -267,12 +283,13 @@ def refilter(
             log,
             LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES,
             progress=progress,
-            sequences=("BALANCE_STATE",),  # where the parameter changes apply
+            sequences=SEQUENCED,  # where the parameter changes apply
         )
-    truth = take_truth(log, owned)
     state = log.table("BALANCE_STATE")
     fl = filter_log(log, consume=owned)
-    log_time_ns, sequence = state.log_time_ns, state.sequence
+    truth = take_truth(log, owned, fl.time_us)
+    log_time_ns = state.log_time_ns if fl.log_time_ns is None else fl.log_time_ns
+    sequence = state.sequence if fl.sequence is None else fl.sequence
     logged_comp = int(log.params.get("KF_COMP", 1.0))
     logged = FilterParams(float(fl.q_angle[0]), float(fl.q_bias[0]), float(fl.r[0]), logged_comp)
     new = FilterParams(
@@ -321,6 +338,8 @@ def refilter(
         max_schema_id=max_schema_id,
         clock=clock,
         segment_starts=np.asarray([s.start for s in fl.segments[1:]], dtype=np.int64),
+        missing=what_is_missing(fl),
+        basis=replay_basis(fl),
     )
     if truth is not None:
         use = error_rows(fl)

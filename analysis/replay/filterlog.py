@@ -22,6 +22,14 @@ from numpy.typing import NDArray
 
 from analysis.errors import MissingDataError
 from analysis.load import Log, Table
+from analysis.replay.batches import (
+    BATCH_TABLE,
+    Decimation,
+    decimation,
+    loop_period_us,
+    param_series_by_carrier,
+    with_batches,
+)
 from analysis.replay.restarts import A_RESET, find_restarts
 from protocol.log.segments import Segment, find_segments, nominal_period_us, segment_starts
 from protocol.messages import BalanceMode
@@ -63,6 +71,13 @@ class FilterLog:
     """Rows where the filter state was set from outside (reseeded from the log)."""
     startup_resets: int
     releases: int
+    log_time_ns: NDArray[np.int64] | None = None
+    """Each row's log time and sequence (its carrier's: BALANCE_STATE, or the batch)."""
+    sequence: NDArray[np.int64] | None = None
+    decimation: Decimation | None = None
+    """BALANCE_STATE against the loop, and how much the batches filled in."""
+    from_batches: bool = False
+    """Whether the rows are BALANCE_STATE's joined with BALANCE_FILTER_INPUTS'."""
 
     def __len__(self) -> int:
         return int(self.u.shape[0])
@@ -151,6 +166,15 @@ def filter_log(log: Log, *, consume: bool = False) -> FilterLog:
     Raises MissingDataError for a log without BALANCE_STATE or without the filter's
     inputs (the accelerometer angle and the gyro rate) and state."""
     table = log.table("BALANCE_STATE")
+    batches = log.tables.get(BATCH_TABLE)
+    dec = None
+    if "time_usec" in table.columns and len(table) > 1:
+        dec = decimation(table, batches, log.params)
+    joined = False
+    if dec is not None and dec.decimated and batches is not None and len(batches):
+        loop_us = loop_period_us(log.params, np.asarray(table.columns["time_usec"]))
+        table = with_batches(table, batches, loop_us)
+        joined = True
     cols = table.columns
     missing = [f for f in FILTER_FIELDS if f not in cols and f != "flags"]
     if not missing:
@@ -167,7 +191,7 @@ def filter_log(log: Log, *, consume: bool = False) -> FilterLog:
         return cols.pop(name) if consume else cols[name]
 
     t = np.asarray(take("time_usec"), dtype=np.int64)
-    period_us = nominal_period_us(t, log.params)
+    period_us = loop_us if joined else nominal_period_us(t, log.params)
     rate = float(log.params.get("LOOP_RATE", 0.0) or 0.0)
     dt = 1.0 / rate if rate > 0 else period_us * 1e-6
     segs = find_segments(t, period_us)
@@ -184,7 +208,12 @@ def filter_log(log: Log, *, consume: bool = False) -> FilterLog:
     )
     mode = _small_int(take("mode"))
     flags = _small_int(take("flags") if "flags" in cols else np.zeros(n, dtype=np.int64))
-    ps = param_series(log, table, FILTER_PARAMS, restarts)
+    if joined:
+        start = {k: log.params.get(k, FILTER_DEFAULTS.get(k, math.nan)) for k in FILTER_PARAMS}
+        changes = [(c.sequence, c.name, c.value) for c in log.param_changes]
+        ps = param_series_by_carrier(start, changes, table.sequence)
+    else:
+        ps = param_series(log, table, FILTER_PARAMS, restarts)
 
     starts = segment_starts(segs, n)
     prev_mode = np.concatenate([[-1], mode[:-1]])
@@ -224,6 +253,10 @@ def filter_log(log: Log, *, consume: bool = False) -> FilterLog:
         unexplained=found.unexplained,
         startup_resets=found.startup_resets,
         releases=found.releases,
+        log_time_ns=table.log_time_ns,
+        sequence=table.sequence,
+        decimation=dec,
+        from_batches=joined,
     )
 
 

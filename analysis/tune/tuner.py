@@ -28,6 +28,7 @@ from analysis.load import Log
 from analysis.load.streamed import load_streamed
 from analysis.refilter import (
     LOG_MESSAGES,
+    SEQUENCED,
     error_rows,
     loose_rows,
     rmse_deg,
@@ -35,6 +36,7 @@ from analysis.refilter import (
     take_truth,
 )
 from analysis.replay import FilterLog, filter_log, fold
+from analysis.replay.missing import what_is_missing
 from analysis.tune import report
 from analysis.tune.als import AlsResult, als, steady_gain
 from analysis.tune.ml import BOUNDS, hessian, maximise_likelihood, nll_at
@@ -206,18 +208,20 @@ def tune(
         raise BadValueError(f"unknown tuning method {method!r}; methods: {', '.join(METHODS)}")
     owned = not isinstance(log, Log)
     if not isinstance(log, Log):
-        log = load_streamed(log, LOG_MESSAGES, progress=progress, sequences=("BALANCE_STATE",))
-    truth = take_truth(log, owned)
+        log = load_streamed(log, LOG_MESSAGES, progress=progress, sequences=SEQUENCED)
     fl = filter_log(log, consume=owned)
+    truth = take_truth(log, owned, fl.time_us)
     # What follows needs the filter's rows alone: a log given by its path is let go
     # (an hour's columns), so the fits' passes hold no more than the filter's inputs.
     path = log.path
     del log
     use = tuning_rows(fl)
     if int(np.count_nonzero(use)) < MIN_SAMPLES:
+        missing = what_is_missing(fl)
         raise MissingDataError(
             f"{path}: only {int(np.count_nonzero(use))} usable filter samples"
             f" (at least {MIN_SAMPLES} needed: 2 s at 200 Hz)"
+            + (f": {missing}" if missing else "")
         )
     run = runs(fl)
     logged = (float(np.median(fl.q_angle)), float(np.median(fl.q_bias)), float(np.median(fl.r)))

@@ -278,12 +278,17 @@ def refilter(
     from analysis.info import counted
 
     rp = result.replay
-    typer.echo(
-        f"{file}: {data['samples']} samples in {counted(data['segments'], 'segment')};"
-        f" replay with the logged parameters: max pitch difference {rp.max_pitch_diff_rad:.2g} rad"
-        f" ({'exact' if rp.exact else 'NOT exact'};"
-        f" {counted(rp.unexplained_restarts, 'unexplained restart')})"
-    )
+    head = f"{file}: {data['samples']} samples in {counted(data['segments'], 'segment')};"
+    if result.missing:
+        typer.echo(f"{head} no tick-by-tick replay: {result.missing}")
+    else:
+        typer.echo(
+            f"{head} replay with the logged parameters: max pitch difference"
+            f" {rp.max_pitch_diff_rad:.2g} rad ({'exact' if rp.exact else 'NOT exact'};"
+            f" {counted(rp.unexplained_restarts, 'unexplained restart')})"
+        )
+    if result.basis:
+        typer.echo(f"replayed on {result.basis}")
     old, new = result.logged, result.new
     typer.echo(
         f"logged:      KF_Q_ANGLE {old.q_angle:.4g}  KF_Q_BIAS {old.q_bias:.4g}  KF_R {old.r:.4g} "
@@ -293,10 +298,16 @@ def refilter(
         f"re-filtered: KF_Q_ANGLE {new.q_angle:.4g}  KF_Q_BIAS {new.q_bias:.4g}  KF_R {new.r:.4g} "
         f" KF_COMP {new.kf_comp}"
     )
-    if result.rmse_deg:
+    known = {k: v for k, v in result.rmse_deg.items() if math.isfinite(v)}
+    if len(known) == 2:
         typer.echo(
-            f"pitch RMSE against truth: logged {result.rmse_deg['logged']:.4f} deg,"
-            f" re-filtered {result.rmse_deg['refiltered']:.4f} deg"
+            f"pitch RMSE against truth: logged {known['logged']:.4f} deg,"
+            f" re-filtered {known['refiltered']:.4f} deg"
+        )
+    elif result.rmse_deg:
+        typer.echo(
+            "pitch RMSE against truth: no row has both the estimate and BALANCE_TRUTH"
+            " at one robot time past the filter's settling"
         )
     else:
         typer.echo(

@@ -177,9 +177,11 @@ def _dialect_fields(name: str) -> _Fields | None:
     names: list[str] = []
     kinds: list[int] = []
     fast = name not in _TEXT_TABLES
+    # pymavlink keeps array lengths apart from the types, in wire order.
+    lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     for fname, ftype in zip(cls.fieldnames, cls.fieldtypes, strict=True):
         names.append(fname)
-        if "[" in ftype or ftype.startswith("char"):
+        if lengths.get(fname, 0) or "[" in ftype or ftype.startswith("char"):
             fast = False
             kinds.append(jc.K_FLOAT64)
         elif ftype.startswith("float"):

@@ -139,7 +139,9 @@ class LogServer:
     def _list(self, peer: Peer, start: int, end: int) -> None:
         entries = self.store.entries()
         n = len(entries)
-        self._listing = deque(item for item in self._listing if item[0] != peer)
+        if start == 0 and end >= 0xFFFF:
+            # A new list from the start: what was still queued for this peer is stale.
+            self._listing = deque(item for item in self._listing if item[0] != peer)
         if n == 0:
             self._listing.append((peer, LogEntry(0, 0, 0, 0, 0)))
             return
