@@ -69,8 +69,14 @@ class PartialFile:
 
     def write(self, ofs: int, data: bytes) -> None:
         assert self._fd is not None
+        view = memoryview(data)
         try:
-            os.pwrite(self._fd, data, ofs)
+            while view:
+                # A short write (a disk filling up) is written on until it fails.
+                done = os.pwrite(self._fd, view, ofs)
+                if done <= 0:
+                    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                view, ofs = view[done:], ofs + done
         except OSError as exc:
             raise self._write_error(exc) from None
 

@@ -14,9 +14,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import signal
-import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -32,53 +29,6 @@ from sim_robot.params import PARAM_SPECS
 
 Fixture = Callable[..., Any]
 DEG = math.pi / 180.0
-
-
-class Netem:
-    """A `python -m protocol.netem` process in front of a robot's udpin port."""
-
-    def __init__(self, robot_url: str, *args: str):
-        port = robot_url.rpartition(":")[2]
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "protocol.netem", "--to", f"127.0.0.1:{port}", *args],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        assert self.proc.stdout is not None
-        line = self.proc.stdout.readline()
-        found = re.search(r" at (udpout:\S+) through", line)
-        if not found:
-            self.stop()
-            raise AssertionError(f"netem did not start: {line}")
-        self.url = found.group(1)
-        self.summary = ""
-
-    def stop(self) -> str:
-        """Stop it; its closing counts."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        try:
-            out, _ = self.proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            out, _ = self.proc.communicate(timeout=5)
-        self.summary = out
-        return out
-
-
-@pytest.fixture
-def netem() -> Iterator[Callable[..., Netem]]:
-    started: list[Netem] = []
-
-    def start(robot_url: str, *args: str) -> Netem:
-        n = Netem(robot_url, *args)
-        started.append(n)
-        return n
-
-    yield start
-    for n in started:
-        n.stop()
 
 
 # bench/loss.py's Watcher: the robot seen on a clean, heartbeat-free link.
@@ -105,7 +55,7 @@ def test_commands_params_and_status_through_a_lossy_link(
     robot: Fixture,
     gs: Fixture,
     spawn: Fixture,
-    netem: Callable[..., Netem],
+    netem: Callable[..., Any],
     passive: Fixture,
     seed: int,
     loss: int,
