@@ -249,7 +249,11 @@ def settling_starts(fl: FilterLog) -> NDArray[np.int64]:
     rows = np.flatnonzero((fl.action & 2) != 0)
     if len(fl) and int(fl.mode[0]) == int(BalanceMode.STARTUP):
         rows = np.concatenate([[0], rows])
-    rows = np.union1d(rows, fl.unexplained)
+    d = fl.decimation
+    if d is None or not d.decimated or fl.from_batches:
+        # Rows of a decimated log without its batches are all "unexplained": their
+        # estimates are the robot's own, settled, and count.
+        rows = np.union1d(rows, fl.unexplained)
     return rows.astype(np.int64)
 
 

@@ -80,7 +80,7 @@ def decimation(state: Table, batches: Table | None, params: dict[str, float]) ->
     ticks = span / period + 1 if period > 0 and span > 0 else float(t.size)
     have = t.size
     if batches is not None and nb:
-        have = _batch_times(batches, period).size + t.size
+        have = np.union1d(_batch_times(batches, period), t).size
     return Decimation(state_hz, loop_hz, min(1.0, have / ticks) if ticks else 0.0, nb)
 
 
