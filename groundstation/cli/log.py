@@ -65,6 +65,24 @@ def _table(rows: list[list[str]]) -> list[str]:
 
 
 JsonOption = Annotated[bool, typer.Option("--json", help="Print as JSON.")]
+JoinOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--join",
+        help="Another log of the same session (the robot's on-board log from `log download`"
+        " and a recording), joined on robot time.",
+    ),
+]
+
+
+def _joined(file: Path, join: Path | None, messages: Any) -> Any:
+    """``file`` itself, or ``file`` and ``join`` read and joined on robot time."""
+    if join is None:
+        return file
+    from analysis.load.joined import load_joined
+
+    check_readable(join)
+    return load_joined(file, join, messages)
 
 
 # ---------------------------------------------------------------- info
@@ -238,13 +256,14 @@ def refilter(
     plot: Annotated[
         Path | None, typer.Option("--plot", help="Logged, re-filtered and true pitch (PNG).")
     ] = None,
+    join: JoinOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Re-run the robot's Kalman filter on the logged sensor inputs.
 
     First the replay with the logged parameters (it must reproduce the logged estimate),
     then with the new Q, R (and KF_COMP): the error against truth where the log has it."""
-    from analysis.refilter import check_noise, write_refiltered
+    from analysis.refilter import LOG_MESSAGES, SENSOR_MESSAGES, check_noise, write_refiltered
     from analysis.refilter import refilter as run
 
     check_readable(file)
@@ -254,8 +273,9 @@ def refilter(
     for name, value in (("--q-angle", q_angle), ("--q-bias", q_bias), ("--r", r)):
         check_noise(name, value)
     with progress_bar(f"reading {file.name}") as bar:
+        source = _joined(file, join, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES)
         result = run(
-            file,
+            source,
             q_angle=q_angle,
             q_bias=q_bias,
             r=r,
@@ -350,6 +370,7 @@ def tune(
     workers: Annotated[
         int | None, typer.Option("--workers", min=1, help="With a folder: local worker processes.")
     ] = None,
+    join: JoinOption = None,
 ) -> None:
     """Estimate the filter's Q and R from a log: NIS, whiteness, error against truth.
 
@@ -372,6 +393,7 @@ def tune(
         )
         return
     from analysis.outputs import atomic_output
+    from analysis.refilter import LOG_MESSAGES
     from analysis.tune import describe
     from analysis.tune import tune as run
     from analysis.tune.report import param_set_lines
@@ -379,7 +401,8 @@ def tune(
     check_figure(plot, inputs=[path])
     check_writable(parm, inputs=[path])
     with progress_bar(f"reading {path.name}") as bar:
-        result = run(path, method.value, with_surface=plot is not None, progress=bar)
+        source = _joined(path, join, LOG_MESSAGES)
+        result = run(source, method.value, with_surface=plot is not None, progress=bar)
     written: list[Path] = []
     with on_interrupt(lambda: kept_files(written)):  # each file whole or not at all
         if plot is not None:

@@ -24,7 +24,9 @@ from protocol.client import Received
 from protocol.endpoint import Endpoint
 from protocol.links import open_link, reaching_url
 from protocol.params import to_values
+from analysis.load.joined import load_joined
 from sim_robot.lockstep import Robot
+from sim_robot.onboard_log import open_onboard_log
 from sim_robot.params import RobotParams
 from sim_robot.realtime import RobotServer
 
@@ -32,20 +34,25 @@ SECONDS = 12.0
 LOST_BATCH = 150  # the batch the link loses (of 240)
 
 
-def _record(path: Path, *, batches: bool, lose: int | None = None) -> RobotParams:
-    """A 40 Hz BALANCE_STATE session recorded to ``path``; KF_R set at 6 s."""
+def _record(
+    path: Path, *, batches: bool, lose: int | None = None, onboard: Path | None = None
+) -> RobotParams:
+    """A 40 Hz BALANCE_STATE session recorded to ``path``; KF_R set at 6 s; the robot's
+    on-board log to ``onboard`` if given."""
     params = RobotParams(tel_state_hz=40.0, tel_truth_hz=200.0)
     now = [0.0]
     link = open_link("udpin:127.0.0.1:0")
     client = Endpoint(open_link(reaching_url(link.url)), 255, 190)
     writer = open_recording(path, source="test", params=to_values(params))
     rec = Recorder(writer, path=path)
+    log = open_onboard_log(onboard, params, {"mode": "test"}) if onboard else None
     seen_batches = 0
     try:
         server = RobotServer(
             Robot(params, 0, start="balance"),
             Endpoint(link, 1, 1, clock=lambda: now[0]),
             clock=lambda: now[0],
+            log=log,
         )
         client.send(m.Heartbeat(m.MAV_TYPE_GCS, m.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
         end = time.monotonic() + 10
@@ -71,6 +78,8 @@ def _record(path: Path, *, batches: bool, lose: int | None = None) -> RobotParam
             rec.feed(Received(wall + now[0], p, msg))
     finally:
         rec.close()
+        if log is not None:
+            log.close()
         client.link.close()
         link.close()
     assert seen_batches > 0.95 * SECONDS * params.loop_rate_hz / m.FILTER_BATCH
@@ -86,9 +95,10 @@ def batched(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def decimated(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("decimated") / "radio.mcap"
-    _record(path, batches=False)
-    return path
+    """A recording without the batches; its robot's on-board log beside it."""
+    folder = tmp_path_factory.mktemp("decimated")
+    _record(folder / "radio.mcap", batches=False, onboard=folder / "onboard.mcap")
+    return folder / "radio.mcap"
 
 
 def test_a_40_hz_recording_with_the_batches_replays_every_tick_exactly(batched: Path) -> None:
@@ -127,3 +137,19 @@ def test_without_the_batches_refilter_and_tune_say_what_is_missing(decimated: Pa
     assert not result.summary()["replay_exact"]
     with pytest.raises(MissingDataError, match="log download"):
         tune(decimated, "als", with_surface=False)
+
+
+def test_the_on_board_log_and_the_recording_joined_on_robot_time_replay_exactly(
+    decimated: Path,
+) -> None:
+    onboard = decimated.with_name("onboard.mcap")
+    joined = load_joined(decimated, onboard, {"BALANCE_STATE": None, "BALANCE_TRUTH": None})
+    state = joined.table("BALANCE_STATE")
+    t = np.asarray(state.columns["time_usec"])
+    assert bool(np.all(np.diff(t) > 0))  # one row per tick, in robot time
+    result = refilter(joined)
+    assert result.missing == ""
+    assert result.replay.exact and result.replay.unexplained_restarts == 0
+    assert result.time_us.size >= SECONDS * 200 - 1
+    with pytest.raises(MissingDataError, match="on-board log"):
+        load_joined(decimated, decimated)
