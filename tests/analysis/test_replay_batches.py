@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from analysis.errors import MissingDataError
+from analysis.load.joined import load_joined
 from analysis.refilter import refilter
 from analysis.replay import REPLAY_TOLERANCE_RAD
 from analysis.tune import tune
@@ -24,7 +25,6 @@ from protocol.client import Received
 from protocol.endpoint import Endpoint
 from protocol.links import open_link, reaching_url
 from protocol.params import to_values
-from analysis.load.joined import load_joined
 from sim_robot.lockstep import Robot
 from sim_robot.onboard_log import open_onboard_log
 from sim_robot.params import RobotParams
