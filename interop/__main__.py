@@ -17,6 +17,7 @@ from pathlib import Path
 from interop.common import ROOT, TOOLS_PY, Outcome, private_env
 from interop.docs_example_check import check_docs_example
 from interop.mavproxy_check import check_mavproxy
+from interop.mavproxy_log_check import check_mavproxy_logs
 from interop.mavproxy_wp_check import check_mavproxy_wp
 from interop.mavsdk_check import check_mavsdk
 from interop.mavsdk_mission_check import check_mavsdk_mission
@@ -67,6 +68,7 @@ def main(argv: list[str] | None = None) -> int:
 
     run("mavproxy", mavproxy)
     run("mavproxy", lambda: check_mavproxy_wp(work, env))
+    run("mavproxy", lambda: check_mavproxy_logs(work, env))
     run("mavsdk", lambda: check_mavsdk(work, env))
     run("mavsdk", lambda: check_docs_example(work, env))
     run("mavsdk", lambda: check_mavsdk_mission(work, env))
