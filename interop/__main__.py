@@ -20,6 +20,7 @@ from interop.mavproxy_check import check_mavproxy
 from interop.mavproxy_log_check import check_mavproxy_logs
 from interop.mavproxy_wp_check import check_mavproxy_wp
 from interop.mavsdk_check import check_mavsdk
+from interop.mavsdk_log_check import check_mavsdk_logs
 from interop.mavsdk_mission_check import check_mavsdk_mission
 from interop.mcap_check import check_node, check_rerun, write_files
 from interop.tlog_check import check_tlog
@@ -70,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     run("mavproxy", lambda: check_mavproxy_wp(work, env))
     run("mavproxy", lambda: check_mavproxy_logs(work, env))
     run("mavsdk", lambda: check_mavsdk(work, env))
+    run("mavsdk", lambda: check_mavsdk_logs(work, env))
     run("mavsdk", lambda: check_docs_example(work, env))
     run("mavsdk", lambda: check_mavsdk_mission(work, env))
     run("tlog", lambda: check_tlog(work, env, tlog))
