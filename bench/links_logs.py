@@ -9,8 +9,9 @@ line `sim serve` runs in its own process:
   the ground station's own download (:func:`groundstation.onboard_logs.download`).
   Rate in bytes/s and as a share of the line's raw capacity (baud / 10; the goal at
   115,200 is 75 %, LOG_DATA's 97-byte payload in a 109-byte frame allowing 82.6 %), the
-  robot's BALANCE_LOOP overruns meanwhile (goal: none), and the bytes checked against
-  the robot's file. Goal over UDP: >= 1 MB/s.
+  robot's BALANCE_LOOP overruns meanwhile (goal: none) beside those of an idle window of
+  the same length just before, and the bytes checked against the robot's file. Goal
+  over UDP: >= 1 MB/s.
 - ``replay``: the same ptys, the robot balancing; for ``WATCH_S`` seconds of its clock,
   the share of its loop's ticks whose filter inputs arrive (BALANCE_STATE and
   BALANCE_FILTER_INPUTS), the rate of BALANCE_STATE, and the batches' share of the line.
@@ -37,6 +38,7 @@ BAUDS = (57600, 115200, 921600)
 #: Seconds armed per line: a log of about 120 kB a second, fetched in a few tens of s.
 ARMED_S = {57600: 0.5, 115200: 1.0, 921600: 5.0, None: 10.0}
 WATCH_S = 8.0
+IDLE_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,8 @@ class Download:
     seconds: float
     requests: int
     overruns: int
+    idle_overruns: int
+    """Overruns in a window as long as the download's just before it, the robot idle."""
     same: bool
 
     @property
@@ -83,7 +87,10 @@ def measure_download(baud: int | None) -> Download:
                 time.sleep(ARMED_S[baud])
                 session.command(m.Cmd.STOP, *([0.0] * 6), 2.0)
                 listing = list_logs(session)
+                idle_from = _overruns(session)
+                time.sleep(IDLE_S)
                 before = _overruns(session)
+                idle = before - idle_from
                 out = Path(tmp) / "down.mcap"
                 done = download(session, listing.entries[-1], out, listing)
                 after = _overruns(session)
@@ -92,8 +99,10 @@ def measure_download(baud: int | None) -> Download:
             serve.stop()
     line = "UDP loopback" if baud is None else f"pty {baud:,} baud"
     cap = None if baud is None else baud / 10.0
+    # The idle window's overruns scaled to the download's length.
+    scaled = round(idle * done.seconds / IDLE_S)
     return Download(
-        line, cap, done.entry.size, done.seconds, done.requests, after - before, same
+        line, cap, done.entry.size, done.seconds, done.requests, after - before, scaled, same
     )
 
 
@@ -104,12 +113,12 @@ def downloads() -> list[Download]:
 def print_downloads(rows: list[Download]) -> None:
     print("log download: the robot's on-board log over MAVLink's log protocol")
     head = f"  {'line':<20} {'bytes':>9} {'s':>7} {'rate':>12} {'of line':>8}"
-    print(f"{head} requests overruns same")
+    print(f"{head} requests overruns (idle) same")
     for r in rows:
         share = f"{100 * r.rate / r.capacity_bps:.1f} %" if r.capacity_bps else "-"
         print(
             f"  {r.line:<20} {r.size:>9} {r.seconds:>7.2f} {r.rate / 1000:>8.1f} kB/s"
-            f" {share:>8} {r.requests:>8} {r.overruns:>8} {r.same}"
+            f" {share:>8} {r.requests:>8} {r.overruns:>8} ({r.idle_overruns}) {r.same}"
         )
 
 
