@@ -21,6 +21,7 @@ from typing import Any
 import pytest
 
 from bench.harness import Serve, gs_command
+from groundstation.onboard_logs import erase
 from groundstation.session import Session
 from protocol import messages as m
 
@@ -222,8 +223,8 @@ def test_erase_while_a_download_runs_ends_it_and_keeps_the_partial_file(
         end = time.monotonic() + 60
         while not state.exists() and proc.poll() is None and time.monotonic() < end:
             time.sleep(0.01)
-        erased = run_gs(robot.url, "log", "erase").ok()
-        assert erased.startswith("erased 3 logs")
+        # `log erase`'s own code, in this process: a second process would start too late.
+        assert erase(robot.session) == (3, 0)
         _, err = proc.communicate(timeout=60)
         if proc.returncode == 0:
             pytest.skip("the download finished before the erase")
@@ -231,6 +232,7 @@ def test_erase_while_a_download_runs_ends_it_and_keeps_the_partial_file(
         assert "gone from the robot" in err and "kept" in err
         assert (tmp_path / "erased.mcap.part").exists()
         assert robot.files() == []
+        assert run_gs(robot.url, "log", "erase").ok().strip() == "erased 0 logs"
         assert run_gs(robot.url, "log", "list").ok().strip() == "no logs on the robot"
     finally:
         link.stop()
