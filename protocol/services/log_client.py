@@ -185,7 +185,9 @@ class LogDownloadOp:
             return
         block = msg.ofs // LOG_BLOCK
         want = min(LOG_BLOCK, self.size - msg.ofs)
-        if block >= self.blocks or msg.count != want:
+        # A log still being written has grown since it was listed: its last block may
+        # come fuller than the size listed, which is what is kept.
+        if block >= self.blocks or msg.count < want:
             return
         if block == self._round_end:
             self._ended = True

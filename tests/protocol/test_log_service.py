@@ -212,3 +212,21 @@ def test_a_download_with_no_answer_fails_saying_how_much_it_held(rng: random.Ran
         t += 0.1
     assert op.error is not None and "0 of 900 bytes" in op.error
     assert op.requests > 10  # asked again every idle spell
+
+
+def test_a_log_that_grew_since_it_was_listed_downloads_as_listed(rng: random.Random) -> None:
+    """The log being written (``--unfinished``): the size listed is what is fetched."""
+    data = _log(rng, 1000)
+    store = Store(data)
+    entry = store.entries()[0]
+    store.logs[0] = data + _log(rng, 500)  # written on meanwhile
+    wire = Wire(0.0, rng)
+    server = LogServer(store, wire.robot_send, system_id=ROBOT[0], component_id=ROBOT[1])
+    out = bytearray(entry.size)
+
+    def write(ofs: int, chunk: bytes) -> None:
+        out[ofs : ofs + len(chunk)] = chunk
+
+    op = LogDownloadOp(wire.gcs_send, 0.0, entry, write, target=ROBOT)
+    run(server, op, wire)
+    assert op.done and bytes(out) == data
