@@ -56,7 +56,9 @@ class LogFolder:
         self._clock = clock
         self._writer: LogWriter | None = None
         self._current: Path | None = None
-        self._reading: tuple[Path, IO[bytes]] | None = None
+        # The log being read for a download, by id (ids shift when a log is removed:
+        # every removal closes it).
+        self._reading: tuple[int, IO[bytes]] | None = None
         self.removed: list[str] = []
 
     # -- writing ---------------------------------------------------------------------------
@@ -95,7 +97,7 @@ class LogFolder:
                 break
             if f == self._current:
                 continue
-            self._close_reader(f)
+            self._close_reader()
             f.unlink(missing_ok=True)
             total -= sizes[f]
             self.removed.append(f.name)
@@ -119,13 +121,13 @@ class LogFolder:
         return files[log_id - 1] if 1 <= log_id <= len(files) else None
 
     def read(self, log_id: int, ofs: int, count: int) -> bytes:
-        path = self.path_of(log_id)
-        if path is None:
-            return b""
-        if self._reading is None or self._reading[0] != path:
+        if self._reading is None or self._reading[0] != log_id:
             self._close_reader()
+            path = self.path_of(log_id)
+            if path is None:
+                return b""
             try:
-                self._reading = (path, path.open("rb"))
+                self._reading = (log_id, path.open("rb"))
             except OSError:
                 return b""
         f = self._reading[1]
@@ -141,8 +143,8 @@ class LogFolder:
                 n += 1
         return n
 
-    def _close_reader(self, path: Path | None = None) -> None:
-        if self._reading is not None and (path is None or self._reading[0] == path):
+    def _close_reader(self) -> None:
+        if self._reading is not None:
             self._reading[1].close()
             self._reading = None
 
