@@ -79,6 +79,9 @@ def download(
 
     if (log_id is None) == (not latest):
         raise UsageError("give a log id or --latest (not both)")
+    if out is not None:
+        # Before the robot is asked anything: an output that cannot be written.
+        check_writable(out, partial_paths(out)[0])
     options: Options = ctx.obj
     with open_session(options.connect, options.key, "log download") as session:
         listing = list_logs(session)

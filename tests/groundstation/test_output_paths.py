@@ -27,6 +27,7 @@ COMMANDS: list[tuple[str, ...]] = [
     ("keygen", "OUT.key"),
     ("demo", "--out", "OUT"),
     ("sim", "serve", "--log", "OUT.mcap", "--duration", "0.1"),
+    ("log", "download", "1", "--out", "OUT.mcap"),
     ("sim", "scenario", "fig11", "--out", "OUT.mcap"),
     ("sim", "scenario", "fig11", "--plot", "OUT.png"),
     ("sim", "sweep", "fig11", "--grid", "SIM_L=0.3:0.4:2", "--plot", "OUT.png"),
