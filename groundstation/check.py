@@ -161,7 +161,7 @@ class _Heard:
             name = msg.get_type()
             self.times.setdefault(name, []).append(item.time)
             self.latest[name] = msg
-            if name == "BALANCE_STATE":
+            if name in ("BALANCE_STATE", "BALANCE_FILTER_INPUTS"):
                 self.stamps.setdefault(name, []).append(int(msg.time_usec))
             self.frames += 1
             self.signed += _signed(msg)
@@ -637,13 +637,22 @@ def _streams(report: CheckReport, heard: _Heard, loss: float = 0.0) -> None:
         )
     elif state_hz >= 0.97 * loop_hz:
         report.add("feature", feature, "ok", f"BALANCE_STATE at {state_hz:.0f} Hz: every loop tick")
+    elif state_hz + m.FILTER_BATCH * heard.robot_rate("BALANCE_FILTER_INPUTS") >= 0.97 * loop_hz:
+        # The batches carry the filter's inputs of the ticks BALANCE_STATE leaves out.
+        report.add(
+            "feature",
+            feature,
+            "ok",
+            f"BALANCE_STATE at {state_hz:.3g} Hz with BALANCE_FILTER_INPUTS: every loop tick",
+        )
     else:
         report.add(
             "feature",
             feature,
             "note",
-            f"BALANCE_STATE at {state_hz:.3g} Hz of the {loop_hz:.0f} Hz loop: a recording"
-            " cannot be replayed exactly",
+            f"BALANCE_STATE at {state_hz:.3g} Hz of the {loop_hz:.0f} Hz loop, and"
+            " BALANCE_FILTER_INPUTS does not fill the rest in: a recording cannot be"
+            " replayed exactly",
             "fetch the robot's on-board log (log download), or give the line a higher rate",
         )
 
