@@ -51,7 +51,7 @@ bench: $(STAMP) bytecode
 	$(PY) bench/rerun.py
 	$(PY) bench/dashboard.py
 	$(PY) bench/loss.py
-	$(PY) bench/links_logs.py
+	$(PY) bench/links.py
 	$(PY) bench/fuzz.py
 	$(PY) bench/faults.py
 

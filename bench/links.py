@@ -29,6 +29,7 @@ _ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT / "bench"]
 sys.path.insert(0, str(_ROOT))
 
+from bench import links_logs  # noqa: E402
 from bench.harness import Serve  # noqa: E402
 from protocol import messages as m  # noqa: E402
 from protocol.client import Connection  # noqa: E402
@@ -173,6 +174,8 @@ def print_shares(rows: list[TelemetryShare]) -> None:
 
 #: The benchmark's sections, run in order: each measures and prints.
 SECTIONS: list[Callable[[], None]] = [lambda: print_shares(telemetry_shares())]
+# The analyser's side of the same lines: downloads, and exact replay per line.
+SECTIONS += links_logs.SECTIONS
 
 
 def main() -> int:

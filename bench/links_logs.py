@@ -1,7 +1,7 @@
 """Links with a line rate, the analyser's side: how fast an on-board log comes down, and
 how much of the loop an exact replay gets from what each line carries.
 
-Run ``python bench/links_logs.py`` (its sections join ``bench/links.py``'s). For each
+Run ``python bench/links.py`` (its sections follow the telemetry's), or this file alone. For each
 line `sim serve` runs in its own process:
 
 - ``download``: a pty at 57,600, 115,200 and 921,600 baud (``--pty --baud B``) and
