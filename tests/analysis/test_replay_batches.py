@@ -110,11 +110,11 @@ def test_a_40_hz_recording_with_the_batches_replays_every_tick_exactly(batched: 
     assert result.time_us.size > 0.97 * SECONDS * 200
     assert result.replay.exact, result.replay.max_pitch_diff_rad
     assert result.replay.max_pitch_diff_rad <= REPLAY_TOLERANCE_RAD
-    # The lost batch (ten ticks, two of them with a BALANCE_STATE) is a gap: the replay
-    # restarts at the next BALANCE_STATE, and the eight ticks only it carried are missing.
+    # The lost batch (ten ticks, one or two of them with a BALANCE_STATE) is a gap: the
+    # replay restarts at the next BALANCE_STATE; the ticks only it carried are missing.
     later = [c.segment for c in result.replay.segments[1:]]
     assert later and all(s.begins_with == "gap" for s in later)
-    assert sum(s.missing for s in later) == m.FILTER_BATCH - 2
+    assert m.FILTER_BATCH - 2 <= sum(s.missing for s in later) <= m.FILTER_BATCH - 1
     assert result.replay.unexplained_restarts == 0
     # The KF_R change reached the replay at its tick (else the identity would fail).
     assert result.new.r == pytest.approx(0.15)

@@ -255,14 +255,16 @@ def test_a_message_interval_is_granted_at_the_nearest_rate_that_fits() -> None:
         assert ack.result == m.Result.ACCEPTED
         # After the ACK: the interval granted. By hand, each stream's frames at its rate
         # (ATTITUDE and LOCAL_POSITION_NED 40 B, SYS_STATUS 55 B, at 10 Hz) asked of 70 %
-        # of 5,760 B/s.
+        # of 5,760 B/s, less what BALANCE_FILTER_INPUTS takes first (every tick, ten a
+        # frame: it comes on when BALANCE_STATE must be slowed, and fits).
         state_bps = 200 * (12 + m.BalanceState.unpacker.size)
         truth_bps = 50 * (12 + m.BalanceTruth.unpacker.size)
         asked_bps = state_bps + truth_bps + 10 * (40 + 40 + 55)
+        room = 4032 - 20 * (12 + m.BalanceFilterInputs.unpacker.size)
         after = got[got.index(ack) :]
         reply = next(g for g in after if isinstance(g, m.MessageInterval))
         assert reply.message_id == m.BalanceState.id
-        assert 1e6 / reply.interval_us == pytest.approx(200 * 4032 / asked_bps, rel=1e-3)
+        assert 1e6 / reply.interval_us == pytest.approx(200 * room / asked_bps, rel=1e-3)
         # A stream whose ask fits is granted as asked; one switched off reads -1.
         got = shell.command(m.Cmd.SET_MESSAGE_INTERVAL, m.BalanceTruth.id, -1.0)
         reply = next(g for g in got if isinstance(g, m.MessageInterval))
@@ -271,7 +273,7 @@ def test_a_message_interval_is_granted_at_the_nearest_rate_that_fits() -> None:
         reply = next(g for g in got if isinstance(g, m.MessageInterval))
         # Without BALANCE_TRUTH, ATTITUDE at 10 Hz slowed alike.
         without_truth = asked_bps - truth_bps
-        assert 1e6 / reply.interval_us == pytest.approx(10 * 4032 / without_truth, rel=1e-3)
+        assert 1e6 / reply.interval_us == pytest.approx(10 * room / without_truth, rel=1e-3)
         # And the robot reports its line once a second: what it asked and granted.
         shell.got.clear()
         shell.run(220)
@@ -279,7 +281,8 @@ def test_a_message_interval_is_granted_at_the_nearest_rate_that_fits() -> None:
         assert link.line_rate == 5760 and link.source == m.LineSource.BAUD
         slots = dict(zip(link.stream_id, zip(link.asked, link.granted, strict=True), strict=True))
         assert slots[m.BalanceState.id][0] == pytest.approx(200.0)
-        assert slots[m.BalanceState.id][1] == pytest.approx(200 * 4032 / without_truth, rel=1e-3)
+        assert slots[m.BalanceState.id][1] == pytest.approx(200 * room / without_truth, rel=1e-3)
+        assert slots[m.BalanceFilterInputs.id] == (0.0, pytest.approx(20.0))  # not asked: on
         assert 0 < link.used <= 5760
     finally:
         shell.close()
