@@ -14,7 +14,9 @@ What the robot sends shares the line so:
   so the streams after them wait;
 - the telemetry streams are planned within :data:`TELEMETRY_SHARE` of the line: when the
   rates asked for (the ``TEL_`` parameters, then SET_MESSAGE_INTERVAL) need more, every
-  stream is slowed alike (:meth:`TelemetryLine.plan`); a stream message due when the
+  stream is slowed alike (:meth:`TelemetryLine.plan`; the robot plans
+  BALANCE_FILTER_INPUTS first, and the streams to less while a log download runs:
+  :meth:`sim_robot.realtime.RobotServer.plan`); a stream message due when the
   budget has no room for it waits for a later tick (each wait counted in
   :attr:`TelemetryLine.held_back`);
 - parameter listing is paced to :data:`PARAM_SHARE` of the line;
