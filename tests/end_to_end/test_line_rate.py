@@ -158,7 +158,10 @@ def _check(seen: Watched, answers: Answers, rate: float, *, lossy: bool = False)
     assert seen.worst_excess(rate) <= burst + 200, seen.worst_excess(rate)
     # Commands answered while telemetry is scaled; the ask granted at what fits.
     assert answers.ack == m.Result.ACCEPTED and answers.param == pytest.approx(45.0)
-    fits = 200 * TELEMETRY_SHARE * rate / _asked_bytes()
+    # BALANCE_FILTER_INPUTS (every tick, ten a frame) goes first; the rest share what it
+    # leaves of the streams' budget.
+    room = TELEMETRY_SHARE * rate - 20 * (12 + m.BalanceFilterInputs.unpacker.size)
+    fits = 200 * room / _asked_bytes()
     assert answers.granted_hz == pytest.approx(fits, rel=1e-3)
     # And the streams get what they are granted, counted on the robot's clock.
     states = seen.count(m.BalanceState) / seen.span_s()
