@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import os
 
 import numpy as np
@@ -28,7 +29,9 @@ def test_parquet_export_reads_back_with_pyarrow(recording, tmp_path) -> None:
         for field, col in table.columns.items():
             got = back[field].to_pylist()
             if col.dtype == object:
-                assert got == list(col), (name, field)
+                # Strings as they are; arrays (BALANCE_LINK's, a batch's) as JSON text.
+                want = [v if v is None or isinstance(v, str) else json.dumps(v) for v in col]
+                assert got == want, (name, field)
             else:
                 assert np.array_equal(np.asarray(got, dtype=col.dtype), col, equal_nan=True), (
                     name,
