@@ -224,7 +224,8 @@ def test_erase_while_a_download_runs_ends_it_and_keeps_the_partial_file(
         while not state.exists() and proc.poll() is None and time.monotonic() < end:
             time.sleep(0.01)
         # `log erase`'s own code, in this process: a second process would start too late.
-        assert erase(robot.session) == (len(robot.files()), 0)
+        finished = len(robot.files())
+        assert erase(robot.session) == (finished, 0)
         _, err = proc.communicate(timeout=60)
         if proc.returncode == 0:
             pytest.skip("the download finished before the erase")
