@@ -704,7 +704,7 @@ class RobotServer:
         if batches:
             # Gathered every tick; sent first, as the line has room: a batch the line
             # cannot carry is a gap in the replay, as a lost one.
-            every_batch = batch_dt <= 1.01 * m.FILTER_BATCH * dt
+            every_batch = batch_dt <= 1.01 * m.FILTER_BATCH / self.robot.active_params.loop_rate_hz
             size = frame_bytes(m.BalanceFilterInputs.id, signed)
             for batch in self._batcher.add(
                 time_usec, float(state["gyro_rate"][0]), float(state["accel_pitch"][0]), mode
