@@ -11,6 +11,7 @@ resume, `log erase` while a download runs, and a download while the robot is arm
 
 from __future__ import annotations
 
+import json
 import resource
 import subprocess
 import time
@@ -104,6 +105,14 @@ def _download(url: str, out: Path, *args: str, **popen: Any) -> Ran:
     return run_gs(url, "log", "download", *args, "--out", str(out), **popen)
 
 
+def _holds_blocks(state: Path) -> bool:
+    """Whether a partial file's state claims blocks (its first checkpoint may hold none)."""
+    try:
+        return bool(json.loads(state.read_text())["blocks"])
+    except (OSError, ValueError, KeyError):
+        return False
+
+
 def test_list_shows_one_log_per_arming(robot: Robot) -> None:
     out = run_gs(robot.url, "log", "list").ok()
     rows = [ln.split() for ln in out.splitlines()[1:]]
@@ -157,7 +166,7 @@ def test_a_download_killed_part_way_resumes(
             stderr=subprocess.DEVNULL,
         )
         end = time.monotonic() + 60
-        while not state.exists() and proc.poll() is None and time.monotonic() < end:
+        while not _holds_blocks(state) and proc.poll() is None and time.monotonic() < end:
             time.sleep(0.01)
         proc.kill()
         proc.wait(10)
