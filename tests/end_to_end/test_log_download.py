@@ -50,6 +50,19 @@ class Robot:
 
     def disarm(self) -> None:
         self._command(m.Cmd.STOP)
+        # Disarmed on a tick of its own (the log ends there), before the next arming:
+        # a loaded robot may take several commands within one tick.
+        sub = self.session.subscribe(m.Heartbeat)
+        try:
+            end = time.monotonic() + 10
+            while time.monotonic() < end:
+                beat = sub.get(5.0).msg
+                if beat.get_srcSystem() == m.ROBOT_SYSID and not (
+                    beat.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED
+                ):
+                    break
+        finally:
+            self.session.unsubscribe(sub)
         # A stopped robot falls over: lift it (the simulator's hands) for the next arming.
         self._command(m.Cmd.RESET)
 
