@@ -30,7 +30,9 @@ from groundstation.errors import kept_files, on_interrupt, report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
 app = typer.Typer(
-    help="Analyse logs: info, summary, re-filtering, tuning, figures, export.", no_args_is_help=True
+    help="Analyse logs: info, summary, re-filtering, tuning, figures, export; the robot's"
+    " on-board logs.",
+    no_args_is_help=True,
 )
 
 
@@ -63,6 +65,24 @@ def _table(rows: list[list[str]]) -> list[str]:
 
 
 JsonOption = Annotated[bool, typer.Option("--json", help="Print as JSON.")]
+JoinOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--join",
+        help="Another log of the same session (the robot's on-board log from `log download`"
+        " and a recording), joined on robot time.",
+    ),
+]
+
+
+def _joined(file: Path, join: Path | None, messages: Any) -> Any:
+    """``file`` itself, or ``file`` and ``join`` read and joined on robot time."""
+    if join is None:
+        return file
+    from analysis.load.joined import load_joined
+
+    check_readable(join)
+    return load_joined(file, join, messages)
 
 
 # ---------------------------------------------------------------- info
@@ -236,13 +256,14 @@ def refilter(
     plot: Annotated[
         Path | None, typer.Option("--plot", help="Logged, re-filtered and true pitch (PNG).")
     ] = None,
+    join: JoinOption = None,
     as_json: JsonOption = False,
 ) -> None:
     """Re-run the robot's Kalman filter on the logged sensor inputs.
 
     First the replay with the logged parameters (it must reproduce the logged estimate),
     then with the new Q, R (and KF_COMP): the error against truth where the log has it."""
-    from analysis.refilter import check_noise, write_refiltered
+    from analysis.refilter import LOG_MESSAGES, SENSOR_MESSAGES, check_noise, write_refiltered
     from analysis.refilter import refilter as run
 
     check_readable(file)
@@ -252,8 +273,9 @@ def refilter(
     for name, value in (("--q-angle", q_angle), ("--q-bias", q_bias), ("--r", r)):
         check_noise(name, value)
     with progress_bar(f"reading {file.name}") as bar:
+        source = _joined(file, join, LOG_MESSAGES if kf_comp is None else SENSOR_MESSAGES)
         result = run(
-            file,
+            source,
             q_angle=q_angle,
             q_bias=q_bias,
             r=r,
@@ -276,12 +298,17 @@ def refilter(
     from analysis.info import counted
 
     rp = result.replay
-    typer.echo(
-        f"{file}: {data['samples']} samples in {counted(data['segments'], 'segment')};"
-        f" replay with the logged parameters: max pitch difference {rp.max_pitch_diff_rad:.2g} rad"
-        f" ({'exact' if rp.exact else 'NOT exact'};"
-        f" {counted(rp.unexplained_restarts, 'unexplained restart')})"
-    )
+    head = f"{file}: {data['samples']} samples in {counted(data['segments'], 'segment')};"
+    if result.missing:
+        typer.echo(f"{head} no tick-by-tick replay: {result.missing}")
+    else:
+        typer.echo(
+            f"{head} replay with the logged parameters: max pitch difference"
+            f" {rp.max_pitch_diff_rad:.2g} rad ({'exact' if rp.exact else 'NOT exact'};"
+            f" {counted(rp.unexplained_restarts, 'unexplained restart')})"
+        )
+    if result.basis:
+        typer.echo(f"replayed on {result.basis}")
     old, new = result.logged, result.new
     typer.echo(
         f"logged:      KF_Q_ANGLE {old.q_angle:.4g}  KF_Q_BIAS {old.q_bias:.4g}  KF_R {old.r:.4g} "
@@ -291,10 +318,16 @@ def refilter(
         f"re-filtered: KF_Q_ANGLE {new.q_angle:.4g}  KF_Q_BIAS {new.q_bias:.4g}  KF_R {new.r:.4g} "
         f" KF_COMP {new.kf_comp}"
     )
-    if result.rmse_deg:
+    known = {k: v for k, v in result.rmse_deg.items() if math.isfinite(v)}
+    if len(known) == 2:
         typer.echo(
-            f"pitch RMSE against truth: logged {result.rmse_deg['logged']:.4f} deg,"
-            f" re-filtered {result.rmse_deg['refiltered']:.4f} deg"
+            f"pitch RMSE against truth: logged {known['logged']:.4f} deg,"
+            f" re-filtered {known['refiltered']:.4f} deg"
+        )
+    elif result.rmse_deg:
+        typer.echo(
+            "pitch RMSE against truth: no row has both the estimate and BALANCE_TRUTH"
+            " at one robot time past the filter's settling"
         )
     else:
         typer.echo(
@@ -337,6 +370,7 @@ def tune(
     workers: Annotated[
         int | None, typer.Option("--workers", min=1, help="With a folder: local worker processes.")
     ] = None,
+    join: JoinOption = None,
 ) -> None:
     """Estimate the filter's Q and R from a log: NIS, whiteness, error against truth.
 
@@ -359,6 +393,7 @@ def tune(
         )
         return
     from analysis.outputs import atomic_output
+    from analysis.refilter import LOG_MESSAGES
     from analysis.tune import describe
     from analysis.tune import tune as run
     from analysis.tune.report import param_set_lines
@@ -366,7 +401,8 @@ def tune(
     check_figure(plot, inputs=[path])
     check_writable(parm, inputs=[path])
     with progress_bar(f"reading {path.name}") as bar:
-        result = run(path, method.value, with_surface=plot is not None, progress=bar)
+        source = _joined(path, join, LOG_MESSAGES)
+        result = run(source, method.value, with_surface=plot is not None, progress=bar)
     written: list[Path] = []
     with on_interrupt(lambda: kept_files(written)):  # each file whole or not at all
         if plot is not None:
@@ -548,10 +584,11 @@ def recover(
 
 
 def _register_view() -> None:
-    from groundstation.cli import log_identify, log_view
+    from groundstation.cli import log_identify, log_robot, log_view
 
     log_view.register(app)
     log_identify.register(app)
+    log_robot.register(app)
 
 
 _register_view()
