@@ -1,7 +1,10 @@
 """MCAP files written chunk by chunk: the record level of the one log writer.
 
 :class:`ChunkWriter` writes the header, the schemas and channels (in the data section,
-before the first chunk that uses them), metadata, chunks and a message index after each,
+before the first chunk that uses them, and again at the start of that chunk, where its
+CRC guards them: a reader takes a channel's name from there, so a damaged declaration
+outside the chunks is named, not believed; mcap's own writer declares them in the chunk
+too), metadata, chunks and a message index after each,
 and at the end the data section's CRC, the summary (schemas, channels, statistics, chunk
 and metadata indexes, summary offsets) and the footer. Any MCAP reader, seeking or
 streaming, reads the result, and a streaming one reads a file whose writer was killed up
@@ -69,6 +72,8 @@ class ChunkWriter:
         self._crc = 0
         self._schemas: dict[int, SchemaRec] = {}
         self._channels: dict[int, ChannelRec] = {}
+        # Declared, and not yet repeated inside a chunk (the first chunk that uses them).
+        self._unchunked: set[int] = set()
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: defaultdict[int, int] = defaultdict(int)
@@ -104,6 +109,7 @@ class ChunkWriter:
         if c.id in self._channels:
             return
         self._channels[c.id] = c
+        self._unchunked.add(c.id)
         self._record(_channel(c))
 
     def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
@@ -140,6 +146,10 @@ class ChunkWriter:
             index = _index(np.frombuffer(data, dtype=np.uint8))
         if index is None:
             raise ValueError("message records that do not parse")
+        prefix = self._declarations([cid for cid in index if cid in self._unchunked])
+        if prefix:
+            data = prefix + data
+            index = {cid: (t, o + len(prefix)) for cid, (t, o) in index.items()}
         times = np.concatenate([t for t, _o in index.values()])
         compressed = self._zstd.compress(data)
         body = bytearray()
@@ -150,6 +160,21 @@ class ChunkWriter:
         body += struct.pack("<Q", len(compressed)) + compressed
         raw = struct.pack("<BQ", OP_CHUNK, len(body)) + bytes(body)
         self._chunk(raw, len(data), index, "zstd")
+
+    def _declarations(self, channel_ids: list[int]) -> bytes:
+        """The schema and channel records of ``channel_ids``, to open the chunk that
+        first holds their messages (each schema once per chunk)."""
+        b = RecordBuilder()
+        schemas: set[int] = set()
+        for cid in sorted(channel_ids):
+            c = self._channels[cid]
+            s = self._schemas.get(c.schema_id)
+            if s is not None and s.id not in schemas:
+                schemas.add(s.id)
+                Schema(id=s.id, data=s.data, encoding=s.encoding, name=s.name).write(b)
+            _channel(c).write(b)
+            self._unchunked.discard(cid)
+        return bytes(b.end())
 
     def _chunk(
         self,

@@ -12,6 +12,16 @@ message counts when it is finished), so the log is never held twice.
 
 A crashed file reads up to its last whole chunk (``truncated``); damaged chunks are
 skipped and each loss is a line of ``problems``.
+
+Channel declarations: the project's writer declares each channel and its schema outside
+the chunks (where no CRC guards them) and again at the start of the chunk that first
+holds its messages (under the chunk's CRC). A declaration read in a chunk is the one in
+force; one outside that disagrees with it is named as damage and not believed. A
+channel declared only outside (a log written before the writer repeated them, or
+another writer's) is checked against the dialect before its messages are read: a
+``/mavlink/NAME`` topic whose schema is not named NAME, whose ``msgid`` is not NAME's,
+or whose encoding is not JSON, a raw-frame schema on another topic, is damage, named,
+and its messages are skipped, never read under a name they do not have.
 """
 
 from __future__ import annotations
@@ -27,7 +37,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.errors import LogDataError, LogError
-from protocol.log.layout import OP_CHANNEL, OP_MESSAGE, OP_SCHEMA, RAW_TOPIC, TOPIC_PREFIX, Clock
+from protocol.log.layout import (
+    OP_CHANNEL,
+    OP_MESSAGE,
+    OP_SCHEMA,
+    RAW_SCHEMA,
+    RAW_TOPIC,
+    TOPIC_PREFIX,
+    Clock,
+)
 from protocol.log.records import (
     ChannelRec,
     ChunkRec,
@@ -399,6 +417,11 @@ class _Loader:
             self.wanted = dict.fromkeys(wanted)
         self.schemas: dict[int, SchemaRec] = {}
         self.channels: dict[int, ChannelRec] = {}
+        # Ids declared inside a chunk (under its CRC): those declarations are in force.
+        self.chunked_schemas: set[int] = set()
+        self.chunked_channels: set[int] = set()
+        # Channel id -> why its declaration is not believed (its messages are skipped).
+        self.rejected: dict[int, str] = {}
         self.counts: dict[int, int] = {}
         self.sinks: dict[str, Sink] = {}
         # channel id -> sink, or None to skip; a lookup table for whole chunks at once
@@ -431,9 +454,79 @@ class _Loader:
         self.by_channel = {}
         return tables, bad
 
-    def add_channel(self, ch: ChannelRec) -> None:
+    def add_schema(self, s: SchemaRec, *, in_chunk: bool = False) -> None:
+        """A schema declaration; ``in_chunk``: read inside a chunk, under its CRC."""
+        known = self.schemas.get(s.id)
+        if in_chunk:
+            if known is not None and known != s and s.id not in self.chunked_schemas:
+                self.problems.append(
+                    f"schema {s.id} is damaged outside the chunks (declared there as"
+                    f" {known.name!r}, in its chunk as {s.name!r}); its chunk's is read"
+                )
+            self.chunked_schemas.add(s.id)
+        elif known is not None and known != s:
+            self.problems.append(
+                f"schema {s.id} declared twice, as {known.name!r} and as {s.name!r}:"
+                " a damaged declaration outside the chunks"
+            )
+            if s.id in self.chunked_schemas:
+                return
+        self.schemas[s.id] = s
+        self._forget_schema(s.id)
+
+    def _forget_schema(self, sid: int) -> None:
+        for cid, ch in self.channels.items():
+            if ch.schema_id == sid:
+                self.by_channel.pop(cid, None)
+                self.rejected.pop(cid, None)
+
+    def add_channel(self, ch: ChannelRec, *, in_chunk: bool = False) -> None:
+        """A channel declaration; ``in_chunk``: read inside a chunk, under its CRC."""
+        known = self.channels.get(ch.id)
+        if in_chunk:
+            if known is not None and known != ch and ch.id not in self.chunked_channels:
+                self.problems.append(
+                    f"channel {ch.id} is damaged outside the chunks (declared there as"
+                    f" {known.topic!r}, in its chunk as {ch.topic!r}); its chunk's is read"
+                )
+            self.chunked_channels.add(ch.id)
+        elif known is not None and known != ch:
+            self.problems.append(
+                f"channel {ch.id} declared twice, as {known.topic!r} and as {ch.topic!r}:"
+                " a damaged declaration outside the chunks"
+            )
+            if ch.id in self.chunked_channels:
+                return
         self.channels[ch.id] = ch
         self.by_channel.pop(ch.id, None)
+        self.rejected.pop(ch.id, None)
+
+    def _disagreement(self, ch: ChannelRec) -> str | None:
+        """Why the declaration of ``ch`` (with its schema) disagrees with the layout and
+        the dialect, or None."""
+        schema = self.schemas.get(ch.schema_id)
+        raw_name = str(RAW_SCHEMA["title"])
+        if ch.topic == RAW_TOPIC:
+            if schema is not None and schema.name != raw_name:
+                return f"its schema is {schema.name!r}, not {raw_name!r}"
+            return None
+        if schema is not None and schema.name == raw_name:
+            return f"a {raw_name} schema on topic {ch.topic!r}, not {RAW_TOPIC!r}"
+        classes = message_classes()
+        if not ch.topic.startswith(TOPIC_PREFIX):
+            if "msgid" in ch.metadata and schema is not None and schema.name in classes:
+                return f"a MAVLink message on topic {ch.topic!r}, not {TOPIC_PREFIX}NAME"
+            return None
+        name = ch.topic[len(TOPIC_PREFIX) :]
+        if ch.message_encoding != "json":
+            return f"its message encoding is {ch.message_encoding!r}, not 'json'"
+        if schema is not None and schema.name != name:
+            return f"its schema is named {schema.name!r}, not {name!r}"
+        cls = classes.get(name)
+        msgid = ch.metadata.get("msgid")
+        if cls is not None and msgid is not None and msgid != str(cls.id):
+            return f"its msgid is {msgid!r}, and {name}'s is {cls.id}"
+        return None
 
     def sink_of(self, cid: int) -> Sink | None:
         if cid in self.by_channel:
@@ -441,6 +534,11 @@ class _Loader:
         ch = self.channels.get(cid)
         sink: Sink | None = None
         if ch is None:
+            return None
+        why = self._disagreement(ch)
+        if why is not None:
+            self.rejected[cid] = why
+            self.by_channel[cid] = None
             return None
         if ch.topic == RAW_TOPIC:
             self.raw_channels.add(cid)
@@ -504,10 +602,9 @@ class _Loader:
             body = bytes(buf[starts[k] : starts[k] + lens[k]])
             try:
                 if ops[k] == OP_SCHEMA:
-                    s = parse_schema(body)
-                    self.schemas[s.id] = s
+                    self.add_schema(parse_schema(body), in_chunk=True)
                 elif ops[k] == OP_CHANNEL:
-                    self.add_channel(parse_channel(body))
+                    self.add_channel(parse_channel(body), in_chunk=True)
             except (ValueError, UnicodeDecodeError):
                 self.state.chunk_damage = True
                 self.problems.append("a damaged channel or schema record skipped")
@@ -710,7 +807,8 @@ def _walk(
         summary = read_summary(f, size)
         f.seek(0)
         if summary is not None:
-            loader.schemas.update(summary.schemas)
+            for s in summary.schemas.values():
+                loader.add_schema(s)
             for ch in summary.channels.values():
                 loader.add_channel(ch)
             # The summary's counts size the columns at once; a damaged count must not
@@ -727,7 +825,7 @@ def _walk(
                 loader.take_chunk(rec)
                 yield
             elif isinstance(rec, SchemaRec):
-                loader.schemas[rec.id] = rec
+                loader.add_schema(rec)
             elif isinstance(rec, ChannelRec):
                 loader.add_channel(rec)
             elif isinstance(rec, MetadataRec):
@@ -758,6 +856,13 @@ def _finish(loader: _Loader, tables: dict[str, Table], bad: int, cls: type[L]) -
     unreadable JSON); raises LogError for one where no message could be read."""
     where, state = loader.where, loader.state
     problems = state.problems + loader.problems
+    for cid, why in sorted(loader.rejected.items()):
+        ch = loader.channels[cid]
+        count = loader.channel_counts.get(cid, 0)
+        problems.append(
+            f"channel {cid} ({ch.topic}) has a damaged declaration ({why}):"
+            f" its {count} messages skipped"
+        )
     if loader.orphans:
         problems.append(f"{loader.orphans} messages on channels that were never declared skipped")
     if bad:
