@@ -47,9 +47,27 @@ async def hold(dash: Dashboard, key: str, seconds: float) -> None:
         await asyncio.sleep(REPEAT_S)
 
 
-async def shown(
-    dash: Dashboard, *texts: str, timeout: float = 10.0, gone: bool = False
+async def hold_until(
+    dash: Dashboard, key: str, done: Callable[[], bool], timeout: float = 60.0
 ) -> None:
+    """Hold ``key`` until ``done()``, as a driver holds it until the robot is where they
+    want it (whatever the machine's speed); bounded: fails after ``timeout`` s."""
+    end = time.monotonic() + timeout
+    while not done():
+        assert time.monotonic() < end, f"{key!r} held {timeout} s to no effect"
+        dash.post_message(events.Key(key, key if len(key) == 1 else None))
+        await asyncio.sleep(REPEAT_S)
+
+
+async def until(done: Callable[[], bool], what: str, timeout: float = 60.0) -> None:
+    """Wait until ``done()``; bounded: fails after ``timeout`` s, saying ``what``."""
+    end = time.monotonic() + timeout
+    while not done():
+        assert time.monotonic() < end, f"never {what}"
+        await asyncio.sleep(0.02)
+
+
+async def shown(dash: Dashboard, *texts: str, timeout: float = 10.0, gone: bool = False) -> None:
     """Wait until every one of ``texts`` is on the dashboard's screen at once (or, with
     ``gone``, none is); bounded: fails after ``timeout`` s."""
     end = time.monotonic() + timeout
@@ -206,25 +224,31 @@ def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixtur
 
         async def run() -> None:
             async with dash.run_test(size=FULL) as pilot:
+                # Each key held until the robot has done what it asks (the test's loop
+                # and the robot share a loaded machine: no window of wall-clock time).
                 before = obs.truth()
-                await hold(dash, "up", 2.5)
+                # Forward at 0.5 of DRV_SPEED (0.15 m/s), straight.
+                await hold_until(dash, "up", lambda: obs.truth().x - before.x > 0.2)
                 moved = obs.truth()
                 await shown(dash, "DRIVING")
-                # Forward at 0.5 of DRV_SPEED (0.15 m/s) for 2.5 s, 0.3 s of it speeding up.
-                assert moved.x - before.x > 0.2
                 assert abs(math.degrees(moved.yaw - before.yaw)) < 3.0
-                await hold(dash, "a", 2.0)  # left, forward kept: an arc
+                # Left, forward kept: an arc (22.5 deg/s, left positive).
+                await hold_until(
+                    dash,
+                    "a",
+                    lambda: (
+                        math.degrees(obs.truth().yaw - moved.yaw) > 20.0
+                        and obs.truth().x - moved.x > 0.1
+                    ),
+                )
                 arc = obs.truth()
-                assert math.degrees(arc.yaw - moved.yaw) > 20.0  # 22.5 deg/s, left positive
-                assert arc.x - moved.x > 0.1
-                await hold(dash, "d", 1.0)  # right: the yaw turns back
-                right = obs.truth()
-                assert math.degrees(right.yaw - arc.yaw) < -5.0
+                # Right: the yaw turns back.
+                await hold_until(dash, "d", lambda: math.degrees(obs.truth().yaw - arc.yaw) < -5.0)
                 await pilot.press("space")  # stop: the sticks centre now, not HOLD_S later
                 assert tx.log[-1][1].centred
                 await shown(dash, "HOLDING")
                 still = await asyncio.to_thread(
-                    obs.wait_state, lambda s: abs(s.velocity) < 0.03, HOLD_S + 2.0
+                    obs.wait_state, lambda s: abs(s.velocity) < 0.03, 60.0
                 )
                 assert still is not None and still.mode == m.BalanceMode.MANUAL
 
@@ -241,14 +265,43 @@ def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixtur
                 states: list[Any] = []
                 watch = obs.conn.subscribe(m.BalanceState)
                 start = time.monotonic()
-                await hold(dash, "w", 1.5)
-                await asyncio.sleep(HOLD_S + remote.speed_m_s / 0.5 + 1.5)
-                states = [item.msg for item in watch.drain()]
+
+                def speed() -> float:
+                    """The robot's reference speed over its last two states (m/s)."""
+                    states.extend(item.msg for item in watch.drain())
+                    if len(states) < 2 or states[-1].time_usec == states[-2].time_usec:
+                        return 0.0
+                    dt = (states[-1].time_usec - states[-2].time_usec) * 1e-6
+                    return float(states[-1].x_ref - states[-2].x_ref) / dt
+
+                def braked_and_still() -> bool:
+                    """A send after the dead-man's time, and the reference, moved, then
+                    still for the last second of the robot's clock."""
+                    states.extend(item.msg for item in watch.drain())
+                    if tx.last_key is None or tx.log[-1][0] < tx.last_key + HOLD_S:
+                        return False
+                    if len(states) < 2:
+                        return False
+                    end_s = states[-1].time_usec * 1e-6
+                    if end_s - states[0].time_usec * 1e-6 < 1.5:
+                        return False
+                    last = {s.x_ref for s in states if s.time_usec * 1e-6 > end_s - 1.0}
+                    return len(last) == 1 and states[0].x_ref not in last
+
+                # Held until the reference has run at the remote's speed for 20 states.
+                at_speed: list[bool] = []
+
+                def ran_at_speed() -> bool:
+                    at_speed.append(speed() >= remote.speed_m_s * 0.98)
+                    return len(at_speed) >= 20 and all(at_speed[-20:])
+
+                await hold_until(dash, "w", ran_at_speed)
+                await until(braked_and_still, "braked to a stop and held still")
                 obs.conn.unsubscribe(watch)
                 sent = [(t, s) for t, s in tx.log if t >= start]
-                first = next(t for t, s in sent if not s.centred)
-                centred = next(t for t, s in sent if t > first and s.centred)
                 assert tx.last_key is not None
+                assert any(not s.centred for _t, s in sent)
+                centred = next(t for t, s in sent if t > tx.last_key and s.centred)
                 # Off centre up to HOLD_S after the last key, centred from the first send
                 # after it on (judged on what was sent, however late the loop ran).
                 due = tx.last_key + HOLD_S
@@ -282,6 +335,8 @@ def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixtur
                 def crash() -> None:
                     raise RuntimeError("the display crashed")
 
+                # No key since: the dead-man centres the sticks HOLD_S after the last.
+                await until(lambda: tx.log[-1][1].centred, "centred by the dead-man")
                 dash.call_later(crash)
                 await asyncio.sleep(1.0)
 
