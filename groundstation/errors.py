@@ -18,6 +18,10 @@ Exit statuses, the same for every command (:data:`EXIT_CODES_HELP` says it in ``
 Ctrl-C (SIGINT) stops a command that does a job with status 130, saying on stderr what
 it kept (:class:`Interrupted`); a command that runs until Ctrl-C (``record``, ``monitor``,
 ``drive``, ``status --watch``, ``sim serve``) stops that way normally, with status 0.
+A Ctrl-C that comes while numba compiles or loads compiled code from its cache waits
+until that is done (:func:`take_ctrl_c_outside_the_compiler`): numba calls back into
+Python from native code, where an exception is printed and dropped, and the Ctrl-C with
+it.
 
 Output cut short by its reader (``groundstation param list | head``) ends the command
 quietly with status 0, as the reader has what it asked for.
@@ -28,9 +32,12 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
+from types import FrameType
 from typing import ClassVar, Final, ParamSpec, TypeVar
 
 import typer
@@ -104,6 +111,36 @@ def on_interrupt(kept: Callable[[], str]) -> Iterator[None]:
         yield
     except KeyboardInterrupt:
         raise Interrupted(kept()) from None
+
+
+#: Where a frame is numba's or llvmlite's (the compiler, its cache): no place for Ctrl-C.
+_COMPILER: Final = (f"{os.sep}numba{os.sep}", f"{os.sep}llvmlite{os.sep}")
+#: How soon a Ctrl-C that came inside the compiler is given again (s).
+_AGAIN_S: Final = 0.02
+
+
+def _in_compiler(frame: FrameType | None) -> bool:
+    while frame is not None:
+        if any(part in frame.f_code.co_filename for part in _COMPILER):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def on_sigint(signum: int, frame: FrameType | None) -> None:
+    """SIGINT as Python takes it (KeyboardInterrupt), but inside numba's compiler: there
+    it is given again shortly, until it comes where it can be taken."""
+    if _in_compiler(frame):
+        again = threading.Timer(_AGAIN_S, os.kill, (os.getpid(), signal.SIGINT))
+        again.daemon = True
+        again.start()
+        return
+    signal.default_int_handler(signum, frame)
+
+
+def take_ctrl_c_outside_the_compiler() -> None:
+    """Install :func:`on_sigint` (the console script does, before any command)."""
+    signal.signal(signal.SIGINT, on_sigint)
 
 
 # The exception roots of the project's packages: their errors are the user's to read.

@@ -30,6 +30,7 @@ from groundstation.errors import (
     kept_files,
     on_interrupt,
     report_errors,
+    take_ctrl_c_outside_the_compiler,
 )
 from groundstation.rerun.mode import SPAWN, RerunOption
 from protocol import signing
@@ -109,6 +110,7 @@ def demo(
 
 def main() -> None:
     """The console script: usage errors too become one line on stderr."""
+    take_ctrl_c_outside_the_compiler()
     try:
         code = app(standalone_mode=False)
     except (KeyboardInterrupt, typer.Abort):  # Ctrl-C before a command began (click's Abort)
