@@ -228,6 +228,7 @@ class KfComp(StrEnum):
 
 @app.command("refilter")
 @report_errors
+@on_interrupt(lambda: "nothing was written (the log and the figure come after the re-filtering)")
 def refilter(
     file: Annotated[Path, typer.Argument(help="An MCAP log with BALANCE_STATE.")],
     q_angle: Annotated[
@@ -282,14 +283,15 @@ def refilter(
             kf_comp=None if kf_comp is None else int(kf_comp.value),
             progress=bar,
         )
-    written = []
-    if out is not None:
-        with progress_bar(f"writing {out.name}") as bar:
-            written.append(write_refiltered(result, out, progress=bar))
-    if plot is not None:
-        from analysis.plots import refilter_figure
+    written: list[Path] = []
+    with on_interrupt(lambda: kept_files(written)):  # each file whole or not at all
+        if out is not None:
+            with progress_bar(f"writing {out.name}") as bar:
+                written.append(write_refiltered(result, out, progress=bar))
+        if plot is not None:
+            from analysis.plots import refilter_figure
 
-        written.append(refilter_figure(result, plot))
+            written.append(refilter_figure(result, plot))
     data = result.summary()
     data["written"] = [str(p) for p in written]
     if as_json:

@@ -9,6 +9,7 @@ of their own."""
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import random
 import signal
@@ -73,6 +74,15 @@ def long_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.fixture(scope="module")
+def robot() -> Iterator[Serve]:
+    """One `sim serve` for the tests that need a robot (none of them leaves it other
+    than it found it but for the parameter it says it set)."""
+    serve = Serve()
+    yield serve
+    serve.stop()
+
+
 @pytest.fixture
 def terminal() -> Iterator[Callable[..., Terminal]]:
     started: list[Terminal] = []
@@ -96,6 +106,18 @@ def test_log_tune_interrupted_writes_nothing(
     )
     assert _ctrl_c(t, "%") == 130, t.output  # the reading's progress: under way
     assert _said(t) == "nothing was written (the figure and the .parm come after the fit)"
+    assert sorted(tmp_path.iterdir()) == []
+
+
+def test_log_refilter_interrupted_writes_nothing(
+    long_log: Path, terminal: Callable[..., Terminal], tmp_path: Path
+) -> None:
+    out, plot = tmp_path / "refiltered.mcap", tmp_path / "refiltered.png"
+    t = terminal(
+        "log", "refilter", str(long_log), "--r", "0.2", "--out", str(out), "--plot", str(plot)
+    )
+    assert _ctrl_c(t, "%") == 130, t.output  # the reading's progress: under way
+    assert _said(t) == "nothing was written (the log and the figure come after the re-filtering)"
     assert sorted(tmp_path.iterdir()) == []
 
 
@@ -161,30 +183,29 @@ class _NoSecondSet(Impairer):
 
 
 def test_param_load_interrupted_says_what_the_robot_kept(
-    terminal: Callable[..., Terminal], tmp_path: Path
+    robot: Serve, terminal: Callable[..., Terminal], tmp_path: Path
 ) -> None:
     changes = _changes()
     first, second = list(changes)[:2]
     parm = tmp_path / "tuned.parm"
     parm.write_text("".join(f"{n} {v!r}\n" for n, v in changes.items()))
-    robot = Serve()
     host, _, port = robot.url.removeprefix("udpout:").rpartition(":")
-    try:
-        with NetemProxy((host, int(port)), Impairments()) as link:
-            link.up = _NoSecondSet(second)
-            t = terminal("--connect", link.url, "param", "load", str(parm))
-            # The first set confirmed, the second sent and waiting for the robot's word.
-            assert _ctrl_c(t, f"set {second}") == 130, t.output
-        assert _said(t) == (
-            f"1 of the 6 changes set and kept by the robot ({first}); {second} sent, not"
-            f" confirmed (check it with `param get {second}`); the other 4 not sent"
-        )
-        # What it says holds on the robot: the first changed, the rest as they were.
-        for name, value in changes.items():
-            got = float(run_gs(robot.url, "param", "get", name).ok().split()[1])
-            assert (got == pytest.approx(value, rel=1e-3)) == (name == first), (name, got)
-    finally:
-        robot.stop()
+    with NetemProxy((host, int(port)), Impairments()) as link:
+        link.up = _NoSecondSet(second)
+        t = terminal("--connect", link.url, "param", "load", str(parm))
+        # The first set confirmed, the second sent and waiting for the robot's word.
+        assert _ctrl_c(t, f"set {second}") == 130, t.output
+    assert _said(t) == (
+        f"1 of the 6 changes set and kept by the robot ({first}); {second} sent, not"
+        f" confirmed (check it with `param get {second}`); the other 4 not sent"
+    )
+    # What it says holds on the robot: the first changed, the rest as they were (the
+    # robot's KF_ values, read in one list).
+    rows = json.loads(run_gs(robot.url, "param", "list", "KF_*", "--json").ok())
+    on_robot = {row["name"]: float(row["value"]) for row in rows}
+    for name, value in changes.items():
+        got = on_robot[name]
+        assert (got == pytest.approx(value, rel=1e-3)) == (name == first), (name, got)
 
 
 def test_demo_interrupted_says_what_it_kept_and_stops_its_processes(
@@ -205,15 +226,11 @@ def test_demo_interrupted_says_what_it_kept_and_stops_its_processes(
 
 @pytest.mark.parametrize("command", ["monitor", "drive"])
 def test_a_dashboard_ends_normally_on_ctrl_c(
-    command: str, terminal: Callable[..., Terminal], tmp_path: Path
+    command: str, robot: Serve, terminal: Callable[..., Terminal], tmp_path: Path
 ) -> None:
-    robot = Serve()
-    try:
-        rec = tmp_path / f"{command}.mcap"
-        t = terminal("--connect", robot.url, command, "--record", str(rec))
-        t.wait_for("link up", timeout=START_S)
-        assert _ctrl_c(t, "link up") == 0, t.output
-        assert INTERRUPTED not in t.output
-        assert "0 dropped" in t.output  # the recording closed as at any normal end
-    finally:
-        robot.stop()
+    rec = tmp_path / f"{command}.mcap"
+    t = terminal("--connect", robot.url, command, "--record", str(rec))
+    t.wait_for("link up", timeout=START_S)
+    assert _ctrl_c(t, "link up") == 0, t.output
+    assert INTERRUPTED not in t.output
+    assert "0 dropped" in t.output  # the recording closed as at any normal end
