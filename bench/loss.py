@@ -45,7 +45,10 @@ from protocol.services import StatustextAssembler, same_float32  # noqa: E402
 
 LOSSES = (0.2, 0.4)
 JITTER_S = 0.05
-LISTS = 5
+#: A list's time at 20 % loss runs from 0.4 s to 2 s as the drops fall (the seeded proxy
+#: drops by datagram, and the robot's telemetry shares the stream): a median of five moved
+#: by half a second with the telemetry's make-up, one of twenty holds to a tenth.
+LISTS = 20
 COMMANDS = 30
 SETS = 30
 SEED = 20_261_210
