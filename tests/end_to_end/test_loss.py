@@ -16,6 +16,7 @@ import math
 import re
 import time
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -75,6 +76,7 @@ def test_commands_params_and_status_through_a_lossy_link(
     # Status watches from another terminal while the commands run.
     status = spawn(url, "status", "--json", "--watch", "--interval", "1")
     status_from = time.monotonic()
+    kernel_from = _kernel_udp_drops()
 
     # Commands: each acknowledged, each run exactly once.
     gs(url, "balance", "--wait").ok()
@@ -109,7 +111,10 @@ def test_commands_params_and_status_through_a_lossy_link(
     seen = last["frames"] + last["lost"]
     print(f"loss {loss} %: status reports {last['loss_percent']:.1f} % of {seen} frames")
     assert seen > 0
-    assert abs(last["loss_percent"] - loss) <= _sigmas(loss, seen)
+    # Beyond the link's draw, a loaded machine's kernel may drop datagrams whose socket
+    # buffer was full (counted machine-wide, so an upper bound of what this test lost so).
+    kernel = 100 * (_kernel_udp_drops() - kernel_from) / seen
+    assert -_sigmas(loss, seen) <= last["loss_percent"] - loss <= _sigmas(loss, seen) + kernel
 
     assert not watch.fell
     assert watch.worst_pitch_deg < 3.0
@@ -122,6 +127,17 @@ def test_commands_params_and_status_through_a_lossy_link(
     )
     assert down and int(down.group(1)) > 0
     assert abs(float(down.group(2)) - loss) <= _sigmas(loss, int(down.group(1)))
+
+
+def _kernel_udp_drops() -> int:
+    """The datagrams this machine's kernel dropped for full receive buffers so far (0
+    where the kernel does not say)."""
+    snmp = Path("/proc/net/snmp")
+    if not snmp.exists():
+        return 0
+    rows = [ln.split() for ln in snmp.read_text().splitlines()]
+    names, values = [r for r in rows if r[0] == "Udp:"][:2]
+    return int(values[names.index("RcvbufErrors")])
 
 
 def _sigmas(loss_percent: float, n: int) -> float:
