@@ -40,8 +40,9 @@ typecheck: $(STAMP)
 	$(VENV)/bin/mypy --ignore-missing-imports interop
 
 pytest: $(STAMP)
-	# Two workers, a test file each at a time (module fixtures are built once).
-	$(VENV)/bin/pytest -q -n 2 --dist loadfile
+	# Four workers on two cores (most end-to-end tests wait on a real-time robot), a test
+	# file each at a time (module fixtures are built once).
+	$(VENV)/bin/pytest -q -n 4 --dist loadfile
 
 bench: $(STAMP) bytecode
 	$(PY) bench/protocol.py

@@ -30,6 +30,9 @@ STOPPED = textwrap.dedent(
     def before(signum, frame):
         print("the handler before", flush=True)
 
+    # Python's own, whatever disposition this process was started with (a parent that
+    # ignores SIGINT passes that on): the block must give back what it found.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, before)
     with stop_on_signals() as stop:
         seen = []
