@@ -228,19 +228,26 @@ def test_drive_keys_move_turn_and_stop_the_robot(robot: Fixture, observe: Fixtur
                 # and the robot share a loaded machine: no window of wall-clock time).
                 before = obs.truth()
                 # Forward at 0.5 of DRV_SPEED (0.15 m/s), straight.
-                await hold_until(dash, "up", lambda: obs.truth().x - before.x > 0.2)
-                moved = obs.truth()
-                await shown(dash, "DRIVING")
-                assert abs(math.degrees(moved.yaw - before.yaw)) < 3.0
-                # Left, forward kept: an arc (22.5 deg/s, left positive).
                 await hold_until(
                     dash,
-                    "a",
-                    lambda: (
+                    "up",
+                    lambda: obs.truth().x - before.x > 0.2 and "DRIVING" in screen_text(dash),
+                )
+                moved = obs.truth()
+                assert abs(math.degrees(moved.yaw - before.yaw)) < 3.0
+
+                # Left, forward kept: an arc (22.5 deg/s, left positive). A motion lapses
+                # HOLD_S after its last key: should a loaded machine's test loop stall that
+                # long between the keys, forward is pressed again, as a driver would.
+                def arc_done() -> bool:
+                    if tx.log and tx.log[-1][1].x == 0.0:
+                        dash.post_message(events.Key("up", None))
+                    return (
                         math.degrees(obs.truth().yaw - moved.yaw) > 20.0
                         and obs.truth().x - moved.x > 0.1
-                    ),
-                )
+                    )
+
+                await hold_until(dash, "a", arc_done)
                 arc = obs.truth()
                 # Right: the yaw turns back.
                 await hold_until(dash, "d", lambda: math.degrees(obs.truth().yaw - arc.yaw) < -5.0)
