@@ -27,22 +27,36 @@ def _joined(fl, block: int, **kw) -> np.ndarray:
     return np.concatenate(parts, axis=1)
 
 
-@pytest.mark.parametrize("block", [1, 7, 333, 500])
+def _straddling(fl, near: int) -> int:
+    """The first block size from ``near`` up whose boundaries fall where a boundary could
+    break the fold: the parameter change inside a block, a segment starting inside one,
+    and a segment spanning one. Where the events fall depends on what the recording
+    caught, so the sizes are chosen from the recording rather than fixed."""
+    starts = [s.start for s in fl.segments]
+    change = int(np.flatnonzero(np.diff(fl.r) != 0)[0]) + 1
+    for block in range(near, len(fl)):
+        if (
+            change % block != 0
+            and any(s % block for s in starts[1:])
+            and any(s.start // block != (s.stop - 1) // block for s in fl.segments)
+        ):
+            return block
+    raise AssertionError(f"no block size from {near} straddles the recording's events")
+
+
+@pytest.mark.parametrize("near", [1, 7, 333, 500])
 def test_blocks_carry_the_state_across_restarts_gaps_and_parameter_changes(
-    recording, block: int
+    recording, near: int
 ) -> None:
     fl = filter_log(load_log(recording.path))
     # The log has what a block boundary could break: segments after gaps and a robot
-    # restart, restarts of the filter, and a parameter changed mid-run; with these block
-    # sizes boundaries fall inside segments and next to each of them.
-    starts = [s.start for s in fl.segments]
-    assert len(starts) > 10 and fl.startup_resets >= 1
-    change = int(np.flatnonzero(np.diff(fl.r) != 0)[0]) + 1
-    if block > 1:  # (one row a block: every row is a boundary)
-        assert change % block != 0  # the change inside a block, the rest across one
-        assert any(s % block for s in starts[1:])  # a segment starts inside a block
-        # and a segment spans a boundary
-        assert any(s.start // block != (s.stop - 1) // block for s in fl.segments)
+    # restart, restarts of the filter, and a parameter changed mid-run; the block sizes
+    # put boundaries inside segments and next to each of them (one row a block: every
+    # row is a boundary).
+    assert len(fl.segments) > 10 and fl.startup_resets >= 1
+    assert np.any(np.diff(fl.r) != 0)
+    block = 1 if near == 1 else _straddling(fl, near)
+    assert block < len(fl) // 2  # more than one block
     for kw in ({}, {"q_angle": 0.002, "q_bias": 0.0003, "r": 0.2}):
         assert np.array_equal(_joined(fl, block, **kw), _whole(fl, **kw), equal_nan=True)
 
