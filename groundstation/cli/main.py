@@ -6,7 +6,9 @@ a library function; validation lives in the ``Annotated`` signatures.
 
 from __future__ import annotations
 
+import math
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Annotated
 
@@ -108,6 +110,36 @@ def demo(
         run_demo(out, rerun)
 
 
+def _non_finite(text: str) -> bool:
+    try:
+        return not math.isfinite(float(text))
+    except ValueError:
+        return False
+
+
+def non_finite_given(exc: Exception, argv: Sequence[str]) -> str | None:
+    """The NaN or infinity a refused number was given as, or None. Typer checks an
+    option's range before anything of ours sees the value, and NaN fails every
+    comparison, so ``--magnitude nan`` is refused with "should be at most 45": the one
+    line should name what is wrong instead."""
+    param = getattr(exc, "param", None)
+    descriptor = getattr(param, "type_descriptor", None)
+    if param is None or getattr(descriptor, "annotation", None) is not float:
+        return None
+    opts = [o for o in param.opts if o.startswith("-")]
+    if opts:
+        for i, arg in enumerate(argv):
+            for opt in opts:
+                if arg == opt and i + 1 < len(argv) and _non_finite(argv[i + 1]):
+                    return argv[i + 1]
+                if arg.startswith(opt + "=") and _non_finite(arg[len(opt) + 1 :]):
+                    return arg[len(opt) + 1 :]
+        return None
+    # An argument: the one non-finite word on the line that is not an option's.
+    words = [a for i, a in enumerate(argv) if _non_finite(a) and not argv[i - 1].startswith("-")]
+    return words[0] if len(words) == 1 else None
+
+
 def main() -> None:
     """The console script: usage errors too become one line on stderr."""
     take_ctrl_c_outside_the_compiler()
@@ -117,6 +149,9 @@ def main() -> None:
         print("groundstation: interrupted; nothing was done", file=sys.stderr)
         sys.exit(EXIT_INTERRUPTED)
     except typer.TyperException as exc:
+        given = non_finite_given(exc, sys.argv[1:])
+        if given is not None:
+            exc.message = f"{given} is not a finite number"
         format_message = getattr(exc, "format_message", None)
         message = format_message() if format_message else str(exc)
         if type(exc).__name__ == "NoArgsIsHelpError":

@@ -14,7 +14,7 @@ import pytest
 import typer.main
 from typer.testing import CliRunner
 
-from groundstation.cli.main import app
+from groundstation.cli.main import app, non_finite_given
 from groundstation.cli.values import FLOAT32_MAX, finite, fits_float32, float32
 
 runner = CliRunner()
@@ -81,6 +81,26 @@ def test_every_float_refuses_nan_and_infinity_as_a_usage_error(
         result = runner.invoke(app, _argv(path, command, param, text))
         assert result.exit_code == 2, (path, param.name, text, result.output)
         assert result.exception is None or isinstance(result.exception, SystemExit)
+        # The one line names the value, whatever checked it first (a range fails on NaN
+        # with "should be at most ..."): the console script finds it on the line.
+        argv = _argv(path, command, param, text)
+        with pytest.raises(typer.BadParameter) as refused:
+            app(argv, standalone_mode=False)
+        assert refused.value.param.name == param.name
+        assert non_finite_given(refused.value, argv) == text
+
+
+def test_a_number_that_is_not_one_is_named_so_on_its_one_line() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "groundstation.cli", "sysid", "--axis", "pitch", "--magnitude",
+         "nan", "--from", "1", "--to", "5", "--duration", "10"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [
+        "groundstation: error: Invalid value for '--magnitude': nan is not a finite number"
+        " (see --help)"
+    ]
 
 
 @pytest.mark.parametrize(
