@@ -5,16 +5,19 @@ they stay positive and their intervals are relative; those whose natural value m
 :data:`LINEAR`, as ``start + scale * u``), and each window's free values
 (:data:`analysis.identify.shooting.N_WINDOW_STATE`). The residuals are the differences
 between the logged and the predicted sensors, each channel divided by its noise level;
-the levels are estimated from the residuals of a first fit and the fit is repeated with
-them (the noise of a real robot's sensors is not in its log). The windows' values are
-fitted inside, for each plant tried (:class:`Windows`, a variable projection: a window's
-rows depend on its own values and on the parameters only), and the parameters outside by
-scipy's least squares.
+the levels are estimated from the residuals of a first, coarse fit (two integrator steps
+per control period) and the fit is repeated with them at the plant's own physics rate
+(the noise of a real robot's sensors is not in its log; a coarser integrator than the
+plant's leaves a bias of a few tenths of a percent, larger than the intervals). Both
+are solved for the parameters and all windows at once (:mod:`analysis.identify.lm`:
+Levenberg-Marquardt, the windows eliminated by their Schur complement).
 
-The parameters' covariance is the inverse of the Gauss-Newton information with the
-windows' values eliminated (the variable projection's Jacobian), scaled by the
-residuals' variance and by their correlation time (:func:`correlation_time`).
-Its eigenvectors are the combinations of parameters the log
+The parameters' covariance starts from the inverse of the Gauss-Newton information with
+the windows' values eliminated, scaled by the residuals' variance and by their
+correlation time (:func:`correlation_time`); it is widened, direction by direction, to
+the window-robust (sandwich) estimate wherever the windows' scores scatter more than
+that model says (:func:`robust_covariance`): a plant a little off, or noise that is not
+white, shows there. Its eigenvectors are the combinations of parameters the log
 determines (a small variance) and those it does not.
 """
 
@@ -22,7 +25,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Final
 
 import numpy as np
@@ -199,44 +202,25 @@ def bounds_of(problem: Problem) -> tuple[NDArray[np.float64], NDArray[np.float64
     return np.asarray(lo), np.asarray(hi)
 
 
-class Windows:
-    """The windows' predictions at a plant, and their free values fitted to the log.
+class Shooting:
+    """The windows' weighted residuals and their Jacobians at a plant: the simulations of
+    :func:`analysis.identify.lm.solve_blocks` (``substeps`` RK4 steps per control
+    period; None: the plant's own physics rate)."""
 
-    :meth:`project` is the inner problem of the variable projection: for a plant, each
-    window's free values by Gauss-Newton (a window's prediction is close to linear in
-    them), all windows at once; it leaves the weighted residuals and the windows'
-    Jacobians, from which :meth:`projected_jacobian` gives the parameters' Jacobian with
-    the windows' values eliminated.
-    """
-
-    def __init__(
-        self,
-        problem: Problem,
-        sigma: NDArray[np.float64],
-        substeps: int | None = None,
-        *,
-        trim: bool = False,
-    ) -> None:
+    def __init__(self, problem: Problem, sigma: NDArray[np.float64], substeps: int | None) -> None:
         self.p = problem
         self.sigma = sigma
-        self.substeps = substeps if substeps is not None else substeps_for(problem)
-        self.trim = trim
+        self.substeps = substeps
         self.st = np.zeros(max(len(st) for st in problem.starts), STATE_DTYPE)
-        self.x0 = [x.copy() for x in problem.x0]
-        self.jn: list[NDArray[np.float64]] = []
-        self.res: list[NDArray[np.float64]] = []
-        self.keep: list[NDArray[np.bool_]] = []
         self.sims = 0
 
     def record(self, u: NDArray[np.float64]) -> NDArray[np.void]:
-        """The plant's parameter record at log-space offsets ``u``: ideal actuators, and
-        one RK4 step per control period (the windows are smooth; the integrator's
-        substeps only buy accuracy the fit does not need)."""
+        """The plant's parameter record at fit coordinates ``u``: ideal actuators (the
+        logged torques are the motors' after their limits and deadband)."""
         prm = pack_params(plant_of(self.p, u))
         if self.substeps is not None:
             prm[0]["n_sub"] = float(self.substeps)
             prm[0]["h"] = prm[0]["dt"] / self.substeps
-        # The logged torques are the motors' after their deadband: none again here.
         prm[0]["mot_db"] = 0.0
         return prm
 
@@ -252,111 +236,44 @@ class Windows:
         r = (self.p.measured[i] - out) / self.sigma
         return r.reshape(r.shape[0], -1)
 
-    def project(self, u: NDArray[np.float64], iterations: int | None = None) -> NDArray[np.float64]:
-        """Fit every window's values at the plant ``u``; the weighted residuals, flat.
-
-        Gauss-Newton, all windows at once, from the last plant's answer (at first the
-        log's starting values), until no window's residual falls by a part in 1e4 (at
-        most ``iterations`` steps). A step is kept only where it lowers its window's
-        residual (else a quarter of it, else none): a window whose start the
-        linearisation misjudges cannot throw its values far off. With ``trim``, windows
-        the plant cannot follow at all (residuals beyond :data:`OUTLIER` times the median
-        window's) weigh nothing: an event the plant does not model (a knock, a wheel off
-        the ground) is not fitted.
-        """
+    def residuals(
+        self, u: NDArray[np.float64], xs: list[NDArray[np.float64]]
+    ) -> list[NDArray[np.float64]]:
         prm = self.record(u)
-        n_it = iterations if iterations is not None else 6
-        self.jn, self.res = [], []
-        for i in range(len(self.p.data)):
-            x0 = self.x0[i]
-            r = self.weighted(prm, i, x0)
-            # One Jacobian of the windows per call: the steps after the first reuse it (a
-            # window's prediction is close to linear in its values).
-            r, jn = self._window_jacobian(prm, i, x0, r)
-            jt = jn.transpose(0, 2, 1)
-            a = jt @ jn
-            damp = 1e-12 + 1e-9 * np.trace(a, axis1=1, axis2=2)
-            a += np.eye(N_WINDOW_STATE)[None] * damp[:, None, None]
-            for _ in range(n_it):
-                g = (jt @ r[..., None])[..., 0]
-                # r = measured - predicted and jn = d(predicted): the step is +.
-                step = np.linalg.solve(a, g[..., None])[..., 0]
-                cost0 = np.sum(r * r, axis=1)
-                cost = cost0
-                for frac in (1.0, 0.25):
-                    trial = x0 + frac * step
-                    rt = self.weighted(prm, i, trial)
-                    better = np.sum(rt * rt, axis=1) < cost
-                    x0 = np.where(better[:, None], trial, x0)
-                    r = np.where(better[:, None], rt, r)
-                    cost = np.sum(r * r, axis=1)
-                    if better.all():
-                        break
-                    step = np.where(better[:, None], 0.0, step)
-                # Converged where no window's residual still falls by a part in 1e4.
-                if np.all(cost0 - cost <= 1e-4 * cost0 + 1e-12):
-                    break
-            self.x0[i] = x0
-            self.res.append(r * self.weights(i, r)[:, None])
-            self.jn.append(jn)
-        return np.concatenate([r.ravel() for r in self.res])
+        return [self.weighted(prm, i, x) for i, x in enumerate(xs)]
 
-    def weights(self, i: int, r: NDArray[np.float64]) -> NDArray[np.float64]:
-        """1 for each window of log ``i`` the plant follows, 0 for an outlier (with
-        ``trim``; else every window counts); the outliers are chosen once, at the first
-        plant seen, and kept."""
-        if not self.trim:
-            return np.ones(r.shape[0])
-        if i >= len(self.keep):
-            cost = np.sqrt(np.mean(r * r, axis=1))
-            self.keep.append(cost <= OUTLIER * max(float(np.median(cost)), 1e-12))
-        return self.keep[i].astype(np.float64)
-
-    def _window_jacobian(
-        self, prm: NDArray[np.void], i: int, x0: NDArray[np.float64], r: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Residuals ``r`` at ``x0`` and d(predicted)/d(x0) of every window, by forward
-        differences (one simulation per free value, every window perturbed at once)."""
-        jn = np.empty((r.shape[0], r.shape[1], N_WINDOW_STATE))
-        for k, step in enumerate(_STATE_STEPS):
-            x1 = x0.copy()
-            x1[:, k] += step
-            jn[:, :, k] = (r - self.weighted(prm, i, x1)) / step
-        return r, jn
-
-    def projected_jacobian(self, u: NDArray[np.float64]) -> NDArray[np.float64]:
-        """d(residuals)/du with the windows' values re-fitted (to first order): each
-        parameter's column with its part along the windows' columns removed."""
-        cols = []
-        for j in range(len(self.p.fit)):
-            step = 1e-5
+    def jacobians(
+        self,
+        u: NDArray[np.float64],
+        xs: list[NDArray[np.float64]],
+        rs: list[NDArray[np.float64]],
+        *,
+        params: bool = True,
+    ) -> tuple[list[NDArray[np.float64]], list[NDArray[np.float64]]]:
+        """d(predicted)/d(window values) and d(predicted)/du, weighted, by forward
+        differences: one simulation per window value (every window perturbed at once)
+        and one per parameter."""
+        prm = self.record(u)
+        jx, ju = [], []
+        for i, (x, r) in enumerate(zip(xs, rs, strict=True)):
+            j = np.empty((r.shape[0], r.shape[1], N_WINDOW_STATE))
+            for k, step in enumerate(_STATE_STEPS):
+                x1 = x.copy()
+                x1[:, k] += step
+                j[:, :, k] = (r - self.weighted(prm, i, x1)) / step
+            jx.append(j)
+            ju.append(np.empty((r.shape[0], r.shape[1], u.size if params else 0)))
+        for k in range(u.size if params else 0):
             u1 = u.copy()
-            u1[j] += step
+            u1[k] += _PARAM_STEP
             prm = self.record(u1)
-            col = []
-            for i in range(len(self.p.data)):
-                wts = self.weights(i, self.res[i])[:, None]
-                dr = (self.weighted(prm, i, self.x0[i]) * wts - self.res[i]) / step
-                jn = self.jn[i] * wts[:, :, None]
-                jt = jn.transpose(0, 2, 1)
-                a = jt @ jn
-                b = (jt @ dr[..., None])[..., 0]
-                coef = np.linalg.solve(a + 1e-12 * np.eye(N_WINDOW_STATE)[None], b[..., None])
-                col.append((dr - (jn @ coef)[..., 0]).ravel())
-            cols.append(np.concatenate(col))
-        return np.stack(cols, axis=1)
-
-
-def substeps_for(problem: Problem) -> int:
-    """RK4 steps per control period in the fit: one, or two where the drivetrain's
-    friction is in play (its Coulomb part, linear only near standstill, is stiff there)."""
-    base = problem.base
-    fric = base.sim_fric_v > 0.0 or base.sim_fric_c_nm > 0.0
-    fric = fric or any(n in ("SIM_FRIC_V", "SIM_FRIC_C") for n in problem.fit)
-    return 2 if fric else 1
+            for i, (x, r) in enumerate(zip(xs, rs, strict=True)):
+                ju[i][:, :, k] = (r - self.weighted(prm, i, x)) / _PARAM_STEP
+        return jx, ju
 
 
 _STATE_STEPS: Final = (1e-6, 1e-5, 1e-6, 1e-5, 1e-6)
+_PARAM_STEP: Final = 1e-5
 #: Weight of a faint pull of every fit coordinate towards its start (one unit of ``u``
 #: costs as much as one sample's residual at its noise level): a direction the log does
 #: not determine stays where it started instead of wandering, and the solver's steps stay
@@ -365,6 +282,10 @@ PRIOR: Final = 1.0
 #: A window whose RMS residual is beyond this many times the median window's is an
 #: outlier.
 OUTLIER: Final = 10.0
+#: Most fits at the noise levels of the residuals (the first one's are its defaults').
+ROUNDS: Final = 3
+#: About how many windows the first, coarse fit uses.
+COARSE_WINDOWS: Final = 40
 
 
 @dataclass(frozen=True)
@@ -394,90 +315,99 @@ class Fit:
     window_states: list[NDArray[np.float64]]
     """Per log, each window's fitted values, (n_windows, N_WINDOW_STATE)."""
     status: list[tuple[int, int]]
-    """Per round, the solver's status (scipy's: 0 out of evaluations) and evaluations."""
+    """Per round: converged (1) or out of iterations (0), and the Jacobians taken."""
+    inflation: float = 1.0
+    """How much wider than the white-noise intervals the reported ones are (the largest
+    variance ratio over the directions the log determines)."""
 
 
 def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
-    """Fit ``problem`` (see the module docstring); twice, the second time with each
-    channel weighted by the noise level the first fit's residuals show."""
-    from scipy.optimize import least_squares
+    """Fit ``problem`` (see the module docstring): first coarsely, at the default noise
+    levels, then at the plant's own physics rate with each channel weighted by the noise
+    level the residuals show, the windows the plant cannot follow left out, until the
+    levels settle."""
+    from analysis.identify.lm import fit_windows, solve_blocks
 
     if not problem.fit:
         raise BadValueError("nothing to fit: every parameter is fixed")
     sigma = np.asarray(sigma0 if sigma0 is not None else _default_sigma(problem), dtype=float)
-    lo, hi = bounds_of(problem)
-    u = np.zeros(len(problem.fit))
+    bounds = bounds_of(problem)
+    n_res = problem.n_windows * problem.length * N_CHANNELS
     evaluations = 0
-    win = Windows(problem, sigma)
-    x0_kept = win.x0
-    kept: list[NDArray[np.bool_]] = []
     status: list[tuple[int, int]] = []
-    for _round in range(2):
-        # The second round weighs each channel by its noise and leaves out the windows
-        # the first round's plant cannot follow.
-        win = Windows(problem, sigma, trim=_round > 0)
-        if _round:
-            win.x0 = x0_kept
-        last: dict[str, Any] = {}
+    # A start near the answer, cheaply: a few of the windows, one integrator step per
+    # control period (a bias of a few percent, and noise levels to weigh the channels by).
+    every = max(1, problem.n_windows // COARSE_WINDOWS)
+    few = replace(
+        problem,
+        starts=[s[::every] for s in problem.starts],
+        measured=[m[::every] for m in problem.measured],
+        x0=[x[::every] for x in problem.x0],
+    )
+    ev = Shooting(few, sigma, 2)
+    ones = [np.ones(len(s)) for s in few.starts]
+    sol = solve_blocks(
+        ev.residuals, ev.jacobians, np.zeros(len(problem.fit)), few.x0, bounds, ones,
+        prior=PRIOR, tol=1e-3, max_iter=25,
+    )  # fmt: skip
+    evaluations += ev.sims
+    status.append((int(sol.converged), sol.iterations))
+    u = sol.u
+    sigma = np.maximum(np.sqrt(np.mean(_raw(sol.residuals, sigma, ones) ** 2, axis=0)), 1e-9)
+    xs = [x.copy() for x in problem.x0]
+    for x, fitted in zip(xs, sol.xs, strict=True):
+        x[::every] = fitted
+    keep = [np.ones(len(s)) for s in problem.starts]
+    for rnd in range(ROUNDS):
+        ev = Shooting(problem, sigma, None)
+        if rnd == 0:
+            # Every window's own values at that plant first, the parameters held (a
+            # window's values alone are a small problem, nearly linear).
+            prm = ev.record(u)
 
-        def fun(v: NDArray[np.float64], w: Windows = win, keep: dict[str, Any] = last) -> Any:
-            keep["u"] = v.copy()
-            return np.concatenate([w.project(v), PRIOR * v])
+            def res_x(xs: list[NDArray[np.float64]], ev: Shooting = ev, prm: Any = prm) -> Any:
+                return [ev.weighted(prm, i, x) for i, x in enumerate(xs)]
 
-        def jac(v: NDArray[np.float64], w: Windows = win, keep: dict[str, Any] = last) -> Any:
-            seen = keep.get("u")
-            if seen is None or not np.array_equal(seen, v):
-                w.project(v)
-                keep["u"] = v.copy()
-            return np.vstack([w.projected_jacobian(v), PRIOR * np.eye(v.size)])
+            def jac_x(
+                xs: list[NDArray[np.float64]], rs: list[NDArray[np.float64]], ev: Shooting = ev,
+                u: NDArray[np.float64] = u,
+            ) -> Any:  # fmt: skip
+                return ev.jacobians(u, xs, rs, params=False)[0]
 
-        # The first round only finds the noise levels and the outliers: coarsely.
-        tol = 1e-8 if _round else 1e-4
-        # Levenberg-Marquardt: its damping walks the narrow valleys of correlated
-        # parameters (mass against centre-of-mass height) where a trust region's
-        # dogleg crawls; the ranges are kept by the plant (plant_of clips into them).
-        res = least_squares(
-            fun, np.clip(u, lo, hi), jac=jac, method="lm", x_scale="jac",
-            xtol=tol, ftol=tol * 1e-2, gtol=tol * 1e-2, max_nfev=100,
+            xs, _ = fit_windows(res_x, jac_x, xs)
+        sol = solve_blocks(
+            ev.residuals, ev.jacobians, u, xs, bounds, keep, prior=PRIOR,
+            tol=0.01 / n_res, max_iter=60,
         )  # fmt: skip
-        evaluations += win.sims
-        status.append((int(res.status), int(res.nfev)))
-        u = np.clip(res.x, lo, hi)
-        win.project(u)
-        x0_kept = win.x0
-        kept = win.keep
-        raw = np.concatenate(
-            [
-                (r.reshape(r.shape[0], -1, N_CHANNELS) * sigma)[_kept(win, i)].reshape(
-                    -1, N_CHANNELS
-                )
-                for i, r in enumerate(win.res)
-            ]
-        )
-        rms = np.sqrt(np.mean(raw**2, axis=0))
-        new_sigma = np.maximum(rms, 1e-9)
-        same = bool(np.all(np.abs(np.log(new_sigma / sigma)) < 0.2))
+        evaluations += ev.sims
+        status.append((int(sol.converged), sol.iterations))
+        u, xs = sol.u, sol.xs
+        raw = _raw(sol.residuals, sigma, keep)
+        new_sigma = np.maximum(np.sqrt(np.mean(raw**2, axis=0)), 1e-9)
+        settled = bool(np.all(np.abs(np.log(new_sigma / sigma)) < 0.2))
+        changed = False
+        if rnd == 0:
+            # The windows the plant cannot follow at all (an event it does not model: a
+            # knock, a wheel off the ground) are left out, chosen once.
+            out = _inliers(sol.residuals, sigma, new_sigma)
+            changed = any(bool(np.any(a != b)) for a, b in zip(out, keep, strict=True))
+            keep = out
         sigma = new_sigma
-        if _round == 0 and same and not _any_outlier(win, sigma):
-            # The first round's weights were the noise already, and every window is
-            # one the plant follows: a second round would find the same answer.
-            kept = [np.ones(len(s), dtype=bool) for s in problem.starts]
+        if settled and not changed:
             break
-    # The answer's Jacobian and residuals under the final weights.
-    win = Windows(problem, sigma, trim=True)
-    win.x0 = x0_kept
-    win.keep = kept
-    r = win.project(u)
-    jp = win.projected_jacobian(u)
-    n_used = sum(int(k.sum()) for k in win.keep)
+    from analysis.identify.lm import projected
+
+    s_info, scores = projected(sol, keep)
+    n_used = sum(int(k.sum()) for k in keep)
     n_free = len(u) + n_used * N_WINDOW_STATE
-    s2 = float(r @ r) / max(1, n_used * problem.length * N_CHANNELS - n_free)
+    r2 = sum(float(np.sum(k[:, None] * r * r)) for r, k in zip(sol.residuals, keep, strict=True))
+    s2 = r2 / max(1, n_used * problem.length * N_CHANNELS - n_free)
     # Residuals that are not white (a model a little off, the encoders' quantisation)
     # carry fewer independent samples than they number: the information shrinks by
     # their correlation time (Bartlett's factor, 1 + 2 sum of the autocorrelations).
-    inflation = correlation_time(win)
-    info = jp.T @ jp / (s2 * inflation)
-    cov = _covariance(info)
+    inflation = correlation_time(sol.residuals, keep)
+    used = np.concatenate([k > 0 for k in keep])
+    cov, info, widened = robust_covariance(s_info / (s2 * inflation), s_info, scores[used])
     plant = plant_of(problem, u)
     values = {name: float(to_values(plant)[name]) for name in problem.fit}
     return Fit(
@@ -487,39 +417,57 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
         cov_u=cov,
         info_u=info,
         sigma=sigma,
-        rms=rms,
+        rms=np.sqrt(np.mean(_raw(sol.residuals, sigma, keep) ** 2, axis=0)),
         samples=n_used * problem.length,
         dropped=problem.n_windows - n_used,
         evaluations=evaluations,
         plant=plant,
-        window_states=x0_kept,
+        window_states=xs,
         status=status,
+        inflation=widened,
     )
 
 
-def _any_outlier(win: Windows, sigma: NDArray[np.float64]) -> bool:
-    """Whether a window's residuals (at the noise ``sigma``) are beyond :data:`OUTLIER`
-    times the median window's."""
-    for r in win.res:
-        raw = r.reshape(r.shape[0], -1, N_CHANNELS) * win.sigma / sigma
-        cost = np.sqrt(np.mean(raw.reshape(r.shape[0], -1) ** 2, axis=1))
-        if np.any(cost > OUTLIER * max(float(np.median(cost)), 1e-12)):
-            return True
-    return False
+def _raw(
+    rs: Sequence[NDArray[np.float64]],
+    sigma: NDArray[np.float64],
+    keep: Sequence[NDArray[np.float64]],
+) -> NDArray[np.float64]:
+    """The kept windows' residuals in each channel's unit, (rows, N_CHANNELS)."""
+    parts = [
+        (r.reshape(r.shape[0], -1, N_CHANNELS) * sigma)[k > 0].reshape(-1, N_CHANNELS)
+        for r, k in zip(rs, keep, strict=True)
+    ]
+    return np.concatenate(parts)
 
 
-def correlation_time(win: Windows, lags: int = 10) -> float:
+def _inliers(
+    rs: Sequence[NDArray[np.float64]], sigma: NDArray[np.float64], noise: NDArray[np.float64]
+) -> list[NDArray[np.float64]]:
+    """1 for each window whose RMS residual (at the noise levels ``noise``) is within
+    :data:`OUTLIER` times the median window's, else 0."""
+    costs = []
+    for r in rs:
+        raw = r.reshape(r.shape[0], -1, N_CHANNELS) * sigma / noise
+        costs.append(np.sqrt(np.mean(raw.reshape(r.shape[0], -1) ** 2, axis=1)))
+    median = max(float(np.median(np.concatenate(costs))), 1e-12)
+    return [(c <= OUTLIER * median).astype(np.float64) for c in costs]
+
+
+def correlation_time(
+    rs: Sequence[NDArray[np.float64]], keep: Sequence[NDArray[np.float64]], lags: int = 10
+) -> float:
     """Bartlett's factor ``1 + 2 sum_k rho_k`` (k = 1 .. ``lags``) of the weighted
     residuals within the kept windows, the largest over the channels (at least 1)."""
     worst = 1.0
     for c in range(N_CHANNELS):
         num = np.zeros(lags + 1)
-        for i, r in enumerate(win.res):
-            e = r.reshape(r.shape[0], -1, N_CHANNELS)[_kept(win, i), :, c]
+        for r, k in zip(rs, keep, strict=True):
+            e = r.reshape(r.shape[0], -1, N_CHANNELS)[k > 0, :, c]
             if e.size == 0:
                 continue
-            for k in range(lags + 1):
-                num[k] += float(np.sum(e[:, k:] * e[:, : e.shape[1] - k]))
+            for lag in range(lags + 1):
+                num[lag] += float(np.sum(e[:, lag:] * e[:, : e.shape[1] - lag]))
         if num[0] <= 0.0:
             continue
         rho = num[1:] / num[0]
@@ -527,27 +475,49 @@ def correlation_time(win: Windows, lags: int = 10) -> float:
     return worst
 
 
-def _kept(win: Windows, i: int) -> NDArray[np.bool_]:
-    return win.keep[i] if win.trim and i < len(win.keep) else np.ones(len(win.x0[i]), dtype=bool)
+def robust_covariance(
+    info: NDArray[np.float64], s_info: NDArray[np.float64], scores: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    """The covariance of ``info`` (the model's: white noise, Bartlett's factor), widened
+    along each direction where the window-robust (sandwich) estimate
+    ``S^-1 (sum_w g_w g_w^T) S^-1`` is wider (``s_info``: S, unscaled; ``scores``: the
+    windows' g_w, (n_windows, p)); never narrowed. Returns the covariance, its
+    information, and the largest widening (a variance ratio, at least 1)."""
+    lam, vec = np.linalg.eigh(0.5 * (info + info.T))
+    top = max(float(lam.max()), 1e-300)
+    good = lam > top * 1e-12
+    vg, lg = vec[:, good], lam[good]
+    n_w, p = scores.shape
+    widest = 1.0
+    if n_w > p + 1:
+        # The windows' scores, each counted as one independent sample (a small-sample
+        # factor for the parameters estimated from them).
+        meat = scores.T @ scores * (n_w / (n_w - p))
+        ls, vs = np.linalg.eigh(0.5 * (s_info + s_info.T))
+        okay = ls > max(float(ls.max()), 1e-300) * 1e-12
+        s_inv = (vs[:, okay] / ls[okay]) @ vs[:, okay].T
+        sandwich = s_inv @ meat @ s_inv
+        # In the model's whitened coordinates (its covariance is I there), the sandwich's
+        # eigenvalues below 1 are raised to 1.
+        t = vg * np.sqrt(lg)
+        mu, rot = np.linalg.eigh(t.T @ sandwich @ t)
+        mu = np.maximum(mu, 1.0)
+        widest = float(mu.max())
+    else:
+        rot, mu = np.eye(lg.size), np.ones(lg.size)
+    half = vg / np.sqrt(lg)
+    cov = half @ rot @ np.diag(mu) @ rot.T @ half.T
+    full = vg * np.sqrt(lg)
+    inf_u = full @ rot @ np.diag(1.0 / mu) @ rot.T @ full.T
+    lost = vec[:, ~good]
+    if lost.size:
+        touched = np.any(np.abs(lost) > 1e-3, axis=1)
+        for i in np.flatnonzero(touched):
+            cov[i, i] = math.inf
+    return np.asarray(cov), np.asarray(inf_u), widest
 
 
 def _default_sigma(problem: Problem) -> NDArray[np.float64]:
     p = problem.base
     cpr = float(p.sim_enc_cpr)
     return np.array([0.003, 2.0 * math.pi / cpr / math.sqrt(12.0) + 1e-5, 0.066, 0.066])
-
-
-def _covariance(info: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The inverse of ``info`` through its eigen-decomposition; a direction with no
-    information has an infinite variance (the diagonal of every parameter in it)."""
-    lam, vec = np.linalg.eigh(info)
-    top = max(float(lam.max()), 1e-300)
-    good = lam > top * 1e-12
-    inv = np.where(good, 1.0 / np.where(good, lam, 1.0), 0.0)
-    cov = (vec * inv) @ vec.T
-    lost = vec[:, ~good]
-    if lost.size:
-        touched = np.any(np.abs(lost) > 1e-3, axis=1)
-        for i in np.flatnonzero(touched):
-            cov[i, i] = math.inf
-    return np.asarray(cov)
