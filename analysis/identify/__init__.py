@@ -195,13 +195,17 @@ def identify(
         raise BadValueError("fit at least one plant parameter besides the motors' constants")
     data = [read_ident_data(p, progress=progress) for p in paths]
     started = time.perf_counter()
-    problem = build(data, names, fixed)
-    result = solve(problem)
+    from analysis.identify.motors import MIN_CLIPPED, clipped_rows, fit_motors, has_demand
+
+    # Where the motors reached their limits, their constants come from the clipped
+    # torques (every clipped tick of the logs), and the plant is then driven by the
+    # controller's demand through the motors' model with those constants: the torque a
+    # clipped motor gives changes within a period with the wheel's speed, which the
+    # logged mean torque held over the period does not follow (a bias of percents).
     notes: list[str] = []
     motors = None
+    held: dict[str, float] = {}
     if motor_names:
-        from analysis.identify.motors import MIN_CLIPPED, clipped_rows, fit_motors, has_demand
-
         if not has_demand(data):
             notes.append(
                 "the motors' constants: the log has no torque demand (BALANCE_STATE"
@@ -215,6 +219,13 @@ def identify(
                     f" ticks (fewer than {MIN_CLIPPED}): the log never drove the motors into"
                     " their limits (a larger chirp, a faster move); they are left as logged"
                 )
+            else:
+                held = dict(motors.values)
+    joint = motors is not None or (
+        has_demand(data) and clipped_rows(data) >= MIN_CLIPPED and first_motor_model(data)
+    )
+    problem = build(data, names, {**fixed, **held}, demand=joint)
+    result = solve(problem)
     first = data[0]
     ranges = {n: (_SPECS[n].minimum, _SPECS[n].maximum) for n in names}
     model: dict[str, tuple[str, float] | None] = {}
@@ -222,6 +233,8 @@ def identify(
         m = model_name(n)
         model[n] = None if m is None else (m, float(first.params.get(m, _SPECS[m].default)))
     plant_logged = _truth_values(first) if first.source == "sim_robot" else {}
+    if first.source == "sim_robot":
+        plant_logged.update({n: float(first.params[n]) for n in MOTOR_FIT if n in first.params})
     truth: dict[str, float | None] = {n: plant_logged.get(n) for n in names}
     scales = {n: LINEAR.get(n) for n in names}
     rows = report.estimates(names, result.values, result.cov_u, scales, ranges, model, truth)
@@ -270,6 +283,11 @@ def identify(
         fit=result,
         seconds=time.perf_counter() - started,
     )
+
+
+def first_motor_model(data: Sequence[IdentData]) -> bool:
+    """Whether the first log's robot ran its DC motors' model (MOT_MODEL 1)."""
+    return float(data[0].params.get("MOT_MODEL", 1.0)) > 0.5
 
 
 def _joined(cov: NDArray[np.float64], motors: Any) -> NDArray[np.float64]:

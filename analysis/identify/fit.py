@@ -65,6 +65,9 @@ class Problem:
     """Per log, the logged sensors of each window, (n_windows, length, N_CHANNELS)."""
     x0: list[NDArray[np.float64]]
     """Per log, each window's starting values, (n_windows, N_WINDOW_STATE)."""
+    demand: bool = False
+    """The plant's input is the logged demand through the motors (else the logged
+    torques, the motors' own output)."""
 
     @property
     def n_windows(self) -> int:
@@ -111,8 +114,14 @@ def build(
     *,
     window_s: float = WINDOW_S,
     holdout: float = HOLDOUT,
+    demand: bool = False,
+    start: Mapping[str, float] | None = None,
 ) -> Problem:
-    """The fitting problem of ``data``: ``fit`` free, ``fixed`` held at their values."""
+    """The fitting problem of ``data``: ``fit`` free, ``fixed`` held at their values.
+    ``demand``: the plant is driven by the controller's logged demand through the DC
+    motors' model (the motors' constants may then be fitted with the rest), else by the
+    logged torques the motors gave. ``start``: where some fitted parameters start
+    (a first estimate), instead of the controller's model or the declared default."""
     first = data[0]
     values = known_values(first.params)
     for name in fit:
@@ -123,8 +132,10 @@ def build(
         values[name] = (
             values.get(model, _SPECS[name].default) if model in _SPECS else (_SPECS[name].default)
         )
+    values.update({k: v for k, v in (start or {}).items() if k in fit})
     values.update(fixed)
-    values["MOT_MODEL"] = 0.0  # the logged torques are the applied ones
+    # The logged torques are the applied ones; the demand goes through the motors.
+    values["MOT_MODEL"] = 1.0 if demand else 0.0
     values["SIM_NOISE"] = 0.0
     base = from_values(RobotParams, values)
     length = max(4, round(window_s / first.dt_s))
@@ -151,7 +162,7 @@ def build(
             axis=-1,
         )
         x0s.append(x0)
-    problem = Problem(data, tuple(fit), base, length, starts, measured, x0s)
+    problem = Problem(data, tuple(fit), base, length, starts, measured, x0s, demand)
     if problem.n_windows < 4:
         raise MissingDataError(
             f"{first.path}: {problem.n_windows} windows of {length * first.dt_s:g} s with the"
@@ -215,13 +226,14 @@ class Shooting:
         self.sims = 0
 
     def record(self, u: NDArray[np.float64]) -> NDArray[np.void]:
-        """The plant's parameter record at fit coordinates ``u``: ideal actuators (the
-        logged torques are the motors' after their limits and deadband)."""
+        """The plant's parameter record at fit coordinates ``u``: ideal actuators when the
+        input is the logged torques (the motors' after their limits and deadband)."""
         prm = pack_params(plant_of(self.p, u))
         if self.substeps is not None:
             prm[0]["n_sub"] = float(self.substeps)
             prm[0]["h"] = prm[0]["dt"] / self.substeps
-        prm[0]["mot_db"] = 0.0
+        if not self.p.demand:
+            prm[0]["mot_db"] = 0.0
         return prm
 
     def weighted(
@@ -232,7 +244,8 @@ class Shooting:
         d = self.p.data[i]
         self.sims += 1
         out = np.empty_like(self.p.measured[i])
-        predict(prm, self.st, self.p.starts[i], self.p.length, x0, d.tq_l_nm, d.tq_r_nm, out)
+        left, right = (d.demand_l_nm, d.demand_r_nm) if self.p.demand else (d.tq_l_nm, d.tq_r_nm)
+        predict(prm, self.st, self.p.starts[i], self.p.length, x0, left, right, out)
         r = (self.p.measured[i] - out) / self.sigma
         return r.reshape(r.shape[0], -1)
 
@@ -344,7 +357,8 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
         measured=[m[::every] for m in problem.measured],
         x0=[x[::every] for x in problem.x0],
     )
-    ev = Shooting(few, sigma, 2)
+    # (The motors' back-EMF is stiff: driven through them, the plant's own rate.)
+    ev = Shooting(few, sigma, None if problem.demand else 2)
     ones = [np.ones(len(s)) for s in few.starts]
     sol = solve_blocks(
         ev.residuals, ev.jacobians, np.zeros(len(problem.fit)), few.x0, bounds, ones,

@@ -267,3 +267,58 @@ def test_missing_and_foreign_files_are_usage_errors(tmp_path: Path) -> None:
     junk = tmp_path / "junk.mcap"
     junk.write_bytes(b"not a log")
     _refused(["log", "identify", str(junk)], "junk.mcap", 2)
+
+
+#: Plants the fit was never tuned on, one per seed (drawn once, written out): each its
+#: own mass, height, inertia, friction and IMU pitch.
+UNSEEN = {
+    21: {"SIM_MB": 6.3, "SIM_L": 0.27, "SIM_MW": 0.45, "SIM_JB": 0.15, "SIM_FRIC_V": 0.01,
+         "SIM_FRIC_C": 0.04, "SIM_IMU_PITCH": -0.8},
+    22: {"SIM_MB": 9.2, "SIM_L": 0.36, "SIM_MW": 0.6, "SIM_JB": 0.3, "SIM_FRIC_V": 0.025,
+         "SIM_FRIC_C": 0.02, "SIM_IMU_PITCH": 2.0},
+    23: {"SIM_MB": 7.6, "SIM_L": 0.31, "SIM_MW": 0.52, "SIM_JB": 0.22, "SIM_FRIC_V": 0.005,
+         "SIM_FRIC_C": 0.06, "SIM_IMU_PITCH": 0.4},
+}  # fmt: skip
+
+
+def test_the_intervals_hold_the_truth_on_plants_never_seen(tmp_path: Path) -> None:
+    """95 % intervals over several seeded plants: the truth inside nearly all of them
+    (a few misses of many are what 95 % means; more say the intervals are too narrow),
+    and none far outside (more than 1.5 half-widths off)."""
+    rows, misses, far = [], 0, []
+    for seed, plant in UNSEEN.items():
+        path = tmp_path / f"unseen{seed}.mcap"
+        write_scenario_log(path, run_scenario("sysid", overrides={**plant, **CHIRP}, seed=seed))
+        masses = {"SIM_MB": plant["SIM_MB"], "SIM_MW": plant["SIM_MW"]}
+        r = identify([path], fixed=masses, validate=False)
+        for e in r.estimates:
+            truth = float(e.logged or 0.0)
+            held = e.lo <= truth <= e.hi
+            off = abs(e.value - truth) / max(e.half_width, 1e-12)
+            rows.append(f"seed {seed} {e.name}: {e.value:.5g} truth {truth:.5g}"
+                        f" [{e.lo:.5g}, {e.hi:.5g}] {'ok' if held else 'MISS'}")  # fmt: skip
+            misses += not held
+            if off > 1.5:
+                far.append(rows[-1])
+    table = "\n".join(rows)
+    assert misses <= max(1, len(rows) // 6), table
+    assert not far, table
+
+
+def test_motor_constants_from_a_chirp_that_reaches_the_limits(tmp_path: Path) -> None:
+    """The default sweep (0.2 to 8 Hz over 40 s) at 8 deg drives the motors into their
+    limits at its fast end: their constants within 5 %, and the plant's still pinned."""
+    motor = {"MOT_KT": 0.068, "MOT_RA": 2.5, "MOT_IMAX": 4.2}
+    plant = UNSEEN[23]
+    path = tmp_path / "limits.mcap"
+    write_scenario_log(
+        path, run_scenario("sysid", overrides={**plant, **motor, "SID_MAGNITUDE": 8.0}, seed=9)
+    )
+    masses = {"SIM_MB": plant["SIM_MB"], "SIM_MW": plant["SIM_MW"]}
+    r = identify([path], fixed=masses, validate=False)
+    got = {e.name: e for e in r.estimates}
+    assert r.excitation["motor_clipped_ticks"] >= 20
+    for name, truth in motor.items():
+        assert _within(got[name].value, truth, 0.05), got[name]
+    for name in ("SIM_L", "SIM_JB", "SIM_R"):
+        assert got[name].pinned and _within(got[name].value, plant.get(name, 0.07), 0.02), got[name]

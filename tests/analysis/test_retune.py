@@ -127,3 +127,17 @@ def test_tuning_on_dask_is_the_tuning_here(cluster) -> None:
         HEAVY, box, generations=1, population=4, scheduler=cluster.scheduler_address
     )
     assert a.tuned.gains == b.tuned.gains and a.tuned.score == b.tuned.score
+
+
+def test_tune_controller_on_a_scheduler_is_the_command_here(box_parm: Path, cluster) -> None:
+    """The command itself, through the CLI, on a real LocalCluster: the same report as
+    the run in this process (the wall time aside)."""
+    args = ["sim", "tune-controller", "--params", str(box_parm), "--generations", "1"]
+    args += ["--population", "4", "--json"]
+    here = runner.invoke(app, args)
+    there = runner.invoke(app, [*args, "--scheduler", cluster.scheduler_address])
+    assert here.exit_code == 0 and there.exit_code == 0, there.output
+    a, b = json.loads(here.stdout), json.loads(there.stdout)
+    assert a.pop("seconds") > 0 and b.pop("seconds") > 0
+    assert a == b
+    assert a["simulations"] == 5 * (1 + 4)
