@@ -128,6 +128,33 @@ def identification(folder: Path, seconds: float) -> dict[str, object]:
     return {"log": log, **out}
 
 
+#: The motors of the limits run: their own constants (the plant's are TRUTH's).
+MOTORS: Final = {"MOT_KT": 0.07, "MOT_RA": 2.4, "MOT_IMAX": 4.0}
+
+
+def motor_limits(folder: Path, seconds: float) -> dict[str, object]:
+    """`sim scenario sysid` at 8 deg (the default sweep otherwise), which drives the motors
+    into their limits at its fast end: the motors' constants and the plant's, masses
+    given, against the truth."""
+    from sim_robot.onboard_log import write_scenario_log
+    from sim_robot.scenarios import run_scenario
+
+    chirp = {**CHIRP, "SID_T_REC": max(1.0, seconds - 4.0), "SID_MAGNITUDE": 8.0}
+    over = {**TRUTH, **MOTORS, **chirp}
+    path = folder / "limits.mcap"
+    write_scenario_log(path, run_scenario("sysid", overrides=over, duration=seconds, seed=3))
+    masses = {"SIM_MB": TRUTH["SIM_MB"], "SIM_MW": TRUTH["SIM_MW"]}
+    started = time.perf_counter()
+    r = identify([path], fixed=masses, validate=False)
+    rows = {}
+    for e in r.estimates:
+        truth = float(e.logged) if e.logged is not None else math.nan
+        rows[e.name] = {"estimate": e.value, "error": e.value / truth - 1.0,
+                        "holds_truth": e.lo <= truth <= e.hi}  # fmt: skip
+    return {"seconds": time.perf_counter() - started, "clipped": r.excitation[
+        "motor_clipped_ticks"], "rows": rows}  # fmt: skip
+
+
 def reproduction(folder: Path, log: Path) -> dict[str, float]:
     r = identify(
         [log], fixed={"SIM_MB": TRUTH["SIM_MB"], "SIM_MW": TRUTH["SIM_MW"]}, validate=False
@@ -149,6 +176,16 @@ def retuning(quick: bool) -> dict[str, object]:
     gens, pop = (2, 8) if quick else (6, 24)
     t = tune_controller(heavy, box, generations=gens, population=pop)
     local_rate = t.simulations / t.seconds
+    # The same search on a Dask LocalCluster of two worker processes.
+    from distributed import LocalCluster
+
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        tuned_there = tune_controller(
+            heavy, box, generations=gens, population=pop, scheduler=cluster.scheduler_address
+        )
+    cluster_rate = tuned_there.simulations / tuned_there.seconds
     # The same cells on a Dask LocalCluster of two worker processes, timed once the
     # cluster is up and its workers have compiled the tick (a first batch).
     from analysis.simulations import CellRunner
@@ -173,6 +210,8 @@ def retuning(quick: bool) -> dict[str, object]:
         "tuned_fell_corners": t.tuned.fell_corners,
         "corners": len(t.corners),
         "search_sims_per_s": local_rate,
+        "search_cluster_sims_per_s": cluster_rate,
+        "same_gains_on_cluster": tuned_there.tuned.gains == t.tuned.gains,
         "local_sims_per_s": here_rate,
         "dask_sims_per_s": dask_rate,
     }
@@ -210,6 +249,20 @@ def main() -> None:
                     f"    {name}: {c['value']:.4g} (truth {c['truth']:.4g}, {err:+.1%},"
                     f" +-{c['half_width']:.1%}) {'ok' if abs(err) <= ACCURACY_GOAL else 'MISSED'}"
                 )
+        lim = motor_limits(folder, seconds)
+        print(
+            f"  motors into their limits (8 deg chirp, {lim['clipped']:.0f} clipped ticks),"
+            f" masses given: {lim['seconds']:.1f} s wall"
+        )
+        rows = lim["rows"]
+        assert isinstance(rows, dict)
+        for name, row in rows.items():
+            ok = abs(row["error"]) <= ACCURACY_GOAL
+            print(
+                f"    {name:<13} {row['estimate']:.4g} ({row['error']:+.1%}), interval"
+                f" {'holds' if row['holds_truth'] else 'MISSES'} the truth"
+                f" {'ok' if ok else 'MISSED'}"
+            )
         log = ident["log"]
         assert isinstance(log, Path)
         rep = reproduction(folder, log)
@@ -241,7 +294,12 @@ def main() -> None:
     )
     ratio = float(tune["dask_sims_per_s"]) / float(tune["local_sims_per_s"])
     print(
-        f"  simulations/s (fig17, 15 s each): {tune['search_sims_per_s']:.0f} in the search,"
+        f"  tune-controller simulations/s (fig17, 15 s each): {tune['search_sims_per_s']:.0f}"
+        f" here, {tune['search_cluster_sims_per_s']:.0f} on a Dask LocalCluster of 2 workers"
+        f" (same gains: {tune['same_gains_on_cluster']})"
+    )
+    print(
+        f"  one batch of cells:"
         f" {tune['local_sims_per_s']:.0f} for one batch here (batch runner on every core),"
         f" {tune['dask_sims_per_s']:.0f} on a Dask LocalCluster of 2 workers ({ratio:.2f}x)"
     )
