@@ -37,10 +37,20 @@ _SPECS: Final = {s.name: s for s in PARAM_SPECS}
 
 
 @njit
-def _given(prm: Any, demand: Any, w_rel: Any, out: Any) -> None:
+def _given(prm: Any, demand: Any, w0: Any, w1: Any, linear: bool, out: Any) -> None:
+    # The torque the plant applies over a period is the mean over its physics steps of
+    # the torque at the wheel's speed at each step's start: the speed held at the
+    # period's mean (``linear`` False) or varying linearly from w0 to w1 over it.
     p = prm[0]
+    n = int(p.n_sub)
     for k in range(demand.shape[0]):
-        out[k] = wheel_torque(p, demand[k], w_rel[k], 1.0)
+        if not linear:
+            out[k] = wheel_torque(p, demand[k], 0.5 * (w0[k] + w1[k]), 1.0)
+            continue
+        total = 0.0
+        for j in range(n):
+            total += wheel_torque(p, demand[k], w0[k] + (w1[k] - w0[k]) * (j / n), 1.0)
+        out[k] = total / n
 
 
 @dataclass(frozen=True)
@@ -89,38 +99,65 @@ def fit_motors(
     v0 = {n: float(to_values(start)[n]) for n in names}
     rows = []
     for d in data:
-        use = d.free & np.isfinite(d.demand_l_nm)
-        use[-1] = False
-        k = np.flatnonzero(use & d.contiguous[np.minimum(np.arange(len(d)) + 1, len(d) - 1)])
-        w = (d.wheel_rad[k + 1] - d.wheel_rad[k]) / d.dt_s
-        rows.append((d.demand_l_nm[k], d.demand_r_nm[k], d.tq_l_nm[k], d.tq_r_nm[k], w))
+        # The wheel's speed at each period's ends, from the encoders' mean speeds over
+        # the periods either side (rows k - 1 .. k + 2 contiguous); the period's own
+        # mean is their midpoint only where the speed is linear in time.
+        rows_n = len(d)
+        ok = d.free & np.isfinite(d.demand_l_nm)
+        ok[:1] = False
+        ok[-2:] = False
+        inner = np.arange(1, rows_n - 2)
+        ok[1:-2] &= d.contiguous[inner] & d.contiguous[inner + 1] & d.contiguous[inner + 2]
+        k = np.flatnonzero(ok)
+        wm = np.diff(d.wheel_rad) / d.dt_s
+        w0 = 0.5 * (wm[k - 1] + wm[k])
+        w1 = 0.5 * (wm[k] + wm[k + 1])
+        mean = wm[k]
+        rows.append((d.demand_l_nm[k], d.demand_r_nm[k], d.tq_l_nm[k], d.tq_r_nm[k], w0, w1, mean))
     demand = np.concatenate([np.concatenate([r[0], r[1]]) for r in rows])
     given = np.concatenate([np.concatenate([r[2], r[3]]) for r in rows])
-    w_rel = np.concatenate([np.concatenate([r[4], r[4]]) for r in rows])
+    w_start = np.concatenate([np.concatenate([r[4], r[4]]) for r in rows])
+    w_end = np.concatenate([np.concatenate([r[5], r[5]]) for r in rows])
+    w_mean = np.concatenate([np.concatenate([r[6], r[6]]) for r in rows])
     out = np.empty_like(demand)
     lo = np.array([math.log(_SPECS[n].minimum / v0[n]) for n in names])
     hi = np.array([math.log(_SPECS[n].maximum / v0[n]) for n in names])
 
-    def residual(u: NDArray[np.float64]) -> NDArray[np.float64]:
-        changes = {n: v0[n] * math.exp(float(x)) for n, x in zip(names, u, strict=True)}
-        prm = pack_params(from_values(RobotParams, changes, base=start))
-        _given(prm, demand, w_rel, out)
-        return np.asarray(given - out, dtype=np.float64)
+    def fitted(linear: bool) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+        a, b = (w_start, w_end) if linear else (w_mean, w_mean)
 
-    res = least_squares(residual, np.zeros(len(names)), bounds=(lo, hi), x_scale=0.1)
-    r = res.fun
-    s2 = float(r @ r) / max(1, 2 * n_clipped - len(names))
-    jac = np.asarray(res.jac)
-    info = jac.T @ jac / max(s2, 1e-18)
+        def residual(u: NDArray[np.float64]) -> NDArray[np.float64]:
+            changes = {n: v0[n] * math.exp(float(x)) for n, x in zip(names, u, strict=True)}
+            prm = pack_params(from_values(RobotParams, changes, base=start))
+            _given(prm, demand, a, b, linear, out)
+            return np.asarray(given - out, dtype=np.float64)
+
+        res = least_squares(residual, np.zeros(len(names)), bounds=(lo, hi), x_scale=0.1)
+        r = res.fun
+        s2 = float(r @ r) / max(1, 2 * n_clipped - len(names))
+        jac = np.asarray(res.jac)
+        return np.asarray(res.x), jac.T @ jac / max(s2, 1e-18), float(math.sqrt(np.mean(r**2)))
+
+    # The speed within each period is seen only through the encoders' mean over it:
+    # the constants are fitted with it held at that mean and with it linear between the
+    # periods' ends; the answer is their midpoint, and the two bracket it (a uniform
+    # spread over the bracket, variance (difference / 2)^2 / 3, is added to the
+    # statistical one along their difference).
+    x_held, info_held, _ = fitted(False)
+    x_lin, info_lin, rms = fitted(True)
+    x = 0.5 * (x_held + x_lin)
+    half = 0.5 * (x_lin - x_held)
+    info = 0.5 * (info_held + info_lin)
     try:
-        cov = np.linalg.inv(info)
+        cov = np.linalg.inv(info) + np.outer(half, half) / 3.0
+        info = np.linalg.inv(cov)
     except np.linalg.LinAlgError:
         cov = np.full_like(info, math.inf)
     return MotorFit(
         names=tuple(names),
-        values={n: v0[n] * math.exp(float(x)) for n, x in zip(names, res.x, strict=True)},
+        values={n: v0[n] * math.exp(float(u)) for n, u in zip(names, x, strict=True)},
         cov_u=np.asarray(cov),
         info_u=info,
         clipped=n_clipped,
-        rms_nm=float(math.sqrt(np.mean(r**2))),
+        rms_nm=rms,
     )
