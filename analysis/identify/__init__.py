@@ -334,7 +334,8 @@ def validate_holdout(
     data: IdentData, plant: RobotParams, fixed: Mapping[str, float]
 ) -> Validation | None:
     """The held-out end of ``data`` replayed through the identified ``plant`` and through
-    the controller's model of it; None when the log cannot be replayed (not from boot)."""
+    the controller's model of it; None when the log cannot be replayed (it never
+    balances under a reference after its last gap)."""
     from analysis.load import load_log
     from analysis.whatif.replay import params_with, replay, session_inputs
 
@@ -356,11 +357,14 @@ def validate_holdout(
         "identified": replay(inputs, params_with(data.params, plant_values), seed),
         "model": replay(inputs, params_with(data.params, mdl, fixed), seed),
     }
-    state = tel["BALANCE_STATE"]
+    # The log's rows the replay covers (from boot, or from where it joins the session).
+    state = {k: np.asarray(v)[inputs.first_row :] for k, v in tel["BALANCE_STATE"].items()}
     t = np.asarray(state["time_usec"], dtype=np.float64) * 1e-6
     start = holdout_start_s(data, HOLDOUT)
     on = np.zeros(t.shape, dtype=bool)
-    on[np.searchsorted(t, data.time_s[data.free])] = True
+    free_t = data.time_s[data.free]
+    free_t = free_t[(free_t >= t[0]) & (free_t <= t[-1])]
+    on[np.searchsorted(t, free_t)] = True
     use = on & (t >= start)
     if not use.any():
         return None
@@ -449,7 +453,10 @@ def describe(result: Identification) -> list[str]:
     lines.append(f"sensor noise seen: {noise}")
     v = result.validation
     if v is None and result.validated:
-        lines.append("validation: the log cannot be replayed (it does not start at boot)")
+        lines.append(
+            "validation: the log cannot be replayed (it never balances under a reference"
+            " after its last gap)"
+        )
     elif v is None:
         lines.append("validation: not run")
     else:

@@ -48,6 +48,9 @@ class WhatIf:
     rms_pitch_deg: float
     rms_position_m: float
     """The logged-gains replay against the log (estimates, motors on)."""
+    from_s: float = 0.0
+    """Where the replays start (robot time, s): 0 from boot, else the row a log that
+    starts mid-session is joined at."""
 
     @property
     def reproduces(self) -> bool:
@@ -58,6 +61,7 @@ class WhatIf:
             "log": self.log,
             "written": [str(p) for p in self.written],
             "changes": self.changes,
+            "from_s": self.from_s,
             "reproduction": {
                 "rms_pitch_deg": self.rms_pitch_deg,
                 "rms_position_m": self.rms_position_m,
@@ -119,15 +123,17 @@ def whatif(
         outs, runs_tel, (logged, new), ("logged gains", "new gains"), strict=True
     ):
         _write(out, run_tel, params, Path(path).name, label)
-    state = tel["BALANCE_STATE"]
+    # The log's rows the replays cover (all of them for a log from boot).
+    state = {k: np.asarray(v)[inputs.first_row :] for k, v in tel["BALANCE_STATE"].items()}
     on = (np.asarray(state["flags"], dtype=np.int64) & int(StateFlags.MOTORS_ON)) != 0
     rep = runs_tel[0]["BALANCE_STATE"]
     dp = (np.asarray(state["pitch"], dtype=float) - rep["pitch"])[on]
     dx = (np.asarray(state["x"], dtype=float) - rep["x"])[on]
     old_values, new_values = to_values(logged), to_values(new)
     diff = {k: v for k, v in new_values.items() if v != old_values[k]}
+    label = f"{Path(path).name} (log)"
     runs = [
-        run_of(log, f"{Path(path).name} (log)"),
+        run_of(log, label),
         run_of(load_log(outs[0]), "replay, logged gains"),
         run_of(load_log(outs[1]), "replay, new gains"),
     ]
@@ -138,6 +144,7 @@ def whatif(
         changes=diff,
         rms_pitch_deg=float(np.degrees(np.sqrt(np.mean(dp**2)))) if dp.size else float("nan"),
         rms_position_m=float(np.sqrt(np.mean(dx**2))) if dx.size else float("nan"),
+        from_s=inputs.start.tick / logged.loop_rate_hz if inputs.start is not None else 0.0,
     )
 
 

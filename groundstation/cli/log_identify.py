@@ -188,6 +188,11 @@ def whatif(
     else:
         for line in _table(table_rows(result.runs)):
             typer.echo(line)
+        if result.from_s > 0.0:
+            typer.echo(
+                f"the log starts mid-session: replayed from {result.from_s:.2f} s, where the"
+                " robot balances, starting from its logged estimate"
+            )
         verdict = "reproduces the log" if result.reproduces else "does NOT reproduce the log"
         typer.echo(
             f"the replay with the logged gains {verdict}: pitch RMS"

@@ -83,18 +83,73 @@ def test_a_parm_with_names_the_plant_lacks_is_one_line(scenario_log: Path, tmp_p
     assert result.exit_code == 2 and "--set" in result.stderr
 
 
-def test_a_log_that_is_not_every_tick_from_boot_is_refused(scenario_log: Path, tmp_path: Path):
+def _late_log(source: Path, path: Path, rows: slice) -> Path:
+    """The log at ``source`` with only ``rows`` of its state and sensors (a recording
+    joined late, a part of a download)."""
     from protocol.log import LogWriter
 
-    log = load_log(scenario_log)
-    cols = {k: v[400:] for k, v in log.table("BALANCE_STATE").columns.items()}
-    path = tmp_path / "late.mcap"
+    log = load_log(source)
     with LogWriter(path, source="sim_robot", clock="boot", params=log.params) as w:
-        w.write_columns({"BALANCE_STATE": cols})
+        w.write_columns(
+            {
+                m: {k: v[rows] for k, v in log.table(m).columns.items()}
+                for m in ("BALANCE_STATE", "BALANCE_SENSORS")
+            }
+        )
+    return path
+
+
+def test_a_log_that_starts_mid_move_is_replayed_from_its_first_row(
+    scenario_log: Path, tmp_path: Path
+) -> None:
+    """fig17 from 2 s on (mid-move, at 0.3 m/s): the replay joins at the log's first row
+    from its estimate there and reproduces the rest as a replay from boot does."""
+    path = _late_log(scenario_log, tmp_path / "late.mcap", slice(400, None))
+    log = load_log(path)
+    params = params_with(log.params)
+    inputs = session_inputs(log.telemetry(), params)
+    assert inputs.first_row == 0 and inputs.start is not None and inputs.start.tick == 400
+    assert inputs.v_ref_m_s[0] == pytest.approx(0.3, abs=0.01)  # the move was under way
+    w = whatif(path, {}, {"BAL_K1": 80.0}, out_dir=tmp_path, seed=3)
+    assert w.from_s == pytest.approx(2.0)
+    assert w.reproduces, (w.rms_pitch_deg, w.rms_position_m)
+    assert w.rms_pitch_deg < 0.15 and w.rms_position_m < 0.01
+    replayed = load_log(w.written[0]).table("BALANCE_STATE").columns
+    assert int(replayed["time_usec"][0]) == int(log.table("BALANCE_STATE").columns["time_usec"][0])
+    parm = tmp_path / "p.parm"
+    parm.write_text("SIM_MB 7\n")
+    out = tmp_path / "replays"
+    result = runner.invoke(
+        app, ["log", "whatif", str(path), "--params", str(parm), "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "starts mid-session: replayed from 2.00 s" in result.stdout
+    assert "reproduces the log" in result.stdout
+
+
+def test_a_log_with_a_gap_is_replayed_after_it(scenario_log: Path, tmp_path: Path) -> None:
+    log = load_log(scenario_log)
+    n = len(log.table("BALANCE_STATE").columns["time_usec"])
+    keep = np.r_[0:300, 700:n]
+    path = _late_log(scenario_log, tmp_path / "gap.mcap", keep)  # type: ignore[arg-type]
+    inputs = session_inputs(load_log(path).telemetry(), params_with(log.params))
+    assert inputs.start is not None and inputs.start.tick == 700 and inputs.first_row == 300
+    w = whatif(path, {}, {}, out_dir=tmp_path, seed=3)
+    assert w.reproduces and w.from_s == pytest.approx(3.5), (w.rms_pitch_deg, w.rms_position_m)
+
+
+def test_a_log_that_never_balances_after_its_start_is_refused(
+    scenario_log: Path, tmp_path: Path
+) -> None:
+    """The start-up hold alone, joined late: nothing a replay can start from; one line,
+    exit 1."""
+    path = _late_log(scenario_log, tmp_path / "hold.mcap", slice(20, 150))
     parm = tmp_path / "p.parm"
     parm.write_text("SIM_MB 7\n")
     result = runner.invoke(app, ["log", "whatif", str(path), "--params", str(parm)])
-    assert result.exit_code == 1 and "every control tick from boot" in result.stderr
+    assert result.exit_code == 1, result.output
+    lines = [ln for ln in result.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "never balances under a reference" in lines[0]
 
 
 def test_a_chirp_session_is_replayed_with_its_chirp(tmp_path: Path) -> None:
