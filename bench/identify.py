@@ -170,6 +170,36 @@ def reproduction(folder: Path, log: Path) -> dict[str, float]:
     }
 
 
+def mid_session(folder: Path) -> dict[str, float]:
+    """`log whatif` (logged gains) of fig17 on the plant of :data:`TRUTH`, joined 2 s in
+    (mid-move: the log starts there), against the log."""
+    from analysis.load import load_log
+    from protocol.log import LogWriter
+    from sim_robot.onboard_log import write_scenario_log
+    from sim_robot.scenarios import run_scenario
+
+    full = folder / "fig17.mcap"
+    write_scenario_log(full, run_scenario("fig17", overrides=TRUTH, seed=13))
+    log = load_log(full)
+    late = folder / "fig17-late.mcap"
+    with LogWriter(late, source="sim_robot", clock="boot", params=log.params) as w:
+        w.write_columns(
+            {
+                m: {k: v[400:] for k, v in log.table(m).columns.items()}
+                for m in ("BALANCE_STATE", "BALANCE_SENSORS")
+            }
+        )
+    w_full = whatif(full, {}, {}, out_dir=folder)
+    w_late = whatif(late, {}, {}, out_dir=folder)
+    return {
+        "from_s": w_late.from_s,
+        "rms_pitch_deg": w_late.rms_pitch_deg,
+        "rms_position_m": w_late.rms_position_m,
+        "boot_rms_pitch_deg": w_full.rms_pitch_deg,
+        "boot_rms_position_m": w_full.rms_position_m,
+    }
+
+
 def retuning(quick: bool) -> dict[str, object]:
     heavy = {"SIM_MB": 7.0 * 1.25, "SIM_L": 0.3 * 1.25}
     box = Box({k: (0.98 * v, 1.02 * v) for k, v in heavy.items()}, {})
@@ -280,6 +310,15 @@ def main() -> None:
         print(
             f"  with noise other than the log's: pitch {rep['other_seed_rms_pitch_deg']:.3f} deg"
             f" RMS, position {rep['other_seed_rms_position_m'] * 100:.2f} cm RMS"
+            f" {'ok' if ok else 'MISSED'}"
+        )
+        mid = mid_session(folder)
+        ok = mid["rms_pitch_deg"] <= PITCH_GOAL_DEG and mid["rms_position_m"] <= POSITION_GOAL_M
+        print(
+            f"  from a log that starts mid-session (fig17 joined at {mid['from_s']:.1f} s,"
+            f" mid-move): pitch {mid['rms_pitch_deg']:.3f} deg RMS, position"
+            f" {mid['rms_position_m'] * 100:.2f} cm RMS (the same log from boot:"
+            f" {mid['boot_rms_pitch_deg']:.3f} deg, {mid['boot_rms_position_m'] * 100:.2f} cm)"
             f" {'ok' if ok else 'MISSED'}"
         )
     tune = retuning(args.quick)

@@ -348,8 +348,8 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
     n_res = problem.n_windows * problem.length * N_CHANNELS
     evaluations = 0
     status: list[tuple[int, int]] = []
-    # A start near the answer, cheaply: a few of the windows, one integrator step per
-    # control period (a bias of a few percent, and noise levels to weigh the channels by).
+    # A start near the answer, cheaply: a few of the windows, two integrator steps per
+    # control period (a small bias, and noise levels to weigh the channels by).
     every = max(1, problem.n_windows // COARSE_WINDOWS)
     few = replace(
         problem,
@@ -399,6 +399,7 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
         raw = _raw(sol.residuals, sigma, keep)
         new_sigma = np.maximum(np.sqrt(np.mean(raw**2, axis=0)), 1e-9)
         settled = bool(np.all(np.abs(np.log(new_sigma / sigma)) < 0.2))
+        weighed = sigma  # the levels this round's residuals are divided by
         changed = False
         if rnd == 0:
             # The windows the plant cannot follow at all (an event it does not model: a
@@ -431,7 +432,7 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
         cov_u=cov,
         info_u=info,
         sigma=sigma,
-        rms=np.sqrt(np.mean(_raw(sol.residuals, sigma, keep) ** 2, axis=0)),
+        rms=np.sqrt(np.mean(_raw(sol.residuals, weighed, keep) ** 2, axis=0)),
         samples=n_used * problem.length,
         dropped=problem.n_windows - n_used,
         evaluations=evaluations,

@@ -214,7 +214,10 @@ def _joined_state(params: RobotParams, start: Start, inputs: Inputs) -> NDArray[
     """A robot state that joins a session at ``start``: free, its plant and its filter at
     the logged estimate, engaged in BALANCE where it stands, its position loop's smoothed
     reference on the logged one (a loop that starts from rest mid-move would jerk)."""
-    st = new_state(params, start.pitch_rad, start.x_m, held=False)
+    # The estimate is the pitch the IMU's mounting shows, corrected by the model's idea
+    # of it (MDL_IMU_PITCH); the body's own pitch differs by what the model misses.
+    lean = math.radians(params.mdl_imu_pitch_deg - params.sim_imu_pitch_deg)
+    st = new_state(params, start.pitch_rad + lean, start.x_m, held=False)
     s = st[0]
     s["thd"] = start.pitch_rate_rad_s
     s["xd"] = start.velocity_m_s
@@ -233,7 +236,7 @@ def _joined_state(params: RobotParams, start: Start, inputs: Inputs) -> NDArray[
     # differences are the robot's motion, not a jump from rest.
     dt = 1.0 / params.loop_rate_hz
     phi = (start.x_m - start.velocity_m_s * dt) / params.sim_r_m - (
-        start.pitch_rad - start.pitch_rate_rad_s * dt
+        start.pitch_rad + lean - start.pitch_rate_rad_s * dt
     )
     count = math.floor(phi * params.sim_enc_cpr / (2.0 * math.pi))
     s["enc_l"] = s["enc_r"] = s["enc_l_prev"] = s["enc_r_prev"] = count
