@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -197,14 +197,13 @@ def identify(
     started = time.perf_counter()
     from analysis.identify.motors import MIN_CLIPPED, clipped_rows, fit_motors, has_demand
 
-    # Where the motors reached their limits, their constants come from the clipped
-    # torques (every clipped tick of the logs), and the plant is then driven by the
-    # controller's demand through the motors' model with those constants: the torque a
-    # clipped motor gives changes within a period with the wheel's speed, which the
-    # logged mean torque held over the period does not follow (a bias of percents).
+    # Where the motors reached their limits, the plant is driven by the controller's
+    # demand through the motors' model: the torque a clipped motor gives changes within
+    # a period with the wheel's speed, which the logged mean torque held over the period
+    # does not follow (a bias of percents). Their constants, when fitted, start from a
+    # fit of the clipped torques alone.
     notes: list[str] = []
     motors = None
-    held: dict[str, float] = {}
     if motor_names:
         if not has_demand(data):
             notes.append(
@@ -219,12 +218,21 @@ def identify(
                     f" ticks (fewer than {MIN_CLIPPED}): the log never drove the motors into"
                     " their limits (a larger chirp, a faster move); they are left as logged"
                 )
-            else:
-                held = dict(motors.values)
     joint = motors is not None or (
         has_demand(data) and clipped_rows(data) >= MIN_CLIPPED and first_motor_model(data)
     )
-    problem = build(data, names, {**fixed, **held}, demand=joint)
+    if motors is not None:
+        # The motors' constants with the plant's, from the motion itself: the plant
+        # simulated under the demand through the motors, starting them from the torque
+        # fit, over the training windows and every window in which a motor clipped (the
+        # torque fit's speed within a period is only reconstructed; here it is the
+        # plant's own, and the constants' intervals hold the plant's uncertainty).
+        problem = build(
+            data, (*names, *motors.names), fixed, demand=True, start=motors.values,
+            clipped_too=True,
+        )  # fmt: skip
+    else:
+        problem = build(data, names, fixed, demand=joint)
     result = solve(problem)
     first = data[0]
     ranges = {n: (_SPECS[n].minimum, _SPECS[n].maximum) for n in names}
@@ -243,6 +251,14 @@ def identify(
         m_truth: dict[str, float | None] = {}
         if first.source == "sim_robot":
             m_truth = {n: first.params.get(n) for n in motors.names}
+        # The motion's answer (the torque fit was its start), its block of the joint
+        # covariance.
+        k = [problem.fit.index(n) for n in motors.names]
+        motors = replace(
+            motors,
+            values={n: result.values[n] for n in motors.names},
+            cov_u=result.cov_u[np.ix_(k, k)],
+        )
         rows += report.estimates(
             list(motors.names),
             motors.values,
@@ -253,11 +269,12 @@ def identify(
             m_truth,
         )
     flagged = [e for e in rows if not e.pinned]
+    fitted = list(problem.fit)  # the plant's, then the motors' when fitted with it
     good, bad = report.combinations(
-        list(names),
+        fitted,
         result.info_u,
         [e.name for e in flagged],
-        [n for n in names if n not in LINEAR],
+        [n for n in fitted if n not in LINEAR],
     )
     exc = excitation(data)
     why = report.reasons(flagged, len(flagged) == len(rows), exc) + notes
@@ -266,14 +283,14 @@ def identify(
         paths=tuple(str(p) for p in paths),
         estimates=rows,
         fixed=fixed,
-        correlation=report.correlations(_joined(result.cov_u, motors)),
+        correlation=report.correlations(result.cov_u),
         determined=good,
         undetermined=bad,
         physical=report.derived(
-            list(names),
+            fitted,
             result.values,
             result.info_u,
-            [n for n in names if n not in LINEAR],
+            [n for n in fitted if n not in LINEAR],
             _truth_values(first) if first.source == "sim_robot" else None,
         ),
         reasons=why,
@@ -288,18 +305,6 @@ def identify(
 def first_motor_model(data: Sequence[IdentData]) -> bool:
     """Whether the first log's robot ran its DC motors' model (MOT_MODEL 1)."""
     return float(data[0].params.get("MOT_MODEL", 1.0)) > 0.5
-
-
-def _joined(cov: NDArray[np.float64], motors: Any) -> NDArray[np.float64]:
-    """The plant's and the motors' covariances side by side (fitted apart: no
-    correlation between them)."""
-    if motors is None:
-        return cov
-    n, m = cov.shape[0], motors.cov_u.shape[0]
-    out = np.zeros((n + m, n + m))
-    out[:n, :n] = cov
-    out[n:, n:] = motors.cov_u
-    return out
 
 
 def _truth_values(data: IdentData) -> dict[str, float]:

@@ -116,12 +116,14 @@ def build(
     holdout: float = HOLDOUT,
     demand: bool = False,
     start: Mapping[str, float] | None = None,
+    clipped_too: bool = False,
 ) -> Problem:
     """The fitting problem of ``data``: ``fit`` free, ``fixed`` held at their values.
     ``demand``: the plant is driven by the controller's logged demand through the DC
     motors' model (the motors' constants may then be fitted with the rest), else by the
     logged torques the motors gave. ``start``: where some fitted parameters start
-    (a first estimate), instead of the controller's model or the declared default."""
+    (a first estimate), instead of the controller's model or the declared default.
+    ``clipped_too``: also the held-out windows in which a motor's demand was clipped."""
     first = data[0]
     values = known_values(first.params)
     for name in fit:
@@ -142,6 +144,17 @@ def build(
     starts, measured, x0s = [], [], []
     for d in data:
         st = windows(d, length, holdout)
+        if clipped_too:
+            # The held-out part's windows too where a motor clipped: the motors' limits
+            # are seen only there, often at a chirp's fast end.
+            from analysis.identify.motors import CLIPPED_NM
+
+            every = windows(d, length, 0.0)
+            clipped = np.abs(d.demand_l_nm - d.tq_l_nm) > CLIPPED_NM
+            rows = every[:, None] + np.arange(length)[None, :]
+            hit = clipped[rows].any(axis=1) if every.size else np.zeros(0, dtype=bool)
+            late = every > (st[-1] if st.size else -1)
+            st = np.concatenate([st, every[hit & late]])
         starts.append(st)
         rows = st[:, None] + np.arange(length)[None, :]
         meas = np.stack(

@@ -320,5 +320,7 @@ def test_motor_constants_from_a_chirp_that_reaches_the_limits(tmp_path: Path) ->
     assert r.excitation["motor_clipped_ticks"] >= 20
     for name, truth in motor.items():
         assert _within(got[name].value, truth, 0.05), got[name]
+        # The interval holds the truth (to a part in 1e3: the fit's own resolution).
+        assert got[name].lo * 0.999 <= truth <= got[name].hi * 1.001, got[name]
     for name in ("SIM_L", "SIM_JB", "SIM_R"):
         assert got[name].pinned and _within(got[name].value, plant.get(name, 0.07), 0.02), got[name]
