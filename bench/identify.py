@@ -289,7 +289,7 @@ def main() -> None:
         for name, row in rows.items():
             ok = abs(row["error"]) <= ACCURACY_GOAL
             print(
-                f"    {name:<13} {row['estimate']:.4g} ({row['error']:+.1%}), interval"
+                f"    {name:<13} {row['estimate']:.5g} ({row['error']:+.2%}), interval"
                 f" {'holds' if row['holds_truth'] else 'MISSES'} the truth"
                 f" {'ok' if ok else 'MISSED'}"
             )

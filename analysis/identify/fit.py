@@ -310,6 +310,8 @@ PRIOR: Final = 1.0
 OUTLIER: Final = 10.0
 #: Most fits at the noise levels of the residuals (the first one's are its defaults').
 ROUNDS: Final = 3
+#: The fit's own resolution (relative, 1 sd) of a parameter fitted in log space.
+RESOLUTION: Final = 2.5e-4
 #: About how many windows the first, coarse fit uses.
 COARSE_WINDOWS: Final = 40
 
@@ -436,6 +438,11 @@ def solve(problem: Problem, sigma0: NDArray[np.float64] | None = None) -> Fit:
     inflation = correlation_time(sol.residuals, keep)
     used = np.concatenate([k > 0 for k in keep])
     cov, info, widened = robust_covariance(s_info / (s2 * inflation), s_info, scores[used])
+    # No interval is narrower than the fit's own resolution (its difference steps and
+    # its convergence tolerance): a part in RESOLUTION of a parameter fitted in log space.
+    for i, name in enumerate(problem.fit):
+        if name not in LINEAR and math.isfinite(cov[i, i]):
+            cov[i, i] += RESOLUTION**2
     plant = plant_of(problem, u)
     values = {name: float(to_values(plant)[name]) for name in problem.fit}
     return Fit(
