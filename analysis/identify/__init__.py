@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Final
 
@@ -195,13 +195,16 @@ def identify(
         raise BadValueError("fit at least one plant parameter besides the motors' constants")
     data = [read_ident_data(p, progress=progress) for p in paths]
     started = time.perf_counter()
-    problem = build(data, names, fixed)
-    result = solve(problem)
+    from analysis.identify.motors import MIN_CLIPPED, clipped_rows, fit_motors, has_demand
+
+    # Where the motors reached their limits, the plant is driven by the controller's
+    # demand through the motors' model: the torque a clipped motor gives changes within
+    # a period with the wheel's speed, which the logged mean torque held over the period
+    # does not follow (a bias of percents). Their constants, when fitted, start from a
+    # fit of the clipped torques alone.
     notes: list[str] = []
     motors = None
     if motor_names:
-        from analysis.identify.motors import MIN_CLIPPED, clipped_rows, fit_motors, has_demand
-
         if not has_demand(data):
             notes.append(
                 "the motors' constants: the log has no torque demand (BALANCE_STATE"
@@ -215,6 +218,22 @@ def identify(
                     f" ticks (fewer than {MIN_CLIPPED}): the log never drove the motors into"
                     " their limits (a larger chirp, a faster move); they are left as logged"
                 )
+    joint = motors is not None or (
+        has_demand(data) and clipped_rows(data) >= MIN_CLIPPED and first_motor_model(data)
+    )
+    if motors is not None:
+        # The motors' constants with the plant's, from the motion itself: the plant
+        # simulated under the demand through the motors, starting them from the torque
+        # fit, over the training windows and every window in which a motor clipped (the
+        # torque fit's speed within a period is only reconstructed; here it is the
+        # plant's own, and the constants' intervals hold the plant's uncertainty).
+        problem = build(
+            data, (*names, *motors.names), fixed, demand=True, start=motors.values,
+            clipped_too=True,
+        )  # fmt: skip
+    else:
+        problem = build(data, names, fixed, demand=joint)
+    result = solve(problem)
     first = data[0]
     ranges = {n: (_SPECS[n].minimum, _SPECS[n].maximum) for n in names}
     model: dict[str, tuple[str, float] | None] = {}
@@ -222,6 +241,8 @@ def identify(
         m = model_name(n)
         model[n] = None if m is None else (m, float(first.params.get(m, _SPECS[m].default)))
     plant_logged = _truth_values(first) if first.source == "sim_robot" else {}
+    if first.source == "sim_robot":
+        plant_logged.update({n: float(first.params[n]) for n in MOTOR_FIT if n in first.params})
     truth: dict[str, float | None] = {n: plant_logged.get(n) for n in names}
     scales = {n: LINEAR.get(n) for n in names}
     rows = report.estimates(names, result.values, result.cov_u, scales, ranges, model, truth)
@@ -230,6 +251,14 @@ def identify(
         m_truth: dict[str, float | None] = {}
         if first.source == "sim_robot":
             m_truth = {n: first.params.get(n) for n in motors.names}
+        # The motion's answer (the torque fit was its start), its block of the joint
+        # covariance.
+        k = [problem.fit.index(n) for n in motors.names]
+        motors = replace(
+            motors,
+            values={n: result.values[n] for n in motors.names},
+            cov_u=result.cov_u[np.ix_(k, k)],
+        )
         rows += report.estimates(
             list(motors.names),
             motors.values,
@@ -240,11 +269,12 @@ def identify(
             m_truth,
         )
     flagged = [e for e in rows if not e.pinned]
+    fitted = list(problem.fit)  # the plant's, then the motors' when fitted with it
     good, bad = report.combinations(
-        list(names),
+        fitted,
         result.info_u,
         [e.name for e in flagged],
-        [n for n in names if n not in LINEAR],
+        [n for n in fitted if n not in LINEAR],
     )
     exc = excitation(data)
     why = report.reasons(flagged, len(flagged) == len(rows), exc) + notes
@@ -253,14 +283,14 @@ def identify(
         paths=tuple(str(p) for p in paths),
         estimates=rows,
         fixed=fixed,
-        correlation=report.correlations(_joined(result.cov_u, motors)),
+        correlation=report.correlations(result.cov_u),
         determined=good,
         undetermined=bad,
         physical=report.derived(
-            list(names),
+            fitted,
             result.values,
             result.info_u,
-            [n for n in names if n not in LINEAR],
+            [n for n in fitted if n not in LINEAR],
             _truth_values(first) if first.source == "sim_robot" else None,
         ),
         reasons=why,
@@ -272,16 +302,9 @@ def identify(
     )
 
 
-def _joined(cov: NDArray[np.float64], motors: Any) -> NDArray[np.float64]:
-    """The plant's and the motors' covariances side by side (fitted apart: no
-    correlation between them)."""
-    if motors is None:
-        return cov
-    n, m = cov.shape[0], motors.cov_u.shape[0]
-    out = np.zeros((n + m, n + m))
-    out[:n, :n] = cov
-    out[n:, n:] = motors.cov_u
-    return out
+def first_motor_model(data: Sequence[IdentData]) -> bool:
+    """Whether the first log's robot ran its DC motors' model (MOT_MODEL 1)."""
+    return float(data[0].params.get("MOT_MODEL", 1.0)) > 0.5
 
 
 def _truth_values(data: IdentData) -> dict[str, float]:
@@ -316,7 +339,8 @@ def validate_holdout(
     data: IdentData, plant: RobotParams, fixed: Mapping[str, float]
 ) -> Validation | None:
     """The held-out end of ``data`` replayed through the identified ``plant`` and through
-    the controller's model of it; None when the log cannot be replayed (not from boot)."""
+    the controller's model of it; None when the log cannot be replayed (it never
+    balances under a reference after its last gap)."""
     from analysis.load import load_log
     from analysis.whatif.replay import params_with, replay, session_inputs
 
@@ -338,11 +362,14 @@ def validate_holdout(
         "identified": replay(inputs, params_with(data.params, plant_values), seed),
         "model": replay(inputs, params_with(data.params, mdl, fixed), seed),
     }
-    state = tel["BALANCE_STATE"]
+    # The log's rows the replay covers (from boot, or from where it joins the session).
+    state = {k: np.asarray(v)[inputs.first_row :] for k, v in tel["BALANCE_STATE"].items()}
     t = np.asarray(state["time_usec"], dtype=np.float64) * 1e-6
     start = holdout_start_s(data, HOLDOUT)
     on = np.zeros(t.shape, dtype=bool)
-    on[np.searchsorted(t, data.time_s[data.free])] = True
+    free_t = data.time_s[data.free]
+    free_t = free_t[(free_t >= t[0]) & (free_t <= t[-1])]
+    on[np.searchsorted(t, free_t)] = True
     use = on & (t >= start)
     if not use.any():
         return None
@@ -431,7 +458,10 @@ def describe(result: Identification) -> list[str]:
     lines.append(f"sensor noise seen: {noise}")
     v = result.validation
     if v is None and result.validated:
-        lines.append("validation: the log cannot be replayed (it does not start at boot)")
+        lines.append(
+            "validation: the log cannot be replayed (it never balances under a reference"
+            " after its last gap)"
+        )
     elif v is None:
         lines.append("validation: not run")
     else:
