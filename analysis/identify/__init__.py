@@ -428,11 +428,12 @@ def describe(result: Identification) -> list[str]:
     for name, value in result.fixed.items():
         lines.append(f"{name} fixed at {value:g}")
     if len(result.names) > 1:
-        lines.append("correlations:")
+        # A parameter the log leaves free has no correlation to show: "-", not "+nan".
+        lines.append("correlations (- where a parameter is not pinned down):")
         lines += _table(
             [["", *result.names]]
             + [
-                [a, *(f"{result.correlation[i, j]:+.2f}" for j in range(len(result.names)))]
+                [a, *(_correlation(result.correlation[i, j]) for j in range(len(result.names)))]
                 for i, a in enumerate(result.names)
             ]
         )
@@ -482,6 +483,10 @@ def _plus_minus(e: Estimate) -> str:
     if e.log_space:
         return f"{e.half_width_rel:.1%}"
     return f"{e.half_width:.2g}"
+
+
+def _correlation(value: float) -> str:
+    return f"{value:+.2f}" if math.isfinite(value) else "-"
 
 
 def _table(rows: list[list[str]]) -> list[str]:

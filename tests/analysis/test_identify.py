@@ -173,6 +173,10 @@ def test_a_quiet_hold_says_what_it_cannot_pin_down(quiet_log: Path, tmp_path: Pa
     result = runner.invoke(app, ["log", "identify", str(quiet_log), "--parm", str(parm)])
     assert result.exit_code == 0, result.output
     assert "not pinned down" in result.stdout
+    # A free parameter's correlations are shown as "-", never as "+nan".
+    assert "nan" not in result.stdout.lower()
+    rows = result.stdout.split("correlations")[1].splitlines()[2:]
+    assert any(row.split()[0] == flagged[0].name and "-" in row.split()[1:] for row in rows)
     box = read_box(parm.read_text())
     assert set(box.unpinned) == {e.name for e in flagged}
     values = [ln.split()[0] for ln in parm.read_text().splitlines() if not ln.startswith("#")]
