@@ -47,10 +47,15 @@ _CORE_MODULES: Final = (
     "tick",
     "lockstep",
     "chirp",
+    "fence",
 )
 
 #: The contract's modules whose constants and functions the core compiles in.
 _CONTRACT_MODULES: Final = ("modes", "filter")
+
+#: The fence the state record holds (:mod:`sim_robot.fence`): circles and polygon edges.
+FENCE_CIRCLES: Final = 8
+FENCE_EDGES: Final = 128
 
 
 def _source_tag() -> str:
@@ -186,6 +191,10 @@ _PARAM_FIELDS: Final = (
     "fs_gcs_timeout",
     "fs_man_timeout",
     "fs_upright",
+    # fence: the action, the margin, the deceleration its speed limit plans with
+    "fence_action",
+    "fence_margin",
+    "fence_brake",
     # derived plant constants
     "m11",
     "m22",
@@ -306,6 +315,13 @@ def pack_params(params: RobotParams) -> NDArray[np.void]:
         "fs_gcs_timeout": p.fs_gcs_timeout_s,
         "fs_man_timeout": p.fs_man_timeout_s,
         "fs_upright": p.fs_upright_deg * DEG,
+        "fence_action": p.fence_action,
+        "fence_margin": p.fence_margin_m,
+        # What the reference brakes at (DRV_ACCEL), no more than the speed-aware loop
+        # plans to brake at (POS_BRAKE): the fence's stopping distance (sim_robot.fence).
+        "fence_brake": min(p.drv_accel_m_s2, design.brake_m_s2)
+        if p.pos_mode == 2
+        else p.drv_accel_m_s2,
         # Mass matrix of the planar model (design notes section 1): J_B + M_b L^2.
         "m11": pitch_inertia(p.sim_mb_kg, p.sim_l_m, p.sim_jb_kgm2),
         "m22": p.sim_mb_kg + 3.0 * p.sim_mw_kg,
@@ -331,7 +347,7 @@ def pack_params(params: RobotParams) -> NDArray[np.void]:
 
 
 # ---------------------------------------------------------------- state record
-_STATE_FIELDS: Final[list[tuple[str, Any]]] = [
+_STATE_FIELDS: Final[list[tuple[Any, ...]]] = [
     # plant truth: pitch, position, yaw and their rates; held on the stand; true gyro bias
     ("th", np.float64),
     ("thd", np.float64),
@@ -451,6 +467,28 @@ _STATE_FIELDS: Final[list[tuple[str, Any]]] = [
     ("gcs_cont", np.float64),
     ("gcs_age", np.float64),
     ("gcs_lost", np.float64),
+    # the fence kept (sim_robot.fence): circles (north, east, radius m) and the edges of
+    # its polygons (north, east of each end, m; the polygon each belongs to), in use
+    # ``fc_n`` and ``fe_n`` of them, ``fp_n`` polygons
+    ("fc_n", np.int64),
+    ("fc", np.float64, (FENCE_CIRCLES, 3)),
+    ("fe_n", np.int64),
+    ("fp_n", np.int64),
+    ("fe", np.float64, (FENCE_EDGES, 4)),
+    ("fe_poly", np.int64, (FENCE_EDGES,)),
+    # the fence this tick: room ahead and behind before the edge (m), the clearance
+    # inside the edge (m, negative beyond it), whether the robot is outside the fence,
+    # whether a motion presses against the edge; the latches (held at the edge, found
+    # outside), the events raised and those of them asking for a return
+    ("fn_ahead", np.float64),
+    ("fn_behind", np.float64),
+    ("fn_clear", np.float64),
+    ("fn_out", np.float64),
+    ("fn_press", np.float64),
+    ("fn_held", np.float64),
+    ("fn_breach", np.float64),
+    ("fn_events", np.int64),
+    ("fn_returns", np.int64),
     # bookkeeping: ticks since boot, events raised, release and fall ticks, worst tilt
     ("tick", np.int64),
     ("n_ev", np.int64),

@@ -30,9 +30,11 @@ from numpy.typing import ArrayLike, NDArray
 from protocol.log.table import Telemetry
 from protocol.messages import BalanceMode, Severity
 from protocol.params import to_values
+from protocol.robot.mission import Fence
 from sim_robot import modes
 from sim_robot._jit import njit, njit_parallel
 from sim_robot.errors import SettingError
+from sim_robot.fence import store_fence
 from sim_robot.layout import (
     DEG,
     M_FALLEN,
@@ -52,6 +54,10 @@ Start = Literal["idle", "balance"]
 #: Event rows kept per run call; more are counted and reported as dropped.
 EVENT_CAP: Final = 256
 _NOISE_CHUNK_VALUES: Final = 4_000_000
+#: The state record's fields of one value (the fence's arrays are not).
+_SCALAR_FIELDS: Final = tuple(
+    name for name in STATE_DTYPE.names or () if STATE_DTYPE[name].shape == ()
+)
 
 
 @njit
@@ -261,6 +267,21 @@ class Robot:
         """Simulator only: a horizontal push (N, positive forward) on the body for a while."""
         return modes.cmd_push(self._st[0], float(force_n), float(duration_s))
 
+    def set_fence(self, fence: Fence) -> None:
+        """Keep ``fence`` from now on (an empty one: none), as the mission protocol stored
+        it. Raises SettingError for more zones than the robot holds."""
+        store_fence(self._st[0], fence)
+
+    def fence_events(self) -> tuple[int, int]:
+        """The fence events since boot, and how many of them asked for a return to the
+        start (FENCE_ACTION 2): counters the mission follower watches."""
+        s = self._st[0]
+        return int(s["fn_events"]), int(s["fn_returns"])
+
+    def outside_fence(self) -> bool:
+        """Whether the robot (its estimate) stands outside its fence."""
+        return float(self._st[0]["fn_out"]) > 0.5
+
     def set_gcs_alive(self, alive: bool) -> tuple[bool, str]:
         """The ground station's presence, for callers that track it themselves.
 
@@ -376,7 +397,7 @@ class Robot:
     def state(self) -> dict[str, float]:
         """A snapshot of the whole state record (plant truth, estimate, references ...)."""
         s = self._st[0]
-        return {name: float(s[name]) for name in STATE_DTYPE.names or ()}
+        return {name: float(s[name]) for name in _SCALAR_FIELDS}
 
 
 class Batch:

@@ -23,8 +23,10 @@ and HEARTBEAT carries MISSION or RTL.
 
 The runner pauses (the current item kept, the robot braked to a hold) when asked, when
 another command or the sticks take over, when the robot refuses a leg (the
-ground-station failsafe) and when it leaves its motor modes (a fall); a start resumes at
-the current item. A start after the mission is complete begins it again at item 0.
+ground-station failsafe), when it leaves its motor modes (a fall) and when the fence
+stops it (:mod:`sim_robot.fence`); a start resumes at the current item. A start after
+the mission is complete begins it again at item 0. With FENCE_ACTION 2 a fence event
+starts RTL instead, whatever the robot was doing (a drive, the sticks, a mission).
 """
 
 from __future__ import annotations
@@ -124,6 +126,7 @@ class MissionRunner:
         self._until = 0.0
         self._now = 0.0
         self._pose = Pose(0.0, 0.0, 0.0, 0.0)
+        self._fence_seen = robot.fence_events()
 
     # -- what the robot reports --------------------------------------------------------------
 
@@ -295,6 +298,8 @@ class MissionRunner:
         """One control period: the robot's pose after it ran, at robot time ``now_s``."""
         self._pose = pose
         self._now = now_s
+        if self._fence():
+            return
         if not self.running:
             return
         mode = self.robot.mode
@@ -323,6 +328,25 @@ class MissionRunner:
                 self._arrived()
         elif self.phase == Phase.HOLD and now_s >= self._until:
             self._next_leg()
+
+    def _fence(self) -> bool:
+        """The fence stopped the robot (:mod:`sim_robot.fence`; the robot holds balance
+        where it stopped): a return to the start if FENCE_ACTION asks for one, else a
+        run under way pauses. True when the fence did so this tick."""
+        events, returns = self.robot.fence_events()
+        seen_events, seen_returns = self._fence_seen
+        if events == seen_events:
+            return False
+        self._fence_seen = (events, returns)
+        if returns > seen_returns and not (self.mode == m.BalanceMode.RTL and self.running):
+            ok, why = self.rtl()
+            if ok:
+                self._say(m.Severity.WARNING, "return to launch: the fence's action")
+            else:
+                self._say(m.Severity.WARNING, f"return to launch refused: {why}")
+        elif self.running:
+            self.pause("the fence")
+        return True
 
     def _steer(self) -> None:
         """The line tracker's tick: the yaw rate back onto the leg's line."""

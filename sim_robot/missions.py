@@ -4,8 +4,10 @@ contract says (:mod:`protocol.robot.mission`), and kept.
 An upload is checked against the parameters in force (the origin, ``DRV_SPEED_MAX``),
 the fence stored and where the robot is: a mission with a point outside the fence, or a
 fence the robot stands outside of, is refused with the item or the robot's position,
-and the lists stored before stay. The waypoints in the plane (:attr:`RobotMissions.plan`)
-and the fence's zones (:attr:`RobotMissions.fence`) are what the robot's modes read.
+and the lists stored before stay; so is a fence of more zones than the robot holds. The
+waypoints in the plane (:attr:`RobotMissions.plan`) are what the mission follower reads;
+the fence's zones (:attr:`RobotMissions.fence`) go to the robot's tick (``keep_fence``),
+which keeps them (:mod:`sim_robot.fence`).
 """
 
 from __future__ import annotations
@@ -25,7 +27,11 @@ from protocol.robot.mission import (
 )
 from protocol.services import MissionItem, MissionRefused, MissionServer, Send, StatustextIds
 from protocol.services.mission_items import MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION
+from sim_robot.errors import SettingError
+from sim_robot.fence import check_capacity
 from sim_robot.params import RobotParams
+
+MAV_MISSION_NO_SPACE = m.dialect.MAV_MISSION_NO_SPACE
 
 
 def origin_from(params: RobotParams) -> Origin:
@@ -47,10 +53,12 @@ class RobotMissions:
         on_change: Callable[[int], None] | None = None,
         on_current: Callable[[int], None] | None = None,
         status: Callable[[], tuple[int, int]] | None = None,
+        keep_fence: Callable[[Fence], None] | None = None,
     ):
         self._params = params
         self._position = position
         self._notify = on_change
+        self._keep_fence = keep_fence
         self.server = MissionServer(
             send,
             validate=self._validate,
@@ -74,6 +82,10 @@ class RobotMissions:
             plan_of(items, self.origin, speed_max_m_s=params.drv_speed_max_m_s, fence=self.fence)
         elif mission_type == MAV_MISSION_TYPE_FENCE:
             fence = fence_of(items, self.origin)
+            try:
+                check_capacity(fence)
+            except SettingError as exc:
+                raise MissionRefused(MAV_MISSION_NO_SPACE, str(exc)) from None
             check_fence_at(fence, *self._position())
 
     def _changed(self, mission_type: int) -> None:
@@ -96,5 +108,7 @@ class RobotMissions:
         # Both were taken when uploaded; a new origin places them again, still whole.
         with contextlib.suppress(MissionRefused):
             self.fence = fence_of(self.server.fence, origin)
+        if self._keep_fence is not None:
+            self._keep_fence(self.fence)
         with contextlib.suppress(MissionRefused):
             self.plan = plan_of(self.server.mission, origin)

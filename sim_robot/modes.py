@@ -48,10 +48,12 @@ from typing import Any, Final
 from protocol.errors import ParamError
 from protocol.messages import BalanceMode, Severity, SysidAxis
 from protocol.params import from_values
+from protocol.robot.mission import FENCE_TEXT
 from protocol.robot.modes import MOTOR_MODES
 from sim_robot._jit import njit
 from sim_robot.chirp import chirp
 from sim_robot.controller import is_motor_mode
+from sim_robot.fence import REARM_M, fenced, stop_distance, stop_speed, update_fence
 from sim_robot.layout import (
     DEG,
     M_BALANCE,
@@ -86,6 +88,14 @@ EV_MANUAL_LOST: Final = 9
 EV_SYSID_DONE: Final = 10
 EV_SYSID_TILT: Final = 11
 EV_SYSID_GCS: Final = 12
+# The fence (sim_robot.fence): held at its edge, found outside it; holding or returning.
+EV_FENCE_EDGE_HOLD: Final = 13
+EV_FENCE_EDGE_RETURN: Final = 14
+EV_FENCE_OUT_HOLD: Final = 15
+EV_FENCE_OUT_RETURN: Final = 16
+#: FENCE_ACTION's values.
+FENCE_HOLD: Final = 1
+FENCE_RETURN: Final = 2
 
 #: The motor modes that follow a position reference (PITCH has none).
 _POSITION_MODES: Final = (M_BALANCE, M_DRIVE, M_GOTO, M_MANUAL, M_SYSID)
@@ -172,6 +182,22 @@ def shape_position(s: Any, p: Any) -> bool:
     if p.pos_mode > 1.5:
         # The speed-aware loop cannot follow a reference faster than its speed limit.
         v_des = min(max(v_des, -p.pos_vmax), p.pos_vmax)
+    s.fn_press = 0.0
+    fence = fenced(s)
+    lim_f = math.inf
+    lim_b = -math.inf
+    if fence:
+        # The fence's edge along the heading, ahead and behind, on the track's axis: the
+        # reference's speed towards it is what still stops the reference there.
+        lim_f = s.x_h + s.fn_ahead
+        lim_b = s.x_h - s.fn_behind
+        cap_f = stop_speed(lim_f - s.x_ref, p.fence_brake, dt)
+        cap_b = stop_speed(s.x_ref - lim_b, p.fence_brake, dt)
+        if (v_des > 0.0 and cap_f < min(v_des, dv_max)) or (
+            v_des < 0.0 and cap_b < min(-v_des, dv_max)
+        ):
+            s.fn_press = 1.0  # the motion asked for goes on beyond the edge
+        v_des = min(max(v_des, -cap_b), cap_f)
     s.v_ref += min(max(v_des - s.v_ref, -dv_max), dv_max)
     step = s.v_ref * dt
     landing = step * d >= 0.0 and abs(step) >= abs(d)
@@ -183,6 +209,15 @@ def shape_position(s: Any, p: Any) -> bool:
         s.ref_v_tgt = 0.0
         return True
     s.x_ref += step
+    if fence:
+        # Faster than the edge allows (the room shrank in a turn, the fence came while it
+        # moved): the reference stops at the edge, and the loop brakes as it can.
+        if s.x_ref > lim_f:
+            s.x_ref = lim_f
+            s.v_ref = min(s.v_ref, 0.0)
+        elif s.x_ref < lim_b:
+            s.x_ref = lim_b
+            s.v_ref = max(s.v_ref, 0.0)
     return False
 
 
@@ -249,6 +284,44 @@ def shape_yaw(s: Any, p: Any) -> bool:
 
 
 @njit
+def fence_event(s: Any, p: Any, ev: Any, outside: bool) -> None:
+    """The fence stopped the robot at its edge (or found it outside the fence): the
+    event, and FENCE_ACTION's first step, a hold where it is (a return to the start,
+    FENCE_ACTION 2, is the mission follower's, told by ``fn_returns``)."""
+    back = p.fence_action > 1.5
+    if outside:
+        code = EV_FENCE_OUT_RETURN if back else EV_FENCE_OUT_HOLD
+    else:
+        code = EV_FENCE_EDGE_RETURN if back else EV_FENCE_EDGE_HOLD
+    emit(s, ev, code, s.pn_h, s.pe_h)
+    s.fn_events += 1
+    if back:
+        s.fn_returns += 1
+    if s.mode == M_SYSID:
+        end_sysid(s)
+    elif s.mode != M_BALANCE:
+        brake_to_hold(s)
+    s.yaw_kind = YAW_HOLD
+
+
+@njit
+def watch_fence(s: Any, p: Any, ev: Any) -> None:
+    """This tick's fence (:func:`sim_robot.fence.update_fence`), its latches re-armed
+    once the robot is back inside, and the event of a robot found outside it."""
+    update_fence(s, p)
+    if not fenced(s):
+        return
+    if s.fn_clear > REARM_M:
+        s.fn_held = 0.0
+    if s.fn_out < 0.5 and s.fn_clear + p.fence_margin > REARM_M:
+        s.fn_breach = 0.0
+    if s.fn_out > 0.5 and s.fn_breach < 0.5:
+        s.fn_breach = 1.0
+        s.fn_held = 1.0
+        fence_event(s, p, ev, True)
+
+
+@njit
 def update_modes(s: Any, p: Any, ev: Any) -> None:
     """One tick of the mode machine: GCS watchdog, tilt failsafe, start-up hold and
     calibration, reference shaping. Runs after the estimator, before the controller."""
@@ -290,6 +363,9 @@ def update_modes(s: Any, p: Any, ev: Any) -> None:
     if is_motor_mode(s.mode) and abs(s.kf_th) > p.fs_tilt:
         fall(s, p, ev)
 
+    if is_motor_mode(s.mode):
+        watch_fence(s, p, ev)
+
     if s.mode == M_STARTUP:
         s.cal_sum += s.gyr_p
         s.cal_n += 1.0
@@ -314,7 +390,10 @@ def update_modes(s: Any, p: Any, ev: Any) -> None:
             s.yaw_kind = YAW_RATE
             s.yaw_rmax = s.man_r * p.trn_rate
         arrived = shape_position(s, p)
-        if arrived and mode == M_GOTO:
+        if s.fn_press > 0.5 and s.fn_held < 0.5:
+            s.fn_held = 1.0
+            fence_event(s, p, ev, False)
+        elif arrived and mode == M_GOTO:
             s.mode = M_BALANCE
             emit(s, ev, EV_ARRIVED, s.x_ref, 0.0)
         elif arrived and mode == M_DRIVE:
@@ -331,6 +410,16 @@ def update_modes(s: Any, p: Any, ev: Any) -> None:
         if p.mot_model > 0.5 and abs(s.v_h) > p.drv_speed_max:
             emit(s, ev, EV_SPEED_GUARD, s.v_h, p.drv_speed_max)
             brake_to_hold(s)
+        elif fenced(s):
+            # No reference to limit: the robot brakes once its stopping distance is the
+            # room it has left along its motion.
+            room = s.fn_ahead if s.v_h >= 0.0 else s.fn_behind
+            if stop_distance(s.v_h, p) >= room:
+                if s.fn_held < 0.5:
+                    s.fn_held = 1.0
+                    fence_event(s, p, ev, False)
+                else:
+                    brake_to_hold(s)
 
     if is_motor_mode(s.mode):
         if shape_yaw(s, p):
@@ -725,4 +814,9 @@ def event_text(code: int, a: float, b: float) -> tuple[int, str]:
         return int(Severity.WARNING), (
             f"sysid: aborted: no GCS heartbeat for {a:.1f} s"
         )
+    if code in (EV_FENCE_EDGE_HOLD, EV_FENCE_EDGE_RETURN, EV_FENCE_OUT_HOLD, EV_FENCE_OUT_RETURN):
+        where = "outside at" if code in (EV_FENCE_OUT_HOLD, EV_FENCE_OUT_RETURN) else "edge at"
+        then = "return" if code in (EV_FENCE_EDGE_RETURN, EV_FENCE_OUT_RETURN) else "hold"
+        # Within one STATUSTEXT (50 characters): "fence: edge at N -12.34 E -12.34 m, return".
+        return int(Severity.WARNING), f"{FENCE_TEXT}{where} N {a:.2f} E {b:.2f} m, {then}"
     return int(Severity.DEBUG), f"event {code} ({a:g}, {b:g})"

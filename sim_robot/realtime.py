@@ -277,6 +277,7 @@ class RobotServer:
             on_change=self._mission_changed,
             on_current=lambda seq: self.runner.set_current(seq),
             status=lambda: self.runner.status(),
+            keep_fence=robot.set_fence,
         )
         self.runner = MissionRunner(robot, self.missions, say=self._statustext)
         self.logs = LogServer(
@@ -848,9 +849,11 @@ class RobotServer:
         seen = sum(s.frames_ok for s in stats) + lost
         drop = int(10000 * lost / seen) if seen else 0
         load = int(10 * self._loop_report["load"])
-        # No fence, so never breached: MAVProxy reads a clear GEOFENCE health bit as a
-        # breach (ArduPilot sets it while no fence is breached).
-        health = sensors | m.dialect.MAV_SYS_STATUS_GEOFENCE
+        # MAVProxy reads a clear GEOFENCE health bit as a breach (ArduPilot sets it while
+        # no fence is breached): set unless the robot is outside its fence.
+        health = sensors
+        if not self.robot.outside_fence():
+            health |= m.dialect.MAV_SYS_STATUS_GEOFENCE
         battery = battery_mv(self.robot.active_params.mot_vsup_v)
         return m.SysStatus(
             sensors, sensors, health, min(load, 1000), battery, -1, -1, drop, 0, 0, 0, 0, 0

@@ -68,6 +68,9 @@ EARTH_RADIUS_M: Final = 6378137.0
 #: within a few hundred metres, and a point farther is a planning slip (an item at
 #: latitude and longitude 0 while the start is elsewhere).
 MAX_RANGE_M: Final = 10_000.0
+#: How the STATUSTEXT of a fence event begins (the robot stopped at the fence's edge,
+#: or found outside the fence), as a log's reader finds them.
+FENCE_TEXT: Final = "fence: "
 #: DO_CHANGE_SPEED param2: -1 keeps the speed, -2 goes back to the default.
 SPEED_UNCHANGED: Final = -1.0
 SPEED_DEFAULT: Final = -2.0

@@ -27,7 +27,8 @@ Groups:
   MAV_CMD_BALANCE_SYSID's parameters, and its abort margin.
 - ``MIS_`` missions: the start point's latitude, longitude and altitude (the origin of
   items planned in a global frame, :mod:`protocol.robot.mission`) and the default
-  acceptance radius.
+  acceptance radius; ``FENCE_`` what the robot does at the fence's edge, and how far
+  inside the fence that edge is (the fence itself comes by the mission protocol).
 
 Parameters that only take effect when the robot restarts (:data:`CONTRACT_RESTART_PARAMS`):
 ``LOOP_RATE``, which sizes the loop, ``KF_P0``, the filter's start, and the scales that
@@ -460,6 +461,27 @@ class ContractParams:
         0.01,
         5.0,
         "Acceptance radius of a waypoint whose item gives none (NAV_WAYPOINT param2 0)",
+    )
+
+    # --- Fence (the zones of mission_type 1, kept while the robot moves) ---
+    fence_action: int = param(
+        "FENCE_ACTION",
+        1,
+        "enum",
+        1,
+        2,
+        "What the robot does when the fence stops it at its edge or finds it outside:"
+        " 1 hold balance there, 2 return to the start",
+        kind="int",
+    )
+    fence_margin_m: float = param(
+        "FENCE_MARGIN",
+        0.3,
+        "m",
+        0.0,
+        10.0,
+        "How far inside the fence the robot stops: the edge its speed is limited by,"
+        " covering its overshoot and the dead reckoning's error",
     )
 
     def __post_init__(self) -> None:
