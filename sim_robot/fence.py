@@ -6,7 +6,8 @@ before the references are shaped, :func:`update_fence` measures on the estimate'
 (the dead-reckoned north and east, the encoders' yaw):
 
 - ``fn_ahead``, ``fn_behind``: the room (m) along the heading, forwards and backwards,
-  before the robot comes within FENCE_MARGIN of the fence. The margin makes the *edge*
+  before the robot comes within FENCE_MARGIN of the fence (while it turns, the least
+  over the headings it turns through until it could stand). The margin makes the *edge*
   the robot stops at: a circle's radius less the margin, a polygon's sides widened by it
   (the robot keeps the margin from every side). A robot already within the margin of a
   zone's boundary, or outside the zone, has room only along directions that take it
@@ -48,6 +49,8 @@ NO_LIMIT: Final = math.inf
 #: raises an event and an action again (so that sticks held towards the fence, or a
 #: robot settling at the edge, do not raise one at every tick).
 REARM_M: Final = 0.1
+#: Headings sampled over a turn under way beyond the present one (:func:`update_fence`).
+TURN_SAMPLES: Final = 4
 
 
 def fence_brake_m_s2(params: RobotParams) -> float:
@@ -272,10 +275,24 @@ def update_fence(s: Any, p: Any) -> None:
         s.fn_clear = math.inf
         s.fn_out = 0.0
         return
-    un, ue = math.cos(s.yaw_h), -math.sin(s.yaw_h)
     m = p.fence_margin
-    s.fn_ahead = fence_room(s, m, s.pn_h, s.pe_h, un, ue)
-    s.fn_behind = fence_room(s, m, s.pn_h, s.pe_h, -un, -ue)
+    # A turn while it moves bends the track: the room is the least along the headings
+    # the robot passes through until it could stand, which for a convex fence bounds
+    # every arc within them (the arc lies inside the cone of those rays).
+    lead = p.pos_ref_tc if p.pos_mode > 1.5 else 0.0
+    turned = s.yaw_v * (abs(s.v_h) / p.fence_brake + lead)
+    turned = min(max(turned, -0.5 * math.pi), 0.5 * math.pi)
+    ahead = math.inf
+    behind = math.inf
+    for k in range(TURN_SAMPLES + 1):
+        yaw = s.yaw_h + turned * k / TURN_SAMPLES
+        un, ue = math.cos(yaw), -math.sin(yaw)
+        ahead = min(ahead, fence_room(s, m, s.pn_h, s.pe_h, un, ue))
+        behind = min(behind, fence_room(s, m, s.pn_h, s.pe_h, -un, -ue))
+        if turned == 0.0:
+            break
+    s.fn_ahead = ahead
+    s.fn_behind = behind
     clear, out = fence_clearance(s, m, s.pn_h, s.pe_h)
     s.fn_clear = clear
     s.fn_out = 1.0 if out else 0.0

@@ -191,8 +191,10 @@ def shape_position(s: Any, p: Any) -> bool:
         # reference's speed towards it is what still stops the reference there.
         lim_f = s.x_h + s.fn_ahead
         lim_b = s.x_h - s.fn_behind
-        cap_f = stop_speed(lim_f - s.x_ref, p.fence_brake, dt)
-        cap_b = stop_speed(s.x_ref - lim_b, p.fence_brake, dt)
+        # A reference behind the robot has no more room than the robot itself, else it
+        # would creep on at the speed that stops it in what it trails by.
+        cap_f = stop_speed(min(lim_f - s.x_ref, s.fn_ahead), p.fence_brake, dt)
+        cap_b = stop_speed(min(s.x_ref - lim_b, s.fn_behind), p.fence_brake, dt)
         if (v_des > 0.0 and cap_f < min(v_des, dv_max)) or (
             v_des < 0.0 and cap_b < min(-v_des, dv_max)
         ):
