@@ -12,6 +12,8 @@ The summary of a log (:class:`Summary`) has:
   (BALANCE mode, constant reference, after settling);
 - ``torque``: peak and RMS total torque, peak wheel torque, share of ticks saturated;
 - ``falls`` and the ``modes`` timeline;
+- ``fence``: where the robot's fence stopped it or found it outside
+  (:mod:`analysis.fence_events`, from its STATUSTEXTs);
 - ``telemetry``: messages per channel and rate, BALANCE_STATE segments, gaps, samples
   lost and loss %, robot restarts, and the jitter of the receive times (recordings) or
   the robot's own loop timing (BALANCE_LOOP).
@@ -26,13 +28,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
 
+from analysis.fence_events import FenceEvents, fence_events
 from analysis.info import counted
 from analysis.load import Log
 from analysis.load.streamed import load_streamed
@@ -222,6 +225,7 @@ class Summary:
     modes: tuple[ModeStretch, ...] = ()
     falls: Falls | None = None
     texts: tuple[TextLine, ...] = ()
+    fence: FenceEvents = field(default_factory=FenceEvents)
 
     def as_dict(self) -> dict[str, Any]:
         """What ``log summary --json`` prints."""
@@ -232,6 +236,7 @@ class Summary:
             "truncated": self.truncated,
             "problems": list(self.problems),
             "telemetry": self.telemetry.as_dict(),
+            "fence": self.fence.as_dict(),
         }
         if self.run is None or self.holding is None or self.torque is None or self.falls is None:
             out["note"] = self.note
@@ -357,6 +362,7 @@ def summarise(
         truncated=log.truncated,
         problems=tuple(log.problems),
         telemetry=telemetry_quality(log),
+        fence=fence_events(log.texts),
     )
     state = log.tables.get("BALANCE_STATE")
     if state is None or len(state) == 0:
@@ -486,7 +492,7 @@ def describe(summary: Summary) -> list[str]:
     run, h, tqr, f = summary.run, summary.holding, summary.torque, summary.falls
     if run is None or h is None or tqr is None or f is None:
         lines.append(f"  {summary.note or ''}")
-        return lines
+        return lines + summary.fence.describe()
     lines.append(f"  signals from the {summary.signals}; motors on at {_fmt(run.t0_s, 's')}")
     lines.append(
         f"  whole run: pitch settles in {_fmt(run.pitch_settling_s, 's')}, position in"
@@ -527,6 +533,7 @@ def describe(summary: Summary) -> list[str]:
         + ", ".join(f"{m.mode} {m.start_s:.2f}-{m.end_s:.2f} s" for m in shown)
         + (" ..." if len(summary.modes) > len(shown) else "")
     )
+    lines += summary.fence.describe()
     for p in summary.problems:
         lines.append(f"  problem: {p}")
     return lines
