@@ -51,6 +51,7 @@ bench: $(STAMP) bytecode
 	$(PY) bench/analysis.py
 	$(PY) bench/rerun.py
 	$(PY) bench/dashboard.py
+	$(PY) bench/fence.py
 	$(PY) bench/loss.py
 	$(PY) bench/links.py
 	$(PY) bench/fuzz.py

@@ -214,10 +214,14 @@ def shape_position(s: Any, p: Any) -> bool:
     if fence:
         # Faster than the edge allows (the room shrank in a turn, the fence came while it
         # moved): the reference stops at the edge, and the loop brakes as it can.
+        # More than a centimetre is a motion cut short (a step goto beyond the edge), not
+        # the reference following a robot that settles at the edge.
         if s.x_ref > lim_f:
+            s.fn_press = 1.0 if s.x_ref - lim_f > 0.01 else s.fn_press
             s.x_ref = lim_f
             s.v_ref = min(s.v_ref, 0.0)
         elif s.x_ref < lim_b:
+            s.fn_press = 1.0 if lim_b - s.x_ref > 0.01 else s.fn_press
             s.x_ref = lim_b
             s.v_ref = max(s.v_ref, 0.0)
     return False

@@ -184,3 +184,18 @@ def test_a_robot_pushed_out_of_the_fence_comes_back() -> None:
     assert radius.max() > 0.5  # the push took it out
     assert radius[-1] < 0.5
     assert any(text.startswith("fence: outside at") for _, text in robot.pop_events())
+
+
+def test_a_step_goto_beyond_the_fence_is_cut_at_its_edge() -> None:
+    """The paper's step of the reference, 5 m out through a 1.5 m fence: the reference
+    is put back at the edge, and the loop's own braking stops the robot inside."""
+    params = trial_params(0.5, 1)
+    robot = Robot(params, 3, start="balance")
+    robot.advance(round(params.kf_hold_s * params.loop_rate_hz) + 1)
+    robot.set_fence(Fence((Circle(0, 0.0, 0.0, 1.5),)))
+    assert robot.goto(5.0, step=True)[0]
+    tel = robot.run(10 * params.loop_rate_hz)
+    truth = tel["BALANCE_TRUTH"]
+    assert np.hypot(truth["north"], truth["east"]).max() <= 1.5 - MARGIN_M + 0.1
+    assert tel["BALANCE_STATE"]["x_ref"].max() <= 1.5 - MARGIN_M + 0.01
+    assert any(text.startswith("fence: edge at") for _, text in robot.pop_events())
