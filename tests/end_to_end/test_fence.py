@@ -1,6 +1,6 @@
 """The fence kept by `sim serve` over UDP loopback: a drive, the sticks (MANUAL_CONTROL
-from the test, as a joystick sends it) and a mission towards a fence of 1.5 m, and a
-return to the start as the breach action. The check is the plant's truth
+from the test, as a joystick sends it) and a mission towards a fence of 1.5 m, a
+return to the start as the breach action, and a push out of the fence. The check is the plant's truth
 (BALANCE_TRUTH, read by the test's observer), the robot's STATUSTEXT and MISSION_CURRENT,
 and `log summary` of the robot's on-board log."""
 
@@ -59,6 +59,12 @@ class Watch:
     def close(self) -> None:
         self.conn.unsubscribe(self.truth)
         self.conn.unsubscribe(self.texts)
+
+
+def _radius(obs: Any) -> float:
+    """The robot's distance from the start, as its LOCAL_POSITION_NED has it (m)."""
+    at = obs.latest(m.LocalPositionNed)
+    return math.hypot(at.x, at.y)
 
 
 def test_drive_sticks_and_mission_stop_at_the_fence(
@@ -141,8 +147,35 @@ def test_return_to_start_as_the_breach_action(
     watch.until_said("back at the start")
     watch.settle(obs)
     assert RADIUS_M - MARGIN_M - 0.1 < watch.farthest <= RADIUS_M
-    at = obs.latest(m.LocalPositionNed)
-    assert math.hypot(at.x, at.y) < 0.1
+    assert _radius(obs) < 0.1
     beat = obs.latest(m.Heartbeat)
     assert beat.custom_mode & 0xFF == m.BalanceMode.BALANCE
+    watch.close()
+
+
+def test_pushed_out_of_the_fence_it_says_so_and_comes_back(
+    robot: Fixture, gs: Fixture, observe: Fixture
+) -> None:
+    """A push (the simulator's MAV_CMD_BALANCE_PUSH) takes the robot out of a 0.5 m
+    fence: the outside event, SYS_STATUS's GEOFENCE health bit clear meanwhile (how
+    MAVProxy and ArduPilot tell a breach), and the hold brings it back inside."""
+    r = robot()
+    obs = observe(r.url)
+    gs(r.url, "balance", "--wait").ok()
+    gs(r.url, "fence", "set", "--radius", "0.5").ok()
+    watch = Watch(obs)
+    health = obs.conn.subscribe(m.SysStatus)
+    assert obs.conn.command(m.Cmd.PUSH, 30.0, 0.3).result == m.Result.ACCEPTED
+    assert watch.until_said("fence: outside at").endswith(", hold")
+    # Back inside, by the robot's own position, and standing there.
+    end = time.monotonic() + WAIT_S
+    while _radius(obs) >= 0.45:
+        assert time.monotonic() < end, "never back inside the fence"
+    watch.settle(obs)
+    geofence = m.dialect.MAV_SYS_STATUS_GEOFENCE
+    assert obs.latest(m.SysStatus).onboard_control_sensors_health & geofence
+    bits = [got.msg.onboard_control_sensors_health for got in health.drain()]
+    obs.conn.unsubscribe(health)
+    assert any(not b & geofence for b in bits), "the breach never showed in SYS_STATUS"
+    assert watch.farthest > 0.5
     watch.close()
