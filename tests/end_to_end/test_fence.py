@@ -1,13 +1,15 @@
 """The fence kept by `sim serve` over UDP loopback: a drive, the sticks (MANUAL_CONTROL
-from the test, as a joystick sends it) and a mission towards a fence of 1.5 m, a
-return to the start as the breach action, and a push out of the fence. The check is the plant's truth
-(BALANCE_TRUTH, read by the test's observer), the robot's STATUSTEXT and MISSION_CURRENT,
-and `log summary` of the robot's on-board log."""
+from the test, as a joystick sends it) and a mission towards a fence of 1.5 m, a return
+to the start as the breach action, and a push out of the fence. The check is the
+plant's truth (BALANCE_TRUTH, read by the test's observer), the robot's STATUSTEXT,
+MISSION_CURRENT and SYS_STATUS, and `log summary` of the robot's on-board log and of a
+recording."""
 
 from __future__ import annotations
 
 import json
 import math
+import signal
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -134,9 +136,14 @@ def test_drive_sticks_and_mission_stop_at_the_fence(
 
 
 def test_return_to_start_as_the_breach_action(
-    robot: Fixture, gs: Fixture, observe: Fixture
+    robot: Fixture, gs: Fixture, observe: Fixture, spawn: Fixture, tmp_path: Path
 ) -> None:
+    """FENCE_ACTION 2: held at the edge, then back at the start; a recording of it (what
+    the ground station received) has the event for `log summary`."""
     r = robot("--set", "FENCE_ACTION=2")
+    recording = tmp_path / "recording.mcap"
+    rec = spawn(r.url, "record", str(recording))
+    rec.wait_for("recording")
     obs = observe(r.url)
     gs(r.url, "balance", "--wait").ok()
     gs(r.url, "fence", "set", "--radius", str(RADIUS_M)).ok()
@@ -151,6 +158,9 @@ def test_return_to_start_as_the_breach_action(
     beat = obs.latest(m.Heartbeat)
     assert beat.custom_mode & 0xFF == m.BalanceMode.BALANCE
     watch.close()
+    assert rec.finish(signal.SIGINT) == 0
+    fence = json.loads(gs(None, "log", "summary", str(recording), "--json").ok())["fence"]
+    assert [(e["where"], e["action"]) for e in fence["events"]] == [("edge", "return")]
 
 
 def test_pushed_out_of_the_fence_it_says_so_and_comes_back(
