@@ -29,6 +29,13 @@ Modes (:class:`protocol.messages.BalanceMode`):
   aborted: by any other command or off-centre sticks (:func:`leave_sysid`, from the
   command), by the estimate's tilt beyond SID_TILT_MAX, or by losing the ground station.
 
+The fence (:mod:`sim_robot.fence`), in every motor mode: the position reference's speed
+towards the fence's edge is what still stops it there, a reference beyond the edge is
+put back at it, and PITCH brakes once its stopping distance is the room left. A motion
+cut short at the edge, or a robot found outside the fence, raises a fence event and
+brakes to a hold (FENCE_ACTION 1; with 2 the mission follower then returns to the
+start); the next event comes once the robot has been REARM_M back inside the edge.
+
 Turning (a yaw reference moving at TRN_RATE or the commanded rate) combines with every
 motor mode. Losing the ground station (armed by a first heartbeat, then silence longer
 than FS_GCS_TIMEOUT) stops DRIVE, GOTO, PITCH, MANUAL and any turn and holds balance; for
@@ -93,7 +100,8 @@ EV_FENCE_EDGE_HOLD: Final = 13
 EV_FENCE_EDGE_RETURN: Final = 14
 EV_FENCE_OUT_HOLD: Final = 15
 EV_FENCE_OUT_RETURN: Final = 16
-#: FENCE_ACTION's values.
+#: FENCE_ACTION's values: hold balance where the fence stopped the robot, or go back to
+#: the start.
 FENCE_HOLD: Final = 1
 FENCE_RETURN: Final = 2
 
@@ -294,7 +302,7 @@ def fence_event(s: Any, p: Any, ev: Any, outside: bool) -> None:
     """The fence stopped the robot at its edge (or found it outside the fence): the
     event, and FENCE_ACTION's first step, a hold where it is (a return to the start,
     FENCE_ACTION 2, is the mission follower's, told by ``fn_returns``)."""
-    back = p.fence_action > 1.5
+    back = p.fence_action == FENCE_RETURN
     if outside:
         code = EV_FENCE_OUT_RETURN if back else EV_FENCE_OUT_HOLD
     else:
