@@ -199,3 +199,22 @@ def test_a_step_goto_beyond_the_fence_is_cut_at_its_edge() -> None:
     assert np.hypot(truth["north"], truth["east"]).max() <= 1.5 - MARGIN_M + 0.1
     assert tel["BALANCE_STATE"]["x_ref"].max() <= 1.5 - MARGIN_M + 0.01
     assert any(text.startswith("fence: edge at") for _, text in robot.pop_events())
+
+
+def test_a_fence_set_short_of_a_fast_drive_is_kept_by_the_loops_braking() -> None:
+    """Set while the robot drives at 0.8 m/s with 0.3 m to the edge, a third of its
+    stopping distance: the reference is put back at the edge, the speed-aware loop
+    brakes as hard as it plans to, and the truth stays inside the fence."""
+    params = trial_params(0.8, 1)
+    robot = Robot(params, 3, start="balance")
+    robot.advance(round(params.kf_hold_s * params.loop_rate_hz) + 1)
+    robot.drive(0.8)
+    robot.advance(4 * params.loop_rate_hz)
+    state = robot.state()
+    assert stopping_distance(params, state["v_h"]) > 0.8
+    radius = state["pn_h"] + 0.3 + MARGIN_M
+    robot.set_fence(Fence((Circle(0, 0.0, 0.0, radius),)))
+    tel = robot.run(8 * params.loop_rate_hz)
+    truth = tel["BALANCE_TRUTH"]
+    assert np.hypot(truth["north"], truth["east"]).max() <= radius + TOLERANCE_M
+    assert robot.mode.name == "BALANCE"
