@@ -593,6 +593,8 @@ _POSITION_MODES = (
     int(BalanceMode.DRIVE),
     int(BalanceMode.GOTO),
     int(BalanceMode.MANUAL),
+    int(BalanceMode.MISSION),
+    int(BalanceMode.RTL),
 )
 
 

@@ -17,9 +17,10 @@ the next item becomes current. RTL is one leg back to the start point.
 
 No equation of the plant or of the controller is touched: the runner sits in the shell
 and gives the robot the commands a ground station could give (and ``steer``, the drive's
-yaw rate). So BALANCE_STATE.mode
-carries the motion under way (BALANCE while turning on the spot, DRIVE while driving),
-and HEARTBEAT carries MISSION or RTL.
+yaw rate). The robot's own mode is the motion under way (BALANCE while turning on the
+spot, DRIVE while driving); what it reports, in HEARTBEAT and in BALANCE_STATE.mode
+alike (:meth:`MissionRunner.stamp`), is MISSION or RTL while one runs, so a ground
+station, the log and its analysis see one mode.
 
 The runner pauses (the current item kept, the robot braked to a hold) when asked, when
 another command or the sticks take over, when the robot refuses a leg (the
@@ -33,9 +34,11 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, MutableMapping
 from dataclasses import dataclass
 from typing import Any, Final
+
+from numpy.typing import NDArray
 
 from protocol import messages as m
 from protocol.robot.mission import Waypoint
@@ -137,6 +140,13 @@ class MissionRunner:
     def reported_mode(self) -> m.BalanceMode | None:
         """The mode HEARTBEAT carries instead of the motion's, while one runs."""
         return self.mode if self.running else None
+
+    def stamp(self, state: MutableMapping[str, NDArray[Any]]) -> None:
+        """BALANCE_STATE's columns ``state`` (one tick's, from the robot's run) with the
+        mode HEARTBEAT carries: MISSION or RTL while one runs, else as the robot ran."""
+        mode = self.reported_mode()
+        if mode is not None:
+            state["mode"][:] = int(mode)
 
     def status(self) -> tuple[int, int]:
         """MISSION_CURRENT's (mission_state, mission_mode)."""

@@ -691,6 +691,7 @@ class RobotServer:
         # The plane position the estimator dead reckons (yaw left-positive; NED east right).
         self._north, self._east = pose.north_m, pose.east_m
         self.runner.tick(pose, int(state["time_usec"][0]) * 1e-6)
+        self.runner.stamp(state)
         plan = self.plan()
         # Streams are scheduled on the robot's own clock, which advances exactly one
         # period a tick: a loop-rate stream then carries every tick, however late or

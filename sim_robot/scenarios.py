@@ -483,6 +483,7 @@ def _follow(
         now = pose_of(state, 0)
         pose[0], pose[1] = now.north_m, now.east_m
         runner.tick(now, int(state["time_usec"][0]) * 1e-6)
+        runner.stamp(state)
         parts.append(tel)
     return concat_telemetry(parts), said
 

@@ -17,8 +17,9 @@ sends both at once:
 - bits 16-31: the PX4 mode that says the same to a stranger (MAVSDK shows it as
   ``FlightMode``), from :data:`PX4_MODES`. A motion commanded from outside (DRIVE,
   GOTO, SYSID) is OFFBOARD; AUTO.MISSION is the mission (MISSION) and AUTO.RTL the
-  return to the start (RTL), the real-time robot's modes made of those motions, which
-  HEARTBEAT carries while BALANCE_STATE.mode carries the motion under way.
+  return to the start (RTL), the robot's modes made of those motions. While one runs,
+  HEARTBEAT and BALANCE_STATE.mode both carry it (the motion under way, a turn or a
+  drive, is the robot's own business), so the two never disagree.
 
 ``base_mode`` carries MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, SAFETY_ARMED while the robot
 is armed (every mode but IDLE and FALLEN), and the generic flags a client can read

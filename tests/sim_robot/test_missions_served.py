@@ -164,8 +164,9 @@ def test_the_flat_earth_is_a_metre_per_metre() -> None:
 def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
     """A seeded closed-loop run with asserted bounds: each waypoint reached within its
     acceptance radius (MISSION_ITEM_REACHED in order), MISSION in HEARTBEAT while it
-    runs, a pause that holds and a start that resumes at the current item, the start
-    point at the end (the robot's own LOCAL_POSITION_NED)."""
+    runs, in HEARTBEAT and BALANCE_STATE alike, a pause that holds and a start that
+    resumes at the current item, the start point at the end (the robot's own
+    LOCAL_POSITION_NED)."""
     with running_robot(start="balance") as (server, url), Connection(url) as conn:
         conn.wait_heartbeat()
         # Not balancing yet (the start-up hold): refused, with why.
@@ -185,16 +186,21 @@ def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
             MissionItem(RTL, MAV_FRAME_MISSION),
         ]
         conn.mission_upload(mission)
-        reached = conn.subscribe(m.MissionItemReached, m.Heartbeat, m.LocalPositionNed)
+        reached = conn.subscribe(
+            m.MissionItemReached, m.Heartbeat, m.LocalPositionNed, m.BalanceState
+        )
         assert conn.command(m.Cmd.MISSION_START, 0).accepted
         seen: list[int] = []
         modes_seen: set[int] = set()
+        state_modes: set[int] = set()
         paused = False
         position = None
         while len(seen) < 3:
             got = reached.get(60.0).msg
             if isinstance(got, m.Heartbeat):
                 modes_seen.add(got.custom_mode & 0xFF)
+            elif isinstance(got, m.BalanceState):
+                state_modes.add(int(got.mode))
             elif isinstance(got, m.LocalPositionNed):
                 position = (got.x, got.y)
             else:
@@ -208,6 +214,12 @@ def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
                     assert conn.command(m.Cmd.DO_PAUSE_CONTINUE, 1).accepted
         assert seen == [1, 2, 3]
         assert int(m.BalanceMode.MISSION) in modes_seen
+        # BALANCE_STATE says what HEARTBEAT says: the mission, never the motions it is
+        # made of (a drive, and a turn in BALANCE), while it runs (RTL, item 3, is
+        # MISSION's own last item here; a hold after the pause is BALANCE).
+        assert int(m.BalanceMode.MISSION) in state_modes
+        assert int(m.BalanceMode.DRIVE) not in state_modes
+        assert int(m.BalanceMode.DRIVE) not in modes_seen
         assert position is not None
         # The last item returns to the start: within the default acceptance radius.
         north, east = server.position()

@@ -14,6 +14,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from protocol.messages import BalanceMode
 from sim_robot.errors import SettingError
 from sim_robot.path_figures import path_metrics
 from sim_robot.scenarios import figure8_path, run_scenario, run_settings, square_path
@@ -31,6 +32,19 @@ def test_the_square_reaches_every_corner_and_holds_its_lines(seed: int) -> None:
     assert m.cross_track_max_m <= 0.05
     texts = [text for _, _, text in run.events]
     assert "mission complete" in texts
+    # The log's mode is what HEARTBEAT says: MISSION while the follower drives (never
+    # the DRIVE and BALANCE it is made of), BALANCE once it is complete.
+    mode = run.telemetry["BALANCE_STATE"]["mode"]
+    released = mode != int(BalanceMode.STARTUP)
+    assert int(BalanceMode.DRIVE) not in set(mode.tolist())
+    assert set(mode[released].tolist()) == {int(BalanceMode.MISSION), int(BalanceMode.BALANCE)}
+    in_mission = np.flatnonzero(mode == int(BalanceMode.MISSION))
+    first, last = int(in_mission[0]), int(in_mission[-1])
+    assert np.all(mode[first : last + 1] == int(BalanceMode.MISSION))
+    # The path was driven in MISSION: before and after it, the robot holds its point.
+    for rows in (slice(0, first + 1), slice(last, None)):
+        north, east = truth["north"][rows], truth["east"][rows]
+        assert np.hypot(north - north[-1], east - east[-1]).max() < 0.05  # legs of 2 m
 
 
 def test_the_figure_of_eight_comes_round_both_circles() -> None:
