@@ -3,7 +3,8 @@
 Read: ``mission.items`` of type SimpleItem (command, frame, params with null for an
 unused one, autoContinue; x and y are params 5 and 6, degrees in a global frame, metres
 in a local one), ``mission.plannedHomePosition`` as the file's home, ``geoFence``'s
-circles and polygons (latitude and longitude) as fence items. A ComplexItem (a survey, a
+circles and polygons (latitude and longitude) as fence items, a circle centred on home
+(version 2, ``homeCentered``) as a circle about the start. A ComplexItem (a survey, a
 corridor scan) is refused: QGroundControl makes waypoints of it only when it uploads.
 Written: the same layout, as QGroundControl 4 writes it for a ground rover, the fence's
 zones placed in latitude and longitude about the robot's start point.
@@ -25,6 +26,7 @@ from protocol.services.mission_items import (
     GLOBAL_SCALE,
     MAV_FRAME_GLOBAL,
     MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_LOCAL_NED,
 )
 
 FENCE_CIRCLE_EXCLUSION: Final = dialect.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
@@ -55,6 +57,23 @@ def _latlon(path: Path, where: str, pair: Any) -> tuple[int, int]:
         return xy_int(lat, MAV_FRAME_GLOBAL), xy_int(lon, MAV_FRAME_GLOBAL)
     except ValueError as exc:
         raise _bad(path, where, str(exc)) from None
+
+
+def _home_centred(raw: Any) -> bool:
+    """Whether a geoFence circle is centred on home: QGroundControl writes such a circle
+    (MAV_CMD_NAV_FENCE_HOME_CIRCLE_INCLUSION) as version 2 with ``"homeCentered": true``,
+    always an inclusion; a version and key that disagree are refused (ValueError)."""
+    version = raw.get("version", 1)
+    home = raw.get("homeCentered", False)
+    if home is not True and home is not False:
+        raise ValueError(f"homeCentered {home!r} is not true or false")
+    if version == 2 and not home:
+        raise ValueError("a version 2 circle without \"homeCentered\": true")
+    if home and version != 2:
+        raise ValueError(f"a home-centred circle of version {version!r}, not 2")
+    if home and raw.get("inclusion", True) is not True:
+        raise ValueError("a home-centred circle is an inclusion fence")
+    return home
 
 
 def read_plan(path: Path, text: str | None = None) -> MissionFile:
@@ -119,8 +138,16 @@ def read_plan(path: Path, text: str | None = None) -> MissionFile:
         where = f"geoFence circle {index}"
         try:
             circle = raw["circle"]
-            x, y = _latlon(path, where, circle["center"])
+            home = _home_centred(raw)
             radius = _num(circle["radius"])
+            if home:
+                # Centred on the vehicle's home, which for this robot is its start: its
+                # saved centre is ignored, as QGroundControl ignores it.
+                out.fence.append(
+                    MissionItem(FENCE_CIRCLE, MAV_FRAME_LOCAL_NED, x=0, y=0, param1=radius)
+                )
+                continue
+            x, y = _latlon(path, where, circle["center"])
         except (KeyError, TypeError, ValueError) as exc:
             raise _bad(path, where, f"{exc}") from None
         command = FENCE_CIRCLE if raw.get("inclusion", True) else FENCE_CIRCLE_EXCLUSION
