@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 from analysis.fence_events import FenceEvents, fence_events
 from analysis.info import counted
+from analysis.legs import MissionLegs, describe_legs, mission_legs
 from analysis.load import Log
 from analysis.load.streamed import load_streamed
 from analysis.metrics import (
@@ -69,10 +70,16 @@ SUMMARY_MESSAGES: Final = {
         "torque_right",
         "mode",
         "flags",
+        "north",
+        "east",
     ),
-    "BALANCE_TRUTH": ("time_usec", "theta", "x"),
+    "BALANCE_TRUTH": ("time_usec", "theta", "x", "north", "east"),
     "BALANCE_LOOP": ("time_usec", "period_err_p99", "period_err_max", "overruns"),
     "HEARTBEAT": None,
+    # A mission's legs (analysis.legs).
+    "MISSION_ITEM_INT": None,
+    "MISSION_ITEM_REACHED": None,
+    "MISSION_CURRENT": None,
 }
 NO_STATE: Final = "no BALANCE_STATE messages: no control metrics"
 
@@ -226,6 +233,8 @@ class Summary:
     falls: Falls | None = None
     texts: tuple[TextLine, ...] = ()
     fence: FenceEvents = field(default_factory=FenceEvents)
+    legs: MissionLegs | None = None
+    """A mission's legs (:mod:`analysis.legs`); None without BALANCE_STATE."""
 
     def as_dict(self) -> dict[str, Any]:
         """What ``log summary --json`` prints."""
@@ -250,6 +259,8 @@ class Summary:
         out["modes"] = [m.as_dict() for m in self.modes]
         out["falls"] = {"count": self.falls.count, "at_s": list(self.falls.at_s)}
         out["texts"] = [dataclasses.asdict(t) for t in self.texts]
+        if self.legs is not None:
+            out["mission_legs"] = self.legs.as_dict()
         return out
 
 
@@ -449,6 +460,7 @@ def summarise(
         texts=tuple(
             TextLine(round(x.log_time_ns * 1e-9, 3), x.severity, x.text) for x in log.texts
         ),
+        legs=mission_legs(log),
     )
 
 
@@ -534,6 +546,8 @@ def describe(summary: Summary) -> list[str]:
         + (" ..." if len(summary.modes) > len(shown) else "")
     )
     lines += summary.fence.describe()
+    if summary.legs is not None:
+        lines += describe_legs(summary.legs)
     for p in summary.problems:
         lines.append(f"  problem: {p}")
     return lines

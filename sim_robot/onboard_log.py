@@ -32,7 +32,8 @@ def write_events(log: LogWriter, events: Iterable[tuple[int, int, str]]) -> None
 
 
 def write_scenario_log(out: str | Path, run: ScenarioRun) -> None:
-    """Write a lockstep run's telemetry and events as the on-board log at ``out``.
+    """Write a lockstep run's telemetry, events and mission messages (a path's items,
+    current item and reached items) as the on-board log at ``out``.
 
     The ``log`` metadata names the scenario, the seed and every setting in force (the
     scenario's own with the caller's overrides), so the log says what was run.
@@ -44,3 +45,5 @@ def write_scenario_log(out: str | Path, run: ScenarioRun) -> None:
     with open_onboard_log(out, run.params, meta) as log:
         log.write_columns(run.telemetry)
         write_events(log, run.events)
+        for time_usec, msg in run.mission:
+            log.write(msg, int(time_usec) * 1000)

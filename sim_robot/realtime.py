@@ -72,6 +72,7 @@ from protocol.services import (
     statustext_messages,
 )
 from protocol.services.line_share import StreamGrant, TelemetryLine, frame_bytes
+from protocol.services.mission_items import MAV_MISSION_TYPE_MISSION, item_int_message
 from protocol.shutdown import Stop, stop_on_signals
 from protocol.signing import load_key
 from sim_robot.filter_batch import FilterBatcher
@@ -270,7 +271,7 @@ class RobotServer:
             max_per_tick=self._params_per_tick(),
         )
         self.missions = RobotMissions(
-            send,
+            self._send_mission,
             lambda: self.robot.params,
             self.position,
             text_ids=self._text_ids,
@@ -292,6 +293,7 @@ class RobotServer:
         self._downloading = False
         self._batcher = FilterBatcher()
         self._prev_mode = -1
+        self._in_mission = False
         self._register_commands()
         # Message id -> s (0 = off), from SET_MESSAGE_INTERVAL.
         self._intervals: dict[int, float] = {}
@@ -318,6 +320,23 @@ class RobotServer:
         """Send what goes first (module docstring of protocol.services.line_share)."""
         self.line.spend(frame_bytes(msg.get_msgId(), self.line.signed), self.robot.time_usec * 1e-6)
         self.endpoint.send(msg, peer)
+
+    def _send_mission(self, msg: m.Message, peer: Peer | None) -> None:
+        """The mission service's messages; its progress to every peer (MISSION_CURRENT,
+        MISSION_ITEM_REACHED) goes to the logs too, on the robot's clock, so that a log
+        says which item was current when, and when each was reached."""
+        self._send(msg, peer)
+        if peer is None and isinstance(msg, m.MissionCurrent | m.MissionItemReached):
+            for log in self._writers():
+                log.write(msg, self.robot.time_usec * 1000)
+
+    def _log_mission_items(self) -> None:
+        """The stored mission's items into the logs: written when a run of it starts, so
+        that every log that holds a run holds the items it ran."""
+        stamp = self.robot.time_usec * 1000
+        for log in self._writers():
+            for seq, item in enumerate(self.missions.server.mission):
+                log.write(item_int_message(item, seq, MAV_MISSION_TYPE_MISSION, 0, 0), stamp)
 
     def handle(self, peer: Peer, msg: m.Message, now: float) -> None:
         """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
@@ -692,6 +711,10 @@ class RobotServer:
         self._north, self._east = pose.north_m, pose.east_m
         self.runner.tick(pose, int(state["time_usec"][0]) * 1e-6)
         self.runner.stamp(state)
+        in_mission = self.runner.reported_mode() == m.BalanceMode.MISSION
+        if in_mission and not self._in_mission:
+            self._log_mission_items()
+        self._in_mission = in_mission
         plan = self.plan()
         # Streams are scheduled on the robot's own clock, which advances exactly one
         # period a tick: a loop-rate stream then carries every tick, however late or

@@ -28,6 +28,7 @@ from types import MappingProxyType
 from typing import Any, Literal
 
 from protocol.log.table import Telemetry
+from protocol.messages import Message, MissionItemReached
 from protocol.params import from_values, to_values
 from protocol.robot.mission import NAV_WAYPOINT
 from protocol.services import MissionItem
@@ -35,6 +36,7 @@ from protocol.services.mission_items import (
     LOCAL_SCALE,
     MAV_FRAME_LOCAL_NED,
     MAV_MISSION_TYPE_MISSION,
+    item_int_message,
 )
 from sim_robot.errors import SettingError, UnknownScenarioError
 from sim_robot.layout import concat_telemetry
@@ -216,6 +218,10 @@ class ScenarioRun:
     seed: int
     release_time_s: float
     """When the motors engaged (s since boot): the scenario's t = 0."""
+    mission: tuple[tuple[int, Message], ...] = ()
+    """A path's mission as the real-time robot's on-board log holds it, (time_usec since
+    boot, message): its items (MISSION_ITEM_INT) when it starts, MISSION_CURRENT at each
+    change of the current item, MISSION_ITEM_REACHED."""
 
 
 def overrides_in_force(settings: ScenarioSettings, params: RobotParams) -> dict[str, float]:
@@ -416,8 +422,9 @@ def run_settings(
         _expect(robot.goto(settings.x_ref, step=not settings.shaped), name)
     block = total if progress is None else max(1, round(PROGRESS_BLOCK_S * params.loop_rate_hz))
     said: list[tuple[int, int, str]] = []
+    mission: list[tuple[int, Message]] = []
     if settings.path:
-        followed, said = _follow(robot, params, settings.path, total, name)
+        followed, said, mission = _follow(robot, params, settings.path, total, name)
         parts.append(followed)
         if progress is not None:
             progress(total, total)
@@ -446,6 +453,7 @@ def run_settings(
         events=sorted(robot.pop_timed_events() + said, key=lambda ev: ev[0]),
         seed=seed,
         release_time_s=release,
+        mission=tuple(mission),
     )
 
 
@@ -455,12 +463,19 @@ def _follow(
     path: tuple[tuple[float, float], ...],
     ticks: int,
     name: str,
-) -> tuple[Telemetry, list[tuple[int, int, str]]]:
+) -> tuple[Telemetry, list[tuple[int, int, str]], list[tuple[int, Message]]]:
     """``ticks`` ticks of ``robot`` running ``path`` as its mission, with the follower the
     real-time robot's MISSION mode runs, ticked after every control tick; with what the
-    follower said (time_usec, MAV_SEVERITY, text), as STATUSTEXT would carry it."""
+    follower said (time_usec, MAV_SEVERITY, text), as STATUSTEXT would carry it, and the
+    mission's messages (:attr:`ScenarioRun.mission`)."""
     pose = [0.0, 0.0]
-    missions = RobotMissions(lambda msg, peer: None, lambda: params, lambda: (pose[0], pose[1]))
+    sent: list[tuple[int, Message]] = []
+
+    def send(msg: Message, peer: object) -> None:
+        if isinstance(msg, MissionItemReached):
+            sent.append((robot.time_usec, msg))
+
+    missions = RobotMissions(send, lambda: params, lambda: (pose[0], pose[1]))
     items = [
         MissionItem(
             NAV_WAYPOINT,
@@ -476,6 +491,13 @@ def _follow(
         robot, missions, say=lambda severity, text: said.append((robot.time_usec, severity, text))
     )
     _expect(runner.start(), name)
+    server = missions.server
+    sent.extend(
+        (robot.time_usec, item_int_message(item, seq, MAV_MISSION_TYPE_MISSION, 0, 0))
+        for seq, item in enumerate(server.mission)
+    )
+    sent.append((robot.time_usec, server.current_message()))
+    current = server.current
     parts: list[Telemetry] = []
     for _ in range(ticks):
         tel = robot.run(1)
@@ -484,8 +506,11 @@ def _follow(
         pose[0], pose[1] = now.north_m, now.east_m
         runner.tick(now, int(state["time_usec"][0]) * 1e-6)
         runner.stamp(state)
+        if server.current != current:
+            current = server.current
+            sent.append((robot.time_usec, server.current_message()))
         parts.append(tel)
-    return concat_telemetry(parts), said
+    return concat_telemetry(parts), said, sent
 
 
 def _expect(reply: tuple[bool, str], name: str) -> None:

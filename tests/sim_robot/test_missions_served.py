@@ -9,9 +9,12 @@ import math
 import queue
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
+from analysis.legs import mission_legs
+from analysis.load import load_log
 from protocol import messages as m
 from protocol.client import Connection
 from protocol.errors import MissionError
@@ -22,6 +25,8 @@ from protocol.services.mission_items import (
     MAV_FRAME_LOCAL_NED,
     MAV_FRAME_MISSION,
 )
+from sim_robot.onboard_log import open_onboard_log
+from sim_robot.params import RobotParams
 from sim_robot.realtime import RobotServer, running_robot
 
 WP = m.dialect.MAV_CMD_NAV_WAYPOINT
@@ -161,13 +166,20 @@ def test_the_flat_earth_is_a_metre_per_metre() -> None:
     assert east.to_local(*east.to_global(0.0, 5.0)) == pytest.approx((0.0, 5.0), abs=0.01)
 
 
-def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
+def test_a_mission_runs_from_start_to_end_and_back(tmp_path: Path) -> None:
     """A seeded closed-loop run with asserted bounds: each waypoint reached within its
     acceptance radius (MISSION_ITEM_REACHED in order), MISSION in HEARTBEAT while it
     runs, in HEARTBEAT and BALANCE_STATE alike, a pause that holds and a start that
     resumes at the current item, the start point at the end (the robot's own
-    LOCAL_POSITION_NED)."""
-    with running_robot(start="balance") as (server, url), Connection(url) as conn:
+    LOCAL_POSITION_NED). Its on-board log holds the mission's items, current item and
+    reached items, so that its legs are read back from it (:mod:`analysis.legs`)."""
+    log_path = tmp_path / "onboard.mcap"
+    log = open_onboard_log(log_path, RobotParams(), {"mode": "realtime"})
+    with (
+        log,
+        running_robot(start="balance", log=log) as (server, url),
+        Connection(url) as conn,
+    ):
         conn.wait_heartbeat()
         # Not balancing yet (the start-up hold): refused, with why.
         early = conn.command(m.Cmd.MISSION_START, 0)
@@ -229,6 +241,13 @@ def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
             assert time.monotonic() < deadline, server.runner.phase
             time.sleep(0.05)
         assert server.runner.status()[0] == m.dialect.MISSION_STATE_COMPLETE
+    legs = mission_legs(load_log(log_path))
+    assert [leg.seq for leg in legs.legs] == [1, 2, 3], legs.note
+    ends = [(leg.to_north_m, leg.to_east_m) for leg in legs.legs]
+    assert ends == [(0.6, 0.0), (pytest.approx(0.6), pytest.approx(0.6)), (0.0, 0.0)]
+    accepts = (0.08, server.robot.params.mis_accept_m, server.robot.params.mis_accept_m)
+    for leg, accept in zip(legs.legs, accepts, strict=True):
+        assert leg.miss_m <= accept + 0.01 and leg.cross_track_max_m < 0.1
 
 
 def test_a_point_far_from_the_start_is_a_planning_slip() -> None:
