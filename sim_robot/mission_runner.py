@@ -22,6 +22,10 @@ spot, DRIVE while driving); what it reports, in HEARTBEAT and in BALANCE_STATE.m
 alike (:meth:`MissionRunner.stamp`), is MISSION or RTL while one runs, so a ground
 station, the log and its analysis see one mode.
 
+The follower is made for the speed-aware position loop (POS_MODE 2, the default): with
+the other forms each stop overshoots by about the acceptance radius and legs are aimed
+again, so a start says so in a STATUSTEXT warning (:meth:`MissionRunner._warn_loop_form`).
+
 The runner pauses (the current item kept, the robot braked to a hold) when asked, when
 another command or the sticks take over, when the robot refuses a leg (the
 ground-station failsafe), when it leaves its motor modes (a fall) and when the fence
@@ -188,6 +192,7 @@ class MissionRunner:
         if first is not None or server.current == 0:
             self._last = None  # the first leg's line starts where the robot stands
         self.mode = m.BalanceMode.MISSION
+        self._warn_loop_form()
         self._next_leg()
         return True, ""
 
@@ -197,9 +202,27 @@ class MissionRunner:
         if why:
             return False, why
         self.mode = m.BalanceMode.RTL
+        self._warn_loop_form()
         self._last = None
         self._begin(Waypoint(-1, 0.0, 0.0, home=True))
         return True, ""
+
+    def _warn_loop_form(self) -> None:
+        """Say so when the position loop is not the speed-aware cascade: the plain
+        cascade (POS_MODE 1) and the additive form (0) overshoot the end of each drive by
+        about the default acceptance radius (5-6 cm at 0.5 m/s), so most legs end outside
+        it and are aimed again (a turn round and a drive back, up to :data:`AIM_TRIES`
+        times): the path is followed, several times slower (a figure of eight at 0.5 m/s
+        takes 290 s instead of 60). A mission still runs; POS_MODE 2, or a larger
+        acceptance radius, is what it is made for."""
+        form = self.robot.params.pos_mode
+        if form != 2:
+            self._say(
+                m.Severity.WARNING,
+                f"{self._what()}: POS_MODE {form} overshoots each stop; legs outside"
+                f" {self.robot.params.mis_accept_m:g} m are re-aimed, slowly (POS_MODE 2"
+                " or a larger MIS_ACCEPT)",
+            )
 
     def pause(self, why: str = "") -> tuple[bool, str]:
         """Stop where the robot is and hold; the current item stays for a start."""

@@ -14,10 +14,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from protocol.messages import BalanceMode
+from protocol.messages import BalanceMode, MissionItemReached
 from sim_robot.errors import SettingError
 from sim_robot.path_figures import path_metrics
-from sim_robot.scenarios import figure8_path, run_scenario, run_settings, square_path
+from sim_robot.scenarios import (
+    ScenarioRun,
+    figure8_path,
+    run_scenario,
+    run_settings,
+    square_path,
+)
 from sim_robot.sweep import parse_axis, plan_sweep, run_sweep
 
 
@@ -91,3 +97,35 @@ def test_a_radius_is_a_figure_of_eights_setting() -> None:
     axes = [parse_axis("DRV_SPEED=0.3:0.5:2"), parse_axis("radius=0.5:1:2")]
     with pytest.raises(SettingError, match="radius sweeps figure8's circles, not square"):
         plan_sweep("square", axes)
+
+
+def _reached(run: ScenarioRun) -> list[int]:
+    return [int(msg.seq) for _, msg in run.mission if isinstance(msg, MissionItemReached)]
+
+
+def test_the_plain_cascade_is_warned_of_it_follows_the_path_slowly() -> None:
+    """Why ``figure8 --set POS_MODE=1`` misses its points by metres: not the follower, but
+    the plain cascade's stops, which overshoot by about the 5 cm acceptance radius, so
+    that most legs are aimed again (a turn round, a drive back) and the 90 s run ends a
+    quarter of the way round (the points it never reached are its misses). With room
+    for the overshoot (MIS_ACCEPT 0.15 m) the same loop keeps pace. A start says so."""
+    plain = run_scenario("figure8", overrides={"POS_MODE": 1}, duration=30.0)
+    roomy = run_scenario("figure8", overrides={"POS_MODE": 1, "MIS_ACCEPT": 0.15}, duration=30.0)
+    default = run_scenario("figure8", duration=30.0)
+    warned = [text for _, severity, text in plain.events if "POS_MODE 1 overshoots" in text]
+    assert len(warned) == 1 and warned[0].startswith("mission: ")
+    assert not [text for _, _, text in default.events if "POS_MODE" in text]
+    reached = _reached(plain)
+    beyond = [text for _, _, text in plain.events if "beyond 0.05 m" in text]
+    assert len(beyond) >= len(reached) - 1  # nearly every stop overshot the radius
+    assert 2 * len(reached) <= len(_reached(roomy)) <= len(_reached(default)) + 2
+    # What it reached, it passed within 5 cm of; off its line by the overshoots and the
+    # drives back (14 cm at most on seed 0), where the default loop keeps within 1.5 cm.
+    truth = plain.telemetry["BALANCE_TRUTH"]
+    last = max(t for t, msg in plain.mission if isinstance(msg, MissionItemReached))
+    rows = truth["time_usec"] <= last
+    visited = path_metrics(
+        truth["north"][rows], truth["east"][rows], figure8_path(1.0)[: len(reached)]
+    )
+    assert visited.max_waypoint_miss_m <= 0.05
+    assert visited.cross_track_rms_m <= 0.06 and visited.cross_track_max_m <= 0.2
