@@ -1,4 +1,6 @@
-"""The README's picture of the dashboard, from a real run: ``make screenshots``.
+"""The README's pictures of the dashboard, from a real run: ``make screenshots``
+(``--scene drive``, the default; ``--scene mission`` for the view from above while a
+mission runs, ``docs/mission.svg`` and ``.png``).
 
 Starts ``sim serve`` on loopback (on a port the system picks), stands the robot up, and
 runs ``drive``'s dashboard against it headless, the keys pressed by Textual's pilot as a
@@ -146,21 +148,66 @@ async def shoot(session: Session, sub: Subscription, out: Path) -> None:
     session.command(m.Cmd.BALANCE)
 
 
+def upload_square(session: Session) -> None:
+    """A 1.2 m square at 0.5 m/s inside a fence of 2 m about the start."""
+    from protocol.services import MissionItem
+    from protocol.services.mission_items import (
+        MAV_FRAME_LOCAL_NED,
+        MAV_FRAME_MISSION,
+        MAV_MISSION_TYPE_FENCE,
+        MAV_MISSION_TYPE_MISSION,
+    )
+
+    circle = m.dialect.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+    fence = [MissionItem(circle, MAV_FRAME_LOCAL_NED, param1=2.0)]
+    session.mission_upload(fence, MAV_MISSION_TYPE_FENCE)
+    speed = MissionItem(m.dialect.MAV_CMD_DO_CHANGE_SPEED, MAV_FRAME_MISSION, param1=1, param2=0.5)
+    corners = ((1.2, 0.0), (1.2, 1.2), (0.0, 1.2), (0.0, 0.0))
+    wp = m.dialect.MAV_CMD_NAV_WAYPOINT
+    points = [
+        MissionItem(wp, MAV_FRAME_LOCAL_NED, x=round(n * 1e4), y=round(e * 1e4)) for n, e in corners
+    ]
+    session.mission_upload([speed, *points], MAV_MISSION_TYPE_MISSION)
+
+
+async def shoot_mission(session: Session, sub: Subscription, out: Path) -> None:
+    """``monitor`` while the robot runs a square mission: the view from above with the
+    path, the fence, the trail and the robot, three legs in."""
+    dash = open_dashboard(session, sub, drive=False, handle_signals=False)
+    async with dash.run_test(size=SIZE) as pilot:
+        end = time.monotonic() + 30
+        while dash.plane.plan.items == 0 and time.monotonic() < end:
+            await asyncio.sleep(0.1)
+        await asyncio.to_thread(session.command, m.Cmd.MISSION_START, 0)
+        while (dash.plane.view().current or 0) < 3 and time.monotonic() < end + 60:
+            await asyncio.sleep(0.1)
+        await asyncio.sleep(2.0)
+        dash.save_screenshot(out.name, str(out.parent))
+        render_png(dash, out.with_suffix(".png"))
+        await pilot.press("q")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "drive.svg")
+    parser.add_argument("--scene", choices=("drive", "mission"), default="drive")
+    parser.add_argument("--out", type=Path, default=None)
     args = parser.parse_args()
+    out = args.out or ROOT / "docs" / f"{args.scene}.svg"
     robot, url = start_robot()
     try:
         with Session(url, command="screenshots") as session:
             session.wait_robot(30)
             sub = session.subscribe()  # the robot's messages from here on are shown
             stand_up(session)
-            asyncio.run(shoot(session, sub, args.out))
+            if args.scene == "mission":
+                upload_square(session)
+                asyncio.run(shoot_mission(session, sub, out))
+            else:
+                asyncio.run(shoot(session, sub, out))
     finally:
         robot.send_signal(signal.SIGTERM)
         robot.wait(20)
-    print(f"wrote {args.out} and {args.out.with_suffix('.png')}")
+    print(f"wrote {out} and {out.with_suffix('.png')}")
 
 
 if __name__ == "__main__":

@@ -24,7 +24,14 @@ from groundstation.missionfile import (
 )
 from groundstation.session import Session
 from protocol import messages as m
-from protocol.robot.mission import FENCE_CIRCLE, FENCE_VERTEX, fence_of
+from protocol.robot.mission import (
+    FENCE_CIRCLE,
+    FENCE_VERTEX,
+    Fence,
+    Waypoint,
+    fence_of,
+    plan_of,
+)
 from protocol.services import MissionItem, MissionRefused
 from protocol.services.mission_items import (
     LOCAL_SCALE,
@@ -156,3 +163,32 @@ def fence_items(radius_m: float | None, polygon: Path | None) -> list[MissionIte
     if not items:
         raise UsageError("fence set: give --radius R, --polygon FILE, or both")
     return items
+
+
+@dataclass(frozen=True)
+class RobotPlan:
+    """The robot's mission and fence placed in the plane, as the robot places them (its
+    contract's :func:`~protocol.robot.mission.plan_of` and ``fence_of``, about the start
+    point it reports); ``items`` is the mission's item count."""
+
+    waypoints: tuple[Waypoint, ...]
+    fence: Fence
+    items: int
+
+
+def robot_plan(session: Session) -> RobotPlan:
+    """Download the robot's mission and fence and place them (what the dashboard draws).
+    NoAnswer if the robot does not answer; a list it holds but this origin cannot place
+    is shown empty."""
+    mission, _current = session.mission_download(MAV_MISSION_TYPE_MISSION)
+    fence_list, _ = session.mission_download(MAV_MISSION_TYPE_FENCE)
+    origin = session.home()
+    try:
+        waypoints = tuple(plan_of(mission, origin))
+    except MissionRefused:
+        waypoints = ()
+    try:
+        fence = fence_of(fence_list, origin)
+    except MissionRefused:
+        fence = Fence()
+    return RobotPlan(waypoints, fence, len(mission))

@@ -34,7 +34,10 @@ from groundstation.errors import (
 from groundstation.rerun.mode import OptionalRerunOption
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from groundstation.dashboard.app import CommandRunner, Dashboard
+    from groundstation.dashboard.plane import Plan
     from groundstation.dashboard.transmitter import Transmitter
     from groundstation.rerun.mode import RerunMode
     from groundstation.session import Session
@@ -124,8 +127,22 @@ def open_dashboard(
         robot_system=session.target,
         transmitter=transmitter,
         commands=command_runner(session) if drive else None,
+        plan=plan_loader(session),
         handle_signals=handle_signals,
     )
+
+
+def plan_loader(session: Session) -> Callable[[], Plan]:
+    """What the dashboard calls (on a thread of its own) to draw the robot's mission and
+    fence from above: both downloaded and placed about its start."""
+    from groundstation.dashboard.plane import Plan
+    from groundstation.missions import robot_plan
+
+    def load() -> Plan:
+        got = robot_plan(session)
+        return Plan(got.waypoints, got.fence, got.items)
+
+    return load
 
 
 def run_live(

@@ -36,8 +36,11 @@ from textual.widgets import Static
 
 from groundstation.dashboard import widgets as w
 from groundstation.dashboard.history import History
+from groundstation.dashboard.plane import Plan, PlaneTrack
 from groundstation.dashboard.remote import Key
+from groundstation.dashboard.topview import TopView
 from groundstation.dashboard.transmitter import RemoteView, Transmitter
+from groundstation.errors import GroundstationError
 from groundstation.session import Session
 from groundstation.telemetry import Snapshot, TelemetryModel
 from protocol import messages as m
@@ -123,6 +126,12 @@ class SessionFeed:
 
 #: Runs a robot command by name ("balance", "motors off"), blocking; (accepted, text).
 CommandRunner = Callable[[str], tuple[bool, str]]
+#: Fetches the robot's mission and fence, placed in the plane, blocking (raises
+#: GroundstationError when the robot does not answer).
+PlanLoader = Callable[[], Plan]
+#: The least time between two fetches of the plan (s), when the robot's item count
+#: (MISSION_CURRENT.total) differs from the plan shown.
+PLAN_RETRY_S: Final = 3.0
 
 
 @dataclass
@@ -143,6 +152,10 @@ class Dashboard(App[None]):
     #notice { height: auto; display: none; color: #0d1117; background: #d29922; padding: 0 1; }
     #body { height: 1fr; }
     #plots { width: 1fr; }
+    TopView {
+        background: #161b22; border: round #30363d; border-title-color: #c9d1d9;
+        border-subtitle-color: #8b949e; padding: 0 1;
+    }
     #side { width: 42; }
     Plot, LinesView {
         background: #161b22; border: round #30363d; border-title-color: #c9d1d9;
@@ -169,6 +182,7 @@ class Dashboard(App[None]):
         robot_system: int = m.ROBOT_SYSID,
         transmitter: Transmitter | None = None,
         commands: CommandRunner | None = None,
+        plan: PlanLoader | None = None,
         refresh_hz: float = REFRESH_HZ,
         handle_signals: bool = True,
     ):
@@ -181,6 +195,10 @@ class Dashboard(App[None]):
         self.handle_signals = handle_signals
         self.model = TelemetryModel(robot_system)
         self.history = History()
+        self.plane = PlaneTrack()
+        self.plan_loader = plan
+        self._plan_loading = False
+        self._plan_due = 0.0
         self.outcome = Outcome()
         self.snapshot: Snapshot | None = None
         self.layout_name = "full"
@@ -217,6 +235,7 @@ class Dashboard(App[None]):
                     fmt="+.2f",
                     id="position",
                 )
+                yield TopView(id="plane")
             with Vertical(id="side"):
                 if self.transmitter is not None:
                     yield w.RemotePanel(id="remote")
@@ -234,6 +253,7 @@ class Dashboard(App[None]):
                 on_signals(lambda sig: loop.call_soon_threadsafe(self.on_signal, sig), SIGNALS)
             )
         self._apply_layout(self.size.width, self.size.height)
+        self._load_plan()
         self.tick()
 
     def on_unmount(self) -> None:
@@ -272,9 +292,11 @@ class Dashboard(App[None]):
         """Feed the model and the history with what came; the snapshot of now."""
         items = self.feed.drain()
         model, history = self.model, self.history
+        plane = self.plane
         for item in items:
             model.feed(item.time, item.msg)
             history.feed(item.msg)
+            plane.feed(item.msg)
         self._fed_any = bool(items)
         snap = self.snapshot = model.snapshot(time.time(), self.feed.stats())
         return snap
@@ -311,6 +333,37 @@ class Dashboard(App[None]):
                 win.t, [win.accel_pitch_deg, win.pitch_ref_deg, win.pitch_deg], win.span_s
             )
             self.query_one("#position", w.Plot).show(win.t, [win.x_ref_m, win.x_m], win.span_s)
+            seen = self.plane.view()
+            self.query_one("#plane", TopView).show(seen)
+            if seen.mission_items is not None and seen.mission_items != seen.plan.items:
+                self._load_plan()
+
+    # -- the plan ---------------------------------------------------------------------------
+
+    def _load_plan(self) -> None:
+        """Fetch the robot's mission and fence on a thread (at most one fetch at a time,
+        one each PLAN_RETRY_S): the view from above shows them once they came."""
+        loader = self.plan_loader
+        now = time.monotonic()
+        if loader is None or self._plan_loading or now < self._plan_due:
+            return
+        self._plan_loading = True
+        self._plan_due = now + PLAN_RETRY_S
+
+        def work() -> None:
+            try:
+                plan: Plan | None = loader()
+            except GroundstationError:
+                plan = None  # shown without, fetched again when the count differs
+            with contextlib.suppress(RuntimeError):  # the app has gone meanwhile
+                self.call_from_thread(self._plan_loaded, plan)
+
+        threading.Thread(target=work, name="plan", daemon=True).start()
+
+    def _plan_loaded(self, plan: Plan | None) -> None:
+        self._plan_loading = False
+        if plan is not None:
+            self.plane.set_plan(plan)
 
     @property
     def display_hz(self) -> float:
