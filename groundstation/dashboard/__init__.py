@@ -7,6 +7,9 @@
 - :mod:`~groundstation.dashboard.transmitter`: the sticks streamed as MANUAL_CONTROL
   from a thread of its own;
 - :mod:`~groundstation.dashboard.braille`: line plots in Braille characters (pure);
+- :mod:`~groundstation.dashboard.plane`: the robot's pose and trail, its mission and
+  fence, for the view from above (sans-I/O); :mod:`~groundstation.dashboard.topview`:
+  that view drawn in Braille (pure) and its widget;
 - :mod:`~groundstation.dashboard.widgets`, :mod:`~groundstation.dashboard.app`: the
   Textual app that shows them.
 """
