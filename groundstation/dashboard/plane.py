@@ -9,9 +9,10 @@ in the plane by the robot's own contract, :func:`protocol.robot.mission.plan_of`
 is drawn. Conventions as LOCAL_POSITION_NED's: north, east in metres from the start;
 yaw left positive, 0 facing north.
 
-The trail keeps a point each time the robot has moved :data:`TRAIL_STEP_M` from the
-last one (so a robot that stands still adds nothing), the last :data:`TRAIL_POINTS`
-of them; a robot restart (its boot clock going back) starts it afresh.
+The trail keeps a point each time the robot has moved
+:data:`~groundstation.track.TRACK_STEP_M` from the last one (so a robot that stands
+still adds nothing; :class:`~groundstation.track.TrackThinner`, as Rerun's track), the
+last :data:`TRAIL_POINTS` of them; a robot restart (its boot clock going back) starts it afresh.
 """
 
 from __future__ import annotations
@@ -25,12 +26,11 @@ import numpy as np
 import numpy.typing as npt
 
 from groundstation.telemetry import RESTART_JUMP_S
+from groundstation.track import TRACK_STEP_M, TrackThinner
 from protocol import messages as m
 from protocol.robot.mission import Fence, Waypoint
 
-#: How far the robot moves between two points of the trail (m).
-TRAIL_STEP_M: Final = 0.01
-#: Points of the trail kept: 100 m of it at TRAIL_STEP_M.
+#: Points of the trail kept: 100 m of it at TRACK_STEP_M.
 TRAIL_POINTS: Final = 10_000
 
 Array = npt.NDArray[np.float64]
@@ -71,8 +71,8 @@ class PlaneView:
 class PlaneTrack:
     """The robot's pose and trail, its current mission item, and the plan shown."""
 
-    def __init__(self, step_m: float = TRAIL_STEP_M, points: int = TRAIL_POINTS):
-        self.step_m = step_m
+    def __init__(self, step_m: float = TRACK_STEP_M, points: int = TRAIL_POINTS):
+        self._thinner = TrackThinner(step_m)
         self.plan = Plan()
         self._trail: deque[tuple[float, float]] = deque(maxlen=points)
         self._pose: Pose | None = None
@@ -89,16 +89,13 @@ class PlaneTrack:
             t = msg.time_usec * 1e-6
             if self._boot_s is not None and t < self._boot_s - RESTART_JUMP_S:
                 self._trail.clear()  # the robot restarted: a new start, a new plane
+                self._thinner.reset()
             self._boot_s = t
             north, east = float(msg.north), float(msg.east)
             if not (math.isfinite(north) and math.isfinite(east)):
                 return
             self._pose = Pose(north, east, float(msg.yaw))
-            if not self._trail:
-                self._trail.append((north, east))
-                return
-            last_n, last_e = self._trail[-1]
-            if math.hypot(north - last_n, east - last_e) >= self.step_m:
+            if len(self._thinner.keep([north], [east])):
                 self._trail.append((north, east))
         elif isinstance(msg, m.MissionCurrent):
             self._current = int(msg.seq)

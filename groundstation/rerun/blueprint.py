@@ -1,9 +1,9 @@
 """The default layout: the run readable at a glance, as a PlotJuggler or Foxglove user expects.
 
     +--------------------------------------+---------------------------+
-    | Pitch [deg]                          | Robot (3D)                |
-    +--------------------------------------+                           |
-    | Position [m]                         |                           |
+    | Pitch [deg]                          | Robot (3D)  | From above  |
+    +--------------------------------------+ (3D, with   | (2D: path,  |
+    | Position [m]                         | the plane)  | fence, track)|
     +------------------+-------------------+---------------------------+
     | Yaw [deg]        | Wheel torque      | Mode (one coloured lane)  |
     +------------------+-------------------+---------------------------+
@@ -15,7 +15,10 @@ Every plot's time axis is linked (zoom or pan one, all follow) and on ``robot_ti
 Live, the plots show a sliding window of the last :data:`LIVE_WINDOW_S` seconds; from a
 log, the whole run. The 3D view follows the robot from its right-hand side, slightly
 above, and looks from the robot's position, not its heading: the robot turns, leans and
-rolls on a floor that slides under it.
+rolls on a floor that slides under it, the mission's path, the fence and the robot's
+track on it. Beside it, the plane from above (north up): the same path, fence and track,
+and the robot's position and heading. Both spatial views show the whole track up to the
+time cursor.
 """
 
 from __future__ import annotations
@@ -40,6 +43,7 @@ COVARIANCE_VIEW: Final = "Filter covariance"
 GYRO_BIAS_VIEW: Final = "Gyro bias [deg/s]"
 LOOP_VIEW: Final = "Control loop"
 ROBOT_VIEW: Final = "Robot"
+PLANE_VIEW: Final = "From above [m]"
 MODE_VIEW: Final = "Mode"
 EVENTS_VIEW: Final = "Events"
 
@@ -54,6 +58,7 @@ ALL_VIEWS: Final = (
     GYRO_BIAS_VIEW,
     LOOP_VIEW,
     ROBOT_VIEW,
+    PLANE_VIEW,
     MODE_VIEW,
     EVENTS_VIEW,
 )
@@ -65,8 +70,15 @@ VISIBLE_VIEWS: Final = (
     TORQUE_VIEW,
     INNOVATION_VIEW,
     ROBOT_VIEW,
+    PLANE_VIEW,
     MODE_VIEW,
     EVENTS_VIEW,
+)
+#: What the spatial views show of the time line: everything up to the time cursor, so
+#: that the robot's track is drawn whole (a transform, the robot's pose, is always shown
+#: as of the cursor whatever the range).
+HISTORY: Final = rrb.VisibleTimeRange(
+    ROBOT_TIME, start=rrb.TimeRangeBoundary.infinite(), end=rrb.TimeRangeBoundary.cursor_relative()
 )
 
 
@@ -117,9 +129,14 @@ def default_blueprint(*, live: bool = False) -> rrb.Blueprint:
             look_target=(0.05, 0.0, 0.27),
             eye_up=(0.0, 0.0, 1.0),
         ),
+        time_ranges=HISTORY,
+    )
+    # North up, east to the right (the 2D entities are drawn so), the whole plane.
+    above = rrb.Spatial2DView(
+        name=PLANE_VIEW, origin=e.PLANE, contents=["$origin/**"], time_ranges=HISTORY
     )
     side = rrb.Vertical(
-        robot,
+        rrb.Horizontal(robot, above),
         rrb.StateTimelineView(name=MODE_VIEW, origin=e.MODE, time_view=axis),
         rrb.TextLogView(
             name=EVENTS_VIEW,

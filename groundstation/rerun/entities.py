@@ -14,6 +14,9 @@ Plots group by quantity, one entity per series, so that a view shows a whole sub
     /mode                                                     state lane (BALANCE_MODE)
     /events/{mode, statustext, commands, params}              text log
     /world/robot/...                                          the 3D robot (see robot3d)
+    /world/{mission/path, mission/points, fence, track}       the plane in 3D (see plane)
+    /plane/{mission/path, mission/points, fence, track}       the plane from above, 2D
+    /plane/robot, /plane/robot/marker                         the robot from above
 
 Angles are in degrees, as in the paper's figures and its filter's units (Q, R and P0 are
 in degrees there), although the wire carries radians.
@@ -122,3 +125,18 @@ MODE_COLORS: Final[dict[str, Color]] = {
 }
 
 WORLD: Final = "/world"
+
+#: The plane, from above (2D: x east, y south, so that north is up) and in the world (3D).
+PLANE: Final = "/plane"
+WORLD_PATH: Final = f"{WORLD}/mission/path"
+WORLD_POINTS: Final = f"{WORLD}/mission/points"
+WORLD_FENCE: Final = f"{WORLD}/fence"
+WORLD_TRACK: Final = f"{WORLD}/track"
+PLANE_PATH: Final = f"{PLANE}/mission/path"
+PLANE_POINTS: Final = f"{PLANE}/mission/points"
+PLANE_FENCE: Final = f"{PLANE}/fence"
+PLANE_TRACK: Final = f"{PLANE}/track"
+PLANE_ROBOT: Final = f"{PLANE}/robot"
+PATH_COLOR: Final = _ORANGE
+FENCE_COLOR: Final = _RED
+TRACK_COLOR: Final = _BLUE

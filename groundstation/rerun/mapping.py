@@ -14,6 +14,8 @@ Per message (units in :mod:`~groundstation.rerun.entities`):
 - BALANCE_TRUTH (simulator): true pitch, position, yaw and gyro bias.
 - BALANCE_LOOP: loop period error and load.
 - STATUSTEXT (chunks joined), COMMAND_ACK, PARAM_VALUE: text events.
+- MISSION_ITEM_INT, and BALANCE_STATE's pose in the plane: the mission's path, the fence
+  and the robot's track, in 3D and from above (:mod:`~groundstation.rerun.plane`).
 
 It computes nothing the analysis package could not: unit conversions, the ground path from
 encoder distance and heading, and which rows change mode.
@@ -31,6 +33,7 @@ import rerun as rr
 
 from groundstation.rerun import entities as e
 from groundstation.rerun import robot3d
+from groundstation.rerun.plane import ITEM_FIELDS, PlaneMapper
 from groundstation.rerun.robot3d import Odometry, RobotGeometry
 from groundstation.rerun.timebase import RECEIVE_TIME, ROBOT_TIME
 from protocol.log.table import Table
@@ -52,7 +55,11 @@ FIELDS: Final[dict[str, tuple[str, ...]]] = {
     "STATUSTEXT": ("text", "id", "chunk_seq", "severity"),
     "COMMAND_ACK": ("command", "result"),
     "PARAM_VALUE": ("param_id", "param_value"),
+    "MISSION_ITEM_INT": ITEM_FIELDS,
 }  # fmt: skip
+#: Fields a message may have that the mapping shows when it has them (BALANCE_STATE's
+#: pose in the plane, which logs older than it lack).
+OPTIONAL_FIELDS: Final[dict[str, tuple[str, ...]]] = {"BALANCE_STATE": ("north", "east")}
 
 #: The message types the mapping shows; any other is ignored.
 MAPPED_TYPES: Final = tuple(FIELDS)
@@ -149,7 +156,9 @@ class EntityMapper:
             "STATUSTEXT": self._statustext,
             "COMMAND_ACK": self._command_ack,
             "PARAM_VALUE": self._param_value,
+            "MISSION_ITEM_INT": self._mission_items,
         }
+        self._plane = PlaneMapper()
 
     def static(self) -> list[tuple[str, Any]]:
         """(entity, archetype) pairs to log once, statically: series styles, the robot."""
@@ -172,6 +181,7 @@ class EntityMapper:
             (e.MODE, rr.StateConfiguration(values=names, colors=[e.MODE_COLORS[n] for n in names]))
         )
         out.extend(robot3d.static_parts(self.geometry))
+        out.extend(self._plane.static())
         return out
 
     def map(self, name: str, table: Table) -> list[Batch]:
@@ -233,7 +243,12 @@ class EntityMapper:
                 )
             )
         out.append(Batch(robot3d.TARGET, idx, rr.Transform3D.columns(translation=p.target), n))
+        if "north" in f and "east" in f:
+            out.extend(Batch(*b) for b in self._plane.poses(t, idx, time_columns))
         return out
+
+    def _mission_items(self, t: Table, idx: list[Any]) -> list[Batch]:
+        return [Batch(*b) for b in self._plane.items(t, self._params)]
 
     def _mode_changes(self, t: Table, mode: np.ndarray) -> list[Batch]:
         before = np.concatenate([[-1 if self._mode is None else self._mode], mode[:-1]])

@@ -67,7 +67,7 @@ def documented_problems(doc: Any) -> list[str]:
     if not isinstance(doc, dict):
         return ["not a JSON object"]
     if doc.get("fileType") != "Plan":
-        out.append("fileType is not \"Plan\"")
+        out.append('fileType is not "Plan"')
     if doc.get("version") != 1:
         out.append(f"file version {doc.get('version')!r}, not 1")
     if not isinstance(doc.get("groundStation"), str):
