@@ -20,6 +20,12 @@ link waits for none:
   recording goes on);
 - the Rerun feed (:meth:`Consumers.stream`, :mod:`groundstation.rerun.stream`): batched,
   dropping and counting what Rerun cannot take;
+- the robot's mission and fence, downloaded when recording starts and whenever the
+  robot's item count (MISSION_CURRENT.total) changes, on a thread of its own: the
+  robot's MISSION_ITEM_INT answers come through the session like any message, so the
+  recording holds the lists its mission legs are measured against (``log summary``)
+  and the Rerun feed draws them; a robot that does not answer is told once, and the
+  recording goes on;
 - any other consumer with :meth:`Consumers.attach`.
 
 A link that comes back (TCP and serial reconnect, a UDP robot hears the heartbeat again)
@@ -28,6 +34,7 @@ is the session's to pick up; its consumers' subscriptions go on through it.
 
 from __future__ import annotations
 
+import queue
 import threading
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -35,6 +42,7 @@ from typing import TYPE_CHECKING, Final
 
 from groundstation.errors import GroundstationError
 from groundstation.notice import Notice
+from protocol.errors import LinkError
 
 if TYPE_CHECKING:
     from groundstation.recorder import Recorder
@@ -46,6 +54,8 @@ if TYPE_CHECKING:
 #: How long a parameter listing after a restart may take (s), and so how long closing
 #: waits for one under way: the new segment's parameters belong in the recording.
 RELIST_S: Final = 30.0
+#: How long closing waits for a download of the robot's lists under way (s).
+MISSION_LIST_S: Final = 15.0
 
 
 class Consumers:
@@ -65,6 +75,8 @@ class Consumers:
         self._restarted = threading.Event()
         self._closing = False
         self._relister: threading.Thread | None = None
+        self._mission_lister: threading.Thread | None = None
+        self._mission_sub: Subscription | None = None
 
     def subscribe(self, *, record: bool, rerun: bool) -> None:
         """Take the recorder's (with ``record``) and the Rerun feed's (with ``rerun``)
@@ -99,6 +111,47 @@ class Consumers:
         self._relister = threading.Thread(target=self._relist, name="relist", daemon=True)
         self._relister.start()
         self.attach(self.recorder, "recorder", sub=self._record_sub)
+        self._follow_mission()
+
+    def _follow_mission(self) -> None:
+        """Start the thread that downloads the robot's lists (see the module docstring)."""
+        if self._mission_lister is not None:
+            return
+        from protocol import messages as m
+
+        sub = self.session.subscribe(m.MissionCurrent, maxsize=64)
+        self._mission_sub = sub
+        self._mission_lister = threading.Thread(
+            target=self._list_missions, args=(sub,), name="mission lists", daemon=True
+        )
+        self._mission_lister.start()
+
+    def _list_missions(self, sub: Subscription) -> None:
+        from protocol.services.mission_items import MAV_MISSION_TYPE_FENCE
+
+        listed: int | None = None  # None: not listed yet, -1: the listing failed
+        told = False
+        while not self._closing:
+            total = listed
+            try:
+                item = sub.get(0.2)
+                total = int(item.msg.total)
+            except queue.Empty:
+                if listed is not None:
+                    continue  # listed (or failed): the next change of count lists again
+            except LinkError:
+                return  # the session closed
+            if total == listed and listed is not None:
+                continue
+            try:
+                items, _ = self.session.mission_download()
+                self.session.mission_download(MAV_MISSION_TYPE_FENCE)
+                listed = len(items)
+            except GroundstationError as exc:
+                if not told:
+                    self._tell(Notice(f"warning: the mission is not recorded: {exc}", err=True))
+                    told = True
+                listed = total if total is not None else -1
 
     def stream(
         self, mode: RerunMode, *, fallback: Path, name: str, params: Mapping[str, float]
@@ -155,6 +208,12 @@ class Consumers:
         if self._relister is not None:
             self._relister.join(RELIST_S)
             self._relister = None
+        if self._mission_lister is not None:
+            self._mission_lister.join(MISSION_LIST_S)
+            self._mission_lister = None
+        if self._mission_sub is not None:
+            self.session.unsubscribe(self._mission_sub)
+            self._mission_sub = None
         lines: list[str] = []
         error: BaseException | None = None
         for name, pump in self.pumps:

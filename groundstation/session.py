@@ -164,6 +164,9 @@ class Session:
             raise NoAnswer(str(exc)) from None
         # The latest message of each kind, for the diagnosis of a silence.
         self._heard = self.connection.subscribe(maxsize=1)
+        # One mission operation at a time per session (the dashboard's plan, the
+        # recording's lists and a command may ask at once): the others wait their turn.
+        self._mission_lock = threading.Lock()
 
     def _open(self, spec: LinkSpec, command: str) -> tuple[Link | None, str]:
         """The link to use: a shared serial device, its owner's relay, or None (the
@@ -394,7 +397,8 @@ class Session:
 
     def _mission(self, run: Callable[[], object]) -> None:
         try:
-            run()
+            with self._mission_lock:
+                run()
         except MissionError as exc:
             if exc.result is not None:
                 raise Refused(str(exc)) from None

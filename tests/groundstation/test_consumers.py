@@ -80,3 +80,44 @@ def _state_segments(path: Path) -> tuple[object, ...]:
     state = log_info(path).balance_state
     assert state is not None
     return state.segments
+
+
+def test_a_recording_holds_the_mission_its_legs_are_measured_against(tmp_path: Path) -> None:
+    """The robot's lists are downloaded when recording starts and when its item count
+    changes (a mission uploaded by another ground station meanwhile), so that the
+    recording alone gives the mission's legs (``log summary``), on the robot's clock."""
+    from analysis.legs import mission_legs
+    from analysis.load import load_log
+    from protocol import messages as m
+    from protocol.client import Connection
+    from protocol.services import MissionItem
+    from protocol.services.mission_items import MAV_FRAME_LOCAL_NED
+
+    path = tmp_path / "mission.mcap"
+    point = MissionItem(m.dialect.MAV_CMD_NAV_WAYPOINT, MAV_FRAME_LOCAL_NED, x=4000)
+    with running_robot(start="balance") as (server, url), Connection(url) as other:
+        session = Session(url, command="test consumers")
+        try:
+            consumers = Consumers(session)
+            consumers.subscribe(record=True, rerun=False)
+            session.wait_robot()
+            consumers.record(path, source="test consumers", params=session.param_list())
+            wait_until(lambda: server.robot.mode == m.BalanceMode.BALANCE, "balancing")
+            other.mission_upload([point])  # from another ground station
+            recorder = consumers.recorder
+            assert recorder is not None
+            assert other.command(m.Cmd.MISSION_START, 0).accepted
+            wait_until(lambda: server.runner.phase.value == "complete", "the mission run")
+            time.sleep(1.5)  # a MISSION_CURRENT after it, and the state in the recording
+            assert consumers.close()[0].startswith("recorded ")
+        finally:
+            session.close()
+    log = load_log(path)
+    items = log.tables["MISSION_ITEM_INT"]
+    assert items.columns["x"].tolist()[-1] == 4000
+    legs = mission_legs(log)
+    assert [leg.seq for leg in legs.legs] == [0], legs.note
+    (leg,) = legs.legs
+    assert (leg.to_north_m, leg.to_east_m) == (0.4, 0.0)
+    assert leg.miss_m <= server.robot.params.mis_accept_m + 0.01
+    assert 0.4 / server.robot.params.drv_speed_m_s < leg.duration_s < 30.0
