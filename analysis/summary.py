@@ -14,6 +14,8 @@ The summary of a log (:class:`Summary`) has:
 - ``falls`` and the ``modes`` timeline;
 - ``fence``: where the robot's fence stopped it or found it outside
   (:mod:`analysis.fence_events`, from its STATUSTEXTs);
+- ``legs``: each leg of a mission run, its time, cross-track error RMS and max and its
+  overshoot at the point (:mod:`analysis.legs`);
 - ``telemetry``: messages per channel and rate, BALANCE_STATE segments, gaps, samples
   lost and loss %, robot restarts, and the jitter of the receive times (recordings) or
   the robot's own loop timing (BALANCE_LOOP).

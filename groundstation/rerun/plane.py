@@ -55,9 +55,9 @@ LIFT_M: Final = 0.01
 RESTART_NS: Final = 1_000_000_000
 #: Sides of the polygon a fence circle is drawn as.
 CIRCLE_SIDES: Final = 72
-#: The marker of the robot from above (m): an arrow along its heading, as long as a
-#: robot is wide.
-MARKER_M: Final = 0.35
+#: The marker of the robot from above (m): an arrow along its heading, about as long
+#: as the robot is wide.
+MARKER_M: Final = 0.3
 
 
 def to_world(north: np.ndarray, east: np.ndarray, z: float = LIFT_M) -> np.ndarray:
@@ -116,7 +116,7 @@ class PlaneMapper:
                     origins=[[0.0, MARKER_M / 2]],
                     vectors=[[0.0, -MARKER_M]],
                     colors=[e.TRACK_COLOR],
-                    radii=[0.03],
+                    radii=[0.012],
                 ),
             )
         ]
