@@ -62,6 +62,8 @@ MODE_COLOURS: Final = {
     "GOTO": "#39c5cf",
     "PITCH": "#d2a8ff",
     "MANUAL": MANUAL_BLUE,
+    "MISSION": REFERENCE,
+    "RTL": REFERENCE,
     "FALLEN": BAD,
 }
 SEVERITY_COLOURS: Final = {

@@ -112,7 +112,7 @@ EVENTS_COMMANDS: Final = "/events/commands"
 EVENTS_PARAMS: Final = "/events/params"
 
 #: BALANCE_MODE lane colours: motors off grey, start-up yellow, the balancing modes in
-#: greens and blues, manual orange, fallen red.
+#: greens and blues, manual orange, a mission and the way back pink, fallen red.
 MODE_COLORS: Final[dict[str, Color]] = {
     "IDLE": (130, 130, 130),
     "STARTUP": (230, 200, 60),
@@ -121,6 +121,8 @@ MODE_COLORS: Final[dict[str, Color]] = {
     "GOTO": (60, 200, 210),
     "PITCH": (180, 120, 240),
     "MANUAL": (250, 150, 50),
+    "MISSION": (230, 120, 200),
+    "RTL": (200, 100, 170),
     "FALLEN": (235, 70, 70),
 }
 
