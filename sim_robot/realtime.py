@@ -72,7 +72,11 @@ from protocol.services import (
     statustext_messages,
 )
 from protocol.services.line_share import StreamGrant, TelemetryLine, frame_bytes
-from protocol.services.mission_items import MAV_MISSION_TYPE_MISSION, item_int_message
+from protocol.services.mission_items import (
+    MAV_MISSION_TYPE_FENCE,
+    MAV_MISSION_TYPE_MISSION,
+    item_int_message,
+)
 from protocol.shutdown import Stop, stop_on_signals
 from protocol.signing import load_key
 from sim_robot.filter_batch import FilterBatcher
@@ -330,13 +334,17 @@ class RobotServer:
             for log in self._writers():
                 log.write(msg, self.robot.time_usec * 1000)
 
-    def _log_mission_items(self) -> None:
-        """The stored mission's items into the logs: written when a run of it starts, so
-        that every log that holds a run holds the items it ran."""
+    def _log_mission_items(self, *kinds: int) -> None:
+        """The stored lists' items into the logs (the mission and the fence, or those of
+        ``kinds``): written when a run of the mission starts and when a list changes, so
+        that every log that holds a run holds the items it ran and the fence it kept."""
         stamp = self.robot.time_usec * 1000
-        for log in self._writers():
-            for seq, item in enumerate(self.missions.server.mission):
-                log.write(item_int_message(item, seq, MAV_MISSION_TYPE_MISSION, 0, 0), stamp)
+        server = self.missions.server
+        for kind in kinds or (MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_FENCE):
+            items = server.lists.get(kind, [])
+            for log in self._writers():
+                for seq, item in enumerate(items):
+                    log.write(item_int_message(item, seq, kind, 0, 0), stamp)
 
     def handle(self, peer: Peer, msg: m.Message, now: float) -> None:
         """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
@@ -439,6 +447,7 @@ class RobotServer:
     def _mission_changed(self, mission_type: int) -> None:
         if mission_type == 0:
             self.runner.forget()
+        self._log_mission_items(mission_type)
 
     def _arm(self, peer: Peer, c: m.CommandLong) -> tuple[m.Result, str]:
         return _result(self.robot.balance() if c.param1 >= 0.5 else self.robot.stop())

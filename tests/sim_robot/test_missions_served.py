@@ -24,6 +24,7 @@ from protocol.services.mission_items import (
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     MAV_FRAME_LOCAL_NED,
     MAV_FRAME_MISSION,
+    MAV_MISSION_TYPE_FENCE,
 )
 from sim_robot.onboard_log import open_onboard_log
 from sim_robot.params import RobotParams
@@ -197,6 +198,8 @@ def test_a_mission_runs_from_start_to_end_and_back(tmp_path: Path) -> None:
             local(0.6, 0.6),
             MissionItem(RTL, MAV_FRAME_MISSION),
         ]
+        fence = [MissionItem(CIRCLE, MAV_FRAME_LOCAL_NED, param1=3.0)]
+        conn.mission_upload(fence, MAV_MISSION_TYPE_FENCE)
         conn.mission_upload(mission)
         reached = conn.subscribe(
             m.MissionItemReached, m.Heartbeat, m.LocalPositionNed, m.BalanceState
@@ -241,7 +244,11 @@ def test_a_mission_runs_from_start_to_end_and_back(tmp_path: Path) -> None:
             assert time.monotonic() < deadline, server.runner.phase
             time.sleep(0.05)
         assert server.runner.status()[0] == m.dialect.MISSION_STATE_COMPLETE
-    legs = mission_legs(load_log(log_path))
+    onboard = load_log(log_path)
+    lists = onboard.tables["MISSION_ITEM_INT"].columns
+    kinds = set(zip(lists["mission_type"].tolist(), lists["command"].tolist(), strict=True))
+    assert (1, CIRCLE) in kinds and (0, WP) in kinds  # the fence it kept, the mission it ran
+    legs = mission_legs(onboard)
     assert [leg.seq for leg in legs.legs] == [1, 2, 3], legs.note
     ends = [(leg.to_north_m, leg.to_east_m) for leg in legs.legs]
     assert ends == [(0.6, 0.0), (pytest.approx(0.6), pytest.approx(0.6)), (0.0, 0.0)]
