@@ -9,9 +9,12 @@ import math
 import queue
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
+from analysis.legs import mission_legs
+from analysis.load import load_log
 from protocol import messages as m
 from protocol.client import Connection
 from protocol.errors import MissionError
@@ -21,7 +24,10 @@ from protocol.services.mission_items import (
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     MAV_FRAME_LOCAL_NED,
     MAV_FRAME_MISSION,
+    MAV_MISSION_TYPE_FENCE,
 )
+from sim_robot.onboard_log import open_onboard_log
+from sim_robot.params import RobotParams
 from sim_robot.realtime import RobotServer, running_robot
 
 WP = m.dialect.MAV_CMD_NAV_WAYPOINT
@@ -161,12 +167,20 @@ def test_the_flat_earth_is_a_metre_per_metre() -> None:
     assert east.to_local(*east.to_global(0.0, 5.0)) == pytest.approx((0.0, 5.0), abs=0.01)
 
 
-def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
+def test_a_mission_runs_from_start_to_end_and_back(tmp_path: Path) -> None:
     """A seeded closed-loop run with asserted bounds: each waypoint reached within its
     acceptance radius (MISSION_ITEM_REACHED in order), MISSION in HEARTBEAT while it
-    runs, a pause that holds and a start that resumes at the current item, the start
-    point at the end (the robot's own LOCAL_POSITION_NED)."""
-    with running_robot(start="balance") as (server, url), Connection(url) as conn:
+    runs, in HEARTBEAT and BALANCE_STATE alike, a pause that holds and a start that
+    resumes at the current item, the start point at the end (the robot's own
+    LOCAL_POSITION_NED). Its on-board log holds the mission's items, current item and
+    reached items, so that its legs are read back from it (:mod:`analysis.legs`)."""
+    log_path = tmp_path / "onboard.mcap"
+    log = open_onboard_log(log_path, RobotParams(), {"mode": "realtime"})
+    with (
+        log,
+        running_robot(start="balance", log=log) as (server, url),
+        Connection(url) as conn,
+    ):
         conn.wait_heartbeat()
         # Not balancing yet (the start-up hold): refused, with why.
         early = conn.command(m.Cmd.MISSION_START, 0)
@@ -184,17 +198,24 @@ def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
             local(0.6, 0.6),
             MissionItem(RTL, MAV_FRAME_MISSION),
         ]
+        fence = [MissionItem(CIRCLE, MAV_FRAME_LOCAL_NED, param1=3.0)]
+        conn.mission_upload(fence, MAV_MISSION_TYPE_FENCE)
         conn.mission_upload(mission)
-        reached = conn.subscribe(m.MissionItemReached, m.Heartbeat, m.LocalPositionNed)
+        reached = conn.subscribe(
+            m.MissionItemReached, m.Heartbeat, m.LocalPositionNed, m.BalanceState
+        )
         assert conn.command(m.Cmd.MISSION_START, 0).accepted
         seen: list[int] = []
         modes_seen: set[int] = set()
+        state_modes: set[int] = set()
         paused = False
         position = None
         while len(seen) < 3:
             got = reached.get(60.0).msg
             if isinstance(got, m.Heartbeat):
                 modes_seen.add(got.custom_mode & 0xFF)
+            elif isinstance(got, m.BalanceState):
+                state_modes.add(int(got.mode))
             elif isinstance(got, m.LocalPositionNed):
                 position = (got.x, got.y)
             else:
@@ -208,6 +229,12 @@ def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
                     assert conn.command(m.Cmd.DO_PAUSE_CONTINUE, 1).accepted
         assert seen == [1, 2, 3]
         assert int(m.BalanceMode.MISSION) in modes_seen
+        # BALANCE_STATE says what HEARTBEAT says: the mission, never the motions it is
+        # made of (a drive, and a turn in BALANCE), while it runs (RTL, item 3, is
+        # MISSION's own last item here; a hold after the pause is BALANCE).
+        assert int(m.BalanceMode.MISSION) in state_modes
+        assert int(m.BalanceMode.DRIVE) not in state_modes
+        assert int(m.BalanceMode.DRIVE) not in modes_seen
         assert position is not None
         # The last item returns to the start: within the default acceptance radius.
         north, east = server.position()
@@ -217,6 +244,17 @@ def test_a_mission_runs_from_start_to_end_and_back(tmp_path: object) -> None:
             assert time.monotonic() < deadline, server.runner.phase
             time.sleep(0.05)
         assert server.runner.status()[0] == m.dialect.MISSION_STATE_COMPLETE
+    onboard = load_log(log_path)
+    lists = onboard.tables["MISSION_ITEM_INT"].columns
+    kinds = set(zip(lists["mission_type"].tolist(), lists["command"].tolist(), strict=True))
+    assert (1, CIRCLE) in kinds and (0, WP) in kinds  # the fence it kept, the mission it ran
+    legs = mission_legs(onboard)
+    assert [leg.seq for leg in legs.legs] == [1, 2, 3], legs.note
+    ends = [(leg.to_north_m, leg.to_east_m) for leg in legs.legs]
+    assert ends == [(0.6, 0.0), (pytest.approx(0.6), pytest.approx(0.6)), (0.0, 0.0)]
+    accepts = (0.08, server.robot.params.mis_accept_m, server.robot.params.mis_accept_m)
+    for leg, accept in zip(legs.legs, accepts, strict=True):
+        assert leg.miss_m <= accept + 0.01 and leg.cross_track_max_m < 0.1
 
 
 def test_a_point_far_from_the_start_is_a_planning_slip() -> None:
