@@ -53,6 +53,7 @@ def view(
 def _view(file: Path, rerun: RerunMode) -> None:
     from groundstation.rerun.blueprint import default_blueprint
     from groundstation.rerun.offline import load_log, send_log
+    from groundstation.rerun.plane import log_extent
 
     # Without a display, spawn saves FILE.rrd beside the log (the sink's note says so).
     log = load_log(file)
@@ -62,7 +63,8 @@ def _view(file: Path, rerun: RerunMode) -> None:
     def send(sink: Sink) -> str:
         return f"{file}: {_describe(send_log(sink, log), log)}"
 
-    show(rerun, default_blueprint(), file.with_suffix(".rrd"), file.name, send)
+    plane = log_extent(log.tables, log.contents.params)
+    show(rerun, default_blueprint(plane=plane), file.with_suffix(".rrd"), file.name, send)
 
 
 def show(

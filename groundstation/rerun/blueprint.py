@@ -82,8 +82,36 @@ HISTORY: Final = rrb.VisibleTimeRange(
 )
 
 
-def default_blueprint(*, live: bool = False) -> rrb.Blueprint:
-    """The project's layout (see the module docstring); ``live`` slides the plots' window."""
+#: The plane from above before anything is known of where the robot goes (m, about the
+#: start each way): a room. A log's view is framed on what it holds (:func:`plane_bounds`).
+PLANE_HALF_M: Final = 2.5
+#: The least span of a framed plane (m), and the margin about what it holds (a share).
+PLANE_MIN_SPAN_M: Final = 1.0
+PLANE_MARGIN: Final = 0.15
+
+#: (north min, north max, east min, east max) in metres from the start.
+PlaneExtent = tuple[float, float, float, float]
+
+
+def plane_bounds(extent: PlaneExtent | None) -> rrb.VisualBounds2D:
+    """The view from above framed on ``extent`` with a margin (None: a room about the
+    start). Rerun frames a 2D view on what it first shows, which for the plane is the
+    robot's marker alone: the track and the fence fell outside it."""
+    if extent is None:
+        n0, n1, e0, e1 = -PLANE_HALF_M, PLANE_HALF_M, -PLANE_HALF_M, PLANE_HALF_M
+    else:
+        n0, n1, e0, e1 = extent
+    span = max(n1 - n0, e1 - e0, PLANE_MIN_SPAN_M) * (1.0 + 2.0 * PLANE_MARGIN)
+    cn, ce = (n0 + n1) / 2.0, (e0 + e1) / 2.0
+    # The view's x is east, its y south (north up): a square about the centre.
+    return rrb.VisualBounds2D(
+        x_range=(ce - span / 2.0, ce + span / 2.0), y_range=(-cn - span / 2.0, -cn + span / 2.0)
+    )
+
+
+def default_blueprint(*, live: bool = False, plane: PlaneExtent | None = None) -> rrb.Blueprint:
+    """The project's layout (see the module docstring); ``live`` slides the plots' window;
+    ``plane`` is what the view from above frames (a log's track, path and fence)."""
     if live:
         axis = rrb.TimeAxis(
             link="LinkToGlobal",
@@ -133,7 +161,11 @@ def default_blueprint(*, live: bool = False) -> rrb.Blueprint:
     )
     # North up, east to the right (the 2D entities are drawn so), the whole plane.
     above = rrb.Spatial2DView(
-        name=PLANE_VIEW, origin=e.PLANE, contents=["$origin/**"], time_ranges=HISTORY
+        name=PLANE_VIEW,
+        origin=e.PLANE,
+        contents=["$origin/**"],
+        time_ranges=HISTORY,
+        visual_bounds=plane_bounds(plane),
     )
     side = rrb.Vertical(
         rrb.Horizontal(robot, above),

@@ -90,6 +90,35 @@ def fence_rings(fence: Fence) -> list[tuple[np.ndarray, np.ndarray]]:
     return rings
 
 
+def extent(parts: list[tuple[np.ndarray, np.ndarray]]) -> tuple[float, float, float, float] | None:
+    """(north min, north max, east min, east max) of the (north, east) point sets, or None
+    where none has a finite point."""
+    empty = np.zeros(0)
+    north = np.concatenate([empty, *(np.asarray(n, dtype=np.float64).ravel() for n, _ in parts)])
+    east = np.concatenate([empty, *(np.asarray(e_, dtype=np.float64).ravel() for _, e_ in parts)])
+    ok = np.isfinite(north) & np.isfinite(east)
+    if not ok.any():
+        return None
+    n, ea = north[ok], east[ok]
+    return float(n.min()), float(n.max()), float(ea.min()), float(ea.max())
+
+
+def log_extent(
+    tables: Mapping[str, Table], params: Mapping[str, float]
+) -> tuple[float, float, float, float] | None:
+    """Where a log's plane lies: its track, and the path and fence it holds."""
+    parts: list[tuple[np.ndarray, np.ndarray]] = []
+    state = tables.get("BALANCE_STATE")
+    if state is not None and "north" in state.columns and "east" in state.columns:
+        parts.append((state.columns["north"], state.columns["east"]))
+    items = tables.get("MISSION_ITEM_INT")
+    if items is not None and len(items):
+        mapper = PlaneMapper()
+        mapper.items(items, params)
+        parts.extend(mapper.drawn)
+    return extent(parts)
+
+
 def _static(entity: str, columns: Any, rows: int) -> tuple[str, list[Any], Any, int]:
     return entity, [], columns, rows
 
@@ -106,6 +135,13 @@ class PlaneMapper:
         self._drawn: dict[int, list[MissionItem] | None] = dict.fromkeys(self._lists)
         self._thinner = TrackThinner()
         self._last_ns: int | None = None
+        #: The (north, east) point sets of the path and fence last drawn, by list kind.
+        self._shapes: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}
+
+    @property
+    def drawn(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The path's and the fence's points as last drawn, (north, east) m each."""
+        return [part for parts in self._shapes.values() for part in parts]
 
     def static(self) -> list[tuple[str, Any]]:
         """The robot's marker from above (under its per-row transform)."""
@@ -169,6 +205,7 @@ class PlaneMapper:
         except MissionRefused:
             return []  # the robot took it about another origin: not placed here
         north, east = path_of(waypoints)
+        self._shapes[MAV_MISSION_TYPE_MISSION] = [(north, east)]
         shown = [w for w in waypoints if not w.home]
         labels = [str(w.seq) for w in shown]
         pn = np.array([w.north_m for w in shown])
@@ -212,6 +249,7 @@ class PlaneMapper:
             rings = fence_rings(fence_of(items, origin))
         except MissionRefused:
             return []
+        self._shapes[MAV_MISSION_TYPE_FENCE] = rings
         color = [e.FENCE_COLOR] * len(rings)
         return [
             _static(

@@ -53,6 +53,21 @@ def summarize(path: str | Path) -> RrdSummary:
     return out
 
 
+def visual_bounds_2d(path: str | Path) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """The (x range, y range) of each 2D view's visual bounds in ``path``'s blueprint."""
+    reader = RrdReader(path)
+    out = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store).to_chunks():
+            if not chunk.entity_path.endswith("/VisualBounds2D"):
+                continue
+            batch = chunk.to_record_batch()
+            for cell in batch.column("VisualBounds2D:range").to_pylist():
+                for r in cell or []:
+                    out.append((tuple(r["x_range"]), tuple(r["y_range"])))
+    return out
+
+
 def scalar_column(path: str | Path, entity: str, timeline: str) -> tuple[np.ndarray, np.ndarray]:
     """An entity's first scalar per row and the row times (int64 ns), in time order."""
     reader = RrdReader(path)

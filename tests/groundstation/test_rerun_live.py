@@ -30,7 +30,7 @@ from groundstation.rerun.blueprint import default_blueprint
 from groundstation.rerun.feed import LiveRerun, RerunFeed
 from groundstation.rerun.mapping import EntityMapper
 from groundstation.rerun.mode import RerunMode, SinkKind
-from groundstation.rerun.readback import summarize
+from groundstation.rerun.readback import summarize, visual_bounds_2d
 from groundstation.rerun.sink import Sink, free_port, open_sink
 from groundstation.rerun.timebase import RECEIVE_TIME, ROBOT_TIME
 from groundstation.rerun.worker import RerunWorker
@@ -82,6 +82,11 @@ def test_a_live_stream_saved_and_read_back(tmp_path: Path) -> None:
     assert got.rows[e.EVENTS_COMMANDS] == fed["COMMAND_ACK"]
     assert got.rows[e.MODE] >= 2  # idle, then the start-up hold (then balance)
     assert bp.ROBOT_VIEW in {name for _cls, name in got.views}
+    # Live, where the robot will go is not known yet: the view from above shows a room
+    # about the start, north up (Rerun alone would frame the robot's marker).
+    half = bp.PLANE_HALF_M * (1 + 2 * bp.PLANE_MARGIN)
+    [(x, y)] = visual_bounds_2d(rrd)
+    assert x == pytest.approx((-half, half)) and y == pytest.approx((-half, half))
 
 
 def _state_rows() -> dict[str, np.ndarray]:

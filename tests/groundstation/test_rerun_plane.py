@@ -22,7 +22,7 @@ from groundstation.rerun import blueprint as bp
 from groundstation.rerun import entities as e
 from groundstation.rerun.feed import LiveRerun
 from groundstation.rerun.mode import RerunMode, SinkKind
-from groundstation.rerun.readback import summarize
+from groundstation.rerun.readback import summarize, visual_bounds_2d
 from protocol import messages as m
 from protocol.client import Connection
 from protocol.log import read_log
@@ -129,6 +129,24 @@ def test_the_fence_s_circle_and_polygon(square_rrd: Path) -> None:
     world = only(square_rrd, e.WORLD_FENCE, "LineStrips3D:strips")
     np.testing.assert_allclose(
         np.asarray(world[1])[:, :2], [(n, -ea) for n, ea in (*POLYGON, POLYGON[0])], atol=1e-6
+    )
+
+
+def test_the_view_from_above_frames_the_fence_the_path_and_the_track(
+    square_rrd: Path, square_log: Path
+) -> None:
+    # Left to itself Rerun frames the view on the robot's marker, the first thing it shows.
+    [(x, y)] = visual_bounds_2d(square_rrd)
+    state = read_log(square_log, ["BALANCE_STATE"]).tables["BALANCE_STATE"].columns
+    # What must show, from above (x east, y south): the 3.5 m circle about the start, the
+    # polygon, the square's corners and every logged pose.
+    east = np.concatenate([[-3.5, 3.5], [p[1] for p in POLYGON], state["east"]])
+    south = -np.concatenate([[-3.5, 3.5], [p[0] for p in POLYGON], state["north"]])
+    assert x[0] < east.min() and east.max() < x[1], x
+    assert y[0] < south.min() and south.max() < y[1], y
+    # framed on them: a margin, not the whole floor
+    assert x[1] - x[0] < 2 * (east.max() - east.min()) and x[1] - x[0] == pytest.approx(
+        y[1] - y[0]
     )
 
 
