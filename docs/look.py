@@ -82,15 +82,14 @@ def record_session(path: Path) -> None:
 
 def view_log(log: Path, rrd: Path) -> float:
     """``log view`` of the recording into ``rrd``; the robot time (s) of the largest lean."""
-    from groundstation.rerun.blueprint import default_blueprint
     from groundstation.rerun.mode import RerunMode, SinkKind
-    from groundstation.rerun.offline import load_log, send_log
+    from groundstation.rerun.offline import load_log, send_log, view_blueprint
     from groundstation.rerun.sink import open_sink
 
     view = load_log(log)
     sink = open_sink(
         RerunMode(SinkKind.SAVE, path=rrd),
-        blueprint=default_blueprint(),
+        blueprint=view_blueprint(view),
         fallback=rrd,
         recording_name=log.name,
     )

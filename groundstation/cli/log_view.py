@@ -51,9 +51,7 @@ def view(
 
 
 def _view(file: Path, rerun: RerunMode) -> None:
-    from groundstation.rerun.blueprint import default_blueprint
-    from groundstation.rerun.offline import load_log, send_log
-    from groundstation.rerun.plane import log_extent
+    from groundstation.rerun.offline import load_log, send_log, view_blueprint
 
     # Without a display, spawn saves FILE.rrd beside the log (the sink's note says so).
     log = load_log(file)
@@ -63,8 +61,7 @@ def _view(file: Path, rerun: RerunMode) -> None:
     def send(sink: Sink) -> str:
         return f"{file}: {_describe(send_log(sink, log), log)}"
 
-    plane = log_extent(log.tables, log.contents.params)
-    show(rerun, default_blueprint(plane=plane), file.with_suffix(".rrd"), file.name, send)
+    show(rerun, view_blueprint(log), file.with_suffix(".rrd"), file.name, send)
 
 
 def show(

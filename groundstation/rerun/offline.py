@@ -12,8 +12,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final
 
+import rerun.blueprint as rrb
+
+from groundstation.rerun.blueprint import default_blueprint
 from groundstation.rerun.errors import RerunUsageError
 from groundstation.rerun.mapping import FIELDS, MAPPED_TYPES, EntityMapper
+from groundstation.rerun.plane import log_extent
 from groundstation.rerun.robot3d import RobotGeometry
 from groundstation.rerun.sink import Sink
 from protocol.errors import LogError
@@ -66,6 +70,12 @@ def load_log(path: Path) -> LogView:
         del tables[name]
     geometry = RobotGeometry.from_params(contents.params)
     return LogView(path, contents, tables, geometry, counts, notes)
+
+
+def view_blueprint(log: LogView) -> rrb.Blueprint:
+    """The project's layout for ``log``: the view from above framed on where its plane
+    lies (its track, and the path and fence it holds)."""
+    return default_blueprint(plane=log_extent(log.tables, log.contents.params))
 
 
 def send_log(sink: Sink, log: LogView) -> dict[str, int]:
