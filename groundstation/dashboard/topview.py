@@ -38,7 +38,7 @@ from groundstation.dashboard.widgets import (
     POSITION,
     REFERENCE,
     TEXT,
-    changed_rows,
+    refresh_changed,
     style,
 )
 
@@ -240,11 +240,7 @@ class TopView(Widget):
         self.view = view
         old = self._lines
         self._draw()
-        changed = changed_rows(old, self._lines, self.size.width)
-        if changed is None:
-            self.refresh()
-        elif changed:
-            self.refresh(*changed)
+        refresh_changed(self, old, self._lines)
 
     def _draw(self) -> None:
         width, height = self.size.width, self.size.height

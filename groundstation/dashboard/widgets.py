@@ -106,6 +106,18 @@ def changed_rows(old: Sequence[object], new: Sequence[object], width: int) -> li
     return [Region(0, y, width, 1) for y, (a, b) in enumerate(zip(old, new, strict=True)) if a != b]
 
 
+def refresh_changed(
+    widget: Widget, old: Sequence[object], new: Sequence[object], *, layout: bool = False
+) -> None:
+    """Paint again the rows of ``widget`` that changed from ``old`` to ``new``; all of it
+    (with a new ``layout`` if asked) when the number of rows changed."""
+    changed = changed_rows(old, new, widget.size.width)
+    if changed is None:
+        widget.refresh(layout=layout)
+    elif changed:
+        widget.refresh(*changed)
+
+
 class Line:
     """One line of a panel: parts of text, each with its style."""
 
@@ -145,11 +157,7 @@ class LinesView(Widget):
 
     def set_lines(self, lines: list[Line]) -> None:
         old, self.lines = self.lines, lines
-        changed = changed_rows(old, lines, self.size.width)
-        if changed is None:
-            self.refresh(layout=True)  # a new height needs a new layout
-        elif changed:
-            self.refresh(*changed)
+        refresh_changed(self, old, lines, layout=True)  # a new height needs a new layout
 
     @property
     def text(self) -> str:
@@ -226,11 +234,7 @@ class Plot(Widget):
         self._t, self._ys, self._span_s = t, list(ys), span_s
         old = self._lines
         self._draw()
-        changed = changed_rows(old, self._lines, self.size.width)
-        if changed is None:
-            self.refresh()
-        elif changed:
-            self.refresh(*changed)
+        refresh_changed(self, old, self._lines)
 
     def _fit_range(self) -> tuple[float, float]:
         finite = [y[np.isfinite(y)] for y in self._ys]
