@@ -26,7 +26,7 @@ from groundstation.cli.paths import (
 )
 from groundstation.cli.progress import progress_bar
 from groundstation.cli.values import finite
-from groundstation.errors import kept_files, on_interrupt, report_errors
+from groundstation.errors import UsageError, kept_files, on_interrupt, report_errors
 from groundstation.rerun.mode import OptionalRerunOption, RerunMode
 
 app = typer.Typer(
@@ -122,12 +122,15 @@ def summary(
     workers: Annotated[
         int | None, typer.Option("--workers", min=1, help="With a folder: local worker processes.")
     ] = None,
+    join: JoinOption = None,
 ) -> None:
     """Settling times, overshoot, errors while holding, torque use, falls, modes, loss.
 
     With a folder: one row per log, on Dask (local worker processes unless --scheduler),
     printed as a table and written as Parquet (--out, default DIR/summary.parquet)."""
     check_readable(path, folder=True)
+    if path.is_dir() and join is not None:
+        raise UsageError(f"--join {join}: give one log with it, not the folder {path}")
     if path.is_dir():
         from analysis.many import SUMMARY_COLUMNS, summarise_many
 
@@ -142,10 +145,11 @@ def summary(
             {},
         )
         return
-    from analysis.summary import describe, summarise
+    from analysis.summary import SUMMARY_MESSAGES, describe, summarise
 
     with progress_bar(f"reading {path.name}") as bar:
-        found = summarise(path, progress=bar)
+        source = _joined(path, join, SUMMARY_MESSAGES)
+        found = summarise(source, progress=bar)
     if as_json:
         _echo_json(_clean(found.as_dict()))
     else:

@@ -8,8 +8,10 @@ batch; and, with the batches taken away, against the analyser's plain words."""
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -19,6 +21,7 @@ from analysis.load.joined import load_joined
 from analysis.refilter import refilter
 from analysis.replay import REPLAY_TOLERANCE_RAD
 from analysis.tune import tune
+from groundstation.cli.main import app
 from groundstation.recorder import Recorder, open_recording
 from protocol import messages as m
 from protocol.client import Received
@@ -153,3 +156,30 @@ def test_the_on_board_log_and_the_recording_joined_on_robot_time_replay_exactly(
     assert result.time_us.size >= SECONDS * 200 - 1
     with pytest.raises(MissingDataError, match="on-board log"):
         load_joined(decimated, decimated)
+
+
+def test_log_summary_joins_the_on_board_log_and_the_recording(decimated: Path) -> None:
+    # The summary of the two together: the on-board log's every tick (its metrics are
+    # the on-board log's alone) and what only the recording has (the robot's loop
+    # reports), where the recording alone has BALANCE_STATE at 40 Hz.
+    from typer.testing import CliRunner
+
+    onboard = decimated.with_name("onboard.mcap")
+    runner = CliRunner()
+
+    def summary(*args: str) -> dict[str, Any]:
+        result = runner.invoke(app, ["log", "summary", *args, "--json"])
+        assert result.exit_code == 0, result.output
+        return dict(json.loads(result.stdout))
+
+    alone, board = summary(str(decimated)), summary(str(onboard))
+    joined = summary(str(decimated), "--join", str(onboard))
+    assert alone["telemetry"]["channels"]["BALANCE_STATE"]["messages"] < 0.25 * SECONDS * 200
+    assert joined["telemetry"]["channels"]["BALANCE_STATE"]["messages"] >= SECONDS * 200 - 1
+    assert joined["run"] == board["run"] and joined["holding"] == board["holding"]
+    assert "robot_loop_us" not in board["telemetry"]
+    assert joined["telemetry"]["robot_loop_us"] == alone["telemetry"]["robot_loop_us"]
+    # A folder is summarised log by log: --join with it is a usage error, one line.
+    refused = runner.invoke(app, ["log", "summary", str(decimated.parent), "--join", str(onboard)])
+    assert refused.exit_code == 2
+    assert refused.stderr.strip().count("\n") == 0 and "--join" in refused.stderr
