@@ -71,7 +71,13 @@ from protocol.services import (
     param_value_message,
     statustext_messages,
 )
-from protocol.services.line_share import StreamGrant, TelemetryLine, frame_bytes
+from protocol.services.line_share import (
+    LinePlan,
+    StreamGrant,
+    TelemetryLine,
+    changed_grants,
+    frame_bytes,
+)
 from protocol.services.mission_items import (
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_MISSION,
@@ -108,6 +114,36 @@ STREAMS: Final = (
     m.SysStatus.id,
     m.ExtendedSysState.id,
     m.HomePosition.id,
+)
+# What rides with a stream's every message: BALANCE_SYSID with BALANCE_STATE while SYSID
+# injects (the two are of one tick).
+SYSID_RIDERS: Final = {m.BalanceState.id: (m.BalanceSysid.id,)}
+# What the robot sends once a second whatever the streams (HEARTBEAT; BALANCE_LOOP and
+# BALANCE_LINK from tick(); MISSION_CURRENT from the mission server).
+REPORTS: Final = (m.Heartbeat.id, m.BalanceLoop.id, m.BalanceLink.id, m.MissionCurrent.id)
+# What the robot sends in answer to a request, or on an event: these share what the
+# streams, the reports and the paced transfers leave of the line.
+ANSWERS: Final = (
+    m.CommandAck.id,
+    m.MessageInterval.id,
+    m.Statustext.id,
+    m.AutopilotVersion.id,
+    m.HomePosition.id,
+    m.GpsGlobalOrigin.id,
+    m.ExtendedSysState.id,
+    m.Ping.id,
+    m.BalanceLoop.id,
+    m.MissionCount.id,
+    m.MissionItemInt.id,
+    m.MissionItemFloat.id,
+    m.MissionRequestInt.id,
+    m.MissionAck.id,
+    m.MissionItemReached.id,
+    m.MissionCurrent.id,
+    m.LogEntry.id,
+    # A BALANCE_STATE at a change of mode, a batch cut short by a parameter change.
+    m.BalanceState.id,
+    m.BalanceFilterInputs.id,
 )
 # The mission protocol's messages a ground station sends (sim_robot.missions serves them).
 MISSION_MESSAGES: Final = (
@@ -303,6 +339,9 @@ class RobotServer:
         self._intervals: dict[int, float] = {}
         self._plan: dict[int, float] | None = None
         self._asked: dict[int, float] = {}
+        # The grants a client last heard of (MESSAGE_INTERVAL, unasked, when they change).
+        self._announced: dict[int, float] | None = None
+        self._sysid_on = False
         # MESSAGE_INTERVAL replies, sent after the COMMAND_ACK they follow.
         self._after_ack: list[tuple[m.Message, Peer]] = []
         self._due: dict[int, float] = {}
@@ -667,8 +706,49 @@ class RobotServer:
                 budget = DOWNLOAD_TELEMETRY_SHARE * rate
             plan = self._fit(plan, budget, 1.0 / p.loop_rate_hz)
         # Fitted already; the line adds RADIO_STATUS's back-off.
-        self._plan = self.line.plan(plan)
+        self._plan = self.line.plan(plan, self._riders())
         return self._plan
+
+    def _riders(self) -> dict[int, tuple[int, ...]]:
+        return dict(SYSID_RIDERS) if self._sysid_on else {}
+
+    def line_plan(self) -> LinePlan:
+        """Everything the robot sends, as its share of the line now (bytes/s):
+        :class:`~protocol.services.line_share.LinePlan`."""
+        line = self.line
+        param_s = line.param_interval()
+        rate = line.rate
+        log_rate = 0.0
+        if self._downloading:
+            log_rate = SERIAL_LOG_SHARE * rate if rate is not None else LOG_UDP_BYTES_S
+        return line.line_plan(
+            self.plan(),
+            riders=self._riders(),
+            reports=dict.fromkeys(REPORTS, STATS_PERIOD_S),
+            paced={
+                m.ParamValue.id: (
+                    frame_bytes(m.ParamValue.id, line.signed) / param_s
+                    if param_s > 0
+                    else math.inf
+                ),
+                m.LogData.id: log_rate,
+            },
+            answers=ANSWERS,
+        )
+
+    def _announce_grants(self, plan: Mapping[int, float]) -> None:
+        """MESSAGE_INTERVAL to everyone for each stream whose grant changed since the
+        last plan (the back-off, the line's budget, a rate set), but for those answered
+        to their asker this tick."""
+        before, self._announced = self._announced, dict(plan)
+        if before is None:
+            return
+        answered = {
+            int(msg.message_id) for msg, _ in self._after_ack if isinstance(msg, m.MessageInterval)
+        }
+        for msg_id in changed_grants(before, plan):
+            if msg_id not in answered:
+                self._send(self._interval_message(msg_id), None)
 
     def grants(self) -> list[StreamGrant]:
         """Each stream: the interval asked and the interval granted on this line."""
@@ -681,9 +761,10 @@ class RobotServer:
         while it takes at most :data:`BATCH_SHARE` of the budget, so the analyser can
         still replay every tick; the other streams are slowed alike into the rest."""
         signed = self.line.signed
+        riders = self._riders()
 
         def load(items: dict[int, float]) -> float:
-            return sum(frame_bytes(k, signed) / v for k, v in items.items() if v > 0)
+            return sum(self.line.stream_bytes(k, riders) / v for k, v in items.items() if v > 0)
 
         if load(plan) <= budget:
             return plan
@@ -724,6 +805,12 @@ class RobotServer:
         if in_mission and not self._in_mission:
             self._log_mission_items()
         self._in_mission = in_mission
+        sysid = tel["BALANCE_SYSID"]
+        sysid_on = len(sysid["time_usec"]) > 0
+        if sysid_on != self._sysid_on:
+            # BALANCE_SYSID rides with BALANCE_STATE: planned with it while it runs.
+            self._sysid_on = sysid_on
+            self._plan = None
         plan = self.plan()
         # Streams are scheduled on the robot's own clock, which advances exactly one
         # period a tick: a loop-rate stream then carries every tick, however late or
@@ -752,9 +839,8 @@ class RobotServer:
         # line: the replay restarts there (STARTUP) and takes the start-up hold's bias.
         forced = batches and mode != self._prev_mode
         self._prev_mode = mode
-        sysid = tel["BALANCE_SYSID"]
         # While SYSID runs, what it injects goes with the state of its tick.
-        with_state = [m.BalanceSysid.id] if len(sysid["time_usec"]) else []
+        with_state = list(SYSID_RIDERS[m.BalanceState.id]) if sysid_on else []
 
         def state_messages() -> list[m.Message]:
             out = [message_from_columns(m.BalanceState, state, 0)]
@@ -814,6 +900,7 @@ class RobotServer:
         self.heartbeat.tick(now)
         self.commands.tick(now)
         self.missions.server.tick(now)
+        self._announce_grants(self.plan())
         for msg, peer in self._after_ack:
             self._send(msg, peer)
         self._after_ack.clear()

@@ -26,6 +26,14 @@ What the robot sends shares the line so:
   buffer, %) below 20 adds 60 ms to every stream's interval, below 50 adds 20 ms (up to
   2 s), above 95 takes 40 ms off, above 90 20 ms (down to none).
 
+Every message the robot sends is in the line's plan (:class:`LinePlan`): the streams as
+granted (a frame that rides with another stream's, as BALANCE_SYSID with BALANCE_STATE,
+planned with it), the reports sent once a second, what is paced to a share of the line,
+and the answers and events, which share what is left of the line.
+
+When a stream's grant changes (the back-off, the budget, a rate asked for) the robot
+says so unasked, with MESSAGE_INTERVAL (:func:`changed_grants`).
+
 The budget is counted on the robot's clock (s), which advances one period a tick, so a
 robot that runs late on a loaded machine sends no more per second of its own time.
 Frames are counted at their full size (MAVLink 2 may truncate trailing zeros: the
@@ -35,8 +43,8 @@ count errs on the safe side).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Final
 
 from protocol import messages as m
@@ -171,19 +179,61 @@ class TelemetryLine:
 
     # -- planning --------------------------------------------------------------------------
 
-    def plan(self, asked: Mapping[int, float]) -> dict[int, float]:
+    def stream_bytes(self, msg_id: int, riders: Mapping[int, Sequence[int]]) -> int:
+        """Bytes one message of stream ``msg_id`` takes with the frames riding on it."""
+        return sum(frame_bytes(k, self.signed) for k in (msg_id, *riders.get(msg_id, ())))
+
+    def plan(
+        self, asked: Mapping[int, float], riders: Mapping[int, Sequence[int]] | None = None
+    ) -> dict[int, float]:
         """Each stream's interval (s; 0 = off) on this line, from the intervals asked
-        (s; 0 = off): all slowed alike to fit the streams' budget, then the back-off."""
+        (s; 0 = off): all slowed alike to fit the streams' budget, then the back-off.
+        ``riders``: the messages that go with each of a stream's (their bytes count)."""
         plan = dict(asked)
+        riders = riders or {}
         budget = self.stream_budget
         if budget is not None:
-            load = sum(frame_bytes(k, self.signed) / dt for k, dt in plan.items() if dt > 0)
+            load = sum(self.stream_bytes(k, riders) / dt for k, dt in plan.items() if dt > 0)
             if load > budget:
                 plan = {k: dt * load / budget for k, dt in plan.items()}
         if self.slowdown_ms:
             extra = self.slowdown_ms * 1e-3
             plan = {k: dt + extra if dt > 0 else 0.0 for k, dt in plan.items()}
         return plan
+
+    def line_plan(
+        self,
+        streams: Mapping[int, float],
+        *,
+        riders: Mapping[int, Sequence[int]],
+        reports: Mapping[int, float],
+        paced: Mapping[int, float],
+        answers: Iterable[int],
+    ) -> LinePlan:
+        """The plan of everything sent: ``streams`` and ``reports`` as intervals (s; 0 =
+        off), ``riders`` as for :meth:`plan`, ``paced`` in bytes/s, ``answers`` the ids
+        that share what is left of the line."""
+        rate = self.rate
+
+        def per_s(items: Mapping[int, float]) -> dict[int, float]:
+            signed = self.signed
+            return {k: frame_bytes(k, signed) / dt if dt > 0 else 0.0 for k, dt in items.items()}
+
+        planned = per_s(streams)
+        for k, on in riders.items():
+            for rider in on:
+                dt = streams.get(k, 0.0)
+                planned[rider] = planned.get(rider, 0.0) + (
+                    frame_bytes(rider, self.signed) / dt if dt > 0 else 0.0
+                )
+        periodic = per_s(reports)
+        left = None
+        if rate is not None:
+            left = max(0.0, rate - sum(planned.values()) - sum(periodic.values()))
+            left = max(0.0, left - sum(paced.values()))
+        return LinePlan(
+            rate, planned, periodic, dict(paced), frozenset(answers) - set(planned), left
+        )
 
     @staticmethod
     def grants(asked: Mapping[int, float], plan: Mapping[int, float]) -> list[StreamGrant]:
@@ -245,6 +295,50 @@ class TelemetryLine:
             int(self.source),
             self.txbuf,
         )
+
+
+@dataclass(frozen=True)
+class LinePlan:
+    """Every message a robot sends, as its share of the line (bytes/s; the frames at full
+    size). ``streams``: the telemetry streams as granted, with the frames that ride on
+    them under their own ids; ``reports``: what goes once a second whatever the streams;
+    ``paced``: what is sent at a share of the line (a parameter listing, a log download:
+    at most that much, and only while it runs); ``answers``: the ids of the replies and
+    events, which together take no more than ``answers_bps``, what the rest leaves of the
+    line (None when the line's rate is not known)."""
+
+    rate: float | None
+    streams: Mapping[int, float] = field(default_factory=dict)
+    reports: Mapping[int, float] = field(default_factory=dict)
+    paced: Mapping[int, float] = field(default_factory=dict)
+    answers: frozenset[int] = frozenset()
+    answers_bps: float | None = None
+
+    def covers(self, msg_id: int) -> bool:
+        """Whether the plan counts message ``msg_id``."""
+        return msg_id in self.answers or any(
+            msg_id in part for part in (self.streams, self.reports, self.paced)
+        )
+
+    def allotment(self, msg_id: int) -> float | None:
+        """Bytes/s planned for ``msg_id`` alone; None for an answer (they share
+        ``answers_bps``) or a message not in the plan."""
+        for part in (self.streams, self.reports, self.paced):
+            if msg_id in part:
+                return part[msg_id]
+        return None
+
+
+def changed_grants(
+    before: Mapping[int, float], after: Mapping[int, float], *, rel: float = 1e-6
+) -> list[int]:
+    """The streams whose interval (s) differs between two plans, in ``after``'s order."""
+    out = []
+    for k, dt in after.items():
+        old = before.get(k)
+        if old is None or abs(dt - old) > rel * max(abs(dt), abs(old)):
+            out.append(k)
+    return out
 
 
 def _f32(value: float) -> float:

@@ -246,3 +246,50 @@ def test_a_signing_robot_backs_off_on_its_radios_unsigned_status(tmp_path: Path)
             assert conn.command(m.Cmd.REQUEST_MESSAGE, m.AutopilotVersion.id).accepted
     finally:
         robot.stop()
+
+
+def test_a_changed_grant_is_announced_with_message_interval(tmp_path: Path) -> None:
+    # The radio's filling buffer slows the streams (RADIO_STATUS txbuf, no rate known):
+    # the robot says each new grant unasked, in MESSAGE_INTERVAL, and what it says is what
+    # its next BALANCE_LINK reports granted. Nothing is asked of it meanwhile.
+    robot = Serve(errors=tmp_path / "serve.stderr")
+    try:
+        host, port = robot.url.split(":")[1:]
+        with (
+            NetemProxy(
+                (host, int(port)), Impairments(), line=LineRate(5760.0), radio_status=True, seed=16
+            ) as proxy,
+            Connection(proxy.url) as conn,
+        ):
+            sub = conn.subscribe(m.BalanceLink, m.MessageInterval)
+            try:
+                conn.wait_heartbeat(30)
+                said: float | None = None  # the last BALANCE_STATE grant announced, us
+                announced: list[float] = []
+                agreed = 0
+                deadline = time.monotonic() + 90  # a hang guard only
+                # Three reports after an announcement that agree with it: a radio whose
+                # buffer overflows may drop either, so agreement is looked for, not
+                # asked of every pair.
+                while agreed < 3:
+                    assert time.monotonic() < deadline, (announced, agreed)
+                    msg = sub.get(10.0).msg
+                    if msg.get_srcSystem() != m.ROBOT_SYSID:
+                        continue
+                    if isinstance(msg, m.MessageInterval):
+                        if msg.message_id == m.BalanceState.id:
+                            said = float(msg.interval_us)
+                            announced.append(said)
+                        continue
+                    slots = dict(zip(msg.stream_id, msg.granted, strict=True))
+                    if said is not None and msg.slowdown > 0:
+                        granted_us = 1e6 / slots[m.BalanceState.id]
+                        if granted_us == pytest.approx(said, rel=1e-4):
+                            agreed += 1
+                            said = None
+            finally:
+                conn.unsubscribe(sub)
+    finally:
+        robot.stop()
+    # ArduPilot's back-off: 5 ms of the loop plus a whole number of 20 ms steps.
+    assert all(us > 5000 and round((us - 5000) / 20000) * 20000 == us - 5000 for us in announced)
