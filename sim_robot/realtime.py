@@ -39,6 +39,7 @@ import contextlib
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -177,6 +178,8 @@ DOWNLOAD_TELEMETRY_SHARE: Final = 0.05
 # BALANCE_FILTER_INPUTS goes before the other streams on a line while it takes at most
 # this share of the streams' budget (at 200 Hz: 51 % of a 57,600 line's, 25 % of 115,200's).
 BATCH_SHARE: Final = 0.6
+# Batches that wait for room on the line at most (10 ticks each: 0.2 s at 200 Hz).
+BATCH_WAIT: Final = 4
 _INT_TYPES: Final = ("uint", "int")
 
 
@@ -332,6 +335,8 @@ class RobotServer:
         self._clock = clock
         self._downloading = False
         self._batcher = FilterBatcher()
+        # Batches due and not yet sent, oldest first (the oldest give way when full).
+        self._batches_waiting: deque[m.Message] = deque(maxlen=BATCH_WAIT)
         self._prev_mode = -1
         self._in_mission = False
         self._register_commands()
@@ -602,6 +607,8 @@ class RobotServer:
             params = from_values(RobotParams, {name: value}, base=self.robot.params)
         # The ticks gathered so far ran with the old value: their batch goes before the
         # PARAM_VALUE echo that the server sends next.
+        while self._batches_waiting:
+            self._send(self._batches_waiting.popleft(), None)
         for batch in self._batcher.flush():
             self._send(batch, None)
         _ok, note = self.robot.set_params(params)
@@ -736,16 +743,13 @@ class RobotServer:
             answers=ANSWERS,
         )
 
-    def _announce_grants(self, plan: Mapping[int, float]) -> None:
+    def _announce_grants(self, plan: Mapping[int, float], answered: set[int]) -> None:
         """MESSAGE_INTERVAL to everyone for each stream whose grant changed since the
-        last plan (the back-off, the line's budget, a rate set), but for those answered
-        to their asker this tick."""
+        last plan (the back-off, the line's budget, a rate set), but for those
+        ``answered`` to their asker this tick (after its ACK, before these)."""
         before, self._announced = self._announced, dict(plan)
         if before is None:
             return
-        answered = {
-            int(msg.message_id) for msg, _ in self._after_ack if isinstance(msg, m.MessageInterval)
-        }
         for msg_id in changed_grants(before, plan):
             if msg_id not in answered:
                 self._send(self._interval_message(msg_id), None)
@@ -823,18 +827,21 @@ class RobotServer:
         batch_dt = plan[m.BalanceFilterInputs.id]
         batches = batch_dt > 0
         if batches:
-            # Gathered every tick; sent first, as the line has room: a batch the line
-            # cannot carry is a gap in the replay, as a lost one.
+            # Gathered every tick; sent first, as the line has room. A batch that finds
+            # no room waits for the next ticks (what goes first, the reports once a
+            # second, may have just taken the budget's burst); one the line cannot carry
+            # within BATCH_WAIT batches is a gap in the replay, as a lost one.
             every_batch = batch_dt <= 1.01 * m.FILTER_BATCH / self.robot.active_params.loop_rate_hz
-            size = frame_bytes(m.BalanceFilterInputs.id, signed)
             for batch in self._batcher.add(
                 time_usec, float(state["gyro_rate"][0]), float(state["accel_pitch"][0]), mode
             ):
-                due = every_batch or self._is_due(m.BalanceFilterInputs.id, batch_dt, t)
-                if due and self.line.may_send_stream(size, t):
+                if every_batch or self._is_due(m.BalanceFilterInputs.id, batch_dt, t):
                     if not every_batch:
                         self._sent(m.BalanceFilterInputs.id, batch_dt, t)
-                    self.endpoint.send(batch, None)
+                    self._batches_waiting.append(batch)
+        size = frame_bytes(m.BalanceFilterInputs.id, signed)
+        while self._batches_waiting and self.line.may_send_stream(size, t):
+            self.endpoint.send(self._batches_waiting.popleft(), None)
         # With the batches, every change of mode has its BALANCE_STATE, whatever the
         # line: the replay restarts there (STARTUP) and takes the start-up hold's bias.
         forced = batches and mode != self._prev_mode
@@ -900,10 +907,13 @@ class RobotServer:
         self.heartbeat.tick(now)
         self.commands.tick(now)
         self.missions.server.tick(now)
-        self._announce_grants(self.plan())
+        answered = {
+            int(msg.message_id) for msg, _ in self._after_ack if isinstance(msg, m.MessageInterval)
+        }
         for msg, peer in self._after_ack:
             self._send(msg, peer)
         self._after_ack.clear()
+        self._announce_grants(self.plan(), answered)
         if now >= self._param_due:
             self.params.tick(now)
             # On a line with a rate, one PARAM_VALUE per call, paced to its share.

@@ -6,22 +6,40 @@ The bytes are counted against the line on the robot's own clock (the time stamps
 what it sends), never as a wall-clock rate this machine must reach: in every stretch of
 robot time the frames stamped in it hold no more than the line carries in that time and
 the robot's burst. Commands are answered meanwhile, and SET_MESSAGE_INTERVAL is granted
-at the nearest rate that fits.
+at the nearest rate that fits; a grant the back-off changes is said unasked.
+
+On the pty the bytes are also counted as a client reads them, per window of the wall
+clock, against a bound derived from the pty's own UART emulation (never a rate this
+machine must reach); and a recording over it holds the filter's inputs of every loop
+tick, counted from its own rows, and replays exactly what the analyser says it did.
 """
 
 from __future__ import annotations
 
+import contextlib
+import math
+import os
 import queue
+import select
+import subprocess
+import termios
 import time
+import tty
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from bench.harness import Serve
+from analysis.load import load_log
+from analysis.refilter import refilter
+from analysis.replay.missing import FULL_COVER
+from bench.harness import Serve, gs_command
 from protocol import messages as m
 from protocol.client import Connection
+from protocol.links.line import BURST_S as LINE_BURST_S
+from protocol.links.line import MIN_BURST as LINE_MIN_BURST
 from protocol.netem import Impairments, LineRate, NetemProxy
 from protocol.services.line_share import BURST_S, MIN_BURST, TELEMETRY_SHARE
 from protocol.signing import load_key, write_key
@@ -32,9 +50,12 @@ WATCH_S = 4.0
 
 @dataclass
 class Watched:
-    """What came in a stretch of the robot's time: (robot s, frame bytes, message)."""
+    """What came in a stretch of the robot's time: (robot s, frame bytes, message), the
+    robot s the earliest the frame can have been sent at; ``until`` the latest, frame by
+    frame (the same for a frame stamped with its own time)."""
 
     frames: list[tuple[float, int, m.Message]]
+    until: list[float]
     paused_s: float = 0.0
     """Robot seconds in the stretch while an action ran and nothing was counted."""
 
@@ -46,18 +67,22 @@ class Watched:
         return sum(1 for _, _, msg in self.frames if isinstance(msg, cls))
 
     def worst_excess(self, rate: float) -> float:
-        """The most bytes beyond ``rate`` x time over any stretch of robot time."""
-        stamps = sorted({t for t, _, _ in self.frames})
-        per: dict[float, int] = dict.fromkeys(stamps, 0)
-        for t, n, _ in self.frames:
-            per[t] += n
-        cum = [0]
-        for t in stamps:
-            cum.append(cum[-1] + per[t])
+        """The most bytes beyond ``rate`` x time over any stretch of robot time between
+        two stamps, counting the frames surely sent within it (those whose earliest and
+        latest times both fall inside it): never more than the robot sent then."""
+        lo = np.array([t for t, _, _ in self.frames])
+        hi = np.array(self.until)
+        size = np.array([n for _, n, _ in self.frames], dtype=np.float64)
+        stamps = np.unique(lo[lo == hi])
         worst = 0.0
-        for i in range(len(stamps)):
-            for j in range(i, len(stamps)):
-                worst = max(worst, cum[j + 1] - cum[i] - rate * (stamps[j] - stamps[i]))
+        for s in stamps:
+            inside = lo >= s
+            order = np.argsort(hi[inside], kind="stable")
+            ends = hi[inside][order]
+            cum = np.concatenate([[0.0], np.cumsum(size[inside][order])])
+            later = stamps[stamps >= s]
+            held = cum[np.searchsorted(ends, later, side="right")]
+            worst = max(worst, float(np.max(held - rate * (later - s))))
         return worst
 
 
@@ -72,10 +97,13 @@ def _robot_s(msg: m.Message) -> float | None:
 def watch(conn: Connection, seconds: float, during: list[tuple[float, object]]) -> Watched:
     """Collect ``seconds`` of robot time; each (robot s from the start, action) of
     ``during`` runs when its time comes (a command answered while telemetry flows).
-    Frames with no stamp of their own (HEARTBEAT, COMMAND_ACK, PARAM_VALUE) count at the
-    stamp of the frame before them: the robot sends them between two ticks."""
+    Frames with no stamp of their own (HEARTBEAT, COMMAND_ACK, PARAM_VALUE, a
+    BALANCE_FILTER_INPUTS batch, whose time is its first tick's and which may wait for
+    room on the line) were sent between the stamps before and after them."""
     sub = conn.subscribe()
     frames: list[tuple[float, int, m.Message]] = []
+    until: list[float] = []
+    unstamped: list[int] = []  # frames since the last stamp, whose latest time is the next
     todo = sorted(during, key=lambda d: d[0])
     paused = 0.0
     paused_at: float | None = None  # the robot time an action began, until frames resume
@@ -94,9 +122,19 @@ def watch(conn: Connection, seconds: float, during: list[tuple[float, object]]) 
             if stamp is not None:
                 last = stamp
                 start = stamp if start is None else start
+                for k in unstamped:
+                    until[k] = stamp
+                unstamped.clear()
             if last is None:
                 continue
-            frames.append((last, len(msg.get_msgbuf()), msg))
+            earliest = last
+            if isinstance(msg, m.BalanceFilterInputs):
+                # Sent once its last tick has run, maybe later: it waits for room.
+                earliest = max(last, (msg.time_usec + 5000 * (msg.count - 1)) * 1e-6)
+            frames.append((earliest, len(msg.get_msgbuf()), msg))
+            until.append(earliest if stamp is not None else math.inf)
+            if stamp is None:
+                unstamped.append(len(frames) - 1)
             while todo and last - start >= todo[0][0]:
                 _, action = todo.pop(0)
                 assert callable(action)
@@ -106,7 +144,7 @@ def watch(conn: Connection, seconds: float, during: list[tuple[float, object]]) 
                 sub = conn.subscribe()
     finally:
         conn.unsubscribe(sub)
-    return Watched(frames, paused)
+    return Watched(frames, until, paused)
 
 
 @dataclass
@@ -187,6 +225,113 @@ def test_a_pty_line_is_never_oversubscribed_and_commands_are_answered(pty_robot:
     _check(seen, answers, baud / 10)
     link = [msg for _, _, msg in seen.frames if isinstance(msg, m.BalanceLink)][-1]
     assert link.line_rate == baud / 10 and link.source == m.LineSource.BAUD
+
+
+def _bytes_in_windows(path: str, windows_s: list[float]) -> list[tuple[float, int]]:
+    """Bytes a client reads from the pty in windows of each length: (window s, bytes).
+
+    Each window starts with the slave's input discarded (TCIFLUSH: the kernel's buffers
+    and the line discipline's), so nothing sent before it is read in it; it lasts from a
+    clock reading taken before the flush to one taken after its last read, so the
+    window measured is never shorter than the one the bytes came in."""
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
+    try:
+        tty.setraw(fd, termios.TCSANOW)
+        out = []
+        for length in windows_s:
+            start = time.monotonic()
+            termios.tcflush(fd, termios.TCIFLUSH)
+            got = 0
+            while time.monotonic() - start < length:
+                ready, _, _ = select.select([fd], [], [], 0.01)
+                if ready:
+                    with contextlib.suppress(BlockingIOError):
+                        got += len(os.read(fd, 65536))
+            out.append((time.monotonic() - start, got))
+        return out
+    finally:
+        os.close(fd)
+
+
+def test_a_pty_line_carries_no_more_than_its_baud(pty_robot: Serve) -> None:
+    # What a client reads off the pty, counted per window of the wall clock. The robot's
+    # end writes to the pty through a UART-like transmit buffer that the line's budget
+    # empties: over any stretch T at most baud/10 x T bytes and one burst
+    # (protocol.links.line.ByteBudget: max(64 B, 10 ms of the line)) leave it. A chunk
+    # let through just before a window began may be written just after: one burst more.
+    # The transmit buffer's backlog never leaves faster than the budget, and a reader
+    # that falls behind only reads less: the bound holds however loaded the machine.
+    baud = int(pty_robot.url.rsplit(",", 1)[1])
+    rate = baud / 10
+    burst = max(LINE_MIN_BURST, int(rate * LINE_BURST_S))
+    windows = _bytes_in_windows(pty_robot.where, [0.05, 0.2, 1.0, 3.0] * 2)
+    for seconds, got in windows:
+        assert got <= rate * seconds + 2 * burst, (seconds, got, rate * seconds)
+    assert sum(got for _, got in windows) > 0  # the robot was sending meanwhile
+
+
+def _ticks_covered(path: Path) -> tuple[int, int, float]:
+    """From a recording alone: the loop's ticks (200 Hz) between its first and last
+    BALANCE_STATE, how many of them it holds the filter inputs of (a BALANCE_STATE row,
+    or a tick of a BALANCE_FILTER_INPUTS batch), and BALANCE_STATE's mean rate (Hz)."""
+    log = load_log(path)
+    period_us = 1e6 / 200
+    state = np.asarray(log.tables["BALANCE_STATE"].columns["time_usec"], dtype=np.int64)
+    ticks = set(state.tolist())
+    batches = log.tables["BALANCE_FILTER_INPUTS"].columns
+    for t0, count in zip(batches["time_usec"].tolist(), batches["count"].tolist(), strict=True):
+        ticks.update(int(t0 + round(k * period_us)) for k in range(int(count)))
+    first, last = int(state.min()), int(state.max())
+    span_s = (last - first) * 1e-6
+    inside = sum(1 for t in ticks if first <= t <= last)
+    return round(span_s * 200) + 1, inside, (state.size - 1) / span_s
+
+
+def test_a_recording_over_the_pty_replays_every_tick_as_it_claims(
+    pty_robot: Serve, tmp_path: Path
+) -> None:
+    # The ground station as a user runs it: `record` on the pty, `balance` beside it
+    # (through the holder's share of the device). What the recording holds, counted
+    # from its own rows, is what the docs say the line gets (every tick of the loop,
+    # docs/protocol.md; at most the batch in flight at either end missing) and what
+    # the analyser says it replayed; and the replay is exact over it.
+    rec = tmp_path / "line.mcap"
+    recorder = subprocess.Popen(
+        gs_command(pty_robot.url, "record", str(rec), "--duration", "10"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        # The recorder holds the device and shares it once it has the parameters (its
+        # banner says so): `balance` then comes through that share.
+        assert recorder.stdout is not None
+        ready, _, _ = select.select([recorder.stdout], [], [], 120)  # a hang guard only
+        banner = recorder.stdout.readline() if ready else ""
+        assert banner.startswith("recording "), banner
+        balanced = subprocess.run(
+            gs_command(pty_robot.url, "balance"), capture_output=True, text=True, timeout=120
+        )
+        assert balanced.returncode == 0, balanced.stderr
+        _, err = recorder.communicate(timeout=120)
+        assert recorder.returncode == 0, err
+    finally:
+        if recorder.poll() is None:
+            recorder.kill()
+            recorder.wait(10)
+    stopped = subprocess.run(
+        gs_command(pty_robot.url, "stop"), capture_output=True, text=True, timeout=120
+    )
+    assert stopped.returncode == 0, stopped.stderr
+    ticks, held, state_hz = _ticks_covered(rec)
+    assert ticks - held <= 2 * m.FILTER_BATCH, (ticks, held)
+    # BALANCE_STATE itself carries a share of them only: the batches carry the rest.
+    assert state_hz < 0.5 * 200
+    data = refilter(rec).summary()
+    assert data["replay_exact"] and data["replay_max_pitch_diff_rad"] <= 1e-6, data
+    assert data["unexplained_restarts"] == 0
+    assert f"({100 * held / ticks:.0f} % of them)" in str(data["replay_basis"]), data
+    assert held / ticks >= FULL_COVER  # and the analyser calls it whole
 
 
 @pytest.fixture(scope="module")
@@ -292,4 +437,5 @@ def test_a_changed_grant_is_announced_with_message_interval(tmp_path: Path) -> N
     finally:
         robot.stop()
     # ArduPilot's back-off: 5 ms of the loop plus a whole number of 20 ms steps.
-    assert all(us > 5000 and round((us - 5000) / 20000) * 20000 == us - 5000 for us in announced)
+    steps = [us >= 5000 and round((us - 5000) / 20000) * 20000 == us - 5000 for us in announced]
+    assert all(steps), announced

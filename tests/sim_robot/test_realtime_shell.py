@@ -267,13 +267,20 @@ def test_a_message_interval_is_granted_at_the_nearest_rate_that_fits() -> None:
         assert 1e6 / reply.interval_us == pytest.approx(200 * room / asked_bps, rel=1e-3)
         # A stream whose ask fits is granted as asked; one switched off reads -1.
         got = shell.command(m.Cmd.SET_MESSAGE_INTERVAL, m.BalanceTruth.id, -1.0)
-        reply = next(g for g in got if isinstance(g, m.MessageInterval))
-        assert reply.interval_us == -1
+        intervals = [g for g in got if isinstance(g, m.MessageInterval)]
+        # The reply first, after the ACK; then, unasked, the streams whose grants that
+        # moved (the others now share BALANCE_TRUTH's bytes).
+        assert intervals[0].message_id == m.BalanceTruth.id and intervals[0].interval_us == -1
+        moved = {g.message_id: g.interval_us for g in intervals[1:]}
+        assert set(moved) == {
+            m.BalanceState.id, m.Attitude.id, m.LocalPositionNed.id, m.SysStatus.id
+        }
         got = shell.command(m.Cmd.GET_MESSAGE_INTERVAL, m.Attitude.id)
         reply = next(g for g in got if isinstance(g, m.MessageInterval))
         # Without BALANCE_TRUTH, ATTITUDE at 10 Hz slowed alike.
         without_truth = asked_bps - truth_bps
         assert 1e6 / reply.interval_us == pytest.approx(10 * room / without_truth, rel=1e-3)
+        assert moved[m.Attitude.id] == reply.interval_us  # as announced
         # And the robot reports its line once a second: what it asked and granted.
         shell.got.clear()
         shell.run(220)
