@@ -12,13 +12,22 @@ of the robot's own clock:
 
 For each: the bytes received per second of robot time, as a share of the line's raw
 capacity (baud / 10), the telemetry streams' share, BALANCE_STATE's rate, and the
-messages held back or lost. Each section is a function that returns rows; a section per
-measurement of a link keeps this file the one benchmark of links.
+messages held back or lost.
+
+Then which rate of exact replay each line gets: over the ptys and loopback UDP, the
+robot balancing, ``groundstation record`` as a user runs it; from the recording alone,
+the share of the loop's ticks whose filter inputs it holds (BALANCE_STATE and
+BALANCE_FILTER_INPUTS: :func:`analysis.replay.batches.decimation`), so the ticks a
+second the replay gets, and ``log refilter``'s verdict on it (exact, the largest pitch
+difference). Each section is a function that returns rows; a section per measurement
+of a link keeps this file the one benchmark of links.
 """
 
 from __future__ import annotations
 
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -29,27 +38,23 @@ _ROOT = Path(__file__).resolve().parent.parent
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _ROOT / "bench"]
 sys.path.insert(0, str(_ROOT))
 
+from analysis.load import load_log  # noqa: E402
+from analysis.refilter import refilter  # noqa: E402
+from analysis.replay.batches import BATCH_TABLE, decimation  # noqa: E402
 from bench import links_logs  # noqa: E402
-from bench.harness import Serve  # noqa: E402
+from bench.harness import Serve, gs_command  # noqa: E402
 from protocol import messages as m  # noqa: E402
 from protocol.client import Connection  # noqa: E402
 from protocol.netem import Impairments, LineRate, NetemProxy  # noqa: E402
+from sim_robot import realtime  # noqa: E402
 
 WATCH_S = 10.0
 BAUDS = (57600, 115200, 921600)
 RADIO_RATE = 5760.0
 SEED = 16
-#: The streams, as the robot schedules them: everything else goes first.
-STREAMS = (
-    m.BalanceState,
-    m.BalanceTruth,
-    m.BalanceSensors,
-    m.Attitude,
-    m.LocalPositionNed,
-    m.SysStatus,
-    m.ExtendedSysState,
-    m.HomePosition,
-)
+#: The streams, as the robot schedules them (with what rides on them): everything else
+#: goes first.
+STREAMS = frozenset(realtime.STREAMS) | {k for v in realtime.SYSID_RIDERS.values() for k in v}
 
 
 @dataclass(frozen=True)
@@ -101,7 +106,7 @@ def listen(conn: Connection, line: str, capacity: float) -> TelemetryShare:
                 continue
             n = len(msg.get_msgbuf())
             total += n
-            if isinstance(msg, STREAMS):
+            if msg.get_msgId() in STREAMS:
                 telemetry += n
             if isinstance(msg, m.BalanceState):
                 states += 1
@@ -172,17 +177,101 @@ def print_shares(rows: list[TelemetryShare]) -> None:
         )
 
 
+#: Seconds of each exact-replay recording, after the start-up hold.
+RECORD_S = 10.0
+
+
+@dataclass(frozen=True)
+class ReplayRate:
+    """What a recording over ``line`` gives the analyser's exact replay."""
+
+    line: str
+    loop_hz: float
+    state_hz: float
+    covered: float
+    """Share of the loop's ticks whose filter inputs the recording holds."""
+    exact: bool
+    max_pitch_diff_rad: float
+
+    @property
+    def replay_hz(self) -> float:
+        """Ticks a second the replay steps through."""
+        return self.covered * self.loop_hz
+
+
+def measure_replay_rate(baud: int | None) -> ReplayRate:
+    """A recording of the robot balancing over a pty of ``baud`` (None: loopback UDP)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        robot = Serve(baud=baud) if baud is not None else Serve()
+        rec = Path(tmp) / "line.mcap"
+        try:
+            recorder = subprocess.Popen(
+                gs_command(robot.url, "record", str(rec), "--duration", f"{RECORD_S:g}"),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            assert recorder.stdout is not None
+            recorder.stdout.readline()  # the banner: the parameters are in, the device shared
+            subprocess.run(gs_command(robot.url, "balance"), capture_output=True, check=True)
+            recorder.communicate(timeout=10 * RECORD_S + 60)
+            subprocess.run(gs_command(robot.url, "stop"), capture_output=True, check=True)
+        finally:
+            robot.stop()
+        log = load_log(rec)
+        d = decimation(log.table("BALANCE_STATE"), log.tables.get(BATCH_TABLE), log.params)
+        check = refilter(rec).summary()
+    line = f"pty {baud:,} baud" if baud is not None else "UDP loopback"
+    return ReplayRate(
+        line,
+        d.loop_hz,
+        d.state_hz,
+        d.covered,
+        bool(check["replay_exact"]),
+        float(check["replay_max_pitch_diff_rad"]),
+    )
+
+
+def replay_rates() -> list[ReplayRate]:
+    return [measure_replay_rate(b) for b in (*BAUDS, None)]
+
+
+def print_replay_rates(rows: list[ReplayRate]) -> None:
+    print("exact replay each line gets (robot balancing; a `groundstation record` of it)")
+    print(
+        f"  {'line':<20} {'BALANCE_STATE':>14} {'ticks held':>11} {'replayed':>12}"
+        f" {'refilter':>9} {'max diff':>10}"
+    )
+    for r in rows:
+        print(
+            f"  {r.line:<20} {r.state_hz:>11.1f} Hz {100 * r.covered:>9.1f} %"
+            f" {r.replay_hz:>8.1f} Hz {'exact' if r.exact else 'not':>9}"
+            f" {r.max_pitch_diff_rad:>10.1e}"
+        )
+
+
 #: The benchmark's sections, run in order: each measures and prints.
-SECTIONS: list[Callable[[], None]] = [lambda: print_shares(telemetry_shares())]
-# The analyser's side of the same lines: downloads, and exact replay per line.
-SECTIONS += links_logs.SECTIONS
+SECTIONS: list[Callable[[], None]] = [
+    lambda: print_shares(telemetry_shares()),
+    lambda: print_replay_rates(replay_rates()),
+    # The on-board log's side of the same lines: downloads.
+    lambda: links_logs.print_downloads(links_logs.downloads()),
+]
 
 
-def main() -> int:
-    for section in SECTIONS:
-        section()
+def main(argv: list[str] | None = None) -> int:
+    """All sections, or those named: ``shares``, ``replay``, ``downloads``."""
+    names = ("shares", "replay", "downloads")
+    wanted = argv if argv else list(names)
+    for name in wanted:
+        if name not in names:
+            print(f"links.py: no section {name!r}; sections: {', '.join(names)}")
+            return 2
+    for name, section in zip(names, SECTIONS, strict=True):
+        if name in wanted:
+            section()
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(main(sys.argv[1:]))
