@@ -11,8 +11,10 @@ import pytest
 from protocol import messages as m
 from protocol.endpoint import allow_heartbeats_and_radios
 from protocol.services.line_share import (
+    PARAM_SHARE,
     TELEMETRY_SHARE,
     TelemetryLine,
+    changed_grants,
     frame_bytes,
     slowdown_after,
 )
@@ -59,6 +61,50 @@ def test_streams_are_slowed_alike_to_their_share_of_the_line() -> None:
     assert load == pytest.approx(TELEMETRY_SHARE * 5760)
     # What fits is granted as asked.
     assert line.plan({ATT: 0.1}) == {ATT: 0.1}
+
+
+def test_a_frame_that_rides_on_a_stream_is_planned_with_it() -> None:
+    # BALANCE_SYSID with each BALANCE_STATE: the two frames' bytes at the state's rate.
+    line = TelemetryLine(baud=57600, signed=False, now=0.0)
+    riders = {STATE: (m.BalanceSysid.id,)}
+    plan = line.plan({STATE: 1 / 200}, riders)
+    per = _frame(m.BalanceState) + _frame(m.BalanceSysid)
+    assert 1 / plan[STATE] == pytest.approx(TELEMETRY_SHARE * 5760 / per)
+    assert 1 / line.plan({STATE: 1 / 200})[STATE] > 1 / plan[STATE]  # alone it goes faster
+
+
+def test_the_line_plan_counts_every_message_and_leaves_the_rest_to_the_answers() -> None:
+    line = TelemetryLine(baud=57600, signed=False, now=0.0)
+    riders = {STATE: (m.BalanceSysid.id,)}
+    streams = line.plan({STATE: 1 / 200, ATT: 0.0}, riders)
+    param_bps = PARAM_SHARE * 5760
+    plan = line.line_plan(
+        streams,
+        riders=riders,
+        reports={m.Heartbeat.id: 1.0},
+        paced={m.ParamValue.id: param_bps},
+        answers=(m.CommandAck.id, STATE),
+    )
+    # By hand: the state and its rider at the state's grant, the heartbeat once a second.
+    hz = 1 / streams[STATE]
+    assert plan.streams[STATE] == pytest.approx(hz * _frame(m.BalanceState))
+    assert plan.streams[m.BalanceSysid.id] == pytest.approx(hz * _frame(m.BalanceSysid))
+    assert plan.streams[ATT] == 0.0
+    assert plan.reports == {m.Heartbeat.id: 21.0}
+    assert sum(plan.streams.values()) == pytest.approx(TELEMETRY_SHARE * 5760)
+    assert plan.answers_bps == pytest.approx(5760 * (1 - TELEMETRY_SHARE) - 21 - param_bps)
+    # A stream's own id is its grant, not an answer; what is in no part is not covered.
+    assert plan.answers == frozenset({m.CommandAck.id})
+    assert plan.allotment(m.CommandAck.id) is None and plan.covers(m.CommandAck.id)
+    assert plan.allotment(m.ParamValue.id) == pytest.approx(param_bps)
+    assert not plan.covers(m.LogData.id)
+
+
+def test_the_grants_that_moved_are_those_announced() -> None:
+    before = {STATE: 0.005, ATT: 0.1, TRUTH: 0.0}
+    assert changed_grants(before, dict(before)) == []
+    after = {STATE: 0.025, ATT: 0.1 * (1 + 1e-9), TRUTH: 0.0, m.Heartbeat.id: 1.0}
+    assert changed_grants(before, after) == [STATE, m.Heartbeat.id]
 
 
 @pytest.mark.parametrize(
