@@ -13,7 +13,9 @@ BALANCE_LOOP and BALANCE_LINK (1 Hz), STATUSTEXT for every event; EXTENDED_SYS_S
 HOME_POSITION when asked, BALANCE_FILTER_INPUTS while BALANCE_STATE is slower than the
 loop (:mod:`sim_robot.filter_batch`). SET_MESSAGE_INTERVAL overrides a rate for the session.
 Everything fits the line where its rate is known (a serial baud, TEL_LINE_RATE) and backs
-off on RADIO_STATUS: :mod:`protocol.services.line_share`.
+off on RADIO_STATUS: :mod:`protocol.services.line_share`; every message sent has its place
+in the line's plan (:meth:`RobotServer.line_plan`), and a stream whose grant moves is
+said so unasked, in MESSAGE_INTERVAL.
 
 The mission protocol stores a mission and a fence (:mod:`sim_robot.missions`; MISSION_CURRENT
 at 1 Hz); HOME_POSITION and GPS_GLOBAL_ORIGIN carry the start point's latitude and
@@ -683,8 +685,12 @@ class RobotServer:
         """Each telemetry stream's interval (s; 0 = off): the TEL_ parameters, then
         SET_MESSAGE_INTERVAL, then fitted to the line (all slowed alike to fit its share,
         and RADIO_STATUS's back-off)."""
-        if self._plan is not None:
-            return self._plan
+        if self._plan is None:
+            self._asked, self._plan = self._planned()
+        return self._plan
+
+    def _planned(self) -> tuple[dict[int, float], dict[int, float]]:
+        """The intervals asked and those planned (:meth:`plan`), computed afresh."""
         p = self.robot.active_params
 
         def every(hz: float) -> float:
@@ -705,7 +711,7 @@ class RobotServer:
         }
         plan.update(dict.fromkeys(ON_REQUEST, 0.0))
         plan.update(self._intervals)
-        self._asked = plan
+        asked = plan
         budget = self.line.stream_budget
         rate = self.line.rate
         if budget is not None and rate is not None:
@@ -713,15 +719,18 @@ class RobotServer:
                 budget = DOWNLOAD_TELEMETRY_SHARE * rate
             plan = self._fit(plan, budget, 1.0 / p.loop_rate_hz)
         # Fitted already; the line adds RADIO_STATUS's back-off.
-        self._plan = self.line.plan(plan, self._riders())
-        return self._plan
+        return asked, self.line.plan(plan, self._riders())
 
     def _riders(self) -> dict[int, tuple[int, ...]]:
         return dict(SYSID_RIDERS) if self._sysid_on else {}
 
     def line_plan(self) -> LinePlan:
         """Everything the robot sends, as its share of the line now (bytes/s):
-        :class:`~protocol.services.line_share.LinePlan`."""
+        :class:`~protocol.services.line_share.LinePlan`. It reads the loop's plan and
+        never sets it, so another thread may ask (a test, a benchmark)."""
+        plan = self._plan
+        if plan is None:
+            plan = self._planned()[1]
         line = self.line
         param_s = line.param_interval()
         rate = line.rate
@@ -729,7 +738,7 @@ class RobotServer:
         if self._downloading:
             log_rate = SERIAL_LOG_SHARE * rate if rate is not None else LOG_UDP_BYTES_S
         return line.line_plan(
-            self.plan(),
+            plan,
             riders=self._riders(),
             reports=dict.fromkeys(REPORTS, STATS_PERIOD_S),
             paced={
