@@ -202,7 +202,8 @@ def _check(seen: Watched, answers: Answers, rate: float, *, lossy: bool = False)
     fits = 200 * room / _asked_bytes()
     assert answers.granted_hz == pytest.approx(fits, rel=1e-3)
     # And the streams get what they are granted, counted on the robot's clock.
-    states = seen.count(m.BalanceState) / seen.span_s()
+    # (Intervals between the states, not states: the first and last both count.)
+    states = (seen.count(m.BalanceState) - 1) / seen.span_s()
     assert states <= fits * 1.05
     assert states >= fits * (0.6 if lossy else 0.85)
 
