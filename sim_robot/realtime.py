@@ -13,7 +13,9 @@ BALANCE_LOOP and BALANCE_LINK (1 Hz), STATUSTEXT for every event; EXTENDED_SYS_S
 HOME_POSITION when asked, BALANCE_FILTER_INPUTS while BALANCE_STATE is slower than the
 loop (:mod:`sim_robot.filter_batch`). SET_MESSAGE_INTERVAL overrides a rate for the session.
 Everything fits the line where its rate is known (a serial baud, TEL_LINE_RATE) and backs
-off on RADIO_STATUS: :mod:`protocol.services.line_share`.
+off on RADIO_STATUS: :mod:`protocol.services.line_share`; every message sent has its place
+in the line's plan (:meth:`RobotServer.line_plan`), and a stream whose grant moves is
+said so unasked, in MESSAGE_INTERVAL.
 
 The mission protocol stores a mission and a fence (:mod:`sim_robot.missions`; MISSION_CURRENT
 at 1 Hz); HOME_POSITION and GPS_GLOBAL_ORIGIN carry the start point's latitude and
@@ -39,6 +41,7 @@ import contextlib
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,7 +74,13 @@ from protocol.services import (
     param_value_message,
     statustext_messages,
 )
-from protocol.services.line_share import StreamGrant, TelemetryLine, frame_bytes
+from protocol.services.line_share import (
+    LinePlan,
+    StreamGrant,
+    TelemetryLine,
+    changed_grants,
+    frame_bytes,
+)
 from protocol.services.mission_items import (
     MAV_MISSION_TYPE_FENCE,
     MAV_MISSION_TYPE_MISSION,
@@ -109,6 +118,36 @@ STREAMS: Final = (
     m.ExtendedSysState.id,
     m.HomePosition.id,
 )
+# What rides with a stream's every message: BALANCE_SYSID with BALANCE_STATE while SYSID
+# injects (the two are of one tick).
+SYSID_RIDERS: Final = {m.BalanceState.id: (m.BalanceSysid.id,)}
+# What the robot sends once a second whatever the streams (HEARTBEAT; BALANCE_LOOP and
+# BALANCE_LINK from tick(); MISSION_CURRENT from the mission server).
+REPORTS: Final = (m.Heartbeat.id, m.BalanceLoop.id, m.BalanceLink.id, m.MissionCurrent.id)
+# What the robot sends in answer to a request, or on an event: these share what the
+# streams, the reports and the paced transfers leave of the line.
+ANSWERS: Final = (
+    m.CommandAck.id,
+    m.MessageInterval.id,
+    m.Statustext.id,
+    m.AutopilotVersion.id,
+    m.HomePosition.id,
+    m.GpsGlobalOrigin.id,
+    m.ExtendedSysState.id,
+    m.Ping.id,
+    m.BalanceLoop.id,
+    m.MissionCount.id,
+    m.MissionItemInt.id,
+    m.MissionItemFloat.id,
+    m.MissionRequestInt.id,
+    m.MissionAck.id,
+    m.MissionItemReached.id,
+    m.MissionCurrent.id,
+    m.LogEntry.id,
+    # A BALANCE_STATE at a change of mode, a batch cut short by a parameter change.
+    m.BalanceState.id,
+    m.BalanceFilterInputs.id,
+)
 # The mission protocol's messages a ground station sends (sim_robot.missions serves them).
 MISSION_MESSAGES: Final = (
     m.MissionCount,
@@ -141,6 +180,8 @@ DOWNLOAD_TELEMETRY_SHARE: Final = 0.05
 # BALANCE_FILTER_INPUTS goes before the other streams on a line while it takes at most
 # this share of the streams' budget (at 200 Hz: 51 % of a 57,600 line's, 25 % of 115,200's).
 BATCH_SHARE: Final = 0.6
+# Batches that wait for room on the line at most (10 ticks each: 0.2 s at 200 Hz).
+BATCH_WAIT: Final = 4
 _INT_TYPES: Final = ("uint", "int")
 
 
@@ -296,6 +337,8 @@ class RobotServer:
         self._clock = clock
         self._downloading = False
         self._batcher = FilterBatcher()
+        # Batches due and not yet sent, oldest first (the oldest give way when full).
+        self._batches_waiting: deque[m.Message] = deque(maxlen=BATCH_WAIT)
         self._prev_mode = -1
         self._in_mission = False
         self._register_commands()
@@ -303,6 +346,9 @@ class RobotServer:
         self._intervals: dict[int, float] = {}
         self._plan: dict[int, float] | None = None
         self._asked: dict[int, float] = {}
+        # The grants a client last heard of (MESSAGE_INTERVAL, unasked, when they change).
+        self._announced: dict[int, float] | None = None
+        self._sysid_on = False
         # MESSAGE_INTERVAL replies, sent after the COMMAND_ACK they follow.
         self._after_ack: list[tuple[m.Message, Peer]] = []
         self._due: dict[int, float] = {}
@@ -563,6 +609,8 @@ class RobotServer:
             params = from_values(RobotParams, {name: value}, base=self.robot.params)
         # The ticks gathered so far ran with the old value: their batch goes before the
         # PARAM_VALUE echo that the server sends next.
+        while self._batches_waiting:
+            self._send(self._batches_waiting.popleft(), None)
         for batch in self._batcher.flush():
             self._send(batch, None)
         _ok, note = self.robot.set_params(params)
@@ -637,8 +685,12 @@ class RobotServer:
         """Each telemetry stream's interval (s; 0 = off): the TEL_ parameters, then
         SET_MESSAGE_INTERVAL, then fitted to the line (all slowed alike to fit its share,
         and RADIO_STATUS's back-off)."""
-        if self._plan is not None:
-            return self._plan
+        if self._plan is None:
+            self._asked, self._plan = self._planned()
+        return self._plan
+
+    def _planned(self) -> tuple[dict[int, float], dict[int, float]]:
+        """The intervals asked and those planned (:meth:`plan`), computed afresh."""
         p = self.robot.active_params
 
         def every(hz: float) -> float:
@@ -659,7 +711,7 @@ class RobotServer:
         }
         plan.update(dict.fromkeys(ON_REQUEST, 0.0))
         plan.update(self._intervals)
-        self._asked = plan
+        asked = plan
         budget = self.line.stream_budget
         rate = self.line.rate
         if budget is not None and rate is not None:
@@ -667,8 +719,49 @@ class RobotServer:
                 budget = DOWNLOAD_TELEMETRY_SHARE * rate
             plan = self._fit(plan, budget, 1.0 / p.loop_rate_hz)
         # Fitted already; the line adds RADIO_STATUS's back-off.
-        self._plan = self.line.plan(plan)
-        return self._plan
+        return asked, self.line.plan(plan, self._riders())
+
+    def _riders(self) -> dict[int, tuple[int, ...]]:
+        return dict(SYSID_RIDERS) if self._sysid_on else {}
+
+    def line_plan(self) -> LinePlan:
+        """Everything the robot sends, as its share of the line now (bytes/s):
+        :class:`~protocol.services.line_share.LinePlan`. It reads the loop's plan and
+        never sets it, so another thread may ask (a test, a benchmark)."""
+        plan = self._plan
+        if plan is None:
+            plan = self._planned()[1]
+        line = self.line
+        param_s = line.param_interval()
+        rate = line.rate
+        log_rate = 0.0
+        if self._downloading:
+            log_rate = SERIAL_LOG_SHARE * rate if rate is not None else LOG_UDP_BYTES_S
+        return line.line_plan(
+            plan,
+            riders=self._riders(),
+            reports=dict.fromkeys(REPORTS, STATS_PERIOD_S),
+            paced={
+                m.ParamValue.id: (
+                    frame_bytes(m.ParamValue.id, line.signed) / param_s
+                    if param_s > 0
+                    else math.inf
+                ),
+                m.LogData.id: log_rate,
+            },
+            answers=ANSWERS,
+        )
+
+    def _announce_grants(self, plan: Mapping[int, float], answered: set[int]) -> None:
+        """MESSAGE_INTERVAL to everyone for each stream whose grant changed since the
+        last plan (the back-off, the line's budget, a rate set), but for those
+        ``answered`` to their asker this tick (after its ACK, before these)."""
+        before, self._announced = self._announced, dict(plan)
+        if before is None:
+            return
+        for msg_id in changed_grants(before, plan):
+            if msg_id not in answered:
+                self._send(self._interval_message(msg_id), None)
 
     def grants(self) -> list[StreamGrant]:
         """Each stream: the interval asked and the interval granted on this line."""
@@ -681,9 +774,10 @@ class RobotServer:
         while it takes at most :data:`BATCH_SHARE` of the budget, so the analyser can
         still replay every tick; the other streams are slowed alike into the rest."""
         signed = self.line.signed
+        riders = self._riders()
 
         def load(items: dict[int, float]) -> float:
-            return sum(frame_bytes(k, signed) / v for k, v in items.items() if v > 0)
+            return sum(self.line.stream_bytes(k, riders) / v for k, v in items.items() if v > 0)
 
         if load(plan) <= budget:
             return plan
@@ -724,6 +818,12 @@ class RobotServer:
         if in_mission and not self._in_mission:
             self._log_mission_items()
         self._in_mission = in_mission
+        sysid = tel["BALANCE_SYSID"]
+        sysid_on = len(sysid["time_usec"]) > 0
+        if sysid_on != self._sysid_on:
+            # BALANCE_SYSID rides with BALANCE_STATE: planned with it while it runs.
+            self._sysid_on = sysid_on
+            self._plan = None
         plan = self.plan()
         # Streams are scheduled on the robot's own clock, which advances exactly one
         # period a tick: a loop-rate stream then carries every tick, however late or
@@ -736,25 +836,27 @@ class RobotServer:
         batch_dt = plan[m.BalanceFilterInputs.id]
         batches = batch_dt > 0
         if batches:
-            # Gathered every tick; sent first, as the line has room: a batch the line
-            # cannot carry is a gap in the replay, as a lost one.
+            # Gathered every tick; sent first, as the line has room. A batch that finds
+            # no room waits for the next ticks (what goes first, the reports once a
+            # second, may have just taken the budget's burst); one the line cannot carry
+            # within BATCH_WAIT batches is a gap in the replay, as a lost one.
             every_batch = batch_dt <= 1.01 * m.FILTER_BATCH / self.robot.active_params.loop_rate_hz
-            size = frame_bytes(m.BalanceFilterInputs.id, signed)
             for batch in self._batcher.add(
                 time_usec, float(state["gyro_rate"][0]), float(state["accel_pitch"][0]), mode
             ):
-                due = every_batch or self._is_due(m.BalanceFilterInputs.id, batch_dt, t)
-                if due and self.line.may_send_stream(size, t):
+                if every_batch or self._is_due(m.BalanceFilterInputs.id, batch_dt, t):
                     if not every_batch:
                         self._sent(m.BalanceFilterInputs.id, batch_dt, t)
-                    self.endpoint.send(batch, None)
+                    self._batches_waiting.append(batch)
+        size = frame_bytes(m.BalanceFilterInputs.id, signed)
+        while self._batches_waiting and self.line.may_send_stream(size, t):
+            self.endpoint.send(self._batches_waiting.popleft(), None)
         # With the batches, every change of mode has its BALANCE_STATE, whatever the
         # line: the replay restarts there (STARTUP) and takes the start-up hold's bias.
         forced = batches and mode != self._prev_mode
         self._prev_mode = mode
-        sysid = tel["BALANCE_SYSID"]
         # While SYSID runs, what it injects goes with the state of its tick.
-        with_state = [m.BalanceSysid.id] if len(sysid["time_usec"]) else []
+        with_state = list(SYSID_RIDERS[m.BalanceState.id]) if sysid_on else []
 
         def state_messages() -> list[m.Message]:
             out = [message_from_columns(m.BalanceState, state, 0)]
@@ -814,9 +916,13 @@ class RobotServer:
         self.heartbeat.tick(now)
         self.commands.tick(now)
         self.missions.server.tick(now)
+        answered = {
+            int(msg.message_id) for msg, _ in self._after_ack if isinstance(msg, m.MessageInterval)
+        }
         for msg, peer in self._after_ack:
             self._send(msg, peer)
         self._after_ack.clear()
+        self._announce_grants(self.plan(), answered)
         if now >= self._param_due:
             self.params.tick(now)
             # On a line with a rate, one PARAM_VALUE per call, paced to its share.
