@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from analysis.load import Log, load_log
-from protocol.log.segments import find_segments, nominal_period_us
+from protocol.log.segments import find_segments, row_period_us
 
 #: Segments listed one by one up to this many; beyond, only counted.
 SHOWN_SEGMENTS = 10
@@ -126,7 +126,7 @@ def log_info(path: str | Path, *, progress: Callable[[int, int], None] | None = 
     state = log.tables.get("BALANCE_STATE")
     if state is not None and len(state):
         t = state.columns["time_usec"]
-        period = nominal_period_us(t, log.params)
+        period = row_period_us(t, log.params)
         segs = find_segments(t, period)
         balance_state = StateSegments(
             period_ms=period * 1e-3,

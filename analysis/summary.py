@@ -57,7 +57,7 @@ from analysis.metrics import (
     rms_max_of_difference,
     torque_use,
 )
-from protocol.log.segments import find_segments, match_rows, nominal_period_us, same_rows
+from protocol.log.segments import find_segments, match_rows, row_period_us, same_rows
 from protocol.messages import BalanceMode, StateFlags
 
 #: What the summary reads: only these fields are decoded, so an hour's log costs less.
@@ -307,7 +307,7 @@ def telemetry_quality(log: Log) -> TelemetryQuality:
     state = log.tables.get("BALANCE_STATE")
     if state is not None and len(state):
         t = np.asarray(state.columns["time_usec"], dtype=np.int64)
-        period = nominal_period_us(t, log.params)
+        period = row_period_us(t, log.params)
         segs = find_segments(t, period)
         missing = sum(s.missing for s in segs)
         gaps = [s for s in segs if s.begins_with == "gap"]
@@ -443,7 +443,7 @@ def summarise(
         peak_wheel_nm=use.peak_wheel,
         saturated_fraction=use.saturated_fraction,
         motors_on_s=round(
-            float(np.count_nonzero(on)) * nominal_period_us(t_us, log.params) * 1e-6, 3
+            float(np.count_nonzero(on)) * row_period_us(t_us, log.params) * 1e-6, 3
         ),
     )
     del on

@@ -58,6 +58,26 @@ def nominal_period_us(time_us: ArrayLike, params: Mapping[str, float] | None = N
     return float(np.median(d)) if d.size else 0.0
 
 
+def row_period_us(time_us: ArrayLike, params: Mapping[str, float] | None = None) -> float:
+    """The period the rows themselves come at (us): the whole number of the robot's loop
+    ticks (1 / LOOP_RATE) nearest the lower quartile of their steps; without LOOP_RATE,
+    that quartile itself. The robot's on-board log holds every tick whatever TEL_STATE_HZ
+    says, and a recording holds what the line granted, which no parameter says; the
+    lower quartile is a step between two rows both kept unless a link lost three rows
+    in four. None or one row: :func:`nominal_period_us`."""
+    t = np.asarray(time_us, dtype=np.int64)
+    d = np.diff(t)
+    d = d[d > 0]
+    if not d.size:
+        return nominal_period_us(t, params)
+    q = float(np.quantile(d, 0.25))
+    rate = float((params or {}).get("LOOP_RATE", 0.0) or 0.0)
+    if rate <= 0:
+        return q
+    loop_us = 1e6 / rate
+    return loop_us * max(1, round(q / loop_us))
+
+
 def find_segments(
     time_us: ArrayLike, period_us: float, gap_factor: float = GAP_FACTOR
 ) -> list[Segment]:
