@@ -349,9 +349,12 @@ def refilter(
         use = error_rows(fl)
         out.true_pitch = truth
         out.error_rows = use
+        # Both on the same rows: where BALANCE_STATE was decimated, ticks only a batch of
+        # the filter's inputs holds have a re-filtered pitch but no logged one.
+        both = use & np.isfinite(fl.seed[0])
         out.rmse_deg = {
-            "logged": rmse_deg(fl.seed[0], truth, use),
-            "refiltered": rmse_deg(est["pitch"], truth, use),
+            "logged": rmse_deg(fl.seed[0], truth, both),
+            "refiltered": rmse_deg(est["pitch"], truth, both),
         }
     return out
 

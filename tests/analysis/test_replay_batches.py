@@ -122,6 +122,9 @@ def test_a_40_hz_recording_with_the_batches_replays_every_tick_exactly(batched: 
     # The KF_R change reached the replay at its tick (else the identity would fail).
     assert result.new.r == pytest.approx(0.15)
     assert result.rmse_deg and all(np.isfinite(v) for v in result.rmse_deg.values())
+    # The logged and the re-filtered estimate are judged on the same rows: with the
+    # logged parameters they are the same numbers, so the same error.
+    assert result.rmse_deg["refiltered"] == pytest.approx(result.rmse_deg["logged"], abs=1e-6)
     # Re-filtering with other noise changes the estimate: the ticks really are stepped.
     other = refilter(batched, r=1.5)
     assert float(np.nanmax(np.abs(other.estimate["pitch"] - result.estimate["pitch"]))) > 1e-4
