@@ -289,6 +289,9 @@ class _Probe:
     right: tuple[int, ...]
     reply: type[m.Message] | None = None
     optional: bool = False  # UNSUPPORTED is right too (a simulator extension)
+    #: The reply's field that must echo ``params[0]`` (the robot also sends MESSAGE_INTERVAL
+    #: unasked, for any stream whose grant moved: only the one asked about answers).
+    echo: str | None = None
 
 
 _NAN: Final = math.nan
@@ -318,6 +321,7 @@ def _probes(mode: int | None) -> list[_Probe]:
             (int(m.Result.ACCEPTED),),
             m.MessageInterval,
             optional=True,
+            echo="message_id",
         ),
         _Probe("BALANCE_DRIVE (NaN speed)", m.Cmd.DRIVE, (_NAN, 0.0), _DENIED),
         _Probe("BALANCE_TURN (NaN angle)", m.Cmd.TURN, (_NAN, 0.0), _DENIED),
@@ -429,12 +433,16 @@ def _ask(
         )
         if replies is None or outcome.result != m.Result.ACCEPTED:
             return outcome, False
-        try:
-            replies.get(min(REPLY_S, max(end - time.monotonic(), 0.05)))
-            return outcome, True
-        except queue.Empty:
-            if time.monotonic() >= end:
-                return outcome, False
+        wait_end = time.monotonic() + min(REPLY_S, max(end - time.monotonic(), 0.05))
+        while (left_s := wait_end - time.monotonic()) > 0:
+            try:
+                reply = replies.get(left_s)
+            except queue.Empty:
+                break
+            if probe.echo is None or getattr(reply.msg, probe.echo, None) == int(probe.params[0]):
+                return outcome, True
+        if time.monotonic() >= end:
+            return outcome, False
 
 
 def _param_probe(session: Session, report: CheckReport, deadline: float) -> None:
