@@ -42,7 +42,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -172,9 +172,14 @@ STATS_PERIOD_S: Final = 1.0
 LOG_UDP_BYTES_S: Final = 2_000_000
 LOG_WORK_S: Final = 0.002
 LOG_BURST_S: Final = 0.02
-LOG_BUNCH: Final = 8
-# The share of a line's bytes (a serial baud, TEL_LINE_RATE) a log download gets; the
-# streams are reduced to DOWNLOAD_TELEMETRY_SHARE meanwhile (what goes first still goes).
+LOG_BUNCH: Final = 12  # LOG_DATA frames: one UDP datagram (protocol.endpoint's JOIN_MAX)
+# A log download on a serial line (its baud known) keeps the link's transmit buffer
+# holding LOG_FILL_S of the line's bytes, as ArduPilot sends LOG_DATA while its UART has
+# room: the line carries what the streams and what goes first leave of it, and a command's
+# reply waits at most that long behind LOG_DATA. Where the line's rate is TEL_LINE_RATE
+# (a radio bridge the robot cannot see), a download gets SERIAL_LOG_SHARE of it. The
+# streams are reduced to DOWNLOAD_TELEMETRY_SHARE of the line meanwhile.
+LOG_FILL_S: Final = 0.05
 SERIAL_LOG_SHARE: Final = 0.92
 DOWNLOAD_TELEMETRY_SHARE: Final = 0.05
 # BALANCE_FILTER_INPUTS goes before the other streams on a line while it takes at most
@@ -331,6 +336,7 @@ class RobotServer:
             send,
             system_id=own[0],
             component_id=own[1],
+            send_blocks=self._send_blocks,
         )
         self._log_credit = 0.0
         self._log_at: float | None = None
@@ -391,6 +397,23 @@ class RobotServer:
             for log in self._writers():
                 for seq, item in enumerate(items):
                     log.write(item_int_message(item, seq, kind, 0, 0), stamp)
+
+    def _fills_link(self) -> bool:
+        """Whether a log download fills the link's transmit buffer (a serial line whose
+        baud gives the line's rate), rather than a share of the line's budget."""
+        return self.line.source == m.LineSource.BAUD
+
+    def _send_blocks(self, msgs: Sequence[m.Message], peer: Peer) -> None:
+        """A tick's LOG_DATA, joined into as few writes as the link takes (on UDP several
+        a datagram). On a serial line the link paces them: their bytes count in the
+        line's use, not against the budget the streams and what goes first keep."""
+        n = len(msgs) * frame_bytes(m.LogData.id, self.line.signed)
+        t = self.robot.time_usec * 1e-6
+        if self._fills_link():
+            self.line.carried(n, t)
+        else:
+            self.line.spend(n, t)
+        self.endpoint.send_joined(msgs, peer)
 
     def handle(self, peer: Peer, msg: m.Message, now: float) -> None:
         """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
@@ -658,10 +681,11 @@ class RobotServer:
             self.log_folder.finish()
 
     def _serve_logs(self, now: float) -> None:
-        """LOG_DATA for a download: the line's share of the bytes since the last tick
-        (wall clock: a late tick sends what the line carried meanwhile, up to
-        :data:`LOG_BURST_S` of it), in bunches while the tick has spent less than
-        :data:`LOG_WORK_S` of its period, so the loop keeps its rate."""
+        """LOG_DATA for a download, in bunches while the tick has spent less than
+        :data:`LOG_WORK_S` of its period, so the loop keeps its rate: on a serial line as
+        much as the link's transmit buffer has room for (up to :data:`LOG_FILL_S` of the
+        line); otherwise the rate's share of the bytes since the last tick (wall clock: a
+        late tick sends what the line carried meanwhile, up to :data:`LOG_BURST_S` of it)."""
         if not self.logs.transferring(now):
             self.logs.tick(now, 0)
             self._log_at = now
@@ -669,6 +693,15 @@ class RobotServer:
             return
         frame = frame_bytes(m.LogData.id, self.line.signed)
         line = self.line.rate
+        if line is not None and self._fills_link():
+            # As much as the link's transmit buffer has room for, up to LOG_FILL_S of it.
+            fill = LOG_FILL_S * line + frame
+            link = self.endpoint.link
+            while self._clock() - now < LOG_WORK_S:
+                bunch = min(LOG_BUNCH, int((fill - link.pending_bytes()) // frame))
+                if bunch <= 0 or self.logs.tick(now, bunch) < bunch:
+                    break
+            return
         rate = SERIAL_LOG_SHARE * line if line is not None else LOG_UDP_BYTES_S
         last = self._log_at if self._log_at is not None else now
         since = min(max(now - last, 0.0), LOG_BURST_S)

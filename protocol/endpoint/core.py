@@ -10,8 +10,9 @@ Each peer's receive path is a pipeline of steps, each its own class and tested a
 test), :class:`~protocol.endpoint.signatures.SignatureGate` (with a key: what signing
 admits), :class:`~protocol.endpoint.duplicates.Duplicates` (copies dropped) and
 :class:`~protocol.endpoint.sequence.SequenceCounter` (loss counted). One shared
-sending object packs every outgoing message once, so a broadcast costs one pack
-whatever the number of peers.
+sending object packs every outgoing message once
+(:class:`~protocol.endpoint.packing.Packer`), so a broadcast costs one pack whatever
+the number of peers.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from typing import Final
 
 from protocol.endpoint.duplicates import Duplicates
 from protocol.endpoint.framing import Decode, Framer, default_decoder
+from protocol.endpoint.packing import Packer
 from protocol.endpoint.sequence import SequenceCounter
 from protocol.endpoint.signatures import AcceptUnsigned, SignatureGate, Signing
 from protocol.endpoint.stats import PeerStats
@@ -89,6 +91,7 @@ class EndpointCore:
         self._rx: dict[Peer, _Receiver] = {}
         self._txs: dict[Peer, _Sender] = {}
         self._tx = MAVLink(None, system_id, component_id)
+        self._packer = Packer()
         if self._signing is not None:
             self._tx.signing.secret_key = key
             self._tx.signing.sign_outgoing = True
@@ -138,7 +141,7 @@ class EndpointCore:
                 signing.advance(wall)
             if signing.timestamp > tx.signing.timestamp:
                 tx.signing.timestamp = signing.timestamp
-        data: bytes = msg.pack(tx)
+        data = self._packer(msg, tx)
         tx.seq = (tx.seq + 1) & 0xFF
         if signing is not None and tx.signing.timestamp > signing.timestamp:
             signing.timestamp = tx.signing.timestamp

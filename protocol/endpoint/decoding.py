@@ -2,10 +2,11 @@
 
 pymavlink's ``MAVLink.decode`` works out, for every frame, what depends only on the
 message type: the field order, whether it holds arrays, which fields are strings. Here
-that is worked out once per type, which roughly halves the time a frame takes. The
-result is the same object (same class, fields, header, checksum and raw bytes; a test
-compares the two on every message type of the dialect). Frames of MAVLink 1, of
-message types with arrays and of unknown ids go to pymavlink's own ``decode``.
+that is worked out once per type, which roughly halves the time a frame takes (for a
+type with arrays, LOG_DATA's 90 bytes say, a third). The result is the same object (same
+class, fields, header, checksum and raw bytes; a test compares the two on every message
+type of the dialect). Frames of MAVLink 1 and of unknown ids go to pymavlink's own
+``decode``.
 """
 
 from __future__ import annotations
@@ -27,15 +28,28 @@ _Plan = tuple[
 ]
 
 
-def _plan(cls: Any) -> _Plan | None:
-    if sum(cls.lengths) != len(cls.lengths):
-        return None  # arrays: pymavlink's decode
+def _arrays(cls: Any) -> Callable[[tuple[Any, ...]], tuple[Any, ...]]:
+    """The fields in declaration order from the unpacked values of a type with arrays:
+    each array a list, as pymavlink's ``decode`` gives it."""
+    lengths = list(cls.lengths)
+    starts = [sum(lengths[:k]) for k in range(len(lengths))]
+    picks = [(starts[k], lengths[k]) for k in cls.orders]
+
+    def fields(t: tuple[Any, ...]) -> tuple[Any, ...]:
+        return tuple(t[a] if n == 1 else list(t[a : a + n]) for a, n in picks)
+
+    return fields
+
+
+def _plan(cls: Any) -> _Plan:
     orders = list(cls.orders)
+    strings = tuple(i for i, t in enumerate(cls.fieldtypes) if t == "char")
+    unpacker = cls.unpacker
+    if sum(cls.lengths) != len(cls.lengths):
+        return (cls, bytes((cls.crc_extra,)), unpacker.unpack, unpacker.size, _arrays(cls), strings)
     reorder = None if orders == list(range(len(orders))) else operator.itemgetter(*orders)
     if len(orders) == 1:
         reorder = None  # one field: nothing to reorder (itemgetter would not give a tuple)
-    strings = tuple(i for i, t in enumerate(cls.fieldtypes) if t == "char")
-    unpacker = cls.unpacker
     return (cls, bytes((cls.crc_extra,)), unpacker.unpack, unpacker.size, reorder, strings)
 
 

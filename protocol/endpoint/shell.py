@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Final
 
 from protocol.endpoint.core import EndpointCore
@@ -17,6 +17,9 @@ from protocol.messages import Message
 Clock = Callable[[], float]
 
 _PRUNE_EVERY: Final = 10.0
+#: The most bytes :meth:`Endpoint.send_joined` puts in one write: a UDP datagram within a
+#: 1,500-byte Ethernet MTU (twelve LOG_DATA frames).
+JOIN_MAX: Final = 1400
 
 
 class Endpoint:
@@ -111,6 +114,23 @@ class Endpoint:
                 return  # nobody to send to (a udpin link before its first client)
             for target, data in self.core.send(msg, targets, self._wall()):
                 self.link.send(data, target)
+
+    def send_joined(self, msgs: Sequence[Message], peer: Peer) -> None:
+        """Send ``msgs`` to ``peer``, in order, their frames joined into writes of at most
+        :data:`JOIN_MAX` bytes: on UDP several frames a datagram, as ArduPilot sends a
+        bulk transfer, so a burst costs a system call per datagram, not per frame."""
+        with self._tx_lock:
+            wall = self._wall()
+            chunk = bytearray()
+            send = self.link.send
+            for msg in msgs:
+                for _target, data in self.core.send(msg, (peer,), wall):
+                    if chunk and len(chunk) + len(data) > JOIN_MAX:
+                        send(bytes(chunk), peer)
+                        chunk.clear()
+                    chunk += data
+            if chunk:
+                send(bytes(chunk), peer)
 
     # -- counters --------------------------------------------------------------------------
 

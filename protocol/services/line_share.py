@@ -261,6 +261,13 @@ class TelemetryLine:
             self._budget.spend(n)
         self._count(n, now, stream=False)
 
+    def carried(self, n: int, now: float) -> None:
+        """``n`` bytes were sent at robot time ``now`` (s) that the link itself paces (a
+        log download filling a serial line's transmit buffer): counted in the line's
+        use, not taken from the budget, which the streams and what goes first keep."""
+        self._now = now
+        self._count(n, now, stream=False)
+
     def may_send_stream(self, n: int, now: float) -> bool:
         """Whether a stream message of ``n`` bytes fits the budget at ``now``; if it does,
         its bytes are taken. If not, it is counted as held back (and waits)."""

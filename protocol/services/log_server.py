@@ -17,12 +17,14 @@
 
 The bytes come from a :class:`LogStore` the robot gives; how many LOG_DATA go out per
 :meth:`LogServer.tick` is the caller's to say (the line's budget), so the service reads
-no clock and keeps the robot's loop within its period.
+no clock and keeps the robot's loop within its period. The LOG_DATA of one tick go out
+together (``send_blocks``), so that a link can carry several in one write.
 """
 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Final, Protocol
 
@@ -99,12 +101,26 @@ class _Transfer:
     ranges: deque[tuple[int, int]]  # (ofs, end), bytes
 
 
-class LogServer:
-    """The log protocol over ``store``; ``send(msg, peer)`` as every service's."""
+#: LOG_DATA sent together to one peer (the messages in order, the peer).
+SendBlocks = Callable[[Sequence[Message], Peer], None]
 
-    def __init__(self, store: LogStore, send: Send, *, system_id: int, component_id: int) -> None:
+
+class LogServer:
+    """The log protocol over ``store``; ``send(msg, peer)`` as every service's, and
+    ``send_blocks(msgs, peer)`` for the LOG_DATA of a tick (None: each through ``send``)."""
+
+    def __init__(
+        self,
+        store: LogStore,
+        send: Send,
+        *,
+        system_id: int,
+        component_id: int,
+        send_blocks: SendBlocks | None = None,
+    ) -> None:
         self.store = store
         self._send = send
+        self._send_blocks = send_blocks
         self._ids = (system_id, component_id)
         self._listing: deque[tuple[Peer, Message]] = deque()
         self._transfer: _Transfer | None = None
@@ -187,12 +203,17 @@ class LogServer:
                 # The log shrank or went (erased): nothing more to send from it.
                 t.ranges.clear()
                 break
-            for i in range(0, len(data), LOG_BLOCK):
-                block = data[i : i + LOG_BLOCK]
-                self._send(
-                    LogData(t.log_id, lo + i, len(block), block.ljust(LOG_BLOCK, b"\0")), t.peer
-                )
-                sent += 1
+            blocks = [
+                LogData(t.log_id, lo + i, len(block), block.ljust(LOG_BLOCK, b"\0"))
+                for i in range(0, len(data), LOG_BLOCK)
+                for block in (data[i : i + LOG_BLOCK],)
+            ]
+            if self._send_blocks is not None:
+                self._send_blocks(blocks, t.peer)
+            else:
+                for msg in blocks:
+                    self._send(msg, t.peer)
+            sent += len(blocks)
             lo += len(data)
             if lo >= hi:
                 t.ranges.popleft()
