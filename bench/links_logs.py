@@ -9,9 +9,10 @@ line `sim serve` runs in its own process:
   the ground station's own download (:func:`groundstation.onboard_logs.download`).
   Rate in bytes/s and as a share of the line's raw capacity (baud / 10; the goal at
   115,200 is 75 %, LOG_DATA's 97-byte payload in a 109-byte frame allowing 82.6 %), the
-  robot's BALANCE_LOOP overruns meanwhile (goal: none) beside those of an idle window of
-  the same length just before, and the bytes checked against the robot's file. Goal
-  over UDP: >= 1 MB/s.
+  robot's own BALANCE_LOOP overrun count before and after the download (goal: none
+  added) beside those of an idle window of the same length just before, its loop's
+  ticks against its clock over the download, and the bytes checked against the robot's
+  file. Goal over UDP: >= 1 MB/s.
 - ``replay``: the same ptys, the robot balancing; for ``WATCH_S`` seconds of its clock,
   the share of its loop's ticks whose filter inputs arrive (BALANCE_STATE and
   BALANCE_FILTER_INPUTS), the rate of BALANCE_STATE, and the batches' share of the line.
@@ -48,10 +49,19 @@ class Download:
     size: int
     seconds: float
     requests: int
-    overruns: int
+    overruns_before: int
+    overruns_after: int
+    """The robot's BALANCE_LOOP overrun count (since boot) just before and after."""
     idle_overruns: int
     """Overruns in a window as long as the download's just before it, the robot idle."""
+    ticks: int
+    robot_s: float
+    """The loop's ticks and the robot's clock (s) from before to after the download."""
     same: bool
+
+    @property
+    def overruns(self) -> int:
+        return self.overruns_after - self.overruns_before
 
     @property
     def rate(self) -> float:
@@ -68,10 +78,11 @@ def _url(serve: Serve, baud: int | None) -> str:
     return serve.url if baud is None else f"{serve.where.split()[0]},{baud}"
 
 
-def _overruns(session: Session) -> int:
+def _loop(session: Session) -> m.Message:
+    """The robot's next BALANCE_LOOP (overruns and ticks since boot, its clock)."""
     sub = session.subscribe(m.BalanceLoop)
     try:
-        return int(sub.get(5.0).msg.overruns)
+        return sub.get(5.0).msg
     finally:
         session.unsubscribe(sub)
 
@@ -87,13 +98,13 @@ def measure_download(baud: int | None) -> Download:
                 time.sleep(ARMED_S[baud])
                 session.command(m.Cmd.STOP, *([0.0] * 6), 2.0)
                 listing = list_logs(session)
-                idle_from = _overruns(session)
+                idle_from = _loop(session)
                 time.sleep(IDLE_S)
-                before = _overruns(session)
-                idle = before - idle_from
+                before = _loop(session)
+                idle = before.overruns - idle_from.overruns
                 out = Path(tmp) / "down.mcap"
                 done = download(session, listing.entries[-1], out, listing)
-                after = _overruns(session)
+                after = _loop(session)
                 same = out.read_bytes() == sorted(folder.glob("*.mcap"))[-1].read_bytes()
         finally:
             serve.stop()
@@ -102,7 +113,17 @@ def measure_download(baud: int | None) -> Download:
     # The idle window's overruns scaled to the download's length.
     scaled = round(idle * done.seconds / IDLE_S)
     return Download(
-        line, cap, done.entry.size, done.seconds, done.requests, after - before, scaled, same
+        line,
+        cap,
+        done.entry.size,
+        done.seconds,
+        done.requests,
+        int(before.overruns),
+        int(after.overruns),
+        scaled,
+        int(after.ticks - before.ticks),
+        (after.time_usec - before.time_usec) * 1e-6,
+        same,
     )
 
 
@@ -113,12 +134,15 @@ def downloads() -> list[Download]:
 def print_downloads(rows: list[Download]) -> None:
     print("log download: the robot's on-board log over MAVLink's log protocol")
     head = f"  {'line':<20} {'bytes':>9} {'s':>7} {'rate':>12} {'of line':>8}"
-    print(f"{head} requests overruns (idle) same")
+    print(f"{head} requests  overruns before -> after (idle)  ticks/robot s  same")
     for r in rows:
         share = f"{100 * r.rate / r.capacity_bps:.1f} %" if r.capacity_bps else "-"
+        overruns = (
+            f"{r.overruns_before} -> {r.overruns_after} (+{r.overruns}; idle +{r.idle_overruns})"
+        )
         print(
             f"  {r.line:<20} {r.size:>9} {r.seconds:>7.2f} {r.rate / 1000:>8.1f} kB/s"
-            f" {share:>8} {r.requests:>8} {r.overruns:>8} ({r.idle_overruns}) {r.same}"
+            f" {share:>8} {r.requests:>8}  {overruns:<30} {r.ticks}/{r.robot_s:.2f}  {r.same}"
         )
 
 

@@ -25,8 +25,9 @@ host sends, ``rxerrors`` the datagrams lost on their way to it, ``rssi``/``remrs
 ``noise``/``remnoise`` fixed, ``fixed`` 0 (no error correction).
 
 On the project's UDP links one datagram carries one MAVLink frame, so all of this acts on
-frames. From a shell, between a ground station and ``sim serve`` (or a real robot's
-UDP endpoint)::
+frames; a log download's LOG_DATA go several to a datagram (as ArduPilot's do), so there
+it acts on bunches of up to twelve blocks. From a shell, between a ground station and
+``sim serve`` (or a real robot's UDP endpoint)::
 
     python -m protocol.netem --to 127.0.0.1:14550 --loss 20 --jitter 50
     python -m protocol.netem --to 127.0.0.1:14550 --rate 5760 --radio-status   # a 57,600 radio
