@@ -4,15 +4,16 @@ how much of the loop an exact replay gets from what each line carries.
 Run ``python bench/links.py`` (its sections follow the telemetry's), or this file alone. For each
 line `sim serve` runs in its own process:
 
-- ``download``: a pty at 57,600, 115,200 and 921,600 baud (``--pty --baud B``) and
-  loopback UDP, with ``--log-dir``: the robot armed for a moment, then its log fetched by
-  the ground station's own download (:func:`groundstation.onboard_logs.download`).
-  Rate in bytes/s and as a share of the line's raw capacity (baud / 10; the goal at
-  115,200 is 75 %, LOG_DATA's 97-byte payload in a 109-byte frame allowing 82.6 %), the
-  robot's own BALANCE_LOOP overrun count before and after the download (goal: none
-  added) beside those of an idle window of the same length just before, its loop's
-  ticks against its clock over the download, and the bytes checked against the robot's
-  file. Goal over UDP: >= 1 MB/s.
+- ``download``: a pty at 57,600, 115,200 and 921,600 baud (``--pty --baud B``; 115,200
+  also signed, ``--key``) and loopback UDP, with ``--log-dir``: the robot armed for a
+  moment, then its log fetched by the ground station's own download
+  (:func:`groundstation.onboard_logs.download`). Rate in bytes/s and as a share of the
+  line's raw capacity (baud / 10; the goal at 115,200 is 75 %, LOG_DATA's 97-byte
+  payload in a 109-byte frame allowing 82.6 %; signed, 122 bytes, 73.8 %, the goal
+  67 %), the robot's own BALANCE_LOOP overrun count before and after the download
+  (goal: none added) beside those of an idle window of the same length just before, its
+  loop's ticks against its clock over the download, and the bytes checked against the
+  robot's file. Goal over UDP: >= 1 MB/s.
 - ``replay``: the same ptys, the robot balancing; for ``WATCH_S`` seconds of its clock,
   the share of its loop's ticks whose filter inputs arrive (BALANCE_STATE and
   BALANCE_FILTER_INPUTS), the rate of BALANCE_STATE, and the batches' share of the line.
@@ -34,6 +35,7 @@ from bench.harness import Serve  # noqa: E402
 from groundstation.onboard_logs import download, list_logs  # noqa: E402
 from groundstation.session import Session  # noqa: E402
 from protocol import messages as m  # noqa: E402
+from protocol.signing import write_key  # noqa: E402
 
 BAUDS = (57600, 115200, 921600)
 #: Seconds armed per line: a log of about 120 kB a second, fetched in a few tens of s.
@@ -68,10 +70,11 @@ class Download:
         return self.size / self.seconds if self.seconds else 0.0
 
 
-def _serve(folder: Path, baud: int | None) -> Serve:
+def _serve(folder: Path, baud: int | None, key: Path | None) -> Serve:
+    signing = ("--key", str(key)) if key is not None else ()
     if baud is None:
-        return Serve("--log-dir", str(folder))
-    return Serve("--log-dir", str(folder), "--baud", str(baud), pty=True)
+        return Serve("--log-dir", str(folder), *signing)
+    return Serve("--log-dir", str(folder), "--baud", str(baud), *signing, pty=True)
 
 
 def _url(serve: Serve, baud: int | None) -> str:
@@ -87,12 +90,15 @@ def _loop(session: Session) -> m.Message:
         session.unsubscribe(sub)
 
 
-def measure_download(baud: int | None) -> Download:
+def measure_download(baud: int | None, signed: bool = False) -> Download:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp) / "logs"
-        serve = _serve(folder, baud)
+        key = Path(tmp) / "key" if signed else None
+        if key is not None:
+            write_key(key)
+        serve = _serve(folder, baud, key)
         try:
-            with Session(_url(serve, baud), command="bench") as session:
+            with Session(_url(serve, baud), key, command="bench") as session:
                 session.wait_robot(30.0)
                 session.command(m.Cmd.BALANCE, *([0.0] * 6), 1.0)
                 time.sleep(ARMED_S[baud])
@@ -109,6 +115,7 @@ def measure_download(baud: int | None) -> Download:
         finally:
             serve.stop()
     line = "UDP loopback" if baud is None else f"pty {baud:,} baud"
+    line += ", signed" if signed else ""
     cap = None if baud is None else baud / 10.0
     # The idle window's overruns scaled to the download's length.
     scaled = round(idle * done.seconds / IDLE_S)
@@ -128,12 +135,12 @@ def measure_download(baud: int | None) -> Download:
 
 
 def downloads() -> list[Download]:
-    return [measure_download(b) for b in (None, *BAUDS)]
+    return [*(measure_download(b) for b in (None, *BAUDS)), measure_download(115200, True)]
 
 
 def print_downloads(rows: list[Download]) -> None:
     print("log download: the robot's on-board log over MAVLink's log protocol")
-    head = f"  {'line':<20} {'bytes':>9} {'s':>7} {'rate':>12} {'of line':>8}"
+    head = f"  {'line':<28} {'bytes':>9} {'s':>7} {'rate':>12} {'of line':>8}"
     print(f"{head} requests  overruns before -> after (idle)  ticks/robot s  same")
     for r in rows:
         share = f"{100 * r.rate / r.capacity_bps:.1f} %" if r.capacity_bps else "-"
@@ -141,7 +148,7 @@ def print_downloads(rows: list[Download]) -> None:
             f"{r.overruns_before} -> {r.overruns_after} (+{r.overruns}; idle +{r.idle_overruns})"
         )
         print(
-            f"  {r.line:<20} {r.size:>9} {r.seconds:>7.2f} {r.rate / 1000:>8.1f} kB/s"
+            f"  {r.line:<28} {r.size:>9} {r.seconds:>7.2f} {r.rate / 1000:>8.1f} kB/s"
             f" {share:>8} {r.requests:>8}  {overruns:<30} {r.ticks}/{r.robot_s:.2f}  {r.same}"
         )
 

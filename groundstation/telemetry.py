@@ -143,6 +143,9 @@ class LineUse:
     """The radio's free buffer in its last RADIO_STATUS, % (None: no radio heard)."""
     held_back: int
     streams: list[StreamUse]
+    log_data_bps: float = 0.0
+    """LOG_DATA the robot sent over its last second: a log download runs while > 0 (the
+    streams then reduced to ``budget_bps`` where the line's rate is known)."""
 
 
 @dataclass(frozen=True)
@@ -389,6 +392,7 @@ def line_use(msg: m.Message, received_hz: dict[str, float]) -> LineUse:
         radio_txbuf=None if int(msg.txbuf) == 255 else int(msg.txbuf),
         held_back=int(msg.held_back),
         streams=streams,
+        log_data_bps=float(msg.log_data),
     )
 
 

@@ -340,6 +340,9 @@ class RobotServer:
         )
         self._log_credit = 0.0
         self._log_at: float | None = None
+        # LOG_DATA bytes sent since the robot time (s) of the last BALANCE_LINK.
+        self._log_bytes = 0
+        self._log_since = robot.time_usec * 1e-6
         self._clock = clock
         self._downloading = False
         self._batcher = FilterBatcher()
@@ -409,6 +412,7 @@ class RobotServer:
         line's use, not against the budget the streams and what goes first keep."""
         n = len(msgs) * frame_bytes(m.LogData.id, self.line.signed)
         t = self.robot.time_usec * 1e-6
+        self._log_bytes += n
         if self._fills_link():
             self.line.carried(n, t)
         else:
@@ -976,7 +980,7 @@ class RobotServer:
             self._next_stats = now + STATS_PERIOD_S
             self._loop_report = self.stats.report()
             self._send(self._loop_message(), None)
-            self._send(self.line.report(self.robot.time_usec, self.grants()), None)
+            self._send(self._link_message(), None)
             if self.log_folder is not None:
                 self.log_folder.enforce_cap()
         for log in self._writers():
@@ -1029,6 +1033,20 @@ class RobotServer:
         battery = battery_mv(self.robot.active_params.mot_vsup_v)
         return m.SysStatus(
             sensors, sensors, health, min(load, 1000), battery, -1, -1, drop, 0, 0, 0, 0, 0
+        )
+
+    def _link_message(self) -> m.Message:
+        """BALANCE_LINK, with the streams' budget in effect (reduced while a log download
+        runs on a line whose rate is known) and LOG_DATA's bytes a second since the last."""
+        t = self.robot.time_usec * 1e-6
+        span = t - self._log_since
+        log_bps = self._log_bytes / span if span > 0 else 0.0
+        self._log_bytes, self._log_since = 0, t
+        rate = self.line.rate
+        reduced = self._downloading and rate is not None
+        budget = DOWNLOAD_TELEMETRY_SHARE * rate if reduced and rate is not None else None
+        return self.line.report(
+            self.robot.time_usec, self.grants(), budget=budget, log_data_bps=log_bps
         )
 
     def _loop_message(self) -> m.Message:

@@ -15,7 +15,7 @@ from groundstation.notice import Notice
 from protocol.shutdown import stop_on_signals
 
 if TYPE_CHECKING:
-    from groundstation.telemetry import Snapshot
+    from groundstation.telemetry import LineUse, Snapshot
 
 app = typer.Typer()
 
@@ -143,7 +143,21 @@ def line_lines(s: Snapshot) -> list[str]:
         for st in line.streams
     ]
     out.append(f"streams   {', '.join(shown) or '-'} (granted of asked)")
+    if line.log_data_bps > 0:
+        out.append(download_line(line))
     return out
+
+
+def download_line(line: LineUse) -> str:
+    """What ``status`` says while a log download runs (BALANCE_LINK.log_data > 0)."""
+    head = f"download  a log download runs: {line.log_data_bps:.0f} B/s of LOG_DATA"
+    if line.rate_bps is None or line.budget_bps is None:
+        return f"{head}; the line's rate is not known to the robot, so telemetry is as asked"
+    share = 100.0 * line.budget_bps / line.rate_bps
+    return (
+        f"{head}; telemetry reduced to {line.budget_bps:.0f} B/s ({share:.0f} % of the line)"
+        " until it ends"
+    )
 
 
 def link_news(silent: float | None, url: str) -> str:

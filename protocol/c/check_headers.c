@@ -59,7 +59,7 @@ int main(void) {
     float asked[10] = {200.0f, 10.0f};
     float granted[10] = {35.5f, 1.75f};
     mavlink_msg_balance_link_pack(1, 1, &msg, 1234567, 5760.0f, 4032.0f, 4100.0f, 3900.0f, ids,
-                                  asked, granted, 3, 40, BALANCE_LINE_SOURCE_BAUD, 87);
+                                  asked, granted, 3, 40, BALANCE_LINE_SOURCE_BAUD, 87, 9350.0f);
     failed |= emit(&msg);
 
     return failed;

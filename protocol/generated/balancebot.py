@@ -7008,22 +7008,22 @@ class MAVLink_balance_link_message(MAVLink_message):
 
     id = MAVLINK_MSG_ID_BALANCE_LINK
     msgname = "BALANCE_LINK"
-    fieldnames = ["time_usec", "line_rate", "budget", "used", "telemetry", "stream_id", "asked", "granted", "held_back", "slowdown", "source", "txbuf"]
-    ordered_fieldnames = ["time_usec", "line_rate", "budget", "used", "telemetry", "stream_id", "asked", "granted", "held_back", "slowdown", "source", "txbuf"]
-    fieldtypes = ["uint64_t", "float", "float", "float", "float", "uint32_t", "float", "float", "uint32_t", "uint16_t", "uint8_t", "uint8_t"]
+    fieldnames = ["time_usec", "line_rate", "budget", "used", "telemetry", "stream_id", "asked", "granted", "held_back", "slowdown", "source", "txbuf", "log_data"]
+    ordered_fieldnames = ["time_usec", "line_rate", "budget", "used", "telemetry", "stream_id", "asked", "granted", "held_back", "slowdown", "source", "txbuf", "log_data"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "uint32_t", "float", "float", "uint32_t", "uint16_t", "uint8_t", "uint8_t", "float"]
     fielddisplays_by_name: Dict[str, str] = {}
     fieldenums_by_name: Dict[str, str] = {"source": "BALANCE_LINE_SOURCE"}
-    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "line_rate": "B/s", "budget": "B/s", "used": "B/s", "telemetry": "B/s", "asked": "Hz", "granted": "Hz", "slowdown": "ms", "txbuf": "%"}
-    native_format = bytearray(b"<QffffIffIHBB")
-    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]
-    lengths = [1, 1, 1, 1, 1, 10, 10, 10, 1, 1, 1, 1]
-    array_lengths = [0, 0, 0, 0, 0, 10, 10, 10, 0, 0, 0, 0]
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "line_rate": "B/s", "budget": "B/s", "used": "B/s", "telemetry": "B/s", "asked": "Hz", "granted": "Hz", "slowdown": "ms", "txbuf": "%", "log_data": "B/s"}
+    native_format = bytearray(b"<QffffIffIHBBf")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]
+    lengths = [1, 1, 1, 1, 1, 10, 10, 10, 1, 1, 1, 1, 1]
+    array_lengths = [0, 0, 0, 0, 0, 10, 10, 10, 0, 0, 0, 0, 0]
     crc_extra = 243
-    unpacker = struct.Struct("<Qffff10I10f10fIHBB")
+    unpacker = struct.Struct("<Qffff10I10f10fIHBBf")
     instance_field = None
     instance_offset = -1
 
-    def __init__(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int):
+    def __init__(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int, log_data: float = 0):
         MAVLink_message.__init__(self, MAVLink_balance_link_message.id, MAVLink_balance_link_message.msgname)
         self._fieldnames = MAVLink_balance_link_message.fieldnames
         self._instance_field = MAVLink_balance_link_message.instance_field
@@ -7040,9 +7040,10 @@ class MAVLink_balance_link_message(MAVLink_message):
         self.slowdown = slowdown
         self.source = source
         self.txbuf = txbuf
+        self.log_data = log_data
 
     def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
-        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.line_rate, self.budget, self.used, self.telemetry, self.stream_id[0], self.stream_id[1], self.stream_id[2], self.stream_id[3], self.stream_id[4], self.stream_id[5], self.stream_id[6], self.stream_id[7], self.stream_id[8], self.stream_id[9], self.asked[0], self.asked[1], self.asked[2], self.asked[3], self.asked[4], self.asked[5], self.asked[6], self.asked[7], self.asked[8], self.asked[9], self.granted[0], self.granted[1], self.granted[2], self.granted[3], self.granted[4], self.granted[5], self.granted[6], self.granted[7], self.granted[8], self.granted[9], self.held_back, self.slowdown, self.source, self.txbuf), force_mavlink1=force_mavlink1)
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.line_rate, self.budget, self.used, self.telemetry, self.stream_id[0], self.stream_id[1], self.stream_id[2], self.stream_id[3], self.stream_id[4], self.stream_id[5], self.stream_id[6], self.stream_id[7], self.stream_id[8], self.stream_id[9], self.asked[0], self.asked[1], self.asked[2], self.asked[3], self.asked[4], self.asked[5], self.asked[6], self.asked[7], self.asked[8], self.asked[9], self.granted[0], self.granted[1], self.granted[2], self.granted[3], self.granted[4], self.granted[5], self.granted[6], self.granted[7], self.granted[8], self.granted[9], self.held_back, self.slowdown, self.source, self.txbuf, self.log_data), force_mavlink1=force_mavlink1)
 
 
 # Define name on the class for backwards compatibility (it is now msgname).
@@ -17980,7 +17981,7 @@ class MAVLink(object):
         """
         self.send(self.balance_filter_inputs_encode(time_usec, gyro_rate, accel_pitch, count, mode), force_mavlink1=force_mavlink1)
 
-    def balance_link_encode(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int) -> MAVLink_balance_link_message:
+    def balance_link_encode(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int, log_data: float = 0) -> MAVLink_balance_link_message:
         """
         The robot's line, once a second: the byte rate it keeps to, what it
         sent over the last second of its own clock, and what each
@@ -18000,11 +18001,12 @@ class MAVLink(object):
         slowdown                  : Added to every stream's interval after RADIO_STATUS reports a filling radio buffer. [ms] (type:uint16_t)
         source                    : Where line_rate comes from. (type:uint8_t, values:BALANCE_LINE_SOURCE)
         txbuf                     : The radio's free buffer in its last RADIO_STATUS (255: none received). [%] (type:uint8_t)
+        log_data                  : Bytes of LOG_DATA the robot sent over the last second (0: no log download runs). While one runs, on a line whose rate is known, the streams are reduced to what the link needs and budget says to how much. [B/s] (type:float)
 
         """
-        return MAVLink_balance_link_message(time_usec, line_rate, budget, used, telemetry, stream_id, asked, granted, held_back, slowdown, source, txbuf)
+        return MAVLink_balance_link_message(time_usec, line_rate, budget, used, telemetry, stream_id, asked, granted, held_back, slowdown, source, txbuf, log_data)
 
-    def balance_link_send(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int, force_mavlink1: bool = False) -> None:
+    def balance_link_send(self, time_usec: int, line_rate: float, budget: float, used: float, telemetry: float, stream_id: Sequence[int], asked: Sequence[float], granted: Sequence[float], held_back: int, slowdown: int, source: int, txbuf: int, log_data: float = 0, force_mavlink1: bool = False) -> None:
         """
         The robot's line, once a second: the byte rate it keeps to, what it
         sent over the last second of its own clock, and what each
@@ -18024,9 +18026,10 @@ class MAVLink(object):
         slowdown                  : Added to every stream's interval after RADIO_STATUS reports a filling radio buffer. [ms] (type:uint16_t)
         source                    : Where line_rate comes from. (type:uint8_t, values:BALANCE_LINE_SOURCE)
         txbuf                     : The radio's free buffer in its last RADIO_STATUS (255: none received). [%] (type:uint8_t)
+        log_data                  : Bytes of LOG_DATA the robot sent over the last second (0: no log download runs). While one runs, on a line whose rate is known, the streams are reduced to what the link needs and budget says to how much. [B/s] (type:float)
 
         """
-        self.send(self.balance_link_encode(time_usec, line_rate, budget, used, telemetry, stream_id, asked, granted, held_back, slowdown, source, txbuf), force_mavlink1=force_mavlink1)
+        self.send(self.balance_link_encode(time_usec, line_rate, budget, used, telemetry, stream_id, asked, granted, held_back, slowdown, source, txbuf, log_data), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """

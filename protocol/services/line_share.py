@@ -280,14 +280,24 @@ class TelemetryLine:
         self._count(n, now, stream=True)
         return True
 
-    def report(self, time_usec: int, grants: Iterable[StreamGrant]) -> m.Message:
-        """BALANCE_LINK: the line and the streams, as the ground station shows them."""
+    def report(
+        self,
+        time_usec: int,
+        grants: Iterable[StreamGrant],
+        *,
+        budget: float | None = None,
+        log_data_bps: float = 0.0,
+    ) -> m.Message:
+        """BALANCE_LINK: the line and the streams, as the ground station shows them.
+        ``budget``: the streams' budget in effect when not :attr:`stream_budget` (a log
+        download reduces it); ``log_data_bps``: LOG_DATA over the last second."""
         shown = list(grants)[:10]
         ids = [g.msg_id for g in shown] + [0] * (10 - len(shown))
         asked = [StreamGrant.hz(g.asked_s) for g in shown] + [0.0] * (10 - len(shown))
         granted = [StreamGrant.hz(g.granted_s) for g in shown] + [0.0] * (10 - len(shown))
         rate = self.rate
-        budget = self.stream_budget
+        if budget is None:
+            budget = self.stream_budget
         return m.BalanceLink(
             time_usec,
             rate if rate is not None else 0.0,
@@ -301,6 +311,7 @@ class TelemetryLine:
             self.slowdown_ms,
             int(self.source),
             self.txbuf,
+            log_data_bps,
         )
 
 

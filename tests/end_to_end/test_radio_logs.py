@@ -7,11 +7,17 @@
   estimate (the replay identity).
 - `log download` over the same line is the robot's file, byte for byte (the replay
   and the tuning run in this process: the commands' own output is tested elsewhere).
+- While a download runs, the robot's BALANCE_LINK says so and `status` says that the
+  telemetry is reduced (to 5 % of the line); its loop ran a tick for every period of its
+  own clock meanwhile (BALANCE_LOOP's ticks against its time stamps). Whether a tick
+  started late (an overrun) depends on how loaded this machine is, so the overrun count
+  is not asserted here: bench/links_logs.py prints it before and after each download.
 """
 
 from __future__ import annotations
 
 import subprocess
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,8 +27,12 @@ import pytest
 from analysis.refilter import refilter
 from analysis.tune import tune
 from bench.harness import Serve, gs_command
+from groundstation.cli.status import line_lines
+from groundstation.onboard_logs import Downloaded, download, list_logs
 from groundstation.session import Session
+from groundstation.telemetry import TelemetryModel
 from protocol import messages as m
+from protocol.client import Received
 
 BAUD = 115200
 
@@ -80,3 +90,51 @@ def test_a_download_over_115200_is_the_robots_file(line: tuple[str, Path], tmp_p
     ran = _gs(url, "log", "download", "--latest", "--out", str(out))
     assert ran.returncode == 0, ran.stderr
     assert out.read_bytes() == sorted(folder.glob("*.mcap"))[-1].read_bytes()
+
+
+def _next(session: Session, cls: type[m.Message]) -> m.Message:
+    sub = session.subscribe(cls)
+    try:
+        return sub.get(10.0).msg
+    finally:
+        session.unsubscribe(sub)
+
+
+def test_a_download_over_115200_says_telemetry_is_reduced_and_every_tick_runs(
+    line: tuple[str, Path], tmp_path: Path
+) -> None:
+    url, folder = line
+    with Session(url, command="test") as session:
+        session.wait_robot(30.0)
+        session.command(m.Cmd.BALANCE, *([0.0] * 6), 201.0)
+        time.sleep(0.5)
+        session.command(m.Cmd.STOP, *([0.0] * 6), 202.0)
+        listing = list_logs(session)
+        before = _next(session, m.BalanceLoop)
+        heard: list[Received] = []
+        sub = session.subscribe()
+        done: list[Downloaded] = []
+        out = tmp_path / "down.mcap"
+        fetch = threading.Thread(
+            target=lambda: done.append(download(session, listing.entries[-1], out, listing))
+        )
+        fetch.start()
+        while fetch.is_alive() or sub.qsize():
+            heard += sub.drain()
+            time.sleep(0.05)
+        fetch.join()
+        session.unsubscribe(sub)
+        after = _next(session, m.BalanceLoop)
+    assert done and out.read_bytes() == sorted(folder.glob("*.mcap"))[-1].read_bytes()
+    # Every period of the robot's clock had its tick while the download ran.
+    period_us = 1e6 / 200
+    assert after.ticks - before.ticks == round((after.time_usec - before.time_usec) / period_us)
+    # The robot's own report says a download runs, and status says what that means.
+    model = TelemetryModel()
+    said = []
+    for item in heard:
+        model.feed(item.time, item.msg)
+        if isinstance(item.msg, m.BalanceLink) and item.msg.log_data > 0:
+            said.append(line_lines(model.snapshot(item.time))[-1])
+    assert said, "no BALANCE_LINK said a download runs"
+    assert all("telemetry reduced to 576 B/s (5 % of the line)" in text for text in said), said

@@ -141,6 +141,32 @@ def test_the_robots_line_report_with_what_each_stream_gets() -> None:
     assert json.loads(json.dumps(snap.to_json()))["line"]["streams"][1]["asked_hz"] == 10.0
 
 
+def test_status_says_telemetry_is_reduced_while_a_log_download_runs() -> None:
+    from groundstation.cli.status import line_lines
+
+    ids = [m.BalanceState.id] + [0] * 9
+    asked, granted = [200.0] + [0.0] * 9, [5.1] + [0.0] * 9
+
+    def report(rate: float, budget: float, log_data: float) -> list[str]:
+        model = TelemetryModel()
+        args = (rate, budget, 11000.0, 500.0, ids, asked, granted, 0, 0, 1, 255, log_data)
+        model.feed(T0, from_robot(m.BalanceLink(5_000_000, *args)))
+        snap = model.snapshot(T0)
+        assert snap.line is not None and snap.line.log_data_bps == log_data
+        return line_lines(snap)
+
+    # 115,200 baud: the streams' budget reduced to 5 % of the line (576 of 11,520 B/s).
+    text = report(11520.0, 576.0, 10200.0)
+    assert text[-1] == (
+        "download  a log download runs: 10200 B/s of LOG_DATA; telemetry reduced to"
+        " 576 B/s (5 % of the line) until it ends"
+    )
+    assert not any("download" in line for line in report(11520.0, 8064.0, 0.0))
+    # A line whose rate the robot does not know (UDP) is not budgeted: said so.
+    text = report(0.0, 0.0, 1.2e6)
+    assert text[-1].endswith("the line's rate is not known to the robot, so telemetry is as asked")
+
+
 def test_the_dashboard_shows_the_line_and_the_streams_it_slows() -> None:
     from groundstation.dashboard.widgets import robot_lines
 

@@ -42,4 +42,4 @@ def test_frames_packed_in_c_decode_in_python(tmp_path: Path) -> None:
     assert (link.line_rate, link.budget, link.held_back, link.slowdown) == (5760, 4032, 3, 40)
     assert list(link.stream_id[:3]) == [m.BalanceState.id, m.Attitude.id, 0]
     assert list(link.granted[:2]) == [35.5, 1.75]
-    assert (link.source, link.txbuf) == (m.LineSource.BAUD, 87)
+    assert (link.source, link.txbuf, link.log_data) == (m.LineSource.BAUD, 87, 9350.0)
