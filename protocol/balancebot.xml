@@ -188,7 +188,7 @@
       <field type="uint8_t" name="source" enum="BALANCE_LINE_SOURCE">Where line_rate comes from.</field>
       <field type="uint8_t" name="txbuf" units="%">The radio's free buffer in its last RADIO_STATUS (255: none received).</field>
       <extensions/>
-      <field type="float" name="log_data" units="B/s">Bytes of LOG_DATA the robot sent over the last second (0: no log download runs). While one runs, on a line whose rate is known, the streams are reduced to what the link needs and budget says to how much.</field>
+      <field type="float" name="log_data" units="B/s">Bytes of LOG_DATA the robot sent over the last second while a log download runs (0: none runs). While one runs, on a line whose rate is known, the streams are reduced to what the link needs and budget says to how much.</field>
     </message>
   </messages>
 </mavlink>

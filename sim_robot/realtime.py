@@ -1037,10 +1037,11 @@ class RobotServer:
 
     def _link_message(self) -> m.Message:
         """BALANCE_LINK, with the streams' budget in effect (reduced while a log download
-        runs on a line whose rate is known) and LOG_DATA's bytes a second since the last."""
+        runs on a line whose rate is known) and, while one runs, LOG_DATA's bytes a
+        second since the last (0 once it is over: the budget is back too)."""
         t = self.robot.time_usec * 1e-6
         span = t - self._log_since
-        log_bps = self._log_bytes / span if span > 0 else 0.0
+        log_bps = self._log_bytes / span if span > 0 and self._downloading else 0.0
         self._log_bytes, self._log_since = 0, t
         rate = self.line.rate
         reduced = self._downloading and rate is not None

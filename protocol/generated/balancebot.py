@@ -18001,7 +18001,7 @@ class MAVLink(object):
         slowdown                  : Added to every stream's interval after RADIO_STATUS reports a filling radio buffer. [ms] (type:uint16_t)
         source                    : Where line_rate comes from. (type:uint8_t, values:BALANCE_LINE_SOURCE)
         txbuf                     : The radio's free buffer in its last RADIO_STATUS (255: none received). [%] (type:uint8_t)
-        log_data                  : Bytes of LOG_DATA the robot sent over the last second (0: no log download runs). While one runs, on a line whose rate is known, the streams are reduced to what the link needs and budget says to how much. [B/s] (type:float)
+        log_data                  : Bytes of LOG_DATA the robot sent over the last second while a log download runs (0: none runs). While one runs, on a line whose rate is known, the streams are reduced to what the link needs and budget says to how much. [B/s] (type:float)
 
         """
         return MAVLink_balance_link_message(time_usec, line_rate, budget, used, telemetry, stream_id, asked, granted, held_back, slowdown, source, txbuf, log_data)
@@ -18026,7 +18026,7 @@ class MAVLink(object):
         slowdown                  : Added to every stream's interval after RADIO_STATUS reports a filling radio buffer. [ms] (type:uint16_t)
         source                    : Where line_rate comes from. (type:uint8_t, values:BALANCE_LINE_SOURCE)
         txbuf                     : The radio's free buffer in its last RADIO_STATUS (255: none received). [%] (type:uint8_t)
-        log_data                  : Bytes of LOG_DATA the robot sent over the last second (0: no log download runs). While one runs, on a line whose rate is known, the streams are reduced to what the link needs and budget says to how much. [B/s] (type:float)
+        log_data                  : Bytes of LOG_DATA the robot sent over the last second while a log download runs (0: none runs). While one runs, on a line whose rate is known, the streams are reduced to what the link needs and budget says to how much. [B/s] (type:float)
 
         """
         self.send(self.balance_link_encode(time_usec, line_rate, budget, used, telemetry, stream_id, asked, granted, held_back, slowdown, source, txbuf, log_data), force_mavlink1=force_mavlink1)
