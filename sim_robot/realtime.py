@@ -177,10 +177,10 @@ LOG_BUNCH: Final = 12  # LOG_DATA frames: one UDP datagram (protocol.endpoint's 
 # holding LOG_FILL_S of the line's bytes, as ArduPilot sends LOG_DATA while its UART has
 # room: the line carries what the streams and what goes first leave of it, and a command's
 # reply waits at most that long behind LOG_DATA. Where the line's rate is TEL_LINE_RATE
-# (a radio bridge the robot cannot see), a download gets SERIAL_LOG_SHARE of it. The
+# (a radio bridge the robot cannot see), a download gets BRIDGE_LOG_SHARE of it. The
 # streams are reduced to DOWNLOAD_TELEMETRY_SHARE of the line meanwhile.
 LOG_FILL_S: Final = 0.05
-SERIAL_LOG_SHARE: Final = 0.92
+BRIDGE_LOG_SHARE: Final = 0.92
 DOWNLOAD_TELEMETRY_SHARE: Final = 0.05
 # BALANCE_FILTER_INPUTS goes before the other streams on a line while it takes at most
 # this share of the streams' budget (at 200 Hz: 51 % of a 57,600 line's, 25 % of 115,200's).
@@ -706,7 +706,7 @@ class RobotServer:
                 if bunch <= 0 or self.logs.tick(now, bunch) < bunch:
                     break
             return
-        rate = SERIAL_LOG_SHARE * line if line is not None else LOG_UDP_BYTES_S
+        rate = BRIDGE_LOG_SHARE * line if line is not None else LOG_UDP_BYTES_S
         last = self._log_at if self._log_at is not None else now
         since = min(max(now - last, 0.0), LOG_BURST_S)
         self._log_at = now
