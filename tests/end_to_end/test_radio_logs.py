@@ -119,11 +119,12 @@ def test_a_download_over_115200_says_telemetry_is_reduced_and_every_tick_runs(
             target=lambda: done.append(download(session, listing.entries[-1], out, listing))
         )
         fetch.start()
-        while fetch.is_alive() or sub.qsize():
+        while fetch.is_alive():
             heard += sub.drain()
             time.sleep(0.05)
         fetch.join()
         session.unsubscribe(sub)
+        heard += sub.drain()
         after = _next(session, m.BalanceLoop)
     assert done and out.read_bytes() == sorted(folder.glob("*.mcap"))[-1].read_bytes()
     # Every period of the robot's clock had its tick while the download ran.
