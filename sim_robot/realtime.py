@@ -771,23 +771,32 @@ class RobotServer:
         line = self.line
         param_s = line.param_interval()
         rate = line.rate
-        log_rate = 0.0
-        if self._downloading:
-            log_rate = SERIAL_LOG_SHARE * rate if rate is not None else LOG_UDP_BYTES_S
-        return line.line_plan(
-            plan,
-            riders=self._riders(),
-            reports=dict.fromkeys(REPORTS, STATS_PERIOD_S),
-            paced={
-                m.ParamValue.id: (
-                    frame_bytes(m.ParamValue.id, line.signed) / param_s
-                    if param_s > 0
-                    else math.inf
-                ),
-                m.LogData.id: log_rate,
-            },
-            answers=ANSWERS,
-        )
+
+        def planned(log_rate: float) -> LinePlan:
+            return line.line_plan(
+                plan,
+                riders=self._riders(),
+                reports=dict.fromkeys(REPORTS, STATS_PERIOD_S),
+                paced={
+                    m.ParamValue.id: (
+                        frame_bytes(m.ParamValue.id, line.signed) / param_s
+                        if param_s > 0
+                        else math.inf
+                    ),
+                    m.LogData.id: log_rate,
+                },
+                answers=ANSWERS,
+            )
+
+        if not self._downloading:
+            return planned(0.0)
+        if rate is None:
+            return planned(LOG_UDP_BYTES_S)
+        if self._fills_link():
+            # A serial line's download takes all the rest; the answers go before it (each
+            # one delays LOG_DATA), so they have no share of their own meanwhile.
+            return planned(planned(0.0).answers_bps or 0.0)
+        return planned(BRIDGE_LOG_SHARE * rate)
 
     def _announce_grants(self, plan: Mapping[int, float], answered: set[int]) -> None:
         """MESSAGE_INTERVAL to everyone for each stream whose grant changed since the
