@@ -42,7 +42,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -172,10 +172,15 @@ STATS_PERIOD_S: Final = 1.0
 LOG_UDP_BYTES_S: Final = 2_000_000
 LOG_WORK_S: Final = 0.002
 LOG_BURST_S: Final = 0.02
-LOG_BUNCH: Final = 8
-# The share of a line's bytes (a serial baud, TEL_LINE_RATE) a log download gets; the
-# streams are reduced to DOWNLOAD_TELEMETRY_SHARE meanwhile (what goes first still goes).
-SERIAL_LOG_SHARE: Final = 0.92
+LOG_BUNCH: Final = 12  # LOG_DATA frames: one UDP datagram (protocol.endpoint's JOIN_MAX)
+# A log download on a serial line (its baud known) keeps the link's transmit buffer
+# holding LOG_FILL_S of the line's bytes, as ArduPilot sends LOG_DATA while its UART has
+# room: the line carries what the streams and what goes first leave of it, and a command's
+# reply waits at most that long behind LOG_DATA. Where the line's rate is TEL_LINE_RATE
+# (a radio bridge the robot cannot see), a download gets BRIDGE_LOG_SHARE of it. The
+# streams are reduced to DOWNLOAD_TELEMETRY_SHARE of the line meanwhile.
+LOG_FILL_S: Final = 0.05
+BRIDGE_LOG_SHARE: Final = 0.92
 DOWNLOAD_TELEMETRY_SHARE: Final = 0.05
 # BALANCE_FILTER_INPUTS goes before the other streams on a line while it takes at most
 # this share of the streams' budget (at 200 Hz: 51 % of a 57,600 line's, 25 % of 115,200's).
@@ -331,9 +336,13 @@ class RobotServer:
             send,
             system_id=own[0],
             component_id=own[1],
+            send_blocks=self._send_blocks,
         )
         self._log_credit = 0.0
         self._log_at: float | None = None
+        # LOG_DATA bytes sent since the robot time (s) of the last BALANCE_LINK.
+        self._log_bytes = 0
+        self._log_since = robot.time_usec * 1e-6
         self._clock = clock
         self._downloading = False
         self._batcher = FilterBatcher()
@@ -391,6 +400,24 @@ class RobotServer:
             for log in self._writers():
                 for seq, item in enumerate(items):
                     log.write(item_int_message(item, seq, kind, 0, 0), stamp)
+
+    def _fills_link(self) -> bool:
+        """Whether a log download fills the link's transmit buffer (a serial line whose
+        baud gives the line's rate), rather than a share of the line's budget."""
+        return self.line.source == m.LineSource.BAUD
+
+    def _send_blocks(self, msgs: Sequence[m.Message], peer: Peer) -> None:
+        """A tick's LOG_DATA, joined into as few writes as the link takes (on UDP several
+        a datagram). On a serial line the link paces them: their bytes count in the
+        line's use, not against the budget the streams and what goes first keep."""
+        n = len(msgs) * frame_bytes(m.LogData.id, self.line.signed)
+        t = self.robot.time_usec * 1e-6
+        self._log_bytes += n
+        if self._fills_link():
+            self.line.carried(n, t)
+        else:
+            self.line.spend(n, t)
+        self.endpoint.send_joined(msgs, peer)
 
     def handle(self, peer: Peer, msg: m.Message, now: float) -> None:
         """Take in ``msg`` from ``peer``, received at clock time ``now`` (s)."""
@@ -658,10 +685,11 @@ class RobotServer:
             self.log_folder.finish()
 
     def _serve_logs(self, now: float) -> None:
-        """LOG_DATA for a download: the line's share of the bytes since the last tick
-        (wall clock: a late tick sends what the line carried meanwhile, up to
-        :data:`LOG_BURST_S` of it), in bunches while the tick has spent less than
-        :data:`LOG_WORK_S` of its period, so the loop keeps its rate."""
+        """LOG_DATA for a download, in bunches while the tick has spent less than
+        :data:`LOG_WORK_S` of its period, so the loop keeps its rate: on a serial line as
+        much as the link's transmit buffer has room for (up to :data:`LOG_FILL_S` of the
+        line); otherwise the rate's share of the bytes since the last tick (wall clock: a
+        late tick sends what the line carried meanwhile, up to :data:`LOG_BURST_S` of it)."""
         if not self.logs.transferring(now):
             self.logs.tick(now, 0)
             self._log_at = now
@@ -669,7 +697,16 @@ class RobotServer:
             return
         frame = frame_bytes(m.LogData.id, self.line.signed)
         line = self.line.rate
-        rate = SERIAL_LOG_SHARE * line if line is not None else LOG_UDP_BYTES_S
+        if line is not None and self._fills_link():
+            # As much as the link's transmit buffer has room for, up to LOG_FILL_S of it.
+            fill = LOG_FILL_S * line + frame
+            link = self.endpoint.link
+            while self._clock() - now < LOG_WORK_S:
+                bunch = min(LOG_BUNCH, int((fill - link.pending_bytes()) // frame))
+                if bunch <= 0 or self.logs.tick(now, bunch) < bunch:
+                    break
+            return
+        rate = BRIDGE_LOG_SHARE * line if line is not None else LOG_UDP_BYTES_S
         last = self._log_at if self._log_at is not None else now
         since = min(max(now - last, 0.0), LOG_BURST_S)
         self._log_at = now
@@ -734,23 +771,32 @@ class RobotServer:
         line = self.line
         param_s = line.param_interval()
         rate = line.rate
-        log_rate = 0.0
-        if self._downloading:
-            log_rate = SERIAL_LOG_SHARE * rate if rate is not None else LOG_UDP_BYTES_S
-        return line.line_plan(
-            plan,
-            riders=self._riders(),
-            reports=dict.fromkeys(REPORTS, STATS_PERIOD_S),
-            paced={
-                m.ParamValue.id: (
-                    frame_bytes(m.ParamValue.id, line.signed) / param_s
-                    if param_s > 0
-                    else math.inf
-                ),
-                m.LogData.id: log_rate,
-            },
-            answers=ANSWERS,
-        )
+
+        def planned(log_rate: float) -> LinePlan:
+            return line.line_plan(
+                plan,
+                riders=self._riders(),
+                reports=dict.fromkeys(REPORTS, STATS_PERIOD_S),
+                paced={
+                    m.ParamValue.id: (
+                        frame_bytes(m.ParamValue.id, line.signed) / param_s
+                        if param_s > 0
+                        else math.inf
+                    ),
+                    m.LogData.id: log_rate,
+                },
+                answers=ANSWERS,
+            )
+
+        if not self._downloading:
+            return planned(0.0)
+        if rate is None:
+            return planned(LOG_UDP_BYTES_S)
+        if self._fills_link():
+            # A serial line's download takes all the rest; the answers go before it (each
+            # one delays LOG_DATA), so they have no share of their own meanwhile.
+            return planned(planned(0.0).answers_bps or 0.0)
+        return planned(BRIDGE_LOG_SHARE * rate)
 
     def _announce_grants(self, plan: Mapping[int, float], answered: set[int]) -> None:
         """MESSAGE_INTERVAL to everyone for each stream whose grant changed since the
@@ -943,7 +989,7 @@ class RobotServer:
             self._next_stats = now + STATS_PERIOD_S
             self._loop_report = self.stats.report()
             self._send(self._loop_message(), None)
-            self._send(self.line.report(self.robot.time_usec, self.grants()), None)
+            self._send(self._link_message(), None)
             if self.log_folder is not None:
                 self.log_folder.enforce_cap()
         for log in self._writers():
@@ -996,6 +1042,21 @@ class RobotServer:
         battery = battery_mv(self.robot.active_params.mot_vsup_v)
         return m.SysStatus(
             sensors, sensors, health, min(load, 1000), battery, -1, -1, drop, 0, 0, 0, 0, 0
+        )
+
+    def _link_message(self) -> m.Message:
+        """BALANCE_LINK, with the streams' budget in effect (reduced while a log download
+        runs on a line whose rate is known) and, while one runs, LOG_DATA's bytes a
+        second since the last (0 once it is over: the budget is back too)."""
+        t = self.robot.time_usec * 1e-6
+        span = t - self._log_since
+        log_bps = self._log_bytes / span if span > 0 and self._downloading else 0.0
+        self._log_bytes, self._log_since = 0, t
+        rate = self.line.rate
+        reduced = self._downloading and rate is not None
+        budget = DOWNLOAD_TELEMETRY_SHARE * rate if reduced and rate is not None else None
+        return self.line.report(
+            self.robot.time_usec, self.grants(), budget=budget, log_data_bps=log_bps
         )
 
     def _loop_message(self) -> m.Message:

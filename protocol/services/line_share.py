@@ -261,6 +261,13 @@ class TelemetryLine:
             self._budget.spend(n)
         self._count(n, now, stream=False)
 
+    def carried(self, n: int, now: float) -> None:
+        """``n`` bytes were sent at robot time ``now`` (s) that the link itself paces (a
+        log download filling a serial line's transmit buffer): counted in the line's
+        use, not taken from the budget, which the streams and what goes first keep."""
+        self._now = now
+        self._count(n, now, stream=False)
+
     def may_send_stream(self, n: int, now: float) -> bool:
         """Whether a stream message of ``n`` bytes fits the budget at ``now``; if it does,
         its bytes are taken. If not, it is counted as held back (and waits)."""
@@ -273,14 +280,24 @@ class TelemetryLine:
         self._count(n, now, stream=True)
         return True
 
-    def report(self, time_usec: int, grants: Iterable[StreamGrant]) -> m.Message:
-        """BALANCE_LINK: the line and the streams, as the ground station shows them."""
+    def report(
+        self,
+        time_usec: int,
+        grants: Iterable[StreamGrant],
+        *,
+        budget: float | None = None,
+        log_data_bps: float = 0.0,
+    ) -> m.Message:
+        """BALANCE_LINK: the line and the streams, as the ground station shows them.
+        ``budget``: the streams' budget in effect when not :attr:`stream_budget` (a log
+        download reduces it); ``log_data_bps``: LOG_DATA over the last second."""
         shown = list(grants)[:10]
         ids = [g.msg_id for g in shown] + [0] * (10 - len(shown))
         asked = [StreamGrant.hz(g.asked_s) for g in shown] + [0.0] * (10 - len(shown))
         granted = [StreamGrant.hz(g.granted_s) for g in shown] + [0.0] * (10 - len(shown))
         rate = self.rate
-        budget = self.stream_budget
+        if budget is None:
+            budget = self.stream_budget
         return m.BalanceLink(
             time_usec,
             rate if rate is not None else 0.0,
@@ -294,6 +311,7 @@ class TelemetryLine:
             self.slowdown_ms,
             int(self.source),
             self.txbuf,
+            log_data_bps,
         )
 
 
