@@ -34,7 +34,8 @@ def test_the_contract_is_what_a_real_robot_has_and_nothing_of_the_simulator() ->
     names = {s.name for s in CONTRACT_SPECS}
     groups = {n.split("_")[0] for n in names}
     assert groups == {
-        "BAL", "POS", "ROT", "KF", "MDL", "MOT", "DRV", "TRN", "FS", "SID", "LOOP", "TEL", "MIS"
+        "BAL", "POS", "ROT", "KF", "MDL", "MOT", "DRV", "TRN", "FS", "SID", "LOOP", "TEL", "MIS",
+        "FENCE",
     }
     # The simulator's own: its plant and sensors, the ideal actuators, the truth's rate.
     assert not names & {"MOT_MODEL", "TEL_TRUTH_HZ"}
