@@ -40,6 +40,7 @@ from protocol.services import (
     MissionClient,
     MissionDownloadOp,
     MissionItem,
+    MissionList,
     MissionOp,
     OwnStatus,
     ParamClient,
@@ -513,13 +514,26 @@ class Connection:
     ) -> tuple[list[MissionItem], int | None]:
         """The robot's list of ``mission_type``, and the item it marks current (None if
         none). Raises MissionError."""
+        got = self.mission_list(mission_type, timeout=timeout, deadline=deadline)
+        return got.items, got.current
+
+    def mission_list(
+        self,
+        mission_type: int = 0,
+        *,
+        timeout: float = RESEND_S,
+        deadline: float = MISSION_DEADLINE_S,
+    ) -> MissionList:
+        """The robot's list of ``mission_type`` with the item it marks current and its
+        opaque id (MISSION_COUNT.opaque_id; 0 from a robot without plan ids). Raises
+        MissionError."""
         op = self._run_mission_op(
             lambda cb: self._missions.start_download(
                 mission_type, now=self._clock(), timeout=timeout, deadline=deadline, on_done=cb
             )
         )
         assert isinstance(op, MissionDownloadOp)
-        return list(op.items), op.current
+        return MissionList(list(op.items), op.current, op.opaque_id)
 
     def mission_clear(
         self,

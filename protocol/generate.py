@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import contextlib
 import io
+import re
 import shutil
 import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Final
 
 import pymavlink
 from pymavlink.generator import mavgen
@@ -31,6 +33,49 @@ HEADER = (
 )
 
 
+#: The plan identities of MAVLink's common.xml (2024), which the definitions of the
+#: pinned pymavlink predate: extension fields, so they leave each message's CRC_EXTRA
+#: as it was, and a decoder without them reads the message as before. Added to the
+#: copy of common.xml at the end of each message's extensions, as MAVLink has them.
+PLAN_ID_FIELDS: Final = {
+    "MISSION_COUNT": (
+        '<field type="uint32_t" name="opaque_id">Id of current on-vehicle mission, fence, or'
+        " rally point plan (on download from vehicle). 0 on upload to the vehicle from GCS."
+        " 0 if plan ids are not supported.</field>",
+    ),
+    "MISSION_ACK": (
+        '<field type="uint32_t" name="opaque_id">Id of new on-vehicle mission, fence, or'
+        " rally point plan (on upload to vehicle). 0 on download from the vehicle to the GCS."
+        " 0 if plan ids are not supported.</field>",
+    ),
+    "MISSION_CURRENT": (
+        '<field type="uint32_t" name="mission_id" invalid="0">Id of current on-vehicle'
+        " mission plan, or 0 if IDs are not supported or there is no mission loaded.</field>",
+        '<field type="uint32_t" name="fence_id" invalid="0">Id of current on-vehicle fence'
+        " plan, or 0 if IDs are not supported or there is no fence loaded.</field>",
+        '<field type="uint32_t" name="rally_points_id" invalid="0">Id of current on-vehicle'
+        " rally point plan, or 0 if IDs are not supported or there are no rally points"
+        " loaded.</field>",
+    ),
+}
+
+
+def with_plan_ids(common: str) -> str:
+    """``common`` (common.xml's text) with :data:`PLAN_ID_FIELDS`; a message that has
+    them already (a newer pymavlink) is left as it is."""
+    for name, fields in PLAN_ID_FIELDS.items():
+        found = re.search(rf'<message id="\d+" name="{name}">.*?(\n\s*)</message>', common, re.S)
+        if found is None:
+            raise RuntimeError(f"common.xml has no message {name}")
+        first = re.search(r'name="\w+"', fields[0])
+        if first is not None and first.group(0) in found.group(0):
+            continue
+        indent = found.group(1) + "  "
+        added = "".join(indent + field for field in fields)
+        common = common[: found.start(1)] + added + common[found.start(1) :]
+    return common
+
+
 @contextlib.contextmanager
 def _definitions(xml: Path) -> Iterator[Path]:
     """A folder holding the dialect beside the definitions pymavlink ships (where its
@@ -38,8 +83,9 @@ def _definitions(xml: Path) -> Iterator[Path]:
     definitions = Path(pymavlink.__file__).resolve().parent / "dialects" / "v20"
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        for name in ("common.xml", "standard.xml", "minimal.xml"):
+        for name in ("standard.xml", "minimal.xml"):
             shutil.copy(definitions / name, work / name)
+        (work / "common.xml").write_text(with_plan_ids((definitions / "common.xml").read_text()))
         shutil.copy(xml, work / "balancebot.xml")
         yield work / "balancebot.xml"
 

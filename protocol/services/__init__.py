@@ -73,11 +73,12 @@ from protocol.services.mission_client import (
     MissionClearOp,
     MissionClient,
     MissionDownloadOp,
+    MissionList,
     MissionOp,
     MissionSetCurrentOp,
     MissionUploadOp,
 )
-from protocol.services.mission_items import MissionItem
+from protocol.services.mission_items import MissionItem, plan_id
 from protocol.services.mission_server import MissionRefused, MissionServer
 from protocol.services.param_client import (
     REASON_WAIT,
@@ -115,6 +116,7 @@ __all__ = [
     "MissionClient",
     "MissionDownloadOp",
     "MissionItem",
+    "MissionList",
     "MissionOp",
     "MissionRefused",
     "MissionServer",
@@ -136,6 +138,7 @@ __all__ = [
     "encode_name",
     "float32",
     "param_value_message",
+    "plan_id",
     "same_float32",
     "statustext_messages",
 ]

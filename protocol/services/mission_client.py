@@ -11,6 +11,10 @@ MISSION_ACK. Every operation also ends at its ``deadline`` (s from its start), a
 sooner, after ``answer_within`` s, if the vehicle has not answered its first message:
 nobody there is told in seconds, not after a deadline sized for a long list.
 
+The vehicle's opaque id of a list (MAVLink's plan identities; 0 from a vehicle without
+them) is kept by the operation that learnt it: an accepted upload's from its MISSION_ACK,
+a download's from its MISSION_COUNT (:attr:`MissionOp.opaque_id`).
+
 A refusal's reason is the last STATUSTEXT of severity WARNING or more serious from the
 vehicle since the operation began, as the vehicle sends it just before its MISSION_ACK.
 """
@@ -19,7 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Final
+from typing import Final, NamedTuple
 
 from protocol.links import Peer
 from protocol.messages import (
@@ -70,6 +74,8 @@ class MissionOp:
         self.done = False
         self.error: str | None = None
         self.result: int | None = None
+        #: The vehicle's opaque id of the list uploaded or read back (0: none given).
+        self.opaque_id = 0
         self.on_done: Callable[[MissionOp], None] | None = None
         self.give_up_at = math.inf
         self._resend_at = 0.0
@@ -169,6 +175,7 @@ class MissionUploadOp(MissionOp):
             self.answered = True
             if int(msg.type) == MAV_MISSION_ACCEPTED:
                 self.result = MAV_MISSION_ACCEPTED
+                self.opaque_id = int(msg.opaque_id)
                 self._finish()
             else:
                 self._refused("upload", int(msg.type))
@@ -194,6 +201,15 @@ class MissionUploadOp(MissionOp):
         if not self._requested:
             return self.unanswered(self.limit or 0.0)
         return f"{self.what} upload: no MISSION_ACK within {self.limit:g} s"
+
+
+class MissionList(NamedTuple):
+    """A list read back: its items, the one the vehicle marks current (None: none), and
+    the vehicle's opaque id of it (0: none given)."""
+
+    items: list[MissionItem]
+    current: int | None
+    opaque_id: int
 
 
 class MissionDownloadOp(MissionOp):
@@ -244,6 +260,7 @@ class MissionDownloadOp(MissionOp):
             self.answered = True
             if self.count is None:
                 self.count = int(msg.count)
+                self.opaque_id = int(msg.opaque_id)
                 if self.count == 0:
                     self._end(client)
                 else:

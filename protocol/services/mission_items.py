@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import math
 import struct
+import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Final
 
@@ -169,6 +171,20 @@ def _int_xy(value: int, frame: int) -> float:
     if frame in LOCAL_FRAMES:
         return value / LOCAL_SCALE
     return float(value)
+
+
+def plan_id(items: Sequence[MissionItem]) -> int:
+    """The opaque id of a stored list, as MAVLink's plan identities carry it
+    (MISSION_CURRENT.mission_id and fence_id, the opaque_id of MISSION_ACK and
+    MISSION_COUNT): the CRC32 of its items' bits in order, as PX4 keeps a CRC32 of its
+    stored items. It changes with any change of the list and is the same for the same
+    list; 0 for an empty one (MAVLink's "no plan loaded"), 1 for a list whose CRC is 0."""
+    if not items:
+        return 0
+    crc = 0
+    for item in items:
+        crc = zlib.crc32(item.key(), crc)
+    return crc or 1
 
 
 def item_int_message(

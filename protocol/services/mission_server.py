@@ -23,6 +23,13 @@ chooses the mission's current item; MISSION_CURRENT goes out every
 ``current_period`` s and on every change, MISSION_ITEM_REACHED when the vehicle says so
 (:meth:`MissionServer.reached`). Items are numbered as PX4 numbers them: the first is
 0, there is no home item.
+
+Each stored list has an opaque id (:func:`~protocol.services.mission_items.plan_id`, a
+CRC32 of its items; 0 when empty), MAVLink's plan identities: MISSION_CURRENT carries the
+mission's and the fence's (mission_id, fence_id; rally_points_id 0, none kept), the
+MISSION_ACK of an accepted upload the new list's (opaque_id), the MISSION_COUNT of a
+download the list's. A ground station that keeps the id of what it downloaded sees any
+change of a list, not only a change of its count.
 """
 
 from __future__ import annotations
@@ -62,6 +69,7 @@ from protocol.services.mission_items import (
     item_int_message,
     item_of,
     mission_type_name,
+    plan_id,
 )
 from protocol.services.statustext import StatustextIds, statustext_messages
 
@@ -109,6 +117,7 @@ class _Ended:
     result: int
     reason: str
     at: float
+    opaque_id: int = 0
 
 
 class MissionServer:
@@ -160,6 +169,7 @@ class MissionServer:
         self._upload: _Upload | None = None
         self._ended: dict[tuple[Peer, int], _Ended] = {}
         self._current_due = 0.0
+        self._ids: dict[int, tuple[list[MissionItem], int, int]] = {}
 
     # -- what the vehicle reads and says ---------------------------------------------------
 
@@ -176,6 +186,19 @@ class MissionServer:
         """The mission_type of the upload in progress, if one is."""
         return self._upload.mission_type if self._upload is not None else None
 
+    def plan_id(self, mission_type: int) -> int:
+        """The opaque id of the stored list of ``mission_type`` (0: empty or not kept).
+        Kept while the list is the same object of the same length, as a 1000-item list
+        costs a millisecond to sum and MISSION_CURRENT goes out every second."""
+        items = self.lists.get(int(mission_type))
+        if not items:
+            return 0
+        kept = self._ids.get(int(mission_type))
+        if kept is None or kept[0] is not items or kept[1] != len(items):
+            kept = (items, len(items), plan_id(items))
+            self._ids[int(mission_type)] = kept
+        return kept[2]
+
     def set_current(self, seq: int) -> None:
         """The vehicle moved on to item ``seq``: MISSION_CURRENT goes out now."""
         self.current = int(seq)
@@ -188,7 +211,15 @@ class MissionServer:
     def current_message(self) -> Message:
         state, mode = self._status() if self._status is not None else self._default_status()
         total = len(self.mission)
-        return MissionCurrent(min(self.current, max(total - 1, 0)), total, state, mode)
+        return MissionCurrent(
+            min(self.current, max(total - 1, 0)),
+            total,
+            state,
+            mode,
+            self.plan_id(MAV_MISSION_TYPE_MISSION),
+            self.plan_id(MAV_MISSION_TYPE_FENCE),
+            0,
+        )
 
     def _default_status(self) -> tuple[int, int]:
         state = MISSION_STATE_NOT_STARTED if self.mission else MISSION_STATE_NO_MISSION
@@ -225,6 +256,7 @@ class MissionServer:
                     msg.get_srcComponent(),
                     len(self.lists.get(int(msg.mission_type), [])),
                     int(msg.mission_type),
+                    self.plan_id(int(msg.mission_type)),
                 ),
                 peer,
             )
@@ -235,8 +267,18 @@ class MissionServer:
         elif isinstance(msg, MissionSetCurrent):
             self._choose_current(peer, msg)
 
-    def _ack(self, peer: Peer, system: int, component: int, mission_type: int, result: int) -> None:
-        self._send(MissionAck(system, component, int(result), int(mission_type)), peer)
+    def _ack(
+        self,
+        peer: Peer,
+        system: int,
+        component: int,
+        mission_type: int,
+        result: int,
+        opaque_id: int = 0,
+    ) -> None:
+        self._send(
+            MissionAck(system, component, int(result), int(mission_type), int(opaque_id)), peer
+        )
 
     def _refuse(
         self, peer: Peer, system: int, component: int, mission_type: int, result: int, reason: str
@@ -342,7 +384,10 @@ class MissionServer:
                 self._current_due = 0.0
             if self._on_change is not None:
                 self._on_change(upload.mission_type)
-        ended = _Ended(upload.count, result, reason, now)
+        accepted = result == MAV_MISSION_ACCEPTED
+        ended = _Ended(
+            upload.count, result, reason, now, self.plan_id(upload.mission_type) if accepted else 0
+        )
         self._ended[(upload.peer, upload.mission_type)] = ended
         self._answer(upload.peer, upload.system, upload.component, upload.mission_type, ended)
 
@@ -352,7 +397,7 @@ class MissionServer:
         if ended.reason:
             self._refuse(peer, system, component, mission_type, ended.result, ended.reason)
         else:
-            self._ack(peer, system, component, mission_type, ended.result)
+            self._ack(peer, system, component, mission_type, ended.result, ended.opaque_id)
 
     def _serve_item(self, peer: Peer, msg: Message) -> None:
         mission_type, seq = int(msg.mission_type), int(msg.seq)
