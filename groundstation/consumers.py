@@ -20,8 +20,10 @@ link waits for none:
   recording goes on);
 - the Rerun feed (:meth:`Consumers.stream`, :mod:`groundstation.rerun.stream`): batched,
   dropping and counting what Rerun cannot take;
-- the robot's mission and fence, downloaded when recording starts and whenever the
-  robot's item count (MISSION_CURRENT.total) changes, on a thread of its own: the
+- the robot's mission and fence, downloaded when recording starts and whenever what
+  MISSION_CURRENT says the robot holds changes (its item count and plan ids,
+  :class:`~groundstation.plan_ids.PlanIds`: a changed fence, or another mission of the
+  same count, is downloaded too), on a thread of its own: the
   robot's MISSION_ITEM_INT answers come through the session like any message, so the
   recording holds the lists its mission legs are measured against (``log summary``)
   and the Rerun feed draws them; a robot that does not answer is told once, and the
@@ -127,31 +129,33 @@ class Consumers:
         self._mission_lister.start()
 
     def _list_missions(self, sub: Subscription) -> None:
+        from groundstation.plan_ids import PlanIds
         from protocol.services.mission_items import MAV_MISSION_TYPE_FENCE
 
-        listed: int | None = None  # None: not listed yet, -1: the listing failed
+        # None: not listed yet; after a failed listing, what MISSION_CURRENT said then.
+        listed: PlanIds | None = None
         told = False
         while not self._closing:
-            total = listed
+            holds = listed
             try:
                 item = sub.get(0.2)
-                total = int(item.msg.total)
+                holds = PlanIds.of_current(item.msg)
             except queue.Empty:
                 if listed is not None:
-                    continue  # listed (or failed): the next change of count lists again
+                    continue  # listed (or failed): the next change lists again
             except LinkError:
                 return  # the session closed
-            if total == listed and listed is not None:
+            if holds == listed and listed is not None:
                 continue
             try:
-                items, _ = self.session.mission_download()
-                self.session.mission_download(MAV_MISSION_TYPE_FENCE)
-                listed = len(items)
+                mission = self.session.mission_list()
+                fence = self.session.mission_list(MAV_MISSION_TYPE_FENCE)
+                listed = PlanIds(len(mission.items), mission.opaque_id, fence.opaque_id)
             except GroundstationError as exc:
                 if not told:
                     self._tell(Notice(f"warning: the mission is not recorded: {exc}", err=True))
                     told = True
-                listed = total if total is not None else -1
+                listed = holds if holds is not None else PlanIds(-1)
 
     def stream(
         self, mode: RerunMode, *, fallback: Path, name: str, params: Mapping[str, float]

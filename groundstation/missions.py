@@ -22,6 +22,7 @@ from groundstation.missionfile import (
     read_points,
     write_mission_file,
 )
+from groundstation.plan_ids import PlanIds
 from groundstation.session import Session
 from protocol import messages as m
 from protocol.robot.mission import (
@@ -110,23 +111,27 @@ def download(session: Session, path: Path) -> Downloaded:
 
 @dataclass(frozen=True)
 class MissionStatus:
-    """The robot's mission as MISSION_CURRENT and the lists say."""
+    """The robot's mission as MISSION_CURRENT and the lists say; ``ids`` its plan
+    identities (None: the robot sends none, all 0)."""
 
     items: int
     current: int
     state: str
     fence: str
+    ids: PlanIds | None = None
 
     def lines(self) -> list[str]:
         if self.items == 0:
             mission = "mission: none"
         else:
             mission = f"mission: {self.items} items, current {self.current}, {self.state}"
-        return [mission, f"fence: {self.fence}"]
+        ids = "the robot sends none" if self.ids is None else self.ids.describe()
+        return [mission, f"fence: {self.fence}", f"plan ids: {ids}"]
 
 
 def status(session: Session) -> MissionStatus:
     current = session.mission_current()
+    ids = PlanIds.of_current(current)
     fence_items, _ = session.mission_download(MAV_MISSION_TYPE_FENCE)
     origin = session.home() if fence_items else None
     if origin is None:
@@ -137,7 +142,10 @@ def status(session: Session) -> MissionStatus:
         except MissionRefused:  # the robot took it; another origin may not place it
             described = f"{len(fence_items)} items"
     state = STATES.get(int(current.mission_state), f"state {current.mission_state}")
-    return MissionStatus(int(current.total), int(current.seq), state, described)
+    known = ids.mission_id != 0 or ids.fence_id != 0
+    return MissionStatus(
+        int(current.total), int(current.seq), state, described, ids if known else None
+    )
 
 
 def fence_items(radius_m: float | None, polygon: Path | None) -> list[MissionItem]:
@@ -169,19 +177,20 @@ def fence_items(radius_m: float | None, polygon: Path | None) -> list[MissionIte
 class RobotPlan:
     """The robot's mission and fence placed in the plane, as the robot places them (its
     contract's :func:`~protocol.robot.mission.plan_of` and ``fence_of``, about the start
-    point it reports); ``items`` is the mission's item count."""
+    point it reports); ``ids`` the mission's item count and the robot's ids of the two
+    lists downloaded (their MISSION_COUNTs')."""
 
     waypoints: tuple[Waypoint, ...]
     fence: Fence
-    items: int
+    ids: PlanIds
 
 
 def robot_plan(session: Session) -> RobotPlan:
     """Download the robot's mission and fence and place them (what the dashboard draws).
     NoAnswer if the robot does not answer; a list it holds but this origin cannot place
     is shown empty."""
-    mission, _current = session.mission_download(MAV_MISSION_TYPE_MISSION)
-    fence_list, _ = session.mission_download(MAV_MISSION_TYPE_FENCE)
+    mission, _current, mission_id = session.mission_list(MAV_MISSION_TYPE_MISSION)
+    fence_list, _, fence_id = session.mission_list(MAV_MISSION_TYPE_FENCE)
     origin = session.home()
     try:
         waypoints = tuple(plan_of(mission, origin))
@@ -191,4 +200,4 @@ def robot_plan(session: Session) -> RobotPlan:
         fence = fence_of(fence_list, origin)
     except MissionRefused:
         fence = Fence()
-    return RobotPlan(waypoints, fence, len(mission))
+    return RobotPlan(waypoints, fence, PlanIds(len(mission), mission_id, fence_id))

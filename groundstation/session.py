@@ -34,7 +34,7 @@ from protocol.endpoint import PeerStats
 from protocol.errors import CommandError, LinkError, MissionError, ParamError, UrlError
 from protocol.links import Link, LinkSpec, parse_url
 from protocol.robot.mission import Origin
-from protocol.services import CommandOutcome, MissionItem
+from protocol.services import CommandOutcome, MissionItem, MissionList
 
 #: How often a command is resent until its COMMAND_ACK comes (s), and for how long.
 ACK_TIMEOUT_S: Final = RESEND_S
@@ -384,8 +384,14 @@ class Session:
 
     def mission_download(self, mission_type: int = 0) -> tuple[list[MissionItem], int | None]:
         """The robot's mission (0) or fence (1), and the item it marks current."""
-        out: list[tuple[list[MissionItem], int | None]] = []
-        self._mission(lambda: out.append(self.connection.mission_download(mission_type)))
+        got = self.mission_list(mission_type)
+        return got.items, got.current
+
+    def mission_list(self, mission_type: int = 0) -> MissionList:
+        """The robot's mission (0) or fence (1), the item it marks current, and the
+        robot's opaque id of the list (0 from a robot without plan ids)."""
+        out: list[MissionList] = []
+        self._mission(lambda: out.append(self.connection.mission_list(mission_type)))
         return out[0]
 
     def mission_clear(self, mission_type: int = 0) -> None:

@@ -140,7 +140,8 @@ def plan_loader(session: Session) -> Callable[[], Plan]:
 
     def load() -> Plan:
         got = robot_plan(session)
-        return Plan(got.waypoints, got.fence, got.items)
+        ids = got.ids
+        return Plan(got.waypoints, got.fence, ids.items, ids.mission_id, ids.fence_id)
 
     return load
 

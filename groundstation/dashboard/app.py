@@ -129,8 +129,8 @@ CommandRunner = Callable[[str], tuple[bool, str]]
 #: Fetches the robot's mission and fence, placed in the plane, blocking (raises
 #: GroundstationError when the robot does not answer).
 PlanLoader = Callable[[], Plan]
-#: The least time between two fetches of the plan (s), when the robot's item count
-#: (MISSION_CURRENT.total) differs from the plan shown.
+#: The least time between two fetches of the plan (s), when what the robot holds
+#: (MISSION_CURRENT's item count and plan ids) differs from the plan shown.
 PLAN_RETRY_S: Final = 3.0
 
 
@@ -335,7 +335,7 @@ class Dashboard(App[None]):
             self.query_one("#position", w.Plot).show(win.t, [win.x_ref_m, win.x_m], win.span_s)
             seen = self.plane.view()
             self.query_one("#plane", TopView).show(seen)
-            if seen.mission_items is not None and seen.mission_items != seen.plan.items:
+            if seen.robot_ids is not None and seen.robot_ids != seen.plan.ids:
                 self._load_plan()
 
     # -- the plan ---------------------------------------------------------------------------
@@ -354,7 +354,7 @@ class Dashboard(App[None]):
             try:
                 plan: Plan | None = loader()
             except GroundstationError:
-                plan = None  # shown without, fetched again when the count differs
+                plan = None  # shown without, fetched again while the ids differ
             with contextlib.suppress(RuntimeError):  # the app has gone meanwhile
                 self.call_from_thread(self._plan_loaded, plan)
 

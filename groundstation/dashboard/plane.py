@@ -2,9 +2,10 @@
 has been, the mission it runs and the fence it keeps.
 
 :class:`PlaneTrack` is sans-I/O like :class:`~groundstation.dashboard.history.History`:
-fed every message (it keeps BALANCE_STATE's pose in the plane and MISSION_CURRENT's
-item), given the mission and the fence as the robot holds them (:class:`Plan`, placed
-in the plane by the robot's own contract, :func:`protocol.robot.mission.plan_of` and
+fed every message (it keeps BALANCE_STATE's pose in the plane, and MISSION_CURRENT's
+item and what it says the robot holds, :class:`~groundstation.plan_ids.PlanIds`),
+given the mission and the fence as the robot holds them (:class:`Plan`, placed in the
+plane by the robot's own contract, :func:`protocol.robot.mission.plan_of` and
 :func:`~protocol.robot.mission.fence_of`), asked for a :class:`PlaneView` when the view
 is drawn. Conventions as LOCAL_POSITION_NED's: north, east in metres from the start;
 yaw left positive, 0 facing north.
@@ -25,6 +26,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
+from groundstation.plan_ids import PlanIds
 from groundstation.telemetry import RESTART_JUMP_S
 from groundstation.track import TRACK_STEP_M, TrackThinner
 from protocol import messages as m
@@ -45,6 +47,14 @@ class Plan:
     items: int = 0
     """The mission's item count (speed changes included): what MISSION_CURRENT.total
     says while this plan is the robot's."""
+    mission_id: int = 0
+    fence_id: int = 0
+    """The robot's opaque ids of the two lists (their MISSION_COUNTs'; 0: none)."""
+
+    @property
+    def ids(self) -> PlanIds:
+        """What MISSION_CURRENT says while this plan is the robot's."""
+        return PlanIds(self.items, self.mission_id, self.fence_id)
 
 
 @dataclass(frozen=True)
@@ -63,6 +73,8 @@ class PlaneView:
     current: int | None
     mission_items: int | None
     """MISSION_CURRENT.total: the robot's item count now (None: not heard)."""
+    robot_ids: PlanIds | None
+    """What the robot's latest MISSION_CURRENT says it holds (None: not heard)."""
     pose: Pose | None
     trail_north_m: Array
     trail_east_m: Array
@@ -79,6 +91,7 @@ class PlaneTrack:
         self._boot_s: float | None = None
         self._current: int | None = None
         self._total: int | None = None
+        self._ids: PlanIds | None = None
 
     def set_plan(self, plan: Plan) -> None:
         self.plan = plan
@@ -100,6 +113,7 @@ class PlaneTrack:
         elif isinstance(msg, m.MissionCurrent):
             self._current = int(msg.seq)
             self._total = int(msg.total)
+            self._ids = PlanIds.of_current(msg)
 
     def view(self) -> PlaneView:
         if self._trail:
@@ -107,4 +121,6 @@ class PlaneTrack:
             north, east = trail[:, 0].copy(), trail[:, 1].copy()
         else:
             north = east = np.zeros(0)
-        return PlaneView(self.plan, self._current, self._total, self._pose, north, east)
+        return PlaneView(
+            self.plan, self._current, self._total, self._ids, self._pose, north, east
+        )

@@ -13,6 +13,7 @@ import pytest
 
 from groundstation.dashboard.plane import Plan, PlaneTrack, PlaneView, Pose
 from groundstation.dashboard.topview import LEGS, ROBOT, TRAIL, Frame, circle, draw
+from groundstation.plan_ids import PlanIds
 from protocol import messages as m
 from protocol.robot.mission import Circle, Fence, Polygon, Waypoint
 from sim_robot.path_figures import segment_distance
@@ -30,6 +31,7 @@ def view(pose: Pose | None = None, trail: tuple[list[float], list[float]] = ([],
         Plan(waypoints, fence, 5),
         2,
         5,
+        PlanIds(5),
         pose,
         np.asarray(trail[0], dtype=np.float64),
         np.asarray(trail[1], dtype=np.float64),
@@ -118,5 +120,8 @@ def test_the_track_keeps_a_point_a_centimetre_and_starts_again_after_a_restart()
     assert v.pose == Pose(pytest.approx(0.1), 0.0, 0.0)  # type: ignore[arg-type]
     track.feed(m.MissionCurrent(3, 5, 2, 1))
     assert (track.view().current, track.view().mission_items) == (3, 5)
+    assert track.view().robot_ids == PlanIds(5) == Plan(items=5).ids  # no ids: the count
+    track.feed(m.MissionCurrent(3, 5, 2, 1, 0xDEADBEEF, 7))
+    assert track.view().robot_ids == PlanIds(5, 0xDEADBEEF, 7) != Plan(items=5, fence_id=7).ids
     track.feed(state(0.1, 0.0, 0.0))  # the robot's clock went back: it restarted
     assert len(track.view().trail_north_m) == 1
