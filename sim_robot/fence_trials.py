@@ -7,8 +7,8 @@ an upload would), and then, from its seed: a bearing, a speed up to DRV_SPEED_MA
 one of
 
 - ``mission``: one waypoint on that bearing inside the fence but within FENCE_MARGIN of
-  it (upload takes it; the edge stops the robot short of it), followed by the mission
-  follower;
+  it (stored before the fence: an upload refuses it against a fence held; the edge
+  stops the robot short of it), followed by the mission follower;
 - ``sticks``: a turn to the bearing, then MANUAL_CONTROL at full forward stick
   (DRV_SPEED the speed) with up to 0.4 of the yaw stick, every tick, for the whole run;
 - ``drive``: a turn to the bearing, then a drive at the speed without end, forwards or
@@ -130,16 +130,19 @@ def fence_trial(
         lambda: (pose[0], pose[1]),
         keep_fence=robot.set_fence,
     )
-    missions.store(MAV_MISSION_TYPE_FENCE, [_item(FENCE_CIRCLE, 0.0, 0.0, radius_m)])
-    runner = MissionRunner(robot, missions)
     heading = math.radians(bearing)  # yaw, left positive: the bearing's own sign
     if chosen == "mission":
-        # Inside the fence, so the upload takes it, but beyond the edge the margin makes.
+        # Inside the fence but beyond the edge the margin makes: an upload refuses such a
+        # point against the fence held, so the mission goes up before the fence, which
+        # is not checked against the mission stored.
         far = radius_m - 0.5 * min(params.fence_margin_m, radius_m)
         missions.store(
             MAV_MISSION_TYPE_MISSION,
             [_item(NAV_WAYPOINT, far * math.cos(heading), -far * math.sin(heading))],
         )
+    missions.store(MAV_MISSION_TYPE_FENCE, [_item(FENCE_CIRCLE, 0.0, 0.0, radius_m)])
+    runner = MissionRunner(robot, missions)
+    if chosen == "mission":
         _expect(runner.start(), chosen)
     else:
         _expect(robot.turn(bearing), chosen)

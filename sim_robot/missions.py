@@ -2,8 +2,9 @@
 contract says (:mod:`protocol.robot.mission`), and kept.
 
 An upload is checked against the parameters in force (the origin, ``DRV_SPEED_MAX``),
-the fence stored and where the robot is: a mission with a point outside the fence, or a
-fence the robot stands outside of, is refused with the item or the robot's position,
+the fence stored and where the robot is: a mission with a point outside the fence or
+within FENCE_MARGIN of it (where the robot stops short), or a fence the robot stands
+outside of, is refused with the item or the robot's position,
 and the lists stored before stay; so is a fence of more zones than the robot holds. The
 waypoints in the plane (:attr:`RobotMissions.plan`) are what the mission follower reads;
 the fence's zones (:attr:`RobotMissions.fence`) go to the robot's tick (``keep_fence``),
@@ -79,7 +80,13 @@ class RobotMissions:
     def _validate(self, mission_type: int, items: list[MissionItem]) -> None:
         params = self._params()
         if mission_type == MAV_MISSION_TYPE_MISSION:
-            plan_of(items, self.origin, speed_max_m_s=params.drv_speed_max_m_s, fence=self.fence)
+            plan_of(
+                items,
+                self.origin,
+                speed_max_m_s=params.drv_speed_max_m_s,
+                fence=self.fence,
+                margin_m=params.fence_margin_m,
+            )
         elif mission_type == MAV_MISSION_TYPE_FENCE:
             fence = fence_of(items, self.origin)
             try:

@@ -24,7 +24,9 @@ y) and NAV_FENCE_POLYGON_VERTEX_INCLUSION (5001; param1 the polygon's vertex cou
 vertices consecutive), in the same frames. The robot keeps inside every zone at once
 (their intersection: a circle about the start and a polygon bound it together; PX4
 takes their union). A waypoint outside the fence is refused at upload with its item
-number, and so is a fence that the robot stands outside of, with where it is.
+number, and so is one within FENCE_MARGIN of the fence's boundary: the robot stops
+that far inside the fence, so it would never reach the point (the mission would end
+short of it). A fence that the robot stands outside of is refused, with where it is.
 
 A point more than 10 km from the start is refused (:data:`MAX_RANGE_M`). Anything else
 is refused with which item, and the MISSION_ACK's type says of what kind
@@ -137,6 +139,10 @@ class Circle:
     def contains(self, north_m: float, east_m: float) -> bool:
         return math.hypot(north_m - self.north_m, east_m - self.east_m) <= self.radius_m
 
+    def clearance(self, north_m: float, east_m: float) -> float:
+        """How far (m) the point is inside the circle (negative outside)."""
+        return self.radius_m - math.hypot(north_m - self.north_m, east_m - self.east_m)
+
     def describe(self) -> str:
         return f"circle of {self.radius_m:g} m about N {self.north_m:g} E {self.east_m:g}"
 
@@ -160,9 +166,24 @@ class Polygon:
                     inside = not inside
         return inside
 
+    def clearance(self, north_m: float, east_m: float) -> float:
+        """How far (m) the point is inside the polygon: its distance to the nearest side,
+        negative outside (the robot keeps FENCE_MARGIN from every side)."""
+        pts = self.vertices
+        d = min(_to_segment(north_m, east_m, *pts[k - 1], *pts[k]) for k in range(len(pts)))
+        return d if self.contains(north_m, east_m) else -d
+
     def describe(self) -> str:
         last = self.seq + len(self.vertices) - 1
         return f"polygon of {len(self.vertices)} vertices (items {self.seq}..{last})"
+
+
+def _to_segment(n: float, e: float, n1: float, e1: float, n2: float, e2: float) -> float:
+    """The distance (m) from (n, e) to the segment from (n1, e1) to (n2, e2)."""
+    dn, de = n2 - n1, e2 - e1
+    length2 = dn * dn + de * de
+    t = 0.0 if length2 == 0.0 else min(max(((n - n1) * dn + (e - e1) * de) / length2, 0.0), 1.0)
+    return math.hypot(n - (n1 + t * dn), e - (e1 + t * de))
 
 
 def _on_segment(n: float, e: float, n1: float, e1: float, n2: float, e2: float) -> bool:
@@ -192,6 +213,14 @@ class Fence:
         """The first zone the point is outside of; None if inside them all."""
         for zone in self.zones:
             if not zone.contains(north_m, east_m):
+                return zone
+        return None
+
+    def within(self, north_m: float, east_m: float, margin_m: float) -> Circle | Polygon | None:
+        """The first zone the point is less than ``margin_m`` inside of (or outside);
+        None if it keeps the margin from every zone's boundary."""
+        for zone in self.zones:
+            if zone.clearance(north_m, east_m) < margin_m:
                 return zone
         return None
 
@@ -246,12 +275,13 @@ def plan_of(
     *,
     speed_max_m_s: float = math.inf,
     fence: Fence | None = None,
+    margin_m: float = 0.0,
 ) -> list[Waypoint]:
     """The waypoints of a mission, each leg's speed set by the DO_CHANGE_SPEED before it.
 
     Raises :class:`~protocol.services.MissionRefused` for the first item the robot does
     not take: an unsupported command or frame, a speed above ``speed_max_m_s``, a point
-    outside ``fence``.
+    outside ``fence`` or within ``margin_m`` (FENCE_MARGIN, m) of its boundary.
     """
     speed: float | None = None
     out: list[Waypoint] = []
@@ -268,6 +298,15 @@ def plan_of(
                     _gen.MAV_MISSION_DENIED,
                     f"item {seq}: N {north:.2f} E {east:.2f} m is outside the fence"
                     f" ({zone.describe()})",
+                )
+            zone = fence.within(north, east, margin_m) if fence else None
+            if zone is not None:
+                inside = zone.clearance(north, east)
+                raise _refuse(
+                    _gen.MAV_MISSION_DENIED,
+                    f"item {seq}: N {north:.2f} E {east:.2f} m is {inside:.2f} m inside the"
+                    f" fence ({zone.describe()}), within FENCE_MARGIN {margin_m:g} m: the"
+                    " robot stops that far inside and would not reach it",
                 )
             out.append(Waypoint(seq, north, east, speed, accept_m, hold))
         elif item.command == DO_CHANGE_SPEED:
