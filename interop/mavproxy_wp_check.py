@@ -92,7 +92,10 @@ def check_mavproxy_wp(work: Path, env: dict[str, str]) -> Outcome:
     if saved.is_file():
         out.check(_rows(saved) == _rows(loaded), "wp save wrote another mission than was loaded")
     modes = onboard.modes()
-    out.check(modes.count("DRIVE") >= 3, f"the legs' drives are not in the log ({modes})")
+    # BALANCE_STATE carries MISSION while the legs run; each leg ends at a point reached.
+    out.check("MISSION" in modes, f"no MISSION in the log ({modes})")
+    reached = [r for r in onboard.records if r.name == "MISSION_ITEM_REACHED"]
+    out.check(len(reached) >= 3, f"{len(reached)} points reached in the log, want 3")
     texts = [str(r.fields.get("text", "")) for r in onboard.records if r.name == "STATUSTEXT"]
     out.check(any("mission complete" in t for t in texts), "no 'mission complete' in the log")
     # The track the position reference covered while the motors drove (a disarmed robot
@@ -104,6 +107,6 @@ def check_mavproxy_wp(work: Path, env: dict[str, str]) -> Outcome:
     out.check(abs(track - want) < 0.15, f"track {track:.2f} m, want {want:.2f} m")
     out.figures.append(
         f"{len(_rows(loaded))} items loaded, saved and read back alike; ran:"
-        f" {modes.count('DRIVE')} drives, track {track:.2f} m of {want:.2f}"
+        f" {len(reached)} points reached, track {track:.2f} m of {want:.2f}"
     )
     return out

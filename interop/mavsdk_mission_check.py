@@ -57,7 +57,10 @@ def check_mavsdk_mission(work: Path, env: dict[str, str]) -> Outcome:
     done = steps.get("finished", {})
     out.check(done.get("ok") is True, f"is_mission_finished never true: {done}")
     modes = onboard.modes()
-    out.check(modes.count("DRIVE") >= 2, f"the legs' drives are not in the log ({modes})")
+    # BALANCE_STATE carries MISSION while the legs run; each leg ends at a point reached.
+    out.check("MISSION" in modes, f"no MISSION in the log ({modes})")
+    reached = [r for r in onboard.records if r.name == "MISSION_ITEM_REACHED"]
+    out.check(len(reached) >= 2, f"{len(reached)} points reached in the log, want 2")
     texts = [str(r.fields.get("text", "")) for r in onboard.records if r.name == "STATUSTEXT"]
     out.check(any("mission complete" in t for t in texts), "no 'mission complete' in the log")
     refs = [float(s["x_ref"]) for s in onboard.states() if int(s["mode"]) in MOTOR_MODE_VALUES]
@@ -65,7 +68,7 @@ def check_mavsdk_mission(work: Path, env: dict[str, str]) -> Outcome:
     out.check(abs(track - TRACK_M) < 0.1, f"track {track:.2f} m, want {TRACK_M:.2f} m")
     out.figures.append(
         f"{len(sent)} waypoints uploaded and read back alike; start_mission ran"
-        f" {modes.count('DRIVE')} drives, track {track:.2f} m of {TRACK_M:.2f};"
+        f" {len(reached)} points reached, track {track:.2f} m of {TRACK_M:.2f};"
         f" progress {done.get('current')}/{done.get('total')}"
     )
     return out

@@ -88,7 +88,9 @@ def check_node(files: list[Path], env: dict[str, str]) -> Outcome:
             continue
         theirs = json.loads(proc.stdout)
         counts, by_seq = project_view(path)
-        their_counts = {t: c["count"] for t, c in theirs["channels"].items()}
+        # A channel declared and never written (the lockstep log's BALANCE_SYSID when no
+        # chirp ran) holds no record for the project's reader to count.
+        their_counts = {t: c["count"] for t, c in theirs["channels"].items() if c["count"]}
         out.check(their_counts == counts, f"{path.name}: counts {their_counts} vs {counts}")
         encodings = {
             (c["schemaEncoding"], c["messageEncoding"])
@@ -141,7 +143,7 @@ def check_rerun(files: list[Path], env: dict[str, str]) -> Outcome:
             info.returncode == 0, f"rerun mcap info {path.name}: {info.stderr[-300:]}"
         ):
             continue
-        theirs = {t: int(n) for t, n in _CHANNEL_ROW.findall(info.stdout)}
+        theirs = {t: int(n) for t, n in _CHANNEL_ROW.findall(info.stdout) if int(n)}
         counts, _ = project_view(path)
         out.check(theirs == counts, f"{path.name}: rerun counts {theirs} vs ours {counts}")
         check = subprocess.run(
