@@ -117,3 +117,48 @@ def test_the_mission_the_fence_and_the_robot_from_above(
         asyncio.run(run())
     svg = (tmp_path / "plane.svg").read_text()
     assert "from&#160;above" in svg or "from above" in svg
+
+
+def test_a_fence_or_a_mission_changed_with_the_same_count_is_drawn_again(
+    robot: Fixture, observe: Fixture
+) -> None:
+    """The plan ids in MISSION_CURRENT tell the dashboard that a list changed though its
+    count did not: a wider fence of one circle, a mission of five items with another last
+    point. What it draws is the robot's lists as a second ground station reads them,
+    placed by the robot's contract."""
+    r = robot()
+    obs = observe(r.url)
+    obs.session.mission_upload(FENCE_ITEMS, MAV_MISSION_TYPE_FENCE)
+    obs.session.mission_upload(MISSION, MAV_MISSION_TYPE_MISSION)
+    home = obs.session.home()
+    wider = [MissionItem(CIRCLE, MAV_FRAME_LOCAL_NED, param1=3.0)]
+    moved = [*MISSION[:-1], local(0.4, 0.4)]
+    with Session(r.url, command="test monitor") as session:
+        sub = session.subscribe()
+        session.wait_robot()
+        dash = open_dashboard(session, sub, drive=False, handle_signals=False)
+
+        async def run() -> None:
+            async with dash.run_test(size=FULL) as pilot:
+                await until(lambda: dash.plane.plan.fence == fence_of(FENCE_ITEMS, home), "a fence")
+                first = dash.plane.plan
+                await asyncio.to_thread(obs.session.mission_upload, wider, MAV_MISSION_TYPE_FENCE)
+                await until(lambda: dash.plane.plan.fence == fence_of(wider, home), "the new fence")
+                assert dash.plane.plan.fence_id == obs.session.mission_list(1).opaque_id
+                assert dash.plane.plan.fence_id != first.fence_id
+                top = dash.query_one("#plane", TopView)
+
+                def drawn() -> bool:
+                    d = top.drawing
+                    return d is not None and d.frame.north_top_m >= 3.0
+
+                await until(drawn, "the new fence drawn")
+                await asyncio.to_thread(obs.session.mission_upload, moved, MAV_MISSION_TYPE_MISSION)
+                await until(
+                    lambda: list(dash.plane.plan.waypoints) == plan_of(moved, home), "the new path"
+                )
+                assert dash.plane.plan.items == len(MISSION) == len(moved)
+                assert dash.plane.plan.mission_id != first.mission_id
+                await pilot.press("q")
+
+        asyncio.run(run())

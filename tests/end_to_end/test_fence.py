@@ -111,11 +111,18 @@ def test_drive_sticks_and_mission_stop_at_the_fence(
     assert at.x < -(edge - 0.1)  # behind the start, where the half turn faced
     assert edge - 0.1 < watch.farthest <= RADIUS_M
 
-    # A mission to a point inside the fence but beyond its edge: the fence stops the
-    # robot short of it, and the mission pauses there.
+    # A mission to a point inside the fence but beyond its edge: refused at upload
+    # against the fence held, as the robot would stop short of it. Uploaded before the
+    # fence (which is not checked against the mission held), it runs: the fence stops
+    # the robot short of the point, and the mission pauses there.
     point = tmp_path / "near-fence.csv"
     point.write_text(f"{RADIUS_M - 0.1},0,0.5\n")
+    refused = gs(r.url, "mission", "upload", str(point))
+    assert refused.code == 1
+    assert f"within FENCE_MARGIN {MARGIN_M:g} m" in refused.one_error()
+    gs(r.url, "fence", "clear").ok()
     gs(r.url, "mission", "upload", str(point)).ok()
+    gs(r.url, "fence", "set", "--radius", str(RADIUS_M)).ok()
     watch.farthest = 0.0
     gs(r.url, "mission", "start").ok()
     watch.until_said("fence: edge at")

@@ -6,7 +6,9 @@ were."""
 
 from __future__ import annotations
 
+import binascii
 import math
+import struct
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -14,9 +16,33 @@ from typing import Any
 
 from groundstation.missionfile import read_mission_file
 from protocol import messages as m
+from protocol.services import MissionItem
 from protocol.services.mission_items import MAV_MISSION_TYPE_FENCE
 
 Fixture = Callable[..., Any]
+
+
+def crc_of(items: list[MissionItem]) -> int:
+    """A list's plan id computed a second time: CRC32 (binascii) of each item's
+    MISSION_ITEM_INT fields, packed as the id's definition lays them out."""
+    crc = 0
+    for i in items:
+        raw = struct.pack(
+            "<HBB4fiifB",
+            i.command,
+            i.frame,
+            i.autocontinue,
+            i.param1,
+            i.param2,
+            i.param3,
+            i.param4,
+            i.x,
+            i.y,
+            i.z,
+            0,
+        )
+        crc = binascii.crc32(raw, crc)
+    return crc or 1
 
 
 def test_upload_download_fence_and_refusals_from_the_cli(
@@ -40,8 +66,16 @@ def test_upload_download_fence_and_refusals_from_the_cli(
     lines = wpl.read_text().splitlines()
     assert lines[0] == "QGC WPL 110" and lines[1].startswith("0\t1\t0\t16\t")
 
+    # The robot's id of its mission (MISSION_CURRENT's, in mission status) is the CRC32
+    # of its items, computed here a second time from what the observer read back.
+    held = obs.conn.mission_list()
+    assert held.opaque_id == crc_of(held.items) != 0
     status = gs(r.url, "mission", "status").ok().splitlines()
-    assert status == ["mission: 5 items, current 0, not started", "fence: none"]
+    assert status == [
+        "mission: 5 items, current 0, not started",
+        "fence: none",
+        f"plan ids: mission id {held.opaque_id:#010x}, fence id 0x00000000",
+    ]
 
     # A fence of 1 m: the square's corners are outside it, refused with the item and line.
     assert gs(r.url, "fence", "set", "--radius", "1").ok() == (
@@ -63,6 +97,21 @@ def test_upload_download_fence_and_refusals_from_the_cli(
     assert status[1] == (
         "fence: circle of 3 m about N 0 E 0 and polygon of 4 vertices (items 1..4)"
     )
+    fence_id = obs.conn.mission_list(MAV_MISSION_TYPE_FENCE).opaque_id
+    assert status[2] == f"plan ids: mission id {held.opaque_id:#010x}, fence id {fence_id:#010x}"
+    # The corner N 2 E 2 is 2.83 m from the start: inside the 3 m circle, but within
+    # FENCE_MARGIN (0.3 m) of it, where the robot stops short: refused like a point
+    # outside, with its item, line and why; the mission held stays.
+    margin = gs(r.url, "mission", "upload", str(square))
+    assert margin.code == 1
+    assert margin.one_error() == (
+        "groundstation: error: mission upload refused (MAV_MISSION_DENIED): item 2:"
+        " N 2.00 E 2.00 m is 0.17 m inside the fence (circle of 3 m about N 0 E 0), within"
+        " FENCE_MARGIN 0.3 m: the robot stops that far inside and would not reach it"
+        f" ({square} line 3)"
+    )
+    assert obs.conn.mission_download()[0] == stored
+    gs(r.url, "fence", "set", "--radius", "3.5", "--polygon", str(polygon)).ok()
     gs(r.url, "mission", "upload", str(square)).ok()
 
     # A .plan carries its geoFence down and up with it.

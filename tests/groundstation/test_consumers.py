@@ -121,3 +121,62 @@ def test_a_recording_holds_the_mission_its_legs_are_measured_against(tmp_path: P
     assert (leg.to_north_m, leg.to_east_m) == (0.4, 0.0)
     assert leg.miss_m <= server.robot.params.mis_accept_m + 0.01
     assert 0.4 / server.robot.params.drv_speed_m_s < leg.duration_s < 30.0
+
+
+def test_the_recording_follows_the_plan_ids_and_without_them_the_count(tmp_path: Path) -> None:
+    """A fence changed with the same count (another circle) is downloaded into the
+    recording again, as MISSION_CURRENT's fence id changed; from a robot that sends no
+    ids (all 0) a change of the mission's count still is. Seen by the session's own
+    MISSION_ITEM_INT answers and checked in the file read back."""
+    import queue
+
+    from protocol import messages as m
+    from protocol.client import Connection
+    from protocol.services import MissionItem
+    from protocol.services.mission_items import MAV_FRAME_LOCAL_NED, MAV_MISSION_TYPE_FENCE
+
+    circle = m.dialect.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+    point = m.dialect.MAV_CMD_NAV_WAYPOINT
+
+    def fence(radius_m: float) -> list[MissionItem]:
+        return [MissionItem(circle, MAV_FRAME_LOCAL_NED, param1=radius_m)]
+
+    def mission(*xs: int) -> list[MissionItem]:
+        return [MissionItem(point, MAV_FRAME_LOCAL_NED, x=x) for x in xs]
+
+    path = tmp_path / "lists.mcap"
+    with running_robot() as (server, url), Connection(url) as other:
+        other.mission_upload(fence(2.0), MAV_MISSION_TYPE_FENCE)
+        session = Session(url, command="test consumers")
+        try:
+            items = session.subscribe(m.MissionItemInt, maxsize=256)
+            consumers = Consumers(session)
+            consumers.subscribe(record=True, rerun=False)
+            session.wait_robot()
+            consumers.record(path, source="test consumers", params=session.param_list())
+
+            def downloads(want: Callable[[m.Message], bool], what: str) -> None:
+                end = time.monotonic() + WAIT_S
+                while True:
+                    assert time.monotonic() < end, f"{what}: not within {WAIT_S:g} s"
+                    try:
+                        if want(items.get(0.1).msg):
+                            return
+                    except queue.Empty:
+                        pass
+
+            downloads(lambda msg: msg.mission_type == 1 and msg.param1 == 2.0, "the first fence")
+            other.mission_upload(fence(3.0), MAV_MISSION_TYPE_FENCE)  # same count, new id
+            downloads(lambda msg: msg.mission_type == 1 and msg.param1 == 3.0, "the new fence")
+            # A robot without plan ids: 0 in MISSION_CURRENT and MISSION_COUNT alike.
+            server.missions.server.plan_id = lambda mission_type: 0  # type: ignore[method-assign]
+            other.mission_upload(mission(1000, 2000))
+            downloads(lambda msg: msg.mission_type == 0 and msg.x == 2000, "a mission of 2")
+            assert other.mission_list().opaque_id == 0
+            assert consumers.close()[0].startswith("recorded ")
+        finally:
+            session.close()
+    listed = [r.fields for r in log_records(read_log(path)) if r.name == "MISSION_ITEM_INT"]
+    radii = [f["param1"] for f in listed if f["mission_type"] == 1]
+    assert 2.0 in radii and 3.0 in radii
+    assert [f["x"] for f in listed if f["mission_type"] == 0][-2:] == [1000, 2000]

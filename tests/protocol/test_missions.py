@@ -8,8 +8,10 @@ protocol's message sequence.
 
 from __future__ import annotations
 
+import binascii
 import math
 import random
+import struct
 from collections import deque
 from collections.abc import Callable
 
@@ -23,6 +25,7 @@ from protocol.messages import (
     MissionCount,
     MissionCurrent,
     MissionItemFloat,
+    MissionItemInt,
     MissionItemReached,
     MissionRequest,
     MissionRequestInt,
@@ -199,6 +202,96 @@ def test_upload_and_download_round_trip_both_lists(rng: random.Random) -> None:
     # The protocol's own sequence: one request per item, in order, without loss.
     requests = [int(m.seq) for m in ch.from_robot if isinstance(m, MissionRequestInt)]
     assert requests == [*range(12), *range(4)]
+
+
+def crc_of_items(msgs: list[Message]) -> int:
+    """A second computation of a list's plan id: CRC32 (binascii) of the MISSION_ITEM_INT
+    fields as they travelled, each packed as the id's definition lays them out."""
+    crc = 0
+    for msg in msgs:
+        raw = struct.pack(
+            "<HBB4fiifB",
+            msg.command,
+            msg.frame,
+            msg.autocontinue,
+            msg.param1,
+            msg.param2,
+            msg.param3,
+            msg.param4,
+            msg.x,
+            msg.y,
+            msg.z,
+            0,
+        )
+        crc = binascii.crc32(raw, crc)
+    return crc or 1
+
+
+def test_plan_ids_name_each_stored_list_in_current_ack_and_count(rng: random.Random) -> None:
+    """MAVLink's plan identities: the accepted upload's MISSION_ACK, a download's
+    MISSION_COUNT and MISSION_CURRENT carry the same id of each list, equal to a second
+    computation over the items as they came down; another list of the same count has
+    another id, an empty list 0."""
+    ch = LossyChannel(rng)
+    mission = waypoints(6, rng)
+    fence = [MissionItem(dialect.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, MAV_FRAME_LOCAL_NED, param1=3)]
+    up = upload(ch, mission)
+    assert up.error is None
+    assert upload(ch, fence, MAV_MISSION_TYPE_FENCE).error is None
+    ch.from_robot.clear()
+    op = ch.client.start_download(MAV_MISSION_TYPE_MISSION, now=ch.now, deadline=None)
+    ch.run(op)
+    came = [msg for msg in ch.from_robot if isinstance(msg, MissionItemInt)]
+    assert op.items == mission
+    mission_id = crc_of_items(came)
+    assert up.opaque_id == op.opaque_id == mission_id != 0
+    ch.server.set_current(0)
+    ch.pump()
+    ch.pump()
+    current = ch.client.current
+    assert current is not None
+    fence_id = ch.server.plan_id(MAV_MISSION_TYPE_FENCE)
+    assert (current.mission_id, current.fence_id, current.rally_points_id) == (
+        mission_id,
+        fence_id,
+        0,
+    )
+    # The fence changed, same count: another id. The same fence again: the same id.
+    other = [MissionItem(dialect.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, MAV_FRAME_LOCAL_NED, param1=4)]
+    assert upload(ch, other, MAV_MISSION_TYPE_FENCE).opaque_id not in (0, fence_id)
+    assert upload(ch, fence, MAV_MISSION_TYPE_FENCE).opaque_id == fence_id
+    # A refused upload's ACK carries no id, and the list's stays.
+    def refuse(kind: int, items: list[MissionItem]) -> None:
+        raise MissionRefused(dialect.MAV_MISSION_DENIED, "refused")
+
+    ch.server._validate = refuse
+    refused = upload(ch, other, MAV_MISSION_TYPE_FENCE)
+    assert refused.error is not None and refused.opaque_id == 0
+    assert ch.server.plan_id(MAV_MISSION_TYPE_FENCE) == fence_id
+    ch.server._validate = None
+    assert clear(ch, MAV_MISSION_TYPE_ALL).error is None
+    assert ch.server.current_message().mission_id == 0 == ch.server.current_message().fence_id
+
+
+def test_plan_ids_are_extensions_a_decoder_without_them_reads_as_before() -> None:
+    """pymavlink's own common dialect (2.4.50's, without the plan ids) decodes the
+    robot's MISSION_CURRENT, MISSION_ACK and MISSION_COUNT: their CRC_EXTRA is unchanged
+    and the extension bytes beyond what it knows are dropped."""
+    from pymavlink.dialects.v20 import common
+
+    old = common.MAVLink(None, srcSystem=255, srcComponent=190)
+    ep = EndpointCore(1, 1)
+    sent = [
+        MissionCurrent(2, 5, 3, 1, 0xDEADBEEF, 7, 0),
+        MissionAck(255, 190, 0, 1, 0x12345678),
+        MissionCount(255, 190, 5, 0, 0x9ABCDEF0),
+    ]
+    for msg in sent:
+        got = old.parse_char(bytearray(ep.pack(msg)))
+        assert got is not None and got.get_type() == msg.get_type()
+        assert msg.crc_extra == type(got).crc_extra
+        for name in got.fieldnames:
+            assert getattr(got, name) == getattr(msg, name), name
 
 
 def test_a_100_item_mission_through_20_percent_loss_each_way_comes_back_identical(
