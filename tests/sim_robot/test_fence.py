@@ -218,3 +218,43 @@ def test_a_fence_set_short_of_a_fast_drive_is_kept_by_the_loops_braking() -> Non
     truth = tel["BALANCE_TRUTH"]
     assert np.hypot(truth["north"], truth["east"]).max() <= radius + TOLERANCE_M
     assert robot.mode.name == "BALANCE"
+
+
+@pytest.mark.parametrize(
+    "fence",
+    [
+        Fence((Circle(0, 0.5, -0.3, 2.0),)),
+        Fence((), (NOTCHED,)),
+        Fence((Circle(0, 0.0, 0.0, 2.5),), (NOTCHED,)),
+    ],
+)
+def test_upload_refuses_exactly_the_points_the_tick_s_edge_keeps_the_robot_from(
+    fence: Fence,
+) -> None:
+    """A waypoint is taken at upload when the tick's clearance (``fence_clearance``, a
+    second implementation of the margin's edge) is not negative there, and refused with
+    its item and FENCE_MARGIN when the point is inside the fence but within the margin:
+    seeded points over the fence, many in the margin's band."""
+    from protocol.robot.mission import NAV_WAYPOINT, Origin, plan_of
+    from protocol.services import MissionItem, MissionRefused
+    from protocol.services.mission_items import MAV_FRAME_LOCAL_NED
+
+    s = _record(fence)
+    rng = np.random.default_rng(7)
+    refused_in_band = 0
+    for pn, pe in rng.uniform(-2.6, 2.6, size=(400, 2)):
+        item = MissionItem(NAV_WAYPOINT, MAV_FRAME_LOCAL_NED, x=round(pn * 1e4), y=round(pe * 1e4))
+        n, e = item.x / 1e4, item.y / 1e4
+        clear, out = fence_clearance(s, MARGIN_M, n, e)
+        try:
+            plan_of([item], Origin(), fence=fence, margin_m=MARGIN_M)
+        except MissionRefused as exc:
+            assert clear < 1e-9, (n, e, clear)
+            if not out:
+                assert exc.reason.startswith("item 0: ") and "within FENCE_MARGIN 0.3 m" in (
+                    exc.reason
+                )
+                refused_in_band += 1
+        else:
+            assert clear >= -1e-9, (n, e, clear)
+    assert refused_in_band > 20
