@@ -162,3 +162,34 @@ def test_a_fence_or_a_mission_changed_with_the_same_count_is_drawn_again(
                 await pilot.press("q")
 
         asyncio.run(run())
+
+
+def test_from_a_robot_without_plan_ids_the_count_still_tells_a_change() -> None:
+    """A robot that sends no plan ids (0 in MISSION_CURRENT and MISSION_COUNT, as one
+    older than them does): the dashboard follows its item count, as before, and draws
+    the mission uploaded meanwhile. The real-time robot on loopback UDP, its ids off."""
+    from protocol.client import Connection
+    from sim_robot.realtime import running_robot
+
+    longer = [*MISSION, local(0.4, 0.0)]
+    with running_robot() as (server, url), Connection(url) as other:
+        server.missions.server.plan_id = lambda mission_type: 0  # type: ignore[method-assign]
+        other.mission_upload(MISSION)
+        with Session(url, command="test monitor") as session:
+            sub = session.subscribe()
+            session.wait_robot()
+            home = session.home()
+            dash = open_dashboard(session, sub, drive=False, handle_signals=False)
+
+            async def run() -> None:
+                async with dash.run_test(size=FULL) as pilot:
+                    await until(lambda: dash.plane.plan.items == len(MISSION), "a plan")
+                    assert (dash.plane.plan.mission_id, dash.plane.plan.fence_id) == (0, 0)
+                    await asyncio.to_thread(other.mission_upload, longer)
+                    await until(
+                        lambda: list(dash.plane.plan.waypoints) == plan_of(longer, home),
+                        "the longer path",
+                    )
+                    await pilot.press("q")
+
+            asyncio.run(run())
