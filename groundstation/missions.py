@@ -112,21 +112,20 @@ def download(session: Session, path: Path) -> Downloaded:
 @dataclass(frozen=True)
 class MissionStatus:
     """The robot's mission as MISSION_CURRENT and the lists say; ``ids`` its plan
-    identities (None: the robot sends none, all 0)."""
+    identities (0: no list, or a robot without them)."""
 
     items: int
     current: int
     state: str
     fence: str
-    ids: PlanIds | None = None
+    ids: PlanIds
 
     def lines(self) -> list[str]:
         if self.items == 0:
             mission = "mission: none"
         else:
             mission = f"mission: {self.items} items, current {self.current}, {self.state}"
-        ids = "the robot sends none" if self.ids is None else self.ids.describe()
-        return [mission, f"fence: {self.fence}", f"plan ids: {ids}"]
+        return [mission, f"fence: {self.fence}", f"plan ids: {self.ids.describe()}"]
 
 
 def status(session: Session) -> MissionStatus:
@@ -142,10 +141,7 @@ def status(session: Session) -> MissionStatus:
         except MissionRefused:  # the robot took it; another origin may not place it
             described = f"{len(fence_items)} items"
     state = STATES.get(int(current.mission_state), f"state {current.mission_state}")
-    known = ids.mission_id != 0 or ids.fence_id != 0
-    return MissionStatus(
-        int(current.total), int(current.seq), state, described, ids if known else None
-    )
+    return MissionStatus(int(current.total), int(current.seq), state, described, ids)
 
 
 def fence_items(radius_m: float | None, polygon: Path | None) -> list[MissionItem]:

@@ -31,5 +31,6 @@ class PlanIds:
         return cls(int(msg.total), int(msg.mission_id), int(msg.fence_id))
 
     def describe(self) -> str:
-        """The ids as ``mission status`` prints them (hexadecimal, as PX4 logs its CRC)."""
+        """The ids as ``mission status`` prints them, in hexadecimal (0x00000000: no list,
+        or a robot without plan ids)."""
         return f"mission id {self.mission_id:#010x}, fence id {self.fence_id:#010x}"

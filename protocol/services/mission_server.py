@@ -188,8 +188,8 @@ class MissionServer:
 
     def plan_id(self, mission_type: int) -> int:
         """The opaque id of the stored list of ``mission_type`` (0: empty or not kept).
-        Kept while the list is the same object of the same length, as a 1000-item list
-        costs a millisecond to sum and MISSION_CURRENT goes out every second."""
+        Kept while the list is the same object of the same length: a 1000-item list
+        takes some 0.2 ms to sum, on the robot's loop, at every MISSION_CURRENT."""
         items = self.lists.get(int(mission_type))
         if not items:
             return 0
