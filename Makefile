@@ -42,7 +42,8 @@ typecheck: $(STAMP)
 pytest: $(STAMP)
 	# Four workers on two cores (most end-to-end tests wait on a real-time robot), a test
 	# file each at a time (module fixtures are built once).
-	$(VENV)/bin/pytest -q -n 4 --dist loadfile
+	# The slowest tests are named at the end, to keep the suite short.
+	$(VENV)/bin/pytest -q -n 4 --dist loadfile --durations=15
 
 bench: $(STAMP) bytecode
 	$(PY) bench/protocol.py
