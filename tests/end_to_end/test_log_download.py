@@ -27,6 +27,8 @@ from groundstation.session import Session
 from protocol import messages as m
 
 ARMED_S = 4.0  # each arming's log: about 200 kB
+#: A radio's line (B/s) slow enough that a download outlasts any stall of the machine.
+SLOW_LINE_B_S = 3000
 
 
 class Robot:
@@ -169,7 +171,9 @@ def test_through_20_percent_loss_each_way_the_same_bytes(
 def test_a_download_killed_part_way_resumes(
     robot: Robot, tmp_path: Path, seed: int, netem: Any
 ) -> None:
-    link = netem(robot.url, "--loss", "20", "--seed", str(seed))
+    # On the slow line (as the erase test's), the download outlasts any stall.
+    link = netem(robot.url, "--loss", "20", "--rate", str(SLOW_LINE_B_S), "--seed", str(seed))
+    robot.session.param_set("TEL_LINE_RATE", SLOW_LINE_B_S)
     try:
         out = tmp_path / "resumed.mcap"
         state = tmp_path / "resumed.mcap.part.json"
@@ -183,13 +187,16 @@ def test_a_download_killed_part_way_resumes(
             time.sleep(0.01)
         proc.kill()
         proc.wait(10)
-        if out.exists():
-            pytest.skip("the download finished before it could be killed")
-        assert state.exists()
+        assert not out.exists() and state.exists()
+        # The rest at full speed: the robot told of no line again, the link as lossy.
+        robot.session.param_set("TEL_LINE_RATE", 0)
+        link.stop()
+        link = netem(robot.url, "--loss", "20", "--seed", str(seed))
         ran = _download(link.url, out, "1")
         assert "resumed at" in ran.ok()
         assert out.read_bytes() == robot.files()[0].read_bytes()
     finally:
+        robot.session.param_set("TEL_LINE_RATE", 0)
         link.stop()
 
 
@@ -232,7 +239,11 @@ def test_a_download_while_armed_takes_the_newest_finished_log(
 def test_erase_while_a_download_runs_ends_it_and_keeps_the_partial_file(
     robot: Robot, tmp_path: Path, seed: int, netem: Any
 ) -> None:
-    link = netem(robot.url, "--loss", "20", "--seed", str(seed))
+    # A radio's rate as well as its loss, and the robot told it (TEL_LINE_RATE): the
+    # 200 kB log takes a minute or more through it, so the erase comes while the
+    # download runs however slow the machine.
+    link = netem(robot.url, "--loss", "20", "--rate", str(SLOW_LINE_B_S), "--seed", str(seed))
+    robot.session.param_set("TEL_LINE_RATE", SLOW_LINE_B_S)
     try:
         out = tmp_path / "erased.mcap"
         state = tmp_path / "erased.mcap.part.json"
@@ -249,13 +260,12 @@ def test_erase_while_a_download_runs_ends_it_and_keeps_the_partial_file(
         finished = len(robot.files())
         assert erase(robot.session) == (finished, 0)
         _, err = proc.communicate(timeout=60)
-        if proc.returncode == 0:
-            pytest.skip("the download finished before the erase")
-        assert proc.returncode == 1
+        assert proc.returncode == 1, err
         assert "gone from the robot" in err and "kept" in err
         assert (tmp_path / "erased.mcap.part").exists()
         assert robot.files() == []
         assert run_gs(robot.url, "log", "erase").ok().strip() == "erased 0 logs"
         assert run_gs(robot.url, "log", "list").ok().strip() == "no logs on the robot"
     finally:
+        robot.session.param_set("TEL_LINE_RATE", 0)
         link.stop()
