@@ -11,6 +11,7 @@ resume, `log erase` while a download runs, and a download while the robot is arm
 
 from __future__ import annotations
 
+import contextlib
 import json
 import resource
 import subprocess
@@ -168,15 +169,26 @@ def test_through_20_percent_loss_each_way_the_same_bytes(
         link.stop()
 
 
-def test_a_download_killed_part_way_resumes(
-    robot: Robot, tmp_path: Path, seed: int, netem: Any
-) -> None:
-    # On the slow line (as the erase test's), the download outlasts any stall.
+@contextlib.contextmanager
+def slow_line(robot: Robot, netem: Any, seed: int) -> Iterator[Any]:
+    """A radio's rate as well as its loss, and the robot told it (TEL_LINE_RATE): the
+    200 kB log takes a minute or more through it, so a download outlasts any stall of
+    the machine. The robot is told of no line again at the end."""
     link = netem(robot.url, "--loss", "20", "--rate", str(SLOW_LINE_B_S), "--seed", str(seed))
     robot.session.param_set("TEL_LINE_RATE", SLOW_LINE_B_S)
     try:
-        out = tmp_path / "resumed.mcap"
-        state = tmp_path / "resumed.mcap.part.json"
+        yield link
+    finally:
+        robot.session.param_set("TEL_LINE_RATE", 0)
+        link.stop()
+
+
+def test_a_download_killed_part_way_resumes(
+    robot: Robot, tmp_path: Path, seed: int, netem: Any
+) -> None:
+    out = tmp_path / "resumed.mcap"
+    state = tmp_path / "resumed.mcap.part.json"
+    with slow_line(robot, netem, seed) as link:
         proc = subprocess.Popen(
             gs_command(link.url, "log", "download", "1", "--out", str(out)),
             stdout=subprocess.DEVNULL,
@@ -187,16 +199,14 @@ def test_a_download_killed_part_way_resumes(
             time.sleep(0.01)
         proc.kill()
         proc.wait(10)
-        assert not out.exists() and state.exists()
-        # The rest at full speed: the robot told of no line again, the link as lossy.
-        robot.session.param_set("TEL_LINE_RATE", 0)
-        link.stop()
-        link = netem(robot.url, "--loss", "20", "--seed", str(seed))
+    assert not out.exists() and state.exists()
+    # The rest at full speed, the link as lossy.
+    link = netem(robot.url, "--loss", "20", "--seed", str(seed))
+    try:
         ran = _download(link.url, out, "1")
         assert "resumed at" in ran.ok()
         assert out.read_bytes() == robot.files()[0].read_bytes()
     finally:
-        robot.session.param_set("TEL_LINE_RATE", 0)
         link.stop()
 
 
@@ -239,12 +249,7 @@ def test_a_download_while_armed_takes_the_newest_finished_log(
 def test_erase_while_a_download_runs_ends_it_and_keeps_the_partial_file(
     robot: Robot, tmp_path: Path, seed: int, netem: Any
 ) -> None:
-    # A radio's rate as well as its loss, and the robot told it (TEL_LINE_RATE): the
-    # 200 kB log takes a minute or more through it, so the erase comes while the
-    # download runs however slow the machine.
-    link = netem(robot.url, "--loss", "20", "--rate", str(SLOW_LINE_B_S), "--seed", str(seed))
-    robot.session.param_set("TEL_LINE_RATE", SLOW_LINE_B_S)
-    try:
+    with slow_line(robot, netem, seed) as link:
         out = tmp_path / "erased.mcap"
         state = tmp_path / "erased.mcap.part.json"
         proc = subprocess.Popen(
@@ -266,6 +271,3 @@ def test_erase_while_a_download_runs_ends_it_and_keeps_the_partial_file(
         assert robot.files() == []
         assert run_gs(robot.url, "log", "erase").ok().strip() == "erased 0 logs"
         assert run_gs(robot.url, "log", "list").ok().strip() == "no logs on the robot"
-    finally:
-        robot.session.param_set("TEL_LINE_RATE", 0)
-        link.stop()
