@@ -335,8 +335,11 @@ def telemetry_quality(log: Log) -> TelemetryQuality:
     loop = log.tables.get("BALANCE_LOOP")
     if loop is not None and len(loop):
         c = loop.columns
+        # In float64: the median of two float32 middles, averaged in float32, is not
+        # the whole log's.
+        p99 = np.asarray(c["period_err_p99"], dtype=np.float64)
         robot_loop = RobotLoop(
-            period_err_p99_median_us=round(float(np.median(c["period_err_p99"])), 2),
+            period_err_p99_median_us=round(float(np.median(p99)), 2),
             period_err_max_us=round(float(np.max(c["period_err_max"])), 2),
             overruns=int(np.max(c["overruns"])),
         )
@@ -442,9 +445,7 @@ def summarise(
         rms_total_nm=use.rms_total,
         peak_wheel_nm=use.peak_wheel,
         saturated_fraction=use.saturated_fraction,
-        motors_on_s=round(
-            float(np.count_nonzero(on)) * row_period_us(t_us, log.params) * 1e-6, 3
-        ),
+        motors_on_s=round(float(np.count_nonzero(on)) * row_period_us(t_us, log.params) * 1e-6, 3),
     )
     del on
     timeline = tuple(mode_timeline(t_us * 1e-6, mode))

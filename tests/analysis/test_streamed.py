@@ -29,12 +29,28 @@ def log_path(request: pytest.FixtureRequest) -> Path:
     return path
 
 
-def _same(a: object, b: object) -> bool:
-    # As printed (NaN included, which is not equal to itself).
-    def dump(x: object) -> str:
-        return json.dumps(x, sort_keys=True, default=repr)
+def _differences(a: object, b: object, at: str = "") -> list[str]:
+    """Where two JSON-ready results differ, as printed (NaN equal to itself)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [
+            d
+            for k in sorted(a.keys() | b.keys())
+            for d in _differences(a.get(k), b.get(k), f"{at}.{k}")
+        ]
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple) and len(a) == len(b):
+        return [
+            d
+            for i, (x, y) in enumerate(zip(a, b, strict=True))
+            for d in _differences(x, y, f"{at}[{i}]")
+        ]
+    same = json.dumps(a, default=repr) == json.dumps(b, default=repr)
+    return [] if same else [f"{at}: {a!r} != {b!r}"]
 
-    return dump(a) == dump(b)
+
+def _same(a: object, b: object) -> bool:
+    differences = _differences(a, b)
+    print("\n".join(differences))  # shown when the test fails
+    return not differences
 
 
 def test_streamed_columns_hold_the_values_the_whole_log_reader_reads(log_path) -> None:
@@ -62,6 +78,24 @@ def test_summary_streamed_equals_the_whole_logs(log_path) -> None:
     assert _same(
         summarise(log_path).as_dict(), summarise(load_log(log_path, SUMMARY_MESSAGES)).as_dict()
     )
+
+
+def test_a_median_of_float32_reports_is_taken_in_float64(tmp_path: Path) -> None:
+    # Two reports whose middle, averaged in float32, rounds the other way at 2 decimals:
+    # (1000 + 0.01) / 2 is 500.00499999... in float64 and 500.0050049 in float32.
+    from protocol.log import LogWriter
+
+    path = tmp_path / "loop.mcap"
+    with LogWriter(path, source="test") as log:
+        for k, p99 in enumerate((1000.0, 0.01)):
+            fields = {"time_usec": k * 1_000_000, "rate": 200.0, "period_mean": 5000.0}
+            fields |= {"period_err_p99": p99, "period_err_max": 1000.0, "load": 10.0}
+            log.write_fields("BALANCE_LOOP", fields | {"ticks": 200 * k, "overruns": 0}, k)
+    want = round(float(np.median(np.float32([1000.0, 0.01]).astype(np.float64))), 2)
+    assert want == 500.0 and round(float(np.median(np.float32([1000.0, 0.01]))), 2) == 500.01
+    for log_or_path in (path, load_log(path, SUMMARY_MESSAGES)):
+        loop = summarise(log_or_path).telemetry.robot_loop
+        assert loop is not None and loop.period_err_p99_median_us == want
 
 
 def test_refilter_streamed_equals_the_whole_logs(log_path) -> None:
