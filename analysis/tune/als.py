@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from analysis._jit import njit
+from analysis.tune.lagged import lagged_sums
 from protocol.robot.filter import DEG2, P0, boot_state
 from sim_robot.estimator import kf_step
 
@@ -73,17 +74,8 @@ def empirical_autocov(
     y: NDArray[np.float64], use: NDArray[np.bool_], run: NDArray[np.int64], lags: int
 ) -> tuple[NDArray[np.float64], int]:
     """C_j = mean of y_k y_{k+j} over pairs in the same run with both rows used."""
-    out = np.empty(lags)
-    yy = np.where(use, y, 0.0)
-    n0 = 0
-    for j in range(lags):
-        a, b = yy[: yy.shape[0] - j], yy[j:]
-        ok = use[: use.shape[0] - j] & use[j:] & (run[: run.shape[0] - j] == run[j:])
-        count = int(np.count_nonzero(ok))
-        out[j] = float(np.sum(a[ok] * b[ok])) / max(count, 1)
-        if j == 0:
-            n0 = count
-    return out, n0
+    sums, counts = lagged_sums(y, use, run, np.arange(lags))
+    return sums / np.maximum(counts, 1), int(counts[0]) if lags else 0
 
 
 def als(

@@ -17,10 +17,13 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
+
+from analysis._jit import njit
+from analysis.tune.lagged import lagged_sums
 
 LAGS: Final = (1, 2, 5, 10, 20, 50)
 LJUNG_BOX_LAGS: Final = 20
@@ -75,12 +78,28 @@ class Whiteness:
 
 def nis(y: NDArray[np.float64], s: NDArray[np.float64], use: NDArray[np.bool_]) -> Nis:
     """Mean NIS over the rows ``use`` and its 95 % chi-square band."""
-    ok = use & np.isfinite(y) & np.isfinite(s) & (s > 0)
-    n = int(np.count_nonzero(ok))
+    total, n = _nis_sum(
+        np.ascontiguousarray(y, dtype=np.float64),
+        np.ascontiguousarray(s, dtype=np.float64),
+        np.ascontiguousarray(use, dtype=np.bool_),
+    )
     if n == 0:
         return Nis(math.nan, math.nan, math.nan, 0)
-    mean = float(np.mean(y[ok] ** 2 / s[ok]))
-    return Nis(mean, chi2_quantile(0.025, n) / n, chi2_quantile(0.975, n) / n, n)
+    return Nis(total / n, chi2_quantile(0.025, n) / n, chi2_quantile(0.975, n) / n, n)
+
+
+@njit
+def _nis_sum(y: Any, s: Any, use: Any) -> tuple[float, int]:
+    """The sum of y^2 / S over the rows used whose y and S are finite and S > 0, and
+    how many: no per-row temporaries of an hour's innovations."""
+    acc = 0.0
+    n = 0
+    for k in range(y.shape[0]):
+        yk, sk = y[k], s[k]
+        if use[k] and np.isfinite(yk) and np.isfinite(sk) and sk > 0.0:
+            acc += yk * yk / sk
+            n += 1
+    return acc, n
 
 
 def chi2_quantile(p: float, dof: int) -> float:
@@ -119,21 +138,16 @@ def whiteness(
         return Whiteness(
             tuple(lags), tuple(math.nan for _ in lags), math.nan, math.nan, h, math.nan
         )
-    mean = float(e[ok].mean())
-    e -= mean
+    # e is 0 where not counted: sums over all rows are sums over the rows counted.
+    e -= float(np.sum(e)) / n
     e[~ok] = 0.0
-    var = float(np.sum(e * e)) / n
-
-    def rho(j: int) -> float:
-        both = ok[: n_all - j] & ok[j:] & (run[: n_all - j] == run[j:])
-        c = int(np.count_nonzero(both))
-        if c == 0:
-            return math.nan
-        return float(np.sum((e[: n_all - j] * e[j:])[both]) / c / var)
-
-    n_all = e.shape[0]
-    ac = tuple(rho(j) for j in lags)
-    r = np.array([rho(j) for j in range(1, h + 1)])
+    var = float(np.dot(e, e)) / n
+    ac_lags = np.concatenate([np.asarray(lags, dtype=np.int64), np.arange(1, h + 1)])
+    sums, counts = lagged_sums(e, ok, run, ac_lags)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = np.where(counts > 0, sums / np.maximum(counts, 1) / var, math.nan)
+    ac = tuple(float(v) for v in rho[: len(lags)])
+    r = rho[len(lags) :]
     q = float(n * (n + 2) * np.nansum(r * r / (n - np.arange(1, h + 1))))
     p = chi2_survival(q, h)
     return Whiteness(tuple(lags), ac, 1.96 / math.sqrt(n), q, h, p)

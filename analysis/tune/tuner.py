@@ -16,7 +16,7 @@ state; the innovations of that row are not counted.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Final, Literal
 
@@ -211,6 +211,9 @@ def tune(
         log = load_streamed(log, LOG_MESSAGES, progress=progress, sequences=SEQUENCED)
     fl = filter_log(log, consume=owned)
     truth = take_truth(log, owned, fl.time_us)
+    # Each row's log time and file sequence place a refilter's output; the fits have no
+    # use for them (an hour's are 12 MB).
+    fl = replace(fl, log_time_ns=None, sequence=None)
     # What follows needs the filter's rows alone: a log given by its path is let go
     # (an hour's columns), so the fits' passes hold no more than the filter's inputs.
     path = log.path
