@@ -168,12 +168,13 @@ def _plan(log: Log) -> list[Waypoint] | str:
 
 def mission_legs(log: Log) -> MissionLegs:
     """The legs of the mission run in ``log`` (see the module docstring)."""
-    state = log.tables.get("BALANCE_STATE")
-    if state is None or not len(state) or "north" not in state.columns:
-        return MissionLegs(note="no BALANCE_STATE with the pose in the plane: no legs")
+    # Asked first: a reader that knows no item was reached reads no pose in the plane.
     reached = log.tables.get("MISSION_ITEM_REACHED")
     if reached is None or not len(reached):
         return MissionLegs(note="no item reached (MISSION_ITEM_REACHED): no legs")
+    state = log.tables.get("BALANCE_STATE")
+    if state is None or not len(state) or "north" not in state.columns:
+        return MissionLegs(note="no BALANCE_STATE with the pose in the plane: no legs")
     reached_ns = reached.robot_ns
     if reached_ns is None:
         return MissionLegs(note="MISSION_ITEM_REACHED without robot time: no legs")

@@ -651,6 +651,29 @@ def reference_steps(
     return steps
 
 
+def _held_reference_runs(
+    ref: NDArray[np.floating[Any]], mode: NDArray[np.integer[Any]], tol: float, block: int = BLOCK
+) -> list[tuple[int, int]]:
+    """:func:`runs_of` the reference in steps of ``tol`` where in BALANCE, all other
+    rows one value apart: made a block of rows at a time (an hour's float64 key and
+    its temporaries would be several times the columns)."""
+    n = ref.size
+    if n == 0:
+        return []
+    cuts = []
+    for part in blocks(n, block):
+        lo = max(part.start - 1, 0)  # each block's first pair is with the row before it
+        key = np.divide(ref[lo : part.stop], max(tol, 1e-12), dtype=np.float64)
+        np.round(key, out=key)
+        key[mode[lo : part.stop] != int(BalanceMode.BALANCE)] = np.nan
+        np.nan_to_num(key, copy=False, nan=-1e300)
+        cuts.append(np.flatnonzero(key[1:] != key[:-1]) + lo + 1)
+    cut = np.concatenate(cuts)
+    starts = np.concatenate([[0], cut])
+    stops = np.concatenate([cut, [n]])
+    return list(zip(starts.tolist(), stops.tolist(), strict=True))
+
+
 def hold_rows(
     t: ArrayLike, ref: ArrayLike, mode: ArrayLike, y: ArrayLike, band: float, tol: float = 1e-6
 ) -> tuple[NDArray[np.bool_], int]:
@@ -661,15 +684,7 @@ def hold_rows(
     md = _int(mode)
     mask = np.zeros(tt.size, dtype=bool)
     unsettled = 0
-    # The reference in steps of ``tol`` where in BALANCE, else one value apart: made in
-    # place (an hour's temporaries would be several times its columns).
-    key = np.divide(rr, max(tol, 1e-12), dtype=np.float64)
-    np.round(key, out=key)
-    key[md != int(BalanceMode.BALANCE)] = np.nan
-    np.nan_to_num(key, copy=False, nan=-1e300)
-    runs = runs_of(key)
-    del key
-    for a, b in runs:
+    for a, b in _held_reference_runs(rr, md, tol):
         if md[a] != int(BalanceMode.BALANCE) or b - a < 2:
             continue
         st = settling_time(tt[a:b], yy[a:b], float(rr[a]), band)

@@ -41,7 +41,7 @@ from analysis.fence_events import FenceEvents, fence_events
 from analysis.info import counted
 from analysis.legs import MissionLegs, describe_legs, mission_legs
 from analysis.load import Log
-from analysis.load.streamed import load_streamed
+from analysis.load.streamed import load_streamed, topic_counts
 from analysis.metrics import (
     _POSITION_MODES,
     PITCH_BAND_DEG,
@@ -57,6 +57,8 @@ from analysis.metrics import (
     rms_max_of_difference,
     torque_use,
 )
+from protocol.log.layout import topic_of
+from protocol.log.reader import Wanted
 from protocol.log.segments import find_segments, match_rows, row_period_us, same_rows
 from protocol.messages import BalanceMode, StateFlags
 
@@ -84,6 +86,22 @@ SUMMARY_MESSAGES: Final = {
     "MISSION_CURRENT": None,
 }
 NO_STATE: Final = "no BALANCE_STATE messages: no control metrics"
+#: The pose in the plane, which only a mission's legs read (:func:`mission_legs`).
+_PLANE: Final = ("north", "east")
+
+
+def summary_messages(path: str | Path) -> Wanted:
+    """What the summary reads of the log at ``path``: :data:`SUMMARY_MESSAGES`, without
+    the pose in the plane when the file's summary says that no mission item was reached
+    (no legs to measure: an hour's four columns less). A file without a summary (one cut
+    short) is read for all of it."""
+    counts = topic_counts(path)
+    if not counts or counts.get(topic_of("MISSION_ITEM_REACHED"), 0) > 0:
+        return SUMMARY_MESSAGES
+    return {
+        name: None if fields is None else tuple(f for f in fields if f not in _PLANE)
+        for name, fields in SUMMARY_MESSAGES.items()
+    }
 
 
 # ---------------------------------------------------------------- the result
@@ -370,7 +388,7 @@ def summarise(
 ) -> Summary:
     """The summary of a log (see the module docstring)."""
     if not isinstance(log, Log):
-        log = load_streamed(log, SUMMARY_MESSAGES, progress=progress, sequences=False)
+        log = load_streamed(log, summary_messages(log), progress=progress, sequences=False)
     about = Summary(
         log=log.path,
         source=log.source,

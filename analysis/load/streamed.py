@@ -138,8 +138,8 @@ class _Columns:
         )
 
 
-def _counts(path: str | Path) -> dict[str, int]:
-    """Messages per topic in the file's summary (none without one), at most one a byte:
+def topic_counts(path: str | Path) -> dict[str, int]:
+    """Messages per topic in the file's summary (empty without one), at most one a byte:
     a damaged count must not ask for more memory than the file could hold."""
     from protocol.log.records import file_size, read_summary
 
@@ -175,7 +175,7 @@ def load_streamed(
     from analysis.load import Log
 
     joined: dict[str, _Columns] = {}
-    counts = _counts(path)
+    counts = topic_counts(path)
     chunks = reader.stream_log(path, messages, progress=progress)
     try:
         while True:

@@ -55,7 +55,7 @@ def nominal_period_us(time_us: ArrayLike, params: Mapping[str, float] | None = N
     t = np.asarray(time_us, dtype=np.int64)
     d = np.diff(t)
     d = d[d > 0]
-    return float(np.median(d)) if d.size else 0.0
+    return float(np.median(d, overwrite_input=True)) if d.size else 0.0
 
 
 def row_period_us(time_us: ArrayLike, params: Mapping[str, float] | None = None) -> float:
@@ -70,7 +70,7 @@ def row_period_us(time_us: ArrayLike, params: Mapping[str, float] | None = None)
     d = d[d > 0]
     if not d.size:
         return nominal_period_us(t, params)
-    q = float(np.quantile(d, 0.25))
+    q = float(np.quantile(d, 0.25, overwrite_input=True))  # d is this function's own
     rate = float((params or {}).get("LOOP_RATE", 0.0) or 0.0)
     if rate <= 0:
         return q

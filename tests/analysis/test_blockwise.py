@@ -239,3 +239,28 @@ def test_settling_time_searched_by_blocks_from_the_end() -> None:
     assert settling_time(t, y, 0.0, 0.5) == 0.0
     y[-1] = 1.0
     assert settling_time(t, y, 0.0, 0.5) is None
+
+
+@pytest.mark.parametrize("block", [1, 7, 333, 4096])
+def test_held_reference_runs_by_blocks_are_the_whole_columns(block: int) -> None:
+    from analysis.metrics import _held_reference_runs, runs_of
+
+    seed = 11
+    print("seed", seed)
+    rng = np.random.default_rng(seed)
+    n = 5000
+    # A stepped reference, ramps, NaN, other modes in stretches, steps below tol.
+    ref = np.repeat(rng.normal(0, 1, n // 50), 50)
+    ref[1000:1100] = np.linspace(0, 1, 100)
+    ref[rng.choice(n, 40, replace=False)] = np.nan
+    ref[2000:2500] += rng.normal(0, 1e-8, 500)
+    ref = ref.astype(np.float32)
+    mode = np.repeat(rng.choice([int(BalanceMode.BALANCE), int(BalanceMode.DRIVE)], n // 125), 125)
+    mode = mode.astype(np.int8)
+    # The key as one whole column: a second implementation.
+    key = np.round(ref.astype(np.float64) / 1e-6)
+    key[mode != int(BalanceMode.BALANCE)] = np.nan
+    key = np.nan_to_num(key, nan=-1e300)
+    want = runs_of(key)
+    assert len(want) > 100
+    assert _held_reference_runs(ref, mode, 1e-6, block=block) == want

@@ -112,3 +112,26 @@ def test_a_log_without_a_mission_says_why_it_has_no_legs(scenario_log: Path) -> 
     assert "  mission legs: no item reached (MISSION_ITEM_REACHED): no legs" in describe(
         summarise(scenario_log)
     )
+
+
+def test_the_pose_in_the_plane_is_read_only_where_a_mission_item_was_reached(
+    square: tuple[ScenarioRun, Path], scenario_log: Path, tmp_path: Path
+) -> None:
+    from analysis.load import load_log
+    from analysis.summary import SUMMARY_MESSAGES, summary_messages
+
+    _, mission = square
+    assert summary_messages(mission) == SUMMARY_MESSAGES
+    lean = summary_messages(scenario_log)
+    assert lean is not None and "north" not in lean["BALANCE_STATE"]
+    assert "east" not in lean["BALANCE_TRUTH"] and "x" in lean["BALANCE_TRUTH"]
+    # A file cut short has no summary to tell: all of it is read.
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(mission.read_bytes()[: mission.stat().st_size * 2 // 3])
+    assert summary_messages(cut) == SUMMARY_MESSAGES
+    # Whatever is read, the summary is the one of the whole log read with every field.
+    for path in (mission, scenario_log, cut):
+        whole = summarise(load_log(path, SUMMARY_MESSAGES)).as_dict()
+        assert json.dumps(summarise(path).as_dict(), default=repr) == json.dumps(
+            whole, default=repr
+        )
