@@ -41,9 +41,10 @@ typecheck: $(STAMP)
 
 pytest: $(STAMP)
 	# Four workers on two cores (most end-to-end tests wait on a real-time robot), a test
-	# file each at a time (module fixtures are built once).
+	# file each at a time (module fixtures are built once), the longest files first
+	# (tests/conftest.py LONGEST_FIRST) so that the workers end together.
 	# The slowest tests are named at the end, to keep the suite short.
-	$(VENV)/bin/pytest -q -n 4 --dist loadfile --durations=15
+	$(VENV)/bin/pytest -q -n 4 --dist loadfile --no-loadscope-reorder --durations=15
 
 bench: $(STAMP) bytecode
 	$(PY) bench/protocol.py

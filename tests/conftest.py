@@ -1,5 +1,6 @@
-"""Keep every test, and every process a test starts, out of the real home directory; and
-the seeded randomness every test shares (``seed``, ``rng``)."""
+"""Keep every test, and every process a test starts, out of the real home directory; the
+seeded randomness every test shares (``seed``, ``rng``); and the longest test files
+first, so that the workers of ``make test`` end together."""
 
 from __future__ import annotations
 
@@ -43,6 +44,47 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 
 
 _home_key = pytest.StashKey[Path]()
+
+#: The test files that take longest (as ``make test`` names its slowest tests), longest
+#: first. pytest-xdist hands each worker a file at a time in the order collected
+#: (``make test`` keeps it with --no-loadscope-reorder; by default it puts the files with
+#: the most tests first, and the long end-to-end files, of few tests each, came last and
+#: ran alone at the end). These go first, the rest after in their own order.
+LONGEST_FIRST = (
+    "tests/end_to_end/test_robot_commands.py",
+    "tests/end_to_end/test_fence.py",
+    "tests/end_to_end/test_line_rate.py",
+    "tests/end_to_end/test_faults.py",
+    "tests/end_to_end/test_loss.py",
+    "tests/groundstation/test_output_paths.py",
+    "tests/end_to_end/test_log_download.py",
+    "tests/end_to_end/test_missions.py",
+    "tests/end_to_end/test_fuzz.py",
+    "tests/protocol/test_fuzz_mcap.py",
+    "tests/sim_robot/test_sweep_scale.py",
+    "tests/sim_robot/test_realtime.py",
+    "tests/end_to_end/test_record.py",
+    "tests/end_to_end/test_rerun_commands.py",
+    "tests/groundstation/test_cli_exit_codes.py",
+    "tests/groundstation/test_rerun_log.py",
+    "tests/end_to_end/test_drive_terminal.py",
+    "tests/end_to_end/test_param_commands.py",
+    "tests/analysis/test_cli_log.py",
+)
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+
+    def key(item: pytest.Item) -> int:
+        try:
+            name = item.path.resolve().relative_to(_ROOT).as_posix()
+        except ValueError:
+            return len(rank)
+        return rank.get(name, len(rank))
+
+    items.sort(key=key)  # stable: the order within a file, and of the others, is kept
 
 
 @pytest.fixture

@@ -30,6 +30,8 @@ from sim_robot.params import PARAM_SPECS
 
 Fixture = Callable[..., Any]
 DEG = math.pi / 180.0
+#: Commands run through the lossy link, each a process, and how long status watches it.
+TURNS, SETS, STATUS_S = 6, 5, 12.0
 
 
 # bench/loss.py's Watcher: the robot seen on a clean, heartbeat-free link.
@@ -80,18 +82,18 @@ def test_commands_params_and_status_through_a_lossy_link(
 
     # Commands: each acknowledged, each run exactly once.
     gs(url, "balance", "--wait").ok()
-    for k in range(10):
+    for k in range(TURNS):
         ran = gs(url, "turn", "left", "--angle", "10", "--rate", "360")
         assert ran.ok().strip() == "turn: accepted", k
     end = time.monotonic() + 10
-    while len(watch.turns_done()) < 10 and time.monotonic() < end:
+    while len(watch.turns_done()) < TURNS and time.monotonic() < end:
         time.sleep(0.05)
     time.sleep(0.5)  # a turn run twice would show by now
-    assert watch.turns_done() == [f"turn: done, yaw {10 * (k + 1)} deg" for k in range(10)]
-    assert watch.latest().yaw_ref == pytest.approx(100 * DEG, abs=1e-3)
+    assert watch.turns_done() == [f"turn: done, yaw {10 * (k + 1)} deg" for k in range(TURNS)]
+    assert watch.latest().yaw_ref == pytest.approx(10 * TURNS * DEG, abs=1e-3)
 
     # Sets: each verified; a refused one says why and changes nothing.
-    values = [0.2 + 0.01 * k for k in range(8)]
+    values = [0.2 + 0.01 * k for k in range(SETS)]
     for value in values:
         out = gs(url, "param", "set", "DRV_SPEED", f"{value:g}").ok()
         assert out.startswith(f"DRV_SPEED {value:g} "), out
@@ -103,9 +105,9 @@ def test_commands_params_and_status_through_a_lossy_link(
     )
 
     # Status reports the loss the link has, within 3.5 standard deviations of a binomial
-    # draw at that rate over the frames it saw (about 5,600 in 20 s on an idle machine;
+    # draw at that rate over the frames it saw (about 3,400 in 12 s on an idle machine;
     # the bound follows however many a loaded one carried).
-    time.sleep(max(0.0, status_from + 22.0 - time.monotonic()))
+    time.sleep(max(0.0, status_from + STATUS_S - time.monotonic()))
     assert status.finish() == 0
     last = json.loads(status.text().splitlines()[-1])["link"]
     seen = last["frames"] + last["lost"]

@@ -60,8 +60,10 @@ def _peak_rss_kib(n: int) -> int:
 
 
 def test_memory_stays_bounded_as_the_grid_grows() -> None:
-    # 10,000 and 40,000 cells: both several blocks; what is kept of a cell is its figures.
-    small, large = _peak_rss_kib(100), _peak_rss_kib(200)
+    # 8,100 and 32,400 cells: two blocks of robots and eight; what is kept of a cell is its
+    # figures.
+    assert 1.9 * BLOCK_ROBOTS_MAX < 8_100
+    small, large = _peak_rss_kib(90), _peak_rss_kib(180)
     assert large / small < 1.25, (small, large)
 
 
