@@ -25,8 +25,9 @@ HEAVY = {"SIM_MB": 8.75, "SIM_L": 0.375}
 def cluster():
     from distributed import LocalCluster
 
+    # The dashboard on a port of the system's choosing: 8787 may be another worker's.
     with LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
     ) as c:
         yield c
 
