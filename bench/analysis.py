@@ -20,11 +20,16 @@ BALANCE_SENSORS every tick, 720k rows each) into a temporary folder, then measur
   (linear: the hour takes at most 60 times the minute, which is mostly start-up).
 
 ``--quick`` uses a 10-minute log and fewer filterpy samples (for a smoke run).
+
+The packages' bytecode is compiled first, as ``make`` installs it: without it each
+command compiles the generated dialect in memory (about 30 MB), which raised the
+minute's peak and hid as much of the hour's growth.
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
 import ctypes
 import json
 import math
@@ -288,6 +293,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     a = ap.parse_args()
     seconds = 600.0 if a.quick else 3600.0
+    for package in ("protocol", "sim_robot", "analysis", "groundstation"):
+        compileall.compile_dir(ROOT / package, quiet=1)
     print("re-filtering 1M samples (one core)")
     rf = refilter_speed(1_000_000, 5_000 if a.quick else 30_000)
     print(f"  robot's step (numba)  {rf['ours_samples_per_s'] / 1e6:8.1f} M samples/s")
