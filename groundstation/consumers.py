@@ -40,7 +40,7 @@ import queue
 import threading
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING, Any, Final
 
 from groundstation.errors import GroundstationError
 from groundstation.notice import Notice
@@ -82,13 +82,20 @@ class Consumers:
 
     def subscribe(self, *, record: bool, rerun: bool) -> None:
         """Take the recorder's (with ``record``) and the Rerun feed's (with ``rerun``)
-        subscriptions now, before ``wait_robot``, so that they miss nothing from here."""
+        subscriptions now, before ``wait_robot``, so that they miss nothing from here;
+        both begin at the same message, so the feed is fed what is recorded."""
+        kinds: list[tuple[type[Any], ...]] = []
         if rerun:
-            from groundstation.rerun import stream
+            from groundstation.rerun import stream  # imports rerun: most of a second
 
-            self._rerun_sub = stream.subscribe(self.session)
+            kinds.append(stream.shown_types())
         if record:
-            self._record_sub = self.session.subscribe()
+            kinds.append(())
+        subs = self.session.subscribe_together(kinds)
+        if rerun:
+            self._rerun_sub = subs.pop(0)
+        if record:
+            self._record_sub = subs.pop(0)
 
     def attach(self, consumer: Consumer, name: str, sub: Subscription | None = None) -> Pump:
         """Run ``consumer`` on its own thread, fed every message (from ``sub`` if given)."""
@@ -220,6 +227,13 @@ class Consumers:
             self._mission_sub = None
         lines: list[str] = []
         error: BaseException | None = None
+        # Every feed ends at the same message (each then drains what it was given): the
+        # link goes on receiving while they close one after the other, and a feed closed
+        # later must not show what the recording, closed first, does not hold.
+        cut = [pump.sub for _, pump in self.pumps]
+        if self.rerun is not None:
+            cut.append(self.rerun.sub)
+        self.session.unsubscribe_together(cut)
         for name, pump in self.pumps:
             pump.stop()
             if pump.consumer is self.recorder and self.recorder is not None:

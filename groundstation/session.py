@@ -22,7 +22,7 @@ import dataclasses
 import queue
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Final, Protocol
@@ -208,8 +208,19 @@ class Session:
         """A bounded queue of every decoded message (or of ``types``), oldest dropped."""
         return self.connection.subscribe(*types, maxsize=maxsize)
 
+    def subscribe_together(
+        self, kinds: Sequence[tuple[type[Any], ...]], maxsize: int = CONSUMER_QUEUE
+    ) -> list[Subscription]:
+        """Subscriptions (one per tuple of message types; empty: every message) that
+        begin at the same message."""
+        return self.connection.subscribe_together(kinds, maxsize=maxsize)
+
     def unsubscribe(self, sub: Subscription) -> None:
         self.connection.unsubscribe(sub)
+
+    def unsubscribe_together(self, subs: Sequence[Subscription]) -> None:
+        """End ``subs`` at the same message (each drains what it was given)."""
+        self.connection.unsubscribe_together(subs)
 
     def attach(
         self,

@@ -14,7 +14,7 @@ import queue
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from types import TracebackType
 from typing import Any, Final, NamedTuple, TypeVar
 
@@ -216,6 +216,10 @@ class Connection:
             answer_within=ANSWER_DEADLINE_S,
         )
         self._subscriptions: list[Subscription] = []
+        # Held while a received batch is handed to the subscriptions: what begins or ends
+        # several subscriptions together does it between two batches, so that they see
+        # the same messages (reentrant: the receive thread may subscribe too).
+        self._delivery = threading.RLock()
         self._stop = threading.Event()
         self._failure: BaseException | None = None
         self._thread = threading.Thread(
@@ -246,6 +250,10 @@ class Connection:
         received = self.endpoint.poll(self._poll_interval)
         wall = time.time()
         now = self._clock()
+        with self._delivery:
+            self._handle(received, wall, now)
+
+    def _handle(self, received: list[tuple[Any, Any]], wall: float, now: float) -> None:
         with self._lock:
             saw_heartbeat = False
             for peer, msg in received:
@@ -287,16 +295,33 @@ class Connection:
 
     def subscribe(self, *types: type[Any], maxsize: int = 10000) -> Subscription:
         """A new subscription to every decoded message (or only those of ``types``)."""
-        sub = Subscription(tuple(types), maxsize)
-        with self._lock:
-            self._subscriptions.append(sub)
+        (sub,) = self.subscribe_together([tuple(types)], maxsize=maxsize)
         return sub
 
+    def subscribe_together(
+        self, kinds: Sequence[tuple[type[Any], ...]], *, maxsize: int = 10000
+    ) -> list[Subscription]:
+        """Subscriptions that begin at the same message, one for each tuple of ``kinds``
+        (an empty one: every message): consumers that must see the same messages (a
+        recording and what a viewer is fed of it)."""
+        subs = [Subscription(tuple(types), maxsize) for types in kinds]
+        with self._delivery, self._lock:
+            self._subscriptions.extend(subs)
+        return subs
+
     def unsubscribe(self, sub: Subscription) -> None:
-        with self._lock:
-            if sub in self._subscriptions:
-                self._subscriptions.remove(sub)
-        sub.close()
+        self.unsubscribe_together([sub])
+
+    def unsubscribe_together(self, subs: Sequence[Subscription]) -> None:
+        """End ``subs`` at the same message: what each was given up to here, each keeps
+        to drain, and none is given a message after it that another was not."""
+        with self._delivery:
+            with self._lock:
+                for sub in subs:
+                    if sub in self._subscriptions:
+                        self._subscriptions.remove(sub)
+            for sub in subs:
+                sub.close()
 
     # -- blocking operations ---------------------------------------------------------------
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Final
+from typing import TYPE_CHECKING, Any, Final
 
 from groundstation.notice import Notice
 from groundstation.rerun.mode import RerunMode, SinkKind
@@ -67,15 +67,19 @@ class RerunStream:
         return line
 
 
-def subscribe(session: Session) -> Subscription:
-    """The feed's own subscription, of the message types it shows, to be taken before
-    ``wait_robot`` and just before the recorder's: it imports rerun first, which takes
-    most of a second."""
+def shown_types() -> tuple[type[Any], ...]:
+    """The message types the feed shows: its subscription's (taken before
+    ``wait_robot``, together with the recorder's, :meth:`Session.subscribe_together`)."""
     from groundstation.rerun.mapping import MAPPED_TYPES
     from protocol.messages import message_classes
 
     classes = message_classes()
-    return session.subscribe(*(classes[name] for name in MAPPED_TYPES))
+    return tuple(classes[name] for name in MAPPED_TYPES)
+
+
+def subscribe(session: Session) -> Subscription:
+    """The feed's own subscription, of the message types it shows (:func:`shown_types`)."""
+    return session.subscribe(*shown_types())
 
 
 def start(

@@ -128,6 +128,32 @@ def test_subscriptions_fan_out_and_filter(robot_factory: Robots) -> None:
             everything.get_nowait()
 
 
+def test_subscriptions_taken_and_ended_together_see_the_same_messages(
+    robot_factory: Robots,
+) -> None:
+    # A recording and what a viewer is fed of it: the link goes on receiving while they
+    # begin and end, and neither may be given a message the other was not.
+    robot = robot_factory()
+    k = [0]
+
+    def telemetry(now: float) -> None:
+        for _ in range(5):  # several a tick: batches of them come in one receive pass
+            k[0] += 1
+            robot.endpoint.send(Attitude(k[0], 0.0, -0.05, 0.0, 0.0, 0.0, 0.0))
+
+    robot.every_tick(telemetry)
+    with connect(udp_url(robot)) as gcs:
+        gcs.wait_heartbeat(5.0)
+        for cut in range(20):
+            everything, attitudes = gcs.subscribe_together([(), (Attitude,)])
+            time.sleep(0.01 * (cut % 5))
+            gcs.unsubscribe_together([everything, attitudes])
+            every = [r.msg.time_boot_ms for r in everything.drain() if isinstance(r.msg, Attitude)]
+            only = [r.msg.time_boot_ms for r in attitudes.drain()]
+            assert every == only, cut
+            assert everything.dropped == attitudes.dropped == 0
+
+
 def test_two_ground_stations_at_once(robot_factory: Robots) -> None:
     """A monitor and a command terminal on the same robot endpoint."""
     robot = robot_factory()
