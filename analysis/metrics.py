@@ -555,9 +555,14 @@ def runs_of(values: ArrayLike) -> list[tuple[int, int]]:
     v = np.asarray(values)
     if v.size == 0:
         return []
-    cut = np.flatnonzero(v[1:] != v[:-1]) + 1
+    return _runs_between(np.flatnonzero(v[1:] != v[:-1]) + 1, v.size)
+
+
+def _runs_between(cut: NDArray[np.intp], n: int) -> list[tuple[int, int]]:
+    """The (start, stop) ranges of rows ``0 .. n`` that the rows ``cut`` (ascending, each
+    the first row of a new run) divide."""
     starts = np.concatenate([[0], cut])
-    stops = np.concatenate([cut, [v.size]])
+    stops = np.concatenate([cut, [n]])
     return list(zip(starts.tolist(), stops.tolist(), strict=True))
 
 
@@ -668,10 +673,7 @@ def _held_reference_runs(
         key[mode[lo : part.stop] != int(BalanceMode.BALANCE)] = np.nan
         np.nan_to_num(key, copy=False, nan=-1e300)
         cuts.append(np.flatnonzero(key[1:] != key[:-1]) + lo + 1)
-    cut = np.concatenate(cuts)
-    starts = np.concatenate([[0], cut])
-    stops = np.concatenate([cut, [n]])
-    return list(zip(starts.tolist(), stops.tolist(), strict=True))
+    return _runs_between(np.concatenate(cuts), n)
 
 
 def hold_rows(

@@ -142,12 +142,13 @@ def whiteness(
     e -= float(np.sum(e)) / n
     e[~ok] = 0.0
     var = float(np.dot(e, e)) / n
-    ac_lags = np.concatenate([np.asarray(lags, dtype=np.int64), np.arange(1, h + 1)])
-    sums, counts = lagged_sums(e, ok, run, ac_lags)
+    # Each lag once, for the lags shown and the Ljung-Box lags alike.
+    counted = np.union1d(np.asarray(lags, dtype=np.int64), np.arange(1, h + 1))
+    sums, counts = lagged_sums(e, ok, run, counted)
     with np.errstate(invalid="ignore", divide="ignore"):
         rho = np.where(counts > 0, sums / np.maximum(counts, 1) / var, math.nan)
-    ac = tuple(float(v) for v in rho[: len(lags)])
-    r = rho[len(lags) :]
+    ac = tuple(float(v) for v in rho[np.searchsorted(counted, lags)])
+    r = rho[np.searchsorted(counted, np.arange(1, h + 1))]
     q = float(n * (n + 2) * np.nansum(r * r / (n - np.arange(1, h + 1))))
     p = chi2_survival(q, h)
     return Whiteness(tuple(lags), ac, 1.96 / math.sqrt(n), q, h, p)

@@ -6,8 +6,9 @@ test's observer) and placed by the robot's contract."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,16 @@ def screen_text(dash: Dashboard) -> str:
     return "\n".join(strip.text for strip in dash.screen._compositor.render_strips())
 
 
+@contextlib.contextmanager
+def monitor(url: str) -> Iterator[tuple[Session, Dashboard]]:
+    """`monitor`'s dashboard on a session of its own, the robot heard (no driving, no
+    signal handlers: the test's pilot runs it)."""
+    with Session(url, command="test monitor") as session:
+        sub = session.subscribe()
+        session.wait_robot()
+        yield session, open_dashboard(session, sub, drive=False, handle_signals=False)
+
+
 async def until(done: Callable[[], bool], what: str, timeout: float = 90.0) -> None:
     """Wait until ``done()``; bounded: fails after ``timeout`` s, saying ``what``."""
     end = time.monotonic() + timeout
@@ -71,10 +82,7 @@ def test_the_mission_the_fence_and_the_robot_from_above(
     obs.session.mission_upload(MISSION, MAV_MISSION_TYPE_MISSION)
     home = obs.session.home()
     planned = plan_of(MISSION, home)
-    with Session(r.url, command="test monitor") as session:
-        sub = session.subscribe()
-        session.wait_robot()
-        dash = open_dashboard(session, sub, drive=False, handle_signals=False)
+    with monitor(r.url) as (_session, dash):
 
         async def run() -> None:
             async with dash.run_test(size=FULL) as pilot:
@@ -133,10 +141,7 @@ def test_a_fence_or_a_mission_changed_with_the_same_count_is_drawn_again(
     home = obs.session.home()
     wider = [MissionItem(CIRCLE, MAV_FRAME_LOCAL_NED, param1=3.0)]
     moved = [*MISSION[:-1], local(0.4, 0.4)]
-    with Session(r.url, command="test monitor") as session:
-        sub = session.subscribe()
-        session.wait_robot()
-        dash = open_dashboard(session, sub, drive=False, handle_signals=False)
+    with monitor(r.url) as (_session, dash):
 
         async def run() -> None:
             async with dash.run_test(size=FULL) as pilot:
@@ -175,11 +180,8 @@ def test_from_a_robot_without_plan_ids_the_count_still_tells_a_change() -> None:
     with running_robot() as (server, url), Connection(url) as other:
         server.missions.server.plan_id = lambda mission_type: 0  # type: ignore[method-assign]
         other.mission_upload(MISSION)
-        with Session(url, command="test monitor") as session:
-            sub = session.subscribe()
-            session.wait_robot()
+        with monitor(url) as (session, dash):
             home = session.home()
-            dash = open_dashboard(session, sub, drive=False, handle_signals=False)
 
             async def run() -> None:
                 async with dash.run_test(size=FULL) as pilot:

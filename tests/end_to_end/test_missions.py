@@ -6,9 +6,7 @@ were."""
 
 from __future__ import annotations
 
-import binascii
 import math
-import struct
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -16,33 +14,10 @@ from typing import Any
 
 from groundstation.missionfile import read_mission_file
 from protocol import messages as m
-from protocol.services import MissionItem
 from protocol.services.mission_items import MAV_MISSION_TYPE_FENCE
+from tests.plan_ids import crc_of
 
 Fixture = Callable[..., Any]
-
-
-def crc_of(items: list[MissionItem]) -> int:
-    """A list's plan id computed a second time: CRC32 (binascii) of each item's
-    MISSION_ITEM_INT fields, packed as the id's definition lays them out."""
-    crc = 0
-    for i in items:
-        raw = struct.pack(
-            "<HBB4fiifB",
-            i.command,
-            i.frame,
-            i.autocontinue,
-            i.param1,
-            i.param2,
-            i.param3,
-            i.param4,
-            i.x,
-            i.y,
-            i.z,
-            0,
-        )
-        crc = binascii.crc32(raw, crc)
-    return crc or 1
 
 
 def test_upload_download_fence_and_refusals_from_the_cli(

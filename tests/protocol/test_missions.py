@@ -8,10 +8,8 @@ protocol's message sequence.
 
 from __future__ import annotations
 
-import binascii
 import math
 import random
-import struct
 from collections import deque
 from collections.abc import Callable
 
@@ -49,6 +47,7 @@ from protocol.services.mission_items import (
     item_float_message,
     item_of,
 )
+from tests.plan_ids import crc_of
 
 GCS = Peer("udp", "127.0.0.1:40001")
 OTHER_GCS = Peer("udp", "127.0.0.1:40002")
@@ -204,29 +203,6 @@ def test_upload_and_download_round_trip_both_lists(rng: random.Random) -> None:
     assert requests == [*range(12), *range(4)]
 
 
-def crc_of_items(msgs: list[Message]) -> int:
-    """A second computation of a list's plan id: CRC32 (binascii) of the MISSION_ITEM_INT
-    fields as they travelled, each packed as the id's definition lays them out."""
-    crc = 0
-    for msg in msgs:
-        raw = struct.pack(
-            "<HBB4fiifB",
-            msg.command,
-            msg.frame,
-            msg.autocontinue,
-            msg.param1,
-            msg.param2,
-            msg.param3,
-            msg.param4,
-            msg.x,
-            msg.y,
-            msg.z,
-            0,
-        )
-        crc = binascii.crc32(raw, crc)
-    return crc or 1
-
-
 def test_plan_ids_name_each_stored_list_in_current_ack_and_count(rng: random.Random) -> None:
     """MAVLink's plan identities: the accepted upload's MISSION_ACK, a download's
     MISSION_COUNT and MISSION_CURRENT carry the same id of each list, equal to a second
@@ -243,7 +219,7 @@ def test_plan_ids_name_each_stored_list_in_current_ack_and_count(rng: random.Ran
     ch.run(op)
     came = [msg for msg in ch.from_robot if isinstance(msg, MissionItemInt)]
     assert op.items == mission
-    mission_id = crc_of_items(came)
+    mission_id = crc_of(came)
     assert up.opaque_id == op.opaque_id == mission_id != 0
     ch.server.set_current(0)
     ch.pump()
@@ -260,6 +236,7 @@ def test_plan_ids_name_each_stored_list_in_current_ack_and_count(rng: random.Ran
     other = [MissionItem(dialect.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION, MAV_FRAME_LOCAL_NED, param1=4)]
     assert upload(ch, other, MAV_MISSION_TYPE_FENCE).opaque_id not in (0, fence_id)
     assert upload(ch, fence, MAV_MISSION_TYPE_FENCE).opaque_id == fence_id
+
     # A refused upload's ACK carries no id, and the list's stays.
     def refuse(kind: int, items: list[MissionItem]) -> None:
         raise MissionRefused(dialect.MAV_MISSION_DENIED, "refused")
